@@ -1,0 +1,52 @@
+# hausr: two commands on a fresh machine.
+#   make run   installs what is missing, builds, starts the server on ./data with a demo scene
+#   make test  installs what is missing, builds, runs every test
+# Both are idempotent and fast when nothing is missing.
+
+SHELL := /bin/bash
+VENV := .venv
+TORCH_LIB := $(VENV)/lib/python3.11/site-packages/torch/lib/libtorch.so
+PYTHON ?= python3
+DEBIAN_PACKAGES := libhdf5-dev pkg-config
+ADDR ?= 127.0.0.1:8080
+DATA_DIR ?= data
+CARGO_TEST_FLAGS ?=
+
+.PHONY: run test build deps venv bench fmt clippy clean-data
+
+run: deps venv
+	cargo build --release
+	./target/release/hausr serve --addr $(ADDR) --data-dir $(DATA_DIR)
+
+test: deps venv
+	cargo test $(CARGO_TEST_FLAGS)
+
+build: deps venv
+	cargo build --release
+
+bench: deps venv
+	cargo bench --bench env
+	cargo run --release -- bench train
+
+# Debian packages the build links against (HDF5 for the Zhu et al. scene dumps).
+deps:
+	@missing=""; for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+
+# libtorch 2.13.0 for tch 0.26, from PyPI's torch wheel, in a project-local venv.
+venv: $(TORCH_LIB)
+
+$(TORCH_LIB):
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check torch==2.13.0
+	@test -f $(TORCH_LIB) || { echo "torch installed but $(TORCH_LIB) is missing"; exit 1; }
+
+fmt:
+	cargo fmt --check
+
+clippy:
+	cargo clippy --all-targets -- -D warnings

@@ -1,0 +1,56 @@
+//! The `hausr` command line: scene tools, the learning jobs, benchmarks, the server and a robot.
+//! Each subcommand is a thin shell over the library.
+
+mod learn;
+mod scene;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "hausr", version, about = "Target-driven visual navigation with HAUSR: train agents, serve them to robots")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Inspect, convert and generate scenes.
+    #[command(subcommand)]
+    Scene(scene::SceneCommand),
+    /// Algorithm 1: pretrain the state representation and reward networks.
+    Pretrain(learn::LearnArgs),
+    /// Algorithm 2 (Async-USR): train the actor-critic with the hybrid advantage.
+    Train(learn::LearnArgs),
+    /// The same trainer with λ = 0 and no ψ: the siamese A3C of Zhu et al.
+    Baseline(learn::LearnArgs),
+    /// Continue a trained checkpoint on new goals.
+    Finetune(learn::LearnArgs),
+    /// Evaluate a checkpoint per goal, beside a random policy.
+    Evaluate(learn::LearnArgs),
+}
+
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Scene(command) => scene::run(command),
+        Command::Pretrain(args) => learn::run(hausr_kind("pretrain"), args),
+        Command::Train(args) => learn::run(hausr_kind("train"), args),
+        Command::Baseline(args) => learn::run(hausr_kind("baseline"), args),
+        Command::Finetune(args) => learn::run(hausr_kind("finetune"), args),
+        Command::Evaluate(args) => learn::run(hausr_kind("evaluate"), args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn hausr_kind(name: &str) -> crate::train::JobKind {
+    crate::train::JobKind::parse(name).expect("known job kind")
+}

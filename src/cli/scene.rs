@@ -1,0 +1,94 @@
+//! `hausr scene inspect|convert|generate`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+
+use crate::scene::render::{self, Plan, RenderOptions};
+use crate::scene::{inspect, Scene};
+
+#[derive(Subcommand)]
+pub enum SceneCommand {
+    /// Print a scene's states, grid extent, view size, unreachable pairs and blocked moves.
+    Inspect {
+        file: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Convert a scene (HDF5, .zip, .tar.gz) to a native archive (.zip or .tar.gz by extension).
+    Convert { input: PathBuf, output: PathBuf },
+    /// Render a scene from a floor plan with the built-in ray caster.
+    Generate(GenerateArgs),
+}
+
+#[derive(Args)]
+pub struct GenerateArgs {
+    /// Built-in floor plan (bathroom, kitchen, flat, tiny).
+    #[arg(long, default_value = render::DEFAULT_LAYOUT, conflicts_with = "plan")]
+    pub layout: String,
+    /// An ASCII floor plan file, one character per 0.5 m cell (see docs/scene-format.md).
+    #[arg(long)]
+    pub plan: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 400)]
+    pub width: u32,
+    #[arg(long, default_value_t = 300)]
+    pub height: u32,
+    /// Where to write the scene archive.
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+pub fn run(command: SceneCommand) -> anyhow::Result<()> {
+    match command {
+        SceneCommand::Inspect { file, json } => {
+            let scene = Scene::load(&file)?;
+            let summary = inspect::summarize(&scene);
+            if json {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            } else {
+                println!("{summary}");
+            }
+        }
+        SceneCommand::Convert { input, output } => {
+            let scene = Scene::load(&input)?;
+            scene.save(&output)?;
+            println!("wrote {} ({} states)", output.display(), scene.len());
+        }
+        SceneCommand::Generate(args) => {
+            let started = std::time::Instant::now();
+            let scene = generate(&args)?;
+            scene.save(&args.output)?;
+            println!(
+                "wrote {} ({} states, {}×{} views, rendered in {:.1} s)",
+                args.output.display(),
+                scene.len(),
+                args.width,
+                args.height,
+                started.elapsed().as_secs_f64()
+            );
+        }
+    }
+    Ok(())
+}
+
+pub fn generate(args: &GenerateArgs) -> anyhow::Result<Scene> {
+    let options = RenderOptions {
+        width: args.width,
+        height: args.height,
+        seed: args.seed,
+        ..RenderOptions::default()
+    };
+    Ok(match &args.plan {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let plan = Plan::parse(&text).with_context(|| format!("{}", path.display()))?;
+            let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "plan".into());
+            render::render_scene(&plan, &name, &options)?
+        }
+        None => render::generate(&args.layout, &options)?,
+    })
+}

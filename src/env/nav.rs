@@ -1,0 +1,182 @@
+//! One navigation environment (the MDP of the paper): reach a goal state; +1 on arrival (the
+//! episode ends), −0.01 for every other step; episodes are cut at a step limit; starts are drawn
+//! uniformly among the states that can reach the goal and are not it. The observation is the
+//! last four states, oldest first, filled with the start state at reset; frames stay indices
+//! into [`SceneFrames`](super::SceneFrames) until a batch is written.
+
+use std::sync::Arc;
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::scene::{Action, Scene};
+
+/// Frames stacked into one state, as in the paper.
+pub const STACK: usize = 4;
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EnvConfig {
+    /// Steps after which an episode is cut (5,000 in training, 500 in evaluation).
+    pub max_steps: u32,
+    pub goal_reward: f32,
+    pub step_reward: f32,
+}
+
+impl EnvConfig {
+    pub const TRAINING_MAX_STEPS: u32 = 5_000;
+    pub const EVALUATION_MAX_STEPS: u32 = 500;
+
+    pub fn training() -> EnvConfig {
+        EnvConfig {
+            max_steps: Self::TRAINING_MAX_STEPS,
+            goal_reward: 1.0,
+            step_reward: -0.01,
+        }
+    }
+
+    pub fn evaluation() -> EnvConfig {
+        EnvConfig {
+            max_steps: Self::EVALUATION_MAX_STEPS,
+            ..Self::training()
+        }
+    }
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self::training()
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum EnvError {
+    #[error("goal state {goal} is out of range: the scene has states 0..{states}")]
+    GoalOutOfRange { goal: usize, states: usize },
+    #[error("goal state {goal} cannot be reached from any other state")]
+    UnreachableGoal { goal: usize },
+}
+
+/// What one step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOutcome {
+    pub reward: f32,
+    /// The episode is over: the goal was reached or the step limit hit.
+    pub done: bool,
+    pub reached_goal: bool,
+    /// Steps taken in this episode so far, this one included.
+    pub steps: u32,
+}
+
+#[derive(Debug, Clone)]
+pub struct NavEnv {
+    scene: Arc<Scene>,
+    goal: u32,
+    starts: Arc<[u32]>,
+    config: EnvConfig,
+    state: u32,
+    /// Last `STACK` states, oldest first.
+    history: [u32; STACK],
+    steps: u32,
+    start: u32,
+}
+
+impl NavEnv {
+    pub fn new(scene: Arc<Scene>, goal: usize, config: EnvConfig) -> Result<NavEnv, EnvError> {
+        if goal >= scene.len() {
+            return Err(EnvError::GoalOutOfRange {
+                goal,
+                states: scene.len(),
+            });
+        }
+        let starts: Arc<[u32]> = scene
+            .start_states(goal)
+            .into_iter()
+            .map(|s| s as u32)
+            .collect();
+        if starts.is_empty() {
+            return Err(EnvError::UnreachableGoal { goal });
+        }
+        let first = starts[0];
+        Ok(NavEnv {
+            scene,
+            goal: goal as u32,
+            starts,
+            config,
+            state: first,
+            history: [first; STACK],
+            steps: 0,
+            start: first,
+        })
+    }
+
+    /// Starts an episode from a uniformly drawn start state; returns it.
+    pub fn reset(&mut self, rng: &mut impl Rng) -> usize {
+        let start = self.starts[rng.gen_range(0..self.starts.len())];
+        self.reset_to(start as usize);
+        start as usize
+    }
+
+    /// Starts an episode from `state` (which must be a valid state index).
+    pub fn reset_to(&mut self, state: usize) {
+        let state = state as u32;
+        self.state = state;
+        self.start = state;
+        self.history = [state; STACK];
+        self.steps = 0;
+    }
+
+    #[inline]
+    pub fn step(&mut self, action: Action) -> StepOutcome {
+        let next = self.scene.step(self.state as usize, action) as u32;
+        self.state = next;
+        self.history.copy_within(1.., 0);
+        self.history[STACK - 1] = next;
+        self.steps += 1;
+        let reached_goal = next == self.goal;
+        StepOutcome {
+            reward: if reached_goal {
+                self.config.goal_reward
+            } else {
+                self.config.step_reward
+            },
+            done: reached_goal || self.steps >= self.config.max_steps,
+            reached_goal,
+            steps: self.steps,
+        }
+    }
+
+    pub fn state(&self) -> usize {
+        self.state as usize
+    }
+
+    pub fn goal(&self) -> usize {
+        self.goal as usize
+    }
+
+    /// The state the current episode started from.
+    pub fn start(&self) -> usize {
+        self.start as usize
+    }
+
+    pub fn steps(&self) -> u32 {
+        self.steps
+    }
+
+    /// The last four states, oldest first.
+    #[inline]
+    pub fn stack(&self) -> &[u32; STACK] {
+        &self.history
+    }
+
+    pub fn start_states(&self) -> &[u32] {
+        &self.starts
+    }
+
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+
+    pub fn scene(&self) -> &Arc<Scene> {
+        &self.scene
+    }
+}

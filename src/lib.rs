@@ -1,0 +1,15 @@
+//! hausr: target-driven visual navigation with Hybrid Asynchronous Universal Successor
+//! Representations (Siriwardhana et al.), as a library, a CLI and a service.
+//!
+//! Data flows one way: [`scene`] → [`env`] → [`nets`] → [`train`] → jobs → HTTP.
+
+pub mod cli;
+pub mod device;
+pub mod env;
+pub mod nets;
+pub mod scene;
+pub mod train;
+pub mod store;
+pub mod jobs;
+pub mod api;
+pub mod server;

@@ -1,0 +1,160 @@
+//! All HAUSR networks in one `VarStore`, under stable top-level names: `repr` (state
+//! representation), `reward` (ω), `ac` (actor-critic). A checkpoint's `weights.safetensors`
+//! is exactly this store.
+
+use std::path::Path;
+
+use anyhow::Context;
+use tch::{nn, Device, Kind, Tensor};
+
+use super::{ActorCritic, NetConfig, RewardNet, StateRepresentation, STACK};
+use crate::env::SceneFrames;
+
+pub const REPR: &str = "repr";
+pub const REWARD: &str = "reward";
+pub const ACTOR_CRITIC: &str = "ac";
+
+pub struct HausrModel {
+    pub vs: nn::VarStore,
+    pub repr: StateRepresentation,
+    pub reward: RewardNet,
+    pub ac: ActorCritic,
+    pub config: NetConfig,
+    pub resolution: i64,
+}
+
+impl HausrModel {
+    pub fn new(config: &NetConfig, resolution: u32, device: Device) -> HausrModel {
+        let vs = nn::VarStore::new(device);
+        let root = vs.root();
+        let resolution = i64::from(resolution);
+        HausrModel {
+            repr: StateRepresentation::new(&root / REPR, resolution, config),
+            reward: RewardNet::new(&root / REWARD, resolution, config),
+            ac: ActorCritic::new(&root / ACTOR_CRITIC, resolution, config),
+            config: config.clone(),
+            resolution,
+            vs,
+        }
+    }
+
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+
+    /// Variables whose name starts with `group.` (e.g. `ac`), sorted by name so optimizer
+    /// state lines up across runs.
+    pub fn group(&self, group: &str) -> Vec<(String, Tensor)> {
+        let prefix = format!("{group}.");
+        let mut vars: Vec<(String, Tensor)> = self
+            .vs
+            .variables()
+            .into_iter()
+            .filter(|(name, _)| name.starts_with(&prefix))
+            .collect();
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        vars
+    }
+
+    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+        self.vs
+            .save(path)
+            .with_context(|| format!("writing weights to {}", path.display()))
+    }
+
+    pub fn load(&mut self, path: &Path) -> anyhow::Result<()> {
+        self.vs
+            .load(path)
+            .with_context(|| format!("loading weights from {}", path.display()))
+    }
+
+    /// Starts the actor-critic's siamese tower from the pretrained state encoder, so its
+    /// features tell states apart from the first update.
+    pub fn init_siamese_from_encoder(&mut self) {
+        let vars = self.vs.variables();
+        tch::no_grad(|| {
+            for (name, mut target) in vars.iter().map(|(n, t)| (n.clone(), t.shallow_clone())) {
+                if let Some(rest) = name.strip_prefix("ac.siamese.") {
+                    if let Some(source) = vars.get(&format!("repr.encoder.{rest}")) {
+                        if source.size() == target.size() {
+                            target.copy_(source);
+                        }
+                    }
+                }
+            }
+        });
+    }
+
+    /// Copies every parameter of another model of the same shape (fine-tuning, inference
+    /// replicas).
+    pub fn copy_from(&mut self, other: &HausrModel) -> anyhow::Result<()> {
+        self.vs.copy(&other.vs).context("copying weights between models")
+    }
+}
+
+/// A scene's preprocessed frames as one `[N, R, R]` u8 tensor on the model's device; state
+/// and goal batches are gathered from it by index, so no frame is copied on the host.
+pub struct FrameBank {
+    frames: Tensor,
+    resolution: i64,
+}
+
+impl FrameBank {
+    pub fn new(frames: &SceneFrames, device: Device) -> FrameBank {
+        let resolution = i64::from(frames.resolution());
+        let tensor = Tensor::from_slice(frames.as_slice())
+            .reshape([frames.len() as i64, resolution, resolution])
+            .to_device(device);
+        FrameBank {
+            frames: tensor,
+            resolution,
+        }
+    }
+
+    /// States from stack indices `[B, 4]` (i64, oldest first): floats `[B, 4, R, R]`.
+    pub fn states(&self, stacks: &Tensor) -> Tensor {
+        let batch = stacks.size()[0];
+        let r = self.resolution;
+        super::frames_to_float(
+            &self
+                .frames
+                .index_select(0, &stacks.reshape([-1]).to_device(self.frames.device()))
+                .reshape([batch, STACK, r, r]),
+        )
+    }
+
+    /// Goal frames stacked four times `[G, 4, R, R]`, as the siamese tower takes them.
+    pub fn goal_stacks(&self, goals: &Tensor) -> Tensor {
+        self.goal_frames(goals).expand([-1, STACK, -1, -1], false)
+    }
+
+    /// Single goal frames `[G, 1, R, R]`, as the reward network takes them.
+    pub fn goal_frames(&self, goals: &Tensor) -> Tensor {
+        let count = goals.size()[0];
+        let r = self.resolution;
+        super::frames_to_float(
+            &self
+                .frames
+                .index_select(0, &goals.to_device(self.frames.device()))
+                .reshape([count, 1, r, r]),
+        )
+    }
+
+    pub fn len(&self) -> i64 {
+        self.frames.size()[0]
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Raw 8-bit frames `[B, 4, R, R]` from a host buffer (the `/act` fast path).
+pub fn frames_from_u8(pixels: &[u8], batch: i64, resolution: i64, device: Device) -> Tensor {
+    super::frames_to_float(
+        &Tensor::from_slice(pixels)
+            .reshape([batch, STACK, resolution, resolution])
+            .to_device(device),
+    )
+    .to_kind(Kind::Float)
+}

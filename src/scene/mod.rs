@@ -1,0 +1,451 @@
+//! Scenes: states on a 0.5 m grid, one first-person view each, and the transition table over
+//! the four actions. Everything downstream (environment, training, the service) reads a
+//! [`Scene`]; the submodules bring scenes in from files ([`hdf5`], [`archive`]), make them
+//! ([`render`]) and describe them ([`inspect`]).
+
+pub mod archive;
+pub mod error;
+pub mod hdf5;
+pub mod inspect;
+pub mod render;
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+pub use error::SceneError;
+use image::RgbImage;
+use serde::{Deserialize, Serialize};
+
+/// Grid spacing of every scene, in metres.
+pub const GRID_SIZE: f32 = 0.5;
+
+/// The four actions of the paper. The discriminant is the index used everywhere in hausr
+/// (transition tables, policy outputs, checkpoints); file formats with another order map to it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Action {
+    MoveForward = 0,
+    MoveBackward = 1,
+    TurnLeft = 2,
+    TurnRight = 3,
+}
+
+impl Action {
+    pub const ALL: [Action; 4] = [
+        Action::MoveForward,
+        Action::MoveBackward,
+        Action::TurnLeft,
+        Action::TurnRight,
+    ];
+    pub const COUNT: usize = 4;
+
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn from_index(index: usize) -> Option<Action> {
+        Self::ALL.get(index).copied()
+    }
+
+    /// The snake_case name used in JSON and in `/act` answers.
+    pub fn name(self) -> &'static str {
+        match self {
+            Action::MoveForward => "move_forward",
+            Action::MoveBackward => "move_backward",
+            Action::TurnLeft => "turn_left",
+            Action::TurnRight => "turn_right",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Action> {
+        Self::ALL.into_iter().find(|a| a.name() == name)
+    }
+}
+
+/// Where a state is: a grid position in metres and a heading in degrees (0, 90, 180 or 270).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub x: f32,
+    pub z: f32,
+    pub heading: u16,
+}
+
+impl Pose {
+    /// Grid cell and heading as integers, the identity of a state (two states with the same key
+    /// are duplicates).
+    pub fn key(&self) -> (i64, i64, u16) {
+        (
+            (self.x / GRID_SIZE).round() as i64,
+            (self.z / GRID_SIZE).round() as i64,
+            self.heading,
+        )
+    }
+}
+
+/// Headings a state may have.
+pub const HEADINGS: [u16; 4] = [0, 90, 180, 270];
+
+/// Marks an unreachable pair in [`Distances`].
+pub const UNREACHABLE: u16 = u16::MAX;
+
+/// All-pairs shortest-path lengths in steps, computed by BFS over the transition table.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Distances {
+    count: usize,
+    steps: Vec<u16>,
+}
+
+impl Distances {
+    /// BFS from every state. `next[s][a]` is the successor of `s` under `a` (`None` = blocked).
+    pub fn compute(next: &[[Option<u32>; 4]]) -> Distances {
+        let count = next.len();
+        let mut steps = vec![UNREACHABLE; count * count];
+        let mut queue = VecDeque::with_capacity(count);
+        for source in 0..count {
+            let row = &mut steps[source * count..(source + 1) * count];
+            row[source] = 0;
+            queue.clear();
+            queue.push_back(source);
+            while let Some(state) = queue.pop_front() {
+                let here = row[state];
+                for successor in next[state].iter().flatten() {
+                    let successor = *successor as usize;
+                    if row[successor] == UNREACHABLE {
+                        row[successor] = here + 1;
+                        queue.push_back(successor);
+                    }
+                }
+            }
+        }
+        Distances { count, steps }
+    }
+
+    /// Steps from `from` to `to`, or `None` when `to` cannot be reached.
+    pub fn get(&self, from: usize, to: usize) -> Option<u32> {
+        match self.steps[from * self.count + to] {
+            UNREACHABLE => None,
+            d => Some(u32::from(d)),
+        }
+    }
+
+    /// Number of ordered pairs (from, to) with no path.
+    pub fn unreachable_pairs(&self) -> usize {
+        self.steps.iter().filter(|&&d| d == UNREACHABLE).count()
+    }
+
+    pub fn state_count(&self) -> usize {
+        self.count
+    }
+}
+
+/// A validated scene. Construct with [`Scene::new`], which checks every invariant the rest of
+/// hausr relies on, so holders of a `Scene` never re-check.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    name: String,
+    poses: Vec<Pose>,
+    next: Vec<[Option<u32>; 4]>,
+    views: Vec<RgbImage>,
+    distances: Distances,
+}
+
+impl Scene {
+    /// Builds a scene, validating it: at least one state, one pose, one transition row and one
+    /// view per state, successor indices in range, known headings, no duplicate poses, all views
+    /// the same non-zero size. `source` names the file in error messages.
+    pub fn new(
+        source: &str,
+        name: impl Into<String>,
+        poses: Vec<Pose>,
+        next: Vec<[Option<u32>; 4]>,
+        views: Vec<RgbImage>,
+    ) -> Result<Scene, SceneError> {
+        let invalid = |field: &str, state: Option<usize>, reason: String| SceneError::Invalid {
+            file: source.to_string(),
+            field: field.to_string(),
+            state,
+            reason,
+        };
+        let count = poses.len();
+        if count == 0 {
+            return Err(invalid("states", None, "the scene has no states".into()));
+        }
+        if count >= usize::from(UNREACHABLE) {
+            return Err(invalid(
+                "states",
+                None,
+                format!("{count} states; at most {} are supported", UNREACHABLE - 1),
+            ));
+        }
+        if next.len() != count {
+            return Err(invalid(
+                "graph",
+                None,
+                format!("{} transition rows for {count} states", next.len()),
+            ));
+        }
+        if views.len() != count {
+            return Err(invalid(
+                "views",
+                None,
+                format!("{} views for {count} states", views.len()),
+            ));
+        }
+        let mut seen = std::collections::HashMap::with_capacity(count);
+        for (state, pose) in poses.iter().enumerate() {
+            if !HEADINGS.contains(&pose.heading) {
+                return Err(invalid(
+                    "rotation",
+                    Some(state),
+                    format!("heading {} is not one of 0, 90, 180, 270", pose.heading),
+                ));
+            }
+            if !pose.x.is_finite() || !pose.z.is_finite() {
+                return Err(invalid(
+                    "location",
+                    Some(state),
+                    format!("position ({}, {}) is not finite", pose.x, pose.z),
+                ));
+            }
+            if let Some(first) = seen.insert(pose.key(), state) {
+                return Err(invalid(
+                    "location",
+                    Some(state),
+                    format!(
+                        "duplicate of state {first}: both at x={} z={} heading {}",
+                        pose.x, pose.z, pose.heading
+                    ),
+                ));
+            }
+        }
+        for (state, row) in next.iter().enumerate() {
+            for (action, successor) in row.iter().enumerate() {
+                if let Some(successor) = successor {
+                    if *successor as usize >= count {
+                        return Err(invalid(
+                            "graph",
+                            Some(state),
+                            format!(
+                                "action {} leads to state {successor}, out of range 0..{count}",
+                                Action::ALL[action].name()
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        let (width, height) = views[0].dimensions();
+        if width == 0 || height == 0 {
+            return Err(invalid("views", Some(0), "the view is empty".into()));
+        }
+        for (state, view) in views.iter().enumerate() {
+            if view.dimensions() != (width, height) {
+                return Err(invalid(
+                    "views",
+                    Some(state),
+                    format!(
+                        "view is {}x{}, but state 0's is {width}x{height}; all views must be the same size",
+                        view.width(),
+                        view.height()
+                    ),
+                ));
+            }
+        }
+        let distances = Distances::compute(&next);
+        Ok(Scene {
+            name: name.into(),
+            poses,
+            next,
+            views,
+            distances,
+        })
+    }
+
+    /// Reads a scene from a file in any supported format, told apart by content: HDF5
+    /// (Zhu et al. dumps), zip or gzip-compressed tar (native archives).
+    pub fn load(path: &Path) -> Result<Scene, SceneError> {
+        let source = path.display().to_string();
+        let metadata = std::fs::metadata(path).map_err(|e| SceneError::io(&source, e))?;
+        if metadata.len() > archive::Limits::default().max_input_bytes {
+            return Err(SceneError::TooLarge {
+                file: source,
+                what: "input file".into(),
+                limit: archive::Limits::default().max_input_bytes,
+            });
+        }
+        let mut magic = [0u8; 8];
+        {
+            use std::io::Read;
+            let mut file = std::fs::File::open(path).map_err(|e| SceneError::io(&source, e))?;
+            let read = file.read(&mut magic).map_err(|e| SceneError::io(&source, e))?;
+            if read < 4 {
+                return Err(SceneError::UnknownFormat { file: source });
+            }
+        }
+        match SceneFormat::sniff(&magic) {
+            Some(SceneFormat::Hdf5) => hdf5::read(path),
+            Some(SceneFormat::Zip) | Some(SceneFormat::TarGz) => {
+                let bytes = std::fs::read(path).map_err(|e| SceneError::io(&source, e))?;
+                archive::read_bytes(&source, &bytes, &archive::Limits::default())
+            }
+            None => Err(SceneError::UnknownFormat { file: source }),
+        }
+    }
+
+    /// Reads a scene from bytes held in memory (an upload), told apart by content.
+    pub fn from_bytes(
+        source: &str,
+        bytes: &[u8],
+        limits: &archive::Limits,
+    ) -> Result<Scene, SceneError> {
+        if bytes.len() as u64 > limits.max_input_bytes {
+            return Err(SceneError::TooLarge {
+                file: source.into(),
+                what: "input".into(),
+                limit: limits.max_input_bytes,
+            });
+        }
+        match SceneFormat::sniff(bytes) {
+            Some(SceneFormat::Hdf5) => {
+                // The HDF5 library reads files, not buffers: spill to a private temporary file.
+                let mut file = tempfile::NamedTempFile::new().map_err(|e| SceneError::io(source, e))?;
+                std::io::Write::write_all(&mut file, bytes).map_err(|e| SceneError::io(source, e))?;
+                hdf5::read_named(file.path(), source)
+            }
+            Some(SceneFormat::Zip) | Some(SceneFormat::TarGz) => {
+                archive::read_bytes(source, bytes, limits)
+            }
+            None => Err(SceneError::UnknownFormat {
+                file: source.into(),
+            }),
+        }
+    }
+
+    /// Writes the scene as a native archive (`.zip`, or `.tar.gz` when the path ends so),
+    /// atomically: a temporary file beside the target, renamed into place.
+    pub fn save(&self, path: &Path) -> Result<(), SceneError> {
+        archive::write(self, path)
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+
+    pub fn poses(&self) -> &[Pose] {
+        &self.poses
+    }
+
+    pub fn pose(&self, state: usize) -> Pose {
+        self.poses[state]
+    }
+
+    /// The successor table as stored: `None` where the move is blocked.
+    pub fn transitions(&self) -> &[[Option<u32>; 4]] {
+        &self.next
+    }
+
+    /// Where `action` takes the agent from `state` (a blocked move leaves it where it is).
+    #[inline]
+    pub fn step(&self, state: usize, action: Action) -> usize {
+        match self.next[state][action.index()] {
+            Some(successor) => successor as usize,
+            None => state,
+        }
+    }
+
+    pub fn views(&self) -> &[RgbImage] {
+        &self.views
+    }
+
+    pub fn view(&self, state: usize) -> &RgbImage {
+        &self.views[state]
+    }
+
+    /// (width, height) of every view.
+    pub fn view_size(&self) -> (u32, u32) {
+        self.views[0].dimensions()
+    }
+
+    pub fn distances(&self) -> &Distances {
+        &self.distances
+    }
+
+    /// Shortest path length in steps, `None` when unreachable.
+    pub fn distance(&self, from: usize, to: usize) -> Option<u32> {
+        self.distances.get(from, to)
+    }
+
+    /// States from which `goal` can be reached, excluding the goal itself: where episodes start.
+    pub fn start_states(&self, goal: usize) -> Vec<usize> {
+        (0..self.len())
+            .filter(|&s| s != goal && self.distance(s, goal).is_some())
+            .collect()
+    }
+
+    /// Number of (state, action) pairs whose move is blocked.
+    pub fn blocked_moves(&self) -> usize {
+        self.next.iter().flatten().filter(|s| s.is_none()).count()
+    }
+}
+
+/// File formats a scene can come in, recognised by their first bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SceneFormat {
+    Hdf5,
+    Zip,
+    TarGz,
+}
+
+impl SceneFormat {
+    pub fn sniff(bytes: &[u8]) -> Option<SceneFormat> {
+        if bytes.starts_with(b"\x89HDF\r\n\x1a\n") {
+            Some(SceneFormat::Hdf5)
+        } else if bytes.starts_with(b"PK\x03\x04") || bytes.starts_with(b"PK\x05\x06") {
+            Some(SceneFormat::Zip)
+        } else if bytes.starts_with(&[0x1f, 0x8b]) {
+            Some(SceneFormat::TarGz)
+        } else {
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bfs_distances_on_a_hand_made_graph() {
+        // 0 -> 1 -> 2 -> 0 (cycle by forward), 3 reaches 0 but nothing reaches 3.
+        let next = vec![
+            [Some(1), None, None, None],
+            [Some(2), None, None, None],
+            [Some(0), None, None, None],
+            [Some(0), None, None, None],
+        ];
+        let d = Distances::compute(&next);
+        assert_eq!(d.get(0, 2), Some(2));
+        assert_eq!(d.get(2, 1), Some(2));
+        assert_eq!(d.get(3, 2), Some(3));
+        assert_eq!(d.get(0, 3), None);
+        assert_eq!(d.get(1, 1), Some(0));
+        assert_eq!(d.unreachable_pairs(), 3);
+    }
+
+    #[test]
+    fn actions_round_trip_by_name_and_index() {
+        for action in Action::ALL {
+            assert_eq!(Action::from_name(action.name()), Some(action));
+            assert_eq!(Action::from_index(action.index()), Some(action));
+        }
+        assert_eq!(Action::from_index(4), None);
+    }
+}

@@ -1,0 +1,278 @@
+//! Job configuration: one flat set of keys shared by the CLI flags and the service's `config`
+//! object, with the paper's values as defaults. Unknown keys are errors, so a typo never
+//! silently trains with a default.
+
+use serde::{Deserialize, Serialize};
+
+use crate::device::DeviceChoice;
+use crate::nets::NetConfig;
+
+/// What a job does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JobKind {
+    Pretrain,
+    Train,
+    Baseline,
+    Finetune,
+    Evaluate,
+}
+
+impl JobKind {
+    pub const ALL: [JobKind; 5] = [
+        JobKind::Pretrain,
+        JobKind::Train,
+        JobKind::Baseline,
+        JobKind::Finetune,
+        JobKind::Evaluate,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            JobKind::Pretrain => "pretrain",
+            JobKind::Train => "train",
+            JobKind::Baseline => "baseline",
+            JobKind::Finetune => "finetune",
+            JobKind::Evaluate => "evaluate",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<JobKind> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// Whether the job needs a checkpoint to start from.
+    pub fn needs_checkpoint(self) -> bool {
+        matches!(self, JobKind::Finetune | JobKind::Evaluate)
+    }
+
+    /// Whether the job writes a checkpoint.
+    pub fn writes_checkpoint(self) -> bool {
+        !matches!(self, JobKind::Evaluate)
+    }
+}
+
+/// The actor-critic's advantage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// λ·Âψ + ÂV with the ψ TD loss: the paper's method.
+    Hausr,
+    /// λ = 0 and no ψ head in the loss: the siamese A3C of Zhu et al.
+    Baseline,
+}
+
+/// Every tunable of every job. Keys are snake_case and equal the CLI's long flags with `-`
+/// for `_`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JobConfig {
+    /// Environment-step budget of a training job; transitions collected by a pretrain job.
+    pub steps: u64,
+    /// Parallel agents (environments), spread round-robin over the goals.
+    pub agents: usize,
+    /// Side of the square grayscale input.
+    pub resolution: u32,
+    pub seed: u64,
+    pub device: DeviceChoice,
+    /// libtorch intra-op threads for this job; `None` = all cores.
+    pub threads: Option<usize>,
+
+    /// n-step rollout length.
+    pub t_max: usize,
+    pub gamma: f64,
+    pub learning_rate: f64,
+    /// Anneal the learning rate linearly to zero over the budget.
+    pub anneal_learning_rate: bool,
+    pub rmsprop_decay: f64,
+    /// TensorFlow-form ε: inside the square root.
+    pub rmsprop_epsilon: f64,
+    pub entropy_beta: f64,
+    pub value_weight: f64,
+    pub psi_weight: f64,
+    /// λ after the warm-up.
+    pub lambda: f64,
+    /// λ during the warm-up ("a very low value").
+    pub lambda_initial: f64,
+    /// Updates before λ is raised (the paper: 5k iterations with 32 agents).
+    pub lambda_warmup_updates: u64,
+    pub grad_clip: f64,
+    /// Passes over each rollout (1 = the paper's single-pass actor-critic update).
+    pub epochs: usize,
+    /// Minibatches per pass when `epochs > 1`.
+    pub minibatches: usize,
+    /// PPO-style ratio clip used when `epochs > 1` (0 disables it).
+    pub clip_ratio: f64,
+    /// Normalise advantages within a batch.
+    pub normalize_advantages: bool,
+
+    /// Episode step limit (5,000 in training, 500 in evaluation when unset).
+    pub max_steps: Option<u32>,
+    /// Evaluation episodes per goal.
+    pub episodes: usize,
+    /// Evaluate with the most probable action instead of sampling.
+    pub greedy: bool,
+    /// Environment steps between periodic checkpoints.
+    pub checkpoint_every: u64,
+    /// Environment steps between progress reports.
+    pub report_every: u64,
+
+    /// Pretraining minibatch size.
+    pub batch_size: usize,
+    /// Pretraining gradient steps (`None`: one pass worth of the collected transitions).
+    pub pretrain_updates: Option<u64>,
+    pub pretrain_learning_rate: f64,
+
+    /// Network sizes.
+    pub net: NetConfig,
+}
+
+impl Default for JobConfig {
+    fn default() -> Self {
+        JobConfig {
+            steps: 2_000_000,
+            agents: 32,
+            resolution: crate::env::DEFAULT_RESOLUTION,
+            seed: 0,
+            device: DeviceChoice::Auto,
+            threads: None,
+            t_max: 20,
+            gamma: 0.99,
+            learning_rate: 7e-4,
+            anneal_learning_rate: true,
+            rmsprop_decay: 0.99,
+            rmsprop_epsilon: 0.1,
+            entropy_beta: 0.01,
+            value_weight: 0.5,
+            psi_weight: 0.1,
+            lambda: 0.001,
+            lambda_initial: 0.0,
+            lambda_warmup_updates: 5_000,
+            grad_clip: 40.0,
+            epochs: 1,
+            minibatches: 4,
+            clip_ratio: 0.2,
+            normalize_advantages: false,
+            max_steps: None,
+            episodes: 100,
+            greedy: false,
+            checkpoint_every: 100_000,
+            report_every: 2_000,
+            batch_size: 64,
+            pretrain_updates: None,
+            pretrain_learning_rate: 1e-3,
+            net: NetConfig::default(),
+        }
+    }
+}
+
+impl JobConfig {
+    /// Parses a JSON object of overrides onto the defaults; unknown keys and wrong types are
+    /// errors that name the key.
+    pub fn from_json(value: &serde_json::Value) -> Result<JobConfig, String> {
+        let mut merged = serde_json::to_value(JobConfig::default()).expect("config serialises");
+        let Some(overrides) = value.as_object() else {
+            return Err("config must be a JSON object".into());
+        };
+        let target = merged.as_object_mut().expect("config is an object");
+        for (key, value) in overrides {
+            if !target.contains_key(key) {
+                return Err(format!("unknown config key '{key}'"));
+            }
+            if key == "net" {
+                let net = target.get_mut("net").and_then(|n| n.as_object_mut());
+                match (net, value.as_object()) {
+                    (Some(net), Some(fields)) => {
+                        for (field, v) in fields {
+                            if !net.contains_key(field) {
+                                return Err(format!("unknown config key 'net.{field}'"));
+                            }
+                            net.insert(field.clone(), v.clone());
+                        }
+                    }
+                    _ => return Err("config key 'net' must be an object".into()),
+                }
+            } else {
+                target.insert(key.clone(), value.clone());
+            }
+        }
+        let config: JobConfig = serde_json::from_value(merged).map_err(|e| e.to_string())?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks ranges that serde's types cannot.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("agents", self.agents as f64),
+            ("resolution", f64::from(self.resolution)),
+            ("t_max", self.t_max as f64),
+            ("learning_rate", self.learning_rate),
+            ("episodes", self.episodes as f64),
+            ("epochs", self.epochs as f64),
+            ("minibatches", self.minibatches as f64),
+            ("batch_size", self.batch_size as f64),
+            ("report_every", self.report_every as f64),
+        ];
+        for (key, value) in positive {
+            if !(value > 0.0) {
+                return Err(format!("config key '{key}' must be positive, got {value}"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return Err(format!("config key 'gamma' must be in [0, 1], got {}", self.gamma));
+        }
+        if self.resolution < 16 || self.resolution > 256 {
+            return Err(format!(
+                "config key 'resolution' must be between 16 and 256, got {}",
+                self.resolution
+            ));
+        }
+        if self.max_steps == Some(0) {
+            return Err("config key 'max_steps' must be positive".into());
+        }
+        if self.agents > 1024 {
+            return Err(format!("config key 'agents' must be at most 1024, got {}", self.agents));
+        }
+        self.net.validate()?;
+        Ok(())
+    }
+
+    /// λ in effect after `updates` updates.
+    pub fn lambda_at(&self, updates: u64) -> f64 {
+        if updates < self.lambda_warmup_updates {
+            self.lambda_initial
+        } else {
+            self.lambda
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_apply_and_unknown_keys_are_named() {
+        let config = JobConfig::from_json(&serde_json::json!({"steps": 10, "agents": 2})).unwrap();
+        assert_eq!((config.steps, config.agents), (10, 2));
+        let err = JobConfig::from_json(&serde_json::json!({"stepz": 10})).unwrap_err();
+        assert!(err.contains("stepz"), "{err}");
+        let err = JobConfig::from_json(&serde_json::json!({"net": {"widht": 3}})).unwrap_err();
+        assert!(err.contains("net.widht"), "{err}");
+        let err = JobConfig::from_json(&serde_json::json!({"agents": 0})).unwrap_err();
+        assert!(err.contains("agents"), "{err}");
+    }
+
+    #[test]
+    fn lambda_follows_the_warm_up_schedule() {
+        let config = JobConfig {
+            lambda_initial: 0.0,
+            lambda: 0.001,
+            lambda_warmup_updates: 5,
+            ..JobConfig::default()
+        };
+        assert_eq!(config.lambda_at(4), 0.0);
+        assert_eq!(config.lambda_at(5), 0.001);
+    }
+}

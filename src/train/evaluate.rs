@@ -1,0 +1,405 @@
+//! Evaluation as in the paper: per goal, episodes from uniformly drawn reachable starts, success
+//! = the goal within 500 steps, actions sampled from π (or greedy). Per goal we report success
+//! rate, mean episode length, mean length ÷ shortest path on successes, and SPL, and a
+//! uniformly random policy's figures on the very same starts beside them.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor};
+
+use super::checkpoint::Checkpoint;
+use super::config::JobConfig;
+use super::progress::{Progress, ProgressReport};
+use super::Stopped;
+use crate::env::nav::STACK;
+use crate::env::{EnvConfig, NavEnv, SceneFrames};
+use crate::nets::model::FrameBank;
+use crate::nets::HausrModel;
+use crate::scene::{Action, Scene};
+
+/// Episodes run side by side in one batched forward pass.
+const CONCURRENT_EPISODES: usize = 512;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GoalEvaluation {
+    pub goal: usize,
+    /// Whether the checkpoint was trained on this goal.
+    pub trained: bool,
+    pub episodes: usize,
+    pub success_rate: f64,
+    /// Mean steps per episode; failures count with the step limit.
+    pub mean_length: f64,
+    /// Mean of length ÷ shortest path over successful episodes (`None`: no success).
+    pub length_ratio: Option<f64>,
+    pub spl: f64,
+    /// Mean shortest path from the starts drawn.
+    pub mean_shortest: f64,
+}
+
+/// Means over a set of goals.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvaluationSummary {
+    pub goals: usize,
+    pub success_rate: f64,
+    pub mean_length: f64,
+    pub length_ratio: Option<f64>,
+    pub spl: f64,
+}
+
+impl EvaluationSummary {
+    pub fn of(rows: &[&GoalEvaluation]) -> Option<EvaluationSummary> {
+        if rows.is_empty() {
+            return None;
+        }
+        let n = rows.len() as f64;
+        let ratios: Vec<f64> = rows.iter().filter_map(|r| r.length_ratio).collect();
+        Some(EvaluationSummary {
+            goals: rows.len(),
+            success_rate: rows.iter().map(|r| r.success_rate).sum::<f64>() / n,
+            mean_length: rows.iter().map(|r| r.mean_length).sum::<f64>() / n,
+            length_ratio: (!ratios.is_empty()).then(|| ratios.iter().sum::<f64>() / ratios.len() as f64),
+            spl: rows.iter().map(|r| r.spl).sum::<f64>() / n,
+        })
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvaluationReport {
+    pub checkpoint: Option<String>,
+    pub greedy: bool,
+    pub episodes: usize,
+    pub max_steps: u32,
+    pub goals: Vec<GoalEvaluation>,
+    /// A uniformly random policy on the same starts.
+    pub random: Vec<GoalEvaluation>,
+    pub trained_mean: Option<EvaluationSummary>,
+    pub unseen_mean: Option<EvaluationSummary>,
+    pub random_trained_mean: Option<EvaluationSummary>,
+    pub random_unseen_mean: Option<EvaluationSummary>,
+}
+
+impl EvaluationReport {
+    fn new(
+        checkpoint: Option<String>,
+        config: &JobConfig,
+        max_steps: u32,
+        goals: Vec<GoalEvaluation>,
+        random: Vec<GoalEvaluation>,
+    ) -> EvaluationReport {
+        let split = |rows: &[GoalEvaluation], trained: bool| {
+            EvaluationSummary::of(&rows.iter().filter(|r| r.trained == trained).collect::<Vec<_>>())
+        };
+        EvaluationReport {
+            checkpoint,
+            greedy: config.greedy,
+            episodes: config.episodes,
+            max_steps,
+            trained_mean: split(&goals, true),
+            unseen_mean: split(&goals, false),
+            random_trained_mean: split(&random, true),
+            random_unseen_mean: split(&random, false),
+            goals,
+            random,
+        }
+    }
+
+    /// A fixed-width table of policy and random figures per goal, for the terminal.
+    pub fn table(&self) -> String {
+        let mut out = String::from(
+            "goal  trained  success  mean_len  len/shortest    spl  | random: success  mean_len    spl\n",
+        );
+        for (row, random) in self.goals.iter().zip(&self.random) {
+            out += &format!(
+                "{:>4}  {:>7}  {:>7.2}  {:>8.1}  {:>12}  {:>5.3}  |         {:>7.2}  {:>8.1}  {:>5.3}\n",
+                row.goal,
+                if row.trained { "yes" } else { "no" },
+                row.success_rate,
+                row.mean_length,
+                row.length_ratio.map_or("-".to_string(), |r| format!("{r:.2}")),
+                row.spl,
+                random.success_rate,
+                random.mean_length,
+                random.spl
+            );
+        }
+        for (label, policy, random) in [
+            ("trained", &self.trained_mean, &self.random_trained_mean),
+            ("unseen", &self.unseen_mean, &self.random_unseen_mean),
+        ] {
+            if let (Some(p), Some(r)) = (policy, random) {
+                out += &format!(
+                    "mean over {} {label} goals: success {:.2}, length {:.1}, len/shortest {}, SPL {:.3} | random: success {:.2}, SPL {:.3}\n",
+                    p.goals,
+                    p.success_rate,
+                    p.mean_length,
+                    p.length_ratio.map_or("-".into(), |r| format!("{r:.2}")),
+                    p.spl,
+                    r.success_rate,
+                    r.spl
+                );
+            }
+        }
+        out
+    }
+}
+
+/// One episode to run.
+#[derive(Debug, Clone, Copy)]
+struct Episode {
+    goal_index: usize,
+    start: usize,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Outcome {
+    success: bool,
+    length: u32,
+    shortest: u32,
+}
+
+/// Evaluates the checkpoint at `checkpoint` on `goals`; goals outside its training goals are
+/// marked unseen.
+pub fn evaluate(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    checkpoint: &Path,
+    config: &JobConfig,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<EvaluationReport> {
+    config.validate().map_err(anyhow::Error::msg)?;
+    let checkpoint = Checkpoint::open(checkpoint)?;
+    let meta = &checkpoint.meta;
+    if meta.scene_states != scene.len() {
+        anyhow::bail!(
+            "checkpoint was trained on scene '{}' with {} states; this scene has {}",
+            meta.scene_name,
+            meta.scene_states,
+            scene.len()
+        );
+    }
+    crate::device::set_torch_threads(config.threads.unwrap_or_else(crate::device::available_cores));
+    let device = config.device.resolve()?;
+    let mut model = HausrModel::new(&meta.net, meta.resolution, device);
+    model.load(&checkpoint.weights_path())?;
+    let frames = SceneFrames::new(scene, meta.resolution);
+    let bank = FrameBank::new(&frames, device);
+    let max_steps = config.max_steps.unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
+    let episodes = draw_episodes(scene, goals, config.episodes, config.seed)?;
+    let policy = run_policy(&model, &bank, scene, goals, &episodes, max_steps, config, progress)?;
+    let random = run_random(scene, goals, &episodes, max_steps, config.seed);
+    let trained = &meta.goals;
+    Ok(EvaluationReport::new(
+        Some(checkpoint.dir.display().to_string()),
+        config,
+        max_steps,
+        summarize(goals, trained, &episodes, &policy, config.episodes),
+        summarize(goals, trained, &episodes, &random, config.episodes),
+    ))
+}
+
+/// Evaluates a model held in memory (used during training benchmarks); `trained` marks goals.
+pub fn evaluate_model(
+    model: &HausrModel,
+    bank: &FrameBank,
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    trained: &[usize],
+    config: &JobConfig,
+) -> anyhow::Result<EvaluationReport> {
+    let max_steps = config.max_steps.unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
+    let episodes = draw_episodes(scene, goals, config.episodes, config.seed)?;
+    let policy = run_policy(model, bank, scene, goals, &episodes, max_steps, config, &mut super::NoProgress)?;
+    let random = run_random(scene, goals, &episodes, max_steps, config.seed);
+    Ok(EvaluationReport::new(
+        None,
+        config,
+        max_steps,
+        summarize(goals, trained, &episodes, &policy, config.episodes),
+        summarize(goals, trained, &episodes, &random, config.episodes),
+    ))
+}
+
+/// The random policy alone, on the starts `evaluate` would draw with the same seed.
+pub fn random_policy_evaluation(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    trained: &[usize],
+    episodes_per_goal: usize,
+    max_steps: u32,
+    seed: u64,
+) -> anyhow::Result<Vec<GoalEvaluation>> {
+    let episodes = draw_episodes(scene, goals, episodes_per_goal, seed)?;
+    let random = run_random(scene, goals, &episodes, max_steps, seed);
+    Ok(summarize(goals, trained, &episodes, &random, episodes_per_goal))
+}
+
+fn draw_episodes(scene: &Arc<Scene>, goals: &[usize], per_goal: usize, seed: u64) -> anyhow::Result<Vec<Episode>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_e7a1);
+    let mut episodes = Vec::with_capacity(goals.len() * per_goal);
+    for (goal_index, &goal) in goals.iter().enumerate() {
+        let env = NavEnv::new(scene.clone(), goal, EnvConfig::evaluation())?;
+        let starts = env.start_states();
+        for _ in 0..per_goal {
+            episodes.push(Episode {
+                goal_index,
+                start: starts[rng.gen_range(0..starts.len())] as usize,
+            });
+        }
+    }
+    Ok(episodes)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_policy(
+    model: &HausrModel,
+    bank: &FrameBank,
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    episodes: &[Episode],
+    max_steps: u32,
+    config: &JobConfig,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<Vec<Outcome>> {
+    let device = model.device();
+    let env_config = EnvConfig {
+        max_steps,
+        ..EnvConfig::evaluation()
+    };
+    let goal_states = Tensor::from_slice(&goals.iter().map(|&g| g as i64).collect::<Vec<_>>());
+    let goal_features = tch::no_grad(|| model.ac.embed(&bank.goal_stacks(&goal_states)));
+    let mut outcomes = vec![Outcome::default(); episodes.len()];
+    let mut done_count = 0;
+    for chunk_start in (0..episodes.len()).step_by(CONCURRENT_EPISODES) {
+        let chunk = &episodes[chunk_start..(chunk_start + CONCURRENT_EPISODES).min(episodes.len())];
+        let mut active: Vec<(usize, NavEnv)> = chunk
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                let mut env = NavEnv::new(scene.clone(), goals[e.goal_index], env_config).expect("goal checked");
+                env.reset_to(e.start);
+                (chunk_start + i, env)
+            })
+            .collect();
+        let mut stacks = Vec::with_capacity(active.len() * STACK);
+        let mut slots = Vec::with_capacity(active.len());
+        while !active.is_empty() {
+            stacks.clear();
+            slots.clear();
+            for (index, env) in &active {
+                stacks.extend(env.stack().iter().map(|&s| i64::from(s)));
+                slots.push(episodes[*index].goal_index as i64);
+            }
+            let n = active.len() as i64;
+            let actions: Vec<i64> = tch::no_grad(|| {
+                let states = bank.states(&Tensor::from_slice(&stacks).reshape([n, STACK as i64]));
+                let slot_tensor = Tensor::from_slice(&slots).to_device(device);
+                let output = model.ac.heads(&model.ac.embed(&states), &goal_features.index_select(0, &slot_tensor));
+                let actions = if config.greedy {
+                    output.logits.argmax(-1, false)
+                } else {
+                    output.logits.softmax(-1, Kind::Float).multinomial(1, true).squeeze_dim(-1)
+                };
+                Vec::try_from(actions.to_device(tch::Device::Cpu)).expect("actions")
+            });
+            let mut still = Vec::with_capacity(active.len());
+            for ((index, mut env), action) in active.into_iter().zip(actions) {
+                let outcome = env.step(Action::ALL[action as usize]);
+                if outcome.done {
+                    outcomes[index] = Outcome {
+                        success: outcome.reached_goal,
+                        length: outcome.steps,
+                        shortest: scene.distance(episodes[index].start, env.goal()).unwrap_or(0),
+                    };
+                    done_count += 1;
+                } else {
+                    still.push((index, env));
+                }
+            }
+            active = still;
+        }
+        progress.report(&ProgressReport {
+            step: done_count as u64,
+            total: episodes.len() as u64,
+            frames_per_second: 0.0,
+            metrics: Default::default(),
+        });
+        if progress.should_stop() {
+            return Err(Stopped { steps: done_count as u64 }.into());
+        }
+    }
+    Ok(outcomes)
+}
+
+fn run_random(scene: &Arc<Scene>, goals: &[usize], episodes: &[Episode], max_steps: u32, seed: u64) -> Vec<Outcome> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0a4d_0a4d);
+    episodes
+        .iter()
+        .map(|episode| {
+            let goal = goals[episode.goal_index];
+            let mut state = episode.start;
+            let mut length = 0;
+            while length < max_steps && state != goal {
+                state = scene.step(state, Action::ALL[rng.gen_range(0..Action::COUNT)]);
+                length += 1;
+            }
+            Outcome {
+                success: state == goal,
+                length,
+                shortest: scene.distance(episode.start, goal).unwrap_or(0),
+            }
+        })
+        .collect()
+}
+
+fn summarize(
+    goals: &[usize],
+    trained: &[usize],
+    episodes: &[Episode],
+    outcomes: &[Outcome],
+    per_goal: usize,
+) -> Vec<GoalEvaluation> {
+    goals
+        .iter()
+        .enumerate()
+        .map(|(goal_index, &goal)| {
+            let rows: Vec<&Outcome> = episodes
+                .iter()
+                .zip(outcomes)
+                .filter(|(e, _)| e.goal_index == goal_index)
+                .map(|(_, o)| o)
+                .collect();
+            let n = rows.len().max(1) as f64;
+            let successes: Vec<&&Outcome> = rows.iter().filter(|o| o.success).collect();
+            GoalEvaluation {
+                goal,
+                trained: trained.contains(&goal),
+                episodes: per_goal,
+                success_rate: successes.len() as f64 / n,
+                mean_length: rows.iter().map(|o| f64::from(o.length)).sum::<f64>() / n,
+                length_ratio: (!successes.is_empty()).then(|| {
+                    successes
+                        .iter()
+                        .map(|o| f64::from(o.length) / f64::from(o.shortest.max(1)))
+                        .sum::<f64>()
+                        / successes.len() as f64
+                }),
+                spl: rows
+                    .iter()
+                    .map(|o| {
+                        if o.success {
+                            f64::from(o.shortest) / f64::from(o.length.max(o.shortest).max(1))
+                        } else {
+                            0.0
+                        }
+                    })
+                    .sum::<f64>()
+                    / n,
+                mean_shortest: rows.iter().map(|o| f64::from(o.shortest)).sum::<f64>() / n,
+            }
+        })
+        .collect()
+}

@@ -1,0 +1,30 @@
+//! The learning jobs of HAUSR (Siriwardhana et al., Algorithms 1 and 2): [`pretrain`] the state
+//! representation and reward networks, [`train`] the actor-critic with the hybrid advantage
+//! (also as the λ = 0, ψ-free [`baseline`](config::Method::Baseline) and as fine-tuning from a
+//! checkpoint), and [`evaluate`] a checkpoint per goal beside a random policy.
+//!
+//! Every job takes a [`Progress`] sink, which the CLI draws as a progress bar and the service
+//! writes to SQLite and Server-Sent Events, and which can ask the job to stop.
+
+pub mod checkpoint;
+pub mod config;
+pub mod evaluate;
+pub mod pretrain;
+pub mod progress;
+pub mod rmsprop;
+pub mod rollout;
+pub mod usr;
+
+pub use checkpoint::{Checkpoint, CheckpointMeta};
+pub use config::{JobConfig, JobKind, Method};
+pub use evaluate::{evaluate, random_policy_evaluation, EvaluationReport, GoalEvaluation};
+pub use pretrain::pretrain;
+pub use progress::{NoProgress, Progress, ProgressReport};
+pub use usr::train;
+
+/// Why a job stopped early without failing.
+#[derive(Debug, thiserror::Error)]
+#[error("stopped on request after {steps} steps")]
+pub struct Stopped {
+    pub steps: u64,
+}

@@ -1,0 +1,240 @@
+//! State representation and reward prediction learning (Siriwardhana et al., Algorithm 1):
+//! random-policy rollouts for each training goal fill a transition history; minibatches drawn
+//! from it train φ with the autoencoder, forward- and inverse-dynamics losses, and ω with
+//! (r − φ(s_{t+1})·ω_g)², φ held fixed in the latter.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::bail;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::nn::OptimizerConfig;
+use tch::{Kind, Tensor};
+
+use super::checkpoint::{self, CheckpointMeta};
+use super::config::{JobConfig, JobKind};
+use super::progress::{Progress, ProgressReport};
+use super::Stopped;
+use crate::env::nav::STACK;
+use crate::env::{EnvConfig, NavEnv, SceneFrames};
+use crate::nets::model::FrameBank;
+use crate::nets::{HausrModel, RewardNet};
+use crate::scene::{Action, Scene};
+
+/// Reconstructions kept for the paper's reconstruction figure.
+const RECONSTRUCTIONS: usize = 4;
+/// Share of each reward minibatch drawn from goal-reaching transitions. A random walk reaches
+/// the goal once in hundreds of steps; without this, ω learns "−0.01 everywhere".
+const POSITIVE_SHARE: f64 = 0.25;
+
+/// One remembered transition; frames stay indices into the scene.
+#[derive(Debug, Clone, Copy)]
+struct Transition {
+    goal_slot: usize,
+    stack: [u32; STACK],
+    action: u8,
+    reward: f32,
+    next_stack: [u32; STACK],
+}
+
+/// Runs Algorithm 1 and writes a checkpoint (all networks; the actor-critic untouched) to `out`.
+pub fn pretrain(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    config: &JobConfig,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<CheckpointMeta> {
+    config.validate().map_err(anyhow::Error::msg)?;
+    if goals.is_empty() {
+        bail!("pretraining needs at least one goal");
+    }
+    crate::device::set_torch_threads(config.threads.unwrap_or_else(crate::device::available_cores));
+    let device = config.device.resolve()?;
+    tch::manual_seed(config.seed as i64);
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+
+    // Lines 1–4: random rollouts for every goal into the history H.
+    let per_goal = (config.steps as usize / goals.len()).max(1);
+    let env_config = EnvConfig {
+        max_steps: config.max_steps.unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
+        ..EnvConfig::training()
+    };
+    let mut history = Vec::with_capacity(per_goal * goals.len());
+    for (slot, &goal) in goals.iter().enumerate() {
+        let mut env = NavEnv::new(scene.clone(), goal, env_config)?;
+        env.reset(&mut rng);
+        for _ in 0..per_goal {
+            let stack = *env.stack();
+            let action = rng.gen_range(0..Action::COUNT);
+            let outcome = env.step(Action::ALL[action]);
+            history.push(Transition {
+                goal_slot: slot,
+                stack,
+                action: action as u8,
+                reward: outcome.reward,
+                next_stack: *env.stack(),
+            });
+            if outcome.done {
+                env.reset(&mut rng);
+            }
+        }
+    }
+    let positives: Vec<usize> = (0..history.len()).filter(|&i| history[i].reward > 0.0).collect();
+
+    let frames = SceneFrames::new(scene, config.resolution);
+    let bank = FrameBank::new(&frames, device);
+    let model = HausrModel::new(&config.net, config.resolution, device);
+    // The actor-critic gets no gradients here, and Adam skips parameters without one.
+    let mut optimizer = tch::nn::Adam::default().build(&model.vs, config.pretrain_learning_rate)?;
+    let goal_states = Tensor::from_slice(&goals.iter().map(|&g| g as i64).collect::<Vec<_>>());
+    let goal_frames = bank.goal_frames(&goal_states);
+
+    // Lines 5–10: minibatch descent.
+    let updates = config
+        .pretrain_updates
+        .unwrap_or((history.len() / config.batch_size).max(1) as u64);
+    let batch = config.batch_size;
+    let started = Instant::now();
+    let report_every = (updates / 100).max(1);
+    let mut metrics = BTreeMap::new();
+    let mut stack_buffer = vec![0i64; batch * STACK];
+    let mut next_buffer = vec![0i64; batch * STACK];
+    let mut reward_stack = vec![0i64; batch * STACK];
+    for update in 1..=updates {
+        let mut actions = Vec::with_capacity(batch);
+        let mut rewards = Vec::with_capacity(batch);
+        let mut slots = Vec::with_capacity(batch);
+        for b in 0..batch {
+            let t = &history[rng.gen_range(0..history.len())];
+            fill(&mut stack_buffer[b * STACK..], &t.stack);
+            fill(&mut next_buffer[b * STACK..], &t.next_stack);
+            actions.push(i64::from(t.action));
+            // The reward half of the batch over-samples the rare goal arrivals.
+            let r = if !positives.is_empty() && rng.gen_bool(POSITIVE_SHARE) {
+                &history[positives[rng.gen_range(0..positives.len())]]
+            } else {
+                t
+            };
+            fill(&mut reward_stack[b * STACK..], &r.next_stack);
+            rewards.push(r.reward);
+            slots.push(r.goal_slot as i64);
+        }
+        let states = bank.states(&Tensor::from_slice(&stack_buffer).reshape([batch as i64, 4]));
+        let next_states = bank.states(&Tensor::from_slice(&next_buffer).reshape([batch as i64, 4]));
+        let actions = Tensor::from_slice(&actions).to_device(device);
+        let losses = model.repr.losses(&states, &actions, &next_states);
+
+        let reward_arrivals = bank.states(&Tensor::from_slice(&reward_stack).reshape([batch as i64, 4]));
+        let phi = tch::no_grad(|| model.repr.phi(&reward_arrivals));
+        let omega = model
+            .reward
+            .omega(&goal_frames)
+            .index_select(0, &Tensor::from_slice(&slots).to_device(device));
+        let reward_loss = (Tensor::from_slice(&rewards).to_device(device) - RewardNet::predict(&phi, &omega))
+            .square()
+            .mean(Kind::Float);
+        let total = losses.total() + &reward_loss;
+        optimizer.backward_step(&total);
+
+        if update % report_every == 0 || update == updates {
+            metrics.insert("autoencoder_loss".to_string(), losses.autoencoder.double_value(&[]));
+            metrics.insert("forward_loss".to_string(), losses.forward.double_value(&[]));
+            metrics.insert("inverse_loss".to_string(), losses.inverse.double_value(&[]));
+            metrics.insert("reward_loss".to_string(), reward_loss.double_value(&[]));
+            metrics.insert("transitions".to_string(), history.len() as f64);
+            metrics.insert("goal_arrivals".to_string(), positives.len() as f64);
+            progress.report(&ProgressReport {
+                step: update,
+                total: updates,
+                frames_per_second: (update as usize * batch) as f64 / started.elapsed().as_secs_f64().max(1e-9),
+                metrics: metrics.clone(),
+            });
+            if progress.should_stop() {
+                return Err(Stopped { steps: update }.into());
+            }
+        }
+    }
+
+    let phi_separation = tch::no_grad(|| phi_separation(&model, &bank));
+    metrics.insert("phi_min_distance".into(), phi_separation.0);
+    metrics.insert("phi_mean_distance".into(), phi_separation.1);
+    let meta = CheckpointMeta {
+        version: CheckpointMeta::VERSION,
+        kind: JobKind::Pretrain,
+        method: None,
+        net: config.net.clone(),
+        resolution: config.resolution,
+        scene_name: scene.name().to_string(),
+        scene_states: scene.len(),
+        goals: goals.to_vec(),
+        steps: config.steps,
+        updates,
+        total_steps: config.steps,
+        metrics,
+        parent: None,
+        config: config.clone(),
+        created_at: checkpoint::now_rfc3339(),
+    };
+    super::usr::save_checkpoint(out, &model, &[], &meta)?;
+    save_reconstructions(&model, &bank, &frames, scene.len(), &out.join("reconstructions"))?;
+    progress.checkpoint_written(out, config.steps);
+    Ok(meta)
+}
+
+fn fill(dst: &mut [i64], stack: &[u32; STACK]) {
+    for (d, s) in dst.iter_mut().zip(stack) {
+        *d = i64::from(*s);
+    }
+}
+
+/// Smallest and mean distance between the unit φ of every state (a still stack of its own
+/// frame): a φ that tells states apart has a minimum well above zero.
+fn phi_separation(model: &HausrModel, bank: &FrameBank) -> (f64, f64) {
+    let states = bank.len();
+    let stacks = Tensor::arange(states, (Kind::Int64, tch::Device::Cpu))
+        .unsqueeze(-1)
+        .repeat([1, STACK as i64]);
+    let phi = model.repr.phi(&bank.states(&stacks));
+    let distances = Tensor::cdist(&phi, &phi, 2.0, None::<i64>);
+    let off_diagonal = &distances + Tensor::eye(states, (Kind::Float, phi.device())) * 1e9;
+    let min = off_diagonal.min().double_value(&[]);
+    let mean = distances.sum(Kind::Float).double_value(&[]) / ((states * (states - 1)).max(1) as f64);
+    (min, mean)
+}
+
+/// Writes `real_<state>.png` and `reconstruction_<state>.png` for a few states spread over the
+/// scene (last frame of a still stack), as in the paper's reconstruction figure.
+fn save_reconstructions(
+    model: &HausrModel,
+    bank: &FrameBank,
+    frames: &SceneFrames,
+    states: usize,
+    dir: &Path,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let r = frames.resolution();
+    for k in 0..RECONSTRUCTIONS.min(states) {
+        let state = k * states / RECONSTRUCTIONS.min(states);
+        let stacks = Tensor::from_slice(&[state as i64; STACK]).reshape([1, STACK as i64]);
+        let reconstruction = tch::no_grad(|| model.repr.reconstruct(&bank.states(&stacks)));
+        let last = (reconstruction.get(0).get(STACK as i64 - 1) * 255.0)
+            .clamp(0.0, 255.0)
+            .to_kind(Kind::Uint8)
+            .to_device(tch::Device::Cpu)
+            .contiguous();
+        let pixels: Vec<u8> = Vec::try_from(last.reshape([-1]))?;
+        for (name, data) in [("real", frames.frame(state).to_vec()), ("reconstruction", pixels)] {
+            let image = image::GrayImage::from_raw(r, r, data).expect("frame size");
+            let path = dir.join(format!("{name}_{state}.png"));
+            checkpoint::write_atomic(&path, |temp| {
+                image.save_with_format(temp, image::ImageFormat::Png)?;
+                Ok(())
+            })?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,156 @@
+//! The navigation MDP: rewards, termination, step limits, start sampling, frame stacking and
+//! the vectorised form, on a hand-made corridor scene.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use hausr::env::{preprocess_view, EnvConfig, NavEnv, SceneFrames, VecNavEnv};
+use hausr::scene::{Action, Pose, Scene};
+use image::{Rgb, RgbImage};
+use rand::SeedableRng;
+
+/// A one-way corridor of `n` states facing +x: forward moves right, backward left; turns are
+/// blocked (the agent stays). State `n` is an island nobody can reach.
+fn corridor(n: usize) -> Arc<Scene> {
+    let mut poses = Vec::new();
+    let mut next = Vec::new();
+    let mut views = Vec::new();
+    for i in 0..n {
+        poses.push(Pose { x: i as f32 * 0.5, z: 0.0, heading: 90 });
+        let forward = (i + 1 < n).then_some(i as u32 + 1);
+        let backward = (i > 0).then(|| i as u32 - 1);
+        next.push([forward, backward, None, None]);
+        views.push(RgbImage::from_pixel(8, 6, Rgb([(i * 20) as u8, 100, 200])));
+    }
+    poses.push(Pose { x: 0.0, z: 5.0, heading: 0 });
+    next.push([None, None, None, None]);
+    views.push(RgbImage::from_pixel(8, 6, Rgb([0, 0, 0])));
+    Arc::new(Scene::new("corridor", "corridor", poses, next, views).unwrap())
+}
+
+#[test]
+fn reaching_the_goal_pays_one_and_ends_the_episode() {
+    let scene = corridor(5);
+    let mut env = NavEnv::new(scene, 3, EnvConfig::training()).unwrap();
+    env.reset_to(1);
+    let first = env.step(Action::MoveForward);
+    assert_eq!((first.reward, first.done, first.reached_goal), (-0.01, false, false));
+    let second = env.step(Action::MoveForward);
+    assert_eq!((second.reward, second.done, second.reached_goal, second.steps), (1.0, true, true, 2));
+}
+
+#[test]
+fn a_blocked_move_leaves_the_agent_in_place_and_costs_a_step() {
+    let scene = corridor(5);
+    let mut env = NavEnv::new(scene, 4, EnvConfig::training()).unwrap();
+    env.reset_to(0);
+    let outcome = env.step(Action::MoveBackward);
+    assert_eq!(env.state(), 0);
+    assert_eq!(outcome.reward, -0.01);
+    env.step(Action::TurnLeft);
+    assert_eq!(env.state(), 0);
+}
+
+#[test]
+fn episodes_are_cut_at_the_step_limit() {
+    let scene = corridor(5);
+    let config = EnvConfig { max_steps: 3, ..EnvConfig::training() };
+    let mut env = NavEnv::new(scene, 4, config).unwrap();
+    env.reset_to(0);
+    assert!(!env.step(Action::TurnLeft).done);
+    assert!(!env.step(Action::TurnLeft).done);
+    let last = env.step(Action::TurnLeft);
+    assert!(last.done && !last.reached_goal);
+    assert_eq!(EnvConfig::training().max_steps, 5_000);
+    assert_eq!(EnvConfig::evaluation().max_steps, 500);
+}
+
+#[test]
+fn starts_are_uniform_over_states_that_reach_the_goal_and_are_not_it() {
+    let scene = corridor(5);
+    let mut env = NavEnv::new(scene, 2, EnvConfig::training()).unwrap();
+    assert_eq!(env.start_states(), &[0, 1, 3, 4]);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut counts: HashMap<usize, usize> = HashMap::new();
+    for _ in 0..8_000 {
+        *counts.entry(env.reset(&mut rng)).or_default() += 1;
+    }
+    assert_eq!(counts.len(), 4, "{counts:?}");
+    for (&state, &count) in &counts {
+        assert!(state != 2 && state != 5, "started at {state}");
+        assert!((1_700..2_300).contains(&count), "state {state} drawn {count} times of 8000");
+    }
+}
+
+#[test]
+fn unreachable_and_out_of_range_goals_are_refused() {
+    let scene = corridor(5);
+    assert!(NavEnv::new(scene.clone(), 5, EnvConfig::training()).is_err(), "the island is unreachable");
+    let err = NavEnv::new(scene, 9, EnvConfig::training()).unwrap_err();
+    assert!(err.to_string().contains("out of range"), "{err}");
+}
+
+#[test]
+fn the_state_stacks_the_last_four_states_filled_with_the_first_at_reset() {
+    let scene = corridor(6);
+    let mut env = NavEnv::new(scene, 5, EnvConfig::training()).unwrap();
+    env.reset_to(0);
+    assert_eq!(env.stack(), &[0, 0, 0, 0]);
+    env.step(Action::MoveForward);
+    assert_eq!(env.stack(), &[0, 0, 0, 1]);
+    env.step(Action::MoveForward);
+    env.step(Action::MoveForward);
+    env.step(Action::MoveForward);
+    assert_eq!(env.stack(), &[1, 2, 3, 4]);
+}
+
+#[test]
+fn vectorised_envs_reset_themselves_and_write_batches() {
+    let scene = corridor(4);
+    let frames = SceneFrames::new(&scene, 16);
+    let mut envs = VecNavEnv::new(scene.clone(), &[3, 3, 0], EnvConfig::training(), 1).unwrap();
+    let m = envs.len();
+    let (mut rewards, mut dones, mut next) = (vec![0.0; m], vec![0.0; m], vec![0i64; m * 4]);
+    let mut ended = Vec::new();
+    let mut episodes = 0;
+    for _ in 0..200 {
+        envs.step(&[0, 0, 1], &mut rewards, &mut dones, &mut next, &mut ended);
+        for (i, done) in dones.iter().enumerate() {
+            if *done == 1.0 {
+                // The arrival stack ends at the goal, though the env has already reset.
+                assert_eq!(next[i * 4 + 3] as usize, envs.envs()[i].goal());
+                assert_eq!(rewards[i], 1.0);
+            }
+        }
+        episodes += ended.len();
+        for end in ended.drain(..) {
+            assert!(end.success && end.length >= end.shortest && end.spl() > 0.0);
+        }
+    }
+    assert!(episodes > 50, "only {episodes} episodes ended");
+    let mut batch = vec![0u8; m * 4 * frames.frame_len()];
+    envs.write_observations(&frames, &mut batch);
+    let mut indices = vec![0i64; m * 4];
+    envs.write_stack_indices(&mut indices);
+    for (k, &state) in indices.iter().enumerate() {
+        let chunk = &batch[k * frames.frame_len()..(k + 1) * frames.frame_len()];
+        assert_eq!(chunk, frames.frame(state as usize));
+    }
+}
+
+#[test]
+fn preprocessing_gives_square_grayscale_and_matches_views() {
+    let scene = corridor(4);
+    let frames = SceneFrames::new(&scene, 16);
+    assert_eq!(frames.frame_len(), 256);
+    let view = scene.view(2);
+    let frame = preprocess_view(view, 16);
+    assert_eq!(frame, frames.frame(2));
+    let (state, distance) = frames.nearest(&frame);
+    assert_eq!((state, distance), (2, 0.0));
+    // A larger rendition of the same view preprocesses to nearly the same frame.
+    let big = image::imageops::resize(view, 64, 48, image::imageops::FilterType::Nearest);
+    let (state, distance) = frames.nearest(&preprocess_view(&big, 16));
+    assert_eq!(state, 2);
+    assert!(distance < 1.0);
+}
