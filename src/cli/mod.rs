@@ -1,6 +1,7 @@
 //! The `hausr` command line: scene tools, the learning jobs, benchmarks, the server and a robot.
 //! Each subcommand is a thin shell over the library.
 
+mod bench;
 mod learn;
 mod scene;
 
@@ -30,6 +31,9 @@ enum Command {
     Finetune(learn::LearnArgs),
     /// Evaluate a checkpoint per goal, beside a random policy.
     Evaluate(learn::LearnArgs),
+    /// Benchmarks that print their figures.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 pub fn main() -> ExitCode {
@@ -41,6 +45,7 @@ pub fn main() -> ExitCode {
         Command::Baseline(args) => learn::run(hausr_kind("baseline"), args),
         Command::Finetune(args) => learn::run(hausr_kind("finetune"), args),
         Command::Evaluate(args) => learn::run(hausr_kind("evaluate"), args),
+        Command::Bench(command) => bench::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

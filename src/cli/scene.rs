@@ -45,7 +45,7 @@ pub struct GenerateArgs {
 pub fn run(command: SceneCommand) -> anyhow::Result<()> {
     match command {
         SceneCommand::Inspect { file, json } => {
-            let scene = Scene::load(&file)?;
+            let scene = load_reporting(&file)?;
             let summary = inspect::summarize(&scene);
             if json {
                 println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -54,7 +54,7 @@ pub fn run(command: SceneCommand) -> anyhow::Result<()> {
             }
         }
         SceneCommand::Convert { input, output } => {
-            let scene = Scene::load(&input)?;
+            let scene = load_reporting(&input)?;
             scene.save(&output)?;
             println!("wrote {} ({} states)", output.display(), scene.len());
         }
@@ -73,6 +73,23 @@ pub fn run(command: SceneCommand) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Loads a scene, telling the user when an HDF5 dump's stored distances disagree with its graph.
+fn load_reporting(path: &std::path::Path) -> anyhow::Result<Scene> {
+    let mut magic = [0u8; 8];
+    let is_hdf5 = std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read(&mut f, &mut magic))
+        .map(|n| n == 8 && crate::scene::SceneFormat::sniff(&magic) == Some(crate::scene::SceneFormat::Hdf5))
+        .unwrap_or(false);
+    if is_hdf5 {
+        let (scene, report) = crate::scene::hdf5::read_checked(path, &path.display().to_string())?;
+        if let Some(warning) = report.warning() {
+            eprintln!("warning: {warning}");
+        }
+        return Ok(scene);
+    }
+    Ok(Scene::load(path)?)
 }
 
 pub fn generate(args: &GenerateArgs) -> anyhow::Result<Scene> {

@@ -1,0 +1,6 @@
+//! Benchmarks that print their figures (`hausr bench ...`): learning in CPU-minutes
+//! ([`learn`]) and training throughput against the compute bound ([`train_speed`]). Speed
+//! targets live here, not in timed tests.
+
+pub mod learn;
+pub mod train_speed;

@@ -1,0 +1,153 @@
+//! `hausr bench learn|train`: benchmarks that print tables.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use clap::{Args, Subcommand};
+
+use crate::bench::learn::{self, LearnBench};
+use crate::bench::train_speed;
+use crate::scene::render::{self, RenderOptions};
+use crate::train::{self, Method, NoProgress};
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Learning in CPU-minutes: trained and unseen goals, HAUSR vs baseline vs random.
+    Learn(LearnBenchArgs),
+    /// Training frames/s of the paper-sized configuration against the compute bound.
+    Train(TrainBenchArgs),
+}
+
+#[derive(Args)]
+pub struct LearnBenchArgs {
+    #[arg(long, default_value = render::DEFAULT_LAYOUT)]
+    pub layout: String,
+    /// Training wall-clock budget per method, in minutes.
+    #[arg(long, default_value_t = 20.0)]
+    pub minutes: f64,
+    #[arg(long, default_value_t = 5)]
+    pub trained: usize,
+    #[arg(long, default_value_t = 20)]
+    pub unseen: usize,
+    /// Evaluations per method, evenly spaced in frames.
+    #[arg(long, default_value_t = 5)]
+    pub evaluations: u64,
+    /// Frames a run is expected to reach within the budget (spaces the evaluations).
+    #[arg(long, default_value_t = 2_000_000)]
+    pub expected_frames: u64,
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    #[arg(long)]
+    pub skip_baseline: bool,
+    /// Random-policy transitions collected for pretraining.
+    #[arg(long, default_value_t = 40_000)]
+    pub pretrain_steps: u64,
+    /// Write the rows as JSON here too.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    #[arg(long, default_value = "target/bench-learn")]
+    pub work_dir: PathBuf,
+    #[command(flatten)]
+    pub learn: super::learn::LearnArgs,
+}
+
+#[derive(Args)]
+pub struct TrainBenchArgs {
+    #[arg(long, default_value = render::DEFAULT_LAYOUT)]
+    pub layout: String,
+    /// Updates to time.
+    #[arg(long, default_value_t = 6)]
+    pub updates: u64,
+    #[command(flatten)]
+    pub learn: super::learn::LearnArgs,
+}
+
+pub fn run(command: BenchCommand) -> anyhow::Result<()> {
+    match command {
+        BenchCommand::Learn(args) => run_learn(args),
+        BenchCommand::Train(args) => run_train(args),
+    }
+}
+
+fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
+    let scene = Arc::new(render::generate(&args.layout, &RenderOptions::default())?);
+    let trained = if args.learn.goals.is_empty() {
+        learn::spread_goals(&scene, args.trained, &[])
+    } else {
+        args.learn.goals.clone()
+    };
+    let unseen = learn::spread_goals(&scene, args.unseen, &trained);
+    let config = args.learn.job_config()?;
+    let mut eval_config = config.clone();
+    eval_config.episodes = args.episodes;
+    eval_config.greedy = false;
+    println!(
+        "scene {} ({} states); trained goals {:?}; unseen goals {:?}; {} min per method; resolution {}, {} agents",
+        scene.name(),
+        scene.len(),
+        trained,
+        unseen,
+        args.minutes,
+        config.resolution,
+        config.agents
+    );
+    std::fs::create_dir_all(&args.work_dir)?;
+    let pretrained = args.work_dir.join("pretrain");
+    let started = std::time::Instant::now();
+    let mut pretrain_config = config.clone();
+    pretrain_config.steps = args.pretrain_steps;
+    train::pretrain(&scene, &trained, &pretrain_config, &pretrained, &mut NoProgress)?;
+    println!("pretraining: {:.1} min", started.elapsed().as_secs_f64() / 60.0);
+    let mut run_config = config.clone();
+    run_config.steps = args.expected_frames;
+    let bench = LearnBench {
+        scene: scene.clone(),
+        trained_goals: trained,
+        unseen_goals: unseen,
+        config: run_config,
+        eval_config,
+        minutes: args.minutes,
+        evaluations: args.evaluations,
+        work_dir: args.work_dir.clone(),
+    };
+    let methods: &[Method] = if args.skip_baseline { &[Method::Hausr] } else { &[Method::Hausr, Method::Baseline] };
+    let mut rows = Vec::new();
+    for &method in methods {
+        rows.extend(bench.run(method, &pretrained)?);
+    }
+    println!("{}", learn::header());
+    for row in &rows {
+        println!("{}", learn::format_row(row));
+    }
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&rows)?)?;
+    }
+    Ok(())
+}
+
+fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
+    let scene = Arc::new(render::generate(&args.layout, &RenderOptions::default())?);
+    let goals = if args.learn.goals.is_empty() { learn::spread_goals(&scene, 5, &[]) } else { args.learn.goals.clone() };
+    let config = args.learn.job_config()?;
+    let speed = train_speed::measure(&scene, &goals, &config, args.updates)?;
+    let bound = speed.frames_per_second_bound(config.epochs);
+    println!(
+        "config: resolution {}, {} agents, t_max {}, epochs {}, net {:?}, threads {}",
+        config.resolution,
+        config.agents,
+        config.t_max,
+        config.epochs,
+        config.net,
+        tch::get_num_threads()
+    );
+    println!("actor-critic forward+backward  {:>9.0} samples/s (batch {})", speed.bound_samples_per_second, config.agents * config.t_max);
+    println!("actor-critic forward (acting)  {:>9.0} samples/s (batch {})", speed.acting_samples_per_second, config.agents);
+    println!("compute bound for training     {:>9.0} frames/s", bound);
+    println!(
+        "hausr training                 {:>9.0} frames/s  ({:.0} % of the bound)",
+        speed.training_frames_per_second,
+        100.0 * speed.training_frames_per_second / bound
+    );
+    println!("compare: .venv/bin/python bench/train_step.py --resolution {} --agents {} --t-max {} --epochs {}", config.resolution, config.agents, config.t_max, config.epochs);
+    Ok(())
+}
