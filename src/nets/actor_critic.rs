@@ -6,10 +6,11 @@ use tch::nn::{self, Module};
 use tch::Tensor;
 
 use super::conv::ConvTower;
-use super::{NetConfig, ACTIONS, STACK};
+use super::{Fusion, NetConfig, ACTIONS, STACK};
 
 #[derive(Debug)]
 pub struct ActorCritic {
+    fusion_kind: Fusion,
     siamese: ConvTower,
     fusion: nn::Linear,
     trunk: nn::Linear,
@@ -42,8 +43,9 @@ impl ActorCritic {
             ..Default::default()
         };
         ActorCritic {
+            fusion_kind: config.fusion,
             siamese: ConvTower::new(&path / "siamese", STACK, resolution, config),
-            fusion: nn::linear(&path / "fusion", 2 * d, config.fusion_dim, Default::default()),
+            fusion: nn::linear(&path / "fusion", config.fusion.width(d), config.fusion_dim, Default::default()),
             trunk: nn::linear(&path / "trunk", config.fusion_dim, h, Default::default()),
             scene_branch: nn::linear(&path / "scene", h, h, Default::default()),
             // A near-uniform initial policy, as is usual for actor-critics.
@@ -63,7 +65,18 @@ impl ActorCritic {
     /// Heads from state features `[B, d]` and goal features `[B, d]`. Goal features are
     /// computed once per distinct goal and gathered, which halves the convolution work.
     pub fn heads(&self, state_features: &Tensor, goal_features: &Tensor) -> ActorCriticOutput {
-        let joint = Tensor::cat(&[state_features, goal_features], 1);
+        let joint = match self.fusion_kind {
+            Fusion::Concat => Tensor::cat(&[state_features, goal_features], 1),
+            Fusion::Interaction => Tensor::cat(
+                &[
+                    state_features,
+                    goal_features,
+                    &(state_features * goal_features),
+                    &(state_features - goal_features),
+                ],
+                1,
+            ),
+        };
         let x = self.fusion.forward(&joint).relu();
         let x = self.trunk.forward(&x).relu();
         let x = self.scene_branch.forward(&x).relu();

@@ -34,6 +34,30 @@ pub struct NetConfig {
     pub fusion_dim: i64,
     /// Width of the FC-512 layers (shared trunk, scene branch, V and ψ heads).
     pub hidden_dim: i64,
+    /// How state and goal features meet before FC-1024.
+    pub fusion: Fusion,
+}
+
+/// How the siamese tower's state and goal features are combined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Fusion {
+    /// s ⊕ g, as in the paper.
+    #[default]
+    Concat,
+    /// s ⊕ g ⊕ (s ⊙ g) ⊕ (s − g): comparisons the policy would otherwise have to learn per
+    /// goal, given to it for every goal, seen or not.
+    Interaction,
+}
+
+impl Fusion {
+    /// Input width of the fusion layer for features of width `d`.
+    pub fn width(self, d: i64) -> i64 {
+        match self {
+            Fusion::Concat => 2 * d,
+            Fusion::Interaction => 4 * d,
+        }
+    }
 }
 
 impl Default for NetConfig {
@@ -43,6 +67,7 @@ impl Default for NetConfig {
             feature_dim: 512,
             fusion_dim: 1024,
             hidden_dim: 512,
+            fusion: Fusion::Concat,
         }
     }
 }

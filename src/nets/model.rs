@@ -68,6 +68,30 @@ impl HausrModel {
             .with_context(|| format!("loading weights from {}", path.display()))
     }
 
+    /// Loads only the variables of the given groups (e.g. `repr` and `reward` from a pretrain
+    /// checkpoint, whose actor-critic may have another shape and was never trained anyway).
+    pub fn load_groups(&mut self, path: &Path, groups: &[&str]) -> anyhow::Result<()> {
+        let saved = Tensor::read_safetensors(path).with_context(|| format!("loading weights from {}", path.display()))?;
+        let saved: std::collections::HashMap<String, Tensor> = saved.into_iter().collect();
+        for group in groups {
+            for (name, mut variable) in self.group(group) {
+                let source = saved
+                    .get(&name)
+                    .with_context(|| format!("{}: no tensor '{name}'", path.display()))?;
+                if source.size() != variable.size() {
+                    anyhow::bail!(
+                        "{}: '{name}' has shape {:?}, the network expects {:?}",
+                        path.display(),
+                        source.size(),
+                        variable.size()
+                    );
+                }
+                tch::no_grad(|| variable.copy_(&source.to_device(variable.device())));
+            }
+        }
+        Ok(())
+    }
+
     /// Starts the actor-critic's siamese tower from the pretrained state encoder, so its
     /// features tell states apart from the first update.
     pub fn init_siamese_from_encoder(&mut self) {

@@ -141,7 +141,8 @@ impl Default for JobConfig {
             learning_rate: 7e-4,
             anneal_learning_rate: true,
             rmsprop_decay: 0.99,
-            rmsprop_epsilon: 0.1,
+            // The paper's 0.1 (even in TF's form) stalls learning here; see docs/training.md.
+            rmsprop_epsilon: 1e-5,
             entropy_beta: 0.01,
             value_weight: 0.5,
             psi_weight: 0.1,
@@ -149,10 +150,12 @@ impl Default for JobConfig {
             lambda_initial: 0.0,
             lambda_warmup_updates: 5_000,
             grad_clip: 40.0,
-            epochs: 1,
+            // Sample reuse with a clipped ratio and normalised advantages: the departures that
+            // made the goal-conditioned agent learn at CPU scale (docs/training.md).
+            epochs: 4,
             minibatches: 4,
             clip_ratio: 0.2,
-            normalize_advantages: false,
+            normalize_advantages: true,
             max_steps: None,
             episodes: 100,
             greedy: false,
@@ -215,16 +218,16 @@ impl JobConfig {
             ("report_every", self.report_every as f64),
         ];
         for (key, value) in positive {
-            if !(value > 0.0) {
+            if value.is_nan() || value <= 0.0 {
                 return Err(format!("config key '{key}' must be positive, got {value}"));
             }
         }
         if !(0.0..=1.0).contains(&self.gamma) {
             return Err(format!("config key 'gamma' must be in [0, 1], got {}", self.gamma));
         }
-        if self.resolution < 16 || self.resolution > 256 {
+        if self.resolution < crate::nets::MIN_RESOLUTION || self.resolution > 256 {
             return Err(format!(
-                "config key 'resolution' must be between 16 and 256, got {}",
+                "config key 'resolution' must be between 36 and 256, got {}",
                 self.resolution
             ));
         }

@@ -41,10 +41,10 @@ pub fn n_step_returns(rewards: &[f32], dones: &[f32], bootstrap: &[f32], gamma: 
     let mut returns = vec![0.0; rewards.len()];
     let mut running = bootstrap.to_vec();
     for t in (0..steps).rev() {
-        for m in 0..agents {
+        for (m, running) in running.iter_mut().enumerate() {
             let i = t * agents + m;
-            running[m] = rewards[i] + gamma * (1.0 - dones[i]) * running[m];
-            returns[i] = running[m];
+            *running = rewards[i] + gamma * (1.0 - dones[i]) * *running;
+            returns[i] = *running;
         }
     }
     returns

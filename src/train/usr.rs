@@ -74,11 +74,13 @@ pub fn train(
         lineage_goals = start.meta.goals.clone();
     } else if let Some(init) = init {
         let start = Checkpoint::open(init)?;
-        check_compatible(&start.meta, config, scene)?;
-        model.load(&start.weights_path())?;
         if start.meta.kind == JobKind::Pretrain {
+            check_representation_compatible(&start.meta, config, scene)?;
+            model.load_groups(&start.weights_path(), &[crate::nets::model::REPR, crate::nets::model::REWARD])?;
             model.init_siamese_from_encoder();
         } else {
+            check_compatible(&start.meta, config, scene)?;
+            model.load(&start.weights_path())?;
             lineage_goals = start.meta.goals.clone();
         }
         parent = Some(init.display().to_string());
@@ -305,7 +307,7 @@ pub fn train(
                     (&output.psi - target.index_select(0, &index_device)).square().mean(Kind::Float)
                 });
                 if let Some(psi_loss) = &psi_loss {
-                    loss = loss + psi_loss * config.psi_weight;
+                    loss += psi_loss * config.psi_weight;
                 }
                 ac_optimizer.zero_grad();
                 loss.backward();
@@ -390,6 +392,25 @@ pub(crate) fn check_compatible(meta: &CheckpointMeta, config: &JobConfig, scene:
         );
     }
     Ok(())
+}
+
+/// A pretrain checkpoint seeds this run if its representation and reward networks have this
+/// run's shapes (its untrained actor-critic is not used).
+fn check_representation_compatible(meta: &CheckpointMeta, config: &JobConfig, scene: &Scene) -> anyhow::Result<()> {
+    let same = meta.resolution == config.resolution
+        && meta.net.channels == config.net.channels
+        && meta.net.feature_dim == config.net.feature_dim
+        && meta.net.hidden_dim == config.net.hidden_dim;
+    if !same {
+        bail!(
+            "pretrained networks (resolution {}, {:?}) differ from this job's (resolution {}, {:?})",
+            meta.resolution,
+            meta.net,
+            config.resolution,
+            config.net
+        );
+    }
+    check_compatible(&CheckpointMeta { net: config.net.clone(), ..meta.clone() }, config, scene)
 }
 
 /// Writes weights and optimizer state, then the metadata that marks the checkpoint complete.

@@ -1,0 +1,68 @@
+//! `hausr serve`: the service. Every flag has an environment-variable equivalent.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Args;
+
+use crate::server::{self, ServeConfig};
+
+#[derive(Args)]
+pub struct ServeArgs {
+    #[arg(long, env = "HAUSR_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// Holds the SQLite database, scenes, goal images and checkpoints.
+    #[arg(long, env = "HAUSR_DATA_DIR", default_value = "data")]
+    pub data_dir: PathBuf,
+    /// Jobs run at once.
+    #[arg(long, env = "HAUSR_WORKERS", default_value_t = 1)]
+    pub workers: usize,
+    /// libtorch threads per job (default: all cores).
+    #[arg(long, env = "HAUSR_JOB_THREADS")]
+    pub job_threads: Option<usize>,
+    /// libtorch threads per `/act` inference thread (default: libtorch's).
+    #[arg(long, env = "HAUSR_ACT_THREADS")]
+    pub act_threads: Option<usize>,
+    /// Requests waiting per model before `/act` answers 503.
+    #[arg(long, env = "HAUSR_ACT_QUEUE", default_value_t = 256)]
+    pub act_queue: usize,
+    /// When set, every route but /healthz needs `Authorization: Bearer <token>`.
+    #[arg(long, env = "HAUSR_API_TOKEN", hide_env_values = true)]
+    pub api_token: Option<String>,
+    /// Largest request body in MiB.
+    #[arg(long, env = "HAUSR_MAX_UPLOAD_MIB", default_value_t = 512)]
+    pub max_upload_mib: u64,
+    /// Request timeout in seconds (streams excepted).
+    #[arg(long, env = "HAUSR_REQUEST_TIMEOUT_S", default_value_t = 120)]
+    pub request_timeout_s: u64,
+    /// The web page's directory.
+    #[arg(long, env = "HAUSR_STATIC_DIR", default_value = "static")]
+    pub static_dir: PathBuf,
+    /// Do not generate the demo scene in an empty data dir.
+    #[arg(long, env = "HAUSR_NO_DEMO")]
+    pub no_demo: bool,
+}
+
+pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    let mut config = ServeConfig {
+        addr: args.addr,
+        data_dir: args.data_dir,
+        workers: args.workers,
+        job_threads: args.job_threads,
+        api_token: args.api_token.filter(|t| !t.is_empty()),
+        max_upload_bytes: args.max_upload_mib << 20,
+        request_timeout: Duration::from_secs(args.request_timeout_s),
+        static_dir: Some(args.static_dir),
+        demo_scene: !args.no_demo,
+        ..ServeConfig::default()
+    };
+    config.act.threads = args.act_threads;
+    config.act.queue_capacity = args.act_queue;
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "hausr=info,tower_http=warn".into()),
+        )
+        .init();
+    tokio::runtime::Runtime::new()?.block_on(server::serve(config))
+}

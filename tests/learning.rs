@@ -1,0 +1,104 @@
+//! The learning core at CI size: on the tiny generated room at 36×36, pretraining then
+//! training on two goals must reach them with the greedy policy (≥ 90 % success, ≤ 1.5× the
+//! shortest path) where a random policy is far from both; fine-tuning to a third goal must
+//! raise its SPL over the checkpoint it started from; an interrupted run resumes.
+
+use std::sync::Arc;
+
+use hausr::nets::NetConfig;
+use hausr::scene::render::{generate, RenderOptions};
+use hausr::scene::Scene;
+use hausr::train::{self, Checkpoint, JobConfig, Method, NoProgress, Progress, ProgressReport};
+
+const TRAINED: [usize; 2] = [3, 10];
+const THIRD: usize = 25;
+
+fn scene() -> Arc<Scene> {
+    let options = RenderOptions { width: 64, height: 48, seed: 0, ..RenderOptions::default() };
+    Arc::new(generate("tiny", &options).expect("tiny layout renders"))
+}
+
+/// The default configuration, shrunk: small networks, low resolution, short runs.
+fn config() -> JobConfig {
+    JobConfig {
+        resolution: 36,
+        agents: 16,
+        steps: 150_000,
+        seed: 0,
+        device: hausr::device::DeviceChoice::Cpu,
+        threads: Some(2),
+        lambda_warmup_updates: 100,
+        episodes: 50,
+        report_every: 20_000,
+        checkpoint_every: 50_000,
+        net: NetConfig { channels: [16, 32, 32], feature_dim: 64, fusion_dim: 128, hidden_dim: 64, ..NetConfig::default() },
+        ..JobConfig::default()
+    }
+}
+
+fn greedy(config: &JobConfig) -> JobConfig {
+    JobConfig { greedy: true, ..config.clone() }
+}
+
+#[test]
+fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
+    let scene = scene();
+    let dir = tempfile::tempdir().unwrap();
+    let config = config();
+    let pretrained = dir.path().join("pretrain");
+    let pre = train::pretrain(&scene, &TRAINED, &JobConfig { steps: 4_000, batch_size: 32, ..config.clone() }, &pretrained, &mut NoProgress).unwrap();
+    assert!(pre.metrics["phi_min_distance"] > 0.0, "φ tells states apart: {:?}", pre.metrics);
+    assert!(pretrained.join("reconstructions").read_dir().unwrap().count() >= 2);
+
+    let trained = dir.path().join("train");
+    train::train(&scene, &TRAINED, Method::Hausr, &config, Some(&pretrained), &trained, &mut NoProgress).unwrap();
+    let report = train::evaluate(&scene, &TRAINED, &trained, &greedy(&config), &mut NoProgress).unwrap();
+    eprintln!("{}", report.table());
+    let policy = report.trained_mean.clone().unwrap();
+    let random = report.random_trained_mean.clone().unwrap();
+    assert!(policy.success_rate >= 0.9, "greedy success {:.2} on trained goals", policy.success_rate);
+    // Mean length against mean shortest path, per goal: one extra step on a 4-step path is
+    // already 1.25×, so a mean of per-episode ratios would mostly measure the shortest paths.
+    for row in report.goals.iter() {
+        let ratio = row.mean_length / row.mean_shortest;
+        assert!(ratio <= 1.5, "goal {}: mean length {:.1} is {ratio:.2}× the mean shortest path", row.goal, row.mean_length);
+    }
+    let random_ratio = random.length_ratio.unwrap();
+    assert!(random_ratio > 3.0 && random.spl < 0.5 * policy.spl, "random policy: ratio {random_ratio:.2}, SPL {:.3}", random.spl);
+
+    let before = train::evaluate(&scene, &[THIRD], &trained, &config, &mut NoProgress).unwrap().goals[0].spl;
+    let tuned = dir.path().join("finetune");
+    let meta = train::train(&scene, &[THIRD], Method::Hausr, &JobConfig { steps: 60_000, ..config.clone() }, Some(&trained), &tuned, &mut NoProgress).unwrap();
+    assert_eq!(meta.kind, train::JobKind::Finetune);
+    assert!(meta.goals.contains(&THIRD) && meta.goals.contains(&TRAINED[0]), "lineage keeps all goals: {:?}", meta.goals);
+    let after = train::evaluate(&scene, &[THIRD], &tuned, &config, &mut NoProgress).unwrap().goals[0].spl;
+    assert!(after > before, "fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3}");
+}
+
+/// Asks the job to stop after the first progress report.
+struct StopEarly(bool);
+
+impl Progress for StopEarly {
+    fn report(&mut self, _report: &ProgressReport) {
+        self.0 = true;
+    }
+    fn should_stop(&mut self) -> bool {
+        self.0
+    }
+}
+
+#[test]
+fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
+    let scene = scene();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let config = JobConfig { steps: 6_400, report_every: 1_000, ..config() };
+    let err = train::train(&scene, &TRAINED, Method::Baseline, &config, None, &out, &mut StopEarly(false)).unwrap_err();
+    assert!(err.downcast_ref::<train::Stopped>().is_some(), "{err:#}");
+    let stopped = Checkpoint::open(&out).unwrap().meta;
+    assert!(stopped.steps < config.steps && !stopped.is_finished());
+    assert!(out.join("optimizer.safetensors").is_file());
+    let finished = train::train(&scene, &TRAINED, Method::Baseline, &config, None, &out, &mut NoProgress).unwrap();
+    assert!(finished.steps >= config.steps && finished.updates > stopped.updates);
+    assert_eq!(finished.steps - stopped.steps, config.steps.div_ceil(320) * 320 - stopped.steps);
+}
