@@ -3,6 +3,7 @@
 //!
 //! Data flows one way: [`scene`] → [`env`] → [`nets`] → [`train`] → jobs → HTTP.
 
+pub mod bench;
 pub mod cli;
 pub mod device;
 pub mod env;
@@ -13,3 +14,5 @@ pub mod store;
 pub mod jobs;
 pub mod api;
 pub mod server;
+pub mod infer;
+pub mod robot;

@@ -1,0 +1,1030 @@
+openapi: 3.1.0
+info:
+  title: hausr
+  version: 0.1.0
+  summary: Train target-driven visual navigation agents (HAUSR) and serve them.
+  description: |
+    Upload a scene, register goals, queue pretrain/train/evaluate jobs, follow them live, and
+    download or evaluate the checkpoints they write.
+
+    Every error is `application/problem+json` (RFC 9457): `type` names the kind of problem
+    (`urn:hausr:problem:<slug>`), `status` repeats the HTTP status, and `detail` names this
+    problem (the key, state, id or file at fault).
+
+    When the server runs with an API token (`HAUSR_API_TOKEN`), every route except `/healthz`
+    needs `Authorization: Bearer <token>` and answers `401` without it.
+
+    Ids are UUIDs; a path id that is not one names nothing and is `404`.
+  license:
+    name: MIT OR Apache-2.0
+servers:
+  - url: http://127.0.0.1:8080
+security:
+  - {}
+  - bearerAuth: []
+tags:
+  - name: scenes
+  - name: goals
+  - name: jobs
+  - name: checkpoints
+  - name: act
+  - name: operations
+
+paths:
+  /scenes:
+    get:
+      tags: [scenes]
+      operationId: listScenes
+      summary: All scenes, oldest first.
+      responses:
+        '200':
+          description: The scenes.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/SceneList' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+    post:
+      tags: [scenes]
+      operationId: uploadScene
+      summary: Upload a scene file.
+      description: |
+        The body is a scene file: a native `.zip` or `.tar.gz` archive, or a Zhu et al. `.h5`
+        dump, told apart by content (the content type is not consulted), sent raw or as the
+        file part of a `multipart/form-data` body. Every scene is stored as a native zip.
+        Archives are checked before anything is unpacked (no absolute paths, `..`, links,
+        entry count, uncompressed size, compression ratio); nothing is stored for a file that
+        is refused.
+      requestBody:
+        required: true
+        content:
+          application/octet-stream:
+            schema: { type: string, contentMediaType: application/octet-stream }
+          application/zip:
+            schema: { type: string, contentMediaType: application/zip }
+          application/gzip:
+            schema: { type: string, contentMediaType: application/gzip }
+          application/x-hdf5:
+            schema: { type: string, contentMediaType: application/x-hdf5 }
+          multipart/form-data:
+            schema:
+              type: object
+              properties:
+                file: { type: string, contentMediaType: application/octet-stream }
+              required: [file]
+      responses:
+        '201':
+          description: The scene is stored.
+          headers:
+            Location:
+              description: The new scene's URL.
+              schema: { type: string }
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Scene' }
+        '400': { $ref: '#/components/responses/BadRequest' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '413': { $ref: '#/components/responses/PayloadTooLarge' }
+        '415': { $ref: '#/components/responses/UnsupportedMediaType' }
+        '422': { $ref: '#/components/responses/Unprocessable' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /scenes/{id}:
+    parameters:
+      - $ref: '#/components/parameters/SceneId'
+    get:
+      tags: [scenes]
+      operationId: getScene
+      summary: One scene.
+      responses:
+        '200':
+          description: The scene.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Scene' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+    delete:
+      tags: [scenes]
+      operationId: deleteScene
+      summary: Delete a scene and its goals.
+      description: |
+        Refused with `409` while a queued or running job uses the scene. Finished jobs and
+        checkpoints made on it are kept, with their scene unset.
+      responses:
+        '204':
+          description: The scene is deleted.
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '409': { $ref: '#/components/responses/Conflict' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /scenes/{id}/states/{state}/view:
+    parameters:
+      - $ref: '#/components/parameters/SceneId'
+      - name: state
+        in: path
+        required: true
+        description: A state number, 0 to the scene's state count − 1.
+        schema: { type: integer, minimum: 0 }
+    get:
+      tags: [scenes]
+      operationId: getStateView
+      summary: A state's first-person view, as stored (before preprocessing).
+      responses:
+        '200':
+          description: The view.
+          content:
+            image/png:
+              schema: { type: string, contentMediaType: image/png }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /scenes/{id}/goals:
+    parameters:
+      - $ref: '#/components/parameters/SceneId'
+    get:
+      tags: [goals]
+      operationId: listGoals
+      summary: The scene's goals, in registration order.
+      responses:
+        '200':
+          description: The goals.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/GoalList' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+    post:
+      tags: [goals]
+      operationId: addGoal
+      summary: Register a goal by state number or by image.
+      description: |
+        `{"state": 26}` registers a state directly. An image (a raw PNG or JPEG body, or the
+        file part of a multipart body) is preprocessed exactly as training preprocesses views
+        and matched to the nearest view; the answer gives the matched state and how close the
+        match was (mean absolute difference, 0–255). An image farther than the server's limit
+        from every view is `422`: a goal is never guessed. A state is a goal of its scene once:
+        registering it again answers `200` with the existing goal.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: '#/components/schemas/StateGoal' }
+          image/png:
+            schema: { type: string, contentMediaType: image/png }
+          image/jpeg:
+            schema: { type: string, contentMediaType: image/jpeg }
+          application/octet-stream:
+            schema: { type: string, contentMediaType: application/octet-stream }
+          multipart/form-data:
+            schema:
+              type: object
+              properties:
+                image: { type: string, contentMediaType: application/octet-stream }
+              required: [image]
+      responses:
+        '201':
+          description: The goal is registered.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Goal' }
+        '200':
+          description: The state was already a goal; the existing registration.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Goal' }
+        '400': { $ref: '#/components/responses/BadRequest' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '413': { $ref: '#/components/responses/PayloadTooLarge' }
+        '415': { $ref: '#/components/responses/UnsupportedMediaType' }
+        '422': { $ref: '#/components/responses/Unprocessable' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /jobs:
+    get:
+      tags: [jobs]
+      operationId: listJobs
+      summary: Jobs, newest first.
+      parameters:
+        - name: status
+          in: query
+          schema: { $ref: '#/components/schemas/JobStatus' }
+        - name: kind
+          in: query
+          schema: { $ref: '#/components/schemas/JobKind' }
+        - name: scene
+          in: query
+          schema: { type: string, format: uuid }
+        - name: limit
+          in: query
+          description: At most this many (default 100; values outside 1–1000 are clamped).
+          schema: { type: integer, minimum: 0, maximum: 4294967295 }
+      responses:
+        '200':
+          description: The jobs.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/JobList' }
+        '400': { $ref: '#/components/responses/BadRequest' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+    post:
+      tags: [jobs]
+      operationId: submitJob
+      summary: Queue a job.
+      description: |
+        Everything knowable before the job runs is checked here and refused with `422` and the
+        reason: an unknown kind, unknown or ill-typed config keys, a missing or unsuitable
+        checkpoint (train and baseline start from a pretrain checkpoint, finetune and evaluate
+        from a trained one), goals not in the scene. Without `goals`, a job takes the scene's
+        registered goals (an evaluate job: its checkpoint's). A job starting from a checkpoint
+        inherits its resolution and network sizes.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: '#/components/schemas/JobRequest' }
+      responses:
+        '202':
+          description: The job is queued.
+          headers:
+            Location:
+              description: The job's URL.
+              schema: { type: string }
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '400': { $ref: '#/components/responses/BadRequest' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '409': { $ref: '#/components/responses/Conflict' }
+        '413': { $ref: '#/components/responses/PayloadTooLarge' }
+        '415': { $ref: '#/components/responses/UnsupportedMediaType' }
+        '422': { $ref: '#/components/responses/Unprocessable' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /jobs/{id}:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: getJob
+      summary: A job's status, progress, latest metrics and error.
+      responses:
+        '200':
+          description: The job.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /jobs/{id}/metrics:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: getJobMetrics
+      summary: The job's metric series, one point per progress report, oldest first.
+      responses:
+        '200':
+          description: The series.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/MetricSeries' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /jobs/{id}/events:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: getJobEvents
+      summary: The job's events as Server-Sent Events.
+      description: |
+        First a `status` event with the job as it is, then `progress`, `checkpoint` and
+        `status` events as they happen. Each event's `data` is a `JobEvent` as JSON. The stream
+        ends after the job's final status (at once for a job that has already ended) and when
+        the server shuts down.
+      responses:
+        '200':
+          description: The event stream.
+          content:
+            text/event-stream:
+              schema:
+                type: string
+                description: 'Events named `status`, `progress` or `checkpoint`; `data` holds a JobEvent.'
+              x-event-data:
+                $ref: '#/components/schemas/JobEvent'
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /jobs/{id}/cancel:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    post:
+      tags: [jobs]
+      operationId: cancelJob
+      summary: Cancel a job.
+      description: |
+        A queued job is cancelled at once (`200`). A running job is asked to stop (`202`): it
+        stops within one training update, writes a checkpoint, and ends `cancelled` with that
+        checkpoint registered. A job that has already ended is `409`.
+      responses:
+        '200':
+          description: The job is cancelled.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '202':
+          description: The running job has been asked to stop.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '409': { $ref: '#/components/responses/Conflict' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /checkpoints:
+    get:
+      tags: [checkpoints]
+      operationId: listCheckpoints
+      summary: Checkpoints, newest first.
+      parameters:
+        - name: scene
+          in: query
+          schema: { type: string, format: uuid }
+        - name: kind
+          in: query
+          schema: { $ref: '#/components/schemas/CheckpointKind' }
+        - name: limit
+          in: query
+          description: At most this many (default 100; values outside 1–1000 are clamped).
+          schema: { type: integer, minimum: 0, maximum: 4294967295 }
+      responses:
+        '200':
+          description: The checkpoints.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/CheckpointList' }
+        '400': { $ref: '#/components/responses/BadRequest' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /checkpoints/{id}:
+    parameters:
+      - $ref: '#/components/parameters/CheckpointId'
+    get:
+      tags: [checkpoints]
+      operationId: getCheckpoint
+      summary: A checkpoint's metadata and lineage.
+      responses:
+        '200':
+          description: The checkpoint.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/CheckpointDetail' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /checkpoints/{id}/weights:
+    parameters:
+      - $ref: '#/components/parameters/CheckpointId'
+    get:
+      tags: [checkpoints]
+      operationId: getCheckpointWeights
+      summary: The checkpoint's weights (safetensors, loadable from Python's `safetensors`).
+      description: Range requests are supported.
+      responses:
+        '200':
+          description: The weights file.
+          headers:
+            Content-Disposition:
+              schema: { type: string }
+          content:
+            application/octet-stream:
+              schema: { type: string, contentMediaType: application/octet-stream }
+        '206':
+          description: The requested range of the weights file.
+          content:
+            application/octet-stream:
+              schema: { type: string, contentMediaType: application/octet-stream }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '416':
+          description: The requested range is not in the file.
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /checkpoints/{id}/evaluation:
+    parameters:
+      - $ref: '#/components/parameters/CheckpointId'
+    get:
+      tags: [checkpoints]
+      operationId: getCheckpointEvaluation
+      summary: The checkpoint's latest evaluation (per-goal table beside a random policy).
+      responses:
+        '200':
+          description: The evaluation.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Evaluation' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /act:
+    post:
+      tags: [act]
+      operationId: act
+      summary: One step of a trained policy, for a robot.
+      description: |
+        Names the model (`checkpoint`, or `scene` for its newest trained checkpoint), sends the
+        last four views and the goal, and gets π over the four actions, the chosen action
+        (the most probable, or sampled with `"sample": true`) and V. Views of any size are
+        preprocessed exactly as in training; `frames_raw` (or `frames` as one string) is the
+        fast path: 4×R×R bytes of 8-bit grayscale at the model's resolution R, base64,
+        oldest first. Goal embeddings are cached per model. Concurrent requests are batched;
+        when the model's queue is full the answer is `503` with `Retry-After`.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: '#/components/schemas/ActRequest' }
+      responses:
+        '200':
+          description: The policy's answer.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/ActResponse' }
+        '400': { $ref: '#/components/responses/BadRequest' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '413': { $ref: '#/components/responses/PayloadTooLarge' }
+        '415': { $ref: '#/components/responses/UnsupportedMediaType' }
+        '422': { $ref: '#/components/responses/Unprocessable' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /healthz:
+    get:
+      tags: [operations]
+      operationId: health
+      summary: Whether the server can work (its database answers). Needs no token.
+      security: []
+      responses:
+        '200':
+          description: Healthy.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Health' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /metrics:
+    get:
+      tags: [operations]
+      operationId: metrics
+      summary: Prometheus metrics.
+      description: |
+        `hausr_http_requests_total{method,route,status}`,
+        `hausr_http_request_duration_seconds{method,route}` (histogram), `hausr_jobs{status}`,
+        `hausr_job_queue_depth`, `hausr_jobs_running_here`, `hausr_workers`; for `/act`,
+        `hausr_act_models_loaded` and per loaded checkpoint `hausr_act_queue_depth`,
+        `hausr_act_batches_total`, `hausr_act_batched_requests_total`,
+        `hausr_act_goal_embeddings_total`, `hausr_act_refused_total`,
+        `hausr_act_failed_batches_total`.
+      responses:
+        '200':
+          description: Metrics in the Prometheus text format 0.0.4.
+          content:
+            text/plain:
+              schema: { type: string }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+components:
+  securitySchemes:
+    bearerAuth:
+      type: http
+      scheme: bearer
+      description: The server's `HAUSR_API_TOKEN`, when it has one.
+
+  parameters:
+    SceneId:
+      name: id
+      in: path
+      required: true
+      description: A scene id.
+      schema: { type: string, format: uuid }
+    JobId:
+      name: id
+      in: path
+      required: true
+      description: A job id.
+      schema: { type: string, format: uuid }
+    CheckpointId:
+      name: id
+      in: path
+      required: true
+      description: A checkpoint id.
+      schema: { type: string, format: uuid }
+
+  responses:
+    BadRequest:
+      description: The request is malformed (JSON syntax, query string, multipart body).
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    Unauthorized:
+      description: A bearer token is required and was missing or wrong.
+      headers:
+        WWW-Authenticate:
+          schema: { type: string }
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    NotFound:
+      description: No such resource (ids that are not UUIDs name nothing).
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    Conflict:
+      description: The change contradicts the current state.
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    PayloadTooLarge:
+      description: The body exceeds the server's upload limit.
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    UnsupportedMediaType:
+      description: The body is not of a type this route reads (e.g. not a scene file, not PNG/JPEG, not JSON).
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    Unprocessable:
+      description: Well-formed but impossible; `detail` says why.
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    Internal:
+      description: The server failed.
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+    Unavailable:
+      description: Temporarily unable to answer (request timeout, database unavailable).
+      headers:
+        Retry-After:
+          schema: { type: integer }
+      content:
+        application/problem+json:
+          schema: { $ref: '#/components/schemas/Problem' }
+
+  schemas:
+    Problem:
+      type: object
+      required: [type, title, status, detail]
+      properties:
+        type:
+          type: string
+          description: '`urn:hausr:problem:<slug>`: bad-request, unauthorized, not-found, method-not-allowed, conflict, payload-too-large, unsupported-media-type, unprocessable, timeout, unavailable, internal.'
+        title: { type: string }
+        status: { type: integer }
+        detail: { type: string, description: What went wrong, naming the key, state, id or file at fault. }
+
+    Id:
+      type: string
+      format: uuid
+    NullableId:
+      type: [string, 'null']
+      format: uuid
+    Timestamp:
+      type: string
+      description: RFC 3339, UTC.
+    NullableTimestamp:
+      type: [string, 'null']
+      description: RFC 3339, UTC.
+
+    Scene:
+      type: object
+      required: [id, name, states, view_width, view_height, unreachable_pairs, blocked_moves, source_format, file_bytes, created_at]
+      properties:
+        id: { $ref: '#/components/schemas/Id' }
+        name: { type: string }
+        states: { type: integer, minimum: 1 }
+        view_width: { type: integer, minimum: 1 }
+        view_height: { type: integer, minimum: 1 }
+        unreachable_pairs: { type: integer, minimum: 0, description: Ordered (from, to) state pairs with no path. }
+        blocked_moves: { type: integer, minimum: 0, description: (state, action) pairs whose move is blocked. }
+        source_format: { type: string, enum: [zip, tar.gz, hdf5, generated], description: What the scene was uploaded as. }
+        file_bytes: { type: integer, minimum: 0, description: Size of the stored zip. }
+        created_at: { $ref: '#/components/schemas/Timestamp' }
+    SceneList:
+      type: object
+      required: [scenes]
+      properties:
+        scenes:
+          type: array
+          items: { $ref: '#/components/schemas/Scene' }
+
+    Pose:
+      type: object
+      required: [x, z, heading]
+      properties:
+        x: { type: number, description: Metres. }
+        z: { type: number, description: Metres. }
+        heading: { type: integer, enum: [0, 90, 180, 270] }
+    StateGoal:
+      type: object
+      additionalProperties: false
+      required: [state]
+      properties:
+        state: { type: integer, minimum: 0, maximum: 4294967295 }
+    Goal:
+      type: object
+      required: [id, scene, state, source, match_distance, has_image, created_at, pose]
+      properties:
+        id: { $ref: '#/components/schemas/Id' }
+        scene: { $ref: '#/components/schemas/Id' }
+        state: { type: integer, minimum: 0 }
+        source: { type: string, enum: [state, image] }
+        match_distance:
+          type: [number, 'null']
+          description: For image goals, the mean absolute difference (0–255) between the preprocessed image and the matched view.
+        has_image: { type: boolean }
+        created_at: { $ref: '#/components/schemas/Timestamp' }
+        pose: { $ref: '#/components/schemas/Pose' }
+    GoalList:
+      type: object
+      required: [goals]
+      properties:
+        goals:
+          type: array
+          items: { $ref: '#/components/schemas/Goal' }
+
+    JobKind:
+      type: string
+      enum: [pretrain, train, baseline, finetune, evaluate]
+    CheckpointKind:
+      type: string
+      enum: [pretrain, train, baseline, finetune]
+    JobStatus:
+      type: string
+      enum: [queued, running, succeeded, failed, cancelled]
+    JobRequest:
+      type: object
+      additionalProperties: false
+      required: [kind]
+      properties:
+        kind:
+          type: string
+          description: pretrain, train, baseline, finetune or evaluate (anything else is 422).
+        scene:
+          type: string
+          format: uuid
+          description: The scene; defaults to the checkpoint's scene.
+        goals:
+          type: array
+          description: State numbers or goal ids of the scene. Defaults to the scene's registered goals (evaluate, the checkpoint's goals).
+          items:
+            oneOf:
+              - { type: integer, minimum: 0 }
+              - { type: string, format: uuid }
+        checkpoint:
+          type: string
+          format: uuid
+          description: Where to start. Optional pretrain checkpoint for train and baseline; required trained checkpoint for finetune and evaluate; not allowed for pretrain.
+        config:
+          $ref: '#/components/schemas/JobConfigOverrides'
+    JobConfigOverrides:
+      type: object
+      additionalProperties: false
+      description: Overrides of the job configuration, keyed like the CLI's flags; unknown keys and wrong types are 422.
+      properties:
+        steps: { type: integer, minimum: 0 }
+        agents: { type: integer, minimum: 1, maximum: 1024 }
+        resolution: { type: integer, minimum: 36, maximum: 256 }
+        seed: { type: integer, minimum: 0 }
+        device: { type: string, enum: [cpu, cuda, auto] }
+        threads: { type: [integer, 'null'], minimum: 1 }
+        t_max: { type: integer, minimum: 1 }
+        gamma: { type: number, minimum: 0, maximum: 1 }
+        learning_rate: { type: number, exclusiveMinimum: 0 }
+        anneal_learning_rate: { type: boolean }
+        rmsprop_decay: { type: number }
+        rmsprop_epsilon: { type: number }
+        entropy_beta: { type: number }
+        value_weight: { type: number }
+        psi_weight: { type: number }
+        lambda: { type: number }
+        lambda_initial: { type: number }
+        lambda_warmup_updates: { type: integer, minimum: 0 }
+        grad_clip: { type: number }
+        epochs: { type: integer, minimum: 1 }
+        minibatches: { type: integer, minimum: 1 }
+        clip_ratio: { type: number }
+        normalize_advantages: { type: boolean }
+        max_steps: { type: [integer, 'null'], minimum: 1 }
+        episodes: { type: integer, minimum: 1 }
+        greedy: { type: boolean }
+        checkpoint_every: { type: integer, minimum: 0 }
+        report_every: { type: integer, minimum: 1 }
+        batch_size: { type: integer, minimum: 1 }
+        pretrain_updates: { type: [integer, 'null'], minimum: 0 }
+        pretrain_learning_rate: { type: number }
+        net: { $ref: '#/components/schemas/NetConfig' }
+    NetConfig:
+      type: object
+      additionalProperties: false
+      properties:
+        channels:
+          type: array
+          minItems: 3
+          maxItems: 3
+          items: { type: integer, minimum: 1 }
+        feature_dim: { type: integer, minimum: 1 }
+        fusion_dim: { type: integer, minimum: 1 }
+        fusion:
+          type: string
+          enum: [concat, interaction]
+          description: How state and goal features are joined (concat as in the paper; interaction adds their product and difference).
+        hidden_dim: { type: integer, minimum: 1 }
+    JobConfig:
+      description: The job's full configuration, defaults resolved (the same keys as the overrides).
+      allOf:
+        - $ref: '#/components/schemas/JobConfigOverrides'
+    Metrics:
+      type: object
+      description: Named scalars (episode_return, success_rate, value_loss, …); null where not a finite number.
+      additionalProperties: { type: [number, 'null'] }
+    Job:
+      type: object
+      required: [id, kind, status, scene, goals, checkpoint, output_checkpoint, config, step, total_steps, progress, frames_per_second, metrics, checkpoint_step, error, cancel_requested, attempts, worker, created_at, started_at, heartbeat_at, finished_at]
+      properties:
+        id: { $ref: '#/components/schemas/Id' }
+        kind: { $ref: '#/components/schemas/JobKind' }
+        status: { $ref: '#/components/schemas/JobStatus' }
+        scene:
+          $ref: '#/components/schemas/NullableId'
+          description: Null once the scene has been deleted.
+        goals:
+          type: array
+          description: Goal states.
+          items: { type: integer, minimum: 0 }
+        checkpoint:
+          $ref: '#/components/schemas/NullableId'
+          description: The checkpoint the job starts from.
+        output_checkpoint:
+          $ref: '#/components/schemas/NullableId'
+          description: The checkpoint the job writes (listed under /checkpoints once the job ends holding one).
+        config: { $ref: '#/components/schemas/JobConfig' }
+        step: { type: integer, minimum: 0 }
+        total_steps: { type: integer, minimum: 0 }
+        progress: { type: number, minimum: 0, maximum: 1 }
+        frames_per_second: { type: [number, 'null'] }
+        metrics:
+          oneOf:
+            - $ref: '#/components/schemas/Metrics'
+            - type: 'null'
+        checkpoint_step:
+          type: [integer, 'null']
+          description: Step of the newest checkpoint written; where the job resumes after a restart.
+        error: { type: [string, 'null'] }
+        cancel_requested: { type: boolean }
+        attempts: { type: integer, minimum: 0, description: Times a worker started it (more than one after restarts). }
+        worker: { type: [string, 'null'] }
+        created_at: { $ref: '#/components/schemas/Timestamp' }
+        started_at: { $ref: '#/components/schemas/NullableTimestamp' }
+        heartbeat_at: { $ref: '#/components/schemas/NullableTimestamp' }
+        finished_at: { $ref: '#/components/schemas/NullableTimestamp' }
+    JobList:
+      type: object
+      required: [jobs]
+      properties:
+        jobs:
+          type: array
+          items: { $ref: '#/components/schemas/Job' }
+    MetricPoint:
+      type: object
+      required: [step, total_steps, frames_per_second, metrics, recorded_at]
+      properties:
+        step: { type: integer, minimum: 0 }
+        total_steps: { type: integer, minimum: 0 }
+        frames_per_second: { type: number }
+        metrics: { $ref: '#/components/schemas/Metrics' }
+        recorded_at: { $ref: '#/components/schemas/Timestamp' }
+    MetricSeries:
+      type: object
+      required: [job, points]
+      properties:
+        job: { $ref: '#/components/schemas/Id' }
+        points:
+          type: array
+          items: { $ref: '#/components/schemas/MetricPoint' }
+    JobEvent:
+      oneOf:
+        - type: object
+          required: [event, job]
+          properties:
+            event: { const: status }
+            job: { $ref: '#/components/schemas/Job' }
+        - type: object
+          required: [event, job, step, total_steps, progress, frames_per_second, metrics]
+          properties:
+            event: { const: progress }
+            job: { $ref: '#/components/schemas/Id' }
+            step: { type: integer }
+            total_steps: { type: integer }
+            progress: { type: number }
+            frames_per_second: { type: number }
+            metrics: { $ref: '#/components/schemas/Metrics' }
+        - type: object
+          required: [event, job, step]
+          properties:
+            event: { const: checkpoint }
+            job: { $ref: '#/components/schemas/Id' }
+            step: { type: integer }
+
+    Checkpoint:
+      type: object
+      required: [id, job, scene, parent, kind, method, resolution, goals, steps, total_steps, finished, metrics, created_at]
+      properties:
+        id: { $ref: '#/components/schemas/Id' }
+        job:
+          $ref: '#/components/schemas/NullableId'
+          description: The job that wrote it.
+        scene: { $ref: '#/components/schemas/NullableId' }
+        parent:
+          $ref: '#/components/schemas/NullableId'
+          description: The checkpoint it was initialised from.
+        kind: { $ref: '#/components/schemas/CheckpointKind' }
+        method: { type: [string, 'null'], enum: [hausr, baseline, null] }
+        resolution: { type: integer }
+        goals:
+          type: array
+          items: { type: integer, minimum: 0 }
+        steps: { type: integer, minimum: 0 }
+        total_steps: { type: integer, minimum: 0 }
+        finished: { type: boolean, description: Whether its job ran its whole budget (a cancelled job's checkpoint is unfinished). }
+        metrics: { $ref: '#/components/schemas/Metrics' }
+        created_at: { $ref: '#/components/schemas/Timestamp' }
+    CheckpointList:
+      type: object
+      required: [checkpoints]
+      properties:
+        checkpoints:
+          type: array
+          items: { $ref: '#/components/schemas/Checkpoint' }
+    LineageEntry:
+      type: object
+      required: [id, kind, steps, created_at]
+      properties:
+        id: { $ref: '#/components/schemas/Id' }
+        kind: { $ref: '#/components/schemas/CheckpointKind' }
+        steps: { type: integer }
+        created_at: { $ref: '#/components/schemas/Timestamp' }
+    CheckpointDetail:
+      allOf:
+        - $ref: '#/components/schemas/Checkpoint'
+        - type: object
+          required: [meta, ancestors, children]
+          properties:
+            meta:
+              type: object
+              description: The checkpoint's meta.json (kind, method, network sizes, resolution, scene, goals, steps, metrics, configuration).
+              additionalProperties: true
+            ancestors:
+              type: array
+              description: Parent first, up to a checkpoint trained from scratch.
+              items: { $ref: '#/components/schemas/LineageEntry' }
+            children:
+              type: array
+              description: Checkpoints initialised from this one.
+              items: { $ref: '#/components/schemas/LineageEntry' }
+    GoalEvaluation:
+      type: object
+      properties:
+        goal: { type: integer }
+        trained: { type: boolean, description: Whether the checkpoint was trained on this goal. }
+        episodes: { type: integer }
+        success_rate: { type: number }
+        mean_length: { type: number }
+        length_ratio: { type: [number, 'null'] }
+        spl: { type: number }
+        mean_shortest: { type: number }
+    Evaluation:
+      type: object
+      required: [id, checkpoint, job, report, created_at]
+      properties:
+        id: { $ref: '#/components/schemas/Id' }
+        checkpoint: { $ref: '#/components/schemas/Id' }
+        job: { $ref: '#/components/schemas/NullableId' }
+        report:
+          type: object
+          description: The evaluation report; `goals` is the per-goal table, `random` the same for a uniformly random policy on the same starts.
+          additionalProperties: true
+          properties:
+            checkpoint: { type: [string, 'null'] }
+            greedy: { type: boolean }
+            episodes: { type: integer }
+            max_steps: { type: integer }
+            goals:
+              type: array
+              items: { $ref: '#/components/schemas/GoalEvaluation' }
+            random:
+              type: array
+              items: { $ref: '#/components/schemas/GoalEvaluation' }
+        created_at: { $ref: '#/components/schemas/Timestamp' }
+
+    ActRequest:
+      type: object
+      additionalProperties: false
+      properties:
+        checkpoint:
+          type: string
+          format: uuid
+          description: The checkpoint to act with (give this or `scene`).
+        scene:
+          type: string
+          format: uuid
+          description: A scene, for its newest trained checkpoint.
+        frames:
+          description: The last four views, oldest first, as base64 PNG/JPEG images of any size (data URLs accepted); or one base64 string of raw frames, as `frames_raw`.
+          oneOf:
+            - type: array
+              minItems: 4
+              maxItems: 4
+              items: { type: string }
+            - type: string
+        frames_raw:
+          type: string
+          description: Base64 of 4×R×R bytes, the four views already preprocessed to 8-bit grayscale at the model's resolution R, row-major, oldest first.
+        goal:
+          description: A goal id, a base64 PNG/JPEG image, or an object with one of `goal_id`, `state` (a state of the checkpoint's scene) or `image`.
+          oneOf:
+            - type: string
+            - type: object
+              additionalProperties: false
+              minProperties: 1
+              maxProperties: 1
+              properties:
+                goal_id: { type: string, format: uuid }
+                state: { type: integer, minimum: 0 }
+                image: { type: string }
+        sample:
+          type: boolean
+          default: false
+          description: Sample the action from π instead of taking the most probable one.
+    ActResponse:
+      type: object
+      required: [probabilities, action, value, checkpoint]
+      properties:
+        probabilities:
+          type: array
+          minItems: 4
+          maxItems: 4
+          items: { type: number }
+          description: π over move_forward, move_backward, turn_left, turn_right.
+        action: { type: string, enum: [move_forward, move_backward, turn_left, turn_right] }
+        value: { type: number }
+        checkpoint:
+          $ref: '#/components/schemas/Id'
+          description: The checkpoint that answered.
+
+    Health:
+      type: object
+      required: [status, version, database, workers, running_jobs]
+      properties:
+        status: { const: ok }
+        version: { type: string }
+        database: { const: ok }
+        workers: { type: integer }
+        running_jobs: { type: integer }

@@ -1,0 +1,162 @@
+//! The job system: a queue in SQLite ([`crate::store::jobs`]), a pool of workers that claim
+//! and run jobs ([`worker`]), what they run ([`runner`]), how requests become jobs
+//! ([`submit`]) and the live event stream ([`events`]).
+//!
+//! [`JobQueue`] is the handle the API holds: it queues jobs (waking an idle worker), cancels
+//! them (reaching a running job through its stop flag within one training update, without
+//! waiting for a heartbeat) and hands out event subscriptions.
+
+pub mod events;
+pub mod runner;
+pub mod submit;
+pub mod worker;
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
+
+use tokio::sync::Notify;
+
+pub use events::{JobEvent, JobEvents};
+pub use runner::{JobOutput, JobRunner, JobSpec, LibraryRunner};
+pub use submit::{JobRequest, SubmitDefaults, SubmitError};
+pub use worker::{Worker, WorkerPool, WorkerSettings};
+
+use crate::store::jobs::{CancelOutcome, JobRecord, NewJob};
+use crate::store::{Id, Store, StoreError};
+
+/// Why a running job is asked to stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// A user cancelled it: it ends `cancelled`, keeping its checkpoint.
+    Cancel,
+    /// The server is shutting down: it goes back to the queue and resumes after the restart.
+    Shutdown,
+}
+
+/// A running job's stop request, read by its `Progress::should_stop` between updates.
+#[derive(Debug, Default)]
+pub struct StopFlag(AtomicU8);
+
+impl StopFlag {
+    const RUN: u8 = 0;
+    const CANCEL: u8 = 1;
+    const SHUTDOWN: u8 = 2;
+
+    /// Asks the job to stop. A cancel outranks a shutdown: a job cancelled during a shutdown
+    /// must not come back after the restart.
+    pub fn request(&self, reason: StopReason) {
+        match reason {
+            StopReason::Cancel => self.0.store(Self::CANCEL, Ordering::SeqCst),
+            StopReason::Shutdown => {
+                let _ = self.0.compare_exchange(
+                    Self::RUN,
+                    Self::SHUTDOWN,
+                    Ordering::SeqCst,
+                    Ordering::SeqCst,
+                );
+            }
+        }
+    }
+
+    pub fn reason(&self) -> Option<StopReason> {
+        match self.0.load(Ordering::SeqCst) {
+            Self::CANCEL => Some(StopReason::Cancel),
+            Self::SHUTDOWN => Some(StopReason::Shutdown),
+            _ => None,
+        }
+    }
+
+    pub fn is_requested(&self) -> bool {
+        self.0.load(Ordering::SeqCst) != Self::RUN
+    }
+}
+
+/// The API's handle on the job system. Cheap to clone.
+#[derive(Debug, Clone)]
+pub struct JobQueue {
+    store: Store,
+    events: JobEvents,
+    wake: Arc<Notify>,
+    running: Arc<Mutex<HashMap<Id, Arc<StopFlag>>>>,
+    shutting_down: Arc<AtomicBool>,
+}
+
+impl JobQueue {
+    pub fn new(store: Store) -> JobQueue {
+        JobQueue {
+            store,
+            events: JobEvents::default(),
+            wake: Arc::new(Notify::new()),
+            running: Arc::default(),
+            shutting_down: Arc::default(),
+        }
+    }
+
+    pub fn store(&self) -> &Store {
+        &self.store
+    }
+
+    pub fn events(&self) -> &JobEvents {
+        &self.events
+    }
+
+    /// Queues a validated job and wakes an idle worker.
+    pub async fn submit(&self, job: NewJob) -> Result<JobRecord, StoreError> {
+        let record = self.store.insert_job(job).await?;
+        self.events.publish(JobEvent::status(&record));
+        self.wake.notify_waiters();
+        Ok(record)
+    }
+
+    /// Cancels a queued job, or asks a running one to stop.
+    pub async fn cancel(&self, id: Id) -> Result<CancelOutcome, StoreError> {
+        let outcome = self.store.request_cancel(id).await?;
+        match &outcome {
+            CancelOutcome::Cancelled(job) => self.events.publish(JobEvent::status(job)),
+            CancelOutcome::Stopping(_) => {
+                // A job running in this process stops at its next update; one claimed but not
+                // yet registered learns of it from its first heartbeat.
+                if let Some(flag) = self.running.lock().expect("running jobs lock").get(&id) {
+                    flag.request(StopReason::Cancel);
+                }
+            }
+            CancelOutcome::AlreadyEnded(_) => {}
+        }
+        Ok(outcome)
+    }
+
+    /// Asks every running job to stop for a shutdown, and every job claimed from now on too.
+    pub fn stop_all_for_shutdown(&self) {
+        self.shutting_down.store(true, Ordering::SeqCst);
+        for flag in self.running.lock().expect("running jobs lock").values() {
+            flag.request(StopReason::Shutdown);
+        }
+    }
+
+    /// Registers a job a worker has just claimed, returning its stop flag.
+    fn register(&self, id: Id) -> Arc<StopFlag> {
+        let flag = Arc::new(StopFlag::default());
+        self.running
+            .lock()
+            .expect("running jobs lock")
+            .insert(id, flag.clone());
+        // After the insert, so a shutdown that began meanwhile cannot be missed.
+        if self.shutting_down.load(Ordering::SeqCst) {
+            flag.request(StopReason::Shutdown);
+        }
+        flag
+    }
+
+    fn unregister(&self, id: Id) {
+        self.running.lock().expect("running jobs lock").remove(&id);
+    }
+
+    /// Jobs running in this process.
+    pub fn running_count(&self) -> usize {
+        self.running.lock().expect("running jobs lock").len()
+    }
+}
+
+#[cfg(test)]
+mod tests;

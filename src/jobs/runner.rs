@@ -1,0 +1,84 @@
+//! What a job runs: [`JobRunner`] turns a prepared [`JobSpec`] into a checkpoint or an
+//! evaluation report. [`LibraryRunner`] calls the training library; tests substitute runners
+//! that fail, panic or wait for a cancel without training anything.
+//!
+//! A runner is called on a blocking thread of its own (libtorch tensors are not `Sync`, and a
+//! training step blocks for a long time).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use crate::scene::Scene;
+use crate::store::Id;
+use crate::train::{self, CheckpointMeta, JobConfig, JobKind, Method, Progress};
+
+/// Everything a job needs, resolved from its row.
+#[derive(Debug, Clone)]
+pub struct JobSpec {
+    pub id: Id,
+    pub kind: JobKind,
+    pub scene: Arc<Scene>,
+    pub goals: Vec<usize>,
+    pub config: JobConfig,
+    /// Directory of the checkpoint it starts from.
+    pub init: Option<PathBuf>,
+    /// Directory it writes its checkpoint into (and resumes from when it holds an unfinished
+    /// one); `None` for evaluations.
+    pub out: Option<PathBuf>,
+}
+
+/// What a job produced.
+#[derive(Debug, Clone)]
+pub enum JobOutput {
+    /// The checkpoint now complete in [`JobSpec::out`].
+    Checkpoint(Box<CheckpointMeta>),
+    /// An evaluation report, as JSON.
+    Evaluation(serde_json::Value),
+}
+
+pub trait JobRunner: Send + Sync + 'static {
+    /// Runs the job to its end. Stopping on `progress.should_stop()` returns an error holding
+    /// [`train::Stopped`].
+    fn run(&self, spec: &JobSpec, progress: &mut dyn Progress) -> anyhow::Result<JobOutput>;
+}
+
+/// Runs jobs with hausr's training library.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LibraryRunner;
+
+impl JobRunner for LibraryRunner {
+    fn run(&self, spec: &JobSpec, progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
+        let out = || {
+            spec.out.as_deref().ok_or_else(|| {
+                anyhow::anyhow!("a {} job needs an output directory", spec.kind.name())
+            })
+        };
+        let init = spec.init.as_deref();
+        let scene = &spec.scene;
+        let method = match spec.kind {
+            JobKind::Pretrain => {
+                return train::pretrain(scene, &spec.goals, &spec.config, out()?, progress)
+                    .map(|meta| JobOutput::Checkpoint(Box::new(meta)));
+            }
+            JobKind::Train | JobKind::Finetune => Method::Hausr,
+            JobKind::Baseline => Method::Baseline,
+            JobKind::Evaluate => {
+                let checkpoint =
+                    init.ok_or_else(|| anyhow::anyhow!("an evaluate job needs a checkpoint"))?;
+                let report =
+                    train::evaluate(scene, &spec.goals, checkpoint, &spec.config, progress)?;
+                return Ok(JobOutput::Evaluation(serde_json::to_value(report)?));
+            }
+        };
+        train::train(
+            scene,
+            &spec.goals,
+            method,
+            &spec.config,
+            init,
+            out()?,
+            progress,
+        )
+        .map(|meta| JobOutput::Checkpoint(Box::new(meta)))
+    }
+}

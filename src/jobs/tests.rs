@@ -1,0 +1,472 @@
+//! The job system's execution paths with runners that train nothing: claiming order, how each
+//! kind of end is recorded, cancellation (direct and through the database), shutdown and crash
+//! recovery.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use image::RgbImage;
+
+use super::*;
+use crate::scene::{Pose, Scene};
+use crate::store::cache::SceneCache;
+use crate::store::jobs::{JobStatus, NewJob};
+use crate::train::checkpoint::{write_meta, WEIGHTS_FILE};
+use crate::train::{CheckpointMeta, JobConfig, JobKind, Progress, ProgressReport, Stopped};
+
+#[derive(Clone, Copy)]
+enum Behaviour {
+    Succeed,
+    Fail,
+    Panic,
+    /// Reports progress until asked to stop, then writes a checkpoint and stops.
+    RunUntilStopped,
+}
+
+struct FakeRunner(Behaviour);
+
+fn write_fake_checkpoint(spec: &JobSpec, steps: u64) -> CheckpointMeta {
+    let out = spec.out.as_ref().expect("an output directory");
+    std::fs::create_dir_all(out).unwrap();
+    std::fs::write(out.join(WEIGHTS_FILE), b"not really safetensors").unwrap();
+    let meta = CheckpointMeta {
+        version: CheckpointMeta::VERSION,
+        kind: spec.kind,
+        method: None,
+        net: spec.config.net.clone(),
+        resolution: spec.config.resolution,
+        scene_name: spec.scene.name().into(),
+        scene_states: spec.scene.len(),
+        goals: spec.goals.clone(),
+        steps,
+        updates: steps / 10,
+        total_steps: spec.config.steps,
+        metrics: [("value_loss".to_string(), 0.5)].into(),
+        parent: None,
+        config: spec.config.clone(),
+        created_at: crate::train::checkpoint::now_rfc3339(),
+    };
+    write_meta(out, &meta).unwrap();
+    meta
+}
+
+impl JobRunner for FakeRunner {
+    fn run(&self, spec: &JobSpec, progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
+        let report = |progress: &mut dyn Progress, step| {
+            progress.report(&ProgressReport {
+                step,
+                total: spec.config.steps,
+                frames_per_second: 100.0,
+                metrics: [
+                    ("entropy".to_string(), 1.0),
+                    ("value_loss".to_string(), f64::NAN),
+                ]
+                .into(),
+            })
+        };
+        match self.0 {
+            Behaviour::Succeed if spec.kind == JobKind::Evaluate => Ok(JobOutput::Evaluation(
+                serde_json::json!({"checkpoint": "/some/path", "goals": []}),
+            )),
+            Behaviour::Succeed => {
+                report(progress, spec.config.steps / 2);
+                let meta = write_fake_checkpoint(spec, spec.config.steps);
+                progress.checkpoint_written(spec.out.as_deref().unwrap(), spec.config.steps);
+                report(progress, spec.config.steps);
+                Ok(JobOutput::Checkpoint(Box::new(meta)))
+            }
+            Behaviour::Fail => anyhow::bail!("the scene is haunted"),
+            Behaviour::Panic => panic!("a tensor had the wrong shape"),
+            Behaviour::RunUntilStopped => {
+                let mut step = 0;
+                loop {
+                    step += 10;
+                    report(progress, step);
+                    if step == 20 {
+                        write_fake_checkpoint(spec, step);
+                        progress.checkpoint_written(spec.out.as_deref().unwrap(), step);
+                    }
+                    if progress.should_stop() {
+                        write_fake_checkpoint(spec, step);
+                        progress.checkpoint_written(spec.out.as_deref().unwrap(), step);
+                        return Err(Stopped { steps: step }.into());
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+            }
+        }
+    }
+}
+
+struct Harness {
+    _dir: tempfile::TempDir,
+    store: Store,
+    queue: JobQueue,
+    scenes: SceneCache,
+    scene: Id,
+}
+
+impl Harness {
+    async fn new() -> Harness {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).await.unwrap();
+        let poses = vec![
+            Pose {
+                x: 0.0,
+                z: 0.0,
+                heading: 0,
+            },
+            Pose {
+                x: 0.0,
+                z: 0.0,
+                heading: 90,
+            },
+        ];
+        let next = vec![
+            [None, None, Some(1), Some(1)],
+            [None, None, Some(0), Some(0)],
+        ];
+        let views = (0..2)
+            .map(|s| RgbImage::from_pixel(8, 6, image::Rgb([s * 100, 50, 50])))
+            .collect();
+        let scene = Arc::new(Scene::new("test", "two-states", poses, next, views).unwrap());
+        let scene = store
+            .add_scene(scene, crate::store::scenes::SceneSource::Generated)
+            .await
+            .unwrap()
+            .id;
+        let queue = JobQueue::new(store.clone());
+        let scenes = SceneCache::new(store.dir().clone(), 2);
+        Harness {
+            _dir: dir,
+            store,
+            queue,
+            scenes,
+            scene,
+        }
+    }
+
+    fn worker(&self, behaviour: Behaviour) -> Worker {
+        let settings = WorkerSettings {
+            heartbeat: Duration::from_millis(50),
+            idle_poll: Duration::from_millis(50),
+        };
+        Worker::new(
+            "test",
+            self.queue.clone(),
+            self.scenes.clone(),
+            Arc::new(FakeRunner(behaviour)),
+            settings,
+        )
+    }
+
+    async fn submit(&self, kind: JobKind, checkpoint: Option<Id>) -> JobRecord {
+        let job = NewJob {
+            kind,
+            scene: self.scene,
+            goals: vec![1],
+            checkpoint,
+            config: JobConfig {
+                steps: 100,
+                ..JobConfig::default()
+            },
+        };
+        self.queue.submit(job).await.unwrap()
+    }
+
+    async fn wait_for(&self, id: Id, done: impl Fn(&JobRecord) -> bool) -> JobRecord {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            let job = self.store.job(id).await.unwrap();
+            if done(&job) {
+                return job;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "job {id} never got there: {job:?}"
+            );
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn jobs_run_oldest_first_and_register_checkpoints_with_their_lineage() {
+    let h = Harness::new().await;
+    let worker = h.worker(Behaviour::Succeed);
+    assert!(
+        worker.try_execute_next().await.unwrap().is_none(),
+        "an empty queue"
+    );
+    let first = h.submit(JobKind::Pretrain, None).await;
+    let second = h.submit(JobKind::Pretrain, None).await;
+
+    let done = worker.try_execute_next().await.unwrap().unwrap();
+    assert_eq!(done.id, first.id, "the oldest job first");
+    assert_eq!(
+        (done.status, done.progress, done.attempts),
+        (JobStatus::Succeeded, 1.0, 1)
+    );
+    assert_eq!(done.checkpoint_step, Some(100));
+    let series = h.store.job_metrics(first.id).await.unwrap();
+    assert_eq!(
+        series.iter().map(|p| p.step).collect::<Vec<_>>(),
+        vec![50, 100]
+    );
+    assert_eq!(
+        series[0].metrics["value_loss"],
+        serde_json::Value::Null,
+        "NaN is stored as null"
+    );
+    let pretrained = first.output_checkpoint.unwrap();
+    let checkpoint = h.store.checkpoint(pretrained).await.unwrap();
+    assert_eq!(
+        (checkpoint.kind, checkpoint.finished, checkpoint.job),
+        (JobKind::Pretrain, true, Some(first.id))
+    );
+    assert_eq!(
+        worker.try_execute_next().await.unwrap().unwrap().id,
+        second.id
+    );
+
+    let trained = h.submit(JobKind::Train, Some(pretrained)).await;
+    worker.try_execute_next().await.unwrap().unwrap();
+    let trained_checkpoint = trained.output_checkpoint.unwrap();
+    let ancestors = h
+        .store
+        .checkpoint_ancestors(trained_checkpoint)
+        .await
+        .unwrap();
+    assert_eq!(
+        ancestors.iter().map(|c| c.id).collect::<Vec<_>>(),
+        vec![pretrained]
+    );
+    let children = h.store.checkpoint_children(pretrained).await.unwrap();
+    assert_eq!(
+        children.iter().map(|c| c.id).collect::<Vec<_>>(),
+        vec![trained_checkpoint]
+    );
+
+    let evaluation = h.submit(JobKind::Evaluate, Some(trained_checkpoint)).await;
+    assert_eq!(
+        evaluation.output_checkpoint, None,
+        "evaluations write no checkpoint"
+    );
+    let done = worker.try_execute_next().await.unwrap().unwrap();
+    assert_eq!(done.status, JobStatus::Succeeded);
+    let stored = h
+        .store
+        .latest_evaluation(trained_checkpoint)
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(stored.job, Some(evaluation.id));
+    assert_eq!(
+        stored.report["checkpoint"],
+        serde_json::json!(trained_checkpoint),
+        "named by id, not path"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_failing_or_panicking_job_ends_failed_with_its_error() {
+    let h = Harness::new().await;
+    let failed = h.submit(JobKind::Pretrain, None).await;
+    let done = h
+        .worker(Behaviour::Fail)
+        .try_execute_next()
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!((done.id, done.status), (failed.id, JobStatus::Failed));
+    assert_eq!(done.error.as_deref(), Some("the scene is haunted"));
+
+    let panicked = h.submit(JobKind::Pretrain, None).await;
+    let done = h
+        .worker(Behaviour::Panic)
+        .try_execute_next()
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!((done.id, done.status), (panicked.id, JobStatus::Failed));
+    let error = done.error.unwrap();
+    assert!(
+        error.contains("panicked") && error.contains("wrong shape"),
+        "{error}"
+    );
+    assert!(
+        h.store
+            .checkpoints(&Default::default())
+            .await
+            .unwrap()
+            .is_empty(),
+        "failures register nothing"
+    );
+
+    // The worker is still usable after a panic.
+    h.submit(JobKind::Pretrain, None).await;
+    let done = h
+        .worker(Behaviour::Succeed)
+        .try_execute_next()
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(done.status, JobStatus::Succeeded);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancel_stops_a_running_job_within_seconds_and_keeps_its_checkpoint() {
+    let h = Harness::new().await;
+    let job = h.submit(JobKind::Train, None).await;
+    let worker = h.worker(Behaviour::RunUntilStopped);
+    let running = tokio::spawn(async move { worker.try_execute_next().await });
+    h.wait_for(job.id, |j| j.status == JobStatus::Running && j.step > 0)
+        .await;
+
+    let mut events = h.queue.events().subscribe();
+    let asked = Instant::now();
+    assert!(matches!(
+        h.queue.cancel(job.id).await.unwrap(),
+        crate::store::jobs::CancelOutcome::Stopping(_)
+    ));
+    let done = tokio::time::timeout(Duration::from_secs(5), running)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert!(
+        asked.elapsed() < Duration::from_secs(2),
+        "stopped in {:?}",
+        asked.elapsed()
+    );
+    assert_eq!(done.status, JobStatus::Cancelled);
+    let checkpoint = h
+        .store
+        .checkpoint(job.output_checkpoint.unwrap())
+        .await
+        .unwrap();
+    assert!(
+        !checkpoint.finished && checkpoint.steps > 0,
+        "{checkpoint:?}"
+    );
+    assert_eq!(done.checkpoint_step, Some(checkpoint.steps));
+    // The stream saw it end.
+    let mut final_status = None;
+    while let Ok(event) = events.try_recv() {
+        if event.is_final() {
+            final_status = Some(event);
+        }
+    }
+    assert!(
+        matches!(final_status, Some(JobEvent::Status { job }) if job.status == JobStatus::Cancelled)
+    );
+    assert!(matches!(
+        h.queue.cancel(job.id).await.unwrap(),
+        crate::store::jobs::CancelOutcome::AlreadyEnded(_)
+    ));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cancel_recorded_in_the_database_reaches_the_job_through_its_heartbeat() {
+    let h = Harness::new().await;
+    let job = h.submit(JobKind::Train, None).await;
+    let worker = h.worker(Behaviour::RunUntilStopped);
+    let running = tokio::spawn(async move { worker.try_execute_next().await });
+    h.wait_for(job.id, |j| j.status == JobStatus::Running).await;
+    // As another process sharing the database would: the row only, no stop flag.
+    h.store.request_cancel(job.id).await.unwrap();
+    let done = tokio::time::timeout(Duration::from_secs(5), running)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert_eq!(done.status, JobStatus::Cancelled);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn shutdown_requeues_running_jobs_and_start_up_requeues_orphans() {
+    let mut h = Harness::new().await;
+    let job = h.submit(JobKind::Train, None).await;
+    let pool = WorkerPool::start(1, h.worker(Behaviour::RunUntilStopped));
+    h.wait_for(job.id, |j| j.checkpoint_step.is_some()).await;
+    pool.shutdown(Duration::from_secs(5)).await;
+    let requeued = h.store.job(job.id).await.unwrap();
+    assert_eq!((requeued.status, requeued.attempts), (JobStatus::Queued, 1));
+    assert_eq!(
+        requeued.step,
+        requeued.checkpoint_step.unwrap(),
+        "wound back to its checkpoint"
+    );
+    assert!(
+        h.store
+            .checkpoints(&Default::default())
+            .await
+            .unwrap()
+            .is_empty(),
+        "not a result yet"
+    );
+
+    // A shut-down queue stops whatever is claimed from it; a restarted server has a new one.
+    h.queue = JobQueue::new(h.store.clone());
+
+    // A process that dies leaves the job running; the next start-up requeues it and trims the
+    // series back to the last checkpoint.
+    let claimed = h.store.claim_next_job("doomed").await.unwrap().unwrap();
+    assert_eq!((claimed.id, claimed.attempts), (job.id, 2));
+    let checkpoint_step = claimed.checkpoint_step.unwrap();
+    for step in [checkpoint_step + 10, checkpoint_step + 20] {
+        let report = ProgressReport {
+            step,
+            total: 100,
+            frames_per_second: 1.0,
+            metrics: Default::default(),
+        };
+        h.store.record_progress(job.id, &report).await.unwrap();
+    }
+    assert_eq!(h.store.requeue_interrupted_jobs().await.unwrap(), 1);
+    let orphan = h.store.job(job.id).await.unwrap();
+    assert_eq!(
+        (orphan.status, orphan.step),
+        (JobStatus::Queued, checkpoint_step)
+    );
+    let series = h.store.job_metrics(job.id).await.unwrap();
+    assert!(
+        series.iter().all(|p| p.step <= checkpoint_step),
+        "{series:?}"
+    );
+
+    // It resumes and can still be cancelled.
+    let worker = h.worker(Behaviour::RunUntilStopped);
+    let running = tokio::spawn(async move { worker.try_execute_next().await });
+    h.wait_for(job.id, |j| j.status == JobStatus::Running).await;
+    h.queue.cancel(job.id).await.unwrap();
+    let done = tokio::time::timeout(Duration::from_secs(5), running)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert_eq!((done.status, done.attempts), (JobStatus::Cancelled, 3));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_queued_job_is_cancelled_at_once_and_never_runs() {
+    let h = Harness::new().await;
+    let job = h.submit(JobKind::Pretrain, None).await;
+    assert!(matches!(
+        h.queue.cancel(job.id).await.unwrap(),
+        crate::store::jobs::CancelOutcome::Cancelled(_)
+    ));
+    assert!(h
+        .worker(Behaviour::Succeed)
+        .try_execute_next()
+        .await
+        .unwrap()
+        .is_none());
+    assert_eq!(
+        h.store.job(job.id).await.unwrap().status,
+        JobStatus::Cancelled
+    );
+}

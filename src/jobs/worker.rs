@@ -1,0 +1,382 @@
+//! Workers: each claims the oldest queued job, runs it on a blocking thread, and records what
+//! happens. While a job runs, its worker heartbeats the row (and picks up cancel requests made
+//! elsewhere), and a recorder writes each progress report to SQLite and the event stream as it
+//! comes, so the job thread never waits on the database.
+//!
+//! How a job ends: its output is registered (checkpoint row or evaluation) in the same
+//! transaction that marks it `succeeded`; an error or a panic marks it `failed` with the
+//! message; a stop on cancel marks it `cancelled` and registers the checkpoint it wrote on the
+//! way out; a stop on shutdown puts it back in the queue.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+
+use super::runner::{JobOutput, JobRunner, JobSpec};
+use super::{JobEvent, JobQueue, StopFlag, StopReason};
+use crate::store::cache::SceneCache;
+use crate::store::checkpoints::{NewCheckpoint, NewEvaluation};
+use crate::store::jobs::{JobEnd, JobRecord};
+use crate::store::{Id, Store, StoreError};
+use crate::train::{Checkpoint, JobConfig, Progress, ProgressReport, Stopped};
+
+#[derive(Debug, Clone)]
+pub struct WorkerSettings {
+    /// How often a running job's row is touched (and checked for a cancel request).
+    pub heartbeat: Duration,
+    /// How often an idle worker looks for work it was not woken for (jobs queued by another
+    /// process sharing the database).
+    pub idle_poll: Duration,
+}
+
+impl Default for WorkerSettings {
+    fn default() -> Self {
+        WorkerSettings {
+            heartbeat: Duration::from_secs(2),
+            idle_poll: Duration::from_secs(5),
+        }
+    }
+}
+
+/// One worker. [`Worker::try_execute_next`] runs a single job, which is how tests step the
+/// queue; [`WorkerPool`] loops it.
+#[derive(Clone)]
+pub struct Worker {
+    name: String,
+    queue: JobQueue,
+    scenes: SceneCache,
+    runner: Arc<dyn JobRunner>,
+    settings: WorkerSettings,
+}
+
+impl Worker {
+    pub fn new(
+        name: impl Into<String>,
+        queue: JobQueue,
+        scenes: SceneCache,
+        runner: Arc<dyn JobRunner>,
+        settings: WorkerSettings,
+    ) -> Worker {
+        Worker {
+            name: name.into(),
+            queue,
+            scenes,
+            runner,
+            settings,
+        }
+    }
+
+    fn store(&self) -> &Store {
+        self.queue.store()
+    }
+
+    /// Claims the oldest queued job and runs it to its end; `None` when the queue is empty.
+    /// Errors are the database's: a job's own failure is its row's `failed` status.
+    pub async fn try_execute_next(&self) -> Result<Option<JobRecord>, StoreError> {
+        let Some(job) = self.store().claim_next_job(&self.name).await? else {
+            return Ok(None);
+        };
+        tracing::info!(job = %job.id, kind = job.kind.name(), attempt = job.attempts, worker = %self.name, "job started");
+        self.queue.events().publish(JobEvent::status(&job));
+        let stop = self.queue.register(job.id);
+        if job.cancel_requested {
+            stop.request(StopReason::Cancel);
+        }
+        let end = match self.prepare(&job).await {
+            Ok(spec) => self.run(&job, spec, stop.clone()).await,
+            Err(reason) => JobEnd::Failed { error: reason },
+        };
+        self.queue.unregister(job.id);
+        let ended = self.store().end_job(job.id, end).await?;
+        match &ended.error {
+            Some(error) => {
+                tracing::warn!(job = %ended.id, status = ended.status.name(), %error, "job ended")
+            }
+            None => tracing::info!(job = %ended.id, status = ended.status.name(), "job ended"),
+        }
+        self.queue.events().publish(JobEvent::status(&ended));
+        Ok(Some(ended))
+    }
+
+    /// Resolves the row into what the runner needs; an error is the job's failure reason.
+    async fn prepare(&self, job: &JobRecord) -> Result<JobSpec, String> {
+        let config: JobConfig = serde_json::from_value(job.config.clone())
+            .map_err(|e| format!("the stored job config does not parse: {e}"))?;
+        let scene = job.scene.ok_or("the job's scene has been deleted")?;
+        let loaded = self
+            .scenes
+            .get(scene)
+            .await
+            .map_err(|e| format!("loading scene {scene}: {e}"))?;
+        let dir = self.store().dir();
+        Ok(JobSpec {
+            id: job.id,
+            kind: job.kind,
+            scene: loaded.scene.clone(),
+            goals: job.goals.clone(),
+            config,
+            init: job.checkpoint.map(|c| dir.checkpoint_dir(c)),
+            out: job.output_checkpoint.map(|c| dir.checkpoint_dir(c)),
+        })
+    }
+
+    /// Runs the job on a blocking thread beside its heartbeat and its recorder.
+    async fn run(&self, job: &JobRecord, spec: JobSpec, stop: Arc<StopFlag>) -> JobEnd {
+        let (reports, recorder) = self.spawn_recorder(job.id);
+        let heartbeat = self.spawn_heartbeat(job.id, stop.clone());
+        let runner = self.runner.clone();
+        let thread_stop = stop.clone();
+        let outcome = tokio::task::spawn_blocking(move || {
+            let mut progress = JobProgress {
+                reports,
+                stop: thread_stop,
+            };
+            let result = runner.run(&spec, &mut progress);
+            // A stopped job's last checkpoint is read here, off the async threads.
+            let left = match &result {
+                Err(e) if e.downcast_ref::<Stopped>().is_some() => {
+                    spec.out.as_deref().map(Checkpoint::open_if_present)
+                }
+                _ => None,
+            };
+            (result, left)
+        })
+        .await;
+        heartbeat.abort();
+        // The recorder ends when the job thread's sender is gone; waiting for it keeps the
+        // series complete before the end is recorded.
+        let _ = recorder.await;
+        let (result, left) = match outcome {
+            Ok(done) => done,
+            Err(join) => {
+                let reason = panic_message(join);
+                return JobEnd::Failed {
+                    error: format!("the job panicked: {reason}"),
+                };
+            }
+        };
+        match result {
+            Ok(JobOutput::Checkpoint(meta)) => JobEnd::Succeeded {
+                checkpoint: job
+                    .output_checkpoint
+                    .map(|id| self.new_checkpoint(job, id, *meta)),
+                evaluation: None,
+            },
+            Ok(JobOutput::Evaluation(mut report)) => match job.checkpoint {
+                Some(checkpoint) => {
+                    // The library names the checkpoint by its path; the service by its id.
+                    if let Some(fields) = report.as_object_mut() {
+                        fields.insert("checkpoint".into(), serde_json::json!(checkpoint));
+                    }
+                    JobEnd::Succeeded {
+                        checkpoint: None,
+                        evaluation: Some(NewEvaluation {
+                            checkpoint,
+                            job: job.id,
+                            report,
+                        }),
+                    }
+                }
+                None => JobEnd::Failed {
+                    error: "an evaluation finished without a checkpoint to attach it to".into(),
+                },
+            },
+            Err(error) if error.downcast_ref::<Stopped>().is_some() => match stop.reason() {
+                Some(StopReason::Cancel) => JobEnd::Cancelled {
+                    checkpoint: self.checkpoint_left(job, left),
+                },
+                Some(StopReason::Shutdown) => JobEnd::Requeued,
+                None => JobEnd::Failed {
+                    error: format!("the job stopped unasked: {error:#}"),
+                },
+            },
+            Err(error) => JobEnd::Failed {
+                error: format!("{error:#}"),
+            },
+        }
+    }
+
+    fn new_checkpoint(
+        &self,
+        job: &JobRecord,
+        id: Id,
+        meta: crate::train::CheckpointMeta,
+    ) -> NewCheckpoint {
+        NewCheckpoint {
+            id,
+            job: job.id,
+            scene: job.scene,
+            parent: job.checkpoint,
+            meta,
+        }
+    }
+
+    /// The checkpoint a stopped job wrote on its way out, if it holds one.
+    fn checkpoint_left(
+        &self,
+        job: &JobRecord,
+        left: Option<anyhow::Result<Option<Checkpoint>>>,
+    ) -> Option<NewCheckpoint> {
+        let id = job.output_checkpoint?;
+        match left? {
+            Ok(Some(checkpoint)) => Some(self.new_checkpoint(job, id, checkpoint.meta)),
+            Ok(None) => None,
+            Err(e) => {
+                tracing::warn!(job = %job.id, error = %format!("{e:#}"), "a stopped job left an unreadable checkpoint");
+                None
+            }
+        }
+    }
+
+    /// Writes progress to the database and the event stream in arrival order.
+    fn spawn_recorder(&self, job: Id) -> (mpsc::UnboundedSender<ProgressEvent>, JoinHandle<()>) {
+        let (sender, mut receiver) = mpsc::unbounded_channel();
+        let queue = self.queue.clone();
+        let handle = tokio::spawn(async move {
+            while let Some(event) = receiver.recv().await {
+                let (written, event) = match event {
+                    ProgressEvent::Report(report) => (
+                        queue.store().record_progress(job, &report).await,
+                        JobEvent::progress(job, &report),
+                    ),
+                    ProgressEvent::CheckpointWritten { step } => (
+                        queue.store().record_checkpoint_written(job, step).await,
+                        JobEvent::Checkpoint { job, step },
+                    ),
+                };
+                if let Err(e) = written {
+                    tracing::error!(%job, error = %e, "could not record a job's progress");
+                }
+                queue.events().publish(event);
+            }
+        });
+        (sender, handle)
+    }
+
+    /// Touches the row while the job runs, and stops the job on a cancel requested through
+    /// the database.
+    fn spawn_heartbeat(&self, job: Id, stop: Arc<StopFlag>) -> JoinHandle<()> {
+        let store = self.store().clone();
+        let period = self.settings.heartbeat;
+        tokio::spawn(async move {
+            let mut ticks = tokio::time::interval(period);
+            ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                ticks.tick().await;
+                match store.heartbeat(job).await {
+                    Ok(true) => stop.request(StopReason::Cancel),
+                    Ok(false) => {}
+                    Err(e) => tracing::warn!(%job, error = %e, "heartbeat failed"),
+                }
+            }
+        })
+    }
+}
+
+fn panic_message(join: tokio::task::JoinError) -> String {
+    if !join.is_panic() {
+        return join.to_string();
+    }
+    let payload = join.into_panic();
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
+}
+
+enum ProgressEvent {
+    Report(ProgressReport),
+    CheckpointWritten { step: u64 },
+}
+
+/// The job thread's [`Progress`]: hands reports to the recorder without blocking, and reads
+/// the stop flag.
+struct JobProgress {
+    reports: mpsc::UnboundedSender<ProgressEvent>,
+    stop: Arc<StopFlag>,
+}
+
+impl Progress for JobProgress {
+    fn report(&mut self, report: &ProgressReport) {
+        let _ = self.reports.send(ProgressEvent::Report(report.clone()));
+    }
+
+    fn should_stop(&mut self) -> bool {
+        self.stop.is_requested()
+    }
+
+    fn checkpoint_written(&mut self, _path: &Path, step: u64) {
+        let _ = self.reports.send(ProgressEvent::CheckpointWritten { step });
+    }
+}
+
+/// `count` workers looping [`Worker::try_execute_next`] until shut down.
+pub struct WorkerPool {
+    queue: JobQueue,
+    shutdown: watch::Sender<bool>,
+    handles: Vec<JoinHandle<()>>,
+}
+
+impl WorkerPool {
+    pub fn start(count: usize, worker: Worker) -> WorkerPool {
+        let (shutdown, _) = watch::channel(false);
+        let queue = worker.queue.clone();
+        let handles = (0..count)
+            .map(|index| {
+                let mut worker = worker.clone();
+                worker.name = format!("{}-{index}", worker.name);
+                let shutdown = shutdown.subscribe();
+                tokio::spawn(async move { worker.work(shutdown).await })
+            })
+            .collect();
+        WorkerPool {
+            queue,
+            shutdown,
+            handles,
+        }
+    }
+
+    /// Stops the workers: running jobs are asked to stop (they write a checkpoint and go back
+    /// to the queue) and given `grace` to do so. A job still running after that stays
+    /// `running` in the database and is requeued at the next start-up.
+    pub async fn shutdown(self, grace: Duration) {
+        let _ = self.shutdown.send(true);
+        self.queue.stop_all_for_shutdown();
+        let all = futures::future::join_all(self.handles);
+        if tokio::time::timeout(grace, all).await.is_err() {
+            tracing::warn!(
+                ?grace,
+                "jobs did not stop within the grace period; they resume at the next start-up"
+            );
+        }
+    }
+}
+
+impl Worker {
+    async fn work(self, mut shutdown: watch::Receiver<bool>) {
+        loop {
+            if *shutdown.borrow() {
+                return;
+            }
+            // Armed before looking, so a job queued while we look still wakes us.
+            let woken = self.queue.wake.clone();
+            let notified = woken.notified();
+            tokio::pin!(notified);
+            notified.as_mut().enable();
+            match self.try_execute_next().await {
+                Ok(Some(_)) => continue,
+                Ok(None) => {}
+                Err(e) => tracing::error!(worker = %self.name, error = %e, "could not take a job"),
+            }
+            tokio::select! {
+                _ = &mut notified => {}
+                _ = tokio::time::sleep(self.settings.idle_poll) => {}
+                _ = shutdown.changed() => {}
+            }
+        }
+    }
+}

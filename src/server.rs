@@ -1,0 +1,254 @@
+//! `hausr serve`: the store, the worker pool and the HTTP API in one process over one data dir.
+//!
+//! Start-up takes the data dir's lock (one server per data dir), opens the database, requeues
+//! jobs a dead process left `running` (they resume from their checkpoints), removes files no
+//! row owns, and registers a generated demo scene when there are no scenes, so a new user has
+//! something to try at once. Shutdown stops accepting requests, ends event streams, and asks
+//! running jobs to checkpoint and go back to the queue.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+
+use crate::api::{self, ApiSettings, AppState, HttpMetrics};
+use crate::infer::{InferenceService, InferenceSettings};
+use crate::jobs::{
+    JobQueue, JobRunner, LibraryRunner, SubmitDefaults, Worker, WorkerPool, WorkerSettings,
+};
+use crate::scene::render::{self, RenderOptions};
+use crate::store::cache::SceneCache;
+use crate::store::scenes::SceneSource;
+use crate::store::{DataDir, Store};
+
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    /// Where to listen; port 0 picks a free port ([`RunningServer::addr`] tells which).
+    pub addr: SocketAddr,
+    /// Holds the database and every stored file.
+    pub data_dir: PathBuf,
+    /// Jobs run at once.
+    pub workers: usize,
+    /// libtorch threads per job (`None`: the library's default, all cores). With several
+    /// workers, or `/act` sharing the machine, fewer per job keeps them from fighting over
+    /// cores.
+    pub job_threads: Option<usize>,
+    /// When set, every route but `/healthz` needs `Authorization: Bearer <token>`.
+    pub api_token: Option<String>,
+    /// Largest request body.
+    pub max_upload_bytes: u64,
+    pub request_timeout: Duration,
+    /// Largest mean difference (0..255) at which a goal image still matches a view.
+    pub goal_match_max_distance: f32,
+    /// The web page's files, served at `/` (a missing directory serves nothing).
+    pub static_dir: Option<PathBuf>,
+    /// Generate and register the demo scene when the data dir has no scenes.
+    pub demo_scene: bool,
+    /// Scenes kept decoded in memory.
+    pub scene_cache_size: usize,
+    pub worker_settings: WorkerSettings,
+    /// How long a shutdown waits for running jobs to checkpoint and stop.
+    pub shutdown_grace: Duration,
+    /// How `/act` serves models (queue, batch, libtorch threads, device).
+    pub act: InferenceSettings,
+}
+
+impl Default for ServeConfig {
+    fn default() -> Self {
+        let api = ApiSettings::default();
+        ServeConfig {
+            addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            data_dir: PathBuf::from("data"),
+            workers: 1,
+            job_threads: None,
+            api_token: None,
+            max_upload_bytes: api.max_upload_bytes,
+            request_timeout: api.request_timeout,
+            goal_match_max_distance: api.goal_match_max_distance,
+            static_dir: Some(PathBuf::from("static")),
+            demo_scene: true,
+            scene_cache_size: 4,
+            worker_settings: WorkerSettings::default(),
+            shutdown_grace: Duration::from_secs(30),
+            act: InferenceSettings::default(),
+        }
+    }
+}
+
+/// A started server. Dropping it leaves the server running until the runtime ends; call
+/// [`RunningServer::shutdown`] to stop it cleanly.
+pub struct RunningServer {
+    addr: SocketAddr,
+    stop: watch::Sender<bool>,
+    task: JoinHandle<anyhow::Result<()>>,
+}
+
+impl RunningServer {
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// `http://<addr>`.
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// Stops the server and waits until it has stopped (jobs checkpointed and requeued,
+    /// database closed, data dir unlocked).
+    pub async fn shutdown(self) -> anyhow::Result<()> {
+        let _ = self.stop.send(true);
+        self.task.await.context("the server task panicked")?
+    }
+
+    /// Waits until the server stops by itself (it only does on an error).
+    pub async fn wait(self) -> anyhow::Result<()> {
+        self.task.await.context("the server task panicked")?
+    }
+}
+
+/// Runs the server until Ctrl-C or SIGTERM.
+pub async fn serve(config: ServeConfig) -> anyhow::Result<()> {
+    let RunningServer {
+        addr,
+        stop,
+        mut task,
+    } = start(config).await?;
+    tracing::info!(url = %format!("http://{addr}"), "hausr is serving");
+    tokio::select! {
+        () = shutdown_signal() => {
+            tracing::info!("shutting down");
+            let _ = stop.send(true);
+            task.await.context("the server task panicked")?
+        }
+        ended = &mut task => ended.context("the server task panicked")?,
+    }
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut signal) => {
+                signal.recv().await;
+            }
+            Err(_) => std::future::pending().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {}
+        () = terminate => {}
+    }
+}
+
+/// Starts the server with the training library running jobs.
+pub async fn start(config: ServeConfig) -> anyhow::Result<RunningServer> {
+    start_with_runner(config, Arc::new(LibraryRunner)).await
+}
+
+/// Starts the server with another job runner (tests use runners that fail, panic or wait).
+pub async fn start_with_runner(
+    config: ServeConfig,
+    runner: Arc<dyn JobRunner>,
+) -> anyhow::Result<RunningServer> {
+    let dir = DataDir::create(&config.data_dir)
+        .with_context(|| format!("preparing the data dir {}", config.data_dir.display()))?;
+    let lock = dir.lock()?;
+    let store = Store::open(&config.data_dir)
+        .await
+        .with_context(|| format!("opening the database in {}", config.data_dir.display()))?;
+    let requeued = store.requeue_interrupted_jobs().await?;
+    if requeued > 0 {
+        tracing::info!(
+            requeued,
+            "jobs interrupted by the last shutdown are back in the queue"
+        );
+    }
+    let swept = store.sweep_orphan_files().await?;
+    if swept > 0 {
+        tracing::info!(swept, "removed files no row owned");
+    }
+    let scenes = SceneCache::new(store.dir().clone(), config.scene_cache_size);
+    if config.demo_scene && store.scene_count().await? == 0 {
+        register_demo_scene(&store, &scenes).await?;
+    }
+
+    let queue = JobQueue::new(store.clone());
+    let worker = Worker::new(
+        "worker",
+        queue.clone(),
+        scenes.clone(),
+        runner,
+        config.worker_settings.clone(),
+    );
+    let pool = WorkerPool::start(config.workers, worker);
+
+    let (stop, stopped) = watch::channel(false);
+    let inference = Arc::new(InferenceService::new(
+        store.clone(),
+        scenes.clone(),
+        config.act.clone(),
+    ));
+    let state = AppState {
+        store: store.clone(),
+        scenes,
+        jobs: queue,
+        http_metrics: Arc::new(HttpMetrics::default()),
+        settings: Arc::new(ApiSettings {
+            api_token: config.api_token.clone().filter(|t| !t.is_empty()),
+            max_upload_bytes: config.max_upload_bytes,
+            request_timeout: config.request_timeout,
+            goal_match_max_distance: config.goal_match_max_distance,
+            static_dir: config.static_dir.clone(),
+            submit: SubmitDefaults {
+                job_threads: config.job_threads,
+            },
+            workers: config.workers,
+        }),
+        shutdown: stopped.clone(),
+        inference,
+    };
+    let listener = TcpListener::bind(config.addr)
+        .await
+        .with_context(|| format!("binding {}", config.addr))?;
+    let addr = listener.local_addr()?;
+    let grace = config.shutdown_grace;
+    let task = tokio::spawn(async move {
+        let _lock = lock;
+        let mut stopped_http = stopped.clone();
+        let served = axum::serve(listener, api::app(state))
+            .with_graceful_shutdown(async move {
+                let _ = stopped_http.wait_for(|stopped| *stopped).await;
+            })
+            .await;
+        pool.shutdown(grace).await;
+        store.close().await;
+        served.context("serving HTTP")
+    });
+    Ok(RunningServer { addr, stop, task })
+}
+
+/// Renders the default layout and registers it.
+async fn register_demo_scene(store: &Store, scenes: &SceneCache) -> anyhow::Result<()> {
+    let layout = render::DEFAULT_LAYOUT;
+    let scene =
+        tokio::task::spawn_blocking(move || render::generate(layout, &RenderOptions::default()))
+            .await?
+            .with_context(|| format!("rendering the demo scene '{layout}'"))?;
+    let scene = Arc::new(scene);
+    let record = store
+        .add_scene(scene.clone(), SceneSource::Generated)
+        .await?;
+    scenes.insert(record.id, scene);
+    tracing::info!(scene = %record.id, layout, states = record.states, "registered the demo scene");
+    Ok(())
+}

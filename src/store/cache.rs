@@ -1,0 +1,116 @@
+//! Scenes loaded into memory. A scene's archive takes a while to decode and its views are
+//! large, so the few in use are kept (least recently used goes first), each loaded once even
+//! when many requests ask at the same time. Stored scenes never change, so an entry is never
+//! stale; a deleted scene is evicted.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
+
+use tokio::sync::OnceCell;
+
+use super::{DataDir, Id, StoreError};
+use crate::env::preprocess::SceneFrames;
+use crate::env::DEFAULT_RESOLUTION;
+use crate::scene::Scene;
+
+/// A scene in memory, with its views preprocessed for goal matching on first use.
+#[derive(Debug)]
+pub struct LoadedScene {
+    pub scene: Arc<Scene>,
+    match_frames: OnceLock<SceneFrames>,
+}
+
+impl LoadedScene {
+    pub fn new(scene: Arc<Scene>) -> LoadedScene {
+        LoadedScene {
+            scene,
+            match_frames: OnceLock::new(),
+        }
+    }
+
+    /// Every view after the training preprocessing at the paper's resolution: what goal images
+    /// are compared with. Blocking (it preprocesses every view the first time).
+    pub fn match_frames(&self) -> &SceneFrames {
+        self.match_frames
+            .get_or_init(|| SceneFrames::new(&self.scene, DEFAULT_RESOLUTION))
+    }
+}
+
+type Slot = Arc<OnceCell<Arc<LoadedScene>>>;
+
+#[derive(Debug)]
+struct Entries {
+    slots: HashMap<Id, Slot>,
+    /// Least recently used first.
+    order: Vec<Id>,
+}
+
+/// Loaded scenes, at most `capacity` of them.
+#[derive(Debug, Clone)]
+pub struct SceneCache {
+    dir: DataDir,
+    capacity: usize,
+    entries: Arc<Mutex<Entries>>,
+}
+
+impl SceneCache {
+    pub fn new(dir: DataDir, capacity: usize) -> SceneCache {
+        SceneCache {
+            dir,
+            capacity: capacity.max(1),
+            entries: Arc::new(Mutex::new(Entries {
+                slots: HashMap::new(),
+                order: Vec::new(),
+            })),
+        }
+    }
+
+    /// The stored scene `id`, loading it on a blocking thread when it is not in memory. The
+    /// caller has checked that the scene's row exists.
+    pub async fn get(&self, id: Id) -> Result<Arc<LoadedScene>, StoreError> {
+        let slot = self.slot(id);
+        let path = self.dir.scene_file(id);
+        let loaded = slot
+            .get_or_try_init(|| async move {
+                let scene = tokio::task::spawn_blocking(move || Scene::load(&path))
+                    .await
+                    .map_err(|e| {
+                        StoreError::corrupt(format!("loading scene {id} panicked: {e}"))
+                    })??;
+                Ok::<_, StoreError>(Arc::new(LoadedScene::new(Arc::new(scene))))
+            })
+            .await;
+        match loaded {
+            Ok(loaded) => Ok(loaded.clone()),
+            Err(e) => {
+                self.evict(id);
+                Err(e)
+            }
+        }
+    }
+
+    /// Puts a scene that is already in memory (just uploaded) into the cache.
+    pub fn insert(&self, id: Id, scene: Arc<Scene>) {
+        let slot = self.slot(id);
+        let _ = slot.set(Arc::new(LoadedScene::new(scene)));
+    }
+
+    pub fn evict(&self, id: Id) {
+        let mut entries = self.entries.lock().expect("scene cache lock");
+        entries.slots.remove(&id);
+        entries.order.retain(|e| *e != id);
+    }
+
+    /// The slot for `id`, marked most recently used; evicts the least recently used beyond
+    /// the capacity (holders of its `Arc` keep their copy).
+    fn slot(&self, id: Id) -> Slot {
+        let mut entries = self.entries.lock().expect("scene cache lock");
+        entries.order.retain(|e| *e != id);
+        entries.order.push(id);
+        while entries.order.len() > self.capacity {
+            let oldest = entries.order.remove(0);
+            entries.slots.remove(&oldest);
+        }
+        entries.slots.entry(id).or_default().clone()
+    }
+}

@@ -1,0 +1,499 @@
+//! Job rows: the queue, each job's progress, and its metric series.
+//!
+//! A job goes `queued` → `running` → `succeeded` | `failed` | `cancelled`; a running job whose
+//! process died (or that was stopped by a shutdown) goes back to `queued` and resumes from its
+//! last checkpoint. Every transition is one statement guarded by the status it leaves, so two
+//! workers (or a worker and a cancel request) cannot both win it.
+
+use serde::Serialize;
+use sqlx::sqlite::SqliteRow;
+use sqlx::{FromRow, Row, SqliteConnection};
+
+use super::checkpoints::{insert_checkpoint, insert_evaluation, NewCheckpoint, NewEvaluation};
+use super::{json_column, now, parsed_column, Id, Store, StoreError};
+use crate::train::progress::ProgressReport;
+use crate::train::JobKind;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JobStatus {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+    Cancelled,
+}
+
+impl JobStatus {
+    pub const ALL: [JobStatus; 5] = [
+        JobStatus::Queued,
+        JobStatus::Running,
+        JobStatus::Succeeded,
+        JobStatus::Failed,
+        JobStatus::Cancelled,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Succeeded => "succeeded",
+            JobStatus::Failed => "failed",
+            JobStatus::Cancelled => "cancelled",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<JobStatus> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// Whether the job will not change any more.
+    pub fn is_terminal(self) -> bool {
+        matches!(
+            self,
+            JobStatus::Succeeded | JobStatus::Failed | JobStatus::Cancelled
+        )
+    }
+}
+
+/// A job as stored.
+#[derive(Debug, Clone, Serialize)]
+pub struct JobRecord {
+    pub id: Id,
+    pub kind: JobKind,
+    pub status: JobStatus,
+    /// `None` once the scene has been deleted (finished jobs only).
+    pub scene: Option<Id>,
+    /// Goal states.
+    pub goals: Vec<usize>,
+    /// The checkpoint it starts from.
+    pub checkpoint: Option<Id>,
+    /// The checkpoint it writes (its id is fixed at submission; the row appears when the job
+    /// ends holding one).
+    pub output_checkpoint: Option<Id>,
+    /// The full job configuration, defaults resolved.
+    pub config: serde_json::Value,
+    pub step: u64,
+    pub total_steps: u64,
+    /// 0..=1.
+    pub progress: f64,
+    pub frames_per_second: Option<f64>,
+    /// The latest report's metrics.
+    pub metrics: Option<serde_json::Value>,
+    /// Step of the newest checkpoint written: where the job resumes after a restart.
+    pub checkpoint_step: Option<u64>,
+    pub error: Option<String>,
+    pub cancel_requested: bool,
+    /// Times a worker has started it (more than one after restarts).
+    pub attempts: u32,
+    pub worker: Option<String>,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub heartbeat_at: Option<String>,
+    pub finished_at: Option<String>,
+}
+
+fn decode_error(e: StoreError) -> sqlx::Error {
+    sqlx::Error::Decode(e.into())
+}
+
+impl FromRow<'_, SqliteRow> for JobRecord {
+    fn from_row(row: &SqliteRow) -> Result<Self, sqlx::Error> {
+        let kind: String = row.try_get("kind")?;
+        let status: String = row.try_get("status")?;
+        let goals: String = row.try_get("goals")?;
+        let config: String = row.try_get("config")?;
+        let metrics: Option<String> = row.try_get("metrics")?;
+        Ok(JobRecord {
+            id: row.try_get("id")?,
+            kind: parsed_column("kind", &kind, JobKind::parse).map_err(decode_error)?,
+            status: parsed_column("status", &status, JobStatus::parse).map_err(decode_error)?,
+            scene: row.try_get("scene_id")?,
+            goals: json_column("goals", &goals).map_err(decode_error)?,
+            checkpoint: row.try_get("input_checkpoint_id")?,
+            output_checkpoint: row.try_get("output_checkpoint_id")?,
+            config: json_column("config", &config).map_err(decode_error)?,
+            step: row.try_get::<i64, _>("step")? as u64,
+            total_steps: row.try_get::<i64, _>("total_steps")? as u64,
+            progress: row.try_get("progress")?,
+            frames_per_second: row.try_get("frames_per_second")?,
+            metrics: metrics
+                .map(|m| json_column("metrics", &m))
+                .transpose()
+                .map_err(decode_error)?,
+            checkpoint_step: row
+                .try_get::<Option<i64>, _>("checkpoint_step")?
+                .map(|s| s as u64),
+            error: row.try_get("error")?,
+            cancel_requested: row.try_get("cancel_requested")?,
+            attempts: row.try_get("attempts")?,
+            worker: row.try_get("worker")?,
+            created_at: row.try_get("created_at")?,
+            started_at: row.try_get("started_at")?,
+            heartbeat_at: row.try_get("heartbeat_at")?,
+            finished_at: row.try_get("finished_at")?,
+        })
+    }
+}
+
+/// A validated job to queue.
+#[derive(Debug, Clone)]
+pub struct NewJob {
+    pub kind: JobKind,
+    pub scene: Id,
+    pub goals: Vec<usize>,
+    pub checkpoint: Option<Id>,
+    pub config: crate::train::JobConfig,
+}
+
+/// One point of a job's metric series.
+#[derive(Debug, Clone, Serialize)]
+pub struct MetricPoint {
+    pub step: u64,
+    pub total_steps: u64,
+    pub frames_per_second: f64,
+    pub metrics: serde_json::Value,
+    pub recorded_at: String,
+}
+
+impl FromRow<'_, SqliteRow> for MetricPoint {
+    fn from_row(row: &SqliteRow) -> Result<Self, sqlx::Error> {
+        let metrics: String = row.try_get("metrics")?;
+        Ok(MetricPoint {
+            step: row.try_get::<i64, _>("step")? as u64,
+            total_steps: row.try_get::<i64, _>("total_steps")? as u64,
+            frames_per_second: row.try_get("frames_per_second")?,
+            metrics: json_column("metrics", &metrics).map_err(decode_error)?,
+            recorded_at: row.try_get("recorded_at")?,
+        })
+    }
+}
+
+/// Filters of a job listing.
+#[derive(Debug, Clone, Default)]
+pub struct JobFilter {
+    pub status: Option<JobStatus>,
+    pub kind: Option<JobKind>,
+    pub scene: Option<Id>,
+    pub limit: u32,
+}
+
+/// How a running job ended.
+#[derive(Debug)]
+pub enum JobEnd {
+    Succeeded {
+        checkpoint: Option<NewCheckpoint>,
+        evaluation: Option<NewEvaluation>,
+    },
+    /// Failed or panicked. A checkpoint it wrote before failing stays in its directory,
+    /// unregistered: it is not a result.
+    Failed { error: String },
+    /// Stopped on a cancel request, keeping the checkpoint it wrote when it stopped.
+    Cancelled { checkpoint: Option<NewCheckpoint> },
+    /// Stopped by a shutdown: back in the queue, to resume from its checkpoint.
+    Requeued,
+}
+
+/// What a cancel request did.
+#[derive(Debug)]
+pub enum CancelOutcome {
+    /// The job was queued and is now cancelled.
+    Cancelled(JobRecord),
+    /// The job is running and has been asked to stop.
+    Stopping(JobRecord),
+    /// The job had already ended.
+    AlreadyEnded(JobRecord),
+}
+
+impl Store {
+    /// Queues a job; the output checkpoint's id is fixed now, so a restarted job finds the
+    /// directory it was writing.
+    pub async fn insert_job(&self, job: NewJob) -> Result<JobRecord, StoreError> {
+        let output = job.kind.writes_checkpoint().then(Id::new);
+        let config = serde_json::to_string(&job.config).map_err(StoreError::corrupt)?;
+        let goals = serde_json::to_string(&job.goals).map_err(StoreError::corrupt)?;
+        let total_steps = if job.kind == JobKind::Evaluate {
+            0
+        } else {
+            job.config.steps
+        };
+        let inserted = sqlx::query_as(
+            "INSERT INTO jobs (id, kind, status, scene_id, goals, input_checkpoint_id,
+                               output_checkpoint_id, config, total_steps, created_at)
+             VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)
+             RETURNING *",
+        )
+        .bind(Id::new())
+        .bind(job.kind.name())
+        .bind(job.scene)
+        .bind(goals)
+        .bind(job.checkpoint)
+        .bind(output)
+        .bind(config)
+        .bind(total_steps as i64)
+        .bind(now())
+        .fetch_one(self.pool())
+        .await;
+        inserted.map_err(|e| {
+            if super::goals::is_foreign_key_violation(&e) {
+                StoreError::Conflict(
+                    "the job's scene or checkpoint was deleted while it was being queued".into(),
+                )
+            } else {
+                e.into()
+            }
+        })
+    }
+
+    pub async fn job(&self, id: Id) -> Result<JobRecord, StoreError> {
+        sqlx::query_as("SELECT * FROM jobs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(self.pool())
+            .await?
+            .ok_or_else(|| StoreError::not_found("job", id))
+    }
+
+    /// Jobs matching `filter`, newest first.
+    pub async fn jobs(&self, filter: &JobFilter) -> Result<Vec<JobRecord>, StoreError> {
+        Ok(sqlx::query_as(
+            "SELECT * FROM jobs
+             WHERE (?1 IS NULL OR status = ?1) AND (?2 IS NULL OR kind = ?2) AND (?3 IS NULL OR scene_id = ?3)
+             ORDER BY seq DESC LIMIT ?4",
+        )
+        .bind(filter.status.map(JobStatus::name))
+        .bind(filter.kind.map(JobKind::name))
+        .bind(filter.scene)
+        .bind(filter.limit)
+        .fetch_all(self.pool())
+        .await?)
+    }
+
+    /// Jobs per status (all statuses, zeros included).
+    pub async fn job_counts(&self) -> Result<Vec<(JobStatus, u64)>, StoreError> {
+        let rows: Vec<(String, i64)> =
+            sqlx::query_as("SELECT status, COUNT(*) FROM jobs GROUP BY status")
+                .fetch_all(self.pool())
+                .await?;
+        Ok(JobStatus::ALL
+            .into_iter()
+            .map(|status| {
+                let count = rows
+                    .iter()
+                    .find(|(name, _)| name == status.name())
+                    .map_or(0, |(_, n)| *n);
+                (status, count as u64)
+            })
+            .collect())
+    }
+
+    /// Marks the oldest queued job running for `worker` and returns it, in one statement: a
+    /// write statement holds SQLite's write lock from its first read, so concurrent claims
+    /// never return the same job.
+    pub async fn claim_next_job(&self, worker: &str) -> Result<Option<JobRecord>, StoreError> {
+        Ok(sqlx::query_as(
+            "UPDATE jobs
+             SET status = 'running', worker = ?1, attempts = attempts + 1,
+                 started_at = COALESCE(started_at, ?2), heartbeat_at = ?2
+             WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1)
+               AND status = 'queued'
+             RETURNING *",
+        )
+        .bind(worker)
+        .bind(now())
+        .fetch_optional(self.pool())
+        .await?)
+    }
+
+    /// Records that the job's worker is alive; returns whether a cancel has been requested.
+    pub async fn heartbeat(&self, id: Id) -> Result<bool, StoreError> {
+        let row: Option<(bool,)> = sqlx::query_as(
+            "UPDATE jobs SET heartbeat_at = ? WHERE id = ? AND status = 'running' RETURNING cancel_requested",
+        )
+        .bind(now())
+        .bind(id)
+        .fetch_optional(self.pool())
+        .await?;
+        Ok(row.is_some_and(|(cancel,)| cancel))
+    }
+
+    /// Stores a progress report: the job's latest figures and one point of its series.
+    pub async fn record_progress(&self, id: Id, report: &ProgressReport) -> Result<(), StoreError> {
+        let metrics = serde_json::to_string(&report.metrics).map_err(StoreError::corrupt)?;
+        let recorded_at = now();
+        let mut tx = self.pool().begin().await?;
+        sqlx::query(
+            "UPDATE jobs SET step = ?, total_steps = ?, progress = ?, frames_per_second = ?, metrics = ?,
+                             heartbeat_at = ?
+             WHERE id = ? AND status = 'running'",
+        )
+        .bind(report.step as i64)
+        .bind(report.total as i64)
+        .bind(report.fraction())
+        .bind(finite_or_zero(report.frames_per_second))
+        .bind(&metrics)
+        .bind(&recorded_at)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query(
+            "INSERT INTO job_metrics (job_id, step, total_steps, frames_per_second, metrics, recorded_at)
+             VALUES (?, ?, ?, ?, ?, ?)",
+        )
+        .bind(id)
+        .bind(report.step as i64)
+        .bind(report.total as i64)
+        .bind(finite_or_zero(report.frames_per_second))
+        .bind(&metrics)
+        .bind(&recorded_at)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Records that a checkpoint at `step` is durably on disk.
+    pub async fn record_checkpoint_written(&self, id: Id, step: u64) -> Result<(), StoreError> {
+        sqlx::query("UPDATE jobs SET checkpoint_step = ? WHERE id = ? AND status = 'running'")
+            .bind(step as i64)
+            .bind(id)
+            .execute(self.pool())
+            .await?;
+        Ok(())
+    }
+
+    /// The job's metric series, oldest first.
+    pub async fn job_metrics(&self, id: Id) -> Result<Vec<MetricPoint>, StoreError> {
+        Ok(
+            sqlx::query_as("SELECT * FROM job_metrics WHERE job_id = ? ORDER BY seq")
+                .bind(id)
+                .fetch_all(self.pool())
+                .await?,
+        )
+    }
+
+    /// Ends a running job, registering what it produced, in one transaction.
+    pub async fn end_job(&self, id: Id, end: JobEnd) -> Result<JobRecord, StoreError> {
+        let mut tx = self.pool().begin().await?;
+        let finished_at = now();
+        let (status, error, checkpoint, evaluation) = match end {
+            JobEnd::Succeeded {
+                checkpoint,
+                evaluation,
+            } => (JobStatus::Succeeded, None, checkpoint, evaluation),
+            JobEnd::Failed { error } => (JobStatus::Failed, Some(error), None, None),
+            JobEnd::Cancelled { checkpoint } => (JobStatus::Cancelled, None, checkpoint, None),
+            JobEnd::Requeued => {
+                let requeued = requeue(&mut tx, Some(id)).await?;
+                tx.commit().await?;
+                return if requeued == 0 {
+                    Err(StoreError::Conflict(format!("job {id} is not running")))
+                } else {
+                    self.job(id).await
+                };
+            }
+        };
+        if let Some(checkpoint) = &checkpoint {
+            insert_checkpoint(&mut tx, checkpoint).await?;
+        }
+        if let Some(evaluation) = &evaluation {
+            insert_evaluation(&mut tx, evaluation).await?;
+        }
+        // A successful job is complete whatever its last report said.
+        let record: Option<JobRecord> = sqlx::query_as(
+            "UPDATE jobs
+             SET status = ?1, error = ?2, finished_at = ?3, worker = NULL,
+                 progress = CASE WHEN ?1 = 'succeeded' THEN 1.0 ELSE progress END,
+                 step = COALESCE(?4, step), checkpoint_step = COALESCE(?4, checkpoint_step)
+             WHERE id = ?5 AND status = 'running'
+             RETURNING *",
+        )
+        .bind(status.name())
+        .bind(error)
+        .bind(finished_at)
+        .bind(checkpoint.as_ref().map(|c| c.meta.steps as i64))
+        .bind(id)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let record =
+            record.ok_or_else(|| StoreError::Conflict(format!("job {id} is not running")))?;
+        tx.commit().await?;
+        Ok(record)
+    }
+
+    /// Cancels a queued job at once, or asks a running one to stop.
+    pub async fn request_cancel(&self, id: Id) -> Result<CancelOutcome, StoreError> {
+        let cancelled: Option<JobRecord> = sqlx::query_as(
+            "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = ?
+             WHERE id = ? AND status = 'queued'
+             RETURNING *",
+        )
+        .bind(now())
+        .bind(id)
+        .fetch_optional(self.pool())
+        .await?;
+        if let Some(job) = cancelled {
+            return Ok(CancelOutcome::Cancelled(job));
+        }
+        let stopping: Option<JobRecord> = sqlx::query_as(
+            "UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = 'running' RETURNING *",
+        )
+        .bind(id)
+        .fetch_optional(self.pool())
+        .await?;
+        if let Some(job) = stopping {
+            return Ok(CancelOutcome::Stopping(job));
+        }
+        let job = self.job(id).await?;
+        // Between the two statements the job may have been claimed; one more try settles it.
+        if job.status == JobStatus::Running {
+            return Box::pin(self.request_cancel(id)).await;
+        }
+        Ok(CancelOutcome::AlreadyEnded(job))
+    }
+
+    /// Puts every job left `running` back in the queue (they were running in a process that
+    /// died: the caller holds the data dir's lock). Returns how many.
+    pub async fn requeue_interrupted_jobs(&self) -> Result<u64, StoreError> {
+        let mut tx = self.pool().begin().await?;
+        let count = requeue(&mut tx, None).await?;
+        tx.commit().await?;
+        Ok(count)
+    }
+}
+
+/// Returns running jobs (one, or all) to the queue. The job restarts from its newest
+/// checkpoint, so its figures and series are wound back to that step: what it reported beyond
+/// it will be redone.
+async fn requeue(connection: &mut SqliteConnection, job: Option<Id>) -> Result<u64, StoreError> {
+    sqlx::query(
+        "DELETE FROM job_metrics
+         WHERE job_id IN (SELECT id FROM jobs WHERE status = 'running' AND (?1 IS NULL OR id = ?1))
+           AND step > COALESCE((SELECT checkpoint_step FROM jobs WHERE jobs.id = job_metrics.job_id), 0)",
+    )
+    .bind(job)
+    .execute(&mut *connection)
+    .await?;
+    let requeued = sqlx::query(
+        "UPDATE jobs
+         SET status = 'queued', worker = NULL, heartbeat_at = NULL,
+             step = COALESCE(checkpoint_step, 0),
+             progress = CASE WHEN total_steps > 0
+                             THEN MIN(1.0, CAST(COALESCE(checkpoint_step, 0) AS REAL) / total_steps)
+                             ELSE 0 END
+         WHERE status = 'running' AND (?1 IS NULL OR id = ?1)",
+    )
+    .bind(job)
+    .execute(&mut *connection)
+    .await?
+    .rows_affected();
+    Ok(requeued)
+}
+
+/// SQLite stores NaN as NULL, which the NOT NULL columns refuse.
+fn finite_or_zero(value: f64) -> f64 {
+    if value.is_finite() {
+        value
+    } else {
+        0.0
+    }
+}

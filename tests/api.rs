@@ -1,0 +1,1448 @@
+//! The service over real HTTP: each test starts the real server on port 0 with a fresh data
+//! dir and talks to it with reqwest. Scenes are the `tiny` layout rendered at 64×48, saved as
+//! a native zip with `Scene::save`.
+//!
+//! Jobs are only queued here (the servers run no workers unless a test says so); the job
+//! system's execution paths are tested beside it in `src/jobs/tests.rs`.
+
+use std::collections::BTreeSet;
+use std::io::{Cursor, Read, Write};
+use std::path::Path;
+use std::sync::OnceLock;
+
+use hausr::scene::render::{generate, RenderOptions};
+use hausr::scene::Scene;
+use hausr::server::{self, RunningServer, ServeConfig};
+use reqwest::StatusCode;
+use serde_json::{json, Value};
+
+/// The `tiny` layout (40 states) at 64×48.
+fn tiny_scene() -> &'static Scene {
+    static SCENE: OnceLock<Scene> = OnceLock::new();
+    SCENE.get_or_init(|| {
+        let options = RenderOptions {
+            width: 64,
+            height: 48,
+            ..RenderOptions::default()
+        };
+        generate("tiny", &options).expect("the tiny layout renders")
+    })
+}
+
+/// The tiny scene as a native zip, written by `Scene::save`.
+fn tiny_zip() -> &'static [u8] {
+    static ZIP: OnceLock<Vec<u8>> = OnceLock::new();
+    ZIP.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("tiny.zip");
+        tiny_scene().save(&path).expect("the scene saves");
+        std::fs::read(path).unwrap()
+    })
+}
+
+fn png(image: &image::RgbImage) -> Vec<u8> {
+    let mut out = Cursor::new(Vec::new());
+    image.write_to(&mut out, image::ImageFormat::Png).unwrap();
+    out.into_inner()
+}
+
+fn jpeg(image: &image::RgbImage) -> Vec<u8> {
+    let mut out = Cursor::new(Vec::new());
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
+        .encode_image(image)
+        .unwrap();
+    out.into_inner()
+}
+
+/// A `multipart/form-data` body with one file part; returns (content type, body).
+fn multipart(field: &str, filename: &str, content_type: &str, bytes: &[u8]) -> (String, Vec<u8>) {
+    let boundary = "hausr-test-boundary-7d1f";
+    let mut body = Vec::new();
+    // A text field first: the server must skip it and take the file.
+    write!(
+        body,
+        "--{boundary}\r\nContent-Disposition: form-data; name=\"note\"\r\n\r\nhello\r\n"
+    )
+    .unwrap();
+    write!(
+        body,
+        "--{boundary}\r\nContent-Disposition: form-data; name=\"{field}\"; filename=\"{filename}\"\r\nContent-Type: {content_type}\r\n\r\n"
+    )
+    .unwrap();
+    body.extend_from_slice(bytes);
+    write!(body, "\r\n--{boundary}--\r\n").unwrap();
+    (format!("multipart/form-data; boundary={boundary}"), body)
+}
+
+struct TestServer {
+    server: Option<RunningServer>,
+    data: tempfile::TempDir,
+    config: ServeConfig,
+    http: reqwest::Client,
+    url: String,
+    token: Option<String>,
+}
+
+impl TestServer {
+    async fn start() -> TestServer {
+        TestServer::start_with(|_| {}).await
+    }
+
+    async fn start_with(configure: impl FnOnce(&mut ServeConfig)) -> TestServer {
+        let data = tempfile::tempdir().unwrap();
+        let mut config = ServeConfig {
+            addr: "127.0.0.1:0".parse().unwrap(),
+            data_dir: data.path().to_path_buf(),
+            workers: 0,
+            demo_scene: false,
+            static_dir: None,
+            ..ServeConfig::default()
+        };
+        configure(&mut config);
+        let token = config.api_token.clone();
+        let server = server::start(config.clone())
+            .await
+            .expect("the server starts");
+        let url = server.url();
+        TestServer {
+            server: Some(server),
+            data,
+            config,
+            http: reqwest::Client::new(),
+            url,
+            token,
+        }
+    }
+
+    /// Shuts the server down and starts a new one on the same data dir.
+    async fn restart(mut self) -> TestServer {
+        self.server
+            .take()
+            .unwrap()
+            .shutdown()
+            .await
+            .expect("the server shuts down cleanly");
+        let server = server::start(self.config.clone())
+            .await
+            .expect("the server restarts");
+        self.url = server.url();
+        self.server = Some(server);
+        self
+    }
+
+    fn request(&self, method: reqwest::Method, path: &str) -> reqwest::RequestBuilder {
+        let builder = self.http.request(method, format!("{}{path}", self.url));
+        match &self.token {
+            Some(token) => builder.bearer_auth(token),
+            None => builder,
+        }
+    }
+
+    async fn get(&self, path: &str) -> reqwest::Response {
+        self.request(reqwest::Method::GET, path)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    async fn delete(&self, path: &str) -> reqwest::Response {
+        self.request(reqwest::Method::DELETE, path)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    async fn post_json(&self, path: &str, body: &Value) -> reqwest::Response {
+        self.request(reqwest::Method::POST, path)
+            .json(body)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    async fn post_bytes(&self, path: &str, content_type: &str, body: Vec<u8>) -> reqwest::Response {
+        self.request(reqwest::Method::POST, path)
+            .header("content-type", content_type)
+            .body(body)
+            .send()
+            .await
+            .unwrap()
+    }
+
+    /// Uploads the tiny scene; returns its JSON.
+    async fn upload_tiny(&self) -> Value {
+        let response = self
+            .post_bytes("/scenes", "application/zip", tiny_zip().to_vec())
+            .await;
+        assert_eq!(response.status(), StatusCode::CREATED);
+        response.json().await.unwrap()
+    }
+
+    async fn healthy(&self) -> bool {
+        self.http
+            .get(format!("{}/healthz", self.url))
+            .send()
+            .await
+            .is_ok_and(|r| r.status() == StatusCode::OK)
+    }
+
+    fn data_dir(&self) -> &Path {
+        self.data.path()
+    }
+
+    async fn stop(mut self) {
+        if let Some(server) = self.server.take() {
+            server
+                .shutdown()
+                .await
+                .expect("the server shuts down cleanly");
+        }
+    }
+}
+
+/// Checks a response is a problem document with `status`, and returns its `detail`.
+async fn problem(response: reqwest::Response, status: StatusCode) -> String {
+    assert_eq!(response.status(), status, "{:?}", response.url().path());
+    let content_type = response.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .to_owned();
+    assert_eq!(content_type, "application/problem+json");
+    let body: Value = response.json().await.unwrap();
+    assert_eq!(body["status"], status.as_u16(), "{body}");
+    assert!(
+        body["type"]
+            .as_str()
+            .unwrap()
+            .starts_with("urn:hausr:problem:"),
+        "{body}"
+    );
+    assert!(body["title"].is_string(), "{body}");
+    body["detail"].as_str().expect("a detail").to_owned()
+}
+
+fn files_in(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    names.sort();
+    names
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn scenes_upload_list_describe_view_and_delete() {
+    let server = TestServer::start().await;
+    let scene = tiny_scene();
+
+    let response = server
+        .post_bytes("/scenes", "application/zip", tiny_zip().to_vec())
+        .await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let location = response.headers()["location"].to_str().unwrap().to_owned();
+    let created: Value = response.json().await.unwrap();
+    let id = created["id"].as_str().unwrap().to_owned();
+    assert_eq!(location, format!("/scenes/{id}"));
+    assert_eq!(created["name"], "tiny");
+    assert_eq!(created["states"], 40);
+    assert_eq!(
+        (
+            created["view_width"].as_u64(),
+            created["view_height"].as_u64()
+        ),
+        (Some(64), Some(48))
+    );
+    assert_eq!(
+        created["unreachable_pairs"],
+        scene.distances().unreachable_pairs()
+    );
+    assert_eq!(created["source_format"], "zip");
+    assert_eq!(
+        files_in(&server.data_dir().join("scenes")),
+        vec![format!("{id}.zip")]
+    );
+
+    // A tar.gz upload of the same scene is stored as a zip too.
+    let tar_gz = hausr::scene::archive::write_tar_gz_bytes(scene).unwrap();
+    let response = server
+        .post_bytes("/scenes", "application/gzip", tar_gz)
+        .await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let second: Value = response.json().await.unwrap();
+    assert_eq!(second["source_format"], "tar.gz");
+    let second_id = second["id"].as_str().unwrap();
+    assert!(server
+        .data_dir()
+        .join("scenes")
+        .join(format!("{second_id}.zip"))
+        .is_file());
+
+    let listed: Value = server.get("/scenes").await.json().await.unwrap();
+    let ids: Vec<&str> = listed["scenes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, vec![id.as_str(), second_id]);
+    let described: Value = server
+        .get(&format!("/scenes/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(described, created);
+
+    let response = server.get(&format!("/scenes/{id}/states/5/view")).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    assert_eq!(response.headers()["content-type"], "image/png");
+    let view = image::load_from_memory(&response.bytes().await.unwrap())
+        .unwrap()
+        .into_rgb8();
+    assert_eq!(&view, scene.view(5));
+
+    let detail = problem(
+        server.get(&format!("/scenes/{id}/states/40/view")).await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    assert!(detail.contains("40"), "{detail}");
+    problem(
+        server.get(&format!("/scenes/{id}/states/-1/view")).await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    let detail = problem(
+        server.get("/scenes/not-a-uuid").await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    assert!(detail.contains("not-a-uuid"), "{detail}");
+    // An id that is a path in disguise names nothing, and nothing outside the data dir is read.
+    problem(
+        server.get("/scenes/..%2F..%2Fetc%2Fpasswd").await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    problem(
+        server
+            .get(&format!("/scenes/{}", uuid::Uuid::new_v4()))
+            .await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+
+    assert_eq!(
+        server.delete(&format!("/scenes/{id}")).await.status(),
+        StatusCode::NO_CONTENT
+    );
+    problem(
+        server.get(&format!("/scenes/{id}")).await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    problem(
+        server.delete(&format!("/scenes/{id}")).await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    assert_eq!(
+        files_in(&server.data_dir().join("scenes")),
+        vec![format!("{second_id}.zip")]
+    );
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn goals_by_state_by_raw_image_and_by_multipart() {
+    let server = TestServer::start().await;
+    let scene = tiny_scene();
+    let id = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let goals = format!("/scenes/{id}/goals");
+
+    let response = server.post_json(&goals, &json!({"state": 3})).await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let by_state: Value = response.json().await.unwrap();
+    assert_eq!(
+        (by_state["state"].as_u64(), by_state["source"].as_str()),
+        (Some(3), Some("state"))
+    );
+    assert_eq!(by_state["pose"]["heading"], scene.pose(3).heading);
+    // The same state again is the same goal.
+    let response = server.post_json(&goals, &json!({"state": 3})).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    assert_eq!(
+        response.json::<Value>().await.unwrap()["id"],
+        by_state["id"]
+    );
+
+    let response = server
+        .post_bytes(&goals, "image/png", png(scene.view(7)))
+        .await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let by_png: Value = response.json().await.unwrap();
+    assert_eq!(by_png["state"], 7);
+    assert_eq!(by_png["source"], "image");
+    assert!(
+        by_png["match_distance"].as_f64().unwrap() < 0.01,
+        "{by_png}"
+    );
+    let image_file = server
+        .data_dir()
+        .join("goals")
+        .join(format!("{}.png", by_png["id"].as_str().unwrap()));
+    assert!(image_file.is_file());
+
+    let (content_type, body) = multipart("image", "goal.jpg", "image/jpeg", &jpeg(scene.view(22)));
+    let response = server.post_bytes(&goals, &content_type, body).await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let by_multipart: Value = response.json().await.unwrap();
+    assert_eq!(by_multipart["state"], 22, "{by_multipart}");
+    let distance = by_multipart["match_distance"].as_f64().unwrap();
+    assert!(
+        distance > 0.0 && distance < 5.0,
+        "a JPEG is close, not exact: {distance}"
+    );
+
+    // Noise looks like no view: refused, never guessed.
+    let mut seed = 12345u32;
+    let noise = image::RgbImage::from_fn(64, 48, |_, _| {
+        seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        let v = (seed >> 24) as u8;
+        image::Rgb([v, v.wrapping_mul(7), v.wrapping_mul(13)])
+    });
+    let detail = problem(
+        server.post_bytes(&goals, "image/png", png(&noise)).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(detail.contains("matches no view"), "{detail}");
+
+    let detail = problem(
+        server.post_json(&goals, &json!({"state": 40})).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(detail.contains("40"), "{detail}");
+    let detail = problem(
+        server.post_json(&goals, &json!({"stat": 1})).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(detail.contains("stat"), "{detail}");
+    problem(
+        server
+            .post_bytes(&goals, "application/json", b"{\"state\":".to_vec())
+            .await,
+        StatusCode::BAD_REQUEST,
+    )
+    .await;
+    problem(
+        server
+            .post_bytes(&goals, "image/png", b"not an image at all".to_vec())
+            .await,
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+    )
+    .await;
+    let mut truncated = png(scene.view(1));
+    truncated.truncate(truncated.len() / 2);
+    problem(
+        server.post_bytes(&goals, "image/png", truncated).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    let missing = format!("/scenes/{}/goals", uuid::Uuid::new_v4());
+    problem(
+        server.post_json(&missing, &json!({"state": 1})).await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+
+    let listed: Value = server.get(&goals).await.json().await.unwrap();
+    let states: Vec<u64> = listed["goals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["state"].as_u64().unwrap())
+        .collect();
+    assert_eq!(states, vec![3, 7, 22]);
+    // Refused images left no files behind.
+    assert_eq!(files_in(&server.data_dir().join("goals")).len(), 2);
+    server.stop().await;
+}
+
+/// A zip whose entries are the tiny scene's plus `extra` (name, bytes).
+fn zip_with_extra(extra: &[(&str, &[u8])]) -> Vec<u8> {
+    let mut source = zip::ZipArchive::new(Cursor::new(tiny_zip())).unwrap();
+    let mut out = zip::ZipWriter::new(Cursor::new(Vec::new()));
+    let options = zip::write::SimpleFileOptions::default();
+    for (name, bytes) in extra {
+        out.start_file(*name, options).unwrap();
+        out.write_all(bytes).unwrap();
+    }
+    for index in 0..source.len() {
+        let mut entry = source.by_index(index).unwrap();
+        let name = entry.name().to_owned();
+        let mut bytes = Vec::new();
+        entry.read_to_end(&mut bytes).unwrap();
+        out.start_file(name, options).unwrap();
+        out.write_all(&bytes).unwrap();
+    }
+    out.finish().unwrap().into_inner()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_uploads_are_refused_with_problems_and_nothing_is_stored() {
+    let server = TestServer::start_with(|config| config.max_upload_bytes = 1 << 20).await;
+    let zip = tiny_zip();
+    assert!(zip.len() < 1 << 20, "the valid scene fits the limit");
+
+    let detail = problem(
+        server
+            .post_bytes(
+                "/scenes",
+                "application/zip",
+                b"hello, this is no scene".to_vec(),
+            )
+            .await,
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+    )
+    .await;
+    assert!(detail.contains("not a scene file"), "{detail}");
+    problem(
+        server
+            .post_bytes("/scenes", "application/zip", Vec::new())
+            .await,
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+    )
+    .await;
+
+    let truncated = zip[..zip.len() / 2].to_vec();
+    let response = server
+        .post_bytes("/scenes", "application/zip", truncated)
+        .await;
+    assert!(response.status().is_client_error(), "{}", response.status());
+    problem(response, StatusCode::UNPROCESSABLE_ENTITY).await;
+
+    let traversal = zip_with_extra(&[("../../evil.txt", b"escaped")]);
+    let detail = problem(
+        server
+            .post_bytes("/scenes", "application/zip", traversal)
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(detail.contains(".."), "{detail}");
+    let absolute = zip_with_extra(&[("/tmp/hausr-evil.txt", b"escaped")]);
+    problem(
+        server
+            .post_bytes("/scenes", "application/zip", absolute)
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+
+    // A gzip stream that is not a tar of a scene.
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    gz.write_all(b"just some text, not a tar").unwrap();
+    let response = server
+        .post_bytes("/scenes", "application/gzip", gz.finish().unwrap())
+        .await;
+    assert!(response.status().is_client_error(), "{}", response.status());
+
+    // Over the upload limit, raw and as multipart.
+    let big = vec![b'P'; 2 << 20];
+    problem(
+        server
+            .post_bytes("/scenes", "application/zip", big.clone())
+            .await,
+        StatusCode::PAYLOAD_TOO_LARGE,
+    )
+    .await;
+    let (content_type, body) = multipart("file", "big.zip", "application/zip", &big);
+    problem(
+        server.post_bytes("/scenes", &content_type, body).await,
+        StatusCode::PAYLOAD_TOO_LARGE,
+    )
+    .await;
+    // A multipart body without a file part.
+    let boundary = "b0undary";
+    let body = format!("--{boundary}\r\nContent-Disposition: form-data; name=\"note\"\r\n\r\nhi\r\n--{boundary}--\r\n");
+    let content_type = format!("multipart/form-data; boundary={boundary}");
+    problem(
+        server
+            .post_bytes("/scenes", &content_type, body.into_bytes())
+            .await,
+        StatusCode::BAD_REQUEST,
+    )
+    .await;
+
+    let listed: Value = server.get("/scenes").await.json().await.unwrap();
+    assert_eq!(listed["scenes"], json!([]));
+    assert!(files_in(&server.data_dir().join("scenes")).is_empty());
+    assert!(!server.data_dir().join("evil.txt").exists());
+    assert!(!server
+        .data_dir()
+        .parent()
+        .unwrap()
+        .join("evil.txt")
+        .exists());
+    assert!(!Path::new("/tmp/hausr-evil.txt").exists());
+    assert!(server.healthy().await, "the server is still up");
+
+    // And a good upload still works, as multipart.
+    let (content_type, body) = multipart("file", "tiny.zip", "application/zip", zip);
+    let response = server.post_bytes("/scenes", &content_type, body).await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn job_submissions_are_validated_queued_listed_and_cancelled() {
+    let server = TestServer::start().await;
+    let scene = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let other_scene = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let goal: Value = server
+        .post_json(&format!("/scenes/{scene}/goals"), &json!({"state": 3}))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let foreign_goal: Value = server
+        .post_json(
+            &format!("/scenes/{other_scene}/goals"),
+            &json!({"state": 4}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+
+    let refused = [
+        (json!({"kind": "dance", "scene": scene}), "dance"),
+        (
+            json!({"kind": "pretrain", "scene": scene, "config": {"stepz": 10}}),
+            "stepz",
+        ),
+        (
+            json!({"kind": "pretrain", "scene": scene, "config": {"agents": 0}}),
+            "agents",
+        ),
+        (
+            json!({"kind": "pretrain", "scene": scene, "config": {"steps": "many"}}),
+            "invalid type",
+        ),
+        (
+            json!({"kind": "pretrain", "scene": scene, "goals": [999]}),
+            "999",
+        ),
+        (
+            json!({"kind": "pretrain", "scene": scene, "goals": [foreign_goal["id"]]}),
+            "belongs to",
+        ),
+        (
+            json!({"kind": "pretrain", "scene": scene, "goals": ["kitchen"]}),
+            "kitchen",
+        ),
+        (
+            json!({"kind": "finetune", "scene": scene}),
+            "needs a checkpoint",
+        ),
+        (
+            json!({"kind": "evaluate", "scene": scene, "checkpoint": uuid::Uuid::new_v4()}),
+            "does not exist",
+        ),
+        (
+            json!({"kind": "train", "scene": scene, "checkpoint": "latest"}),
+            "latest",
+        ),
+        (
+            json!({"kind": "pretrain", "scene": scene, "checkpoint": uuid::Uuid::new_v4()}),
+            "takes no checkpoint",
+        ),
+        (
+            json!({"kind": "pretrain", "scene": uuid::Uuid::new_v4()}),
+            "does not exist",
+        ),
+        (json!({"kind": "pretrain"}), "scene is required"),
+        (
+            json!({"kind": "pretrain", "scene": scene, "priority": 9}),
+            "priority",
+        ),
+        (json!({"scene": scene}), "kind"),
+    ];
+    for (body, reason) in refused {
+        let response = server.post_json("/jobs", &body).await;
+        assert_eq!(
+            response.status(),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "{body}"
+        );
+        let detail = problem(response, StatusCode::UNPROCESSABLE_ENTITY).await;
+        assert!(detail.contains(reason), "{body}: {detail}");
+    }
+    // A scene without goals cannot train without naming some.
+    let goalless = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let detail = problem(
+        server
+            .post_json(
+                "/jobs",
+                &json!({"kind": "train", "scene": goalless, "goals": []}),
+            )
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(detail.contains("no goals"), "{detail}");
+    problem(
+        server
+            .post_bytes("/jobs", "application/json", b"{\"kind\":".to_vec())
+            .await,
+        StatusCode::BAD_REQUEST,
+    )
+    .await;
+    problem(
+        server
+            .post_bytes("/jobs", "text/plain", b"pretrain".to_vec())
+            .await,
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+    )
+    .await;
+    let listed: Value = server.get("/jobs").await.json().await.unwrap();
+    assert_eq!(listed["jobs"], json!([]), "nothing refused was queued");
+
+    let response = server
+        .post_json("/jobs", &json!({"kind": "pretrain", "scene": scene, "goals": [goal["id"], 5, 5], "config": {"steps": 10}}))
+        .await;
+    assert_eq!(response.status(), StatusCode::ACCEPTED);
+    let location = response.headers()["location"].to_str().unwrap().to_owned();
+    let job: Value = response.json().await.unwrap();
+    let job_id = job["id"].as_str().unwrap().to_owned();
+    assert_eq!(location, format!("/jobs/{job_id}"));
+    assert_eq!(job["status"], "queued");
+    assert_eq!(job["goals"], json!([3, 5]));
+    assert_eq!(job["config"]["steps"], 10);
+    assert_eq!(
+        job["config"]["agents"], 32,
+        "defaults are resolved into the stored config"
+    );
+    // Without goals, a job takes the scene's registered ones.
+    let second: Value = server
+        .post_json(
+            "/jobs",
+            &json!({"kind": "train", "scene": scene, "config": {"steps": 10}}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(second["goals"], json!([3]));
+
+    let queued: Value = server
+        .get("/jobs?status=queued")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(queued["jobs"].as_array().unwrap().len(), 2);
+    let pretrains: Value = server
+        .get("/jobs?kind=pretrain")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(pretrains["jobs"].as_array().unwrap().len(), 1);
+    let by_scene: Value = server
+        .get(&format!("/jobs?scene={other_scene}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(by_scene["jobs"], json!([]));
+    problem(
+        server.get("/jobs?status=sleeping").await,
+        StatusCode::BAD_REQUEST,
+    )
+    .await;
+    problem(
+        server.get("/jobs?limit=lots").await,
+        StatusCode::BAD_REQUEST,
+    )
+    .await;
+    let fetched: Value = server.get(&location).await.json().await.unwrap();
+    assert_eq!(fetched["id"], job["id"]);
+
+    let detail = problem(
+        server.delete(&format!("/scenes/{scene}")).await,
+        StatusCode::CONFLICT,
+    )
+    .await;
+    assert!(detail.contains("job"), "{detail}");
+
+    let response = server
+        .request(reqwest::Method::POST, &format!("/jobs/{job_id}/cancel"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(response.status(), StatusCode::OK);
+    assert_eq!(
+        response.json::<Value>().await.unwrap()["status"],
+        "cancelled"
+    );
+    let again = server
+        .request(reqwest::Method::POST, &format!("/jobs/{job_id}/cancel"))
+        .send()
+        .await
+        .unwrap();
+    problem(again, StatusCode::CONFLICT).await;
+    let second_id = second["id"].as_str().unwrap();
+    server
+        .request(reqwest::Method::POST, &format!("/jobs/{second_id}/cancel"))
+        .send()
+        .await
+        .unwrap();
+
+    let series: Value = server
+        .get(&format!("/jobs/{job_id}/metrics"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(series["points"], json!([]));
+    // An ended job's event stream is its final status, then the end of the stream.
+    let events = server.get(&format!("/jobs/{job_id}/events")).await;
+    assert_eq!(events.headers()["content-type"], "text/event-stream");
+    let text = events.text().await.unwrap();
+    assert!(text.starts_with("event: status\ndata: "), "{text}");
+    assert!(text.contains("\"status\":\"cancelled\""), "{text}");
+    problem(
+        server
+            .get(&format!("/jobs/{}/events", uuid::Uuid::new_v4()))
+            .await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+
+    assert_eq!(
+        server.delete(&format!("/scenes/{scene}")).await.status(),
+        StatusCode::NO_CONTENT
+    );
+    let kept: Value = server.get(&location).await.json().await.unwrap();
+    assert_eq!(
+        kept["scene"],
+        Value::Null,
+        "an ended job outlives its scene"
+    );
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn checkpoint_routes_answer_problems_for_unknown_checkpoints() {
+    let server = TestServer::start().await;
+    let listed: Value = server.get("/checkpoints").await.json().await.unwrap();
+    assert_eq!(listed["checkpoints"], json!([]));
+    problem(
+        server.get("/checkpoints?kind=evaluate").await,
+        StatusCode::BAD_REQUEST,
+    )
+    .await;
+    let missing = uuid::Uuid::new_v4();
+    for path in ["", "/weights", "/evaluation"] {
+        problem(
+            server.get(&format!("/checkpoints/{missing}{path}")).await,
+            StatusCode::NOT_FOUND,
+        )
+        .await;
+    }
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_token_guards_every_route_but_healthz_when_set() {
+    let server =
+        TestServer::start_with(|config| config.api_token = Some("s3cret-token".into())).await;
+    let anonymous = reqwest::Client::new();
+    let health = anonymous
+        .get(format!("{}/healthz", server.url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(health.status(), StatusCode::OK);
+    for path in ["/scenes", "/jobs", "/checkpoints", "/metrics"] {
+        let response = anonymous
+            .get(format!("{}{path}", server.url))
+            .send()
+            .await
+            .unwrap();
+        assert!(response.headers()["www-authenticate"]
+            .to_str()
+            .unwrap()
+            .starts_with("Bearer"));
+        problem(response, StatusCode::UNAUTHORIZED).await;
+        let wrong = anonymous
+            .get(format!("{}{path}", server.url))
+            .bearer_auth("s3cret-tokem")
+            .send()
+            .await
+            .unwrap();
+        problem(wrong, StatusCode::UNAUTHORIZED).await;
+        assert_eq!(
+            server.get(path).await.status(),
+            StatusCode::OK,
+            "{path} with the token"
+        );
+    }
+    let upload = anonymous
+        .post(format!("{}/scenes", server.url))
+        .body(tiny_zip().to_vec())
+        .send()
+        .await
+        .unwrap();
+    problem(upload, StatusCode::UNAUTHORIZED).await;
+    assert!(files_in(&server.data_dir().join("scenes")).is_empty());
+    server.stop().await;
+
+    let open = TestServer::start().await;
+    assert_eq!(
+        reqwest::get(format!("{}/scenes", open.url))
+            .await
+            .unwrap()
+            .status(),
+        StatusCode::OK
+    );
+    open.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_health_static_files_and_fallbacks() {
+    let static_dir = tempfile::tempdir().unwrap();
+    std::fs::write(static_dir.path().join("index.html"), "<p>hausr</p>").unwrap();
+    let static_path = static_dir.path().to_path_buf();
+    let server = TestServer::start_with(|config| config.static_dir = Some(static_path)).await;
+    let scene = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    server
+        .post_json(
+            "/jobs",
+            &json!({"kind": "pretrain", "scene": scene, "goals": [1]}),
+        )
+        .await;
+    server.get(&format!("/scenes/{scene}")).await;
+
+    let health: Value = server.get("/healthz").await.json().await.unwrap();
+    assert_eq!(health["status"], "ok");
+    let response = server.get("/metrics").await;
+    assert!(response.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .starts_with("text/plain"));
+    let text = response.text().await.unwrap();
+    for expected in [
+        "hausr_http_requests_total{method=\"POST\",route=\"/scenes\",status=\"201\"} 1",
+        "hausr_http_requests_total{method=\"GET\",route=\"/scenes/{id}\",status=\"200\"} 1",
+        "hausr_http_request_duration_seconds_bucket{method=\"GET\",route=\"/healthz\",le=\"+Inf\"} 1",
+        "hausr_job_queue_depth 1",
+        "hausr_jobs{status=\"queued\"} 1",
+        "hausr_jobs{status=\"running\"} 0",
+    ] {
+        assert!(text.contains(expected), "missing {expected} in\n{text}");
+    }
+
+    let page = server.get("/").await;
+    assert_eq!(page.status(), StatusCode::OK);
+    assert_eq!(page.text().await.unwrap(), "<p>hausr</p>");
+    problem(server.get("/no/such/page").await, StatusCode::NOT_FOUND).await;
+    problem(server.get("/../../etc/passwd").await, StatusCode::NOT_FOUND).await;
+    let put = server
+        .request(reqwest::Method::PUT, "/scenes")
+        .send()
+        .await
+        .unwrap();
+    problem(put, StatusCode::METHOD_NOT_ALLOWED).await;
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fresh_data_dir_gets_the_demo_scene_once() {
+    let data = tempfile::tempdir().unwrap();
+    let config = ServeConfig {
+        addr: "127.0.0.1:0".parse().unwrap(),
+        data_dir: data.path().to_path_buf(),
+        workers: 0,
+        static_dir: None,
+        demo_scene: true,
+        ..ServeConfig::default()
+    };
+    let server = server::start(config.clone()).await.unwrap();
+    let listed: Value = reqwest::get(format!("{}/scenes", server.url()))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let scenes = listed["scenes"].as_array().unwrap();
+    assert_eq!(scenes.len(), 1);
+    assert_eq!(scenes[0]["name"], hausr::scene::render::DEFAULT_LAYOUT);
+    assert_eq!(scenes[0]["source_format"], "generated");
+    // The data dir is one server's at a time.
+    let err = server::start(config.clone())
+        .await
+        .err()
+        .expect("a second server on the same data dir is refused");
+    assert!(format!("{err:#}").contains("in use"), "{err:#}");
+    server.shutdown().await.unwrap();
+
+    let server = server::start(config).await.unwrap();
+    let listed: Value = reqwest::get(format!("{}/scenes", server.url()))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        listed["scenes"].as_array().unwrap().len(),
+        1,
+        "no second demo scene"
+    );
+    server.shutdown().await.unwrap();
+}
+
+const METHODS: [&str; 5] = ["get", "post", "put", "patch", "delete"];
+
+/// `/scenes/{id}/states/{state}/view` → a path that route matches.
+fn sample_path(template: &str) -> String {
+    let id = uuid::Uuid::new_v4().to_string();
+    template.replace("{id}", &id).replace("{state}", "0")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn openapi_documents_every_route_and_parses() {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.yaml")).unwrap();
+    let spec: Value = serde_yaml::from_str(&text).expect("openapi.yaml parses");
+    assert!(
+        spec["openapi"].as_str().unwrap().starts_with("3.1"),
+        "OpenAPI 3.1"
+    );
+    let documented: BTreeSet<String> = spec["paths"].as_object().unwrap().keys().cloned().collect();
+    let served: BTreeSet<String> = hausr::api::route_paths()
+        .iter()
+        .map(|p| p.to_string())
+        .collect();
+    assert_eq!(
+        served.difference(&documented).collect::<Vec<_>>(),
+        Vec::<&String>::new(),
+        "routes missing from openapi.yaml"
+    );
+    assert_eq!(
+        documented.difference(&served).collect::<Vec<_>>(),
+        Vec::<&String>::new(),
+        "openapi.yaml documents paths the router does not serve"
+    );
+
+    // Which methods each path serves: anything but 405 means the router takes it.
+    let server = TestServer::start().await;
+    for path in &served {
+        let operations = &spec["paths"][path];
+        for method in METHODS {
+            let response = server
+                .request(method.to_uppercase().parse().unwrap(), &sample_path(path))
+                .send()
+                .await
+                .unwrap();
+            let is_served = response.status() != StatusCode::METHOD_NOT_ALLOWED;
+            let is_documented = operations.get(method).is_some();
+            assert_eq!(
+                is_served,
+                is_documented,
+                "{} {path}: served {is_served}, documented {is_documented}",
+                method.to_uppercase()
+            );
+            if is_documented {
+                let responses = operations[method]["responses"]
+                    .as_object()
+                    .expect("responses");
+                assert!(
+                    !responses.is_empty(),
+                    "{method} {path} documents no responses"
+                );
+            }
+        }
+    }
+    server.stop().await;
+
+    // Every $ref resolves.
+    fn refs(value: &Value, out: &mut Vec<String>) {
+        match value {
+            Value::Object(map) => {
+                for (key, inner) in map {
+                    match (key.as_str(), inner) {
+                        ("$ref", Value::String(target)) => out.push(target.clone()),
+                        _ => refs(inner, out),
+                    }
+                }
+            }
+            Value::Array(items) => items.iter().for_each(|item| refs(item, out)),
+            _ => {}
+        }
+    }
+    let mut targets = Vec::new();
+    refs(&spec, &mut targets);
+    for target in targets {
+        let pointer = target.strip_prefix('#').expect("local refs only");
+        assert!(spec.pointer(pointer).is_some(), "unresolved $ref {target}");
+    }
+
+    // The config schema lists exactly the keys a job config has.
+    let config = serde_json::to_value(hausr::train::JobConfig::default()).unwrap();
+    let keys: BTreeSet<&String> = config.as_object().unwrap().keys().collect();
+    let schema = &spec["components"]["schemas"]["JobConfigOverrides"]["properties"];
+    let documented_keys: BTreeSet<&String> = schema.as_object().unwrap().keys().collect();
+    assert_eq!(
+        keys, documented_keys,
+        "JobConfigOverrides in openapi.yaml vs JobConfig"
+    );
+    let net: BTreeSet<&String> = config["net"].as_object().unwrap().keys().collect();
+    let documented_net: BTreeSet<&String> = spec["components"]["schemas"]["NetConfig"]
+        ["properties"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .collect();
+    assert_eq!(
+        net, documented_net,
+        "NetConfig in openapi.yaml vs NetConfig"
+    );
+}
+
+/// Network sizes and settings that train in seconds on two cores.
+fn quick(overrides: Value) -> Value {
+    let mut config = json!({
+        "resolution": 36,
+        "agents": 4,
+        "epochs": 1,
+        "device": "cpu",
+        "threads": 2,
+        "report_every": 320,
+        "checkpoint_every": 640,
+        "lambda_warmup_updates": 10,
+        "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}
+    });
+    for (key, value) in overrides.as_object().unwrap() {
+        config[key] = value.clone();
+    }
+    config
+}
+
+impl TestServer {
+    async fn submit(&self, body: Value) -> Value {
+        let response = self.post_json("/jobs", &body).await;
+        assert_eq!(response.status(), StatusCode::ACCEPTED, "{body}");
+        response.json().await.unwrap()
+    }
+
+    async fn cancel(&self, job: &str) -> reqwest::Response {
+        self.request(reqwest::Method::POST, &format!("/jobs/{job}/cancel"))
+            .send()
+            .await
+            .unwrap()
+    }
+
+    /// Polls the job until `done` holds (at most two minutes).
+    async fn wait_for_job(&self, job: &str, done: impl Fn(&Value) -> bool) -> Value {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+        loop {
+            let current: Value = self
+                .get(&format!("/jobs/{job}"))
+                .await
+                .json()
+                .await
+                .unwrap();
+            if done(&current) {
+                return current;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "job never got there: {current}"
+            );
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+    }
+
+    /// Reads the job's event stream to its end: (event name, data) pairs.
+    async fn follow(&self, job: &str) -> Vec<(String, Value)> {
+        let mut response = self.get(&format!("/jobs/{job}/events")).await;
+        let mut text = String::new();
+        let read = async {
+            while let Some(chunk) = response.chunk().await.unwrap() {
+                text.push_str(std::str::from_utf8(&chunk).unwrap());
+            }
+        };
+        tokio::time::timeout(std::time::Duration::from_secs(120), read)
+            .await
+            .expect("the stream ends with the job");
+        text.split("\n\n")
+            .filter_map(|block| {
+                let name = block.lines().find_map(|l| l.strip_prefix("event: "))?;
+                let data = block.lines().find_map(|l| l.strip_prefix("data: "))?;
+                Some((name.to_owned(), serde_json::from_str(data).unwrap()))
+            })
+            .collect()
+    }
+}
+
+fn ended(job: &Value) -> bool {
+    matches!(
+        job["status"].as_str(),
+        Some("succeeded" | "failed" | "cancelled")
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pretrain_train_and_evaluate_run_end_to_end() {
+    let server = TestServer::start_with(|config| config.workers = 1).await;
+    let scene = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    for state in [3, 10] {
+        server
+            .post_json(&format!("/scenes/{scene}/goals"), &json!({"state": state}))
+            .await;
+    }
+
+    let pretrain = server
+        .submit(json!({"kind": "pretrain", "scene": scene, "config": quick(json!({"steps": 400, "batch_size": 32}))}))
+        .await;
+    let pretrain_id = pretrain["id"].as_str().unwrap();
+    let events = server.follow(pretrain_id).await;
+    let names: Vec<&str> = events.iter().map(|(name, _)| name.as_str()).collect();
+    assert!(names.contains(&"progress"), "{names:?}");
+    let (last_name, last) = events.last().unwrap();
+    assert_eq!(last_name, "status");
+    assert_eq!(last["job"]["status"], "succeeded", "{last}");
+    let pretrained = last["job"]["output_checkpoint"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+
+    // Scene, resolution and network sizes come from the checkpoint.
+    let train = server
+        .submit(json!({"kind": "train", "checkpoint": pretrained, "config": {"steps": 1280, "agents": 4, "epochs": 1, "device": "cpu",
+                       "threads": 2, "report_every": 320, "checkpoint_every": 640}}))
+        .await;
+    assert_eq!(train["scene"], json!(scene));
+    assert_eq!(train["goals"], json!([3, 10]));
+    assert_eq!(train["config"]["resolution"], 36);
+    let train_id = train["id"].as_str().unwrap();
+    let trained_job = server.wait_for_job(train_id, ended).await;
+    assert_eq!(trained_job["status"], "succeeded", "{trained_job}");
+    assert_eq!(trained_job["progress"], 1.0);
+    assert!(trained_job["metrics"].is_object());
+    let series: Value = server
+        .get(&format!("/jobs/{train_id}/metrics"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let steps: Vec<u64> = series["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["step"].as_u64().unwrap())
+        .collect();
+    assert!(
+        steps.len() >= 3 && steps.windows(2).all(|w| w[0] < w[1]),
+        "{steps:?}"
+    );
+    let trained = trained_job["output_checkpoint"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+
+    let detail: Value = server
+        .get(&format!("/checkpoints/{trained}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        (detail["kind"].as_str(), detail["method"].as_str()),
+        (Some("train"), Some("hausr"))
+    );
+    assert_eq!(detail["finished"], true);
+    assert_eq!(detail["parent"], json!(pretrained));
+    assert_eq!(detail["ancestors"][0]["id"], json!(pretrained));
+    assert_eq!(detail["meta"]["resolution"], 36);
+    let parent: Value = server
+        .get(&format!("/checkpoints/{pretrained}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(parent["children"][0]["id"], json!(trained));
+
+    let weights = server.get(&format!("/checkpoints/{trained}/weights")).await;
+    assert_eq!(weights.status(), StatusCode::OK);
+    let bytes = weights.bytes().await.unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: Value =
+        serde_json::from_slice(&bytes[8..8 + header_len]).expect("a safetensors header");
+    assert!(header.as_object().unwrap().len() > 4, "tensors listed");
+    problem(
+        server
+            .get(&format!("/checkpoints/{trained}/evaluation"))
+            .await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+
+    let evaluate = server
+        .submit(json!({"kind": "evaluate", "checkpoint": trained, "config": {"episodes": 3, "max_steps": 40, "device": "cpu", "threads": 2}}))
+        .await;
+    let evaluated = server
+        .wait_for_job(evaluate["id"].as_str().unwrap(), ended)
+        .await;
+    assert_eq!(evaluated["status"], "succeeded", "{evaluated}");
+    let evaluation: Value = server
+        .get(&format!("/checkpoints/{trained}/evaluation"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(evaluation["job"], evaluate["id"]);
+    assert_eq!(evaluation["report"]["checkpoint"], json!(trained));
+    let goals: Vec<u64> = evaluation["report"]["goals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["goal"].as_u64().unwrap())
+        .collect();
+    assert_eq!(goals, vec![3, 10]);
+    assert_eq!(evaluation["report"]["random"].as_array().unwrap().len(), 2);
+
+    let listed: Value = server
+        .get(&format!("/checkpoints?scene={scene}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(listed["checkpoints"].as_array().unwrap().len(), 2);
+    let pretrains: Value = server
+        .get("/checkpoints?kind=pretrain")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(pretrains["checkpoints"][0]["id"], json!(pretrained));
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancel_stops_a_running_training_job_and_keeps_its_checkpoint() {
+    let server = TestServer::start_with(|config| config.workers = 1).await;
+    let scene = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let job = server
+        .submit(json!({"kind": "baseline", "scene": scene, "goals": [3], "config": quick(json!({"steps": 100_000_000}))}))
+        .await;
+    let id = job["id"].as_str().unwrap();
+    server
+        .wait_for_job(id, |j| j["step"].as_u64() > Some(0))
+        .await;
+
+    let asked = std::time::Instant::now();
+    let response = server.cancel(id).await;
+    assert_eq!(response.status(), StatusCode::ACCEPTED);
+    let cancelled = server.wait_for_job(id, ended).await;
+    assert!(
+        asked.elapsed() < std::time::Duration::from_secs(10),
+        "stopped after {:?}",
+        asked.elapsed()
+    );
+    assert_eq!(cancelled["status"], "cancelled", "{cancelled}");
+    let checkpoint = cancelled["output_checkpoint"].as_str().unwrap();
+    let detail: Value = server
+        .get(&format!("/checkpoints/{checkpoint}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(detail["finished"], false);
+    assert!(detail["steps"].as_u64().unwrap() > 0);
+    assert_eq!(detail["method"], "baseline");
+    problem(server.cancel(id).await, StatusCode::CONFLICT).await;
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_server_finishes_the_job_from_its_checkpoint() {
+    let server = TestServer::start_with(|config| config.workers = 1).await;
+    let scene = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let job = server
+        .submit(json!({"kind": "train", "scene": scene, "goals": [3, 10], "config": quick(json!({"steps": 3200, "report_every": 160, "checkpoint_every": 320}))}))
+        .await;
+    let id = job["id"].as_str().unwrap().to_owned();
+    let before = server
+        .wait_for_job(&id, |j| j["checkpoint_step"].as_u64() > Some(0))
+        .await;
+    assert_eq!(before["status"], "running");
+
+    let server = server.restart().await;
+    let requeued: Value = server
+        .get(&format!("/jobs/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_ne!(requeued["status"], "cancelled");
+    let finished = server.wait_for_job(&id, ended).await;
+    assert_eq!(finished["status"], "succeeded", "{finished}");
+    assert_eq!(finished["attempts"], 2, "it ran again after the restart");
+    let checkpoint = finished["output_checkpoint"].as_str().unwrap();
+    let detail: Value = server
+        .get(&format!("/checkpoints/{checkpoint}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(detail["finished"], true);
+    assert!(detail["steps"].as_u64().unwrap() >= 3200);
+    // The series is one run: wound back to the checkpoint at the restart, never repeating a step.
+    let series: Value = server
+        .get(&format!("/jobs/{id}/metrics"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let steps: Vec<u64> = series["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["step"].as_u64().unwrap())
+        .collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    server.stop().await;
+}
