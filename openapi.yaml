@@ -746,7 +746,7 @@ components:
         psi_weight: { type: number }
         lambda: { type: number }
         lambda_initial: { type: number }
-        lambda_warmup_updates: { type: integer, minimum: 0 }
+        lambda_warmup_iterations: { type: integer, minimum: 0 }
         grad_clip: { type: number }
         epochs: { type: integer, minimum: 1 }
         minibatches: { type: integer, minimum: 1 }

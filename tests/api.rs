@@ -1142,7 +1142,7 @@ fn quick(overrides: Value) -> Value {
         "threads": 2,
         "report_every": 320,
         "checkpoint_every": 640,
-        "lambda_warmup_updates": 10,
+        "lambda_warmup_iterations": 40,
         "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}
     });
     for (key, value) in overrides.as_object().unwrap() {

@@ -11,6 +11,14 @@ use hausr::scene::Scene;
 use hausr::train::{self, Checkpoint, JobConfig, Method, NoProgress, Progress, ProgressReport};
 
 const TRAINED: [usize; 2] = [3, 10];
+
+/// Training runs one at a time: two at once would put four OpenMP threads on two cores, where
+/// their spinning barriers slow both runs several-fold.
+static TRAINING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
 const THIRD: usize = 25;
 
 fn scene() -> Arc<Scene> {
@@ -23,11 +31,13 @@ fn config() -> JobConfig {
     JobConfig {
         resolution: 36,
         agents: 16,
-        steps: 150_000,
+        steps: 250_000,
         seed: 0,
         device: hausr::device::DeviceChoice::Cpu,
-        threads: Some(2),
-        lambda_warmup_updates: 100,
+        // One libtorch thread: these networks are too small to gain from two, and a second
+        // OpenMP thread spinning at barriers slows everything down when the cores are busy.
+        threads: Some(1),
+        lambda_warmup_iterations: 1_600,
         episodes: 50,
         report_every: 20_000,
         checkpoint_every: 50_000,
@@ -42,16 +52,17 @@ fn greedy(config: &JobConfig) -> JobConfig {
 
 #[test]
 fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
+    let _serial = one_at_a_time();
     let scene = scene();
     let dir = tempfile::tempdir().unwrap();
     let config = config();
     let pretrained = dir.path().join("pretrain");
-    let pre = train::pretrain(&scene, &TRAINED, &JobConfig { steps: 4_000, batch_size: 32, ..config.clone() }, &pretrained, &mut NoProgress).unwrap();
+    let pre = train::pretrain(&scene, &TRAINED, &JobConfig { steps: 8_000, batch_size: 32, ..config.clone() }, &pretrained, &mut Print("pretrain")).unwrap();
     assert!(pre.metrics["phi_min_distance"] > 0.0, "φ tells states apart: {:?}", pre.metrics);
     assert!(pretrained.join("reconstructions").read_dir().unwrap().count() >= 2);
 
     let trained = dir.path().join("train");
-    train::train(&scene, &TRAINED, Method::Hausr, &config, Some(&pretrained), &trained, &mut NoProgress).unwrap();
+    train::train(&scene, &TRAINED, Method::Hausr, &config, Some(&pretrained), &trained, &mut Print("train")).unwrap();
     let report = train::evaluate(&scene, &TRAINED, &trained, &greedy(&config), &mut NoProgress).unwrap();
     eprintln!("{}", report.table());
     let policy = report.trained_mean.clone().unwrap();
@@ -68,11 +79,31 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
 
     let before = train::evaluate(&scene, &[THIRD], &trained, &config, &mut NoProgress).unwrap().goals[0].spl;
     let tuned = dir.path().join("finetune");
-    let meta = train::train(&scene, &[THIRD], Method::Hausr, &JobConfig { steps: 60_000, ..config.clone() }, Some(&trained), &tuned, &mut NoProgress).unwrap();
+    let meta = train::train(&scene, &[THIRD], Method::Hausr, &JobConfig { steps: 60_000, ..config.clone() }, Some(&trained), &tuned, &mut Print("finetune")).unwrap();
     assert_eq!(meta.kind, train::JobKind::Finetune);
     assert!(meta.goals.contains(&THIRD) && meta.goals.contains(&TRAINED[0]), "lineage keeps all goals: {:?}", meta.goals);
     let after = train::evaluate(&scene, &[THIRD], &tuned, &config, &mut NoProgress).unwrap().goals[0].spl;
+    eprintln!("fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3}");
     assert!(after > before, "fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3}");
+}
+
+/// Prints progress, so a slow CI run shows where it is.
+struct Print(&'static str);
+
+impl Progress for Print {
+    fn report(&mut self, r: &ProgressReport) {
+        let m = |k: &str| r.metrics.get(k).copied().unwrap_or(f64::NAN);
+        eprintln!(
+            "{}: {}/{} at {:.0}/s, success {:.2}, length {:.1}, entropy {:.3}",
+            self.0,
+            r.step,
+            r.total,
+            r.frames_per_second,
+            m("success_rate"),
+            m("episode_length"),
+            m("entropy")
+        );
+    }
 }
 
 /// Asks the job to stop after the first progress report.
@@ -89,6 +120,7 @@ impl Progress for StopEarly {
 
 #[test]
 fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
+    let _serial = one_at_a_time();
     let scene = scene();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");

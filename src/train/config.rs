@@ -94,8 +94,9 @@ pub struct JobConfig {
     pub lambda: f64,
     /// λ during the warm-up ("a very low value").
     pub lambda_initial: f64,
-    /// Updates before λ is raised (the paper: 5k iterations with 32 agents).
-    pub lambda_warmup_updates: u64,
+    /// A3C iterations (one agent's `t_max`-step rollout each) before λ is raised: the paper's
+    /// "after 5k iterations with 32 agents". One batched update is `agents` iterations.
+    pub lambda_warmup_iterations: u64,
     pub grad_clip: f64,
     /// Passes over each rollout (1 = the paper's single-pass actor-critic update).
     pub epochs: usize,
@@ -148,7 +149,7 @@ impl Default for JobConfig {
             psi_weight: 0.1,
             lambda: 0.001,
             lambda_initial: 0.0,
-            lambda_warmup_updates: 5_000,
+            lambda_warmup_iterations: 5_000,
             grad_clip: 40.0,
             // Sample reuse with a clipped ratio and normalised advantages: the departures that
             // made the goal-conditioned agent learn at CPU scale (docs/training.md).
@@ -241,9 +242,9 @@ impl JobConfig {
         Ok(())
     }
 
-    /// λ in effect after `updates` updates.
+    /// λ in effect after `updates` batched updates.
     pub fn lambda_at(&self, updates: u64) -> f64 {
-        if updates < self.lambda_warmup_updates {
+        if updates * self.agents as u64 <= self.lambda_warmup_iterations {
             self.lambda_initial
         } else {
             self.lambda
@@ -272,7 +273,8 @@ mod tests {
         let config = JobConfig {
             lambda_initial: 0.0,
             lambda: 0.001,
-            lambda_warmup_updates: 5,
+            lambda_warmup_iterations: 64,
+            agents: 16,
             ..JobConfig::default()
         };
         assert_eq!(config.lambda_at(4), 0.0);
