@@ -118,6 +118,9 @@ pub async fn serve(config: ServeConfig) -> anyhow::Result<()> {
         stop,
         mut task,
     } = start(config).await?;
+    // A plain line whatever the log filter and format, so a script or test that asked for
+    // port 0 can read which port it got.
+    println!("hausr listening on http://{addr}");
     tracing::info!(url = %format!("http://{addr}"), "hausr is serving");
     tokio::select! {
         () = shutdown_signal() => {

@@ -2,5 +2,6 @@
 //! ([`learn`]) and training throughput against the compute bound ([`train_speed`]). Speed
 //! targets live here, not in timed tests.
 
+pub mod act;
 pub mod learn;
 pub mod train_speed;

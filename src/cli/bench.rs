@@ -16,6 +16,8 @@ pub enum BenchCommand {
     Learn(LearnBenchArgs),
     /// Training frames/s of the paper-sized configuration against the compute bound.
     Train(TrainBenchArgs),
+    /// /act latency and requests/s at 1, 8 and 64 clients beside the raw batched forward.
+    Act(ActBenchArgs),
 }
 
 #[derive(Args)]
@@ -66,6 +68,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     match command {
         BenchCommand::Learn(args) => run_learn(args),
         BenchCommand::Train(args) => run_train(args),
+        BenchCommand::Act(args) => run_act(args),
     }
 }
 
@@ -149,5 +152,52 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
         100.0 * speed.training_frames_per_second / bound
     );
     println!("compare: .venv/bin/python bench/train_step.py --resolution {} --agents {} --t-max {} --epochs {}", config.resolution, config.agents, config.t_max, config.epochs);
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct ActBenchArgs {
+    #[arg(long, default_value = "tiny")]
+    pub layout: String,
+    #[arg(long, default_value_t = crate::env::DEFAULT_RESOLUTION)]
+    pub resolution: u32,
+    /// libtorch threads of the inference thread, as `hausr serve --act-threads` (0: libtorch's
+    /// default, one per core).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    #[arg(long, default_value_t = 64)]
+    pub max_batch: usize,
+    /// Concurrent clients per point.
+    #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
+    pub clients: Vec<usize>,
+    /// Measured seconds per point.
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f64,
+    #[arg(long, default_value = "cpu")]
+    pub device: crate::device::DeviceChoice,
+    /// f32 (the trained policy exactly) or bf16.
+    #[arg(long, value_enum, default_value_t = crate::infer::Precision::F32)]
+    pub precision: crate::infer::Precision,
+    /// Write the report as JSON here too.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+fn run_act(args: ActBenchArgs) -> anyhow::Result<()> {
+    let config = crate::bench::act::ActBenchConfig {
+        layout: args.layout,
+        resolution: args.resolution,
+        threads: (args.threads > 0).then_some(args.threads),
+        max_batch: args.max_batch,
+        clients: args.clients,
+        seconds: args.seconds,
+        device: args.device,
+        precision: args.precision,
+    };
+    let report = crate::bench::act::run(&config)?;
+    print!("{}", report.table());
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)?;
+    }
     Ok(())
 }

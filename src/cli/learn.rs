@@ -226,7 +226,8 @@ impl Progress for CliProgress {
         ));
         if let Some(out) = &mut self.metrics_out {
             if let Ok(line) = serde_json::to_string(report) {
-                let _ = writeln!(out, "{line}");
+                // Flushed per line so the file can be followed while the job runs.
+                let _ = writeln!(out, "{line}").and_then(|()| out.flush());
             }
         }
     }

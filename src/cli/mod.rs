@@ -3,7 +3,9 @@
 
 mod bench;
 mod learn;
+mod robot;
 mod scene;
+mod serve;
 
 use std::process::ExitCode;
 
@@ -31,9 +33,13 @@ enum Command {
     Finetune(learn::LearnArgs),
     /// Evaluate a checkpoint per goal, beside a random policy.
     Evaluate(learn::LearnArgs),
+    /// Run the service: REST API, job workers, `/act` for robots and the web page.
+    Serve(serve::ServeArgs),
     /// Benchmarks that print their figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Play a robot: walk a scene asking a server's /act for every step.
+    Robot(robot::RobotArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -46,6 +52,8 @@ pub fn main() -> ExitCode {
         Command::Finetune(args) => learn::run(hausr_kind("finetune"), args),
         Command::Evaluate(args) => learn::run(hausr_kind("evaluate"), args),
         Command::Bench(command) => bench::run(command),
+        Command::Serve(args) => serve::run(args),
+        Command::Robot(args) => robot::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

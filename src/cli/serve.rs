@@ -10,6 +10,8 @@ use crate::server::{self, ServeConfig};
 
 #[derive(Args)]
 pub struct ServeArgs {
+    /// Where to listen. Port 0 picks a free port; the first line on stdout,
+    /// `hausr listening on http://ADDR`, tells which.
     #[arg(long, env = "HAUSR_ADDR", default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
     /// Holds the SQLite database, scenes, goal images and checkpoints.
@@ -21,12 +23,8 @@ pub struct ServeArgs {
     /// libtorch threads per job (default: all cores).
     #[arg(long, env = "HAUSR_JOB_THREADS")]
     pub job_threads: Option<usize>,
-    /// libtorch threads per `/act` inference thread (default: libtorch's).
-    #[arg(long, env = "HAUSR_ACT_THREADS")]
-    pub act_threads: Option<usize>,
-    /// Requests waiting per model before `/act` answers 503.
-    #[arg(long, env = "HAUSR_ACT_QUEUE", default_value_t = 256)]
-    pub act_queue: usize,
+    #[command(flatten)]
+    pub act: crate::infer::InferenceArgs,
     /// When set, every route but /healthz needs `Authorization: Bearer <token>`.
     #[arg(long, env = "HAUSR_API_TOKEN", hide_env_values = true)]
     pub api_token: Option<String>,
@@ -45,7 +43,7 @@ pub struct ServeArgs {
 }
 
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
-    let mut config = ServeConfig {
+    let config = ServeConfig {
         addr: args.addr,
         data_dir: args.data_dir,
         workers: args.workers,
@@ -55,10 +53,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         request_timeout: Duration::from_secs(args.request_timeout_s),
         static_dir: Some(args.static_dir),
         demo_scene: !args.no_demo,
+        act: args.act.settings(),
         ..ServeConfig::default()
     };
-    config.act.threads = args.act_threads;
-    config.act.queue_capacity = args.act_queue;
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "hausr=info,tower_http=warn".into()),

@@ -1,0 +1,382 @@
+//! `POST /act`: one step of a trained policy for a robot. The body names the model
+//! (`checkpoint`, or `scene` for its newest trained checkpoint), the last four views and the
+//! goal; the answer is π over the four actions, the chosen action and V.
+//!
+//! Two ways to send the views:
+//! - `frames`: four base64 PNG/JPEG images of any size, oldest first. Each is decoded and put
+//!   through [`preprocess_view`], exactly the training preprocessing, on a blocking thread.
+//! - `frames_raw` (or `frames` as one string): one base64 block of `4×R×R` bytes, the four
+//!   frames already preprocessed to 8-bit grayscale at the model's resolution `R`, row-major,
+//!   oldest first. The fast path: it only costs a base64 decode on the request path.
+//!
+//! The goal is a goal id (`"goal": "<uuid>"` or `{"goal_id": …}`), a state of the checkpoint's
+//! scene (`{"state": 26}`), or an image (`"goal": "<base64>"` or `{"image": …}`). Its siamese
+//! embedding is cached per model, so after the first request a goal costs nothing.
+//!
+//! Everything is checked before the model sees it; every refusal is a problem document naming
+//! the field at fault.
+
+use std::sync::Arc;
+
+use axum::extract::State;
+use axum::routing::post;
+use axum::Json;
+use base64::engine::general_purpose::STANDARD as BASE64;
+use base64::Engine;
+use rand::distributions::{Distribution, WeightedIndex};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use super::error::join_error;
+use super::extract::ApiJson;
+use super::images::decode_image;
+use super::{ApiError, AppState, Routes};
+use crate::env::preprocess_view;
+use crate::infer::{Goal, GoalKey, InferError, LoadedModel};
+use crate::nets::STACK;
+use crate::scene::Action;
+use crate::store::{Id, StoreError};
+
+pub fn router() -> Routes {
+    Routes::new().route("/act", post(act))
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActRequest {
+    #[serde(default)]
+    pub checkpoint: Option<String>,
+    #[serde(default)]
+    pub scene: Option<String>,
+    /// Four base64 images, or one base64 block of raw frames.
+    #[serde(default)]
+    pub frames: Option<Value>,
+    #[serde(default)]
+    pub frames_raw: Option<String>,
+    #[serde(default)]
+    pub goal: Option<Value>,
+    /// Sample the action from π instead of taking the most probable one.
+    #[serde(default)]
+    pub sample: bool,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+pub struct ActResponse {
+    /// π over `move_forward`, `move_backward`, `turn_left`, `turn_right`.
+    pub probabilities: [f32; 4],
+    pub action: String,
+    pub value: f32,
+    /// The checkpoint that answered (the one chosen when the request named a scene).
+    pub checkpoint: Id,
+}
+
+impl From<InferError> for ApiError {
+    fn from(error: InferError) -> ApiError {
+        match error {
+            InferError::Unknown(detail) | InferError::Invalid(detail) => ApiError::Unprocessable(detail),
+            InferError::Busy { detail, retry_after } => ApiError::Unavailable {
+                detail,
+                retry_after: Some(retry_after),
+            },
+            InferError::Internal(detail) => ApiError::Internal(detail),
+        }
+    }
+}
+
+/// The views as sent.
+enum Frames {
+    Images(Vec<String>),
+    Raw(String),
+}
+
+/// The goal as sent.
+enum GoalSpec {
+    Id(Id),
+    State(u32),
+    Image(String),
+}
+
+async fn act(State(state): State<AppState>, ApiJson(request): ApiJson<ActRequest>) -> Result<Json<ActResponse>, ApiError> {
+    let frames = parse_frames(request.frames, request.frames_raw)?;
+    let goal = parse_goal(request.goal)?;
+    let checkpoint = match (request.checkpoint, request.scene) {
+        (Some(_), Some(_)) => return Err(unprocessable("give \"checkpoint\" or \"scene\", not both")),
+        (Some(text), None) => body_id("checkpoint", &text)?,
+        (None, Some(text)) => state.inference.newest_for_scene(body_id("scene", &text)?).await?,
+        (None, None) => {
+            return Err(unprocessable(
+                "\"checkpoint\" (a checkpoint id) or \"scene\" (a scene id, for its newest trained checkpoint) is required",
+            ))
+        }
+    };
+    let model = state.inference.model(checkpoint).await?;
+    let resolution = model.resolution();
+
+    // The goal first: it is cached after the first request, and a bad one should not cost
+    // four image decodes.
+    let goal = resolve_goal(&state, &model, goal).await?;
+    // The raw path is decoded here: a base64 decode of ~50 kB is tens of microseconds, less
+    // than a hop to the blocking pool. Images are decoded on blocking threads.
+    let pixels = match frames {
+        Frames::Raw(text) => {
+            let pixels = decode_base64("frames_raw", &text)?;
+            check_raw_len(&pixels, resolution)?;
+            pixels
+        }
+        Frames::Images(images) => image_frames(&state, images, resolution).await?,
+    };
+
+    let output = model.act(pixels, goal).await?;
+    let probabilities = output.probabilities;
+    if probabilities.iter().any(|p| !p.is_finite()) {
+        return Err(ApiError::Internal(format!(
+            "checkpoint {checkpoint} produced non-finite probabilities {probabilities:?}"
+        )));
+    }
+    let index = if request.sample {
+        WeightedIndex::new(probabilities)
+            .map_err(|e| ApiError::Internal(format!("cannot sample from {probabilities:?}: {e}")))?
+            .sample(&mut rand::thread_rng())
+    } else {
+        argmax(&probabilities)
+    };
+    Ok(Json(ActResponse {
+        probabilities,
+        action: Action::ALL[index].name().to_owned(),
+        value: output.value,
+        checkpoint,
+    }))
+}
+
+/// The first index of the largest probability (ties go to the lower action index, as
+/// `argmax` in evaluation does).
+pub fn argmax(probabilities: &[f32; 4]) -> usize {
+    let mut best = 0;
+    for (i, p) in probabilities.iter().enumerate() {
+        if *p > probabilities[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+fn unprocessable(detail: impl Into<String>) -> ApiError {
+    ApiError::Unprocessable(detail.into())
+}
+
+fn body_id(field: &str, text: &str) -> Result<Id, ApiError> {
+    text.parse()
+        .map_err(|_| unprocessable(format!("\"{field}\": '{text}' is not an id (expected a UUID)")))
+}
+
+fn parse_frames(frames: Option<Value>, raw: Option<String>) -> Result<Frames, ApiError> {
+    match (frames, raw) {
+        (Some(_), Some(_)) => Err(unprocessable("give \"frames\" or \"frames_raw\", not both")),
+        (None, Some(raw)) => Ok(Frames::Raw(raw)),
+        (Some(Value::String(raw)), None) => Ok(Frames::Raw(raw)),
+        (Some(Value::Array(items)), None) => {
+            if items.len() != STACK as usize {
+                return Err(unprocessable(format!(
+                    "\"frames\" must hold {STACK} images (the last four views, oldest first), got {}",
+                    items.len()
+                )));
+            }
+            items
+                .into_iter()
+                .enumerate()
+                .map(|(index, item)| match item {
+                    Value::String(text) => Ok(text),
+                    other => Err(unprocessable(format!(
+                        "frames[{index}] must be a base64 PNG or JPEG string, got {}",
+                        json_kind(&other)
+                    ))),
+                })
+                .collect::<Result<Vec<_>, _>>()
+                .map(Frames::Images)
+        }
+        (Some(other), None) => Err(unprocessable(format!(
+            "\"frames\" must be an array of {STACK} base64 images or one base64 string of raw frames, got {}",
+            json_kind(&other)
+        ))),
+        (None, None) => Err(unprocessable(
+            "the views are required: \"frames\" (4 base64 PNG/JPEG images, oldest first) or \"frames_raw\" (base64 of 4×R×R grayscale bytes)",
+        )),
+    }
+}
+
+fn parse_goal(goal: Option<Value>) -> Result<GoalSpec, ApiError> {
+    let from_text = |text: String| match text.parse::<Id>() {
+        Ok(id) => GoalSpec::Id(id),
+        Err(_) => GoalSpec::Image(text),
+    };
+    match goal {
+        None => Err(unprocessable(
+            "\"goal\" is required: a goal id, {\"goal_id\": …}, {\"state\": n} or a base64 PNG/JPEG image",
+        )),
+        Some(Value::String(text)) => Ok(from_text(text)),
+        Some(Value::Object(mut fields)) if fields.len() == 1 => {
+            let (key, value) = fields.iter_mut().next().map(|(k, v)| (k.clone(), v.take())).expect("one field");
+            match (key.as_str(), value) {
+                ("goal_id", Value::String(text)) => body_id("goal.goal_id", &text).map(GoalSpec::Id),
+                ("image", Value::String(text)) => Ok(GoalSpec::Image(text)),
+                ("state", Value::Number(n)) => n
+                    .as_u64()
+                    .and_then(|n| u32::try_from(n).ok())
+                    .map(GoalSpec::State)
+                    .ok_or_else(|| unprocessable(format!("goal.state must be a state number, got {n}"))),
+                (key @ ("goal_id" | "image" | "state"), other) => Err(unprocessable(format!(
+                    "goal.{key} has the wrong type ({})",
+                    json_kind(&other)
+                ))),
+                (other, _) => Err(unprocessable(format!(
+                    "unknown goal field '{other}': expected goal_id, state or image"
+                ))),
+            }
+        }
+        Some(other) => Err(unprocessable(format!(
+            "\"goal\" must be a goal id, a base64 image, or an object with one of goal_id, state, image; got {}",
+            json_kind(&other)
+        ))),
+    }
+}
+
+fn json_kind(value: &Value) -> &'static str {
+    match value {
+        Value::Null => "null",
+        Value::Bool(_) => "a boolean",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a string",
+        Value::Array(_) => "an array",
+        Value::Object(_) => "an object",
+    }
+}
+
+/// Base64 (standard alphabet, padded), optionally as a `data:` URL as browsers make them.
+fn decode_base64(field: &str, text: &str) -> Result<Vec<u8>, ApiError> {
+    let payload = match text.strip_prefix("data:") {
+        Some(rest) => rest.split_once(";base64,").map_or(text, |(_, data)| data),
+        None => text,
+    };
+    BASE64
+        .decode(payload)
+        .map_err(|e| unprocessable(format!("{field} is not valid base64: {e}")))
+}
+
+fn check_raw_len(pixels: &[u8], resolution: u32) -> Result<(), ApiError> {
+    let frame = (resolution as usize).pow(2);
+    if pixels.len() != STACK as usize * frame {
+        return Err(unprocessable(format!(
+            "frames_raw holds {} bytes; this checkpoint takes {STACK} frames of {resolution}×{resolution} 8-bit grayscale, {} bytes",
+            pixels.len(),
+            STACK as usize * frame
+        )));
+    }
+    Ok(())
+}
+
+/// A base64 image → the training preprocessing at `resolution`. Blocking.
+fn image_frame(field: &str, text: &str, resolution: u32) -> Result<Vec<u8>, ApiError> {
+    let bytes = decode_base64(field, text)?;
+    let image = decode_image(&bytes).map_err(|e| match e {
+        ApiError::UnsupportedMediaType(detail) | ApiError::Unprocessable(detail) => unprocessable(format!("{field}: {detail}")),
+        other => other,
+    })?;
+    Ok(preprocess_view(&image, resolution))
+}
+
+/// The four views preprocessed, oldest first. Views sent before come from the frame cache; the
+/// others are decoded on blocking threads, one task each, so a lone robot's four new views use
+/// every core (~2.7 ms each for a 400×300 JPEG: 1 ms decode, 1.7 ms preprocessing).
+async fn image_frames(state: &AppState, images: Vec<String>, resolution: u32) -> Result<Vec<u8>, ApiError> {
+    let cache = state.inference.frames();
+    let mut frames: Vec<Option<Arc<[u8]>>> = Vec::with_capacity(images.len());
+    let mut pending = Vec::new();
+    for (index, text) in images.into_iter().enumerate() {
+        let key = cache.key(resolution, &text);
+        match cache.get(&key) {
+            Some(frame) => frames.push(Some(frame)),
+            None => {
+                frames.push(None);
+                let task = tokio::task::spawn_blocking(move || image_frame(&format!("frames[{index}]"), &text, resolution));
+                pending.push((index, key, task));
+            }
+        }
+    }
+    for (index, key, task) in pending {
+        let frame: Arc<[u8]> = task.await.map_err(join_error)??.into();
+        cache.insert(key, frame.clone());
+        frames[index] = Some(frame);
+    }
+    let mut pixels = Vec::with_capacity(STACK as usize * (resolution as usize).pow(2));
+    for frame in frames.into_iter().flatten() {
+        pixels.extend_from_slice(&frame);
+    }
+    Ok(pixels)
+}
+
+/// The goal as the model takes it: cached features, or a frame to embed.
+async fn resolve_goal(state: &AppState, model: &Arc<LoadedModel>, goal: GoalSpec) -> Result<Goal, ApiError> {
+    let key = match &goal {
+        GoalSpec::Id(id) => GoalKey::Id(*id),
+        GoalSpec::State(s) => GoalKey::State(*s),
+        GoalSpec::Image(text) => GoalKey::Image(text.as_str().into()),
+    };
+    if let Some(features) = model.cached_goal(&key) {
+        return Ok(Goal::Cached(features));
+    }
+    let resolution = model.resolution();
+    let frame = match goal {
+        GoalSpec::Image(text) => tokio::task::spawn_blocking(move || image_frame("goal", &text, resolution))
+            .await
+            .map_err(join_error)??,
+        GoalSpec::Id(id) => {
+            let goal = state.store.goal(id).await.map_err(|e| match e {
+                StoreError::NotFound { .. } => unprocessable(format!("goal {id} does not exist")),
+                other => other.into(),
+            })?;
+            if model.scene != Some(goal.scene) {
+                return Err(unprocessable(match model.scene {
+                    Some(scene) => format!(
+                        "goal {id} is a goal of scene {}, but checkpoint {} was trained on scene {scene}",
+                        goal.scene, model.id
+                    ),
+                    None => format!(
+                        "checkpoint {}'s scene has been deleted, so goal ids cannot be checked against it; send the goal as an image",
+                        model.id
+                    ),
+                }));
+            }
+            scene_frame(state, model, goal.scene, goal.state).await?
+        }
+        GoalSpec::State(goal_state) => {
+            let scene = model.scene.ok_or_else(|| {
+                unprocessable(format!(
+                    "checkpoint {}'s scene has been deleted, so a goal state names nothing; send the goal as an image",
+                    model.id
+                ))
+            })?;
+            scene_frame(state, model, scene, goal_state).await?
+        }
+    };
+    Ok(Goal::Frame { key, frame })
+}
+
+/// A state's view of a stored scene, preprocessed as in training.
+async fn scene_frame(state: &AppState, model: &LoadedModel, scene: Id, goal_state: u32) -> Result<Vec<u8>, ApiError> {
+    state.store.scene(scene).await.map_err(|e| match e {
+        StoreError::NotFound { .. } => unprocessable(format!("scene {scene} of checkpoint {} has been deleted", model.id)),
+        other => other.into(),
+    })?;
+    let loaded = state.scenes.get(scene).await?;
+    let states = loaded.scene.len();
+    if goal_state as usize >= states {
+        return Err(unprocessable(format!(
+            "goal state {goal_state} is not in scene {scene} (states 0..{})",
+            states - 1
+        )));
+    }
+    let resolution = model.resolution();
+    tokio::task::spawn_blocking(move || preprocess_view(loaded.scene.view(goal_state as usize), resolution))
+        .await
+        .map_err(join_error)
+}

@@ -1,0 +1,621 @@
+//! `hausr bench act`: `/act` latency and throughput over real HTTP, beside the raw batched
+//! forward of the same model in the same run.
+//!
+//! The real server starts in-process on port 0 with a temporary data dir. Its checkpoint comes
+//! from a real `train` job whose runner ([`FreshModelRunner`]) writes a freshly initialised
+//! model instead of training one: latency does not depend on the weights, and the bench should
+//! take seconds, not a training run. Closed-loop clients (1, 8, 64 at once) then call `/act`
+//! with a cached goal id and each [`Workload`]: raw frames; four never-seen 300×400 JPEGs; and
+//! JPEGs as a moving robot sends them (one new view per step). The raw forward is
+//! [`crate::infer::policy`], exactly the inference thread's per-batch work, timed at the same
+//! batch sizes on a thread with the same libtorch thread count.
+//!
+//! Clients, server and model share the machine's cores, as a robot fleet on the same host
+//! would; other processes on the machine skew every figure.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use base64::engine::general_purpose::STANDARD as BASE64;
+use base64::Engine;
+use serde::Serialize;
+use serde_json::{json, Value};
+
+use crate::device::DeviceChoice;
+use crate::env::preprocess_view;
+use axum::body::Bytes;
+
+use crate::infer::{self, InferenceSettings, Precision};
+use crate::jobs::{JobOutput, JobRunner, JobSpec};
+use crate::nets::HausrModel;
+use crate::robot::percentile;
+use crate::scene::render::{self, RenderOptions};
+use crate::scene::Scene;
+use crate::server::{self, ServeConfig};
+use crate::train::checkpoint::{self, CheckpointMeta};
+use crate::train::{Checkpoint, JobKind, Method, Progress};
+
+/// A job runner that writes a freshly initialised model (seeded by the job's `seed`) as the
+/// job's checkpoint, for benchmarks and tests that need a servable checkpoint at once.
+/// With `policy_scale` ≠ 1 the policy is sharpened ([`sharpen_policy`]): the paper's
+/// near-uniform initial policy makes greedy actions hinge on float noise, and a test comparing
+/// two greedy walks wants decisive ones that still depend on what the agent sees.
+#[derive(Debug, Clone, Copy)]
+pub struct FreshModelRunner {
+    pub policy_scale: f64,
+}
+
+impl Default for FreshModelRunner {
+    fn default() -> Self {
+        FreshModelRunner { policy_scale: 1.0 }
+    }
+}
+
+impl JobRunner for FreshModelRunner {
+    fn run(&self, spec: &JobSpec, _progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
+        let out = spec.out.as_deref().context("a checkpoint job needs an output directory")?;
+        let config = &spec.config;
+        tch::manual_seed(config.seed as i64);
+        let model = HausrModel::new(&config.net, config.resolution, tch::Device::Cpu);
+        if self.policy_scale != 1.0 {
+            sharpen_policy(&model, &spec.scene, spec.goals.first().copied().unwrap_or(0), self.policy_scale)?;
+        }
+        let meta = CheckpointMeta {
+            version: CheckpointMeta::VERSION,
+            kind: spec.kind,
+            method: match spec.kind {
+                JobKind::Pretrain | JobKind::Evaluate => None,
+                JobKind::Baseline => Some(Method::Baseline),
+                JobKind::Train | JobKind::Finetune => Some(Method::Hausr),
+            },
+            net: config.net.clone(),
+            resolution: config.resolution,
+            scene_name: spec.scene.name().to_string(),
+            scene_states: spec.scene.len(),
+            goals: spec.goals.clone(),
+            steps: config.steps,
+            updates: 0,
+            total_steps: config.steps,
+            metrics: BTreeMap::new(),
+            parent: None,
+            config: config.clone(),
+            created_at: checkpoint::now_rfc3339(),
+        };
+        std::fs::create_dir_all(out)?;
+        checkpoint::write_atomic(&out.join(checkpoint::WEIGHTS_FILE), |temp| model.save(temp))?;
+        checkpoint::write_meta(out, &meta)?;
+        Ok(JobOutput::Checkpoint(Box::new(meta)))
+    }
+}
+
+/// Makes a fresh model's greedy policy decisive and input-dependent. A random network's logits
+/// are dominated by a part shared by every input, so one action wins everywhere; centring them
+/// over the scene's states (for `goal`) leaves the per-state part, which `scale` then blows up.
+fn sharpen_policy(model: &HausrModel, scene: &Scene, goal: usize, scale: f64) -> anyhow::Result<()> {
+    let resolution = model.resolution as u32;
+    let frames = crate::env::SceneFrames::new(scene, resolution);
+    let bank = crate::nets::model::FrameBank::new(&frames, model.device());
+    let states = tch::Tensor::arange(scene.len() as i64, (tch::Kind::Int64, model.device()));
+    let stacks = states.unsqueeze(1).repeat([1, crate::nets::STACK]);
+    tch::no_grad(|| {
+        let goal = tch::Tensor::from_slice(&[goal as i64]);
+        let goal_features = model.ac.embed(&bank.goal_stacks(&goal)).expand([scene.len() as i64, -1], false);
+        let logits = model.ac.heads(&model.ac.embed(&bank.states(&stacks)), &goal_features).logits;
+        let mean = logits.mean_dim(0, false, tch::Kind::Float);
+        let variables = model.vs.variables();
+        let mut weight = variables.get("ac.policy.weight").context("no policy weight")?.shallow_clone();
+        let mut bias = variables.get("ac.policy.bias").context("no policy bias")?.shallow_clone();
+        let _ = bias.f_sub_(&mean)?;
+        let _ = bias.f_mul_scalar_(scale)?;
+        let _ = weight.f_mul_scalar_(scale)?;
+        Ok(())
+    })
+}
+
+/// What [`provision`] registered.
+#[derive(Debug, Clone)]
+pub struct Provisioned {
+    pub scene: String,
+    pub goal: String,
+    pub checkpoint: String,
+}
+
+/// Uploads `scene`, registers `goal_state` as a goal and runs a `train` job with `config`
+/// (the job config's overrides) on a server whose runner is a [`FreshModelRunner`]; waits for
+/// the checkpoint.
+pub async fn provision(
+    http: &reqwest::Client,
+    url: &str,
+    scene: &Scene,
+    goal_state: usize,
+    config: Value,
+) -> anyhow::Result<Provisioned> {
+    let dir = tempfile::tempdir()?;
+    let path = dir.path().join("scene.zip");
+    scene.save(&path)?;
+    let zip = std::fs::read(&path)?;
+    let uploaded: Value = ok_json(http.post(format!("{url}/scenes")).body(zip).send().await?).await?;
+    let scene_id = uploaded["id"].as_str().context("the upload answered no id")?.to_string();
+    let goal: Value = ok_json(
+        http.post(format!("{url}/scenes/{scene_id}/goals"))
+            .json(&json!({ "state": goal_state }))
+            .send()
+            .await?,
+    )
+    .await?;
+    let goal_id = goal["id"].as_str().context("the goal answered no id")?.to_string();
+    let job: Value = ok_json(
+        http.post(format!("{url}/jobs"))
+            .json(&json!({"kind": "train", "scene": scene_id, "goals": [goal_state], "config": config}))
+            .send()
+            .await?,
+    )
+    .await?;
+    let job_id = job["id"].as_str().context("the job answered no id")?.to_string();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let job: Value = ok_json(http.get(format!("{url}/jobs/{job_id}")).send().await?).await?;
+        match job["status"].as_str() {
+            Some("succeeded") => {
+                let checkpoint = job["output_checkpoint"].as_str().context("no output checkpoint")?.to_string();
+                return Ok(Provisioned {
+                    scene: scene_id,
+                    goal: goal_id,
+                    checkpoint,
+                });
+            }
+            Some("failed" | "cancelled") => bail!("the checkpoint job ended {}: {}", job["status"], job["error"]),
+            _ if Instant::now() > deadline => bail!("the checkpoint job did not finish within 2 minutes"),
+            _ => tokio::time::sleep(Duration::from_millis(20)).await,
+        }
+    }
+}
+
+async fn ok_json(response: reqwest::Response) -> anyhow::Result<Value> {
+    let status = response.status();
+    let body: Value = response.json().await?;
+    if !status.is_success() {
+        bail!("{status}: {}", body["detail"]);
+    }
+    Ok(body)
+}
+
+#[derive(Debug, Clone)]
+pub struct ActBenchConfig {
+    pub layout: String,
+    pub resolution: u32,
+    /// libtorch threads of the inference thread (and of the raw forward timing).
+    pub threads: Option<usize>,
+    pub max_batch: usize,
+    pub clients: Vec<usize>,
+    /// Measured seconds per point (after a short warm-up).
+    pub seconds: f64,
+    pub device: DeviceChoice,
+    pub precision: Precision,
+}
+
+impl Default for ActBenchConfig {
+    fn default() -> Self {
+        ActBenchConfig {
+            layout: "tiny".into(),
+            resolution: crate::env::DEFAULT_RESOLUTION,
+            threads: Some(1),
+            max_batch: 64,
+            clients: vec![1, 8, 64],
+            seconds: 3.0,
+            device: DeviceChoice::Cpu,
+            precision: Precision::F32,
+        }
+    }
+}
+
+/// What the clients send.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Workload {
+    /// `frames_raw` and a cached goal id: the fast path the targets are for.
+    Raw,
+    /// Four 300×400 JPEGs never sent before (each made unique by a JPEG comment, so no cache
+    /// helps): every request decodes and preprocesses four images.
+    JpegCold,
+    /// Four 300×400 JPEGs as a moving robot sends them: the three previous views and one new
+    /// one, so each request decodes one image.
+    JpegSliding,
+}
+
+impl Workload {
+    pub fn name(self) -> &'static str {
+        match self {
+            Workload::Raw => "raw",
+            Workload::JpegCold => "jpeg-cold",
+            Workload::JpegSliding => "jpeg-sliding",
+        }
+    }
+}
+
+/// One measured point.
+#[derive(Debug, Clone, Serialize)]
+pub struct ActBenchRow {
+    pub workload: Workload,
+    pub clients: usize,
+    pub requests: usize,
+    /// Requests refused with 503 (queue full) or failed otherwise.
+    pub errors: usize,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub requests_per_second: f64,
+    /// Mean requests per forward pass on the server during the point.
+    pub mean_batch: f64,
+    /// Raw forward throughput at batch `min(clients, max_batch)`, timed just before the point.
+    pub raw_forward_per_second: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ActBenchReport {
+    pub threads: i32,
+    pub cores: usize,
+    pub precision: String,
+    /// The 1-minute load average before and after the points (other processes' share of the
+    /// cores shows up here).
+    pub load_average: (Option<f64>, Option<f64>),
+    /// Raw batched forward: (batch, samples/s, ms per batch).
+    pub forward: Vec<(usize, f64, f64)>,
+    pub rows: Vec<ActBenchRow>,
+}
+
+impl ActBenchReport {
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "raw batched forward of the same model (infer::policy, {}, {} libtorch threads, {} cores):\n  batch  samples/s  ms/batch\n",
+            self.precision, self.threads, self.cores
+        );
+        for (batch, rate, ms) in &self.forward {
+            out += &format!("  {batch:>5}  {rate:>9.0}  {ms:>8.2}\n");
+        }
+        let best = self.forward.iter().map(|f| f.1).fold(0.0, f64::max);
+        out += "\n/act over HTTP (closed-loop clients in the same process, cached goal id):\n";
+        out += "workload      clients  requests  errors  p50 ms  p99 ms    req/s  batch  raw fwd/s@batch  % of it  % of best raw\n";
+        for row in &self.rows {
+            out += &format!(
+                "{:<12}  {:>7}  {:>8}  {:>6}  {:>6.2}  {:>6.2}  {:>7.0}  {:>5.1}  {:>15.0}  {:>5.0} %  {:>11.0} %\n",
+                row.workload.name(),
+                row.clients,
+                row.requests,
+                row.errors,
+                row.p50_ms,
+                row.p99_ms,
+                row.requests_per_second,
+                row.mean_batch,
+                row.raw_forward_per_second,
+                100.0 * row.requests_per_second / row.raw_forward_per_second.max(1e-9),
+                100.0 * row.requests_per_second / best.max(1e-9)
+            );
+        }
+        let show = |l: Option<f64>| l.map_or("?".into(), |l| format!("{l:.2}"));
+        out += &format!(
+            "1-min load average before/after: {} / {} on {} cores (above ~1 means other processes competed)\n",
+            show(self.load_average.0),
+            show(self.load_average.1),
+            self.cores
+        );
+        out += "targets (issue 4, raw frames): p50 <= 3 ms at 1 client, p99 <= 25 ms at 64 clients, >= 60 % of raw batched throughput\n";
+        out
+    }
+}
+
+/// Runs the whole benchmark (builds its own runtime).
+pub fn run(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    runtime.block_on(run_async(config))
+}
+
+/// What every request body is made from.
+struct Bodies {
+    checkpoint: String,
+    goal: String,
+    raw: Bytes,
+    /// The four views as JPEG.
+    jpegs: Vec<Vec<u8>>,
+    /// Makes every JPEG sent unique across all clients.
+    serial: AtomicU64,
+}
+
+impl Bodies {
+    /// `jpeg` with a JPEG comment holding a fresh serial: other bytes, the same pixels.
+    fn unique_jpeg(&self, view: usize) -> String {
+        let jpeg = &self.jpegs[view % self.jpegs.len()];
+        let serial = self.serial.fetch_add(1, Ordering::Relaxed);
+        let mut bytes = Vec::with_capacity(jpeg.len() + 12);
+        bytes.extend_from_slice(&jpeg[..2]); // SOI
+        bytes.extend_from_slice(&[0xFF, 0xFE, 0x00, 0x0A]); // COM, length 10
+        bytes.extend_from_slice(&serial.to_be_bytes());
+        bytes.extend_from_slice(&jpeg[2..]);
+        BASE64.encode(bytes)
+    }
+
+    fn jpeg_body(&self, frames: &[String]) -> Bytes {
+        Bytes::from(
+            serde_json::to_vec(&json!({"checkpoint": self.checkpoint, "frames": frames, "goal": {"goal_id": self.goal}}))
+                .expect("a JSON body"),
+        )
+    }
+}
+
+/// One client's state between requests.
+struct ClientFrames {
+    window: std::collections::VecDeque<String>,
+    next_view: usize,
+}
+
+impl ClientFrames {
+    fn next_body(&mut self, workload: Workload, bodies: &Bodies) -> Bytes {
+        match workload {
+            Workload::Raw => bodies.raw.clone(),
+            Workload::JpegCold => {
+                let frames: Vec<String> = (0..4).map(|i| bodies.unique_jpeg(i)).collect();
+                bodies.jpeg_body(&frames)
+            }
+            Workload::JpegSliding => {
+                while self.window.len() < 4 {
+                    self.window.push_back(bodies.unique_jpeg(self.next_view));
+                    self.next_view += 1;
+                }
+                let body = bodies.jpeg_body(self.window.make_contiguous());
+                self.window.pop_front();
+                body
+            }
+        }
+    }
+}
+
+async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
+    let scene_config = config.clone();
+    let scene = tokio::task::spawn_blocking(move || render::generate(&scene_config.layout, &RenderOptions::default()))
+        .await??;
+    let scene = Arc::new(scene);
+    let data = tempfile::tempdir()?;
+    let serve = ServeConfig {
+        addr: "127.0.0.1:0".parse()?,
+        data_dir: data.path().to_path_buf(),
+        workers: 1,
+        demo_scene: false,
+        static_dir: None,
+        act: InferenceSettings {
+            threads: config.threads,
+            max_batch: config.max_batch,
+            device: config.device,
+            precision: config.precision,
+            ..InferenceSettings::default()
+        },
+        ..ServeConfig::default()
+    };
+    let running = server::start_with_runner(serve, Arc::new(FreshModelRunner::default())).await?;
+    let url = running.url();
+    let http = reqwest::Client::new();
+    let goal_state = 0;
+    let provisioned = provision(
+        &http,
+        &url,
+        &scene,
+        goal_state,
+        json!({"steps": 1, "resolution": config.resolution, "device": "cpu"}),
+    )
+    .await?;
+
+    // Four views (oldest first) that are not the goal.
+    let states: Vec<usize> = (1..=4).map(|i| i % scene.len()).collect();
+    let raw: Vec<u8> = states
+        .iter()
+        .flat_map(|&s| preprocess_view(scene.view(s), config.resolution))
+        .collect();
+    let raw_body = serde_json::to_vec(&json!({
+        "checkpoint": provisioned.checkpoint,
+        "frames_raw": BASE64.encode(&raw),
+        "goal": {"goal_id": provisioned.goal},
+    }))?;
+    let mut jpegs = Vec::new();
+    for &s in &states {
+        jpegs.push(jpeg(scene.view(s))?);
+    }
+    let bodies = Arc::new(Bodies {
+        checkpoint: provisioned.checkpoint.clone(),
+        goal: provisioned.goal.clone(),
+        raw: Bytes::from(raw_body),
+        jpegs,
+        serial: AtomicU64::new(0),
+    });
+
+    let load_before = load_average();
+    let dir = data.path().join("checkpoints").join(&provisioned.checkpoint);
+    let raw_forward = |batches: Vec<usize>, seconds: f64| {
+        let (dir, raw) = (dir.clone(), raw.clone());
+        let (threads, precision, device) = (config.threads, config.precision, config.device);
+        async move {
+            let device = device.resolve()?;
+            tokio::task::spawn_blocking(move || time_forward(&dir, threads, precision, device, &batches, &raw, seconds)).await?
+        }
+    };
+    let mut batches: Vec<usize> = config.clients.iter().map(|&c| c.clamp(1, config.max_batch)).collect();
+    batches.sort_unstable();
+    batches.dedup();
+    let forward = raw_forward(batches, config.seconds).await?;
+
+    let mut rows = Vec::new();
+    for workload in [Workload::Raw, Workload::JpegCold, Workload::JpegSliding] {
+        for &clients in &config.clients {
+            let batch = clients.clamp(1, config.max_batch);
+            // Timed again right before the point: other processes' load drifts within a run,
+            // and the ratio should compare like with like.
+            let raw_rate = raw_forward(vec![batch], (config.seconds / 3.0).max(0.5)).await?[0].1;
+            let before = batch_counters(&http, &url).await?;
+            let point = load(&http, &url, &bodies, workload, clients, config.seconds).await?;
+            let after = batch_counters(&http, &url).await?;
+            rows.push(ActBenchRow {
+                workload,
+                clients,
+                requests: point.latencies.len(),
+                errors: point.errors,
+                p50_ms: percentile(&point.latencies, 0.5),
+                p99_ms: percentile(&point.latencies, 0.99),
+                requests_per_second: point.latencies.len() as f64 / point.seconds,
+                mean_batch: (after.1 - before.1) / (after.0 - before.0).max(1.0),
+                raw_forward_per_second: raw_rate,
+            });
+        }
+    }
+    running.shutdown().await?;
+    Ok(ActBenchReport {
+        threads: config.threads.map_or_else(tch::get_num_threads, |t| t as i32),
+        cores: crate::device::available_cores(),
+        load_average: (load_before, load_average()),
+        precision: format!("{:?}", config.precision).to_lowercase(),
+        forward,
+        rows,
+    })
+}
+
+/// The server's (forward passes, requests in them) so far, from `/metrics`.
+async fn batch_counters(http: &reqwest::Client, url: &str) -> anyhow::Result<(f64, f64)> {
+    let text = http.get(format!("{url}/metrics")).send().await?.text().await?;
+    let sum = |name: &str| {
+        text.lines()
+            .filter(|l| l.starts_with(&format!("{name}{{")))
+            .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+            .sum::<f64>()
+    };
+    Ok((sum("hausr_act_batches_total"), sum("hausr_act_batched_requests_total")))
+}
+
+struct Point {
+    /// Sorted, in ms.
+    latencies: Vec<f64>,
+    errors: usize,
+    seconds: f64,
+}
+
+/// `clients` closed-loop clients posting `workload` for `seconds` after a warm-up.
+async fn load(
+    http: &reqwest::Client,
+    url: &str,
+    bodies: &Arc<Bodies>,
+    workload: Workload,
+    clients: usize,
+    seconds: f64,
+) -> anyhow::Result<Point> {
+    let warm_up = Duration::from_secs_f64((seconds * 0.2).clamp(0.2, 1.0));
+    let started = Instant::now();
+    let measure_from = started + warm_up;
+    let until = measure_from + Duration::from_secs_f64(seconds);
+    let mut tasks = Vec::with_capacity(clients);
+    for client in 0..clients {
+        let http = http.clone();
+        let bodies = bodies.clone();
+        let endpoint = format!("{url}/act");
+        tasks.push(tokio::spawn(async move {
+            let mut frames = ClientFrames {
+                window: Default::default(),
+                next_view: client,
+            };
+            let mut latencies = Vec::new();
+            let mut errors = 0usize;
+            loop {
+                let body = frames.next_body(workload, &bodies);
+                let sent = Instant::now();
+                if sent >= until {
+                    break;
+                }
+                let response = http
+                    .post(&endpoint)
+                    .header(reqwest::header::CONTENT_TYPE, "application/json")
+                    .body(body)
+                    .send()
+                    .await;
+                let ok = match response {
+                    Ok(r) => {
+                        let ok = r.status().is_success();
+                        r.bytes().await.is_ok() && ok
+                    }
+                    Err(_) => false,
+                };
+                if sent >= measure_from {
+                    if ok {
+                        latencies.push(sent.elapsed().as_secs_f64() * 1e3);
+                    } else {
+                        errors += 1;
+                    }
+                }
+            }
+            (latencies, errors, Instant::now())
+        }));
+    }
+    let mut latencies = Vec::new();
+    let mut errors = 0;
+    let mut last = measure_from;
+    for task in tasks {
+        let (l, e, ended) = task.await?;
+        latencies.extend(l);
+        errors += e;
+        last = last.max(ended);
+    }
+    latencies.sort_by(f64::total_cmp);
+    Ok(Point {
+        latencies,
+        errors,
+        seconds: (last - measure_from).as_secs_f64().max(1e-9),
+    })
+}
+
+fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg").ok()?.split_whitespace().next()?.parse().ok()
+}
+
+/// Raw forward throughput per batch size: (batch, samples/s, ms per batch).
+fn time_forward(
+    dir: &std::path::Path,
+    threads: Option<usize>,
+    precision: Precision,
+    device: tch::Device,
+    batches: &[usize],
+    frames: &[u8],
+    seconds: f64,
+) -> anyhow::Result<Vec<(usize, f64, f64)>> {
+    if let Some(threads) = threads {
+        tch::set_num_threads(threads.max(1) as i32);
+    }
+    let checkpoint = Checkpoint::open(dir)?;
+    let mut model = HausrModel::new(&checkpoint.meta.net, checkpoint.meta.resolution, device);
+    model.load(&checkpoint.weights_path())?;
+    if precision == Precision::Bf16 {
+        model.vs.bfloat16();
+    }
+    let _no_grad = tch::no_grad_guard();
+    let r = checkpoint.meta.resolution as usize;
+    let goal = infer::embed_goals(&model, precision, &frames[..r * r]).map_err(anyhow::Error::msg)?;
+    let mut out = Vec::new();
+    for &batch in batches {
+        let pixels: Vec<u8> = frames.iter().copied().cycle().take(frames.len() * batch).collect();
+        let goals: Vec<f32> = goal.iter().copied().cycle().take(goal.len() * batch).collect();
+        let per_point = Duration::from_secs_f64(seconds.clamp(0.2, 3.0));
+        for _ in 0..3 {
+            infer::policy(&model, precision, &pixels, &goals).map_err(anyhow::Error::msg)?;
+        }
+        let started = Instant::now();
+        let mut iterations = 0usize;
+        while started.elapsed() < per_point {
+            infer::policy(&model, precision, &pixels, &goals).map_err(anyhow::Error::msg)?;
+            iterations += 1;
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        out.push((batch, (iterations * batch) as f64 / elapsed, 1e3 * elapsed / iterations as f64));
+    }
+    Ok(out)
+}
+
+fn jpeg(image: &image::RgbImage) -> anyhow::Result<Vec<u8>> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90).encode_image(image)?;
+    Ok(out.into_inner())
+}

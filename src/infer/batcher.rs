@@ -1,0 +1,299 @@
+//! The inference thread of one loaded model. tch tensors are neither `Send`-safe to share nor
+//! `Sync`, so the model lives on this one thread, which owns it from load to drop; requests
+//! reach it over a bounded channel and answers go back on oneshot channels.
+//!
+//! Batching is opportunistic: the thread blocks for one request, then takes whatever else is
+//! already waiting (up to the batch cap) and runs one forward for all of them. It never waits
+//! for a batch to fill, so a lone robot pays no batching delay, and under load the batch grows
+//! by itself to whatever arrived during the previous forward.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::Receiver;
+use std::sync::Arc;
+
+use tch::{Device, Kind, Tensor};
+use tokio::sync::oneshot;
+
+use super::Precision;
+use crate::nets::{frames_to_float, model::frames_from_u8, HausrModel, ACTIONS, STACK};
+use crate::train::CheckpointMeta;
+
+/// The goal of one request: features from the cache, or the goal's preprocessed frame
+/// (`R×R`) to embed in this batch.
+pub(super) enum JobGoal {
+    Features(Arc<[f32]>),
+    Frame(Vec<u8>),
+}
+
+/// One request: four preprocessed frames (oldest first, `4×R×R`) and a goal.
+pub(super) struct Job {
+    pub frames: Vec<u8>,
+    pub goal: JobGoal,
+    pub reply: oneshot::Sender<Result<Output, String>>,
+}
+
+/// The policy's answer to one request.
+#[derive(Debug, Clone)]
+pub struct Output {
+    pub probabilities: [f32; 4],
+    pub value: f32,
+    /// The goal's siamese features when this batch computed them (to be cached).
+    pub goal_features: Option<Arc<[f32]>>,
+    /// Requests in the forward that answered this one.
+    pub batch: usize,
+}
+
+/// Counters the thread keeps for `/metrics`.
+#[derive(Debug, Default)]
+pub struct BatchStats {
+    pub batches: AtomicU64,
+    pub requests: AtomicU64,
+    /// Goals embedded (cache misses reaching the model).
+    pub goal_embeddings: AtomicU64,
+    pub failures: AtomicU64,
+}
+
+pub(super) struct ThreadConfig {
+    pub meta: CheckpointMeta,
+    pub weights: PathBuf,
+    pub device: Device,
+    pub threads: Option<usize>,
+    pub precision: Precision,
+    pub max_batch: usize,
+    pub name: String,
+}
+
+/// Starts the thread; the returned receiver says whether the weights loaded. The thread ends
+/// when every sender of `jobs` is gone (the model was evicted and its last request answered).
+pub(super) fn spawn(
+    config: ThreadConfig,
+    jobs: Receiver<Job>,
+    depth: Arc<AtomicUsize>,
+    stats: Arc<BatchStats>,
+) -> Result<oneshot::Receiver<Result<(), String>>, String> {
+    let (ready, loaded) = oneshot::channel();
+    std::thread::Builder::new()
+        .name(config.name.clone())
+        .spawn(move || {
+            if let Some(threads) = config.threads {
+                // libtorch documents this setter as process-wide: it stores the count every
+                // thread picks up on its first parallel op, and training jobs set it too. With
+                // the OpenMP backend a thread then keeps the count it last set for itself, so
+                // setting it here, on the thread that runs every forward of this model, is what
+                // keeps `/act` at its configured width whatever the jobs chose.
+                tch::set_num_threads(threads.max(1) as i32);
+            }
+            let model = match catch_unwind(|| load(&config)) {
+                Ok(Ok(model)) => model,
+                Ok(Err(e)) => {
+                    let _ = ready.send(Err(e));
+                    return;
+                }
+                Err(panic) => {
+                    let _ = ready.send(Err(format!("loading the model panicked: {}", panic_text(&panic))));
+                    return;
+                }
+            };
+            if ready.send(Ok(())).is_err() {
+                return;
+            }
+            serve(&model, config.precision, &jobs, config.max_batch.max(1), &depth, &stats);
+        })
+        .map_err(|e| format!("starting an inference thread: {e}"))?;
+    Ok(loaded)
+}
+
+fn load(config: &ThreadConfig) -> Result<HausrModel, String> {
+    let mut model = HausrModel::new(&config.meta.net, config.meta.resolution, config.device);
+    model.load(&config.weights).map_err(|e| format!("{e:#}"))?;
+    if config.precision == Precision::Bf16 {
+        model.vs.bfloat16();
+    }
+    Ok(model)
+}
+
+fn serve(
+    model: &HausrModel,
+    precision: Precision,
+    jobs: &Receiver<Job>,
+    max_batch: usize,
+    depth: &AtomicUsize,
+    stats: &BatchStats,
+) {
+    let _no_grad = tch::no_grad_guard();
+    let mut batch: Vec<Job> = Vec::with_capacity(max_batch);
+    while let Ok(first) = jobs.recv() {
+        batch.push(first);
+        while batch.len() < max_batch {
+            match jobs.try_recv() {
+                Ok(job) => batch.push(job),
+                Err(_) => break,
+            }
+        }
+        depth.fetch_sub(batch.len(), Ordering::Relaxed);
+        // A caller that gave up (request timeout, client gone) needs no forward.
+        batch.retain(|job| !job.reply.is_closed());
+        if batch.is_empty() {
+            continue;
+        }
+        stats.batches.fetch_add(1, Ordering::Relaxed);
+        stats.requests.fetch_add(batch.len() as u64, Ordering::Relaxed);
+        // A libtorch error panics inside tch's non-`f_` calls; it must fail this batch's
+        // requests, not the thread (and with it every later request for this model).
+        let result = catch_unwind(AssertUnwindSafe(|| forward(model, precision, &batch, stats)))
+            .unwrap_or_else(|panic| Err(format!("the forward pass panicked: {}", panic_text(&panic))));
+        match result {
+            Ok(outputs) => {
+                for (job, output) in batch.drain(..).zip(outputs) {
+                    let _ = job.reply.send(Ok(output));
+                }
+            }
+            Err(error) => {
+                stats.failures.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(%error, "an /act batch failed");
+                for job in batch.drain(..) {
+                    let _ = job.reply.send(Err(error.clone()));
+                }
+            }
+        }
+    }
+}
+
+/// One forward for the whole batch, exactly as evaluation acts: state = the four frames as
+/// floats in [0, 1]; goal = the goal frame stacked four times; both through the siamese tower,
+/// then the heads; π = softmax of the logits.
+fn forward(model: &HausrModel, precision: Precision, batch: &[Job], stats: &BatchStats) -> Result<Vec<Output>, String> {
+    let r = model.resolution;
+    let frame_len = (r * r) as usize;
+    let features = model.config.feature_dim as usize;
+    let b = batch.len();
+    for job in batch {
+        let goal_ok = match &job.goal {
+            JobGoal::Features(f) => f.len() == features,
+            JobGoal::Frame(frame) => frame.len() == frame_len,
+        };
+        if job.frames.len() != STACK as usize * frame_len || !goal_ok {
+            return Err("a request reached the model with inputs of the wrong size".into());
+        }
+    }
+    let mut pixels = Vec::with_capacity(b * STACK as usize * frame_len);
+    let mut goal_pixels = Vec::new();
+    for job in batch {
+        pixels.extend_from_slice(&job.frames);
+        if let JobGoal::Frame(frame) = &job.goal {
+            goal_pixels.extend_from_slice(frame);
+        }
+    }
+    let misses = goal_pixels.len() / frame_len;
+    let computed: Vec<Arc<[f32]>> = if misses > 0 {
+        stats.goal_embeddings.fetch_add(misses as u64, Ordering::Relaxed);
+        embed_goals(model, precision, &goal_pixels)?.chunks_exact(features).map(Arc::from).collect()
+    } else {
+        Vec::new()
+    };
+    let mut goal_host = Vec::with_capacity(b * features);
+    let mut next_miss = computed.iter();
+    let mut fresh: Vec<Option<Arc<[f32]>>> = Vec::with_capacity(b);
+    for job in batch {
+        match &job.goal {
+            JobGoal::Features(f) => {
+                goal_host.extend_from_slice(f);
+                fresh.push(None);
+            }
+            JobGoal::Frame(_) => {
+                let f = next_miss.next().ok_or("goal features went missing")?;
+                goal_host.extend_from_slice(f);
+                fresh.push(Some(f.clone()));
+            }
+        }
+    }
+    let (probabilities, values) = policy(model, precision, &pixels, &goal_host)?;
+    Ok(fresh
+        .into_iter()
+        .enumerate()
+        .map(|(i, goal_features)| {
+            let mut p = [0f32; 4];
+            p.copy_from_slice(&probabilities[i * 4..i * 4 + 4]);
+            Output {
+                probabilities: p,
+                value: values[i],
+                goal_features,
+                batch: b,
+            }
+        })
+        .collect())
+}
+
+/// Siamese features (`G × feature_dim`, row-major) of goal frames (`G×R×R`), each stacked four
+/// times as training stacks goals.
+pub fn embed_goals(model: &HausrModel, precision: Precision, goal_frames: &[u8]) -> Result<Vec<f32>, String> {
+    let r = model.resolution;
+    let count = goal_frames.len() as i64 / (r * r);
+    let goals = frames_to_float(
+        &Tensor::from_slice(goal_frames)
+            .f_view([count, 1, r, r])
+            .map_err(tch_error)?
+            .to_device(model.device()),
+    )
+    .to_kind(precision.kind())
+    .expand([-1, STACK, -1, -1], false);
+    host_f32(&model.ac.embed(&goals))
+}
+
+/// The policy over a batch: `frames` is `B×4×R×R` (oldest first per row), `goal_features`
+/// `B×feature_dim`; returns π (`B×4`, row-major) and V (`B`). This is the whole per-batch work of
+/// the inference thread, so `hausr bench act` times exactly it as the raw forward.
+pub fn policy(
+    model: &HausrModel,
+    precision: Precision,
+    frames: &[u8],
+    goal_features: &[f32],
+) -> Result<(Vec<f32>, Vec<f32>), String> {
+    let device = model.device();
+    let r = model.resolution;
+    let features = model.config.feature_dim;
+    let b = (frames.len() as i64) / (STACK * r * r);
+    if frames.len() as i64 != b * STACK * r * r || goal_features.len() as i64 != b * features || b == 0 {
+        return Err("a batch reached the model with inputs of the wrong size".into());
+    }
+    let kind = precision.kind();
+    let states = frames_from_u8(frames, b, r, device).to_kind(kind);
+    let state_features = model.ac.embed(&states);
+    let goal_features = Tensor::from_slice(goal_features)
+        .f_view([b, features])
+        .map_err(tch_error)?
+        .to_device(device)
+        .to_kind(kind);
+    let heads = model.ac.heads(&state_features, &goal_features);
+    let probabilities = host_f32(&heads.logits.f_softmax(-1, Kind::Float).map_err(tch_error)?)?;
+    let values = host_f32(&heads.value)?;
+    if probabilities.len() as i64 != b * ACTIONS || values.len() as i64 != b {
+        return Err("the model's output has an unexpected shape".into());
+    }
+    Ok((probabilities, values))
+}
+
+/// A tensor's values on the host, flattened.
+fn host_f32(tensor: &Tensor) -> Result<Vec<f32>, String> {
+    let flat = tensor
+        .f_to_device(Device::Cpu)
+        .and_then(|t| t.f_to_kind(Kind::Float))
+        .and_then(|t| t.f_contiguous())
+        .and_then(|t| t.f_view([-1]))
+        .map_err(tch_error)?;
+    Vec::<f32>::try_from(&flat).map_err(tch_error)
+}
+
+fn tch_error(e: tch::TchError) -> String {
+    format!("libtorch: {e}")
+}
+
+fn panic_text(panic: &Box<dyn std::any::Any + Send>) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
+}

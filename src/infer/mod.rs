@@ -1,0 +1,518 @@
+//! Serving trained policies (`POST /act`): [`InferenceService`] loads a checkpoint the first
+//! time a request names it, into one owning inference thread per model ([`batcher`]) fed by a
+//! bounded queue, and caches each model's goal embeddings.
+//!
+//! The request path stays cheap and never blocks: a loaded model is found in memory, the goal's
+//! siamese features come from the cache (keyed by goal id, goal state or the goal image's
+//! bytes), and a full queue is refused at once ([`InferError::Busy`], `503` with
+//! `Retry-After`) instead of queueing latency without bound. Everything the model sees is
+//! checked here first, so a bad request can never reach libtorch.
+
+pub mod batcher;
+mod lru;
+
+use std::fmt::Write;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use tokio::sync::{oneshot, OnceCell};
+
+pub use batcher::{embed_goals, policy, BatchStats, Output};
+use batcher::{Job, JobGoal, ThreadConfig};
+use lru::Lru;
+
+use crate::device::DeviceChoice;
+use crate::nets::{MIN_RESOLUTION, STACK};
+use crate::store::cache::SceneCache;
+use crate::store::{Id, Store, StoreError};
+use crate::train::{Checkpoint, CheckpointMeta, JobKind};
+
+/// How `/act` serves models.
+#[derive(Debug, Clone)]
+pub struct InferenceSettings {
+    /// Requests waiting per model before `/act` answers `503`.
+    pub queue_capacity: usize,
+    /// Most requests in one forward.
+    pub max_batch: usize,
+    /// libtorch intra-op threads of each inference thread (`None`: libtorch's default, one per
+    /// core). One by default: the cores are shared with training workers, and an OpenMP team
+    /// as wide as the machine stalls at every barrier when another process holds a core (on a
+    /// loaded 2-core machine two threads made batch-1 forwards ~3× slower and p99 ~6× worse
+    /// than one). See [`batcher`] on why this is per thread.
+    pub threads: Option<usize>,
+    pub device: DeviceChoice,
+    /// Models kept loaded (least recently used is dropped first).
+    pub max_models: usize,
+    /// Goal embeddings cached per model.
+    pub goal_cache: usize,
+    /// Preprocessed frames cached, keyed by the image as sent: a robot sends its last four
+    /// views at every step, three of which it sent the step before, so each step decodes one.
+    pub frame_cache: usize,
+    /// Numeric precision of the served forward.
+    pub precision: Precision,
+    /// How long "the newest checkpoint of scene S" is remembered before asking the database
+    /// again: a robot calling 100 times a second should not cost 100 queries a second.
+    pub newest_ttl: Duration,
+}
+
+impl Default for InferenceSettings {
+    fn default() -> Self {
+        InferenceSettings {
+            queue_capacity: 256,
+            max_batch: 64,
+            threads: Some(1),
+            device: DeviceChoice::Auto,
+            max_models: 4,
+            goal_cache: 1024,
+            frame_cache: 2048,
+            precision: Precision::F32,
+            newest_ttl: Duration::from_secs(1),
+        }
+    }
+}
+
+/// The precision `/act` runs models in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Precision {
+    /// The trained weights as they are: the served policy equals the trained one to float
+    /// rounding.
+    #[default]
+    F32,
+    /// Weights and activations in bfloat16 (π and V still come back as f32). Several times the
+    /// batched throughput on CPUs with AMX or AVX-512 BF16 and on GPUs, at the cost of ~3
+    /// significant digits in π: greedy actions can differ from the trained policy's where two
+    /// actions are nearly tied. Opt-in.
+    Bf16,
+}
+
+impl Precision {
+    pub fn kind(self) -> tch::Kind {
+        match self {
+            Precision::F32 => tch::Kind::Float,
+            Precision::Bf16 => tch::Kind::BFloat16,
+        }
+    }
+}
+
+/// The server's `/act` flags, for `hausr serve` to flatten into its arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct InferenceArgs {
+    /// libtorch intra-op threads per loaded model's inference thread; 0 = libtorch's default
+    /// (one per core). Training workers use the same cores: on a small machine give each a share.
+    #[arg(long, env = "HAUSR_ACT_THREADS", default_value_t = 1)]
+    pub act_threads: usize,
+    /// Requests waiting per model before /act answers 503 with Retry-After.
+    #[arg(long, env = "HAUSR_ACT_QUEUE", default_value_t = 256)]
+    pub act_queue: usize,
+    /// Most /act requests batched into one forward.
+    #[arg(long, env = "HAUSR_ACT_MAX_BATCH", default_value_t = 64)]
+    pub act_max_batch: usize,
+    /// Where /act models run: cpu, cuda or auto.
+    #[arg(long, env = "HAUSR_ACT_DEVICE", default_value = "auto")]
+    pub act_device: DeviceChoice,
+    /// Models kept loaded for /act.
+    #[arg(long, env = "HAUSR_ACT_MODELS", default_value_t = 4)]
+    pub act_models: usize,
+    /// Precision of the /act forward: f32 (the trained policy exactly) or bf16 (faster
+    /// batches on AMX/AVX-512-BF16 CPUs and GPUs, π to ~3 digits).
+    #[arg(long, env = "HAUSR_ACT_PRECISION", value_enum, default_value_t = Precision::F32)]
+    pub act_precision: Precision,
+}
+
+impl InferenceArgs {
+    pub fn settings(&self) -> InferenceSettings {
+        InferenceSettings {
+            queue_capacity: self.act_queue.max(1),
+            max_batch: self.act_max_batch.max(1),
+            threads: (self.act_threads > 0).then_some(self.act_threads),
+            device: self.act_device,
+            max_models: self.act_models.max(1),
+            precision: self.act_precision,
+            ..InferenceSettings::default()
+        }
+    }
+}
+
+/// Why a policy query failed; `api::act` maps these onto HTTP statuses.
+#[derive(Debug, thiserror::Error)]
+pub enum InferError {
+    /// A checkpoint, scene or goal the request names does not exist.
+    #[error("{0}")]
+    Unknown(String),
+    /// The request cannot be served as asked (wrong sizes, a goal of another scene, a
+    /// checkpoint without a policy).
+    #[error("{0}")]
+    Invalid(String),
+    /// The model's queue is full.
+    #[error("{detail}")]
+    Busy { detail: String, retry_after: u64 },
+    #[error("{0}")]
+    Internal(String),
+}
+
+impl From<StoreError> for InferError {
+    fn from(error: StoreError) -> InferError {
+        match error {
+            StoreError::NotFound { .. } => InferError::Unknown(error.to_string()),
+            other => InferError::Internal(other.to_string()),
+        }
+    }
+}
+
+/// How a goal is named, as the cache key of its embedding. Image goals are keyed by the
+/// image's exact bytes (as sent, base64), so equal keys are equal images: no hash collision can
+/// hand one goal's features to another.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum GoalKey {
+    Id(Id),
+    /// A state of the checkpoint's scene.
+    State(u32),
+    Image(Arc<str>),
+}
+
+/// A goal as the model needs it: cached features, or its preprocessed frame (`R×R`) to embed
+/// (the features are then cached under `key`).
+pub enum Goal {
+    Cached(Arc<[f32]>),
+    Frame { key: GoalKey, frame: Vec<u8> },
+}
+
+/// A model on its inference thread.
+pub struct LoadedModel {
+    pub id: Id,
+    pub meta: CheckpointMeta,
+    /// The scene of the checkpoint's row (`None` once that scene is deleted).
+    pub scene: Option<Id>,
+    queue: SyncSender<Job>,
+    depth: Arc<AtomicUsize>,
+    capacity: usize,
+    goals: Mutex<Lru<GoalKey, Arc<[f32]>>>,
+    stats: Arc<BatchStats>,
+    refused: AtomicU64,
+}
+
+impl LoadedModel {
+    pub fn resolution(&self) -> u32 {
+        self.meta.resolution
+    }
+
+    /// Pixels of one preprocessed frame.
+    pub fn frame_len(&self) -> usize {
+        (self.meta.resolution as usize).pow(2)
+    }
+
+    /// Requests waiting for the model now.
+    pub fn queue_depth(&self) -> usize {
+        self.depth.load(Ordering::Relaxed)
+    }
+
+    pub fn cached_goal(&self, key: &GoalKey) -> Option<Arc<[f32]>> {
+        self.goals.lock().expect("goal cache lock").get(key)
+    }
+
+    /// Queues one request and waits for its answer: `frames` is four preprocessed frames,
+    /// oldest first (`4×R×R`).
+    pub async fn act(&self, frames: Vec<u8>, goal: Goal) -> Result<Output, InferError> {
+        let frame_len = self.frame_len();
+        if frames.len() != STACK as usize * frame_len {
+            return Err(InferError::Invalid(format!(
+                "expected {} frames of {r}×{r} pixels ({} bytes), got {} bytes",
+                STACK,
+                STACK as usize * frame_len,
+                frames.len(),
+                r = self.meta.resolution
+            )));
+        }
+        let (job_goal, key) = match goal {
+            Goal::Cached(features) => {
+                if features.len() != self.meta.net.feature_dim as usize {
+                    return Err(InferError::Internal("cached goal features of the wrong width".into()));
+                }
+                (JobGoal::Features(features), None)
+            }
+            Goal::Frame { key, frame } => {
+                if frame.len() != frame_len {
+                    return Err(InferError::Invalid(format!(
+                        "the goal frame has {} bytes; the model takes {frame_len}",
+                        frame.len()
+                    )));
+                }
+                (JobGoal::Frame(frame), Some(key))
+            }
+        };
+        let (reply, answer) = oneshot::channel();
+        self.depth.fetch_add(1, Ordering::Relaxed);
+        let job = Job {
+            frames,
+            goal: job_goal,
+            reply,
+        };
+        match self.queue.try_send(job) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => {
+                self.depth.fetch_sub(1, Ordering::Relaxed);
+                self.refused.fetch_add(1, Ordering::Relaxed);
+                return Err(InferError::Busy {
+                    detail: format!(
+                        "checkpoint {} has {} requests waiting, its queue's limit; retry shortly",
+                        self.id, self.capacity
+                    ),
+                    retry_after: 1,
+                });
+            }
+            Err(TrySendError::Disconnected(_)) => {
+                self.depth.fetch_sub(1, Ordering::Relaxed);
+                return Err(InferError::Internal(format!("the inference thread of checkpoint {} has stopped", self.id)));
+            }
+        }
+        let output = answer
+            .await
+            .map_err(|_| InferError::Internal(format!("the inference thread of checkpoint {} dropped a request", self.id)))?
+            .map_err(InferError::Internal)?;
+        if let (Some(key), Some(features)) = (key, &output.goal_features) {
+            self.goals.lock().expect("goal cache lock").insert(key, features.clone());
+        }
+        Ok(output)
+    }
+}
+
+/// Names a preprocessed frame in the [`FrameCache`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FrameKey {
+    resolution: u32,
+    len: usize,
+    hash: u64,
+}
+
+/// Preprocessed frames by the image text that produced them. Keys are a SipHash of the text
+/// under a key drawn at start-up, so no client can aim a collision at another's frames, and an
+/// accidental one among a few thousand entries has odds near 2⁻⁵³; storing the texts
+/// themselves instead would cost ~35 kB per entry.
+pub struct FrameCache {
+    hasher: std::collections::hash_map::RandomState,
+    entries: Mutex<Lru<FrameKey, Arc<[u8]>>>,
+}
+
+impl FrameCache {
+    pub fn new(capacity: usize) -> FrameCache {
+        FrameCache {
+            hasher: Default::default(),
+            entries: Mutex::new(Lru::new(capacity)),
+        }
+    }
+
+    pub fn key(&self, resolution: u32, text: &str) -> FrameKey {
+        use std::hash::BuildHasher;
+        FrameKey {
+            resolution,
+            len: text.len(),
+            hash: self.hasher.hash_one(text),
+        }
+    }
+
+    pub fn get(&self, key: &FrameKey) -> Option<Arc<[u8]>> {
+        self.entries.lock().expect("frame cache lock").get(key)
+    }
+
+    pub fn insert(&self, key: FrameKey, frame: Arc<[u8]>) {
+        self.entries.lock().expect("frame cache lock").insert(key, frame);
+    }
+}
+
+type Slot = Arc<OnceCell<Arc<LoadedModel>>>;
+
+/// Every loaded model, and how to load more.
+pub struct InferenceService {
+    store: Store,
+    scenes: SceneCache,
+    settings: InferenceSettings,
+    models: Mutex<Lru<Id, Slot>>,
+    newest: Mutex<std::collections::HashMap<Id, (Id, Instant)>>,
+    frames: FrameCache,
+}
+
+impl InferenceService {
+    pub fn new(store: Store, scenes: SceneCache, settings: InferenceSettings) -> InferenceService {
+        InferenceService {
+            models: Mutex::new(Lru::new(settings.max_models)),
+            newest: Mutex::new(Default::default()),
+            frames: FrameCache::new(settings.frame_cache),
+            store,
+            scenes,
+            settings,
+        }
+    }
+
+    pub fn settings(&self) -> &InferenceSettings {
+        &self.settings
+    }
+
+    pub fn scenes(&self) -> &SceneCache {
+        &self.scenes
+    }
+
+    pub fn store(&self) -> &Store {
+        &self.store
+    }
+
+    pub fn frames(&self) -> &FrameCache {
+        &self.frames
+    }
+
+    /// The model of checkpoint `id`, loading it onto a new inference thread on first use.
+    /// Concurrent first requests share one load.
+    pub async fn model(&self, id: Id) -> Result<Arc<LoadedModel>, InferError> {
+        let slot = {
+            let mut models = self.models.lock().expect("models lock");
+            match models.get(&id) {
+                Some(slot) => slot,
+                None => {
+                    let slot = Slot::default();
+                    models.insert(id, slot.clone());
+                    slot
+                }
+            }
+        };
+        if let Some(model) = slot.get() {
+            return Ok(model.clone());
+        }
+        let loaded = slot.get_or_try_init(|| self.load(id)).await;
+        match loaded {
+            Ok(model) => Ok(model.clone()),
+            Err(e) => {
+                // A failed load is not remembered: the next request tries again.
+                let mut models = self.models.lock().expect("models lock");
+                if models.get(&id).is_some_and(|s| Arc::ptr_eq(&s, &slot)) {
+                    models.remove(&id);
+                }
+                Err(e)
+            }
+        }
+    }
+
+    /// The newest checkpoint holding a policy for `scene` (finished ones first), remembered for
+    /// [`InferenceSettings::newest_ttl`].
+    pub async fn newest_for_scene(&self, scene: Id) -> Result<Id, InferError> {
+        if let Some((id, at)) = self.newest.lock().expect("newest lock").get(&scene) {
+            if at.elapsed() < self.settings.newest_ttl {
+                return Ok(*id);
+            }
+        }
+        self.store.scene(scene).await.map_err(|e| match e {
+            StoreError::NotFound { .. } => InferError::Unknown(format!("scene {scene} does not exist")),
+            other => other.into(),
+        })?;
+        let record = self.store.newest_policy_checkpoint(scene).await?.ok_or_else(|| {
+            InferError::Invalid(format!("scene {scene} has no trained checkpoint yet (queue a train job first)"))
+        })?;
+        self.newest.lock().expect("newest lock").insert(scene, (record.id, Instant::now()));
+        Ok(record.id)
+    }
+
+    async fn load(&self, id: Id) -> Result<Arc<LoadedModel>, InferError> {
+        let record = self.store.checkpoint(id).await.map_err(|e| match e {
+            StoreError::NotFound { .. } => InferError::Unknown(format!("checkpoint {id} does not exist")),
+            other => other.into(),
+        })?;
+        let dir = self.store.dir().checkpoint_dir(id);
+        let checkpoint = tokio::task::spawn_blocking(move || Checkpoint::open(&dir))
+            .await
+            .map_err(|e| InferError::Internal(format!("opening checkpoint {id} panicked: {e}")))?
+            .map_err(|e| InferError::Internal(format!("checkpoint {id} is registered but unreadable: {e:#}")))?;
+        let meta = checkpoint.meta.clone();
+        if meta.kind == JobKind::Pretrain {
+            return Err(InferError::Invalid(format!(
+                "checkpoint {id} is a pretrain checkpoint: it holds no trained policy (use a train, baseline or finetune checkpoint)"
+            )));
+        }
+        // The constructors assert on these; a hand-edited meta.json must not panic the server.
+        meta.net
+            .validate()
+            .map_err(|e| InferError::Internal(format!("checkpoint {id} has an invalid network config: {e}")))?;
+        if meta.resolution < MIN_RESOLUTION {
+            return Err(InferError::Internal(format!(
+                "checkpoint {id} has resolution {} (below the smallest the network takes, {MIN_RESOLUTION})",
+                meta.resolution
+            )));
+        }
+        let device = self
+            .settings
+            .device
+            .resolve()
+            .map_err(|e| InferError::Internal(format!("{e:#}")))?;
+        let (queue, jobs) = sync_channel(self.settings.queue_capacity.max(1));
+        let depth = Arc::new(AtomicUsize::new(0));
+        let stats = Arc::new(BatchStats::default());
+        let ready = batcher::spawn(
+            ThreadConfig {
+                meta: meta.clone(),
+                weights: checkpoint.weights_path(),
+                device,
+                threads: self.settings.threads,
+                precision: self.settings.precision,
+                max_batch: self.settings.max_batch,
+                name: format!("act-{}", &id.to_string()[..8]),
+            },
+            jobs,
+            depth.clone(),
+            stats.clone(),
+        )
+        .map_err(InferError::Internal)?;
+        ready
+            .await
+            .map_err(|_| InferError::Internal(format!("the inference thread of checkpoint {id} ended while loading")))?
+            .map_err(|e| InferError::Internal(format!("loading checkpoint {id}: {e}")))?;
+        tracing::info!(checkpoint = %id, resolution = meta.resolution, ?device, "loaded a model for /act");
+        Ok(Arc::new(LoadedModel {
+            id,
+            scene: record.scene,
+            capacity: self.settings.queue_capacity.max(1),
+            goals: Mutex::new(Lru::new(self.settings.goal_cache)),
+            meta,
+            queue,
+            depth,
+            stats,
+            refused: AtomicU64::new(0),
+        }))
+    }
+
+    /// Loaded models (those still loading are left out).
+    pub fn loaded(&self) -> Vec<Arc<LoadedModel>> {
+        let models = self.models.lock().expect("models lock");
+        models.values().filter_map(|slot| slot.get().cloned()).collect()
+    }
+
+    /// `/act`'s figures in the Prometheus text format, per loaded model.
+    pub fn write_metrics(&self, out: &mut String) {
+        let models = self.loaded();
+        let gauge = |out: &mut String, name: &str, kind: &str, help: &str, value: &dyn Fn(&LoadedModel) -> f64| {
+            let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
+            for model in &models {
+                let _ = writeln!(out, "{name}{{checkpoint=\"{}\"}} {}", model.id, value(model));
+            }
+        };
+        let _ = writeln!(
+            out,
+            "# HELP hausr_act_models_loaded Models loaded for /act.\n# TYPE hausr_act_models_loaded gauge\nhausr_act_models_loaded {}",
+            models.len()
+        );
+        gauge(out, "hausr_act_queue_depth", "gauge", "/act requests waiting for the model.", &|m| m.queue_depth() as f64);
+        gauge(out, "hausr_act_batches_total", "counter", "Forward passes run for /act.", &|m| {
+            m.stats.batches.load(Ordering::Relaxed) as f64
+        });
+        gauge(out, "hausr_act_batched_requests_total", "counter", "/act requests answered by a forward pass.", &|m| {
+            m.stats.requests.load(Ordering::Relaxed) as f64
+        });
+        gauge(out, "hausr_act_goal_embeddings_total", "counter", "Goals embedded (goal cache misses).", &|m| {
+            m.stats.goal_embeddings.load(Ordering::Relaxed) as f64
+        });
+        gauge(out, "hausr_act_refused_total", "counter", "/act requests refused with 503 because the queue was full.", &|m| {
+            m.refused.load(Ordering::Relaxed) as f64
+        });
+        gauge(out, "hausr_act_failed_batches_total", "counter", "Forward passes that failed.", &|m| {
+            m.stats.failures.load(Ordering::Relaxed) as f64
+        });
+    }
+}

@@ -1,0 +1,571 @@
+//! `POST /act` and the robot over real HTTP: each test starts the real server on port 0 with a
+//! fresh data dir. Checkpoints come from real `train` jobs whose runner writes a freshly
+//! initialised small model (`FreshModelRunner`), so a test has a servable checkpoint in
+//! milliseconds; the policy layer is scaled up so greedy actions are decisive, not float noise.
+
+use std::sync::{Arc, OnceLock};
+
+use base64::engine::general_purpose::STANDARD as BASE64;
+use base64::Engine;
+use hausr::bench::act::{provision, FreshModelRunner, Provisioned};
+use hausr::device::DeviceChoice;
+use hausr::env::preprocess_view;
+use hausr::infer::InferenceSettings;
+use hausr::nets::model::frames_from_u8;
+use hausr::nets::{frames_to_float, HausrModel};
+use hausr::robot::{self, GoalAs, RobotConfig};
+use hausr::scene::render::{generate, RenderOptions};
+use hausr::scene::{Action, Scene};
+use hausr::server::{self, RunningServer, ServeConfig};
+use hausr::train::{Checkpoint, JobConfig};
+use reqwest::StatusCode;
+use serde_json::{json, Value};
+use tch::{Device, Kind, Tensor};
+
+const RESOLUTION: u32 = 40;
+const GOAL: usize = 0;
+
+/// The `tiny` layout (40 states) at 64×48.
+fn tiny_scene() -> Arc<Scene> {
+    static SCENE: OnceLock<Arc<Scene>> = OnceLock::new();
+    SCENE
+        .get_or_init(|| {
+            let options = RenderOptions {
+                width: 64,
+                height: 48,
+                ..RenderOptions::default()
+            };
+            Arc::new(generate("tiny", &options).expect("the tiny layout renders"))
+        })
+        .clone()
+}
+
+/// A small network, so every forward in these tests is cheap.
+fn job_config() -> Value {
+    json!({
+        "steps": 1,
+        "resolution": RESOLUTION,
+        "seed": 7,
+        "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32},
+    })
+}
+
+struct TestServer {
+    server: Option<RunningServer>,
+    data: tempfile::TempDir,
+    http: reqwest::Client,
+    url: String,
+}
+
+impl TestServer {
+    async fn start_with(configure: impl FnOnce(&mut ServeConfig)) -> TestServer {
+        let data = tempfile::tempdir().unwrap();
+        let mut config = ServeConfig {
+            addr: "127.0.0.1:0".parse().unwrap(),
+            data_dir: data.path().to_path_buf(),
+            workers: 1,
+            demo_scene: false,
+            static_dir: None,
+            act: InferenceSettings {
+                device: DeviceChoice::Cpu,
+                threads: Some(1),
+                ..InferenceSettings::default()
+            },
+            ..ServeConfig::default()
+        };
+        configure(&mut config);
+        let runner = Arc::new(FreshModelRunner { policy_scale: 50.0 });
+        let server = server::start_with_runner(config, runner).await.expect("the server starts");
+        let url = server.url();
+        TestServer {
+            server: Some(server),
+            data,
+            http: reqwest::Client::new(),
+            url,
+        }
+    }
+
+    async fn start() -> TestServer {
+        TestServer::start_with(|_| {}).await
+    }
+
+    async fn provision(&self) -> Provisioned {
+        provision(&self.http, &self.url, &tiny_scene(), GOAL, job_config())
+            .await
+            .expect("a checkpoint is provisioned")
+    }
+
+    async fn act(&self, body: &Value) -> reqwest::Response {
+        self.http.post(format!("{}/act", self.url)).json(body).send().await.unwrap()
+    }
+
+    async fn act_ok(&self, body: &Value) -> Value {
+        let response = self.act(body).await;
+        let status = response.status();
+        let answer: Value = response.json().await.unwrap();
+        assert_eq!(status, StatusCode::OK, "{answer}");
+        answer
+    }
+
+    fn checkpoint_dir(&self, id: &str) -> std::path::PathBuf {
+        self.data.path().join("checkpoints").join(id)
+    }
+
+    async fn stop(mut self) {
+        if let Some(server) = self.server.take() {
+            server.shutdown().await.expect("the server shuts down cleanly");
+        }
+    }
+}
+
+fn png(image: &image::RgbImage) -> String {
+    BASE64.encode(robot::encode_png(image).unwrap())
+}
+
+fn jpeg(image: &image::RgbImage) -> String {
+    let mut out = std::io::Cursor::new(Vec::new());
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
+        .encode_image(image)
+        .unwrap();
+    BASE64.encode(out.into_inner())
+}
+
+/// Four states of the tiny scene, oldest first, and their frames as training preprocesses them.
+const STACK_STATES: [usize; 4] = [5, 6, 7, 11];
+
+fn raw_frames(scene: &Scene) -> Vec<u8> {
+    STACK_STATES
+        .iter()
+        .flat_map(|&s| preprocess_view(scene.view(s), RESOLUTION))
+        .collect()
+}
+
+fn probabilities(answer: &Value) -> Vec<f32> {
+    answer["probabilities"]
+        .as_array()
+        .expect("probabilities")
+        .iter()
+        .map(|p| p.as_f64().unwrap() as f32)
+        .collect()
+}
+
+fn load_model(dir: &std::path::Path) -> HausrModel {
+    let checkpoint = Checkpoint::open(dir).unwrap();
+    let mut model = HausrModel::new(&checkpoint.meta.net, checkpoint.meta.resolution, Device::Cpu);
+    model.load(&checkpoint.weights_path()).unwrap();
+    model
+}
+
+/// π and V of the checkpoint for `frames` (4×R×R) and the goal state's view, computed in this
+/// process straight from the networks, as evaluation computes them.
+fn in_process_policy(model: &HausrModel, frames: &[u8], goal_view: &image::RgbImage) -> (Vec<f32>, f32) {
+    let r = model.resolution;
+    tch::no_grad(|| {
+        let states = frames_from_u8(frames, 1, r, Device::Cpu);
+        let goal_frame = preprocess_view(goal_view, r as u32);
+        let goal = frames_to_float(&Tensor::from_slice(&goal_frame).view([1, 1, r, r])).expand([-1, 4, -1, -1], false);
+        let out = model.ac.heads(&model.ac.embed(&states), &model.ac.embed(&goal));
+        let probabilities = Vec::<f32>::try_from(out.logits.softmax(-1, Kind::Float).view([-1])).unwrap();
+        (probabilities, out.value.double_value(&[0]) as f32)
+    })
+}
+
+fn assert_close(a: &[f32], b: &[f32], what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}");
+    for (x, y) in a.iter().zip(b) {
+        assert!((x - y).abs() <= 1e-5, "{what}: {a:?} vs {b:?}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn png_raw_and_in_process_policies_agree() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let raw = raw_frames(&scene);
+    let pngs: Vec<String> = STACK_STATES.iter().map(|&s| png(scene.view(s))).collect();
+
+    let by_png = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames": pngs, "goal": {"goal_id": p.goal}}))
+        .await;
+    let by_raw = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal}))
+        .await;
+    let png_p = probabilities(&by_png);
+    let raw_p = probabilities(&by_raw);
+    // Views sent before come from the frame cache: same answer.
+    let again = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames": pngs, "goal": {"goal_id": p.goal}}))
+        .await;
+    assert_eq!(probabilities(&again), png_p);
+    assert_eq!(png_p.len(), 4);
+    assert!((png_p.iter().sum::<f32>() - 1.0).abs() < 1e-5, "π sums to 1: {png_p:?}");
+    assert_eq!(png_p, raw_p, "PNG frames and the same frames raw give the same π");
+    assert_eq!(by_png["checkpoint"], json!(p.checkpoint));
+    let best = (0..4).fold(0, |b, i| if png_p[i] > png_p[b] { i } else { b });
+    assert_eq!(by_png["action"], json!(Action::ALL[best].name()), "greedy action is the argmax");
+    assert_eq!(by_png["value"], by_raw["value"]);
+
+    // The served policy is the checkpoint's policy.
+    let (expected, value) = in_process_policy(&load_model(&server.checkpoint_dir(&p.checkpoint)), &raw, scene.view(GOAL));
+    assert_close(&raw_p, &expected, "served π vs in-process π");
+    assert!((by_raw["value"].as_f64().unwrap() as f32 - value).abs() <= 1e-5);
+
+    // Every way of naming the goal (and the model) gives the same answer; the raw block may
+    // come as `frames` too.
+    let goal_image = png(scene.view(GOAL));
+    for body in [
+        json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": {"state": GOAL}}),
+        json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": goal_image}),
+        json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": {"image": format!("data:image/png;base64,{goal_image}")}}),
+        json!({"checkpoint": p.checkpoint, "frames": BASE64.encode(&raw), "goal": p.goal}),
+        json!({"scene": p.scene, "frames_raw": BASE64.encode(&raw), "goal": p.goal}),
+    ] {
+        let answer = server.act_ok(&body).await;
+        assert_close(&probabilities(&answer), &raw_p, &format!("{}", body["goal"]));
+        assert_eq!(answer["checkpoint"], json!(p.checkpoint));
+    }
+
+    // JPEG frames of any size go through the same preprocessing: valid π, same shape.
+    let jpegs: Vec<String> = STACK_STATES.iter().map(|&s| jpeg(scene.view(s))).collect();
+    let by_jpeg = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames": jpegs, "goal": p.goal, "sample": true}))
+        .await;
+    let jpeg_p = probabilities(&by_jpeg);
+    assert!((jpeg_p.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+    assert!(Action::from_name(by_jpeg["action"].as_str().unwrap()).is_some());
+
+    let metrics = server
+        .http
+        .get(format!("{}/metrics", server.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(metrics.contains(&format!("hausr_act_queue_depth{{checkpoint=\"{}\"}} 0", p.checkpoint)), "{metrics}");
+    assert!(metrics.contains("hausr_act_goal_embeddings_total"), "{metrics}");
+    server.stop().await;
+}
+
+async fn problem(response: reqwest::Response, status: StatusCode) -> String {
+    assert_eq!(response.status(), status);
+    assert_eq!(
+        response.headers().get("content-type").and_then(|v| v.to_str().ok()),
+        Some("application/problem+json")
+    );
+    let body: Value = response.json().await.unwrap();
+    assert_eq!(body["status"], json!(status.as_u16()));
+    body["detail"].as_str().expect("a detail").to_string()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_act_requests_are_problems_that_name_the_fault() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let raw = BASE64.encode(raw_frames(&scene));
+    let png0 = png(scene.view(0));
+    let missing = uuid::Uuid::new_v4().to_string();
+
+    // Another scene, with no checkpoint; and a pretrain checkpoint of the first scene.
+    let other = provision(&server.http, &server.url, &tiny_scene(), 3, job_config()).await.unwrap();
+    let pretrain: Value = server
+        .http
+        .post(format!("{}/jobs", server.url))
+        .json(&json!({"kind": "pretrain", "scene": p.scene, "goals": [GOAL], "config": job_config()}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let pretrain_checkpoint = pretrain["output_checkpoint"].as_str().unwrap().to_string();
+    let mut finished = false;
+    for _ in 0..500 {
+        let job: Value = server
+            .http
+            .get(format!("{}/jobs/{}", server.url, pretrain["id"].as_str().unwrap()))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if job["status"] == "succeeded" {
+            finished = true;
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    assert!(finished, "the pretrain job finishes");
+    let empty_scene: Value = {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.zip");
+        scene.save(&path).unwrap();
+        server
+            .http
+            .post(format!("{}/scenes", server.url))
+            .body(std::fs::read(path).unwrap())
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap()
+    };
+
+    let ck = p.checkpoint.as_str();
+    let cases: Vec<(Value, &str)> = vec![
+        (json!({"frames_raw": raw, "goal": p.goal}), "\"checkpoint\""),
+        (json!({"checkpoint": ck, "scene": p.scene, "frames_raw": raw, "goal": p.goal}), "not both"),
+        (json!({"checkpoint": "latest", "frames_raw": raw, "goal": p.goal}), "not an id"),
+        (json!({"checkpoint": missing, "frames_raw": raw, "goal": p.goal}), "does not exist"),
+        (json!({"scene": missing, "frames_raw": raw, "goal": p.goal}), "does not exist"),
+        (json!({"scene": empty_scene["id"], "frames_raw": raw, "goal": p.goal}), "no trained checkpoint"),
+        (json!({"checkpoint": pretrain_checkpoint, "frames_raw": raw, "goal": p.goal}), "pretrain"),
+        (json!({"checkpoint": ck, "goal": p.goal}), "views are required"),
+        (json!({"checkpoint": ck, "frames": [png0, png0, png0], "goal": p.goal}), "must hold 4"),
+        (json!({"checkpoint": ck, "frames": [png0, png0, png0, 5], "goal": p.goal}), "frames[3]"),
+        (json!({"checkpoint": ck, "frames": [png0, png0, "%%%", png0], "goal": p.goal}), "frames[2] is not valid base64"),
+        (json!({"checkpoint": ck, "frames": [png0, BASE64.encode(b"not an image"), png0, png0], "goal": p.goal}), "frames[1]"),
+        (json!({"checkpoint": ck, "frames": {"a": 1}, "goal": p.goal}), "\"frames\" must be"),
+        (json!({"checkpoint": ck, "frames": [png0, png0, png0, png0], "frames_raw": raw, "goal": p.goal}), "not both"),
+        (json!({"checkpoint": ck, "frames_raw": BASE64.encode([0u8; 100]), "goal": p.goal}), "frames_raw holds 100 bytes"),
+        (json!({"checkpoint": ck, "frames_raw": raw}), "\"goal\" is required"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": missing}), "does not exist"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": other.goal}), "is a goal of scene"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 4000}}), "not in scene"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": -1}}), "goal.state"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": {"where": 1}}), "unknown goal field"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 1, "image": png0}}), "\"goal\" must be"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": "bm90IGFuIGltYWdl"}), "goal"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": 12}), "\"goal\" must be"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal, "temperature": 2}), "temperature"),
+        (json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal, "sample": "yes"}), "sample"),
+    ];
+    for (body, needle) in cases {
+        let detail = problem(server.act(&body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+        assert!(detail.contains(needle), "{body}: detail {detail:?} does not mention {needle:?}");
+    }
+    let malformed = server
+        .http
+        .post(format!("{}/act", server.url))
+        .header("content-type", "application/json")
+        .body("{\"checkpoint\": ")
+        .send()
+        .await
+        .unwrap();
+    problem(malformed, StatusCode::BAD_REQUEST).await;
+    let not_json = server
+        .http
+        .post(format!("{}/act", server.url))
+        .header("content-type", "text/plain")
+        .body("hello")
+        .send()
+        .await
+        .unwrap();
+    problem(not_json, StatusCode::UNSUPPORTED_MEDIA_TYPE).await;
+
+    // After all that the model still answers.
+    server.act_ok(&json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal})).await;
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_requests_are_all_answered() {
+    let server = Arc::new(TestServer::start().await);
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let raw = BASE64.encode(raw_frames(&scene));
+    let body = json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": p.goal});
+    let alone = probabilities(&server.act_ok(&body).await);
+    let mut tasks = Vec::new();
+    for _ in 0..32 {
+        let server = server.clone();
+        let body = body.clone();
+        tasks.push(tokio::spawn(async move { server.act_ok(&body).await }));
+    }
+    for task in tasks {
+        let answer = task.await.unwrap();
+        // Batched with others or not, the same inputs give the same policy.
+        assert_close(&probabilities(&answer), &alone, "a batched answer");
+    }
+    let metrics = server
+        .http
+        .get(format!("{}/metrics", server.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let line = metrics
+        .lines()
+        .find(|l| l.starts_with("hausr_act_batched_requests_total"))
+        .expect("the batched requests counter");
+    assert!(line.ends_with(" 33"), "{line}");
+    Arc::into_inner(server).expect("no other holder").stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_queue_answers_503_with_retry_after() {
+    let server = Arc::new(
+        TestServer::start_with(|config| {
+            config.act.queue_capacity = 1;
+            config.act.max_batch = 1;
+        })
+        .await,
+    );
+    // The paper-sized network, so a forward takes long enough for the queue to fill.
+    let p = provision(
+        &server.http,
+        &server.url,
+        &tiny_scene(),
+        GOAL,
+        json!({"steps": 1, "resolution": 110}),
+    )
+    .await
+    .unwrap();
+    let raw: Vec<u8> = STACK_STATES
+        .iter()
+        .flat_map(|&s| preprocess_view(tiny_scene().view(s), 110))
+        .collect();
+    let body = json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal});
+    server.act_ok(&body).await;
+    let mut refused = 0;
+    for _ in 0..20 {
+        let mut tasks = Vec::new();
+        for _ in 0..48 {
+            let server = server.clone();
+            let body = body.clone();
+            tasks.push(tokio::spawn(async move { server.act(&body).await }));
+        }
+        for task in tasks {
+            let response = task.await.unwrap();
+            match response.status() {
+                StatusCode::OK => {}
+                StatusCode::SERVICE_UNAVAILABLE => {
+                    assert_eq!(response.headers().get("retry-after").and_then(|v| v.to_str().ok()), Some("1"));
+                    let detail = problem(response, StatusCode::SERVICE_UNAVAILABLE).await;
+                    assert!(detail.contains("queue"), "{detail}");
+                    refused += 1;
+                }
+                other => panic!("unexpected status {other}"),
+            }
+        }
+        if refused > 0 {
+            break;
+        }
+    }
+    assert!(refused > 0, "a queue of one never filled under 48 concurrent requests");
+    // The server is still fine afterwards.
+    server.act_ok(&body).await;
+    Arc::into_inner(server).expect("no other holder").stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let (episodes, max_steps, seed) = (6, 40, 3);
+
+    let config = JobConfig {
+        greedy: true,
+        episodes,
+        max_steps: Some(max_steps),
+        seed,
+        device: DeviceChoice::Cpu,
+        threads: Some(1),
+        ..JobConfig::default()
+    };
+    let dir = server.checkpoint_dir(&p.checkpoint);
+    let eval_scene = scene.clone();
+    let evaluation = tokio::task::spawn_blocking(move || {
+        hausr::train::evaluate(&eval_scene, &[GOAL], &dir, &config, &mut hausr::train::NoProgress)
+    })
+    .await
+    .unwrap()
+    .unwrap();
+    let expected = &evaluation.goals[0];
+
+    // The same episodes walked greedily in this process, one forward per step.
+    let model = load_model(&server.checkpoint_dir(&p.checkpoint));
+    let mut walks = Vec::new();
+    for start in robot::evaluation_starts(&scene, GOAL, episodes, seed).unwrap() {
+        let env_config = hausr::env::EnvConfig {
+            max_steps,
+            ..hausr::env::EnvConfig::evaluation()
+        };
+        let mut env = hausr::env::NavEnv::new(scene.clone(), GOAL, env_config).unwrap();
+        env.reset_to(start);
+        loop {
+            let frames: Vec<u8> = env
+                .stack()
+                .iter()
+                .flat_map(|&s| preprocess_view(scene.view(s as usize), RESOLUTION))
+                .collect();
+            let (pi, _) = in_process_policy(&model, &frames, scene.view(GOAL));
+            let best = (0..4).fold(0, |b, i| if pi[i] > pi[b] { i } else { b });
+            let step = env.step(Action::ALL[best]);
+            if step.done {
+                walks.push((start, step.reached_goal, step.steps, env.state()));
+                break;
+            }
+        }
+    }
+
+    for (raw, goal_as, checkpoint) in [
+        (false, GoalAs::Image, None),
+        (true, GoalAs::State, Some(p.checkpoint.clone())),
+    ] {
+        let robot_config = RobotConfig {
+            server: server.url.clone(),
+            checkpoint,
+            goal: GOAL,
+            goal_as,
+            episodes,
+            max_steps,
+            raw,
+            seed,
+            ..RobotConfig::default()
+        };
+        let robot_scene = scene.clone();
+        let report = tokio::task::spawn_blocking(move || robot::run(robot_scene, &robot_config))
+            .await
+            .unwrap()
+            .expect("the robot runs");
+        let robot_walks: Vec<_> = report.outcomes.iter().map(|o| (o.start, o.success, o.length, o.end)).collect();
+        assert_eq!(robot_walks, walks, "raw {raw}: episode by episode, over HTTP vs in process");
+        assert_eq!(report.checkpoint, p.checkpoint);
+        assert_eq!(report.episodes, episodes);
+        assert_eq!(report.success_rate, expected.success_rate, "raw {raw}: success over HTTP vs in process");
+        assert_eq!(report.mean_length, expected.mean_length, "raw {raw}: mean length over HTTP vs in process");
+        assert!((report.spl - expected.spl).abs() < 1e-12, "raw {raw}: SPL");
+        let shortest = report.outcomes.iter().map(|o| f64::from(o.shortest)).sum::<f64>() / episodes as f64;
+        assert_eq!(shortest, expected.mean_shortest, "the same starts as evaluate");
+        assert_eq!(report.steps, report.outcomes.iter().map(|o| o.length as usize).sum::<usize>());
+        assert!(report.latency_ms_p50 > 0.0 && report.latency_ms_p99 >= report.latency_ms_p50);
+    }
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bf16_serving_is_opt_in_and_close_to_f32() {
+    let server = TestServer::start_with(|config| config.act.precision = hausr::infer::Precision::Bf16).await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let raw = raw_frames(&scene);
+    let answer = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal}))
+        .await;
+    let served = probabilities(&answer);
+    assert!((served.iter().sum::<f32>() - 1.0).abs() < 1e-3, "{served:?}");
+    let (exact, _) = in_process_policy(&load_model(&server.checkpoint_dir(&p.checkpoint)), &raw, scene.view(GOAL));
+    for (b, f) in served.iter().zip(&exact) {
+        assert!((b - f).abs() < 0.1, "bf16 {served:?} vs f32 {exact:?}");
+    }
+    server.stop().await;
+}
