@@ -1,0 +1,201 @@
+// An evaluation's per-goal results (the paper's results figure): a bar per goal, trained goals
+// apart from unseen ones, the random policy (and the other method, when evaluated on the same
+// scene) beside it, and a table with mean length, length ÷ shortest path and SPL.
+
+import { getJSON } from './api.js';
+import { h, fmtNumber, fmtPercent, shortId, timeElement } from './dom.js';
+import { groupedBars } from './charts.js';
+
+export const METHOD_NAMES = { hausr: 'HAUSR', baseline: 'Baseline (A3C)' };
+
+function methodName(checkpoint) {
+  if (!checkpoint) return 'Policy';
+  return METHOD_NAMES[checkpoint.method] || checkpoint.kind;
+}
+
+/** Evaluations of other checkpoints on the scene, newest first: [{ job, checkpoint }]. */
+async function evaluatedCheckpoints(sceneId, signal) {
+  const [{ jobs }, { checkpoints }] = await Promise.all([
+    getJSON(`/jobs?kind=evaluate&status=succeeded&scene=${sceneId}&limit=200`, { signal }),
+    getJSON(`/checkpoints?scene=${sceneId}&limit=1000`, { signal }),
+  ]);
+  const byId = new Map(checkpoints.map((c) => [c.id, c]));
+  return { jobs, byId };
+}
+
+/**
+ * The evaluation of `checkpointId` (when an evaluate job of it succeeded), with the newest
+ * evaluation of the other method on the same scene. Resolves to null when there is none.
+ * Only checkpoints an evaluate job has succeeded on are asked for, so nothing 404s.
+ */
+export async function loadEvaluation({ sceneId, checkpointId, known, signal }) {
+  if (!sceneId) {
+    if (!known) return null;
+    const evaluation = await getJSON(`/checkpoints/${checkpointId}/evaluation`, { signal });
+    return { evaluation, checkpoint: null, other: null };
+  }
+  const { jobs, byId } = await evaluatedCheckpoints(sceneId, signal);
+  if (!known && !jobs.some((j) => j.checkpoint === checkpointId)) return null;
+  const evaluation = await getJSON(`/checkpoints/${checkpointId}/evaluation`, { signal });
+  const checkpoint = byId.get(checkpointId) || null;
+  const method = checkpoint?.method;
+  let other = null;
+  if (method) {
+    const otherJob = jobs.find((j) => {
+      const c = byId.get(j.checkpoint);
+      return c && c.method && c.method !== method;
+    });
+    if (otherJob) {
+      other = {
+        checkpoint: byId.get(otherJob.checkpoint),
+        evaluation: await getJSON(`/checkpoints/${otherJob.checkpoint}/evaluation`, { signal }),
+      };
+    }
+  }
+  return { evaluation, checkpoint, other };
+}
+
+function tip(label, goal, row) {
+  if (!row) return `Goal ${goal}: ${label} not evaluated`;
+  return [
+    `Goal ${goal} (${row.trained ? 'trained' : 'unseen'}) — ${label}`,
+    `success ${fmtPercent(row.success_rate)} over ${row.episodes} episodes`,
+    `mean length ${fmtNumber(row.mean_length)}`,
+    `length ÷ shortest ${row.length_ratio == null ? '—' : fmtNumber(row.length_ratio)}`,
+    `SPL ${fmtNumber(row.spl)}`,
+  ].join('\n');
+}
+
+function byGoal(rows) {
+  return new Map((rows || []).map((row) => [row.goal, row]));
+}
+
+function summaryRow(label, summary, otherSummary, randomSummary, hasOther) {
+  if (!summary) return null;
+  return h(
+    'tr',
+    { class: 'summary-row' },
+    h('th', { scope: 'row', colspan: 3 }, `${label} (${summary.goals} goal${summary.goals === 1 ? '' : 's'})`),
+    h('td', { class: 'num' }, fmtPercent(summary.success_rate)),
+    h('td', { class: 'num' }, fmtNumber(summary.mean_length)),
+    h('td', { class: 'num' }, summary.length_ratio == null ? '—' : fmtNumber(summary.length_ratio)),
+    h('td', { class: 'num' }, fmtNumber(summary.spl)),
+    h('td', {}, ''),
+    hasOther ? [h('td', { class: 'num' }, otherSummary ? fmtPercent(otherSummary.success_rate) : '—'), h('td', { class: 'num' }, otherSummary ? fmtNumber(otherSummary.spl) : '—')] : null,
+    h('td', { class: 'num' }, randomSummary ? fmtPercent(randomSummary.success_rate) : '—'),
+    h('td', { class: 'num' }, randomSummary ? fmtNumber(randomSummary.spl) : '—'),
+  );
+}
+
+/** The per-goal figure and table. */
+export function evaluationView({ evaluation, checkpoint, other }) {
+  const report = evaluation.report || {};
+  const rows = report.goals || [];
+  const random = byGoal(report.random);
+  const otherRows = other ? byGoal(other.evaluation.report?.goals) : null;
+  const name = methodName(checkpoint);
+  const otherName = other ? methodName(other.checkpoint) : null;
+  const ordered = [...rows.filter((r) => r.trained), ...rows.filter((r) => !r.trained)];
+
+  const series = [
+    {
+      key: 'policy',
+      name,
+      values: new Map(ordered.map((r) => [String(r.goal), { value: r.success_rate, tip: tip(name, r.goal, r) }])),
+    },
+  ];
+  if (otherRows) {
+    series.push({
+      key: 'other',
+      name: otherName,
+      values: new Map(
+        ordered
+          .filter((r) => otherRows.has(r.goal))
+          .map((r) => [String(r.goal), { value: otherRows.get(r.goal).success_rate, tip: tip(otherName, r.goal, otherRows.get(r.goal)) }]),
+      ),
+    });
+  }
+  series.push({
+    key: 'random',
+    name: 'Random policy',
+    values: new Map(
+      ordered.filter((r) => random.has(r.goal)).map((r) => [String(r.goal), { value: random.get(r.goal).success_rate, tip: tip('random policy', r.goal, random.get(r.goal)) }]),
+    ),
+  });
+
+  const chart = groupedBars({
+    title: 'Success rate per goal',
+    categories: ordered.map((r) => ({ key: String(r.goal), label: String(r.goal), group: r.trained ? 'trained' : 'unseen' })),
+    series,
+    yMax: 1,
+    format: fmtPercent,
+  });
+
+  const hasOther = Boolean(otherRows);
+  const head = h(
+    'thead',
+    {},
+    h(
+      'tr',
+      {},
+      h('th', { scope: 'col', rowspan: 2 }, 'Goal'),
+      h('th', { scope: 'col', rowspan: 2 }, 'Trained on'),
+      h('th', { scope: 'col', rowspan: 2, class: 'num' }, 'Episodes'),
+      h('th', { scope: 'colgroup', colspan: 5, class: 'group-head' }, name),
+      hasOther ? h('th', { scope: 'colgroup', colspan: 2, class: 'group-head' }, otherName) : null,
+      h('th', { scope: 'colgroup', colspan: 2, class: 'group-head' }, 'Random policy'),
+    ),
+    h(
+      'tr',
+      {},
+      ['Success', 'Mean length', 'Length ÷ shortest', 'SPL', 'Mean shortest'].map((label) => h('th', { scope: 'col', class: 'num' }, label)),
+      hasOther ? ['Success', 'SPL'].map((label) => h('th', { scope: 'col', class: 'num' }, label)) : null,
+      ['Success', 'SPL'].map((label) => h('th', { scope: 'col', class: 'num' }, label)),
+    ),
+  );
+  const body = h(
+    'tbody',
+    {},
+    ordered.map((r) => {
+      const rr = random.get(r.goal);
+      const or = otherRows?.get(r.goal);
+      return h(
+        'tr',
+        { dataset: { goal: r.goal } },
+        h('th', { scope: 'row' }, String(r.goal)),
+        h('td', {}, r.trained ? h('span', { class: 'badge trained' }, 'trained') : h('span', { class: 'badge unseen' }, 'unseen')),
+        h('td', { class: 'num' }, fmtNumber(r.episodes)),
+        h('td', { class: 'num' }, fmtPercent(r.success_rate)),
+        h('td', { class: 'num' }, fmtNumber(r.mean_length)),
+        h('td', { class: 'num' }, r.length_ratio == null ? '—' : fmtNumber(r.length_ratio)),
+        h('td', { class: 'num' }, fmtNumber(r.spl)),
+        h('td', { class: 'num' }, fmtNumber(r.mean_shortest)),
+        hasOther ? [h('td', { class: 'num' }, or ? fmtPercent(or.success_rate) : '—'), h('td', { class: 'num' }, or ? fmtNumber(or.spl) : '—')] : null,
+        h('td', { class: 'num' }, rr ? fmtPercent(rr.success_rate) : '—'),
+        h('td', { class: 'num' }, rr ? fmtNumber(rr.spl) : '—'),
+      );
+    }),
+  );
+  const otherReport = other?.evaluation.report || {};
+  const foot = h(
+    'tfoot',
+    {},
+    summaryRow('Mean over trained goals', report.trained_mean, otherReport.trained_mean, report.random_trained_mean, hasOther),
+    summaryRow('Mean over unseen goals', report.unseen_mean, otherReport.unseen_mean, report.random_unseen_mean, hasOther),
+  );
+  const table = h('table', { class: 'eval-table' }, h('caption', {}, 'Per-goal figures'), head, body, foot);
+
+  return h(
+    'div',
+    { class: 'evaluation' },
+    h(
+      'p',
+      { class: 'muted' },
+      `${name} checkpoint ${shortId(evaluation.checkpoint)} · ${report.episodes ?? '?'} episodes per goal · at most ${report.max_steps ?? '?'} steps · ${report.greedy ? 'greedy actions' : 'actions sampled from π'} · evaluated `,
+      timeElement(evaluation.created_at),
+      other ? ` · compared with ${otherName} checkpoint ${shortId(other.checkpoint.id)}` : '',
+    ),
+    chart,
+    h('div', { class: 'table-wrap' }, table),
+  );
+}

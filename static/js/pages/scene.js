@@ -1,0 +1,304 @@
+// #/scenes/ID: a scene's views (click one to make it a goal), its goals, a top-down map, and a
+// form to register a goal from an image.
+
+import { getJSON, postJSON, postFile, viewPath, lazyImages, request } from '../api.js';
+import { h, s, clear, fmtBytes, fmtNumber, fmtPose, timeElement, errorBox, facts, toast } from '../dom.js';
+
+const HEADINGS = [0, 90, 180, 270];
+
+/** The top-down map: a square per grid cell, goals as arrows pointing their heading. */
+function sceneMap(poses, goals, complete) {
+  const cells = new Map();
+  for (const pose of poses) cells.set(`${pose.x},${pose.z}`, pose);
+  const xs = [...cells.values()].map((p) => p.x);
+  const zs = [...cells.values()].map((p) => p.z);
+  const distinct = (values) => [...new Set(values)].sort((a, b) => a - b);
+  let cell = 0.5;
+  for (const values of [distinct(xs), distinct(zs)]) {
+    for (let i = 1; i < values.length; i += 1) cell = Math.min(cell, values[i] - values[i - 1] || cell);
+  }
+  const minX = Math.min(...xs);
+  const maxX = Math.max(...xs);
+  const minZ = Math.min(...zs);
+  const maxZ = Math.max(...zs);
+  const columns = Math.round((maxX - minX) / cell) + 1;
+  const rows = Math.round((maxZ - minZ) / cell) + 1;
+  const size = Math.max(6, Math.min(28, Math.floor(300 / Math.max(columns, rows))));
+  const pad = 4;
+  const width = columns * size + pad * 2;
+  const height = rows * size + pad * 2;
+  // z grows up the map, x to the right.
+  const cx = (x) => pad + ((x - minX) / cell) * size + size / 2;
+  const cy = (z) => pad + ((maxZ - z) / cell) * size + size / 2;
+  const svg = s('svg', {
+    viewBox: `0 0 ${width} ${height}`,
+    width,
+    height,
+    class: 'scene-map',
+    role: 'img',
+    'aria-label': complete
+      ? `Top-down map: ${cells.size} grid cells, ${goals.length} goals`
+      : `Top-down map of the ${goals.length} goals`,
+  });
+  for (const pose of cells.values()) {
+    svg.append(s('rect', { class: 'cell', x: cx(pose.x) - size / 2, y: cy(pose.z) - size / 2, width: size - 1, height: size - 1 }));
+  }
+  const arrow = (pose, cls, label) => {
+    const r = size * 0.38;
+    const a = (pose.heading * Math.PI) / 180;
+    const x = cx(pose.x);
+    const y = cy(pose.z);
+    const tip = [x + Math.sin(a) * r, y - Math.cos(a) * r];
+    const left = [x + Math.sin(a + 2.5) * r * 0.8, y - Math.cos(a + 2.5) * r * 0.8];
+    const right = [x + Math.sin(a - 2.5) * r * 0.8, y - Math.cos(a - 2.5) * r * 0.8];
+    return s('polygon', { class: cls, points: [tip, left, right].map((p) => p.map((v) => v.toFixed(1)).join(',')).join(' ') }, label ? s('title', {}, label) : null);
+  };
+  for (const goal of goals) svg.append(arrow(goal.pose, 'goal-arrow', `Goal: state ${goal.state} (${fmtPose(goal.pose)})`));
+  const marker = s('g', { class: 'map-marker' });
+  svg.append(marker);
+  return {
+    el: svg,
+    show(pose) {
+      clear(marker);
+      if (pose) marker.append(arrow(pose, 'current-arrow'));
+    },
+  };
+}
+
+export async function render(root, ctx) {
+  const [id] = ctx.params;
+  const sceneId = encodeURIComponent(id);
+  const [scene, goalList] = await Promise.all([
+    getJSON(`/scenes/${sceneId}`, { signal: ctx.signal }),
+    getJSON(`/scenes/${sceneId}/goals`, { signal: ctx.signal }),
+  ]);
+  ctx.setTitle(scene.name);
+  let goals = goalList.goals;
+  const images = lazyImages(ctx.signal);
+  // Every state's pose when the API gives them (`poses`, indexed by state); else the goals'.
+  const allPoses = Array.isArray(scene.poses) && scene.poses.length === scene.states ? scene.poses : null;
+  const poseOf = (state) => (allPoses ? allPoses[state] : goals.find((g) => g.state === state)?.pose);
+
+  // Goals.
+  const goalsBox = h('div');
+  function paintGoals() {
+    clear(goalsBox);
+    if (!goals.length) {
+      goalsBox.append(h('p', { class: 'muted' }, 'No goals yet: click a view below to make it one, or upload an image of the place.'));
+      return;
+    }
+    goalsBox.append(
+      h(
+        'ul',
+        { class: 'goal-cards' },
+        goals.map((goal) => {
+          const img = h('img', { alt: `View of goal state ${goal.state}`, width: scene.view_width, height: scene.view_height, class: 'thumb' });
+          images.observe(img, viewPath(scene.id, goal.state));
+          return h(
+            'li',
+            { class: 'goal-card', dataset: { state: goal.state } },
+            img,
+            h('strong', {}, `State ${goal.state}`),
+            h('span', { class: 'muted' }, fmtPose(goal.pose)),
+            h('span', { class: 'muted' }, goal.source === 'image' ? `from an image (distance ${fmtNumber(goal.match_distance)})` : 'chosen by state'),
+          );
+        }),
+      ),
+    );
+  }
+
+  // The goal-from-image form.
+  const imageInput = h('input', { type: 'file', id: 'goal-image', name: 'image', accept: 'image/png,image/jpeg', 'aria-describedby': 'goal-image-help' });
+  const imageMessage = h('div', { class: 'form-message', 'aria-live': 'polite' });
+  const imageSubmit = h('button', { type: 'submit', class: 'button' }, 'Find its state');
+  const imageForm = h(
+    'form',
+    { class: 'goal-image-form', id: 'goal-image-form' },
+    h('div', { class: 'field' }, h('label', { for: 'goal-image' }, 'Goal image'), imageInput,
+      h('p', { id: 'goal-image-help', class: 'help' }, 'A PNG or JPEG of the place; it is matched to the nearest view, never guessed.')),
+    h('div', { class: 'form-actions' }, imageSubmit),
+    imageMessage,
+  );
+  imageForm.addEventListener('submit', async (event) => {
+    event.preventDefault();
+    clear(imageMessage);
+    const file = imageInput.files[0];
+    if (!file) {
+      imageMessage.append(errorBox('Choose an image first.'));
+      imageInput.focus();
+      return;
+    }
+    imageSubmit.disabled = true;
+    try {
+      const goal = await postFile(`/scenes/${scene.id}/goals`, 'image', file, { signal: ctx.signal });
+      addGoal(goal);
+      imageMessage.append(h('p', { class: 'ok' }, `Matched state ${goal.state} (mean difference ${fmtNumber(goal.match_distance)} of 255).`));
+      imageForm.reset();
+    } catch (error) {
+      if (!ctx.signal.aborted) imageMessage.append(errorBox(error, 'No goal registered'));
+    } finally {
+      imageSubmit.disabled = false;
+    }
+  });
+
+  // Views.
+  const buttons = new Map();
+  const headingFilter = h(
+    'select',
+    { id: 'heading-filter' },
+    h('option', { value: 'all' }, 'Every heading'),
+    HEADINGS.map((heading) => h('option', { value: String(heading) }, `Facing ${heading}°`)),
+  );
+  const viewGrid = h('ul', { class: 'view-grid', id: 'views' });
+  function labelFor(state) {
+    const isGoal = goals.some((g) => g.state === state);
+    const pose = poseOf(state);
+    return `State ${state}${pose ? `, ${fmtPose(pose)}` : ''}${isGoal ? ': a goal' : ': make it a goal'}`;
+  }
+  for (let state = 0; state < scene.states; state += 1) {
+    const img = h('img', { alt: '', width: scene.view_width, height: scene.view_height, class: 'thumb', dataset: { state } });
+    images.observe(img, viewPath(scene.id, state));
+    const pose = poseOf(state);
+    const poseText = h('span', { class: 'pose' }, pose ? fmtPose(pose) : '');
+    const badge = h('span', { class: 'goal-badge', hidden: true }, 'goal');
+    const button = h(
+      'button',
+      { type: 'button', class: 'view', dataset: { state } },
+      img,
+      h('span', { class: 'caption' }, h('span', { class: 'state-number' }, `#${state}`), badge),
+      poseText,
+    );
+    button.setAttribute('aria-label', labelFor(state));
+    button.addEventListener('click', () => makeGoal(state, button));
+    button.addEventListener('mouseenter', () => map?.show(poseOf(state)));
+    button.addEventListener('focus', () => map?.show(poseOf(state)));
+    buttons.set(state, { button, badge, poseText, pose });
+    viewGrid.append(h('li', { dataset: { heading: pose ? pose.heading : '' } }, button));
+  }
+  headingFilter.disabled = !allPoses;
+  headingFilter.addEventListener('change', () => {
+    for (const li of viewGrid.children) li.hidden = headingFilter.value !== 'all' && li.dataset.heading !== headingFilter.value;
+  });
+
+  function markGoals() {
+    for (const [state, entry] of buttons) {
+      const isGoal = goals.some((g) => g.state === state);
+      entry.button.classList.toggle('is-goal', isGoal);
+      entry.badge.hidden = !isGoal;
+      const pose = poseOf(state);
+      entry.poseText.textContent = pose ? fmtPose(pose) : '';
+      entry.button.setAttribute('aria-label', labelFor(state));
+    }
+  }
+
+  function addGoal(goal) {
+    if (!goals.some((g) => g.id === goal.id)) goals = [...goals, goal];
+    paintGoals();
+    markGoals();
+    paintMap();
+  }
+
+  async function makeGoal(state, button) {
+    if (goals.some((g) => g.state === state)) {
+      toast(`State ${state} is already a goal.`);
+      return;
+    }
+    button.disabled = true;
+    try {
+      const goal = await postJSON(`/scenes/${scene.id}/goals`, { state }, { signal: ctx.signal });
+      addGoal(goal);
+      toast(`State ${state} is now a goal.`);
+    } catch (error) {
+      if (!ctx.signal.aborted) toast(error.detail || error.message, 'error');
+    } finally {
+      button.disabled = false;
+      button.focus();
+    }
+  }
+
+  // The map.
+  const mapBox = h('div', { class: 'map-box' });
+  let map = null;
+  function paintMap() {
+    clear(mapBox);
+    const poses = allPoses || goals.map((g) => g.pose);
+    if (!poses.length) {
+      map = null;
+      mapBox.append(h('p', { class: 'muted' }, 'The map shows the goals once there are some.'));
+      return;
+    }
+    map = sceneMap(poses, goals, Boolean(allPoses));
+    mapBox.append(map.el);
+    if (!allPoses) mapBox.append(h('p', { class: 'help' }, 'This server lists the positions of goals only, so the map shows the goals, not the whole grid.'));
+  }
+
+  async function deleteScene(button) {
+    if (button.dataset.confirm !== 'yes') {
+      button.dataset.confirm = 'yes';
+      button.textContent = 'Really delete? Click again';
+      setTimeout(() => {
+        button.dataset.confirm = '';
+        button.textContent = 'Delete scene';
+      }, 5000);
+      return;
+    }
+    button.disabled = true;
+    try {
+      await request(`/scenes/${scene.id}`, { method: 'DELETE' });
+      toast(`Deleted the scene ${scene.name}.`);
+      location.hash = '#/scenes';
+    } catch (error) {
+      toast(error.detail || error.message, 'error');
+      button.disabled = false;
+    }
+  }
+
+  clear(root).append(
+    h(
+      'div',
+      { class: 'page-head' },
+      h('div', {}, h('h1', {}, scene.name), h('p', { class: 'breadcrumbs' }, h('a', { href: '#/scenes' }, '← All scenes'))),
+      h(
+        'div',
+        { class: 'toolbar' },
+        h('a', { class: 'button primary', href: `#/new?scene=${scene.id}` }, 'Start work on this scene'),
+        h('button', { type: 'button', class: 'button danger', onclick: (event) => deleteScene(event.currentTarget) }, 'Delete scene'),
+      ),
+    ),
+    h(
+      'div',
+      { class: 'scene-top' },
+      h(
+        'section',
+        { class: 'panel', 'aria-labelledby': 'about-heading' },
+        h('h2', { id: 'about-heading' }, 'About'),
+        facts([
+          ['States', fmtNumber(scene.states)],
+          ['View size', `${scene.view_width}×${scene.view_height}`],
+          ['Unreachable pairs', fmtNumber(scene.unreachable_pairs)],
+          ['Blocked moves', fmtNumber(scene.blocked_moves)],
+          ['Uploaded as', scene.source_format],
+          ['Stored size', fmtBytes(scene.file_bytes)],
+          ['Added', timeElement(scene.created_at)],
+        ]),
+      ),
+      h('section', { class: 'panel', 'aria-labelledby': 'map-heading' }, h('h2', { id: 'map-heading' }, 'Map'), mapBox),
+    ),
+    h('section', { class: 'panel', 'aria-labelledby': 'goals-heading' }, h('h2', { id: 'goals-heading' }, 'Goals'), goalsBox, imageForm),
+    h(
+      'section',
+      { class: 'panel', 'aria-labelledby': 'views-heading' },
+      h(
+        'div',
+        { class: 'section-head' },
+        h('h2', { id: 'views-heading' }, `Views (${fmtNumber(scene.states)})`),
+        h('div', { class: 'toolbar' }, h('label', { for: 'heading-filter', class: 'inline-label' }, 'Show'), headingFilter),
+      ),
+      h('p', { class: 'help' }, 'Each state’s first-person view. Click a view (or press Enter on it) to make that state a goal.'),
+      viewGrid,
+    ),
+  );
+  paintGoals();
+  markGoals();
+  paintMap();
+}

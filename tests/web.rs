@@ -1,0 +1,792 @@
+//! The web page end to end, in a real browser: headless Chromium (Debian's `chromium`) driven
+//! through `chromedriver` (`chromium-driver`) against the real server, with real (tiny) jobs
+//! running. It checks that the jobs list shows a running job and its progress advancing, that
+//! the job page draws live curves, that an evaluation's per-goal chart has one bar per goal,
+//! that a scene's thumbnails load and a click makes a goal, that uploading works, that the
+//! start-work form shows the API's own message for a refused request, that a cancel from the
+//! list stops a job, that a server with a token asks for it once, and that the browser logged
+//! no console errors. A screenshot of each page is kept in `target/e2e-screenshots/`.
+//!
+//! Without the browser the test fails and says what to install; `HAUSR_SKIP_BROWSER=1` skips
+//! it instead. `HAUSR_CHROMIUM` and `HAUSR_CHROMEDRIVER` override where they are looked for.
+
+#[path = "e2e/webdriver.rs"]
+mod webdriver;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use hausr::scene::render::{generate, RenderOptions};
+use hausr::server::{self, RunningServer, ServeConfig};
+use serde_json::{json, Value};
+use webdriver::{Browser, ENTER};
+
+const DESKTOP: (u32, u32) = (1280, 900);
+const PHONE: (u32, u32) = (390, 844);
+const WAIT: Duration = Duration::from_secs(60);
+
+/// Training settings small enough for a two-core machine (the API tests' `quick`).
+fn quick(overrides: Value) -> Value {
+    let mut config = json!({
+        "resolution": 36,
+        "agents": 4,
+        "epochs": 1,
+        "device": "cpu",
+        "threads": 1,
+        "report_every": 320,
+        "checkpoint_every": 640,
+        "lambda_warmup_iterations": 40,
+        "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}
+    });
+    for (key, value) in overrides.as_object().unwrap() {
+        config[key] = value.clone();
+    }
+    config
+}
+
+fn screenshot_dir() -> PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("target"));
+    let dir = target.join("e2e-screenshots");
+    std::fs::create_dir_all(&dir).expect("creating the screenshot folder");
+    let _ = std::fs::remove_file(dir.join("failure.png"));
+    dir
+}
+
+/// The `tiny` layout (40 states) at 64×48, as a native zip file, and state 7's view as a PNG
+/// (an image to register a goal from).
+fn tiny_files(dir: &Path) -> (PathBuf, PathBuf) {
+    let options = RenderOptions {
+        width: 64,
+        height: 48,
+        ..RenderOptions::default()
+    };
+    let scene = generate("tiny", &options).expect("the tiny layout renders");
+    let zip = dir.join("tiny.zip");
+    scene.save(&zip).expect("the scene saves");
+    let png = dir.join("state-7.png");
+    scene.view(7).save(&png).expect("the view saves");
+    (zip, png)
+}
+
+/// The real server on a free port over a fresh data dir, serving `static/`.
+struct Server {
+    runtime: Option<tokio::runtime::Runtime>,
+    server: Option<RunningServer>,
+    url: String,
+    http: reqwest::blocking::Client,
+    token: Option<String>,
+    _data: tempfile::TempDir,
+}
+
+impl Server {
+    fn start(workers: usize, token: Option<&str>) -> Server {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap();
+        let data = tempfile::tempdir().unwrap();
+        let config = ServeConfig {
+            addr: "127.0.0.1:0".parse().unwrap(),
+            data_dir: data.path().to_path_buf(),
+            workers,
+            job_threads: Some(1),
+            api_token: token.map(str::to_owned),
+            static_dir: Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("static")),
+            demo_scene: false,
+            shutdown_grace: Duration::from_secs(20),
+            ..ServeConfig::default()
+        };
+        let server = runtime
+            .block_on(server::start(config))
+            .expect("the server starts");
+        let url = server.url();
+        Server {
+            runtime: Some(runtime),
+            server: Some(server),
+            url,
+            http: reqwest::blocking::Client::builder()
+                .timeout(Duration::from_secs(60))
+                .build()
+                .unwrap(),
+            token: token.map(str::to_owned),
+            _data: data,
+        }
+    }
+
+    fn request(&self, method: reqwest::Method, path: &str) -> reqwest::blocking::RequestBuilder {
+        let builder = self.http.request(method, format!("{}{path}", self.url));
+        match &self.token {
+            Some(token) => builder.bearer_auth(token),
+            None => builder,
+        }
+    }
+
+    fn get(&self, path: &str) -> Value {
+        let response = self.request(reqwest::Method::GET, path).send().unwrap();
+        assert!(
+            response.status().is_success(),
+            "GET {path}: {}",
+            response.status()
+        );
+        response.json().unwrap()
+    }
+
+    /// POSTs JSON; returns (status, body).
+    fn post(&self, path: &str, body: &Value) -> (u16, Value) {
+        let response = self
+            .request(reqwest::Method::POST, path)
+            .json(body)
+            .send()
+            .unwrap();
+        let status = response.status().as_u16();
+        (status, response.json().unwrap_or(Value::Null))
+    }
+
+    fn upload_scene(&self, zip: &Path) -> String {
+        let response = self
+            .request(reqwest::Method::POST, "/scenes")
+            .header("content-type", "application/zip")
+            .body(std::fs::read(zip).unwrap())
+            .send()
+            .unwrap();
+        assert_eq!(response.status().as_u16(), 201);
+        response.json::<Value>().unwrap()["id"]
+            .as_str()
+            .unwrap()
+            .to_owned()
+    }
+
+    fn submit(&self, body: Value) -> Value {
+        let (status, job) = self.post("/jobs", &body);
+        assert_eq!(status, 202, "submitting {body}: {job}");
+        job
+    }
+
+    fn wait_job(&self, id: &str, what: &str, done: impl Fn(&Value) -> bool) -> Value {
+        let deadline = Instant::now() + Duration::from_secs(240);
+        loop {
+            let job = self.get(&format!("/jobs/{id}"));
+            if done(&job) {
+                return job;
+            }
+            assert!(
+                job["status"] != "failed",
+                "job {id} failed while waiting for {what}: {job}"
+            );
+            assert!(
+                Instant::now() < deadline,
+                "timed out waiting for {what}: {job}"
+            );
+            std::thread::sleep(Duration::from_millis(300));
+        }
+    }
+
+    fn stop(mut self) {
+        if let Some(server) = self.server.take() {
+            self.runtime
+                .as_ref()
+                .unwrap()
+                .block_on(server.shutdown())
+                .expect("the server shuts down cleanly");
+        }
+    }
+}
+
+impl Drop for Server {
+    /// After a failed assertion: stop the server (running jobs checkpoint and stop) without
+    /// hanging on a job that will not.
+    fn drop(&mut self) {
+        let Some(runtime) = self.runtime.take() else {
+            return;
+        };
+        if let Some(server) = self.server.take() {
+            let _ = runtime.block_on(async {
+                tokio::time::timeout(Duration::from_secs(30), server.shutdown()).await
+            });
+        }
+        runtime.shutdown_timeout(Duration::from_secs(5));
+    }
+}
+
+fn succeeded(job: &Value) -> bool {
+    job["status"] == "succeeded"
+}
+
+/// The page under test with its console log collected as it goes.
+struct Page {
+    browser: Browser,
+    base: String,
+    shots: PathBuf,
+    errors: Vec<String>,
+    size: (u32, u32),
+}
+
+impl Page {
+    fn open(&mut self, route: &str) {
+        let url = format!("{}/{route}", self.base);
+        // A fresh document each time (a hash change alone would keep the old page's state).
+        self.browser.goto("about:blank").unwrap();
+        self.browser
+            .goto(&url)
+            .unwrap_or_else(|e| panic!("opening {url}: {e}"));
+        self.wait("the page to start", "return document.readyState === 'complete' && !!(document.querySelector('nav.main-nav a[aria-current]') || document.querySelector('#main > *'));", vec![]);
+    }
+
+    fn wait(&self, what: &str, script: &str, args: Vec<Value>) -> Value {
+        self.browser
+            .wait_for(what, WAIT, script, args)
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn js(&self, script: &str, args: Vec<Value>) -> Value {
+        self.browser
+            .execute(script, args)
+            .unwrap_or_else(|e| panic!("running {script}: {e}"))
+    }
+
+    fn element(&self, css: &str) -> String {
+        self.browser
+            .wait_element(css, WAIT)
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn click(&self, css: &str) {
+        let element = self.element(css);
+        // Clear of the sticky header (chromedriver does not scroll what is already in view).
+        self.js(
+            "document.querySelector(arguments[0]).scrollIntoView({block: 'center'});",
+            vec![json!(css)],
+        );
+        self.browser
+            .click(&element)
+            .unwrap_or_else(|e| panic!("clicking {css}: {e}"));
+    }
+
+    fn type_into(&self, css: &str, text: &str) {
+        let element = self.element(css);
+        self.browser.clear(&element).ok();
+        self.browser
+            .send_keys(&element, text)
+            .unwrap_or_else(|e| panic!("typing into {css}: {e}"));
+    }
+
+    fn resize(&mut self, size: (u32, u32)) {
+        self.size = size;
+        self.browser.set_window_size(size.0, size.1).unwrap();
+    }
+
+    fn shot(&mut self, name: &str) {
+        let path = self.shots.join(format!("{name}.png"));
+        // Let the last repaint and image decodes land.
+        std::thread::sleep(Duration::from_millis(300));
+        self.browser
+            .screenshot_page(&path, 6000)
+            .unwrap_or_else(|e| panic!("screenshot {name}: {e}"));
+    }
+
+    /// Keeps the browser's errors so far, except those matching one of `allowed`.
+    fn collect_console(&mut self, allowed: &[&str]) {
+        for entry in self.browser.console_log().unwrap_or_default() {
+            let level = entry["level"].as_str().unwrap_or("");
+            let message = entry["message"].as_str().unwrap_or("").to_owned();
+            if level == "SEVERE" && !allowed.iter().any(|a| message.contains(a)) {
+                self.errors.push(message);
+            }
+        }
+    }
+
+    fn assert_no_console_errors(&mut self, phase: &str) {
+        self.collect_console(&[]);
+        assert!(
+            self.errors.is_empty(),
+            "the browser logged errors ({phase}):\n{}",
+            self.errors.join("\n")
+        );
+    }
+}
+
+impl Drop for Page {
+    /// After a failed assertion: keep a picture of what the page showed, and its console.
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            let path = self.shots.join("failure.png");
+            if let Ok(png) = self.browser.screenshot() {
+                let _ = std::fs::write(&path, png);
+                eprintln!("the page at the failure: {}", path.display());
+            }
+            if let Ok(url) = self.browser.execute("return location.href;", vec![]) {
+                eprintln!("its address: {url}");
+            }
+            self.collect_console(&[]);
+            for error in &self.errors {
+                eprintln!("console: {error}");
+            }
+        }
+    }
+}
+
+fn browser_binaries() -> Option<(PathBuf, PathBuf)> {
+    if std::env::var("HAUSR_SKIP_BROWSER").is_ok_and(|v| v == "1") {
+        eprintln!("skipping the browser test: HAUSR_SKIP_BROWSER=1");
+        return None;
+    }
+    let chromium = webdriver::find_executable(
+        "HAUSR_CHROMIUM",
+        &[
+            "/usr/bin/chromium",
+            "chromium",
+            "chromium-browser",
+            "google-chrome",
+        ],
+    );
+    let driver = webdriver::find_executable(
+        "HAUSR_CHROMEDRIVER",
+        &["/usr/bin/chromedriver", "chromedriver"],
+    );
+    match (chromium, driver) {
+        (Some(chromium), Some(driver)) => Some((chromium, driver)),
+        (chromium, driver) => {
+            let missing: Vec<&str> = [
+                chromium.is_none().then_some("chromium"),
+                driver.is_none().then_some("chromedriver"),
+            ]
+            .into_iter()
+            .flatten()
+            .collect();
+            panic!(
+                "the browser test needs headless Chromium and chromedriver; not found: {}. \
+                 Install Debian's packages `chromium` and `chromium-driver` (`make deps` does), \
+                 point HAUSR_CHROMIUM / HAUSR_CHROMEDRIVER at them, or set HAUSR_SKIP_BROWSER=1 \
+                 to skip this test.",
+                missing.join(" and ")
+            )
+        }
+    }
+}
+
+fn start_browser(chromium: &Path, driver: &Path, shots: &Path, base: &str, log: &str) -> Page {
+    let browser = Browser::start(chromium, driver, &shots.join(log))
+        .unwrap_or_else(|e| panic!("starting the browser: {e}"));
+    let mut page = Page {
+        browser,
+        base: base.to_owned(),
+        shots: shots.to_path_buf(),
+        errors: Vec::new(),
+        size: DESKTOP,
+    };
+    page.resize(DESKTOP);
+    page
+}
+
+#[test]
+fn the_web_page_in_a_real_browser() {
+    let Some((chromium, driver)) = browser_binaries() else {
+        return;
+    };
+    let shots = screenshot_dir();
+    let files = tempfile::tempdir().unwrap();
+    let (zip, goal_png) = tiny_files(files.path());
+
+    let server = Server::start(2, None);
+    let scene = server.upload_scene(&zip);
+    for state in [3, 10] {
+        let (status, _) = server.post(&format!("/scenes/{scene}/goals"), &json!({"state": state}));
+        assert_eq!(status, 201);
+    }
+    // One job that runs for the whole test (cancelled from the list at the end) and, on the
+    // other worker, HAUSR and the baseline trained briefly, for the evaluations.
+    let long = server.submit(json!({"kind": "train", "scene": scene,
+        "config": quick(json!({"steps": 1_500_000, "report_every": 160, "checkpoint_every": 1_000_000}))}));
+    let long_id = long["id"].as_str().unwrap().to_owned();
+    let hausr = server
+        .submit(json!({"kind": "train", "scene": scene, "config": quick(json!({"steps": 1280}))}));
+    let baseline = server.submit(
+        json!({"kind": "baseline", "scene": scene, "config": quick(json!({"steps": 1280}))}),
+    );
+    let pretrain = server.submit(json!({"kind": "pretrain", "scene": scene, "config": quick(json!({"steps": 400, "batch_size": 32, "report_every": 40}))}));
+
+    let mut page = start_browser(&chromium, &driver, &shots, &server.url, "chromedriver.log");
+
+    // The jobs list: the long job appears and its progress advances, live.
+    page.open("#/jobs");
+    let row = format!("tr[data-job-id='{long_id}']");
+    page.element(&row);
+    let first_step = page
+        .wait(
+            "the long job to report progress in the list",
+            "const r = document.querySelector(arguments[0]); return r && Number(r.dataset.step) > 0 && Number(r.dataset.step);",
+            vec![json!(row)],
+        )
+        .as_f64()
+        .unwrap();
+    let later_step = page
+        .wait(
+            "the long job's progress to advance in the list",
+            "const r = document.querySelector(arguments[0]); const s = Number(r.dataset.step); return s > arguments[1] && s;",
+            vec![json!(row), json!(first_step)],
+        )
+        .as_f64()
+        .unwrap();
+    assert!(later_step > first_step);
+    let listed = page.js(
+        "return [...document.querySelectorAll('tr[data-job-id]')].map(r => r.dataset.jobId);",
+        vec![],
+    );
+    for job in [&long, &hausr, &baseline] {
+        assert!(
+            listed.as_array().unwrap().contains(&job["id"]),
+            "job {} is listed: {listed}",
+            job["id"]
+        );
+    }
+    let bar = page.js(
+        "const r = document.querySelector(arguments[0]); return { value: r.querySelector('progress').value, fps: r.querySelector('[data-label=\"Frames/s\"]').textContent, status: r.dataset.status };",
+        vec![json!(row)],
+    );
+    assert_eq!(bar["status"], "running", "{bar}");
+    assert!(bar["value"].as_f64().unwrap() > 0.0, "{bar}");
+    page.shot("jobs");
+    page.assert_no_console_errors("jobs list");
+
+    // The running job's page: live curves.
+    page.open(&format!("#/jobs/{long_id}"));
+    let points = page
+        .wait(
+            "the episode-length curve to get points",
+            "const f = document.querySelector('figure[data-metric=\"episode_length\"]'); const n = f ? Number(f.dataset.points) : 0; return n >= 2 && n;",
+            vec![],
+        )
+        .as_f64()
+        .unwrap();
+    page.wait(
+        "the curves to grow live",
+        "const f = document.querySelector('figure[data-metric=\"value_loss\"]'); return Number(f.dataset.points) > arguments[0];",
+        vec![json!(points)],
+    );
+    let curves = page.js(
+        "return [...document.querySelectorAll('figure[data-metric]')].filter(f => f.querySelector('path.chart-line')).map(f => f.dataset.metric);",
+        vec![],
+    );
+    for metric in [
+        "episode_length",
+        "success_rate",
+        "value_loss",
+        "psi_loss",
+        "policy_loss",
+        "entropy",
+        "fps",
+    ] {
+        assert!(
+            curves.as_array().unwrap().contains(&json!(metric)),
+            "a {metric} curve is drawn: {curves}"
+        );
+    }
+    page.shot("job-running");
+
+    // A scene: every thumbnail loads; a click (and the keyboard) makes a goal.
+    page.open(&format!("#/scenes/{scene}"));
+    page.element("#views button.view");
+    let count = page.js(
+        "return document.querySelectorAll('#views img.thumb').length;",
+        vec![],
+    );
+    assert_eq!(count, 40, "one thumbnail per state");
+    page.wait(
+        "every thumbnail to load",
+        "const imgs = [...document.querySelectorAll('#views img.thumb')];
+         const waiting = imgs.filter(i => !(i.complete && i.naturalWidth > 0));
+         if (waiting.length) { waiting[0].scrollIntoView({block: 'center'}); return false; }
+         window.scrollTo(0, 0); return true;",
+        vec![],
+    );
+    page.click("#views button.view[data-state='20']");
+    page.wait(
+        "state 20 to become a goal",
+        "return document.querySelector(\"#views button.view[data-state='20']\").classList.contains('is-goal');",
+        vec![],
+    );
+    let keyboard = page.element("#views button.view[data-state='21']");
+    page.browser.send_keys(&keyboard, ENTER).unwrap();
+    page.wait(
+        "state 21 to become a goal from the keyboard",
+        "return document.querySelector(\"#views button.view[data-state='21']\").classList.contains('is-goal');",
+        vec![],
+    );
+    // A goal from an image: the view of state 7, matched back to state 7.
+    let image = page.element("#goal-image");
+    page.browser
+        .send_keys(&image, &goal_png.display().to_string())
+        .unwrap();
+    page.click("#goal-image-form button[type=submit]");
+    page.wait(
+        "the goal matched from the image",
+        "return !!document.querySelector(\".goal-card[data-state='7']\") && document.querySelector('#goal-image-form .ok')?.textContent;",
+        vec![],
+    );
+    let goals = server.get(&format!("/scenes/{scene}/goals"));
+    let states: Vec<u64> = goals["goals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["state"].as_u64().unwrap())
+        .collect();
+    assert_eq!(states, vec![3, 10, 20, 21, 7]);
+    page.js("window.scrollTo(0, 0);", vec![]);
+    page.shot("scene");
+    page.assert_no_console_errors("scene page");
+
+    // The scenes list, and an upload through the form.
+    page.open("#/scenes");
+    page.wait(
+        "the scene card's thumbnail",
+        "const i = document.querySelector('.scene-card img'); return i && i.complete && i.naturalWidth > 0;",
+        vec![],
+    );
+    page.shot("scenes");
+    let file = page.element("#scene-file");
+    page.browser
+        .send_keys(&file, &zip.display().to_string())
+        .unwrap();
+    page.click("#scene-upload button[type=submit]");
+    let uploaded = page.wait(
+        "the uploaded scene's page",
+        "const m = /^#\\/scenes\\/([0-9a-f-]{36})$/.exec(location.hash); return m && m[1] !== arguments[0] && document.querySelector('#views') && m[1];",
+        vec![json!(scene)],
+    );
+    assert_eq!(
+        server.get("/scenes")["scenes"].as_array().unwrap().len(),
+        2,
+        "uploaded {uploaded}"
+    );
+
+    // The start-work form: a refused request shows the API's own detail next to the field.
+    page.open(&format!("#/new?kind=train&scene={scene}"));
+    page.element("#field-agents");
+    page.type_into("#field-agents", "0");
+    page.click("#job-form button[type=submit]");
+    let shown = page.wait(
+        "the API's message in the form",
+        "const e = document.querySelector('#error-agents'); return e && !e.hidden && e.textContent;",
+        vec![],
+    );
+    let (status, problem) = server.post(
+        "/jobs",
+        &json!({"kind": "train", "scene": scene, "config": {"agents": 0}}),
+    );
+    assert_eq!(status, 422);
+    assert_eq!(shown, problem["detail"], "the field shows the API's detail");
+    let summary = page.js(
+        "return document.querySelector('.form-summary [role=alert]').textContent;",
+        vec![],
+    );
+    assert!(
+        summary
+            .as_str()
+            .unwrap()
+            .contains(problem["detail"].as_str().unwrap()),
+        "{summary}"
+    );
+    assert_eq!(
+        page.js("return document.activeElement.id;", vec![]),
+        "field-agents",
+        "focus goes to the field at fault"
+    );
+    page.shot("new-job-refused");
+    // The browser logs the refused request itself as a failed load; nothing else may be logged.
+    page.collect_console(&[
+        "/jobs - Failed to load resource: the server responded with a status of 422",
+    ]);
+
+    // An evaluation queued through the form, on trained and unseen goals.
+    let hausr = server.wait_job(
+        hausr["id"].as_str().unwrap(),
+        "the HAUSR training",
+        succeeded,
+    );
+    let hausr_checkpoint = hausr["output_checkpoint"].as_str().unwrap().to_owned();
+    page.open(&format!(
+        "#/new?kind=evaluate&checkpoint={hausr_checkpoint}"
+    ));
+    page.wait(
+        "the checkpoint to be chosen",
+        "return document.querySelector('#field-checkpoint').value === arguments[0];",
+        vec![json!(hausr_checkpoint)],
+    );
+    page.type_into("#field-goals", "3, 10, 20");
+    page.type_into("#field-episodes", "3");
+    page.type_into("#field-max_steps", "40");
+    page.type_into("#field-threads", "1");
+    page.click("#job-form button[type=submit]");
+    let evaluation_id = page
+        .wait(
+            "the evaluation's page",
+            "const m = /^#\\/jobs\\/([0-9a-f-]{36})$/.exec(location.hash); return m && m[1];",
+            vec![],
+        )
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let evaluation = server.get(&format!("/jobs/{evaluation_id}"));
+    assert_eq!(evaluation["kind"], "evaluate");
+    assert_eq!(evaluation["goals"], json!([3, 10, 20]));
+    assert_eq!(evaluation["config"]["episodes"], 3);
+    // The baseline's evaluation, for the side-by-side figure.
+    let baseline = server.wait_job(
+        baseline["id"].as_str().unwrap(),
+        "the baseline training",
+        succeeded,
+    );
+    let baseline_evaluation = server.submit(json!({"kind": "evaluate", "checkpoint": baseline["output_checkpoint"], "goals": [3, 10, 20],
+        "config": {"episodes": 3, "max_steps": 40, "device": "cpu", "threads": 1}}));
+    server.wait_job(&evaluation_id, "the HAUSR evaluation", succeeded);
+    // The page was open while it ran: the results appear when it ends.
+    page.wait(
+        "the per-goal chart",
+        "return document.querySelectorAll('svg.per-goal rect.bar.primary').length > 0;",
+        vec![],
+    );
+    let bars = page.js(
+        "return document.querySelectorAll('svg.per-goal rect.bar.primary').length;",
+        vec![],
+    );
+    assert_eq!(bars, 3, "one bar per goal");
+    server.wait_job(
+        baseline_evaluation["id"].as_str().unwrap(),
+        "the baseline evaluation",
+        succeeded,
+    );
+    page.open(&format!("#/jobs/{evaluation_id}"));
+    page.wait(
+        "HAUSR and the baseline side by side",
+        "return document.querySelectorAll('svg.per-goal rect.bar[data-series=\"other\"]').length === 3;",
+        vec![],
+    );
+    let figure = page.js(
+        "return { primary: document.querySelectorAll('svg.per-goal rect.bar.primary').length,
+                  random: document.querySelectorAll('svg.per-goal rect.bar[data-series=\"random\"]').length,
+                  trained: document.querySelectorAll('svg.per-goal rect.bar.primary.group-trained').length,
+                  unseen: document.querySelectorAll('svg.per-goal rect.bar.primary.group-unseen').length,
+                  rows: document.querySelectorAll('.eval-table tbody tr').length,
+                  legend: [...document.querySelectorAll('.legend li')].map(l => l.textContent) };",
+        vec![],
+    );
+    assert_eq!(figure["primary"], 3, "{figure}");
+    assert_eq!(figure["random"], 3, "{figure}");
+    assert_eq!(
+        (figure["trained"].as_u64(), figure["unseen"].as_u64()),
+        (Some(2), Some(1)),
+        "{figure}"
+    );
+    assert_eq!(figure["rows"], 3, "{figure}");
+    assert_eq!(
+        figure["legend"],
+        json!(["HAUSR", "Baseline (A3C)", "Random policy"]),
+        "{figure}"
+    );
+    page.shot("evaluation");
+
+    // The finished training job's page.
+    page.open(&format!("#/jobs/{}", hausr["id"].as_str().unwrap()));
+    page.element("svg.per-goal");
+    page.shot("job-finished");
+
+    // A pretraining job's page: its loss curves.
+    let pretrain_id = pretrain["id"].as_str().unwrap();
+    server.wait_job(pretrain_id, "the pretraining", succeeded);
+    page.open(&format!("#/jobs/{pretrain_id}"));
+    page.wait(
+        "the pretraining loss curves",
+        "const f = document.querySelector('figure[data-metric=\"autoencoder_loss\"]'); return f && Number(f.dataset.points) >= 1;",
+        vec![],
+    );
+    page.shot("job-pretrain");
+    page.assert_no_console_errors("job pages");
+
+    // On a phone.
+    page.resize(PHONE);
+    page.open("#/jobs");
+    page.element(&row);
+    page.shot("phone-jobs");
+    page.open(&format!("#/jobs/{evaluation_id}"));
+    page.element("svg.per-goal");
+    page.shot("phone-evaluation");
+    page.open(&format!("#/scenes/{scene}"));
+    page.element("#views button.view");
+    page.shot("phone-scene");
+    page.open("#/new");
+    page.element("#field-steps");
+    page.shot("phone-new-job");
+    page.resize(DESKTOP);
+
+    // Cancel from the list: the running job stops and the list says so, live.
+    page.open("#/jobs");
+    page.click(&format!("{row} button[data-action='cancel']"));
+    page.wait(
+        "the cancelled job to show as cancelled",
+        "return document.querySelector(arguments[0]).dataset.status === 'cancelled';",
+        vec![json!(row)],
+    );
+    let cancelled = server.get(&format!("/jobs/{long_id}"));
+    assert_eq!(cancelled["status"], "cancelled");
+    page.shot("jobs-after-cancel");
+    page.assert_no_console_errors("the whole tour");
+    drop(page);
+    server.stop();
+
+    // A server with a token: the page asks for it once, keeps it, and sends it.
+    let token = "e2e-secret-token";
+    let guarded = Server::start(0, Some(token));
+    guarded.upload_scene(&zip);
+    let mut page = start_browser(
+        &chromium,
+        &driver,
+        &shots,
+        &guarded.url,
+        "chromedriver-token.log",
+    );
+    page.open("#/scenes");
+    page.element("#token-dialog[open] #token-input");
+    page.shot("token-asked");
+    page.type_into("#token-input", "not-the-token");
+    page.browser
+        .send_keys(&page.element("#token-input"), ENTER)
+        .unwrap();
+    page.wait(
+        "the dialog to say the token was refused",
+        "const e = document.querySelector('#token-dialog .token-error'); return document.querySelector('#token-dialog').open && !e.hidden && e.textContent;",
+        vec![],
+    );
+    page.type_into("#token-input", token);
+    page.click("#token-dialog button[type=submit]");
+    page.wait(
+        "the scenes behind the token, with their thumbnail",
+        "const i = document.querySelector('.scene-card img'); return !document.querySelector('#token-dialog').open && i && i.complete && i.naturalWidth > 0;",
+        vec![],
+    );
+    page.open("#/scenes");
+    page.wait(
+        "the page to remember the token",
+        "const i = document.querySelector('.scene-card img'); return i && i.complete && i.naturalWidth > 0;",
+        vec![],
+    );
+    assert_eq!(
+        page.js(
+            "return document.querySelector('#token-dialog').open;",
+            vec![]
+        ),
+        false
+    );
+    assert_eq!(
+        page.js("return localStorage.getItem('hausr.token');", vec![]),
+        token
+    );
+    page.shot("token-accepted");
+    // The refused requests themselves are logged by the browser as failed loads (401).
+    page.collect_console(&["status of 401"]);
+    page.assert_no_console_errors("the token flow");
+    drop(page);
+    guarded.stop();
+}
