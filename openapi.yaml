@@ -70,6 +70,9 @@ paths:
           multipart/form-data:
             schema:
               type: object
+              description: The first part with a file name (or named `file`, `image` or `scene`) is the file; other form fields are ignored.
+              # Field names a part header can carry (no control characters).
+              propertyNames: { pattern: '^[A-Za-z0-9_.-]+$' }
               properties:
                 file: { type: string, contentMediaType: application/octet-stream }
               required: [file]
@@ -103,7 +106,7 @@ paths:
           description: The scene.
           content:
             application/json:
-              schema: { $ref: '#/components/schemas/Scene' }
+              schema: { $ref: '#/components/schemas/SceneDetail' }
         '401': { $ref: '#/components/responses/Unauthorized' }
         '404': { $ref: '#/components/responses/NotFound' }
         '500': { $ref: '#/components/responses/Internal' }
@@ -189,6 +192,9 @@ paths:
           multipart/form-data:
             schema:
               type: object
+              description: The first part with a file name (or named `file`, `image` or `scene`) is the file; other form fields are ignored.
+              # Field names a part header can carry (no control characters).
+              propertyNames: { pattern: '^[A-Za-z0-9_.-]+$' }
               properties:
                 image: { type: string, contentMediaType: application/octet-stream }
               required: [image]
@@ -329,11 +335,17 @@ paths:
           description: The event stream.
           content:
             text/event-stream:
+              # Before OpenAPI 3.2's itemSchema, an event stream's schema describes one event.
               schema:
-                type: string
-                description: 'Events named `status`, `progress` or `checkpoint`; `data` holds a JobEvent.'
-              x-event-data:
-                $ref: '#/components/schemas/JobEvent'
+                type: object
+                description: 'One event: named `status`, `progress` or `checkpoint`, its `data` a JobEvent as JSON.'
+                required: [event, data]
+                properties:
+                  event: { type: string, enum: [status, progress, checkpoint] }
+                  data:
+                    type: string
+                    contentMediaType: application/json
+                    contentSchema: { $ref: '#/components/schemas/JobEvent' }
         '401': { $ref: '#/components/responses/Unauthorized' }
         '404': { $ref: '#/components/responses/NotFound' }
         '500': { $ref: '#/components/responses/Internal' }
@@ -647,6 +659,16 @@ components:
         source_format: { type: string, enum: [zip, tar.gz, hdf5, generated], description: What the scene was uploaded as. }
         file_bytes: { type: integer, minimum: 0, description: Size of the stored zip. }
         created_at: { $ref: '#/components/schemas/Timestamp' }
+    SceneDetail:
+      allOf:
+        - { $ref: '#/components/schemas/Scene' }
+        - type: object
+          required: [poses]
+          properties:
+            poses:
+              type: array
+              description: Every state's pose, indexed by state.
+              items: { $ref: '#/components/schemas/Pose' }
     SceneList:
       type: object
       required: [scenes]
@@ -705,8 +727,8 @@ components:
       required: [kind]
       properties:
         kind:
-          type: string
-          description: pretrain, train, baseline, finetune or evaluate (anything else is 422).
+          $ref: '#/components/schemas/JobKind'
+          description: What to run (any other kind is 422).
         scene:
           type: string
           format: uuid
@@ -729,13 +751,13 @@ components:
       additionalProperties: false
       description: Overrides of the job configuration, keyed like the CLI's flags; unknown keys and wrong types are 422.
       properties:
-        steps: { type: integer, minimum: 0 }
+        steps: { type: integer, minimum: 0, maximum: 18446744073709551615 }
         agents: { type: integer, minimum: 1, maximum: 1024 }
         resolution: { type: integer, minimum: 36, maximum: 256 }
-        seed: { type: integer, minimum: 0 }
+        seed: { type: integer, minimum: 0, maximum: 18446744073709551615 }
         device: { type: string, enum: [cpu, cuda, auto] }
-        threads: { type: [integer, 'null'], minimum: 1 }
-        t_max: { type: integer, minimum: 1 }
+        threads: { type: [integer, 'null'], minimum: 1, maximum: 1024, description: "libtorch threads for the job (null or absent: the server's default)." }
+        t_max: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         gamma: { type: number, minimum: 0, maximum: 1 }
         learning_rate: { type: number, exclusiveMinimum: 0 }
         anneal_learning_rate: { type: boolean }
@@ -746,19 +768,19 @@ components:
         psi_weight: { type: number }
         lambda: { type: number }
         lambda_initial: { type: number }
-        lambda_warmup_iterations: { type: integer, minimum: 0 }
+        lambda_warmup_iterations: { type: integer, minimum: 0, maximum: 18446744073709551615 }
         grad_clip: { type: number }
-        epochs: { type: integer, minimum: 1 }
-        minibatches: { type: integer, minimum: 1 }
+        epochs: { type: integer, minimum: 1, maximum: 18446744073709551615 }
+        minibatches: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         clip_ratio: { type: number }
         normalize_advantages: { type: boolean }
-        max_steps: { type: [integer, 'null'], minimum: 1 }
-        episodes: { type: integer, minimum: 1 }
+        max_steps: { type: [integer, 'null'], minimum: 1, maximum: 4294967295 }
+        episodes: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         greedy: { type: boolean }
-        checkpoint_every: { type: integer, minimum: 0 }
-        report_every: { type: integer, minimum: 1 }
-        batch_size: { type: integer, minimum: 1 }
-        pretrain_updates: { type: [integer, 'null'], minimum: 0 }
+        checkpoint_every: { type: integer, minimum: 0, maximum: 18446744073709551615 }
+        report_every: { type: integer, minimum: 1, maximum: 18446744073709551615 }
+        batch_size: { type: integer, minimum: 1, maximum: 18446744073709551615 }
+        pretrain_updates: { type: [integer, 'null'], minimum: 0, maximum: 18446744073709551615 }
         pretrain_learning_rate: { type: number }
         net: { $ref: '#/components/schemas/NetConfig' }
     NetConfig:
@@ -769,14 +791,14 @@ components:
           type: array
           minItems: 3
           maxItems: 3
-          items: { type: integer, minimum: 1 }
-        feature_dim: { type: integer, minimum: 1 }
-        fusion_dim: { type: integer, minimum: 1 }
+          items: { type: integer, minimum: 1, maximum: 8192 }
+        feature_dim: { type: integer, minimum: 1, maximum: 8192 }
+        fusion_dim: { type: integer, minimum: 1, maximum: 8192 }
         fusion:
           type: string
           enum: [concat, interaction]
           description: How state and goal features are joined (concat as in the paper; interaction adds their product and difference).
-        hidden_dim: { type: integer, minimum: 1 }
+        hidden_dim: { type: integer, minimum: 1, maximum: 8192 }
     JobConfig:
       description: The job's full configuration, defaults resolved (the same keys as the overrides).
       allOf:

@@ -70,12 +70,25 @@ async fn list_scenes(State(state): State<AppState>) -> Result<Json<SceneList>, A
     }))
 }
 
+/// One scene with every state's pose, so a client can draw the grid and caption views.
+#[derive(Serialize)]
+struct SceneDetail {
+    #[serde(flatten)]
+    record: SceneRecord,
+    poses: Vec<crate::scene::Pose>,
+}
+
 async fn get_scene(
     State(state): State<AppState>,
     Path(id): Path<String>,
-) -> Result<Json<SceneRecord>, ApiError> {
+) -> Result<Json<SceneDetail>, ApiError> {
     let id = parse_id("scene", &id)?;
-    Ok(Json(state.store.scene(id).await?))
+    let record = state.store.scene(id).await?;
+    let loaded = state.scenes.get(id).await?;
+    Ok(Json(SceneDetail {
+        record,
+        poses: loaded.scene.poses().to_vec(),
+    }))
 }
 
 async fn delete_scene(

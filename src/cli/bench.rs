@@ -46,7 +46,7 @@ pub struct LearnBenchArgs {
     pub pretrain_steps: u64,
     /// Write the rows as JSON here too.
     #[arg(long)]
-    pub json: Option<PathBuf>,
+    pub json_out: Option<PathBuf>,
     #[arg(long, default_value = "target/bench-learn")]
     pub work_dir: PathBuf,
     #[command(flatten)]
@@ -122,7 +122,7 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
     for row in &rows {
         println!("{}", learn::format_row(row));
     }
-    if let Some(path) = &args.json {
+    if let Some(path) = &args.json_out {
         std::fs::write(path, serde_json::to_string_pretty(&rows)?)?;
     }
     Ok(())

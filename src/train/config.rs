@@ -200,7 +200,9 @@ impl JobConfig {
                 target.insert(key.clone(), value.clone());
             }
         }
-        let config: JobConfig = serde_json::from_value(merged).map_err(|e| e.to_string())?;
+        // The path names the offending key in type errors ("steps: invalid type: string ...").
+        let config: JobConfig = serde_path_to_error::deserialize(merged)
+            .map_err(|e| format!("config key '{}': {}", e.path(), e.inner()))?;
         config.validate()?;
         Ok(config)
     }
@@ -266,6 +268,8 @@ mod tests {
         assert!(err.contains("net.widht"), "{err}");
         let err = JobConfig::from_json(&serde_json::json!({"agents": 0})).unwrap_err();
         assert!(err.contains("agents"), "{err}");
+        let err = JobConfig::from_json(&serde_json::json!({"steps": "many"})).unwrap_err();
+        assert!(err.contains("'steps'"), "{err}");
     }
 
     #[test]

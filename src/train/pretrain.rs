@@ -171,9 +171,10 @@ pub fn pretrain(
         scene_name: scene.name().to_string(),
         scene_states: scene.len(),
         goals: goals.to_vec(),
-        steps: config.steps,
+        // Progress counts gradient updates (the collected transitions are in the metrics).
+        steps: updates,
         updates,
-        total_steps: config.steps,
+        total_steps: updates,
         metrics,
         parent: None,
         config: config.clone(),
@@ -181,7 +182,7 @@ pub fn pretrain(
     };
     super::usr::save_checkpoint(out, &model, &[], &meta)?;
     save_reconstructions(&model, &bank, &frames, scene.len(), &out.join("reconstructions"))?;
-    progress.checkpoint_written(out, config.steps);
+    progress.checkpoint_written(out, updates);
     Ok(meta)
 }
 
