@@ -8,7 +8,7 @@ use tch::{Device, Kind, Tensor};
 const RESOLUTION: u32 = 36;
 
 fn tiny() -> NetConfig {
-    NetConfig { channels: [8, 16, 16], feature_dim: 32, fusion_dim: 64, hidden_dim: 32 }
+    NetConfig { channels: [8, 16, 16], feature_dim: 32, fusion_dim: 64, hidden_dim: 32, ..NetConfig::default() }
 }
 
 fn batch(n: i64) -> Tensor {
@@ -123,7 +123,7 @@ fn weights_saved_and_loaded_give_identical_outputs() {
     let goals = batch(3);
     let a = tch::no_grad(|| model.ac.forward(&states, &goals));
     let b_before = tch::no_grad(|| other.ac.forward(&states, &goals));
-    assert!(a.logits.allclose(&b_before.logits, 1e-5, 1e-5, false) == false, "differently seeded models differ");
+    assert!(!a.logits.allclose(&b_before.logits, 1e-5, 1e-5, false), "differently seeded models differ");
     other.load(&path).unwrap();
     let b = tch::no_grad(|| other.ac.forward(&states, &goals));
     assert!(a.logits.equal(&b.logits) && a.value.equal(&b.value) && a.psi.equal(&b.psi));
