@@ -12,7 +12,7 @@ ADDR ?= 127.0.0.1:8080
 DATA_DIR ?= data
 CARGO_TEST_FLAGS ?=
 
-.PHONY: run test build deps venv bench fmt clippy clean-data
+.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis
 
 run: deps venv
 	cargo build --release
@@ -20,6 +20,11 @@ run: deps venv
 
 test: deps venv
 	cargo test $(CARGO_TEST_FLAGS)
+	bash tests/schemathesis.sh
+
+# Fuzzes a live server against openapi.yaml (installs schemathesis into the venv if missing).
+schemathesis: deps venv
+	bash tests/schemathesis.sh
 
 build: deps venv
 	cargo build --release

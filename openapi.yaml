@@ -70,9 +70,8 @@ paths:
           multipart/form-data:
             schema:
               type: object
-              description: The first part with a file name (or named `file`, `image` or `scene`) is the file; other form fields are ignored.
-              # Field names a part header can carry (no control characters).
-              propertyNames: { pattern: '^[A-Za-z0-9_.-]+$' }
+              description: The first part with a file name (or named `file`, `image` or `scene`) is the file. The server skips other form fields, but they have no use.
+              additionalProperties: false
               properties:
                 file: { type: string, contentMediaType: application/octet-stream }
               required: [file]
@@ -192,9 +191,8 @@ paths:
           multipart/form-data:
             schema:
               type: object
-              description: The first part with a file name (or named `file`, `image` or `scene`) is the file; other form fields are ignored.
-              # Field names a part header can carry (no control characters).
-              propertyNames: { pattern: '^[A-Za-z0-9_.-]+$' }
+              description: The first part with a file name (or named `file`, `image` or `scene`) is the file. The server skips other form fields, but they have no use.
+              additionalProperties: false
               properties:
                 image: { type: string, contentMediaType: application/octet-stream }
               required: [image]

@@ -19,7 +19,9 @@ fn bench_env(c: &mut Criterion) {
     let scene = Arc::new(generate(DEFAULT_LAYOUT, &options).expect("demo scene"));
     let goal = scene.len() / 2;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let actions: Vec<Action> = (0..4096).map(|_| Action::ALL[rng.gen_range(0..4)]).collect();
+    let actions: Vec<Action> = (0..4096)
+        .map(|_| Action::ALL[rng.gen_range(0..4)])
+        .collect();
 
     let mut group = c.benchmark_group("env");
     group.throughput(Throughput::Elements(actions.len() as u64));
@@ -37,7 +39,10 @@ fn bench_env(c: &mut Criterion) {
     });
 
     let agents = 32;
-    let goals: Vec<usize> = (0..agents).map(|i| (i * 7) % scene.len()).filter(|&g| !scene.start_states(g).is_empty()).collect();
+    let goals: Vec<usize> = (0..agents)
+        .map(|i| (i * 7) % scene.len())
+        .filter(|&g| !scene.start_states(g).is_empty())
+        .collect();
     let mut envs = VecNavEnv::new(scene.clone(), &goals, EnvConfig::training(), 0).unwrap();
     let m = envs.len();
     let step_actions: Vec<i64> = (0..m).map(|i| (i % 4) as i64).collect();
@@ -46,7 +51,13 @@ fn bench_env(c: &mut Criterion) {
     group.throughput(Throughput::Elements(m as u64));
     group.bench_function("vec_env_step_32", |b| {
         b.iter(|| {
-            envs.step(&step_actions, &mut rewards, &mut dones, &mut next, &mut ended);
+            envs.step(
+                &step_actions,
+                &mut rewards,
+                &mut dones,
+                &mut next,
+                &mut ended,
+            );
             ended.clear();
         })
     });
@@ -54,7 +65,13 @@ fn bench_env(c: &mut Criterion) {
     let mut batch = vec![0u8; m * 4 * frames.frame_len()];
     group.bench_function("vec_env_step_32_write_110px_batch", |b| {
         b.iter(|| {
-            envs.step(&step_actions, &mut rewards, &mut dones, &mut next, &mut ended);
+            envs.step(
+                &step_actions,
+                &mut rewards,
+                &mut dones,
+                &mut next,
+                &mut ended,
+            );
             ended.clear();
             envs.write_observations(&frames, &mut batch);
             black_box(&batch);

@@ -21,7 +21,9 @@ impl DeviceChoice {
         match self {
             DeviceChoice::Cpu => Ok(tch::Device::Cpu),
             DeviceChoice::Cuda if tch::Cuda::is_available() => Ok(tch::Device::Cuda(0)),
-            DeviceChoice::Cuda => anyhow::bail!("--device cuda was asked for, but no CUDA device is available"),
+            DeviceChoice::Cuda => {
+                anyhow::bail!("--device cuda was asked for, but no CUDA device is available")
+            }
             DeviceChoice::Auto => Ok(tch::Device::cuda_if_available()),
         }
     }
@@ -34,7 +36,9 @@ impl FromStr for DeviceChoice {
             "cpu" => Ok(DeviceChoice::Cpu),
             "cuda" | "gpu" => Ok(DeviceChoice::Cuda),
             "auto" => Ok(DeviceChoice::Auto),
-            other => Err(format!("unknown device '{other}': expected cpu, cuda or auto")),
+            other => Err(format!(
+                "unknown device '{other}': expected cpu, cuda or auto"
+            )),
         }
     }
 }
@@ -53,5 +57,7 @@ pub fn set_torch_threads(threads: usize) {
 
 /// Cores this process may use.
 pub fn available_cores() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }

@@ -3,16 +3,16 @@
 //!
 //! Data flows one way: [`scene`] → [`env`] → [`nets`] → [`train`] → jobs → HTTP.
 
+pub mod api;
 pub mod bench;
 pub mod cli;
 pub mod device;
 pub mod env;
-pub mod nets;
-pub mod scene;
-pub mod train;
-pub mod store;
-pub mod jobs;
-pub mod api;
-pub mod server;
 pub mod infer;
+pub mod jobs;
+pub mod nets;
 pub mod robot;
+pub mod scene;
+pub mod server;
+pub mod store;
+pub mod train;

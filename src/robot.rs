@@ -135,12 +135,19 @@ pub fn percentile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// The start states `evaluate` draws for one goal with this seed.
-pub fn evaluation_starts(scene: &Arc<Scene>, goal: usize, episodes: usize, seed: u64) -> anyhow::Result<Vec<usize>> {
+pub fn evaluation_starts(
+    scene: &Arc<Scene>,
+    goal: usize,
+    episodes: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<usize>> {
     let env = NavEnv::new(scene.clone(), goal, EnvConfig::evaluation())?;
     let starts = env.start_states();
     // Must stay the mixing and draw order of `train::evaluate::draw_episodes`.
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_e7a1);
-    Ok((0..episodes).map(|_| starts[rng.gen_range(0..starts.len())] as usize).collect())
+    Ok((0..episodes)
+        .map(|_| starts[rng.gen_range(0..starts.len())] as usize)
+        .collect())
 }
 
 #[derive(Serialize)]
@@ -179,7 +186,10 @@ impl Client {
     }
 
     fn get_json(&self, path: &str) -> anyhow::Result<Value> {
-        let response = self.request(reqwest::Method::GET, path).send().with_context(|| format!("GET {path}"))?;
+        let response = self
+            .request(reqwest::Method::GET, path)
+            .send()
+            .with_context(|| format!("GET {path}"))?;
         read_json(response, path)
     }
 
@@ -190,15 +200,21 @@ impl Client {
             .body(body)
             .send()
             .context("POST /act")?;
-        serde_json::from_value(read_json(response, "/act")?).context("an /act answer of an unexpected shape")
+        serde_json::from_value(read_json(response, "/act")?)
+            .context("an /act answer of an unexpected shape")
     }
 }
 
 fn read_json(response: reqwest::blocking::Response, path: &str) -> anyhow::Result<Value> {
     let status = response.status();
-    let body: Value = response.json().with_context(|| format!("{path}: the answer is not JSON"))?;
+    let body: Value = response
+        .json()
+        .with_context(|| format!("{path}: the answer is not JSON"))?;
     if !status.is_success() {
-        let detail = body.get("detail").and_then(Value::as_str).unwrap_or("(no detail)");
+        let detail = body
+            .get("detail")
+            .and_then(Value::as_str)
+            .unwrap_or("(no detail)");
         bail!("{path} answered {status}: {detail}");
     }
     Ok(body)
@@ -229,7 +245,13 @@ impl Views {
     }
 
     /// The body of one `/act` call for the stack `states` (oldest first).
-    fn body(&mut self, target: &Target, states: &[u32; 4], goal: &Value, sample: bool) -> anyhow::Result<Vec<u8>> {
+    fn body(
+        &mut self,
+        target: &Target,
+        states: &[u32; 4],
+        goal: &Value,
+        sample: bool,
+    ) -> anyhow::Result<Vec<u8>> {
         let (checkpoint, scene) = match target {
             Target::Checkpoint(id) => (Some(id.as_str()), None),
             Target::Scene(id) => (None, Some(id.as_str())),
@@ -287,13 +309,17 @@ pub fn run(scene: Arc<Scene>, config: &RobotConfig) -> anyhow::Result<RobotRepor
         bail!("episodes and max_steps must be positive");
     }
     let client = Client {
-        http: reqwest::blocking::Client::builder().timeout(config.timeout).build()?,
+        http: reqwest::blocking::Client::builder()
+            .timeout(config.timeout)
+            .build()?,
         server: config.server.trim_end_matches('/').to_string(),
         token: config.token.clone(),
     };
     let starts = evaluation_starts(&scene, config.goal, config.episodes, config.seed)?;
     let goal = match config.goal_as {
-        GoalAs::Image => serde_json::json!({ "image": BASE64.encode(encode_png(scene.view(config.goal))?) }),
+        GoalAs::Image => {
+            serde_json::json!({ "image": BASE64.encode(encode_png(scene.view(config.goal))?) })
+        }
         GoalAs::State => serde_json::json!({ "state": config.goal }),
     };
     let mut views = Views {
@@ -334,8 +360,9 @@ pub fn run(scene: Arc<Scene>, config: &RobotConfig) -> anyhow::Result<RobotRepor
             let sent = Instant::now();
             let answer = client.act(body)?;
             latencies.push(sent.elapsed().as_secs_f64() * 1e3);
-            let action = Action::from_name(&answer.action)
-                .with_context(|| format!("the server answered an unknown action '{}'", answer.action))?;
+            let action = Action::from_name(&answer.action).with_context(|| {
+                format!("the server answered an unknown action '{}'", answer.action)
+            })?;
             let step = env.step(action);
             if step.done {
                 outcomes.push(EpisodeOutcome {
@@ -359,7 +386,10 @@ fn find_server_scene(client: &Client, scene: &Scene) -> anyhow::Result<String> {
         .as_array()
         .context("GET /scenes answered no scene list")?
         .iter()
-        .filter(|s| s["name"].as_str() == Some(scene.name()) && s["states"].as_u64() == Some(scene.len() as u64))
+        .filter(|s| {
+            s["name"].as_str() == Some(scene.name())
+                && s["states"].as_u64() == Some(scene.len() as u64)
+        })
         .collect();
     match matching.last().and_then(|s| s["id"].as_str()) {
         Some(id) => Ok(id.to_string()),
@@ -371,7 +401,12 @@ fn find_server_scene(client: &Client, scene: &Scene) -> anyhow::Result<String> {
     }
 }
 
-fn report(checkpoint: String, goal: usize, outcomes: Vec<EpisodeOutcome>, mut latencies: Vec<f64>) -> RobotReport {
+fn report(
+    checkpoint: String,
+    goal: usize,
+    outcomes: Vec<EpisodeOutcome>,
+    mut latencies: Vec<f64>,
+) -> RobotReport {
     let n = outcomes.len().max(1) as f64;
     let successes: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| o.success).collect();
     latencies.sort_by(f64::total_cmp);

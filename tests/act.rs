@@ -75,7 +75,9 @@ impl TestServer {
         };
         configure(&mut config);
         let runner = Arc::new(FreshModelRunner { policy_scale: 50.0 });
-        let server = server::start_with_runner(config, runner).await.expect("the server starts");
+        let server = server::start_with_runner(config, runner)
+            .await
+            .expect("the server starts");
         let url = server.url();
         TestServer {
             server: Some(server),
@@ -96,7 +98,12 @@ impl TestServer {
     }
 
     async fn act(&self, body: &Value) -> reqwest::Response {
-        self.http.post(format!("{}/act", self.url)).json(body).send().await.unwrap()
+        self.http
+            .post(format!("{}/act", self.url))
+            .json(body)
+            .send()
+            .await
+            .unwrap()
     }
 
     async fn act_ok(&self, body: &Value) -> Value {
@@ -113,7 +120,10 @@ impl TestServer {
 
     async fn stop(mut self) {
         if let Some(server) = self.server.take() {
-            server.shutdown().await.expect("the server shuts down cleanly");
+            server
+                .shutdown()
+                .await
+                .expect("the server shuts down cleanly");
         }
     }
 }
@@ -151,21 +161,33 @@ fn probabilities(answer: &Value) -> Vec<f32> {
 
 fn load_model(dir: &std::path::Path) -> HausrModel {
     let checkpoint = Checkpoint::open(dir).unwrap();
-    let mut model = HausrModel::new(&checkpoint.meta.net, checkpoint.meta.resolution, Device::Cpu);
+    let mut model = HausrModel::new(
+        &checkpoint.meta.net,
+        checkpoint.meta.resolution,
+        Device::Cpu,
+    );
     model.load(&checkpoint.weights_path()).unwrap();
     model
 }
 
 /// π and V of the checkpoint for `frames` (4×R×R) and the goal state's view, computed in this
 /// process straight from the networks, as evaluation computes them.
-fn in_process_policy(model: &HausrModel, frames: &[u8], goal_view: &image::RgbImage) -> (Vec<f32>, f32) {
+fn in_process_policy(
+    model: &HausrModel,
+    frames: &[u8],
+    goal_view: &image::RgbImage,
+) -> (Vec<f32>, f32) {
     let r = model.resolution;
     tch::no_grad(|| {
         let states = frames_from_u8(frames, 1, r, Device::Cpu);
         let goal_frame = preprocess_view(goal_view, r as u32);
-        let goal = frames_to_float(&Tensor::from_slice(&goal_frame).view([1, 1, r, r])).expand([-1, 4, -1, -1], false);
-        let out = model.ac.heads(&model.ac.embed(&states), &model.ac.embed(&goal));
-        let probabilities = Vec::<f32>::try_from(out.logits.softmax(-1, Kind::Float).view([-1])).unwrap();
+        let goal = frames_to_float(&Tensor::from_slice(&goal_frame).view([1, 1, r, r]))
+            .expand([-1, 4, -1, -1], false);
+        let out = model
+            .ac
+            .heads(&model.ac.embed(&states), &model.ac.embed(&goal));
+        let probabilities =
+            Vec::<f32>::try_from(out.logits.softmax(-1, Kind::Float).view([-1])).unwrap();
         (probabilities, out.value.double_value(&[0]) as f32)
     })
 }
@@ -189,7 +211,9 @@ async fn png_raw_and_in_process_policies_agree() {
         .act_ok(&json!({"checkpoint": p.checkpoint, "frames": pngs, "goal": {"goal_id": p.goal}}))
         .await;
     let by_raw = server
-        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal}))
+        .act_ok(
+            &json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal}),
+        )
         .await;
     let png_p = probabilities(&by_png);
     let raw_p = probabilities(&by_raw);
@@ -199,15 +223,29 @@ async fn png_raw_and_in_process_policies_agree() {
         .await;
     assert_eq!(probabilities(&again), png_p);
     assert_eq!(png_p.len(), 4);
-    assert!((png_p.iter().sum::<f32>() - 1.0).abs() < 1e-5, "π sums to 1: {png_p:?}");
-    assert_eq!(png_p, raw_p, "PNG frames and the same frames raw give the same π");
+    assert!(
+        (png_p.iter().sum::<f32>() - 1.0).abs() < 1e-5,
+        "π sums to 1: {png_p:?}"
+    );
+    assert_eq!(
+        png_p, raw_p,
+        "PNG frames and the same frames raw give the same π"
+    );
     assert_eq!(by_png["checkpoint"], json!(p.checkpoint));
     let best = (0..4).fold(0, |b, i| if png_p[i] > png_p[b] { i } else { b });
-    assert_eq!(by_png["action"], json!(Action::ALL[best].name()), "greedy action is the argmax");
+    assert_eq!(
+        by_png["action"],
+        json!(Action::ALL[best].name()),
+        "greedy action is the argmax"
+    );
     assert_eq!(by_png["value"], by_raw["value"]);
 
     // The served policy is the checkpoint's policy.
-    let (expected, value) = in_process_policy(&load_model(&server.checkpoint_dir(&p.checkpoint)), &raw, scene.view(GOAL));
+    let (expected, value) = in_process_policy(
+        &load_model(&server.checkpoint_dir(&p.checkpoint)),
+        &raw,
+        scene.view(GOAL),
+    );
     assert_close(&raw_p, &expected, "served π vs in-process π");
     assert!((by_raw["value"].as_f64().unwrap() as f32 - value).abs() <= 1e-5);
 
@@ -222,14 +260,20 @@ async fn png_raw_and_in_process_policies_agree() {
         json!({"scene": p.scene, "frames_raw": BASE64.encode(&raw), "goal": p.goal}),
     ] {
         let answer = server.act_ok(&body).await;
-        assert_close(&probabilities(&answer), &raw_p, &format!("{}", body["goal"]));
+        assert_close(
+            &probabilities(&answer),
+            &raw_p,
+            &format!("{}", body["goal"]),
+        );
         assert_eq!(answer["checkpoint"], json!(p.checkpoint));
     }
 
     // JPEG frames of any size go through the same preprocessing: valid π, same shape.
     let jpegs: Vec<String> = STACK_STATES.iter().map(|&s| jpeg(scene.view(s))).collect();
     let by_jpeg = server
-        .act_ok(&json!({"checkpoint": p.checkpoint, "frames": jpegs, "goal": p.goal, "sample": true}))
+        .act_ok(
+            &json!({"checkpoint": p.checkpoint, "frames": jpegs, "goal": p.goal, "sample": true}),
+        )
         .await;
     let jpeg_p = probabilities(&by_jpeg);
     assert!((jpeg_p.iter().sum::<f32>() - 1.0).abs() < 1e-5);
@@ -244,15 +288,27 @@ async fn png_raw_and_in_process_policies_agree() {
         .text()
         .await
         .unwrap();
-    assert!(metrics.contains(&format!("hausr_act_queue_depth{{checkpoint=\"{}\"}} 0", p.checkpoint)), "{metrics}");
-    assert!(metrics.contains("hausr_act_goal_embeddings_total"), "{metrics}");
+    assert!(
+        metrics.contains(&format!(
+            "hausr_act_queue_depth{{checkpoint=\"{}\"}} 0",
+            p.checkpoint
+        )),
+        "{metrics}"
+    );
+    assert!(
+        metrics.contains("hausr_act_goal_embeddings_total"),
+        "{metrics}"
+    );
     server.stop().await;
 }
 
 async fn problem(response: reqwest::Response, status: StatusCode) -> String {
     assert_eq!(response.status(), status);
     assert_eq!(
-        response.headers().get("content-type").and_then(|v| v.to_str().ok()),
+        response
+            .headers()
+            .get("content-type")
+            .and_then(|v| v.to_str().ok()),
         Some("application/problem+json")
     );
     let body: Value = response.json().await.unwrap();
@@ -270,11 +326,15 @@ async fn bad_act_requests_are_problems_that_name_the_fault() {
     let missing = uuid::Uuid::new_v4().to_string();
 
     // Another scene, with no checkpoint; and a pretrain checkpoint of the first scene.
-    let other = provision(&server.http, &server.url, &tiny_scene(), 3, job_config()).await.unwrap();
+    let other = provision(&server.http, &server.url, &tiny_scene(), 3, job_config())
+        .await
+        .unwrap();
     let pretrain: Value = server
         .http
         .post(format!("{}/jobs", server.url))
-        .json(&json!({"kind": "pretrain", "scene": p.scene, "goals": [GOAL], "config": job_config()}))
+        .json(
+            &json!({"kind": "pretrain", "scene": p.scene, "goals": [GOAL], "config": job_config()}),
+        )
         .send()
         .await
         .unwrap()
@@ -286,7 +346,11 @@ async fn bad_act_requests_are_problems_that_name_the_fault() {
     for _ in 0..500 {
         let job: Value = server
             .http
-            .get(format!("{}/jobs/{}", server.url, pretrain["id"].as_str().unwrap()))
+            .get(format!(
+                "{}/jobs/{}",
+                server.url,
+                pretrain["id"].as_str().unwrap()
+            ))
             .send()
             .await
             .unwrap()
@@ -319,35 +383,113 @@ async fn bad_act_requests_are_problems_that_name_the_fault() {
     let ck = p.checkpoint.as_str();
     let cases: Vec<(Value, &str)> = vec![
         (json!({"frames_raw": raw, "goal": p.goal}), "\"checkpoint\""),
-        (json!({"checkpoint": ck, "scene": p.scene, "frames_raw": raw, "goal": p.goal}), "not both"),
-        (json!({"checkpoint": "latest", "frames_raw": raw, "goal": p.goal}), "not an id"),
-        (json!({"checkpoint": missing, "frames_raw": raw, "goal": p.goal}), "does not exist"),
-        (json!({"scene": missing, "frames_raw": raw, "goal": p.goal}), "does not exist"),
-        (json!({"scene": empty_scene["id"], "frames_raw": raw, "goal": p.goal}), "no trained checkpoint"),
-        (json!({"checkpoint": pretrain_checkpoint, "frames_raw": raw, "goal": p.goal}), "pretrain"),
-        (json!({"checkpoint": ck, "goal": p.goal}), "views are required"),
-        (json!({"checkpoint": ck, "frames": [png0, png0, png0], "goal": p.goal}), "must hold 4"),
-        (json!({"checkpoint": ck, "frames": [png0, png0, png0, 5], "goal": p.goal}), "frames[3]"),
-        (json!({"checkpoint": ck, "frames": [png0, png0, "%%%", png0], "goal": p.goal}), "frames[2] is not valid base64"),
-        (json!({"checkpoint": ck, "frames": [png0, BASE64.encode(b"not an image"), png0, png0], "goal": p.goal}), "frames[1]"),
-        (json!({"checkpoint": ck, "frames": {"a": 1}, "goal": p.goal}), "\"frames\" must be"),
-        (json!({"checkpoint": ck, "frames": [png0, png0, png0, png0], "frames_raw": raw, "goal": p.goal}), "not both"),
-        (json!({"checkpoint": ck, "frames_raw": BASE64.encode([0u8; 100]), "goal": p.goal}), "frames_raw holds 100 bytes"),
-        (json!({"checkpoint": ck, "frames_raw": raw}), "\"goal\" is required"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": missing}), "does not exist"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": other.goal}), "is a goal of scene"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 4000}}), "not in scene"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": -1}}), "goal.state"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": {"where": 1}}), "unknown goal field"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 1, "image": png0}}), "\"goal\" must be"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": "bm90IGFuIGltYWdl"}), "goal"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": 12}), "\"goal\" must be"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal, "temperature": 2}), "temperature"),
-        (json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal, "sample": "yes"}), "sample"),
+        (
+            json!({"checkpoint": ck, "scene": p.scene, "frames_raw": raw, "goal": p.goal}),
+            "not both",
+        ),
+        (
+            json!({"checkpoint": "latest", "frames_raw": raw, "goal": p.goal}),
+            "not an id",
+        ),
+        (
+            json!({"checkpoint": missing, "frames_raw": raw, "goal": p.goal}),
+            "does not exist",
+        ),
+        (
+            json!({"scene": missing, "frames_raw": raw, "goal": p.goal}),
+            "does not exist",
+        ),
+        (
+            json!({"scene": empty_scene["id"], "frames_raw": raw, "goal": p.goal}),
+            "no trained checkpoint",
+        ),
+        (
+            json!({"checkpoint": pretrain_checkpoint, "frames_raw": raw, "goal": p.goal}),
+            "pretrain",
+        ),
+        (
+            json!({"checkpoint": ck, "goal": p.goal}),
+            "views are required",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, png0, png0], "goal": p.goal}),
+            "must hold 4",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, png0, png0, 5], "goal": p.goal}),
+            "frames[3]",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, png0, "%%%", png0], "goal": p.goal}),
+            "frames[2] is not valid base64",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, BASE64.encode(b"not an image"), png0, png0], "goal": p.goal}),
+            "frames[1]",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": {"a": 1}, "goal": p.goal}),
+            "\"frames\" must be",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, png0, png0, png0], "frames_raw": raw, "goal": p.goal}),
+            "not both",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": BASE64.encode([0u8; 100]), "goal": p.goal}),
+            "frames_raw holds 100 bytes",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw}),
+            "\"goal\" is required",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": missing}),
+            "does not exist",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": other.goal}),
+            "is a goal of scene",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 4000}}),
+            "not in scene",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": -1}}),
+            "goal.state",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"where": 1}}),
+            "unknown goal field",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 1, "image": png0}}),
+            "\"goal\" must be",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": "bm90IGFuIGltYWdl"}),
+            "goal",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": 12}),
+            "\"goal\" must be",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal, "temperature": 2}),
+            "temperature",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal, "sample": "yes"}),
+            "sample",
+        ),
     ];
     for (body, needle) in cases {
         let detail = problem(server.act(&body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
-        assert!(detail.contains(needle), "{body}: detail {detail:?} does not mention {needle:?}");
+        assert!(
+            detail.contains(needle),
+            "{body}: detail {detail:?} does not mention {needle:?}"
+        );
     }
     let malformed = server
         .http
@@ -369,7 +511,9 @@ async fn bad_act_requests_are_problems_that_name_the_fault() {
     problem(not_json, StatusCode::UNSUPPORTED_MEDIA_TYPE).await;
 
     // After all that the model still answers.
-    server.act_ok(&json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal})).await;
+    server
+        .act_ok(&json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal}))
+        .await;
     server.stop().await;
 }
 
@@ -406,7 +550,10 @@ async fn concurrent_requests_are_all_answered() {
         .find(|l| l.starts_with("hausr_act_batched_requests_total"))
         .expect("the batched requests counter");
     assert!(line.ends_with(" 33"), "{line}");
-    Arc::into_inner(server).expect("no other holder").stop().await;
+    Arc::into_inner(server)
+        .expect("no other holder")
+        .stop()
+        .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -432,7 +579,8 @@ async fn a_full_queue_answers_503_with_retry_after() {
         .iter()
         .flat_map(|&s| preprocess_view(tiny_scene().view(s), 110))
         .collect();
-    let body = json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal});
+    let body =
+        json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal});
     server.act_ok(&body).await;
     let mut refused = 0;
     for _ in 0..20 {
@@ -447,7 +595,13 @@ async fn a_full_queue_answers_503_with_retry_after() {
             match response.status() {
                 StatusCode::OK => {}
                 StatusCode::SERVICE_UNAVAILABLE => {
-                    assert_eq!(response.headers().get("retry-after").and_then(|v| v.to_str().ok()), Some("1"));
+                    assert_eq!(
+                        response
+                            .headers()
+                            .get("retry-after")
+                            .and_then(|v| v.to_str().ok()),
+                        Some("1")
+                    );
                     let detail = problem(response, StatusCode::SERVICE_UNAVAILABLE).await;
                     assert!(detail.contains("queue"), "{detail}");
                     refused += 1;
@@ -459,10 +613,16 @@ async fn a_full_queue_answers_503_with_retry_after() {
             break;
         }
     }
-    assert!(refused > 0, "a queue of one never filled under 48 concurrent requests");
+    assert!(
+        refused > 0,
+        "a queue of one never filled under 48 concurrent requests"
+    );
     // The server is still fine afterwards.
     server.act_ok(&body).await;
-    Arc::into_inner(server).expect("no other holder").stop().await;
+    Arc::into_inner(server)
+        .expect("no other holder")
+        .stop()
+        .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -484,7 +644,13 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
     let dir = server.checkpoint_dir(&p.checkpoint);
     let eval_scene = scene.clone();
     let evaluation = tokio::task::spawn_blocking(move || {
-        hausr::train::evaluate(&eval_scene, &[GOAL], &dir, &config, &mut hausr::train::NoProgress)
+        hausr::train::evaluate(
+            &eval_scene,
+            &[GOAL],
+            &dir,
+            &config,
+            &mut hausr::train::NoProgress,
+        )
     })
     .await
     .unwrap()
@@ -537,16 +703,44 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
             .await
             .unwrap()
             .expect("the robot runs");
-        let robot_walks: Vec<_> = report.outcomes.iter().map(|o| (o.start, o.success, o.length, o.end)).collect();
-        assert_eq!(robot_walks, walks, "raw {raw}: episode by episode, over HTTP vs in process");
+        let robot_walks: Vec<_> = report
+            .outcomes
+            .iter()
+            .map(|o| (o.start, o.success, o.length, o.end))
+            .collect();
+        assert_eq!(
+            robot_walks, walks,
+            "raw {raw}: episode by episode, over HTTP vs in process"
+        );
         assert_eq!(report.checkpoint, p.checkpoint);
         assert_eq!(report.episodes, episodes);
-        assert_eq!(report.success_rate, expected.success_rate, "raw {raw}: success over HTTP vs in process");
-        assert_eq!(report.mean_length, expected.mean_length, "raw {raw}: mean length over HTTP vs in process");
+        assert_eq!(
+            report.success_rate, expected.success_rate,
+            "raw {raw}: success over HTTP vs in process"
+        );
+        assert_eq!(
+            report.mean_length, expected.mean_length,
+            "raw {raw}: mean length over HTTP vs in process"
+        );
         assert!((report.spl - expected.spl).abs() < 1e-12, "raw {raw}: SPL");
-        let shortest = report.outcomes.iter().map(|o| f64::from(o.shortest)).sum::<f64>() / episodes as f64;
-        assert_eq!(shortest, expected.mean_shortest, "the same starts as evaluate");
-        assert_eq!(report.steps, report.outcomes.iter().map(|o| o.length as usize).sum::<usize>());
+        let shortest = report
+            .outcomes
+            .iter()
+            .map(|o| f64::from(o.shortest))
+            .sum::<f64>()
+            / episodes as f64;
+        assert_eq!(
+            shortest, expected.mean_shortest,
+            "the same starts as evaluate"
+        );
+        assert_eq!(
+            report.steps,
+            report
+                .outcomes
+                .iter()
+                .map(|o| o.length as usize)
+                .sum::<usize>()
+        );
         assert!(report.latency_ms_p50 > 0.0 && report.latency_ms_p99 >= report.latency_ms_p50);
     }
     server.stop().await;
@@ -554,16 +748,26 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bf16_serving_is_opt_in_and_close_to_f32() {
-    let server = TestServer::start_with(|config| config.act.precision = hausr::infer::Precision::Bf16).await;
+    let server =
+        TestServer::start_with(|config| config.act.precision = hausr::infer::Precision::Bf16).await;
     let p = server.provision().await;
     let scene = tiny_scene();
     let raw = raw_frames(&scene);
     let answer = server
-        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal}))
+        .act_ok(
+            &json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal}),
+        )
         .await;
     let served = probabilities(&answer);
-    assert!((served.iter().sum::<f32>() - 1.0).abs() < 1e-3, "{served:?}");
-    let (exact, _) = in_process_policy(&load_model(&server.checkpoint_dir(&p.checkpoint)), &raw, scene.view(GOAL));
+    assert!(
+        (served.iter().sum::<f32>() - 1.0).abs() < 1e-3,
+        "{served:?}"
+    );
+    let (exact, _) = in_process_policy(
+        &load_model(&server.checkpoint_dir(&p.checkpoint)),
+        &raw,
+        scene.view(GOAL),
+    );
     for (b, f) in served.iter().zip(&exact) {
         assert!((b - f).abs() < 0.1, "bf16 {served:?} vs f32 {exact:?}");
     }

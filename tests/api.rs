@@ -644,6 +644,11 @@ async fn job_submissions_are_validated_queued_listed_and_cancelled() {
             json!({"kind": "pretrain", "scene": scene, "config": {"steps": "many"}}),
             "invalid type",
         ),
+        // 2^32 threads would reach libtorch as 0 and abort the server when the job started.
+        (
+            json!({"kind": "pretrain", "scene": scene, "config": {"threads": 4_294_967_296u64}}),
+            "threads",
+        ),
         (
             json!({"kind": "pretrain", "scene": scene, "goals": [999]}),
             "999",

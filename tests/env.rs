@@ -16,13 +16,21 @@ fn corridor(n: usize) -> Arc<Scene> {
     let mut next = Vec::new();
     let mut views = Vec::new();
     for i in 0..n {
-        poses.push(Pose { x: i as f32 * 0.5, z: 0.0, heading: 90 });
+        poses.push(Pose {
+            x: i as f32 * 0.5,
+            z: 0.0,
+            heading: 90,
+        });
         let forward = (i + 1 < n).then_some(i as u32 + 1);
         let backward = (i > 0).then(|| i as u32 - 1);
         next.push([forward, backward, None, None]);
         views.push(RgbImage::from_pixel(8, 6, Rgb([(i * 20) as u8, 100, 200])));
     }
-    poses.push(Pose { x: 0.0, z: 5.0, heading: 0 });
+    poses.push(Pose {
+        x: 0.0,
+        z: 5.0,
+        heading: 0,
+    });
     next.push([None, None, None, None]);
     views.push(RgbImage::from_pixel(8, 6, Rgb([0, 0, 0])));
     Arc::new(Scene::new("corridor", "corridor", poses, next, views).unwrap())
@@ -34,9 +42,20 @@ fn reaching_the_goal_pays_one_and_ends_the_episode() {
     let mut env = NavEnv::new(scene, 3, EnvConfig::training()).unwrap();
     env.reset_to(1);
     let first = env.step(Action::MoveForward);
-    assert_eq!((first.reward, first.done, first.reached_goal), (-0.01, false, false));
+    assert_eq!(
+        (first.reward, first.done, first.reached_goal),
+        (-0.01, false, false)
+    );
     let second = env.step(Action::MoveForward);
-    assert_eq!((second.reward, second.done, second.reached_goal, second.steps), (1.0, true, true, 2));
+    assert_eq!(
+        (
+            second.reward,
+            second.done,
+            second.reached_goal,
+            second.steps
+        ),
+        (1.0, true, true, 2)
+    );
 }
 
 #[test]
@@ -54,7 +73,10 @@ fn a_blocked_move_leaves_the_agent_in_place_and_costs_a_step() {
 #[test]
 fn episodes_are_cut_at_the_step_limit() {
     let scene = corridor(5);
-    let config = EnvConfig { max_steps: 3, ..EnvConfig::training() };
+    let config = EnvConfig {
+        max_steps: 3,
+        ..EnvConfig::training()
+    };
     let mut env = NavEnv::new(scene, 4, config).unwrap();
     env.reset_to(0);
     assert!(!env.step(Action::TurnLeft).done);
@@ -78,14 +100,20 @@ fn starts_are_uniform_over_states_that_reach_the_goal_and_are_not_it() {
     assert_eq!(counts.len(), 4, "{counts:?}");
     for (&state, &count) in &counts {
         assert!(state != 2 && state != 5, "started at {state}");
-        assert!((1_700..2_300).contains(&count), "state {state} drawn {count} times of 8000");
+        assert!(
+            (1_700..2_300).contains(&count),
+            "state {state} drawn {count} times of 8000"
+        );
     }
 }
 
 #[test]
 fn unreachable_and_out_of_range_goals_are_refused() {
     let scene = corridor(5);
-    assert!(NavEnv::new(scene.clone(), 5, EnvConfig::training()).is_err(), "the island is unreachable");
+    assert!(
+        NavEnv::new(scene.clone(), 5, EnvConfig::training()).is_err(),
+        "the island is unreachable"
+    );
     let err = NavEnv::new(scene, 9, EnvConfig::training()).unwrap_err();
     assert!(err.to_string().contains("out of range"), "{err}");
 }

@@ -17,12 +17,19 @@ const TRAINED: [usize; 2] = [3, 10];
 static TRAINING: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    TRAINING.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    TRAINING
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 const THIRD: usize = 25;
 
 fn scene() -> Arc<Scene> {
-    let options = RenderOptions { width: 64, height: 48, seed: 0, ..RenderOptions::default() };
+    let options = RenderOptions {
+        width: 64,
+        height: 48,
+        seed: 0,
+        ..RenderOptions::default()
+    };
     Arc::new(generate("tiny", &options).expect("tiny layout renders"))
 }
 
@@ -41,13 +48,22 @@ fn config() -> JobConfig {
         episodes: 50,
         report_every: 20_000,
         checkpoint_every: 50_000,
-        net: NetConfig { channels: [16, 32, 32], feature_dim: 64, fusion_dim: 128, hidden_dim: 64, ..NetConfig::default() },
+        net: NetConfig {
+            channels: [16, 32, 32],
+            feature_dim: 64,
+            fusion_dim: 128,
+            hidden_dim: 64,
+            ..NetConfig::default()
+        },
         ..JobConfig::default()
     }
 }
 
 fn greedy(config: &JobConfig) -> JobConfig {
-    JobConfig { greedy: true, ..config.clone() }
+    JobConfig {
+        greedy: true,
+        ..config.clone()
+    }
 }
 
 #[test]
@@ -57,34 +73,110 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
     let dir = tempfile::tempdir().unwrap();
     let config = config();
     let pretrained = dir.path().join("pretrain");
-    let pre = train::pretrain(&scene, &TRAINED, &JobConfig { steps: 8_000, batch_size: 32, ..config.clone() }, &pretrained, &mut Print("pretrain")).unwrap();
-    assert!(pre.metrics["phi_min_distance"] > 0.0, "φ tells states apart: {:?}", pre.metrics);
-    assert!(pretrained.join("reconstructions").read_dir().unwrap().count() >= 2);
+    let pre = train::pretrain(
+        &scene,
+        &TRAINED,
+        &JobConfig {
+            steps: 8_000,
+            batch_size: 32,
+            ..config.clone()
+        },
+        &pretrained,
+        &mut Print("pretrain"),
+    )
+    .unwrap();
+    assert!(
+        pre.metrics["phi_min_distance"] > 0.0,
+        "φ tells states apart: {:?}",
+        pre.metrics
+    );
+    assert!(
+        pretrained
+            .join("reconstructions")
+            .read_dir()
+            .unwrap()
+            .count()
+            >= 2
+    );
 
     let trained = dir.path().join("train");
-    train::train(&scene, &TRAINED, Method::Hausr, &config, Some(&pretrained), &trained, &mut Print("train")).unwrap();
-    let report = train::evaluate(&scene, &TRAINED, &trained, &greedy(&config), &mut NoProgress).unwrap();
+    train::train(
+        &scene,
+        &TRAINED,
+        Method::Hausr,
+        &config,
+        Some(&pretrained),
+        &trained,
+        &mut Print("train"),
+    )
+    .unwrap();
+    let report = train::evaluate(
+        &scene,
+        &TRAINED,
+        &trained,
+        &greedy(&config),
+        &mut NoProgress,
+    )
+    .unwrap();
     eprintln!("{}", report.table());
     let policy = report.trained_mean.clone().unwrap();
     let random = report.random_trained_mean.clone().unwrap();
-    assert!(policy.success_rate >= 0.9, "greedy success {:.2} on trained goals", policy.success_rate);
+    assert!(
+        policy.success_rate >= 0.9,
+        "greedy success {:.2} on trained goals",
+        policy.success_rate
+    );
     // Mean length against mean shortest path, per goal: one extra step on a 4-step path is
     // already 1.25×, so a mean of per-episode ratios would mostly measure the shortest paths.
     for row in report.goals.iter() {
         let ratio = row.mean_length / row.mean_shortest;
-        assert!(ratio <= 1.5, "goal {}: mean length {:.1} is {ratio:.2}× the mean shortest path", row.goal, row.mean_length);
+        assert!(
+            ratio <= 1.5,
+            "goal {}: mean length {:.1} is {ratio:.2}× the mean shortest path",
+            row.goal,
+            row.mean_length
+        );
     }
     let random_ratio = random.length_ratio.unwrap();
-    assert!(random_ratio > 3.0 && random.spl < 0.5 * policy.spl, "random policy: ratio {random_ratio:.2}, SPL {:.3}", random.spl);
+    assert!(
+        random_ratio > 3.0 && random.spl < 0.5 * policy.spl,
+        "random policy: ratio {random_ratio:.2}, SPL {:.3}",
+        random.spl
+    );
 
-    let before = train::evaluate(&scene, &[THIRD], &trained, &config, &mut NoProgress).unwrap().goals[0].spl;
+    let before = train::evaluate(&scene, &[THIRD], &trained, &config, &mut NoProgress)
+        .unwrap()
+        .goals[0]
+        .spl;
     let tuned = dir.path().join("finetune");
-    let meta = train::train(&scene, &[THIRD], Method::Hausr, &JobConfig { steps: 60_000, ..config.clone() }, Some(&trained), &tuned, &mut Print("finetune")).unwrap();
+    let meta = train::train(
+        &scene,
+        &[THIRD],
+        Method::Hausr,
+        &JobConfig {
+            steps: 60_000,
+            ..config.clone()
+        },
+        Some(&trained),
+        &tuned,
+        &mut Print("finetune"),
+    )
+    .unwrap();
     assert_eq!(meta.kind, train::JobKind::Finetune);
-    assert!(meta.goals.contains(&THIRD) && meta.goals.contains(&TRAINED[0]), "lineage keeps all goals: {:?}", meta.goals);
-    let after = train::evaluate(&scene, &[THIRD], &tuned, &config, &mut NoProgress).unwrap().goals[0].spl;
+    assert!(
+        meta.goals.contains(&THIRD) && meta.goals.contains(&TRAINED[0]),
+        "lineage keeps all goals: {:?}",
+        meta.goals
+    );
+    let after = train::evaluate(&scene, &[THIRD], &tuned, &config, &mut NoProgress)
+        .unwrap()
+        .goals[0]
+        .spl;
     eprintln!("fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3}");
-    assert!(after > before, "fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3}");
+    assert!(
+        after > before,
+        "fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3}"
+    );
 }
 
 /// Prints progress, so a slow CI run shows where it is.
@@ -124,13 +216,38 @@ fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
     let scene = scene();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let config = JobConfig { steps: 6_400, report_every: 1_000, ..config() };
-    let err = train::train(&scene, &TRAINED, Method::Baseline, &config, None, &out, &mut StopEarly(false)).unwrap_err();
+    let config = JobConfig {
+        steps: 6_400,
+        report_every: 1_000,
+        ..config()
+    };
+    let err = train::train(
+        &scene,
+        &TRAINED,
+        Method::Baseline,
+        &config,
+        None,
+        &out,
+        &mut StopEarly(false),
+    )
+    .unwrap_err();
     assert!(err.downcast_ref::<train::Stopped>().is_some(), "{err:#}");
     let stopped = Checkpoint::open(&out).unwrap().meta;
     assert!(stopped.steps < config.steps && !stopped.is_finished());
     assert!(out.join("optimizer.safetensors").is_file());
-    let finished = train::train(&scene, &TRAINED, Method::Baseline, &config, None, &out, &mut NoProgress).unwrap();
+    let finished = train::train(
+        &scene,
+        &TRAINED,
+        Method::Baseline,
+        &config,
+        None,
+        &out,
+        &mut NoProgress,
+    )
+    .unwrap();
     assert!(finished.steps >= config.steps && finished.updates > stopped.updates);
-    assert_eq!(finished.steps - stopped.steps, config.steps.div_ceil(320) * 320 - stopped.steps);
+    assert_eq!(
+        finished.steps - stopped.steps,
+        config.steps.div_ceil(320) * 320 - stopped.steps
+    );
 }

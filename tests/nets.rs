@@ -8,11 +8,20 @@ use tch::{Device, Kind, Tensor};
 const RESOLUTION: u32 = 36;
 
 fn tiny() -> NetConfig {
-    NetConfig { channels: [8, 16, 16], feature_dim: 32, fusion_dim: 64, hidden_dim: 32, ..NetConfig::default() }
+    NetConfig {
+        channels: [8, 16, 16],
+        feature_dim: 32,
+        fusion_dim: 64,
+        hidden_dim: 32,
+        ..NetConfig::default()
+    }
 }
 
 fn batch(n: i64) -> Tensor {
-    Tensor::rand([n, 4, RESOLUTION as i64, RESOLUTION as i64], (Kind::Float, Device::Cpu))
+    Tensor::rand(
+        [n, 4, RESOLUTION as i64, RESOLUTION as i64],
+        (Kind::Float, Device::Cpu),
+    )
 }
 
 #[test]
@@ -28,7 +37,10 @@ fn every_head_has_the_paper_shape() {
     let phi = model.repr.phi(&states);
     assert_eq!(phi.size(), [5, 32]);
     let norms = phi.norm_scalaropt_dim(2.0, [-1], false);
-    assert!((norms - 1.0).abs().max().double_value(&[]) < 1e-4, "φ is unit length");
+    assert!(
+        (norms - 1.0).abs().max().double_value(&[]) < 1e-4,
+        "φ is unit length"
+    );
     assert_eq!(model.repr.reconstruct(&states).size(), [5, 4, 36, 36]);
     let omega = model.reward.omega(&goals.narrow(1, 0, 1));
     assert_eq!(omega.size(), [5, 32]);
@@ -38,12 +50,35 @@ fn every_head_has_the_paper_shape() {
 #[test]
 fn paper_sized_networks_build_at_110_pixels() {
     let model = HausrModel::new(&NetConfig::default(), 110, Device::Cpu);
-    let out = tch::no_grad(|| model.ac.forward(&Tensor::rand([2, 4, 110, 110], (Kind::Float, Device::Cpu)), &Tensor::rand([2, 4, 110, 110], (Kind::Float, Device::Cpu))));
+    let out = tch::no_grad(|| {
+        model.ac.forward(
+            &Tensor::rand([2, 4, 110, 110], (Kind::Float, Device::Cpu)),
+            &Tensor::rand([2, 4, 110, 110], (Kind::Float, Device::Cpu)),
+        )
+    });
     assert_eq!(out.psi.size(), [2, 512]);
-    assert_eq!(model.repr.reconstruct(&Tensor::rand([1, 4, 110, 110], (Kind::Float, Device::Cpu))).size(), [1, 4, 110, 110]);
+    assert_eq!(
+        model
+            .repr
+            .reconstruct(&Tensor::rand([1, 4, 110, 110], (Kind::Float, Device::Cpu)))
+            .size(),
+        [1, 4, 110, 110]
+    );
     // The checkpoint schema: stable top-level groups.
     let names: Vec<String> = model.vs.variables().into_keys().collect();
-    for prefix in ["repr.encoder.conv1.weight", "repr.decoder.fc.weight", "repr.forward_decoder.deconv3.weight", "repr.inverse_out.weight", "reward.tower.fc.weight", "ac.siamese.conv1.weight", "ac.fusion.weight", "ac.scene.weight", "ac.policy.weight", "ac.value.weight", "ac.psi.weight"] {
+    for prefix in [
+        "repr.encoder.conv1.weight",
+        "repr.decoder.fc.weight",
+        "repr.forward_decoder.deconv3.weight",
+        "repr.inverse_out.weight",
+        "reward.tower.fc.weight",
+        "ac.siamese.conv1.weight",
+        "ac.fusion.weight",
+        "ac.scene.weight",
+        "ac.policy.weight",
+        "ac.value.weight",
+        "ac.psi.weight",
+    ] {
         assert!(names.iter().any(|n| n == prefix), "missing {prefix}");
     }
 }
@@ -54,27 +89,52 @@ fn representation_and_reward_losses_decrease_on_a_fixed_batch() {
     let model = HausrModel::new(&tiny(), RESOLUTION, Device::Cpu);
     // Structured frames (a brightness per frame), which an autoencoder can learn; uniform
     // noise cannot be compressed below its variance.
-    let structured = || Tensor::rand([16, 4, 1, 1], (Kind::Float, Device::Cpu)).expand([16, 4, 36, 36], false).contiguous();
+    let structured = || {
+        Tensor::rand([16, 4, 1, 1], (Kind::Float, Device::Cpu))
+            .expand([16, 4, 36, 36], false)
+            .contiguous()
+    };
     let states = structured();
     let next_states = structured();
     let actions = Tensor::from_slice(&[0i64, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3]);
     let goals = batch(16).narrow(1, 0, 1);
-    let rewards = Tensor::from_slice(&[1.0f32, -0.01, -0.01, -0.01, 1.0, -0.01, -0.01, -0.01, 1.0, -0.01, -0.01, -0.01, 1.0, -0.01, -0.01, -0.01]);
+    let rewards = Tensor::from_slice(&[
+        1.0f32, -0.01, -0.01, -0.01, 1.0, -0.01, -0.01, -0.01, 1.0, -0.01, -0.01, -0.01, 1.0,
+        -0.01, -0.01, -0.01,
+    ]);
     let mut opt = tch::nn::Adam::default().build(&model.vs, 1e-3).unwrap();
     let measure = || {
         let l = model.repr.losses(&states, &actions, &next_states);
         let phi = model.repr.phi(&next_states).detach();
-        let r = (&rewards - RewardNet::predict(&phi, &model.reward.omega(&goals))).square().mean(Kind::Float);
+        let r = (&rewards - RewardNet::predict(&phi, &model.reward.omega(&goals)))
+            .square()
+            .mean(Kind::Float);
         (l.autoencoder, l.forward, l.inverse, r)
     };
-    let before: Vec<f64> = { let m = measure(); vec![m.0.double_value(&[]), m.1.double_value(&[]), m.2.double_value(&[]), m.3.double_value(&[])] };
+    let before: Vec<f64> = {
+        let m = measure();
+        vec![
+            m.0.double_value(&[]),
+            m.1.double_value(&[]),
+            m.2.double_value(&[]),
+            m.3.double_value(&[]),
+        ]
+    };
     for _ in 0..60 {
         let (a, f, i, r) = measure();
         opt.backward_step(&(a + f + i + r));
     }
     let m = measure();
-    let after = [m.0.double_value(&[]), m.1.double_value(&[]), m.2.double_value(&[]), m.3.double_value(&[])];
-    for (name, (b, a)) in ["autoencoder", "forward", "inverse", "reward"].iter().zip(before.iter().zip(after)) {
+    let after = [
+        m.0.double_value(&[]),
+        m.1.double_value(&[]),
+        m.2.double_value(&[]),
+        m.3.double_value(&[]),
+    ];
+    for (name, (b, a)) in ["autoencoder", "forward", "inverse", "reward"]
+        .iter()
+        .zip(before.iter().zip(after))
+    {
         assert!(a < b * 0.9, "{name} loss went from {b} to {a}");
     }
 }
@@ -94,18 +154,33 @@ fn actor_critic_losses_decrease_on_a_fixed_batch() {
         let value = (&out.value - &returns).square().mean(Kind::Float);
         let psi = (&out.psi - &psi_target).square().mean(Kind::Float);
         // A positive advantage for action 1 everywhere: its probability must rise.
-        let policy = -out.logits.log_softmax(-1, Kind::Float).gather(1, &actions.unsqueeze(-1), false).mean(Kind::Float);
+        let policy = -out
+            .logits
+            .log_softmax(-1, Kind::Float)
+            .gather(1, &actions.unsqueeze(-1), false)
+            .mean(Kind::Float);
         (value, psi, policy)
     };
     let (v0, p0, pi0) = measure();
-    let before = [v0.double_value(&[]), p0.double_value(&[]), pi0.double_value(&[])];
+    let before = [
+        v0.double_value(&[]),
+        p0.double_value(&[]),
+        pi0.double_value(&[]),
+    ];
     for _ in 0..60 {
         let (v, p, pi) = measure();
         opt.backward_step(&(v + p + pi));
     }
     let (v1, p1, pi1) = measure();
-    let after = [v1.double_value(&[]), p1.double_value(&[]), pi1.double_value(&[])];
-    for (name, (b, a)) in ["value", "psi", "policy"].iter().zip(before.iter().zip(after)) {
+    let after = [
+        v1.double_value(&[]),
+        p1.double_value(&[]),
+        pi1.double_value(&[]),
+    ];
+    for (name, (b, a)) in ["value", "psi", "policy"]
+        .iter()
+        .zip(before.iter().zip(after))
+    {
         assert!(a < b * 0.9, "{name} loss went from {b} to {a}");
     }
 }
@@ -123,7 +198,10 @@ fn weights_saved_and_loaded_give_identical_outputs() {
     let goals = batch(3);
     let a = tch::no_grad(|| model.ac.forward(&states, &goals));
     let b_before = tch::no_grad(|| other.ac.forward(&states, &goals));
-    assert!(!a.logits.allclose(&b_before.logits, 1e-5, 1e-5, false), "differently seeded models differ");
+    assert!(
+        !a.logits.allclose(&b_before.logits, 1e-5, 1e-5, false),
+        "differently seeded models differ"
+    );
     other.load(&path).unwrap();
     let b = tch::no_grad(|| other.ac.forward(&states, &goals));
     assert!(a.logits.equal(&b.logits) && a.value.equal(&b.value) && a.psi.equal(&b.psi));

@@ -73,8 +73,13 @@ pub struct ActResponse {
 impl From<InferError> for ApiError {
     fn from(error: InferError) -> ApiError {
         match error {
-            InferError::Unknown(detail) | InferError::Invalid(detail) => ApiError::Unprocessable(detail),
-            InferError::Busy { detail, retry_after } => ApiError::Unavailable {
+            InferError::Unknown(detail) | InferError::Invalid(detail) => {
+                ApiError::Unprocessable(detail)
+            }
+            InferError::Busy {
+                detail,
+                retry_after,
+            } => ApiError::Unavailable {
                 detail,
                 retry_after: Some(retry_after),
             },
@@ -96,7 +101,10 @@ enum GoalSpec {
     Image(String),
 }
 
-async fn act(State(state): State<AppState>, ApiJson(request): ApiJson<ActRequest>) -> Result<Json<ActResponse>, ApiError> {
+async fn act(
+    State(state): State<AppState>,
+    ApiJson(request): ApiJson<ActRequest>,
+) -> Result<Json<ActResponse>, ApiError> {
     let frames = parse_frames(request.frames, request.frames_raw)?;
     let goal = parse_goal(request.goal)?;
     let checkpoint = match (request.checkpoint, request.scene) {
@@ -165,8 +173,11 @@ fn unprocessable(detail: impl Into<String>) -> ApiError {
 }
 
 fn body_id(field: &str, text: &str) -> Result<Id, ApiError> {
-    text.parse()
-        .map_err(|_| unprocessable(format!("\"{field}\": '{text}' is not an id (expected a UUID)")))
+    text.parse().map_err(|_| {
+        unprocessable(format!(
+            "\"{field}\": '{text}' is not an id (expected a UUID)"
+        ))
+    })
 }
 
 fn parse_frames(frames: Option<Value>, raw: Option<String>) -> Result<Frames, ApiError> {
@@ -278,7 +289,9 @@ fn check_raw_len(pixels: &[u8], resolution: u32) -> Result<(), ApiError> {
 fn image_frame(field: &str, text: &str, resolution: u32) -> Result<Vec<u8>, ApiError> {
     let bytes = decode_base64(field, text)?;
     let image = decode_image(&bytes).map_err(|e| match e {
-        ApiError::UnsupportedMediaType(detail) | ApiError::Unprocessable(detail) => unprocessable(format!("{field}: {detail}")),
+        ApiError::UnsupportedMediaType(detail) | ApiError::Unprocessable(detail) => {
+            unprocessable(format!("{field}: {detail}"))
+        }
         other => other,
     })?;
     Ok(preprocess_view(&image, resolution))
@@ -287,7 +300,11 @@ fn image_frame(field: &str, text: &str, resolution: u32) -> Result<Vec<u8>, ApiE
 /// The four views preprocessed, oldest first. Views sent before come from the frame cache; the
 /// others are decoded on blocking threads, one task each, so a lone robot's four new views use
 /// every core (~2.7 ms each for a 400×300 JPEG: 1 ms decode, 1.7 ms preprocessing).
-async fn image_frames(state: &AppState, images: Vec<String>, resolution: u32) -> Result<Vec<u8>, ApiError> {
+async fn image_frames(
+    state: &AppState,
+    images: Vec<String>,
+    resolution: u32,
+) -> Result<Vec<u8>, ApiError> {
     let cache = state.inference.frames();
     let mut frames: Vec<Option<Arc<[u8]>>> = Vec::with_capacity(images.len());
     let mut pending = Vec::new();
@@ -297,7 +314,9 @@ async fn image_frames(state: &AppState, images: Vec<String>, resolution: u32) ->
             Some(frame) => frames.push(Some(frame)),
             None => {
                 frames.push(None);
-                let task = tokio::task::spawn_blocking(move || image_frame(&format!("frames[{index}]"), &text, resolution));
+                let task = tokio::task::spawn_blocking(move || {
+                    image_frame(&format!("frames[{index}]"), &text, resolution)
+                });
                 pending.push((index, key, task));
             }
         }
@@ -315,7 +334,11 @@ async fn image_frames(state: &AppState, images: Vec<String>, resolution: u32) ->
 }
 
 /// The goal as the model takes it: cached features, or a frame to embed.
-async fn resolve_goal(state: &AppState, model: &Arc<LoadedModel>, goal: GoalSpec) -> Result<Goal, ApiError> {
+async fn resolve_goal(
+    state: &AppState,
+    model: &Arc<LoadedModel>,
+    goal: GoalSpec,
+) -> Result<Goal, ApiError> {
     let key = match &goal {
         GoalSpec::Id(id) => GoalKey::Id(*id),
         GoalSpec::State(s) => GoalKey::State(*s),
@@ -326,9 +349,11 @@ async fn resolve_goal(state: &AppState, model: &Arc<LoadedModel>, goal: GoalSpec
     }
     let resolution = model.resolution();
     let frame = match goal {
-        GoalSpec::Image(text) => tokio::task::spawn_blocking(move || image_frame("goal", &text, resolution))
-            .await
-            .map_err(join_error)??,
+        GoalSpec::Image(text) => {
+            tokio::task::spawn_blocking(move || image_frame("goal", &text, resolution))
+                .await
+                .map_err(join_error)??
+        }
         GoalSpec::Id(id) => {
             let goal = state.store.goal(id).await.map_err(|e| match e {
                 StoreError::NotFound { .. } => unprocessable(format!("goal {id} does not exist")),
@@ -362,9 +387,17 @@ async fn resolve_goal(state: &AppState, model: &Arc<LoadedModel>, goal: GoalSpec
 }
 
 /// A state's view of a stored scene, preprocessed as in training.
-async fn scene_frame(state: &AppState, model: &LoadedModel, scene: Id, goal_state: u32) -> Result<Vec<u8>, ApiError> {
+async fn scene_frame(
+    state: &AppState,
+    model: &LoadedModel,
+    scene: Id,
+    goal_state: u32,
+) -> Result<Vec<u8>, ApiError> {
     state.store.scene(scene).await.map_err(|e| match e {
-        StoreError::NotFound { .. } => unprocessable(format!("scene {scene} of checkpoint {} has been deleted", model.id)),
+        StoreError::NotFound { .. } => unprocessable(format!(
+            "scene {scene} of checkpoint {} has been deleted",
+            model.id
+        )),
         other => other.into(),
     })?;
     let loaded = state.scenes.get(scene).await?;
@@ -376,7 +409,9 @@ async fn scene_frame(state: &AppState, model: &LoadedModel, scene: Id, goal_stat
         )));
     }
     let resolution = model.resolution();
-    tokio::task::spawn_blocking(move || preprocess_view(loaded.scene.view(goal_state as usize), resolution))
-        .await
-        .map_err(join_error)
+    tokio::task::spawn_blocking(move || {
+        preprocess_view(loaded.scene.view(goal_state as usize), resolution)
+    })
+    .await
+    .map_err(join_error)
 }

@@ -56,12 +56,20 @@ impl Default for FreshModelRunner {
 
 impl JobRunner for FreshModelRunner {
     fn run(&self, spec: &JobSpec, _progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
-        let out = spec.out.as_deref().context("a checkpoint job needs an output directory")?;
+        let out = spec
+            .out
+            .as_deref()
+            .context("a checkpoint job needs an output directory")?;
         let config = &spec.config;
         tch::manual_seed(config.seed as i64);
         let model = HausrModel::new(&config.net, config.resolution, tch::Device::Cpu);
         if self.policy_scale != 1.0 {
-            sharpen_policy(&model, &spec.scene, spec.goals.first().copied().unwrap_or(0), self.policy_scale)?;
+            sharpen_policy(
+                &model,
+                &spec.scene,
+                spec.goals.first().copied().unwrap_or(0),
+                self.policy_scale,
+            )?;
         }
         let meta = CheckpointMeta {
             version: CheckpointMeta::VERSION,
@@ -94,7 +102,12 @@ impl JobRunner for FreshModelRunner {
 /// Makes a fresh model's greedy policy decisive and input-dependent. A random network's logits
 /// are dominated by a part shared by every input, so one action wins everywhere; centring them
 /// over the scene's states (for `goal`) leaves the per-state part, which `scale` then blows up.
-fn sharpen_policy(model: &HausrModel, scene: &Scene, goal: usize, scale: f64) -> anyhow::Result<()> {
+fn sharpen_policy(
+    model: &HausrModel,
+    scene: &Scene,
+    goal: usize,
+    scale: f64,
+) -> anyhow::Result<()> {
     let resolution = model.resolution as u32;
     let frames = crate::env::SceneFrames::new(scene, resolution);
     let bank = crate::nets::model::FrameBank::new(&frames, model.device());
@@ -102,12 +115,24 @@ fn sharpen_policy(model: &HausrModel, scene: &Scene, goal: usize, scale: f64) ->
     let stacks = states.unsqueeze(1).repeat([1, crate::nets::STACK]);
     tch::no_grad(|| {
         let goal = tch::Tensor::from_slice(&[goal as i64]);
-        let goal_features = model.ac.embed(&bank.goal_stacks(&goal)).expand([scene.len() as i64, -1], false);
-        let logits = model.ac.heads(&model.ac.embed(&bank.states(&stacks)), &goal_features).logits;
+        let goal_features = model
+            .ac
+            .embed(&bank.goal_stacks(&goal))
+            .expand([scene.len() as i64, -1], false);
+        let logits = model
+            .ac
+            .heads(&model.ac.embed(&bank.states(&stacks)), &goal_features)
+            .logits;
         let mean = logits.mean_dim(0, false, tch::Kind::Float);
         let variables = model.vs.variables();
-        let mut weight = variables.get("ac.policy.weight").context("no policy weight")?.shallow_clone();
-        let mut bias = variables.get("ac.policy.bias").context("no policy bias")?.shallow_clone();
+        let mut weight = variables
+            .get("ac.policy.weight")
+            .context("no policy weight")?
+            .shallow_clone();
+        let mut bias = variables
+            .get("ac.policy.bias")
+            .context("no policy bias")?
+            .shallow_clone();
         let _ = bias.f_sub_(&mean)?;
         let _ = bias.f_mul_scalar_(scale)?;
         let _ = weight.f_mul_scalar_(scale)?;
@@ -137,8 +162,12 @@ pub async fn provision(
     let path = dir.path().join("scene.zip");
     scene.save(&path)?;
     let zip = std::fs::read(&path)?;
-    let uploaded: Value = ok_json(http.post(format!("{url}/scenes")).body(zip).send().await?).await?;
-    let scene_id = uploaded["id"].as_str().context("the upload answered no id")?.to_string();
+    let uploaded: Value =
+        ok_json(http.post(format!("{url}/scenes")).body(zip).send().await?).await?;
+    let scene_id = uploaded["id"]
+        .as_str()
+        .context("the upload answered no id")?
+        .to_string();
     let goal: Value = ok_json(
         http.post(format!("{url}/scenes/{scene_id}/goals"))
             .json(&json!({ "state": goal_state }))
@@ -146,7 +175,10 @@ pub async fn provision(
             .await?,
     )
     .await?;
-    let goal_id = goal["id"].as_str().context("the goal answered no id")?.to_string();
+    let goal_id = goal["id"]
+        .as_str()
+        .context("the goal answered no id")?
+        .to_string();
     let job: Value = ok_json(
         http.post(format!("{url}/jobs"))
             .json(&json!({"kind": "train", "scene": scene_id, "goals": [goal_state], "config": config}))
@@ -154,21 +186,33 @@ pub async fn provision(
             .await?,
     )
     .await?;
-    let job_id = job["id"].as_str().context("the job answered no id")?.to_string();
+    let job_id = job["id"]
+        .as_str()
+        .context("the job answered no id")?
+        .to_string();
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
         let job: Value = ok_json(http.get(format!("{url}/jobs/{job_id}")).send().await?).await?;
         match job["status"].as_str() {
             Some("succeeded") => {
-                let checkpoint = job["output_checkpoint"].as_str().context("no output checkpoint")?.to_string();
+                let checkpoint = job["output_checkpoint"]
+                    .as_str()
+                    .context("no output checkpoint")?
+                    .to_string();
                 return Ok(Provisioned {
                     scene: scene_id,
                     goal: goal_id,
                     checkpoint,
                 });
             }
-            Some("failed" | "cancelled") => bail!("the checkpoint job ended {}: {}", job["status"], job["error"]),
-            _ if Instant::now() > deadline => bail!("the checkpoint job did not finish within 2 minutes"),
+            Some("failed" | "cancelled") => bail!(
+                "the checkpoint job ended {}: {}",
+                job["status"],
+                job["error"]
+            ),
+            _ if Instant::now() > deadline => {
+                bail!("the checkpoint job did not finish within 2 minutes")
+            }
             _ => tokio::time::sleep(Duration::from_millis(20)).await,
         }
     }
@@ -308,7 +352,9 @@ impl ActBenchReport {
 
 /// Runs the whole benchmark (builds its own runtime).
 pub fn run(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
-    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
     runtime.block_on(run_async(config))
 }
 
@@ -373,8 +419,10 @@ impl ClientFrames {
 
 async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
     let scene_config = config.clone();
-    let scene = tokio::task::spawn_blocking(move || render::generate(&scene_config.layout, &RenderOptions::default()))
-        .await??;
+    let scene = tokio::task::spawn_blocking(move || {
+        render::generate(&scene_config.layout, &RenderOptions::default())
+    })
+    .await??;
     let scene = Arc::new(scene);
     let data = tempfile::tempdir()?;
     let serve = ServeConfig {
@@ -429,16 +477,26 @@ async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
     });
 
     let load_before = load_average();
-    let dir = data.path().join("checkpoints").join(&provisioned.checkpoint);
+    let dir = data
+        .path()
+        .join("checkpoints")
+        .join(&provisioned.checkpoint);
     let raw_forward = |batches: Vec<usize>, seconds: f64| {
         let (dir, raw) = (dir.clone(), raw.clone());
         let (threads, precision, device) = (config.threads, config.precision, config.device);
         async move {
             let device = device.resolve()?;
-            tokio::task::spawn_blocking(move || time_forward(&dir, threads, precision, device, &batches, &raw, seconds)).await?
+            tokio::task::spawn_blocking(move || {
+                time_forward(&dir, threads, precision, device, &batches, &raw, seconds)
+            })
+            .await?
         }
     };
-    let mut batches: Vec<usize> = config.clients.iter().map(|&c| c.clamp(1, config.max_batch)).collect();
+    let mut batches: Vec<usize> = config
+        .clients
+        .iter()
+        .map(|&c| c.clamp(1, config.max_batch))
+        .collect();
     batches.sort_unstable();
     batches.dedup();
     let forward = raw_forward(batches, config.seconds).await?;
@@ -468,7 +526,9 @@ async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
     }
     running.shutdown().await?;
     Ok(ActBenchReport {
-        threads: config.threads.map_or_else(tch::get_num_threads, |t| t as i32),
+        threads: config
+            .threads
+            .map_or_else(tch::get_num_threads, |t| t as i32),
         cores: crate::device::available_cores(),
         load_average: (load_before, load_average()),
         precision: format!("{:?}", config.precision).to_lowercase(),
@@ -479,14 +539,22 @@ async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
 
 /// The server's (forward passes, requests in them) so far, from `/metrics`.
 async fn batch_counters(http: &reqwest::Client, url: &str) -> anyhow::Result<(f64, f64)> {
-    let text = http.get(format!("{url}/metrics")).send().await?.text().await?;
+    let text = http
+        .get(format!("{url}/metrics"))
+        .send()
+        .await?
+        .text()
+        .await?;
     let sum = |name: &str| {
         text.lines()
             .filter(|l| l.starts_with(&format!("{name}{{")))
             .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
             .sum::<f64>()
     };
-    Ok((sum("hausr_act_batches_total"), sum("hausr_act_batched_requests_total")))
+    Ok((
+        sum("hausr_act_batches_total"),
+        sum("hausr_act_batched_requests_total"),
+    ))
 }
 
 struct Point {
@@ -569,7 +637,12 @@ async fn load(
 }
 
 fn load_average() -> Option<f64> {
-    std::fs::read_to_string("/proc/loadavg").ok()?.split_whitespace().next()?.parse().ok()
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
 }
 
 /// Raw forward throughput per batch size: (batch, samples/s, ms per batch).
@@ -593,11 +666,22 @@ fn time_forward(
     }
     let _no_grad = tch::no_grad_guard();
     let r = checkpoint.meta.resolution as usize;
-    let goal = infer::embed_goals(&model, precision, &frames[..r * r]).map_err(anyhow::Error::msg)?;
+    let goal =
+        infer::embed_goals(&model, precision, &frames[..r * r]).map_err(anyhow::Error::msg)?;
     let mut out = Vec::new();
     for &batch in batches {
-        let pixels: Vec<u8> = frames.iter().copied().cycle().take(frames.len() * batch).collect();
-        let goals: Vec<f32> = goal.iter().copied().cycle().take(goal.len() * batch).collect();
+        let pixels: Vec<u8> = frames
+            .iter()
+            .copied()
+            .cycle()
+            .take(frames.len() * batch)
+            .collect();
+        let goals: Vec<f32> = goal
+            .iter()
+            .copied()
+            .cycle()
+            .take(goal.len() * batch)
+            .collect();
         let per_point = Duration::from_secs_f64(seconds.clamp(0.2, 3.0));
         for _ in 0..3 {
             infer::policy(&model, precision, &pixels, &goals).map_err(anyhow::Error::msg)?;
@@ -609,7 +693,11 @@ fn time_forward(
             iterations += 1;
         }
         let elapsed = started.elapsed().as_secs_f64();
-        out.push((batch, (iterations * batch) as f64 / elapsed, 1e3 * elapsed / iterations as f64));
+        out.push((
+            batch,
+            (iterations * batch) as f64 / elapsed,
+            1e3 * elapsed / iterations as f64,
+        ));
     }
     Ok(out)
 }

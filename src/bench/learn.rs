@@ -62,7 +62,12 @@ pub fn spread_goals(scene: &Scene, count: usize, exclude: &[usize]) -> Vec<usize
                 chosen
                     .iter()
                     .chain(exclude)
-                    .map(|&g| scene.distance(c, g).unwrap_or(0).min(scene.distance(g, c).unwrap_or(0)))
+                    .map(|&g| {
+                        scene
+                            .distance(c, g)
+                            .unwrap_or(0)
+                            .min(scene.distance(g, c).unwrap_or(0))
+                    })
                     .min()
                     .unwrap_or(0)
             })
@@ -74,7 +79,11 @@ pub fn spread_goals(scene: &Scene, count: usize, exclude: &[usize]) -> Vec<usize
 
 impl LearnBench {
     /// Runs one method for the budget and returns its rows.
-    pub fn run(&self, method: Method, pretrained: &std::path::Path) -> anyhow::Result<Vec<LearningRow>> {
+    pub fn run(
+        &self,
+        method: Method,
+        pretrained: &std::path::Path,
+    ) -> anyhow::Result<Vec<LearningRow>> {
         let out = self.work_dir.join(match method {
             Method::Hausr => "hausr",
             Method::Baseline => "baseline",
@@ -97,7 +106,15 @@ impl LearnBench {
             last_frames: 0,
         };
         let init = (method == Method::Hausr || method == Method::Baseline).then_some(pretrained);
-        match train::train(&self.scene, &self.trained_goals, method, &config, init, &out, &mut sink) {
+        match train::train(
+            &self.scene,
+            &self.trained_goals,
+            method,
+            &config,
+            init,
+            &out,
+            &mut sink,
+        ) {
             Ok(_) => {}
             Err(e) if e.downcast_ref::<train::Stopped>().is_some() => {}
             Err(e) => return Err(e),
@@ -136,7 +153,13 @@ impl Progress for BudgetProgress<'_> {
 
     fn checkpoint_written(&mut self, path: &std::path::Path, step: u64) {
         self.training_time += self.resumed_at.elapsed();
-        match train::evaluate(&self.bench.scene, &self.goals, path, &self.bench.eval_config, &mut train::NoProgress) {
+        match train::evaluate(
+            &self.bench.scene,
+            &self.goals,
+            path,
+            &self.bench.eval_config,
+            &mut train::NoProgress,
+        ) {
             Ok(report) => {
                 let get = |s: &Option<train::evaluate::EvaluationSummary>| s.clone();
                 let (t, u, rt, ru) = (

@@ -27,9 +27,18 @@ impl Progress for LastReport {
     }
 }
 
-pub fn measure(scene: &Arc<Scene>, goals: &[usize], config: &JobConfig, updates: u64) -> anyhow::Result<TrainSpeed> {
+pub fn measure(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    config: &JobConfig,
+    updates: u64,
+) -> anyhow::Result<TrainSpeed> {
     let device = config.device.resolve()?;
-    crate::device::set_torch_threads(config.threads.unwrap_or_else(crate::device::available_cores));
+    crate::device::set_torch_threads(
+        config
+            .threads
+            .unwrap_or_else(crate::device::available_cores),
+    );
     let batch = (config.agents * config.t_max) as i64;
     let model = HausrModel::new(&config.net, config.resolution, device);
     let r = i64::from(config.resolution);
@@ -39,8 +48,14 @@ pub fn measure(scene: &Arc<Scene>, goals: &[usize], config: &JobConfig, updates:
     let step = |model: &HausrModel| {
         let g = model.ac.embed(&goals_t).index_select(0, &slots);
         let out = model.ac.heads(&model.ac.embed(&states), &g);
-        let loss = out.logits.log_softmax(-1, Kind::Float).mean(Kind::Float) + out.value.square().mean(Kind::Float) + out.psi.square().mean(Kind::Float);
-        model.vs.trainable_variables().iter_mut().for_each(|v| v.zero_grad());
+        let loss = out.logits.log_softmax(-1, Kind::Float).mean(Kind::Float)
+            + out.value.square().mean(Kind::Float)
+            + out.psi.square().mean(Kind::Float);
+        model
+            .vs
+            .trainable_variables()
+            .iter_mut()
+            .for_each(|v| v.zero_grad());
         loss.backward();
     };
     step(&model);
@@ -55,7 +70,10 @@ pub fn measure(scene: &Arc<Scene>, goals: &[usize], config: &JobConfig, updates:
     let started = Instant::now();
     let acting_repeats = 20;
     tch::no_grad(|| {
-        let g = model.ac.embed(&goals_t).index_select(0, &slots.narrow(0, 0, config.agents as i64));
+        let g = model
+            .ac
+            .embed(&goals_t)
+            .index_select(0, &slots.narrow(0, 0, config.agents as i64));
         for _ in 0..acting_repeats {
             let _ = model.ac.heads(&model.ac.embed(&acting_states), &g);
         }
@@ -69,7 +87,15 @@ pub fn measure(scene: &Arc<Scene>, goals: &[usize], config: &JobConfig, updates:
     run_config.report_every = 1;
     run_config.checkpoint_every = u64::MAX / 2;
     let mut sink = LastReport(None);
-    train::train(scene, goals, Method::Hausr, &run_config, None, &dir.path().join("speed"), &mut sink)?;
+    train::train(
+        scene,
+        goals,
+        Method::Hausr,
+        &run_config,
+        None,
+        &dir.path().join("speed"),
+        &mut sink,
+    )?;
     Ok(TrainSpeed {
         training_frames_per_second: sink.0.map_or(0.0, |r| r.frames_per_second),
         bound_samples_per_second: bound,
@@ -81,7 +107,8 @@ impl TrainSpeed {
     /// Frames/s training would reach if it did nothing but the networks' work: every frame is
     /// acted on once (no gradient) and trained on `epochs` times (forward+backward).
     pub fn frames_per_second_bound(&self, epochs: usize) -> f64 {
-        1.0 / (epochs.max(1) as f64 / self.bound_samples_per_second + 1.0 / self.acting_samples_per_second)
+        1.0 / (epochs.max(1) as f64 / self.bound_samples_per_second
+            + 1.0 / self.acting_samples_per_second)
     }
 }
 

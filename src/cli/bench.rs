@@ -99,8 +99,17 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     let mut pretrain_config = config.clone();
     pretrain_config.steps = args.pretrain_steps;
-    train::pretrain(&scene, &trained, &pretrain_config, &pretrained, &mut NoProgress)?;
-    println!("pretraining: {:.1} min", started.elapsed().as_secs_f64() / 60.0);
+    train::pretrain(
+        &scene,
+        &trained,
+        &pretrain_config,
+        &pretrained,
+        &mut NoProgress,
+    )?;
+    println!(
+        "pretraining: {:.1} min",
+        started.elapsed().as_secs_f64() / 60.0
+    );
     let mut run_config = config.clone();
     run_config.steps = args.expected_frames;
     let bench = LearnBench {
@@ -113,7 +122,11 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
         evaluations: args.evaluations,
         work_dir: args.work_dir.clone(),
     };
-    let methods: &[Method] = if args.skip_baseline { &[Method::Hausr] } else { &[Method::Hausr, Method::Baseline] };
+    let methods: &[Method] = if args.skip_baseline {
+        &[Method::Hausr]
+    } else {
+        &[Method::Hausr, Method::Baseline]
+    };
     let mut rows = Vec::new();
     for &method in methods {
         rows.extend(bench.run(method, &pretrained)?);
@@ -130,7 +143,11 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
 
 fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
     let scene = Arc::new(render::generate(&args.layout, &RenderOptions::default())?);
-    let goals = if args.learn.goals.is_empty() { learn::spread_goals(&scene, 5, &[]) } else { args.learn.goals.clone() };
+    let goals = if args.learn.goals.is_empty() {
+        learn::spread_goals(&scene, 5, &[])
+    } else {
+        args.learn.goals.clone()
+    };
     let config = args.learn.job_config()?;
     let speed = train_speed::measure(&scene, &goals, &config, args.updates)?;
     let bound = speed.frames_per_second_bound(config.epochs);
@@ -143,8 +160,15 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
         config.net,
         tch::get_num_threads()
     );
-    println!("actor-critic forward+backward  {:>9.0} samples/s (batch {})", speed.bound_samples_per_second, config.agents * config.t_max);
-    println!("actor-critic forward (acting)  {:>9.0} samples/s (batch {})", speed.acting_samples_per_second, config.agents);
+    println!(
+        "actor-critic forward+backward  {:>9.0} samples/s (batch {})",
+        speed.bound_samples_per_second,
+        config.agents * config.t_max
+    );
+    println!(
+        "actor-critic forward (acting)  {:>9.0} samples/s (batch {})",
+        speed.acting_samples_per_second, config.agents
+    );
     println!("compute bound for training     {:>9.0} frames/s", bound);
     println!(
         "hausr training                 {:>9.0} frames/s  ({:.0} % of the bound)",

@@ -71,12 +71,16 @@ impl LearnArgs {
     pub fn job_config(&self) -> anyhow::Result<JobConfig> {
         let mut value = match &self.config {
             Some(path) => {
-                let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-                serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                serde_json::from_str(&text)
+                    .with_context(|| format!("{}: not JSON", path.display()))?
             }
             None => serde_json::json!({}),
         };
-        let object = value.as_object_mut().context("--config must hold a JSON object")?;
+        let object = value
+            .as_object_mut()
+            .context("--config must hold a JSON object")?;
         let mut put = |key: &str, v: serde_json::Value| {
             object.insert(key.to_string(), v);
         };
@@ -105,11 +109,16 @@ impl LearnArgs {
             put("greedy", true.into());
         }
         for pair in &self.overrides {
-            let (key, raw) = pair.split_once('=').with_context(|| format!("--set {pair}: expected KEY=VALUE"))?;
-            let parsed = serde_json::from_str(raw).unwrap_or_else(|_| serde_json::Value::String(raw.to_string()));
+            let (key, raw) = pair
+                .split_once('=')
+                .with_context(|| format!("--set {pair}: expected KEY=VALUE"))?;
+            let parsed = serde_json::from_str(raw)
+                .unwrap_or_else(|_| serde_json::Value::String(raw.to_string()));
             if let Some(field) = key.strip_prefix("net.") {
                 let net = object.entry("net").or_insert_with(|| serde_json::json!({}));
-                net.as_object_mut().context("net must be an object")?.insert(field.to_string(), parsed);
+                net.as_object_mut()
+                    .context("net must be an object")?
+                    .insert(field.to_string(), parsed);
             } else {
                 object.insert(key.to_string(), parsed);
             }
@@ -140,10 +149,17 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
         bail!("give the goal states with --goals, e.g. --goals 26,37,43");
     }
     if let Some(bad) = goals.iter().find(|&&g| g >= scene.len()) {
-        bail!("goal {bad} is not a state of scene '{}' (states 0..{})", scene.name(), scene.len());
+        bail!(
+            "goal {bad} is not a state of scene '{}' (states 0..{})",
+            scene.name(),
+            scene.len()
+        );
     }
     let mut progress = CliProgress::new(kind, args.metrics_out.as_deref())?;
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("checkpoints/{}", kind.name())));
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("checkpoints/{}", kind.name())));
     match kind {
         JobKind::Pretrain => {
             let meta = train::pretrain(&scene, &goals, &config, &out, &mut progress)?;
@@ -152,16 +168,35 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
             println!("{}", serde_json::to_string_pretty(&meta.metrics)?);
         }
         JobKind::Train | JobKind::Baseline | JobKind::Finetune => {
-            let method = if kind == JobKind::Baseline { Method::Baseline } else { Method::Hausr };
+            let method = if kind == JobKind::Baseline {
+                Method::Baseline
+            } else {
+                Method::Hausr
+            };
             if kind == JobKind::Finetune && args.checkpoint.is_none() {
                 bail!("finetune needs --checkpoint (the trained checkpoint to continue from)");
             }
-            let meta = train::train(&scene, &goals, method, &config, args.checkpoint.as_deref(), &out, &mut progress)?;
+            let meta = train::train(
+                &scene,
+                &goals,
+                method,
+                &config,
+                args.checkpoint.as_deref(),
+                &out,
+                &mut progress,
+            )?;
             progress.finish();
-            println!("checkpoint written to {} after {} steps", out.display(), meta.steps);
+            println!(
+                "checkpoint written to {} after {} steps",
+                out.display(),
+                meta.steps
+            );
         }
         JobKind::Evaluate => {
-            let checkpoint = args.checkpoint.as_deref().context("evaluate needs --checkpoint")?;
+            let checkpoint = args
+                .checkpoint
+                .as_deref()
+                .context("evaluate needs --checkpoint")?;
             let report = train::evaluate(&scene, &goals, checkpoint, &config, &mut progress)?;
             progress.finish();
             if args.json {
@@ -184,8 +219,10 @@ impl CliProgress {
     fn new(kind: JobKind, metrics_out: Option<&Path>) -> anyhow::Result<CliProgress> {
         let bar = ProgressBar::new(1);
         bar.set_style(
-            ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} ({eta}) {msg}")
-                .expect("valid template"),
+            ProgressStyle::with_template(
+                "{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} ({eta}) {msg}",
+            )
+            .expect("valid template"),
         );
         bar.set_prefix(kind.name());
         let metrics_out = metrics_out

@@ -12,7 +12,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "hausr", version, about = "Target-driven visual navigation with HAUSR: train agents, serve them to robots")]
+#[command(
+    name = "hausr",
+    version,
+    about = "Target-driven visual navigation with HAUSR: train agents, serve them to robots"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

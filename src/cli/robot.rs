@@ -67,8 +67,13 @@ pub enum GoalArg {
 
 pub fn run(args: RobotArgs) -> anyhow::Result<()> {
     let scene = match (&args.scene, &args.layout) {
-        (Some(path), _) => Scene::load(path).with_context(|| format!("loading {}", path.display()))?,
-        (None, layout) => render::generate(layout.as_deref().unwrap_or(render::DEFAULT_LAYOUT), &RenderOptions::default())?,
+        (Some(path), _) => {
+            Scene::load(path).with_context(|| format!("loading {}", path.display()))?
+        }
+        (None, layout) => render::generate(
+            layout.as_deref().unwrap_or(render::DEFAULT_LAYOUT),
+            &RenderOptions::default(),
+        )?,
     };
     let config = RobotConfig {
         server: args.server,
@@ -90,7 +95,8 @@ pub fn run(args: RobotArgs) -> anyhow::Result<()> {
     let report = library::run(Arc::new(scene), &config)?;
     println!("{}", report.summary());
     if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }

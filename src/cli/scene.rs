@@ -80,7 +80,10 @@ fn load_reporting(path: &std::path::Path) -> anyhow::Result<Scene> {
     let mut magic = [0u8; 8];
     let is_hdf5 = std::fs::File::open(path)
         .and_then(|mut f| std::io::Read::read(&mut f, &mut magic))
-        .map(|n| n == 8 && crate::scene::SceneFormat::sniff(&magic) == Some(crate::scene::SceneFormat::Hdf5))
+        .map(|n| {
+            n == 8
+                && crate::scene::SceneFormat::sniff(&magic) == Some(crate::scene::SceneFormat::Hdf5)
+        })
         .unwrap_or(false);
     if is_hdf5 {
         let (scene, report) = crate::scene::hdf5::read_checked(path, &path.display().to_string())?;
@@ -101,9 +104,13 @@ pub fn generate(args: &GenerateArgs) -> anyhow::Result<Scene> {
     };
     Ok(match &args.plan {
         Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
             let plan = Plan::parse(&text).with_context(|| format!("{}", path.display()))?;
-            let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "plan".into());
+            let name = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "plan".into());
             render::render_scene(&plan, &name, &options)?
         }
         None => render::generate(&args.layout, &options)?,

@@ -58,7 +58,8 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     };
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "hausr=info,tower_http=warn".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "hausr=info,tower_http=warn".into()),
         )
         .init();
     tokio::runtime::Runtime::new()?.block_on(server::serve(config))

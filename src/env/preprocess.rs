@@ -14,7 +14,13 @@ pub fn preprocess_view(view: &RgbImage, resolution: u32) -> Vec<u8> {
     if gray.dimensions() == (resolution, resolution) {
         return gray.into_raw();
     }
-    imageops::resize(&gray, resolution, resolution, imageops::FilterType::Triangle).into_raw()
+    imageops::resize(
+        &gray,
+        resolution,
+        resolution,
+        imageops::FilterType::Triangle,
+    )
+    .into_raw()
 }
 
 /// Every state's preprocessed frame, computed once per scene and resolution. Environments hold

@@ -104,7 +104,10 @@ impl VecNavEnv {
         for (index, env) in self.envs.iter_mut().enumerate() {
             let action = Action::from_index(actions[index] as usize).expect("action index 0..4");
             let outcome = env.step(action);
-            for (d, s) in next_stacks[index * STACK..(index + 1) * STACK].iter_mut().zip(env.stack()) {
+            for (d, s) in next_stacks[index * STACK..(index + 1) * STACK]
+                .iter_mut()
+                .zip(env.stack())
+            {
                 *d = i64::from(*s);
             }
             rewards[index] = outcome.reward;

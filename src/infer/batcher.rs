@@ -92,14 +92,24 @@ pub(super) fn spawn(
                     return;
                 }
                 Err(panic) => {
-                    let _ = ready.send(Err(format!("loading the model panicked: {}", panic_text(&panic))));
+                    let _ = ready.send(Err(format!(
+                        "loading the model panicked: {}",
+                        panic_text(&panic)
+                    )));
                     return;
                 }
             };
             if ready.send(Ok(())).is_err() {
                 return;
             }
-            serve(&model, config.precision, &jobs, config.max_batch.max(1), &depth, &stats);
+            serve(
+                &model,
+                config.precision,
+                &jobs,
+                config.max_batch.max(1),
+                &depth,
+                &stats,
+            );
         })
         .map_err(|e| format!("starting an inference thread: {e}"))?;
     Ok(loaded)
@@ -139,11 +149,15 @@ fn serve(
             continue;
         }
         stats.batches.fetch_add(1, Ordering::Relaxed);
-        stats.requests.fetch_add(batch.len() as u64, Ordering::Relaxed);
+        stats
+            .requests
+            .fetch_add(batch.len() as u64, Ordering::Relaxed);
         // A libtorch error panics inside tch's non-`f_` calls; it must fail this batch's
         // requests, not the thread (and with it every later request for this model).
-        let result = catch_unwind(AssertUnwindSafe(|| forward(model, precision, &batch, stats)))
-            .unwrap_or_else(|panic| Err(format!("the forward pass panicked: {}", panic_text(&panic))));
+        let result = catch_unwind(AssertUnwindSafe(|| {
+            forward(model, precision, &batch, stats)
+        }))
+        .unwrap_or_else(|panic| Err(format!("the forward pass panicked: {}", panic_text(&panic))));
         match result {
             Ok(outputs) => {
                 for (job, output) in batch.drain(..).zip(outputs) {
@@ -164,7 +178,12 @@ fn serve(
 /// One forward for the whole batch, exactly as evaluation acts: state = the four frames as
 /// floats in [0, 1]; goal = the goal frame stacked four times; both through the siamese tower,
 /// then the heads; π = softmax of the logits.
-fn forward(model: &HausrModel, precision: Precision, batch: &[Job], stats: &BatchStats) -> Result<Vec<Output>, String> {
+fn forward(
+    model: &HausrModel,
+    precision: Precision,
+    batch: &[Job],
+    stats: &BatchStats,
+) -> Result<Vec<Output>, String> {
     let r = model.resolution;
     let frame_len = (r * r) as usize;
     let features = model.config.feature_dim as usize;
@@ -188,8 +207,13 @@ fn forward(model: &HausrModel, precision: Precision, batch: &[Job], stats: &Batc
     }
     let misses = goal_pixels.len() / frame_len;
     let computed: Vec<Arc<[f32]>> = if misses > 0 {
-        stats.goal_embeddings.fetch_add(misses as u64, Ordering::Relaxed);
-        embed_goals(model, precision, &goal_pixels)?.chunks_exact(features).map(Arc::from).collect()
+        stats
+            .goal_embeddings
+            .fetch_add(misses as u64, Ordering::Relaxed);
+        embed_goals(model, precision, &goal_pixels)?
+            .chunks_exact(features)
+            .map(Arc::from)
+            .collect()
     } else {
         Vec::new()
     };
@@ -228,7 +252,11 @@ fn forward(model: &HausrModel, precision: Precision, batch: &[Job], stats: &Batc
 
 /// Siamese features (`G × feature_dim`, row-major) of goal frames (`G×R×R`), each stacked four
 /// times as training stacks goals.
-pub fn embed_goals(model: &HausrModel, precision: Precision, goal_frames: &[u8]) -> Result<Vec<f32>, String> {
+pub fn embed_goals(
+    model: &HausrModel,
+    precision: Precision,
+    goal_frames: &[u8],
+) -> Result<Vec<f32>, String> {
     let r = model.resolution;
     let count = goal_frames.len() as i64 / (r * r);
     let goals = frames_to_float(
@@ -255,7 +283,10 @@ pub fn policy(
     let r = model.resolution;
     let features = model.config.feature_dim;
     let b = (frames.len() as i64) / (STACK * r * r);
-    if frames.len() as i64 != b * STACK * r * r || goal_features.len() as i64 != b * features || b == 0 {
+    if frames.len() as i64 != b * STACK * r * r
+        || goal_features.len() as i64 != b * features
+        || b == 0
+    {
         return Err("a batch reached the model with inputs of the wrong size".into());
     }
     let kind = precision.kind();

@@ -228,7 +228,9 @@ impl LoadedModel {
         let (job_goal, key) = match goal {
             Goal::Cached(features) => {
                 if features.len() != self.meta.net.feature_dim as usize {
-                    return Err(InferError::Internal("cached goal features of the wrong width".into()));
+                    return Err(InferError::Internal(
+                        "cached goal features of the wrong width".into(),
+                    ));
                 }
                 (JobGoal::Features(features), None)
             }
@@ -264,15 +266,26 @@ impl LoadedModel {
             }
             Err(TrySendError::Disconnected(_)) => {
                 self.depth.fetch_sub(1, Ordering::Relaxed);
-                return Err(InferError::Internal(format!("the inference thread of checkpoint {} has stopped", self.id)));
+                return Err(InferError::Internal(format!(
+                    "the inference thread of checkpoint {} has stopped",
+                    self.id
+                )));
             }
         }
         let output = answer
             .await
-            .map_err(|_| InferError::Internal(format!("the inference thread of checkpoint {} dropped a request", self.id)))?
+            .map_err(|_| {
+                InferError::Internal(format!(
+                    "the inference thread of checkpoint {} dropped a request",
+                    self.id
+                ))
+            })?
             .map_err(InferError::Internal)?;
         if let (Some(key), Some(features)) = (key, &output.goal_features) {
-            self.goals.lock().expect("goal cache lock").insert(key, features.clone());
+            self.goals
+                .lock()
+                .expect("goal cache lock")
+                .insert(key, features.clone());
         }
         Ok(output)
     }
@@ -317,7 +330,10 @@ impl FrameCache {
     }
 
     pub fn insert(&self, key: FrameKey, frame: Arc<[u8]>) {
-        self.entries.lock().expect("frame cache lock").insert(key, frame);
+        self.entries
+            .lock()
+            .expect("frame cache lock")
+            .insert(key, frame);
     }
 }
 
@@ -401,26 +417,43 @@ impl InferenceService {
             }
         }
         self.store.scene(scene).await.map_err(|e| match e {
-            StoreError::NotFound { .. } => InferError::Unknown(format!("scene {scene} does not exist")),
+            StoreError::NotFound { .. } => {
+                InferError::Unknown(format!("scene {scene} does not exist"))
+            }
             other => other.into(),
         })?;
-        let record = self.store.newest_policy_checkpoint(scene).await?.ok_or_else(|| {
-            InferError::Invalid(format!("scene {scene} has no trained checkpoint yet (queue a train job first)"))
-        })?;
-        self.newest.lock().expect("newest lock").insert(scene, (record.id, Instant::now()));
+        let record = self
+            .store
+            .newest_policy_checkpoint(scene)
+            .await?
+            .ok_or_else(|| {
+                InferError::Invalid(format!(
+                    "scene {scene} has no trained checkpoint yet (queue a train job first)"
+                ))
+            })?;
+        self.newest
+            .lock()
+            .expect("newest lock")
+            .insert(scene, (record.id, Instant::now()));
         Ok(record.id)
     }
 
     async fn load(&self, id: Id) -> Result<Arc<LoadedModel>, InferError> {
         let record = self.store.checkpoint(id).await.map_err(|e| match e {
-            StoreError::NotFound { .. } => InferError::Unknown(format!("checkpoint {id} does not exist")),
+            StoreError::NotFound { .. } => {
+                InferError::Unknown(format!("checkpoint {id} does not exist"))
+            }
             other => other.into(),
         })?;
         let dir = self.store.dir().checkpoint_dir(id);
         let checkpoint = tokio::task::spawn_blocking(move || Checkpoint::open(&dir))
             .await
             .map_err(|e| InferError::Internal(format!("opening checkpoint {id} panicked: {e}")))?
-            .map_err(|e| InferError::Internal(format!("checkpoint {id} is registered but unreadable: {e:#}")))?;
+            .map_err(|e| {
+                InferError::Internal(format!(
+                    "checkpoint {id} is registered but unreadable: {e:#}"
+                ))
+            })?;
         let meta = checkpoint.meta.clone();
         if meta.kind == JobKind::Pretrain {
             return Err(InferError::Invalid(format!(
@@ -428,9 +461,11 @@ impl InferenceService {
             )));
         }
         // The constructors assert on these; a hand-edited meta.json must not panic the server.
-        meta.net
-            .validate()
-            .map_err(|e| InferError::Internal(format!("checkpoint {id} has an invalid network config: {e}")))?;
+        meta.net.validate().map_err(|e| {
+            InferError::Internal(format!(
+                "checkpoint {id} has an invalid network config: {e}"
+            ))
+        })?;
         if meta.resolution < MIN_RESOLUTION {
             return Err(InferError::Internal(format!(
                 "checkpoint {id} has resolution {} (below the smallest the network takes, {MIN_RESOLUTION})",
@@ -462,7 +497,11 @@ impl InferenceService {
         .map_err(InferError::Internal)?;
         ready
             .await
-            .map_err(|_| InferError::Internal(format!("the inference thread of checkpoint {id} ended while loading")))?
+            .map_err(|_| {
+                InferError::Internal(format!(
+                    "the inference thread of checkpoint {id} ended while loading"
+                ))
+            })?
             .map_err(|e| InferError::Internal(format!("loading checkpoint {id}: {e}")))?;
         tracing::info!(checkpoint = %id, resolution = meta.resolution, ?device, "loaded a model for /act");
         Ok(Arc::new(LoadedModel {
@@ -481,16 +520,28 @@ impl InferenceService {
     /// Loaded models (those still loading are left out).
     pub fn loaded(&self) -> Vec<Arc<LoadedModel>> {
         let models = self.models.lock().expect("models lock");
-        models.values().filter_map(|slot| slot.get().cloned()).collect()
+        models
+            .values()
+            .filter_map(|slot| slot.get().cloned())
+            .collect()
     }
 
     /// `/act`'s figures in the Prometheus text format, per loaded model.
     pub fn write_metrics(&self, out: &mut String) {
         let models = self.loaded();
-        let gauge = |out: &mut String, name: &str, kind: &str, help: &str, value: &dyn Fn(&LoadedModel) -> f64| {
+        let gauge = |out: &mut String,
+                     name: &str,
+                     kind: &str,
+                     help: &str,
+                     value: &dyn Fn(&LoadedModel) -> f64| {
             let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}");
             for model in &models {
-                let _ = writeln!(out, "{name}{{checkpoint=\"{}\"}} {}", model.id, value(model));
+                let _ = writeln!(
+                    out,
+                    "{name}{{checkpoint=\"{}\"}} {}",
+                    model.id,
+                    value(model)
+                );
             }
         };
         let _ = writeln!(
@@ -498,21 +549,47 @@ impl InferenceService {
             "# HELP hausr_act_models_loaded Models loaded for /act.\n# TYPE hausr_act_models_loaded gauge\nhausr_act_models_loaded {}",
             models.len()
         );
-        gauge(out, "hausr_act_queue_depth", "gauge", "/act requests waiting for the model.", &|m| m.queue_depth() as f64);
-        gauge(out, "hausr_act_batches_total", "counter", "Forward passes run for /act.", &|m| {
-            m.stats.batches.load(Ordering::Relaxed) as f64
-        });
-        gauge(out, "hausr_act_batched_requests_total", "counter", "/act requests answered by a forward pass.", &|m| {
-            m.stats.requests.load(Ordering::Relaxed) as f64
-        });
-        gauge(out, "hausr_act_goal_embeddings_total", "counter", "Goals embedded (goal cache misses).", &|m| {
-            m.stats.goal_embeddings.load(Ordering::Relaxed) as f64
-        });
-        gauge(out, "hausr_act_refused_total", "counter", "/act requests refused with 503 because the queue was full.", &|m| {
-            m.refused.load(Ordering::Relaxed) as f64
-        });
-        gauge(out, "hausr_act_failed_batches_total", "counter", "Forward passes that failed.", &|m| {
-            m.stats.failures.load(Ordering::Relaxed) as f64
-        });
+        gauge(
+            out,
+            "hausr_act_queue_depth",
+            "gauge",
+            "/act requests waiting for the model.",
+            &|m| m.queue_depth() as f64,
+        );
+        gauge(
+            out,
+            "hausr_act_batches_total",
+            "counter",
+            "Forward passes run for /act.",
+            &|m| m.stats.batches.load(Ordering::Relaxed) as f64,
+        );
+        gauge(
+            out,
+            "hausr_act_batched_requests_total",
+            "counter",
+            "/act requests answered by a forward pass.",
+            &|m| m.stats.requests.load(Ordering::Relaxed) as f64,
+        );
+        gauge(
+            out,
+            "hausr_act_goal_embeddings_total",
+            "counter",
+            "Goals embedded (goal cache misses).",
+            &|m| m.stats.goal_embeddings.load(Ordering::Relaxed) as f64,
+        );
+        gauge(
+            out,
+            "hausr_act_refused_total",
+            "counter",
+            "/act requests refused with 503 because the queue was full.",
+            &|m| m.refused.load(Ordering::Relaxed) as f64,
+        );
+        gauge(
+            out,
+            "hausr_act_failed_batches_total",
+            "counter",
+            "Forward passes that failed.",
+            &|m| m.stats.failures.load(Ordering::Relaxed) as f64,
+        );
     }
 }

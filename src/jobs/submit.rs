@@ -38,6 +38,9 @@ fn invalid<T>(reason: impl Into<String>) -> Result<T, SubmitError> {
     Err(SubmitError::Invalid(reason.into()))
 }
 
+/// Most libtorch threads a job may ask for.
+pub const MAX_JOB_THREADS: usize = 1024;
+
 /// Server-wide choices applied to jobs that leave them unset.
 #[derive(Debug, Clone, Default)]
 pub struct SubmitDefaults {
@@ -223,6 +226,14 @@ fn job_config(
     }
     if !overrides.contains_key("threads") {
         config.threads = defaults.job_threads;
+    } else if let Some(threads) = config.threads {
+        // libtorch takes an i32 and builds the pool when the job starts: an absurd count
+        // would truncate to 0 (libtorch aborts the process) or spawn threads without end.
+        if !(1..=MAX_JOB_THREADS).contains(&threads) {
+            return invalid(format!(
+                "config key 'threads' must be between 1 and {MAX_JOB_THREADS}, got {threads}"
+            ));
+        }
     }
     Ok(config)
 }

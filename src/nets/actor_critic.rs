@@ -45,7 +45,12 @@ impl ActorCritic {
         ActorCritic {
             fusion_kind: config.fusion,
             siamese: ConvTower::new(&path / "siamese", STACK, resolution, config),
-            fusion: nn::linear(&path / "fusion", config.fusion.width(d), config.fusion_dim, Default::default()),
+            fusion: nn::linear(
+                &path / "fusion",
+                config.fusion.width(d),
+                config.fusion_dim,
+                Default::default(),
+            ),
             trunk: nn::linear(&path / "trunk", config.fusion_dim, h, Default::default()),
             scene_branch: nn::linear(&path / "scene", h, h, Default::default()),
             // A near-uniform initial policy, as is usual for actor-critics.
@@ -82,7 +87,10 @@ impl ActorCritic {
         let x = self.scene_branch.forward(&x).relu();
         ActorCriticOutput {
             logits: self.policy.forward(&x),
-            value: self.value.forward(&self.value_hidden.forward(&x).relu()).squeeze_dim(-1),
+            value: self
+                .value
+                .forward(&self.value_hidden.forward(&x).relu())
+                .squeeze_dim(-1),
             psi: self.psi.forward(&self.psi_hidden.forward(&x).relu()),
         }
     }

@@ -47,7 +47,10 @@ impl ConvTower {
             channels = config.channels[i];
         }
         let side = conv_sides(resolution)[2];
-        assert!(side >= 1, "resolution {resolution} is too small for the convolutions");
+        assert!(
+            side >= 1,
+            "resolution {resolution} is too small for the convolutions"
+        );
         let projection = nn::linear(
             &path / "fc",
             channels * side * side,
@@ -87,10 +90,25 @@ impl Decoder {
     ) -> Decoder {
         let side = conv_sides(resolution)[2];
         let channels = config.channels[2];
-        let expand = nn::linear(&path / "fc", in_features, channels * side * side, Default::default());
+        let expand = nn::linear(
+            &path / "fc",
+            in_features,
+            channels * side * side,
+            Default::default(),
+        );
         let plan = [
-            (config.channels[2], config.channels[1], KERNELS[2], STRIDES[2]),
-            (config.channels[1], config.channels[0], KERNELS[1], STRIDES[1]),
+            (
+                config.channels[2],
+                config.channels[1],
+                KERNELS[2],
+                STRIDES[2],
+            ),
+            (
+                config.channels[1],
+                config.channels[0],
+                KERNELS[1],
+                STRIDES[1],
+            ),
             (config.channels[0], out_channels, KERNELS[0], STRIDES[0]),
         ];
         let deconvs = plan
@@ -101,7 +119,13 @@ impl Decoder {
                     stride,
                     ..Default::default()
                 };
-                nn::conv_transpose2d(&path / format!("deconv{}", i + 1), from, to, kernel, deconv_config)
+                nn::conv_transpose2d(
+                    &path / format!("deconv{}", i + 1),
+                    from,
+                    to,
+                    kernel,
+                    deconv_config,
+                )
             })
             .collect();
         Decoder {
@@ -116,11 +140,12 @@ impl Decoder {
     /// `[B, in_features]` → `[B, out_channels, R, R]` in [0, 1].
     pub fn forward(&self, features: &Tensor) -> Tensor {
         let batch = features.size()[0];
-        let mut x = self
-            .expand
-            .forward(features)
-            .relu()
-            .reshape([batch, self.channels, self.side, self.side]);
+        let mut x = self.expand.forward(features).relu().reshape([
+            batch,
+            self.channels,
+            self.side,
+            self.side,
+        ]);
         let last = self.deconvs.len() - 1;
         for (i, deconv) in self.deconvs.iter().enumerate() {
             x = deconv.forward(&x);

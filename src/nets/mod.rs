@@ -75,7 +75,10 @@ impl Default for NetConfig {
 impl NetConfig {
     pub fn validate(&self) -> Result<(), String> {
         for (name, value) in [
-            ("net.channels", self.channels.iter().copied().min().unwrap_or(0)),
+            (
+                "net.channels",
+                self.channels.iter().copied().min().unwrap_or(0),
+            ),
             ("net.feature_dim", self.feature_dim),
             ("net.fusion_dim", self.fusion_dim),
             ("net.hidden_dim", self.hidden_dim),

@@ -71,7 +71,8 @@ impl HausrModel {
     /// Loads only the variables of the given groups (e.g. `repr` and `reward` from a pretrain
     /// checkpoint, whose actor-critic may have another shape and was never trained anyway).
     pub fn load_groups(&mut self, path: &Path, groups: &[&str]) -> anyhow::Result<()> {
-        let saved = Tensor::read_safetensors(path).with_context(|| format!("loading weights from {}", path.display()))?;
+        let saved = Tensor::read_safetensors(path)
+            .with_context(|| format!("loading weights from {}", path.display()))?;
         let saved: std::collections::HashMap<String, Tensor> = saved.into_iter().collect();
         for group in groups {
             for (name, mut variable) in self.group(group) {
@@ -112,7 +113,9 @@ impl HausrModel {
     /// Copies every parameter of another model of the same shape (fine-tuning, inference
     /// replicas).
     pub fn copy_from(&mut self, other: &HausrModel) -> anyhow::Result<()> {
-        self.vs.copy(&other.vs).context("copying weights between models")
+        self.vs
+            .copy(&other.vs)
+            .context("copying weights between models")
     }
 }
 

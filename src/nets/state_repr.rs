@@ -40,9 +40,25 @@ impl StateRepresentation {
             encoder: ConvTower::new(&path / "encoder", STACK, resolution, config),
             decoder: Decoder::new(&path / "decoder", d, STACK, resolution, config),
             action_embedding: nn::linear(&path / "action_fc", ACTIONS, d, Default::default()),
-            forward_decoder: Decoder::new(&path / "forward_decoder", 2 * d, STACK, resolution, config),
-            inverse_hidden: nn::linear(&path / "inverse_fc", 2 * d, config.hidden_dim, Default::default()),
-            inverse_out: nn::linear(&path / "inverse_out", config.hidden_dim, ACTIONS, Default::default()),
+            forward_decoder: Decoder::new(
+                &path / "forward_decoder",
+                2 * d,
+                STACK,
+                resolution,
+                config,
+            ),
+            inverse_hidden: nn::linear(
+                &path / "inverse_fc",
+                2 * d,
+                config.hidden_dim,
+                Default::default(),
+            ),
+            inverse_out: nn::linear(
+                &path / "inverse_out",
+                config.hidden_dim,
+                ACTIONS,
+                Default::default(),
+            ),
         }
     }
 
@@ -58,16 +74,26 @@ impl StateRepresentation {
     }
 
     /// Autoencoder, forward and inverse losses on a batch of transitions (float frames).
-    pub fn losses(&self, states: &Tensor, actions: &Tensor, next_states: &Tensor) -> RepresentationLosses {
+    pub fn losses(
+        &self,
+        states: &Tensor,
+        actions: &Tensor,
+        next_states: &Tensor,
+    ) -> RepresentationLosses {
         let phi = self.phi_raw(states);
         let phi_next = self.phi_raw(next_states);
         let reconstruction = self.decoder.forward(&phi);
         let one_hot = actions.one_hot(ACTIONS).to_kind(Kind::Float);
         let action_features = self.action_embedding.forward(&one_hot).relu();
-        let predicted_next = self.forward_decoder.forward(&Tensor::cat(&[&phi, &action_features], 1));
-        let action_logits = self
-            .inverse_out
-            .forward(&self.inverse_hidden.forward(&Tensor::cat(&[&phi, &phi_next], 1)).relu());
+        let predicted_next = self
+            .forward_decoder
+            .forward(&Tensor::cat(&[&phi, &action_features], 1));
+        let action_logits = self.inverse_out.forward(
+            &self
+                .inverse_hidden
+                .forward(&Tensor::cat(&[&phi, &phi_next], 1))
+                .relu(),
+        );
         RepresentationLosses {
             autoencoder: reconstruction.mse_loss(states, tch::Reduction::Mean),
             forward: predicted_next.mse_loss(next_states, tch::Reduction::Mean),

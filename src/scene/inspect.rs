@@ -28,9 +28,15 @@ pub struct SceneSummary {
 pub fn summarize(scene: &Scene) -> SceneSummary {
     let poses = scene.poses();
     let fold = |f: fn(&super::Pose) -> f32| {
-        poses.iter().map(f).fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], v| [lo.min(v), hi.max(v)])
+        poses
+            .iter()
+            .map(f)
+            .fold([f32::INFINITY, f32::NEG_INFINITY], |[lo, hi], v| {
+                [lo.min(v), hi.max(v)]
+            })
     };
-    let cells: std::collections::BTreeSet<(i64, i64)> = poses.iter().map(|p| (p.key().0, p.key().1)).collect();
+    let cells: std::collections::BTreeSet<(i64, i64)> =
+        poses.iter().map(|p| (p.key().0, p.key().1)).collect();
     let (view_width, view_height) = scene.view_size();
     let mut diameter = 0;
     for from in 0..scene.len() {
@@ -58,15 +64,28 @@ pub fn summarize(scene: &Scene) -> SceneSummary {
 impl std::fmt::Display for SceneSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "scene        {}", self.name)?;
-        writeln!(f, "states       {} ({} cells × headings)", self.states, self.cells)?;
-        writeln!(f, "views        {}×{} RGB", self.view_width, self.view_height)?;
+        writeln!(
+            f,
+            "states       {} ({} cells × headings)",
+            self.states, self.cells
+        )?;
+        writeln!(
+            f,
+            "views        {}×{} RGB",
+            self.view_width, self.view_height
+        )?;
         writeln!(
             f,
             "grid         x {:.1}..{:.1} m, z {:.1}..{:.1} m, {} m cells",
             self.x_range[0], self.x_range[1], self.z_range[0], self.z_range[1], self.grid_size
         )?;
         writeln!(f, "unreachable  {} ordered pairs", self.unreachable_pairs)?;
-        writeln!(f, "blocked      {} of {} moves", self.blocked_moves, self.states * 4)?;
+        writeln!(
+            f,
+            "blocked      {} of {} moves",
+            self.blocked_moves,
+            self.states * 4
+        )?;
         write!(f, "diameter     {} steps", self.diameter)
     }
 }

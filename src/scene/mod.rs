@@ -277,7 +277,9 @@ impl Scene {
         {
             use std::io::Read;
             let mut file = std::fs::File::open(path).map_err(|e| SceneError::io(&source, e))?;
-            let read = file.read(&mut magic).map_err(|e| SceneError::io(&source, e))?;
+            let read = file
+                .read(&mut magic)
+                .map_err(|e| SceneError::io(&source, e))?;
             if read < 4 {
                 return Err(SceneError::UnknownFormat { file: source });
             }
@@ -308,8 +310,10 @@ impl Scene {
         match SceneFormat::sniff(bytes) {
             Some(SceneFormat::Hdf5) => {
                 // The HDF5 library reads files, not buffers: spill to a private temporary file.
-                let mut file = tempfile::NamedTempFile::new().map_err(|e| SceneError::io(source, e))?;
-                std::io::Write::write_all(&mut file, bytes).map_err(|e| SceneError::io(source, e))?;
+                let mut file =
+                    tempfile::NamedTempFile::new().map_err(|e| SceneError::io(source, e))?;
+                std::io::Write::write_all(&mut file, bytes)
+                    .map_err(|e| SceneError::io(source, e))?;
                 hdf5::read_named(file.path(), source)
             }
             Some(SceneFormat::Zip) | Some(SceneFormat::TarGz) => {

@@ -71,8 +71,12 @@ impl Checkpoint {
             path.to_path_buf()
         };
         let meta_path = dir.join(META_FILE);
-        let text = std::fs::read_to_string(&meta_path)
-            .with_context(|| format!("{}: not a checkpoint (no readable {META_FILE})", dir.display()))?;
+        let text = std::fs::read_to_string(&meta_path).with_context(|| {
+            format!(
+                "{}: not a checkpoint (no readable {META_FILE})",
+                dir.display()
+            )
+        })?;
         let meta: CheckpointMeta = serde_json::from_str(&text)
             .with_context(|| format!("{}: malformed checkpoint metadata", meta_path.display()))?;
         if !dir.join(WEIGHTS_FILE).is_file() {
@@ -100,10 +104,16 @@ impl Checkpoint {
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
-pub fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> anyhow::Result<()>) -> anyhow::Result<()> {
+pub fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&Path) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let dir = path.parent().unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     // The temporary name keeps the extension: tch picks the weights format by it.
     let temp = dir.join(format!(".tmp-{}.{name}", std::process::id()));
     let result = write(&temp).and_then(|()| {

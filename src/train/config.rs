@@ -226,7 +226,10 @@ impl JobConfig {
             }
         }
         if !(0.0..=1.0).contains(&self.gamma) {
-            return Err(format!("config key 'gamma' must be in [0, 1], got {}", self.gamma));
+            return Err(format!(
+                "config key 'gamma' must be in [0, 1], got {}",
+                self.gamma
+            ));
         }
         if self.resolution < crate::nets::MIN_RESOLUTION || self.resolution > 256 {
             return Err(format!(
@@ -238,7 +241,10 @@ impl JobConfig {
             return Err("config key 'max_steps' must be positive".into());
         }
         if self.agents > 1024 {
-            return Err(format!("config key 'agents' must be at most 1024, got {}", self.agents));
+            return Err(format!(
+                "config key 'agents' must be at most 1024, got {}",
+                self.agents
+            ));
         }
         self.net.validate()?;
         Ok(())

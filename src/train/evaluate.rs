@@ -61,7 +61,8 @@ impl EvaluationSummary {
             goals: rows.len(),
             success_rate: rows.iter().map(|r| r.success_rate).sum::<f64>() / n,
             mean_length: rows.iter().map(|r| r.mean_length).sum::<f64>() / n,
-            length_ratio: (!ratios.is_empty()).then(|| ratios.iter().sum::<f64>() / ratios.len() as f64),
+            length_ratio: (!ratios.is_empty())
+                .then(|| ratios.iter().sum::<f64>() / ratios.len() as f64),
             spl: rows.iter().map(|r| r.spl).sum::<f64>() / n,
         })
     }
@@ -91,7 +92,12 @@ impl EvaluationReport {
         random: Vec<GoalEvaluation>,
     ) -> EvaluationReport {
         let split = |rows: &[GoalEvaluation], trained: bool| {
-            EvaluationSummary::of(&rows.iter().filter(|r| r.trained == trained).collect::<Vec<_>>())
+            EvaluationSummary::of(
+                &rows
+                    .iter()
+                    .filter(|r| r.trained == trained)
+                    .collect::<Vec<_>>(),
+            )
         };
         EvaluationReport {
             checkpoint,
@@ -181,7 +187,11 @@ pub fn evaluate(
             scene.len()
         );
     }
-    crate::device::set_torch_threads(config.threads.unwrap_or_else(crate::device::available_cores));
+    crate::device::set_torch_threads(
+        config
+            .threads
+            .unwrap_or_else(crate::device::available_cores),
+    );
     let device = config.device.resolve()?;
     let mut model = HausrModel::new(&meta.net, meta.resolution, device);
     model.load(&checkpoint.weights_path())?;
@@ -189,7 +199,9 @@ pub fn evaluate(
     let bank = FrameBank::new(&frames, device);
     let max_steps = config.max_steps.unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
     let episodes = draw_episodes(scene, goals, config.episodes, config.seed)?;
-    let policy = run_policy(&model, &bank, scene, goals, &episodes, max_steps, config, progress)?;
+    let policy = run_policy(
+        &model, &bank, scene, goals, &episodes, max_steps, config, progress,
+    )?;
     let random = run_random(scene, goals, &episodes, max_steps, config.seed);
     let trained = &meta.goals;
     Ok(EvaluationReport::new(
@@ -212,7 +224,16 @@ pub fn evaluate_model(
 ) -> anyhow::Result<EvaluationReport> {
     let max_steps = config.max_steps.unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
     let episodes = draw_episodes(scene, goals, config.episodes, config.seed)?;
-    let policy = run_policy(model, bank, scene, goals, &episodes, max_steps, config, &mut super::NoProgress)?;
+    let policy = run_policy(
+        model,
+        bank,
+        scene,
+        goals,
+        &episodes,
+        max_steps,
+        config,
+        &mut super::NoProgress,
+    )?;
     let random = run_random(scene, goals, &episodes, max_steps, config.seed);
     Ok(EvaluationReport::new(
         None,
@@ -234,10 +255,21 @@ pub fn random_policy_evaluation(
 ) -> anyhow::Result<Vec<GoalEvaluation>> {
     let episodes = draw_episodes(scene, goals, episodes_per_goal, seed)?;
     let random = run_random(scene, goals, &episodes, max_steps, seed);
-    Ok(summarize(goals, trained, &episodes, &random, episodes_per_goal))
+    Ok(summarize(
+        goals,
+        trained,
+        &episodes,
+        &random,
+        episodes_per_goal,
+    ))
 }
 
-fn draw_episodes(scene: &Arc<Scene>, goals: &[usize], per_goal: usize, seed: u64) -> anyhow::Result<Vec<Episode>> {
+fn draw_episodes(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    per_goal: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<Episode>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_e7a1);
     let mut episodes = Vec::with_capacity(goals.len() * per_goal);
     for (goal_index, &goal) in goals.iter().enumerate() {
@@ -279,7 +311,8 @@ fn run_policy(
             .iter()
             .enumerate()
             .map(|(i, e)| {
-                let mut env = NavEnv::new(scene.clone(), goals[e.goal_index], env_config).expect("goal checked");
+                let mut env = NavEnv::new(scene.clone(), goals[e.goal_index], env_config)
+                    .expect("goal checked");
                 env.reset_to(e.start);
                 (chunk_start + i, env)
             })
@@ -297,11 +330,18 @@ fn run_policy(
             let actions: Vec<i64> = tch::no_grad(|| {
                 let states = bank.states(&Tensor::from_slice(&stacks).reshape([n, STACK as i64]));
                 let slot_tensor = Tensor::from_slice(&slots).to_device(device);
-                let output = model.ac.heads(&model.ac.embed(&states), &goal_features.index_select(0, &slot_tensor));
+                let output = model.ac.heads(
+                    &model.ac.embed(&states),
+                    &goal_features.index_select(0, &slot_tensor),
+                );
                 let actions = if config.greedy {
                     output.logits.argmax(-1, false)
                 } else {
-                    output.logits.softmax(-1, Kind::Float).multinomial(1, true).squeeze_dim(-1)
+                    output
+                        .logits
+                        .softmax(-1, Kind::Float)
+                        .multinomial(1, true)
+                        .squeeze_dim(-1)
                 };
                 Vec::try_from(actions.to_device(tch::Device::Cpu)).expect("actions")
             });
@@ -312,7 +352,9 @@ fn run_policy(
                     outcomes[index] = Outcome {
                         success: outcome.reached_goal,
                         length: outcome.steps,
-                        shortest: scene.distance(episodes[index].start, env.goal()).unwrap_or(0),
+                        shortest: scene
+                            .distance(episodes[index].start, env.goal())
+                            .unwrap_or(0),
                     };
                     done_count += 1;
                 } else {
@@ -328,13 +370,22 @@ fn run_policy(
             metrics: Default::default(),
         });
         if progress.should_stop() {
-            return Err(Stopped { steps: done_count as u64 }.into());
+            return Err(Stopped {
+                steps: done_count as u64,
+            }
+            .into());
         }
     }
     Ok(outcomes)
 }
 
-fn run_random(scene: &Arc<Scene>, goals: &[usize], episodes: &[Episode], max_steps: u32, seed: u64) -> Vec<Outcome> {
+fn run_random(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    episodes: &[Episode],
+    max_steps: u32,
+    seed: u64,
+) -> Vec<Outcome> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0a4d_0a4d);
     episodes
         .iter()

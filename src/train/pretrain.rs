@@ -52,7 +52,11 @@ pub fn pretrain(
     if goals.is_empty() {
         bail!("pretraining needs at least one goal");
     }
-    crate::device::set_torch_threads(config.threads.unwrap_or_else(crate::device::available_cores));
+    crate::device::set_torch_threads(
+        config
+            .threads
+            .unwrap_or_else(crate::device::available_cores),
+    );
     let device = config.device.resolve()?;
     tch::manual_seed(config.seed as i64);
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -83,7 +87,9 @@ pub fn pretrain(
             }
         }
     }
-    let positives: Vec<usize> = (0..history.len()).filter(|&i| history[i].reward > 0.0).collect();
+    let positives: Vec<usize> = (0..history.len())
+        .filter(|&i| history[i].reward > 0.0)
+        .collect();
 
     let frames = SceneFrames::new(scene, config.resolution);
     let bank = FrameBank::new(&frames, device);
@@ -128,20 +134,25 @@ pub fn pretrain(
         let actions = Tensor::from_slice(&actions).to_device(device);
         let losses = model.repr.losses(&states, &actions, &next_states);
 
-        let reward_arrivals = bank.states(&Tensor::from_slice(&reward_stack).reshape([batch as i64, 4]));
+        let reward_arrivals =
+            bank.states(&Tensor::from_slice(&reward_stack).reshape([batch as i64, 4]));
         let phi = tch::no_grad(|| model.repr.phi(&reward_arrivals));
         let omega = model
             .reward
             .omega(&goal_frames)
             .index_select(0, &Tensor::from_slice(&slots).to_device(device));
-        let reward_loss = (Tensor::from_slice(&rewards).to_device(device) - RewardNet::predict(&phi, &omega))
-            .square()
-            .mean(Kind::Float);
+        let reward_loss = (Tensor::from_slice(&rewards).to_device(device)
+            - RewardNet::predict(&phi, &omega))
+        .square()
+        .mean(Kind::Float);
         let total = losses.total() + &reward_loss;
         optimizer.backward_step(&total);
 
         if update % report_every == 0 || update == updates {
-            metrics.insert("autoencoder_loss".to_string(), losses.autoencoder.double_value(&[]));
+            metrics.insert(
+                "autoencoder_loss".to_string(),
+                losses.autoencoder.double_value(&[]),
+            );
             metrics.insert("forward_loss".to_string(), losses.forward.double_value(&[]));
             metrics.insert("inverse_loss".to_string(), losses.inverse.double_value(&[]));
             metrics.insert("reward_loss".to_string(), reward_loss.double_value(&[]));
@@ -150,7 +161,8 @@ pub fn pretrain(
             progress.report(&ProgressReport {
                 step: update,
                 total: updates,
-                frames_per_second: (update as usize * batch) as f64 / started.elapsed().as_secs_f64().max(1e-9),
+                frames_per_second: (update as usize * batch) as f64
+                    / started.elapsed().as_secs_f64().max(1e-9),
                 metrics: metrics.clone(),
             });
             if progress.should_stop() {
@@ -181,7 +193,13 @@ pub fn pretrain(
         created_at: checkpoint::now_rfc3339(),
     };
     super::usr::save_checkpoint(out, &model, &[], &meta)?;
-    save_reconstructions(&model, &bank, &frames, scene.len(), &out.join("reconstructions"))?;
+    save_reconstructions(
+        &model,
+        &bank,
+        &frames,
+        scene.len(),
+        &out.join("reconstructions"),
+    )?;
     progress.checkpoint_written(out, updates);
     Ok(meta)
 }
@@ -203,7 +221,8 @@ fn phi_separation(model: &HausrModel, bank: &FrameBank) -> (f64, f64) {
     let distances = Tensor::cdist(&phi, &phi, 2.0, None::<i64>);
     let off_diagonal = &distances + Tensor::eye(states, (Kind::Float, phi.device())) * 1e9;
     let min = off_diagonal.min().double_value(&[]);
-    let mean = distances.sum(Kind::Float).double_value(&[]) / ((states * (states - 1)).max(1) as f64);
+    let mean =
+        distances.sum(Kind::Float).double_value(&[]) / ((states * (states - 1)).max(1) as f64);
     (min, mean)
 }
 
@@ -228,7 +247,10 @@ fn save_reconstructions(
             .to_device(tch::Device::Cpu)
             .contiguous();
         let pixels: Vec<u8> = Vec::try_from(last.reshape([-1]))?;
-        for (name, data) in [("real", frames.frame(state).to_vec()), ("reconstruction", pixels)] {
+        for (name, data) in [
+            ("real", frames.frame(state).to_vec()),
+            ("reconstruction", pixels),
+        ] {
             let image = image::GrayImage::from_raw(r, r, data).expect("frame size");
             let path = dir.join(format!("{name}_{state}.png"));
             checkpoint::write_atomic(&path, |temp| {

@@ -49,8 +49,14 @@ impl RmsProp {
             return 0.0;
         }
         let norm = tch::no_grad(|| {
-            let squares: Vec<Tensor> = grads.iter().map(|g| g.pow_tensor_scalar(2).sum(tch::Kind::Float)).collect();
-            Tensor::stack(&squares, 0).sum(tch::Kind::Float).sqrt().double_value(&[])
+            let squares: Vec<Tensor> = grads
+                .iter()
+                .map(|g| g.pow_tensor_scalar(2).sum(tch::Kind::Float))
+                .collect();
+            Tensor::stack(&squares, 0)
+                .sum(tch::Kind::Float)
+                .sqrt()
+                .double_value(&[])
         });
         if max_norm > 0.0 && norm > max_norm {
             let scale = max_norm / (norm + 1e-6);

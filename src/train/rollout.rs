@@ -126,7 +126,10 @@ mod tests {
         // row 0: td = [1 + 1.5 - 2, 0 + 0.5 - 1] = [0.5, -0.5]; · [1, -1] = 1.0
         // row 1: done, td = [0 - 0.5, 1 - 0.5] = [-0.5, 0.5]; · [2, 0.5] = -0.75
         let got: Vec<f32> = Vec::try_from(adv).unwrap();
-        assert!((got[0] - 1.0).abs() < 1e-6 && (got[1] + 0.75).abs() < 1e-6, "{got:?}");
+        assert!(
+            (got[0] - 1.0).abs() < 1e-6 && (got[1] + 0.75).abs() < 1e-6,
+            "{got:?}"
+        );
     }
 
     #[test]
@@ -135,7 +138,8 @@ mod tests {
         let phi_next = Tensor::from_slice(&[1.0f32, 2.0]).reshape([2, 1, 1]);
         let dones = Tensor::from_slice(&[0.0f32, 1.0]).reshape([2, 1]);
         let bootstrap = Tensor::from_slice(&[100.0f32]).reshape([1, 1]);
-        let targets: Vec<f32> = Vec::try_from(psi_targets(&phi_next, &dones, &bootstrap, 0.5).reshape([-1])).unwrap();
+        let targets: Vec<f32> =
+            Vec::try_from(psi_targets(&phi_next, &dones, &bootstrap, 0.5).reshape([-1])).unwrap();
         // t=1 ends: 2; t=0: 1 + 0.5 * 2 = 2
         assert_eq!(targets, vec![2.0, 2.0]);
     }

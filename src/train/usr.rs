@@ -56,7 +56,11 @@ pub fn train(
         (Method::Hausr, Some(c)) if c.meta.kind != JobKind::Pretrain => JobKind::Finetune,
         (Method::Hausr, _) => JobKind::Train,
     };
-    crate::device::set_torch_threads(config.threads.unwrap_or_else(crate::device::available_cores));
+    crate::device::set_torch_threads(
+        config
+            .threads
+            .unwrap_or_else(crate::device::available_cores),
+    );
     let device = config.device.resolve()?;
     tch::manual_seed(config.seed as i64);
 
@@ -64,7 +68,8 @@ pub fn train(
     let bank = FrameBank::new(&frames, device);
     let mut model = HausrModel::new(&config.net, config.resolution, device);
 
-    let resume = Checkpoint::open_if_present(out)?.filter(|c| c.meta.kind == kind && !c.meta.is_finished());
+    let resume =
+        Checkpoint::open_if_present(out)?.filter(|c| c.meta.kind == kind && !c.meta.is_finished());
     let mut parent = None;
     let mut lineage_goals = Vec::new();
     if let Some(start) = resume.as_ref() {
@@ -76,7 +81,10 @@ pub fn train(
         let start = Checkpoint::open(init)?;
         if start.meta.kind == JobKind::Pretrain {
             check_representation_compatible(&start.meta, config, scene)?;
-            model.load_groups(&start.weights_path(), &[crate::nets::model::REPR, crate::nets::model::REWARD])?;
+            model.load_groups(
+                &start.weights_path(),
+                &[crate::nets::model::REPR, crate::nets::model::REWARD],
+            )?;
             model.init_siamese_from_encoder();
         } else {
             check_compatible(&start.meta, config, scene)?;
@@ -92,8 +100,16 @@ pub fn train(
     }
 
     let uses_psi = method == Method::Hausr;
-    let mut ac_optimizer = RmsProp::new(model.group(crate::nets::model::ACTOR_CRITIC), config.rmsprop_decay, config.rmsprop_epsilon);
-    let mut reward_optimizer = RmsProp::new(model.group(crate::nets::model::REWARD), config.rmsprop_decay, config.rmsprop_epsilon);
+    let mut ac_optimizer = RmsProp::new(
+        model.group(crate::nets::model::ACTOR_CRITIC),
+        config.rmsprop_decay,
+        config.rmsprop_epsilon,
+    );
+    let mut reward_optimizer = RmsProp::new(
+        model.group(crate::nets::model::REWARD),
+        config.rmsprop_decay,
+        config.rmsprop_epsilon,
+    );
     let optimizer_source = resume.as_ref().map(|c| c.optimizer_path()).or_else(|| {
         init.map(|p| p.join(checkpoint::OPTIMIZER_FILE))
             .filter(|p| p.is_file())
@@ -111,7 +127,9 @@ pub fn train(
         max_steps: config.max_steps.unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
         ..EnvConfig::training()
     };
-    let (mut steps, mut updates) = resume.as_ref().map_or((0, 0), |c| (c.meta.steps, c.meta.updates));
+    let (mut steps, mut updates) = resume
+        .as_ref()
+        .map_or((0, 0), |c| (c.meta.steps, c.meta.updates));
     // A resumed run draws fresh episodes from a seed moved on by its progress.
     let mut envs = VecNavEnv::new(scene.clone(), &agent_goals, env_config, config.seed ^ steps)
         .context("setting up the training environments")?;
@@ -177,14 +195,21 @@ pub fn train(
             for t in 0..t_max {
                 envs.write_stack_indices(&mut stack_now);
                 let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, 4]);
-                let output = model.ac.heads(&model.ac.embed(&bank.states(&stacks)), &agent_goal_features);
-                let actions = output.logits.softmax(-1, Kind::Float).multinomial(1, true).squeeze_dim(-1);
+                let output = model
+                    .ac
+                    .heads(&model.ac.embed(&bank.states(&stacks)), &agent_goal_features);
+                let actions = output
+                    .logits
+                    .softmax(-1, Kind::Float)
+                    .multinomial(1, true)
+                    .squeeze_dim(-1);
                 let chosen = output
                     .logits
                     .log_softmax(-1, Kind::Float)
                     .gather(1, &actions.unsqueeze(-1), false)
                     .squeeze_dim(-1);
-                let actions: Vec<i64> = Vec::try_from(actions.to_device(tch::Device::Cpu)).expect("actions");
+                let actions: Vec<i64> =
+                    Vec::try_from(actions.to_device(tch::Device::Cpu)).expect("actions");
                 let range = t * agents..(t + 1) * agents;
                 let stack_range = range.start * 4..range.end * 4;
                 buffers.stacks[stack_range.clone()].copy_from_slice(&stack_now);
@@ -202,7 +227,9 @@ pub fn train(
             }
             envs.write_stack_indices(&mut stack_now);
             let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, 4]);
-            let last = model.ac.heads(&model.ac.embed(&bank.states(&stacks)), &agent_goal_features);
+            let last = model
+                .ac
+                .heads(&model.ac.embed(&bank.states(&stacks)), &agent_goal_features);
             (
                 Tensor::stack(&log_probs, 0),
                 Tensor::stack(&values, 0),
@@ -219,7 +246,12 @@ pub fn train(
         // --- targets and advantages ---
         let batch = (agents * t_max) as i64;
         let bootstrap: Vec<f32> = Vec::try_from(bootstrap_value.to_device(tch::Device::Cpu))?;
-        let returns_host = rollout::n_step_returns(&buffers.rewards, &buffers.dones, &bootstrap, config.gamma as f32);
+        let returns_host = rollout::n_step_returns(
+            &buffers.rewards,
+            &buffers.dones,
+            &bootstrap,
+            config.gamma as f32,
+        );
         let returns = Tensor::from_slice(&returns_host).to_device(device);
         let dones = Tensor::from_slice(&buffers.dones).to_device(device);
         let rewards = Tensor::from_slice(&buffers.rewards).to_device(device);
@@ -228,7 +260,11 @@ pub fn train(
         let next_stacks = Tensor::from_slice(&buffers.next_stacks).reshape([batch, 4]);
         let values = values.reshape([batch]);
         let value_advantage = &returns - &values;
-        let lambda = if uses_psi { config.lambda_at(updates) } else { 0.0 };
+        let lambda = if uses_psi {
+            config.lambda_at(updates)
+        } else {
+            0.0
+        };
 
         let (advantages, psi_target, phi_next) = tch::no_grad(|| {
             if !uses_psi {
@@ -236,7 +272,10 @@ pub fn train(
             }
             let d = config.net.feature_dim;
             let phi_next = model.repr.phi(&bank.states(&next_stacks));
-            let omega = model.reward.omega(&goal_frames).index_select(0, &batch_slots);
+            let omega = model
+                .reward
+                .omega(&goal_frames)
+                .index_select(0, &batch_slots);
             let psi_next = rollout::shift_next(&psi, &bootstrap_psi);
             let psi_advantage = rollout::psi_advantage(
                 &phi_next,
@@ -253,7 +292,11 @@ pub fn train(
                 config.gamma,
             )
             .reshape([batch, d]);
-            (psi_advantage * lambda + &value_advantage, Some(target), Some(phi_next))
+            (
+                psi_advantage * lambda + &value_advantage,
+                Some(target),
+                Some(phi_next),
+            )
         });
         let advantages = if config.normalize_advantages {
             (&advantages - advantages.mean(Kind::Float)) / (advantages.std(true) + 1e-8)
@@ -263,12 +306,17 @@ pub fn train(
 
         // --- update: one pass (the paper) or several clipped passes over minibatches ---
         let learning_rate = if config.anneal_learning_rate {
-            config.learning_rate * (1.0 - (steps - (agents * t_max) as u64) as f64 / total as f64).max(0.0)
+            config.learning_rate
+                * (1.0 - (steps - (agents * t_max) as u64) as f64 / total as f64).max(0.0)
         } else {
             config.learning_rate
         };
         let passes = config.epochs.max(1);
-        let minibatches = if passes > 1 { config.minibatches.max(1) } else { 1 };
+        let minibatches = if passes > 1 {
+            config.minibatches.max(1)
+        } else {
+            1
+        };
         let mut sums = LossSums::default();
         for _ in 0..passes {
             let order = if minibatches > 1 {
@@ -278,33 +326,58 @@ pub fn train(
             };
             let size = batch / minibatches as i64;
             for k in 0..minibatches as i64 {
-                let index = order.narrow(0, k * size, if k + 1 == minibatches as i64 { batch - k * size } else { size });
+                let index = order.narrow(
+                    0,
+                    k * size,
+                    if k + 1 == minibatches as i64 {
+                        batch - k * size
+                    } else {
+                        size
+                    },
+                );
                 let index_device = index.to_device(device);
                 let goal_features = model.ac.embed(&goal_stacks);
                 let output = model.ac.heads(
-                    &model.ac.embed(&bank.states(&stacks.index_select(0, &index))),
+                    &model
+                        .ac
+                        .embed(&bank.states(&stacks.index_select(0, &index))),
                     &goal_features.index_select(0, &batch_slots.index_select(0, &index_device)),
                 );
                 let log_probs = output.logits.log_softmax(-1, Kind::Float);
                 let chosen = log_probs
-                    .gather(1, &actions.index_select(0, &index_device).unsqueeze(-1), false)
+                    .gather(
+                        1,
+                        &actions.index_select(0, &index_device).unsqueeze(-1),
+                        false,
+                    )
                     .squeeze_dim(-1);
                 let advantage = advantages.index_select(0, &index_device);
                 let policy_loss = if passes > 1 && config.clip_ratio > 0.0 {
-                    let ratio = (&chosen - old_log_probs.reshape([batch]).index_select(0, &index_device)).exp();
+                    let ratio = (&chosen
+                        - old_log_probs
+                            .reshape([batch])
+                            .index_select(0, &index_device))
+                    .exp();
                     let clipped = ratio.clamp(1.0 - config.clip_ratio, 1.0 + config.clip_ratio);
-                    -(&ratio * &advantage).min_other(&(clipped * &advantage)).mean(Kind::Float)
+                    -(&ratio * &advantage)
+                        .min_other(&(clipped * &advantage))
+                        .mean(Kind::Float)
                 } else {
                     -(&chosen * &advantage).mean(Kind::Float)
                 };
                 let value_loss = (&output.value - returns.index_select(0, &index_device))
                     .square()
                     .mean(Kind::Float);
-                let entropy = -(log_probs.exp() * &log_probs).sum_dim_intlist([-1].as_slice(), false, Kind::Float).mean(Kind::Float);
-                let mut loss = &policy_loss + &value_loss * config.value_weight - &entropy * config.entropy_beta;
+                let entropy = -(log_probs.exp() * &log_probs)
+                    .sum_dim_intlist([-1].as_slice(), false, Kind::Float)
+                    .mean(Kind::Float);
+                let mut loss = &policy_loss + &value_loss * config.value_weight
+                    - &entropy * config.entropy_beta;
                 let psi_loss = psi_target.as_ref().map(|target| {
                     // Averaged over ψ's dimensions, so its weight means the same at any width.
-                    (&output.psi - target.index_select(0, &index_device)).square().mean(Kind::Float)
+                    (&output.psi - target.index_select(0, &index_device))
+                        .square()
+                        .mean(Kind::Float)
                 });
                 if let Some(psi_loss) = &psi_loss {
                     loss += psi_loss * config.psi_weight;
@@ -313,14 +386,25 @@ pub fn train(
                 loss.backward();
                 let grad_norm = ac_optimizer.clip_grad_norm(config.grad_clip);
                 ac_optimizer.step(learning_rate);
-                sums.add(&policy_loss, &value_loss, psi_loss.as_ref(), &entropy, grad_norm);
+                sums.add(
+                    &policy_loss,
+                    &value_loss,
+                    psi_loss.as_ref(),
+                    &entropy,
+                    grad_norm,
+                );
             }
         }
 
         // ω keeps training on the rewards seen, against the frozen φ (Algorithm 1's loss).
         let reward_loss = phi_next.as_ref().map(|phi_next| {
-            let omega = model.reward.omega(&goal_frames).index_select(0, &batch_slots);
-            let loss = (&rewards - RewardNet::predict(phi_next, &omega)).square().mean(Kind::Float);
+            let omega = model
+                .reward
+                .omega(&goal_frames)
+                .index_select(0, &batch_slots);
+            let loss = (&rewards - RewardNet::predict(phi_next, &omega))
+                .square()
+                .mean(Kind::Float);
             reward_optimizer.zero_grad();
             loss.backward();
             reward_optimizer.clip_grad_norm(config.grad_clip);
@@ -352,7 +436,14 @@ pub fn train(
         if progress.should_stop() {
             let mut metrics = stats.metrics();
             metrics.extend(last_losses.clone());
-            save(&model, &ac_optimizer, &reward_optimizer, steps.min(total), updates, &metrics)?;
+            save(
+                &model,
+                &ac_optimizer,
+                &reward_optimizer,
+                steps.min(total),
+                updates,
+                &metrics,
+            )?;
             progress.checkpoint_written(out, steps);
             return Err(Stopped { steps }.into());
         }
@@ -360,20 +451,38 @@ pub fn train(
             next_checkpoint = steps + config.checkpoint_every;
             let mut metrics = stats.metrics();
             metrics.extend(last_losses.clone());
-            save(&model, &ac_optimizer, &reward_optimizer, steps, updates, &metrics)?;
+            save(
+                &model,
+                &ac_optimizer,
+                &reward_optimizer,
+                steps,
+                updates,
+                &metrics,
+            )?;
             progress.checkpoint_written(out, steps);
         }
     }
     let mut metrics = stats.metrics();
     metrics.extend(last_losses);
-    let meta = save(&model, &ac_optimizer, &reward_optimizer, steps, updates, &metrics)?;
+    let meta = save(
+        &model,
+        &ac_optimizer,
+        &reward_optimizer,
+        steps,
+        updates,
+        &metrics,
+    )?;
     progress.checkpoint_written(out, steps);
     Ok(meta)
 }
 
 /// A checkpoint can seed this run only if its networks have the same shapes and it was made
 /// on a scene of the same size.
-pub(crate) fn check_compatible(meta: &CheckpointMeta, config: &JobConfig, scene: &Scene) -> anyhow::Result<()> {
+pub(crate) fn check_compatible(
+    meta: &CheckpointMeta,
+    config: &JobConfig,
+    scene: &Scene,
+) -> anyhow::Result<()> {
     if meta.net != config.net || meta.resolution != config.resolution {
         bail!(
             "checkpoint networks (resolution {}, {:?}) differ from this job's (resolution {}, {:?})",
@@ -396,7 +505,11 @@ pub(crate) fn check_compatible(meta: &CheckpointMeta, config: &JobConfig, scene:
 
 /// A pretrain checkpoint seeds this run if its representation and reward networks have this
 /// run's shapes (its untrained actor-critic is not used).
-fn check_representation_compatible(meta: &CheckpointMeta, config: &JobConfig, scene: &Scene) -> anyhow::Result<()> {
+fn check_representation_compatible(
+    meta: &CheckpointMeta,
+    config: &JobConfig,
+    scene: &Scene,
+) -> anyhow::Result<()> {
     let same = meta.resolution == config.resolution
         && meta.net.channels == config.net.channels
         && meta.net.feature_dim == config.net.feature_dim
@@ -410,7 +523,14 @@ fn check_representation_compatible(meta: &CheckpointMeta, config: &JobConfig, sc
             config.net
         );
     }
-    check_compatible(&CheckpointMeta { net: config.net.clone(), ..meta.clone() }, config, scene)
+    check_compatible(
+        &CheckpointMeta {
+            net: config.net.clone(),
+            ..meta.clone()
+        },
+        config,
+        scene,
+    )
 }
 
 /// Writes weights and optimizer state, then the metadata that marks the checkpoint complete.
@@ -442,7 +562,14 @@ struct LossSums {
 }
 
 impl LossSums {
-    fn add(&mut self, policy: &Tensor, value: &Tensor, psi: Option<&Tensor>, entropy: &Tensor, grad_norm: f64) {
+    fn add(
+        &mut self,
+        policy: &Tensor,
+        value: &Tensor,
+        psi: Option<&Tensor>,
+        entropy: &Tensor,
+        grad_norm: f64,
+    ) {
         self.count += 1.0;
         self.policy += policy.double_value(&[]);
         self.value += value.double_value(&[]);
