@@ -10,7 +10,7 @@ PYTHON ?= python3
 DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core
 ADDR ?= 127.0.0.1:8080
 DATA_DIR ?= data
-CARGO_TEST_FLAGS ?=
+CARGO_TEST_FLAGS ?= --no-fail-fast
 
 .PHONY: run test build deps venv bench fmt clippy clean-data schemathesis
 
@@ -20,11 +20,11 @@ run: deps venv
 
 test: deps venv
 	cargo test $(CARGO_TEST_FLAGS)
-	bash tests/schemathesis.sh
+	VENV=$(VENV) bash tests/schemathesis.sh
 
 # Fuzzes a live server against openapi.yaml (installs schemathesis into the venv if missing).
 schemathesis: deps venv
-	bash tests/schemathesis.sh
+	VENV=$(VENV) bash tests/schemathesis.sh
 
 build: deps venv
 	cargo build --release

@@ -288,12 +288,16 @@ async fn scenes_upload_list_describe_view_and_delete() {
         .map(|s| s["id"].as_str().unwrap())
         .collect();
     assert_eq!(ids, vec![id.as_str(), second_id]);
-    let described: Value = server
+    let mut described: Value = server
         .get(&format!("/scenes/{id}"))
         .await
         .json()
         .await
         .unwrap();
+    // The detail is the listing's record plus every state's pose.
+    let poses = described.as_object_mut().unwrap().remove("poses").unwrap();
+    assert_eq!(poses.as_array().unwrap().len() as u64, created["states"].as_u64().unwrap());
+    assert!([0, 90, 180, 270].contains(&poses[5]["heading"].as_u64().unwrap()));
     assert_eq!(described, created);
 
     let response = server.get(&format!("/scenes/{id}/states/5/view")).await;
