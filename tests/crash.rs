@@ -1,0 +1,345 @@
+//! A real crash: the `hausr` binary is killed with SIGKILL in the middle of a training job and
+//! started again on the same data dir. Nothing in-process can stand in for this: a clean
+//! shutdown (what `tests/api.rs` restarts with) checkpoints and requeues the job itself,
+//! while a killed process leaves a `running` row, an open WAL and possibly a half-written
+//! checkpoint for the next start-up to deal with.
+//!
+//! The server is started with `--addr 127.0.0.1:0` and prints the address it got on stdout.
+//! Cancelling a running job is covered in `tests/api.rs`.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use hausr::scene::render::{generate, RenderOptions};
+use reqwest::blocking::Client;
+use reqwest::StatusCode;
+use serde_json::{json, Value};
+
+/// The `tiny` layout (40 states) at 64×48, as a native zip.
+fn tiny_zip() -> Vec<u8> {
+    let options = RenderOptions {
+        width: 64,
+        height: 48,
+        ..RenderOptions::default()
+    };
+    let scene = generate("tiny", &options).expect("the tiny layout renders");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tiny.zip");
+    scene.save(&path).expect("the scene saves");
+    std::fs::read(path).unwrap()
+}
+
+/// A `hausr serve` process. Dropping it kills the process, so a failing test leaves no server
+/// behind.
+struct Server {
+    child: Child,
+    url: String,
+    /// Everything the process has written on stdout (its log), for failure messages.
+    log: Arc<Mutex<String>>,
+    http: Client,
+}
+
+impl Server {
+    fn start(data_dir: &Path) -> Server {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_hausr"))
+            .args([
+                "serve",
+                "--addr",
+                "127.0.0.1:0",
+                "--workers",
+                "1",
+                "--no-demo",
+            ])
+            .arg("--data-dir")
+            .arg(data_dir)
+            // A directory that does not exist: no web page, wherever the test runs from.
+            .arg("--static-dir")
+            .arg(data_dir.join("no-static"))
+            .env("RUST_LOG", "hausr=info")
+            .env("NO_COLOR", "1")
+            .env_remove("HAUSR_API_TOKEN")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("hausr starts");
+        let stdout = child.stdout.take().unwrap();
+        let log = Arc::new(Mutex::new(String::new()));
+        let (found, address) = mpsc::channel();
+        let sink = log.clone();
+        // Drains stdout for the process's whole life: a full pipe would block its logging.
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if let Some(url) = line.strip_prefix("hausr listening on ") {
+                    let _ = found.send(url.trim().to_owned());
+                }
+                let mut log = sink.lock().unwrap();
+                log.push_str(&line);
+                log.push('\n');
+            }
+        });
+        let url = match address.recv_timeout(Duration::from_secs(120)) {
+            Ok(url) => url,
+            Err(_) => {
+                let _ = child.kill();
+                panic!(
+                    "the server printed no address; its output:\n{}",
+                    log.lock().unwrap()
+                );
+            }
+        };
+        let server = Server {
+            child,
+            url,
+            log,
+            http: Client::builder()
+                .timeout(Duration::from_secs(60))
+                .build()
+                .unwrap(),
+        };
+        assert!(server.healthy(), "{}", server.log());
+        server
+    }
+
+    fn log(&self) -> String {
+        self.log.lock().unwrap().clone()
+    }
+
+    fn get(&self, path: &str) -> reqwest::blocking::Response {
+        self.http
+            .get(format!("{}{path}", self.url))
+            .send()
+            .unwrap_or_else(|e| panic!("GET {path}: {e}\n{}", self.log()))
+    }
+
+    fn get_json(&self, path: &str) -> Value {
+        let response = self.get(path);
+        assert_eq!(response.status(), StatusCode::OK, "GET {path}");
+        response.json().unwrap()
+    }
+
+    fn post(&self, path: &str, content_type: &str, body: Vec<u8>) -> reqwest::blocking::Response {
+        self.http
+            .post(format!("{}{path}", self.url))
+            .header("content-type", content_type)
+            .body(body)
+            .send()
+            .unwrap_or_else(|e| panic!("POST {path}: {e}\n{}", self.log()))
+    }
+
+    /// POSTs JSON and expects `status`; returns the body.
+    fn post_json(&self, path: &str, body: &Value, status: StatusCode) -> Value {
+        let response = self.post(path, "application/json", body.to_string().into_bytes());
+        assert_eq!(response.status(), status, "POST {path} {body}");
+        response.json().unwrap()
+    }
+
+    fn healthy(&self) -> bool {
+        let health = self.get("/healthz");
+        health.status() == StatusCode::OK && health.json::<Value>().unwrap()["status"] == "ok"
+    }
+
+    /// Polls the job until `done` holds.
+    fn wait_for_job(&self, job: &str, done: impl Fn(&Value) -> bool) -> Value {
+        let deadline = Instant::now() + Duration::from_secs(300);
+        loop {
+            let current = self.get_json(&format!("/jobs/{job}"));
+            if done(&current) {
+                return current;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "job never got there: {current}\n{}",
+                self.log()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// SIGKILL (what `Child::kill` sends on Unix): no handler runs, nothing is flushed.
+    fn kill(mut self) {
+        self.child.kill().expect("the server can be killed");
+        self.child.wait().expect("the killed server is reaped");
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn ended(job: &Value) -> bool {
+    matches!(
+        job["status"].as_str(),
+        Some("succeeded" | "failed" | "cancelled")
+    )
+}
+
+/// Network sizes that train in seconds on two cores.
+fn tiny_net() -> Value {
+    json!({"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32})
+}
+
+#[test]
+fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothing() {
+    let started = Instant::now();
+    let data = tempfile::tempdir().unwrap();
+    let server = Server::start(data.path());
+
+    let scene = server.post("/scenes", "application/zip", tiny_zip());
+    assert_eq!(scene.status(), StatusCode::CREATED);
+    let scene: Value = scene.json().unwrap();
+    let scene_id = scene["id"].as_str().unwrap().to_owned();
+    for state in [3, 10] {
+        server.post_json(
+            &format!("/scenes/{scene_id}/goals"),
+            &json!({"state": state}),
+            StatusCode::CREATED,
+        );
+    }
+
+    let pretrain = server.post_json(
+        "/jobs",
+        &json!({"kind": "pretrain", "scene": scene_id, "config": {
+            "steps": 400, "batch_size": 32, "agents": 4, "resolution": 36, "device": "cpu",
+            "threads": 2, "report_every": 200, "net": tiny_net()}}),
+        StatusCode::ACCEPTED,
+    );
+    let pretrain_id = pretrain["id"].as_str().unwrap().to_owned();
+    let pretrained_job = server.wait_for_job(&pretrain_id, ended);
+    assert_eq!(pretrained_job["status"], "succeeded", "{pretrained_job}");
+    let pretrained = pretrained_job["output_checkpoint"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+
+    // Resolution and network sizes come from the pretrain checkpoint.
+    let total_steps = 6400;
+    let train = server.post_json(
+        "/jobs",
+        &json!({"kind": "train", "checkpoint": pretrained, "config": {
+            "steps": total_steps, "agents": 4, "epochs": 1, "device": "cpu", "threads": 2,
+            "report_every": 320, "checkpoint_every": 1280}}),
+        StatusCode::ACCEPTED,
+    );
+    let train_id = train["id"].as_str().unwrap().to_owned();
+    let output = train["output_checkpoint"].as_str().unwrap().to_owned();
+
+    // What the server has acknowledged, to compare after the crash.
+    let scenes_before = server.get_json("/scenes");
+    let goals_before = server.get_json(&format!("/scenes/{scene_id}/goals"));
+    let pretrain_before = server.get_json(&format!("/jobs/{pretrain_id}"));
+    let pretrained_detail = server.get_json(&format!("/checkpoints/{pretrained}"));
+    let weights_before = server
+        .get(&format!("/checkpoints/{pretrained}/weights"))
+        .bytes()
+        .unwrap();
+
+    let running = server.wait_for_job(&train_id, |job| {
+        job["checkpoint_step"].as_u64() > Some(0) || ended(job)
+    });
+    assert_eq!(running["status"], "running", "killed too late: {running}");
+    let checkpointed = running["checkpoint_step"].as_u64().unwrap();
+    assert!(checkpointed < total_steps, "{running}");
+    assert_eq!(running["attempts"], 1);
+    eprintln!(
+        "killing the server {:?} in, at step {} with a checkpoint at {checkpointed}",
+        started.elapsed(),
+        running["step"]
+    );
+    server.kill();
+
+    let server = Server::start(data.path());
+    assert!(
+        server.log().contains("back in the queue"),
+        "start-up requeues the job:\n{}",
+        server.log()
+    );
+    // Queued or running again (or, on a fast machine, already done), never given up on.
+    let requeued = server.get_json(&format!("/jobs/{train_id}"));
+    assert!(
+        matches!(
+            requeued["status"].as_str(),
+            Some("queued" | "running" | "succeeded")
+        ),
+        "{requeued}"
+    );
+    // Wound back to the newest checkpoint it recorded (a later one may have landed between
+    // the poll and the kill), never to the start.
+    let resume_step = requeued["checkpoint_step"].as_u64().unwrap();
+    assert!(resume_step >= checkpointed, "{requeued}");
+
+    let finished = server.wait_for_job(&train_id, ended);
+    assert_eq!(
+        finished["status"],
+        "succeeded",
+        "{finished}\n{}",
+        server.log()
+    );
+    assert_eq!(finished["attempts"], 2, "it ran again after the restart");
+    assert_eq!(finished["error"], Value::Null);
+    assert_eq!(finished["output_checkpoint"], json!(output));
+    let detail = server.get_json(&format!("/checkpoints/{output}"));
+    assert_eq!(detail["finished"], true, "{detail}");
+    assert!(detail["steps"].as_u64().unwrap() >= total_steps, "{detail}");
+    assert_eq!(detail["parent"], json!(pretrained));
+
+    // Resumed, not restarted: the second attempt's reports continue after the checkpoint (a
+    // run from scratch would report steps the first attempt already reported).
+    let series = server.get_json(&format!("/jobs/{train_id}/metrics"));
+    let steps: Vec<u64> = series["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["step"].as_u64().unwrap())
+        .collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    assert!(
+        steps.iter().any(|&s| s <= resume_step) && steps.iter().any(|&s| s > resume_step),
+        "points from both attempts: {steps:?}"
+    );
+
+    // Nothing acknowledged before the crash is lost.
+    assert_eq!(server.get_json("/scenes"), scenes_before);
+    assert_eq!(
+        server.get_json(&format!("/scenes/{scene_id}/goals")),
+        goals_before
+    );
+    assert_eq!(
+        server.get_json(&format!("/jobs/{pretrain_id}")),
+        pretrain_before
+    );
+    assert_eq!(
+        server.get_json(&format!("/checkpoints/{pretrained}"))["meta"],
+        pretrained_detail["meta"]
+    );
+    let weights_after = server
+        .get(&format!("/checkpoints/{pretrained}/weights"))
+        .bytes()
+        .unwrap();
+    assert!(
+        weights_after == weights_before,
+        "the pretrain weights changed"
+    );
+    let jobs = server.get_json("/jobs");
+    let ids: Vec<&str> = jobs["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, vec![train_id.as_str(), pretrain_id.as_str()]);
+
+    assert!(server.healthy());
+    let metrics = server.get("/metrics");
+    assert_eq!(metrics.status(), StatusCode::OK);
+    assert!(metrics.text().unwrap().contains("hausr_jobs"));
+    eprintln!("crash test took {:?}", started.elapsed());
+}
