@@ -296,7 +296,10 @@ async fn scenes_upload_list_describe_view_and_delete() {
         .unwrap();
     // The detail is the listing's record plus every state's pose.
     let poses = described.as_object_mut().unwrap().remove("poses").unwrap();
-    assert_eq!(poses.as_array().unwrap().len() as u64, created["states"].as_u64().unwrap());
+    assert_eq!(
+        poses.as_array().unwrap().len() as u64,
+        created["states"].as_u64().unwrap()
+    );
     assert!([0, 90, 180, 270].contains(&poses[5]["heading"].as_u64().unwrap()));
     assert_eq!(described, created);
 
