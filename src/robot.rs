@@ -407,28 +407,18 @@ fn report(
     outcomes: Vec<EpisodeOutcome>,
     mut latencies: Vec<f64>,
 ) -> RobotReport {
-    let n = outcomes.len().max(1) as f64;
-    let successes: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| o.success).collect();
+    let figures = crate::train::evaluate::EpisodeFigures::of(
+        outcomes.iter().map(|o| (o.success, o.length, o.shortest)),
+    );
     latencies.sort_by(f64::total_cmp);
     RobotReport {
         checkpoint,
         goal,
         episodes: outcomes.len(),
-        success_rate: successes.len() as f64 / n,
-        mean_length: outcomes.iter().map(|o| f64::from(o.length)).sum::<f64>() / n,
-        length_ratio: (!successes.is_empty()).then(|| {
-            successes
-                .iter()
-                .map(|o| f64::from(o.length) / f64::from(o.shortest.max(1)))
-                .sum::<f64>()
-                / successes.len() as f64
-        }),
-        spl: outcomes
-            .iter()
-            .filter(|o| o.success)
-            .map(|o| f64::from(o.shortest) / f64::from(o.length.max(o.shortest).max(1)))
-            .sum::<f64>()
-            / n,
+        success_rate: figures.success_rate,
+        mean_length: figures.mean_length,
+        length_ratio: figures.length_ratio,
+        spl: figures.spl,
         steps: latencies.len(),
         latency_ms_p50: percentile(&latencies, 0.5),
         latency_ms_p99: percentile(&latencies, 0.99),

@@ -406,6 +406,42 @@ fn run_random(
         .collect()
 }
 
+/// The figures every evaluation reports over a set of episodes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeFigures {
+    pub success_rate: f64,
+    /// Failures count with their (cut) length.
+    pub mean_length: f64,
+    /// Mean of length ÷ shortest over successes; `None` without one.
+    pub length_ratio: Option<f64>,
+    /// Success weighted by path length (Anderson et al. 2018).
+    pub spl: f64,
+}
+
+impl EpisodeFigures {
+    /// From `(success, length, shortest)` per episode.
+    pub fn of(episodes: impl Iterator<Item = (bool, u32, u32)>) -> EpisodeFigures {
+        let (mut count, mut successes, mut lengths, mut ratios, mut spl) =
+            (0usize, 0usize, 0.0, 0.0, 0.0);
+        for (success, length, shortest) in episodes {
+            count += 1;
+            lengths += f64::from(length);
+            if success {
+                successes += 1;
+                ratios += f64::from(length) / f64::from(shortest.max(1));
+                spl += f64::from(shortest) / f64::from(length.max(shortest).max(1));
+            }
+        }
+        let n = count.max(1) as f64;
+        EpisodeFigures {
+            success_rate: successes as f64 / n,
+            mean_length: lengths / n,
+            length_ratio: (successes > 0).then(|| ratios / successes as f64),
+            spl: spl / n,
+        }
+    }
+}
+
 fn summarize(
     goals: &[usize],
     trained: &[usize],
@@ -423,32 +459,17 @@ fn summarize(
                 .filter(|(e, _)| e.goal_index == goal_index)
                 .map(|(_, o)| o)
                 .collect();
+            let figures =
+                EpisodeFigures::of(rows.iter().map(|o| (o.success, o.length, o.shortest)));
             let n = rows.len().max(1) as f64;
-            let successes: Vec<&&Outcome> = rows.iter().filter(|o| o.success).collect();
             GoalEvaluation {
                 goal,
                 trained: trained.contains(&goal),
                 episodes: per_goal,
-                success_rate: successes.len() as f64 / n,
-                mean_length: rows.iter().map(|o| f64::from(o.length)).sum::<f64>() / n,
-                length_ratio: (!successes.is_empty()).then(|| {
-                    successes
-                        .iter()
-                        .map(|o| f64::from(o.length) / f64::from(o.shortest.max(1)))
-                        .sum::<f64>()
-                        / successes.len() as f64
-                }),
-                spl: rows
-                    .iter()
-                    .map(|o| {
-                        if o.success {
-                            f64::from(o.shortest) / f64::from(o.length.max(o.shortest).max(1))
-                        } else {
-                            0.0
-                        }
-                    })
-                    .sum::<f64>()
-                    / n,
+                success_rate: figures.success_rate,
+                mean_length: figures.mean_length,
+                length_ratio: figures.length_ratio,
+                spl: figures.spl,
                 mean_shortest: rows.iter().map(|o| f64::from(o.shortest)).sum::<f64>() / n,
             }
         })
