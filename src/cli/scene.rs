@@ -17,7 +17,8 @@ pub enum SceneCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Convert a scene (HDF5, .zip, .tar.gz) to a native archive (.zip or .tar.gz by extension).
+    /// Convert a scene (HDF5, .zip, .tar.gz) to another of these formats (by the output's
+    /// extension: .zip, .tar.gz, .h5).
     Convert { input: PathBuf, output: PathBuf },
     /// Render a scene from a floor plan with the built-in ray caster.
     Generate(GenerateArgs),
@@ -37,7 +38,7 @@ pub struct GenerateArgs {
     pub width: u32,
     #[arg(long, default_value_t = 300)]
     pub height: u32,
-    /// Where to write the scene archive.
+    /// Where to write the scene (.zip, .tar.gz or .h5).
     #[arg(short, long)]
     pub output: PathBuf,
 }

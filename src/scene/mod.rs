@@ -325,10 +325,16 @@ impl Scene {
         }
     }
 
-    /// Writes the scene as a native archive (`.zip`, or `.tar.gz` when the path ends so),
-    /// atomically: a temporary file beside the target, renamed into place.
+    /// Writes the scene as a native archive (`.zip`, or `.tar.gz` when the path ends so) or,
+    /// for `.h5`/`.hdf5`, in the Zhu et al. HDF5 layout, atomically: a temporary file beside
+    /// the target, renamed into place.
     pub fn save(&self, path: &Path) -> Result<(), SceneError> {
-        archive::write(self, path)
+        let extension = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+        if extension.eq_ignore_ascii_case("h5") || extension.eq_ignore_ascii_case("hdf5") {
+            hdf5::write(self, path)
+        } else {
+            archive::write(self, path)
+        }
     }
 
     pub fn name(&self) -> &str {
