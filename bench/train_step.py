@@ -4,7 +4,10 @@ Same networks (the paper's siamese actor-critic: 3 convolutions 8/4/3 with strid
 FC to 512, state ⊕ goal → FC-1024 → FC-512 → scene FC-512 → π, V (FC-512), ψ (FC-512)), same
 batch (agents × t_max), same work per update: t_max acting forwards without gradient at batch
 `agents`, then `epochs` × `minibatches` forward+backward passes and RMSProp steps.
-Prints training frames/s. Run with the project's venv: `.venv/bin/python bench/train_step.py`.
+HAUSR's extra work is included as hausr does it: φ(s_{t+1}) from the (frozen) state-representation
+encoder for every sample, and one RMSProp step of the reward network (ω over the goal frames,
+r ≈ φ·ω). Prints training frames/s. Run with the project's venv:
+`.venv/bin/python bench/train_step.py`.
 """
 import argparse
 import time
@@ -27,6 +30,18 @@ class Tower(nn.Module):
 
     def forward(self, x):
         return torch.relu(self.fc(self.convs(x).flatten(1)))
+
+
+class RewardTower(Tower):
+    """ω_g: the same 3-convolution tower over one goal frame."""
+
+    def __init__(self, channels, resolution, features):
+        super().__init__(channels, resolution, features)
+        c1 = channels[0]
+        self.convs[0] = nn.Conv2d(1, c1, 8, 4)
+
+    def forward(self, x):
+        return self.fc(self.convs(x).flatten(1))
 
 
 class ActorCritic(nn.Module):
@@ -58,7 +73,10 @@ def main():
     torch.set_num_threads(a.threads)
     r, m, t = a.resolution, a.agents, a.t_max
     net = ActorCritic((32, 64, 64), r, 512, 1024, 512)
+    encoder = Tower((32, 64, 64), r, 512)
+    reward = RewardTower((32, 64, 64), r, 512)
     opt = torch.optim.RMSprop(net.parameters(), lr=7e-4, alpha=0.99, eps=1e-5)
+    reward_opt = torch.optim.RMSprop(reward.parameters(), lr=7e-4, alpha=0.99, eps=1e-5)
     frames = torch.randint(0, 255, (180, r, r), dtype=torch.uint8)
     goals = torch.randint(0, 180, (5,))
     batch = m * t
@@ -75,6 +93,8 @@ def main():
                 torch.multinomial(logits.softmax(-1), 1)
                 stacks.append(idx)
             stacks = torch.cat(stacks)
+            next_stacks = stacks.roll(1, 0)
+            phi_next = nn.functional.normalize(encoder(frames[next_stacks].float().div(255)), dim=1)
         actions = torch.randint(0, 4, (batch,))
         adv = torch.randn(batch)
         ret = torch.randn(batch)
@@ -93,6 +113,12 @@ def main():
                 loss.backward()
                 nn.utils.clip_grad_norm_(net.parameters(), 40.0)
                 opt.step()
+        omega = reward(frames[goals].float().div(255).unsqueeze(1))[slots]
+        reward_loss = (ret - (phi_next * omega).sum(-1)).pow(2).mean()
+        reward_opt.zero_grad()
+        reward_loss.backward()
+        nn.utils.clip_grad_norm_(reward.parameters(), 40.0)
+        reward_opt.step()
 
     update()
     start = time.perf_counter()
