@@ -764,6 +764,9 @@ components:
         entropy_beta: { type: number }
         value_weight: { type: number }
         psi_weight: { type: number }
+        psi_as_average:
+          type: boolean
+          description: The ψ head predicts the discounted average (1 − γ)ψ of φ instead of the sum ψ.
         lambda: { type: number }
         lambda_initial: { type: number }
         lambda_warmup_iterations: { type: integer, minimum: 0, maximum: 18446744073709551615 }
@@ -772,6 +775,22 @@ components:
         minibatches: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         clip_ratio: { type: number }
         normalize_advantages: { type: boolean }
+        auxiliary_goals:
+          type: number
+          minimum: 0
+          exclusiveMaximum: 1
+          description: Share of the agents that train on goals drawn at random from the scene's states, a new one every episode (0 = only the job's goals, as in the paper).
+        auxiliary_start_radius:
+          type: integer
+          minimum: 0
+          maximum: 4294967295
+          description: Auxiliary episodes start at most this many steps from their goal (0 = anywhere).
+        auxiliary_max_steps: { type: integer, minimum: 1, maximum: 4294967295 }
+        held_out_goals:
+          type: array
+          maxItems: 100000
+          items: { type: integer, minimum: 0, maximum: 18446744073709551615 }
+          description: States never drawn as auxiliary goals, so that they stay unseen.
         max_steps: { type: [integer, 'null'], minimum: 1, maximum: 4294967295 }
         episodes: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         greedy: { type: boolean }

@@ -251,3 +251,69 @@ fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
         config.steps.div_ceil(320) * 320 - stopped.steps
     );
 }
+
+/// Auxiliary goals: half the agents chase goals drawn from the scene's other states, never
+/// from the held-out ones; the checkpoint records which states stayed unseen, and evaluation
+/// reports exactly those as unseen.
+#[test]
+fn auxiliary_goals_spare_the_held_out_states() {
+    let _serial = one_at_a_time();
+    let scene = scene();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let held_out = vec![THIRD, 30];
+    let config = JobConfig {
+        steps: 6_400,
+        auxiliary_goals: 0.5,
+        held_out_goals: held_out.clone(),
+        ..config()
+    };
+    assert_eq!(config.auxiliary_agents(TRAINED.len()), 8);
+    let meta = train::train(
+        &scene,
+        &TRAINED,
+        Method::Hausr,
+        &config,
+        None,
+        &out,
+        &mut NoProgress,
+    )
+    .unwrap();
+    assert_eq!(meta.held_out_goals, Some(held_out.clone()));
+    assert!(
+        meta.metrics.contains_key("auxiliary_success_rate"),
+        "{:?}",
+        meta.metrics
+    );
+    assert!(meta.trained_on(TRAINED[0]) && meta.trained_on(7));
+    assert!(!meta.trained_on(THIRD) && !meta.trained_on(30));
+
+    let report = train::evaluate(
+        &scene,
+        &[TRAINED[0], 7, THIRD],
+        &out,
+        &JobConfig {
+            episodes: 2,
+            ..config.clone()
+        },
+        &mut NoProgress,
+    )
+    .unwrap();
+    let trained: Vec<bool> = report.goals.iter().map(|g| g.trained).collect();
+    assert_eq!(trained, vec![true, true, false]);
+
+    let err = train::train(
+        &scene,
+        &TRAINED,
+        Method::Hausr,
+        &JobConfig {
+            held_out_goals: vec![scene.len()],
+            ..config
+        },
+        None,
+        &dir.path().join("bad"),
+        &mut NoProgress,
+    )
+    .unwrap_err();
+    assert!(format!("{err:#}").contains("held_out_goals"), "{err:#}");
+}

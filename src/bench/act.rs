@@ -91,6 +91,7 @@ impl JobRunner for FreshModelRunner {
             parent: None,
             config: config.clone(),
             created_at: checkpoint::now_rfc3339(),
+            held_out_goals: None,
         };
         std::fs::create_dir_all(out)?;
         checkpoint::write_atomic(&out.join(checkpoint::WEIGHTS_FILE), |temp| model.save(temp))?;

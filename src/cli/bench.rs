@@ -39,8 +39,9 @@ pub struct LearnBenchArgs {
     pub expected_frames: u64,
     #[arg(long, default_value_t = 100)]
     pub episodes: usize,
-    #[arg(long)]
-    pub skip_baseline: bool,
+    /// Methods to train, in order (`hausr`, `baseline`).
+    #[arg(long, value_delimiter = ',', default_value = "hausr,baseline")]
+    pub methods: Vec<Method>,
     /// Random-policy transitions collected for pretraining.
     #[arg(long, default_value_t = 40_000)]
     pub pretrain_steps: u64,
@@ -80,19 +81,26 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
         args.learn.goals.clone()
     };
     let unseen = learn::spread_goals(&scene, args.unseen, &trained);
-    let config = args.learn.job_config()?;
+    let mut config = args.learn.job_config()?;
+    // Unseen goals must stay unseen: never drawn as auxiliary goals either.
+    for &goal in &unseen {
+        if !config.held_out_goals.contains(&goal) {
+            config.held_out_goals.push(goal);
+        }
+    }
     let mut eval_config = config.clone();
     eval_config.episodes = args.episodes;
     eval_config.greedy = false;
     println!(
-        "scene {} ({} states); trained goals {:?}; unseen goals {:?}; {} min per method; resolution {}, {} agents",
+        "scene {} ({} states); trained goals {:?}; unseen goals {:?} (held out); {} min per method; resolution {}, {} agents, auxiliary goals {}",
         scene.name(),
         scene.len(),
         trained,
         unseen,
         args.minutes,
         config.resolution,
-        config.agents
+        config.agents,
+        config.auxiliary_goals
     );
     std::fs::create_dir_all(&args.work_dir)?;
     let pretrained = args.work_dir.join("pretrain");
@@ -122,13 +130,8 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
         evaluations: args.evaluations,
         work_dir: args.work_dir.clone(),
     };
-    let methods: &[Method] = if args.skip_baseline {
-        &[Method::Hausr]
-    } else {
-        &[Method::Hausr, Method::Baseline]
-    };
     let mut rows = Vec::new();
-    for &method in methods {
+    for &method in &args.methods {
         rows.extend(bench.run(method, &pretrained)?);
     }
     println!("{}", learn::header());

@@ -82,14 +82,26 @@ pub struct NavEnv {
 
 impl NavEnv {
     pub fn new(scene: Arc<Scene>, goal: usize, config: EnvConfig) -> Result<NavEnv, EnvError> {
+        Self::with_starts(scene, goal, config, |_| true)
+    }
+
+    /// Like [`new`](Self::new), with episodes starting only from the reachable states that
+    /// `keep` accepts (all of them if it accepts none).
+    pub fn with_starts(
+        scene: Arc<Scene>,
+        goal: usize,
+        config: EnvConfig,
+        keep: impl Fn(usize) -> bool,
+    ) -> Result<NavEnv, EnvError> {
         if goal >= scene.len() {
             return Err(EnvError::GoalOutOfRange {
                 goal,
                 states: scene.len(),
             });
         }
-        let starts: Arc<[u32]> = scene
-            .start_states(goal)
+        let all = scene.start_states(goal);
+        let kept: Vec<usize> = all.iter().copied().filter(|&s| keep(s)).collect();
+        let starts: Arc<[u32]> = if kept.is_empty() { all } else { kept }
             .into_iter()
             .map(|s| s as u32)
             .collect();

@@ -77,6 +77,20 @@ impl VecNavEnv {
         &self.envs
     }
 
+    /// Writes each environment's current goal.
+    pub fn write_goals(&self, goals: &mut [usize]) {
+        for (goal, env) in goals.iter_mut().zip(&self.envs) {
+            *goal = env.goal();
+        }
+    }
+
+    /// Replaces environment `index` by `env` and starts a new episode in it.
+    pub fn replace(&mut self, index: usize, mut env: NavEnv) {
+        env.reset(&mut self.rngs[index]);
+        self.envs[index] = env;
+        self.returns[index] = 0.0;
+    }
+
     /// Replaces environment `index`'s goal and starts a new episode for it.
     pub fn set_goal(&mut self, index: usize, goal: usize) -> Result<(), EnvError> {
         let config = *self.envs[index].config();

@@ -45,6 +45,7 @@ fn write_fake_checkpoint(spec: &JobSpec, steps: u64) -> CheckpointMeta {
         parent: None,
         config: spec.config.clone(),
         created_at: crate::train::checkpoint::now_rfc3339(),
+        held_out_goals: None,
     };
     write_meta(out, &meta).unwrap();
     meta

@@ -45,6 +45,10 @@ pub struct CheckpointMeta {
     /// The configuration of the job that wrote it.
     pub config: JobConfig,
     pub created_at: String,
+    /// Set when auxiliary goals were drawn anywhere in the lineage: then every state of the
+    /// scene was a potential training goal except these, the only ones never trained on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out_goals: Option<Vec<usize>>,
 }
 
 impl CheckpointMeta {
@@ -52,6 +56,16 @@ impl CheckpointMeta {
 
     pub fn is_finished(&self) -> bool {
         self.steps >= self.total_steps
+    }
+
+    /// Whether the networks were trained towards `goal`: one of the lineage's goals, or, with
+    /// auxiliary goals, any state not held out.
+    pub fn trained_on(&self, goal: usize) -> bool {
+        self.goals.contains(&goal)
+            || self
+                .held_out_goals
+                .as_ref()
+                .is_some_and(|held_out| !held_out.contains(&goal))
     }
 }
 

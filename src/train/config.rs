@@ -53,7 +53,7 @@ impl JobKind {
 }
 
 /// The actor-critic's advantage.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// λ·Âψ + ÂV with the ψ TD loss: the paper's method.
@@ -90,6 +90,9 @@ pub struct JobConfig {
     pub entropy_beta: f64,
     pub value_weight: f64,
     pub psi_weight: f64,
+    /// The ψ head predicts the discounted *average* (1 − γ)ψ of φ instead of the sum ψ: on
+    /// φ's scale, so that L_ψ's gradients do not swamp the policy's in the shared layers.
+    pub psi_as_average: bool,
     /// λ after the warm-up.
     pub lambda: f64,
     /// λ during the warm-up ("a very low value").
@@ -106,6 +109,19 @@ pub struct JobConfig {
     pub clip_ratio: f64,
     /// Normalise advantages within a batch.
     pub normalize_advantages: bool,
+    /// Share of the agents that train on auxiliary goals: states of the scene drawn at random,
+    /// a new one every episode, instead of the job's goals (0 = the paper: only the job's
+    /// goals). A handful of goals teaches a network those goals; many teach it to use the
+    /// goal image it is shown (docs/training.md).
+    pub auxiliary_goals: f64,
+    /// Auxiliary episodes start at most this many steps from their goal (0 = anywhere): near
+    /// starts make successes, and so the lesson "walk to what you are shown", frequent.
+    pub auxiliary_start_radius: u32,
+    /// Step limit of an auxiliary episode.
+    pub auxiliary_max_steps: u32,
+    /// States never drawn as auxiliary goals, so that they stay unseen and measure
+    /// generalisation honestly.
+    pub held_out_goals: Vec<usize>,
 
     /// Episode step limit (5,000 in training, 500 in evaluation when unset).
     pub max_steps: Option<u32>,
@@ -147,6 +163,7 @@ impl Default for JobConfig {
             entropy_beta: 0.01,
             value_weight: 0.5,
             psi_weight: 0.1,
+            psi_as_average: true,
             lambda: 0.001,
             lambda_initial: 0.0,
             lambda_warmup_iterations: 5_000,
@@ -157,6 +174,10 @@ impl Default for JobConfig {
             minibatches: 4,
             clip_ratio: 0.2,
             normalize_advantages: true,
+            auxiliary_goals: 0.5,
+            auxiliary_start_radius: 8,
+            auxiliary_max_steps: 100,
+            held_out_goals: Vec::new(),
             max_steps: None,
             episodes: 100,
             greedy: false,
@@ -237,6 +258,18 @@ impl JobConfig {
                 self.resolution
             ));
         }
+        if !(0.0..1.0).contains(&self.auxiliary_goals) {
+            return Err(format!(
+                "config key 'auxiliary_goals' must be in [0, 1), got {}",
+                self.auxiliary_goals
+            ));
+        }
+        if self.held_out_goals.len() > 100_000 {
+            return Err("config key 'held_out_goals' lists more than 100000 states".into());
+        }
+        if self.auxiliary_max_steps == 0 {
+            return Err("config key 'auxiliary_max_steps' must be positive".into());
+        }
         if self.max_steps == Some(0) {
             return Err("config key 'max_steps' must be positive".into());
         }
@@ -248,6 +281,22 @@ impl JobConfig {
         }
         self.net.validate()?;
         Ok(())
+    }
+
+    /// How many of the `agents` train on auxiliary goals: the configured share, leaving at
+    /// least one agent for each of the job's `goals`.
+    pub fn auxiliary_agents(&self, goals: usize) -> usize {
+        let wanted = (self.agents as f64 * self.auxiliary_goals).round() as usize;
+        wanted.min(self.agents.saturating_sub(goals))
+    }
+
+    /// ψ = `psi_scale()` × the ψ head's output.
+    pub fn psi_scale(&self) -> f64 {
+        if self.psi_as_average && self.gamma < 1.0 {
+            1.0 / (1.0 - self.gamma)
+        } else {
+            1.0
+        }
     }
 
     /// λ in effect after `updates` batched updates.

@@ -203,7 +203,12 @@ pub fn evaluate(
         &model, &bank, scene, goals, &episodes, max_steps, config, progress,
     )?;
     let random = run_random(scene, goals, &episodes, max_steps, config.seed);
-    let trained = &meta.goals;
+    let trained: Vec<usize> = goals
+        .iter()
+        .copied()
+        .filter(|&g| meta.trained_on(g))
+        .collect();
+    let trained = &trained;
     Ok(EvaluationReport::new(
         Some(checkpoint.dir.display().to_string()),
         config,

@@ -191,6 +191,7 @@ pub fn pretrain(
         parent: None,
         config: config.clone(),
         created_at: checkpoint::now_rfc3339(),
+        held_out_goals: None,
     };
     super::usr::save_checkpoint(out, &model, &[], &meta)?;
     save_reconstructions(

@@ -16,7 +16,9 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use tch::{Kind, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::{Device, Kind, Tensor};
 
 use super::checkpoint::{self, Checkpoint, CheckpointMeta};
 use super::config::{JobConfig, JobKind, Method};
@@ -24,13 +26,16 @@ use super::progress::{Progress, ProgressReport, Window};
 use super::rmsprop::RmsProp;
 use super::rollout::{self, RolloutBuffers};
 use super::Stopped;
-use crate::env::{EnvConfig, EpisodeEnd, SceneFrames, VecNavEnv};
+use crate::env::{EnvConfig, EpisodeEnd, NavEnv, SceneFrames, VecNavEnv};
 use crate::nets::model::FrameBank;
 use crate::nets::{HausrModel, RewardNet};
 use crate::scene::Scene;
 
 /// Episodes the moving-window metrics average over.
 const METRIC_WINDOW: usize = 200;
+
+/// Mixed into the seed of the auxiliary-goal draws, so they do not repeat the start states'.
+const AUXILIARY_GOAL_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
 
 /// Trains (or fine-tunes) the actor-critic on `goals` and writes checkpoints into `out`.
 ///
@@ -72,11 +77,13 @@ pub fn train(
         Checkpoint::open_if_present(out)?.filter(|c| c.meta.kind == kind && !c.meta.is_finished());
     let mut parent = None;
     let mut lineage_goals = Vec::new();
+    let mut inherited_held_out = None;
     if let Some(start) = resume.as_ref() {
         check_compatible(&start.meta, config, scene)?;
         model.load(&start.weights_path())?;
         parent = start.meta.parent.clone();
         lineage_goals = start.meta.goals.clone();
+        inherited_held_out = start.meta.held_out_goals.clone();
     } else if let Some(init) = init {
         let start = Checkpoint::open(init)?;
         if start.meta.kind == JobKind::Pretrain {
@@ -90,6 +97,7 @@ pub fn train(
             check_compatible(&start.meta, config, scene)?;
             model.load(&start.weights_path())?;
             lineage_goals = start.meta.goals.clone();
+            inherited_held_out = start.meta.held_out_goals.clone();
         }
         parent = Some(init.display().to_string());
     }
@@ -98,6 +106,24 @@ pub fn train(
             lineage_goals.push(goal);
         }
     }
+    if let Some(&bad) = config.held_out_goals.iter().find(|&&g| g >= scene.len()) {
+        bail!(
+            "config key 'held_out_goals' names state {bad}, but the scene has {} states",
+            scene.len()
+        );
+    }
+    let auxiliary_agents = config.auxiliary_agents(goals.len());
+    let auxiliary_pool: Vec<usize> = (0..scene.len())
+        .filter(|g| !config.held_out_goals.contains(g) && !scene.start_states(*g).is_empty())
+        .collect();
+    if auxiliary_agents > 0 && auxiliary_pool.is_empty() {
+        bail!("every reachable state is held out: no auxiliary goals are left to draw");
+    }
+    let held_out_goals = lineage_held_out(
+        inherited_held_out,
+        (auxiliary_agents > 0).then_some(config.held_out_goals.as_slice()),
+        &lineage_goals,
+    );
 
     let uses_psi = method == Method::Hausr;
     let mut ac_optimizer = RmsProp::new(
@@ -122,33 +148,62 @@ pub fn train(
     }
 
     let agents = config.agents;
-    let agent_goals: Vec<usize> = (0..agents).map(|i| goals[i % goals.len()]).collect();
+    let job_agents = agents - auxiliary_agents;
+    let (mut steps, mut updates) = resume
+        .as_ref()
+        .map_or((0, 0), |c| (c.meta.steps, c.meta.updates));
+    let mut goal_rng = ChaCha8Rng::seed_from_u64(config.seed ^ steps ^ AUXILIARY_GOAL_STREAM);
+    let mut draw_auxiliary = || auxiliary_pool[goal_rng.gen_range(0..auxiliary_pool.len())];
+    let agent_goals: Vec<usize> = (0..agents)
+        .map(|i| {
+            if i < job_agents {
+                goals[i % goals.len()]
+            } else {
+                draw_auxiliary()
+            }
+        })
+        .collect();
     let env_config = EnvConfig {
         max_steps: config.max_steps.unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
         ..EnvConfig::training()
     };
-    let (mut steps, mut updates) = resume
-        .as_ref()
-        .map_or((0, 0), |c| (c.meta.steps, c.meta.updates));
     // A resumed run draws fresh episodes from a seed moved on by its progress.
     let mut envs = VecNavEnv::new(scene.clone(), &agent_goals, env_config, config.seed ^ steps)
         .context("setting up the training environments")?;
+    let auxiliary_env = |goal: usize| {
+        let radius = config.auxiliary_start_radius;
+        NavEnv::with_starts(
+            scene.clone(),
+            goal,
+            EnvConfig {
+                max_steps: config.auxiliary_max_steps,
+                ..env_config
+            },
+            |start| radius == 0 || scene.distance(start, goal).is_some_and(|d| d <= radius),
+        )
+        .expect("auxiliary goals are reachable states")
+    };
+    for (index, &goal) in agent_goals.iter().enumerate().skip(job_agents) {
+        envs.replace(index, auxiliary_env(goal));
+    }
 
-    let goal_states = Tensor::from_slice(&goals.iter().map(|&g| g as i64).collect::<Vec<_>>());
-    let slot_of_agent: Vec<i64> = agent_goals
-        .iter()
-        .map(|g| goals.iter().position(|x| x == g).unwrap() as i64)
-        .collect();
-    let slots = Tensor::from_slice(&slot_of_agent).to_device(device);
     let t_max = config.t_max;
-    let batch_slots = slots.repeat([t_max as i64]);
-    let goal_stacks = bank.goal_stacks(&goal_states);
-    let goal_frames = bank.goal_frames(&goal_states);
-
     let mut buffers = RolloutBuffers::new(t_max, agents);
+    let mut goal_slots = vec![0i64; t_max * agents];
     let mut stack_now = vec![0i64; agents * crate::env::nav::STACK];
+    let mut goal_now = vec![0usize; agents];
     let mut ended: Vec<EpisodeEnd> = Vec::new();
     let mut stats = TrainingStats::new(goals);
+    let mut auxiliary_stats = TrainingStats::new(&[]);
+    let episode_metrics = |stats: &TrainingStats, auxiliary_stats: &TrainingStats| {
+        let mut metrics = stats.metrics();
+        if auxiliary_agents > 0 {
+            for (key, value) in auxiliary_stats.metrics() {
+                metrics.insert(format!("auxiliary_{key}"), value);
+            }
+        }
+        metrics
+    };
     let total = config.steps;
     let started = Instant::now();
     let steps_at_start = steps;
@@ -179,6 +234,7 @@ pub fn train(
             parent: parent.clone(),
             config: config.clone(),
             created_at: checkpoint::now_rfc3339(),
+            held_out_goals: held_out_goals.clone(),
         };
         save_checkpoint(out, model, &[ac, reward], &meta)?;
         Ok(meta)
@@ -186,14 +242,18 @@ pub fn train(
 
     while steps < total {
         // --- rollout (no gradients; weights fixed until the update) ---
+        let mut rollout_goals = RolloutGoals::default();
         let (old_log_probs, values, psi, bootstrap_value, bootstrap_psi) = tch::no_grad(|| {
-            let goal_features = model.ac.embed(&goal_stacks);
-            let agent_goal_features = goal_features.index_select(0, &slots);
+            let embed_goals = |states: &Tensor| model.ac.embed(&bank.goal_stacks(states));
             let mut log_probs = Vec::with_capacity(t_max);
             let mut values = Vec::with_capacity(t_max);
             let mut psis = Vec::with_capacity(t_max);
             for t in 0..t_max {
                 envs.write_stack_indices(&mut stack_now);
+                envs.write_goals(&mut goal_now);
+                let range = t * agents..(t + 1) * agents;
+                rollout_goals.slots(&goal_now, &mut goal_slots[range.clone()], embed_goals);
+                let agent_goal_features = rollout_goals.gather(&goal_slots[range.clone()], device);
                 let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, 4]);
                 let output = model
                     .ac
@@ -210,10 +270,10 @@ pub fn train(
                     .squeeze_dim(-1);
                 let actions: Vec<i64> =
                     Vec::try_from(actions.to_device(tch::Device::Cpu)).expect("actions");
-                let range = t * agents..(t + 1) * agents;
                 let stack_range = range.start * 4..range.end * 4;
                 buffers.stacks[stack_range.clone()].copy_from_slice(&stack_now);
                 buffers.actions[range.clone()].copy_from_slice(&actions);
+                let ended_before = ended.len();
                 envs.step(
                     &actions,
                     &mut buffers.rewards[range.clone()],
@@ -221,15 +281,24 @@ pub fn train(
                     &mut buffers.next_stacks[stack_range],
                     &mut ended,
                 );
+                for episode in &ended[ended_before..] {
+                    if episode.env >= job_agents {
+                        envs.replace(episode.env, auxiliary_env(draw_auxiliary()));
+                    }
+                }
                 log_probs.push(chosen);
                 values.push(output.value);
                 psis.push(output.psi);
             }
             envs.write_stack_indices(&mut stack_now);
+            envs.write_goals(&mut goal_now);
+            let mut last_slots = vec![0i64; agents];
+            rollout_goals.slots(&goal_now, &mut last_slots, embed_goals);
             let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, 4]);
-            let last = model
-                .ac
-                .heads(&model.ac.embed(&bank.states(&stacks)), &agent_goal_features);
+            let last = model.ac.heads(
+                &model.ac.embed(&bank.states(&stacks)),
+                &rollout_goals.gather(&last_slots, device),
+            );
             (
                 Tensor::stack(&log_probs, 0),
                 Tensor::stack(&values, 0),
@@ -240,8 +309,17 @@ pub fn train(
         });
         steps += (agents * t_max) as u64;
         for episode in ended.drain(..) {
-            stats.record(&episode);
+            if episode.env < job_agents {
+                stats.record(&episode);
+            } else {
+                auxiliary_stats.record(&episode);
+            }
         }
+        // Each distinct goal of the rollout is embedded once per minibatch, with gradients.
+        let goal_states = rollout_goals.states_tensor();
+        let goal_stacks = bank.goal_stacks(&goal_states);
+        let goal_frames = bank.goal_frames(&goal_states);
+        let batch_slots = Tensor::from_slice(&goal_slots).to_device(device);
 
         // --- targets and advantages ---
         let batch = (agents * t_max) as i64;
@@ -271,6 +349,11 @@ pub fn train(
                 return (value_advantage.shallow_clone(), None, None);
             }
             let d = config.net.feature_dim;
+            // The head predicts ψ in the units `psi_scale` says; Âψ and the TD targets are
+            // computed on ψ itself, and the target goes back into the head's units.
+            let psi_scale = config.psi_scale();
+            let psi = &psi * psi_scale;
+            let bootstrap_psi = &bootstrap_psi * psi_scale;
             let phi_next = model.repr.phi(&bank.states(&next_stacks));
             let omega = model
                 .reward
@@ -291,7 +374,8 @@ pub fn train(
                 &bootstrap_psi,
                 config.gamma,
             )
-            .reshape([batch, d]);
+            .reshape([batch, d])
+                / psi_scale;
             (
                 psi_advantage * lambda + &value_advantage,
                 Some(target),
@@ -423,7 +507,7 @@ pub fn train(
         if steps >= next_report || steps >= total {
             next_report = steps + config.report_every;
             let elapsed = started.elapsed().as_secs_f64().max(1e-9);
-            let mut metrics = stats.metrics();
+            let mut metrics = episode_metrics(&stats, &auxiliary_stats);
             metrics.extend(last_losses.clone());
             metrics.insert("updates".into(), updates as f64);
             progress.report(&ProgressReport {
@@ -434,7 +518,7 @@ pub fn train(
             });
         }
         if progress.should_stop() {
-            let mut metrics = stats.metrics();
+            let mut metrics = episode_metrics(&stats, &auxiliary_stats);
             metrics.extend(last_losses.clone());
             save(
                 &model,
@@ -449,7 +533,7 @@ pub fn train(
         }
         if steps >= next_checkpoint && steps < total {
             next_checkpoint = steps + config.checkpoint_every;
-            let mut metrics = stats.metrics();
+            let mut metrics = episode_metrics(&stats, &auxiliary_stats);
             metrics.extend(last_losses.clone());
             save(
                 &model,
@@ -462,7 +546,7 @@ pub fn train(
             progress.checkpoint_written(out, steps);
         }
     }
-    let mut metrics = stats.metrics();
+    let mut metrics = episode_metrics(&stats, &auxiliary_stats);
     metrics.extend(last_losses);
     let meta = save(
         &model,
@@ -474,6 +558,74 @@ pub fn train(
     )?;
     progress.checkpoint_written(out, steps);
     Ok(meta)
+}
+
+/// The distinct goals of one rollout, each embedded once while the weights are fixed; samples
+/// refer to them by slot.
+#[derive(Default)]
+struct RolloutGoals {
+    states: Vec<usize>,
+    /// `[slots, d]` features of `states`, in order.
+    features: Option<Tensor>,
+}
+
+impl RolloutGoals {
+    /// Writes each agent's slot into `slots`, embedding (with `embed`, over a `[k]` tensor of
+    /// states) the goals seen for the first time.
+    fn slots(&mut self, goals: &[usize], slots: &mut [i64], embed: impl Fn(&Tensor) -> Tensor) {
+        let mut missing: Vec<i64> = Vec::new();
+        for (slot, &goal) in slots.iter_mut().zip(goals) {
+            *slot = match self.states.iter().position(|&g| g == goal) {
+                Some(index) => index as i64,
+                None => {
+                    self.states.push(goal);
+                    missing.push(goal as i64);
+                    (self.states.len() - 1) as i64
+                }
+            };
+        }
+        if !missing.is_empty() {
+            let new = embed(&Tensor::from_slice(&missing));
+            self.features = Some(match self.features.take() {
+                Some(old) => Tensor::cat(&[old, new], 0),
+                None => new,
+            });
+        }
+    }
+
+    /// Features for each of `slots`.
+    fn gather(&self, slots: &[i64], device: Device) -> Tensor {
+        let features = self.features.as_ref().expect("slots were assigned first");
+        features.index_select(0, &Tensor::from_slice(slots).to_device(device))
+    }
+
+    fn states_tensor(&self) -> Tensor {
+        Tensor::from_slice(&self.states.iter().map(|&g| g as i64).collect::<Vec<_>>())
+    }
+}
+
+/// The states a checkpoint was never trained towards, if auxiliary goals were drawn anywhere in
+/// its lineage (`None` otherwise: then only its goals were trained on). `held_out` is this job's
+/// list when it draws auxiliary goals; a state stays held out only if no job drew it or trained
+/// on it.
+fn lineage_held_out(
+    inherited: Option<Vec<usize>>,
+    held_out: Option<&[usize]>,
+    lineage_goals: &[usize],
+) -> Option<Vec<usize>> {
+    let mut states: Vec<usize> = match (inherited, held_out) {
+        (None, None) => return None,
+        (Some(inherited), None) => inherited,
+        (None, Some(held_out)) => held_out.to_vec(),
+        (Some(inherited), Some(held_out)) => inherited
+            .into_iter()
+            .filter(|g| held_out.contains(g))
+            .collect(),
+    };
+    states.retain(|g| !lineage_goals.contains(g));
+    states.sort_unstable();
+    states.dedup();
+    Some(states)
 }
 
 /// A checkpoint can seed this run only if its networks have the same shapes and it was made
@@ -636,5 +788,55 @@ impl TrainingStats {
             }
         }
         m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn held_out_goals_follow_the_lineage() {
+        // No auxiliary goals anywhere: only the goals were trained on.
+        assert_eq!(lineage_held_out(None, None, &[1, 2]), None);
+        // This job draws auxiliary goals: its held-out list, less the goals it trains on.
+        assert_eq!(
+            lineage_held_out(None, Some(&[5, 3, 2, 3]), &[1, 2]),
+            Some(vec![3, 5])
+        );
+        // A parent drew them; this job does not: the parent's list stands, less new goals.
+        assert_eq!(
+            lineage_held_out(Some(vec![3, 5, 7]), None, &[7]),
+            Some(vec![3, 5])
+        );
+        // Both drew them: a state stays unseen only if neither job could draw it.
+        assert_eq!(
+            lineage_held_out(Some(vec![3, 5, 7]), Some(&[5, 7, 9]), &[]),
+            Some(vec![5, 7])
+        );
+    }
+
+    #[test]
+    fn rollout_goals_embed_each_goal_once() {
+        let mut goals = RolloutGoals::default();
+        let embedded = std::cell::RefCell::new(Vec::new());
+        let embed = |states: &Tensor| {
+            let states: Vec<i64> = Vec::try_from(states).unwrap();
+            embedded.borrow_mut().extend(states.iter().copied());
+            Tensor::from_slice(&states)
+                .to_kind(Kind::Float)
+                .unsqueeze(1)
+        };
+        let mut slots = [0i64; 3];
+        goals.slots(&[7, 9, 7], &mut slots, embed);
+        assert_eq!(slots, [0, 1, 0]);
+        goals.slots(&[9, 4, 7], &mut slots, embed);
+        assert_eq!(slots, [1, 2, 0]);
+        assert_eq!(*embedded.borrow(), vec![7, 9, 4]);
+        let gathered: Vec<f32> =
+            Vec::try_from(goals.gather(&[2, 0, 1], Device::Cpu).squeeze_dim(1)).unwrap();
+        assert_eq!(gathered, vec![4.0, 7.0, 9.0]);
+        let states: Vec<i64> = Vec::try_from(goals.states_tensor()).unwrap();
+        assert_eq!(states, vec![7, 9, 4]);
     }
 }
