@@ -36,6 +36,8 @@ fn quick(overrides: Value) -> Value {
         "report_every": 320,
         "checkpoint_every": 640,
         "lambda_warmup_iterations": 40,
+        // Goal 20 stays unseen: never drawn as an auxiliary goal, so the evaluation marks it so.
+        "held_out_goals": [20],
         "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}
     });
     for (key, value) in overrides.as_object().unwrap() {

@@ -1,6 +1,7 @@
 //! `hausr bench train`: training frames/s of the paper-sized configuration next to the compute
-//! bound — forward+backward samples/s of the same actor-critic at the same batch, measured in
-//! the same process — so the gap is the trainer's own overhead.
+//! bound — forward+backward samples/s of the same actor-critic at the same minibatch size,
+//! measured in the same process — so the gap is the trainer's own overhead (and HAUSR's extra
+//! networks: φ of the next states and the reward network's update).
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -13,17 +14,38 @@ use crate::train::{self, JobConfig, Method, Progress, ProgressReport};
 
 pub struct TrainSpeed {
     pub training_frames_per_second: f64,
-    /// Actor-critic forward+backward samples/s at batch `agents × t_max`.
+    /// Actor-critic forward+backward samples/s at the update's minibatch size.
     pub bound_samples_per_second: f64,
     /// Rollout-side forward (no gradient) samples/s at batch `agents`.
     pub acting_samples_per_second: f64,
 }
 
-struct LastReport(Option<ProgressReport>);
+/// Frames/s between the first report (after the first update, whose allocations and one-off
+/// setup are not the steady state) and the last.
+#[derive(Default)]
+struct SteadyRate {
+    first: Option<(u64, Instant)>,
+    last: Option<(u64, Instant)>,
+}
 
-impl Progress for LastReport {
+impl Progress for SteadyRate {
     fn report(&mut self, report: &ProgressReport) {
-        self.0 = Some(report.clone());
+        let now = (report.step, Instant::now());
+        if self.first.is_none() {
+            self.first = Some(now);
+        }
+        self.last = Some(now);
+    }
+}
+
+impl SteadyRate {
+    fn frames_per_second(&self) -> f64 {
+        match (self.first, self.last) {
+            (Some((s0, t0)), Some((s1, t1))) if s1 > s0 => {
+                (s1 - s0) as f64 / (t1 - t0).as_secs_f64().max(1e-9)
+            }
+            _ => 0.0,
+        }
     }
 }
 
@@ -39,7 +61,13 @@ pub fn measure(
             .threads
             .unwrap_or_else(crate::device::available_cores),
     );
-    let batch = (config.agents * config.t_max) as i64;
+    // The update runs forward+backward on minibatches, so that is the batch the bound uses.
+    let minibatches = if config.epochs > 1 {
+        config.minibatches.max(1)
+    } else {
+        1
+    };
+    let batch = (config.agents * config.t_max / minibatches).max(1) as i64;
     let model = HausrModel::new(&config.net, config.resolution, device);
     let r = i64::from(config.resolution);
     let states = Tensor::rand([batch, 4, r, r], (Kind::Float, device));
@@ -60,7 +88,7 @@ pub fn measure(
     };
     step(&model);
     let started = Instant::now();
-    let repeats = 3;
+    let repeats = 3 * minibatches as i64;
     for _ in 0..repeats {
         step(&model);
     }
@@ -83,10 +111,10 @@ pub fn measure(
 
     let dir = tempfile::tempdir()?;
     let mut run_config = config.clone();
-    run_config.steps = (config.agents * config.t_max) as u64 * updates;
+    run_config.steps = (config.agents * config.t_max) as u64 * (updates + 1);
     run_config.report_every = 1;
     run_config.checkpoint_every = u64::MAX / 2;
-    let mut sink = LastReport(None);
+    let mut sink = SteadyRate::default();
     train::train(
         scene,
         goals,
@@ -97,7 +125,7 @@ pub fn measure(
         &mut sink,
     )?;
     Ok(TrainSpeed {
-        training_frames_per_second: sink.0.map_or(0.0, |r| r.frames_per_second),
+        training_frames_per_second: sink.frames_per_second(),
         bound_samples_per_second: bound,
         acting_samples_per_second: acting,
     })

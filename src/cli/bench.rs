@@ -58,8 +58,8 @@ pub struct LearnBenchArgs {
 pub struct TrainBenchArgs {
     #[arg(long, default_value = render::DEFAULT_LAYOUT)]
     pub layout: String,
-    /// Updates to time.
-    #[arg(long, default_value_t = 6)]
+    /// Updates to time (after one untimed warm-up update).
+    #[arg(long, default_value_t = 8)]
     pub updates: u64,
     #[command(flatten)]
     pub learn: super::learn::LearnArgs,
@@ -164,9 +164,14 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
         tch::get_num_threads()
     );
     println!(
-        "actor-critic forward+backward  {:>9.0} samples/s (batch {})",
+        "actor-critic forward+backward  {:>9.0} samples/s (batch {}, the update's minibatch)",
         speed.bound_samples_per_second,
         config.agents * config.t_max
+            / if config.epochs > 1 {
+                config.minibatches.max(1)
+            } else {
+                1
+            }
     );
     println!(
         "actor-critic forward (acting)  {:>9.0} samples/s (batch {})",

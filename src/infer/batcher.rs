@@ -297,9 +297,9 @@ pub fn policy(
         .map_err(tch_error)?
         .to_device(device)
         .to_kind(kind);
-    let heads = model.ac.heads(&state_features, &goal_features);
-    let probabilities = host_f32(&heads.logits.f_softmax(-1, Kind::Float).map_err(tch_error)?)?;
-    let values = host_f32(&heads.value)?;
+    let (logits, value) = model.ac.policy_value(&state_features, &goal_features);
+    let probabilities = host_f32(&logits.f_softmax(-1, Kind::Float).map_err(tch_error)?)?;
+    let values = host_f32(&value)?;
     if probabilities.len() as i64 != b * ACTIONS || values.len() as i64 != b {
         return Err("the model's output has an unexpected shape".into());
     }

@@ -70,6 +70,35 @@ impl ActorCritic {
     /// Heads from state features `[B, d]` and goal features `[B, d]`. Goal features are
     /// computed once per distinct goal and gathered, which halves the convolution work.
     pub fn heads(&self, state_features: &Tensor, goal_features: &Tensor) -> ActorCriticOutput {
+        let x = self.shared(state_features, goal_features);
+        let (logits, value) = self.policy_value_from(&x);
+        ActorCriticOutput {
+            logits,
+            value,
+            psi: self.psi.forward(&self.psi_hidden.forward(&x).relu()),
+        }
+    }
+
+    /// π's logits and V only: what acting needs, without the ψ head's work.
+    pub fn policy_value(
+        &self,
+        state_features: &Tensor,
+        goal_features: &Tensor,
+    ) -> (Tensor, Tensor) {
+        self.policy_value_from(&self.shared(state_features, goal_features))
+    }
+
+    fn policy_value_from(&self, x: &Tensor) -> (Tensor, Tensor) {
+        (
+            self.policy.forward(x),
+            self.value
+                .forward(&self.value_hidden.forward(x).relu())
+                .squeeze_dim(-1),
+        )
+    }
+
+    /// The layers every head shares: fusion, trunk and the scene branch.
+    fn shared(&self, state_features: &Tensor, goal_features: &Tensor) -> Tensor {
         let joint = match self.fusion_kind {
             Fusion::Concat => Tensor::cat(&[state_features, goal_features], 1),
             Fusion::Interaction => Tensor::cat(
@@ -84,15 +113,7 @@ impl ActorCritic {
         };
         let x = self.fusion.forward(&joint).relu();
         let x = self.trunk.forward(&x).relu();
-        let x = self.scene_branch.forward(&x).relu();
-        ActorCriticOutput {
-            logits: self.policy.forward(&x),
-            value: self
-                .value
-                .forward(&self.value_hidden.forward(&x).relu())
-                .squeeze_dim(-1),
-            psi: self.psi.forward(&self.psi_hidden.forward(&x).relu()),
-        }
+        self.scene_branch.forward(&x).relu()
     }
 
     pub fn forward(&self, states: &Tensor, goals: &Tensor) -> ActorCriticOutput {

@@ -335,15 +335,14 @@ fn run_policy(
             let actions: Vec<i64> = tch::no_grad(|| {
                 let states = bank.states(&Tensor::from_slice(&stacks).reshape([n, STACK as i64]));
                 let slot_tensor = Tensor::from_slice(&slots).to_device(device);
-                let output = model.ac.heads(
+                let (logits, _) = model.ac.policy_value(
                     &model.ac.embed(&states),
                     &goal_features.index_select(0, &slot_tensor),
                 );
                 let actions = if config.greedy {
-                    output.logits.argmax(-1, false)
+                    logits.argmax(-1, false)
                 } else {
-                    output
-                        .logits
+                    logits
                         .softmax(-1, Kind::Float)
                         .multinomial(1, true)
                         .squeeze_dim(-1)

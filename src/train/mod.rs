@@ -9,6 +9,7 @@
 pub mod checkpoint;
 pub mod config;
 pub mod evaluate;
+mod goals;
 pub mod pretrain;
 pub mod progress;
 pub mod rmsprop;

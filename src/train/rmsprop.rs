@@ -49,14 +49,9 @@ impl RmsProp {
             return 0.0;
         }
         let norm = tch::no_grad(|| {
-            let squares: Vec<Tensor> = grads
-                .iter()
-                .map(|g| g.pow_tensor_scalar(2).sum(tch::Kind::Float))
-                .collect();
-            Tensor::stack(&squares, 0)
-                .sum(tch::Kind::Float)
-                .sqrt()
-                .double_value(&[])
+            // One reduction per gradient, no gradient-sized temporaries.
+            let norms: Vec<Tensor> = grads.iter().map(Tensor::norm).collect();
+            Tensor::stack(&norms, 0).norm().double_value(&[])
         });
         if max_norm > 0.0 && norm > max_norm {
             let scale = max_norm / (norm + 1e-6);
@@ -70,16 +65,26 @@ impl RmsProp {
     }
 
     pub fn step(&mut self, learning_rate: f64) {
+        // The annealed rate reaches zero on the last update: nothing moves, and the update
+        // below divides by it.
+        if learning_rate == 0.0 {
+            return;
+        }
         tch::no_grad(|| {
             for ((_, param), ms) in self.params.iter_mut().zip(self.square_avg.iter_mut()) {
                 let grad = param.grad();
                 if !grad.defined() {
                     continue;
                 }
+                // In place where libtorch allows: this runs for every parameter at every
+                // minibatch, over millions of weights at the paper's sizes.
                 let _ = ms.g_mul_scalar_(self.decay);
                 let _ = ms.addcmul_(&grad, &grad.g_mul_scalar(1.0 - self.decay));
-                let update = &grad / (&*ms + self.epsilon).sqrt();
-                let _ = param.g_sub_(&(update * learning_rate));
+                // p + g / (−sqrt(ms + ε) / lr) = p − lr·g / sqrt(ms + ε)
+                let mut denominator = ms.g_add_scalar(self.epsilon);
+                let _ = denominator.sqrt_();
+                let _ = denominator.g_mul_scalar_(-1.0 / learning_rate);
+                let _ = param.addcdiv_(&grad, &denominator);
             }
         });
     }
