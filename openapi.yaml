@@ -786,6 +786,11 @@ components:
           maximum: 4294967295
           description: Auxiliary episodes start at most this many steps from their goal (0 = anywhere).
         auxiliary_max_steps: { type: integer, minimum: 1, maximum: 4294967295 }
+        reward_shaping:
+          type: number
+          minimum: 0
+          maximum: 10
+          description: Coefficient c of the potential-based shaping −c × (shortest-path steps to the goal) added to the rewards the value learns from (0 = the paper's sparse reward).
         held_out_goals:
           type: array
           maxItems: 100000

@@ -38,7 +38,7 @@ fn config() -> JobConfig {
     JobConfig {
         resolution: 36,
         agents: 16,
-        steps: 250_000,
+        steps: 300_000,
         seed: 0,
         device: hausr::device::DeviceChoice::Cpu,
         // One libtorch thread: these networks are too small to gain from two, and a second
@@ -100,6 +100,11 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
     );
 
     let trained = dir.path().join("train");
+    // The third goal stays unseen until fine-tuning: never drawn as an auxiliary goal.
+    let config = JobConfig {
+        held_out_goals: vec![THIRD],
+        ..config
+    };
     train::train(
         &scene,
         &TRAINED,

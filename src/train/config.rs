@@ -114,11 +114,17 @@ pub struct JobConfig {
     /// goals). A handful of goals teaches a network those goals; many teach it to use the
     /// goal image it is shown (docs/training.md).
     pub auxiliary_goals: f64,
-    /// Auxiliary episodes start at most this many steps from their goal (0 = anywhere): near
-    /// starts make successes, and so the lesson "walk to what you are shown", frequent.
+    /// Auxiliary episodes start at most this many steps from their goal (0 = anywhere, as
+    /// evaluation does). Near starts make arrivals frequent under the sparse reward; with
+    /// `reward_shaping` every step already says whether it came closer.
     pub auxiliary_start_radius: u32,
     /// Step limit of an auxiliary episode.
     pub auxiliary_max_steps: u32,
+    /// Coefficient c of the potential-based shaping −c × (shortest-path steps to the goal)
+    /// added to the rewards the value is trained on (0 = the paper's sparse reward). The scene's
+    /// graph is known in training, as in Habitat's geodesic-distance reward; acting never uses
+    /// it.
+    pub reward_shaping: f64,
     /// States never drawn as auxiliary goals, so that they stay unseen and measure
     /// generalisation honestly.
     pub held_out_goals: Vec<usize>,
@@ -175,8 +181,10 @@ impl Default for JobConfig {
             clip_ratio: 0.2,
             normalize_advantages: true,
             auxiliary_goals: 0.5,
-            auxiliary_start_radius: 8,
+            auxiliary_start_radius: 0,
             auxiliary_max_steps: 100,
+            // The departure that made unseen goals learnable in CPU-minutes (docs/training.md).
+            reward_shaping: 0.1,
             held_out_goals: Vec::new(),
             max_steps: None,
             episodes: 100,
@@ -262,6 +270,12 @@ impl JobConfig {
             return Err(format!(
                 "config key 'auxiliary_goals' must be in [0, 1), got {}",
                 self.auxiliary_goals
+            ));
+        }
+        if !(0.0..=10.0).contains(&self.reward_shaping) {
+            return Err(format!(
+                "config key 'reward_shaping' must be in [0, 10], got {}",
+                self.reward_shaping
             ));
         }
         if self.held_out_goals.len() > 100_000 {

@@ -274,6 +274,7 @@ pub fn train(
                 let stack_range = range.start * 4..range.end * 4;
                 buffers.stacks[stack_range.clone()].copy_from_slice(&stack_now);
                 buffers.actions[range.clone()].copy_from_slice(&actions);
+                buffers.goals[range.clone()].copy_from_slice(&goal_now);
                 let ended_before = ended.len();
                 envs.step(
                     &actions,
@@ -325,8 +326,27 @@ pub fn train(
         // --- targets and advantages ---
         let batch = (agents * t_max) as i64;
         let bootstrap: Vec<f32> = Vec::try_from(bootstrap_value.to_device(tch::Device::Cpu))?;
+        // Shaping enters the value path only: ω keeps predicting the task's reward.
+        let shaped_rewards: Vec<f32>;
+        let value_rewards = if config.reward_shaping > 0.0 {
+            let shaping = rollout::distance_shaping(
+                &buffers,
+                |from, to| scene.distance(from, to),
+                config.reward_shaping as f32,
+                config.gamma as f32,
+            );
+            shaped_rewards = buffers
+                .rewards
+                .iter()
+                .zip(&shaping)
+                .map(|(r, f)| r + f)
+                .collect();
+            &shaped_rewards
+        } else {
+            &buffers.rewards
+        };
         let returns_host = rollout::n_step_returns(
-            &buffers.rewards,
+            value_rewards,
             &buffers.dones,
             &bootstrap,
             config.gamma as f32,
