@@ -12,7 +12,9 @@ on the same starts beside them.
     .venv/bin/python bench/sb3_ppo.py --scene target/bathroom.h5 \\
         --trained 0,179,166,62,30 --unseen 1,154,78,... --minutes 20
 
-The trained/unseen goal lists are the ones `hausr bench learn` prints.
+The trained/unseen goal lists are the ones `hausr bench learn` prints. `--reward-shaping C`
+adds hausr's `reward_shaping`: C * (d(s, g) - 0.99 d(s', g)), d the shortest-path steps (PPO's
+gamma is 0.99 too), so the two can be compared on the same shaped rewards.
 """
 import argparse
 import json
@@ -32,6 +34,7 @@ GOAL_REWARD = 1.0
 STEP_REWARD = -0.01
 TRAINING_MAX_STEPS = 5000
 EVALUATION_MAX_STEPS = 500
+GAMMA = 0.99  # SB3 PPO's default, and hausr's
 
 
 class Scene:
@@ -62,8 +65,9 @@ class Scene:
 class NavEnv(gym.Env):
     """One agent, goals taken round-robin from `goals` by environment index."""
 
-    def __init__(self, scene, goals, index, seed):
+    def __init__(self, scene, goals, index, seed, shaping=0.0):
         self.scene, self.goal = scene, goals[index % len(goals)]
+        self.shaping = shaping
         self.starts = scene.starts(self.goal)
         r = scene.frames.shape[1]
         self.observation_space = gym.spaces.Box(0, 255, (STACK + 1, r, r), np.uint8)
@@ -81,11 +85,15 @@ class NavEnv(gym.Env):
         return self._obs(), {}
 
     def step(self, action):
+        before = self.scene.distance[self.state, self.goal]
         self.state = self.scene.next_state(self.state, int(action))
         self.history = self.history[1:] + [self.state]
         self.steps += 1
         reached = self.state == self.goal
         reward = GOAL_REWARD if reached else STEP_REWARD
+        after = self.scene.distance[self.state, self.goal]
+        if self.shaping > 0 and before >= 0 and after >= 0:
+            reward += self.shaping * (before - GAMMA * after)
         return self._obs(), reward, reached, self.steps >= TRAINING_MAX_STEPS and not reached, {}
 
 
@@ -164,13 +172,15 @@ def main():
     p.add_argument("--evaluate-every", type=int, default=600_000, help="frames between evaluations")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--reward-shaping", type=float, default=0.0,
+                   help="potential-based shaping coefficient, as hausr's reward_shaping")
     p.add_argument("--json-out")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     trained = [int(g) for g in a.trained.split(",")]
     unseen = [int(g) for g in a.unseen.split(",")]
     scene = Scene(a.scene, a.resolution)
-    env = DummyVecEnv([(lambda i=i: NavEnv(scene, trained, i, a.seed)) for i in range(a.envs)])
+    env = DummyVecEnv([(lambda i=i: NavEnv(scene, trained, i, a.seed, a.reward_shaping)) for i in range(a.envs)])
     model = PPO("CnnPolicy", env, seed=a.seed, verbose=0, device="cpu")
 
     random_rng = np.random.default_rng(a.seed + 1)
