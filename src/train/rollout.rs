@@ -74,9 +74,7 @@ pub fn distance_shaping(
                 distance(current(&buffers.stacks, i), goal),
                 distance(current(&buffers.next_stacks, i), goal),
             ) {
-                (Some(before), Some(after)) => {
-                    coefficient * (before as f32 - gamma * after as f32)
-                }
+                (Some(before), Some(after)) => coefficient * (before as f32 - gamma * after as f32),
                 _ => 0.0,
             }
         })
