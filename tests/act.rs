@@ -10,7 +10,7 @@ use base64::Engine;
 use hausr::bench::act::{provision, FreshModelRunner, Provisioned};
 use hausr::device::DeviceChoice;
 use hausr::env::preprocess_view;
-use hausr::infer::InferenceSettings;
+use hausr::infer::{InferenceSettings, PrecisionChoice};
 use hausr::nets::model::frames_from_u8;
 use hausr::nets::{frames_to_float, HausrModel};
 use hausr::robot::{self, GoalAs, RobotConfig};
@@ -69,6 +69,9 @@ impl TestServer {
             act: InferenceSettings {
                 device: DeviceChoice::Cpu,
                 threads: Some(1),
+                // These tests hold served answers to the in-process f32 policy within 1e-5;
+                // `auto` would serve bf16 on a CPU with native bfloat16.
+                precision: PrecisionChoice::F32,
                 ..InferenceSettings::default()
             },
             ..ServeConfig::default()
@@ -747,9 +750,9 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn bf16_serving_is_opt_in_and_close_to_f32() {
+async fn bf16_serving_is_close_to_f32_and_says_so_in_metrics() {
     let server =
-        TestServer::start_with(|config| config.act.precision = hausr::infer::Precision::Bf16).await;
+        TestServer::start_with(|config| config.act.precision = PrecisionChoice::Bf16).await;
     let p = server.provision().await;
     let scene = tiny_scene();
     let raw = raw_frames(&scene);
@@ -771,5 +774,19 @@ async fn bf16_serving_is_opt_in_and_close_to_f32() {
     for (b, f) in served.iter().zip(&exact) {
         assert!((b - f).abs() < 0.1, "bf16 {served:?} vs f32 {exact:?}");
     }
+    let metrics = server
+        .http
+        .get(format!("{}/metrics", server.url))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let info = format!(
+        "hausr_act_model_info{{checkpoint=\"{}\",precision=\"bf16\"",
+        p.checkpoint
+    );
+    assert!(metrics.contains(&info), "{info} in\n{metrics}");
     server.stop().await;
 }

@@ -28,7 +28,7 @@ use crate::device::DeviceChoice;
 use crate::env::preprocess_view;
 use axum::body::Bytes;
 
-use crate::infer::{self, InferenceSettings, Precision};
+use crate::infer::{self, InferenceSettings, ModelFrames, Precision, PrecisionChoice};
 use crate::jobs::{JobOutput, JobRunner, JobSpec};
 use crate::nets::HausrModel;
 use crate::robot::percentile;
@@ -239,7 +239,7 @@ pub struct ActBenchConfig {
     /// Measured seconds per point (after a short warm-up).
     pub seconds: f64,
     pub device: DeviceChoice,
-    pub precision: Precision,
+    pub precision: PrecisionChoice,
 }
 
 impl Default for ActBenchConfig {
@@ -252,7 +252,7 @@ impl Default for ActBenchConfig {
             clients: vec![1, 8, 64],
             seconds: 3.0,
             device: DeviceChoice::Cpu,
-            precision: Precision::F32,
+            precision: PrecisionChoice::Auto,
         }
     }
 }
@@ -309,6 +309,18 @@ pub struct ActBenchReport {
     /// Raw batched forward: (batch, samples/s, ms per batch).
     pub forward: Vec<(usize, f64, f64)>,
     pub rows: Vec<ActBenchRow>,
+    /// How far the served precision's policy is from f32's (absent when serving f32).
+    pub agreement: Option<Agreement>,
+}
+
+/// The served precision's π against f32's on every (state, goal) pair of the scene.
+#[derive(Debug, Clone, Serialize)]
+pub struct Agreement {
+    pub pairs: usize,
+    pub max_abs_difference: f64,
+    pub mean_abs_difference: f64,
+    /// Pairs whose most likely action is the same in both precisions.
+    pub greedy_agreement: f64,
 }
 
 impl ActBenchReport {
@@ -337,6 +349,16 @@ impl ActBenchReport {
                 row.raw_forward_per_second,
                 100.0 * row.requests_per_second / row.raw_forward_per_second.max(1e-9),
                 100.0 * row.requests_per_second / best.max(1e-9)
+            );
+        }
+        if let Some(a) = &self.agreement {
+            out += &format!(
+                "{} against f32 on {} (state, goal) pairs: max |Δπ| {:.2e}, mean |Δπ| {:.2e}, same greedy action {:.1} %\n",
+                self.precision,
+                a.pairs,
+                a.max_abs_difference,
+                a.mean_abs_difference,
+                100.0 * a.greedy_agreement
             );
         }
         let show = |l: Option<f64>| l.map_or("?".into(), |l| format!("{l:.2}"));
@@ -487,6 +509,7 @@ async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
         let (threads, precision, device) = (config.threads, config.precision, config.device);
         async move {
             let device = device.resolve()?;
+            let precision = precision.resolve(device);
             tokio::task::spawn_blocking(move || {
                 time_forward(&dir, threads, precision, device, &batches, &raw, seconds)
             })
@@ -526,13 +549,31 @@ async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
         }
     }
     running.shutdown().await?;
+    let served = config.precision.resolve(config.device.resolve()?);
+    let agreement = if served == Precision::F32 {
+        None
+    } else {
+        let (dir, scene, device) = (dir.clone(), scene.clone(), config.device.resolve()?);
+        let resolution = config.resolution;
+        Some(
+            tokio::task::spawn_blocking(move || {
+                precision_agreement(&dir, served, device, &scene, resolution)
+            })
+            .await??,
+        )
+    };
     Ok(ActBenchReport {
+        agreement,
         threads: config
             .threads
             .map_or_else(tch::get_num_threads, |t| t as i32),
         cores: crate::device::available_cores(),
         load_average: (load_before, load_average()),
-        precision: format!("{:?}", config.precision).to_lowercase(),
+        precision: config
+            .precision
+            .resolve(config.device.resolve()?)
+            .name()
+            .to_string(),
         forward,
         rows,
     })
@@ -647,6 +688,73 @@ fn load_average() -> Option<f64> {
 }
 
 /// Raw forward throughput per batch size: (batch, samples/s, ms per batch).
+/// π in `precision` against π in f32 for every state (its view and the next three's as the
+/// four frames) with every state as the goal.
+fn precision_agreement(
+    dir: &std::path::Path,
+    precision: Precision,
+    device: tch::Device,
+    scene: &Scene,
+    resolution: u32,
+) -> anyhow::Result<Agreement> {
+    let checkpoint = Checkpoint::open(dir)?;
+    let views: Vec<Vec<u8>> = (0..scene.len())
+        .map(|s| preprocess_view(scene.view(s), resolution))
+        .collect();
+    let n = views.len();
+    let policies = |precision: Precision| -> anyhow::Result<Vec<f32>> {
+        let mut model = HausrModel::new(&checkpoint.meta.net, checkpoint.meta.resolution, device);
+        model.load(&checkpoint.weights_path())?;
+        if precision == Precision::Bf16 {
+            model.vs.bfloat16();
+        }
+        let _no_grad = tch::no_grad_guard();
+        let goals =
+            infer::embed_goals(&model, precision, &views.concat()).map_err(anyhow::Error::msg)?;
+        let features = goals.len() / n;
+        let states: Vec<ModelFrames> = (0..n)
+            .map(|s| {
+                ModelFrames::prepare(
+                    &(0..4)
+                        .flat_map(|k| views[(s + k) % n].clone())
+                        .collect::<Vec<u8>>(),
+                    precision,
+                )
+            })
+            .collect();
+        let mut out = Vec::with_capacity(n * n * 4);
+        for goal in 0..n {
+            for chunk in states.chunks(64) {
+                let rows: Vec<&ModelFrames> = chunk.iter().collect();
+                let goal_rows = goals[goal * features..(goal + 1) * features].repeat(rows.len());
+                let (p, _) =
+                    infer::policy(&model, &rows, &goal_rows).map_err(anyhow::Error::msg)?;
+                out.extend(p);
+            }
+        }
+        Ok(out)
+    };
+    let exact = policies(Precision::F32)?;
+    let served = policies(precision)?;
+    let differences: Vec<f64> = exact
+        .iter()
+        .zip(&served)
+        .map(|(a, b)| f64::from((a - b).abs()))
+        .collect();
+    let greedy = |p: &[f32]| (0..4).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap_or(0);
+    let same = exact
+        .chunks_exact(4)
+        .zip(served.chunks_exact(4))
+        .filter(|(a, b)| greedy(a) == greedy(b))
+        .count();
+    Ok(Agreement {
+        pairs: n * n,
+        max_abs_difference: differences.iter().copied().fold(0.0, f64::max),
+        mean_abs_difference: differences.iter().sum::<f64>() / differences.len().max(1) as f64,
+        greedy_agreement: same as f64 / (n * n).max(1) as f64,
+    })
+}
+
 fn time_forward(
     dir: &std::path::Path,
     threads: Option<usize>,
@@ -671,12 +779,11 @@ fn time_forward(
         infer::embed_goals(&model, precision, &frames[..r * r]).map_err(anyhow::Error::msg)?;
     let mut out = Vec::new();
     for &batch in batches {
-        let pixels: Vec<u8> = frames
-            .iter()
-            .copied()
-            .cycle()
-            .take(frames.len() * batch)
+        // Requests arrive prepared (`InferenceService::act` prepares them before queueing).
+        let prepared: Vec<ModelFrames> = (0..batch)
+            .map(|_| ModelFrames::prepare(frames, precision))
             .collect();
+        let pixels: Vec<&ModelFrames> = prepared.iter().collect();
         let goals: Vec<f32> = goal
             .iter()
             .copied()
@@ -685,12 +792,12 @@ fn time_forward(
             .collect();
         let per_point = Duration::from_secs_f64(seconds.clamp(0.2, 3.0));
         for _ in 0..3 {
-            infer::policy(&model, precision, &pixels, &goals).map_err(anyhow::Error::msg)?;
+            infer::policy(&model, &pixels, &goals).map_err(anyhow::Error::msg)?;
         }
         let started = Instant::now();
         let mut iterations = 0usize;
         while started.elapsed() < per_point {
-            infer::policy(&model, precision, &pixels, &goals).map_err(anyhow::Error::msg)?;
+            infer::policy(&model, &pixels, &goals).map_err(anyhow::Error::msg)?;
             iterations += 1;
         }
         let elapsed = started.elapsed().as_secs_f64();

@@ -207,9 +207,9 @@ pub struct ActBenchArgs {
     pub seconds: f64,
     #[arg(long, default_value = "cpu")]
     pub device: crate::device::DeviceChoice,
-    /// f32 (the trained policy exactly) or bf16.
-    #[arg(long, value_enum, default_value_t = crate::infer::Precision::F32)]
-    pub precision: crate::infer::Precision,
+    /// auto (as `hausr serve`: bf16 where the CPU has native bfloat16), f32 or bf16.
+    #[arg(long, value_enum, default_value_t = crate::infer::PrecisionChoice::Auto)]
+    pub precision: crate::infer::PrecisionChoice,
     /// Write the report as JSON here too.
     #[arg(long)]
     pub json: Option<PathBuf>,

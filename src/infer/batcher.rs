@@ -16,8 +16,8 @@ use std::sync::Arc;
 use tch::{Device, Kind, Tensor};
 use tokio::sync::oneshot;
 
-use super::Precision;
-use crate::nets::{frames_to_float, model::frames_from_u8, HausrModel, ACTIONS, STACK};
+use super::precision::{ModelFrames, Precision};
+use crate::nets::{channels_last, frames_to_float, HausrModel, ACTIONS, STACK};
 use crate::train::CheckpointMeta;
 
 /// The goal of one request: features from the cache, or the goal's preprocessed frame
@@ -27,9 +27,9 @@ pub(super) enum JobGoal {
     Frame(Vec<u8>),
 }
 
-/// One request: four preprocessed frames (oldest first, `4×R×R`) and a goal.
+/// One request: its four frames, prepared for the model, and a goal.
 pub(super) struct Job {
-    pub frames: Vec<u8>,
+    pub frames: ModelFrames,
     pub goal: JobGoal,
     pub reply: oneshot::Sender<Result<Output, String>>,
 }
@@ -99,6 +99,20 @@ pub(super) fn spawn(
                     return;
                 }
             };
+            let warmed = catch_unwind(AssertUnwindSafe(|| {
+                let _no_grad = tch::no_grad_guard();
+                warm_up(&model, config.precision, config.max_batch.max(1))
+            }))
+            .unwrap_or_else(|panic| {
+                Err(format!(
+                    "warming the model up panicked: {}",
+                    panic_text(&panic)
+                ))
+            });
+            if let Err(e) = warmed {
+                let _ = ready.send(Err(e));
+                return;
+            }
             if ready.send(Ok(())).is_err() {
                 return;
             }
@@ -196,11 +210,12 @@ fn forward(
         if job.frames.len() != STACK as usize * frame_len || !goal_ok {
             return Err("a request reached the model with inputs of the wrong size".into());
         }
+        if job.frames.precision() != precision {
+            return Err("a request reached the model prepared for another precision".into());
+        }
     }
-    let mut pixels = Vec::with_capacity(b * STACK as usize * frame_len);
     let mut goal_pixels = Vec::new();
     for job in batch {
-        pixels.extend_from_slice(&job.frames);
         if let JobGoal::Frame(frame) = &job.goal {
             goal_pixels.extend_from_slice(frame);
         }
@@ -233,7 +248,8 @@ fn forward(
             }
         }
     }
-    let (probabilities, values) = policy(model, precision, &pixels, &goal_host)?;
+    let frames: Vec<&ModelFrames> = batch.iter().map(|job| &job.frames).collect();
+    let (probabilities, values) = policy(model, &frames, &goal_host)?;
     Ok(fresh
         .into_iter()
         .enumerate()
@@ -259,45 +275,109 @@ pub fn embed_goals(
 ) -> Result<Vec<f32>, String> {
     let r = model.resolution;
     let count = goal_frames.len() as i64 / (r * r);
-    let goals = frames_to_float(
-        &Tensor::from_slice(goal_frames)
-            .f_view([count, 1, r, r])
-            .map_err(tch_error)?
-            .to_device(model.device()),
-    )
-    .to_kind(precision.kind())
-    .expand([-1, STACK, -1, -1], false);
-    host_f32(&model.ac.embed(&goals))
+    let mut goals = Tensor::from_slice(goal_frames)
+        .f_view([count, 1, r, r])
+        .map_err(tch_error)?;
+    let padded = batch_bucket(count as usize) as i64;
+    if padded > count {
+        goals = Tensor::cat(
+            &[
+                goals,
+                Tensor::zeros([padded - count, 1, r, r], (Kind::Uint8, Device::Cpu)),
+            ],
+            0,
+        );
+    }
+    let goals = frames_to_float(&channels_last(
+        &goals
+            .to_device(model.device())
+            .expand([-1, STACK, -1, -1], false),
+    ))
+    .to_kind(precision.kind());
+    host_f32(&model.ac.embed(&goals).narrow(0, 0, count))
 }
 
-/// The policy over a batch: `frames` is `B×4×R×R` (oldest first per row), `goal_features`
+/// The batch size a batch of `requests` runs at: the next of a few fixed sizes (multiples of 4
+/// up to 64, of 32 beyond), the extra rows padding. oneDNN builds and JIT-compiles kernels for
+/// each new input shape, 4–15 ms at the paper's size on the development machine; with every
+/// size from 1 to 64 possible, these compilations kept arriving through a run and stalled all
+/// 64 clients at once (the p99 at 64 clients was 5× the p50). With a fixed set, [`warm_up`]
+/// compiles them all when the model loads.
+pub fn batch_bucket(requests: usize) -> usize {
+    match requests {
+        0..=2 => requests.max(1),
+        3..=64 => requests.div_ceil(4) * 4,
+        _ => requests.div_ceil(32) * 32,
+    }
+}
+
+/// Runs the policy and the goal embedding once at every batch size [`batch_bucket`] gives up to
+/// `max_batch`, so no request pays for building kernels.
+pub fn warm_up(model: &HausrModel, precision: Precision, max_batch: usize) -> Result<(), String> {
+    let r = model.resolution as usize;
+    let features = model.config.feature_dim as usize;
+    let frames = ModelFrames::prepare(&vec![0u8; STACK as usize * r * r], precision);
+    let mut size = 1;
+    while size <= batch_bucket(max_batch) {
+        let size_now = batch_bucket(size);
+        policy(
+            model,
+            &vec![&frames; size_now],
+            &vec![0.0; size_now * features],
+        )?;
+        embed_goals(model, precision, &vec![0u8; size_now * r * r])?;
+        size = size_now + 1;
+    }
+    Ok(())
+}
+
+/// The policy over a batch: one request's prepared frames per row, `goal_features`
 /// `B×feature_dim`; returns π (`B×4`, row-major) and V (`B`). This is the whole per-batch work of
 /// the inference thread, so `hausr bench act` times exactly it as the raw forward.
 pub fn policy(
     model: &HausrModel,
-    precision: Precision,
-    frames: &[u8],
+    frames: &[&ModelFrames],
     goal_features: &[f32],
 ) -> Result<(Vec<f32>, Vec<f32>), String> {
     let device = model.device();
     let r = model.resolution;
     let features = model.config.feature_dim;
-    let b = (frames.len() as i64) / (STACK * r * r);
-    if frames.len() as i64 != b * STACK * r * r
+    let b = frames.len() as i64;
+    let precision = frames
+        .first()
+        .map(|f| f.precision())
+        .ok_or("an empty batch reached the model")?;
+    if frames
+        .iter()
+        .any(|f| f.len() as i64 != STACK * r * r || f.precision() != precision)
         || goal_features.len() as i64 != b * features
-        || b == 0
     {
         return Err("a batch reached the model with inputs of the wrong size".into());
     }
-    let kind = precision.kind();
-    let states = frames_from_u8(frames, b, r, device).to_kind(kind);
-    let state_features = model.ac.embed(&states);
-    let goal_features = Tensor::from_slice(goal_features)
-        .f_view([b, features])
+    let mut rows: Vec<&Tensor> = frames.iter().map(|f| f.tensor()).collect();
+    let padded = batch_bucket(frames.len()) as i64;
+    rows.resize(padded as usize, rows[rows.len() - 1]);
+    // NCHW sizes over NHWC storage: channels-last, as `nets::channels_last` makes it.
+    let states = Tensor::f_stack(&rows, 0)
         .map_err(tch_error)?
-        .to_device(device)
-        .to_kind(kind);
+        .permute([0, 3, 1, 2])
+        .to_device(device);
+    let state_features = model.ac.embed(&states);
+    let mut goal_features = Tensor::from_slice(goal_features)
+        .f_view([b, features])
+        .map_err(tch_error)?;
+    if padded > b {
+        goal_features = Tensor::cat(
+            &[
+                goal_features,
+                Tensor::zeros([padded - b, features], (Kind::Float, Device::Cpu)),
+            ],
+            0,
+        );
+    }
+    let goal_features = goal_features.to_device(device).to_kind(precision.kind());
     let (logits, value) = model.ac.policy_value(&state_features, &goal_features);
+    let (logits, value) = (logits.narrow(0, 0, b), value.narrow(0, 0, b));
     let probabilities = host_f32(&logits.f_softmax(-1, Kind::Float).map_err(tch_error)?)?;
     let values = host_f32(&value)?;
     if probabilities.len() as i64 != b * ACTIONS || values.len() as i64 != b {

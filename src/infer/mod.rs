@@ -10,6 +10,7 @@
 
 pub mod batcher;
 mod lru;
+pub mod precision;
 
 use std::fmt::Write;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -22,6 +23,7 @@ use tokio::sync::{oneshot, OnceCell};
 pub use batcher::{embed_goals, policy, BatchStats, Output};
 use batcher::{Job, JobGoal, ThreadConfig};
 use lru::Lru;
+pub use precision::{ModelFrames, Precision, PrecisionChoice};
 
 use crate::device::DeviceChoice;
 use crate::nets::{MIN_RESOLUTION, STACK};
@@ -50,8 +52,8 @@ pub struct InferenceSettings {
     /// Preprocessed frames cached, keyed by the image as sent: a robot sends its last four
     /// views at every step, three of which it sent the step before, so each step decodes one.
     pub frame_cache: usize,
-    /// Numeric precision of the served forward.
-    pub precision: Precision,
+    /// Numeric precision of the served forward (resolved per model's device at load).
+    pub precision: PrecisionChoice,
     /// How long "the newest checkpoint of scene S" is remembered before asking the database
     /// again: a robot calling 100 times a second should not cost 100 queries a second.
     pub newest_ttl: Duration,
@@ -67,31 +69,8 @@ impl Default for InferenceSettings {
             max_models: 4,
             goal_cache: 1024,
             frame_cache: 2048,
-            precision: Precision::F32,
+            precision: PrecisionChoice::Auto,
             newest_ttl: Duration::from_secs(1),
-        }
-    }
-}
-
-/// The precision `/act` runs models in.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum Precision {
-    /// The trained weights as they are: the served policy equals the trained one to float
-    /// rounding.
-    #[default]
-    F32,
-    /// Weights and activations in bfloat16 (π and V still come back as f32). Several times the
-    /// batched throughput on CPUs with AMX or AVX-512 BF16 and on GPUs, at the cost of ~3
-    /// significant digits in π: greedy actions can differ from the trained policy's where two
-    /// actions are nearly tied. Opt-in.
-    Bf16,
-}
-
-impl Precision {
-    pub fn kind(self) -> tch::Kind {
-        match self {
-            Precision::F32 => tch::Kind::Float,
-            Precision::Bf16 => tch::Kind::BFloat16,
         }
     }
 }
@@ -115,10 +94,10 @@ pub struct InferenceArgs {
     /// Models kept loaded for /act.
     #[arg(long, env = "HAUSR_ACT_MODELS", default_value_t = 4)]
     pub act_models: usize,
-    /// Precision of the /act forward: f32 (the trained policy exactly) or bf16 (faster
-    /// batches on AMX/AVX-512-BF16 CPUs and GPUs, π to ~3 digits).
-    #[arg(long, env = "HAUSR_ACT_PRECISION", value_enum, default_value_t = Precision::F32)]
-    pub act_precision: Precision,
+    /// Precision of the /act forward: auto (bf16 on CPUs with AVX-512 BF16 or AMX, where it
+    /// is ~4× faster, f32 elsewhere), f32 (the trained policy exactly) or bf16 (π to ~3 digits).
+    #[arg(long, env = "HAUSR_ACT_PRECISION", value_enum, default_value_t = PrecisionChoice::Auto)]
+    pub act_precision: PrecisionChoice,
 }
 
 impl InferenceArgs {
@@ -185,6 +164,8 @@ pub struct LoadedModel {
     pub meta: CheckpointMeta,
     /// The scene of the checkpoint's row (`None` once that scene is deleted).
     pub scene: Option<Id>,
+    /// What this model's forward runs in.
+    pub precision: Precision,
     queue: SyncSender<Job>,
     depth: Arc<AtomicUsize>,
     capacity: usize,
@@ -247,7 +228,7 @@ impl LoadedModel {
         let (reply, answer) = oneshot::channel();
         self.depth.fetch_add(1, Ordering::Relaxed);
         let job = Job {
-            frames,
+            frames: ModelFrames::prepare(&frames, self.precision),
             goal: job_goal,
             reply,
         };
@@ -477,6 +458,7 @@ impl InferenceService {
             .device
             .resolve()
             .map_err(|e| InferError::Internal(format!("{e:#}")))?;
+        let precision = self.settings.precision.resolve(device);
         let (queue, jobs) = sync_channel(self.settings.queue_capacity.max(1));
         let depth = Arc::new(AtomicUsize::new(0));
         let stats = Arc::new(BatchStats::default());
@@ -486,7 +468,7 @@ impl InferenceService {
                 weights: checkpoint.weights_path(),
                 device,
                 threads: self.settings.threads,
-                precision: self.settings.precision,
+                precision,
                 max_batch: self.settings.max_batch,
                 name: format!("act-{}", &id.to_string()[..8]),
             },
@@ -503,10 +485,11 @@ impl InferenceService {
                 ))
             })?
             .map_err(|e| InferError::Internal(format!("loading checkpoint {id}: {e}")))?;
-        tracing::info!(checkpoint = %id, resolution = meta.resolution, ?device, "loaded a model for /act");
+        tracing::info!(checkpoint = %id, resolution = meta.resolution, ?device, precision = precision.name(), "loaded a model for /act");
         Ok(Arc::new(LoadedModel {
             id,
             scene: record.scene,
+            precision,
             capacity: self.settings.queue_capacity.max(1),
             goals: Mutex::new(Lru::new(self.settings.goal_cache)),
             meta,
@@ -549,6 +532,19 @@ impl InferenceService {
             "# HELP hausr_act_models_loaded Models loaded for /act.\n# TYPE hausr_act_models_loaded gauge\nhausr_act_models_loaded {}",
             models.len()
         );
+        let _ = writeln!(
+            out,
+            "# HELP hausr_act_model_info A loaded model and the precision its forward runs in.\n# TYPE hausr_act_model_info gauge"
+        );
+        for model in &models {
+            let _ = writeln!(
+                out,
+                "hausr_act_model_info{{checkpoint=\"{}\",precision=\"{}\",resolution=\"{}\"}} 1",
+                model.id,
+                model.precision.name(),
+                model.meta.resolution
+            );
+        }
         gauge(
             out,
             "hausr_act_queue_depth",

@@ -99,6 +99,17 @@ pub const ACTIONS: i64 = crate::scene::Action::COUNT as i64;
 /// Smallest input side the 8/4/3 convolution stack accepts.
 pub const MIN_RESOLUTION: u32 = 36;
 
+/// The same `[B, C, H, W]` values laid out channels-last (NHWC strides). oneDNN's convolutions
+/// take a faster path for such inputs, most of all in bfloat16 with AMX (measured on the
+/// 2-core development machine at 110×110, batch 64: 9.3 k samples/s against 6.5 k in NCHW;
+/// in f32 2.5 k against 2.2 k). Values are unchanged; only the strides differ.
+pub fn channels_last(frames: &tch::Tensor) -> tch::Tensor {
+    frames
+        .permute([0, 2, 3, 1])
+        .contiguous()
+        .permute([0, 3, 1, 2])
+}
+
 /// Turns 8-bit frames (any integer or float kind) into floats in [0, 1].
 pub fn frames_to_float(frames: &tch::Tensor) -> tch::Tensor {
     frames.to_kind(tch::Kind::Float) * (1.0 / 255.0)
