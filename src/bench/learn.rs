@@ -137,13 +137,16 @@ struct BudgetProgress<'a> {
 impl Progress for BudgetProgress<'_> {
     fn report(&mut self, report: &ProgressReport) {
         self.last_frames = report.step;
+        let metric = |name: &str| report.metrics.get(name).copied().unwrap_or(0.0);
         eprintln!(
-            "  {:?} {} frames, {:.0} fps, success {:.2}, entropy {:.3}",
+            "  {:?} {} frames, {:.0} fps, success {:.2}, entropy {:.3}, |ÂV| {:.3}, |Âψ| {:.3}",
             self.method,
             report.step,
             report.frames_per_second,
-            report.metrics.get("success_rate").copied().unwrap_or(0.0),
-            report.metrics.get("entropy").copied().unwrap_or(0.0)
+            metric("success_rate"),
+            metric("entropy"),
+            metric("value_advantage_abs"),
+            metric("psi_advantage_abs"),
         );
     }
 

@@ -365,6 +365,8 @@ pub fn train(
             0.0
         };
 
+        let value_advantage_scale = value_advantage.abs().mean(Kind::Float).double_value(&[]);
+        let mut psi_advantage_scale = None;
         let (advantages, psi_target, phi_next) = tch::no_grad(|| {
             if !uses_psi {
                 return (value_advantage.shallow_clone(), None, None);
@@ -389,6 +391,9 @@ pub fn train(
                 &omega,
                 config.gamma,
             );
+            // What λ weighs: Âψ's size beside ÂV's says how much of the policy gradient the
+            // successor features steer.
+            psi_advantage_scale = Some(psi_advantage.abs().mean(Kind::Float).double_value(&[]));
             let target = rollout::psi_targets(
                 &phi_next.reshape([t_max as i64, agents as i64, d]),
                 &dones.reshape([t_max as i64, agents as i64]),
@@ -521,6 +526,10 @@ pub fn train(
         last_losses = sums.means();
         last_losses.insert("learning_rate".into(), learning_rate);
         last_losses.insert("lambda".into(), lambda);
+        last_losses.insert("value_advantage_abs".into(), value_advantage_scale);
+        if let Some(scale) = psi_advantage_scale {
+            last_losses.insert("psi_advantage_abs".into(), scale);
+        }
         if let Some(loss) = reward_loss {
             last_losses.insert("reward_loss".into(), loss);
         }
