@@ -796,6 +796,9 @@ components:
           maxItems: 100000
           items: { type: integer, minimum: 0, maximum: 18446744073709551615 }
           description: States never drawn as auxiliary goals, so that they stay unseen.
+        freeze_siamese:
+          type: boolean
+          description: Keep the actor-critic's siamese tower at the pretrained encoder's weights instead of training it.
         max_steps: { type: [integer, 'null'], minimum: 1, maximum: 4294967295 }
         episodes: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         greedy: { type: boolean }

@@ -1,40 +1,15 @@
 //! A seed makes a CPU training run reproducible. In a test binary of its own: libtorch's
 //! generator is process-wide, so tests training in parallel threads would share it.
 
-use std::sync::Arc;
+mod common;
 
-use hausr::nets::NetConfig;
-use hausr::scene::render::{generate, RenderOptions};
-use hausr::train::{self, JobConfig, Method, NoProgress};
+use hausr::train::{self, Method, NoProgress};
 
 #[test]
 fn training_is_reproducible_on_cpu_with_a_seed() {
-    let scene = Arc::new(
-        generate(
-            "tiny",
-            &RenderOptions {
-                width: 64,
-                height: 48,
-                ..RenderOptions::default()
-            },
-        )
-        .unwrap(),
-    );
+    let scene = common::tiny_scene();
     let dir = tempfile::tempdir().unwrap();
-    let config = JobConfig {
-        steps: 1_280,
-        resolution: 36,
-        agents: 16,
-        device: hausr::device::DeviceChoice::Cpu,
-        net: NetConfig {
-            channels: [8, 16, 16],
-            feature_dim: 32,
-            fusion_dim: 64,
-            hidden_dim: 32,
-            ..NetConfig::default()
-        },
-        ..JobConfig::default()
-    };
+    let config = common::tiny_training(1_280);
     let a = train::train(
         &scene,
         &[3, 10],

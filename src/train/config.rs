@@ -128,6 +128,10 @@ pub struct JobConfig {
     /// States never drawn as auxiliary goals, so that they stay unseen and measure
     /// generalisation honestly.
     pub held_out_goals: Vec<usize>,
+    /// Keep the actor-critic's siamese tower at the pretrained encoder's weights (the paper
+    /// trains it): goal images then embed as the autoencoder learned them from every state's
+    /// view, not as reinforcement learning reshaped them for the goals it trained on.
+    pub freeze_siamese: bool,
 
     /// Episode step limit (5,000 in training, 500 in evaluation when unset).
     pub max_steps: Option<u32>,
@@ -186,6 +190,7 @@ impl Default for JobConfig {
             // The departure that made unseen goals learnable in CPU-minutes (docs/training.md).
             reward_shaping: 0.1,
             held_out_goals: Vec::new(),
+            freeze_siamese: false,
             max_steps: None,
             episodes: 100,
             greedy: false,

@@ -127,11 +127,20 @@ pub fn train(
     );
 
     let uses_psi = method == Method::Hausr;
-    let mut ac_optimizer = RmsProp::new(
-        model.group(crate::nets::model::ACTOR_CRITIC),
-        config.rmsprop_decay,
-        config.rmsprop_epsilon,
-    );
+    let mut ac_parameters = model.group(crate::nets::model::ACTOR_CRITIC);
+    if config.freeze_siamese {
+        let siamese = format!("{}.siamese.", crate::nets::model::ACTOR_CRITIC);
+        ac_parameters.retain_mut(|(name, variable)| {
+            let frozen = name.starts_with(&siamese);
+            if frozen {
+                // No gradient flows into the tower, which also saves its backward pass.
+                let _ = variable.set_requires_grad(false);
+            }
+            !frozen
+        });
+    }
+    let mut ac_optimizer =
+        RmsProp::new(ac_parameters, config.rmsprop_decay, config.rmsprop_epsilon);
     let mut reward_optimizer = RmsProp::new(
         model.group(crate::nets::model::REWARD),
         config.rmsprop_decay,
