@@ -17,6 +17,7 @@ pub mod health;
 pub mod images;
 pub mod jobs;
 pub mod metrics;
+mod oversized;
 pub mod scenes;
 mod timeout;
 
@@ -160,6 +161,10 @@ pub fn app(state: AppState) -> Router {
         .layer(middleware::from_fn_with_state(
             settings.request_timeout,
             timeout::limit_time,
+        ))
+        .layer(middleware::from_fn_with_state(
+            settings.max_upload_bytes,
+            oversized::refuse_oversized,
         ))
         // Outside the timeout, so timed-out requests are counted too.
         .layer(middleware::from_fn_with_state(
