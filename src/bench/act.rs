@@ -718,6 +718,7 @@ fn precision_agreement(
                     &(0..4)
                         .flat_map(|k| views[(s + k) % n].clone())
                         .collect::<Vec<u8>>(),
+                    resolution,
                     precision,
                 )
             })
@@ -781,7 +782,7 @@ fn time_forward(
     for &batch in batches {
         // Requests arrive prepared (`InferenceService::act` prepares them before queueing).
         let prepared: Vec<ModelFrames> = (0..batch)
-            .map(|_| ModelFrames::prepare(frames, precision))
+            .map(|_| ModelFrames::prepare(frames, r as u32, precision))
             .collect();
         let pixels: Vec<&ModelFrames> = prepared.iter().collect();
         let goals: Vec<f32> = goal

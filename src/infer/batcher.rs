@@ -316,7 +316,7 @@ pub fn batch_bucket(requests: usize) -> usize {
 pub fn warm_up(model: &HausrModel, precision: Precision, max_batch: usize) -> Result<(), String> {
     let r = model.resolution as usize;
     let features = model.config.feature_dim as usize;
-    let frames = ModelFrames::prepare(&vec![0u8; STACK as usize * r * r], precision);
+    let frames = ModelFrames::prepare(&vec![0u8; STACK as usize * r * r], r as u32, precision);
     let mut size = 1;
     while size <= batch_bucket(max_batch) {
         let size_now = batch_bucket(size);

@@ -228,7 +228,7 @@ impl LoadedModel {
         let (reply, answer) = oneshot::channel();
         self.depth.fetch_add(1, Ordering::Relaxed);
         let job = Job {
-            frames: ModelFrames::prepare(&frames, self.precision),
+            frames: ModelFrames::prepare(&frames, self.meta.resolution, self.precision),
             goal: job_goal,
             reply,
         };

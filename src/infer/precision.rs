@@ -96,9 +96,15 @@ static UNIT_BF16: LazyLock<[bf16; 256]> =
     LazyLock::new(|| std::array::from_fn(|x| bf16::from_f32(UNIT_F32[x])));
 
 impl ModelFrames {
-    /// `frames`: four `R×R` frames, oldest first (`4×R×R`, channel-major).
-    pub fn prepare(frames: &[u8], precision: Precision) -> ModelFrames {
-        let side = ((frames.len() / STACK as usize) as f64).sqrt().round() as i64;
+    /// `frames`: four `R×R` frames, oldest first (`4×R×R`, channel-major); callers check the
+    /// length first (`InferenceService::act` answers a wrong one with a problem).
+    pub fn prepare(frames: &[u8], resolution: u32, precision: Precision) -> ModelFrames {
+        let side = i64::from(resolution);
+        assert_eq!(
+            frames.len() as i64,
+            STACK * side * side,
+            "four {resolution}×{resolution} frames"
+        );
         let tensor = match precision {
             Precision::F32 => {
                 let table = &*UNIT_F32;
@@ -178,11 +184,11 @@ mod tests {
                 .view([-1]),
         )
         .unwrap();
-        let prepared = ModelFrames::prepare(&bytes, Precision::F32);
+        let prepared = ModelFrames::prepare(&bytes, r as u32, Precision::F32);
         assert_eq!(prepared.tensor().size(), [r, r, STACK]);
         let values: Vec<f32> = Vec::try_from(prepared.tensor().view([-1])).unwrap();
         assert_eq!(values, expected_storage, "bitwise equal to frames_to_float");
-        let half = ModelFrames::prepare(&bytes, Precision::Bf16);
+        let half = ModelFrames::prepare(&bytes, r as u32, Precision::Bf16);
         assert_eq!(half.tensor().kind(), tch::Kind::BFloat16);
         let rounded: Vec<f32> =
             Vec::try_from(half.tensor().to_kind(tch::Kind::Float).view([-1])).unwrap();
