@@ -100,6 +100,18 @@ impl TestServer {
             .expect("a checkpoint is provisioned")
     }
 
+    /// `/metrics` as text.
+    async fn metrics(&self) -> String {
+        self.http
+            .get(format!("{}/metrics", self.url))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap()
+    }
+
     async fn act(&self, body: &Value) -> reqwest::Response {
         self.http
             .post(format!("{}/act", self.url))
@@ -282,15 +294,7 @@ async fn png_raw_and_in_process_policies_agree() {
     assert!((jpeg_p.iter().sum::<f32>() - 1.0).abs() < 1e-5);
     assert!(Action::from_name(by_jpeg["action"].as_str().unwrap()).is_some());
 
-    let metrics = server
-        .http
-        .get(format!("{}/metrics", server.url))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = server.metrics().await;
     assert!(
         metrics.contains(&format!(
             "hausr_act_queue_depth{{checkpoint=\"{}\"}} 0",
@@ -539,15 +543,7 @@ async fn concurrent_requests_are_all_answered() {
         // Batched with others or not, the same inputs give the same policy.
         assert_close(&probabilities(&answer), &alone, "a batched answer");
     }
-    let metrics = server
-        .http
-        .get(format!("{}/metrics", server.url))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = server.metrics().await;
     let line = metrics
         .lines()
         .find(|l| l.starts_with("hausr_act_batched_requests_total"))
@@ -774,15 +770,7 @@ async fn bf16_serving_is_close_to_f32_and_says_so_in_metrics() {
     for (b, f) in served.iter().zip(&exact) {
         assert!((b - f).abs() < 0.1, "bf16 {served:?} vs f32 {exact:?}");
     }
-    let metrics = server
-        .http
-        .get(format!("{}/metrics", server.url))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = server.metrics().await;
     let info = format!(
         "hausr_act_model_info{{checkpoint=\"{}\",precision=\"bf16\"",
         p.checkpoint
