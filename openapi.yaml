@@ -799,6 +799,16 @@ components:
         freeze_siamese:
           type: boolean
           description: Keep the actor-critic's siamese tower at the pretrained encoder's weights instead of training it.
+        pose_weight:
+          type: number
+          minimum: 0
+          maximum: 100
+          description: Weight of the auxiliary loss that reads each view's pose (position and heading) from the siamese tower's features of states and goals; 0 turns it off.
+        relative_pose_weight:
+          type: number
+          minimum: 0
+          maximum: 100
+          description: Weight of the auxiliary loss that reads where the goal lies from the agent out of the features the policy reads; 0 turns it off.
         max_steps: { type: [integer, 'null'], minimum: 1, maximum: 4294967295 }
         episodes: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         greedy: { type: boolean }

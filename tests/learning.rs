@@ -240,6 +240,12 @@ fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
     let stopped = Checkpoint::open(&out).unwrap().meta;
     assert!(stopped.steps < config.steps && !stopped.is_finished());
     assert!(out.join("optimizer.safetensors").is_file());
+    // The pose heads (on by default) are training-only, so they ride with the optimizer state.
+    let saved = tch::Tensor::read_safetensors(out.join("optimizer.safetensors")).unwrap();
+    assert!(
+        saved.iter().any(|(name, _)| name == "pose.relative.weight"),
+        "pose heads missing from the optimizer file"
+    );
     let finished = train::train(
         &scene,
         &TRAINED,

@@ -138,12 +138,18 @@ impl Progress for BudgetProgress<'_> {
     fn report(&mut self, report: &ProgressReport) {
         self.last_frames = report.step;
         let metric = |name: &str| report.metrics.get(name).copied().unwrap_or(0.0);
+        let pose = report
+            .metrics
+            .get("pose_loss")
+            .map(|loss| format!(", pose loss {loss:.4}"))
+            .unwrap_or_default();
         eprintln!(
-            "  {:?} {} frames, {:.0} fps, success {:.2}, entropy {:.3}, |ÂV| {:.3}, |Âψ| {:.3}",
+            "  {:?} {} frames, {:.0} fps, success {:.2}, auxiliary success {:.2}, entropy {:.3}, |ÂV| {:.3}, |Âψ| {:.3}{pose}",
             self.method,
             report.step,
             report.frames_per_second,
             metric("success_rate"),
+            metric("auxiliary_success_rate"),
             metric("entropy"),
             metric("value_advantage_abs"),
             metric("psi_advantage_abs"),

@@ -29,6 +29,9 @@ pub struct ActorCriticOutput {
     pub value: Tensor,
     /// Successor features `[B, feature_dim]`.
     pub psi: Tensor,
+    /// The fused features every head reads `[B, hidden_dim]` (training's pose supervision
+    /// reads them too).
+    pub shared: Tensor,
 }
 
 impl ActorCritic {
@@ -76,6 +79,7 @@ impl ActorCritic {
             logits,
             value,
             psi: self.psi.forward(&self.psi_hidden.forward(&x).relu()),
+            shared: x,
         }
     }
 

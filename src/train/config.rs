@@ -132,6 +132,13 @@ pub struct JobConfig {
     /// trains it): goal images then embed as the autoencoder learned them from every state's
     /// view, not as reinforcement learning reshaped them for the goals it trained on.
     pub freeze_siamese: bool,
+    /// Weight of the absolute-pose loss on the siamese tower's features of states and goals
+    /// (0 = off: the paper has no such loss). The scene's poses are known in training; see
+    /// `train::pose`.
+    pub pose_weight: f64,
+    /// Weight of the relative-pose loss (where the goal lies from the agent) on the fused
+    /// features the policy reads (0 = off).
+    pub relative_pose_weight: f64,
 
     /// Episode step limit (5,000 in training, 500 in evaluation when unset).
     pub max_steps: Option<u32>,
@@ -191,6 +198,9 @@ impl Default for JobConfig {
             reward_shaping: 0.1,
             held_out_goals: Vec::new(),
             freeze_siamese: false,
+            // The departure that made unseen goals reachable (docs/training.md).
+            pose_weight: 1.0,
+            relative_pose_weight: 1.0,
             max_steps: None,
             episodes: 100,
             greedy: false,
@@ -282,6 +292,16 @@ impl JobConfig {
                 "config key 'reward_shaping' must be in [0, 10], got {}",
                 self.reward_shaping
             ));
+        }
+        for (key, value) in [
+            ("pose_weight", self.pose_weight),
+            ("relative_pose_weight", self.relative_pose_weight),
+        ] {
+            if !(0.0..=100.0).contains(&value) {
+                return Err(format!(
+                    "config key '{key}' must be in [0, 100], got {value}"
+                ));
+            }
         }
         if self.held_out_goals.len() > 100_000 {
             return Err("config key 'held_out_goals' lists more than 100000 states".into());

@@ -193,7 +193,7 @@ pub fn pretrain(
         created_at: checkpoint::now_rfc3339(),
         held_out_goals: None,
     };
-    super::usr::save_checkpoint(out, &model, &[], &meta)?;
+    super::usr::save_checkpoint(out, &model, &[], &[], &meta)?;
     save_reconstructions(
         &model,
         &bank,

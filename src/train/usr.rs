@@ -23,6 +23,7 @@ use tch::{Kind, Tensor};
 use super::checkpoint::{self, Checkpoint, CheckpointMeta};
 use super::config::{JobConfig, JobKind, Method};
 use super::goals::{lineage_held_out, RolloutGoals};
+use super::pose::PoseHeads;
 use super::progress::{Progress, ProgressReport, Window};
 use super::rmsprop::RmsProp;
 use super::rollout::{self, RolloutBuffers};
@@ -146,6 +147,16 @@ pub fn train(
         config.rmsprop_decay,
         config.rmsprop_epsilon,
     );
+    let uses_pose = config.pose_weight > 0.0 || config.relative_pose_weight > 0.0;
+    let pose_heads = uses_pose
+        .then(|| PoseHeads::new(scene, config.net.feature_dim, config.net.hidden_dim, device));
+    let mut pose_optimizer = pose_heads.as_ref().map(|heads| {
+        RmsProp::new(
+            heads.parameters(),
+            config.rmsprop_decay,
+            config.rmsprop_epsilon,
+        )
+    });
     let optimizer_source = resume.as_ref().map(|c| c.optimizer_path()).or_else(|| {
         init.map(|p| p.join(checkpoint::OPTIMIZER_FILE))
             .filter(|p| p.is_file())
@@ -154,6 +165,10 @@ pub fn train(
         if let Ok(saved) = Tensor::read_safetensors(&path) {
             ac_optimizer.load_state(&saved);
             reward_optimizer.load_state(&saved);
+            if let (Some(heads), Some(optimizer)) = (&pose_heads, pose_optimizer.as_mut()) {
+                heads.load(&saved);
+                optimizer.load_state(&saved);
+            }
         }
     }
 
@@ -222,8 +237,7 @@ pub fn train(
     let mut last_losses = BTreeMap::new();
 
     let save = |model: &HausrModel,
-                ac: &RmsProp,
-                reward: &RmsProp,
+                optimizers: &[&RmsProp],
                 steps: u64,
                 updates: u64,
                 metrics: &BTreeMap<String, f64>|
@@ -246,7 +260,11 @@ pub fn train(
             created_at: checkpoint::now_rfc3339(),
             held_out_goals: held_out_goals.clone(),
         };
-        save_checkpoint(out, model, &[ac, reward], &meta)?;
+        let pose_weights = pose_heads
+            .as_ref()
+            .map(PoseHeads::parameters)
+            .unwrap_or_default();
+        save_checkpoint(out, model, optimizers, &pose_weights, &meta)?;
         Ok(meta)
     };
 
@@ -331,6 +349,11 @@ pub fn train(
         let goal_stacks = bank.goal_stacks(&goal_states);
         let goal_frames = bank.goal_frames(&goal_states);
         let batch_slots = Tensor::from_slice(&goal_slots).to_device(device);
+        let goal_states_device = goal_states.to_device(device);
+        let agent_goal_states =
+            Tensor::from_slice(&buffers.goals.iter().map(|&g| g as i64).collect::<Vec<_>>())
+                .to_device(device);
+        let mut pose_sum = 0.0;
 
         // --- targets and advantages ---
         let batch = (agents * t_max) as i64;
@@ -456,10 +479,10 @@ pub fn train(
                 );
                 let index_device = index.to_device(device);
                 let goal_features = model.ac.embed(&goal_stacks);
+                let minibatch_stacks = stacks.index_select(0, &index);
+                let state_features = model.ac.embed(&bank.states(&minibatch_stacks));
                 let output = model.ac.heads(
-                    &model
-                        .ac
-                        .embed(&bank.states(&stacks.index_select(0, &index))),
+                    &state_features,
                     &goal_features.index_select(0, &batch_slots.index_select(0, &index_device)),
                 );
                 let log_probs = output.logits.log_softmax(-1, Kind::Float);
@@ -501,10 +524,39 @@ pub fn train(
                 if let Some(psi_loss) = &psi_loss {
                     loss += psi_loss * config.psi_weight;
                 }
+                let pose_loss = pose_heads.as_ref().map(|heads| {
+                    // The newest frame of a stack is the state it stands for.
+                    let states = minibatch_stacks.select(1, 3).to_device(device);
+                    let mut pose = Tensor::zeros([], (Kind::Float, device));
+                    if config.pose_weight > 0.0 {
+                        pose += (heads.absolute_loss(&state_features, &states)
+                            + heads.absolute_loss(&goal_features, &goal_states_device))
+                            * config.pose_weight;
+                    }
+                    if config.relative_pose_weight > 0.0 {
+                        let goals = agent_goal_states.index_select(0, &index_device);
+                        pose += heads.relative_loss(&output.shared, &states, &goals)
+                            * config.relative_pose_weight;
+                    }
+                    pose
+                });
+                if let Some(pose_loss) = &pose_loss {
+                    loss += pose_loss;
+                }
                 ac_optimizer.zero_grad();
+                if let Some(optimizer) = pose_optimizer.as_mut() {
+                    optimizer.zero_grad();
+                }
                 loss.backward();
                 let grad_norm = ac_optimizer.clip_grad_norm(config.grad_clip);
                 ac_optimizer.step(learning_rate);
+                if let Some(optimizer) = pose_optimizer.as_mut() {
+                    optimizer.clip_grad_norm(config.grad_clip);
+                    optimizer.step(learning_rate);
+                }
+                if let Some(pose_loss) = &pose_loss {
+                    pose_sum += pose_loss.double_value(&[]);
+                }
                 sums.add(
                     &policy_loss,
                     &value_loss,
@@ -533,6 +585,9 @@ pub fn train(
         updates += 1;
 
         last_losses = sums.means();
+        if uses_pose {
+            last_losses.insert("pose_loss".into(), pose_sum / sums.count.max(1.0));
+        }
         last_losses.insert("learning_rate".into(), learning_rate);
         last_losses.insert("lambda".into(), lambda);
         last_losses.insert("value_advantage_abs".into(), value_advantage_scale);
@@ -561,8 +616,7 @@ pub fn train(
             metrics.extend(last_losses.clone());
             save(
                 &model,
-                &ac_optimizer,
-                &reward_optimizer,
+                &optimizers(&ac_optimizer, &reward_optimizer, &pose_optimizer),
                 steps.min(total),
                 updates,
                 &metrics,
@@ -576,8 +630,7 @@ pub fn train(
             metrics.extend(last_losses.clone());
             save(
                 &model,
-                &ac_optimizer,
-                &reward_optimizer,
+                &optimizers(&ac_optimizer, &reward_optimizer, &pose_optimizer),
                 steps,
                 updates,
                 &metrics,
@@ -589,8 +642,7 @@ pub fn train(
     metrics.extend(last_losses);
     let meta = save(
         &model,
-        &ac_optimizer,
-        &reward_optimizer,
+        &optimizers(&ac_optimizer, &reward_optimizer, &pose_optimizer),
         steps,
         updates,
         &metrics,
@@ -657,15 +709,30 @@ fn check_representation_compatible(
 }
 
 /// Writes weights and optimizer state, then the metadata that marks the checkpoint complete.
+/// The optimizers whose state a checkpoint keeps.
+fn optimizers<'a>(
+    ac: &'a RmsProp,
+    reward: &'a RmsProp,
+    pose: &'a Option<RmsProp>,
+) -> Vec<&'a RmsProp> {
+    let mut all = vec![ac, reward];
+    all.extend(pose.as_ref());
+    all
+}
+
+/// Writes weights and optimizer state (with `extra` training-only tensors beside it, such as
+/// the pose heads), then the metadata that marks the checkpoint complete.
 pub(crate) fn save_checkpoint(
     dir: &Path,
     model: &HausrModel,
     optimizers: &[&RmsProp],
+    extra: &[(String, Tensor)],
     meta: &CheckpointMeta,
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     checkpoint::write_atomic(&dir.join(checkpoint::WEIGHTS_FILE), |temp| model.save(temp))?;
-    let state: Vec<(String, Tensor)> = optimizers.iter().flat_map(|o| o.state()).collect();
+    let mut state: Vec<(String, Tensor)> = optimizers.iter().flat_map(|o| o.state()).collect();
+    state.extend(extra.iter().map(|(n, t)| (n.clone(), t.shallow_clone())));
     if !state.is_empty() {
         checkpoint::write_atomic(&dir.join(checkpoint::OPTIMIZER_FILE), |temp| {
             Tensor::write_safetensors(&state, temp).map_err(Into::into)
