@@ -199,8 +199,8 @@ impl Default for JobConfig {
             held_out_goals: Vec::new(),
             freeze_siamese: false,
             // The departure that made unseen goals reachable (docs/training.md).
-            pose_weight: 1.0,
-            relative_pose_weight: 1.0,
+            pose_weight: 3.0,
+            relative_pose_weight: 3.0,
             max_steps: None,
             episodes: 100,
             greedy: false,
