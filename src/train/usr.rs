@@ -353,8 +353,6 @@ pub fn train(
         let agent_goal_states =
             Tensor::from_slice(&buffers.goals.iter().map(|&g| g as i64).collect::<Vec<_>>())
                 .to_device(device);
-        let mut pose_sum = 0.0;
-
         // --- targets and advantages ---
         let batch = (agents * t_max) as i64;
         let bootstrap: Vec<f32> = Vec::try_from(bootstrap_value.to_device(tch::Device::Cpu))?;
@@ -554,16 +552,14 @@ pub fn train(
                     optimizer.clip_grad_norm(config.grad_clip);
                     optimizer.step(learning_rate);
                 }
-                if let Some(pose_loss) = &pose_loss {
-                    pose_sum += pose_loss.double_value(&[]);
-                }
-                sums.add(
-                    &policy_loss,
-                    &value_loss,
-                    psi_loss.as_ref(),
-                    &entropy,
+                sums.add(&MinibatchLosses {
+                    policy: &policy_loss,
+                    value: &value_loss,
+                    psi: psi_loss.as_ref(),
+                    pose: pose_loss.as_ref(),
+                    entropy: &entropy,
                     grad_norm,
-                );
+                });
             }
         }
 
@@ -585,9 +581,6 @@ pub fn train(
         updates += 1;
 
         last_losses = sums.means();
-        if uses_pose {
-            last_losses.insert("pose_loss".into(), pose_sum / sums.count.max(1.0));
-        }
         last_losses.insert("learning_rate".into(), learning_rate);
         last_losses.insert("lambda".into(), lambda);
         last_losses.insert("value_advantage_abs".into(), value_advantage_scale);
@@ -747,27 +740,34 @@ struct LossSums {
     policy: f64,
     value: f64,
     psi: Option<f64>,
+    pose: Option<f64>,
     entropy: f64,
     grad_norm: f64,
 }
 
+/// One minibatch's losses; ψ and pose are absent when the run has no such head.
+struct MinibatchLosses<'a> {
+    policy: &'a Tensor,
+    value: &'a Tensor,
+    psi: Option<&'a Tensor>,
+    pose: Option<&'a Tensor>,
+    entropy: &'a Tensor,
+    grad_norm: f64,
+}
+
 impl LossSums {
-    fn add(
-        &mut self,
-        policy: &Tensor,
-        value: &Tensor,
-        psi: Option<&Tensor>,
-        entropy: &Tensor,
-        grad_norm: f64,
-    ) {
+    fn add(&mut self, losses: &MinibatchLosses) {
         self.count += 1.0;
-        self.policy += policy.double_value(&[]);
-        self.value += value.double_value(&[]);
-        if let Some(psi) = psi {
+        self.policy += losses.policy.double_value(&[]);
+        self.value += losses.value.double_value(&[]);
+        if let Some(psi) = losses.psi {
             *self.psi.get_or_insert(0.0) += psi.double_value(&[]);
         }
-        self.entropy += entropy.double_value(&[]);
-        self.grad_norm += grad_norm;
+        if let Some(pose) = losses.pose {
+            *self.pose.get_or_insert(0.0) += pose.double_value(&[]);
+        }
+        self.entropy += losses.entropy.double_value(&[]);
+        self.grad_norm += losses.grad_norm;
     }
 
     fn means(&self) -> BTreeMap<String, f64> {
@@ -777,6 +777,9 @@ impl LossSums {
         m.insert("value_loss".into(), self.value / n);
         if let Some(psi) = self.psi {
             m.insert("psi_loss".into(), psi / n);
+        }
+        if let Some(pose) = self.pose {
+            m.insert("pose_loss".into(), pose / n);
         }
         m.insert("entropy".into(), self.entropy / n);
         m.insert("grad_norm".into(), self.grad_norm / n);
