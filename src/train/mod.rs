@@ -10,6 +10,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod evaluate;
 mod goals;
+mod phi_cache;
 pub mod pose;
 pub mod pretrain;
 pub mod progress;

@@ -23,6 +23,7 @@ use tch::{Kind, Tensor};
 use super::checkpoint::{self, Checkpoint, CheckpointMeta};
 use super::config::{JobConfig, JobKind, Method};
 use super::goals::{lineage_held_out, RolloutGoals};
+use super::phi_cache::PhiCache;
 use super::pose::PoseHeads;
 use super::progress::{Progress, ProgressReport, Window};
 use super::rmsprop::RmsProp;
@@ -128,6 +129,7 @@ pub fn train(
     );
 
     let uses_psi = method == Method::Hausr;
+    let mut phi_cache = PhiCache::new(config.net.feature_dim, device);
     let mut ac_parameters = model.group(crate::nets::model::ACTOR_CRITIC);
     if config.freeze_siamese {
         let siamese = format!("{}.siamese.", crate::nets::model::ACTOR_CRITIC);
@@ -386,7 +388,6 @@ pub fn train(
         let rewards = Tensor::from_slice(&buffers.rewards).to_device(device);
         let actions = Tensor::from_slice(&buffers.actions).to_device(device);
         let stacks = Tensor::from_slice(&buffers.stacks).reshape([batch, 4]);
-        let next_stacks = Tensor::from_slice(&buffers.next_stacks).reshape([batch, 4]);
         let values = values.reshape([batch]);
         let value_advantage = &returns - &values;
         let lambda = if uses_psi {
@@ -407,7 +408,9 @@ pub fn train(
             let psi_scale = config.psi_scale();
             let psi = &psi * psi_scale;
             let bootstrap_psi = &bootstrap_psi * psi_scale;
-            let phi_next = model.repr.phi(&bank.states(&next_stacks));
+            let phi_next = phi_cache.phi(&buffers.next_stacks, |stacks| {
+                model.repr.phi(&bank.states(stacks))
+            });
             let omega = model
                 .reward
                 .omega(&goal_frames)
