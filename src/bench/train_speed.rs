@@ -1,7 +1,9 @@
 //! `hausr bench train`: training frames/s of the paper-sized configuration next to the compute
 //! bound — forward+backward samples/s of the same actor-critic at the same minibatch size,
 //! measured in the same process — so the gap is the trainer's own overhead (and HAUSR's extra
-//! networks: φ of the next states and the reward network's update).
+//! networks: φ of the next states and the reward network's update). The bound embeds as many
+//! goals per minibatch as the timed run's rollouts had (its trained goals and the auxiliary
+//! ones), since the trainer embeds each of them, with gradients, in every minibatch.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -18,6 +20,8 @@ pub struct TrainSpeed {
     pub bound_samples_per_second: f64,
     /// Rollout-side forward (no gradient) samples/s at batch `agents`.
     pub acting_samples_per_second: f64,
+    /// Distinct goals per rollout in the timed run, as the bound embeds per minibatch.
+    pub goals_per_update: usize,
 }
 
 /// Frames/s between the first report (after the first update, whose allocations and one-off
@@ -26,6 +30,7 @@ pub struct TrainSpeed {
 struct SteadyRate {
     first: Option<(u64, Instant)>,
     last: Option<(u64, Instant)>,
+    rollout_goals: Vec<f64>,
 }
 
 impl Progress for SteadyRate {
@@ -35,10 +40,18 @@ impl Progress for SteadyRate {
             self.first = Some(now);
         }
         self.last = Some(now);
+        if let Some(&goals) = report.metrics.get("rollout_goals") {
+            self.rollout_goals.push(goals);
+        }
     }
 }
 
 impl SteadyRate {
+    fn goals_per_update(&self) -> Option<usize> {
+        let n = self.rollout_goals.len();
+        (n > 0).then(|| (self.rollout_goals.iter().sum::<f64>() / n as f64).round() as usize)
+    }
+
     fn frames_per_second(&self) -> f64 {
         match (self.first, self.last) {
             (Some((s0, t0)), Some((s1, t1))) if s1 > s0 => {
@@ -61,6 +74,22 @@ pub fn measure(
             .threads
             .unwrap_or_else(crate::device::available_cores),
     );
+    let dir = tempfile::tempdir()?;
+    let mut run_config = config.clone();
+    run_config.steps = (config.agents * config.t_max) as u64 * (updates + 1);
+    run_config.report_every = 1;
+    run_config.checkpoint_every = u64::MAX / 2;
+    let mut sink = SteadyRate::default();
+    train::train(
+        scene,
+        goals,
+        Method::Hausr,
+        &run_config,
+        None,
+        &dir.path().join("speed"),
+        &mut sink,
+    )?;
+    let goal_count = sink.goals_per_update().unwrap_or(goals.len()).max(1);
     // The update runs forward+backward on minibatches, so that is the batch the bound uses.
     let minibatches = if config.epochs > 1 {
         config.minibatches.max(1)
@@ -71,8 +100,8 @@ pub fn measure(
     let model = HausrModel::new(&config.net, config.resolution, device);
     let r = i64::from(config.resolution);
     let states = Tensor::rand([batch, 4, r, r], (Kind::Float, device));
-    let goals_t = Tensor::rand([goals.len() as i64, 4, r, r], (Kind::Float, device));
-    let slots = Tensor::arange(batch, (Kind::Int64, device)).remainder(goals.len() as i64);
+    let goals_t = Tensor::rand([goal_count as i64, 4, r, r], (Kind::Float, device));
+    let slots = Tensor::arange(batch, (Kind::Int64, device)).remainder(goal_count as i64);
     let step = |model: &HausrModel| {
         let g = model.ac.embed(&goals_t).index_select(0, &slots);
         let out = model.ac.heads(&model.ac.embed(&states), &g);
@@ -109,25 +138,11 @@ pub fn measure(
     sync(device);
     let acting = (config.agents * acting_repeats) as f64 / started.elapsed().as_secs_f64();
 
-    let dir = tempfile::tempdir()?;
-    let mut run_config = config.clone();
-    run_config.steps = (config.agents * config.t_max) as u64 * (updates + 1);
-    run_config.report_every = 1;
-    run_config.checkpoint_every = u64::MAX / 2;
-    let mut sink = SteadyRate::default();
-    train::train(
-        scene,
-        goals,
-        Method::Hausr,
-        &run_config,
-        None,
-        &dir.path().join("speed"),
-        &mut sink,
-    )?;
     Ok(TrainSpeed {
         training_frames_per_second: sink.frames_per_second(),
         bound_samples_per_second: bound,
         acting_samples_per_second: acting,
+        goals_per_update: goal_count,
     })
 }
 

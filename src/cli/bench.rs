@@ -183,7 +183,11 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
         speed.training_frames_per_second,
         100.0 * speed.training_frames_per_second / bound
     );
-    println!("compare: .venv/bin/python bench/train_step.py --resolution {} --agents {} --t-max {} --epochs {}", config.resolution, config.agents, config.t_max, config.epochs);
+    println!(
+        "goals per update               {:>9} (trained and auxiliary; the bound embeds as many per minibatch)",
+        speed.goals_per_update
+    );
+    println!("compare: .venv/bin/python bench/train_step.py --resolution {} --agents {} --t-max {} --epochs {} --goals {}", config.resolution, config.agents, config.t_max, config.epochs, speed.goals_per_update);
     Ok(())
 }
 

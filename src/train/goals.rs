@@ -47,6 +47,11 @@ impl RolloutGoals {
         features.index_select(0, &Tensor::from_slice(slots).to_device(device))
     }
 
+    /// Distinct goals so far.
+    pub(super) fn len(&self) -> usize {
+        self.states.len()
+    }
+
     pub(super) fn states_tensor(&self) -> Tensor {
         Tensor::from_slice(&self.states.iter().map(|&g| g as i64).collect::<Vec<_>>())
     }

@@ -586,6 +586,8 @@ pub fn train(
         last_losses = sums.means();
         last_losses.insert("learning_rate".into(), learning_rate);
         last_losses.insert("lambda".into(), lambda);
+        // Each is embedded, with gradients, in every minibatch: part of an update's cost.
+        last_losses.insert("rollout_goals".into(), rollout_goals.len() as f64);
         last_losses.insert("value_advantage_abs".into(), value_advantage_scale);
         if let Some(scale) = psi_advantage_scale {
             last_losses.insert("psi_advantage_abs".into(), scale);
