@@ -112,6 +112,32 @@ impl RunningServer {
 }
 
 /// Runs the server until Ctrl-C or SIGTERM.
+/// Tokio worker threads for the HTTP side: `requested`, or else the cores left once a busy
+/// `/act` inference thread has its own (at least one). Jobs and image decoding run on the
+/// blocking pool, which this does not limit. On the 2-core development machine, two workers
+/// beside a saturated inference thread made three busy threads on two cores: the scheduler
+/// kept moving them, the inference thread's forward ran ~10 % slower, and at 64 clients one
+/// worker answered 4.5–5.7 k req/s at p99 17.7–20.9 ms where two answered 3.9–5.3 k at
+/// 22.0–28.1 ms (three runs each, interleaved).
+pub fn http_worker_threads(requested: Option<usize>, act: &InferenceSettings) -> usize {
+    let cores = crate::device::available_cores();
+    workers_beside(cores, requested, act.cpu_cores_busy(cores))
+}
+
+fn workers_beside(cores: usize, requested: Option<usize>, inference_cores: usize) -> usize {
+    requested
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| cores.saturating_sub(inference_cores).max(1))
+}
+
+/// The multi-threaded runtime `hausr serve` (and `hausr bench act`) run the server on.
+pub fn runtime(worker_threads: usize) -> std::io::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(worker_threads.max(1))
+        .enable_all()
+        .build()
+}
+
 pub async fn serve(config: ServeConfig) -> anyhow::Result<()> {
     let RunningServer {
         addr,
@@ -254,4 +280,24 @@ async fn register_demo_scene(store: &Store, scenes: &SceneCache) -> anyhow::Resu
     scenes.insert(record.id, scene);
     tracing::info!(scene = %record.id, layout, states = record.states, "registered the demo scene");
     Ok(())
+}
+
+#[cfg(test)]
+mod worker_tests {
+    use super::workers_beside;
+
+    #[test]
+    fn http_workers_leave_the_inference_thread_its_cores() {
+        assert_eq!(workers_beside(2, None, 1), 1);
+        assert_eq!(workers_beside(16, None, 1), 15);
+        assert_eq!(workers_beside(16, None, 4), 12);
+        // Never none, even when /act may use every core.
+        assert_eq!(workers_beside(2, None, 2), 1);
+        assert_eq!(workers_beside(1, None, 1), 1);
+        // A GPU model leaves every core to HTTP.
+        assert_eq!(workers_beside(8, None, 0), 8);
+        // An explicit count wins; 0 means "choose".
+        assert_eq!(workers_beside(2, Some(3), 1), 3);
+        assert_eq!(workers_beside(2, Some(0), 1), 1);
+    }
 }

@@ -240,6 +240,22 @@ pub struct ActBenchConfig {
     pub seconds: f64,
     pub device: DeviceChoice,
     pub precision: PrecisionChoice,
+    /// Tokio worker threads (`None`: as `hausr serve` chooses, [`server::http_worker_threads`]).
+    /// The clients run on them too.
+    pub http_workers: Option<usize>,
+}
+
+impl ActBenchConfig {
+    /// `/act`'s settings in the benchmark's server.
+    fn inference(&self) -> InferenceSettings {
+        InferenceSettings {
+            threads: self.threads,
+            max_batch: self.max_batch,
+            device: self.device,
+            precision: self.precision,
+            ..InferenceSettings::default()
+        }
+    }
 }
 
 impl Default for ActBenchConfig {
@@ -253,6 +269,7 @@ impl Default for ActBenchConfig {
             seconds: 3.0,
             device: DeviceChoice::Cpu,
             precision: PrecisionChoice::Auto,
+            http_workers: None,
         }
     }
 }
@@ -302,6 +319,8 @@ pub struct ActBenchRow {
 pub struct ActBenchReport {
     pub threads: i32,
     pub cores: usize,
+    /// Tokio worker threads of the server (and the clients).
+    pub http_workers: usize,
     pub precision: String,
     /// The 1-minute load average before and after the points (other processes' share of the
     /// cores shows up here).
@@ -333,7 +352,7 @@ impl ActBenchReport {
             out += &format!("  {batch:>5}  {rate:>9.0}  {ms:>8.2}\n");
         }
         let best = self.forward.iter().map(|f| f.1).fold(0.0, f64::max);
-        out += "\n/act over HTTP (closed-loop clients in the same process, cached goal id):\n";
+        out += &format!("\n/act over HTTP ({} tokio workers; closed-loop clients on them, in the same process; cached goal id):\n", self.http_workers);
         out += "workload      clients  requests  errors  p50 ms  p99 ms    req/s  batch  raw fwd/s@batch  % of it  % of best raw\n";
         for row in &self.rows {
             out += &format!(
@@ -375,10 +394,8 @@ impl ActBenchReport {
 
 /// Runs the whole benchmark (builds its own runtime).
 pub fn run(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
-    runtime.block_on(run_async(config))
+    let http_workers = server::http_worker_threads(config.http_workers, &config.inference());
+    server::runtime(http_workers)?.block_on(run_async(config, http_workers))
 }
 
 /// What every request body is made from.
@@ -440,7 +457,7 @@ impl ClientFrames {
     }
 }
 
-async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
+async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Result<ActBenchReport> {
     let scene_config = config.clone();
     let scene = tokio::task::spawn_blocking(move || {
         render::generate(&scene_config.layout, &RenderOptions::default())
@@ -454,13 +471,7 @@ async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
         workers: 1,
         demo_scene: false,
         static_dir: None,
-        act: InferenceSettings {
-            threads: config.threads,
-            max_batch: config.max_batch,
-            device: config.device,
-            precision: config.precision,
-            ..InferenceSettings::default()
-        },
+        act: config.inference(),
         ..ServeConfig::default()
     };
     let running = server::start_with_runner(serve, Arc::new(FreshModelRunner::default())).await?;
@@ -568,6 +579,7 @@ async fn run_async(config: &ActBenchConfig) -> anyhow::Result<ActBenchReport> {
             .threads
             .map_or_else(tch::get_num_threads, |t| t as i32),
         cores: crate::device::available_cores(),
+        http_workers,
         load_average: (load_before, load_average()),
         precision: config
             .precision

@@ -214,6 +214,10 @@ pub struct ActBenchArgs {
     /// auto (as `hausr serve`: bf16 where the CPU has native bfloat16), f32 or bf16.
     #[arg(long, value_enum, default_value_t = crate::infer::PrecisionChoice::Auto)]
     pub precision: crate::infer::PrecisionChoice,
+    /// Tokio worker threads of the server and its clients, as `hausr serve --http-workers`
+    /// (0: the cores the inference thread leaves, at least one).
+    #[arg(long, default_value_t = 0)]
+    pub http_workers: usize,
     /// Write the report as JSON here too.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -229,6 +233,7 @@ fn run_act(args: ActBenchArgs) -> anyhow::Result<()> {
         seconds: args.seconds,
         device: args.device,
         precision: args.precision,
+        http_workers: Some(args.http_workers),
     };
     let report = crate::bench::act::run(&config)?;
     print!("{}", report.table());

@@ -23,6 +23,10 @@ pub struct ServeArgs {
     /// libtorch threads per job (default: all cores).
     #[arg(long, env = "HAUSR_JOB_THREADS")]
     pub job_threads: Option<usize>,
+    /// Tokio worker threads answering HTTP; 0 = the cores /act's inference thread leaves
+    /// (at least one). Jobs run on threads of their own either way.
+    #[arg(long, env = "HAUSR_HTTP_WORKERS", default_value_t = 0)]
+    pub http_workers: usize,
     #[command(flatten)]
     pub act: crate::infer::InferenceArgs,
     /// When set, every route but /healthz needs `Authorization: Bearer <token>`.
@@ -62,5 +66,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
                 .unwrap_or_else(|_| "hausr=info,tower_http=warn".into()),
         )
         .init();
-    tokio::runtime::Runtime::new()?.block_on(server::serve(config))
+    let http_workers = server::http_worker_threads(Some(args.http_workers), &config.act);
+    tracing::info!(http_workers, "starting the runtime");
+    server::runtime(http_workers)?.block_on(server::serve(config))
 }

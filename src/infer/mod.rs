@@ -59,6 +59,17 @@ pub struct InferenceSettings {
     pub newest_ttl: Duration,
 }
 
+impl InferenceSettings {
+    /// Cores one busy inference thread keeps to itself: its libtorch threads when it computes
+    /// on the CPU (all of them for libtorch's default), none when a GPU does the work.
+    pub fn cpu_cores_busy(&self, cores: usize) -> usize {
+        match self.device.resolve() {
+            Ok(tch::Device::Cpu) => self.threads.unwrap_or(cores).min(cores),
+            _ => 0,
+        }
+    }
+}
+
 impl Default for InferenceSettings {
     fn default() -> Self {
         InferenceSettings {
