@@ -767,6 +767,9 @@ components:
         psi_as_average:
           type: boolean
           description: The ψ head predicts the discounted average (1 − γ)ψ of φ instead of the sum ψ.
+        psi_advantage_n_step:
+          type: boolean
+          description: Âψ from the rollout's n-step ψ targets, built like ÂV, instead of the paper's one-step form.
         lambda: { type: number }
         lambda_initial: { type: number }
         lambda_warmup_iterations: { type: integer, minimum: 0, maximum: 18446744073709551615 }

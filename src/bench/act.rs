@@ -352,7 +352,7 @@ impl ActBenchReport {
             out += &format!("  {batch:>5}  {rate:>9.0}  {ms:>8.2}\n");
         }
         let best = self.forward.iter().map(|f| f.1).fold(0.0, f64::max);
-        out += &format!("\n/act over HTTP ({} tokio workers; closed-loop clients on them, in the same process; cached goal id):\n", self.http_workers);
+        out += &format!("\n/act over HTTP (tokio workers: {}, shared with the closed-loop clients in the same process; cached goal id):\n", self.http_workers);
         out += "workload      clients  requests  errors  p50 ms  p99 ms    req/s  batch  raw fwd/s@batch  % of it  % of best raw\n";
         for row in &self.rows {
             out += &format!(

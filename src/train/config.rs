@@ -93,6 +93,9 @@ pub struct JobConfig {
     /// The ψ head predicts the discounted *average* (1 − γ)ψ of φ instead of the sum ψ: on
     /// φ's scale, so that L_ψ's gradients do not swamp the policy's in the shared layers.
     pub psi_as_average: bool,
+    /// Âψ as (Ψ_t − ψ(s_t))ᵀω with the rollout's n-step ψ targets Ψ_t, built like ÂV, instead
+    /// of the paper's one-step [φ(s_{t+1}) + γψ(s_{t+1}) − ψ(s_t)]ᵀω (false).
+    pub psi_advantage_n_step: bool,
     /// λ after the warm-up.
     pub lambda: f64,
     /// λ during the warm-up ("a very low value").
@@ -181,6 +184,7 @@ impl Default for JobConfig {
             value_weight: 0.5,
             psi_weight: 0.1,
             psi_as_average: true,
+            psi_advantage_n_step: false,
             lambda: 0.001,
             lambda_initial: 0.0,
             lambda_warmup_iterations: 5_000,

@@ -115,6 +115,14 @@ pub fn psi_advantage(
     (td * omega).sum_dim_intlist([-1].as_slice(), false, Kind::Float)
 }
 
+/// The n-step form of Âψ, built like ÂV: (Ψ_t − ψ(s_t))ᵀ ω_g with Ψ_t the
+/// [`psi_targets`] of the rollout, so φ along the whole rest of the rollout enters, and ψ only
+/// at its end. With one step it is [`psi_advantage`]. Not the paper's (a `psi_advantage_n_step`
+/// experiment). `targets`, `psi`, `omega`: `[N, d]`. Returns `[N]`.
+pub fn psi_advantage_n_step(targets: &Tensor, psi: &Tensor, omega: &Tensor) -> Tensor {
+    ((targets - psi) * omega).sum_dim_intlist([-1].as_slice(), false, Kind::Float)
+}
+
 /// ψ(s_{t+1}) for every step of a rollout, time-major `[T, M, d]`: the next row's ψ, and the
 /// bootstrap ψ(s_T) after the last step. Where an episode ended the value is masked by
 /// `1 − d_t` in every use, so the reset state standing in the next row is harmless.
@@ -179,6 +187,37 @@ mod tests {
             (got[0] - 1.0).abs() < 1e-6 && (got[1] + 0.75).abs() < 1e-6,
             "{got:?}"
         );
+    }
+
+    #[test]
+    fn n_step_psi_advantage_of_one_step_is_the_one_step_advantage() {
+        // T = 1, M = 2, d = 2: the targets are φ(s_1) + γ(1 − d)ψ(s_1) exactly.
+        let phi_next = Tensor::from_slice(&[1.0f32, 0.0, 0.0, 1.0]).reshape([1, 2, 2]);
+        let psi = Tensor::from_slice(&[2.0f32, 1.0, 0.5, 0.5]).reshape([2, 2]);
+        let bootstrap = Tensor::from_slice(&[3.0f32, 1.0, 9.0, 9.0]).reshape([2, 2]);
+        let dones = Tensor::from_slice(&[0.0f32, 1.0]).reshape([1, 2]);
+        let omega = Tensor::from_slice(&[1.0f32, -1.0, 2.0, 0.5]).reshape([2, 2]);
+        let targets = psi_targets(&phi_next, &dones, &bootstrap, 0.5).reshape([2, 2]);
+        let n_step: Vec<f32> = Vec::try_from(psi_advantage_n_step(&targets, &psi, &omega)).unwrap();
+        // the hand-computed values of `psi_advantage_matches_hand_computation`
+        assert!(
+            (n_step[0] - 1.0).abs() < 1e-6 && (n_step[1] + 0.75).abs() < 1e-6,
+            "{n_step:?}"
+        );
+    }
+
+    #[test]
+    fn n_step_psi_advantage_sums_the_discounted_features_of_the_rollout() {
+        // T = 2, M = 1, d = 1, no episode end: Ψ_0 = φ_1 + γφ_2 + γ²ψ(s_2).
+        let phi_next = Tensor::from_slice(&[1.0f32, 2.0]).reshape([2, 1, 1]);
+        let dones = Tensor::from_slice(&[0.0f32, 0.0]).reshape([2, 1]);
+        let bootstrap = Tensor::from_slice(&[4.0f32]).reshape([1, 1]);
+        let targets = psi_targets(&phi_next, &dones, &bootstrap, 0.5).reshape([2, 1]);
+        let psi = Tensor::from_slice(&[1.0f32, 3.0]).reshape([2, 1]);
+        let omega = Tensor::from_slice(&[2.0f32, 2.0]).reshape([2, 1]);
+        let got: Vec<f32> = Vec::try_from(psi_advantage_n_step(&targets, &psi, &omega)).unwrap();
+        // t=0: (1 + 0.5·2 + 0.25·4 − 1)·2 = 4; t=1: (2 + 0.5·4 − 3)·2 = 2
+        assert_eq!(got, vec![4.0, 2.0]);
     }
 
     #[test]

@@ -415,29 +415,31 @@ pub fn train(
                 .reward
                 .omega(&goal_frames)
                 .index_select(0, &batch_slots);
-            let psi_next = rollout::shift_next(&psi, &bootstrap_psi);
-            let psi_advantage = rollout::psi_advantage(
-                &phi_next,
-                &psi.reshape([batch, d]),
-                &psi_next.reshape([batch, d]),
-                &dones,
-                &omega,
-                config.gamma,
-            );
-            // What λ weighs: Âψ's size beside ÂV's says how much of the policy gradient the
-            // successor features steer.
-            psi_advantage_scale = Some(psi_advantage.abs().mean(Kind::Float).double_value(&[]));
             let target = rollout::psi_targets(
                 &phi_next.reshape([t_max as i64, agents as i64, d]),
                 &dones.reshape([t_max as i64, agents as i64]),
                 &bootstrap_psi,
                 config.gamma,
             )
-            .reshape([batch, d])
-                / psi_scale;
+            .reshape([batch, d]);
+            let psi_advantage = if config.psi_advantage_n_step {
+                rollout::psi_advantage_n_step(&target, &psi.reshape([batch, d]), &omega)
+            } else {
+                rollout::psi_advantage(
+                    &phi_next,
+                    &psi.reshape([batch, d]),
+                    &rollout::shift_next(&psi, &bootstrap_psi).reshape([batch, d]),
+                    &dones,
+                    &omega,
+                    config.gamma,
+                )
+            };
+            // What λ weighs: Âψ's size beside ÂV's says how much of the policy gradient the
+            // successor features steer.
+            psi_advantage_scale = Some(psi_advantage.abs().mean(Kind::Float).double_value(&[]));
             (
                 psi_advantage * lambda + &value_advantage,
-                Some(target),
+                Some(target / psi_scale),
                 Some(phi_next),
             )
         });
