@@ -111,14 +111,13 @@ impl RunningServer {
     }
 }
 
-/// Runs the server until Ctrl-C or SIGTERM.
 /// Tokio worker threads for the HTTP side: `requested`, or else the cores left once a busy
 /// `/act` inference thread has its own (at least one). Jobs and image decoding run on the
 /// blocking pool, which this does not limit. On the 2-core development machine, two workers
-/// beside a saturated inference thread made three busy threads on two cores: the scheduler
-/// kept moving them, the inference thread's forward ran ~10 % slower, and at 64 clients one
-/// worker answered 4.5–5.7 k req/s at p99 17.7–20.9 ms where two answered 3.9–5.3 k at
-/// 22.0–28.1 ms (three runs each, interleaved).
+/// beside a saturated inference thread made three busy threads on two cores, and the
+/// inference thread's forward of ~26 requests took 4.4–4.7 ms against 2.7 ms alone. At 64
+/// clients one worker answered 5.6–6.7 k req/s at p99 14.8–17.8 ms where two answered
+/// 4.0–4.5 k at 23.3–27.2 ms (three runs each, interleaved; docs/serving.md).
 pub fn http_worker_threads(requested: Option<usize>, act: &InferenceSettings) -> usize {
     let cores = crate::device::available_cores();
     workers_beside(cores, requested, act.cpu_cores_busy(cores))
@@ -138,6 +137,7 @@ pub fn runtime(worker_threads: usize) -> std::io::Result<tokio::runtime::Runtime
         .build()
 }
 
+/// Runs the server until Ctrl-C or SIGTERM.
 pub async fn serve(config: ServeConfig) -> anyhow::Result<()> {
     let RunningServer {
         addr,
