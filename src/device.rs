@@ -3,17 +3,7 @@
 //! The wheel hausr links against carries CUDA; the device is picked at run time so the same
 //! binary trains on a laptop CPU and on a GPU.
 
-use std::str::FromStr;
-
-/// A device choice as given on the command line or in a job config.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum DeviceChoice {
-    Cpu,
-    Cuda,
-    #[default]
-    Auto,
-}
+pub use crate::spec::DeviceChoice;
 
 impl DeviceChoice {
     /// Resolves to a concrete device: `auto` takes the first GPU when there is one.
@@ -25,20 +15,6 @@ impl DeviceChoice {
                 anyhow::bail!("--device cuda was asked for, but no CUDA device is available")
             }
             DeviceChoice::Auto => Ok(tch::Device::cuda_if_available()),
-        }
-    }
-}
-
-impl FromStr for DeviceChoice {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "cpu" => Ok(DeviceChoice::Cpu),
-            "cuda" | "gpu" => Ok(DeviceChoice::Cuda),
-            "auto" => Ok(DeviceChoice::Auto),
-            other => Err(format!(
-                "unknown device '{other}': expected cpu, cuda or auto"
-            )),
         }
     }
 }

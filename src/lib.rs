@@ -1,7 +1,9 @@
 //! hausr: target-driven visual navigation with Hybrid Asynchronous Universal Successor
 //! Representations (Siriwardhana et al.), as a library, a CLI and a service.
 //!
-//! Data flows one way: [`scene`] → [`env`] → [`nets`] → [`train`] → jobs → HTTP.
+//! Data flows one way: [`scene`] → [`env`] → [`nets`] → [`train`] → jobs → HTTP; the records
+//! they share (job kinds and configs, checkpoint metadata, progress reports) live in [`spec`],
+//! below all of them.
 
 pub mod api;
 pub mod bench;
@@ -14,5 +16,6 @@ pub mod nets;
 pub mod robot;
 pub mod scene;
 pub mod server;
+pub mod spec;
 pub mod store;
 pub mod train;

@@ -3,42 +3,30 @@
 //! initialised small model (`FreshModelRunner`), so a test has a servable checkpoint in
 //! milliseconds; the policy layer is scaled up so greedy actions are decisive, not float noise.
 
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 
 use base64::engine::general_purpose::STANDARD as BASE64;
 use base64::Engine;
-use hausr::bench::act::{provision, FreshModelRunner, Provisioned};
-use hausr::device::DeviceChoice;
+mod common;
+
+use common::tiny_scene;
+use hausr::bench::act::{provision, Provisioned};
 use hausr::env::preprocess_view;
 use hausr::infer::{InferenceSettings, PrecisionChoice};
 use hausr::nets::model::frames_from_u8;
 use hausr::nets::{frames_to_float, HausrModel};
 use hausr::robot::{self, GoalAs, RobotConfig};
-use hausr::scene::render::{generate, RenderOptions};
 use hausr::scene::{Action, Scene};
 use hausr::server::{self, RunningServer, ServeConfig};
-use hausr::train::{Checkpoint, JobConfig};
+use hausr::spec::DeviceChoice;
+use hausr::spec::JobConfig;
+use hausr::train::Checkpoint;
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 use tch::{Device, Kind, Tensor};
 
 const RESOLUTION: u32 = 40;
 const GOAL: usize = 0;
-
-/// The `tiny` layout (40 states) at 64×48.
-fn tiny_scene() -> Arc<Scene> {
-    static SCENE: OnceLock<Arc<Scene>> = OnceLock::new();
-    SCENE
-        .get_or_init(|| {
-            let options = RenderOptions {
-                width: 64,
-                height: 48,
-                ..RenderOptions::default()
-            };
-            Arc::new(generate("tiny", &options).expect("the tiny layout renders"))
-        })
-        .clone()
-}
 
 /// A small network, so every forward in these tests is cheap.
 fn job_config() -> Value {
@@ -77,7 +65,7 @@ impl TestServer {
             ..ServeConfig::default()
         };
         configure(&mut config);
-        let runner = Arc::new(FreshModelRunner { policy_scale: 50.0 });
+        let runner = Arc::new(common::SharpenedModelRunner { policy_scale: 50.0 });
         let server = server::start_with_runner(config, runner)
             .await
             .expect("the server starts");
@@ -632,12 +620,17 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
     let (episodes, max_steps, seed) = (6, 40, 3);
 
     let config = JobConfig {
-        greedy: true,
-        episodes,
-        max_steps: Some(max_steps),
-        seed,
-        device: DeviceChoice::Cpu,
-        threads: Some(1),
+        evaluation: hausr::spec::EvaluationConfig {
+            greedy: true,
+            episodes,
+        },
+        run: hausr::spec::RunConfig {
+            max_steps: Some(max_steps),
+            seed,
+            device: DeviceChoice::Cpu,
+            threads: Some(1),
+            ..hausr::spec::RunConfig::default()
+        },
         ..JobConfig::default()
     };
     let dir = server.checkpoint_dir(&p.checkpoint);

@@ -1123,7 +1123,7 @@ async fn openapi_documents_every_route_and_parses() {
     }
 
     // The config schema lists exactly the keys a job config has.
-    let config = serde_json::to_value(hausr::train::JobConfig::default()).unwrap();
+    let config = serde_json::to_value(hausr::spec::JobConfig::default()).unwrap();
     let keys: BTreeSet<&String> = config.as_object().unwrap().keys().collect();
     let schema = &spec["components"]["schemas"]["JobConfigOverrides"]["properties"];
     let documented_keys: BTreeSet<&String> = schema.as_object().unwrap().keys().collect();

@@ -4,14 +4,18 @@
 
 mod common;
 
-use hausr::train::{self, JobConfig, Method, NoProgress};
+use hausr::spec::{JobConfig, Method};
+use hausr::train::{self, NoProgress};
 
 #[test]
 fn a_frozen_siamese_tower_keeps_its_weights_while_the_heads_learn() {
     let scene = common::tiny_scene();
     let dir = tempfile::tempdir().unwrap();
     let config = |steps| JobConfig {
-        freeze_siamese: true,
+        aids: hausr::spec::AidsConfig {
+            freeze_siamese: true,
+            ..common::tiny_training(steps).aids.clone()
+        },
         ..common::tiny_training(steps)
     };
     for (name, steps) in [("short", 640), ("long", 1_920)] {

@@ -8,7 +8,10 @@ use std::sync::Arc;
 use hausr::nets::NetConfig;
 use hausr::scene::render::{generate, RenderOptions};
 use hausr::scene::Scene;
-use hausr::train::{self, Checkpoint, JobConfig, Method, NoProgress, Progress, ProgressReport};
+use hausr::spec::{
+    EvaluationConfig, JobConfig, Method, ProgressReport, RunConfig, SuccessorConfig,
+};
+use hausr::train::{self, Checkpoint, NoProgress, Progress};
 
 const TRAINED: [usize; 2] = [3, 10];
 
@@ -36,18 +39,27 @@ fn scene() -> Arc<Scene> {
 /// The default configuration, shrunk: small networks, low resolution, short runs.
 fn config() -> JobConfig {
     JobConfig {
-        resolution: 36,
-        agents: 16,
-        steps: 300_000,
-        seed: 0,
-        device: hausr::device::DeviceChoice::Cpu,
-        // One libtorch thread: these networks are too small to gain from two, and a second
-        // OpenMP thread spinning at barriers slows everything down when the cores are busy.
-        threads: Some(1),
-        lambda_warmup_iterations: 1_600,
-        episodes: 50,
-        report_every: 20_000,
-        checkpoint_every: 50_000,
+        run: RunConfig {
+            resolution: 36,
+            agents: 16,
+            steps: 300_000,
+            seed: 0,
+            device: hausr::spec::DeviceChoice::Cpu,
+            // One core: these networks are too small to gain from two learners, and the CI
+            // machine's second core runs the other test binaries.
+            threads: Some(1),
+            report_every: 20_000,
+            checkpoint_every: 50_000,
+            ..RunConfig::default()
+        },
+        successor: SuccessorConfig {
+            lambda_warmup_iterations: 1_600,
+            ..SuccessorConfig::default()
+        },
+        evaluation: EvaluationConfig {
+            episodes: 50,
+            ..EvaluationConfig::default()
+        },
         net: NetConfig {
             channels: [16, 32, 32],
             feature_dim: 64,
@@ -61,7 +73,10 @@ fn config() -> JobConfig {
 
 fn greedy(config: &JobConfig) -> JobConfig {
     JobConfig {
-        greedy: true,
+        evaluation: hausr::spec::EvaluationConfig {
+            greedy: true,
+            ..config.evaluation.clone()
+        },
         ..config.clone()
     }
 }
@@ -77,8 +92,14 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
         &scene,
         &TRAINED,
         &JobConfig {
-            steps: 8_000,
-            batch_size: 32,
+            run: hausr::spec::RunConfig {
+                steps: 8_000,
+                ..config.run.clone()
+            },
+            pretrain: hausr::spec::PretrainConfig {
+                batch_size: 32,
+                ..config.pretrain.clone()
+            },
             ..config.clone()
         },
         &pretrained,
@@ -102,7 +123,10 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
     let trained = dir.path().join("train");
     // The third goal stays unseen until fine-tuning: never drawn as an auxiliary goal.
     let config = JobConfig {
-        held_out_goals: vec![THIRD],
+        goals: hausr::spec::GoalsConfig {
+            held_out_goals: vec![THIRD],
+            ..config.goals.clone()
+        },
         ..config
     };
     train::train(
@@ -159,7 +183,10 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
         &[THIRD],
         Method::Hausr,
         &JobConfig {
-            steps: 60_000,
+            run: hausr::spec::RunConfig {
+                steps: 60_000,
+                ..config.run.clone()
+            },
             ..config.clone()
         },
         Some(&trained),
@@ -167,7 +194,7 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
         &mut Print("finetune"),
     )
     .unwrap();
-    assert_eq!(meta.kind, train::JobKind::Finetune);
+    assert_eq!(meta.kind, hausr::spec::JobKind::Finetune);
     assert!(
         meta.goals.contains(&THIRD) && meta.goals.contains(&TRAINED[0]),
         "lineage keeps all goals: {:?}",
@@ -222,8 +249,11 @@ fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let config = JobConfig {
-        steps: 6_400,
-        report_every: 1_000,
+        run: hausr::spec::RunConfig {
+            steps: 6_400,
+            report_every: 1_000,
+            ..config().run.clone()
+        },
         ..config()
     };
     let err = train::train(
@@ -238,7 +268,7 @@ fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
     .unwrap_err();
     assert!(err.downcast_ref::<train::Stopped>().is_some(), "{err:#}");
     let stopped = Checkpoint::open(&out).unwrap().meta;
-    assert!(stopped.steps < config.steps && !stopped.is_finished());
+    assert!(stopped.steps < config.run.steps && !stopped.is_finished());
     assert!(out.join("optimizer.safetensors").is_file());
     // The pose heads (on by default) are training-only, so they ride with the optimizer state.
     let saved = tch::Tensor::read_safetensors(out.join("optimizer.safetensors")).unwrap();
@@ -256,10 +286,10 @@ fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
         &mut NoProgress,
     )
     .unwrap();
-    assert!(finished.steps >= config.steps && finished.updates > stopped.updates);
+    assert!(finished.steps >= config.run.steps && finished.updates > stopped.updates);
     assert_eq!(
         finished.steps - stopped.steps,
-        config.steps.div_ceil(320) * 320 - stopped.steps
+        config.run.steps.div_ceil(320) * 320 - stopped.steps
     );
 }
 
@@ -274,9 +304,15 @@ fn auxiliary_goals_spare_the_held_out_states() {
     let out = dir.path().join("run");
     let held_out = vec![THIRD, 30];
     let config = JobConfig {
-        steps: 6_400,
-        auxiliary_goals: 0.5,
-        held_out_goals: held_out.clone(),
+        run: hausr::spec::RunConfig {
+            steps: 6_400,
+            ..config().run.clone()
+        },
+        goals: hausr::spec::GoalsConfig {
+            auxiliary_goals: 0.5,
+            held_out_goals: held_out.clone(),
+            ..config().goals.clone()
+        },
         ..config()
     };
     assert_eq!(config.auxiliary_agents(TRAINED.len()), 8);
@@ -304,7 +340,10 @@ fn auxiliary_goals_spare_the_held_out_states() {
         &[TRAINED[0], 7, THIRD],
         &out,
         &JobConfig {
-            episodes: 2,
+            evaluation: hausr::spec::EvaluationConfig {
+                episodes: 2,
+                ..config.evaluation.clone()
+            },
             ..config.clone()
         },
         &mut NoProgress,
@@ -318,7 +357,10 @@ fn auxiliary_goals_spare_the_held_out_states() {
         &TRAINED,
         Method::Hausr,
         &JobConfig {
-            held_out_goals: vec![scene.len()],
+            goals: hausr::spec::GoalsConfig {
+                held_out_goals: vec![scene.len()],
+                ..config.goals.clone()
+            },
             ..config
         },
         None,

@@ -3,7 +3,8 @@
 
 mod common;
 
-use hausr::train::{self, Method, NoProgress};
+use hausr::spec::Method;
+use hausr::train::{self, NoProgress};
 
 #[test]
 fn training_is_reproducible_on_cpu_with_a_seed() {

@@ -13,10 +13,11 @@ use tower_http::services::ServeFile;
 use super::error::join_error;
 use super::extract::{parse_id, ApiQuery};
 use super::{ApiError, AppState, Routes};
+use crate::spec::{CheckpointMeta, JobKind};
 use crate::store::checkpoints::{CheckpointFilter, CheckpointRecord, EvaluationRecord};
 use crate::store::Id;
 use crate::train::checkpoint::WEIGHTS_FILE;
-use crate::train::{Checkpoint, CheckpointMeta, JobKind};
+use crate::train::Checkpoint;
 
 const DEFAULT_LIMIT: u32 = 100;
 const MAX_LIMIT: u32 = 1000;

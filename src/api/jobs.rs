@@ -18,9 +18,9 @@ use tokio::sync::{broadcast, watch};
 use super::extract::{parse_id, ApiJson, ApiQuery};
 use super::{ApiError, AppState, Routes};
 use crate::jobs::{submit, JobEvent, JobRequest};
+use crate::spec::JobKind;
 use crate::store::jobs::{CancelOutcome, JobFilter, JobRecord, JobStatus, MetricPoint};
 use crate::store::{Id, Store};
-use crate::train::JobKind;
 
 const DEFAULT_LIMIT: u32 = 100;
 const MAX_LIMIT: u32 = 1000;

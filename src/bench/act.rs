@@ -13,7 +13,6 @@
 //! Clients, server and model share the machine's cores, as a robot fleet on the same host
 //! would; other processes on the machine skew every figure.
 
-use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -24,35 +23,23 @@ use base64::Engine;
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::device::DeviceChoice;
 use crate::env::preprocess_view;
+use crate::spec::DeviceChoice;
 use axum::body::Bytes;
 
 use crate::infer::{self, InferenceSettings, ModelFrames, Precision, PrecisionChoice};
 use crate::jobs::{JobOutput, JobRunner, JobSpec};
-use crate::nets::HausrModel;
 use crate::robot::percentile;
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::Scene;
 use crate::server::{self, ServeConfig};
-use crate::train::checkpoint::{self, CheckpointMeta};
-use crate::train::{Checkpoint, JobKind, Method, Progress};
+use crate::train::checkpoint;
+use crate::train::{Checkpoint, Progress};
 
 /// A job runner that writes a freshly initialised model (seeded by the job's `seed`) as the
-/// job's checkpoint, for benchmarks and tests that need a servable checkpoint at once.
-/// With `policy_scale` ≠ 1 the policy is sharpened ([`sharpen_policy`]): the paper's
-/// near-uniform initial policy makes greedy actions hinge on float noise, and a test comparing
-/// two greedy walks wants decisive ones that still depend on what the agent sees.
-#[derive(Debug, Clone, Copy)]
-pub struct FreshModelRunner {
-    pub policy_scale: f64,
-}
-
-impl Default for FreshModelRunner {
-    fn default() -> Self {
-        FreshModelRunner { policy_scale: 1.0 }
-    }
-}
+/// job's checkpoint, for benchmarks that need a servable checkpoint at once.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FreshModelRunner;
 
 impl JobRunner for FreshModelRunner {
     fn run(&self, spec: &JobSpec, _progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
@@ -60,85 +47,16 @@ impl JobRunner for FreshModelRunner {
             .out
             .as_deref()
             .context("a checkpoint job needs an output directory")?;
-        let config = &spec.config;
-        tch::manual_seed(config.seed as i64);
-        let model = HausrModel::new(&config.net, config.resolution, tch::Device::Cpu);
-        if self.policy_scale != 1.0 {
-            sharpen_policy(
-                &model,
-                &spec.scene,
-                spec.goals.first().copied().unwrap_or(0),
-                self.policy_scale,
-            )?;
-        }
-        let meta = CheckpointMeta {
-            version: CheckpointMeta::VERSION,
-            kind: spec.kind,
-            method: match spec.kind {
-                JobKind::Pretrain | JobKind::Evaluate => None,
-                JobKind::Baseline => Some(Method::Baseline),
-                JobKind::Train | JobKind::Finetune => Some(Method::Hausr),
-            },
-            net: config.net.clone(),
-            resolution: config.resolution,
-            scene_name: spec.scene.name().to_string(),
-            scene_states: spec.scene.len(),
-            goals: spec.goals.clone(),
-            steps: config.steps,
-            updates: 0,
-            total_steps: config.steps,
-            metrics: BTreeMap::new(),
-            parent: None,
-            config: config.clone(),
-            created_at: checkpoint::now_rfc3339(),
-            held_out_goals: None,
-        };
-        std::fs::create_dir_all(out)?;
-        checkpoint::write_atomic(&out.join(checkpoint::WEIGHTS_FILE), |temp| model.save(temp))?;
-        checkpoint::write_meta(out, &meta)?;
+        let meta = checkpoint::write_fresh(
+            out,
+            spec.kind,
+            &spec.config,
+            &spec.scene,
+            &spec.goals,
+            |_| Ok(()),
+        )?;
         Ok(JobOutput::Checkpoint(Box::new(meta)))
     }
-}
-
-/// Makes a fresh model's greedy policy decisive and input-dependent. A random network's logits
-/// are dominated by a part shared by every input, so one action wins everywhere; centring them
-/// over the scene's states (for `goal`) leaves the per-state part, which `scale` then blows up.
-fn sharpen_policy(
-    model: &HausrModel,
-    scene: &Scene,
-    goal: usize,
-    scale: f64,
-) -> anyhow::Result<()> {
-    let resolution = model.resolution as u32;
-    let frames = crate::env::SceneFrames::new(scene, resolution);
-    let bank = crate::nets::model::FrameBank::new(&frames, model.device());
-    let states = tch::Tensor::arange(scene.len() as i64, (tch::Kind::Int64, model.device()));
-    let stacks = states.unsqueeze(1).repeat([1, crate::nets::STACK]);
-    tch::no_grad(|| {
-        let goal = tch::Tensor::from_slice(&[goal as i64]);
-        let goal_features = model
-            .ac
-            .embed(&bank.goal_stacks(&goal))
-            .expand([scene.len() as i64, -1], false);
-        let logits = model
-            .ac
-            .heads(&model.ac.embed(&bank.states(&stacks)), &goal_features)
-            .logits;
-        let mean = logits.mean_dim(0, false, tch::Kind::Float);
-        let variables = model.vs.variables();
-        let mut weight = variables
-            .get("ac.policy.weight")
-            .context("no policy weight")?
-            .shallow_clone();
-        let mut bias = variables
-            .get("ac.policy.bias")
-            .context("no policy bias")?
-            .shallow_clone();
-        let _ = bias.f_sub_(&mean)?;
-        let _ = bias.f_mul_scalar_(scale)?;
-        let _ = weight.f_mul_scalar_(scale)?;
-        Ok(())
-    })
 }
 
 /// What [`provision`] registered.
@@ -474,7 +392,7 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         act: config.inference(),
         ..ServeConfig::default()
     };
-    let running = server::start_with_runner(serve, Arc::new(FreshModelRunner::default())).await?;
+    let running = server::start_with_runner(serve, Arc::new(FreshModelRunner)).await?;
     let url = running.url();
     let http = reqwest::Client::new();
     let goal_state = 0;
@@ -715,11 +633,7 @@ fn precision_agreement(
         .collect();
     let n = views.len();
     let policies = |precision: Precision| -> anyhow::Result<Vec<f32>> {
-        let mut model = HausrModel::new(&checkpoint.meta.net, checkpoint.meta.resolution, device);
-        model.load(&checkpoint.weights_path())?;
-        if precision == Precision::Bf16 {
-            model.vs.bfloat16();
-        }
+        let model = checkpoint.load_model(device, precision.kind())?;
         let _no_grad = tch::no_grad_guard();
         let goals =
             infer::embed_goals(&model, precision, &views.concat()).map_err(anyhow::Error::msg)?;
@@ -781,11 +695,7 @@ fn time_forward(
         tch::set_num_threads(threads.max(1) as i32);
     }
     let checkpoint = Checkpoint::open(dir)?;
-    let mut model = HausrModel::new(&checkpoint.meta.net, checkpoint.meta.resolution, device);
-    model.load(&checkpoint.weights_path())?;
-    if precision == Precision::Bf16 {
-        model.vs.bfloat16();
-    }
+    let model = checkpoint.load_model(device, precision.kind())?;
     let _no_grad = tch::no_grad_guard();
     let r = checkpoint.meta.resolution as usize;
     let goal =

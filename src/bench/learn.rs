@@ -10,7 +10,8 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use crate::scene::Scene;
-use crate::train::{self, JobConfig, Method, Progress, ProgressReport};
+use crate::spec::{JobConfig, Method, ProgressReport};
+use crate::train::{self, Progress};
 
 /// One row of the learning table.
 #[derive(Debug, Clone, Serialize)]
@@ -94,7 +95,7 @@ impl LearnBench {
         let mut config = self.config.clone();
         // `steps` is the frames expected within the time budget: it spaces the evaluations and
         // sets the learning-rate annealing; the budget itself stops the run.
-        config.checkpoint_every = (config.steps / self.evaluations).max(1);
+        config.run.checkpoint_every = (config.run.steps / self.evaluations).max(1);
         let mut sink = BudgetProgress {
             bench: self,
             method,

@@ -12,7 +12,8 @@ use tch::{Device, Kind, Tensor};
 
 use crate::nets::HausrModel;
 use crate::scene::Scene;
-use crate::train::{self, JobConfig, Method, Progress, ProgressReport};
+use crate::spec::{JobConfig, Method, ProgressReport};
+use crate::train::{self, Progress};
 
 pub struct TrainSpeed {
     pub training_frames_per_second: f64,
@@ -68,17 +69,18 @@ pub fn measure(
     config: &JobConfig,
     updates: u64,
 ) -> anyhow::Result<TrainSpeed> {
-    let device = config.device.resolve()?;
+    let device = config.run.device.resolve()?;
     crate::device::set_torch_threads(
         config
+            .run
             .threads
             .unwrap_or_else(crate::device::available_cores),
     );
     let dir = tempfile::tempdir()?;
     let mut run_config = config.clone();
-    run_config.steps = (config.agents * config.t_max) as u64 * (updates + 1);
-    run_config.report_every = 1;
-    run_config.checkpoint_every = u64::MAX / 2;
+    run_config.run.steps = (config.run.agents * config.update.t_max) as u64 * (updates + 1);
+    run_config.run.report_every = 1;
+    run_config.run.checkpoint_every = u64::MAX / 2;
     let mut sink = SteadyRate::default();
     train::train(
         scene,
@@ -91,14 +93,14 @@ pub fn measure(
     )?;
     let goal_count = sink.goals_per_update().unwrap_or(goals.len()).max(1);
     // The update runs forward+backward on minibatches, so that is the batch the bound uses.
-    let minibatches = if config.epochs > 1 {
-        config.minibatches.max(1)
+    let minibatches = if config.update.epochs > 1 {
+        config.update.minibatches.max(1)
     } else {
         1
     };
-    let batch = (config.agents * config.t_max / minibatches).max(1) as i64;
-    let model = HausrModel::new(&config.net, config.resolution, device);
-    let r = i64::from(config.resolution);
+    let batch = (config.run.agents * config.update.t_max / minibatches).max(1) as i64;
+    let model = HausrModel::new(&config.net, config.run.resolution, device);
+    let r = i64::from(config.run.resolution);
     let states = Tensor::rand([batch, 4, r, r], (Kind::Float, device));
     let goals_t = Tensor::rand([goal_count as i64, 4, r, r], (Kind::Float, device));
     let slots = Tensor::arange(batch, (Kind::Int64, device)).remainder(goal_count as i64);
@@ -123,20 +125,20 @@ pub fn measure(
     }
     sync(device);
     let bound = (batch * repeats) as f64 / started.elapsed().as_secs_f64();
-    let acting_states = Tensor::rand([config.agents as i64, 4, r, r], (Kind::Float, device));
+    let acting_states = Tensor::rand([config.run.agents as i64, 4, r, r], (Kind::Float, device));
     let started = Instant::now();
     let acting_repeats = 20;
     tch::no_grad(|| {
         let g = model
             .ac
             .embed(&goals_t)
-            .index_select(0, &slots.narrow(0, 0, config.agents as i64));
+            .index_select(0, &slots.narrow(0, 0, config.run.agents as i64));
         for _ in 0..acting_repeats {
             let _ = model.ac.heads(&model.ac.embed(&acting_states), &g);
         }
     });
     sync(device);
-    let acting = (config.agents * acting_repeats) as f64 / started.elapsed().as_secs_f64();
+    let acting = (config.run.agents * acting_repeats) as f64 / started.elapsed().as_secs_f64();
 
     Ok(TrainSpeed {
         training_frames_per_second: sink.frames_per_second(),

@@ -8,7 +8,8 @@ use clap::{Args, Subcommand};
 use crate::bench::learn::{self, LearnBench};
 use crate::bench::train_speed;
 use crate::scene::render::{self, RenderOptions};
-use crate::train::{self, Method, NoProgress};
+use crate::spec::Method;
+use crate::train::{self, NoProgress};
 
 #[derive(Subcommand)]
 pub enum BenchCommand {
@@ -84,13 +85,13 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
     let mut config = args.learn.job_config()?;
     // Unseen goals must stay unseen: never drawn as auxiliary goals either.
     for &goal in &unseen {
-        if !config.held_out_goals.contains(&goal) {
-            config.held_out_goals.push(goal);
+        if !config.goals.held_out_goals.contains(&goal) {
+            config.goals.held_out_goals.push(goal);
         }
     }
     let mut eval_config = config.clone();
-    eval_config.episodes = args.episodes;
-    eval_config.greedy = false;
+    eval_config.evaluation.episodes = args.episodes;
+    eval_config.evaluation.greedy = false;
     println!(
         "scene {} ({} states); trained goals {:?}; unseen goals {:?} (held out); {} min per method; resolution {}, {} agents, auxiliary goals {}",
         scene.name(),
@@ -98,15 +99,15 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
         trained,
         unseen,
         args.minutes,
-        config.resolution,
-        config.agents,
-        config.auxiliary_goals
+        config.run.resolution,
+        config.run.agents,
+        config.goals.auxiliary_goals
     );
     std::fs::create_dir_all(&args.work_dir)?;
     let pretrained = args.work_dir.join("pretrain");
     let started = std::time::Instant::now();
     let mut pretrain_config = config.clone();
-    pretrain_config.steps = args.pretrain_steps;
+    pretrain_config.run.steps = args.pretrain_steps;
     train::pretrain(
         &scene,
         &trained,
@@ -119,7 +120,7 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
         started.elapsed().as_secs_f64() / 60.0
     );
     let mut run_config = config.clone();
-    run_config.steps = args.expected_frames;
+    run_config.run.steps = args.expected_frames;
     let bench = LearnBench {
         scene: scene.clone(),
         trained_goals: trained,
@@ -153,29 +154,29 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
     };
     let config = args.learn.job_config()?;
     let speed = train_speed::measure(&scene, &goals, &config, args.updates)?;
-    let bound = speed.frames_per_second_bound(config.epochs);
+    let bound = speed.frames_per_second_bound(config.update.epochs);
     println!(
         "config: resolution {}, {} agents, t_max {}, epochs {}, net {:?}, threads {}",
-        config.resolution,
-        config.agents,
-        config.t_max,
-        config.epochs,
+        config.run.resolution,
+        config.run.agents,
+        config.update.t_max,
+        config.update.epochs,
         config.net,
         tch::get_num_threads()
     );
     println!(
         "actor-critic forward+backward  {:>9.0} samples/s (batch {}, the update's minibatch)",
         speed.bound_samples_per_second,
-        config.agents * config.t_max
-            / if config.epochs > 1 {
-                config.minibatches.max(1)
+        config.run.agents * config.update.t_max
+            / if config.update.epochs > 1 {
+                config.update.minibatches.max(1)
             } else {
                 1
             }
     );
     println!(
         "actor-critic forward (acting)  {:>9.0} samples/s (batch {})",
-        speed.acting_samples_per_second, config.agents
+        speed.acting_samples_per_second, config.run.agents
     );
     println!("compute bound for training     {:>9.0} frames/s", bound);
     println!(
@@ -187,7 +188,7 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
         "goals per update               {:>9} (trained and auxiliary; the bound embeds as many per minibatch)",
         speed.goals_per_update
     );
-    println!("compare: .venv/bin/python bench/train_step.py --resolution {} --agents {} --t-max {} --epochs {} --goals {}", config.resolution, config.agents, config.t_max, config.epochs, speed.goals_per_update);
+    println!("compare: .venv/bin/python bench/train_step.py --resolution {} --agents {} --t-max {} --epochs {} --goals {}", config.run.resolution, config.run.agents, config.update.t_max, config.update.epochs, speed.goals_per_update);
     Ok(())
 }
 
@@ -210,9 +211,9 @@ pub struct ActBenchArgs {
     #[arg(long, default_value_t = 3.0)]
     pub seconds: f64,
     #[arg(long, default_value = "cpu")]
-    pub device: crate::device::DeviceChoice,
+    pub device: crate::spec::DeviceChoice,
     /// auto (as `hausr serve`: bf16 where the CPU has native bfloat16), f32 or bf16.
-    #[arg(long, value_enum, default_value_t = crate::infer::PrecisionChoice::Auto)]
+    #[arg(long, default_value = "auto")]
     pub precision: crate::infer::PrecisionChoice,
     /// Tokio worker threads of the server and its clients, as `hausr serve --http-workers`
     /// (0: the cores the inference thread leaves, at least one).

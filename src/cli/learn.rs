@@ -11,7 +11,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::Scene;
-use crate::train::{self, JobConfig, JobKind, Method, Progress, ProgressReport};
+use crate::spec::{JobConfig, JobKind, Method, ProgressReport};
+use crate::train::{self, Progress};
 
 #[derive(Args, Debug)]
 pub struct LearnArgs {

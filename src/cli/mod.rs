@@ -68,6 +68,6 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn hausr_kind(name: &str) -> crate::train::JobKind {
-    crate::train::JobKind::parse(name).expect("known job kind")
+fn hausr_kind(name: &str) -> crate::spec::JobKind {
+    crate::spec::JobKind::parse(name).expect("known job kind")
 }

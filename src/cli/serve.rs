@@ -6,7 +6,9 @@ use std::time::Duration;
 
 use clap::Args;
 
+use crate::infer::{InferenceSettings, PrecisionChoice};
 use crate::server::{self, ServeConfig};
+use crate::spec::DeviceChoice;
 
 #[derive(Args)]
 pub struct ServeArgs {
@@ -28,7 +30,7 @@ pub struct ServeArgs {
     #[arg(long, env = "HAUSR_HTTP_WORKERS", default_value_t = 0)]
     pub http_workers: usize,
     #[command(flatten)]
-    pub act: crate::infer::InferenceArgs,
+    pub act: InferenceArgs,
     /// When set, every route but /healthz needs `Authorization: Bearer <token>`.
     #[arg(long, env = "HAUSR_API_TOKEN", hide_env_values = true)]
     pub api_token: Option<String>,
@@ -69,4 +71,43 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     let http_workers = server::http_worker_threads(Some(args.http_workers), &config.act);
     tracing::info!(http_workers, "starting the runtime");
     server::runtime(http_workers)?.block_on(server::serve(config))
+}
+
+/// The server's `/act` flags, for `hausr serve` to flatten into its arguments.
+#[derive(Debug, Clone, Args)]
+pub struct InferenceArgs {
+    /// libtorch intra-op threads per loaded model's inference thread; 0 = libtorch's default
+    /// (one per core). Training workers use the same cores: on a small machine give each a share.
+    #[arg(long, env = "HAUSR_ACT_THREADS", default_value_t = 1)]
+    pub act_threads: usize,
+    /// Requests waiting per model before /act answers 503 with Retry-After.
+    #[arg(long, env = "HAUSR_ACT_QUEUE", default_value_t = 256)]
+    pub act_queue: usize,
+    /// Most /act requests batched into one forward.
+    #[arg(long, env = "HAUSR_ACT_MAX_BATCH", default_value_t = 64)]
+    pub act_max_batch: usize,
+    /// Where /act models run: cpu, cuda or auto.
+    #[arg(long, env = "HAUSR_ACT_DEVICE", default_value = "auto")]
+    pub act_device: DeviceChoice,
+    /// Models kept loaded for /act.
+    #[arg(long, env = "HAUSR_ACT_MODELS", default_value_t = 4)]
+    pub act_models: usize,
+    /// Precision of the /act forward: auto (bf16 on CPUs with AVX-512 BF16 or AMX, where it
+    /// is ~4× faster, f32 elsewhere), f32 (the trained policy exactly) or bf16 (π to ~3 digits).
+    #[arg(long, env = "HAUSR_ACT_PRECISION", default_value = "auto")]
+    pub act_precision: PrecisionChoice,
+}
+
+impl InferenceArgs {
+    pub fn settings(&self) -> InferenceSettings {
+        InferenceSettings {
+            queue_capacity: self.act_queue.max(1),
+            max_batch: self.act_max_batch.max(1),
+            threads: (self.act_threads > 0).then_some(self.act_threads),
+            device: self.act_device,
+            max_models: self.act_models.max(1),
+            precision: self.act_precision,
+            ..InferenceSettings::default()
+        }
+    }
 }

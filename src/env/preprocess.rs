@@ -5,8 +5,7 @@
 use crate::scene::Scene;
 use image::{imageops, RgbImage};
 
-/// The paper's input resolution.
-pub const DEFAULT_RESOLUTION: u32 = 110;
+pub use crate::spec::DEFAULT_RESOLUTION;
 
 /// Grayscale (Rec. 709 luma), then a triangle-filtered resize to `resolution`², row-major.
 pub fn preprocess_view(view: &RgbImage, resolution: u32) -> Vec<u8> {

@@ -18,7 +18,7 @@ use tokio::sync::oneshot;
 
 use super::precision::{ModelFrames, Precision};
 use crate::nets::{channels_last, frames_to_float, HausrModel, ACTIONS, STACK};
-use crate::train::CheckpointMeta;
+use crate::spec::CheckpointMeta;
 
 /// The goal of one request: features from the cache, or the goal's preprocessed frame
 /// (`R×R`) to embed in this batch.
@@ -130,12 +130,13 @@ pub(super) fn spawn(
 }
 
 fn load(config: &ThreadConfig) -> Result<HausrModel, String> {
-    let mut model = HausrModel::new(&config.meta.net, config.meta.resolution, config.device);
-    model.load(&config.weights).map_err(|e| format!("{e:#}"))?;
-    if config.precision == Precision::Bf16 {
-        model.vs.bfloat16();
-    }
-    Ok(model)
+    crate::train::checkpoint::load_model(
+        &config.meta,
+        &config.weights,
+        config.device,
+        config.precision.kind(),
+    )
+    .map_err(|e| format!("{e:#}"))
 }
 
 fn serve(

@@ -25,11 +25,12 @@ use batcher::{Job, JobGoal, ThreadConfig};
 use lru::Lru;
 pub use precision::{ModelFrames, Precision, PrecisionChoice};
 
-use crate::device::DeviceChoice;
 use crate::nets::{MIN_RESOLUTION, STACK};
+use crate::spec::DeviceChoice;
+use crate::spec::{CheckpointMeta, JobKind};
 use crate::store::cache::SceneCache;
 use crate::store::{Id, Store, StoreError};
-use crate::train::{Checkpoint, CheckpointMeta, JobKind};
+use crate::train::Checkpoint;
 
 /// How `/act` serves models.
 #[derive(Debug, Clone)]
@@ -82,45 +83,6 @@ impl Default for InferenceSettings {
             frame_cache: 2048,
             precision: PrecisionChoice::Auto,
             newest_ttl: Duration::from_secs(1),
-        }
-    }
-}
-
-/// The server's `/act` flags, for `hausr serve` to flatten into its arguments.
-#[derive(Debug, Clone, clap::Args)]
-pub struct InferenceArgs {
-    /// libtorch intra-op threads per loaded model's inference thread; 0 = libtorch's default
-    /// (one per core). Training workers use the same cores: on a small machine give each a share.
-    #[arg(long, env = "HAUSR_ACT_THREADS", default_value_t = 1)]
-    pub act_threads: usize,
-    /// Requests waiting per model before /act answers 503 with Retry-After.
-    #[arg(long, env = "HAUSR_ACT_QUEUE", default_value_t = 256)]
-    pub act_queue: usize,
-    /// Most /act requests batched into one forward.
-    #[arg(long, env = "HAUSR_ACT_MAX_BATCH", default_value_t = 64)]
-    pub act_max_batch: usize,
-    /// Where /act models run: cpu, cuda or auto.
-    #[arg(long, env = "HAUSR_ACT_DEVICE", default_value = "auto")]
-    pub act_device: DeviceChoice,
-    /// Models kept loaded for /act.
-    #[arg(long, env = "HAUSR_ACT_MODELS", default_value_t = 4)]
-    pub act_models: usize,
-    /// Precision of the /act forward: auto (bf16 on CPUs with AVX-512 BF16 or AMX, where it
-    /// is ~4× faster, f32 elsewhere), f32 (the trained policy exactly) or bf16 (π to ~3 digits).
-    #[arg(long, env = "HAUSR_ACT_PRECISION", value_enum, default_value_t = PrecisionChoice::Auto)]
-    pub act_precision: PrecisionChoice,
-}
-
-impl InferenceArgs {
-    pub fn settings(&self) -> InferenceSettings {
-        InferenceSettings {
-            queue_capacity: self.act_queue.max(1),
-            max_batch: self.act_max_batch.max(1),
-            threads: (self.act_threads > 0).then_some(self.act_threads),
-            device: self.act_device,
-            max_models: self.act_models.max(1),
-            precision: self.act_precision,
-            ..InferenceSettings::default()
         }
     }
 }

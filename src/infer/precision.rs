@@ -37,7 +37,7 @@ impl Precision {
 }
 
 /// The precision asked for (`--act-precision`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum PrecisionChoice {
     /// bf16 on a CPU with native bfloat16 arithmetic (AVX-512 BF16 / AMX), f32 otherwise.
     #[default]
@@ -49,6 +49,20 @@ pub enum PrecisionChoice {
     /// f32 policy to about three significant digits, so a greedy action can differ from the
     /// trained policy's only where two actions are nearly tied.
     Bf16,
+}
+
+impl std::str::FromStr for PrecisionChoice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "auto" => Ok(PrecisionChoice::Auto),
+            "f32" => Ok(PrecisionChoice::F32),
+            "bf16" => Ok(PrecisionChoice::Bf16),
+            other => Err(format!(
+                "unknown precision '{other}': expected auto, f32 or bf16"
+            )),
+        }
+    }
 }
 
 impl PrecisionChoice {

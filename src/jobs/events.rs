@@ -5,9 +5,9 @@
 use serde::Serialize;
 use tokio::sync::broadcast;
 
+use crate::spec::ProgressReport;
 use crate::store::jobs::JobRecord;
 use crate::store::Id;
-use crate::train::ProgressReport;
 
 /// Events a slow subscriber may lag behind before it starts missing some.
 const CAPACITY: usize = 1024;

@@ -9,8 +9,9 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use crate::scene::Scene;
+use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method};
 use crate::store::Id;
-use crate::train::{self, CheckpointMeta, JobConfig, JobKind, Method, Progress};
+use crate::train::{self, Progress};
 
 /// Everything a job needs, resolved from its row.
 #[derive(Debug, Clone)]

@@ -5,9 +5,10 @@
 use serde::Deserialize;
 use serde_json::{Map, Value};
 
+use crate::spec::{JobConfig, JobKind};
 use crate::store::jobs::NewJob;
 use crate::store::{Id, Store, StoreError};
-use crate::train::{Checkpoint, JobConfig, JobKind};
+use crate::train::Checkpoint;
 
 /// A job as asked for. `goals` items are state numbers or goal ids of the scene; `config` keys
 /// are the CLI's flags.
@@ -44,7 +45,7 @@ pub const MAX_JOB_THREADS: usize = 1024;
 /// Server-wide choices applied to jobs that leave them unset.
 #[derive(Debug, Clone, Default)]
 pub struct SubmitDefaults {
-    /// libtorch threads per job (`config.threads`).
+    /// libtorch threads per job (`config.run.threads`).
     pub job_threads: Option<usize>,
 }
 
@@ -186,7 +187,7 @@ async fn checkpoint_for(
 /// network sizes, and may not ask for others.
 fn job_config(
     overrides: Option<Value>,
-    meta: Option<&crate::train::CheckpointMeta>,
+    meta: Option<&crate::spec::CheckpointMeta>,
     defaults: &SubmitDefaults,
 ) -> Result<JobConfig, SubmitError> {
     let mut overrides = match overrides {
@@ -225,8 +226,8 @@ fn job_config(
         }
     }
     if !overrides.contains_key("threads") {
-        config.threads = defaults.job_threads;
-    } else if let Some(threads) = config.threads {
+        config.run.threads = defaults.job_threads;
+    } else if let Some(threads) = config.run.threads {
         // libtorch takes an i32 and builds the pool when the job starts: an absurd count
         // would truncate to 0 (libtorch aborts the process) or spawn threads without end.
         if !(1..=MAX_JOB_THREADS).contains(&threads) {

@@ -9,10 +9,11 @@ use image::RgbImage;
 
 use super::*;
 use crate::scene::{Pose, Scene};
+use crate::spec::{CheckpointMeta, JobConfig, JobKind, ProgressReport};
 use crate::store::cache::SceneCache;
 use crate::store::jobs::{JobStatus, NewJob};
 use crate::train::checkpoint::{write_meta, WEIGHTS_FILE};
-use crate::train::{CheckpointMeta, JobConfig, JobKind, Progress, ProgressReport, Stopped};
+use crate::train::{Progress, Stopped};
 
 #[derive(Clone, Copy)]
 enum Behaviour {
@@ -34,17 +35,17 @@ fn write_fake_checkpoint(spec: &JobSpec, steps: u64) -> CheckpointMeta {
         kind: spec.kind,
         method: None,
         net: spec.config.net.clone(),
-        resolution: spec.config.resolution,
+        resolution: spec.config.run.resolution,
         scene_name: spec.scene.name().into(),
         scene_states: spec.scene.len(),
         goals: spec.goals.clone(),
         steps,
         updates: steps / 10,
-        total_steps: spec.config.steps,
+        total_steps: spec.config.run.steps,
         metrics: [("value_loss".to_string(), 0.5)].into(),
         parent: None,
         config: spec.config.clone(),
-        created_at: crate::train::checkpoint::now_rfc3339(),
+        created_at: crate::spec::checkpoint::now_rfc3339(),
         held_out_goals: None,
     };
     write_meta(out, &meta).unwrap();
@@ -56,7 +57,7 @@ impl JobRunner for FakeRunner {
         let report = |progress: &mut dyn Progress, step| {
             progress.report(&ProgressReport {
                 step,
-                total: spec.config.steps,
+                total: spec.config.run.steps,
                 frames_per_second: 100.0,
                 metrics: [
                     ("entropy".to_string(), 1.0),
@@ -70,10 +71,10 @@ impl JobRunner for FakeRunner {
                 serde_json::json!({"checkpoint": "/some/path", "goals": []}),
             )),
             Behaviour::Succeed => {
-                report(progress, spec.config.steps / 2);
-                let meta = write_fake_checkpoint(spec, spec.config.steps);
-                progress.checkpoint_written(spec.out.as_deref().unwrap(), spec.config.steps);
-                report(progress, spec.config.steps);
+                report(progress, spec.config.run.steps / 2);
+                let meta = write_fake_checkpoint(spec, spec.config.run.steps);
+                progress.checkpoint_written(spec.out.as_deref().unwrap(), spec.config.run.steps);
+                report(progress, spec.config.run.steps);
                 Ok(JobOutput::Checkpoint(Box::new(meta)))
             }
             Behaviour::Fail => anyhow::bail!("the scene is haunted"),
@@ -168,7 +169,10 @@ impl Harness {
             goals: vec![1],
             checkpoint,
             config: JobConfig {
-                steps: 100,
+                run: crate::spec::RunConfig {
+                    steps: 100,
+                    ..crate::spec::RunConfig::default()
+                },
                 ..JobConfig::default()
             },
         };

@@ -17,11 +17,12 @@ use tokio::task::JoinHandle;
 
 use super::runner::{JobOutput, JobRunner, JobSpec};
 use super::{JobEvent, JobQueue, StopFlag, StopReason};
+use crate::spec::{JobConfig, ProgressReport};
 use crate::store::cache::SceneCache;
 use crate::store::checkpoints::{NewCheckpoint, NewEvaluation};
 use crate::store::jobs::{JobEnd, JobRecord};
 use crate::store::{Id, Store, StoreError};
-use crate::train::{Checkpoint, JobConfig, Progress, ProgressReport, Stopped};
+use crate::train::{Checkpoint, Progress, Stopped};
 
 #[derive(Debug, Clone)]
 pub struct WorkerSettings {
@@ -203,7 +204,7 @@ impl Worker {
         &self,
         job: &JobRecord,
         id: Id,
-        meta: crate::train::CheckpointMeta,
+        meta: crate::spec::CheckpointMeta,
     ) -> NewCheckpoint {
         NewCheckpoint {
             id,

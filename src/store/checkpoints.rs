@@ -7,7 +7,7 @@ use sqlx::sqlite::SqliteRow;
 use sqlx::{FromRow, Row, SqliteConnection};
 
 use super::{json_column, now, parsed_column, Id, Store, StoreError};
-use crate::train::{CheckpointMeta, JobKind, Method};
+use crate::spec::{CheckpointMeta, JobKind, Method};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct CheckpointRecord {

@@ -11,8 +11,8 @@ use sqlx::{FromRow, Row, SqliteConnection};
 
 use super::checkpoints::{insert_checkpoint, insert_evaluation, NewCheckpoint, NewEvaluation};
 use super::{json_column, now, parsed_column, Id, Store, StoreError};
-use crate::train::progress::ProgressReport;
-use crate::train::JobKind;
+use crate::spec::JobKind;
+use crate::spec::ProgressReport;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -143,7 +143,7 @@ pub struct NewJob {
     pub scene: Id,
     pub goals: Vec<usize>,
     pub checkpoint: Option<Id>,
-    pub config: crate::train::JobConfig,
+    pub config: crate::spec::JobConfig,
 }
 
 /// One point of a job's metric series.
@@ -215,7 +215,7 @@ impl Store {
         let total_steps = if job.kind == JobKind::Evaluate {
             0
         } else {
-            job.config.steps
+            job.config.run.steps
         };
         let inserted = sqlx::query_as(
             "INSERT INTO jobs (id, kind, status, scene_id, goals, input_checkpoint_id,

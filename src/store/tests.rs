@@ -10,7 +10,7 @@ use super::jobs::{JobStatus, NewJob};
 use super::scenes::SceneSource;
 use super::*;
 use crate::scene::{Pose, Scene};
-use crate::train::{JobConfig, JobKind};
+use crate::spec::{JobConfig, JobKind};
 
 async fn store_with_scene() -> (tempfile::TempDir, Store, Id) {
     let dir = tempfile::tempdir().unwrap();

@@ -5,69 +5,20 @@
 //! Each file is written to a temporary name and renamed into place, and `meta.json` goes last:
 //! a directory whose `meta.json` parses is complete, whatever happened during the write.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use serde::{Deserialize, Serialize};
 
-use super::config::{JobConfig, JobKind, Method};
-use crate::nets::NetConfig;
+use tch::{Device, Kind, Tensor};
+
+use super::rmsprop::RmsProp;
+use crate::nets::HausrModel;
+use crate::scene::Scene;
+use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method};
 
 pub const WEIGHTS_FILE: &str = "weights.safetensors";
 pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
 pub const META_FILE: &str = "meta.json";
-
-/// What a checkpoint is and where it came from.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CheckpointMeta {
-    /// Format version of this metadata.
-    pub version: u32,
-    /// The job kind that wrote it.
-    pub kind: JobKind,
-    /// Which advantage trained the actor-critic (`None` for a pretrain checkpoint).
-    pub method: Option<Method>,
-    pub net: NetConfig,
-    pub resolution: u32,
-    pub scene_name: String,
-    pub scene_states: usize,
-    /// Goals the checkpoint was trained on (all of its lineage's, newest last).
-    pub goals: Vec<usize>,
-    /// Environment steps of this job so far.
-    pub steps: u64,
-    /// Optimizer updates of this job so far.
-    pub updates: u64,
-    /// Budget of the job that wrote it; `steps == total_steps` when it finished.
-    pub total_steps: u64,
-    pub metrics: BTreeMap<String, f64>,
-    /// The checkpoint this one started from (pretrained or fine-tuned from).
-    pub parent: Option<String>,
-    /// The configuration of the job that wrote it.
-    pub config: JobConfig,
-    pub created_at: String,
-    /// Set when auxiliary goals were drawn anywhere in the lineage: then every state of the
-    /// scene was a potential training goal except these, the only ones never trained on.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub held_out_goals: Option<Vec<usize>>,
-}
-
-impl CheckpointMeta {
-    pub const VERSION: u32 = 1;
-
-    pub fn is_finished(&self) -> bool {
-        self.steps >= self.total_steps
-    }
-
-    /// Whether the networks were trained towards `goal`: one of the lineage's goals, or, with
-    /// auxiliary goals, any state not held out.
-    pub fn trained_on(&self, goal: usize) -> bool {
-        self.goals.contains(&goal)
-            || self
-                .held_out_goals
-                .as_ref()
-                .is_some_and(|held_out| !held_out.contains(&goal))
-    }
-}
 
 /// A checkpoint directory on disk.
 #[derive(Debug, Clone)]
@@ -115,6 +66,50 @@ impl Checkpoint {
     pub fn optimizer_path(&self) -> PathBuf {
         self.dir.join(OPTIMIZER_FILE)
     }
+
+    /// The checkpoint's networks on `device`, in `kind` (`Kind::Float`, or `Kind::BFloat16`
+    /// for a faster forward).
+    pub fn load_model(&self, device: Device, kind: Kind) -> anyhow::Result<HausrModel> {
+        load_model(&self.meta, &self.weights_path(), device, kind)
+    }
+}
+
+/// Networks of the shapes `meta` records, loaded from `weights`, cast to `kind`.
+pub fn load_model(
+    meta: &CheckpointMeta,
+    weights: &Path,
+    device: Device,
+    kind: Kind,
+) -> anyhow::Result<HausrModel> {
+    let mut model = HausrModel::new(&meta.net, meta.resolution, device);
+    model.load(weights)?;
+    match kind {
+        Kind::Float => {}
+        Kind::BFloat16 => model.vs.bfloat16(),
+        other => anyhow::bail!("networks run in f32 or bf16, not {other:?}"),
+    }
+    Ok(model)
+}
+
+/// Writes weights and optimizer state (with `extra` training-only tensors beside it, such as
+/// the pose heads), then the metadata that marks the checkpoint complete.
+pub fn save(
+    dir: &Path,
+    model: &HausrModel,
+    optimizers: &[&RmsProp],
+    extra: &[(String, Tensor)],
+    meta: &CheckpointMeta,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    write_atomic(&dir.join(WEIGHTS_FILE), |temp| model.save(temp))?;
+    let mut state: Vec<(String, Tensor)> = optimizers.iter().flat_map(|o| o.state()).collect();
+    state.extend(extra.iter().map(|(n, t)| (n.clone(), t.shallow_clone())));
+    if !state.is_empty() {
+        write_atomic(&dir.join(OPTIMIZER_FILE), |temp| {
+            Tensor::write_safetensors(&state, temp).map_err(Into::into)
+        })?;
+    }
+    write_meta(dir, meta)
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
@@ -146,7 +141,31 @@ pub fn write_meta(dir: &Path, meta: &CheckpointMeta) -> anyhow::Result<()> {
     write_atomic(&dir.join(META_FILE), |temp| Ok(std::fs::write(temp, text)?))
 }
 
-/// Now, as RFC 3339 UTC.
-pub fn now_rfc3339() -> String {
-    chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Secs, true)
+/// Writes a checkpoint of freshly initialised networks (seeded by the config's `seed`) into
+/// `out`, as if a job of `kind` had just finished: for benchmarks and tests that need a servable
+/// checkpoint at once. `edit` may change the weights before they are written.
+pub fn write_fresh(
+    out: &Path,
+    kind: JobKind,
+    config: &JobConfig,
+    scene: &Scene,
+    goals: &[usize],
+    edit: impl FnOnce(&HausrModel) -> anyhow::Result<()>,
+) -> anyhow::Result<CheckpointMeta> {
+    tch::manual_seed(config.run.seed as i64);
+    let model = HausrModel::new(&config.net, config.run.resolution, Device::Cpu);
+    edit(&model)?;
+    let method = match kind {
+        JobKind::Pretrain | JobKind::Evaluate => None,
+        JobKind::Baseline => Some(Method::Baseline),
+        JobKind::Train | JobKind::Finetune => Some(Method::Hausr),
+    };
+    let meta = CheckpointMeta {
+        method,
+        goals: goals.to_vec(),
+        steps: config.run.steps,
+        ..CheckpointMeta::new(kind, config, scene.name(), scene.len())
+    };
+    save(out, &model, &[], &[], &meta)?;
+    Ok(meta)
 }

@@ -12,14 +12,14 @@ use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
 
 use super::checkpoint::Checkpoint;
-use super::config::JobConfig;
-use super::progress::{Progress, ProgressReport};
+use super::progress::Progress;
 use super::Stopped;
 use crate::env::nav::STACK;
 use crate::env::{EnvConfig, NavEnv, SceneFrames};
 use crate::nets::model::FrameBank;
 use crate::nets::HausrModel;
 use crate::scene::{Action, Scene};
+use crate::spec::{JobConfig, ProgressReport};
 
 /// Episodes run side by side in one batched forward pass.
 const CONCURRENT_EPISODES: usize = 512;
@@ -101,8 +101,8 @@ impl EvaluationReport {
         };
         EvaluationReport {
             checkpoint,
-            greedy: config.greedy,
-            episodes: config.episodes,
+            greedy: config.evaluation.greedy,
+            episodes: config.evaluation.episodes,
             max_steps,
             trained_mean: split(&goals, true),
             unseen_mean: split(&goals, false),
@@ -189,20 +189,23 @@ pub fn evaluate(
     }
     crate::device::set_torch_threads(
         config
+            .run
             .threads
             .unwrap_or_else(crate::device::available_cores),
     );
-    let device = config.device.resolve()?;
-    let mut model = HausrModel::new(&meta.net, meta.resolution, device);
-    model.load(&checkpoint.weights_path())?;
+    let device = config.run.device.resolve()?;
+    let model = checkpoint.load_model(device, Kind::Float)?;
     let frames = SceneFrames::new(scene, meta.resolution);
     let bank = FrameBank::new(&frames, device);
-    let max_steps = config.max_steps.unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
-    let episodes = draw_episodes(scene, goals, config.episodes, config.seed)?;
+    let max_steps = config
+        .run
+        .max_steps
+        .unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
+    let episodes = draw_episodes(scene, goals, config.evaluation.episodes, config.run.seed)?;
     let policy = run_policy(
         &model, &bank, scene, goals, &episodes, max_steps, config, progress,
     )?;
-    let random = run_random(scene, goals, &episodes, max_steps, config.seed);
+    let random = run_random(scene, goals, &episodes, max_steps, config.run.seed);
     let trained: Vec<usize> = goals
         .iter()
         .copied()
@@ -213,8 +216,20 @@ pub fn evaluate(
         Some(checkpoint.dir.display().to_string()),
         config,
         max_steps,
-        summarize(goals, trained, &episodes, &policy, config.episodes),
-        summarize(goals, trained, &episodes, &random, config.episodes),
+        summarize(
+            goals,
+            trained,
+            &episodes,
+            &policy,
+            config.evaluation.episodes,
+        ),
+        summarize(
+            goals,
+            trained,
+            &episodes,
+            &random,
+            config.evaluation.episodes,
+        ),
     ))
 }
 
@@ -227,8 +242,11 @@ pub fn evaluate_model(
     trained: &[usize],
     config: &JobConfig,
 ) -> anyhow::Result<EvaluationReport> {
-    let max_steps = config.max_steps.unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
-    let episodes = draw_episodes(scene, goals, config.episodes, config.seed)?;
+    let max_steps = config
+        .run
+        .max_steps
+        .unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
+    let episodes = draw_episodes(scene, goals, config.evaluation.episodes, config.run.seed)?;
     let policy = run_policy(
         model,
         bank,
@@ -239,13 +257,25 @@ pub fn evaluate_model(
         config,
         &mut super::NoProgress,
     )?;
-    let random = run_random(scene, goals, &episodes, max_steps, config.seed);
+    let random = run_random(scene, goals, &episodes, max_steps, config.run.seed);
     Ok(EvaluationReport::new(
         None,
         config,
         max_steps,
-        summarize(goals, trained, &episodes, &policy, config.episodes),
-        summarize(goals, trained, &episodes, &random, config.episodes),
+        summarize(
+            goals,
+            trained,
+            &episodes,
+            &policy,
+            config.evaluation.episodes,
+        ),
+        summarize(
+            goals,
+            trained,
+            &episodes,
+            &random,
+            config.evaluation.episodes,
+        ),
     ))
 }
 
@@ -339,7 +369,7 @@ fn run_policy(
                     &model.ac.embed(&states),
                     &goal_features.index_select(0, &slot_tensor),
                 );
-                let actions = if config.greedy {
+                let actions = if config.evaluation.greedy {
                     logits.argmax(-1, false)
                 } else {
                     logits

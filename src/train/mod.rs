@@ -1,13 +1,12 @@
 //! The learning jobs of HAUSR (Siriwardhana et al., Algorithms 1 and 2): [`pretrain`] the state
 //! representation and reward networks, [`train`] the actor-critic with the hybrid advantage
-//! (also as the λ = 0, ψ-free [`baseline`](config::Method::Baseline) and as fine-tuning from a
+//! (also as the λ = 0, ψ-free [`baseline`](crate::spec::Method::Baseline) and as fine-tuning from a
 //! checkpoint), and [`evaluate`] a checkpoint per goal beside a random policy.
 //!
 //! Every job takes a [`Progress`] sink, which the CLI draws as a progress bar and the service
 //! writes to SQLite and Server-Sent Events, and which can ask the job to stop.
 
 pub mod checkpoint;
-pub mod config;
 pub mod evaluate;
 mod goals;
 mod phi_cache;
@@ -16,14 +15,14 @@ pub mod pretrain;
 pub mod progress;
 pub mod rmsprop;
 pub mod rollout;
-pub mod usr;
+mod stats;
+pub mod trainer;
 
-pub use checkpoint::{Checkpoint, CheckpointMeta};
-pub use config::{JobConfig, JobKind, Method};
+pub use checkpoint::Checkpoint;
 pub use evaluate::{evaluate, random_policy_evaluation, EvaluationReport, GoalEvaluation};
 pub use pretrain::pretrain;
-pub use progress::{NoProgress, Progress, ProgressReport};
-pub use usr::train;
+pub use progress::{NoProgress, Progress};
+pub use trainer::train;
 
 /// Why a job stopped early without failing.
 #[derive(Debug, thiserror::Error)]

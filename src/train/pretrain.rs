@@ -14,15 +14,15 @@ use rand_chacha::ChaCha8Rng;
 use tch::nn::OptimizerConfig;
 use tch::{Kind, Tensor};
 
-use super::checkpoint::{self, CheckpointMeta};
-use super::config::{JobConfig, JobKind};
-use super::progress::{Progress, ProgressReport};
+use super::checkpoint;
+use super::progress::Progress;
 use super::Stopped;
 use crate::env::nav::STACK;
 use crate::env::{EnvConfig, NavEnv, SceneFrames};
 use crate::nets::model::FrameBank;
 use crate::nets::{HausrModel, RewardNet};
 use crate::scene::{Action, Scene};
+use crate::spec::{CheckpointMeta, JobConfig, JobKind, ProgressReport};
 
 /// Reconstructions kept for the paper's reconstruction figure.
 const RECONSTRUCTIONS: usize = 4;
@@ -54,17 +54,21 @@ pub fn pretrain(
     }
     crate::device::set_torch_threads(
         config
+            .run
             .threads
             .unwrap_or_else(crate::device::available_cores),
     );
-    let device = config.device.resolve()?;
-    tch::manual_seed(config.seed as i64);
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let device = config.run.device.resolve()?;
+    tch::manual_seed(config.run.seed as i64);
+    let mut rng = ChaCha8Rng::seed_from_u64(config.run.seed);
 
     // Lines 1–4: random rollouts for every goal into the history H.
-    let per_goal = (config.steps as usize / goals.len()).max(1);
+    let per_goal = (config.run.steps as usize / goals.len()).max(1);
     let env_config = EnvConfig {
-        max_steps: config.max_steps.unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
+        max_steps: config
+            .run
+            .max_steps
+            .unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
         ..EnvConfig::training()
     };
     let mut history = Vec::with_capacity(per_goal * goals.len());
@@ -91,19 +95,21 @@ pub fn pretrain(
         .filter(|&i| history[i].reward > 0.0)
         .collect();
 
-    let frames = SceneFrames::new(scene, config.resolution);
+    let frames = SceneFrames::new(scene, config.run.resolution);
     let bank = FrameBank::new(&frames, device);
-    let model = HausrModel::new(&config.net, config.resolution, device);
+    let model = HausrModel::new(&config.net, config.run.resolution, device);
     // The actor-critic gets no gradients here, and Adam skips parameters without one.
-    let mut optimizer = tch::nn::Adam::default().build(&model.vs, config.pretrain_learning_rate)?;
+    let mut optimizer =
+        tch::nn::Adam::default().build(&model.vs, config.pretrain.pretrain_learning_rate)?;
     let goal_states = Tensor::from_slice(&goals.iter().map(|&g| g as i64).collect::<Vec<_>>());
     let goal_frames = bank.goal_frames(&goal_states);
 
     // Lines 5–10: minibatch descent.
     let updates = config
+        .pretrain
         .pretrain_updates
-        .unwrap_or((history.len() / config.batch_size).max(1) as u64);
-    let batch = config.batch_size;
+        .unwrap_or((history.len() / config.pretrain.batch_size).max(1) as u64);
+    let batch = config.pretrain.batch_size;
     let started = Instant::now();
     let report_every = (updates / 100).max(1);
     let mut metrics = BTreeMap::new();
@@ -175,25 +181,15 @@ pub fn pretrain(
     metrics.insert("phi_min_distance".into(), phi_separation.0);
     metrics.insert("phi_mean_distance".into(), phi_separation.1);
     let meta = CheckpointMeta {
-        version: CheckpointMeta::VERSION,
-        kind: JobKind::Pretrain,
-        method: None,
-        net: config.net.clone(),
-        resolution: config.resolution,
-        scene_name: scene.name().to_string(),
-        scene_states: scene.len(),
         goals: goals.to_vec(),
         // Progress counts gradient updates (the collected transitions are in the metrics).
         steps: updates,
         updates,
         total_steps: updates,
         metrics,
-        parent: None,
-        config: config.clone(),
-        created_at: checkpoint::now_rfc3339(),
-        held_out_goals: None,
+        ..CheckpointMeta::new(JobKind::Pretrain, config, scene.name(), scene.len())
     };
-    super::usr::save_checkpoint(out, &model, &[], &[], &meta)?;
+    checkpoint::save(out, &model, &[], &[], &meta)?;
     save_reconstructions(
         &model,
         &bank,

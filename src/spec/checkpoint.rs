@@ -1,0 +1,94 @@
+//! What a checkpoint says about itself (`meta.json`): the job that wrote it, its networks'
+//! sizes, the scene and goals it was trained on, and how far it got.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::config::JobConfig;
+use super::kind::{JobKind, Method};
+use super::net::NetConfig;
+
+/// What a checkpoint is and where it came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    /// Format version of this metadata.
+    pub version: u32,
+    /// The job kind that wrote it.
+    pub kind: JobKind,
+    /// Which advantage trained the actor-critic (`None` for a pretrain checkpoint).
+    pub method: Option<Method>,
+    pub net: NetConfig,
+    pub resolution: u32,
+    pub scene_name: String,
+    pub scene_states: usize,
+    /// Goals the checkpoint was trained on (all of its lineage's, newest last).
+    pub goals: Vec<usize>,
+    /// Environment steps of this job so far.
+    pub steps: u64,
+    /// Optimizer updates of this job so far.
+    pub updates: u64,
+    /// Budget of the job that wrote it; `steps == total_steps` when it finished.
+    pub total_steps: u64,
+    pub metrics: BTreeMap<String, f64>,
+    /// The checkpoint this one started from (pretrained or fine-tuned from).
+    pub parent: Option<String>,
+    /// The configuration of the job that wrote it.
+    pub config: JobConfig,
+    pub created_at: String,
+    /// Set when auxiliary goals were drawn anywhere in the lineage: then every state of the
+    /// scene was a potential training goal except these, the only ones never trained on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out_goals: Option<Vec<usize>>,
+}
+
+impl CheckpointMeta {
+    pub const VERSION: u32 = 1;
+
+    /// The metadata of a job of `kind` run with `config` on a scene, made now, before its
+    /// first step: no method, goals, metrics or parent yet.
+    pub fn new(
+        kind: JobKind,
+        config: &JobConfig,
+        scene_name: &str,
+        scene_states: usize,
+    ) -> CheckpointMeta {
+        CheckpointMeta {
+            version: CheckpointMeta::VERSION,
+            kind,
+            method: None,
+            net: config.net.clone(),
+            resolution: config.run.resolution,
+            scene_name: scene_name.to_string(),
+            scene_states,
+            goals: Vec::new(),
+            steps: 0,
+            updates: 0,
+            total_steps: config.run.steps,
+            metrics: BTreeMap::new(),
+            parent: None,
+            config: config.clone(),
+            created_at: now_rfc3339(),
+            held_out_goals: None,
+        }
+    }
+
+    pub fn is_finished(&self) -> bool {
+        self.steps >= self.total_steps
+    }
+
+    /// Whether the networks were trained towards `goal`: one of the lineage's goals, or, with
+    /// auxiliary goals, any state not held out.
+    pub fn trained_on(&self, goal: usize) -> bool {
+        self.goals.contains(&goal)
+            || self
+                .held_out_goals
+                .as_ref()
+                .is_some_and(|held_out| !held_out.contains(&goal))
+    }
+}
+
+/// Now, as RFC 3339 UTC.
+pub fn now_rfc3339() -> String {
+    chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Secs, true)
+}

@@ -1,0 +1,489 @@
+//! Job configuration, grouped by concern, with the paper's values as defaults. In JSON (the
+//! API's `config` object, `--set KEY=VALUE`, stored rows and `meta.json`) the groups are
+//! flattened: every key is a top-level snake_case key as before, and `net` is the one nested
+//! object. Unknown keys are errors, so a typo never silently trains with a default.
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
+
+use super::kind::DeviceChoice;
+use super::net::{NetConfig, DEFAULT_RESOLUTION, MIN_RESOLUTION};
+
+/// Every tunable of every job.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct JobConfig {
+    #[serde(flatten)]
+    pub run: RunConfig,
+    #[serde(flatten)]
+    pub update: UpdateConfig,
+    #[serde(flatten)]
+    pub successor: SuccessorConfig,
+    #[serde(flatten)]
+    pub goals: GoalsConfig,
+    #[serde(flatten)]
+    pub aids: AidsConfig,
+    #[serde(flatten)]
+    pub evaluation: EvaluationConfig,
+    #[serde(flatten)]
+    pub pretrain: PretrainConfig,
+    /// Network sizes.
+    pub net: NetConfig,
+}
+
+/// How big a job is, where it runs and how often it reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RunConfig {
+    /// Environment-step budget of a training job; transitions collected by a pretrain job.
+    pub steps: u64,
+    /// Parallel agents (environments), spread round-robin over the goals.
+    pub agents: usize,
+    /// Side of the square grayscale input.
+    pub resolution: u32,
+    pub seed: u64,
+    pub device: DeviceChoice,
+    /// Cores the job uses: on a CPU, a training job runs this many learners of one libtorch
+    /// thread each (`None` = every core of the process).
+    pub threads: Option<usize>,
+    /// Episode step limit (5,000 in training, 500 in evaluation when unset).
+    pub max_steps: Option<u32>,
+    /// Environment steps between periodic checkpoints.
+    pub checkpoint_every: u64,
+    /// Environment steps between progress reports.
+    pub report_every: u64,
+}
+
+/// The actor-critic's update: rollouts, returns, optimiser, passes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct UpdateConfig {
+    /// n-step rollout length.
+    pub t_max: usize,
+    pub gamma: f64,
+    pub learning_rate: f64,
+    /// Anneal the learning rate linearly to zero over the budget.
+    pub anneal_learning_rate: bool,
+    pub rmsprop_decay: f64,
+    /// TensorFlow-form ε: inside the square root.
+    pub rmsprop_epsilon: f64,
+    pub entropy_beta: f64,
+    pub value_weight: f64,
+    pub grad_clip: f64,
+    /// Passes over each rollout (1 = the paper's single-pass actor-critic update).
+    pub epochs: usize,
+    /// Minibatches per pass when `epochs > 1`.
+    pub minibatches: usize,
+    /// PPO-style ratio clip used when `epochs > 1` (0 disables it).
+    pub clip_ratio: f64,
+    /// Normalise advantages within a batch.
+    pub normalize_advantages: bool,
+}
+
+/// The successor-feature part of Async-USR: ψ's loss and the hybrid advantage's λ.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SuccessorConfig {
+    pub psi_weight: f64,
+    /// The ψ head predicts the discounted *average* (1 − γ)ψ of φ instead of the sum ψ: on
+    /// φ's scale, so that L_ψ's gradients do not swamp the policy's in the shared layers.
+    pub psi_as_average: bool,
+    /// Âψ as (Ψ_t − ψ(s_t))ᵀω with the rollout's n-step ψ targets Ψ_t, built like ÂV, instead
+    /// of the paper's one-step [φ(s_{t+1}) + γψ(s_{t+1}) − ψ(s_t)]ᵀω (false).
+    pub psi_advantage_n_step: bool,
+    /// λ after the warm-up.
+    pub lambda: f64,
+    /// λ during the warm-up ("a very low value").
+    pub lambda_initial: f64,
+    /// A3C iterations (one agent's `t_max`-step rollout each) before λ is raised: the paper's
+    /// "after 5k iterations with 32 agents". One batched update is `agents` iterations.
+    pub lambda_warmup_iterations: u64,
+}
+
+/// Which goals the agents chase besides the job's own.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GoalsConfig {
+    /// Share of the agents that train on auxiliary goals: states of the scene drawn at random,
+    /// a new one every episode, instead of the job's goals (0 = the paper: only the job's
+    /// goals). A handful of goals teaches a network those goals; many teach it to use the
+    /// goal image it is shown (docs/training.md).
+    pub auxiliary_goals: f64,
+    /// Auxiliary episodes start at most this many steps from their goal (0 = anywhere, as
+    /// evaluation does). Near starts make arrivals frequent under the sparse reward; with
+    /// `reward_shaping` every step already says whether it came closer.
+    pub auxiliary_start_radius: u32,
+    /// Step limit of an auxiliary episode.
+    pub auxiliary_max_steps: u32,
+    /// States never drawn as auxiliary goals, so that they stay unseen and measure
+    /// generalisation honestly.
+    pub held_out_goals: Vec<usize>,
+}
+
+/// Departures from the paper that use what is known in training (the scene's graph and poses)
+/// or hold part of the network still; acting never reads them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct AidsConfig {
+    /// Coefficient c of the potential-based shaping −c × (shortest-path steps to the goal)
+    /// added to the rewards the value is trained on (0 = the paper's sparse reward), as in
+    /// Habitat's geodesic-distance reward.
+    pub reward_shaping: f64,
+    /// Weight of the absolute-pose loss on the siamese tower's features of states and goals
+    /// (0 = off: the paper has no such loss); see `train::pose`.
+    pub pose_weight: f64,
+    /// Weight of the relative-pose loss (where the goal lies from the agent) on the fused
+    /// features the policy reads (0 = off).
+    pub relative_pose_weight: f64,
+    /// Keep the actor-critic's siamese tower at the pretrained encoder's weights (the paper
+    /// trains it): goal images then embed as the autoencoder learned them from every state's
+    /// view, not as reinforcement learning reshaped them for the goals it trained on.
+    pub freeze_siamese: bool,
+}
+
+/// How an evaluate job measures a policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EvaluationConfig {
+    /// Evaluation episodes per goal.
+    pub episodes: usize,
+    /// Evaluate with the most probable action instead of sampling.
+    pub greedy: bool,
+}
+
+/// Algorithm 1's minibatch descent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PretrainConfig {
+    /// Pretraining minibatch size.
+    pub batch_size: usize,
+    /// Pretraining gradient steps (`None`: one pass worth of the collected transitions).
+    pub pretrain_updates: Option<u64>,
+    pub pretrain_learning_rate: f64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            steps: 2_000_000,
+            agents: 32,
+            resolution: DEFAULT_RESOLUTION,
+            seed: 0,
+            device: DeviceChoice::Auto,
+            threads: None,
+            max_steps: None,
+            checkpoint_every: 100_000,
+            report_every: 2_000,
+        }
+    }
+}
+
+impl Default for UpdateConfig {
+    fn default() -> Self {
+        UpdateConfig {
+            t_max: 20,
+            gamma: 0.99,
+            learning_rate: 7e-4,
+            anneal_learning_rate: true,
+            rmsprop_decay: 0.99,
+            // The paper's 0.1 (even in TF's form) stalls learning here; see docs/training.md.
+            rmsprop_epsilon: 1e-5,
+            entropy_beta: 0.01,
+            value_weight: 0.5,
+            grad_clip: 40.0,
+            // Sample reuse with a clipped ratio and normalised advantages: the departures that
+            // made the goal-conditioned agent learn at CPU scale (docs/training.md).
+            epochs: 4,
+            minibatches: 4,
+            clip_ratio: 0.2,
+            normalize_advantages: true,
+        }
+    }
+}
+
+impl Default for SuccessorConfig {
+    fn default() -> Self {
+        SuccessorConfig {
+            psi_weight: 0.1,
+            psi_as_average: true,
+            psi_advantage_n_step: false,
+            lambda: 0.001,
+            lambda_initial: 0.0,
+            lambda_warmup_iterations: 5_000,
+        }
+    }
+}
+
+impl Default for GoalsConfig {
+    fn default() -> Self {
+        GoalsConfig {
+            auxiliary_goals: 0.5,
+            auxiliary_start_radius: 0,
+            auxiliary_max_steps: 100,
+            held_out_goals: Vec::new(),
+        }
+    }
+}
+
+impl Default for AidsConfig {
+    fn default() -> Self {
+        AidsConfig {
+            // The departure that made unseen goals learnable in CPU-minutes (docs/training.md).
+            reward_shaping: 0.1,
+            // The departure that made unseen goals reachable (docs/training.md).
+            pose_weight: 3.0,
+            relative_pose_weight: 3.0,
+            freeze_siamese: false,
+        }
+    }
+}
+
+impl Default for EvaluationConfig {
+    fn default() -> Self {
+        EvaluationConfig {
+            episodes: 100,
+            greedy: false,
+        }
+    }
+}
+
+impl Default for PretrainConfig {
+    fn default() -> Self {
+        PretrainConfig {
+            batch_size: 64,
+            pretrain_updates: None,
+            pretrain_learning_rate: 1e-3,
+        }
+    }
+}
+
+/// One group of keys read out of the merged flat object; the path names the offending key in
+/// type errors ("config key 'steps': invalid type: string ...").
+fn group<T: DeserializeOwned>(merged: &Map<String, Value>) -> Result<T, String> {
+    serde_path_to_error::deserialize(Value::Object(merged.clone()))
+        .map_err(|e| format!("config key '{}': {}", e.path(), e.inner()))
+}
+
+impl JobConfig {
+    /// Parses a JSON object of overrides onto the defaults; unknown keys and wrong types are
+    /// errors that name the key.
+    pub fn from_json(value: &Value) -> Result<JobConfig, String> {
+        let Value::Object(mut merged) =
+            serde_json::to_value(JobConfig::default()).expect("config serialises")
+        else {
+            unreachable!("a config serialises to an object")
+        };
+        let Some(overrides) = value.as_object() else {
+            return Err("config must be a JSON object".into());
+        };
+        for (key, value) in overrides {
+            if !merged.contains_key(key) {
+                return Err(format!("unknown config key '{key}'"));
+            }
+            if key == "net" {
+                let net = merged.get_mut("net").and_then(|n| n.as_object_mut());
+                match (net, value.as_object()) {
+                    (Some(net), Some(fields)) => {
+                        for (field, v) in fields {
+                            if !net.contains_key(field) {
+                                return Err(format!("unknown config key 'net.{field}'"));
+                            }
+                            net.insert(field.clone(), v.clone());
+                        }
+                    }
+                    _ => return Err("config key 'net' must be an object".into()),
+                }
+            } else {
+                merged.insert(key.clone(), value.clone());
+            }
+        }
+        let config = JobConfig {
+            run: group(&merged)?,
+            update: group(&merged)?,
+            successor: group(&merged)?,
+            goals: group(&merged)?,
+            aids: group(&merged)?,
+            evaluation: group(&merged)?,
+            pretrain: group(&merged)?,
+            net: serde_path_to_error::deserialize(merged["net"].clone())
+                .map_err(|e| format!("config key 'net.{}': {}", e.path(), e.inner()))?,
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks ranges that serde's types cannot.
+    pub fn validate(&self) -> Result<(), String> {
+        let (run, update) = (&self.run, &self.update);
+        let positive = [
+            ("agents", run.agents as f64),
+            ("resolution", f64::from(run.resolution)),
+            ("t_max", update.t_max as f64),
+            ("learning_rate", update.learning_rate),
+            ("episodes", self.evaluation.episodes as f64),
+            ("epochs", update.epochs as f64),
+            ("minibatches", update.minibatches as f64),
+            ("batch_size", self.pretrain.batch_size as f64),
+            ("report_every", run.report_every as f64),
+        ];
+        for (key, value) in positive {
+            if value.is_nan() || value <= 0.0 {
+                return Err(format!("config key '{key}' must be positive, got {value}"));
+            }
+        }
+        if !(0.0..=1.0).contains(&update.gamma) {
+            return Err(format!(
+                "config key 'gamma' must be in [0, 1], got {}",
+                update.gamma
+            ));
+        }
+        if run.resolution < MIN_RESOLUTION || run.resolution > 256 {
+            return Err(format!(
+                "config key 'resolution' must be between {MIN_RESOLUTION} and 256, got {}",
+                run.resolution
+            ));
+        }
+        if run.threads == Some(0) || run.threads.is_some_and(|t| t > 1024) {
+            return Err(format!(
+                "config key 'threads' must be between 1 and 1024, got {}",
+                run.threads.unwrap_or_default()
+            ));
+        }
+        if !(0.0..1.0).contains(&self.goals.auxiliary_goals) {
+            return Err(format!(
+                "config key 'auxiliary_goals' must be in [0, 1), got {}",
+                self.goals.auxiliary_goals
+            ));
+        }
+        if !(0.0..=10.0).contains(&self.aids.reward_shaping) {
+            return Err(format!(
+                "config key 'reward_shaping' must be in [0, 10], got {}",
+                self.aids.reward_shaping
+            ));
+        }
+        for (key, value) in [
+            ("pose_weight", self.aids.pose_weight),
+            ("relative_pose_weight", self.aids.relative_pose_weight),
+        ] {
+            if !(0.0..=100.0).contains(&value) {
+                return Err(format!(
+                    "config key '{key}' must be in [0, 100], got {value}"
+                ));
+            }
+        }
+        if self.goals.held_out_goals.len() > 100_000 {
+            return Err("config key 'held_out_goals' lists more than 100000 states".into());
+        }
+        if self.goals.auxiliary_max_steps == 0 {
+            return Err("config key 'auxiliary_max_steps' must be positive".into());
+        }
+        if run.max_steps == Some(0) {
+            return Err("config key 'max_steps' must be positive".into());
+        }
+        if run.agents > 1024 {
+            return Err(format!(
+                "config key 'agents' must be at most 1024, got {}",
+                run.agents
+            ));
+        }
+        self.net.validate()?;
+        Ok(())
+    }
+
+    /// How many of the `agents` train on auxiliary goals: the configured share, leaving at
+    /// least one agent for each of the job's `goals`.
+    pub fn auxiliary_agents(&self, goals: usize) -> usize {
+        let agents = self.run.agents;
+        let wanted = (agents as f64 * self.goals.auxiliary_goals).round() as usize;
+        wanted.min(agents.saturating_sub(goals))
+    }
+
+    /// ψ = `psi_scale()` × the ψ head's output.
+    pub fn psi_scale(&self) -> f64 {
+        if self.successor.psi_as_average && self.update.gamma < 1.0 {
+            1.0 / (1.0 - self.update.gamma)
+        } else {
+            1.0
+        }
+    }
+
+    /// λ in effect after `updates` batched updates.
+    pub fn lambda_at(&self, updates: u64) -> f64 {
+        let successor = &self.successor;
+        if updates * self.run.agents as u64 <= successor.lambda_warmup_iterations {
+            successor.lambda_initial
+        } else {
+            successor.lambda
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_apply_and_unknown_keys_are_named() {
+        let config = JobConfig::from_json(&serde_json::json!({"steps": 10, "agents": 2})).unwrap();
+        assert_eq!((config.run.steps, config.run.agents), (10, 2));
+        let err = JobConfig::from_json(&serde_json::json!({"stepz": 10})).unwrap_err();
+        assert!(err.contains("stepz"), "{err}");
+        let err = JobConfig::from_json(&serde_json::json!({"net": {"widht": 3}})).unwrap_err();
+        assert!(err.contains("net.widht"), "{err}");
+        let err = JobConfig::from_json(&serde_json::json!({"agents": 0})).unwrap_err();
+        assert!(err.contains("agents"), "{err}");
+        let err = JobConfig::from_json(&serde_json::json!({"steps": "many"})).unwrap_err();
+        assert!(err.contains("'steps'"), "{err}");
+        let err =
+            JobConfig::from_json(&serde_json::json!({"net": {"feature_dim": "x"}})).unwrap_err();
+        assert!(err.contains("'net.feature_dim'"), "{err}");
+    }
+
+    #[test]
+    fn json_keys_stay_flat_and_round_trip() {
+        let config = JobConfig::default();
+        let value = serde_json::to_value(&config).unwrap();
+        let object = value.as_object().unwrap();
+        for key in [
+            "steps",
+            "t_max",
+            "psi_weight",
+            "auxiliary_goals",
+            "pose_weight",
+            "episodes",
+        ] {
+            assert!(object.contains_key(key), "{key} is a top-level key");
+        }
+        assert!(object["net"].is_object());
+        assert_eq!(serde_json::from_value::<JobConfig>(value).unwrap(), config);
+        let overridden = JobConfig::from_json(&serde_json::json!({
+            "seed": 7, "lambda": 0.01, "greedy": true, "batch_size": 8, "net": {"hidden_dim": 16}
+        }))
+        .unwrap();
+        assert_eq!(overridden.run.seed, 7);
+        assert_eq!(overridden.successor.lambda, 0.01);
+        assert!(overridden.evaluation.greedy);
+        assert_eq!(overridden.pretrain.batch_size, 8);
+        assert_eq!(overridden.net.hidden_dim, 16);
+    }
+
+    #[test]
+    fn lambda_follows_the_warm_up_schedule() {
+        let config = JobConfig {
+            run: RunConfig {
+                agents: 16,
+                ..RunConfig::default()
+            },
+            successor: SuccessorConfig {
+                lambda_initial: 0.0,
+                lambda: 0.001,
+                lambda_warmup_iterations: 64,
+                ..SuccessorConfig::default()
+            },
+            ..JobConfig::default()
+        };
+        assert_eq!(config.lambda_at(4), 0.0);
+        assert_eq!(config.lambda_at(5), 0.001);
+    }
+}

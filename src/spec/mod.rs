@@ -1,0 +1,19 @@
+//! What jobs and checkpoints are, as records: a job's kind, method and configuration, what a
+//! checkpoint says about itself, and a progress report. [`train`](crate::train) produces
+//! them, [`store`](crate::store) keeps them, [`jobs`](crate::jobs) and the API pass them on,
+//! so they live below all of those and know nothing of the learning code.
+
+pub mod checkpoint;
+pub mod config;
+pub mod kind;
+pub mod net;
+pub mod progress;
+
+pub use checkpoint::CheckpointMeta;
+pub use config::{
+    AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PretrainConfig, RunConfig,
+    SuccessorConfig, UpdateConfig,
+};
+pub use kind::{DeviceChoice, JobKind, Method};
+pub use net::{Fusion, NetConfig, DEFAULT_RESOLUTION, MIN_RESOLUTION};
+pub use progress::ProgressReport;

@@ -1,0 +1,78 @@
+//! Network sizes and input resolutions: what a job asks of the networks in `crate::nets`.
+
+use serde::{Deserialize, Serialize};
+
+/// Network sizes. The defaults are the paper's; tests shrink them.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetConfig {
+    /// Output channels of the three convolutions (kernels 8/4/3, strides 4/2/1).
+    pub channels: [i64; 3],
+    /// Width of φ, ω, ψ and of each CNN's output (512 in the paper).
+    pub feature_dim: i64,
+    /// Width of the layer after concatenating state and goal features (FC-1024).
+    pub fusion_dim: i64,
+    /// Width of the FC-512 layers (shared trunk, scene branch, V and ψ heads).
+    pub hidden_dim: i64,
+    /// How state and goal features meet before FC-1024.
+    pub fusion: Fusion,
+}
+
+/// How the siamese tower's state and goal features are combined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Fusion {
+    /// s ⊕ g, as in the paper.
+    #[default]
+    Concat,
+    /// s ⊕ g ⊕ (s ⊙ g) ⊕ (s − g): comparisons the policy would otherwise have to learn per
+    /// goal, given to it for every goal, seen or not.
+    Interaction,
+}
+
+impl Fusion {
+    /// Input width of the fusion layer for features of width `d`.
+    pub fn width(self, d: i64) -> i64 {
+        match self {
+            Fusion::Concat => 2 * d,
+            Fusion::Interaction => 4 * d,
+        }
+    }
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        NetConfig {
+            channels: [32, 64, 64],
+            feature_dim: 512,
+            fusion_dim: 1024,
+            hidden_dim: 512,
+            fusion: Fusion::Concat,
+        }
+    }
+}
+
+impl NetConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, value) in [
+            (
+                "net.channels",
+                self.channels.iter().copied().min().unwrap_or(0),
+            ),
+            ("net.feature_dim", self.feature_dim),
+            ("net.fusion_dim", self.fusion_dim),
+            ("net.hidden_dim", self.hidden_dim),
+        ] {
+            if !(1..=8192).contains(&value) {
+                return Err(format!("config key '{name}' must be between 1 and 8192"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Smallest input side the 8/4/3 convolution stack accepts.
+pub const MIN_RESOLUTION: u32 = 36;
+
+/// The paper's input side.
+pub const DEFAULT_RESOLUTION: u32 = 110;

@@ -1,0 +1,953 @@
+//! Async-USR (Siriwardhana et al., Algorithm 2): an advantage actor-critic whose policy
+//! gradient uses the hybrid advantage λ·Âψ + ÂV, with a successor-feature head ψ trained by TD
+//! on the pretrained φ, and ω trained alongside on the observed rewards.
+//!
+//! The M agents are stepped together and their rollouts applied as one batched synchronous
+//! update (A2C) rather than as M asynchronous per-thread updates (A3C): on two cores one batched
+//! forward/backward over M·t_max samples is several times faster than M threads each running
+//! batch-1 passes (measured in `docs/training.md`).
+//!
+//! With [`Method::Baseline`] the same loop trains the siamese A3C of Zhu et al.: λ = 0 and no
+//! ψ loss.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::{Device, Kind, Tensor};
+
+use super::checkpoint::{self, Checkpoint};
+use super::goals::{lineage_held_out, RolloutGoals};
+use super::phi_cache::PhiCache;
+use super::pose::PoseHeads;
+use super::progress::Progress;
+use super::rmsprop::RmsProp;
+use super::rollout::{self, RolloutBuffers};
+use super::stats::{LossSums, MinibatchLosses, TrainingStats};
+use super::Stopped;
+use crate::env::{EnvConfig, EpisodeEnd, NavEnv, SceneFrames, VecNavEnv};
+use crate::nets::model::{FrameBank, ACTOR_CRITIC, REPR, REWARD};
+use crate::nets::{HausrModel, RewardNet, STACK};
+use crate::scene::Scene;
+use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method, ProgressReport};
+
+/// Mixed into the seed of the auxiliary-goal draws, so they do not repeat the start states'.
+const AUXILIARY_GOAL_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// Trains (or fine-tunes) the actor-critic on `goals` and writes checkpoints into `out`.
+///
+/// `init` is where the networks start: a pretrain checkpoint (its encoder also seeds the
+/// siamese tower), or for fine-tuning a trained checkpoint (with its optimizer state when the
+/// shapes match). If `out` already holds an unfinished checkpoint of the same kind, training
+/// resumes from it instead: weights, optimizer state and step count.
+pub fn train(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    method: Method,
+    config: &JobConfig,
+    init: Option<&Path>,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<CheckpointMeta> {
+    let plan = Plan::new(scene, goals, method, config, init, out)?;
+    Trainer::new(&plan)?.run(progress)
+}
+
+/// Where a run's networks come from.
+enum Start {
+    /// Fresh weights.
+    Fresh,
+    /// This job's own unfinished checkpoint in `out`: weights, optimizer state, step count.
+    Resume(Checkpoint),
+    /// A pretrain checkpoint: its representation and reward networks, its encoder copied into
+    /// the siamese tower.
+    Pretrained(Checkpoint),
+    /// A trained checkpoint (fine-tuning): all of its weights and optimizer state.
+    Trained(Checkpoint),
+}
+
+/// What a run is, resolved and checked before any network is built: where it starts, the goals
+/// of its lineage, which states it may draw as auxiliary goals.
+struct Plan {
+    scene: Arc<Scene>,
+    goals: Vec<usize>,
+    method: Method,
+    kind: JobKind,
+    config: JobConfig,
+    out: PathBuf,
+    start: Start,
+    parent: Option<String>,
+    /// Goals of this checkpoint's lineage, newest last.
+    lineage_goals: Vec<usize>,
+    held_out_goals: Option<Vec<usize>>,
+    auxiliary_agents: usize,
+    auxiliary_pool: Vec<usize>,
+}
+
+impl Plan {
+    fn new(
+        scene: &Arc<Scene>,
+        goals: &[usize],
+        method: Method,
+        config: &JobConfig,
+        init: Option<&Path>,
+        out: &Path,
+    ) -> anyhow::Result<Plan> {
+        config.validate().map_err(anyhow::Error::msg)?;
+        if goals.is_empty() {
+            bail!("training needs at least one goal");
+        }
+        let init_checkpoint = init.map(Checkpoint::open).transpose()?;
+        let kind = match (method, &init_checkpoint) {
+            (Method::Baseline, _) => JobKind::Baseline,
+            (Method::Hausr, Some(c)) if c.meta.kind != JobKind::Pretrain => JobKind::Finetune,
+            (Method::Hausr, _) => JobKind::Train,
+        };
+        let resume = Checkpoint::open_if_present(out)?
+            .filter(|c| c.meta.kind == kind && !c.meta.is_finished());
+        let start = match (resume, init_checkpoint) {
+            (Some(own), _) => Start::Resume(own),
+            (None, Some(c)) if c.meta.kind == JobKind::Pretrain => Start::Pretrained(c),
+            (None, Some(c)) => Start::Trained(c),
+            (None, None) => Start::Fresh,
+        };
+        let (mut lineage_goals, inherited_held_out) = match &start {
+            Start::Resume(c) | Start::Trained(c) => {
+                check_compatible(&c.meta, config, scene)?;
+                (c.meta.goals.clone(), c.meta.held_out_goals.clone())
+            }
+            Start::Pretrained(c) => {
+                check_representation_compatible(&c.meta, config, scene)?;
+                (Vec::new(), None)
+            }
+            Start::Fresh => (Vec::new(), None),
+        };
+        let parent = match &start {
+            Start::Resume(c) => c.meta.parent.clone(),
+            _ => init.map(|p| p.display().to_string()),
+        };
+        for &goal in goals {
+            if !lineage_goals.contains(&goal) {
+                lineage_goals.push(goal);
+            }
+        }
+        let held_out = &config.goals.held_out_goals;
+        if let Some(&bad) = held_out.iter().find(|&&g| g >= scene.len()) {
+            bail!(
+                "config key 'held_out_goals' names state {bad}, but the scene has {} states",
+                scene.len()
+            );
+        }
+        let auxiliary_agents = config.auxiliary_agents(goals.len());
+        let auxiliary_pool: Vec<usize> = (0..scene.len())
+            .filter(|g| !held_out.contains(g) && !scene.start_states(*g).is_empty())
+            .collect();
+        if auxiliary_agents > 0 && auxiliary_pool.is_empty() {
+            bail!("every reachable state is held out: no auxiliary goals are left to draw");
+        }
+        let held_out_goals = lineage_held_out(
+            inherited_held_out,
+            (auxiliary_agents > 0).then_some(held_out.as_slice()),
+            &lineage_goals,
+        );
+        Ok(Plan {
+            scene: scene.clone(),
+            goals: goals.to_vec(),
+            method,
+            kind,
+            config: config.clone(),
+            out: out.to_path_buf(),
+            start,
+            parent,
+            lineage_goals,
+            held_out_goals,
+            auxiliary_agents,
+            auxiliary_pool,
+        })
+    }
+
+    fn uses_psi(&self) -> bool {
+        self.method == Method::Hausr
+    }
+
+    fn uses_pose(&self) -> bool {
+        self.config.aids.pose_weight > 0.0 || self.config.aids.relative_pose_weight > 0.0
+    }
+
+    /// The agents that chase the job's goals; the rest chase auxiliary goals.
+    fn job_agents(&self) -> usize {
+        self.config.run.agents - self.auxiliary_agents
+    }
+
+    /// An auxiliary agent's environment for `goal`.
+    fn auxiliary_env(&self, goal: usize, env_config: EnvConfig) -> NavEnv {
+        let radius = self.config.goals.auxiliary_start_radius;
+        let scene = &self.scene;
+        NavEnv::with_starts(
+            scene.clone(),
+            goal,
+            EnvConfig {
+                max_steps: self.config.goals.auxiliary_max_steps,
+                ..env_config
+            },
+            |start| radius == 0 || scene.distance(start, goal).is_some_and(|d| d <= radius),
+        )
+        .expect("auxiliary goals are reachable states")
+    }
+
+    /// The checkpoint metadata at `steps`, with `metrics`.
+    fn meta(&self, steps: u64, updates: u64, metrics: BTreeMap<String, f64>) -> CheckpointMeta {
+        CheckpointMeta {
+            method: Some(self.method),
+            goals: self.lineage_goals.clone(),
+            steps,
+            updates,
+            metrics,
+            parent: self.parent.clone(),
+            held_out_goals: self.held_out_goals.clone(),
+            ..CheckpointMeta::new(self.kind, &self.config, self.scene.name(), self.scene.len())
+        }
+    }
+}
+
+/// The optimisers of a run: the actor-critic's, ω's, and the pose heads' when they are on.
+struct Optimizers {
+    actor_critic: RmsProp,
+    reward: RmsProp,
+    pose: Option<RmsProp>,
+}
+
+impl Optimizers {
+    /// The optimizers whose state a checkpoint keeps.
+    fn all(&self) -> Vec<&RmsProp> {
+        let mut all = vec![&self.actor_critic, &self.reward];
+        all.extend(self.pose.as_ref());
+        all
+    }
+}
+
+/// One rollout's network outputs, recorded without gradients while the weights were fixed.
+struct Rollout {
+    goals: RolloutGoals,
+    /// `[T, M]` log π of the actions taken.
+    old_log_probs: Tensor,
+    /// `[T, M]`
+    values: Tensor,
+    /// `[T, M, d]` the ψ head's output.
+    psi: Tensor,
+    /// `[M]` V of the state after the last step.
+    bootstrap_value: Tensor,
+    /// `[M, d]`
+    bootstrap_psi: Tensor,
+}
+
+/// What the update trains on: a rollout's samples, advantages and targets, on the device.
+struct Batch {
+    size: i64,
+    /// `[B, 4]` frame-stack indices of s_t (host).
+    stacks: Tensor,
+    actions: Tensor,
+    old_log_probs: Tensor,
+    advantages: Tensor,
+    returns: Tensor,
+    /// ψ's TD targets in the head's units (HAUSR only).
+    psi_target: Option<Tensor>,
+    /// φ(s_{t+1}) for ω's update (HAUSR only).
+    phi_next: Option<Tensor>,
+    rewards: Tensor,
+    /// Distinct goals of the rollout: their stacks, frames and states; `slots` maps each
+    /// sample to one of them.
+    goal_stacks: Tensor,
+    goal_frames: Tensor,
+    goal_states: Tensor,
+    slots: Tensor,
+    /// `[B]` each sample's goal state.
+    agent_goal_states: Tensor,
+    lambda: f64,
+    value_advantage_scale: f64,
+    psi_advantage_scale: Option<f64>,
+    rollout_goals: usize,
+}
+
+/// The training loop of one run and everything it mutates.
+struct Trainer<'a> {
+    plan: &'a Plan,
+    config: &'a JobConfig,
+    device: Device,
+    bank: FrameBank,
+    model: HausrModel,
+    optimizers: Optimizers,
+    pose_heads: Option<PoseHeads>,
+    phi_cache: PhiCache,
+    envs: VecNavEnv,
+    env_config: EnvConfig,
+    goal_rng: ChaCha8Rng,
+    buffers: RolloutBuffers,
+    goal_slots: Vec<i64>,
+    stats: TrainingStats,
+    auxiliary_stats: TrainingStats,
+    steps: u64,
+    updates: u64,
+    started: Instant,
+    steps_at_start: u64,
+    next_report: u64,
+    next_checkpoint: u64,
+    last_losses: BTreeMap<String, f64>,
+}
+
+impl<'a> Trainer<'a> {
+    fn new(plan: &'a Plan) -> anyhow::Result<Trainer<'a>> {
+        let config = &plan.config;
+        crate::device::set_torch_threads(
+            config
+                .run
+                .threads
+                .unwrap_or_else(crate::device::available_cores),
+        );
+        let device = config.run.device.resolve()?;
+        tch::manual_seed(config.run.seed as i64);
+        let frames = SceneFrames::new(&plan.scene, config.run.resolution);
+        let bank = FrameBank::new(&frames, device);
+        let mut model = HausrModel::new(&config.net, config.run.resolution, device);
+        match &plan.start {
+            Start::Resume(c) | Start::Trained(c) => model.load(&c.weights_path())?,
+            Start::Pretrained(c) => {
+                model.load_groups(&c.weights_path(), &[REPR, REWARD])?;
+                model.init_siamese_from_encoder();
+            }
+            Start::Fresh => {}
+        }
+        let (optimizers, pose_heads) = Self::optimizers(plan, &model, device);
+        let (steps, updates) = match &plan.start {
+            Start::Resume(c) => (c.meta.steps, c.meta.updates),
+            _ => (0, 0),
+        };
+        let seed = config.run.seed;
+        let mut goal_rng = ChaCha8Rng::seed_from_u64(seed ^ steps ^ AUXILIARY_GOAL_STREAM);
+        let job_agents = plan.job_agents();
+        let agent_goals: Vec<usize> = (0..config.run.agents)
+            .map(|i| {
+                if i < job_agents {
+                    plan.goals[i % plan.goals.len()]
+                } else {
+                    draw(&mut goal_rng, &plan.auxiliary_pool)
+                }
+            })
+            .collect();
+        let env_config = EnvConfig {
+            max_steps: config
+                .run
+                .max_steps
+                .unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
+            ..EnvConfig::training()
+        };
+        // A resumed run draws fresh episodes from a seed moved on by its progress.
+        let mut envs = VecNavEnv::new(plan.scene.clone(), &agent_goals, env_config, seed ^ steps)
+            .context("setting up the training environments")?;
+        for (index, &goal) in agent_goals.iter().enumerate().skip(job_agents) {
+            envs.replace(index, plan.auxiliary_env(goal, env_config));
+        }
+        let (t_max, agents) = (config.update.t_max, config.run.agents);
+        Ok(Trainer {
+            plan,
+            config,
+            device,
+            bank,
+            phi_cache: PhiCache::new(config.net.feature_dim, device),
+            model,
+            optimizers,
+            pose_heads,
+            envs,
+            env_config,
+            goal_rng,
+            buffers: RolloutBuffers::new(t_max, agents),
+            goal_slots: vec![0; t_max * agents],
+            stats: TrainingStats::default(),
+            auxiliary_stats: TrainingStats::default(),
+            steps,
+            updates,
+            started: Instant::now(),
+            steps_at_start: steps,
+            next_report: steps + config.run.report_every,
+            next_checkpoint: steps + config.run.checkpoint_every,
+            last_losses: BTreeMap::new(),
+        })
+    }
+
+    /// The optimizers (and pose heads), with the state of the checkpoint the run starts from
+    /// when it has one of the same shapes.
+    fn optimizers(
+        plan: &Plan,
+        model: &HausrModel,
+        device: Device,
+    ) -> (Optimizers, Option<PoseHeads>) {
+        let update = &plan.config.update;
+        let rmsprop = |params| RmsProp::new(params, update.rmsprop_decay, update.rmsprop_epsilon);
+        let mut ac_parameters = model.group(ACTOR_CRITIC);
+        if plan.config.aids.freeze_siamese {
+            let siamese = format!("{ACTOR_CRITIC}.siamese.");
+            ac_parameters.retain_mut(|(name, variable)| {
+                let frozen = name.starts_with(&siamese);
+                if frozen {
+                    // No gradient flows into the tower, which also saves its backward pass.
+                    let _ = variable.set_requires_grad(false);
+                }
+                !frozen
+            });
+        }
+        let actor_critic = rmsprop(ac_parameters);
+        let reward = rmsprop(model.group(REWARD));
+        let net = &plan.config.net;
+        let pose_heads = plan
+            .uses_pose()
+            .then(|| PoseHeads::new(&plan.scene, net.feature_dim, net.hidden_dim, device));
+        let mut optimizers = Optimizers {
+            actor_critic,
+            reward,
+            pose: pose_heads.as_ref().map(|heads| rmsprop(heads.parameters())),
+        };
+        let saved = match &plan.start {
+            Start::Resume(c) | Start::Trained(c) => Some(c.optimizer_path()),
+            Start::Pretrained(c) => Some(c.optimizer_path()).filter(|p| p.is_file()),
+            Start::Fresh => None,
+        };
+        if let Some(Ok(saved)) = saved.map(Tensor::read_safetensors) {
+            optimizers.actor_critic.load_state(&saved);
+            optimizers.reward.load_state(&saved);
+            if let (Some(heads), Some(optimizer)) = (&pose_heads, optimizers.pose.as_mut()) {
+                heads.load(&saved);
+                optimizer.load_state(&saved);
+            }
+        }
+        (optimizers, pose_heads)
+    }
+
+    /// resume → rollout → targets → update → report → checkpoint, until the budget is spent.
+    fn run(mut self, progress: &mut dyn Progress) -> anyhow::Result<CheckpointMeta> {
+        let total = self.config.run.steps;
+        while self.steps < total {
+            let rollout = self.rollout();
+            let batch = self.targets(rollout)?;
+            let learning_rate = self.learning_rate();
+            let losses = self.update(&batch, learning_rate);
+            let reward_loss = self.update_reward(&batch, learning_rate);
+            self.updates += 1;
+            self.record_losses(&batch, losses, reward_loss, learning_rate);
+            if self.steps >= self.next_report || self.steps >= total {
+                self.next_report = self.steps + self.config.run.report_every;
+                self.report(progress);
+            }
+            if progress.should_stop() {
+                self.checkpoint(self.steps.min(total), progress)?;
+                return Err(Stopped { steps: self.steps }.into());
+            }
+            if self.steps >= self.next_checkpoint && self.steps < total {
+                self.next_checkpoint = self.steps + self.config.run.checkpoint_every;
+                self.checkpoint(self.steps, progress)?;
+            }
+        }
+        self.checkpoint(self.steps, progress)
+    }
+
+    /// Steps every agent `t_max` times with the current policy, recording into the buffers.
+    fn rollout(&mut self) -> Rollout {
+        let (t_max, agents) = (self.config.update.t_max, self.config.run.agents);
+        let job_agents = self.plan.job_agents();
+        let mut goals = RolloutGoals::default();
+        let mut stack_now = vec![0i64; agents * STACK as usize];
+        let mut goal_now = vec![0usize; agents];
+        let mut ended: Vec<EpisodeEnd> = Vec::new();
+        let (model, bank, device) = (&self.model, &self.bank, self.device);
+        let embed_goals = |states: &Tensor| model.ac.embed(&bank.goal_stacks(states));
+        let rollout = tch::no_grad(|| {
+            let mut log_probs = Vec::with_capacity(t_max);
+            let mut values = Vec::with_capacity(t_max);
+            let mut psis = Vec::with_capacity(t_max);
+            for t in 0..t_max {
+                self.envs.write_stack_indices(&mut stack_now);
+                self.envs.write_goals(&mut goal_now);
+                let range = t * agents..(t + 1) * agents;
+                goals.slots(&goal_now, &mut self.goal_slots[range.clone()], embed_goals);
+                let goal_features = goals.gather(&self.goal_slots[range.clone()], device);
+                let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
+                let output = model
+                    .ac
+                    .heads(&model.ac.embed(&bank.states(&stacks)), &goal_features);
+                let actions = output
+                    .logits
+                    .softmax(-1, Kind::Float)
+                    .multinomial(1, true)
+                    .squeeze_dim(-1);
+                let chosen = output
+                    .logits
+                    .log_softmax(-1, Kind::Float)
+                    .gather(1, &actions.unsqueeze(-1), false)
+                    .squeeze_dim(-1);
+                let actions: Vec<i64> =
+                    Vec::try_from(actions.to_device(Device::Cpu)).expect("actions");
+                let buffers = &mut self.buffers;
+                let stack_range = range.start * 4..range.end * 4;
+                buffers.stacks[stack_range.clone()].copy_from_slice(&stack_now);
+                buffers.actions[range.clone()].copy_from_slice(&actions);
+                buffers.goals[range.clone()].copy_from_slice(&goal_now);
+                let ended_before = ended.len();
+                self.envs.step(
+                    &actions,
+                    &mut buffers.rewards[range.clone()],
+                    &mut buffers.dones[range],
+                    &mut buffers.next_stacks[stack_range],
+                    &mut ended,
+                );
+                for episode in &ended[ended_before..] {
+                    if episode.env >= job_agents {
+                        let goal = draw(&mut self.goal_rng, &self.plan.auxiliary_pool);
+                        let env = self.plan.auxiliary_env(goal, self.env_config);
+                        self.envs.replace(episode.env, env);
+                    }
+                }
+                log_probs.push(chosen);
+                values.push(output.value);
+                psis.push(output.psi);
+            }
+            self.envs.write_stack_indices(&mut stack_now);
+            self.envs.write_goals(&mut goal_now);
+            let mut last_slots = vec![0i64; agents];
+            goals.slots(&goal_now, &mut last_slots, embed_goals);
+            let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
+            let last = model.ac.heads(
+                &model.ac.embed(&bank.states(&stacks)),
+                &goals.gather(&last_slots, device),
+            );
+            Rollout {
+                goals: RolloutGoals::default(),
+                old_log_probs: Tensor::stack(&log_probs, 0),
+                values: Tensor::stack(&values, 0),
+                psi: Tensor::stack(&psis, 0),
+                bootstrap_value: last.value,
+                bootstrap_psi: last.psi,
+            }
+        });
+        self.steps += (agents * t_max) as u64;
+        for episode in ended {
+            if episode.env < job_agents {
+                self.stats.record(&episode);
+            } else {
+                self.auxiliary_stats.record(&episode);
+            }
+        }
+        Rollout { goals, ..rollout }
+    }
+
+    /// Returns, ÂV, Âψ and ψ's targets of a rollout: the batch the update trains on.
+    fn targets(&mut self, rollout: Rollout) -> anyhow::Result<Batch> {
+        let config = self.config;
+        let (t_max, agents) = (config.update.t_max, config.run.agents);
+        let gamma = config.update.gamma;
+        let (device, buffers) = (self.device, &self.buffers);
+        let size = (agents * t_max) as i64;
+        // Each distinct goal of the rollout is embedded once per minibatch, with gradients.
+        let goal_states = rollout.goals.states_tensor();
+        let goal_stacks = self.bank.goal_stacks(&goal_states);
+        let goal_frames = self.bank.goal_frames(&goal_states);
+        let slots = Tensor::from_slice(&self.goal_slots).to_device(device);
+        let agent_goal_states =
+            Tensor::from_slice(&buffers.goals.iter().map(|&g| g as i64).collect::<Vec<_>>())
+                .to_device(device);
+        let bootstrap: Vec<f32> = Vec::try_from(rollout.bootstrap_value.to_device(Device::Cpu))?;
+        // Shaping enters the value path only: ω keeps predicting the task's reward.
+        let shaped_rewards: Vec<f32>;
+        let value_rewards = if config.aids.reward_shaping > 0.0 {
+            let scene = &self.plan.scene;
+            let shaping = rollout::distance_shaping(
+                buffers,
+                |from, to| scene.distance(from, to),
+                config.aids.reward_shaping as f32,
+                gamma as f32,
+            );
+            shaped_rewards = buffers
+                .rewards
+                .iter()
+                .zip(&shaping)
+                .map(|(r, f)| r + f)
+                .collect();
+            &shaped_rewards
+        } else {
+            &buffers.rewards
+        };
+        let returns_host =
+            rollout::n_step_returns(value_rewards, &buffers.dones, &bootstrap, gamma as f32);
+        let returns = Tensor::from_slice(&returns_host).to_device(device);
+        let dones = Tensor::from_slice(&buffers.dones).to_device(device);
+        let value_advantage = &returns - rollout.values.reshape([size]);
+        let lambda = if self.plan.uses_psi() {
+            config.lambda_at(self.updates)
+        } else {
+            0.0
+        };
+        let value_advantage_scale = value_advantage.abs().mean(Kind::Float).double_value(&[]);
+        let mut psi_advantage_scale = None;
+        let (advantages, psi_target, phi_next) = tch::no_grad(|| {
+            if !self.plan.uses_psi() {
+                return (value_advantage.shallow_clone(), None, None);
+            }
+            let d = config.net.feature_dim;
+            // The head predicts ψ in the units `psi_scale` says; Âψ and the TD targets are
+            // computed on ψ itself, and the target goes back into the head's units.
+            let psi_scale = config.psi_scale();
+            let psi = &rollout.psi * psi_scale;
+            let bootstrap_psi = &rollout.bootstrap_psi * psi_scale;
+            let (model, bank) = (&self.model, &self.bank);
+            let phi_next = self.phi_cache.phi(&buffers.next_stacks, |stacks| {
+                model.repr.phi(&bank.states(stacks))
+            });
+            let omega = model.reward.omega(&goal_frames).index_select(0, &slots);
+            let target = rollout::psi_targets(
+                &phi_next.reshape([t_max as i64, agents as i64, d]),
+                &dones.reshape([t_max as i64, agents as i64]),
+                &bootstrap_psi,
+                gamma,
+            )
+            .reshape([size, d]);
+            let psi_advantage = if config.successor.psi_advantage_n_step {
+                rollout::psi_advantage_n_step(&target, &psi.reshape([size, d]), &omega)
+            } else {
+                rollout::psi_advantage(
+                    &phi_next,
+                    &psi.reshape([size, d]),
+                    &rollout::shift_next(&psi, &bootstrap_psi).reshape([size, d]),
+                    &dones,
+                    &omega,
+                    gamma,
+                )
+            };
+            // What λ weighs: Âψ's size beside ÂV's says how much of the policy gradient the
+            // successor features steer.
+            psi_advantage_scale = Some(psi_advantage.abs().mean(Kind::Float).double_value(&[]));
+            (
+                psi_advantage * lambda + &value_advantage,
+                Some(target / psi_scale),
+                Some(phi_next),
+            )
+        });
+        let advantages = if config.update.normalize_advantages {
+            (&advantages - advantages.mean(Kind::Float)) / (advantages.std(true) + 1e-8)
+        } else {
+            advantages
+        };
+        Ok(Batch {
+            size,
+            stacks: Tensor::from_slice(&buffers.stacks).reshape([size, STACK]),
+            actions: Tensor::from_slice(&buffers.actions).to_device(device),
+            old_log_probs: rollout.old_log_probs.reshape([size]),
+            advantages,
+            returns,
+            psi_target,
+            phi_next,
+            rewards: Tensor::from_slice(&buffers.rewards).to_device(device),
+            goal_stacks,
+            goal_frames,
+            goal_states: goal_states.to_device(device),
+            slots,
+            agent_goal_states,
+            lambda,
+            value_advantage_scale,
+            psi_advantage_scale,
+            rollout_goals: rollout.goals.len(),
+        })
+    }
+
+    /// The learning rate of the update about to run, annealed over the budget when asked.
+    fn learning_rate(&self) -> f64 {
+        let update = &self.config.update;
+        if update.anneal_learning_rate {
+            let frames = (self.config.run.agents * update.t_max) as u64;
+            let done = (self.steps - frames) as f64 / self.config.run.steps as f64;
+            update.learning_rate * (1.0 - done).max(0.0)
+        } else {
+            update.learning_rate
+        }
+    }
+
+    /// One pass (the paper) or several clipped passes over minibatches of the batch.
+    fn update(&mut self, batch: &Batch, learning_rate: f64) -> LossSums {
+        let update = &self.config.update;
+        let passes = update.epochs.max(1);
+        let minibatches = if passes > 1 {
+            update.minibatches.max(1) as i64
+        } else {
+            1
+        };
+        let mut sums = LossSums::default();
+        for _ in 0..passes {
+            let order = if minibatches > 1 {
+                Tensor::randperm(batch.size, (Kind::Int64, Device::Cpu))
+            } else {
+                Tensor::arange(batch.size, (Kind::Int64, Device::Cpu))
+            };
+            let size = batch.size / minibatches;
+            for k in 0..minibatches {
+                let length = if k + 1 == minibatches {
+                    batch.size - k * size
+                } else {
+                    size
+                };
+                let index = order.narrow(0, k * size, length);
+                self.minibatch_step(batch, &index, passes > 1, learning_rate, &mut sums);
+            }
+        }
+        sums
+    }
+
+    /// Forward, loss, backward and optimiser step on the samples at `index`.
+    fn minibatch_step(
+        &mut self,
+        batch: &Batch,
+        index: &Tensor,
+        clipped: bool,
+        learning_rate: f64,
+        sums: &mut LossSums,
+    ) {
+        let config = self.config;
+        let index_device = index.to_device(self.device);
+        let model = &self.model;
+        let goal_features = model.ac.embed(&batch.goal_stacks);
+        let minibatch_stacks = batch.stacks.index_select(0, index);
+        let state_features = model.ac.embed(&self.bank.states(&minibatch_stacks));
+        let output = model.ac.heads(
+            &state_features,
+            &goal_features.index_select(0, &batch.slots.index_select(0, &index_device)),
+        );
+        let log_probs = output.logits.log_softmax(-1, Kind::Float);
+        let chosen = log_probs
+            .gather(
+                1,
+                &batch.actions.index_select(0, &index_device).unsqueeze(-1),
+                false,
+            )
+            .squeeze_dim(-1);
+        let advantage = batch.advantages.index_select(0, &index_device);
+        let clip_ratio = config.update.clip_ratio;
+        let policy_loss = if clipped && clip_ratio > 0.0 {
+            let ratio = (&chosen - batch.old_log_probs.index_select(0, &index_device)).exp();
+            let clipped = ratio.clamp(1.0 - clip_ratio, 1.0 + clip_ratio);
+            -(&ratio * &advantage)
+                .min_other(&(clipped * &advantage))
+                .mean(Kind::Float)
+        } else {
+            -(&chosen * &advantage).mean(Kind::Float)
+        };
+        let value_loss = (&output.value - batch.returns.index_select(0, &index_device))
+            .square()
+            .mean(Kind::Float);
+        let entropy = -(log_probs.exp() * &log_probs)
+            .sum_dim_intlist([-1].as_slice(), false, Kind::Float)
+            .mean(Kind::Float);
+        let mut loss = &policy_loss + &value_loss * config.update.value_weight
+            - &entropy * config.update.entropy_beta;
+        let psi_loss = batch.psi_target.as_ref().map(|target| {
+            // Averaged over ψ's dimensions, so its weight means the same at any width.
+            (&output.psi - target.index_select(0, &index_device))
+                .square()
+                .mean(Kind::Float)
+        });
+        if let Some(psi_loss) = &psi_loss {
+            loss += psi_loss * config.successor.psi_weight;
+        }
+        let aids = &config.aids;
+        let pose_loss = self.pose_heads.as_ref().map(|heads| {
+            // The newest frame of a stack is the state it stands for.
+            let states = minibatch_stacks.select(1, STACK - 1).to_device(self.device);
+            let mut pose = Tensor::zeros([], (Kind::Float, self.device));
+            if aids.pose_weight > 0.0 {
+                pose += (heads.absolute_loss(&state_features, &states)
+                    + heads.absolute_loss(&goal_features, &batch.goal_states))
+                    * aids.pose_weight;
+            }
+            if aids.relative_pose_weight > 0.0 {
+                let goals = batch.agent_goal_states.index_select(0, &index_device);
+                pose += heads.relative_loss(&output.shared, &states, &goals)
+                    * aids.relative_pose_weight;
+            }
+            pose
+        });
+        if let Some(pose_loss) = &pose_loss {
+            loss += pose_loss;
+        }
+        let optimizers = &mut self.optimizers;
+        optimizers.actor_critic.zero_grad();
+        if let Some(optimizer) = optimizers.pose.as_mut() {
+            optimizer.zero_grad();
+        }
+        loss.backward();
+        let grad_clip = config.update.grad_clip;
+        let grad_norm = optimizers.actor_critic.clip_grad_norm(grad_clip);
+        optimizers.actor_critic.step(learning_rate);
+        if let Some(optimizer) = optimizers.pose.as_mut() {
+            optimizer.clip_grad_norm(grad_clip);
+            optimizer.step(learning_rate);
+        }
+        sums.add(&MinibatchLosses {
+            policy: &policy_loss,
+            value: &value_loss,
+            psi: psi_loss.as_ref(),
+            pose: pose_loss.as_ref(),
+            entropy: &entropy,
+            grad_norm,
+        });
+    }
+
+    /// ω keeps training on the rewards seen, against the frozen φ (Algorithm 1's loss).
+    fn update_reward(&mut self, batch: &Batch, learning_rate: f64) -> Option<f64> {
+        let phi_next = batch.phi_next.as_ref()?;
+        let omega = self
+            .model
+            .reward
+            .omega(&batch.goal_frames)
+            .index_select(0, &batch.slots);
+        let loss = (&batch.rewards - RewardNet::predict(phi_next, &omega))
+            .square()
+            .mean(Kind::Float);
+        let optimizer = &mut self.optimizers.reward;
+        optimizer.zero_grad();
+        loss.backward();
+        optimizer.clip_grad_norm(self.config.update.grad_clip);
+        optimizer.step(learning_rate);
+        Some(loss.double_value(&[]))
+    }
+
+    fn record_losses(
+        &mut self,
+        batch: &Batch,
+        sums: LossSums,
+        reward_loss: Option<f64>,
+        learning_rate: f64,
+    ) {
+        let losses = &mut self.last_losses;
+        *losses = sums.means();
+        losses.insert("learning_rate".into(), learning_rate);
+        losses.insert("lambda".into(), batch.lambda);
+        // Each is embedded, with gradients, in every minibatch: part of an update's cost.
+        losses.insert("rollout_goals".into(), batch.rollout_goals as f64);
+        losses.insert("value_advantage_abs".into(), batch.value_advantage_scale);
+        if let Some(scale) = batch.psi_advantage_scale {
+            losses.insert("psi_advantage_abs".into(), scale);
+        }
+        if let Some(loss) = reward_loss {
+            losses.insert("reward_loss".into(), loss);
+        }
+    }
+
+    /// Episode windows (the job's goals, then the auxiliary ones) and the last update's losses.
+    fn metrics(&self) -> BTreeMap<String, f64> {
+        let mut metrics = self.stats.metrics();
+        if self.plan.auxiliary_agents > 0 {
+            for (key, value) in self.auxiliary_stats.metrics() {
+                metrics.insert(format!("auxiliary_{key}"), value);
+            }
+        }
+        metrics.extend(self.last_losses.clone());
+        metrics
+    }
+
+    fn report(&self, progress: &mut dyn Progress) {
+        let total = self.config.run.steps;
+        let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
+        let mut metrics = self.metrics();
+        metrics.insert("updates".into(), self.updates as f64);
+        progress.report(&ProgressReport {
+            step: self.steps.min(total),
+            total,
+            frames_per_second: (self.steps - self.steps_at_start) as f64 / elapsed,
+            metrics,
+        });
+    }
+
+    /// Writes the checkpoint as of now into `out`, recording `steps` as done.
+    fn checkpoint(
+        &self,
+        steps: u64,
+        progress: &mut dyn Progress,
+    ) -> anyhow::Result<CheckpointMeta> {
+        let meta = self.plan.meta(steps, self.updates, self.metrics());
+        let pose_weights = self
+            .pose_heads
+            .as_ref()
+            .map(PoseHeads::parameters)
+            .unwrap_or_default();
+        checkpoint::save(
+            &self.plan.out,
+            &self.model,
+            &self.optimizers.all(),
+            &pose_weights,
+            &meta,
+        )?;
+        progress.checkpoint_written(&self.plan.out, self.steps);
+        Ok(meta)
+    }
+}
+
+/// A state drawn uniformly from `pool`.
+fn draw(rng: &mut ChaCha8Rng, pool: &[usize]) -> usize {
+    pool[rng.gen_range(0..pool.len())]
+}
+
+/// A checkpoint can seed this run only if its networks have the same shapes and it was made
+/// on a scene of the same size.
+pub(crate) fn check_compatible(
+    meta: &CheckpointMeta,
+    config: &JobConfig,
+    scene: &Scene,
+) -> anyhow::Result<()> {
+    if meta.net != config.net || meta.resolution != config.run.resolution {
+        bail!(
+            "checkpoint networks (resolution {}, {:?}) differ from this job's (resolution {}, {:?})",
+            meta.resolution,
+            meta.net,
+            config.run.resolution,
+            config.net
+        );
+    }
+    if meta.scene_states != scene.len() {
+        bail!(
+            "checkpoint was made on scene '{}' with {} states; this scene has {}",
+            meta.scene_name,
+            meta.scene_states,
+            scene.len()
+        );
+    }
+    Ok(())
+}
+
+/// A pretrain checkpoint seeds this run if its representation and reward networks have this
+/// run's shapes (its untrained actor-critic is not used).
+fn check_representation_compatible(
+    meta: &CheckpointMeta,
+    config: &JobConfig,
+    scene: &Scene,
+) -> anyhow::Result<()> {
+    let same = meta.resolution == config.run.resolution
+        && meta.net.channels == config.net.channels
+        && meta.net.feature_dim == config.net.feature_dim
+        && meta.net.hidden_dim == config.net.hidden_dim;
+    if !same {
+        bail!(
+            "pretrained networks (resolution {}, {:?}) differ from this job's (resolution {}, {:?})",
+            meta.resolution,
+            meta.net,
+            config.run.resolution,
+            config.net
+        );
+    }
+    check_compatible(
+        &CheckpointMeta {
+            net: config.net.clone(),
+            ..meta.clone()
+        },
+        config,
+        scene,
+    )
+}
