@@ -754,7 +754,7 @@ components:
         resolution: { type: integer, minimum: 36, maximum: 256 }
         seed: { type: integer, minimum: 0, maximum: 18446744073709551615 }
         device: { type: string, enum: [cpu, cuda, auto] }
-        threads: { type: [integer, 'null'], minimum: 1, maximum: 1024, description: "libtorch threads for the job (null or absent: the server's default)." }
+        threads: { type: [integer, 'null'], minimum: 1, maximum: 1024, description: "Cores the job uses (null or absent: the server's default, every core). On a CPU a training job runs this many learners of one libtorch thread each, summing their gradients before every optimiser step; the worker pool starts a job only when this many of its cores are free." }
         t_max: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         gamma: { type: number, minimum: 0, maximum: 1 }
         learning_rate: { type: number, exclusiveMinimum: 0 }

@@ -74,14 +74,20 @@ def main():
     p.add_argument("--updates", type=int, default=4)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--goals", type=int, default=5)
+    p.add_argument("--channels", default="32,64,64", help="the three convolutions' channels")
+    p.add_argument("--feature-dim", type=int, default=512)
+    p.add_argument("--fusion-dim", type=int, default=1024)
+    p.add_argument("--hidden-dim", type=int, default=512)
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     r, m, t = a.resolution, a.agents, a.t_max
-    net = ActorCritic((32, 64, 64), r, 512, 1024, 512)
-    encoder = Tower((32, 64, 64), r, 512)
-    reward = RewardTower((32, 64, 64), r, 512)
-    pose_absolute = nn.Linear(512, 4)
-    pose_relative = nn.Linear(512, 4)
+    channels = tuple(int(c) for c in a.channels.split(","))
+    d, hidden = a.feature_dim, a.hidden_dim
+    net = ActorCritic(channels, r, d, a.fusion_dim, hidden)
+    encoder = Tower(channels, r, d)
+    reward = RewardTower(channels, r, d)
+    pose_absolute = nn.Linear(d, 4)
+    pose_relative = nn.Linear(hidden, 4)
     opt = torch.optim.RMSprop(net.parameters(), lr=7e-4, alpha=0.99, eps=1e-5)
     pose_opt = torch.optim.RMSprop(
         list(pose_absolute.parameters()) + list(pose_relative.parameters()), lr=7e-4, alpha=0.99, eps=1e-5
@@ -108,7 +114,7 @@ def main():
         actions = torch.randint(0, 4, (batch,))
         adv = torch.randn(batch)
         ret = torch.randn(batch)
-        psi_t = torch.randn(batch, 512)
+        psi_t = torch.randn(batch, d)
         slots = torch.arange(batch) % a.goals
         pose_t = torch.randn(batch, 4)
         goal_pose_t = torch.randn(a.goals, 4)
@@ -145,7 +151,8 @@ def main():
         update()
     elapsed = time.perf_counter() - start
     print(f"pytorch training step: {batch * a.updates / elapsed:.0f} frames/s "
-          f"(resolution {r}, {m} agents, t_max {t}, {a.goals} goals, {a.epochs}×{a.minibatches} passes, {a.threads} threads)")
+          f"(resolution {r}, {m} agents, t_max {t}, {a.goals} goals, {a.epochs}×{a.minibatches} passes, "
+          f"channels {channels}, φ {d}, FC {a.fusion_dim}/{hidden}, {a.threads} threads)")
 
 
 if __name__ == "__main__":

@@ -34,9 +34,8 @@ pub struct ServeConfig {
     pub data_dir: PathBuf,
     /// Jobs run at once.
     pub workers: usize,
-    /// libtorch threads per job (`None`: the library's default, all cores). With several
-    /// workers, or `/act` sharing the machine, fewer per job keeps them from fighting over
-    /// cores.
+    /// Cores per job that leaves `threads` unset (`None`: all cores). With several workers, or
+    /// `/act` sharing the machine, fewer per job lets jobs run side by side.
     pub job_threads: Option<usize>,
     /// When set, every route but `/healthz` needs `Authorization: Bearer <token>`.
     pub api_token: Option<String>,

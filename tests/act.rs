@@ -9,6 +9,7 @@ use base64::engine::general_purpose::STANDARD as BASE64;
 use base64::Engine;
 mod common;
 
+use common::server::TestServer;
 use common::tiny_scene;
 use hausr::bench::act::{provision, Provisioned};
 use hausr::env::preprocess_view;
@@ -17,7 +18,7 @@ use hausr::nets::model::frames_from_u8;
 use hausr::nets::{frames_to_float, HausrModel};
 use hausr::robot::{self, GoalAs, RobotConfig};
 use hausr::scene::{Action, Scene};
-use hausr::server::{self, RunningServer, ServeConfig};
+use hausr::server::ServeConfig;
 use hausr::spec::DeviceChoice;
 use hausr::spec::JobConfig;
 use hausr::train::Checkpoint;
@@ -38,48 +39,40 @@ fn job_config() -> Value {
     })
 }
 
-struct TestServer {
-    server: Option<RunningServer>,
-    data: tempfile::TempDir,
-    http: reqwest::Client,
-    url: String,
+/// This file's servers: one worker that writes sharpened fresh checkpoints at once, and /act
+/// in f32 on one CPU thread.
+trait ActServer {
+    async fn start() -> TestServer;
+    async fn start_with(configure: impl FnOnce(&mut ServeConfig)) -> TestServer;
+    async fn provision(&self) -> Provisioned;
+    async fn act(&self, body: &Value) -> reqwest::Response;
+    async fn act_ok(&self, body: &Value) -> Value;
+    fn checkpoint_dir(&self, id: &str) -> std::path::PathBuf;
 }
 
-impl TestServer {
-    async fn start_with(configure: impl FnOnce(&mut ServeConfig)) -> TestServer {
-        let data = tempfile::tempdir().unwrap();
-        let mut config = ServeConfig {
-            addr: "127.0.0.1:0".parse().unwrap(),
-            data_dir: data.path().to_path_buf(),
-            workers: 1,
-            demo_scene: false,
-            static_dir: None,
-            act: InferenceSettings {
-                device: DeviceChoice::Cpu,
-                threads: Some(1),
-                // These tests hold served answers to the in-process f32 policy within 1e-5;
-                // `auto` would serve bf16 on a CPU with native bfloat16.
-                precision: PrecisionChoice::F32,
-                ..InferenceSettings::default()
-            },
-            ..ServeConfig::default()
-        };
-        configure(&mut config);
-        let runner = Arc::new(common::SharpenedModelRunner { policy_scale: 50.0 });
-        let server = server::start_with_runner(config, runner)
-            .await
-            .expect("the server starts");
-        let url = server.url();
-        TestServer {
-            server: Some(server),
-            data,
-            http: reqwest::Client::new(),
-            url,
-        }
+impl ActServer for TestServer {
+    async fn start() -> TestServer {
+        <TestServer as ActServer>::start_with(|_| {}).await
     }
 
-    async fn start() -> TestServer {
-        TestServer::start_with(|_| {}).await
+    async fn start_with(configure: impl FnOnce(&mut ServeConfig)) -> TestServer {
+        let runner = Arc::new(common::SharpenedModelRunner { policy_scale: 50.0 });
+        TestServer::launch(
+            |config| {
+                config.workers = 1;
+                config.act = InferenceSettings {
+                    device: DeviceChoice::Cpu,
+                    threads: Some(1),
+                    // These tests hold served answers to the in-process f32 policy within
+                    // 1e-5; `auto` would serve bf16 on a CPU with native bfloat16.
+                    precision: PrecisionChoice::F32,
+                    ..InferenceSettings::default()
+                };
+                configure(config);
+            },
+            Some(runner),
+        )
+        .await
     }
 
     async fn provision(&self) -> Provisioned {
@@ -88,25 +81,8 @@ impl TestServer {
             .expect("a checkpoint is provisioned")
     }
 
-    /// `/metrics` as text.
-    async fn metrics(&self) -> String {
-        self.http
-            .get(format!("{}/metrics", self.url))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap()
-    }
-
     async fn act(&self, body: &Value) -> reqwest::Response {
-        self.http
-            .post(format!("{}/act", self.url))
-            .json(body)
-            .send()
-            .await
-            .unwrap()
+        self.post_json("/act", body).await
     }
 
     async fn act_ok(&self, body: &Value) -> Value {
@@ -118,16 +94,7 @@ impl TestServer {
     }
 
     fn checkpoint_dir(&self, id: &str) -> std::path::PathBuf {
-        self.data.path().join("checkpoints").join(id)
-    }
-
-    async fn stop(mut self) {
-        if let Some(server) = self.server.take() {
-            server
-                .shutdown()
-                .await
-                .expect("the server shuts down cleanly");
-        }
+        self.data_dir().join("checkpoints").join(id)
     }
 }
 

@@ -5,31 +5,21 @@
 //! Jobs are only queued here (the servers run no workers unless a test says so); the job
 //! system's execution paths are tested beside it in `src/jobs/tests.rs`.
 
+mod common;
+
 use std::collections::BTreeSet;
 use std::io::{Cursor, Read, Write};
 use std::path::Path;
 use std::sync::OnceLock;
 
-use hausr::scene::render::{generate, RenderOptions};
-use hausr::scene::Scene;
-use hausr::server::{self, RunningServer, ServeConfig};
+use hausr::server::{self, ServeConfig};
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
-/// The `tiny` layout (40 states) at 64×48.
-fn tiny_scene() -> &'static Scene {
-    static SCENE: OnceLock<Scene> = OnceLock::new();
-    SCENE.get_or_init(|| {
-        let options = RenderOptions {
-            width: 64,
-            height: 48,
-            ..RenderOptions::default()
-        };
-        generate("tiny", &options).expect("the tiny layout renders")
-    })
-}
+use common::server::TestServer;
+use common::tiny_scene;
 
-/// The tiny scene as a native zip, written by `Scene::save`.
+/// The tiny scene, saved once as a native zip.
 fn tiny_zip() -> &'static [u8] {
     static ZIP: OnceLock<Vec<u8>> = OnceLock::new();
     ZIP.get_or_init(|| {
@@ -74,129 +64,29 @@ fn multipart(field: &str, filename: &str, content_type: &str, bytes: &[u8]) -> (
     (format!("multipart/form-data; boundary={boundary}"), body)
 }
 
-struct TestServer {
-    server: Option<RunningServer>,
-    data: tempfile::TempDir,
-    config: ServeConfig,
-    http: reqwest::Client,
-    url: String,
-    token: Option<String>,
+/// This file's servers: no workers (jobs are only queued), the library's runner.
+trait ApiServer {
+    async fn start() -> TestServer;
+    async fn start_with(configure: impl FnOnce(&mut ServeConfig)) -> TestServer;
+    /// Uploads the tiny scene; returns its JSON.
+    async fn upload_tiny(&self) -> Value;
 }
 
-impl TestServer {
+impl ApiServer for TestServer {
     async fn start() -> TestServer {
-        TestServer::start_with(|_| {}).await
+        TestServer::launch(|_| {}, None).await
     }
 
     async fn start_with(configure: impl FnOnce(&mut ServeConfig)) -> TestServer {
-        let data = tempfile::tempdir().unwrap();
-        let mut config = ServeConfig {
-            addr: "127.0.0.1:0".parse().unwrap(),
-            data_dir: data.path().to_path_buf(),
-            workers: 0,
-            demo_scene: false,
-            static_dir: None,
-            ..ServeConfig::default()
-        };
-        configure(&mut config);
-        let token = config.api_token.clone();
-        let server = server::start(config.clone())
-            .await
-            .expect("the server starts");
-        let url = server.url();
-        TestServer {
-            server: Some(server),
-            data,
-            config,
-            http: reqwest::Client::new(),
-            url,
-            token,
-        }
+        TestServer::launch(configure, None).await
     }
 
-    /// Shuts the server down and starts a new one on the same data dir.
-    async fn restart(mut self) -> TestServer {
-        self.server
-            .take()
-            .unwrap()
-            .shutdown()
-            .await
-            .expect("the server shuts down cleanly");
-        let server = server::start(self.config.clone())
-            .await
-            .expect("the server restarts");
-        self.url = server.url();
-        self.server = Some(server);
-        self
-    }
-
-    fn request(&self, method: reqwest::Method, path: &str) -> reqwest::RequestBuilder {
-        let builder = self.http.request(method, format!("{}{path}", self.url));
-        match &self.token {
-            Some(token) => builder.bearer_auth(token),
-            None => builder,
-        }
-    }
-
-    async fn get(&self, path: &str) -> reqwest::Response {
-        self.request(reqwest::Method::GET, path)
-            .send()
-            .await
-            .unwrap()
-    }
-
-    async fn delete(&self, path: &str) -> reqwest::Response {
-        self.request(reqwest::Method::DELETE, path)
-            .send()
-            .await
-            .unwrap()
-    }
-
-    async fn post_json(&self, path: &str, body: &Value) -> reqwest::Response {
-        self.request(reqwest::Method::POST, path)
-            .json(body)
-            .send()
-            .await
-            .unwrap()
-    }
-
-    async fn post_bytes(&self, path: &str, content_type: &str, body: Vec<u8>) -> reqwest::Response {
-        self.request(reqwest::Method::POST, path)
-            .header("content-type", content_type)
-            .body(body)
-            .send()
-            .await
-            .unwrap()
-    }
-
-    /// Uploads the tiny scene; returns its JSON.
     async fn upload_tiny(&self) -> Value {
         let response = self
             .post_bytes("/scenes", "application/zip", tiny_zip().to_vec())
             .await;
         assert_eq!(response.status(), StatusCode::CREATED);
         response.json().await.unwrap()
-    }
-
-    async fn healthy(&self) -> bool {
-        self.http
-            .get(format!("{}/healthz", self.url))
-            .send()
-            .await
-            .is_ok_and(|r| r.status() == StatusCode::OK)
-    }
-
-    fn data_dir(&self) -> &Path {
-        self.data.path()
-    }
-
-    async fn stop(mut self) {
-        if let Some(server) = self.server.take() {
-            server
-                .shutdown()
-                .await
-                .expect("the server shuts down cleanly");
-        }
     }
 }
 
@@ -266,7 +156,7 @@ async fn scenes_upload_list_describe_view_and_delete() {
     );
 
     // A tar.gz upload of the same scene is stored as a zip too.
-    let tar_gz = hausr::scene::archive::write_tar_gz_bytes(scene).unwrap();
+    let tar_gz = hausr::scene::archive::write_tar_gz_bytes(&scene).unwrap();
     let response = server
         .post_bytes("/scenes", "application/gzip", tar_gz)
         .await;

@@ -1,9 +1,10 @@
-//! `hausr bench train`: training frames/s of the paper-sized configuration next to the compute
-//! bound — forward+backward samples/s of the same actor-critic at the same minibatch size,
-//! measured in the same process — so the gap is the trainer's own overhead (and HAUSR's extra
-//! networks: φ of the next states and the reward network's update). The bound embeds as many
-//! goals per minibatch as the timed run's rollouts had (its trained goals and the auxiliary
-//! ones), since the trainer embeds each of them, with gradients, in every minibatch.
+//! `hausr bench train`: training frames/s on N cores next to the compute bound — forward+backward
+//! samples/s of the same actor-critic at a learner's minibatch size, N one-thread loops at once,
+//! measured in the same process — so the gap is the trainer's own overhead (HAUSR's extra
+//! networks: φ of the next states and the reward network's update; the learners' gradient
+//! exchange). The bound embeds as many goals per minibatch as the timed run's learners had
+//! (their trained goals and the auxiliary ones), since each embeds them, with gradients, in
+//! every minibatch.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -16,12 +17,17 @@ use crate::spec::{JobConfig, Method, ProgressReport};
 use crate::train::{self, Progress};
 
 pub struct TrainSpeed {
+    /// Cores the job used (its learners on a CPU).
+    pub cores: usize,
     pub training_frames_per_second: f64,
-    /// Actor-critic forward+backward samples/s at the update's minibatch size.
+    /// Actor-critic forward+backward samples/s at a learner's minibatch size, summed over
+    /// `cores` one-thread loops running at once.
     pub bound_samples_per_second: f64,
-    /// Rollout-side forward (no gradient) samples/s at batch `agents`.
+    /// Rollout-side forward (no gradient) samples/s at a learner's share of the agents,
+    /// summed likewise.
     pub acting_samples_per_second: f64,
-    /// Distinct goals per rollout in the timed run, as the bound embeds per minibatch.
+    /// Distinct goals per learner's rollout in the timed run, as the bound embeds per
+    /// minibatch.
     pub goals_per_update: usize,
 }
 
@@ -63,6 +69,8 @@ impl SteadyRate {
     }
 }
 
+/// Trains `updates` updates with `config` (its `threads` are the cores) and measures the
+/// compute bound on as many cores.
 pub fn measure(
     scene: &Arc<Scene>,
     goals: &[usize],
@@ -70,12 +78,11 @@ pub fn measure(
     updates: u64,
 ) -> anyhow::Result<TrainSpeed> {
     let device = config.run.device.resolve()?;
-    crate::device::set_torch_threads(
-        config
-            .run
-            .threads
-            .unwrap_or_else(crate::device::available_cores),
-    );
+    let cores = if device == Device::Cpu {
+        config.cores().clamp(1, config.run.agents)
+    } else {
+        1
+    };
     let dir = tempfile::tempdir()?;
     let mut run_config = config.clone();
     run_config.run.steps = (config.run.agents * config.update.t_max) as u64 * (updates + 1);
@@ -92,13 +99,55 @@ pub fn measure(
         &mut sink,
     )?;
     let goal_count = sink.goals_per_update().unwrap_or(goals.len()).max(1);
+    // Each core runs a learner's share of the work: its agents, its minibatches.
+    let agents = config.run.agents.div_ceil(cores);
+    let start = std::sync::Barrier::new(cores);
+    let rates: Vec<(f64, f64)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..cores)
+            .map(|_| {
+                let start = &start;
+                scope.spawn(move || {
+                    crate::device::set_torch_threads(if device == Device::Cpu {
+                        1
+                    } else {
+                        config.cores()
+                    });
+                    networks_only(config, agents, goal_count, device, start)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("bound thread"))
+            .collect()
+    });
+    Ok(TrainSpeed {
+        cores,
+        training_frames_per_second: sink.frames_per_second(),
+        bound_samples_per_second: rates.iter().map(|r| r.0).sum(),
+        acting_samples_per_second: rates.iter().map(|r| r.1).sum(),
+        goals_per_update: goal_count,
+    })
+}
+
+/// One core's forward+backward samples/s at a minibatch of `agents` × t_max / minibatches,
+/// embedding `goal_count` goals each time, and its acting samples/s at batch `agents`; the
+/// timing starts when every core's loop is ready.
+fn networks_only(
+    config: &JobConfig,
+    agents: usize,
+    goal_count: usize,
+    device: Device,
+    start: &std::sync::Barrier,
+) -> (f64, f64) {
+    let update = &config.update;
     // The update runs forward+backward on minibatches, so that is the batch the bound uses.
-    let minibatches = if config.update.epochs > 1 {
-        config.update.minibatches.max(1)
+    let minibatches = if update.epochs > 1 {
+        update.minibatches.max(1)
     } else {
         1
     };
-    let batch = (config.run.agents * config.update.t_max / minibatches).max(1) as i64;
+    let batch = (agents * update.t_max / minibatches).max(1) as i64;
     let model = HausrModel::new(&config.net, config.run.resolution, device);
     let r = i64::from(config.run.resolution);
     let states = Tensor::rand([batch, 4, r, r], (Kind::Float, device));
@@ -118,6 +167,7 @@ pub fn measure(
         loss.backward();
     };
     step(&model);
+    start.wait();
     let started = Instant::now();
     let repeats = 3 * minibatches as i64;
     for _ in 0..repeats {
@@ -125,27 +175,21 @@ pub fn measure(
     }
     sync(device);
     let bound = (batch * repeats) as f64 / started.elapsed().as_secs_f64();
-    let acting_states = Tensor::rand([config.run.agents as i64, 4, r, r], (Kind::Float, device));
+    let acting_states = Tensor::rand([agents as i64, 4, r, r], (Kind::Float, device));
+    let acting_slots =
+        Tensor::arange(agents as i64, (Kind::Int64, device)).remainder(goal_count as i64);
+    start.wait();
     let started = Instant::now();
     let acting_repeats = 20;
     tch::no_grad(|| {
-        let g = model
-            .ac
-            .embed(&goals_t)
-            .index_select(0, &slots.narrow(0, 0, config.run.agents as i64));
+        let g = model.ac.embed(&goals_t).index_select(0, &acting_slots);
         for _ in 0..acting_repeats {
             let _ = model.ac.heads(&model.ac.embed(&acting_states), &g);
         }
     });
     sync(device);
-    let acting = (config.run.agents * acting_repeats) as f64 / started.elapsed().as_secs_f64();
-
-    Ok(TrainSpeed {
-        training_frames_per_second: sink.frames_per_second(),
-        bound_samples_per_second: bound,
-        acting_samples_per_second: acting,
-        goals_per_update: goal_count,
-    })
+    let acting = (agents * acting_repeats) as f64 / started.elapsed().as_secs_f64();
+    (bound, acting)
 }
 
 impl TrainSpeed {

@@ -15,7 +15,8 @@ use crate::train::{self, NoProgress};
 pub enum BenchCommand {
     /// Learning in CPU-minutes: trained and unseen goals, HAUSR vs baseline vs random.
     Learn(LearnBenchArgs),
-    /// Training frames/s of the paper-sized configuration against the compute bound.
+    /// Training frames/s on 1 and N cores against the compute bound (and PyTorch's, with
+    /// `--pytorch`).
     Train(TrainBenchArgs),
     /// /act latency and requests/s at 1, 8 and 64 clients beside the raw batched forward.
     Act(ActBenchArgs),
@@ -62,6 +63,14 @@ pub struct TrainBenchArgs {
     /// Updates to time (after one untimed warm-up update).
     #[arg(long, default_value_t = 8)]
     pub updates: u64,
+    /// Core counts to measure in this run, comma-separated (default: `--set threads=N`'s N,
+    /// or 1 and every core).
+    #[arg(long, value_delimiter = ',')]
+    pub cores: Vec<usize>,
+    /// Also time `bench/train_step.py`, the same step in PyTorch, on as many threads (needs
+    /// the project's `.venv`).
+    #[arg(long)]
+    pub pytorch: bool,
     #[command(flatten)]
     pub learn: super::learn::LearnArgs,
 }
@@ -153,43 +162,106 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
         args.learn.goals.clone()
     };
     let config = args.learn.job_config()?;
-    let speed = train_speed::measure(&scene, &goals, &config, args.updates)?;
-    let bound = speed.frames_per_second_bound(config.update.epochs);
+    let mut cores = args.cores.clone();
+    if cores.is_empty() {
+        cores = match config.run.threads {
+            Some(threads) => vec![threads],
+            None => vec![1, crate::device::available_cores()],
+        };
+        cores.dedup();
+    }
+    let (update, run) = (&config.update, &config.run);
     println!(
-        "config: resolution {}, {} agents, t_max {}, epochs {}, net {:?}, threads {}",
-        config.run.resolution,
-        config.run.agents,
-        config.update.t_max,
-        config.update.epochs,
-        config.net,
-        tch::get_num_threads()
+        "config: resolution {}, {} agents, t_max {}, epochs {} × {} minibatches, net {:?}",
+        run.resolution, run.agents, update.t_max, update.epochs, update.minibatches, config.net
     );
-    println!(
-        "actor-critic forward+backward  {:>9.0} samples/s (batch {}, the update's minibatch)",
-        speed.bound_samples_per_second,
-        config.run.agents * config.update.t_max
-            / if config.update.epochs > 1 {
-                config.update.minibatches.max(1)
-            } else {
-                1
-            }
-    );
-    println!(
-        "actor-critic forward (acting)  {:>9.0} samples/s (batch {})",
-        speed.acting_samples_per_second, config.run.agents
-    );
-    println!("compute bound for training     {:>9.0} frames/s", bound);
-    println!(
-        "hausr training                 {:>9.0} frames/s  ({:.0} % of the bound)",
-        speed.training_frames_per_second,
-        100.0 * speed.training_frames_per_second / bound
-    );
-    println!(
-        "goals per update               {:>9} (trained and auxiliary; the bound embeds as many per minibatch)",
-        speed.goals_per_update
-    );
-    println!("compare: .venv/bin/python bench/train_step.py --resolution {} --agents {} --t-max {} --epochs {} --goals {}", config.run.resolution, config.run.agents, config.update.t_max, config.update.epochs, speed.goals_per_update);
+    let mut rows = Vec::new();
+    for &n in &cores {
+        let mut config = config.clone();
+        config.run.threads = Some(n);
+        let speed = train_speed::measure(&scene, &goals, &config, args.updates)?;
+        let bound = speed.frames_per_second_bound(update.epochs);
+        println!("--- {} core(s), {} learner(s)", n, speed.cores);
+        println!(
+            "actor-critic forward+backward  {:>9.0} samples/s ({} one-thread loops at a learner's minibatch)",
+            speed.bound_samples_per_second, speed.cores
+        );
+        println!(
+            "actor-critic forward (acting)  {:>9.0} samples/s (a learner's agents)",
+            speed.acting_samples_per_second
+        );
+        println!("compute bound for training     {bound:>9.0} frames/s");
+        println!(
+            "hausr training                 {:>9.0} frames/s  ({:.0} % of the bound) on {n} core(s)",
+            speed.training_frames_per_second,
+            100.0 * speed.training_frames_per_second / bound
+        );
+        println!(
+            "goals per update               {:>9} per learner (trained and auxiliary; the bound embeds as many per minibatch)",
+            speed.goals_per_update
+        );
+        let pytorch = if args.pytorch {
+            let frames = pytorch_frames_per_second(&config, n, speed.goals_per_update)?;
+            println!("pytorch training step          {frames:>9.0} frames/s on {n} thread(s)");
+            Some(frames)
+        } else {
+            None
+        };
+        rows.push((n, speed.training_frames_per_second, bound, pytorch));
+    }
+    let one = rows.iter().find(|row| row.0 == 1).map(|row| row.1);
+    println!("\n| cores | hausr frames/s | × 1 core | bound frames/s | share of bound | PyTorch frames/s | × PyTorch |");
+    println!("|---|---|---|---|---|---|---|");
+    for (n, frames, bound, pytorch) in rows {
+        let cell = |v: Option<f64>, digits: usize| {
+            v.map_or("–".to_string(), |v| format!("{v:.digits$}"))
+        };
+        println!(
+            "| {n} | {frames:.0} | {} | {bound:.0} | {:.0} % | {} | {} |",
+            cell(one.map(|one| frames / one), 2),
+            100.0 * frames / bound,
+            cell(pytorch, 0),
+            cell(pytorch.map(|p| frames / p), 2),
+        );
+    }
     Ok(())
+}
+
+/// Runs `bench/train_step.py` on `threads` threads with the job's sizes; its frames/s.
+fn pytorch_frames_per_second(
+    config: &crate::spec::JobConfig,
+    threads: usize,
+    goals: usize,
+) -> anyhow::Result<f64> {
+    let (run, update, net) = (&config.run, &config.update, &config.net);
+    let channels = net.channels.map(|c| c.to_string()).join(",");
+    let output = std::process::Command::new(".venv/bin/python")
+        .arg("bench/train_step.py")
+        .args(["--resolution", &run.resolution.to_string()])
+        .args(["--agents", &run.agents.to_string()])
+        .args(["--t-max", &update.t_max.to_string()])
+        .args(["--epochs", &update.epochs.to_string()])
+        .args(["--minibatches", &update.minibatches.to_string()])
+        .args(["--threads", &threads.to_string()])
+        .args(["--goals", &goals.max(1).to_string()])
+        .args(["--channels", &channels])
+        .args(["--feature-dim", &net.feature_dim.to_string()])
+        .args(["--fusion-dim", &net.fusion_dim.to_string()])
+        .args(["--hidden-dim", &net.hidden_dim.to_string()])
+        .args(["--updates", "8"])
+        .output()
+        .map_err(|e| anyhow::anyhow!("running .venv/bin/python bench/train_step.py: {e}"))?;
+    let text = String::from_utf8_lossy(&output.stdout);
+    text.lines()
+        .find_map(|line| line.strip_prefix("pytorch training step:"))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "bench/train_step.py printed no frames/s: {}",
+                String::from_utf8_lossy(&output.stderr)
+            )
+        })
 }
 
 #[derive(Args)]

@@ -22,7 +22,8 @@ pub struct ServeArgs {
     /// Jobs run at once.
     #[arg(long, env = "HAUSR_WORKERS", default_value_t = 1)]
     pub workers: usize,
-    /// libtorch threads per job (default: all cores).
+    /// Cores per job, for jobs that leave `threads` unset (default: all cores). Jobs run at
+    /// once never ask for more cores than the machine has.
     #[arg(long, env = "HAUSR_JOB_THREADS")]
     pub job_threads: Option<usize>,
     /// Tokio worker threads answering HTTP; 0 = the cores /act's inference thread leaves

@@ -100,6 +100,27 @@ impl JobRunner for FakeRunner {
     }
 }
 
+/// Succeeds after a while, counting how many of its jobs ran at once.
+#[derive(Default)]
+struct OverlapRunner {
+    running: std::sync::atomic::AtomicUsize,
+    most: std::sync::atomic::AtomicUsize,
+}
+
+impl JobRunner for Arc<OverlapRunner> {
+    fn run(&self, spec: &JobSpec, _progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
+        use std::sync::atomic::Ordering::SeqCst;
+        let now = self.running.fetch_add(1, SeqCst) + 1;
+        self.most.fetch_max(now, SeqCst);
+        std::thread::sleep(Duration::from_millis(300));
+        self.running.fetch_sub(1, SeqCst);
+        Ok(JobOutput::Checkpoint(Box::new(write_fake_checkpoint(
+            spec,
+            spec.config.run.steps,
+        ))))
+    }
+}
+
 struct Harness {
     _dir: tempfile::TempDir,
     store: Store,
@@ -152,6 +173,7 @@ impl Harness {
         let settings = WorkerSettings {
             heartbeat: Duration::from_millis(50),
             idle_poll: Duration::from_millis(50),
+            cores: 2,
         };
         Worker::new(
             "test",
@@ -474,4 +496,50 @@ async fn a_queued_job_is_cancelled_at_once_and_never_runs() {
         h.store.job(job.id).await.unwrap().status,
         JobStatus::Cancelled
     );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn jobs_running_at_once_never_ask_for_more_cores_than_the_pool_has() {
+    for (threads, expected) in [(2, 1), (1, 2)] {
+        let h = Harness::new().await;
+        let runner = Arc::new(OverlapRunner::default());
+        let settings = WorkerSettings {
+            heartbeat: Duration::from_millis(50),
+            idle_poll: Duration::from_millis(20),
+            cores: 2,
+        };
+        let worker = Worker::new(
+            "cores",
+            h.queue.clone(),
+            h.scenes.clone(),
+            Arc::new(runner.clone()),
+            settings,
+        );
+        let pool = WorkerPool::start(2, worker);
+        let mut ids = Vec::new();
+        for _ in 0..2 {
+            let mut config = JobConfig::default();
+            config.run.steps = 100;
+            config.run.threads = Some(threads);
+            config.run.device = crate::spec::DeviceChoice::Cpu;
+            let job = NewJob {
+                kind: JobKind::Pretrain,
+                scene: h.scene,
+                goals: vec![1],
+                checkpoint: None,
+                config,
+            };
+            ids.push(h.queue.submit(job).await.unwrap().id);
+        }
+        for id in ids {
+            let job = h.wait_for(id, |j| j.status.is_terminal()).await;
+            assert_eq!(job.status, JobStatus::Succeeded, "{job:?}");
+        }
+        pool.shutdown(Duration::from_secs(5)).await;
+        let most = runner.most.load(std::sync::atomic::Ordering::SeqCst);
+        assert_eq!(
+            most, expected,
+            "jobs of {threads} cores each on a 2-core pool"
+        );
+    }
 }

@@ -12,12 +12,12 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{mpsc, watch, Semaphore};
 use tokio::task::JoinHandle;
 
 use super::runner::{JobOutput, JobRunner, JobSpec};
 use super::{JobEvent, JobQueue, StopFlag, StopReason};
-use crate::spec::{JobConfig, ProgressReport};
+use crate::spec::{DeviceChoice, JobConfig, ProgressReport};
 use crate::store::cache::SceneCache;
 use crate::store::checkpoints::{NewCheckpoint, NewEvaluation};
 use crate::store::jobs::{JobEnd, JobRecord};
@@ -31,6 +31,9 @@ pub struct WorkerSettings {
     /// How often an idle worker looks for work it was not woken for (jobs queued by another
     /// process sharing the database).
     pub idle_poll: Duration,
+    /// Cores the pool's jobs share: a job waits until the cores it uses (its `threads`) are
+    /// free, so jobs running at once never ask for more than this.
+    pub cores: usize,
 }
 
 impl Default for WorkerSettings {
@@ -38,6 +41,7 @@ impl Default for WorkerSettings {
         WorkerSettings {
             heartbeat: Duration::from_secs(2),
             idle_poll: Duration::from_secs(5),
+            cores: crate::device::available_cores(),
         }
     }
 }
@@ -51,6 +55,8 @@ pub struct Worker {
     scenes: SceneCache,
     runner: Arc<dyn JobRunner>,
     settings: WorkerSettings,
+    /// One permit per core, shared by the workers cloned from this one.
+    cores: Arc<Semaphore>,
 }
 
 impl Worker {
@@ -66,6 +72,7 @@ impl Worker {
             queue,
             scenes,
             runner,
+            cores: Arc::new(Semaphore::new(settings.cores.max(1))),
             settings,
         }
     }
@@ -77,6 +84,13 @@ impl Worker {
     /// Claims the oldest queued job and runs it to its end; `None` when the queue is empty.
     /// Errors are the database's: a job's own failure is its row's `failed` status.
     pub async fn try_execute_next(&self) -> Result<Option<JobRecord>, StoreError> {
+        // A job is claimed only while a core is free, and runs once all of its cores are.
+        let free = self
+            .cores
+            .clone()
+            .acquire_owned()
+            .await
+            .expect("never closed");
         let Some(job) = self.store().claim_next_job(&self.name).await? else {
             return Ok(None);
         };
@@ -87,7 +101,18 @@ impl Worker {
             stop.request(StopReason::Cancel);
         }
         let end = match self.prepare(&job).await {
-            Ok(spec) => self.run(&job, spec, stop.clone()).await,
+            Ok(spec) => {
+                // Released before waiting for them all, so two workers each holding one core
+                // never wait on each other; the semaphore serves waiters in order.
+                drop(free);
+                let cores = self.cores_of(&spec.config);
+                let _cores = self
+                    .cores
+                    .acquire_many(cores as u32)
+                    .await
+                    .expect("never closed");
+                self.run(&job, spec, stop.clone()).await
+            }
             Err(reason) => JobEnd::Failed { error: reason },
         };
         self.queue.unregister(job.id);
@@ -100,6 +125,14 @@ impl Worker {
         }
         self.queue.events().publish(JobEvent::status(&ended));
         Ok(Some(ended))
+    }
+
+    /// The pool's cores a job takes: its `threads` on a CPU (all of them when unset), one for a
+    /// job whose networks run on a GPU.
+    fn cores_of(&self, config: &JobConfig) -> usize {
+        let on_gpu = config.run.device != DeviceChoice::Cpu && tch::Cuda::is_available();
+        let cores = if on_gpu { 1 } else { config.cores() };
+        cores.clamp(1, self.settings.cores.max(1))
     }
 
     /// Resolves the row into what the runner needs; an error is the job's failure reason.

@@ -399,6 +399,15 @@ impl JobConfig {
         wanted.min(agents.saturating_sub(goals))
     }
 
+    /// Cores the job uses: `threads`, or every core of the process.
+    pub fn cores(&self) -> usize {
+        self.run.threads.unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
+    }
+
     /// ψ = `psi_scale()` × the ψ head's output.
     pub fn psi_scale(&self) -> f64 {
         if self.successor.psi_as_average && self.update.gamma < 1.0 {

@@ -9,6 +9,7 @@
 pub mod checkpoint;
 pub mod evaluate;
 mod goals;
+mod group;
 mod phi_cache;
 pub mod pose;
 pub mod pretrain;

@@ -48,6 +48,21 @@ impl LossSums {
         self.grad_norm += losses.grad_norm;
     }
 
+    /// Adds another learner's sums of the same update.
+    pub(crate) fn merge(&mut self, other: &LossSums) {
+        self.count += other.count;
+        self.policy += other.policy;
+        self.value += other.value;
+        if let Some(psi) = other.psi {
+            *self.psi.get_or_insert(0.0) += psi;
+        }
+        if let Some(pose) = other.pose {
+            *self.pose.get_or_insert(0.0) += pose;
+        }
+        self.entropy += other.entropy;
+        self.grad_norm += other.grad_norm;
+    }
+
     pub(crate) fn means(&self) -> BTreeMap<String, f64> {
         let n = self.count.max(1.0);
         let mut m = BTreeMap::new();

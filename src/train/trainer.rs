@@ -3,25 +3,31 @@
 //! on the pretrained φ, and ω trained alongside on the observed rewards.
 //!
 //! The M agents are stepped together and their rollouts applied as one batched synchronous
-//! update (A2C) rather than as M asynchronous per-thread updates (A3C): on two cores one batched
+//! update (A2C) rather than as M asynchronous per-thread updates (A3C): one batched
 //! forward/backward over M·t_max samples is several times faster than M threads each running
-//! batch-1 passes (measured in `docs/training.md`).
+//! batch-1 passes (measured in `docs/training.md`). On a CPU the job's `threads` cores each run
+//! a learner with its own share of the agents and a one-thread libtorch, and the learners sum
+//! their gradients before every optimiser step ([`super::group`]): one update over all M
+//! agents, computed on every core, where libtorch's own threads would wait at the barriers of
+//! these small layers.
 //!
 //! With [`Method::Baseline`] the same loop trains the siamese A3C of Zhu et al.: λ = 0 and no
 //! ψ loss.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{mpsc, Arc};
 use std::time::Instant;
 
 use anyhow::{bail, Context};
+use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
 use super::checkpoint::{self, Checkpoint};
 use super::goals::{lineage_held_out, RolloutGoals};
+use super::group::{Aborted, Group};
 use super::phi_cache::PhiCache;
 use super::pose::PoseHeads;
 use super::progress::Progress;
@@ -31,12 +37,16 @@ use super::stats::{LossSums, MinibatchLosses, TrainingStats};
 use super::Stopped;
 use crate::env::{EnvConfig, EpisodeEnd, NavEnv, SceneFrames, VecNavEnv};
 use crate::nets::model::{FrameBank, ACTOR_CRITIC, REPR, REWARD};
-use crate::nets::{HausrModel, RewardNet, STACK};
+use crate::nets::{HausrModel, RewardNet, ACTIONS, STACK};
 use crate::scene::Scene;
 use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method, ProgressReport};
 
 /// Mixed into the seed of the auxiliary-goal draws, so they do not repeat the start states'.
 const AUXILIARY_GOAL_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
+/// Mixed into the seed of the action and minibatch draws.
+const POLICY_STREAM: u64 = 0x6a09_e667_f3bc_c909;
+/// Learner r's streams are the seed's mixed with r times this (learner 0 keeps the seed's).
+const LEARNER_STREAM: u64 = 0xbb67_ae85_84ca_a73b;
 
 /// Trains (or fine-tunes) the actor-critic on `goals` and writes checkpoints into `out`.
 ///
@@ -54,7 +64,98 @@ pub fn train(
     progress: &mut dyn Progress,
 ) -> anyhow::Result<CheckpointMeta> {
     let plan = Plan::new(scene, goals, method, config, init, out)?;
-    Trainer::new(&plan)?.run(progress)
+    if plan.learners == 1 {
+        return Trainer::new(&plan, Learner::alone())?.lead(progress);
+    }
+    let group = Group::new(plan.learners);
+    let (to_lead, from_followers) = mpsc::channel();
+    // Built one after another on this thread: each seeds libtorch's generator before drawing
+    // its initial weights, so every learner starts from the same ones.
+    let lead = Trainer::new(&plan, Learner::lead(&group, from_followers))?;
+    let followers = (1..plan.learners)
+        .map(|rank| Trainer::new(&plan, Learner::follower(rank, &group, to_lead.clone())))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    drop(to_lead);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = followers
+            .into_iter()
+            .map(|follower| scope.spawn(move || follower.follow()))
+            .collect();
+        let led = lead.lead(progress);
+        // A follower's own failure is the cause when the lead only saw the group break.
+        let mut cause = None;
+        for handle in handles {
+            match handle.join() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) if e.downcast_ref::<Aborted>().is_none() => {
+                    cause.get_or_insert(e);
+                }
+                Ok(Err(_)) => {}
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
+        }
+        match (led, cause) {
+            (Err(e), Some(cause)) if e.downcast_ref::<Aborted>().is_some() => Err(cause),
+            (led, _) => led,
+        }
+    })
+}
+
+/// Which learner a [`Trainer`] is, and how it reaches the others of its job.
+struct Learner<'g> {
+    rank: usize,
+    group: Option<&'g Group>,
+    /// A follower's line to the lead, which reports and checkpoints for the job.
+    to_lead: Option<mpsc::Sender<Summary>>,
+    from_followers: Option<mpsc::Receiver<Summary>>,
+}
+
+impl<'g> Learner<'g> {
+    fn alone() -> Learner<'g> {
+        Learner {
+            rank: 0,
+            group: None,
+            to_lead: None,
+            from_followers: None,
+        }
+    }
+
+    fn lead(group: &'g Group, from_followers: mpsc::Receiver<Summary>) -> Learner<'g> {
+        Learner {
+            rank: 0,
+            group: Some(group),
+            to_lead: None,
+            from_followers: Some(from_followers),
+        }
+    }
+
+    fn follower(rank: usize, group: &'g Group, to_lead: mpsc::Sender<Summary>) -> Learner<'g> {
+        Learner {
+            rank,
+            group: Some(group),
+            to_lead: Some(to_lead),
+            from_followers: None,
+        }
+    }
+
+    /// Sums `data` over the learners (a no-op alone).
+    fn all_reduce(&self, data: &mut [f32]) -> Result<(), Aborted> {
+        match self.group {
+            Some(group) => group.all_reduce(self.rank, data),
+            None => Ok(()),
+        }
+    }
+}
+
+/// What one learner's update saw, for the lead's report.
+struct Summary {
+    /// Episodes that ended, each marked whether its agent chased one of the job's goals.
+    episodes: Vec<(bool, EpisodeEnd)>,
+    losses: LossSums,
+    reward_loss: Option<f64>,
+    value_advantage_scale: f64,
+    psi_advantage_scale: Option<f64>,
+    rollout_goals: usize,
 }
 
 /// Where a run's networks come from.
@@ -86,6 +187,11 @@ struct Plan {
     held_out_goals: Option<Vec<usize>>,
     auxiliary_agents: usize,
     auxiliary_pool: Vec<usize>,
+    device: Device,
+    /// One per core the job uses on a CPU; one on a GPU.
+    learners: usize,
+    /// The scene's views at the job's resolution, shared by the learners.
+    frames: SceneFrames,
 }
 
 impl Plan {
@@ -154,6 +260,12 @@ impl Plan {
             (auxiliary_agents > 0).then_some(held_out.as_slice()),
             &lineage_goals,
         );
+        let device = config.run.device.resolve()?;
+        let learners = if device == Device::Cpu {
+            config.cores().clamp(1, config.run.agents)
+        } else {
+            1
+        };
         Ok(Plan {
             scene: scene.clone(),
             goals: goals.to_vec(),
@@ -167,7 +279,37 @@ impl Plan {
             held_out_goals,
             auxiliary_agents,
             auxiliary_pool,
+            device,
+            learners,
+            frames: SceneFrames::new(scene, config.run.resolution),
         })
+    }
+
+    /// Sets the calling learner's libtorch threads: one on a CPU, so that each op runs on the
+    /// learner's own thread (libtorch keeps the count per thread); the job's cores on a GPU.
+    fn use_threads(&self) {
+        if self.device == Device::Cpu {
+            crate::device::set_torch_threads(1);
+        } else {
+            crate::device::set_torch_threads(self.config.cores());
+        }
+    }
+
+    /// How many agents learner `rank` steps.
+    fn agent_count(&self, rank: usize) -> usize {
+        self.config
+            .run
+            .agents
+            .saturating_sub(rank)
+            .div_ceil(self.learners)
+    }
+
+    /// The agents (global indices) learner `rank` steps: every `learners`-th from `rank`, so
+    /// the job's agents and the auxiliary ones are spread over the learners alike.
+    fn agents_of(&self, rank: usize) -> Vec<usize> {
+        (rank..self.config.run.agents)
+            .step_by(self.learners)
+            .collect()
     }
 
     fn uses_psi(&self) -> bool {
@@ -178,9 +320,10 @@ impl Plan {
         self.config.aids.pose_weight > 0.0 || self.config.aids.relative_pose_weight > 0.0
     }
 
-    /// The agents that chase the job's goals; the rest chase auxiliary goals.
-    fn job_agents(&self) -> usize {
-        self.config.run.agents - self.auxiliary_agents
+    /// Whether agent `agent` (a global index) chases the job's goals; the rest chase
+    /// auxiliary goals.
+    fn is_job_agent(&self, agent: usize) -> bool {
+        agent < self.config.run.agents - self.auxiliary_agents
     }
 
     /// An auxiliary agent's environment for `goal`.
@@ -273,21 +416,29 @@ struct Batch {
     rollout_goals: usize,
 }
 
-/// The training loop of one run and everything it mutates.
+/// One learner's training loop and everything it mutates. Alone, or as the lead of a group,
+/// it also reports and writes checkpoints; a follower only learns.
 struct Trainer<'a> {
     plan: &'a Plan,
     config: &'a JobConfig,
+    learner: Learner<'a>,
     device: Device,
     bank: FrameBank,
     model: HausrModel,
     optimizers: Optimizers,
     pose_heads: Option<PoseHeads>,
     phi_cache: PhiCache,
+    /// Global indices of this learner's agents, one per environment.
+    agents: Vec<usize>,
     envs: VecNavEnv,
     env_config: EnvConfig,
     goal_rng: ChaCha8Rng,
+    /// Draws actions and minibatch orders.
+    policy_rng: ChaCha8Rng,
     buffers: RolloutBuffers,
     goal_slots: Vec<i64>,
+    /// Flattened gradients on their way through the group's all-reduce.
+    exchange: Vec<f32>,
     stats: TrainingStats,
     auxiliary_stats: TrainingStats,
     steps: u64,
@@ -300,18 +451,11 @@ struct Trainer<'a> {
 }
 
 impl<'a> Trainer<'a> {
-    fn new(plan: &'a Plan) -> anyhow::Result<Trainer<'a>> {
+    fn new(plan: &'a Plan, learner: Learner<'a>) -> anyhow::Result<Trainer<'a>> {
         let config = &plan.config;
-        crate::device::set_torch_threads(
-            config
-                .run
-                .threads
-                .unwrap_or_else(crate::device::available_cores),
-        );
-        let device = config.run.device.resolve()?;
+        let device = plan.device;
         tch::manual_seed(config.run.seed as i64);
-        let frames = SceneFrames::new(&plan.scene, config.run.resolution);
-        let bank = FrameBank::new(&frames, device);
+        let bank = FrameBank::new(&plan.frames, device);
         let mut model = HausrModel::new(&config.net, config.run.resolution, device);
         match &plan.start {
             Start::Resume(c) | Start::Trained(c) => model.load(&c.weights_path())?,
@@ -326,13 +470,15 @@ impl<'a> Trainer<'a> {
             Start::Resume(c) => (c.meta.steps, c.meta.updates),
             _ => (0, 0),
         };
-        let seed = config.run.seed;
-        let mut goal_rng = ChaCha8Rng::seed_from_u64(seed ^ steps ^ AUXILIARY_GOAL_STREAM);
-        let job_agents = plan.job_agents();
-        let agent_goals: Vec<usize> = (0..config.run.agents)
-            .map(|i| {
-                if i < job_agents {
-                    plan.goals[i % plan.goals.len()]
+        // A resumed run draws fresh episodes from a seed moved on by its progress.
+        let seed = config.run.seed ^ (learner.rank as u64).wrapping_mul(LEARNER_STREAM) ^ steps;
+        let mut goal_rng = ChaCha8Rng::seed_from_u64(seed ^ AUXILIARY_GOAL_STREAM);
+        let agents = plan.agents_of(learner.rank);
+        let agent_goals: Vec<usize> = agents
+            .iter()
+            .map(|&agent| {
+                if plan.is_job_agent(agent) {
+                    plan.goals[agent % plan.goals.len()]
                 } else {
                     draw(&mut goal_rng, &plan.auxiliary_pool)
                 }
@@ -345,27 +491,32 @@ impl<'a> Trainer<'a> {
                 .unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
             ..EnvConfig::training()
         };
-        // A resumed run draws fresh episodes from a seed moved on by its progress.
-        let mut envs = VecNavEnv::new(plan.scene.clone(), &agent_goals, env_config, seed ^ steps)
+        let mut envs = VecNavEnv::new(plan.scene.clone(), &agent_goals, env_config, seed)
             .context("setting up the training environments")?;
-        for (index, &goal) in agent_goals.iter().enumerate().skip(job_agents) {
-            envs.replace(index, plan.auxiliary_env(goal, env_config));
+        for (index, (&agent, &goal)) in agents.iter().zip(&agent_goals).enumerate() {
+            if !plan.is_job_agent(agent) {
+                envs.replace(index, plan.auxiliary_env(goal, env_config));
+            }
         }
-        let (t_max, agents) = (config.update.t_max, config.run.agents);
+        let (t_max, local_agents) = (config.update.t_max, agents.len());
         Ok(Trainer {
             plan,
             config,
+            learner,
             device,
             bank,
             phi_cache: PhiCache::new(config.net.feature_dim, device),
             model,
             optimizers,
             pose_heads,
+            agents,
             envs,
             env_config,
             goal_rng,
-            buffers: RolloutBuffers::new(t_max, agents),
-            goal_slots: vec![0; t_max * agents],
+            policy_rng: ChaCha8Rng::seed_from_u64(seed ^ POLICY_STREAM),
+            buffers: RolloutBuffers::new(t_max, local_agents),
+            goal_slots: vec![0; t_max * local_agents],
+            exchange: Vec::new(),
             stats: TrainingStats::default(),
             auxiliary_stats: TrainingStats::default(),
             steps,
@@ -427,21 +578,18 @@ impl<'a> Trainer<'a> {
     }
 
     /// resume → rollout → targets → update → report → checkpoint, until the budget is spent.
-    fn run(mut self, progress: &mut dyn Progress) -> anyhow::Result<CheckpointMeta> {
+    fn lead(mut self, progress: &mut dyn Progress) -> anyhow::Result<CheckpointMeta> {
+        let leaving = self.learner.group.map(Group::guard);
+        self.plan.use_threads();
         let total = self.config.run.steps;
         while self.steps < total {
-            let rollout = self.rollout();
-            let batch = self.targets(rollout)?;
-            let learning_rate = self.learning_rate();
-            let losses = self.update(&batch, learning_rate);
-            let reward_loss = self.update_reward(&batch, learning_rate);
-            self.updates += 1;
-            self.record_losses(&batch, losses, reward_loss, learning_rate);
+            let summary = self.step()?;
+            self.gather(summary)?;
             if self.steps >= self.next_report || self.steps >= total {
                 self.next_report = self.steps + self.config.run.report_every;
                 self.report(progress);
             }
-            if progress.should_stop() {
+            if self.agree_to_stop(progress.should_stop())? {
                 self.checkpoint(self.steps.min(total), progress)?;
                 return Err(Stopped { steps: self.steps }.into());
             }
@@ -450,102 +598,213 @@ impl<'a> Trainer<'a> {
                 self.checkpoint(self.steps, progress)?;
             }
         }
-        self.checkpoint(self.steps, progress)
+        let meta = self.checkpoint(self.steps, progress)?;
+        if let Some(guard) = leaving {
+            guard.disarm();
+        }
+        Ok(meta)
     }
 
-    /// Steps every agent `t_max` times with the current policy, recording into the buffers.
-    fn rollout(&mut self) -> Rollout {
-        let (t_max, agents) = (self.config.update.t_max, self.config.run.agents);
-        let job_agents = self.plan.job_agents();
+    /// A follower's loop: the lead's without reports and checkpoints.
+    fn follow(mut self) -> anyhow::Result<()> {
+        let group = self.learner.group.expect("a follower belongs to a group");
+        let leaving = group.guard();
+        self.plan.use_threads();
+        while self.steps < self.config.run.steps {
+            let summary = self.step()?;
+            let to_lead = self
+                .learner
+                .to_lead
+                .as_ref()
+                .expect("a follower has a lead");
+            to_lead.send(summary).map_err(|_| Aborted)?;
+            if self.agree_to_stop(false)? {
+                break;
+            }
+        }
+        leaving.disarm();
+        Ok(())
+    }
+
+    /// One update of every learner: rollout, targets, the actor-critic's passes, ω.
+    fn step(&mut self) -> anyhow::Result<Summary> {
+        let (rollout, episodes) = self.rollout()?;
+        let batch = self.targets(rollout)?;
+        let learning_rate = self.learning_rate();
+        let losses = self.update(&batch, learning_rate)?;
+        let reward_loss = self.update_reward(&batch, learning_rate)?;
+        self.updates += 1;
+        self.last_losses = BTreeMap::from([
+            ("learning_rate".to_string(), learning_rate),
+            ("lambda".to_string(), batch.lambda),
+        ]);
+        Ok(Summary {
+            episodes,
+            losses,
+            reward_loss,
+            value_advantage_scale: batch.value_advantage_scale,
+            psi_advantage_scale: batch.psi_advantage_scale,
+            rollout_goals: batch.rollout_goals,
+        })
+    }
+
+    /// The lead's view of the update: its own summary and every follower's, merged.
+    fn gather(&mut self, own: Summary) -> anyhow::Result<()> {
+        let mut summaries = vec![own];
+        if let Some(followers) = &self.learner.from_followers {
+            for _ in 1..self.plan.learners {
+                summaries.push(followers.recv().map_err(|_| Aborted)?);
+            }
+        }
+        let n = summaries.len() as f64;
+        let mut losses = LossSums::default();
+        let (mut value_scale, mut psi_scale, mut goals) = (0.0, None, 0.0);
+        let mut reward_loss = None;
+        for summary in &summaries {
+            for (job, episode) in &summary.episodes {
+                if *job {
+                    self.stats.record(episode);
+                } else {
+                    self.auxiliary_stats.record(episode);
+                }
+            }
+            losses.merge(&summary.losses);
+            value_scale += summary.value_advantage_scale / n;
+            if let Some(scale) = summary.psi_advantage_scale {
+                *psi_scale.get_or_insert(0.0) += scale / n;
+            }
+            if let Some(loss) = summary.reward_loss {
+                *reward_loss.get_or_insert(0.0) += loss / n;
+            }
+            goals += summary.rollout_goals as f64 / n;
+        }
+        let recorded = &mut self.last_losses;
+        recorded.extend(losses.means());
+        // Each is embedded, with gradients, in every minibatch of a learner: part of an
+        // update's cost.
+        recorded.insert("rollout_goals".into(), goals);
+        recorded.insert("value_advantage_abs".into(), value_scale);
+        if let Some(scale) = psi_scale {
+            recorded.insert("psi_advantage_abs".into(), scale);
+        }
+        if let Some(loss) = reward_loss {
+            recorded.insert("reward_loss".into(), loss);
+        }
+        Ok(())
+    }
+
+    /// Whether the job stops now: the lead's word (`stop`), heard by every learner.
+    fn agree_to_stop(&mut self, stop: bool) -> Result<bool, Aborted> {
+        if self.learner.group.is_none() {
+            return Ok(stop);
+        }
+        let mut flag = [if stop { 1.0 } else { 0.0 }];
+        self.learner.all_reduce(&mut flag)?;
+        Ok(flag[0] > 0.0)
+    }
+
+    /// Steps this learner's agents `t_max` times with the current policy, recording into the
+    /// buffers; returns the episodes that ended, marked whether they chased a job goal.
+    fn rollout(&mut self) -> anyhow::Result<(Rollout, Vec<(bool, EpisodeEnd)>)> {
+        let t_max = self.config.update.t_max;
+        let agents = self.agents.len();
         let mut goals = RolloutGoals::default();
         let mut stack_now = vec![0i64; agents * STACK as usize];
         let mut goal_now = vec![0usize; agents];
+        let mut actions = vec![0i64; agents];
         let mut ended: Vec<EpisodeEnd> = Vec::new();
         let (model, bank, device) = (&self.model, &self.bank, self.device);
         let embed_goals = |states: &Tensor| model.ac.embed(&bank.goal_stacks(states));
-        let rollout = tch::no_grad(|| {
-            let mut log_probs = Vec::with_capacity(t_max);
-            let mut values = Vec::with_capacity(t_max);
-            let mut psis = Vec::with_capacity(t_max);
-            for t in 0..t_max {
-                self.envs.write_stack_indices(&mut stack_now);
-                self.envs.write_goals(&mut goal_now);
-                let range = t * agents..(t + 1) * agents;
-                goals.slots(&goal_now, &mut self.goal_slots[range.clone()], embed_goals);
-                let goal_features = goals.gather(&self.goal_slots[range.clone()], device);
-                let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
-                let output = model
-                    .ac
-                    .heads(&model.ac.embed(&bank.states(&stacks)), &goal_features);
-                let actions = output
-                    .logits
-                    .softmax(-1, Kind::Float)
-                    .multinomial(1, true)
-                    .squeeze_dim(-1);
-                let chosen = output
-                    .logits
-                    .log_softmax(-1, Kind::Float)
-                    .gather(1, &actions.unsqueeze(-1), false)
-                    .squeeze_dim(-1);
-                let actions: Vec<i64> =
-                    Vec::try_from(actions.to_device(Device::Cpu)).expect("actions");
-                let buffers = &mut self.buffers;
-                let stack_range = range.start * 4..range.end * 4;
-                buffers.stacks[stack_range.clone()].copy_from_slice(&stack_now);
-                buffers.actions[range.clone()].copy_from_slice(&actions);
-                buffers.goals[range.clone()].copy_from_slice(&goal_now);
-                let ended_before = ended.len();
-                self.envs.step(
-                    &actions,
-                    &mut buffers.rewards[range.clone()],
-                    &mut buffers.dones[range],
-                    &mut buffers.next_stacks[stack_range],
-                    &mut ended,
-                );
-                for episode in &ended[ended_before..] {
-                    if episode.env >= job_agents {
-                        let goal = draw(&mut self.goal_rng, &self.plan.auxiliary_pool);
-                        let env = self.plan.auxiliary_env(goal, self.env_config);
-                        self.envs.replace(episode.env, env);
-                    }
-                }
-                log_probs.push(chosen);
-                values.push(output.value);
-                psis.push(output.psi);
-            }
+        let _no_grad = tch::no_grad_guard();
+        let mut log_probs = Vec::with_capacity(t_max);
+        let mut values = Vec::with_capacity(t_max);
+        let mut psis = Vec::with_capacity(t_max);
+        for t in 0..t_max {
             self.envs.write_stack_indices(&mut stack_now);
             self.envs.write_goals(&mut goal_now);
-            let mut last_slots = vec![0i64; agents];
-            goals.slots(&goal_now, &mut last_slots, embed_goals);
+            let range = t * agents..(t + 1) * agents;
+            goals.slots(&goal_now, &mut self.goal_slots[range.clone()], embed_goals);
+            let goal_features = goals.gather(&self.goal_slots[range.clone()], device);
             let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
-            let last = model.ac.heads(
-                &model.ac.embed(&bank.states(&stacks)),
-                &goals.gather(&last_slots, device),
+            let output = model
+                .ac
+                .heads(&model.ac.embed(&bank.states(&stacks)), &goal_features);
+            let probabilities: Vec<f32> = Vec::try_from(
+                output
+                    .logits
+                    .softmax(-1, Kind::Float)
+                    .to_device(Device::Cpu)
+                    .reshape([-1]),
+            )?;
+            for (action, p) in actions
+                .iter_mut()
+                .zip(probabilities.chunks_exact(ACTIONS as usize))
+            {
+                *action = sample(&mut self.policy_rng, p);
+            }
+            let chosen = output
+                .logits
+                .log_softmax(-1, Kind::Float)
+                .gather(
+                    1,
+                    &Tensor::from_slice(&actions).to_device(device).unsqueeze(-1),
+                    false,
+                )
+                .squeeze_dim(-1);
+            let buffers = &mut self.buffers;
+            let stack_range = range.start * 4..range.end * 4;
+            buffers.stacks[stack_range.clone()].copy_from_slice(&stack_now);
+            buffers.actions[range.clone()].copy_from_slice(&actions);
+            buffers.goals[range.clone()].copy_from_slice(&goal_now);
+            let ended_before = ended.len();
+            self.envs.step(
+                &actions,
+                &mut buffers.rewards[range.clone()],
+                &mut buffers.dones[range],
+                &mut buffers.next_stacks[stack_range],
+                &mut ended,
             );
-            Rollout {
-                goals: RolloutGoals::default(),
-                old_log_probs: Tensor::stack(&log_probs, 0),
-                values: Tensor::stack(&values, 0),
-                psi: Tensor::stack(&psis, 0),
-                bootstrap_value: last.value,
-                bootstrap_psi: last.psi,
+            for episode in &ended[ended_before..] {
+                if !self.plan.is_job_agent(self.agents[episode.env]) {
+                    let goal = draw(&mut self.goal_rng, &self.plan.auxiliary_pool);
+                    let env = self.plan.auxiliary_env(goal, self.env_config);
+                    self.envs.replace(episode.env, env);
+                }
             }
-        });
-        self.steps += (agents * t_max) as u64;
-        for episode in ended {
-            if episode.env < job_agents {
-                self.stats.record(&episode);
-            } else {
-                self.auxiliary_stats.record(&episode);
-            }
+            log_probs.push(chosen);
+            values.push(output.value);
+            psis.push(output.psi);
         }
-        Rollout { goals, ..rollout }
+        self.envs.write_stack_indices(&mut stack_now);
+        self.envs.write_goals(&mut goal_now);
+        let mut last_slots = vec![0i64; agents];
+        goals.slots(&goal_now, &mut last_slots, embed_goals);
+        let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
+        let last = model.ac.heads(
+            &model.ac.embed(&bank.states(&stacks)),
+            &goals.gather(&last_slots, device),
+        );
+        // Every learner counts the whole job's frames, so they agree on when it ends.
+        self.steps += (self.config.run.agents * t_max) as u64;
+        let episodes = ended
+            .into_iter()
+            .map(|episode| (self.plan.is_job_agent(self.agents[episode.env]), episode))
+            .collect();
+        let rollout = Rollout {
+            goals,
+            old_log_probs: Tensor::stack(&log_probs, 0),
+            values: Tensor::stack(&values, 0),
+            psi: Tensor::stack(&psis, 0),
+            bootstrap_value: last.value,
+            bootstrap_psi: last.psi,
+        };
+        Ok((rollout, episodes))
     }
 
     /// Returns, ÂV, Âψ and ψ's targets of a rollout: the batch the update trains on.
     fn targets(&mut self, rollout: Rollout) -> anyhow::Result<Batch> {
         let config = self.config;
-        let (t_max, agents) = (config.update.t_max, config.run.agents);
+        let (t_max, agents) = (config.update.t_max, self.agents.len());
         let gamma = config.update.gamma;
         let (device, buffers) = (self.device, &self.buffers);
         let size = (agents * t_max) as i64;
@@ -634,7 +893,7 @@ impl<'a> Trainer<'a> {
             )
         });
         let advantages = if config.update.normalize_advantages {
-            (&advantages - advantages.mean(Kind::Float)) / (advantages.std(true) + 1e-8)
+            self.normalize(&advantages)?
         } else {
             advantages
         };
@@ -660,6 +919,21 @@ impl<'a> Trainer<'a> {
         })
     }
 
+    /// `advantages` less their mean, over their standard deviation, both taken over every
+    /// learner's samples: the update normalises as one batch would.
+    fn normalize(&self, advantages: &Tensor) -> anyhow::Result<Tensor> {
+        let mut moments = [
+            advantages.sum(Kind::Float).double_value(&[]) as f32,
+            advantages.square().sum(Kind::Float).double_value(&[]) as f32,
+            advantages.numel() as f32,
+        ];
+        self.learner.all_reduce(&mut moments)?;
+        let [sum, squares, n] = moments.map(f64::from);
+        let mean = sum / n;
+        let variance = ((squares - n * mean * mean) / (n - 1.0).max(1.0)).max(0.0);
+        Ok((advantages - mean) / (variance.sqrt() + 1e-8))
+    }
+
     /// The learning rate of the update about to run, annealed over the budget when asked.
     fn learning_rate(&self) -> f64 {
         let update = &self.config.update;
@@ -672,45 +946,59 @@ impl<'a> Trainer<'a> {
         }
     }
 
-    /// One pass (the paper) or several clipped passes over minibatches of the batch.
-    fn update(&mut self, batch: &Batch, learning_rate: f64) -> LossSums {
+    /// Minibatches per pass: one for the paper's single pass.
+    fn minibatches(&self) -> usize {
         let update = &self.config.update;
-        let passes = update.epochs.max(1);
-        let minibatches = if passes > 1 {
-            update.minibatches.max(1) as i64
+        if update.epochs > 1 {
+            update.minibatches.max(1)
         } else {
             1
-        };
-        let mut sums = LossSums::default();
-        for _ in 0..passes {
-            let order = if minibatches > 1 {
-                Tensor::randperm(batch.size, (Kind::Int64, Device::Cpu))
-            } else {
-                Tensor::arange(batch.size, (Kind::Int64, Device::Cpu))
-            };
-            let size = batch.size / minibatches;
-            for k in 0..minibatches {
-                let length = if k + 1 == minibatches {
-                    batch.size - k * size
-                } else {
-                    size
-                };
-                let index = order.narrow(0, k * size, length);
-                self.minibatch_step(batch, &index, passes > 1, learning_rate, &mut sums);
-            }
         }
-        sums
     }
 
-    /// Forward, loss, backward and optimiser step on the samples at `index`.
+    /// This learner's share of minibatch `k` of every learner's: its gradient's weight in
+    /// the group's sum, so the sum is the gradient of the mean over the whole minibatch.
+    fn minibatch_weight(&self, k: usize) -> f64 {
+        let t_max = self.config.update.t_max;
+        let minibatches = self.minibatches();
+        let length = |rank| minibatch_len(self.plan.agent_count(rank) * t_max, minibatches, k);
+        let total: usize = (0..self.plan.learners).map(length).sum();
+        length(self.learner.rank) as f64 / total.max(1) as f64
+    }
+
+    /// One pass (the paper) or several clipped passes over minibatches of the batch.
+    fn update(&mut self, batch: &Batch, learning_rate: f64) -> anyhow::Result<LossSums> {
+        let passes = self.config.update.epochs.max(1);
+        let minibatches = self.minibatches();
+        let mut order: Vec<i64> = (0..batch.size).collect();
+        let mut sums = LossSums::default();
+        for _ in 0..passes {
+            if minibatches > 1 {
+                order.shuffle(&mut self.policy_rng);
+            }
+            let mut start = 0;
+            for k in 0..minibatches {
+                let length = minibatch_len(batch.size as usize, minibatches, k);
+                let index = Tensor::from_slice(&order[start..start + length]);
+                start += length;
+                let weight = self.minibatch_weight(k);
+                self.minibatch_step(batch, &index, passes > 1, learning_rate, weight, &mut sums)?;
+            }
+        }
+        Ok(sums)
+    }
+
+    /// Forward, loss and backward on the samples at `index`, then the group's summed
+    /// gradient (this learner's weighted by `weight`) and the optimiser step.
     fn minibatch_step(
         &mut self,
         batch: &Batch,
         index: &Tensor,
         clipped: bool,
         learning_rate: f64,
+        weight: f64,
         sums: &mut LossSums,
-    ) {
+    ) -> anyhow::Result<()> {
         let config = self.config;
         let index_device = index.to_device(self.device);
         let model = &self.model;
@@ -783,6 +1071,9 @@ impl<'a> Trainer<'a> {
             optimizer.zero_grad();
         }
         loss.backward();
+        let mut exchanged = vec![&optimizers.actor_critic];
+        exchanged.extend(optimizers.pose.as_ref());
+        sum_gradients(&self.learner, &mut self.exchange, &exchanged, weight)?;
         let grad_clip = config.update.grad_clip;
         let grad_norm = optimizers.actor_critic.clip_grad_norm(grad_clip);
         optimizers.actor_critic.step(learning_rate);
@@ -798,11 +1089,14 @@ impl<'a> Trainer<'a> {
             entropy: &entropy,
             grad_norm,
         });
+        Ok(())
     }
 
     /// ω keeps training on the rewards seen, against the frozen φ (Algorithm 1's loss).
-    fn update_reward(&mut self, batch: &Batch, learning_rate: f64) -> Option<f64> {
-        let phi_next = batch.phi_next.as_ref()?;
+    fn update_reward(&mut self, batch: &Batch, learning_rate: f64) -> anyhow::Result<Option<f64>> {
+        let Some(phi_next) = batch.phi_next.as_ref() else {
+            return Ok(None);
+        };
         let omega = self
             .model
             .reward
@@ -814,31 +1108,11 @@ impl<'a> Trainer<'a> {
         let optimizer = &mut self.optimizers.reward;
         optimizer.zero_grad();
         loss.backward();
+        let weight = self.agents.len() as f64 / self.config.run.agents as f64;
+        sum_gradients(&self.learner, &mut self.exchange, &[&*optimizer], weight)?;
         optimizer.clip_grad_norm(self.config.update.grad_clip);
         optimizer.step(learning_rate);
-        Some(loss.double_value(&[]))
-    }
-
-    fn record_losses(
-        &mut self,
-        batch: &Batch,
-        sums: LossSums,
-        reward_loss: Option<f64>,
-        learning_rate: f64,
-    ) {
-        let losses = &mut self.last_losses;
-        *losses = sums.means();
-        losses.insert("learning_rate".into(), learning_rate);
-        losses.insert("lambda".into(), batch.lambda);
-        // Each is embedded, with gradients, in every minibatch: part of an update's cost.
-        losses.insert("rollout_goals".into(), batch.rollout_goals as f64);
-        losses.insert("value_advantage_abs".into(), batch.value_advantage_scale);
-        if let Some(scale) = batch.psi_advantage_scale {
-            losses.insert("psi_advantage_abs".into(), scale);
-        }
-        if let Some(loss) = reward_loss {
-            losses.insert("reward_loss".into(), loss);
-        }
+        Ok(Some(loss.double_value(&[])))
     }
 
     /// Episode windows (the job's goals, then the auxiliary ones) and the last update's losses.
@@ -858,6 +1132,7 @@ impl<'a> Trainer<'a> {
         let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
         let mut metrics = self.metrics();
         metrics.insert("updates".into(), self.updates as f64);
+        metrics.insert("learners".into(), self.plan.learners as f64);
         progress.report(&ProgressReport {
             step: self.steps.min(total),
             total,
@@ -888,6 +1163,68 @@ impl<'a> Trainer<'a> {
         progress.checkpoint_written(&self.plan.out, self.steps);
         Ok(meta)
     }
+}
+
+/// Replaces the gradients of `optimizers`' parameters by their sum over the learners, this
+/// learner's scaled by `weight` (alone: left as they are). `buffer` is reused between calls.
+fn sum_gradients(
+    learner: &Learner,
+    buffer: &mut Vec<f32>,
+    optimizers: &[&RmsProp],
+    weight: f64,
+) -> Result<(), Aborted> {
+    if learner.group.is_none() {
+        return Ok(());
+    }
+    let grads: Vec<Tensor> = optimizers
+        .iter()
+        .flat_map(|o| o.params().iter().map(|(_, p)| p.grad()))
+        .filter(Tensor::defined)
+        .collect();
+    let Some(device) = grads.first().map(Tensor::device) else {
+        return learner.all_reduce(&mut []);
+    };
+    let flat = tch::no_grad(|| {
+        Tensor::cat(&grads.iter().map(|g| g.view([-1])).collect::<Vec<_>>(), 0) * weight
+    })
+    .to_device(Device::Cpu);
+    let n = flat.numel();
+    buffer.resize(n, 0.0);
+    flat.copy_data(buffer, n);
+    learner.all_reduce(buffer)?;
+    let summed = Tensor::from_slice(buffer.as_slice()).to_device(device);
+    tch::no_grad(|| {
+        let mut offset = 0;
+        for mut grad in grads {
+            let numel = grad.numel() as i64;
+            grad.copy_(&summed.narrow(0, offset, numel).view_as(&grad));
+            offset += numel;
+        }
+    });
+    Ok(())
+}
+
+/// Length of minibatch `k` of `minibatches` over `size` samples; the last takes the rest.
+fn minibatch_len(size: usize, minibatches: usize, k: usize) -> usize {
+    let base = size / minibatches;
+    if k + 1 == minibatches {
+        size - base * k
+    } else {
+        base
+    }
+}
+
+/// An index drawn from the distribution `p` (probabilities summing to about one).
+fn sample(rng: &mut ChaCha8Rng, p: &[f32]) -> i64 {
+    let u = rng.gen::<f32>() * p.iter().sum::<f32>();
+    let mut cumulative = 0.0;
+    for (i, &pi) in p.iter().enumerate() {
+        cumulative += pi;
+        if u < cumulative {
+            return i as i64;
+        }
+    }
+    (p.len() - 1) as i64
 }
 
 /// A state drawn uniformly from `pool`.
