@@ -63,34 +63,7 @@ pub fn pretrain(
     let mut rng = ChaCha8Rng::seed_from_u64(config.run.seed);
 
     // Lines 1–4: random rollouts for every goal into the history H.
-    let per_goal = (config.run.steps as usize / goals.len()).max(1);
-    let env_config = EnvConfig {
-        max_steps: config
-            .run
-            .max_steps
-            .unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
-        ..EnvConfig::training()
-    };
-    let mut history = Vec::with_capacity(per_goal * goals.len());
-    for (slot, &goal) in goals.iter().enumerate() {
-        let mut env = NavEnv::new(scene.clone(), goal, env_config)?;
-        env.reset(&mut rng);
-        for _ in 0..per_goal {
-            let stack = *env.stack();
-            let action = rng.gen_range(0..Action::COUNT);
-            let outcome = env.step(Action::ALL[action]);
-            history.push(Transition {
-                goal_slot: slot,
-                stack,
-                action: action as u8,
-                reward: outcome.reward,
-                next_stack: *env.stack(),
-            });
-            if outcome.done {
-                env.reset(&mut rng);
-            }
-        }
-    }
+    let history = random_rollouts(scene, goals, config, &mut rng)?;
     let positives: Vec<usize> = (0..history.len())
         .filter(|&i| history[i].reward > 0.0)
         .collect();
@@ -199,6 +172,45 @@ pub fn pretrain(
     )?;
     progress.checkpoint_written(out, updates);
     Ok(meta)
+}
+
+/// Algorithm 1, lines 1–4: `config.run.steps` random-policy transitions, shared out over the
+/// goals, into the history H.
+fn random_rollouts(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    config: &JobConfig,
+    rng: &mut ChaCha8Rng,
+) -> anyhow::Result<Vec<Transition>> {
+    let per_goal = (config.run.steps as usize / goals.len()).max(1);
+    let env_config = EnvConfig {
+        max_steps: config
+            .run
+            .max_steps
+            .unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
+        ..EnvConfig::training()
+    };
+    let mut history = Vec::with_capacity(per_goal * goals.len());
+    for (slot, &goal) in goals.iter().enumerate() {
+        let mut env = NavEnv::new(scene.clone(), goal, env_config)?;
+        env.reset(rng);
+        for _ in 0..per_goal {
+            let stack = *env.stack();
+            let action = rng.gen_range(0..Action::COUNT);
+            let outcome = env.step(Action::ALL[action]);
+            history.push(Transition {
+                goal_slot: slot,
+                stack,
+                action: action as u8,
+                reward: outcome.reward,
+                next_stack: *env.stack(),
+            });
+            if outcome.done {
+                env.reset(rng);
+            }
+        }
+    }
+    Ok(history)
 }
 
 fn fill(dst: &mut [i64], stack: &[u32; STACK]) {
