@@ -7,7 +7,7 @@ SHELL := /bin/bash
 VENV := .venv
 TORCH_LIB := $(VENV)/lib/python3.11/site-packages/torch/lib/libtorch.so
 PYTHON ?= python3
-DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core
+DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm
 ADDR ?= 127.0.0.1:8080
 DATA_DIR ?= data
 CARGO_TEST_FLAGS ?= --no-fail-fast
@@ -34,7 +34,8 @@ bench: deps venv
 	cargo run --release -- bench train
 
 # Debian packages: HDF5 for the Zhu et al. scene dumps; Chromium and its driver for the web
-# page's end-to-end test.
+# page's end-to-end test; CMake and NASM to build libjpeg-turbo 3 with its SIMD code for the
+# `turbojpeg` crate (Debian's libturbojpeg is 2.x, older than the crate's API).
 deps:
 	@missing=""; for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \

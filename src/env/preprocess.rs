@@ -1,26 +1,67 @@
-//! View preprocessing: RGB of any size → square 8-bit grayscale at the network's resolution
-//! (110×110 in the paper). Training, goal matching and `/act` all call [`preprocess_view`], so a
-//! served frame is exactly a trained frame.
+//! View preprocessing: a view of any size → square 8-bit grayscale at the network's resolution
+//! (110×110 in the paper). Training, goal matching and `/act` all go through [`preprocess_gray`]
+//! (RGB views through [`preprocess_view`], which is [`luma`] then [`preprocess_gray`]), so a
+//! served frame is a trained frame. `/act`'s JPEG frames reach [`preprocess_gray`] as the luma
+//! plane libjpeg-turbo decodes, scaled in the DCT domain ([`super::decode`]): [`luma`] is the
+//! luma a JPEG stores, so that plane is what decoding in full and calling [`luma`] would give.
+
+use std::cell::RefCell;
 
 use crate::scene::Scene;
-use image::{imageops, RgbImage};
+use fast_image_resize as fr;
+use image::RgbImage;
 
 /// The paper's input resolution.
 pub const DEFAULT_RESOLUTION: u32 = 110;
 
-/// Grayscale (Rec. 709 luma), then a triangle-filtered resize to `resolution`², row-major.
-pub fn preprocess_view(view: &RgbImage, resolution: u32) -> Vec<u8> {
-    let gray = imageops::grayscale(view);
-    if gray.dimensions() == (resolution, resolution) {
-        return gray.into_raw();
+/// Rec. 601 luma, Y = 0.299 R + 0.587 G + 0.114 B, in libjpeg's 16-bit fixed point and rounding
+/// (`jccolor.c`): the Y plane of a JPEG is this function of the pixels that were encoded, so
+/// reading it instead of decoding colour changes nothing but rounding. Row-major,
+/// width × height.
+pub fn luma(view: &RgbImage) -> Vec<u8> {
+    view.as_raw()
+        .chunks_exact(3)
+        .map(|p| {
+            let y = 19_595 * u32::from(p[0]) + 38_470 * u32::from(p[1]) + 7_471 * u32::from(p[2]);
+            ((y + 32_768) >> 16) as u8
+        })
+        .collect()
+}
+
+thread_local! {
+    // The resizer keeps its scratch buffers between calls: one per thread, reused.
+    static RESIZER: RefCell<fr::Resizer> = RefCell::new(fr::Resizer::new());
+}
+
+/// A gray plane (`width × height`, row-major) resized to `resolution²` with a bilinear
+/// (triangle) filter whose support widens with the downscale, as an area filter does, in
+/// `fast_image_resize`'s SIMD fixed-point arithmetic.
+pub fn preprocess_gray(gray: &[u8], width: u32, height: u32, resolution: u32) -> Vec<u8> {
+    assert_eq!(
+        gray.len(),
+        width as usize * height as usize,
+        "a gray plane of {width}×{height}"
+    );
+    if (width, height) == (resolution, resolution) {
+        return gray.to_vec();
     }
-    imageops::resize(
-        &gray,
-        resolution,
-        resolution,
-        imageops::FilterType::Triangle,
-    )
-    .into_raw()
+    let src = fr::images::ImageRef::new(width, height, gray, fr::PixelType::U8)
+        .expect("the plane's length was checked");
+    let mut dst = fr::images::Image::new(resolution, resolution, fr::PixelType::U8);
+    let options =
+        fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Bilinear));
+    RESIZER.with(|resizer| {
+        resizer
+            .borrow_mut()
+            .resize(&src, &mut dst, &options)
+            .expect("U8 to U8 of non-zero sizes")
+    });
+    dst.into_vec()
+}
+
+/// An RGB view → the network's input: [`luma`], then [`preprocess_gray`].
+pub fn preprocess_view(view: &RgbImage, resolution: u32) -> Vec<u8> {
+    preprocess_gray(&luma(view), view.width(), view.height(), resolution)
 }
 
 /// Every state's preprocessed frame, computed once per scene and resolution. Environments hold
