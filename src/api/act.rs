@@ -3,8 +3,9 @@
 //! goal; the answer is π over the four actions, the chosen action and V.
 //!
 //! Two ways to send the views:
-//! - `frames`: four base64 PNG/JPEG images of any size, oldest first. Each is decoded and put
-//!   through [`preprocess_view`], exactly the training preprocessing, on a blocking thread.
+//! - `frames`: four base64 PNG/JPEG images of any size, oldest first. Each is decoded straight
+//!   to the training preprocessing's frame on a blocking thread: a JPEG's luma plane only,
+//!   scaled in the DCT domain, then resized as training views are ([`crate::env::decode`]).
 //! - `frames_raw` (or `frames` as one string): one base64 block of `4×R×R` bytes, the four
 //!   frames already preprocessed to 8-bit grayscale at the model's resolution `R`, row-major,
 //!   oldest first. The fast path: it only costs a base64 decode on the request path.
@@ -29,7 +30,7 @@ use serde_json::Value;
 
 use super::error::join_error;
 use super::extract::ApiJson;
-use super::images::decode_image;
+use super::images::decode_frame;
 use super::{ApiError, AppState, Routes};
 use crate::env::preprocess_view;
 use crate::infer::{Goal, GoalKey, InferError, LoadedModel};
@@ -292,18 +293,22 @@ fn check_raw_len(pixels: &[u8], resolution: u32) -> Result<(), ApiError> {
 /// A base64 image → the training preprocessing at `resolution`. Blocking.
 fn image_frame(field: &str, text: &str, resolution: u32) -> Result<Vec<u8>, ApiError> {
     let bytes = decode_base64(field, text)?;
-    let image = decode_image(&bytes).map_err(|e| match e {
+    if bytes.is_empty() {
+        return Err(unprocessable(format!(
+            "{field} is empty: expected a PNG or JPEG image"
+        )));
+    }
+    decode_frame(&bytes, resolution).map_err(|e| match e {
         ApiError::UnsupportedMediaType(detail) | ApiError::Unprocessable(detail) => {
             unprocessable(format!("{field}: {detail}"))
         }
         other => other,
-    })?;
-    Ok(preprocess_view(&image, resolution))
+    })
 }
 
-/// The four views preprocessed, oldest first. Views sent before come from the frame cache; the
-/// others are decoded on blocking threads, one task each, so a lone robot's four new views use
-/// every core (~2.7 ms each for a 400×300 JPEG: 1 ms decode, 1.7 ms preprocessing).
+/// The four views preprocessed, oldest first. Views sent before come from the frame cache (a
+/// hit costs one keyed hash of the text); the others are decoded on the blocking pool, one task
+/// each, so a lone robot's new views use every core the inference thread leaves.
 async fn image_frames(
     state: &AppState,
     images: Vec<String>,
@@ -318,15 +323,17 @@ async fn image_frames(
             Some(frame) => frames.push(Some(frame)),
             None => {
                 frames.push(None);
-                let task = tokio::task::spawn_blocking(move || {
-                    image_frame(&format!("frames[{index}]"), &text, resolution)
-                });
-                pending.push((index, key, task));
+                let decode = state
+                    .inference
+                    .decode(move || image_frame(&format!("frames[{index}]"), &text, resolution));
+                pending.push(async move { (index, key, decode.await) });
             }
         }
     }
-    for (index, key, task) in pending {
-        let frame: Arc<[u8]> = task.await.map_err(join_error)??.into();
+    // Side by side; every decode is awaited, so a bad frame leaves no work running unseen, and
+    // the lowest-numbered bad frame is the one reported.
+    for (index, key, decoded) in futures::future::join_all(pending).await {
+        let frame: Arc<[u8]> = decoded.map_err(join_error)??.into();
         cache.insert(key, frame.clone());
         frames[index] = Some(frame);
     }
@@ -353,11 +360,11 @@ async fn resolve_goal(
     }
     let resolution = model.resolution();
     let frame = match goal {
-        GoalSpec::Image(text) => {
-            tokio::task::spawn_blocking(move || image_frame("goal", &text, resolution))
-                .await
-                .map_err(join_error)??
-        }
+        GoalSpec::Image(text) => state
+            .inference
+            .decode(move || image_frame("goal", &text, resolution))
+            .await
+            .map_err(join_error)??,
         GoalSpec::Id(id) => {
             let goal = state.store.goal(id).await.map_err(|e| match e {
                 StoreError::NotFound { .. } => unprocessable(format!("goal {id} does not exist")),

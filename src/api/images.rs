@@ -4,36 +4,33 @@
 
 use std::io::Cursor;
 
-use image::{ImageFormat, ImageReader, RgbImage};
+use image::{ImageFormat, RgbImage};
 
 use super::ApiError;
+use crate::env::decode::{self, DecodeError};
 use crate::env::preprocess_view;
 use crate::store::cache::LoadedScene;
 
-/// Largest accepted image side, in pixels.
-pub const MAX_IMAGE_SIDE: u32 = 8192;
-/// Most memory a decoder may allocate for one image.
-const MAX_DECODE_BYTES: u64 = 256 << 20;
+pub use crate::env::decode::MAX_IMAGE_SIDE;
 
-/// Decodes a PNG or JPEG (told apart by content) into RGB.
-pub fn decode_image(bytes: &[u8]) -> Result<RgbImage, ApiError> {
-    let format = image::guess_format(bytes).ok();
-    if !matches!(format, Some(ImageFormat::Png | ImageFormat::Jpeg)) {
-        return Err(ApiError::UnsupportedMediaType(
-            "expected a PNG or JPEG image (recognised by its first bytes)".into(),
-        ));
+/// A refusal of an image as a problem: not PNG or JPEG by its first bytes is `415`, anything
+/// else (corrupt, too large, CMYK) `422`.
+pub fn decode_error(error: DecodeError) -> ApiError {
+    match error {
+        DecodeError::NotAnImage => ApiError::UnsupportedMediaType(error.to_string()),
+        other => ApiError::Unprocessable(other.to_string()),
     }
-    let mut reader = ImageReader::new(Cursor::new(bytes));
-    reader.set_format(format.expect("checked above"));
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(MAX_IMAGE_SIDE);
-    limits.max_image_height = Some(MAX_IMAGE_SIDE);
-    limits.max_alloc = Some(MAX_DECODE_BYTES);
-    reader.limits(limits);
-    let image = reader
-        .decode()
-        .map_err(|e| ApiError::Unprocessable(format!("the image does not decode: {e}")))?;
-    Ok(image.into_rgb8())
+}
+
+/// Decodes a PNG or JPEG (told apart by content) into RGB, in full.
+pub fn decode_image(bytes: &[u8]) -> Result<RgbImage, ApiError> {
+    decode::decode_rgb(bytes).map_err(decode_error)
+}
+
+/// Decodes a PNG or JPEG straight to its preprocessed frame at `resolution`, as cheaply as
+/// the format allows ([`decode::decode_frame`]).
+pub fn decode_frame(bytes: &[u8], resolution: u32) -> Result<Vec<u8>, ApiError> {
+    decode::decode_frame(bytes, resolution).map_err(decode_error)
 }
 
 pub fn encode_png(image: &RgbImage) -> Result<Vec<u8>, ApiError> {

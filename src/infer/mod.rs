@@ -57,6 +57,11 @@ pub struct InferenceSettings {
     /// How long "the newest checkpoint of scene S" is remembered before asking the database
     /// again: a robot calling 100 times a second should not cost 100 queries a second.
     pub newest_ttl: Duration,
+    /// Images decoded at once on the blocking pool (`None`: the cores the inference thread
+    /// leaves, at least one). More decoding threads than free cores only take turns with the
+    /// inference thread and the HTTP workers, and a flood of new frames would otherwise start
+    /// a thread per frame.
+    pub decode_threads: Option<usize>,
 }
 
 impl InferenceSettings {
@@ -67,6 +72,14 @@ impl InferenceSettings {
             Ok(tch::Device::Cpu) => self.threads.unwrap_or(cores).min(cores),
             _ => 0,
         }
+    }
+
+    /// Images decoded at once: [`InferenceSettings::decode_threads`] resolved on `cores`.
+    pub fn decoders(&self, cores: usize) -> usize {
+        self.decode_threads
+            .filter(|&n| n > 0)
+            .unwrap_or_else(|| cores.saturating_sub(self.cpu_cores_busy(cores)))
+            .max(1)
     }
 }
 
@@ -82,6 +95,7 @@ impl Default for InferenceSettings {
             frame_cache: 2048,
             precision: PrecisionChoice::Auto,
             newest_ttl: Duration::from_secs(1),
+            decode_threads: None,
         }
     }
 }
@@ -109,6 +123,10 @@ pub struct InferenceArgs {
     /// is ~4× faster, f32 elsewhere), f32 (the trained policy exactly) or bf16 (π to ~3 digits).
     #[arg(long, env = "HAUSR_ACT_PRECISION", value_enum, default_value_t = PrecisionChoice::Auto)]
     pub act_precision: PrecisionChoice,
+    /// PNG/JPEG frames decoded at once for /act (0: the cores the inference thread leaves, at
+    /// least one).
+    #[arg(long, env = "HAUSR_ACT_DECODE_THREADS", default_value_t = 0)]
+    pub act_decode_threads: usize,
 }
 
 impl InferenceArgs {
@@ -120,6 +138,7 @@ impl InferenceArgs {
             device: self.act_device,
             max_models: self.act_models.max(1),
             precision: self.act_precision,
+            decode_threads: (self.act_decode_threads > 0).then_some(self.act_decode_threads),
             ..InferenceSettings::default()
         }
     }
@@ -339,6 +358,7 @@ pub struct InferenceService {
     models: Mutex<Lru<Id, Slot>>,
     newest: Mutex<std::collections::HashMap<Id, (Id, Instant)>>,
     frames: FrameCache,
+    decoders: Arc<tokio::sync::Semaphore>,
 }
 
 impl InferenceService {
@@ -347,6 +367,9 @@ impl InferenceService {
             models: Mutex::new(Lru::new(settings.max_models)),
             newest: Mutex::new(Default::default()),
             frames: FrameCache::new(settings.frame_cache),
+            decoders: Arc::new(tokio::sync::Semaphore::new(
+                settings.decoders(crate::device::available_cores()),
+            )),
             store,
             scenes,
             settings,
@@ -367,6 +390,25 @@ impl InferenceService {
 
     pub fn frames(&self) -> &FrameCache {
         &self.frames
+    }
+
+    /// Runs `decode` on the blocking pool once one of the
+    /// [`InferenceSettings::decoders`] slots is free; waiting for one costs no thread.
+    pub async fn decode<T: Send + 'static>(
+        &self,
+        decode: impl FnOnce() -> T + Send + 'static,
+    ) -> Result<T, tokio::task::JoinError> {
+        let permit = self
+            .decoders
+            .clone()
+            .acquire_owned()
+            .await
+            .expect("the decoders' semaphore is never closed");
+        tokio::task::spawn_blocking(move || {
+            let _permit = permit;
+            decode()
+        })
+        .await
     }
 
     /// The model of checkpoint `id`, loading it onto a new inference thread on first use.
