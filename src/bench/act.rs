@@ -6,7 +6,9 @@
 //! model instead of training one: latency does not depend on the weights, and the bench should
 //! take seconds, not a training run. Closed-loop clients (1, 8, 64 at once) then call `/act`
 //! with a cached goal id and each [`Workload`]: raw frames; four never-seen 300×400 JPEGs; and
-//! JPEGs as a moving robot sends them (one new view per step). The raw forward is
+//! JPEGs and PNGs as a moving robot sends them (one new view per step). It also reports what
+//! decoding a view costs on one thread, how far the fast decode ([`decode::decode_frame`]) is
+//! from decoding in full, and what that does to π ([`DecodeReport`]). The raw forward is
 //! [`crate::infer::policy`], exactly the inference thread's per-batch work, timed at the same
 //! batch sizes on a thread with the same libtorch thread count.
 //!
@@ -25,7 +27,7 @@ use serde::Serialize;
 use serde_json::{json, Value};
 
 use crate::device::DeviceChoice;
-use crate::env::preprocess_view;
+use crate::env::{decode, preprocess_view};
 use axum::body::Bytes;
 
 use crate::infer::{self, InferenceSettings, ModelFrames, Precision, PrecisionChoice};
@@ -243,6 +245,9 @@ pub struct ActBenchConfig {
     /// Tokio worker threads (`None`: as `hausr serve` chooses, [`server::http_worker_threads`]).
     /// The clients run on them too.
     pub http_workers: Option<usize>,
+    /// Images the server decodes at once (`None`: as `hausr serve` chooses,
+    /// [`InferenceSettings::decoders`]).
+    pub decode_threads: Option<usize>,
 }
 
 impl ActBenchConfig {
@@ -253,6 +258,7 @@ impl ActBenchConfig {
             max_batch: self.max_batch,
             device: self.device,
             precision: self.precision,
+            decode_threads: self.decode_threads,
             ..InferenceSettings::default()
         }
     }
@@ -270,6 +276,7 @@ impl Default for ActBenchConfig {
             device: DeviceChoice::Cpu,
             precision: PrecisionChoice::Auto,
             http_workers: None,
+            decode_threads: None,
         }
     }
 }
@@ -286,6 +293,8 @@ pub enum Workload {
     /// Four 300×400 JPEGs as a moving robot sends them: the three previous views and one new
     /// one, so each request decodes one image.
     JpegSliding,
+    /// As `JpegSliding`, with PNGs (made unique by a `tEXt` chunk).
+    PngSliding,
 }
 
 impl Workload {
@@ -294,6 +303,7 @@ impl Workload {
             Workload::Raw => "raw",
             Workload::JpegCold => "jpeg-cold",
             Workload::JpegSliding => "jpeg-sliding",
+            Workload::PngSliding => "png-sliding",
         }
     }
 }
@@ -330,6 +340,60 @@ pub struct ActBenchReport {
     pub rows: Vec<ActBenchRow>,
     /// How far the served precision's policy is from f32's (absent when serving f32).
     pub agreement: Option<Agreement>,
+    /// What decoding a view costs, and how far the fast decode is from the full one.
+    pub decoding: DecodeReport,
+}
+
+/// Decoding the scene's views as image files, on one thread: cost per view, and the frames and
+/// π of the fast decode ([`decode::decode_frame`]) against decoding in full and then
+/// preprocessing ([`decode::decode_frame_full`]) and against the exact training frames.
+#[derive(Debug, Clone, Serialize)]
+pub struct DecodeReport {
+    pub views: usize,
+    pub width: u32,
+    pub height: u32,
+    /// Mean bytes of one view's file.
+    pub jpeg_bytes: usize,
+    pub png_bytes: usize,
+    /// Milliseconds per view, file → frame.
+    pub jpeg_fast_ms: f64,
+    pub jpeg_full_ms: f64,
+    pub png_ms: f64,
+    /// The JPEG decoder's scale for these views at the model's resolution.
+    pub jpeg_scale: String,
+    /// Absolute differences in the 0–255 gray frame, over every pixel of every view.
+    pub jpeg_vs_full: PixelDifference,
+    pub jpeg_vs_exact: PixelDifference,
+    pub full_vs_exact: PixelDifference,
+    pub png_vs_full: PixelDifference,
+    /// f32 π on fast-decoded JPEG frames against π on the exact frames, every (state, goal).
+    pub policy_vs_exact: Agreement,
+    /// The same against π on fully decoded JPEG frames.
+    pub policy_vs_full: Agreement,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PixelDifference {
+    pub mean: f64,
+    pub max: u8,
+}
+
+impl PixelDifference {
+    fn between(a: &[Vec<u8>], b: &[Vec<u8>]) -> PixelDifference {
+        let (mut sum, mut max, mut count) = (0u64, 0u8, 0u64);
+        for (a, b) in a.iter().zip(b) {
+            for (x, y) in a.iter().zip(b) {
+                let d = x.abs_diff(*y);
+                sum += u64::from(d);
+                max = max.max(d);
+                count += 1;
+            }
+        }
+        PixelDifference {
+            mean: sum as f64 / count.max(1) as f64,
+            max,
+        }
+    }
 }
 
 /// The served precision's π against f32's on every (state, goal) pair of the scene.
@@ -380,6 +444,31 @@ impl ActBenchReport {
                 100.0 * a.greedy_agreement
             );
         }
+        let d = &self.decoding;
+        out += &format!(
+            "\ndecoding the scene's {} views at {}×{} into frames, one thread, ms per view: JPEG {:.3} (luma at {}, then resized; {} B), JPEG in full then preprocessed {:.3}, PNG {:.3} ({} B; no scaled decode: inflated in full, then luma and resized)\n",
+            d.views, d.width, d.height, d.jpeg_fast_ms, d.jpeg_scale, d.jpeg_bytes, d.jpeg_full_ms, d.png_ms, d.png_bytes
+        );
+        let diff = |p: &PixelDifference| format!("mean {:.3}, max {}", p.mean, p.max);
+        out += &format!(
+            "fast JPEG frame vs full decode then resize (0-255 gray): {}; vs the exact frames: {} (full decode vs exact: {}); PNG vs full: {}\n",
+            diff(&d.jpeg_vs_full),
+            diff(&d.jpeg_vs_exact),
+            diff(&d.full_vs_exact),
+            diff(&d.png_vs_full)
+        );
+        for (what, a) in [
+            ("the exact frames", &d.policy_vs_exact),
+            ("fully decoded JPEG frames", &d.policy_vs_full),
+        ] {
+            out += &format!(
+                "f32 π on fast-decoded JPEG frames against {what}, {} (state, goal) pairs: max |Δπ| {:.2e}, mean |Δπ| {:.2e}, same greedy action {:.1} %\n",
+                a.pairs,
+                a.max_abs_difference,
+                a.mean_abs_difference,
+                100.0 * a.greedy_agreement
+            );
+        }
         let show = |l: Option<f64>| l.map_or("?".into(), |l| format!("{l:.2}"));
         out += &format!(
             "1-min load average before/after: {} / {} on {} cores (above ~1 means other processes competed)\n",
@@ -388,6 +477,7 @@ impl ActBenchReport {
             self.cores
         );
         out += "targets (issue 4, raw frames): p50 <= 3 ms at 1 client, p99 <= 25 ms at 64 clients, >= 60 % of raw batched throughput\n";
+        out += "targets (issue 18, 64 clients): jpeg-sliding >= 2500 req/s and p99 <= 40 ms, jpeg-cold >= 1000 req/s; 1 client with JPEGs p50 <= 3 ms; max |Δπ| vs the exact frames < 0.01\n";
         out
     }
 }
@@ -405,7 +495,9 @@ struct Bodies {
     raw: Bytes,
     /// The four views as JPEG.
     jpegs: Vec<Vec<u8>>,
-    /// Makes every JPEG sent unique across all clients.
+    /// The four views as PNG.
+    pngs: Vec<Vec<u8>>,
+    /// Makes every image sent unique across all clients.
     serial: AtomicU64,
 }
 
@@ -422,11 +514,45 @@ impl Bodies {
         BASE64.encode(bytes)
     }
 
-    fn jpeg_body(&self, frames: &[String]) -> Bytes {
-        Bytes::from(
-            serde_json::to_vec(&json!({"checkpoint": self.checkpoint, "frames": frames, "goal": {"goal_id": self.goal}}))
-                .expect("a JSON body"),
-        )
+    /// `png` with a `tEXt` chunk holding a fresh serial after its header: other bytes, the
+    /// same pixels.
+    fn unique_png(&self, view: usize) -> String {
+        let png = &self.pngs[view % self.pngs.len()];
+        let serial = self.serial.fetch_add(1, Ordering::Relaxed);
+        let mut chunk = b"tEXtn\0".to_vec();
+        chunk.extend_from_slice(&serial.to_be_bytes());
+        let mut crc = flate2::Crc::new();
+        crc.update(&chunk);
+        // Signature (8 bytes) and IHDR (25) come first.
+        let mut bytes = Vec::with_capacity(png.len() + chunk.len() + 8);
+        bytes.extend_from_slice(&png[..33]);
+        bytes.extend_from_slice(&((chunk.len() - 4) as u32).to_be_bytes());
+        bytes.extend_from_slice(&chunk);
+        bytes.extend_from_slice(&crc.sum().to_be_bytes());
+        bytes.extend_from_slice(&png[33..]);
+        BASE64.encode(bytes)
+    }
+
+    /// A body with these base64 `frames`, written out directly: base64 and ids need no JSON
+    /// escaping, and serde_json would scan every byte of the ~150 kB on the cores the server
+    /// under test uses.
+    fn image_body(&self, frames: &[String]) -> Bytes {
+        let mut body = Vec::with_capacity(frames.iter().map(|f| f.len() + 3).sum::<usize>() + 160);
+        body.extend_from_slice(b"{\"checkpoint\":\"");
+        body.extend_from_slice(self.checkpoint.as_bytes());
+        body.extend_from_slice(b"\",\"frames\":[");
+        for (i, frame) in frames.iter().enumerate() {
+            if i > 0 {
+                body.push(b',');
+            }
+            body.push(b'"');
+            body.extend_from_slice(frame.as_bytes());
+            body.push(b'"');
+        }
+        body.extend_from_slice(b"],\"goal\":{\"goal_id\":\"");
+        body.extend_from_slice(self.goal.as_bytes());
+        body.extend_from_slice(b"\"}}");
+        Bytes::from(body)
     }
 }
 
@@ -442,14 +568,18 @@ impl ClientFrames {
             Workload::Raw => bodies.raw.clone(),
             Workload::JpegCold => {
                 let frames: Vec<String> = (0..4).map(|i| bodies.unique_jpeg(i)).collect();
-                bodies.jpeg_body(&frames)
+                bodies.image_body(&frames)
             }
-            Workload::JpegSliding => {
+            Workload::JpegSliding | Workload::PngSliding => {
                 while self.window.len() < 4 {
-                    self.window.push_back(bodies.unique_jpeg(self.next_view));
+                    self.window.push_back(if workload == Workload::PngSliding {
+                        bodies.unique_png(self.next_view)
+                    } else {
+                        bodies.unique_jpeg(self.next_view)
+                    });
                     self.next_view += 1;
                 }
-                let body = bodies.jpeg_body(self.window.make_contiguous());
+                let body = bodies.image_body(self.window.make_contiguous());
                 self.window.pop_front();
                 body
             }
@@ -499,14 +629,17 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         "goal": {"goal_id": provisioned.goal},
     }))?;
     let mut jpegs = Vec::new();
+    let mut pngs = Vec::new();
     for &s in &states {
         jpegs.push(jpeg(scene.view(s))?);
+        pngs.push(crate::robot::encode_png(scene.view(s))?);
     }
     let bodies = Arc::new(Bodies {
         checkpoint: provisioned.checkpoint.clone(),
         goal: provisioned.goal.clone(),
         raw: Bytes::from(raw_body),
         jpegs,
+        pngs,
         serial: AtomicU64::new(0),
     });
 
@@ -537,7 +670,12 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
     let forward = raw_forward(batches, config.seconds).await?;
 
     let mut rows = Vec::new();
-    for workload in [Workload::Raw, Workload::JpegCold, Workload::JpegSliding] {
+    for workload in [
+        Workload::Raw,
+        Workload::JpegCold,
+        Workload::JpegSliding,
+        Workload::PngSliding,
+    ] {
         for &clients in &config.clients {
             let batch = clients.clamp(1, config.max_batch);
             // Timed again right before the point: other processes' load drifts within a run,
@@ -573,8 +711,14 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
             .await??,
         )
     };
+    let decoding = {
+        let (dir, scene) = (dir.clone(), scene.clone());
+        let resolution = config.resolution;
+        tokio::task::spawn_blocking(move || decode_report(&dir, &scene, resolution)).await??
+    };
     Ok(ActBenchReport {
         agreement,
+        decoding,
         threads: config
             .threads
             .map_or_else(tch::get_num_threads, |t| t as i32),
@@ -699,7 +843,6 @@ fn load_average() -> Option<f64> {
         .ok()
 }
 
-/// Raw forward throughput per batch size: (batch, samples/s, ms per batch).
 /// π in `precision` against π in f32 for every state (its view and the next three's as the
 /// four frames) with every state as the goal.
 fn precision_agreement(
@@ -713,61 +856,152 @@ fn precision_agreement(
     let views: Vec<Vec<u8>> = (0..scene.len())
         .map(|s| preprocess_view(scene.view(s), resolution))
         .collect();
-    let n = views.len();
-    let policies = |precision: Precision| -> anyhow::Result<Vec<f32>> {
-        let mut model = HausrModel::new(&checkpoint.meta.net, checkpoint.meta.resolution, device);
-        model.load(&checkpoint.weights_path())?;
-        if precision == Precision::Bf16 {
-            model.vs.bfloat16();
+    let exact = policies(&checkpoint, device, Precision::F32, &views, &views)?;
+    let served = policies(&checkpoint, device, precision, &views, &views)?;
+    Ok(agreement(&exact, &served))
+}
+
+/// π for every state (`frames[s..s+4]`, wrapping, as the four frames) and every goal (the
+/// goal frames, each embedded alone), goal-major: `goals × states × 4`.
+fn policies(
+    checkpoint: &Checkpoint,
+    device: tch::Device,
+    precision: Precision,
+    frames: &[Vec<u8>],
+    goal_frames: &[Vec<u8>],
+) -> anyhow::Result<Vec<f32>> {
+    let resolution = checkpoint.meta.resolution;
+    let n = frames.len();
+    let mut model = HausrModel::new(&checkpoint.meta.net, resolution, device);
+    model.load(&checkpoint.weights_path())?;
+    if precision == Precision::Bf16 {
+        model.vs.bfloat16();
+    }
+    let _no_grad = tch::no_grad_guard();
+    let goals =
+        infer::embed_goals(&model, precision, &goal_frames.concat()).map_err(anyhow::Error::msg)?;
+    let features = goals.len() / goal_frames.len().max(1);
+    let states: Vec<ModelFrames> = (0..n)
+        .map(|s| {
+            ModelFrames::prepare(
+                &(0..4)
+                    .flat_map(|k| frames[(s + k) % n].clone())
+                    .collect::<Vec<u8>>(),
+                resolution,
+                precision,
+            )
+        })
+        .collect();
+    let mut out = Vec::with_capacity(goal_frames.len() * n * 4);
+    for goal in 0..goal_frames.len() {
+        for chunk in states.chunks(64) {
+            let rows: Vec<&ModelFrames> = chunk.iter().collect();
+            let goal_rows = goals[goal * features..(goal + 1) * features].repeat(rows.len());
+            let (p, _) = infer::policy(&model, &rows, &goal_rows).map_err(anyhow::Error::msg)?;
+            out.extend(p);
         }
-        let _no_grad = tch::no_grad_guard();
-        let goals =
-            infer::embed_goals(&model, precision, &views.concat()).map_err(anyhow::Error::msg)?;
-        let features = goals.len() / n;
-        let states: Vec<ModelFrames> = (0..n)
-            .map(|s| {
-                ModelFrames::prepare(
-                    &(0..4)
-                        .flat_map(|k| views[(s + k) % n].clone())
-                        .collect::<Vec<u8>>(),
-                    resolution,
-                    precision,
-                )
-            })
-            .collect();
-        let mut out = Vec::with_capacity(n * n * 4);
-        for goal in 0..n {
-            for chunk in states.chunks(64) {
-                let rows: Vec<&ModelFrames> = chunk.iter().collect();
-                let goal_rows = goals[goal * features..(goal + 1) * features].repeat(rows.len());
-                let (p, _) =
-                    infer::policy(&model, &rows, &goal_rows).map_err(anyhow::Error::msg)?;
-                out.extend(p);
-            }
-        }
-        Ok(out)
-    };
-    let exact = policies(Precision::F32)?;
-    let served = policies(precision)?;
+    }
+    Ok(out)
+}
+
+/// How far two sets of π (as [`policies`] writes them) are apart.
+fn agreement(exact: &[f32], other: &[f32]) -> Agreement {
     let differences: Vec<f64> = exact
         .iter()
-        .zip(&served)
+        .zip(other)
         .map(|(a, b)| f64::from((a - b).abs()))
         .collect();
     let greedy = |p: &[f32]| (0..4).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap_or(0);
     let same = exact
         .chunks_exact(4)
-        .zip(served.chunks_exact(4))
+        .zip(other.chunks_exact(4))
         .filter(|(a, b)| greedy(a) == greedy(b))
         .count();
-    Ok(Agreement {
-        pairs: n * n,
+    let pairs = exact.len() / 4;
+    Agreement {
+        pairs,
         max_abs_difference: differences.iter().copied().fold(0.0, f64::max),
         mean_abs_difference: differences.iter().sum::<f64>() / differences.len().max(1) as f64,
-        greedy_agreement: same as f64 / (n * n).max(1) as f64,
+        greedy_agreement: same as f64 / pairs.max(1) as f64,
+    }
+}
+
+/// [`DecodeReport`] for the scene's views, encoded as the clients encode them.
+fn decode_report(
+    dir: &std::path::Path,
+    scene: &Scene,
+    resolution: u32,
+) -> anyhow::Result<DecodeReport> {
+    let n = scene.len();
+    let jpegs: Vec<Vec<u8>> = (0..n)
+        .map(|s| jpeg(scene.view(s)))
+        .collect::<anyhow::Result<_>>()?;
+    let pngs: Vec<Vec<u8>> = (0..n)
+        .map(|s| crate::robot::encode_png(scene.view(s)))
+        .collect::<anyhow::Result<_>>()?;
+    let exact: Vec<Vec<u8>> = (0..n)
+        .map(|s| preprocess_view(scene.view(s), resolution))
+        .collect();
+    // Each decoder over all views, repeated until 0.5 s have passed: ms per view.
+    let timed = |files: &[Vec<u8>],
+                 decoder: fn(&[u8], u32) -> Result<Vec<u8>, decode::DecodeError>| {
+        let mut frames = Vec::new();
+        for file in files {
+            frames.push(decoder(file, resolution)?);
+        }
+        let started = Instant::now();
+        let mut decoded = 0usize;
+        while started.elapsed() < Duration::from_millis(500) {
+            for file in files {
+                std::hint::black_box(decoder(file, resolution)?);
+            }
+            decoded += files.len();
+        }
+        let ms = 1e3 * started.elapsed().as_secs_f64() / decoded.max(1) as f64;
+        Ok::<_, decode::DecodeError>((frames, ms))
+    };
+    let (fast, jpeg_fast_ms) = timed(&jpegs, decode::decode_frame)?;
+    let (full, jpeg_full_ms) = timed(&jpegs, decode::decode_frame_full)?;
+    let (png_fast, png_ms) = timed(&pngs, decode::decode_frame)?;
+    let png_full: Vec<Vec<u8>> = pngs
+        .iter()
+        .map(|p| decode::decode_frame_full(p, resolution))
+        .collect::<Result<_, _>>()?;
+    let header = turbojpeg::read_header(&jpegs[0])?;
+    let scale = decode::jpeg_scale(&header, resolution);
+    let checkpoint = Checkpoint::open(dir)?;
+    let device = tch::Device::Cpu;
+    let on_exact = policies(&checkpoint, device, Precision::F32, &exact, &exact)?;
+    let on_full = policies(&checkpoint, device, Precision::F32, &full, &exact)?;
+    let on_fast = policies(&checkpoint, device, Precision::F32, &fast, &exact)?;
+    let mean_len =
+        |files: &[Vec<u8>]| files.iter().map(Vec::len).sum::<usize>() / files.len().max(1);
+    Ok(DecodeReport {
+        views: n,
+        width: scene.view(0).width(),
+        height: scene.view(0).height(),
+        jpeg_bytes: mean_len(&jpegs),
+        png_bytes: mean_len(&pngs),
+        jpeg_fast_ms,
+        jpeg_full_ms,
+        png_ms,
+        jpeg_scale: format!(
+            "{}/{} ({}×{})",
+            scale.num(),
+            scale.denom(),
+            scale.scale(header.width),
+            scale.scale(header.height)
+        ),
+        jpeg_vs_full: PixelDifference::between(&fast, &full),
+        jpeg_vs_exact: PixelDifference::between(&fast, &exact),
+        full_vs_exact: PixelDifference::between(&full, &exact),
+        png_vs_full: PixelDifference::between(&png_fast, &png_full),
+        policy_vs_exact: agreement(&on_exact, &on_fast),
+        policy_vs_full: agreement(&on_full, &on_fast),
     })
 }
 
+/// Raw forward throughput per batch size: (batch, samples/s, ms per batch).
 fn time_forward(
     dir: &std::path::Path,
     threads: Option<usize>,

@@ -218,6 +218,10 @@ pub struct ActBenchArgs {
     /// (0: the cores the inference thread leaves, at least one).
     #[arg(long, default_value_t = 0)]
     pub http_workers: usize,
+    /// Images the server decodes at once, as `hausr serve --act-decode-threads` (0: the cores
+    /// the inference thread leaves, at least one).
+    #[arg(long, default_value_t = 0)]
+    pub decode_threads: usize,
     /// Write the report as JSON here too.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -234,6 +238,7 @@ fn run_act(args: ActBenchArgs) -> anyhow::Result<()> {
         device: args.device,
         precision: args.precision,
         http_workers: Some(args.http_workers),
+        decode_threads: (args.decode_threads > 0).then_some(args.decode_threads),
     };
     let report = crate::bench::act::run(&config)?;
     print!("{}", report.table());
