@@ -9,7 +9,7 @@ use base64::engine::general_purpose::STANDARD as BASE64;
 use base64::Engine;
 use hausr::bench::act::{provision, FreshModelRunner, Provisioned};
 use hausr::device::DeviceChoice;
-use hausr::env::preprocess_view;
+use hausr::env::{decode, preprocess_view};
 use hausr::infer::{InferenceSettings, PrecisionChoice};
 use hausr::nets::model::frames_from_u8;
 use hausr::nets::{frames_to_float, HausrModel};
@@ -520,6 +520,244 @@ async fn bad_act_requests_are_problems_that_name_the_fault() {
     // After all that the model still answers.
     server
         .act_ok(&json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal}))
+        .await;
+    server.stop().await;
+}
+
+/// A camera-sized rendition of a view (320×240), so that its JPEG decodes scaled (1/4 at
+/// the tests' resolution).
+fn camera_view(scene: &Scene, state: usize) -> image::RgbImage {
+    image::imageops::resize(
+        scene.view(state),
+        320,
+        240,
+        image::imageops::FilterType::Triangle,
+    )
+}
+
+/// A JPEG as libjpeg-turbo writes it: 4:2:0 like a camera's, baseline or progressive.
+fn turbo_jpeg(image: &image::RgbImage, progressive: bool) -> Vec<u8> {
+    let mut compressor = turbojpeg::Compressor::new().unwrap();
+    compressor.set_quality(90).unwrap();
+    compressor.set_subsamp(turbojpeg::Subsamp::Sub2x2).unwrap();
+    compressor.set_progressive(progressive).unwrap();
+    compressor
+        .compress_to_vec(turbojpeg::Image {
+            pixels: image.as_raw().as_slice(),
+            width: image.width() as usize,
+            pitch: image.width() as usize * 3,
+            height: image.height() as usize,
+            format: turbojpeg::PixelFormat::RGB,
+        })
+        .unwrap()
+}
+
+/// Offset of the JPEG segment with marker `marker` (0xC0: the baseline frame header).
+fn jpeg_segment(bytes: &[u8], marker: u8) -> usize {
+    let mut at = 2;
+    while bytes[at + 1] != marker {
+        at += 2 + usize::from(u16::from_be_bytes([bytes[at + 2], bytes[at + 3]]));
+    }
+    at
+}
+
+/// `jpeg` with the frame header claiming `height`×`width`.
+fn jpeg_claiming(jpeg: &[u8], width: u16, height: u16) -> Vec<u8> {
+    let sof = jpeg_segment(jpeg, 0xC0);
+    let mut out = jpeg.to_vec();
+    out[sof + 5..sof + 7].copy_from_slice(&height.to_be_bytes());
+    out[sof + 7..sof + 9].copy_from_slice(&width.to_be_bytes());
+    out
+}
+
+/// `png` with its header claiming `width`×`height` (the chunk's CRC recomputed).
+fn png_claiming(png: &[u8], width: u32, height: u32) -> Vec<u8> {
+    let mut out = png.to_vec();
+    out[16..20].copy_from_slice(&width.to_be_bytes());
+    out[20..24].copy_from_slice(&height.to_be_bytes());
+    let mut crc = flate2::Crc::new();
+    crc.update(&out[12..29]);
+    out[29..33].copy_from_slice(&crc.sum().to_be_bytes());
+    out
+}
+
+/// Camera JPEGs (scaled, luma-only decode), progressive JPEGs and 16-bit PNGs are served; the
+/// frames the server computes from them are `env::decode::decode_frame`'s, exactly.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn camera_jpegs_progressive_jpegs_and_16_bit_pngs_are_served_as_decode_frame_decodes_them() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let views: Vec<image::RgbImage> = STACK_STATES
+        .iter()
+        .map(|&s| camera_view(&scene, s))
+        .collect();
+    let baseline: Vec<Vec<u8>> = views.iter().map(|v| turbo_jpeg(v, false)).collect();
+    let decoded: Vec<u8> = baseline
+        .iter()
+        .flat_map(|j| decode::decode_frame(j, RESOLUTION).unwrap())
+        .collect();
+    let by_raw = probabilities(
+        &server
+            .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&decoded), "goal": p.goal}))
+            .await,
+    );
+    let images = |files: &[Vec<u8>]| files.iter().map(|f| BASE64.encode(f)).collect::<Vec<_>>();
+    let by_jpeg = probabilities(
+        &server
+            .act_ok(
+                &json!({"checkpoint": p.checkpoint, "frames": images(&baseline), "goal": p.goal}),
+            )
+            .await,
+    );
+    assert_eq!(by_jpeg, by_raw, "JPEG frames are decode_frame's frames");
+
+    let progressive: Vec<Vec<u8>> = views.iter().map(|v| turbo_jpeg(v, true)).collect();
+    let by_progressive = probabilities(
+        &server
+            .act_ok(&json!({"checkpoint": p.checkpoint, "frames": images(&progressive), "goal": p.goal}))
+            .await,
+    );
+    assert_eq!(
+        by_progressive, by_raw,
+        "a progressive JPEG holds the baseline's coefficients"
+    );
+
+    let png16: Vec<Vec<u8>> = STACK_STATES
+        .iter()
+        .map(|&s| {
+            let view = scene.view(s);
+            let wide: image::ImageBuffer<image::Rgb<u16>, Vec<u16>> =
+                image::ImageBuffer::from_fn(view.width(), view.height(), |x, y| {
+                    image::Rgb(view.get_pixel(x, y).0.map(|c| u16::from(c) * 257))
+                });
+            let mut out = std::io::Cursor::new(Vec::new());
+            wide.write_to(&mut out, image::ImageFormat::Png).unwrap();
+            out.into_inner()
+        })
+        .collect();
+    let by_png16 = probabilities(
+        &server
+            .act_ok(&json!({"checkpoint": p.checkpoint, "frames": images(&png16), "goal": p.goal}))
+            .await,
+    );
+    let exact = probabilities(
+        &server
+            .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(raw_frames(&scene)), "goal": p.goal}))
+            .await,
+    );
+    assert_eq!(
+        by_png16, exact,
+        "16-bit PNGs of the views are the views' exact frames"
+    );
+    server.stop().await;
+}
+
+/// Every kind of bad image, as a frame or as the goal, is a 422 naming the frame at fault and
+/// saying what is wrong, refused before any costly decoding; the server answers afterwards.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_images_are_422s_naming_the_frame_at_fault() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let good = turbo_jpeg(&camera_view(&scene, 5), false);
+    let good_png = robot::encode_png(scene.view(5)).unwrap();
+    let cmyk = {
+        let pixels = vec![100u8; 64 * 48 * 4];
+        turbojpeg::Compressor::new()
+            .unwrap()
+            .compress_to_vec(turbojpeg::Image {
+                pixels: pixels.as_slice(),
+                width: 64,
+                pitch: 64 * 4,
+                height: 48,
+                format: turbojpeg::PixelFormat::CMYK,
+            })
+            .unwrap()
+    };
+    let twelve_bit = {
+        let mut out = good.clone();
+        out[jpeg_segment(&good, 0xC0) + 4] = 12;
+        out
+    };
+    let corrupt = {
+        let mut out = good.clone();
+        let middle = out.len() / 2;
+        out[middle..middle + 64].fill(0xFF);
+        out
+    };
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        (
+            "not an image",
+            b"<html>not an image</html>".to_vec(),
+            "expected a PNG or JPEG",
+        ),
+        ("empty", Vec::new(), "empty"),
+        (
+            "truncated JPEG",
+            good[..good.len() / 2].to_vec(),
+            "does not decode",
+        ),
+        ("corrupt JPEG", corrupt, "does not decode"),
+        (
+            "zero-sized JPEG",
+            jpeg_claiming(&good, 0, 0),
+            "does not decode",
+        ),
+        ("CMYK JPEG", cmyk, "CMYK"),
+        ("12-bit JPEG", twelve_bit, "precision"),
+        (
+            "decompression bomb (JPEG)",
+            jpeg_claiming(&good, 65_000, 65_000),
+            "at most 8192 pixels a side",
+        ),
+        (
+            "decompression bomb (PNG)",
+            png_claiming(&good_png, 1 << 20, 1 << 20),
+            "at most 8192 pixels a side",
+        ),
+        (
+            "zero-sized PNG",
+            png_claiming(&good_png, 0, 0),
+            "does not decode",
+        ),
+        (
+            "truncated PNG",
+            good_png[..good_png.len() / 2].to_vec(),
+            "does not decode",
+        ),
+    ];
+    let good = BASE64.encode(&good);
+    let ck = p.checkpoint.as_str();
+    for (what, file, needle) in cases {
+        let bad = BASE64.encode(&file);
+        let frames = json!([good, good, bad, good]);
+        let detail = problem(
+            server
+                .act(&json!({"checkpoint": ck, "frames": frames, "goal": p.goal}))
+                .await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        )
+        .await;
+        assert!(
+            detail.starts_with("frames[2]") && detail.contains(needle),
+            "{what} as frames[2]: {detail:?}"
+        );
+        let detail = problem(
+            server
+                .act(&json!({"checkpoint": ck, "frames": [good, good, good, good], "goal": {"image": bad}}))
+                .await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        )
+        .await;
+        assert!(
+            detail.starts_with("goal") && detail.contains(needle),
+            "{what} as the goal: {detail:?}"
+        );
+    }
+    // The decoding threads are left in order.
+    server
+        .act_ok(&json!({"checkpoint": ck, "frames": [good, good, good, good], "goal": p.goal}))
         .await;
     server.stop().await;
 }
