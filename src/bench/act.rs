@@ -370,7 +370,13 @@ pub struct DecodeReport {
     pub policy_vs_exact: Agreement,
     /// The same against π on fully decoded JPEG frames.
     pub policy_vs_full: Agreement,
+    /// As `policy_vs_exact` with the policy sharpened ×[`SHARPENED`] (goal state 0), so that π
+    /// depends on the frames.
+    pub sharpened_vs_exact: Agreement,
 }
+
+/// How much [`DecodeReport::sharpened_vs_exact`] sharpens the policy: as the HTTP tests do.
+pub const SHARPENED: f64 = 50.0;
 
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct PixelDifference {
@@ -457,9 +463,11 @@ impl ActBenchReport {
             diff(&d.full_vs_exact),
             diff(&d.png_vs_full)
         );
+        let sharpened = format!("the exact frames, policy sharpened ×{SHARPENED}");
         for (what, a) in [
             ("the exact frames", &d.policy_vs_exact),
             ("fully decoded JPEG frames", &d.policy_vs_full),
+            (sharpened.as_str(), &d.sharpened_vs_exact),
         ] {
             out += &format!(
                 "f32 π on fast-decoded JPEG frames against {what}, {} (state, goal) pairs: max |Δπ| {:.2e}, mean |Δπ| {:.2e}, same greedy action {:.1} %\n",
@@ -856,30 +864,34 @@ fn precision_agreement(
     let views: Vec<Vec<u8>> = (0..scene.len())
         .map(|s| preprocess_view(scene.view(s), resolution))
         .collect();
-    let exact = policies(&checkpoint, device, Precision::F32, &views, &views)?;
-    let served = policies(&checkpoint, device, precision, &views, &views)?;
+    let exact = policies(
+        &load_model(&checkpoint, device, Precision::F32)?,
+        Precision::F32,
+        &views,
+        &views,
+    )?;
+    let served = policies(
+        &load_model(&checkpoint, device, precision)?,
+        precision,
+        &views,
+        &views,
+    )?;
     Ok(agreement(&exact, &served))
 }
 
 /// π for every state (`frames[s..s+4]`, wrapping, as the four frames) and every goal (the
 /// goal frames, each embedded alone), goal-major: `goals × states × 4`.
 fn policies(
-    checkpoint: &Checkpoint,
-    device: tch::Device,
+    model: &HausrModel,
     precision: Precision,
     frames: &[Vec<u8>],
     goal_frames: &[Vec<u8>],
 ) -> anyhow::Result<Vec<f32>> {
-    let resolution = checkpoint.meta.resolution;
+    let resolution = model.resolution as u32;
     let n = frames.len();
-    let mut model = HausrModel::new(&checkpoint.meta.net, resolution, device);
-    model.load(&checkpoint.weights_path())?;
-    if precision == Precision::Bf16 {
-        model.vs.bfloat16();
-    }
     let _no_grad = tch::no_grad_guard();
     let goals =
-        infer::embed_goals(&model, precision, &goal_frames.concat()).map_err(anyhow::Error::msg)?;
+        infer::embed_goals(model, precision, &goal_frames.concat()).map_err(anyhow::Error::msg)?;
     let features = goals.len() / goal_frames.len().max(1);
     let states: Vec<ModelFrames> = (0..n)
         .map(|s| {
@@ -897,11 +909,25 @@ fn policies(
         for chunk in states.chunks(64) {
             let rows: Vec<&ModelFrames> = chunk.iter().collect();
             let goal_rows = goals[goal * features..(goal + 1) * features].repeat(rows.len());
-            let (p, _) = infer::policy(&model, &rows, &goal_rows).map_err(anyhow::Error::msg)?;
+            let (p, _) = infer::policy(model, &rows, &goal_rows).map_err(anyhow::Error::msg)?;
             out.extend(p);
         }
     }
     Ok(out)
+}
+
+/// The checkpoint's model on `device`, its weights cast for `precision`.
+fn load_model(
+    checkpoint: &Checkpoint,
+    device: tch::Device,
+    precision: Precision,
+) -> anyhow::Result<HausrModel> {
+    let mut model = HausrModel::new(&checkpoint.meta.net, checkpoint.meta.resolution, device);
+    model.load(&checkpoint.weights_path())?;
+    if precision == Precision::Bf16 {
+        model.vs.bfloat16();
+    }
+    Ok(model)
 }
 
 /// How far two sets of π (as [`policies`] writes them) are apart.
@@ -970,10 +996,18 @@ fn decode_report(
     let header = turbojpeg::read_header(&jpegs[0])?;
     let scale = decode::jpeg_scale(&header, resolution);
     let checkpoint = Checkpoint::open(dir)?;
-    let device = tch::Device::Cpu;
-    let on_exact = policies(&checkpoint, device, Precision::F32, &exact, &exact)?;
-    let on_full = policies(&checkpoint, device, Precision::F32, &full, &exact)?;
-    let on_fast = policies(&checkpoint, device, Precision::F32, &fast, &exact)?;
+    let model = load_model(&checkpoint, tch::Device::Cpu, Precision::F32)?;
+    let on =
+        |model: &HausrModel, frames: &[Vec<u8>]| policies(model, Precision::F32, frames, &exact);
+    let on_exact = on(&model, &exact)?;
+    let on_full = on(&model, &full)?;
+    let on_fast = on(&model, &fast)?;
+    // A fresh network's policy is nearly uniform whatever it sees; sharpened as the HTTP tests
+    // sharpen theirs, π hangs on the input, and so shows what the decode's differences do.
+    let sharp = load_model(&checkpoint, tch::Device::Cpu, Precision::F32)?;
+    sharpen_policy(&sharp, scene, 0, SHARPENED)?;
+    let sharp_exact = on(&sharp, &exact)?;
+    let sharp_fast = on(&sharp, &fast)?;
     let mean_len =
         |files: &[Vec<u8>]| files.iter().map(Vec::len).sum::<usize>() / files.len().max(1);
     Ok(DecodeReport {
@@ -998,6 +1032,7 @@ fn decode_report(
         png_vs_full: PixelDifference::between(&png_fast, &png_full),
         policy_vs_exact: agreement(&on_exact, &on_fast),
         policy_vs_full: agreement(&on_full, &on_fast),
+        sharpened_vs_exact: agreement(&sharp_exact, &sharp_fast),
     })
 }
 
@@ -1061,4 +1096,51 @@ fn jpeg(image: &image::RgbImage) -> anyhow::Result<Vec<u8>> {
     let mut out = std::io::Cursor::new(Vec::new());
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90).encode_image(image)?;
     Ok(out.into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bodies() -> Bodies {
+        let view =
+            image::RgbImage::from_fn(40, 30, |x, y| image::Rgb([x as u8 * 6, y as u8 * 8, 90]));
+        Bodies {
+            checkpoint: "c0ffee00-0000-4000-8000-000000000001".into(),
+            goal: "c0ffee00-0000-4000-8000-000000000002".into(),
+            raw: Bytes::new(),
+            jpegs: vec![jpeg(&view).unwrap()],
+            pngs: vec![crate::robot::encode_png(&view).unwrap()],
+            serial: AtomicU64::new(0),
+        }
+    }
+
+    /// The hand-written body is the JSON serde_json would write.
+    #[test]
+    fn image_bodies_are_the_json_of_their_frames() {
+        let bodies = bodies();
+        let frames = vec![bodies.unique_jpeg(0), bodies.unique_png(0)];
+        let body: Value = serde_json::from_slice(&bodies.image_body(&frames)).unwrap();
+        assert_eq!(
+            body,
+            json!({"checkpoint": bodies.checkpoint, "frames": frames, "goal": {"goal_id": bodies.goal}})
+        );
+    }
+
+    /// Unique JPEGs and PNGs differ in bytes, not in pixels.
+    #[test]
+    fn unique_images_have_other_bytes_and_the_same_frame() {
+        let bodies = bodies();
+        for unique in [Bodies::unique_jpeg, Bodies::unique_png] {
+            let (a, b) = (unique(&bodies, 0), unique(&bodies, 0));
+            assert_ne!(a, b);
+            let frame =
+                |text: &str| decode::decode_frame(&BASE64.decode(text).unwrap(), 16).unwrap();
+            assert_eq!(frame(&a), frame(&b));
+        }
+        assert_eq!(
+            decode::decode_frame(&BASE64.decode(bodies.unique_png(0)).unwrap(), 16).unwrap(),
+            decode::decode_frame(&bodies.pngs[0], 16).unwrap()
+        );
+    }
 }
