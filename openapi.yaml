@@ -478,10 +478,16 @@ paths:
         Names the model (`checkpoint`, or `scene` for its newest trained checkpoint), sends the
         last four views and the goal, and gets π over the four actions, the chosen action
         (the most probable, or sampled with `"sample": true`) and V. Views of any size are
-        preprocessed exactly as in training; `frames_raw` (or `frames` as one string) is the
+        preprocessed as in training (Rec. 601 luma, then a bilinear resize to R×R); a JPEG's
+        luma plane is decoded alone and scaled in the DCT domain first, which keeps the frame
+        within a mean of 1 gray level (at most 16 of 255) of a full decode. A view sent in the
+        previous request is not decoded again. `frames_raw` (or `frames` as one string) is the
         fast path: 4×R×R bytes of 8-bit grayscale at the model's resolution R, base64,
         oldest first. Goal embeddings are cached per model. Concurrent requests are batched;
-        when the model's queue is full the answer is `503` with `Retry-After`.
+        when the model's queue is full the answer is `503` with `Retry-After`. An image that is
+        not PNG or JPEG, truncated, corrupt, empty, larger than 8192 pixels a side, a CMYK or
+        12-bit JPEG, or a progressive JPEG too large to buffer is a `422` whose detail starts
+        with the frame at fault (`frames[2]: …`, `goal: …`).
       requestBody:
         required: true
         content:
@@ -1037,7 +1043,7 @@ components:
           format: uuid
           description: A scene, for its newest trained checkpoint.
         frames:
-          description: The last four views, oldest first, as base64 PNG/JPEG images of any size (data URLs accepted); or one base64 string of raw frames, as `frames_raw`.
+          description: The last four views, oldest first, as base64 PNG/JPEG images of any size up to 8192 pixels a side (data URLs accepted; JPEG baseline or progressive, 8-bit YCbCr, RGB or grayscale; PNG of any layout, 16-bit samples rounded to 8); or one base64 string of raw frames, as `frames_raw`.
           oneOf:
             - type: array
               minItems: 4
@@ -1046,7 +1052,7 @@ components:
             - type: string
         frames_raw:
           type: string
-          description: Base64 of 4×R×R bytes, the four views already preprocessed to 8-bit grayscale at the model's resolution R, row-major, oldest first.
+          description: Base64 of 4×R×R bytes, the four views already preprocessed to 8-bit grayscale (Rec. 601 luma, Y = 0.299 R + 0.587 G + 0.114 B) at the model's resolution R, row-major, oldest first.
         goal:
           description: A goal id, a base64 PNG/JPEG image, or an object with one of `goal_id`, `state` (a state of the checkpoint's scene) or `image`.
           oneOf:
