@@ -373,6 +373,9 @@ pub struct DecodeReport {
     /// As `policy_vs_exact` with the policy sharpened ×[`SHARPENED`] (goal state 0), so that π
     /// depends on the frames.
     pub sharpened_vs_exact: Agreement,
+    /// The sharpened policy on fully decoded JPEG frames against the exact frames: what the
+    /// JPEG's own loss does, for comparison.
+    pub sharpened_full_vs_exact: Agreement,
 }
 
 /// How much [`DecodeReport::sharpened_vs_exact`] sharpens the policy: as the HTTP tests do.
@@ -477,6 +480,13 @@ impl ActBenchReport {
                 100.0 * a.greedy_agreement
             );
         }
+        let a = &d.sharpened_full_vs_exact;
+        out += &format!(
+            "(for comparison, the sharpened policy on fully decoded JPEG frames against the exact frames: max |Δπ| {:.2e}, mean |Δπ| {:.2e}, same greedy action {:.1} %)\n",
+            a.max_abs_difference,
+            a.mean_abs_difference,
+            100.0 * a.greedy_agreement
+        );
         let show = |l: Option<f64>| l.map_or("?".into(), |l| format!("{l:.2}"));
         out += &format!(
             "1-min load average before/after: {} / {} on {} cores (above ~1 means other processes competed)\n",
@@ -1008,6 +1018,7 @@ fn decode_report(
     sharpen_policy(&sharp, scene, 0, SHARPENED)?;
     let sharp_exact = on(&sharp, &exact)?;
     let sharp_fast = on(&sharp, &fast)?;
+    let sharp_full = on(&sharp, &full)?;
     let mean_len =
         |files: &[Vec<u8>]| files.iter().map(Vec::len).sum::<usize>() / files.len().max(1);
     Ok(DecodeReport {
@@ -1033,6 +1044,7 @@ fn decode_report(
         policy_vs_exact: agreement(&on_exact, &on_fast),
         policy_vs_full: agreement(&on_full, &on_fast),
         sharpened_vs_exact: agreement(&sharp_exact, &sharp_fast),
+        sharpened_full_vs_exact: agreement(&sharp_exact, &sharp_full),
     })
 }
 
