@@ -97,6 +97,10 @@ pub struct InferenceArgs {
     /// is ~4× faster, f32 elsewhere), f32 (the trained policy exactly) or bf16 (π to ~3 digits).
     #[arg(long, env = "HAUSR_ACT_PRECISION", default_value = "auto")]
     pub act_precision: PrecisionChoice,
+    /// PNG/JPEG frames decoded at once for /act (0: the cores the inference thread leaves, at
+    /// least one).
+    #[arg(long, env = "HAUSR_ACT_DECODE_THREADS", default_value_t = 0)]
+    pub act_decode_threads: usize,
 }
 
 impl InferenceArgs {
@@ -108,6 +112,7 @@ impl InferenceArgs {
             device: self.act_device,
             max_models: self.act_models.max(1),
             precision: self.act_precision,
+            decode_threads: (self.act_decode_threads > 0).then_some(self.act_decode_threads),
             ..InferenceSettings::default()
         }
     }

@@ -7,13 +7,9 @@ pub mod server;
 
 use std::sync::{Arc, OnceLock};
 
-use anyhow::Context;
-use hausr::env::SceneFrames;
+use hausr::bench::act::sharpen_policy;
 use hausr::jobs::{JobOutput, JobRunner, JobSpec};
-use hausr::nets::model::FrameBank;
-use hausr::nets::{HausrModel, STACK};
 use hausr::train::{checkpoint, Progress};
-use tch::{Kind, Tensor};
 
 use hausr::nets::NetConfig;
 use hausr::scene::render::{generate, RenderOptions};
@@ -82,45 +78,4 @@ impl JobRunner for SharpenedModelRunner {
         )?;
         Ok(JobOutput::Checkpoint(Box::new(meta)))
     }
-}
-
-/// Makes a fresh model's greedy policy decisive and input-dependent. A random network's logits
-/// are dominated by a part shared by every input, so one action wins everywhere; centring them
-/// over the scene's states (for `goal`) leaves the per-state part, which `scale` then blows up.
-fn sharpen_policy(
-    model: &HausrModel,
-    scene: &Scene,
-    goal: usize,
-    scale: f64,
-) -> anyhow::Result<()> {
-    let resolution = model.resolution as u32;
-    let frames = SceneFrames::new(scene, resolution);
-    let bank = FrameBank::new(&frames, model.device());
-    let states = Tensor::arange(scene.len() as i64, (Kind::Int64, model.device()));
-    let stacks = states.unsqueeze(1).repeat([1, STACK]);
-    tch::no_grad(|| {
-        let goal = Tensor::from_slice(&[goal as i64]);
-        let goal_features = model
-            .ac
-            .embed(&bank.goal_stacks(&goal))
-            .expand([scene.len() as i64, -1], false);
-        let logits = model
-            .ac
-            .heads(&model.ac.embed(&bank.states(&stacks)), &goal_features)
-            .logits;
-        let mean = logits.mean_dim(0, false, Kind::Float);
-        let variables = model.vs.variables();
-        let mut weight = variables
-            .get("ac.policy.weight")
-            .context("no policy weight")?
-            .shallow_clone();
-        let mut bias = variables
-            .get("ac.policy.bias")
-            .context("no policy bias")?
-            .shallow_clone();
-        let _ = bias.f_sub_(&mean)?;
-        let _ = bias.f_mul_scalar_(scale)?;
-        let _ = weight.f_mul_scalar_(scale)?;
-        Ok(())
-    })
 }
