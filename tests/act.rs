@@ -1,6 +1,6 @@
 //! `POST /act` and the robot over real HTTP: each test starts the real server on port 0 with a
 //! fresh data dir. Checkpoints come from real `train` jobs whose runner writes a freshly
-//! initialised small model (`common::SharpenedModelRunner`), so a test has a servable checkpoint in
+//! initialised small model (`FreshModelRunner`), so a test has a servable checkpoint in
 //! milliseconds; the policy layer is scaled up so greedy actions are decisive, not float noise.
 
 use std::sync::Arc;
@@ -11,7 +11,7 @@ mod common;
 
 use common::server::TestServer;
 use common::tiny_scene;
-use hausr::bench::act::{provision, Provisioned};
+use hausr::bench::act::{provision, FreshModelRunner, Provisioned};
 use hausr::env::{decode, preprocess_view};
 use hausr::infer::{InferenceSettings, PrecisionChoice};
 use hausr::nets::model::frames_from_u8;
@@ -56,7 +56,7 @@ impl ActServer for TestServer {
     }
 
     async fn start_with(configure: impl FnOnce(&mut ServeConfig)) -> TestServer {
-        let runner = Arc::new(common::SharpenedModelRunner { policy_scale: 50.0 });
+        let runner = Arc::new(FreshModelRunner { policy_scale: 50.0 });
         TestServer::launch(
             |config| {
                 config.workers = 1;

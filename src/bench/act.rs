@@ -40,9 +40,20 @@ use crate::train::checkpoint;
 use crate::train::{Checkpoint, Progress};
 
 /// A job runner that writes a freshly initialised model (seeded by the job's `seed`) as the
-/// job's checkpoint, for benchmarks that need a servable checkpoint at once.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct FreshModelRunner;
+/// job's checkpoint, for benchmarks and tests that need a servable checkpoint at once. With
+/// `policy_scale` ≠ 1 the policy is sharpened ([`sharpen_policy`]): the paper's near-uniform
+/// initial policy makes greedy actions hinge on float noise, and a test comparing two greedy
+/// walks wants decisive ones that still depend on what the agent sees.
+#[derive(Debug, Clone, Copy)]
+pub struct FreshModelRunner {
+    pub policy_scale: f64,
+}
+
+impl Default for FreshModelRunner {
+    fn default() -> Self {
+        FreshModelRunner { policy_scale: 1.0 }
+    }
+}
 
 impl JobRunner for FreshModelRunner {
     fn run(&self, spec: &JobSpec, _progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
@@ -50,13 +61,20 @@ impl JobRunner for FreshModelRunner {
             .out
             .as_deref()
             .context("a checkpoint job needs an output directory")?;
+        let goal = spec.goals.first().copied().unwrap_or(0);
         let meta = checkpoint::write_fresh(
             out,
             spec.kind,
             &spec.config,
             &spec.scene,
             &spec.goals,
-            |_| Ok(()),
+            |model| {
+                if self.policy_scale == 1.0 {
+                    Ok(())
+                } else {
+                    sharpen_policy(model, &spec.scene, goal, self.policy_scale)
+                }
+            },
         )?;
         Ok(JobOutput::Checkpoint(Box::new(meta)))
     }
@@ -583,7 +601,7 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         act: config.inference(),
         ..ServeConfig::default()
     };
-    let running = server::start_with_runner(serve, Arc::new(FreshModelRunner)).await?;
+    let running = server::start_with_runner(serve, Arc::new(FreshModelRunner::default())).await?;
     let url = running.url();
     let http = reqwest::Client::new();
     let goal_state = 0;

@@ -34,6 +34,14 @@ impl EnvConfig {
         }
     }
 
+    /// Training's, with a job's step limit when it sets one.
+    pub fn training_with(max_steps: Option<u32>) -> EnvConfig {
+        EnvConfig {
+            max_steps: max_steps.unwrap_or(Self::TRAINING_MAX_STEPS),
+            ..Self::training()
+        }
+    }
+
     pub fn evaluation() -> EnvConfig {
         EnvConfig {
             max_steps: Self::EVALUATION_MAX_STEPS,

@@ -197,40 +197,14 @@ pub fn evaluate(
     let model = checkpoint.load_model(device, Kind::Float)?;
     let frames = SceneFrames::new(scene, meta.resolution);
     let bank = FrameBank::new(&frames, device);
-    let max_steps = config
-        .run
-        .max_steps
-        .unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
-    let episodes = draw_episodes(scene, goals, config.evaluation.episodes, config.run.seed)?;
-    let policy = run_policy(
-        &model, &bank, scene, goals, &episodes, max_steps, config, progress,
-    )?;
-    let random = run_random(scene, goals, &episodes, max_steps, config.run.seed);
     let trained: Vec<usize> = goals
         .iter()
         .copied()
         .filter(|&g| meta.trained_on(g))
         .collect();
-    let trained = &trained;
-    Ok(EvaluationReport::new(
-        Some(checkpoint.dir.display().to_string()),
-        config,
-        max_steps,
-        summarize(
-            goals,
-            trained,
-            &episodes,
-            &policy,
-            config.evaluation.episodes,
-        ),
-        summarize(
-            goals,
-            trained,
-            &episodes,
-            &random,
-            config.evaluation.episodes,
-        ),
-    ))
+    let mut report = evaluate_with(&model, &bank, scene, goals, &trained, config, progress)?;
+    report.checkpoint = Some(checkpoint.dir.display().to_string());
+    Ok(report)
 }
 
 /// Evaluates a model held in memory (used during training benchmarks); `trained` marks goals.
@@ -242,40 +216,43 @@ pub fn evaluate_model(
     trained: &[usize],
     config: &JobConfig,
 ) -> anyhow::Result<EvaluationReport> {
-    let max_steps = config
-        .run
-        .max_steps
-        .unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
-    let episodes = draw_episodes(scene, goals, config.evaluation.episodes, config.run.seed)?;
-    let policy = run_policy(
+    evaluate_with(
         model,
         bank,
         scene,
         goals,
-        &episodes,
-        max_steps,
+        trained,
         config,
         &mut super::NoProgress,
+    )
+}
+
+/// The policy's and a random walk's episodes from the same starts, per goal.
+fn evaluate_with(
+    model: &HausrModel,
+    bank: &FrameBank,
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    trained: &[usize],
+    config: &JobConfig,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<EvaluationReport> {
+    let max_steps = config
+        .run
+        .max_steps
+        .unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
+    let episodes_per_goal = config.evaluation.episodes;
+    let episodes = draw_episodes(scene, goals, episodes_per_goal, config.run.seed)?;
+    let policy = run_policy(
+        model, bank, scene, goals, &episodes, max_steps, config, progress,
     )?;
     let random = run_random(scene, goals, &episodes, max_steps, config.run.seed);
     Ok(EvaluationReport::new(
         None,
         config,
         max_steps,
-        summarize(
-            goals,
-            trained,
-            &episodes,
-            &policy,
-            config.evaluation.episodes,
-        ),
-        summarize(
-            goals,
-            trained,
-            &episodes,
-            &random,
-            config.evaluation.episodes,
-        ),
+        summarize(goals, trained, &episodes, &policy, episodes_per_goal),
+        summarize(goals, trained, &episodes, &random, episodes_per_goal),
     ))
 }
 

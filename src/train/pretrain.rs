@@ -183,13 +183,7 @@ fn random_rollouts(
     rng: &mut ChaCha8Rng,
 ) -> anyhow::Result<Vec<Transition>> {
     let per_goal = (config.run.steps as usize / goals.len()).max(1);
-    let env_config = EnvConfig {
-        max_steps: config
-            .run
-            .max_steps
-            .unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
-        ..EnvConfig::training()
-    };
+    let env_config = EnvConfig::training_with(config.run.max_steps);
     let mut history = Vec::with_capacity(per_goal * goals.len());
     for (slot, &goal) in goals.iter().enumerate() {
         let mut env = NavEnv::new(scene.clone(), goal, env_config)?;

@@ -484,13 +484,7 @@ impl<'a> Trainer<'a> {
                 }
             })
             .collect();
-        let env_config = EnvConfig {
-            max_steps: config
-                .run
-                .max_steps
-                .unwrap_or(EnvConfig::TRAINING_MAX_STEPS),
-            ..EnvConfig::training()
-        };
+        let env_config = EnvConfig::training_with(config.run.max_steps);
         let mut envs = VecNavEnv::new(plan.scene.clone(), &agent_goals, env_config, seed)
             .context("setting up the training environments")?;
         for (index, (&agent, &goal)) in agents.iter().zip(&agent_goals).enumerate() {
