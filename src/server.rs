@@ -1,10 +1,20 @@
-//! `hausr serve`: the store, the worker pool and the HTTP API in one process over one data dir.
+//! `hausr serve` and `hausr worker`: the store, the worker pool and the HTTP API, by role.
 //!
-//! Start-up takes the data dir's lock (one server per data dir), opens the database, requeues
-//! jobs a dead process left `running` (they resume from their checkpoints), removes files no
-//! row owns, and registers a generated demo scene when there are no scenes, so a new user has
-//! something to try at once. Shutdown stops accepting requests, ends event streams, and asks
-//! running jobs to checkpoint and go back to the queue.
+//! By default one process over one data dir does everything. Start-up takes the data dir's
+//! lock (one server per data dir), opens the SQLite database, requeues jobs a dead process left
+//! `running` (they resume from their checkpoints), removes files no row owns, and registers a
+//! generated demo scene when there are no scenes, so a new user has something to try at once.
+//!
+//! With a PostgreSQL database (`database_url`) many processes share the store: API servers
+//! (`workers: 0`), workers (role [`Role::Worker`]: jobs, `/healthz` and `/metrics` only) and
+//! processes doing both. None of them takes the data dir's lock or requeues `running` jobs at
+//! start-up (another process may be running them): a job whose worker died goes back to the
+//! queue when its lease runs out. Nor do they sweep files at start-up, since another process
+//! may be between writing a file and committing its row. Job events travel between them
+//! through [`crate::jobs::relay`].
+//!
+//! Shutdown stops accepting requests, ends event streams, and asks running jobs to checkpoint
+//! and go back to the queue.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -24,10 +34,22 @@ use crate::jobs::{
 use crate::scene::render::{self, RenderOptions};
 use crate::store::cache::SceneCache;
 use crate::store::scenes::SceneSource;
-use crate::store::{DataDir, Store};
+use crate::store::{Backend, DataDir, Store};
+
+/// What a process does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// `hausr serve`: the API and `/act`, and jobs when `workers` > 0.
+    Serve,
+    /// `hausr worker`: jobs only (with `/healthz` and `/metrics`).
+    Worker,
+}
 
 #[derive(Debug, Clone)]
 pub struct ServeConfig {
+    pub role: Role,
+    /// `postgres://…` for a store shared by many processes; `None`: SQLite in the data dir.
+    pub database_url: Option<String>,
     /// Where to listen; port 0 picks a free port ([`RunningServer::addr`] tells which).
     pub addr: SocketAddr,
     /// Holds the database and every stored file.
@@ -62,6 +84,8 @@ impl Default for ServeConfig {
     fn default() -> Self {
         let api = ApiSettings::default();
         ServeConfig {
+            role: Role::Serve,
+            database_url: None,
             addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
             data_dir: PathBuf::from("data"),
             workers: 1,
@@ -189,37 +213,66 @@ pub async fn start_with_runner(
     config: ServeConfig,
     runner: Arc<dyn JobRunner>,
 ) -> anyhow::Result<RunningServer> {
-    let dir = DataDir::create(&config.data_dir)
-        .with_context(|| format!("preparing the data dir {}", config.data_dir.display()))?;
-    let lock = dir.lock()?;
-    let store = Store::open(&config.data_dir)
-        .await
-        .with_context(|| format!("opening the database in {}", config.data_dir.display()))?;
-    let requeued = store.requeue_interrupted_jobs().await?;
-    if requeued > 0 {
-        tracing::info!(
-            requeued,
-            "jobs interrupted by the last shutdown are back in the queue"
-        );
-    }
-    let swept = store.sweep_orphan_files().await?;
-    if swept > 0 {
-        tracing::info!(swept, "removed files no row owned");
+    let database_url = config.database_url.clone().filter(|u| !u.is_empty());
+    let (store, lock) = match &database_url {
+        None => {
+            let dir = DataDir::create(&config.data_dir)
+                .with_context(|| format!("preparing the data dir {}", config.data_dir.display()))?;
+            let lock = dir.lock()?;
+            let store = Store::open(&config.data_dir).await.with_context(|| {
+                format!(
+                    "opening the SQLite database in {}",
+                    config.data_dir.display()
+                )
+            })?;
+            (store, Some(lock))
+        }
+        Some(url) => (Store::connect(Some(url), &config.data_dir).await?, None),
+    };
+    if store.backend() == Backend::Sqlite {
+        let requeued = store.requeue_interrupted_jobs().await?;
+        if requeued > 0 {
+            tracing::info!(
+                requeued,
+                "jobs interrupted by the last shutdown are back in the queue"
+            );
+        }
+        let swept = store.sweep_orphan_files().await?;
+        if swept > 0 {
+            tracing::info!(swept, "removed files no row owned");
+        }
     }
     let scenes = SceneCache::new(store.dir().clone(), config.scene_cache_size);
-    if config.demo_scene && store.scene_count().await? == 0 {
+    if config.role == Role::Serve && config.demo_scene && store.scene_count().await? == 0 {
         register_demo_scene(&store, &scenes).await?;
     }
 
     let queue = JobQueue::new(store.clone());
+    // Named by process, so a job's row says which process of many is running it.
     let worker = Worker::new(
-        "worker",
+        format!("worker-{}", std::process::id()),
         queue.clone(),
         scenes.clone(),
         runner,
         config.worker_settings.clone(),
     );
     let pool = WorkerPool::start(config.workers, worker);
+    let relay = match &database_url {
+        Some(url) => crate::jobs::relay::start(store.clone(), queue.clone(), url.clone()),
+        None => Vec::new(),
+    };
+    let role = match (config.role, config.workers) {
+        (Role::Worker, _) => "worker",
+        (Role::Serve, 0) => "api",
+        (Role::Serve, _) => "serve",
+    };
+    tracing::info!(
+        role,
+        database = store.backend().name(),
+        workers = config.workers,
+        kinds = ?config.worker_settings.kinds,
+        "starting"
+    );
 
     let (stop, stopped) = watch::channel(false);
     let inference = Arc::new(InferenceService::new(
@@ -242,6 +295,8 @@ pub async fn start_with_runner(
                 job_threads: config.job_threads,
             },
             workers: config.workers,
+            role,
+            jobs_only: config.role == Role::Worker,
         }),
         shutdown: stopped.clone(),
         inference,
@@ -260,6 +315,9 @@ pub async fn start_with_runner(
             })
             .await;
         pool.shutdown(grace).await;
+        for task in relay {
+            task.abort();
+        }
         store.close().await;
         served.context("serving HTTP")
     });

@@ -136,6 +136,13 @@ pub async fn record_request(
 
 async fn render(State(state): State<AppState>) -> Result<Response, ApiError> {
     let mut out = String::new();
+    out.push_str("# HELP hausr_process What this process is: its role (serve: API and jobs, api: API and /act only, worker: jobs only) and database.\n# TYPE hausr_process gauge\n");
+    let _ = writeln!(
+        out,
+        "hausr_process{{role=\"{}\",database=\"{}\"}} 1",
+        state.settings.role,
+        state.store.backend().name()
+    );
     state.http_metrics.write(&mut out);
     let counts = state.store.job_counts().await?;
     out.push_str("# HELP hausr_jobs Jobs in the database, by status.\n# TYPE hausr_jobs gauge\n");

@@ -58,6 +58,11 @@ pub struct ApiSettings {
     pub submit: SubmitDefaults,
     /// Workers in the pool (reported by `/healthz`).
     pub workers: usize,
+    /// What this process is, as `/metrics` reports it: `serve` (API and jobs), `api` (API and
+    /// `/act` only) or `worker` (jobs only).
+    pub role: &'static str,
+    /// A worker process serves `/healthz` and `/metrics` only.
+    pub jobs_only: bool,
 }
 
 impl Default for ApiSettings {
@@ -70,6 +75,8 @@ impl Default for ApiSettings {
             static_dir: None,
             submit: SubmitDefaults::default(),
             workers: 0,
+            role: "api",
+            jobs_only: false,
         }
     }
 }
@@ -142,12 +149,15 @@ pub fn route_paths() -> Vec<&'static str> {
 /// The whole application.
 pub fn app(state: AppState) -> Router {
     let settings = state.settings.clone();
-    let protected = protected_routes()
-        .router
-        .route_layer(middleware::from_fn_with_state(
-            state.clone(),
-            auth::require_token,
-        ));
+    let routes = if settings.jobs_only {
+        metrics::router()
+    } else {
+        protected_routes()
+    };
+    let protected = routes.router.route_layer(middleware::from_fn_with_state(
+        state.clone(),
+        auth::require_token,
+    ));
     let mut router = protected
         .merge(health::router().router)
         .method_not_allowed_fallback(method_not_allowed);

@@ -39,6 +39,8 @@ enum Command {
     Evaluate(learn::LearnArgs),
     /// Run the service: REST API, job workers, `/act` for robots and the web page.
     Serve(serve::ServeArgs),
+    /// Run jobs only, from the queue of a shared PostgreSQL database (`--database-url`).
+    Worker(serve::WorkerArgs),
     /// Benchmarks that print their figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -57,6 +59,7 @@ pub fn main() -> ExitCode {
         Command::Evaluate(args) => learn::run(hausr_kind("evaluate"), args),
         Command::Bench(command) => bench::run(command),
         Command::Serve(args) => serve::run(args),
+        Command::Worker(args) => serve::run_worker(args),
         Command::Robot(args) => robot::run(args),
     };
     match result {

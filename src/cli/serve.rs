@@ -1,4 +1,5 @@
-//! `hausr serve`: the service. Every flag has an environment-variable equivalent.
+//! `hausr serve` (the service) and `hausr worker` (jobs only, for a shared PostgreSQL store).
+//! Every flag has an environment-variable equivalent.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -7,8 +8,9 @@ use std::time::Duration;
 use clap::Args;
 
 use crate::infer::{InferenceSettings, PrecisionChoice};
-use crate::server::{self, ServeConfig};
-use crate::spec::DeviceChoice;
+use crate::jobs::WorkerSettings;
+use crate::server::{self, Role, ServeConfig};
+use crate::spec::{DeviceChoice, JobKind};
 
 #[derive(Args)]
 pub struct ServeArgs {
@@ -19,9 +21,12 @@ pub struct ServeArgs {
     /// Holds the SQLite database, scenes, goal images and checkpoints.
     #[arg(long, env = "HAUSR_DATA_DIR", default_value = "data")]
     pub data_dir: PathBuf,
-    /// Jobs run at once.
+    /// Jobs run at once; 0 serves the API and /act only (jobs run in `hausr worker`
+    /// processes sharing the database).
     #[arg(long, env = "HAUSR_WORKERS", default_value_t = 1)]
     pub workers: usize,
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
     /// libtorch threads per job (default: all cores).
     #[arg(long, env = "HAUSR_JOB_THREADS")]
     pub job_threads: Option<usize>,
@@ -48,8 +53,112 @@ pub struct ServeArgs {
     pub no_demo: bool,
 }
 
+/// The store and queue flags `hausr serve` and `hausr worker` share.
+#[derive(Debug, Clone, Args)]
+pub struct ClusterArgs {
+    /// PostgreSQL database shared by API servers and workers on any machine,
+    /// `postgres://USER:PASSWORD@HOST:PORT/DATABASE`; unset: SQLite in the data dir.
+    #[arg(long, env = "DATABASE_URL", hide_env_values = true)]
+    pub database_url: Option<String>,
+    /// Job kinds this process's workers take, comma-separated (e.g. train,finetune);
+    /// default: every kind.
+    #[arg(long, env = "HAUSR_KINDS", value_delimiter = ',', value_parser = parse_kind)]
+    pub kinds: Vec<JobKind>,
+    /// Seconds a running job's lease lasts without a heartbeat; a job whose worker went quiet
+    /// that long goes back to the queue and resumes from its last checkpoint elsewhere.
+    #[arg(long, env = "HAUSR_LEASE_S", default_value_t = 30.0)]
+    pub lease_s: f64,
+    /// Seconds between a running job's heartbeats (lease renewals).
+    #[arg(long, env = "HAUSR_HEARTBEAT_S", default_value_t = 2.0)]
+    pub heartbeat_s: f64,
+    /// Seconds an idle worker waits before looking at the queue again when nothing woke it.
+    #[arg(long, env = "HAUSR_IDLE_POLL_S", default_value_t = 5.0)]
+    pub idle_poll_s: f64,
+}
+
+fn parse_kind(name: &str) -> Result<JobKind, String> {
+    JobKind::parse(name.trim()).ok_or_else(|| {
+        format!("unknown job kind '{name}' (pretrain, train, baseline, finetune or evaluate)")
+    })
+}
+
+fn seconds(name: &str, value: f64) -> anyhow::Result<Duration> {
+    Duration::try_from_secs_f64(value)
+        .ok()
+        .filter(|d| !d.is_zero())
+        .ok_or_else(|| anyhow::anyhow!("--{name} must be a positive number of seconds"))
+}
+
+impl ClusterArgs {
+    fn worker_settings(&self) -> anyhow::Result<WorkerSettings> {
+        let settings = WorkerSettings {
+            heartbeat: seconds("heartbeat-s", self.heartbeat_s)?,
+            idle_poll: seconds("idle-poll-s", self.idle_poll_s)?,
+            lease: seconds("lease-s", self.lease_s)?,
+            kinds: self.kinds.clone(),
+        };
+        // A worker stops its job after half a lease without renewal; it needs a few
+        // heartbeats within that half to ride out one slow round trip.
+        anyhow::ensure!(
+            settings.lease >= settings.heartbeat * 4,
+            "--lease-s must be at least four heartbeats (--heartbeat-s)"
+        );
+        Ok(settings)
+    }
+}
+
+/// `hausr worker`: runs jobs from a shared queue.
+#[derive(Args)]
+pub struct WorkerArgs {
+    /// Where `/healthz` and `/metrics` listen. Port 0 (the default) picks a free port; the
+    /// first line on stdout, `hausr listening on http://ADDR`, tells which.
+    #[arg(long, env = "HAUSR_WORKER_ADDR", default_value = "127.0.0.1:0")]
+    pub addr: SocketAddr,
+    /// Holds scenes, goal images and checkpoints (shared with the API servers).
+    #[arg(long, env = "HAUSR_DATA_DIR", default_value = "data")]
+    pub data_dir: PathBuf,
+    /// Jobs run at once.
+    #[arg(long, env = "HAUSR_WORKERS", default_value_t = 1)]
+    pub workers: usize,
+    /// libtorch threads per job (default: all cores).
+    #[arg(long, env = "HAUSR_JOB_THREADS")]
+    pub job_threads: Option<usize>,
+    #[command(flatten)]
+    pub cluster: ClusterArgs,
+}
+
+pub fn run_worker(args: WorkerArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(args.workers > 0, "a worker runs at least one job at once");
+    let config = ServeConfig {
+        role: Role::Worker,
+        database_url: args.cluster.database_url.clone(),
+        addr: args.addr,
+        data_dir: args.data_dir,
+        workers: args.workers,
+        job_threads: args.job_threads,
+        static_dir: None,
+        demo_scene: false,
+        worker_settings: args.cluster.worker_settings()?,
+        ..ServeConfig::default()
+    };
+    init_logging();
+    server::runtime(2)?.block_on(server::serve(config))
+}
+
+fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "hausr=info,tower_http=warn".into()),
+        )
+        .init();
+}
+
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     let config = ServeConfig {
+        role: Role::Serve,
+        database_url: args.cluster.database_url.clone(),
+        worker_settings: args.cluster.worker_settings()?,
         addr: args.addr,
         data_dir: args.data_dir,
         workers: args.workers,
@@ -62,12 +171,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         act: args.act.settings(),
         ..ServeConfig::default()
     };
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "hausr=info,tower_http=warn".into()),
-        )
-        .init();
+    init_logging();
     let http_workers = server::http_worker_threads(Some(args.http_workers), &config.act);
     tracing::info!(http_workers, "starting the runtime");
     server::runtime(http_workers)?.block_on(server::serve(config))

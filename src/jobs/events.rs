@@ -1,9 +1,15 @@
 //! What happens to jobs, as it happens: status changes, progress reports and checkpoints,
 //! broadcast to every subscriber (the Server-Sent Events streams). A subscriber that falls too
 //! far behind misses events, never slows a job: the database keeps the full record.
+//!
+//! With a shared database the events of jobs running in other processes arrive through
+//! [`super::relay`]: events published here are also handed to the relay (when one is set),
+//! and events the relay brings in are broadcast without being handed back.
+
+use std::sync::{Arc, OnceLock};
 
 use serde::Serialize;
-use tokio::sync::broadcast;
+use tokio::sync::{broadcast, mpsc};
 
 use crate::spec::ProgressReport;
 use crate::store::jobs::JobRecord;
@@ -73,20 +79,37 @@ impl JobEvent {
 #[derive(Debug, Clone)]
 pub struct JobEvents {
     sender: broadcast::Sender<JobEvent>,
+    /// Where this process's own events also go, to reach other processes.
+    relay: Arc<OnceLock<mpsc::UnboundedSender<JobEvent>>>,
 }
 
 impl Default for JobEvents {
     fn default() -> Self {
         JobEvents {
             sender: broadcast::channel(CAPACITY).0,
+            relay: Arc::default(),
         }
     }
 }
 
 impl JobEvents {
+    /// Broadcasts an event of this process (and hands it to the relay, if any).
     pub fn publish(&self, event: JobEvent) {
+        if let Some(relay) = self.relay.get() {
+            let _ = relay.send(event.clone());
+        }
         // No subscribers is normal.
         let _ = self.sender.send(event);
+    }
+
+    /// Broadcasts an event another process published.
+    pub fn publish_relayed(&self, event: JobEvent) {
+        let _ = self.sender.send(event);
+    }
+
+    /// Sends this process's events to `relay` too, from now on (set once).
+    pub fn relay_to(&self, relay: mpsc::UnboundedSender<JobEvent>) {
+        let _ = self.relay.set(relay);
     }
 
     pub fn subscribe(&self) -> broadcast::Receiver<JobEvent> {

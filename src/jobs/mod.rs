@@ -7,6 +7,7 @@
 //! waiting for a heartbeat) and hands out event subscriptions.
 
 pub mod events;
+pub mod relay;
 pub mod runner;
 pub mod submit;
 pub mod worker;
@@ -32,6 +33,10 @@ pub enum StopReason {
     Cancel,
     /// The server is shutting down: it goes back to the queue and resumes after the restart.
     Shutdown,
+    /// This run no longer holds the job's lease (the database said so, or could not be
+    /// reached for long enough that the lease may have run out): it stops without recording
+    /// anything, and whoever claims the job next resumes it.
+    LeaseLost,
 }
 
 /// A running job's stop request, read by its `Progress::should_stop` between updates.
@@ -42,12 +47,21 @@ impl StopFlag {
     const RUN: u8 = 0;
     const CANCEL: u8 = 1;
     const SHUTDOWN: u8 = 2;
+    const LEASE_LOST: u8 = 3;
 
-    /// Asks the job to stop. A cancel outranks a shutdown: a job cancelled during a shutdown
-    /// must not come back after the restart.
+    /// Asks the job to stop. A lost lease outranks everything (the run may not write any
+    /// more); a cancel outranks a shutdown: a job cancelled during a shutdown must not come
+    /// back after the restart.
     pub fn request(&self, reason: StopReason) {
         match reason {
-            StopReason::Cancel => self.0.store(Self::CANCEL, Ordering::SeqCst),
+            StopReason::LeaseLost => self.0.store(Self::LEASE_LOST, Ordering::SeqCst),
+            StopReason::Cancel => {
+                let _ = self
+                    .0
+                    .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |now| {
+                        (now != Self::LEASE_LOST).then_some(Self::CANCEL)
+                    });
+            }
             StopReason::Shutdown => {
                 let _ = self.0.compare_exchange(
                     Self::RUN,
@@ -63,6 +77,7 @@ impl StopFlag {
         match self.0.load(Ordering::SeqCst) {
             Self::CANCEL => Some(StopReason::Cancel),
             Self::SHUTDOWN => Some(StopReason::Shutdown),
+            Self::LEASE_LOST => Some(StopReason::LeaseLost),
             _ => None,
         }
     }
@@ -132,6 +147,11 @@ impl JobQueue {
         for flag in self.running.lock().expect("running jobs lock").values() {
             flag.request(StopReason::Shutdown);
         }
+    }
+
+    /// Wakes idle workers of this process (a job was queued, here or elsewhere).
+    pub fn wake_workers(&self) {
+        self.wake.notify_waiters();
     }
 
     /// Registers a job a worker has just claimed, returning its stop flag.

@@ -152,6 +152,7 @@ impl Harness {
         let settings = WorkerSettings {
             heartbeat: Duration::from_millis(50),
             idle_poll: Duration::from_millis(50),
+            ..WorkerSettings::default()
         };
         Worker::new(
             "test",
@@ -418,7 +419,12 @@ async fn shutdown_requeues_running_jobs_and_start_up_requeues_orphans() {
 
     // A process that dies leaves the job running; the next start-up requeues it and trims the
     // series back to the last checkpoint.
-    let claimed = h.store.claim_next_job("doomed").await.unwrap().unwrap();
+    let claimed = h
+        .store
+        .claim_next_job("doomed", &[])
+        .await
+        .unwrap()
+        .unwrap();
     assert_eq!((claimed.id, claimed.attempts), (job.id, 2));
     let checkpoint_step = claimed.checkpoint_step.unwrap();
     for step in [checkpoint_step + 10, checkpoint_step + 20] {
@@ -428,7 +434,10 @@ async fn shutdown_requeues_running_jobs_and_start_up_requeues_orphans() {
             frames_per_second: 1.0,
             metrics: Default::default(),
         };
-        h.store.record_progress(job.id, &report).await.unwrap();
+        h.store
+            .record_progress(job.id, claimed.attempts, &report)
+            .await
+            .unwrap();
     }
     assert_eq!(h.store.requeue_interrupted_jobs().await.unwrap(), 1);
     let orphan = h.store.job(job.id).await.unwrap();

@@ -17,7 +17,7 @@ use tokio::task::JoinHandle;
 
 use super::runner::{JobOutput, JobRunner, JobSpec};
 use super::{JobEvent, JobQueue, StopFlag, StopReason};
-use crate::spec::{JobConfig, ProgressReport};
+use crate::spec::{JobConfig, JobKind, ProgressReport};
 use crate::store::cache::SceneCache;
 use crate::store::checkpoints::{NewCheckpoint, NewEvaluation};
 use crate::store::jobs::{JobEnd, JobRecord};
@@ -31,6 +31,12 @@ pub struct WorkerSettings {
     /// How often an idle worker looks for work it was not woken for (jobs queued by another
     /// process sharing the database).
     pub idle_poll: Duration,
+    /// A running job whose heartbeat is older than this is taken to have lost its worker and
+    /// goes back to the queue. A worker that cannot renew its lease for half of it stops the
+    /// job itself, so the two runs never overlap while clocks agree to within the other half.
+    pub lease: Duration,
+    /// The job kinds this worker takes; empty: every kind.
+    pub kinds: Vec<JobKind>,
 }
 
 impl Default for WorkerSettings {
@@ -38,9 +44,14 @@ impl Default for WorkerSettings {
         WorkerSettings {
             heartbeat: Duration::from_secs(2),
             idle_poll: Duration::from_secs(5),
+            lease: Duration::from_secs(30),
+            kinds: Vec::new(),
         }
     }
 }
+
+/// Longest wait between claims while the database is failing.
+const MAX_BACKOFF: Duration = Duration::from_secs(30);
 
 /// One worker. [`Worker::try_execute_next`] runs a single job, which is how tests step the
 /// queue; [`WorkerPool`] loops it.
@@ -77,7 +88,20 @@ impl Worker {
     /// Claims the oldest queued job and runs it to its end; `None` when the queue is empty.
     /// Errors are the database's: a job's own failure is its row's `failed` status.
     pub async fn try_execute_next(&self) -> Result<Option<JobRecord>, StoreError> {
-        let Some(job) = self.store().claim_next_job(&self.name).await? else {
+        // Any worker may return a dead worker's job to the queue; the statement is guarded, so
+        // several doing it at once requeue it once.
+        for id in self
+            .store()
+            .requeue_expired_leases(self.settings.lease)
+            .await?
+        {
+            tracing::warn!(job = %id, lease = ?self.settings.lease, "a job's lease ran out; it is back in the queue");
+        }
+        let Some(job) = self
+            .store()
+            .claim_next_job(&self.name, &self.settings.kinds)
+            .await?
+        else {
             return Ok(None);
         };
         tracing::info!(job = %job.id, kind = job.kind.name(), attempt = job.attempts, worker = %self.name, "job started");
@@ -91,7 +115,18 @@ impl Worker {
             Err(reason) => JobEnd::Failed { error: reason },
         };
         self.queue.unregister(job.id);
-        let ended = self.store().end_job(job.id, end).await?;
+        if stop.reason() == Some(StopReason::LeaseLost) {
+            tracing::warn!(job = %job.id, worker = %self.name, "stopped a job whose lease was lost; its next claimant resumes it");
+            return Ok(Some(job));
+        }
+        let ended = match self.store().end_job(job.id, job.attempts, end).await {
+            Ok(ended) => ended,
+            Err(StoreError::Conflict(reason)) => {
+                tracing::warn!(job = %job.id, worker = %self.name, %reason, "could not record a job's end");
+                return Ok(Some(job));
+            }
+            Err(e) => return Err(e),
+        };
         match &ended.error {
             Some(error) => {
                 tracing::warn!(job = %ended.id, status = ended.status.name(), %error, "job ended")
@@ -126,8 +161,8 @@ impl Worker {
 
     /// Runs the job on a blocking thread beside its heartbeat and its recorder.
     async fn run(&self, job: &JobRecord, spec: JobSpec, stop: Arc<StopFlag>) -> JobEnd {
-        let (reports, recorder) = self.spawn_recorder(job.id);
-        let heartbeat = self.spawn_heartbeat(job.id, stop.clone());
+        let (reports, recorder) = self.spawn_recorder(job.id, job.attempts);
+        let heartbeat = self.spawn_heartbeat(job.id, job.attempts, stop.clone());
         let runner = self.runner.clone();
         let thread_stop = stop.clone();
         let outcome = tokio::task::spawn_blocking(move || {
@@ -189,7 +224,7 @@ impl Worker {
                 Some(StopReason::Cancel) => JobEnd::Cancelled {
                     checkpoint: self.checkpoint_left(job, left),
                 },
-                Some(StopReason::Shutdown) => JobEnd::Requeued,
+                Some(StopReason::Shutdown | StopReason::LeaseLost) => JobEnd::Requeued,
                 None => JobEnd::Failed {
                     error: format!("the job stopped unasked: {error:#}"),
                 },
@@ -233,18 +268,25 @@ impl Worker {
     }
 
     /// Writes progress to the database and the event stream in arrival order.
-    fn spawn_recorder(&self, job: Id) -> (mpsc::UnboundedSender<ProgressEvent>, JoinHandle<()>) {
+    fn spawn_recorder(
+        &self,
+        job: Id,
+        attempt: u32,
+    ) -> (mpsc::UnboundedSender<ProgressEvent>, JoinHandle<()>) {
         let (sender, mut receiver) = mpsc::unbounded_channel();
         let queue = self.queue.clone();
         let handle = tokio::spawn(async move {
             while let Some(event) = receiver.recv().await {
                 let (written, event) = match event {
                     ProgressEvent::Report(report) => (
-                        queue.store().record_progress(job, &report).await,
+                        queue.store().record_progress(job, attempt, &report).await,
                         JobEvent::progress(job, &report),
                     ),
                     ProgressEvent::CheckpointWritten { step } => (
-                        queue.store().record_checkpoint_written(job, step).await,
+                        queue
+                            .store()
+                            .record_checkpoint_written(job, attempt, step)
+                            .await,
                         JobEvent::Checkpoint { job, step },
                     ),
                 };
@@ -257,20 +299,36 @@ impl Worker {
         (sender, handle)
     }
 
-    /// Touches the row while the job runs, and stops the job on a cancel requested through
-    /// the database.
-    fn spawn_heartbeat(&self, job: Id, stop: Arc<StopFlag>) -> JoinHandle<()> {
+    /// Renews the job's lease while it runs, and stops the job on a cancel requested through
+    /// the database, on a lease the database says is gone, or when the lease could not be
+    /// renewed for half its length (it may run out before the database is back).
+    fn spawn_heartbeat(&self, job: Id, attempt: u32, stop: Arc<StopFlag>) -> JoinHandle<()> {
         let store = self.store().clone();
         let period = self.settings.heartbeat;
+        let fence = self.settings.lease / 2;
         tokio::spawn(async move {
             let mut ticks = tokio::time::interval(period);
             ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let mut renewed = tokio::time::Instant::now();
             loop {
                 ticks.tick().await;
-                match store.heartbeat(job).await {
-                    Ok(true) => stop.request(StopReason::Cancel),
-                    Ok(false) => {}
-                    Err(e) => tracing::warn!(%job, error = %e, "heartbeat failed"),
+                match tokio::time::timeout(fence, store.heartbeat(job, attempt)).await {
+                    Ok(Ok(Some(cancel))) => {
+                        renewed = tokio::time::Instant::now();
+                        if cancel {
+                            stop.request(StopReason::Cancel);
+                        }
+                    }
+                    Ok(Ok(None)) => {
+                        tracing::warn!(%job, attempt, "the job's lease is gone; stopping it");
+                        stop.request(StopReason::LeaseLost);
+                    }
+                    Ok(Err(e)) => tracing::warn!(%job, error = %e, "heartbeat failed"),
+                    Err(_) => tracing::warn!(%job, "heartbeat timed out"),
+                }
+                if renewed.elapsed() >= fence {
+                    tracing::warn!(%job, ?fence, "could not renew the job's lease; stopping it");
+                    stop.request(StopReason::LeaseLost);
                 }
             }
         })
@@ -359,6 +417,7 @@ impl WorkerPool {
 
 impl Worker {
     async fn work(self, mut shutdown: watch::Receiver<bool>) {
+        let mut backoff = Duration::ZERO;
         loop {
             if *shutdown.borrow() {
                 return;
@@ -368,14 +427,26 @@ impl Worker {
             let notified = woken.notified();
             tokio::pin!(notified);
             notified.as_mut().enable();
-            match self.try_execute_next().await {
-                Ok(Some(_)) => continue,
-                Ok(None) => {}
-                Err(e) => tracing::error!(worker = %self.name, error = %e, "could not take a job"),
-            }
+            let wait = match self.try_execute_next().await {
+                Ok(Some(_)) => {
+                    backoff = Duration::ZERO;
+                    continue;
+                }
+                Ok(None) => {
+                    backoff = Duration::ZERO;
+                    self.settings.idle_poll
+                }
+                Err(e) => {
+                    // The database is failing: no claims until it answers again, doubling
+                    // the wait each time.
+                    backoff = (backoff * 2).clamp(Duration::from_secs(1), MAX_BACKOFF);
+                    tracing::error!(worker = %self.name, error = %e, retry_in = ?backoff, "could not take a job");
+                    backoff
+                }
+            };
             tokio::select! {
-                _ = &mut notified => {}
-                _ = tokio::time::sleep(self.settings.idle_poll) => {}
+                _ = &mut notified, if backoff.is_zero() => {}
+                _ = tokio::time::sleep(wait) => {}
                 _ = shutdown.changed() => {}
             }
         }

@@ -3,8 +3,8 @@
 //! repeats what listings need from its `meta.json`.
 
 use serde::Serialize;
-use sqlx::sqlite::SqliteRow;
-use sqlx::{FromRow, Row, SqliteConnection};
+use sqlx::any::AnyRow;
+use sqlx::{AnyConnection, FromRow, Row};
 
 use super::{json_column, now, parsed_column, Id, Store, StoreError};
 use crate::spec::{CheckpointMeta, JobKind, Method};
@@ -46,8 +46,8 @@ fn parse_method(name: &str) -> Option<Method> {
         .find(|m| method_name(*m) == name)
 }
 
-impl FromRow<'_, SqliteRow> for CheckpointRecord {
-    fn from_row(row: &SqliteRow) -> Result<Self, sqlx::Error> {
+impl FromRow<'_, AnyRow> for CheckpointRecord {
+    fn from_row(row: &AnyRow) -> Result<Self, sqlx::Error> {
         let kind: String = row.try_get("kind")?;
         let method: Option<String> = row.try_get("method")?;
         let goals: String = row.try_get("goals")?;
@@ -62,11 +62,11 @@ impl FromRow<'_, SqliteRow> for CheckpointRecord {
                 .map(|m| parsed_column("method", &m, parse_method))
                 .transpose()
                 .map_err(decode_error)?,
-            resolution: row.try_get("resolution")?,
+            resolution: super::int_column(row, "resolution")?,
             goals: json_column("goals", &goals).map_err(decode_error)?,
             steps: row.try_get::<i64, _>("steps")? as u64,
             total_steps: row.try_get::<i64, _>("total_steps")? as u64,
-            finished: row.try_get("finished")?,
+            finished: super::flag_column(row, "finished")?,
             metrics: json_column("metrics", &metrics).map_err(decode_error)?,
             created_at: row.try_get("created_at")?,
         })
@@ -93,8 +93,8 @@ pub struct EvaluationRecord {
     pub created_at: String,
 }
 
-impl FromRow<'_, SqliteRow> for EvaluationRecord {
-    fn from_row(row: &SqliteRow) -> Result<Self, sqlx::Error> {
+impl FromRow<'_, AnyRow> for EvaluationRecord {
+    fn from_row(row: &AnyRow) -> Result<Self, sqlx::Error> {
         let report: String = row.try_get("report")?;
         Ok(EvaluationRecord {
             id: row.try_get("id")?,
@@ -123,14 +123,14 @@ pub struct CheckpointFilter {
 
 /// Inserts a checkpoint row inside the caller's transaction (the job's end).
 pub(crate) async fn insert_checkpoint(
-    connection: &mut SqliteConnection,
+    connection: &mut AnyConnection,
     checkpoint: &NewCheckpoint,
 ) -> Result<(), StoreError> {
     let meta = &checkpoint.meta;
     sqlx::query(
         "INSERT INTO checkpoints (id, job_id, scene_id, parent_id, kind, method, resolution, goals, steps,
                                   total_steps, finished, metrics, created_at)
-         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13)",
     )
     .bind(checkpoint.id)
     .bind(checkpoint.job)
@@ -138,11 +138,11 @@ pub(crate) async fn insert_checkpoint(
     .bind(checkpoint.parent)
     .bind(meta.kind.name())
     .bind(meta.method.map(method_name))
-    .bind(meta.resolution)
+    .bind(i64::from(meta.resolution))
     .bind(serde_json::to_string(&meta.goals).map_err(StoreError::corrupt)?)
     .bind(meta.steps as i64)
     .bind(meta.total_steps as i64)
-    .bind(meta.is_finished())
+    .bind(i64::from(meta.is_finished()))
     .bind(serde_json::to_string(&meta.metrics).map_err(StoreError::corrupt)?)
     .bind(now())
     .execute(connection)
@@ -152,10 +152,10 @@ pub(crate) async fn insert_checkpoint(
 
 /// Inserts an evaluation row inside the caller's transaction (the job's end).
 pub(crate) async fn insert_evaluation(
-    connection: &mut SqliteConnection,
+    connection: &mut AnyConnection,
     evaluation: &NewEvaluation,
 ) -> Result<(), StoreError> {
-    sqlx::query("INSERT INTO evaluations (id, checkpoint_id, job_id, report, created_at) VALUES (?, ?, ?, ?, ?)")
+    sqlx::query("INSERT INTO evaluations (id, checkpoint_id, job_id, report, created_at) VALUES ($1, $2, $3, $4, $5)")
         .bind(Id::new())
         .bind(evaluation.checkpoint)
         .bind(evaluation.job)
@@ -168,7 +168,7 @@ pub(crate) async fn insert_evaluation(
 
 impl Store {
     pub async fn checkpoint(&self, id: Id) -> Result<CheckpointRecord, StoreError> {
-        sqlx::query_as("SELECT * FROM checkpoints WHERE id = ?")
+        sqlx::query_as("SELECT * FROM checkpoints WHERE id = $1")
             .bind(id)
             .fetch_optional(self.pool())
             .await?
@@ -182,12 +182,12 @@ impl Store {
     ) -> Result<Vec<CheckpointRecord>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT * FROM checkpoints
-             WHERE (?1 IS NULL OR scene_id = ?1) AND (?2 IS NULL OR kind = ?2)
-             ORDER BY seq DESC LIMIT ?3",
+             WHERE ($1 IS NULL OR scene_id = $1) AND ($2 IS NULL OR kind = $2)
+             ORDER BY seq DESC LIMIT $3",
         )
         .bind(filter.scene)
         .bind(filter.kind.map(JobKind::name))
-        .bind(filter.limit)
+        .bind(i64::from(filter.limit))
         .fetch_all(self.pool())
         .await?)
     }
@@ -198,7 +198,7 @@ impl Store {
         // bound only guards against a hand-edited database.
         Ok(sqlx::query_as(
             "WITH RECURSIVE ancestry (id, depth) AS (
-                 SELECT parent_id, 1 FROM checkpoints WHERE id = ?1 AND parent_id IS NOT NULL
+                 SELECT parent_id, 1 FROM checkpoints WHERE id = $1 AND parent_id IS NOT NULL
                  UNION ALL
                  SELECT c.parent_id, a.depth + 1 FROM checkpoints c JOIN ancestry a ON c.id = a.id
                  WHERE c.parent_id IS NOT NULL AND a.depth < 256
@@ -213,7 +213,7 @@ impl Store {
     /// Checkpoints initialised from this one, oldest first.
     pub async fn checkpoint_children(&self, id: Id) -> Result<Vec<CheckpointRecord>, StoreError> {
         Ok(
-            sqlx::query_as("SELECT * FROM checkpoints WHERE parent_id = ? ORDER BY seq")
+            sqlx::query_as("SELECT * FROM checkpoints WHERE parent_id = $1 ORDER BY seq")
                 .bind(id)
                 .fetch_all(self.pool())
                 .await?,
@@ -227,7 +227,7 @@ impl Store {
         scene: Id,
     ) -> Result<Option<CheckpointRecord>, StoreError> {
         Ok(sqlx::query_as(
-            "SELECT * FROM checkpoints WHERE scene_id = ? AND kind != 'pretrain'
+            "SELECT * FROM checkpoints WHERE scene_id = $1 AND kind != 'pretrain'
              ORDER BY finished DESC, seq DESC LIMIT 1",
         )
         .bind(scene)
@@ -241,7 +241,7 @@ impl Store {
         checkpoint: Id,
     ) -> Result<Option<EvaluationRecord>, StoreError> {
         Ok(sqlx::query_as(
-            "SELECT * FROM evaluations WHERE checkpoint_id = ? ORDER BY seq DESC LIMIT 1",
+            "SELECT * FROM evaluations WHERE checkpoint_id = $1 ORDER BY seq DESC LIMIT 1",
         )
         .bind(checkpoint)
         .fetch_optional(self.pool())

@@ -15,6 +15,11 @@ pub enum StoreError {
     #[error("database error: {0}")]
     Database(#[from] sqlx::Error),
 
+    /// The database (or another service the store needs) could not be reached; the message
+    /// names it and its URL without a password.
+    #[error("{0}")]
+    Unreachable(String),
+
     #[error("database migration failed: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
 

@@ -2,7 +2,7 @@
 //! an image matched to the scene's views (kept as `goals/<id>.png`).
 
 use serde::Serialize;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 use super::{files, now, parsed_column, Id, Store, StoreError};
@@ -43,17 +43,17 @@ pub struct GoalRecord {
     pub created_at: String,
 }
 
-impl FromRow<'_, SqliteRow> for GoalRecord {
-    fn from_row(row: &SqliteRow) -> Result<Self, sqlx::Error> {
+impl FromRow<'_, AnyRow> for GoalRecord {
+    fn from_row(row: &AnyRow) -> Result<Self, sqlx::Error> {
         let source: String = row.try_get("source")?;
         Ok(GoalRecord {
             id: row.try_get("id")?,
             scene: row.try_get("scene_id")?,
-            state: row.try_get("state")?,
+            state: super::int_column(row, "state")?,
             source: parsed_column("source", &source, GoalSource::parse)
                 .map_err(|e| sqlx::Error::Decode(e.into()))?,
             match_distance: row.try_get("match_distance")?,
-            has_image: row.try_get("has_image")?,
+            has_image: super::flag_column(row, "has_image")?,
             created_at: row.try_get("created_at")?,
         })
     }
@@ -86,16 +86,16 @@ impl Store {
         }
         let inserted = sqlx::query_as::<_, GoalRecord>(
             "INSERT INTO goals (id, scene_id, state, source, match_distance, has_image, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?)
+             VALUES ($1, $2, $3, $4, $5, $6, $7)
              ON CONFLICT (scene_id, state) DO NOTHING
              RETURNING *",
         )
         .bind(id)
         .bind(goal.scene)
-        .bind(goal.state)
+        .bind(i64::from(goal.state))
         .bind(goal.source.name())
         .bind(goal.match_distance)
-        .bind(goal.image_png.is_some())
+        .bind(i64::from(goal.image_png.is_some()))
         .bind(now())
         .fetch_optional(self.pool())
         .await;
@@ -115,9 +115,9 @@ impl Store {
             None => {
                 let _ = files::remove_path(&image_path);
                 let existing =
-                    sqlx::query_as("SELECT * FROM goals WHERE scene_id = ? AND state = ?")
+                    sqlx::query_as("SELECT * FROM goals WHERE scene_id = $1 AND state = $2")
                         .bind(goal.scene)
-                        .bind(goal.state)
+                        .bind(i64::from(goal.state))
                         .fetch_one(self.pool())
                         .await?;
                 Ok((existing, false))
@@ -128,7 +128,7 @@ impl Store {
     /// A scene's goals in the order they were registered.
     pub async fn goals(&self, scene: Id) -> Result<Vec<GoalRecord>, StoreError> {
         Ok(
-            sqlx::query_as("SELECT * FROM goals WHERE scene_id = ? ORDER BY seq")
+            sqlx::query_as("SELECT * FROM goals WHERE scene_id = $1 ORDER BY seq")
                 .bind(scene)
                 .fetch_all(self.pool())
                 .await?,
@@ -136,7 +136,7 @@ impl Store {
     }
 
     pub async fn goal(&self, id: Id) -> Result<GoalRecord, StoreError> {
-        sqlx::query_as("SELECT * FROM goals WHERE id = ?")
+        sqlx::query_as("SELECT * FROM goals WHERE id = $1")
             .bind(id)
             .fetch_optional(self.pool())
             .await?

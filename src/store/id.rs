@@ -6,10 +6,10 @@ use std::fmt;
 use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
+use sqlx::any::{AnyTypeInfo, AnyValueRef};
 use sqlx::encode::IsNull;
 use sqlx::error::BoxDynError;
-use sqlx::sqlite::{SqliteArgumentValue, SqliteTypeInfo, SqliteValueRef};
-use sqlx::{Decode, Encode, Sqlite, Type};
+use sqlx::{Any, Database, Decode, Encode, Type};
 use uuid::Uuid;
 
 /// A row id, stored as hyphenated lower-case text.
@@ -53,25 +53,29 @@ impl From<Uuid> for Id {
     }
 }
 
-impl Type<Sqlite> for Id {
-    fn type_info() -> SqliteTypeInfo {
-        <String as Type<Sqlite>>::type_info()
+// Stored through sqlx's `Any` driver (the store runs on SQLite or PostgreSQL), as TEXT.
+impl Type<Any> for Id {
+    fn type_info() -> AnyTypeInfo {
+        <String as Type<Any>>::type_info()
     }
 
-    fn compatible(ty: &SqliteTypeInfo) -> bool {
-        <String as Type<Sqlite>>::compatible(ty)
-    }
-}
-
-impl<'q> Encode<'q, Sqlite> for Id {
-    fn encode_by_ref(&self, buf: &mut Vec<SqliteArgumentValue<'q>>) -> Result<IsNull, BoxDynError> {
-        <String as Encode<'q, Sqlite>>::encode(self.to_string(), buf)
+    fn compatible(ty: &AnyTypeInfo) -> bool {
+        <String as Type<Any>>::compatible(ty)
     }
 }
 
-impl<'r> Decode<'r, Sqlite> for Id {
-    fn decode(value: SqliteValueRef<'r>) -> Result<Id, BoxDynError> {
-        let text = <&str as Decode<'r, Sqlite>>::decode(value)?;
+impl<'q> Encode<'q, Any> for Id {
+    fn encode_by_ref(
+        &self,
+        buf: &mut <Any as Database>::ArgumentBuffer<'q>,
+    ) -> Result<IsNull, BoxDynError> {
+        <String as Encode<'q, Any>>::encode(self.to_string(), buf)
+    }
+}
+
+impl<'r> Decode<'r, Any> for Id {
+    fn decode(value: AnyValueRef<'r>) -> Result<Id, BoxDynError> {
+        let text = <String as Decode<'r, Any>>::decode(value)?;
         Ok(text.parse()?)
     }
 }

@@ -6,8 +6,8 @@
 //! workers (or a worker and a cancel request) cannot both win it.
 
 use serde::Serialize;
-use sqlx::sqlite::SqliteRow;
-use sqlx::{FromRow, Row, SqliteConnection};
+use sqlx::any::AnyRow;
+use sqlx::{AnyConnection, FromRow, Row};
 
 use super::checkpoints::{insert_checkpoint, insert_evaluation, NewCheckpoint, NewEvaluation};
 use super::{json_column, now, parsed_column, Id, Store, StoreError};
@@ -97,8 +97,8 @@ fn decode_error(e: StoreError) -> sqlx::Error {
     sqlx::Error::Decode(e.into())
 }
 
-impl FromRow<'_, SqliteRow> for JobRecord {
-    fn from_row(row: &SqliteRow) -> Result<Self, sqlx::Error> {
+impl FromRow<'_, AnyRow> for JobRecord {
+    fn from_row(row: &AnyRow) -> Result<Self, sqlx::Error> {
         let kind: String = row.try_get("kind")?;
         let status: String = row.try_get("status")?;
         let goals: String = row.try_get("goals")?;
@@ -125,8 +125,8 @@ impl FromRow<'_, SqliteRow> for JobRecord {
                 .try_get::<Option<i64>, _>("checkpoint_step")?
                 .map(|s| s as u64),
             error: row.try_get("error")?,
-            cancel_requested: row.try_get("cancel_requested")?,
-            attempts: row.try_get("attempts")?,
+            cancel_requested: super::flag_column(row, "cancel_requested")?,
+            attempts: super::int_column(row, "attempts")?,
             worker: row.try_get("worker")?,
             created_at: row.try_get("created_at")?,
             started_at: row.try_get("started_at")?,
@@ -156,8 +156,8 @@ pub struct MetricPoint {
     pub recorded_at: String,
 }
 
-impl FromRow<'_, SqliteRow> for MetricPoint {
-    fn from_row(row: &SqliteRow) -> Result<Self, sqlx::Error> {
+impl FromRow<'_, AnyRow> for MetricPoint {
+    fn from_row(row: &AnyRow) -> Result<Self, sqlx::Error> {
         let metrics: String = row.try_get("metrics")?;
         Ok(MetricPoint {
             step: row.try_get::<i64, _>("step")? as u64,
@@ -220,7 +220,7 @@ impl Store {
         let inserted = sqlx::query_as(
             "INSERT INTO jobs (id, kind, status, scene_id, goals, input_checkpoint_id,
                                output_checkpoint_id, config, total_steps, created_at)
-             VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)
+             VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8, $9)
              RETURNING *",
         )
         .bind(Id::new())
@@ -246,7 +246,7 @@ impl Store {
     }
 
     pub async fn job(&self, id: Id) -> Result<JobRecord, StoreError> {
-        sqlx::query_as("SELECT * FROM jobs WHERE id = ?")
+        sqlx::query_as("SELECT * FROM jobs WHERE id = $1")
             .bind(id)
             .fetch_optional(self.pool())
             .await?
@@ -257,13 +257,13 @@ impl Store {
     pub async fn jobs(&self, filter: &JobFilter) -> Result<Vec<JobRecord>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT * FROM jobs
-             WHERE (?1 IS NULL OR status = ?1) AND (?2 IS NULL OR kind = ?2) AND (?3 IS NULL OR scene_id = ?3)
-             ORDER BY seq DESC LIMIT ?4",
+             WHERE ($1 IS NULL OR status = $1) AND ($2 IS NULL OR kind = $2) AND ($3 IS NULL OR scene_id = $3)
+             ORDER BY seq DESC LIMIT $4",
         )
         .bind(filter.status.map(JobStatus::name))
         .bind(filter.kind.map(JobKind::name))
         .bind(filter.scene)
-        .bind(filter.limit)
+        .bind(i64::from(filter.limit))
         .fetch_all(self.pool())
         .await?)
     }
@@ -286,45 +286,72 @@ impl Store {
             .collect())
     }
 
-    /// Marks the oldest queued job running for `worker` and returns it, in one statement: a
-    /// write statement holds SQLite's write lock from its first read, so concurrent claims
-    /// never return the same job.
-    pub async fn claim_next_job(&self, worker: &str) -> Result<Option<JobRecord>, StoreError> {
-        Ok(sqlx::query_as(
+    /// Marks the oldest queued job of one of `kinds` (any kind when empty) running for
+    /// `worker` and returns it, in one statement. On SQLite a write statement holds the
+    /// database's write lock from its first read; on PostgreSQL the subquery's `FOR UPDATE SKIP
+    /// LOCKED` locks the row it picks and passes over rows another claim has locked, and the
+    /// outer `status = 'queued'` is re-checked on the locked row. Either way concurrent claims
+    /// never return the same job. The returned `attempts` is the claim's lease: every later
+    /// write of this run names it, so a run whose lease was taken over cannot write any more.
+    pub async fn claim_next_job(
+        &self,
+        worker: &str,
+        kinds: &[JobKind],
+    ) -> Result<Option<JobRecord>, StoreError> {
+        let lock = match self.backend() {
+            super::Backend::Sqlite => "",
+            super::Backend::Postgres => "FOR UPDATE SKIP LOCKED",
+        };
+        let kinds: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+        Ok(sqlx::query_as(&format!(
             "UPDATE jobs
-             SET status = 'running', worker = ?1, attempts = attempts + 1,
-                 started_at = COALESCE(started_at, ?2), heartbeat_at = ?2
-             WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1)
+             SET status = 'running', worker = $1, attempts = attempts + 1,
+                 started_at = COALESCE(started_at, $2), heartbeat_at = $2
+             WHERE seq = (SELECT seq FROM jobs
+                          WHERE status = 'queued'
+                            AND ($3 = '' OR (',' || $3 || ',') LIKE ('%,' || kind || ',%'))
+                          ORDER BY seq LIMIT 1 {lock})
                AND status = 'queued'
-             RETURNING *",
-        )
+             RETURNING *"
+        ))
         .bind(worker)
         .bind(now())
+        .bind(kinds.join(","))
         .fetch_optional(self.pool())
         .await?)
     }
 
-    /// Records that the job's worker is alive; returns whether a cancel has been requested.
-    pub async fn heartbeat(&self, id: Id) -> Result<bool, StoreError> {
-        let row: Option<(bool,)> = sqlx::query_as(
-            "UPDATE jobs SET heartbeat_at = ? WHERE id = ? AND status = 'running' RETURNING cancel_requested",
+    /// Renews the lease of the job's run `attempt`: `Some(cancel requested)` while it holds
+    /// it, `None` once the job is no longer this run's (requeued after the lease ran out, or
+    /// ended).
+    pub async fn heartbeat(&self, id: Id, attempt: u32) -> Result<Option<bool>, StoreError> {
+        let row: Option<(i64,)> = sqlx::query_as(
+            "UPDATE jobs SET heartbeat_at = $1 WHERE id = $2 AND status = 'running' AND attempts = $3
+             RETURNING cancel_requested",
         )
         .bind(now())
         .bind(id)
+        .bind(i64::from(attempt))
         .fetch_optional(self.pool())
         .await?;
-        Ok(row.is_some_and(|(cancel,)| cancel))
+        Ok(row.map(|(cancel,)| cancel != 0))
     }
 
-    /// Stores a progress report: the job's latest figures and one point of its series.
-    pub async fn record_progress(&self, id: Id, report: &ProgressReport) -> Result<(), StoreError> {
+    /// Stores a progress report of run `attempt`: the job's latest figures and one point of
+    /// its series (nothing when the run has lost its lease).
+    pub async fn record_progress(
+        &self,
+        id: Id,
+        attempt: u32,
+        report: &ProgressReport,
+    ) -> Result<(), StoreError> {
         let metrics = serde_json::to_string(&report.metrics).map_err(StoreError::corrupt)?;
         let recorded_at = now();
         let mut tx = self.pool().begin().await?;
-        sqlx::query(
-            "UPDATE jobs SET step = ?, total_steps = ?, progress = ?, frames_per_second = ?, metrics = ?,
-                             heartbeat_at = ?
-             WHERE id = ? AND status = 'running'",
+        let updated = sqlx::query(
+            "UPDATE jobs SET step = $1, total_steps = $2, progress = $3, frames_per_second = $4, metrics = $5,
+                             heartbeat_at = $6
+             WHERE id = $7 AND status = 'running' AND attempts = $8",
         )
         .bind(report.step as i64)
         .bind(report.total as i64)
@@ -333,11 +360,16 @@ impl Store {
         .bind(&metrics)
         .bind(&recorded_at)
         .bind(id)
+        .bind(i64::from(attempt))
         .execute(&mut *tx)
-        .await?;
+        .await?
+        .rows_affected();
+        if updated == 0 {
+            return Err(lease_lost(id));
+        }
         sqlx::query(
             "INSERT INTO job_metrics (job_id, step, total_steps, frames_per_second, metrics, recorded_at)
-             VALUES (?, ?, ?, ?, ?, ?)",
+             VALUES ($1, $2, $3, $4, $5, $6)",
         )
         .bind(id)
         .bind(report.step as i64)
@@ -351,28 +383,47 @@ impl Store {
         Ok(())
     }
 
-    /// Records that a checkpoint at `step` is durably on disk.
-    pub async fn record_checkpoint_written(&self, id: Id, step: u64) -> Result<(), StoreError> {
-        sqlx::query("UPDATE jobs SET checkpoint_step = ? WHERE id = ? AND status = 'running'")
-            .bind(step as i64)
-            .bind(id)
-            .execute(self.pool())
-            .await?;
+    /// Records that run `attempt` has a checkpoint at `step` durably written.
+    pub async fn record_checkpoint_written(
+        &self,
+        id: Id,
+        attempt: u32,
+        step: u64,
+    ) -> Result<(), StoreError> {
+        let updated = sqlx::query(
+            "UPDATE jobs SET checkpoint_step = $1 WHERE id = $2 AND status = 'running' AND attempts = $3",
+        )
+        .bind(step as i64)
+        .bind(id)
+        .bind(i64::from(attempt))
+        .execute(self.pool())
+        .await?
+        .rows_affected();
+        if updated == 0 {
+            return Err(lease_lost(id));
+        }
         Ok(())
     }
 
     /// The job's metric series, oldest first.
     pub async fn job_metrics(&self, id: Id) -> Result<Vec<MetricPoint>, StoreError> {
         Ok(
-            sqlx::query_as("SELECT * FROM job_metrics WHERE job_id = ? ORDER BY seq")
+            sqlx::query_as("SELECT * FROM job_metrics WHERE job_id = $1 ORDER BY seq")
                 .bind(id)
                 .fetch_all(self.pool())
                 .await?,
         )
     }
 
-    /// Ends a running job, registering what it produced, in one transaction.
-    pub async fn end_job(&self, id: Id, end: JobEnd) -> Result<JobRecord, StoreError> {
+    /// Ends run `attempt` of a running job, registering what it produced, in one transaction.
+    /// A run that no longer holds the job (its lease ran out and another took it) gets
+    /// `Conflict` and changes nothing.
+    pub async fn end_job(
+        &self,
+        id: Id,
+        attempt: u32,
+        end: JobEnd,
+    ) -> Result<JobRecord, StoreError> {
         let mut tx = self.pool().begin().await?;
         let finished_at = now();
         let (status, error, checkpoint, evaluation) = match end {
@@ -383,10 +434,10 @@ impl Store {
             JobEnd::Failed { error } => (JobStatus::Failed, Some(error), None, None),
             JobEnd::Cancelled { checkpoint } => (JobStatus::Cancelled, None, checkpoint, None),
             JobEnd::Requeued => {
-                let requeued = requeue(&mut tx, Some(id)).await?;
+                let requeued = requeue(&mut tx, Requeue::Run { id, attempt }).await?;
                 tx.commit().await?;
-                return if requeued == 0 {
-                    Err(StoreError::Conflict(format!("job {id} is not running")))
+                return if requeued.is_empty() {
+                    Err(lease_lost(id))
                 } else {
                     self.job(id).await
                 };
@@ -401,10 +452,10 @@ impl Store {
         // A successful job is complete whatever its last report said.
         let record: Option<JobRecord> = sqlx::query_as(
             "UPDATE jobs
-             SET status = ?1, error = ?2, finished_at = ?3, worker = NULL,
-                 progress = CASE WHEN ?1 = 'succeeded' THEN 1.0 ELSE progress END,
-                 step = COALESCE(?4, step), checkpoint_step = COALESCE(?4, checkpoint_step)
-             WHERE id = ?5 AND status = 'running'
+             SET status = $1, error = $2, finished_at = $3, worker = NULL,
+                 progress = CASE WHEN $1 = 'succeeded' THEN 1.0 ELSE progress END,
+                 step = COALESCE($4, step), checkpoint_step = COALESCE($4, checkpoint_step)
+             WHERE id = $5 AND status = 'running' AND attempts = $6
              RETURNING *",
         )
         .bind(status.name())
@@ -412,10 +463,10 @@ impl Store {
         .bind(finished_at)
         .bind(checkpoint.as_ref().map(|c| c.meta.steps as i64))
         .bind(id)
+        .bind(i64::from(attempt))
         .fetch_optional(&mut *tx)
         .await?;
-        let record =
-            record.ok_or_else(|| StoreError::Conflict(format!("job {id} is not running")))?;
+        let record = record.ok_or_else(|| lease_lost(id))?;
         tx.commit().await?;
         Ok(record)
     }
@@ -423,8 +474,8 @@ impl Store {
     /// Cancels a queued job at once, or asks a running one to stop.
     pub async fn request_cancel(&self, id: Id) -> Result<CancelOutcome, StoreError> {
         let cancelled: Option<JobRecord> = sqlx::query_as(
-            "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = ?
-             WHERE id = ? AND status = 'queued'
+            "UPDATE jobs SET status = 'cancelled', cancel_requested = 1, finished_at = $1
+             WHERE id = $2 AND status = 'queued'
              RETURNING *",
         )
         .bind(now())
@@ -435,7 +486,7 @@ impl Store {
             return Ok(CancelOutcome::Cancelled(job));
         }
         let stopping: Option<JobRecord> = sqlx::query_as(
-            "UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND status = 'running' RETURNING *",
+            "UPDATE jobs SET cancel_requested = 1 WHERE id = $1 AND status = 'running' RETURNING *",
         )
         .bind(id)
         .fetch_optional(self.pool())
@@ -452,41 +503,87 @@ impl Store {
     }
 
     /// Puts every job left `running` back in the queue (they were running in a process that
-    /// died: the caller holds the data dir's lock). Returns how many.
+    /// died: the caller holds the data dir's lock, so no other process runs jobs). Returns how
+    /// many.
     pub async fn requeue_interrupted_jobs(&self) -> Result<u64, StoreError> {
         let mut tx = self.pool().begin().await?;
-        let count = requeue(&mut tx, None).await?;
+        let requeued = requeue(&mut tx, Requeue::All).await?;
         tx.commit().await?;
-        Ok(count)
+        Ok(requeued.len() as u64)
+    }
+
+    /// Puts back in the queue every running job whose lease has not been renewed for `lease`:
+    /// its worker died, hangs, or lost the database. It resumes from its newest checkpoint on
+    /// whichever worker claims it next; the old run's writes are refused from now on (they name
+    /// a stale attempt). Returns the jobs requeued.
+    pub async fn requeue_expired_leases(
+        &self,
+        lease: std::time::Duration,
+    ) -> Result<Vec<Id>, StoreError> {
+        let cutoff =
+            chrono::Utc::now() - chrono::Duration::from_std(lease).map_err(StoreError::corrupt)?;
+        let cutoff = cutoff.to_rfc3339_opts(chrono::SecondsFormat::Millis, true);
+        let mut tx = self.pool().begin().await?;
+        let requeued = requeue(&mut tx, Requeue::HeartbeatBefore(cutoff)).await?;
+        tx.commit().await?;
+        Ok(requeued)
     }
 }
 
-/// Returns running jobs (one, or all) to the queue. The job restarts from its newest
-/// checkpoint, so its figures and series are wound back to that step: what it reported beyond
-/// it will be redone.
-async fn requeue(connection: &mut SqliteConnection, job: Option<Id>) -> Result<u64, StoreError> {
-    sqlx::query(
-        "DELETE FROM job_metrics
-         WHERE job_id IN (SELECT id FROM jobs WHERE status = 'running' AND (?1 IS NULL OR id = ?1))
-           AND step > COALESCE((SELECT checkpoint_step FROM jobs WHERE jobs.id = job_metrics.job_id), 0)",
-    )
-    .bind(job)
-    .execute(&mut *connection)
-    .await?;
-    let requeued = sqlx::query(
+fn lease_lost(id: Id) -> StoreError {
+    StoreError::Conflict(format!(
+        "job {id} is not running under this lease (it ended, or its lease ran out and it was requeued)"
+    ))
+}
+
+/// Which running jobs [`requeue`] returns to the queue.
+enum Requeue {
+    /// Every one (start-up of the only process).
+    All,
+    /// One run of one job (it stopped for a shutdown).
+    Run { id: Id, attempt: u32 },
+    /// Those whose last heartbeat is older than this timestamp (expired leases).
+    HeartbeatBefore(String),
+}
+
+/// Returns running jobs to the queue. The job restarts from its newest checkpoint, so its
+/// figures and series are wound back to that step: what it reported beyond it will be redone.
+/// The update picks the jobs (and its row locks settle a race with a heartbeat); the series of
+/// exactly those jobs is then trimmed in the same transaction.
+async fn requeue(connection: &mut AnyConnection, scope: Requeue) -> Result<Vec<Id>, StoreError> {
+    let (id, attempt, cutoff) = match scope {
+        Requeue::All => (None, None, None),
+        Requeue::Run { id, attempt } => (Some(id), Some(i64::from(attempt)), None),
+        Requeue::HeartbeatBefore(cutoff) => (None, None, Some(cutoff)),
+    };
+    let requeued: Vec<(Id,)> = sqlx::query_as(
         "UPDATE jobs
          SET status = 'queued', worker = NULL, heartbeat_at = NULL,
              step = COALESCE(checkpoint_step, 0),
-             progress = CASE WHEN total_steps > 0
-                             THEN MIN(1.0, CAST(COALESCE(checkpoint_step, 0) AS REAL) / total_steps)
-                             ELSE 0 END
-         WHERE status = 'running' AND (?1 IS NULL OR id = ?1)",
+             progress = CASE WHEN total_steps <= 0 THEN 0
+                             WHEN COALESCE(checkpoint_step, 0) >= total_steps THEN 1.0
+                             ELSE CAST(COALESCE(checkpoint_step, 0) AS DOUBLE PRECISION) / total_steps
+                        END
+         WHERE status = 'running' AND ($1 IS NULL OR id = $1) AND ($2 IS NULL OR attempts = $2)
+           AND ($3 IS NULL OR heartbeat_at IS NULL OR heartbeat_at < $3)
+         RETURNING id",
     )
-    .bind(job)
-    .execute(&mut *connection)
-    .await?
-    .rows_affected();
-    Ok(requeued)
+    .bind(id)
+    .bind(attempt)
+    .bind(cutoff)
+    .fetch_all(&mut *connection)
+    .await?;
+    for (job,) in &requeued {
+        sqlx::query(
+            "DELETE FROM job_metrics
+             WHERE job_id = $1
+               AND step > COALESCE((SELECT checkpoint_step FROM jobs WHERE id = $1), 0)",
+        )
+        .bind(*job)
+        .execute(&mut *connection)
+        .await?;
+    }
+    Ok(requeued.into_iter().map(|(id,)| id).collect())
 }
 
 /// SQLite stores NaN as NULL, which the NOT NULL columns refuse.

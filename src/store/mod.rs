@@ -1,12 +1,20 @@
-//! Persistent state: one SQLite database under the data dir, plus files named by row ids
-//! ([`files`] has the layout). Rows are the truth: a file is written (to a temporary name, then
+//! Persistent state: a database (SQLite under the data dir by default, or a shared PostgreSQL
+//! server), plus files named by row ids ([`files`] has the layout). Rows are the truth: a file is written (to a temporary name, then
 //! renamed) before the transaction that adds its row commits, and removed after the one that
 //! deletes its row, so a row never points at a missing or half-written file; files without rows
 //! are swept at start-up.
 //!
 //! Each change is one transaction or one statement. The connection settings the rest relies on
-//! (WAL, foreign keys, busy timeout) are read back on every new connection, and a connection
-//! where one did not take effect is refused.
+//! (WAL, foreign keys, busy timeout) are read back on every new SQLite connection, and a
+//! connection where one did not take effect is refused.
+//!
+//! One set of store functions serves both databases through sqlx's `Any` driver: the queries
+//! are written once in the SQL both speak (`$N` parameters, `||`, `CASE`, `RETURNING`), and
+//! the two places where they differ (the job claim's row locking, and the SQLite pragmas) branch
+//! on [`Backend`]. Two pools behind an enum, or generic code over `sqlx::Database`, would have
+//! written every query and every row decoder twice (or behind trait bounds longer than the
+//! query) for the same SQL; `Any` costs a narrower set of column types (integers are BIGINT,
+//! flags are 0/1 integers, ids and timestamps are TEXT on both), which this schema already was.
 
 pub mod cache;
 pub mod checkpoints;
@@ -20,8 +28,8 @@ pub mod scenes;
 use std::path::Path;
 use std::time::Duration;
 
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Connection, SqliteConnection, SqlitePool};
+use sqlx::any::AnyPoolOptions;
+use sqlx::{AnyConnection, AnyPool, Connection, Executor};
 
 pub use error::StoreError;
 pub use files::DataDir;
@@ -31,40 +39,101 @@ pub use id::Id;
 pub const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
 const MAX_CONNECTIONS: u32 = 8;
 
+/// How long a PostgreSQL connection attempt may take before start-up gives up.
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Which database the store runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// `hausr.sqlite` in the data dir: one process.
+    Sqlite,
+    /// A PostgreSQL server shared by API servers and workers on any machine.
+    Postgres,
+}
+
+impl Backend {
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Sqlite => "SQLite",
+            Backend::Postgres => "PostgreSQL",
+        }
+    }
+}
+
 /// The database and the data dir. Cheap to clone.
 #[derive(Debug, Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
     dir: DataDir,
+    backend: Backend,
 }
 
 impl Store {
-    /// Opens (creating if needed) the data dir and its database, checks the connection
+    /// Opens (creating if needed) the data dir and its SQLite database, checks the connection
     /// settings and runs the migrations.
     pub async fn open(data_dir: &Path) -> Result<Store, StoreError> {
+        sqlx::any::install_default_drivers();
         let dir = DataDir::create(data_dir)?;
-        let options = SqliteConnectOptions::new()
-            .filename(dir.database())
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            // With WAL, NORMAL loses no committed transaction on a process crash, only on
-            // power loss; FULL would sync on every progress report.
-            .synchronous(SqliteSynchronous::Normal)
-            .foreign_keys(true)
-            .busy_timeout(BUSY_TIMEOUT);
-        let pool = SqlitePoolOptions::new()
+        let pool = AnyPoolOptions::new()
             .max_connections(MAX_CONNECTIONS)
             .after_connect(|connection, _| {
-                Box::pin(async move { check_settings(connection).await })
+                Box::pin(async move { sqlite_settings(connection).await })
             })
-            .connect_with(options)
+            .connect(&sqlite_url(&dir.database()))
             .await?;
         sqlx::migrate!("./migrations").run(&pool).await?;
-        Ok(Store { pool, dir })
+        Ok(Store {
+            pool,
+            dir,
+            backend: Backend::Sqlite,
+        })
     }
 
-    pub fn pool(&self) -> &SqlitePool {
+    /// Connects to the PostgreSQL database at `url` and runs its migrations; files stay under
+    /// `data_dir`. The error names the database and the URL without its password.
+    pub async fn open_postgres(url: &str, data_dir: &Path) -> Result<Store, StoreError> {
+        sqlx::any::install_default_drivers();
+        let dir = DataDir::create(data_dir)?;
+        let unreachable = |e: sqlx::Error| {
+            StoreError::Unreachable(format!(
+                "PostgreSQL at {} is unreachable: {e}",
+                redact_url(url)
+            ))
+        };
+        let pool = AnyPoolOptions::new()
+            .max_connections(MAX_CONNECTIONS)
+            .acquire_timeout(CONNECT_TIMEOUT)
+            .connect(url)
+            .await
+            .map_err(unreachable)?;
+        sqlx::migrate!("./migrations/postgres").run(&pool).await?;
+        Ok(Store {
+            pool,
+            dir,
+            backend: Backend::Postgres,
+        })
+    }
+
+    /// SQLite by default, PostgreSQL when `database_url` is a `postgres://` URL.
+    pub async fn connect(database_url: Option<&str>, data_dir: &Path) -> Result<Store, StoreError> {
+        match database_url.filter(|u| !u.is_empty()) {
+            None => Store::open(data_dir).await,
+            Some(url) if url.starts_with("postgres://") || url.starts_with("postgresql://") => {
+                Store::open_postgres(url, data_dir).await
+            }
+            Some(url) => Err(StoreError::Unreachable(format!(
+                "unsupported database URL {} (expected postgres://…, or none for SQLite in the data dir)",
+                redact_url(url)
+            ))),
+        }
+    }
+
+    pub fn pool(&self) -> &AnyPool {
         &self.pool
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.backend
     }
 
     pub fn dir(&self) -> &DataDir {
@@ -115,8 +184,55 @@ impl Store {
     }
 }
 
+/// `sqlite://` URL of a database file, created if missing. The path is percent-encoded where
+/// a URL would read it otherwise.
+fn sqlite_url(path: &Path) -> String {
+    let mut url = String::from("sqlite://");
+    for c in path.to_string_lossy().chars() {
+        match c {
+            '%' | '?' | '#' | ' ' => url.push_str(&format!("%{:02X}", c as u32)),
+            c => url.push(c),
+        }
+    }
+    url.push_str("?mode=rwc");
+    url
+}
+
+/// `url` with its password replaced by `***`, for error messages and logs.
+pub fn redact_url(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return url.to_owned();
+    };
+    let (authority, path) = rest.split_at(rest.find('/').unwrap_or(rest.len()));
+    match authority.rsplit_once('@') {
+        Some((userinfo, host)) => match userinfo.split_once(':') {
+            Some((user, _password)) => format!("{scheme}://{user}:***@{host}{path}"),
+            None => format!("{scheme}://{userinfo}@{host}{path}"),
+        },
+        None => url.to_owned(),
+    }
+}
+
+/// Sets the pragmas hausr depends on (the `Any` driver takes a URL, which cannot carry them),
+/// then reads them back: a mismatch refuses the connection.
+async fn sqlite_settings(connection: &mut AnyConnection) -> Result<(), sqlx::Error> {
+    // With WAL, NORMAL loses no committed transaction on a process crash, only on power loss;
+    // FULL would sync on every progress report.
+    connection
+        .execute(
+            format!(
+                "PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL; PRAGMA foreign_keys = ON;
+                 PRAGMA busy_timeout = {}",
+                BUSY_TIMEOUT.as_millis()
+            )
+            .as_str(),
+        )
+        .await?;
+    check_settings(connection).await
+}
+
 /// Reads back the settings hausr depends on; a mismatch refuses the connection.
-async fn check_settings(connection: &mut SqliteConnection) -> Result<(), sqlx::Error> {
+async fn check_settings(connection: &mut AnyConnection) -> Result<(), sqlx::Error> {
     let refuse = |what: String| Err(sqlx::Error::Configuration(what.into()));
     let (journal_mode,): (String,) = sqlx::query_as("PRAGMA journal_mode")
         .fetch_one(&mut *connection)
@@ -145,6 +261,24 @@ async fn check_settings(connection: &mut SqliteConnection) -> Result<(), sqlx::E
 /// Now as RFC 3339 UTC with milliseconds, the one timestamp format in the database.
 pub fn now() -> String {
     chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Millis, true)
+}
+
+/// An integer column as a narrower type (`Any` decodes integers as `i64`).
+pub(crate) fn int_column<T: TryFrom<i64>>(
+    row: &sqlx::any::AnyRow,
+    column: &str,
+) -> Result<T, sqlx::Error> {
+    use sqlx::Row;
+    let value: i64 = row.try_get(column)?;
+    T::try_from(value).map_err(|_| {
+        sqlx::Error::Decode(format!("column {column}: {value} is out of range").into())
+    })
+}
+
+/// A 0/1 flag column (both databases store flags as integers).
+pub(crate) fn flag_column(row: &sqlx::any::AnyRow, column: &str) -> Result<bool, sqlx::Error> {
+    use sqlx::Row;
+    Ok(row.try_get::<i64, _>(column)? != 0)
 }
 
 /// Parses a JSON column, naming it when it does not parse.

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use serde::Serialize;
-use sqlx::sqlite::SqliteRow;
+use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 use super::{files, now, parsed_column, Id, Store, StoreError};
@@ -74,15 +74,15 @@ pub struct SceneRecord {
     pub created_at: String,
 }
 
-impl FromRow<'_, SqliteRow> for SceneRecord {
-    fn from_row(row: &SqliteRow) -> Result<Self, sqlx::Error> {
+impl FromRow<'_, AnyRow> for SceneRecord {
+    fn from_row(row: &AnyRow) -> Result<Self, sqlx::Error> {
         let source: String = row.try_get("source_format")?;
         Ok(SceneRecord {
             id: row.try_get("id")?,
             name: row.try_get("name")?,
-            states: row.try_get("states")?,
-            view_width: row.try_get("view_width")?,
-            view_height: row.try_get("view_height")?,
+            states: super::int_column(row, "states")?,
+            view_width: super::int_column(row, "view_width")?,
+            view_height: super::int_column(row, "view_height")?,
             unreachable_pairs: row.try_get::<i64, _>("unreachable_pairs")? as u64,
             blocked_moves: row.try_get::<i64, _>("blocked_moves")? as u64,
             source_format: parsed_column("source_format", &source, SceneSource::parse)
@@ -123,14 +123,14 @@ impl Store {
         let inserted = sqlx::query_as::<_, SceneRecord>(
             "INSERT INTO scenes (id, name, states, view_width, view_height, unreachable_pairs,
                                  blocked_moves, source_format, file_bytes, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)
              RETURNING *",
         )
         .bind(id)
         .bind(scene.name())
         .bind(scene.len() as i64)
-        .bind(width)
-        .bind(height)
+        .bind(i64::from(width))
+        .bind(i64::from(height))
         .bind(scene.distances().unreachable_pairs() as i64)
         .bind(scene.blocked_moves() as i64)
         .bind(source.name())
@@ -155,7 +155,7 @@ impl Store {
     }
 
     pub async fn scene(&self, id: Id) -> Result<SceneRecord, StoreError> {
-        sqlx::query_as("SELECT * FROM scenes WHERE id = ?")
+        sqlx::query_as("SELECT * FROM scenes WHERE id = $1")
             .bind(id)
             .fetch_optional(self.pool())
             .await?
@@ -174,15 +174,15 @@ impl Store {
     pub async fn delete_scene(&self, id: Id) -> Result<(), StoreError> {
         let mut tx = self.pool().begin().await?;
         let goal_images: Vec<(Id,)> =
-            sqlx::query_as("SELECT id FROM goals WHERE scene_id = ? AND has_image = 1")
+            sqlx::query_as("SELECT id FROM goals WHERE scene_id = $1 AND has_image = 1")
                 .bind(id)
                 .fetch_all(&mut *tx)
                 .await?;
         // One statement decides, so a job submitted concurrently either lands first (and
         // blocks the delete) or fails its foreign key.
         let deleted = sqlx::query(
-            "DELETE FROM scenes WHERE id = ?1 AND NOT EXISTS (
-                 SELECT 1 FROM jobs WHERE scene_id = ?1 AND status IN ('queued', 'running'))",
+            "DELETE FROM scenes WHERE id = $1 AND NOT EXISTS (
+                 SELECT 1 FROM jobs WHERE scene_id = $1 AND status IN ('queued', 'running'))",
         )
         .bind(id)
         .execute(&mut *tx)
@@ -190,7 +190,7 @@ impl Store {
         .rows_affected();
         if deleted == 0 {
             let (active,): (i64,) = sqlx::query_as(
-                "SELECT COUNT(*) FROM jobs WHERE scene_id = ? AND status IN ('queued', 'running')",
+                "SELECT COUNT(*) FROM jobs WHERE scene_id = $1 AND status IN ('queued', 'running')",
             )
             .bind(id)
             .fetch_one(&mut *tx)
