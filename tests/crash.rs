@@ -7,15 +7,13 @@
 //! The server is started with `--addr 127.0.0.1:0` and prints the address it got on stdout.
 //! Cancelling a running job is covered in `tests/api.rs`.
 
-use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+mod common;
 
+use std::path::Path;
+use std::time::Instant;
+
+use common::process::{ended, Process, Spawn};
 use hausr::scene::render::{generate, RenderOptions};
-use reqwest::blocking::Client;
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
@@ -33,153 +31,27 @@ fn tiny_zip() -> Vec<u8> {
     std::fs::read(path).unwrap()
 }
 
-/// A `hausr serve` process. Dropping it kills the process, so a failing test leaves no server
-/// behind.
-struct Server {
-    child: Child,
-    url: String,
-    /// Everything the process has written on stdout (its log), for failure messages.
-    log: Arc<Mutex<String>>,
-    http: Client,
-}
-
-impl Server {
-    fn start(data_dir: &Path) -> Server {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_hausr"))
-            .args([
-                "serve",
-                "--addr",
-                "127.0.0.1:0",
-                "--workers",
-                "1",
-                "--no-demo",
-            ])
-            .arg("--data-dir")
-            .arg(data_dir)
-            // A directory that does not exist: no web page, wherever the test runs from.
-            .arg("--static-dir")
-            .arg(data_dir.join("no-static"))
-            .env("RUST_LOG", "hausr=info")
-            .env("NO_COLOR", "1")
-            .env_remove("HAUSR_API_TOKEN")
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("hausr starts");
-        let stdout = child.stdout.take().unwrap();
-        let log = Arc::new(Mutex::new(String::new()));
-        let (found, address) = mpsc::channel();
-        let sink = log.clone();
-        // Drains stdout for the process's whole life: a full pipe would block its logging.
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                if let Some(url) = line.strip_prefix("hausr listening on ") {
-                    let _ = found.send(url.trim().to_owned());
-                }
-                let mut log = sink.lock().unwrap();
-                log.push_str(&line);
-                log.push('\n');
-            }
-        });
-        let url = match address.recv_timeout(Duration::from_secs(120)) {
-            Ok(url) => url,
-            Err(_) => {
-                let _ = child.kill();
-                panic!(
-                    "the server printed no address; its output:\n{}",
-                    log.lock().unwrap()
-                );
-            }
-        };
-        let server = Server {
-            child,
-            url,
-            log,
-            http: Client::builder()
-                .timeout(Duration::from_secs(60))
-                .build()
-                .unwrap(),
-        };
-        assert!(server.healthy(), "{}", server.log());
-        server
-    }
-
-    fn log(&self) -> String {
-        self.log.lock().unwrap().clone()
-    }
-
-    fn get(&self, path: &str) -> reqwest::blocking::Response {
-        self.http
-            .get(format!("{}{path}", self.url))
-            .send()
-            .unwrap_or_else(|e| panic!("GET {path}: {e}\n{}", self.log()))
-    }
-
-    fn get_json(&self, path: &str) -> Value {
-        let response = self.get(path);
-        assert_eq!(response.status(), StatusCode::OK, "GET {path}");
-        response.json().unwrap()
-    }
-
-    fn post(&self, path: &str, content_type: &str, body: Vec<u8>) -> reqwest::blocking::Response {
-        self.http
-            .post(format!("{}{path}", self.url))
-            .header("content-type", content_type)
-            .body(body)
-            .send()
-            .unwrap_or_else(|e| panic!("POST {path}: {e}\n{}", self.log()))
-    }
-
-    /// POSTs JSON and expects `status`; returns the body.
-    fn post_json(&self, path: &str, body: &Value, status: StatusCode) -> Value {
-        let response = self.post(path, "application/json", body.to_string().into_bytes());
-        assert_eq!(response.status(), status, "POST {path} {body}");
-        response.json().unwrap()
-    }
-
-    fn healthy(&self) -> bool {
-        let health = self.get("/healthz");
-        health.status() == StatusCode::OK && health.json::<Value>().unwrap()["status"] == "ok"
-    }
-
-    /// Polls the job until `done` holds.
-    fn wait_for_job(&self, job: &str, done: impl Fn(&Value) -> bool) -> Value {
-        let deadline = Instant::now() + Duration::from_secs(300);
-        loop {
-            let current = self.get_json(&format!("/jobs/{job}"));
-            if done(&current) {
-                return current;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "job never got there: {current}\n{}",
-                self.log()
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-
-    /// SIGKILL (what `Child::kill` sends on Unix): no handler runs, nothing is flushed.
-    fn kill(mut self) {
-        self.child.kill().expect("the server can be killed");
-        self.child.wait().expect("the killed server is reaped");
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn ended(job: &Value) -> bool {
-    matches!(
-        job["status"].as_str(),
-        Some("succeeded" | "failed" | "cancelled")
+/// A `hausr serve` process on `data_dir` (see [`common::process`]).
+fn start_server(data_dir: &Path) -> Process {
+    let server = Spawn::new(
+        "hausr serve",
+        &[
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--workers",
+            "1",
+            "--no-demo",
+        ],
     )
+    .arg("--data-dir")
+    .arg(data_dir)
+    // A directory that does not exist: no web page, wherever the test runs from.
+    .arg("--static-dir")
+    .arg(data_dir.join("no-static"))
+    .start();
+    assert!(server.healthy(), "{}", server.log());
+    server
 }
 
 /// Network sizes that train in seconds on two cores.
@@ -191,7 +63,7 @@ fn tiny_net() -> Value {
 fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothing() {
     let started = Instant::now();
     let data = tempfile::tempdir().unwrap();
-    let server = Server::start(data.path());
+    let server = start_server(data.path());
 
     let scene = server.post("/scenes", "application/zip", tiny_zip());
     assert_eq!(scene.status(), StatusCode::CREATED);
@@ -256,7 +128,7 @@ fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothin
     );
     server.kill();
 
-    let server = Server::start(data.path());
+    let server = start_server(data.path());
     assert!(
         server.log().contains("back in the queue"),
         "start-up requeues the job:\n{}",

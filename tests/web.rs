@@ -10,14 +10,15 @@
 //! Without the browser the test fails and says what to install; `HAUSR_SKIP_BROWSER=1` skips
 //! it instead. `HAUSR_CHROMIUM` and `HAUSR_CHROMEDRIVER` override where they are looked for.
 
+mod common;
 #[path = "e2e/webdriver.rs"]
 mod webdriver;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use common::process::{Process, Spawn};
 use hausr::scene::render::{generate, RenderOptions};
-use hausr::server::{self, RunningServer, ServeConfig};
 use serde_json::{json, Value};
 use webdriver::{Browser, ENTER};
 
@@ -73,53 +74,52 @@ fn tiny_files(dir: &Path) -> (PathBuf, PathBuf) {
 }
 
 /// The real server on a free port over a fresh data dir, serving `static/`.
+/// A `hausr serve` process (see [`common::process`]) on a data dir of its own.
 struct Server {
-    runtime: Option<tokio::runtime::Runtime>,
-    server: Option<RunningServer>,
+    process: Process,
     url: String,
-    http: reqwest::blocking::Client,
     token: Option<String>,
     _data: tempfile::TempDir,
 }
 
 impl Server {
     fn start(workers: usize, token: Option<&str>) -> Server {
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .unwrap();
         let data = tempfile::tempdir().unwrap();
-        let config = ServeConfig {
-            addr: "127.0.0.1:0".parse().unwrap(),
-            data_dir: data.path().to_path_buf(),
-            workers,
-            job_threads: Some(1),
-            api_token: token.map(str::to_owned),
-            static_dir: Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("static")),
-            demo_scene: false,
-            shutdown_grace: Duration::from_secs(20),
-            ..ServeConfig::default()
-        };
-        let server = runtime
-            .block_on(server::start(config))
-            .expect("the server starts");
-        let url = server.url();
+        let mut spawn = Spawn::new(
+            "hausr serve",
+            &[
+                "serve",
+                "--addr",
+                "127.0.0.1:0",
+                "--no-demo",
+                "--job-threads",
+                "1",
+            ],
+        )
+        .arg("--workers")
+        .arg(workers.to_string())
+        .arg("--data-dir")
+        .arg(data.path())
+        .arg("--static-dir")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("static"));
+        if let Some(token) = token {
+            spawn = spawn.env("HAUSR_API_TOKEN", token);
+        }
+        let process = spawn.start();
+        let url = process.url.clone();
         Server {
-            runtime: Some(runtime),
-            server: Some(server),
+            process,
             url,
-            http: reqwest::blocking::Client::builder()
-                .timeout(Duration::from_secs(60))
-                .build()
-                .unwrap(),
             token: token.map(str::to_owned),
             _data: data,
         }
     }
 
     fn request(&self, method: reqwest::Method, path: &str) -> reqwest::blocking::RequestBuilder {
-        let builder = self.http.request(method, format!("{}{path}", self.url));
+        let builder = self
+            .process
+            .http
+            .request(method, format!("{}{path}", self.url));
         match &self.token {
             Some(token) => builder.bearer_auth(token),
             None => builder,
@@ -186,30 +186,13 @@ impl Server {
         }
     }
 
-    fn stop(mut self) {
-        if let Some(server) = self.server.take() {
-            self.runtime
-                .as_ref()
-                .unwrap()
-                .block_on(server.shutdown())
-                .expect("the server shuts down cleanly");
-        }
-    }
-}
-
-impl Drop for Server {
-    /// After a failed assertion: stop the server (running jobs checkpoint and stop) without
-    /// hanging on a job that will not.
-    fn drop(&mut self) {
-        let Some(runtime) = self.runtime.take() else {
-            return;
-        };
-        if let Some(server) = self.server.take() {
-            let _ = runtime.block_on(async {
-                tokio::time::timeout(Duration::from_secs(30), server.shutdown()).await
-            });
-        }
-        runtime.shutdown_timeout(Duration::from_secs(5));
+    /// SIGTERM: running jobs checkpoint and stop, then the process exits cleanly.
+    fn stop(self) {
+        let status = self.process.stop(Duration::from_secs(40));
+        assert!(
+            status.is_some_and(|s| s.success()),
+            "the server shuts down cleanly: {status:?}"
+        );
     }
 }
 

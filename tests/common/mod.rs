@@ -3,6 +3,8 @@
 //! binary uses part of it.
 #![allow(dead_code)]
 
+pub mod process;
+
 use std::sync::{Arc, OnceLock};
 
 use anyhow::Context;
