@@ -7,12 +7,12 @@ SHELL := /bin/bash
 VENV := .venv
 TORCH_LIB := $(VENV)/lib/python3.11/site-packages/torch/lib/libtorch.so
 PYTHON ?= python3
-DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core
+DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core postgresql
 ADDR ?= 127.0.0.1:8080
 DATA_DIR ?= data
 CARGO_TEST_FLAGS ?= --no-fail-fast
 
-.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis
+.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster
 
 run: deps venv
 	cargo build --release
@@ -21,6 +21,11 @@ run: deps venv
 test: deps venv
 	cargo test $(CARGO_TEST_FLAGS)
 	VENV=$(VENV) bash tests/schemathesis.sh
+	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
+
+# The tests on real servers: a throwaway PostgreSQL for the store's tests and the cluster test.
+cluster: deps venv
+	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
 
 # Fuzzes a live server against openapi.yaml (installs schemathesis into the venv if missing).
 schemathesis: deps venv
@@ -34,7 +39,7 @@ bench: deps venv
 	cargo run --release -- bench train
 
 # Debian packages: HDF5 for the Zhu et al. scene dumps; Chromium and its driver for the web
-# page's end-to-end test.
+# page's end-to-end test; PostgreSQL for the shared store's tests (tests/cluster.sh).
 deps:
 	@missing=""; for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \

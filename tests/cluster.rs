@@ -1,0 +1,376 @@
+//! hausr across processes on real servers: one API server (`serve --workers 0`) and two
+//! `hausr worker` processes sharing a PostgreSQL database and a data dir, one worker killed
+//! with SIGKILL mid-training; two `/act` replicas answering alike; and unreachable databases
+//! refused at start-up.
+//!
+//! The PostgreSQL server is started (and stopped) by `tests/cluster.sh`, which exports
+//! `HAUSR_TEST_DATABASE_URL`; each test makes a database of its own on it. Without that
+//! variable the tests that need it say so and pass, unless `HAUSR_REQUIRE_SERVERS=1` (the
+//! script sets it), where they fail.
+
+mod common;
+
+use std::collections::{HashMap, HashSet};
+use std::time::{Duration, Instant};
+
+use base64::Engine;
+use common::process::{collect_events, ended, Process, Spawn};
+use reqwest::StatusCode;
+use serde_json::{json, Value};
+
+/// A new database on the test server, or `None` (with a note) when there is no server.
+fn fresh_database() -> Option<String> {
+    let Some(base) = std::env::var("HAUSR_TEST_DATABASE_URL")
+        .ok()
+        .filter(|u| !u.is_empty())
+    else {
+        assert!(
+            std::env::var("HAUSR_REQUIRE_SERVERS").is_err(),
+            "HAUSR_REQUIRE_SERVERS is set but HAUSR_TEST_DATABASE_URL is not"
+        );
+        eprintln!("skipped: no PostgreSQL (run tests/cluster.sh)");
+        return None;
+    };
+    let name = format!("hausr_cluster_{}", uuid::Uuid::new_v4().simple());
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    runtime.block_on(async {
+        sqlx::any::install_default_drivers();
+        let admin = sqlx::AnyPool::connect(&base)
+            .await
+            .expect("HAUSR_TEST_DATABASE_URL is reachable");
+        sqlx::query(&format!("CREATE DATABASE {name}"))
+            .execute(&admin)
+            .await
+            .unwrap();
+        admin.close().await;
+    });
+    let (server, _) = base.rsplit_once('/').unwrap();
+    Some(format!("{server}/{name}"))
+}
+
+/// The `tiny` layout (40 states) at 64×48, as a native zip.
+fn tiny_zip() -> Vec<u8> {
+    let scene = common::tiny_scene();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tiny.zip");
+    scene.save(&path).expect("the scene saves");
+    std::fs::read(path).unwrap()
+}
+
+/// `hausr serve --workers 0` on the shared store.
+fn api_server(name: &str, database: &str, data: &std::path::Path) -> Process {
+    Spawn::new(
+        name,
+        &[
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--workers",
+            "0",
+            "--no-demo",
+        ],
+    )
+    .arg("--data-dir")
+    .arg(data)
+    .arg("--static-dir")
+    .arg(data.join("no-static"))
+    .arg("--act-device")
+    .arg("cpu")
+    .arg("--act-precision")
+    .arg("f32")
+    .env("DATABASE_URL", database)
+    .start()
+}
+
+/// `hausr worker` with a short lease, so a killed worker's job is back in seconds.
+fn worker(name: &str, database: &str, data: &std::path::Path) -> Process {
+    Spawn::new(
+        name,
+        &[
+            "worker",
+            "--lease-s",
+            "3",
+            "--heartbeat-s",
+            "0.5",
+            "--idle-poll-s",
+            "0.5",
+            "--job-threads",
+            "1",
+        ],
+    )
+    .arg("--data-dir")
+    .arg(data)
+    .arg("--database-url")
+    .arg(database)
+    .start()
+}
+
+fn metrics_role(process: &Process) -> String {
+    let text = process.get("/metrics").text().unwrap();
+    text.lines()
+        .find(|l| l.starts_with("hausr_process{"))
+        .unwrap_or_else(|| {
+            panic!(
+                "no hausr_process line in {}'s /metrics:\n{text}",
+                process.name()
+            )
+        })
+        .to_owned()
+}
+
+const STEPS: u64 = 2000;
+const REPORT_EVERY: u64 = 200;
+const CHECKPOINT_EVERY: u64 = 400;
+
+#[test]
+fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act_replicas_agree() {
+    let Some(database) = fresh_database() else {
+        return;
+    };
+    let started = Instant::now();
+    let data = tempfile::tempdir().unwrap();
+    let api = api_server("api", &database, data.path());
+    let workers = [
+        worker("worker-a", &database, data.path()),
+        worker("worker-b", &database, data.path()),
+    ];
+    assert!(
+        metrics_role(&api).contains("role=\"api\""),
+        "{}",
+        metrics_role(&api)
+    );
+    assert!(metrics_role(&api).contains("database=\"PostgreSQL\""));
+    for w in &workers {
+        assert!(
+            metrics_role(w).contains("role=\"worker\""),
+            "{}",
+            metrics_role(w)
+        );
+        // A worker serves no API.
+        assert_eq!(w.get("/scenes").status(), StatusCode::NOT_FOUND);
+    }
+
+    let scene = api.post("/scenes", "application/zip", tiny_zip());
+    assert_eq!(scene.status(), StatusCode::CREATED);
+    let scene: Value = scene.json().unwrap();
+    let scene_id = scene["id"].as_str().unwrap().to_owned();
+    for state in [3, 10] {
+        api.post_json(
+            &format!("/scenes/{scene_id}/goals"),
+            &json!({"state": state}),
+            StatusCode::CREATED,
+        );
+    }
+
+    // Six small training jobs; each one's event stream is read on the API server, which runs
+    // none of them.
+    let mut jobs = Vec::new();
+    let mut streams = HashMap::new();
+    for _ in 0..6 {
+        let job = api.post_json(
+            "/jobs",
+            &json!({"kind": "train", "scene": scene_id, "config": {
+                "steps": STEPS, "resolution": 36, "agents": 8, "device": "cpu", "threads": 1,
+                "report_every": REPORT_EVERY, "checkpoint_every": CHECKPOINT_EVERY,
+                "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}}}),
+            StatusCode::ACCEPTED,
+        );
+        let id = job["id"].as_str().unwrap().to_owned();
+        streams.insert(
+            id.clone(),
+            collect_events(&api.http, format!("{}/jobs/{id}/events", api.url)),
+        );
+        jobs.push(id);
+    }
+
+    // Kill whichever worker first holds a job that has a checkpoint and is not finished.
+    let pid_names: HashMap<String, usize> = workers
+        .iter()
+        .enumerate()
+        .map(|(i, w)| (format!("worker-{}-0", w.pid()), i))
+        .collect();
+    let deadline = Instant::now() + Duration::from_secs(300);
+    let (victim, killed_job, checkpointed) = loop {
+        let listing = api.get_json("/jobs?status=running");
+        let found = listing["jobs"].as_array().unwrap().iter().find_map(|job| {
+            let step = job["checkpoint_step"].as_u64()?;
+            let worker = pid_names.get(job["worker"].as_str()?)?;
+            (step > 0 && step + 2 * CHECKPOINT_EVERY <= STEPS)
+                .then(|| (*worker, job["id"].as_str().unwrap().to_owned(), step))
+        });
+        if let Some(found) = found {
+            break found;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no job got to a checkpoint:\n{}",
+            api.log()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let [a, b] = workers;
+    let (killed, survivor) = if victim == 0 { (a, b) } else { (b, a) };
+    eprintln!(
+        "{:?} in: killing {} while job {killed_job} has a checkpoint at step {checkpointed}",
+        started.elapsed(),
+        killed.name()
+    );
+    killed.kill();
+
+    for id in &jobs {
+        let job = api.wait_for_job(id, ended);
+        assert_eq!(job["status"], "succeeded", "{job}\n{}", survivor.log());
+    }
+    eprintln!("{:?} in: all six jobs succeeded", started.elapsed());
+
+    // Exactly once: one checkpoint per job, every job run once except the killed one, which
+    // ran twice (the second time on the survivor, the only worker left).
+    let checkpoints = api.get_json("/checkpoints?limit=100");
+    let owners: Vec<&str> = checkpoints["checkpoints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["job"].as_str().unwrap())
+        .collect();
+    assert_eq!(owners.len(), 6, "{checkpoints}");
+    assert_eq!(owners.iter().collect::<HashSet<_>>().len(), 6);
+    for id in &jobs {
+        let job = api.get_json(&format!("/jobs/{id}"));
+        let expected = if *id == killed_job { 2 } else { 1 };
+        assert_eq!(job["attempts"], expected, "{job}");
+    }
+    assert!(
+        survivor.log().lines().any(|l| l.contains("job started")
+            && l.contains(&killed_job)
+            && l.contains("attempt=2")),
+        "the survivor took over the killed job:\n{}",
+        survivor.log()
+    );
+
+    // Resumed, not restarted: the series continues after the checkpoint it resumed from, and
+    // the second run's first report is past it (from scratch it would be REPORT_EVERY).
+    let killed_row = api.get_json(&format!("/jobs/{killed_job}"));
+    let series = api.get_json(&format!("/jobs/{killed_job}/metrics"));
+    let steps: Vec<u64> = series["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["step"].as_u64().unwrap())
+        .collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    assert!(steps.last() >= Some(&STEPS), "{steps:?}");
+    assert!(
+        steps.iter().any(|&s| s <= checkpointed) && steps.iter().any(|&s| s > checkpointed),
+        "points from both runs: {steps:?}"
+    );
+
+    // The API server's streams saw every job's progress (though another process ran them),
+    // and for the killed job both runs, the second starting past the checkpoint.
+    for id in &jobs {
+        let events = streams.remove(id).unwrap().join().unwrap();
+        let progress: Vec<u64> = events
+            .iter()
+            .filter(|(name, _)| name == "progress")
+            .map(|(_, e)| e["step"].as_u64().unwrap())
+            .collect();
+        assert!(
+            !progress.is_empty(),
+            "job {id}: no progress on the stream: {events:?}"
+        );
+        let last = events.last().unwrap();
+        assert_eq!(
+            (last.0.as_str(), last.1["job"]["status"].as_str()),
+            ("status", Some("succeeded")),
+            "{events:?}"
+        );
+        if *id == killed_job {
+            let second_run = events
+                .iter()
+                .position(|(name, e)| {
+                    name == "status" && e["job"]["attempts"] == 2 && e["job"]["status"] == "running"
+                })
+                .unwrap_or_else(|| panic!("no second run on the stream: {events:?}"));
+            let first_report = events[second_run..]
+                .iter()
+                .find(|(name, _)| name == "progress")
+                .map(|(_, e)| e["step"].as_u64().unwrap())
+                .expect("the second run reported progress");
+            assert!(
+                first_report > checkpointed,
+                "the second run started at {first_report}, before the checkpoint at {checkpointed}: {events:?}"
+            );
+            eprintln!(
+                "killed job: checkpoint at {checkpointed}, second run's first report at {first_report}, {} points in its series ({killed_row})",
+                steps.len()
+            );
+        }
+    }
+
+    // No half checkpoint: every job's checkpoint is registered finished at its full budget
+    // and its weights download.
+    let mut checkpoint_ids = Vec::new();
+    for id in &jobs {
+        let job = api.get_json(&format!("/jobs/{id}"));
+        let checkpoint = job["output_checkpoint"].as_str().unwrap().to_owned();
+        let detail = api.get_json(&format!("/checkpoints/{checkpoint}"));
+        assert_eq!(detail["finished"], true, "{detail}");
+        assert!(detail["steps"].as_u64().unwrap() >= STEPS, "{detail}");
+        let weights = api.get(&format!("/checkpoints/{checkpoint}/weights"));
+        assert_eq!(weights.status(), StatusCode::OK);
+        assert!(!weights.bytes().unwrap().is_empty());
+        checkpoint_ids.push(checkpoint);
+    }
+
+    // Two /act replicas over the same store give the same π for the same request.
+    let replica = api_server("api-2", &database, data.path());
+    let frames: Vec<u8> = (0..4 * 36 * 36).map(|i| (i * 7 % 251) as u8).collect();
+    let frames = base64::engine::general_purpose::STANDARD.encode(&frames);
+    for checkpoint in [&checkpoint_ids[0], &killed_checkpoint(&api, &killed_job)] {
+        let body = json!({"checkpoint": checkpoint, "frames_raw": frames, "goal": {"state": 10}});
+        let answers: Vec<Value> = [&api, &replica]
+            .iter()
+            .map(|server| server.post_json("/act", &body, StatusCode::OK))
+            .collect();
+        assert_eq!(
+            answers[0]["probabilities"], answers[1]["probabilities"],
+            "{answers:?}"
+        );
+        assert_eq!(answers[0]["value"], answers[1]["value"]);
+        assert_eq!(answers[0]["checkpoint"], json!(checkpoint));
+    }
+    eprintln!("cluster test took {:?}", started.elapsed());
+}
+
+fn killed_checkpoint(api: &Process, job: &str) -> String {
+    api.get_json(&format!("/jobs/{job}"))["output_checkpoint"]
+        .as_str()
+        .unwrap()
+        .to_owned()
+}
+
+#[test]
+fn an_unreachable_database_stops_start_up_with_its_name_and_url_without_the_password() {
+    let data = tempfile::tempdir().unwrap();
+    // Nothing listens on the discard port of the loopback: refused at once.
+    let url = "postgres://hausr:s3cret@127.0.0.1:9/hausr";
+    for args in [
+        vec!["serve", "--addr", "127.0.0.1:0", "--no-demo"],
+        vec!["worker"],
+    ] {
+        let (status, output) = Spawn::new(args[0], &args)
+            .arg("--data-dir")
+            .arg(data.path())
+            .arg("--database-url")
+            .arg(url)
+            .run_to_exit(Duration::from_secs(60));
+        assert!(!status.success(), "{args:?}: {output}");
+        assert!(
+            output.contains("PostgreSQL at postgres://hausr:***@127.0.0.1:9/hausr is unreachable"),
+            "{args:?}: {output}"
+        );
+        assert!(!output.contains("s3cret"), "{args:?}: {output}");
+    }
+}
