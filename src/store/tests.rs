@@ -346,3 +346,22 @@ async fn a_scene_in_use_cannot_be_deleted_and_orphans_are_swept() {
     assert!(!orphan_scene.exists() && !temp.exists() && !stray_checkpoint.exists());
     assert!(store.dir().scene_file(live).exists() && kept_checkpoint.exists());
 }
+
+#[tokio::test]
+async fn a_data_dir_whose_path_reads_as_url_syntax_opens_where_it_says() {
+    // The SQLite database is opened by URL: a path with a space, `?`, `#` or `%` must still
+    // name the same file, not a truncated one.
+    let parent = tempfile::tempdir().unwrap();
+    let dir = parent.path().join("a b?c#d%20e");
+    let store = Store::open(&dir).await.unwrap();
+    add_test_scene(&store).await;
+    store.close().await;
+    assert!(dir.join(files::DATABASE_FILE).is_file());
+    assert_eq!(
+        std::fs::read_dir(parent.path()).unwrap().count(),
+        1,
+        "nothing created beside it"
+    );
+    let reopened = Store::open(&dir).await.unwrap();
+    assert_eq!(reopened.scene_count().await.unwrap(), 1);
+}
