@@ -392,6 +392,48 @@ async fn a_cancel_recorded_in_the_database_reaches_the_job_through_its_heartbeat
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_whose_lease_was_taken_over_stops_and_records_nothing() {
+    let h = Harness::new().await;
+    let job = h.submit(JobKind::Train, None).await;
+    let worker = h.worker(Behaviour::RunUntilStopped);
+    let running = tokio::spawn(async move { worker.try_execute_next().await });
+    h.wait_for(job.id, |j| j.checkpoint_step.is_some()).await;
+    // As if this worker had gone quiet past its lease: another process requeues the job and
+    // claims it (attempt 2) while the first run still runs.
+    // (A heartbeat stamped in this very millisecond is not yet expired: try again.)
+    let mut requeued = Vec::new();
+    for _ in 0..100 {
+        requeued = h
+            .store
+            .requeue_expired_leases(Duration::ZERO)
+            .await
+            .unwrap();
+        if !requeued.is_empty() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
+    assert_eq!(requeued, vec![job.id]);
+    let second = h.store.claim_next_job("other", &[]).await.unwrap().unwrap();
+    assert_eq!(second.attempts, 2);
+    // The first run's next heartbeat finds its lease gone: it stops, and its end is not
+    // recorded over the second run's row.
+    let stopped = tokio::time::timeout(Duration::from_secs(5), running)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    assert_eq!(stopped.attempts, 1);
+    let row = h.store.job(job.id).await.unwrap();
+    assert_eq!(
+        (row.status, row.attempts, row.worker.as_deref()),
+        (JobStatus::Running, 2, Some("other"))
+    );
+    assert_eq!(h.queue.running_count(), 0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn shutdown_requeues_running_jobs_and_start_up_requeues_orphans() {
     let mut h = Harness::new().await;
     let job = h.submit(JobKind::Train, None).await;
