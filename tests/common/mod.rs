@@ -1,7 +1,9 @@
 //! What the tests share: the generated tiny scene at a low view size, a network small enough to
-//! train in a second, and the in-process test server. Each test binary uses part of it.
+//! train in a second, the in-process test server and the process harness. Each test binary uses
+//! part of it.
 #![allow(dead_code)]
 
+pub mod process;
 pub mod server;
 
 use std::sync::{Arc, OnceLock};
