@@ -10,25 +10,13 @@ mod common;
 use std::collections::BTreeSet;
 use std::io::{Cursor, Read, Write};
 use std::path::Path;
-use std::sync::OnceLock;
 
 use hausr::server::{self, ServeConfig};
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
 use common::server::TestServer;
-use common::tiny_scene;
-
-/// The tiny scene, saved once as a native zip.
-fn tiny_zip() -> &'static [u8] {
-    static ZIP: OnceLock<Vec<u8>> = OnceLock::new();
-    ZIP.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("tiny.zip");
-        tiny_scene().save(&path).expect("the scene saves");
-        std::fs::read(path).unwrap()
-    })
-}
+use common::{tiny_scene, tiny_zip};
 
 fn png(image: &image::RgbImage) -> Vec<u8> {
     let mut out = Cursor::new(Vec::new());

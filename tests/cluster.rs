@@ -51,15 +51,6 @@ fn fresh_database() -> Option<String> {
     Some(format!("{server}/{name}"))
 }
 
-/// The `tiny` layout (40 states) at 64×48, as a native zip.
-fn tiny_zip() -> Vec<u8> {
-    let scene = common::tiny_scene();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("tiny.zip");
-    scene.save(&path).expect("the scene saves");
-    std::fs::read(path).unwrap()
-}
-
 /// `hausr serve --workers 0` on the shared store.
 fn api_server(name: &str, database: &str, data: &std::path::Path) -> Process {
     Spawn::new(
@@ -153,17 +144,7 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
         assert_eq!(w.get("/scenes").status(), StatusCode::NOT_FOUND);
     }
 
-    let scene = api.post("/scenes", "application/zip", tiny_zip());
-    assert_eq!(scene.status(), StatusCode::CREATED);
-    let scene: Value = scene.json().unwrap();
-    let scene_id = scene["id"].as_str().unwrap().to_owned();
-    for state in [3, 10] {
-        api.post_json(
-            &format!("/scenes/{scene_id}/goals"),
-            &json!({"state": state}),
-            StatusCode::CREATED,
-        );
-    }
+    let scene_id = api.upload_tiny_with_goals(&[3, 10]);
 
     // Six small training jobs; each one's event stream is read on the API server, which runs
     // none of them.

@@ -13,23 +13,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use common::process::{ended, Process, Spawn};
-use hausr::scene::render::{generate, RenderOptions};
 use reqwest::StatusCode;
 use serde_json::{json, Value};
-
-/// The `tiny` layout (40 states) at 64×48, as a native zip.
-fn tiny_zip() -> Vec<u8> {
-    let options = RenderOptions {
-        width: 64,
-        height: 48,
-        ..RenderOptions::default()
-    };
-    let scene = generate("tiny", &options).expect("the tiny layout renders");
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("tiny.zip");
-    scene.save(&path).expect("the scene saves");
-    std::fs::read(path).unwrap()
-}
 
 /// A `hausr serve` process on `data_dir` (see [`common::process`]).
 fn start_server(data_dir: &Path) -> Process {
@@ -65,17 +50,7 @@ fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothin
     let data = tempfile::tempdir().unwrap();
     let server = start_server(data.path());
 
-    let scene = server.post("/scenes", "application/zip", tiny_zip());
-    assert_eq!(scene.status(), StatusCode::CREATED);
-    let scene: Value = scene.json().unwrap();
-    let scene_id = scene["id"].as_str().unwrap().to_owned();
-    for state in [3, 10] {
-        server.post_json(
-            &format!("/scenes/{scene_id}/goals"),
-            &json!({"state": state}),
-            StatusCode::CREATED,
-        );
-    }
+    let scene_id = server.upload_tiny_with_goals(&[3, 10]);
 
     let pretrain = server.post_json(
         "/jobs",

@@ -28,6 +28,17 @@ pub fn tiny_scene() -> Arc<Scene> {
         .clone()
 }
 
+/// The tiny scene, saved once as a native zip.
+pub fn tiny_zip() -> &'static [u8] {
+    static ZIP: OnceLock<Vec<u8>> = OnceLock::new();
+    ZIP.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("tiny.zip");
+        tiny_scene().save(&path).expect("the scene saves");
+        std::fs::read(path).unwrap()
+    })
+}
+
 /// A CPU training run of `steps` frames at 36×36 with 16 agents and a tiny network.
 pub fn tiny_training(steps: u64) -> JobConfig {
     JobConfig {

@@ -173,6 +173,22 @@ impl Process {
             .unwrap_or_else(|e| panic!("{}: POST {path}: {e}\n{}", self.name, self.log()))
     }
 
+    /// Uploads the tiny scene and registers `goals` of it; the scene's id.
+    pub fn upload_tiny_with_goals(&self, goals: &[usize]) -> String {
+        let scene = self.post("/scenes", "application/zip", super::tiny_zip().to_vec());
+        assert_eq!(scene.status(), StatusCode::CREATED, "{}", self.name);
+        let scene: Value = scene.json().unwrap();
+        let id = scene["id"].as_str().unwrap().to_owned();
+        for state in goals {
+            self.post_json(
+                &format!("/scenes/{id}/goals"),
+                &serde_json::json!({ "state": state }),
+                StatusCode::CREATED,
+            );
+        }
+        id
+    }
+
     /// POSTs JSON and expects `status`; returns the body.
     pub fn post_json(&self, path: &str, body: &Value, status: StatusCode) -> Value {
         let response = self.post(path, "application/json", body.to_string().into_bytes());
