@@ -1,0 +1,472 @@
+//! What surfaces look like: wall fixtures (windows, mirrors, pictures, doors) on wall faces,
+//! and the materials of furniture primitives.
+
+use super::furniture::{Mat, Prim};
+use super::geometry::{v3, Dir, Shape, V3};
+use super::world::CellInfo;
+use super::{World, CEILING, MAX_BOUNCES, S};
+use crate::scene::render::plan::Cell;
+use crate::scene::render::textures::{mix, scale, srgb, Rgb};
+
+impl World {
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn wall_surface(
+        &self,
+        wall: usize,
+        front: usize,
+        p: V3,
+        n: V3,
+        d: V3,
+        bounce: u32,
+        dist: f32,
+    ) -> WallLook {
+        let pal = &self.palette;
+        let info = self.info(wall);
+        let zone = self.info(front).zone;
+        let along_z = n.x != 0.0;
+        let (u, face) = if along_z {
+            (p.z, if n.x > 0.0 { 0 } else { 1 })
+        } else {
+            (p.x, if n.z > 0.0 { 2 } else { 3 })
+        };
+        let v = p.y;
+        // Concave corners and the floor and ceiling edges gather shadow.
+        let (fc, fr) = ((front % self.cols) as i64, (front / self.cols) as i64);
+        let mut ao =
+            (1.0 - 0.38 * (-v / 0.12).exp()) * (1.0 - 0.25 * (-(CEILING - v) / 0.12).exp());
+        let cell_u0 = if along_z {
+            fr as f32 * S
+        } else {
+            fc as f32 * S
+        };
+        let (lo, hi) = if along_z {
+            (self.kind(fc, fr - 1), self.kind(fc, fr + 1))
+        } else {
+            (self.kind(fc - 1, fr), self.kind(fc + 1, fr))
+        };
+        if lo.is_wall() {
+            ao *= 1.0 - 0.35 * (-(u - cell_u0) / 0.1).exp();
+        }
+        if hi.is_wall() {
+            ao *= 1.0 - 0.35 * (-(cell_u0 + S - u) / 0.1).exp();
+        }
+        let (g0, g1) = if along_z {
+            (info.group[1], info.group[3])
+        } else {
+            (info.group[0], info.group[2])
+        };
+        let plain = || pal.wall(zone, u, v, face);
+        let framed = |u0: f32, u1: f32, v0: f32, v1: f32, border: f32| -> Option<bool> {
+            if u < u0 || u > u1 || v < v0 || v > v1 {
+                None
+            } else {
+                Some(u < u0 + border || u > u1 - border || v < v0 + border || v > v1 - border)
+            }
+        };
+        let colour = match info.kind {
+            Cell::Window => {
+                let (u0, u1) = (g0 + 0.07, g1 - 0.07);
+                match framed(u0, u1, 0.9, 2.15, 0.05) {
+                    Some(true) => pal.room(zone).ceiling,
+                    Some(false) => {
+                        let rel = u - g0;
+                        let mullion = (rel - S * (rel / S).round()).abs() < 0.015
+                            && rel > 0.1
+                            && rel < g1 - g0 - 0.1;
+                        if mullion || (v - 1.75).abs() < 0.015 {
+                            pal.room(zone).ceiling
+                        } else {
+                            let dl = d.len();
+                            let view = [d.x / dl, d.y / dl, d.z / dl];
+                            let sky = pal.outside(view);
+                            return WallLook::Final(self.fog(scale(sky, 0.95), dist));
+                        }
+                    }
+                    None if v > 0.84 && v < 0.9 && u > u0 - 0.04 && u < u1 + 0.04 => {
+                        scale(pal.room(zone).trim, 1.3)
+                    }
+                    None => plain(),
+                }
+            }
+            Cell::Mirror => match framed(g0 + 0.06, g1 - 0.06, 0.95, 1.95, 0.035) {
+                Some(true) => scale(pal.woods[2], 0.8),
+                Some(false) => {
+                    if bounce >= MAX_BOUNCES {
+                        scale(pal.metal, 0.5)
+                    } else {
+                        let reflected = d.sub(n.mul(2.0 * d.dot(n)));
+                        let origin = p.add(n.mul(1e-3));
+                        let seen = self.trace(origin, reflected, bounce + 1, dist);
+                        return WallLook::Final(mix(
+                            scale(seen, 0.88),
+                            self.fog(pal.metal, dist),
+                            0.08,
+                        ));
+                    }
+                }
+                None => plain(),
+            },
+            Cell::Picture => match framed(g0 + 0.09, g1 - 0.09, 1.15, 1.72, 0.03) {
+                Some(true) => scale(pal.woods[(info.group_id % 3) as usize], 0.7),
+                Some(false) => {
+                    let s = (u - g0 - 0.12) / (g1 - g0 - 0.24);
+                    let t = (v - 1.18) / 0.51;
+                    let id = info.group_id.wrapping_mul(2 + face as u32);
+                    // Flip on the faces where u runs right to left for someone facing the
+                    // wall, so pictures are never mirrored.
+                    pal.art(id, if face == 1 || face == 2 { 1.0 - s } else { s }, t)
+                }
+                None => plain(),
+            },
+            Cell::Door => {
+                let (u0, u1) = (g0 + 0.05, g1 - 0.05);
+                match framed(u0, u1, -1.0, 2.08, 0.06) {
+                    Some(true) => pal.room(zone).skirting,
+                    Some(false) => {
+                        let leaf = pal.wood(1, v, u, info.group_id);
+                        let (pu0, pu1) = (u0 + 0.14, u1 - 0.14);
+                        let in_panel = |v0: f32, v1: f32| u > pu0 && u < pu1 && v > v0 && v < v1;
+                        let edge = |v0: f32, v1: f32| {
+                            in_panel(v0, v1)
+                                && (u < pu0 + 0.02
+                                    || u > pu1 - 0.02
+                                    || v < v0 + 0.02
+                                    || v > v1 - 0.02)
+                        };
+                        let (ku, kv) = (u1 - 0.16, 1.0);
+                        if (u - ku) * (u - ku) + (v - kv) * (v - kv) < 0.03 * 0.03 {
+                            pal.metal
+                        } else if edge(0.2, 0.95) || edge(1.15, 1.9) {
+                            scale(leaf, 0.6)
+                        } else {
+                            leaf
+                        }
+                    }
+                    None => plain(),
+                }
+            }
+            _ => plain(),
+        };
+        WallLook::Lit(colour, ao)
+    }
+
+    /// A primitive's colour at a point, and whether it glows.
+    pub(super) fn prim_surface(&self, prim: &Prim, info: &CellInfo, p: V3, n: V3) -> (Rgb, bool) {
+        let pal = &self.palette;
+        let top = n.y > 0.5;
+        let vertical = n.y.abs() < 0.5;
+        // Coordinate along a vertical face, continuous across a group.
+        let along = if n.x.abs() > 0.5 { p.z } else { p.x };
+        let front = front_normal(info.back);
+        let facing_front = vertical && n.dot(front) > 0.5;
+        let frac = along.rem_euclid(S);
+        let seam = !(0.008..=S - 0.008).contains(&frac);
+        let colour = match prim.mat {
+            Mat::Enamel => scale(pal.enamel, 0.97 + 0.06 * n.y.abs()),
+            Mat::Tub => {
+                let g = info.group;
+                let inset = 0.07;
+                if top
+                    && p.x > g[0] + inset
+                    && p.x < g[2] - inset
+                    && p.z > g[1] + inset
+                    && p.z < g[3] - inset
+                {
+                    let depth = (p.x - g[0]).min(g[2] - p.x).min(p.z - g[1]).min(g[3] - p.z);
+                    mix(
+                        pal.enamel,
+                        scale(srgb(170, 190, 200), 0.8),
+                        (depth * 4.0).min(1.0),
+                    )
+                } else if vertical && (p.y - 0.5).abs() < 0.01 {
+                    scale(pal.enamel, 0.85)
+                } else {
+                    pal.enamel
+                }
+            }
+            Mat::ToiletBowl => {
+                if top {
+                    let (cx, cz) = match prim.shape {
+                        Shape::Cylinder { cx, cz, .. } => (cx, cz),
+                        _ => (p.x, p.z),
+                    };
+                    let r = ((p.x - cx).powi(2) + (p.z - cz).powi(2)).sqrt();
+                    if r > 0.14 {
+                        pal.enamel
+                    } else if r > 0.125 {
+                        scale(pal.enamel, 0.7)
+                    } else {
+                        scale(pal.cushion, 0.9)
+                    }
+                } else {
+                    pal.enamel
+                }
+            }
+            Mat::Basin | Mat::KitchenSinkTop => {
+                let (lo, hi) = match prim.shape {
+                    Shape::Cuboid { lo, hi } => (lo, hi),
+                    _ => (p, p),
+                };
+                let rim = if prim.mat == Mat::Basin { 0.05 } else { 0.07 };
+                let inside =
+                    p.x > lo.x + rim && p.x < hi.x - rim && p.z > lo.z + rim && p.z < hi.z - rim;
+                let body = if prim.mat == Mat::Basin {
+                    pal.enamel
+                } else {
+                    pal.stone(p.x, p.z)
+                };
+                if top && inside {
+                    let edge = (p.x - lo.x - rim)
+                        .min(hi.x - rim - p.x)
+                        .min(p.z - lo.z - rim)
+                        .min(hi.z - rim - p.z);
+                    let bowl = if prim.mat == Mat::Basin {
+                        scale(srgb(185, 200, 210), 0.85)
+                    } else {
+                        scale(pal.metal, 0.75)
+                    };
+                    let drain = {
+                        let (mx, mz) = ((lo.x + hi.x) * 0.5, (lo.z + hi.z) * 0.5);
+                        (p.x - mx).powi(2) + (p.z - mz).powi(2) < 0.02 * 0.02
+                    };
+                    if drain {
+                        srgb(40, 40, 45)
+                    } else {
+                        scale(bowl, 0.8 + 0.2 * (edge * 10.0).min(1.0))
+                    }
+                } else if prim.mat == Mat::KitchenSinkTop && vertical {
+                    pal.stone(along, p.y)
+                } else {
+                    body
+                }
+            }
+            Mat::Chrome => {
+                let k = 0.55 + 0.45 * (n.x * 0.6 + n.z * 0.8).abs();
+                scale(pal.metal, k)
+            }
+            Mat::Cabinet | Mat::Counter => {
+                let wood = prim.mat == Mat::Cabinet;
+                if top {
+                    if wood {
+                        pal.wood(0, p.x, p.z, info.group_id)
+                    } else {
+                        pal.cabinet_paint
+                    }
+                } else {
+                    let body = if wood {
+                        pal.wood(1, p.y, along, info.group_id)
+                    } else {
+                        pal.cabinet_paint
+                    };
+                    if facing_front {
+                        cabinet_front(body, frac, p.y, seam, pal.metal)
+                    } else {
+                        body
+                    }
+                }
+            }
+            Mat::CounterTop => pal.stone(
+                if vertical { along } else { p.x },
+                if vertical { p.y * 3.0 } else { p.z },
+            ),
+            Mat::Fridge => {
+                let body = scale(pal.enamel, 0.95 - 0.08 * (p.y / 1.85));
+                if facing_front {
+                    let g = info.group;
+                    let end = if n.x.abs() > 0.5 { g[1] } else { g[0] };
+                    let rel = along - end;
+                    if (p.y - 1.2).abs() < 0.008 {
+                        scale(body, 0.35)
+                    } else if rel > 0.04
+                        && rel < 0.065
+                        && ((p.y > 1.3 && p.y < 1.6) || (p.y > 0.75 && p.y < 1.1))
+                    {
+                        pal.metal
+                    } else {
+                        body
+                    }
+                } else {
+                    body
+                }
+            }
+            Mat::Stove => {
+                if top {
+                    let (fx, fz) = (p.x.rem_euclid(S) - S * 0.5, p.z.rem_euclid(S) - S * 0.5);
+                    let (bx, bz) = (fx.abs() - 0.12, fz.abs() - 0.12);
+                    let r = (bx * bx + bz * bz).sqrt();
+                    if (r - 0.065).abs() < 0.012 || r < 0.02 {
+                        scale(pal.metal, 0.55)
+                    } else {
+                        srgb(28, 28, 30)
+                    }
+                } else if facing_front {
+                    let f = frac - S * 0.5;
+                    if p.y > 0.15 && p.y < 0.62 && f.abs() < 0.17 {
+                        if p.y > 0.22 && p.y < 0.55 && f.abs() < 0.14 {
+                            srgb(25, 22, 20)
+                        } else {
+                            scale(pal.metal, 0.6)
+                        }
+                    } else if (p.y - 0.78).abs() < 0.025
+                        && ((f + 0.15).rem_euclid(0.1) - 0.05).abs() < 0.018
+                    {
+                        srgb(30, 30, 30)
+                    } else {
+                        pal.metal
+                    }
+                } else {
+                    pal.metal
+                }
+            }
+            Mat::Washer => {
+                let body = pal.enamel;
+                if facing_front {
+                    let f = frac - S * 0.5;
+                    let r = (f * f + (p.y - 0.42).powi(2)).sqrt();
+                    if r < 0.13 {
+                        scale(srgb(60, 75, 95), 0.5 + 0.6 * r / 0.13)
+                    } else if r < 0.165 {
+                        pal.metal
+                    } else if p.y > 0.72 && p.y < 0.82 {
+                        scale(pal.metal, 0.7)
+                    } else {
+                        body
+                    }
+                } else {
+                    body
+                }
+            }
+            Mat::Fabric => pal.fabric(
+                pal.fabric,
+                along + p.z * (top as i32 as f32),
+                p.y + p.x * (top as i32 as f32),
+            ),
+            Mat::Cushion => {
+                let c = pal.fabric(pal.cushion, along, p.y + p.x + p.z);
+                if top && (seam || (p.x.rem_euclid(S) < 0.01 || p.z.rem_euclid(S) < 0.01)) {
+                    scale(c, 0.6)
+                } else {
+                    c
+                }
+            }
+            Mat::Mattress => {
+                let g = info.group;
+                // Sheets near the headboard, a striped blanket over the rest.
+                let from_head = match info.back {
+                    Dir::N => g[3] - p.z,
+                    Dir::S => p.z - g[1],
+                    Dir::E => g[2] - p.x,
+                    Dir::W => p.x - g[0],
+                };
+                if from_head < 0.55 || (vertical && p.y < 0.38) {
+                    pal.fabric(srgb(238, 236, 230), p.x + p.y, p.z)
+                } else {
+                    let stripe = ((from_head * 6.0).floor() as i32) & 1 == 0;
+                    pal.fabric(
+                        if stripe {
+                            pal.blanket
+                        } else {
+                            pal.blanket_stripe
+                        },
+                        p.x + p.y,
+                        p.z,
+                    )
+                }
+            }
+            Mat::Pillow => pal.fabric(srgb(245, 245, 240), p.x, p.z + p.y),
+            Mat::Wood(tone) => {
+                if top {
+                    pal.wood(usize::from(tone), p.x, p.z, info.group_id)
+                } else {
+                    pal.wood(usize::from(tone), p.y, along, info.group_id)
+                }
+            }
+            Mat::Shelf => {
+                if facing_front {
+                    let g = info.group;
+                    let (e0, e1) = if n.x.abs() > 0.5 {
+                        (g[1], g[3])
+                    } else {
+                        (g[0], g[2])
+                    };
+                    let boards = 0.36;
+                    let slot = (p.y / boards).floor();
+                    let above = p.y - slot * boards;
+                    if along < e0 + 0.03 || along > e1 - 0.03 || above < 0.025 || p.y > 1.86 {
+                        pal.wood(1, p.y, along, info.group_id)
+                    } else {
+                        pal.book(along, above - 0.025, slot as i32)
+                            .unwrap_or_else(|| scale(pal.woods[2], 0.45))
+                    }
+                } else {
+                    pal.wood(1, p.y, along, info.group_id)
+                }
+            }
+            Mat::ChairSeat => pal.fabric(pal.chair, along, p.y + p.x + p.z),
+            Mat::Pot => {
+                if top {
+                    srgb(70, 50, 35)
+                } else if p.y > 0.27 {
+                    srgb(150, 75, 50)
+                } else {
+                    srgb(185, 95, 60)
+                }
+            }
+            Mat::Trunk => srgb(95, 70, 45),
+            Mat::Leaves => pal.leaves([p.x, p.y, p.z]),
+            Mat::LampShade => {
+                let k = if n.y < -0.5 {
+                    1.3
+                } else {
+                    0.85 + 0.15 * (p.y - 1.32) / 0.3
+                };
+                return (scale(pal.lamp_colour, k), true);
+            }
+            Mat::DarkMetal => scale(pal.metal, 0.3),
+            Mat::Screen => {
+                if facing_front {
+                    let g = info.group;
+                    let (e0, e1) = if n.x.abs() > 0.5 {
+                        (g[1], g[3])
+                    } else {
+                        (g[0], g[2])
+                    };
+                    if along < e0 + 0.06 || along > e1 - 0.06 || p.y < 0.58 || p.y > 1.17 {
+                        srgb(20, 20, 22)
+                    } else {
+                        let sheen = 0.04 + 0.05 * ((along - e0) / (e1 - e0) + (p.y - 0.58)).fract();
+                        [sheen * 0.6, sheen * 0.7, sheen]
+                    }
+                } else {
+                    srgb(20, 20, 22)
+                }
+            }
+            Mat::Trim => pal.room(info.zone).ceiling,
+        };
+        (colour, false)
+    }
+}
+
+pub(super) enum WallLook {
+    Lit(Rgb, f32),
+    Final(Rgb),
+}
+
+/// A painted or wooden cabinet front: a drawer above a door per cell, with handles.
+fn cabinet_front(body: Rgb, frac: f32, y: f32, seam: bool, metal: Rgb) -> Rgb {
+    let f = frac - S * 0.5;
+    if seam || (y - 0.7).abs() < 0.006 || y < 0.08 {
+        scale(body, if y < 0.08 { 0.35 } else { 0.55 })
+    } else if (f.abs() < 0.05 && (y - 0.79).abs() < 0.012)
+        || (f.abs() - 0.17).abs() < 0.01 && (y - 0.55).abs() < 0.06
+    {
+        metal
+    } else {
+        body
+    }
+}
+
+fn front_normal(back: Dir) -> V3 {
+    let (dx, dz) = back.opposite().delta();
+    v3(dx as f32, 0.0, dz as f32)
+}

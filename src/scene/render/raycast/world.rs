@@ -1,0 +1,304 @@
+//! Building a [`World`] from a plan: rooms, groups of like cells and the way each object faces,
+//! the primitives of every cell, and the lights.
+
+use super::furniture::{build, shadows_floor};
+use super::geometry::{v3, Dir, V3};
+use super::{World, CEILING, S};
+use crate::scene::render::plan::{Cell, Plan};
+use crate::scene::render::textures::{scale, srgb, Palette, Rgb};
+
+/// What the renderer knows of one cell.
+#[derive(Debug, Clone)]
+pub(super) struct CellInfo {
+    pub(super) kind: Cell,
+    /// Room index; for walls unused (a wall takes the room it faces). Picks the room's style
+    /// and the lights that reach it.
+    pub(super) zone: u32,
+    pub(super) wood: bool,
+    pub(super) prims: (u32, u32),
+    /// Bounding box (x0, z0, x1, z1) of the group of like cells this cell belongs to, so a
+    /// run of counter or a two-cell window is drawn as one piece.
+    pub(super) group: [f32; 4],
+    pub(super) group_id: u32,
+    /// Side the object's back is against.
+    pub(super) back: Dir,
+    /// Darkens the floor next to it (contact shadow).
+    pub(super) shadows_floor: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Light {
+    pub(super) p: V3,
+    pub(super) colour: Rgb,
+    pub(super) falloff: f32,
+    /// The room it lights. Nothing casts shadows, so without this a light would shine through
+    /// walls into the next room.
+    pub(super) zone: u32,
+}
+
+impl World {
+    pub fn new(plan: &Plan, seed: u64) -> World {
+        let cols = plan.width();
+        let rows = plan.height();
+        let kind_at = |c: i64, r: i64| plan.cell(c, rows as i64 - 1 - r);
+        let index = |c: usize, r: usize| r * cols + c;
+        let mut cells: Vec<CellInfo> = (0..rows)
+            .flat_map(|r| (0..cols).map(move |c| (c, r)))
+            .map(|(c, r)| {
+                let kind = kind_at(c as i64, r as i64);
+                CellInfo {
+                    kind,
+                    zone: 0,
+                    wood: kind == Cell::Wood,
+                    prims: (0, 0),
+                    group: [0.0; 4],
+                    group_id: 0,
+                    back: Dir::S,
+                    shadows_floor: kind.is_wall() || shadows_floor(kind),
+                }
+            })
+            .collect();
+
+        // Rooms: connected free floor, doorways excluded so each side of a door is its own
+        // room with its own style and light.
+        let neighbours = |i: usize| {
+            let (c, r) = ((i % cols) as i64, (i / cols) as i64);
+            Dir::ALL.into_iter().filter_map(move |d| {
+                let (dx, dz) = d.delta();
+                let (nc, nr) = (c + dx, r + dz);
+                (nc >= 0 && nr >= 0 && (nc as usize) < cols && (nr as usize) < rows)
+                    .then(|| index(nc as usize, nr as usize))
+            })
+        };
+        let mut zone: Vec<Option<u32>> = vec![None; cells.len()];
+        let mut rooms: Vec<Vec<usize>> = Vec::new();
+        for start in 0..cells.len() {
+            let k = cells[start].kind;
+            if zone[start].is_some() || !(k == Cell::Floor || k == Cell::Wood) {
+                continue;
+            }
+            let id = rooms.len() as u32;
+            let mut members = vec![start];
+            zone[start] = Some(id);
+            let mut head = 0;
+            while head < members.len() {
+                let here = members[head];
+                head += 1;
+                for n in neighbours(here) {
+                    let nk = cells[n].kind;
+                    if zone[n].is_none() && (nk == Cell::Floor || nk == Cell::Wood) {
+                        zone[n] = Some(id);
+                        members.push(n);
+                    }
+                }
+            }
+            rooms.push(members);
+        }
+        // Doorways and furniture take the room (and floor) of the nearest room cell.
+        let mut queue: Vec<usize> = rooms.iter().flatten().copied().collect();
+        queue.sort_unstable();
+        let mut head = 0;
+        while head < queue.len() {
+            let here = queue[head];
+            head += 1;
+            for n in neighbours(here) {
+                if zone[n].is_none() && !cells[n].kind.is_wall() {
+                    zone[n] = zone[here];
+                    cells[n].wood = cells[here].wood;
+                    queue.push(n);
+                }
+            }
+        }
+        for (cell, z) in cells.iter_mut().zip(&zone) {
+            cell.zone = z.unwrap_or(0);
+        }
+
+        // Groups of like cells (furniture and wall fixtures).
+        let centroids: Vec<(f32, f32)> = rooms
+            .iter()
+            .map(|room| {
+                let n = room.len() as f32;
+                let x = room.iter().map(|&i| (i % cols) as f32 + 0.5).sum::<f32>() / n * S;
+                let z = room.iter().map(|&i| (i / cols) as f32 + 0.5).sum::<f32>() / n * S;
+                (x, z)
+            })
+            .collect();
+        let mut grouped = vec![false; cells.len()];
+        let mut group_count = 0u32;
+        for start in 0..cells.len() {
+            let kind = cells[start].kind;
+            if grouped[start] || kind.is_free() || kind == Cell::Wall {
+                continue;
+            }
+            let mut members = vec![start];
+            grouped[start] = true;
+            let mut head = 0;
+            while head < members.len() {
+                let here = members[head];
+                head += 1;
+                for n in neighbours(here) {
+                    if !grouped[n] && cells[n].kind == kind {
+                        grouped[n] = true;
+                        members.push(n);
+                    }
+                }
+            }
+            let (mut x0, mut z0, mut x1, mut z1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+            for &m in &members {
+                let (c, r) = ((m % cols) as f32, (m / cols) as f32);
+                x0 = x0.min(c * S);
+                z0 = z0.min(r * S);
+                x1 = x1.max((c + 1.0) * S);
+                z1 = z1.max((r + 1.0) * S);
+            }
+            let at = |m: usize, d: Dir| {
+                let (dx, dz) = d.delta();
+                kind_at((m % cols) as i64 + dx, (m / cols) as i64 + dz)
+            };
+            // Chairs turn their back on the table. Everything else backs onto the wall it
+            // touches most, or, free-standing, faces the middle of its room; a long object
+            // backs onto one of its long sides (a shelf, a sofa), except a bed, whose head is
+            // at a short end.
+            let (long_x, long_z) = (x1 - x0 > z1 - z0 + 1e-3, z1 - z0 > x1 - x0 + 1e-3);
+            let candidates: &[Dir] = match (long_x, long_z, kind == Cell::Bed) {
+                (true, _, false) | (_, true, true) => &[Dir::S, Dir::N],
+                (_, true, false) | (true, _, true) => &[Dir::W, Dir::E],
+                _ => &Dir::ALL,
+            };
+            let table = Dir::ALL
+                .into_iter()
+                .find(|&d| kind == Cell::Chair && members.iter().any(|&m| at(m, d) == Cell::Table));
+            let back = match table {
+                Some(d) => d.opposite(),
+                None => {
+                    let mut best = (0, None);
+                    for &d in candidates {
+                        let count = members.iter().filter(|&&m| at(m, d).is_wall()).count();
+                        if count > best.0 {
+                            best = (count, Some(d));
+                        }
+                    }
+                    best.1.unwrap_or_else(|| {
+                        let (cx, cz) = centroids
+                            .get(cells[start].zone as usize)
+                            .copied()
+                            .unwrap_or((x0, z0));
+                        let (dx, dz) = (cx - (x0 + x1) * 0.5, cz - (z0 + z1) * 0.5);
+                        let along_x = if candidates.len() == 2 {
+                            candidates[0] == Dir::W
+                        } else {
+                            dx.abs() > dz.abs()
+                        };
+                        match (along_x, dx > 0.0, dz > 0.0) {
+                            (true, true, _) => Dir::W,
+                            (true, false, _) => Dir::E,
+                            (false, _, true) => Dir::S,
+                            (false, _, false) => Dir::N,
+                        }
+                    })
+                }
+            };
+            for &m in &members {
+                cells[m].group = [x0, z0, x1, z1];
+                cells[m].group_id = group_count;
+                cells[m].back = back;
+            }
+            group_count += 1;
+        }
+
+        let mut prims = Vec::new();
+        for (i, cell) in cells.iter_mut().enumerate() {
+            let start = prims.len() as u32;
+            let (c, r) = (i % cols, i / cols);
+            let kitchen_sink = cell.kind == Cell::Sink
+                && Dir::ALL
+                    .into_iter()
+                    .any(|d| at_kind(&kind_at, c, r, d) == Cell::Counter);
+            let walls: Vec<Dir> = Dir::ALL
+                .into_iter()
+                .filter(|&d| at_kind(&kind_at, c, r, d).is_wall())
+                .collect();
+            build(cell, c, r, kitchen_sink, &walls, &mut prims);
+            cell.prims = (start, prims.len() as u32);
+            if kitchen_sink {
+                cell.shadows_floor = true;
+            }
+        }
+
+        let palette = Palette::new(seed);
+        let mut lights = Vec::new();
+        let mut fixtures = Vec::new();
+        for (id, (room, &(x, z))) in rooms.iter().zip(&centroids).enumerate() {
+            let n = room.len() as f32;
+            fixtures.push((x, z, id as u32));
+            // Bigger rooms get brighter lights, so corners far from the middle stay visible.
+            let power = 0.55 + 0.02 * n.min(40.0);
+            lights.push(Light {
+                p: v3(x, CEILING - 0.12, z),
+                colour: scale(srgb(255, 244, 225), power),
+                falloff: 0.3,
+                zone: id as u32,
+            });
+        }
+        let mut lit_groups = Vec::new();
+        for (i, cell) in cells.iter().enumerate() {
+            let (c, r) = (i % cols, i / cols);
+            match cell.kind {
+                Cell::Lamp => lights.push(Light {
+                    p: v3((c as f32 + 0.5) * S, 1.45, (r as f32 + 0.5) * S),
+                    colour: scale(palette.lamp_colour, 0.35),
+                    falloff: 1.2,
+                    zone: cell.zone,
+                }),
+                Cell::Window if !lit_groups.contains(&cell.group_id) => {
+                    let Some(inward) = Dir::ALL
+                        .into_iter()
+                        .find(|&d| !at_kind(&kind_at, c, r, d).is_wall())
+                    else {
+                        continue;
+                    };
+                    lit_groups.push(cell.group_id);
+                    let (dx, dz) = inward.delta();
+                    let inside = (r as i64 + dz) as usize * cols + (c as i64 + dx) as usize;
+                    let g = cell.group;
+                    lights.push(Light {
+                        p: v3(
+                            (g[0] + g[2]) * 0.5 + dx as f32 * 0.9,
+                            1.6,
+                            (g[1] + g[3]) * 0.5 + dz as f32 * 0.9,
+                        ),
+                        colour: scale(srgb(225, 235, 255), 0.4),
+                        falloff: 0.5,
+                        zone: cells[inside].zone,
+                    });
+                }
+                _ => {}
+            }
+        }
+        let wall = CellInfo {
+            kind: Cell::Wall,
+            zone: 0,
+            wood: false,
+            prims: (0, 0),
+            group: [0.0; 4],
+            group_id: 0,
+            back: Dir::S,
+            shadows_floor: true,
+        };
+        World {
+            cols,
+            rows,
+            cells,
+            wall,
+            prims,
+            lights,
+            fixtures,
+            palette,
+        }
+    }
+}
+
+fn at_kind(kind_at: &impl Fn(i64, i64) -> Cell, c: usize, r: usize, d: Dir) -> Cell {
+    let (dx, dz) = d.delta();
+    kind_at(c as i64 + dx, r as i64 + dz)
+}
