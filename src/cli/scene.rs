@@ -1,11 +1,12 @@
 //! `hausr scene inspect|convert|generate`.
 
+use std::ops::RangeInclusive;
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
 
-use crate::scene::render::{self, Plan, RenderOptions};
+use crate::scene::render::{self, rooms, Plan, RenderOptions};
 use crate::scene::{inspect, Scene};
 
 #[derive(Subcommand)]
@@ -21,17 +22,29 @@ pub enum SceneCommand {
     /// extension: .zip, .tar.gz, .h5).
     Convert { input: PathBuf, output: PathBuf },
     /// Render a scene from a floor plan with the built-in ray caster.
+    ///
+    /// `--layout random --seed K` draws a random room: its shape and size, walls, windows and
+    /// doors, furniture, textures and lighting all come from the seed, so seeds 0..20 give
+    /// twenty rooms to train on. Every random room has all its free cells connected and a
+    /// free-cell count in `--cells` (four states per cell); the same seed and `--cells` give the
+    /// same room and pixels. Its plan is printed, to read or to edit and pass as `--plan`.
     Generate(GenerateArgs),
 }
 
 #[derive(Args)]
 pub struct GenerateArgs {
-    /// Built-in floor plan (bathroom, kitchen, flat, tiny).
+    /// Built-in floor plan (bathroom, kitchen, flat, tiny), or `random` for a room drawn from
+    /// the seed.
     #[arg(long, default_value = render::DEFAULT_LAYOUT, conflicts_with = "plan")]
     pub layout: String,
+    /// Free cells of a random room, `MIN..MAX` (inclusive) or one number; only with
+    /// `--layout random`. [default: 30..60, that is 120 to 240 states]
+    #[arg(long, value_parser = rooms::parse_free_cells)]
+    pub cells: Option<RangeInclusive<usize>>,
     /// An ASCII floor plan file, one character per 0.5 m cell (see docs/scene-format.md).
     #[arg(long)]
     pub plan: Option<PathBuf>,
+    /// Picks colours, textures and lighting; for `--layout random` also the room itself.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     #[arg(long, default_value_t = 400)]
@@ -63,6 +76,10 @@ pub fn run(command: SceneCommand) -> anyhow::Result<()> {
             let started = std::time::Instant::now();
             let scene = generate(&args)?;
             scene.save(&args.output)?;
+            if args.plan.is_none() && args.layout == render::RANDOM_LAYOUT {
+                let cells = args.cells.clone().unwrap_or(rooms::DEFAULT_FREE_CELLS);
+                print!("{}", render::random_plan(args.seed, cells)?);
+            }
             println!(
                 "wrote {} ({} states, {}×{} views, rendered in {:.1} s)",
                 args.output.display(),
@@ -103,6 +120,9 @@ pub fn generate(args: &GenerateArgs) -> anyhow::Result<Scene> {
         seed: args.seed,
         ..RenderOptions::default()
     };
+    if args.cells.is_some() && (args.plan.is_some() || args.layout != render::RANDOM_LAYOUT) {
+        anyhow::bail!("--cells sizes a random room; it needs --layout random");
+    }
     Ok(match &args.plan {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -114,6 +134,10 @@ pub fn generate(args: &GenerateArgs) -> anyhow::Result<Scene> {
                 .unwrap_or_else(|| "plan".into());
             render::render_scene(&plan, &name, &options)?
         }
+        None if args.layout == render::RANDOM_LAYOUT => render::generate_random(
+            args.cells.clone().unwrap_or(rooms::DEFAULT_FREE_CELLS),
+            &options,
+        )?,
         None => render::generate(&args.layout, &options)?,
     })
 }

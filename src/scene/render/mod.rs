@@ -9,9 +9,13 @@
 //! (`textures`). Everything is a pure function of the plan and the options, with no clock and
 //! no hash-map order involved: the same seed gives the same pixels on every run and thread
 //! count (bit-for-bit across platforms only as far as their `sin`/`exp` agree).
+//!
+//! Besides the built-in plans, [`rooms`] draws plans of random rooms from a seed (the layout
+//! `random`), so that one seed names one room, its plan and its pixels.
 
 pub mod plan;
 mod raycast;
+pub mod rooms;
 mod textures;
 
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -20,6 +24,7 @@ use image::RgbImage;
 use thiserror::Error;
 
 pub use plan::{Cell, Plan, PlanError, LEGEND};
+pub use rooms::{random_plan, RANDOM_LAYOUT};
 
 use crate::scene::{Pose, Scene, HEADINGS};
 
@@ -57,7 +62,7 @@ impl Default for RenderOptions {
 
 #[derive(Debug, Error)]
 pub enum RenderError {
-    #[error("unknown layout {name:?}; built-in layouts: {known}")]
+    #[error("unknown layout {name:?}; known layouts: {known}")]
     UnknownLayout { name: String, known: String },
 
     #[error("invalid floor plan: {0}")]
@@ -223,11 +228,33 @@ fn render_all(renderer: &Renderer, poses: &[Pose], free: &[(usize, usize)]) -> V
     done.into_iter().map(|(_, view)| view).collect()
 }
 
-/// Renders a built-in layout by name (see [`Plan::builtin_names`]).
+/// Renders a built-in layout by name (see [`Plan::builtin_names`]), or, for
+/// [`RANDOM_LAYOUT`], a random room drawn from the options' seed with the default size.
 pub fn generate(layout: &str, options: &RenderOptions) -> Result<Scene, RenderError> {
+    if layout == RANDOM_LAYOUT {
+        return generate_random(rooms::DEFAULT_FREE_CELLS, options);
+    }
     let plan = Plan::builtin(layout).ok_or_else(|| RenderError::UnknownLayout {
         name: layout.to_string(),
-        known: Plan::builtin_names().join(", "),
+        known: layout_names().join(", "),
     })?;
     render_scene(&plan, layout, options)
+}
+
+/// Every layout [`generate`] knows: the built-ins, then `random`.
+pub fn layout_names() -> Vec<&'static str> {
+    let mut names = Plan::builtin_names().to_vec();
+    names.push(RANDOM_LAYOUT);
+    names
+}
+
+/// Renders a random room with a free-cell count in `free_cells`, its plan drawn from the
+/// options' seed (which also picks its palette), as a scene named `random-SEED`.
+pub fn generate_random(
+    free_cells: std::ops::RangeInclusive<usize>,
+    options: &RenderOptions,
+) -> Result<Scene, RenderError> {
+    check_options(options)?;
+    let plan = random_plan(options.seed, free_cells)?;
+    render_scene(&plan, &format!("random-{}", options.seed), options)
 }
