@@ -255,7 +255,10 @@ paths:
         checkpoint (train and baseline start from a pretrain checkpoint, finetune and evaluate
         from a trained one), goals not in the scene. Without `goals`, a job takes the scene's
         registered goals (an evaluate job: its checkpoint's). A job starting from a checkpoint
-        inherits its resolution and network sizes.
+        inherits its resolution and network sizes. The settings are the job's preset (see
+        `/presets`) with `config`'s keys over it; the reply echoes the resolved settings, the
+        preset and `expected_seconds`. An unknown preset is 422 listing the known ones; a
+        preset whose networks differ from the checkpoint's is 422 naming the conflict.
       requestBody:
         required: true
         content:
@@ -277,6 +280,29 @@ paths:
         '413': { $ref: '#/components/responses/PayloadTooLarge' }
         '415': { $ref: '#/components/responses/UnsupportedMediaType' }
         '422': { $ref: '#/components/responses/Unprocessable' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /presets:
+    get:
+      tags: [jobs]
+      operationId: listPresets
+      summary: The named starting points of a job's settings, with their times on this server.
+      description: |
+        A job's settings are its preset's values for its kind plus the keys its `config`
+        overrides. A job that names no preset gets the one of the checkpoint it starts from,
+        else the server's default: `paper` where jobs run on a GPU, `cpu` elsewhere (or
+        `hausr serve --preset`). Each preset lists, per job kind, the settings such a job gets
+        and the seconds it would take here if queued now, from speeds measured at start-up or
+        from the last job like it (null where none was measured, and for evaluate jobs,
+        whose time depends on their goals).
+      responses:
+        '200':
+          description: The presets.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/PresetList' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
         '500': { $ref: '#/components/responses/Internal' }
         '503': { $ref: '#/components/responses/Unavailable' }
 
@@ -755,12 +781,16 @@ components:
       additionalProperties: false
       description: Overrides of the job configuration, keyed like the CLI's flags; unknown keys and wrong types are 422.
       properties:
+        preset:
+          type: [string, 'null']
+          enum: [cpu, paper, quick, null]
+          description: "The settings to start from (see /presets); absent: the checkpoint's preset, else the server's default (paper on a GPU, cpu elsewhere)."
         steps: { type: integer, minimum: 0, maximum: 18446744073709551615 }
         agents: { type: integer, minimum: 1, maximum: 1024 }
         resolution: { type: integer, minimum: 36, maximum: 256 }
         seed: { type: integer, minimum: 0, maximum: 18446744073709551615 }
         device: { type: string, enum: [cpu, cuda, auto] }
-        threads: { type: [integer, 'null'], minimum: 1, maximum: 1024, description: "Cores the job uses (null or absent: the server's default, every core). On a CPU a training job runs this many learners of one libtorch thread each, summing their gradients before every optimiser step; the worker pool starts a job only when this many of its cores are free." }
+        threads: { type: [integer, 'null'], minimum: 1, maximum: 1024, description: "Cores the job uses (absent: the server's --job-threads, else the preset's: one for cpu and quick; null: every core). On a CPU a training job runs this many learners of one libtorch thread each, summing their gradients before every optimiser step; the worker pool starts a job only when this many of its cores are free." }
         t_max: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         gamma: { type: number, minimum: 0, maximum: 1 }
         learning_rate: { type: number, exclusiveMinimum: 0 }
@@ -853,7 +883,7 @@ components:
       additionalProperties: { type: [number, 'null'] }
     Job:
       type: object
-      required: [id, kind, status, scene, goals, checkpoint, output_checkpoint, config, step, total_steps, progress, frames_per_second, metrics, checkpoint_step, error, cancel_requested, attempts, worker, created_at, started_at, heartbeat_at, finished_at]
+      required: [id, kind, status, scene, goals, checkpoint, output_checkpoint, preset, config, expected_seconds, step, total_steps, progress, frames_per_second, metrics, checkpoint_step, error, cancel_requested, attempts, worker, created_at, started_at, heartbeat_at, finished_at]
       properties:
         id: { $ref: '#/components/schemas/Id' }
         kind: { $ref: '#/components/schemas/JobKind' }
@@ -871,7 +901,13 @@ components:
         output_checkpoint:
           $ref: '#/components/schemas/NullableId'
           description: The checkpoint the job writes (listed under /checkpoints once the job ends holding one).
+        preset:
+          type: [string, 'null']
+          description: The preset its settings started from (null for jobs queued before presets).
         config: { $ref: '#/components/schemas/JobConfig' }
+        expected_seconds:
+          type: [number, 'null']
+          description: Seconds it was expected to take when queued, from the measured speed of jobs like it on the server that queued it (null where none had been measured).
         step: { type: integer, minimum: 0 }
         total_steps: { type: integer, minimum: 0 }
         progress: { type: number, minimum: 0, maximum: 1 }
@@ -891,6 +927,30 @@ components:
         started_at: { $ref: '#/components/schemas/NullableTimestamp' }
         heartbeat_at: { $ref: '#/components/schemas/NullableTimestamp' }
         finished_at: { $ref: '#/components/schemas/NullableTimestamp' }
+    PresetList:
+      type: object
+      required: [default, measured, presets]
+      properties:
+        default: { type: string, enum: [cpu, paper, quick], description: The preset of a job that names none and starts from no checkpoint. }
+        measured: { type: boolean, description: False while the server measures the presets' speeds (just after start-up). }
+        presets:
+          type: array
+          items:
+            type: object
+            required: [name, summary, default, jobs]
+            properties:
+              name: { type: string, enum: [cpu, paper, quick] }
+              summary: { type: string }
+              default: { type: boolean }
+              jobs:
+                type: object
+                description: By job kind.
+                additionalProperties:
+                  type: object
+                  required: [config, expected_seconds]
+                  properties:
+                    config: { $ref: '#/components/schemas/JobConfig' }
+                    expected_seconds: { type: [number, 'null'] }
     JobList:
       type: object
       required: [jobs]
@@ -941,7 +1001,7 @@ components:
 
     Checkpoint:
       type: object
-      required: [id, job, scene, parent, kind, method, resolution, goals, steps, total_steps, finished, metrics, created_at]
+      required: [id, job, scene, parent, kind, method, resolution, preset, goals, steps, total_steps, finished, metrics, created_at]
       properties:
         id: { $ref: '#/components/schemas/Id' }
         job:
@@ -954,6 +1014,9 @@ components:
         kind: { $ref: '#/components/schemas/CheckpointKind' }
         method: { type: [string, 'null'], enum: [hausr, baseline, null] }
         resolution: { type: integer }
+        preset:
+          type: [string, 'null']
+          description: The preset its job's settings started from; a job that starts from this checkpoint and names no preset continues with it.
         goals:
           type: array
           items: { type: integer, minimum: 0 }

@@ -29,9 +29,11 @@ use tokio::task::JoinHandle;
 use crate::api::{self, ApiSettings, AppState, HttpMetrics};
 use crate::infer::{InferenceService, InferenceSettings};
 use crate::jobs::{
-    JobQueue, JobRunner, LibraryRunner, SubmitDefaults, Worker, WorkerPool, WorkerSettings,
+    JobQueue, JobRunner, LibraryRunner, RateBook, SubmitDefaults, Worker, WorkerPool,
+    WorkerSettings,
 };
 use crate::scene::render::{self, RenderOptions};
+use crate::spec::Preset;
 use crate::store::cache::SceneCache;
 use crate::store::scenes::SceneSource;
 use crate::store::{Backend, DataDir, Store};
@@ -56,9 +58,14 @@ pub struct ServeConfig {
     pub data_dir: PathBuf,
     /// Jobs run at once.
     pub workers: usize,
-    /// Cores per job that leaves `threads` unset (`None`: all cores). With several workers, or
+    /// Cores per job, over its preset's (`None`: the preset's). With several workers, or
     /// `/act` sharing the machine, fewer per job lets jobs run side by side.
     pub job_threads: Option<usize>,
+    /// The preset of jobs that name none (`None`: the one that fits their device).
+    pub preset: Option<Preset>,
+    /// Measure the presets' speeds at start-up, so that jobs are queued with the time they
+    /// will take (a few seconds of every core; off in tests that do not look at it).
+    pub calibrate: bool,
     /// When set, every route but `/healthz` needs `Authorization: Bearer <token>`.
     pub api_token: Option<String>,
     /// Largest request body.
@@ -89,6 +96,8 @@ impl Default for ServeConfig {
             data_dir: PathBuf::from("data"),
             workers: 1,
             job_threads: None,
+            preset: None,
+            calibrate: false,
             api_token: None,
             max_upload_bytes: api.max_upload_bytes,
             request_timeout: api.request_timeout,
@@ -246,7 +255,20 @@ pub async fn start_with_runner(
         register_demo_scene(&store, &scenes).await?;
     }
 
-    let queue = JobQueue::new(store.clone());
+    let cuda_available = tch::Cuda::is_available();
+    let rates = Arc::new(RateBook::new(cuda_available));
+    let cores = config.worker_settings.cores;
+    let queue = JobQueue::with_rates(store.clone(), rates.clone(), (config.workers, cores));
+    if config.calibrate && config.workers > 0 {
+        let presets = crate::jobs::rates::presets_to_measure(cuda_available);
+        let workers = config.workers;
+        rates.begin_calibration();
+        tokio::task::spawn_blocking(move || {
+            if let Err(e) = crate::jobs::rates::calibrate(&rates, &presets, workers, cores) {
+                tracing::warn!(error = %format!("{e:#}"), "could not measure the presets' speeds; jobs are queued without an expected time until one like them has run");
+            }
+        });
+    }
     // Named by process, so a job's row says which process of many is running it.
     let worker = Worker::new(
         format!("worker-{}", std::process::id()),
@@ -292,6 +314,8 @@ pub async fn start_with_runner(
             static_dir: config.static_dir.clone(),
             submit: SubmitDefaults {
                 job_threads: config.job_threads,
+                preset: config.preset,
+                cuda_available,
             },
             workers: config.workers,
             role,

@@ -12,6 +12,7 @@ use std::io::{Cursor, Read, Write};
 use std::path::Path;
 
 use hausr::server::{self, ServeConfig};
+use hausr::spec::Preset;
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
@@ -1334,5 +1335,185 @@ async fn a_restarted_server_finishes_the_job_from_its_checkpoint() {
         .map(|p| p["step"].as_u64().unwrap())
         .collect();
     assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn presets_resolve_by_device_checkpoint_and_name_and_the_reply_says_which() {
+    // Jobs that name no preset, on a server with no workers (they stay queued).
+    let server = TestServer::start().await;
+    let scene = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let defaults = server
+        .submit(json!({"kind": "pretrain", "scene": scene, "goals": [3]}))
+        .await;
+    let device_default = if tch::Cuda::is_available() {
+        "paper"
+    } else {
+        "cpu"
+    };
+    assert_eq!(defaults["preset"], device_default, "{defaults}");
+    assert_eq!(defaults["config"]["preset"], device_default);
+    if device_default == "cpu" {
+        assert_eq!(defaults["config"]["resolution"], 48);
+        assert_eq!(defaults["config"]["threads"], 1);
+        assert_eq!(
+            defaults["config"]["steps"], 20_000,
+            "the pretrain budget, not training's"
+        );
+        assert_eq!(defaults["config"]["net"]["feature_dim"], 128);
+    }
+    assert!(
+        defaults["expected_seconds"].is_null(),
+        "nothing measured here"
+    );
+    let echoed: Value = server
+        .get(&format!("/jobs/{}", defaults["id"].as_str().unwrap()))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        (&echoed["preset"], &echoed["config"]),
+        (&defaults["preset"], &defaults["config"])
+    );
+    let cuda = server
+        .submit(
+            json!({"kind": "train", "scene": scene, "goals": [3], "config": {"device": "cuda"}}),
+        )
+        .await;
+    assert_eq!(
+        cuda["preset"], "paper",
+        "a job for a GPU gets the paper's settings"
+    );
+    assert_eq!(cuda["config"]["resolution"], 110);
+    let named = server
+        .submit(json!({"kind": "train", "scene": scene, "goals": [3], "config": {"preset": "quick", "steps": 999}}))
+        .await;
+    assert_eq!(named["preset"], "quick");
+    assert_eq!(
+        (
+            named["config"]["steps"].as_u64(),
+            named["config"]["resolution"].as_u64()
+        ),
+        (Some(999), Some(36))
+    );
+    for (config, expected) in [
+        (
+            json!({"preset": "gpu"}),
+            "unknown preset 'gpu'; known presets: cpu, paper, quick",
+        ),
+        (
+            json!({"preset": 7}),
+            "config key 'preset' must be a preset name",
+        ),
+    ] {
+        let detail = problem(
+            server
+                .post_json(
+                    "/jobs",
+                    &json!({"kind": "train", "scene": scene, "goals": [3], "config": config}),
+                )
+                .await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        )
+        .await;
+        assert!(detail.contains(expected), "{detail}");
+    }
+    let listed: Value = server.get("/presets").await.json().await.unwrap();
+    assert_eq!(listed["default"], device_default);
+    let names: Vec<&str> = listed["presets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["cpu", "paper", "quick"]);
+    assert_eq!(
+        listed["presets"][0]["jobs"]["pretrain"]["config"]["steps"],
+        20_000
+    );
+    assert_eq!(
+        listed["presets"][0]["jobs"]["train"]["config"]["steps"],
+        1_500_000
+    );
+    assert_eq!(
+        listed["presets"][2]["jobs"]["train"]["config"]["steps"],
+        150_000
+    );
+    server.stop().await;
+
+    // The server's own default, over the device's.
+    let server = TestServer::start_with(|config| config.preset = Some(Preset::Quick)).await;
+    let scene = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let job = server
+        .submit(json!({"kind": "train", "scene": scene, "goals": [3]}))
+        .await;
+    assert_eq!(job["preset"], "quick");
+    server.stop().await;
+
+    // A checkpoint's preset carries on; a preset that cannot build its networks is refused;
+    // a finished job's time becomes the expected time of the next one like it.
+    let server = TestServer::start_with(|config| config.workers = 1).await;
+    let scene = server.upload_tiny().await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let pretrain = json!({"kind": "pretrain", "scene": scene, "goals": [3, 10],
+                          "config": {"preset": "quick", "steps": 400, "batch_size": 32, "device": "cpu"}});
+    let first = server.submit(pretrain.clone()).await;
+    assert!(first["expected_seconds"].is_null());
+    let first = server
+        .wait_for_job(first["id"].as_str().unwrap(), ended)
+        .await;
+    assert_eq!(first["status"], "succeeded", "{first}");
+    let checkpoint = first["output_checkpoint"].as_str().unwrap().to_owned();
+    let record: Value = server
+        .get(&format!("/checkpoints/{checkpoint}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(record["preset"], "quick");
+    let second = server.submit(pretrain).await;
+    let expected = second["expected_seconds"]
+        .as_f64()
+        .expect("measured by the first");
+    assert!(expected > 0.0 && expected < 600.0, "{expected}");
+    server
+        .wait_for_job(second["id"].as_str().unwrap(), ended)
+        .await;
+
+    let detail = problem(
+        server
+            .post_json(
+                "/jobs",
+                &json!({"kind": "train", "checkpoint": checkpoint, "config": {"preset": "paper"}}),
+            )
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(
+        detail.contains(
+            "preset 'paper' trains at resolution 110, but the checkpoint was trained at 36"
+        ),
+        "{detail}"
+    );
+    let train = server
+        .submit(json!({"kind": "train", "checkpoint": checkpoint, "goals": [3, 10],
+                       "config": {"steps": 640, "agents": 4, "epochs": 1, "report_every": 320, "checkpoint_every": 640}}))
+        .await;
+    assert_eq!(train["preset"], "quick", "the checkpoint's preset");
+    assert_eq!(train["config"]["net"], first["config"]["net"]);
+    let train = server
+        .wait_for_job(train["id"].as_str().unwrap(), ended)
+        .await;
+    assert_eq!(train["status"], "succeeded", "{train}");
     server.stop().await;
 }

@@ -82,6 +82,8 @@ fn worker(name: &str, database: &str, data: &std::path::Path) -> Process {
         name,
         &[
             "worker",
+            "--workers",
+            "1",
             "--lease-s",
             "3",
             "--heartbeat-s",

@@ -102,8 +102,10 @@ impl Server {
         .arg(data.path())
         .arg("--static-dir")
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("static"));
-        if let Some(token) = token {
-            spawn = spawn.env("HAUSR_API_TOKEN", token);
+        match token {
+            Some(token) => spawn = spawn.env("HAUSR_API_TOKEN", token),
+            // The main server measures the presets' speeds, so the form can show their times.
+            None => spawn = spawn.calibrating(),
         }
         let process = spawn.start();
         let url = process.url.clone();
@@ -547,8 +549,25 @@ fn the_web_page_in_a_real_browser() {
         "uploaded {uploaded}"
     );
 
-    // The start-work form: a refused request shows the API's own detail next to the field.
+    // The start-work form offers the presets with their times on this server, and blank
+    // fields show the chosen preset's values.
     page.open(&format!("#/new?kind=train&scene={scene}"));
+    let options = page.wait(
+        "the presets with their times",
+        "const o = [...document.querySelectorAll('#field-preset option')].map((o) => o.textContent); return o.length === 4 && o.some((t) => t.startsWith('quick') && t.includes(' here')) && o;",
+        vec![],
+    );
+    let options: Vec<String> = serde_json::from_value(options).unwrap();
+    assert!(
+        options[0].contains("default") && options[0].contains("cpu"),
+        "{options:?}"
+    );
+    assert!(options[2].starts_with("paper"), "{options:?}");
+    let choose = "const s = document.querySelector('#field-preset'); s.value = arguments[0]; s.dispatchEvent(new Event('change', { bubbles: true })); return document.querySelector('#field-steps').placeholder;";
+    assert_eq!(page.js(choose, vec![json!("quick")]), "150,000");
+    assert_eq!(page.js(choose, vec![json!("")]), "1,500,000");
+
+    // A refused request shows the API's own detail next to the field.
     page.element("#field-agents");
     page.type_into("#field-agents", "0");
     page.click("#job-form button[type=submit]");

@@ -18,6 +18,7 @@ pub mod images;
 pub mod jobs;
 pub mod metrics;
 mod oversized;
+pub mod presets;
 pub mod scenes;
 mod timeout;
 
@@ -134,6 +135,7 @@ fn protected_routes() -> Routes {
     scenes::router()
         .merge(goals::router())
         .merge(jobs::router())
+        .merge(presets::router())
         .merge(checkpoints::router())
         .merge(metrics::router())
         .merge(act::router())

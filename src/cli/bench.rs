@@ -1,14 +1,13 @@
 //! `hausr bench learn|train`: benchmarks that print tables.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 
 use clap::{Args, Subcommand};
 
 use crate::bench::learn::{self, LearnBench};
 use crate::bench::train_speed;
-use crate::scene::render::{self, RenderOptions};
-use crate::spec::Method;
+use crate::scene::render;
+use crate::spec::{JobKind, Method};
 use crate::train::{self, NoProgress};
 
 #[derive(Subcommand)]
@@ -22,10 +21,9 @@ pub enum BenchCommand {
     Act(ActBenchArgs),
 }
 
+/// The scene comes from `--scene FILE` or `--layout NAME` (default: the bathroom).
 #[derive(Args)]
 pub struct LearnBenchArgs {
-    #[arg(long, default_value = render::DEFAULT_LAYOUT)]
-    pub layout: String,
     /// Training wall-clock budget per method, in minutes.
     #[arg(long, default_value_t = 20.0)]
     pub minutes: f64,
@@ -36,17 +34,18 @@ pub struct LearnBenchArgs {
     /// Evaluations per method, evenly spaced in frames.
     #[arg(long, default_value_t = 5)]
     pub evaluations: u64,
-    /// Frames a run is expected to reach within the budget (spaces the evaluations).
-    #[arg(long, default_value_t = 2_000_000)]
-    pub expected_frames: u64,
+    /// Frames a run is expected to reach within the budget (spaces the evaluations and
+    /// anneals the learning rate; default: the preset's training budget, or `--steps`).
+    #[arg(long)]
+    pub expected_frames: Option<u64>,
     #[arg(long, default_value_t = 100)]
     pub episodes: usize,
     /// Methods to train, in order (`hausr`, `baseline`).
     #[arg(long, value_delimiter = ',', default_value = "hausr,baseline")]
     pub methods: Vec<Method>,
-    /// Random-policy transitions collected for pretraining.
-    #[arg(long, default_value_t = 40_000)]
-    pub pretrain_steps: u64,
+    /// Random-policy transitions collected for pretraining (default: the preset's).
+    #[arg(long)]
+    pub pretrain_steps: Option<u64>,
     /// Write the rows as JSON here too.
     #[arg(long)]
     pub json_out: Option<PathBuf>,
@@ -58,8 +57,6 @@ pub struct LearnBenchArgs {
 
 #[derive(Args)]
 pub struct TrainBenchArgs {
-    #[arg(long, default_value = render::DEFAULT_LAYOUT)]
-    pub layout: String,
     /// Updates to time (after one untimed warm-up update).
     #[arg(long, default_value_t = 8)]
     pub updates: u64,
@@ -84,14 +81,19 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
 }
 
 fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
-    let scene = Arc::new(render::generate(&args.layout, &RenderOptions::default())?);
+    let scene = args.learn.load_scene_or(render::DEFAULT_LAYOUT)?;
     let trained = if args.learn.goals.is_empty() {
         learn::spread_goals(&scene, args.trained, &[])
     } else {
         args.learn.goals.clone()
     };
     let unseen = learn::spread_goals(&scene, args.unseen, &trained);
-    let mut config = args.learn.job_config()?;
+    let mut config = args.learn.job_config(JobKind::Train, None)?;
+    let pretrain_steps = match args.pretrain_steps {
+        Some(steps) => steps,
+        None => args.learn.job_config(JobKind::Pretrain, None)?.run.steps,
+    };
+    let expected_frames = args.expected_frames.unwrap_or(config.run.steps);
     // Unseen goals must stay unseen: never drawn as auxiliary goals either.
     for &goal in &unseen {
         if !config.goals.held_out_goals.contains(&goal) {
@@ -102,7 +104,8 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
     eval_config.evaluation.episodes = args.episodes;
     eval_config.evaluation.greedy = false;
     println!(
-        "scene {} ({} states); trained goals {:?}; unseen goals {:?} (held out); {} min per method; resolution {}, {} agents, auxiliary goals {}",
+        "preset {}; scene {} ({} states); trained goals {:?}; unseen goals {:?} (held out); {} min or {expected_frames} frames per method; resolution {}, {} agents, auxiliary goals {}",
+        config.preset.map_or("none", |p| p.name()),
         scene.name(),
         scene.len(),
         trained,
@@ -116,7 +119,7 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
     let pretrained = args.work_dir.join("pretrain");
     let started = std::time::Instant::now();
     let mut pretrain_config = config.clone();
-    pretrain_config.run.steps = args.pretrain_steps;
+    pretrain_config.run.steps = pretrain_steps;
     train::pretrain(
         &scene,
         &trained,
@@ -129,7 +132,7 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
         started.elapsed().as_secs_f64() / 60.0
     );
     let mut run_config = config.clone();
-    run_config.run.steps = args.expected_frames;
+    run_config.run.steps = expected_frames;
     let bench = LearnBench {
         scene: scene.clone(),
         trained_goals: trained,
@@ -155,18 +158,23 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
 }
 
 fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
-    let scene = Arc::new(render::generate(&args.layout, &RenderOptions::default())?);
+    let scene = args.learn.load_scene_or(render::DEFAULT_LAYOUT)?;
     let goals = if args.learn.goals.is_empty() {
         learn::spread_goals(&scene, 5, &[])
     } else {
         args.learn.goals.clone()
     };
-    let config = args.learn.job_config()?;
+    let config = args.learn.job_config(JobKind::Train, None)?;
     let mut cores = args.cores.clone();
     if cores.is_empty() {
+        let threads_given = args
+            .learn
+            .overrides
+            .iter()
+            .any(|o| o.starts_with("threads="));
         cores = match config.run.threads {
-            Some(threads) => vec![threads],
-            None => vec![1, crate::device::available_cores()],
+            Some(threads) if threads_given => vec![threads],
+            _ => vec![1, crate::device::available_cores()],
         };
         cores.dedup();
     }

@@ -11,7 +11,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::Scene;
-use crate::spec::{JobConfig, JobKind, Method, ProgressReport};
+use crate::spec::{
+    CheckpointMeta, DeviceChoice, JobConfig, JobKind, Method, Preset, ProgressReport,
+};
 use crate::train::{self, Progress};
 
 #[derive(Args, Debug)]
@@ -22,6 +24,10 @@ pub struct LearnArgs {
     /// Render a built-in layout instead of reading a scene file (seed 0, 400×300).
     #[arg(long)]
     pub layout: Option<String>,
+    /// Settings to start from: cpu, paper or quick (default: paper on a GPU, cpu elsewhere);
+    /// the other flags override them.
+    #[arg(long)]
+    pub preset: Option<Preset>,
     /// Goal states, comma-separated (for evaluate: defaults to the checkpoint's goals).
     #[arg(long, value_delimiter = ',')]
     pub goals: Vec<usize>,
@@ -68,8 +74,14 @@ pub struct LearnArgs {
 }
 
 impl LearnArgs {
-    /// The job configuration these flags describe.
-    pub fn job_config(&self) -> anyhow::Result<JobConfig> {
+    /// The configuration of a job of `kind` these flags describe: the preset (named, else the
+    /// checkpoint's, else the device's) with the flags over it, on the networks of the
+    /// checkpoint it starts from.
+    pub fn job_config(
+        &self,
+        kind: JobKind,
+        checkpoint: Option<&CheckpointMeta>,
+    ) -> anyhow::Result<JobConfig> {
         let mut value = match &self.config {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
@@ -85,6 +97,9 @@ impl LearnArgs {
         let mut put = |key: &str, v: serde_json::Value| {
             object.insert(key.to_string(), v);
         };
+        if let Some(preset) = self.preset {
+            put("preset", preset.name().into());
+        }
         if let Some(v) = self.steps {
             put("steps", v.into());
         }
@@ -124,21 +139,39 @@ impl LearnArgs {
                 object.insert(key.to_string(), parsed);
             }
         }
-        JobConfig::from_json(&value).map_err(anyhow::Error::msg)
+        let device = object
+            .get("device")
+            .and_then(|d| d.as_str())
+            .and_then(|d| d.parse::<DeviceChoice>().ok())
+            .unwrap_or_default();
+        let default = Preset::for_device(device, tch::Cuda::is_available());
+        JobConfig::for_job_on(kind, object, default, checkpoint).map_err(anyhow::Error::msg)
     }
 
     pub fn load_scene(&self) -> anyhow::Result<Arc<Scene>> {
+        if self.scene.is_none() && self.layout.is_none() {
+            bail!("give --scene FILE or --layout NAME");
+        }
+        self.load_scene_or(render::DEFAULT_LAYOUT)
+    }
+
+    /// The scene of `--scene` or `--layout`, else the built-in `layout`.
+    pub fn load_scene_or(&self, layout: &str) -> anyhow::Result<Arc<Scene>> {
         let scene = match (&self.scene, &self.layout) {
             (Some(path), _) => Scene::load(path)?,
             (None, Some(layout)) => render::generate(layout, &RenderOptions::default())?,
-            (None, None) => bail!("give --scene FILE or --layout NAME"),
+            (None, None) => render::generate(layout, &RenderOptions::default())?,
         };
         Ok(Arc::new(scene))
     }
 }
 
 pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
-    let config = args.job_config()?;
+    let checkpoint = match &args.checkpoint {
+        Some(path) => Some(train::Checkpoint::open(path)?.meta),
+        None => None,
+    };
+    let config = args.job_config(kind, checkpoint.as_ref())?;
     let scene = args.load_scene()?;
     let mut goals = args.goals.clone();
     if goals.is_empty() && kind == JobKind::Evaluate {

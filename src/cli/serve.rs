@@ -10,7 +10,7 @@ use clap::Args;
 use crate::infer::{InferenceSettings, PrecisionChoice};
 use crate::jobs::WorkerSettings;
 use crate::server::{self, Role, ServeConfig};
-use crate::spec::{DeviceChoice, JobKind};
+use crate::spec::{DeviceChoice, JobKind, Preset};
 
 #[derive(Args)]
 pub struct ServeArgs {
@@ -21,14 +21,23 @@ pub struct ServeArgs {
     /// Holds the SQLite database, scenes, goal images and checkpoints.
     #[arg(long, env = "HAUSR_DATA_DIR", default_value = "data")]
     pub data_dir: PathBuf,
-    /// Jobs run at once; 0 serves the API and /act only (jobs run in `hausr worker`
-    /// processes sharing the database).
-    #[arg(long, env = "HAUSR_WORKERS", default_value_t = 1)]
-    pub workers: usize,
+    /// Jobs run at once (default: one per core on a CPU, one on a GPU, so one-core jobs run
+    /// side by side); 0 serves the API and /act only (jobs run in `hausr worker` processes
+    /// sharing the database).
+    #[arg(long, env = "HAUSR_WORKERS")]
+    pub workers: Option<usize>,
+    /// Settings of jobs that name no preset: cpu, paper or quick (default: paper where jobs
+    /// run on a GPU, cpu elsewhere).
+    #[arg(long, env = "HAUSR_PRESET")]
+    pub preset: Option<Preset>,
+    /// Do not measure the presets' speeds at start-up (jobs are then queued without an
+    /// expected time until one like them has run).
+    #[arg(long, env = "HAUSR_NO_CALIBRATE")]
+    pub no_calibrate: bool,
     #[command(flatten)]
     pub cluster: ClusterArgs,
-    /// Cores per job, for jobs that leave `threads` unset (default: all cores). Jobs run at
-    /// once never ask for more cores than the machine has.
+    /// Cores per job, for jobs that leave `threads` unset (default: the preset's). Jobs run
+    /// at once never ask for more cores than the machine has.
     #[arg(long, env = "HAUSR_JOB_THREADS")]
     pub job_threads: Option<usize>,
     /// Tokio worker threads answering HTTP; 0 = the cores /act's inference thread leaves
@@ -119,10 +128,10 @@ pub struct WorkerArgs {
     /// Holds scenes, goal images and checkpoints (shared with the API servers).
     #[arg(long, env = "HAUSR_DATA_DIR", default_value = "data")]
     pub data_dir: PathBuf,
-    /// Jobs run at once.
-    #[arg(long, env = "HAUSR_WORKERS", default_value_t = 1)]
-    pub workers: usize,
-    /// libtorch threads per job (default: all cores).
+    /// Jobs run at once (default: one per core on a CPU, one on a GPU).
+    #[arg(long, env = "HAUSR_WORKERS")]
+    pub workers: Option<usize>,
+    /// libtorch threads per job (default: the preset's).
     #[arg(long, env = "HAUSR_JOB_THREADS")]
     pub job_threads: Option<usize>,
     #[command(flatten)]
@@ -130,13 +139,14 @@ pub struct WorkerArgs {
 }
 
 pub fn run_worker(args: WorkerArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(args.workers > 0, "a worker runs at least one job at once");
+    let workers = args.workers.unwrap_or_else(default_workers);
+    anyhow::ensure!(workers > 0, "a worker runs at least one job at once");
     let config = ServeConfig {
         role: Role::Worker,
         database_url: args.cluster.database_url.clone(),
         addr: args.addr,
         data_dir: args.data_dir,
-        workers: args.workers,
+        workers,
         job_threads: args.job_threads,
         static_dir: None,
         demo_scene: false,
@@ -145,6 +155,16 @@ pub fn run_worker(args: WorkerArgs) -> anyhow::Result<()> {
     };
     init_logging();
     server::runtime(2)?.block_on(server::serve(config))
+}
+
+/// Jobs run at once by default: one per core on a CPU (the `cpu` preset's jobs take one core
+/// each), one on a GPU.
+fn default_workers() -> usize {
+    if tch::Cuda::is_available() {
+        1
+    } else {
+        crate::device::available_cores()
+    }
 }
 
 fn init_logging() {
@@ -163,8 +183,10 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         worker_settings: args.cluster.worker_settings()?,
         addr: args.addr,
         data_dir: args.data_dir,
-        workers: args.workers,
+        workers: args.workers.unwrap_or_else(default_workers),
         job_threads: args.job_threads,
+        preset: args.preset,
+        calibrate: !args.no_calibrate,
         api_token: args.api_token.filter(|t| !t.is_empty()),
         max_upload_bytes: args.max_upload_mib << 20,
         request_timeout: Duration::from_secs(args.request_timeout_s),

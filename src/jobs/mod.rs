@@ -7,6 +7,7 @@
 //! waiting for a heartbeat) and hands out event subscriptions.
 
 pub mod events;
+pub mod rates;
 pub mod relay;
 pub mod runner;
 pub mod submit;
@@ -19,10 +20,12 @@ use std::sync::{Arc, Mutex};
 use tokio::sync::Notify;
 
 pub use events::{JobEvent, JobEvents};
+pub use rates::{Load, RateBook};
 pub use runner::{JobOutput, JobRunner, JobSpec, LibraryRunner};
 pub use submit::{JobRequest, SubmitDefaults, SubmitError};
 pub use worker::{Worker, WorkerPool, WorkerSettings};
 
+use crate::spec::JobConfig;
 use crate::store::jobs::{CancelOutcome, JobRecord, NewJob};
 use crate::store::{Id, Store, StoreError};
 
@@ -95,16 +98,45 @@ pub struct JobQueue {
     wake: Arc<Notify>,
     running: Arc<Mutex<HashMap<Id, Arc<StopFlag>>>>,
     shutting_down: Arc<AtomicBool>,
+    rates: Arc<RateBook>,
+    /// Jobs this process's pool runs at once, and the cores they share: whether a queued job
+    /// will run beside others.
+    capacity: (usize, usize),
 }
 
 impl JobQueue {
+    /// A queue whose estimates know no rates yet (see [`JobQueue::with_rates`]).
     pub fn new(store: Store) -> JobQueue {
+        JobQueue::with_rates(store, Arc::new(RateBook::new(false)), (1, 1))
+    }
+
+    /// A queue that estimates jobs' durations from `rates`, for a pool of `capacity.0` jobs
+    /// at once sharing `capacity.1` cores.
+    pub fn with_rates(store: Store, rates: Arc<RateBook>, capacity: (usize, usize)) -> JobQueue {
         JobQueue {
             store,
             events: JobEvents::default(),
             wake: Arc::new(Notify::new()),
             running: Arc::default(),
             shutting_down: Arc::default(),
+            rates,
+            capacity,
+        }
+    }
+
+    pub fn rates(&self) -> &Arc<RateBook> {
+        &self.rates
+    }
+
+    /// Whether a job of `config` will run beside others when `active` jobs are queued or
+    /// running: whether the pool can run it with company and has some.
+    pub fn load_beside(&self, config: &JobConfig, active: u64) -> Load {
+        let (jobs_at_once, cores) = self.capacity;
+        let room = jobs_at_once.min(cores / self.rates.cores_of(config));
+        if room > 1 && active > 0 {
+            Load::Shared
+        } else {
+            Load::Alone
         }
     }
 
@@ -116,8 +148,14 @@ impl JobQueue {
         &self.events
     }
 
-    /// Queues a validated job and wakes an idle worker.
-    pub async fn submit(&self, job: NewJob) -> Result<JobRecord, StoreError> {
+    /// Queues a validated job, with the time it should take here, and wakes an idle worker.
+    pub async fn submit(&self, mut job: NewJob) -> Result<JobRecord, StoreError> {
+        let active = self.store.active_job_count().await?;
+        let load = self.load_beside(&job.config, active);
+        job.expected_seconds = self
+            .rates
+            .estimate_when_ready(job.kind, &job.config, job.goals.len(), load)
+            .await;
         let record = self.store.insert_job(job).await?;
         self.events.publish(JobEvent::status(&record));
         self.wake.notify_waiters();

@@ -5,7 +5,7 @@
 use serde::Deserialize;
 use serde_json::{Map, Value};
 
-use crate::spec::{JobConfig, JobKind};
+use crate::spec::{DeviceChoice, JobConfig, JobKind, Preset};
 use crate::store::jobs::NewJob;
 use crate::store::{Id, Store, StoreError};
 use crate::train::Checkpoint;
@@ -45,8 +45,27 @@ pub const MAX_JOB_THREADS: usize = 1024;
 /// Server-wide choices applied to jobs that leave them unset.
 #[derive(Debug, Clone, Default)]
 pub struct SubmitDefaults {
-    /// libtorch threads per job (`config.run.threads`).
+    /// libtorch threads per job (`config.run.threads`), over the preset's.
     pub job_threads: Option<usize>,
+    /// The preset of jobs that name none and start from no checkpoint that names one
+    /// (`None`: the one that fits the job's device).
+    pub preset: Option<Preset>,
+    /// Whether `device: auto` finds a GPU here.
+    pub cuda_available: bool,
+}
+
+impl SubmitDefaults {
+    /// The preset a job with these overrides gets when it names none: the server's, else the
+    /// one for the device it asks for (its `device` key, else this machine's).
+    pub fn preset_for(&self, overrides: &Map<String, Value>) -> Preset {
+        let device = overrides
+            .get("device")
+            .and_then(Value::as_str)
+            .and_then(|d| d.parse::<DeviceChoice>().ok())
+            .unwrap_or_default();
+        self.preset
+            .unwrap_or_else(|| Preset::for_device(device, self.cuda_available))
+    }
 }
 
 /// Checks a request against the store and resolves it into a job.
@@ -94,7 +113,7 @@ pub async fn prepare(
             ));
         }
     }
-    let config = job_config(request.config, meta, defaults)?;
+    let config = job_config(kind, request.config, meta, defaults)?;
 
     let goals = match request.goals.filter(|g| !g.is_empty()) {
         Some(items) => {
@@ -133,6 +152,7 @@ pub async fn prepare(
         goals,
         checkpoint: checkpoint.map(|(record, _)| record.id),
         config,
+        expected_seconds: None,
     })
 }
 
@@ -182,51 +202,26 @@ async fn checkpoint_for(
     }
 }
 
-/// The job's configuration: the request's overrides on the defaults. A job that starts from a
-/// checkpoint must build the same networks, so it inherits the checkpoint's resolution and
-/// network sizes, and may not ask for others.
-fn job_config(
+/// The job's configuration: the request's overrides on its preset, on the checkpoint's
+/// networks when it starts from one ([`JobConfig::for_job_on`]).
+pub fn job_config(
+    kind: JobKind,
     overrides: Option<Value>,
     meta: Option<&crate::spec::CheckpointMeta>,
     defaults: &SubmitDefaults,
 ) -> Result<JobConfig, SubmitError> {
-    let mut overrides = match overrides {
+    let overrides = match overrides {
         None | Some(Value::Null) => Map::new(),
         Some(Value::Object(map)) => map,
         Some(_) => return invalid("config must be a JSON object"),
     };
-    if let Some(meta) = meta {
-        let inherited = [
-            ("resolution", serde_json::json!(meta.resolution)),
-            (
-                "net",
-                serde_json::to_value(&meta.net).map_err(StoreError::corrupt)?,
-            ),
-        ];
-        for (key, value) in inherited {
-            match overrides.get(key) {
-                None => {
-                    overrides.insert(key.into(), value);
-                }
-                // Partial `net` objects are compared after parsing, below.
-                Some(given) if key == "resolution" && *given != value => {
-                    return invalid(format!(
-                        "config key 'resolution' is {given}, but the checkpoint was trained at {value}"
-                    ));
-                }
-                Some(_) => {}
-            }
-        }
-    }
+    let default = defaults.preset_for(&overrides);
     let mut config =
-        JobConfig::from_json(&Value::Object(overrides.clone())).map_err(SubmitError::Invalid)?;
-    if let Some(meta) = meta {
-        if config.net != meta.net {
-            return invalid("config key 'net' differs from the checkpoint's network sizes");
-        }
-    }
+        JobConfig::for_job_on(kind, &overrides, default, meta).map_err(SubmitError::Invalid)?;
     if !overrides.contains_key("threads") {
-        config.run.threads = defaults.job_threads;
+        if let Some(threads) = defaults.job_threads {
+            config.run.threads = Some(threads);
+        }
     } else if let Some(threads) = config.run.threads {
         // libtorch takes an i32 and builds the pool when the job starts: an absurd count
         // would truncate to 0 (libtorch aborts the process) or spawn threads without end.

@@ -198,6 +198,7 @@ impl Harness {
                 },
                 ..JobConfig::default()
             },
+            expected_seconds: None,
         };
         self.queue.submit(job).await.unwrap()
     }
@@ -580,6 +581,7 @@ async fn jobs_running_at_once_never_ask_for_more_cores_than_the_pool_has() {
                 goals: vec![1],
                 checkpoint: None,
                 config,
+                expected_seconds: None,
             };
             ids.push(h.queue.submit(job).await.unwrap().id);
         }

@@ -95,6 +95,8 @@ impl Worker {
     /// Claims the oldest queued job and runs it to its end; `None` when the queue is empty.
     /// Errors are the database's: a job's own failure is its row's `failed` status.
     pub async fn try_execute_next(&self) -> Result<Option<JobRecord>, StoreError> {
+        // Jobs would disturb a start-up measurement of the presets' speeds, and it of them.
+        self.queue.rates().wait_ready().await;
         // Any worker may return a dead worker's job to the queue; the statement is guarded, so
         // several doing it at once requeue it once.
         for id in self
@@ -195,6 +197,8 @@ impl Worker {
         let _cores = self.cores.acquire_many(cores).await.expect("never closed");
         let runner = self.runner.clone();
         let thread_stop = stop.clone();
+        let (kind, config, goals) = (spec.kind, spec.config.clone(), spec.goals.len());
+        let started = std::time::Instant::now();
         let outcome = tokio::task::spawn_blocking(move || {
             let mut progress = JobProgress {
                 reports,
@@ -224,6 +228,12 @@ impl Worker {
                 };
             }
         };
+        // A first attempt that ran to its end took as long as a job like it will.
+        if result.is_ok() && job.attempts == 1 {
+            self.queue
+                .rates()
+                .observe(kind, &config, goals, started.elapsed());
+        }
         match result {
             Ok(JobOutput::Checkpoint(meta)) => JobEnd::Succeeded {
                 checkpoint: job

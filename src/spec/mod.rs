@@ -7,6 +7,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod kind;
 pub mod net;
+pub mod preset;
 pub mod progress;
 
 pub use checkpoint::CheckpointMeta;
@@ -16,4 +17,5 @@ pub use config::{
 };
 pub use kind::{DeviceChoice, JobKind, Method};
 pub use net::{Fusion, NetConfig, DEFAULT_RESOLUTION, MIN_RESOLUTION};
+pub use preset::Preset;
 pub use progress::ProgressReport;

@@ -20,6 +20,9 @@ pub struct CheckpointRecord {
     pub kind: JobKind,
     pub method: Option<Method>,
     pub resolution: u32,
+    /// The preset its job's settings started from (a job that starts from it and names no
+    /// preset continues with it).
+    pub preset: Option<String>,
     pub goals: Vec<usize>,
     pub steps: u64,
     pub total_steps: u64,
@@ -63,6 +66,7 @@ impl FromRow<'_, AnyRow> for CheckpointRecord {
                 .transpose()
                 .map_err(decode_error)?,
             resolution: super::int_column(row, "resolution")?,
+            preset: row.try_get("preset")?,
             goals: json_column("goals", &goals).map_err(decode_error)?,
             steps: row.try_get::<i64, _>("steps")? as u64,
             total_steps: row.try_get::<i64, _>("total_steps")? as u64,
@@ -129,8 +133,8 @@ pub(crate) async fn insert_checkpoint(
     let meta = &checkpoint.meta;
     sqlx::query(
         "INSERT INTO checkpoints (id, job_id, scene_id, parent_id, kind, method, resolution, goals, steps,
-                                  total_steps, finished, metrics, created_at)
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13)",
+                                  total_steps, finished, metrics, created_at, preset)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14)",
     )
     .bind(checkpoint.id)
     .bind(checkpoint.job)
@@ -145,6 +149,7 @@ pub(crate) async fn insert_checkpoint(
     .bind(i64::from(meta.is_finished()))
     .bind(serde_json::to_string(&meta.metrics).map_err(StoreError::corrupt)?)
     .bind(now())
+    .bind(meta.config.preset.map(|p| p.name()))
     .execute(connection)
     .await?;
     Ok(())

@@ -71,8 +71,13 @@ pub struct JobRecord {
     /// The checkpoint it writes (its id is fixed at submission; the row appears when the job
     /// ends holding one).
     pub output_checkpoint: Option<Id>,
-    /// The full job configuration, defaults resolved.
+    /// The preset its settings started from.
+    pub preset: Option<String>,
+    /// The full job configuration: its preset's values with the job's overrides.
     pub config: serde_json::Value,
+    /// Seconds it was expected to take when it was queued, from the measured speed of jobs
+    /// like it on that server (`None`: none had been measured).
+    pub expected_seconds: Option<f64>,
     pub step: u64,
     pub total_steps: u64,
     /// 0..=1.
@@ -104,7 +109,12 @@ impl FromRow<'_, AnyRow> for JobRecord {
         let goals: String = row.try_get("goals")?;
         let config: String = row.try_get("config")?;
         let metrics: Option<String> = row.try_get("metrics")?;
+        let config: serde_json::Value = json_column("config", &config).map_err(decode_error)?;
         Ok(JobRecord {
+            preset: config
+                .get("preset")
+                .and_then(|p| p.as_str())
+                .map(str::to_owned),
             id: row.try_get("id")?,
             kind: parsed_column("kind", &kind, JobKind::parse).map_err(decode_error)?,
             status: parsed_column("status", &status, JobStatus::parse).map_err(decode_error)?,
@@ -112,7 +122,8 @@ impl FromRow<'_, AnyRow> for JobRecord {
             goals: json_column("goals", &goals).map_err(decode_error)?,
             checkpoint: row.try_get("input_checkpoint_id")?,
             output_checkpoint: row.try_get("output_checkpoint_id")?,
-            config: json_column("config", &config).map_err(decode_error)?,
+            config,
+            expected_seconds: row.try_get("expected_seconds")?,
             step: row.try_get::<i64, _>("step")? as u64,
             total_steps: row.try_get::<i64, _>("total_steps")? as u64,
             progress: row.try_get("progress")?,
@@ -144,6 +155,8 @@ pub struct NewJob {
     pub goals: Vec<usize>,
     pub checkpoint: Option<Id>,
     pub config: crate::spec::JobConfig,
+    /// Seconds it should take on the server that queued it, when that server knows.
+    pub expected_seconds: Option<f64>,
 }
 
 /// One point of a job's metric series.
@@ -219,8 +232,8 @@ impl Store {
         };
         let inserted = sqlx::query_as(
             "INSERT INTO jobs (id, kind, status, scene_id, goals, input_checkpoint_id,
-                               output_checkpoint_id, config, total_steps, created_at)
-             VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8, $9)
+                               output_checkpoint_id, config, total_steps, expected_seconds, created_at)
+             VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8, $9, $10)
              RETURNING *",
         )
         .bind(Id::new())
@@ -231,6 +244,7 @@ impl Store {
         .bind(output)
         .bind(config)
         .bind(total_steps as i64)
+        .bind(job.expected_seconds.filter(|s| s.is_finite()))
         .bind(now())
         .fetch_one(self.pool())
         .await;
@@ -243,6 +257,15 @@ impl Store {
                 e.into()
             }
         })
+    }
+
+    /// Jobs queued or running, in every process sharing the store.
+    pub async fn active_job_count(&self) -> Result<u64, StoreError> {
+        let count: i64 =
+            sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'running')")
+                .fetch_one(self.pool())
+                .await?;
+        Ok(count as u64)
     }
 
     pub async fn job(&self, id: Id) -> Result<JobRecord, StoreError> {

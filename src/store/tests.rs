@@ -77,6 +77,7 @@ fn pretrain(scene: Id) -> NewJob {
         goals: vec![0],
         checkpoint: None,
         config: JobConfig::default(),
+        expected_seconds: Some(12.5),
     }
 }
 
@@ -169,6 +170,13 @@ async fn concurrent_claims(store: Store, scene: Id) {
 async fn a_worker_takes_only_its_kinds() {
     for (_dir, store, scene) in stores_with_scene().await {
         let pretrain_job = store.insert_job(pretrain(scene)).await.unwrap();
+        assert_eq!(
+            pretrain_job.expected_seconds,
+            Some(12.5),
+            "{:?}",
+            store.backend()
+        );
+        assert_eq!(store.active_job_count().await.unwrap(), 1);
         let train_job = store
             .insert_job(NewJob {
                 kind: JobKind::Train,

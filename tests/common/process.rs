@@ -24,7 +24,8 @@ pub struct Spawn {
 }
 
 impl Spawn {
-    /// `hausr ARGS…` with a quiet, colourless log and no API token from the environment.
+    /// `hausr ARGS…` with a quiet, colourless log, no API token from the environment, and no
+    /// start-up measurement of the presets' speeds (see [`Spawn::calibrating`]).
     pub fn new(name: &str, args: &[&str]) -> Spawn {
         let mut command = Command::new(env!("CARGO_BIN_EXE_hausr"));
         command
@@ -33,11 +34,18 @@ impl Spawn {
             .env("NO_COLOR", "1")
             .env_remove("HAUSR_API_TOKEN")
             .env_remove("DATABASE_URL")
+            .env("HAUSR_NO_CALIBRATE", "1")
             .stdin(Stdio::null());
         Spawn {
             command,
             name: name.to_owned(),
         }
+    }
+
+    /// Lets `hausr serve` measure the presets' speeds at start-up, as it does by default.
+    pub fn calibrating(mut self) -> Spawn {
+        self.command.env_remove("HAUSR_NO_CALIBRATE");
+        self
     }
 
     pub fn arg(mut self, arg: impl AsRef<std::ffi::OsStr>) -> Spawn {

@@ -3,7 +3,7 @@
 // it names (and in a summary above the button).
 
 import { getJSON, postJSON } from '../api.js';
-import { h, clear, shortId, fmtNumber, fmtTime, errorBox } from '../dom.js';
+import { h, clear, shortId, fmtNumber, fmtTime, fmtDuration, errorBox } from '../dom.js';
 import { scenesById, KIND_LABELS } from '../common.js';
 
 const KINDS = {
@@ -17,24 +17,31 @@ const KINDS = {
 const TRAINING = ['train', 'baseline', 'finetune'];
 const ALL = Object.keys(KINDS);
 
-// [key, label, kinds, placeholder (the default), help]
+// [key, label, kinds, placeholder when the preset leaves the key unset, help]. Placeholders
+// show the chosen preset's value for the chosen kind (GET /presets).
 const FIELDS = [
-  ['steps', (k) => (k === 'pretrain' ? 'Transitions to collect' : 'Environment steps'), ['pretrain', ...TRAINING], '2,000,000', null],
-  ['agents', () => 'Parallel agents', ['pretrain', ...TRAINING], '32', 'Spread round-robin over the goals.'],
-  ['resolution', () => 'Input resolution', ALL, '110', 'Side of the square grayscale input (36–256).'],
-  ['learning_rate', () => 'Learning rate', TRAINING, '0.0007', null],
-  ['pretrain_learning_rate', () => 'Learning rate', ['pretrain'], '0.001', null],
-  ['batch_size', () => 'Batch size', ['pretrain'], '64', null],
+  ['steps', (k) => (k === 'pretrain' ? 'Transitions to collect' : 'Environment steps'), ['pretrain', ...TRAINING], null, null],
+  ['agents', () => 'Parallel agents', ['pretrain', ...TRAINING], null, 'Spread round-robin over the goals.'],
+  ['resolution', () => 'Input resolution', ALL, null, 'Side of the square grayscale input (36–256).'],
+  ['learning_rate', () => 'Learning rate', TRAINING, null, null],
+  ['pretrain_learning_rate', () => 'Learning rate', ['pretrain'], null, null],
+  ['batch_size', () => 'Batch size', ['pretrain'], null, null],
   ['pretrain_updates', () => 'Gradient steps', ['pretrain'], 'one pass', 'Blank: one pass over the transitions.'],
-  ['episodes', () => 'Episodes per goal', ['evaluate'], '100', null],
+  ['episodes', () => 'Episodes per goal', ['evaluate'], null, null],
   ['max_steps', () => 'Episode step limit', ['evaluate', ...TRAINING], (k) => (k === 'evaluate' ? '500' : '5,000'), null],
-  ['seed', () => 'Seed', ALL, '0', null],
-  ['threads', () => 'Threads', ALL, 'the server’s choice', 'libtorch threads for this job.'],
+  ['seed', () => 'Seed', ALL, null, null],
+  ['threads', () => 'Cores', ALL, 'every core', 'Cores (learners) this job uses.'],
 ];
 const ADVANCED = [
-  ['report_every', () => 'Steps between reports', ['pretrain', ...TRAINING], '2,000', 'How often the curves get a point.'],
-  ['checkpoint_every', () => 'Steps between checkpoints', ['pretrain', ...TRAINING], '100,000', null],
+  ['report_every', () => 'Steps between reports', ['pretrain', ...TRAINING], null, 'How often the curves get a point.'],
+  ['checkpoint_every', () => 'Steps between checkpoints', ['pretrain', ...TRAINING], null, null],
 ];
+
+/** "about 18 min here", or why there is no figure. */
+function timeText(seconds, measured) {
+  if (seconds === null || seconds === undefined) return measured ? 'not measured on this server yet' : 'measuring this server’s speed…';
+  return `about ${fmtDuration(seconds)} here`;
+}
 
 /** A typed value: a number when it reads as one, the text itself otherwise (the API says why). */
 function parseValue(text) {
@@ -60,6 +67,8 @@ export async function render(root, ctx) {
   ctx.setTitle('Start work');
   const scenes = await scenesById(ctx.signal, true);
   const { checkpoints } = await getJSON('/checkpoints?limit=1000', { signal: ctx.signal });
+  const presets = await getJSON('/presets', { signal: ctx.signal });
+  const presetByName = new Map(presets.presets.map((p) => [p.name, p]));
   const byId = new Map(checkpoints.map((c) => [c.id, c]));
   const wantedCheckpoint = byId.get(ctx.query.get('checkpoint') || '') || null;
   let kind = KINDS[ctx.query.get('kind')] ? ctx.query.get('kind') : wantedCheckpoint ? 'evaluate' : 'train';
@@ -110,7 +119,6 @@ export async function render(root, ctx) {
       name: key,
       inputmode: 'decimal',
       autocomplete: 'off',
-      placeholder: typeof placeholder === 'function' ? placeholder(kind) : placeholder,
       'aria-describedby': `${help ? `help-${key} ` : ''}error-${key}`,
     });
     const labelEl = h('label', { for: `field-${key}` });
@@ -119,6 +127,10 @@ export async function render(root, ctx) {
     placeholderOf.set(input, placeholder);
     return wrap;
   };
+  // Preset: the settings a job starts from; blank fields take its values.
+  const presetSelect = h('select', { id: 'field-preset', name: 'preset', 'aria-describedby': 'preset-help error-preset' });
+  const presetHelp = h('p', { class: 'help', id: 'preset-help' });
+  const presetField = h('div', { class: 'field preset-field' }, h('label', { for: 'field-preset' }, 'Preset'), presetSelect, presetHelp, fieldError('preset'));
   const deviceSelect = h('select', { id: 'field-device', name: 'device', 'aria-describedby': 'error-device' },
     h('option', { value: '' }, 'Server default (auto)'), h('option', { value: 'cpu' }, 'CPU'), h('option', { value: 'cuda' }, 'CUDA GPU'), h('option', { value: 'auto' }, 'Auto'));
   const greedyBox = h('input', { type: 'checkbox', id: 'field-greedy', name: 'greedy' });
@@ -127,7 +139,8 @@ export async function render(root, ctx) {
     'fieldset',
     {},
     h('legend', {}, 'Main settings'),
-    h('p', { class: 'help' }, 'Blank fields take the defaults shown (a job from a checkpoint inherits its resolution and network sizes).'),
+    presetField,
+    h('p', { class: 'help' }, 'Blank fields take the preset’s values, shown in grey (a job from a checkpoint inherits its resolution and network sizes).'),
     h('div', { class: 'field-grid' }, FIELDS.map(makeField), h('div', { class: 'field' }, h('label', { for: 'field-device' }, 'Device'), deviceSelect, fieldError('device')), greedyField),
   );
   const extraConfig = h('textarea', { id: 'field-config', name: 'config', rows: 4, spellcheck: 'false', placeholder: '{"net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}}', 'aria-describedby': 'config-help error-config' });
@@ -223,13 +236,38 @@ export async function render(root, ctx) {
         : 'None chosen: all of the scene’s registered goals. State numbers or goal ids, separated by commas.';
   }
 
+  /** The preset a job would get: the one chosen, else the checkpoint's, else the server's. */
+  function effectivePreset() {
+    const checkpoint = byId.get(checkpointSelect.value);
+    return presetSelect.value || checkpoint?.preset || presets.default;
+  }
+
+  function fillPresets() {
+    const selected = presetSelect.value;
+    clear(presetSelect);
+    const checkpoint = byId.get(checkpointSelect.value);
+    const fallback = checkpoint?.preset ? `the checkpoint’s (${checkpoint.preset})` : `this server’s default (${presets.default})`;
+    const fallbackTime = checkpoint ? '' : ` · ${timeText(presetByName.get(presets.default)?.jobs[kind]?.expected_seconds, presets.measured)}`;
+    presetSelect.append(h('option', { value: '' }, `Default: ${fallback}${kind === 'evaluate' ? '' : fallbackTime}`));
+    for (const preset of presets.presets) {
+      const time = kind === 'evaluate' ? '' : ` · ${timeText(preset.jobs[kind]?.expected_seconds, presets.measured)}`;
+      presetSelect.append(h('option', { value: preset.name }, `${preset.name}${time}`));
+    }
+    presetSelect.value = [...presetSelect.options].some((o) => o.value === selected) ? selected : '';
+    const preset = presetByName.get(effectivePreset());
+    presetHelp.textContent = preset ? `${preset.name}: ${preset.summary}.` : '';
+  }
+
   function showFields() {
+    const config = presetByName.get(effectivePreset())?.jobs[kind]?.config || {};
     for (const { input, labelEl, label, kinds, wrap } of inputs.values()) {
       const shown = kinds.includes(kind);
       wrap.hidden = !shown;
       input.disabled = !shown || (input.name === 'resolution' && Boolean(checkpointSelect.value));
       labelEl.textContent = label(kind);
-      if (typeof placeholderOf.get(input) === 'function') input.placeholder = placeholderOf.get(input)(kind);
+      const value = config[input.name];
+      const fallback = placeholderOf.get(input);
+      input.placeholder = value !== null && value !== undefined ? fmtNumber(value, 6) : typeof fallback === 'function' ? fallback(kind) : fallback || '';
     }
     greedyField.hidden = kind !== 'evaluate';
   }
@@ -247,7 +285,8 @@ export async function render(root, ctx) {
   /** The field an API detail is about, by the key or word it names. */
   function fieldFor(detail) {
     const key = /config key '([a-z_]+)/.exec(detail)?.[1];
-    if (key) return inputs.get(key)?.wrap.hidden === false ? key : key === 'device' || key === 'greedy' ? key : 'config';
+    if (key) return inputs.get(key)?.wrap.hidden === false ? key : ['device', 'greedy', 'preset'].includes(key) ? key : 'config';
+    if (/\bpreset\b/.test(detail)) return 'preset';
     if (/unknown config key|config must be/.test(detail)) return 'config';
     if (/\bgoals?\b/i.test(detail)) return 'goals';
     if (/checkpoint/i.test(detail)) return 'checkpoint';
@@ -290,6 +329,7 @@ export async function render(root, ctx) {
       const value = parseValue(input.value);
       if (value !== undefined) config[key] = value;
     }
+    if (presetSelect.value) config.preset = presetSelect.value;
     if (deviceSelect.value) config.device = deviceSelect.value;
     if (kind === 'evaluate' && greedyBox.checked) config.greedy = true;
     if (extraConfig.value.trim()) {
@@ -313,15 +353,21 @@ export async function render(root, ctx) {
       kind = event.target.value;
       fillScenes();
       fillCheckpoints();
+      fillPresets();
       showFields();
       fillGoals();
     } else if (event.target === sceneSelect) {
       fillCheckpoints();
+      fillPresets();
       showFields();
       fillGoals();
     } else if (event.target === checkpointSelect) {
+      fillPresets();
       showFields();
       if (!sceneSelect.value) fillGoals();
+    } else if (event.target === presetSelect) {
+      fillPresets();
+      showFields();
     }
   });
 
@@ -352,6 +398,7 @@ export async function render(root, ctx) {
 
   fillScenes();
   fillCheckpoints();
+  fillPresets();
   showFields();
   await fillGoals();
 }
