@@ -5,6 +5,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use clap::builder::BoolishValueParser;
 use clap::Args;
 
 use crate::infer::{InferenceSettings, PrecisionChoice};
@@ -32,7 +33,7 @@ pub struct ServeArgs {
     pub preset: Option<Preset>,
     /// Do not measure the presets' speeds at start-up (jobs are then queued without an
     /// expected time until one like them has run).
-    #[arg(long, env = "HAUSR_NO_CALIBRATE")]
+    #[arg(long, env = "HAUSR_NO_CALIBRATE", value_parser = BoolishValueParser::new())]
     pub no_calibrate: bool,
     #[command(flatten)]
     pub cluster: ClusterArgs,
@@ -59,7 +60,7 @@ pub struct ServeArgs {
     #[arg(long, env = "HAUSR_STATIC_DIR", default_value = "static")]
     pub static_dir: PathBuf,
     /// Do not generate the demo scene in an empty data dir.
-    #[arg(long, env = "HAUSR_NO_DEMO")]
+    #[arg(long, env = "HAUSR_NO_DEMO", value_parser = BoolishValueParser::new())]
     pub no_demo: bool,
 }
 
