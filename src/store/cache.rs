@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use tokio::sync::OnceCell;
 
-use super::{DataDir, Id, StoreError};
+use super::{DataDir, Id, Store, StoreError};
 use crate::env::preprocess::SceneFrames;
 use crate::env::DEFAULT_RESOLUTION;
 use crate::scene::Scene;
@@ -49,14 +49,31 @@ struct Entries {
 #[derive(Debug, Clone)]
 pub struct SceneCache {
     dir: DataDir,
+    /// Where a scene this process has no file of is fetched from.
+    store: Option<Store>,
     capacity: usize,
     entries: Arc<Mutex<Entries>>,
 }
 
 impl SceneCache {
+    /// Scenes of the data dir `dir` alone.
     pub fn new(dir: DataDir, capacity: usize) -> SceneCache {
         SceneCache {
             dir,
+            store: None,
+            capacity: capacity.max(1),
+            entries: Arc::new(Mutex::new(Entries {
+                slots: HashMap::new(),
+                order: Vec::new(),
+            })),
+        }
+    }
+
+    /// Scenes of `store`, fetched from its object store when missing locally.
+    pub fn for_store(store: &Store, capacity: usize) -> SceneCache {
+        SceneCache {
+            dir: store.dir().clone(),
+            store: Some(store.clone()),
             capacity: capacity.max(1),
             entries: Arc::new(Mutex::new(Entries {
                 slots: HashMap::new(),
@@ -69,9 +86,12 @@ impl SceneCache {
     /// caller has checked that the scene's row exists.
     pub async fn get(&self, id: Id) -> Result<Arc<LoadedScene>, StoreError> {
         let slot = self.slot(id);
-        let path = self.dir.scene_file(id);
         let loaded = slot
             .get_or_try_init(|| async move {
+                let path = match &self.store {
+                    Some(store) => store.scene_path(id).await?,
+                    None => self.dir.scene_file(id),
+                };
                 let scene = tokio::task::spawn_blocking(move || Scene::load(&path))
                     .await
                     .map_err(|e| {

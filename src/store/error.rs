@@ -34,6 +34,10 @@ pub enum StoreError {
     #[error("corrupt store: {0}")]
     Corrupt(String),
 
+    /// The object store failed an operation; the message names it.
+    #[error("{0}")]
+    Objects(String),
+
     #[error(transparent)]
     Scene(#[from] crate::scene::SceneError),
 }

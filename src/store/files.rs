@@ -8,7 +8,9 @@
 //! <data dir>/checkpoints/<id>/     a checkpoint directory (weights, optimizer, meta.json)
 //! ```
 //!
-//! Every path is derived from an [`Id`]; nothing here accepts a name from outside.
+//! Every path is derived from an [`Id`]; nothing here accepts a name from outside. With an
+//! object store ([`super::objects`]) the same layout is this process's cache of it, and a
+//! fetched checkpoint directory also holds `.published`, the version it was fetched as.
 
 use std::fs::File;
 use std::io::Write;
@@ -18,7 +20,8 @@ use super::{Id, StoreError};
 
 pub const DATABASE_FILE: &str = "hausr.sqlite";
 const LOCK_FILE: &str = "hausr.lock";
-const TEMP_PREFIX: &str = ".tmp-";
+/// Names of files being written (and of snapshots and downloads): swept, never read.
+pub(crate) const TEMP_PREFIX: &str = ".tmp-";
 
 /// Paths inside one data dir.
 #[derive(Debug, Clone)]

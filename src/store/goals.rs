@@ -5,7 +5,7 @@ use serde::Serialize;
 use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
-use super::{files, now, parsed_column, Id, Store, StoreError};
+use super::{files, now, objects, parsed_column, Id, Store, StoreError};
 
 /// How a goal was given.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -83,6 +83,12 @@ impl Store {
                 .map_err(|e| {
                     StoreError::corrupt(format!("writing a goal image panicked: {e}"))
                 })??;
+            if let Some(objects) = self.objects() {
+                if let Err(e) = objects.put_file(&objects::goal_key(id), &image_path).await {
+                    let _ = files::remove_path(&image_path);
+                    return Err(e);
+                }
+            }
         }
         let inserted = sqlx::query_as::<_, GoalRecord>(
             "INSERT INTO goals (id, scene_id, state, source, match_distance, has_image, created_at)
@@ -103,6 +109,9 @@ impl Store {
             Ok(inserted) => inserted,
             Err(e) => {
                 let _ = files::remove_path(&image_path);
+                if goal.image_png.is_some() {
+                    self.delete_objects(vec![objects::goal_key(id)]).await;
+                }
                 return Err(if is_foreign_key_violation(&e) {
                     StoreError::not_found("scene", goal.scene)
                 } else {
@@ -114,6 +123,9 @@ impl Store {
             Some(record) => Ok((record, true)),
             None => {
                 let _ = files::remove_path(&image_path);
+                if goal.image_png.is_some() {
+                    self.delete_objects(vec![objects::goal_key(id)]).await;
+                }
                 let existing =
                     sqlx::query_as("SELECT * FROM goals WHERE scene_id = $1 AND state = $2")
                         .bind(goal.scene)

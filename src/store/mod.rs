@@ -1,8 +1,9 @@
 //! Persistent state: a database (SQLite under the data dir by default, or a shared PostgreSQL
-//! server), plus files named by row ids ([`files`] has the layout). Rows are the truth: a file is written (to a temporary name, then
-//! renamed) before the transaction that adds its row commits, and removed after the one that
-//! deletes its row, so a row never points at a missing or half-written file; files without rows
-//! are swept at start-up.
+//! server), plus files named by row ids ([`files`] has the layout), shared between machines
+//! through an object store when one is given ([`objects`]). Rows are the truth: a file is
+//! written (to a temporary name, then renamed, and uploaded) before the transaction that adds
+//! its row commits, and removed after the one that deletes its row, so a row never points at a
+//! missing or half-written file; files without rows are swept at start-up.
 //!
 //! Each change is one transaction or one statement. The connection settings the rest relies on
 //! (WAL, foreign keys, busy timeout) are read back on every new SQLite connection, and a
@@ -23,6 +24,7 @@ pub mod files;
 pub mod goals;
 mod id;
 pub mod jobs;
+pub mod objects;
 pub mod scenes;
 
 use std::path::Path;
@@ -66,6 +68,8 @@ pub struct Store {
     pool: AnyPool,
     dir: DataDir,
     backend: Backend,
+    /// Where files are shared between machines; `None`: the data dir alone ([`objects`]).
+    objects: Option<objects::Objects>,
 }
 
 impl Store {
@@ -86,6 +90,7 @@ impl Store {
             pool,
             dir,
             backend: Backend::Sqlite,
+            objects: None,
         })
     }
 
@@ -111,6 +116,7 @@ impl Store {
             pool,
             dir,
             backend: Backend::Postgres,
+            objects: None,
         })
     }
 

@@ -7,7 +7,7 @@ use serde::Serialize;
 use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
-use super::{files, now, parsed_column, Id, Store, StoreError};
+use super::{files, now, objects, parsed_column, Id, Store, StoreError};
 use crate::scene::{Scene, SceneFormat};
 
 /// What a scene arrived as.
@@ -119,6 +119,11 @@ impl Store {
                 return Err(e);
             }
         };
+        // Other machines read it from the object store once the row says it exists.
+        if let Err(e) = self.upload_scene(id).await {
+            let _ = files::remove_path(&path);
+            return Err(e);
+        }
         let (width, height) = scene.view_size();
         let inserted = sqlx::query_as::<_, SceneRecord>(
             "INSERT INTO scenes (id, name, states, view_width, view_height, unreachable_pairs,
@@ -142,6 +147,7 @@ impl Store {
             Ok(record) => Ok(record),
             Err(e) => {
                 let _ = files::remove_path(&path);
+                self.delete_objects(vec![objects::scene_key(id)]).await;
                 Err(e.into())
             }
         }
@@ -206,7 +212,10 @@ impl Store {
         tx.commit().await?;
         let dir = self.dir().clone();
         let mut paths = vec![dir.scene_file(id)];
-        paths.extend(goal_images.into_iter().map(|(goal,)| dir.goal_image(goal)));
+        paths.extend(goal_images.iter().map(|(goal,)| dir.goal_image(*goal)));
+        let mut keys = vec![objects::scene_key(id)];
+        keys.extend(goal_images.iter().map(|(goal,)| objects::goal_key(*goal)));
+        self.delete_objects(keys).await;
         for path in paths {
             // The rows are gone; a file that fails to go is swept at the next start-up.
             if let Err(e) = files::remove_path(&path) {
