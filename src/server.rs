@@ -33,6 +33,7 @@ use crate::jobs::{
 };
 use crate::scene::render::{self, RenderOptions};
 use crate::store::cache::SceneCache;
+use crate::store::objects::Objects;
 use crate::store::scenes::SceneSource;
 use crate::store::{Backend, DataDir, Store};
 
@@ -50,6 +51,9 @@ pub struct ServeConfig {
     pub role: Role,
     /// `postgres://…` for a store shared by many processes; `None`: SQLite in the data dir.
     pub database_url: Option<String>,
+    /// `s3://bucket/prefix` or `file:///path`: where scenes, goal images and checkpoints are
+    /// shared between machines; `None`: the data dir holds them.
+    pub object_store: Option<String>,
     /// Where to listen; port 0 picks a free port ([`RunningServer::addr`] tells which).
     pub addr: SocketAddr,
     /// Holds the database and every stored file.
@@ -85,6 +89,7 @@ impl Default for ServeConfig {
         ServeConfig {
             role: Role::Serve,
             database_url: None,
+            object_store: None,
             addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
             data_dir: PathBuf::from("data"),
             workers: 1,
@@ -228,6 +233,10 @@ pub async fn start_with_runner(
         }
         Some(url) => (Store::connect(Some(url), &config.data_dir).await?, None),
     };
+    let store = match config.object_store.as_deref().filter(|u| !u.is_empty()) {
+        Some(url) => store.with_objects(Objects::connect(url).await?),
+        None => store,
+    };
     if store.backend() == Backend::Sqlite {
         let requeued = store.requeue_interrupted_jobs().await?;
         if requeued > 0 {
@@ -241,7 +250,7 @@ pub async fn start_with_runner(
             tracing::info!(swept, "removed files no row owned");
         }
     }
-    let scenes = SceneCache::new(store.dir().clone(), config.scene_cache_size);
+    let scenes = SceneCache::for_store(&store, config.scene_cache_size);
     if config.role == Role::Serve && config.demo_scene && store.scene_count().await? == 0 {
         register_demo_scene(&store, &scenes).await?;
     }
@@ -268,6 +277,7 @@ pub async fn start_with_runner(
     tracing::info!(
         role,
         database = store.backend().name(),
+        object_store = store.objects().map(|o| o.url()),
         workers = config.workers,
         kinds = ?config.worker_settings.kinds,
         "starting"

@@ -113,7 +113,7 @@ async fn get_checkpoint(
 ) -> Result<Json<CheckpointDetail>, ApiError> {
     let id = parse_id("checkpoint", &id)?;
     let checkpoint = state.store.checkpoint(id).await?;
-    let dir = state.store.dir().checkpoint_dir(id);
+    let dir = state.store.checkpoint_path(id).await?;
     let opened = tokio::task::spawn_blocking(move || Checkpoint::open(&dir))
         .await
         .map_err(join_error)?
@@ -140,7 +140,7 @@ async fn checkpoint_weights(
 ) -> Result<Response, ApiError> {
     let id = parse_id("checkpoint", &id)?;
     state.store.checkpoint(id).await?;
-    let path = state.store.dir().checkpoint_dir(id).join(WEIGHTS_FILE);
+    let path = state.store.checkpoint_path(id).await?.join(WEIGHTS_FILE);
     let mut response = ServeFile::new_with_mime(
         &path,
         &"application/octet-stream".parse().expect("valid mime"),

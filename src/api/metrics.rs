@@ -136,12 +136,13 @@ pub async fn record_request(
 
 async fn render(State(state): State<AppState>) -> Result<Response, ApiError> {
     let mut out = String::new();
-    out.push_str("# HELP hausr_process What this process is: its role (serve: API and jobs, api: API and /act only, worker: jobs only) and database.\n# TYPE hausr_process gauge\n");
+    out.push_str("# HELP hausr_process What this process is: its role (serve: API and jobs, api: API and /act only, worker: jobs only), database, and where its files live (local: the data dir alone; s3 or file: an object store).\n# TYPE hausr_process gauge\n");
     let _ = writeln!(
         out,
-        "hausr_process{{role=\"{}\",database=\"{}\"}} 1",
+        "hausr_process{{role=\"{}\",database=\"{}\",files=\"{}\"}} 1",
         state.settings.role,
-        state.store.backend().name()
+        state.store.backend().name(),
+        state.store.objects().map_or("local", |o| o.scheme())
     );
     state.http_metrics.write(&mut out);
     let counts = state.store.job_counts().await?;

@@ -61,6 +61,12 @@ pub struct ClusterArgs {
     /// `postgres://USER:PASSWORD@HOST:PORT/DATABASE`; unset: SQLite in the data dir.
     #[arg(long, env = "DATABASE_URL", hide_env_values = true)]
     pub database_url: Option<String>,
+    /// Object store for scenes, goal images and checkpoints shared between machines:
+    /// `s3://BUCKET/PREFIX` (credentials and endpoint from AWS_ACCESS_KEY_ID,
+    /// AWS_SECRET_ACCESS_KEY, AWS_REGION, AWS_ENDPOINT_URL, AWS_ALLOW_HTTP) or `file:///PATH`;
+    /// the data dir is then a local cache. Unset: the data dir holds everything.
+    #[arg(long, env = "HAUSR_OBJECT_STORE")]
+    pub object_store: Option<String>,
     /// Job kinds this process's workers take, comma-separated (e.g. train,finetune);
     /// default: every kind.
     #[arg(long, env = "HAUSR_KINDS", value_delimiter = ',', value_parser = parse_kind)]
@@ -134,6 +140,7 @@ pub fn run_worker(args: WorkerArgs) -> anyhow::Result<()> {
     let config = ServeConfig {
         role: Role::Worker,
         database_url: args.cluster.database_url.clone(),
+        object_store: args.cluster.object_store.clone(),
         addr: args.addr,
         data_dir: args.data_dir,
         workers: args.workers,
@@ -160,6 +167,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     let config = ServeConfig {
         role: Role::Serve,
         database_url: args.cluster.database_url.clone(),
+        object_store: args.cluster.object_store.clone(),
         worker_settings: args.cluster.worker_settings()?,
         addr: args.addr,
         data_dir: args.data_dir,

@@ -436,7 +436,7 @@ impl InferenceService {
             }
             other => other.into(),
         })?;
-        let dir = self.store.dir().checkpoint_dir(id);
+        let dir = self.store.checkpoint_path(id).await?;
         let checkpoint = tokio::task::spawn_blocking(move || Checkpoint::open(&dir))
             .await
             .map_err(|e| InferError::Internal(format!("opening checkpoint {id} panicked: {e}")))?

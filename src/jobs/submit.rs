@@ -172,7 +172,7 @@ async fn checkpoint_for(
             kind.name()
         ));
     }
-    let dir = store.dir().checkpoint_dir(id);
+    let dir = store.checkpoint_path(id).await?;
     let opened = tokio::task::spawn_blocking(move || Checkpoint::open(&dir))
         .await
         .map_err(|e| StoreError::corrupt(format!("opening a checkpoint panicked: {e}")))?;

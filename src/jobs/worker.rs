@@ -8,7 +8,7 @@
 //! message; a stop on cancel marks it `cancelled` and registers the checkpoint it wrote on the
 //! way out; a stop on shutdown puts it back in the queue.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -174,31 +174,54 @@ impl Worker {
             .get(scene)
             .await
             .map_err(|e| format!("loading scene {scene}: {e}"))?;
-        let dir = self.store().dir();
+        // With an object store, both come from it: another machine may have written them.
+        let init = match job.checkpoint {
+            Some(c) => Some(
+                self.store()
+                    .checkpoint_path(c)
+                    .await
+                    .map_err(|e| format!("fetching checkpoint {c}: {e}"))?,
+            ),
+            None => None,
+        };
+        let out = match job.output_checkpoint {
+            Some(c) => Some(
+                self.store()
+                    .job_checkpoint_path(c)
+                    .await
+                    .map_err(|e| format!("fetching the job's own checkpoint {c}: {e}"))?,
+            ),
+            None => None,
+        };
         Ok(JobSpec {
             id: job.id,
             kind: job.kind,
             scene: loaded.scene.clone(),
             goals: job.goals.clone(),
             config,
-            init: job.checkpoint.map(|c| dir.checkpoint_dir(c)),
-            out: job.output_checkpoint.map(|c| dir.checkpoint_dir(c)),
+            init,
+            out,
         })
     }
 
     /// Runs the job on a blocking thread beside its heartbeat and its recorder.
     async fn run(&self, job: &JobRecord, spec: JobSpec, stop: Arc<StopFlag>) -> JobEnd {
-        let (reports, recorder) = self.spawn_recorder(job.id, job.attempts);
-        let heartbeat = self.spawn_heartbeat(job.id, job.attempts, stop.clone());
+        let (reports, recorder) =
+            self.spawn_recorder(job.id, job.attempts, job.output_checkpoint, stop.clone());
+        // Renewed until the end is known, the last checkpoint's publication included.
+        let _heartbeat = AbortOnDrop(self.spawn_heartbeat(job.id, job.attempts, stop.clone()));
         // The lease is kept while the job waits for its cores.
         let cores = self.cores_of(&spec.config) as u32;
         let _cores = self.cores.acquire_many(cores).await.expect("never closed");
         let runner = self.runner.clone();
         let thread_stop = stop.clone();
+        let store = self.store().clone();
+        let out = spec.out.clone();
         let outcome = tokio::task::spawn_blocking(move || {
             let mut progress = JobProgress {
                 reports,
                 stop: thread_stop,
+                store,
             };
             let result = runner.run(&spec, &mut progress);
             // A stopped job's last checkpoint is read here, off the async threads.
@@ -211,10 +234,11 @@ impl Worker {
             (result, left)
         })
         .await;
-        heartbeat.abort();
         // The recorder ends when the job thread's sender is gone; waiting for it keeps the
-        // series complete before the end is recorded.
-        let _ = recorder.await;
+        // series complete (and the last checkpoint published) before the end is recorded.
+        let published = recorder
+            .await
+            .unwrap_or(Publication::Failed("the progress recorder panicked".into()));
         let (result, left) = match outcome {
             Ok(done) => done,
             Err(join) => {
@@ -224,6 +248,15 @@ impl Worker {
                 };
             }
         };
+        // Only an end that registers a checkpoint needs it published; a requeued job resumes
+        // from whatever was.
+        let registers = matches!(&result, Ok(JobOutput::Checkpoint(_)))
+            || (stop.reason() == Some(StopReason::Cancel) && matches!(&left, Some(Ok(Some(_)))));
+        if registers {
+            if let Err(error) = self.publish_final(job, out.as_deref(), published).await {
+                return JobEnd::Failed { error };
+            }
+        }
         match result {
             Ok(JobOutput::Checkpoint(meta)) => JobEnd::Succeeded {
                 checkpoint: job
@@ -265,6 +298,46 @@ impl Worker {
         }
     }
 
+    /// Makes sure the checkpoint the job's end registers is the published one: a job that
+    /// wrote its checkpoint without saying so is published now; one whose last publish failed
+    /// fails, since other machines could not read what its row would name.
+    async fn publish_final(
+        &self,
+        job: &JobRecord,
+        out: Option<&Path>,
+        published: Publication,
+    ) -> Result<(), String> {
+        let (Some(id), Some(out)) = (job.output_checkpoint, out) else {
+            return Ok(());
+        };
+        let Some(objects) = self.store().objects() else {
+            return Ok(());
+        };
+        match published {
+            Publication::Published => Ok(()),
+            Publication::Failed(error) => Err(format!(
+                "checkpoint {id} could not be published to the object store {}: {error}",
+                objects.url()
+            )),
+            Publication::None => {
+                let store = self.store().clone();
+                let dir = out.to_path_buf();
+                let staged = tokio::task::spawn_blocking(move || store.stage_checkpoint(&dir))
+                    .await
+                    .map_err(|e| format!("staging checkpoint {id} panicked: {e}"))?
+                    .map_err(|e| format!("staging checkpoint {id}: {e}"))?;
+                match staged {
+                    Some(staged) => self
+                        .store()
+                        .publish_checkpoint(id, &staged)
+                        .await
+                        .map_err(|e| format!("publishing checkpoint {id}: {e}")),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
+
     fn new_checkpoint(
         &self,
         job: &JobRecord,
@@ -297,34 +370,77 @@ impl Worker {
         }
     }
 
-    /// Writes progress to the database and the event stream in arrival order.
+    /// Writes progress to the database and the event stream in arrival order. With an object
+    /// store, a written checkpoint is published before its step is recorded, so the step a
+    /// requeued job resumes from is one every machine can fetch.
     fn spawn_recorder(
         &self,
         job: Id,
         attempt: u32,
-    ) -> (mpsc::UnboundedSender<ProgressEvent>, JoinHandle<()>) {
+        output: Option<Id>,
+        stop: Arc<StopFlag>,
+    ) -> (
+        mpsc::UnboundedSender<ProgressEvent>,
+        JoinHandle<Publication>,
+    ) {
         let (sender, mut receiver) = mpsc::unbounded_channel();
         let queue = self.queue.clone();
         let handle = tokio::spawn(async move {
+            let mut publication = Publication::None;
             while let Some(event) = receiver.recv().await {
                 let (written, event) = match event {
                     ProgressEvent::Report(report) => (
                         queue.store().record_progress(job, attempt, &report).await,
                         JobEvent::progress(job, &report),
                     ),
-                    ProgressEvent::CheckpointWritten { step } => (
-                        queue
-                            .store()
-                            .record_checkpoint_written(job, attempt, step)
-                            .await,
-                        JobEvent::Checkpoint { job, step },
-                    ),
+                    ProgressEvent::CheckpointWritten { step, staged } => {
+                        // A run that lost its lease must not replace what the job's next
+                        // claimant publishes.
+                        let lease_lost = stop.reason() == Some(StopReason::LeaseLost);
+                        let published = match (staged, output) {
+                            (Ok(None), _) => Ok(()),
+                            (Ok(Some(staged)), _) if lease_lost => {
+                                let _ = crate::store::files::remove_path(&staged);
+                                Err("the job's lease was lost".into())
+                            }
+                            (Ok(Some(staged)), Some(id)) => queue
+                                .store()
+                                .publish_checkpoint(id, &staged)
+                                .await
+                                .map_err(|e| e.to_string()),
+                            (Ok(Some(staged)), None) => {
+                                let _ = crate::store::files::remove_path(&staged);
+                                Ok(())
+                            }
+                            (Err(e), _) => Err(e),
+                        };
+                        match published {
+                            Ok(()) => {
+                                if queue.store().objects().is_some() {
+                                    publication = Publication::Published;
+                                }
+                            }
+                            Err(error) => {
+                                tracing::error!(%job, step, %error, "could not publish a checkpoint; its step is not recorded");
+                                publication = Publication::Failed(error);
+                                continue;
+                            }
+                        }
+                        (
+                            queue
+                                .store()
+                                .record_checkpoint_written(job, attempt, step)
+                                .await,
+                            JobEvent::Checkpoint { job, step },
+                        )
+                    }
                 };
                 if let Err(e) = written {
                     tracing::error!(%job, error = %e, "could not record a job's progress");
                 }
                 queue.events().publish(event);
             }
+            publication
         });
         (sender, handle)
     }
@@ -365,6 +481,15 @@ impl Worker {
     }
 }
 
+/// Aborts the task when dropped, on every way out of the function holding it.
+struct AbortOnDrop(JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
 fn panic_message(join: tokio::task::JoinError) -> String {
     if !join.is_panic() {
         return join.to_string();
@@ -379,7 +504,20 @@ fn panic_message(join: tokio::task::JoinError) -> String {
 
 enum ProgressEvent {
     Report(ProgressReport),
-    CheckpointWritten { step: u64 },
+    /// `staged`: the snapshot to publish (`None` without an object store), or why none could
+    /// be taken.
+    CheckpointWritten {
+        step: u64,
+        staged: Result<Option<PathBuf>, String>,
+    },
+}
+
+/// What became of the run's last checkpoint in the object store.
+enum Publication {
+    /// Nothing was written, or there is no object store.
+    None,
+    Published,
+    Failed(String),
 }
 
 /// The job thread's [`Progress`]: hands reports to the recorder without blocking, and reads
@@ -387,6 +525,8 @@ enum ProgressEvent {
 struct JobProgress {
     reports: mpsc::UnboundedSender<ProgressEvent>,
     stop: Arc<StopFlag>,
+    /// Snapshots a written checkpoint for publishing.
+    store: Store,
 }
 
 impl Progress for JobProgress {
@@ -398,8 +538,12 @@ impl Progress for JobProgress {
         self.stop.is_requested()
     }
 
-    fn checkpoint_written(&mut self, _path: &Path, step: u64) {
-        let _ = self.reports.send(ProgressEvent::CheckpointWritten { step });
+    fn checkpoint_written(&mut self, path: &Path, step: u64) {
+        // Taken before the trainer goes on, since its next checkpoint overwrites this one.
+        let staged = self.store.stage_checkpoint(path).map_err(|e| e.to_string());
+        let _ = self
+            .reports
+            .send(ProgressEvent::CheckpointWritten { step, staged });
     }
 }
 
