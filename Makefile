@@ -6,6 +6,7 @@
 SHELL := /bin/bash
 VENV := .venv
 TORCH_LIB := $(VENV)/lib/python3.11/site-packages/torch/lib/libtorch.so
+MOTO_SERVER := $(VENV)/bin/moto_server
 PYTHON ?= python3
 DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm postgresql
 ADDR ?= 127.0.0.1:8080
@@ -23,7 +24,8 @@ test: deps venv
 	VENV=$(VENV) bash tests/schemathesis.sh
 	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
 
-# The tests on real servers: a throwaway PostgreSQL for the store's tests and the cluster test.
+# The tests on real servers: a throwaway PostgreSQL and S3 server for the store's tests and the
+# cluster test.
 cluster: deps venv
 	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
 
@@ -50,13 +52,18 @@ deps:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
 	fi
 
-# libtorch 2.13.0 for tch 0.26, from PyPI's torch wheel, in a project-local venv.
-venv: $(TORCH_LIB)
+# libtorch 2.13.0 for tch 0.26, from PyPI's torch wheel, in a project-local venv; and moto's
+# S3 server for the object-store tests (tests/scripts/s3.sh).
+venv: $(TORCH_LIB) $(MOTO_SERVER)
 
 $(TORCH_LIB):
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check torch==2.13.0
 	@test -f $(TORCH_LIB) || { echo "torch installed but $(TORCH_LIB) is missing"; exit 1; }
+
+$(MOTO_SERVER): $(TORCH_LIB)
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check 'moto[server]==5.2.5'
+	@test -x $(MOTO_SERVER) || { echo "moto installed but $(MOTO_SERVER) is missing"; exit 1; }
 
 fmt:
 	cargo fmt --check

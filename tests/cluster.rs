@@ -1,12 +1,14 @@
 //! hausr across processes on real servers: one API server (`serve --workers 0`) and two
-//! `hausr worker` processes sharing a PostgreSQL database and a data dir, one worker killed
-//! with SIGKILL mid-training; two `/act` replicas answering alike; and unreachable databases
+//! `hausr worker` processes, each with a data dir of its own, sharing only a PostgreSQL
+//! database and an S3 bucket, one worker killed with SIGKILL mid-training; two `/act` replicas
+//! with separate data dirs answering alike; and unreachable databases and object stores
 //! refused at start-up.
 //!
-//! The PostgreSQL server is started (and stopped) by `tests/cluster.sh`, which exports
-//! `HAUSR_TEST_DATABASE_URL`; each test makes a database of its own on it. Without that
-//! variable the tests that need it say so and pass, unless `HAUSR_REQUIRE_SERVERS=1` (the
-//! script sets it), where they fail.
+//! The PostgreSQL and S3 servers are started (and stopped) by `tests/cluster.sh`, which exports
+//! `HAUSR_TEST_DATABASE_URL`, `HAUSR_TEST_S3_URL` and the AWS variables; each test makes a
+//! database and a key prefix of its own on them. Without those variables the tests that need
+//! them say so and pass, unless `HAUSR_REQUIRE_SERVERS=1` (the script sets it), where they
+//! fail.
 
 mod common;
 
@@ -51,8 +53,25 @@ fn fresh_database() -> Option<String> {
     Some(format!("{server}/{name}"))
 }
 
+/// A key prefix of its own in the test S3 bucket, or `None` (with a note) when there is no
+/// server.
+fn fresh_object_store() -> Option<String> {
+    let Some(base) = std::env::var("HAUSR_TEST_S3_URL")
+        .ok()
+        .filter(|u| !u.is_empty())
+    else {
+        assert!(
+            std::env::var("HAUSR_REQUIRE_SERVERS").is_err(),
+            "HAUSR_REQUIRE_SERVERS is set but HAUSR_TEST_S3_URL is not"
+        );
+        eprintln!("skipped: no S3 server (run tests/cluster.sh)");
+        return None;
+    };
+    Some(format!("{base}/cluster-{}", uuid::Uuid::new_v4().simple()))
+}
+
 /// `hausr serve --workers 0` on the shared store.
-fn api_server(name: &str, database: &str, data: &std::path::Path) -> Process {
+fn api_server(name: &str, database: &str, objects: &str, data: &std::path::Path) -> Process {
     Spawn::new(
         name,
         &[
@@ -73,11 +92,12 @@ fn api_server(name: &str, database: &str, data: &std::path::Path) -> Process {
     .arg("--act-precision")
     .arg("f32")
     .env("DATABASE_URL", database)
+    .env("HAUSR_OBJECT_STORE", objects)
     .start()
 }
 
 /// `hausr worker` with a short lease, so a killed worker's job is back in seconds.
-fn worker(name: &str, database: &str, data: &std::path::Path) -> Process {
+fn worker(name: &str, database: &str, objects: &str, data: &std::path::Path) -> Process {
     Spawn::new(
         name,
         &[
@@ -96,7 +116,25 @@ fn worker(name: &str, database: &str, data: &std::path::Path) -> Process {
     .arg(data)
     .arg("--database-url")
     .arg(database)
+    .arg("--object-store")
+    .arg(objects)
     .start()
+}
+
+/// The checkpoint directories in a data dir, and whether each was fetched from the object
+/// store (holds its version marker) rather than written there.
+fn local_checkpoints(data: &std::path::Path) -> Vec<(String, bool)> {
+    let mut found: Vec<(String, bool)> = std::fs::read_dir(data.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_dir())
+        .map(|p| {
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            (name, p.join(".published").is_file())
+        })
+        .collect();
+    found.sort();
+    found
 }
 
 fn metrics_role(process: &Process) -> String {
@@ -118,15 +156,17 @@ const CHECKPOINT_EVERY: u64 = 400;
 
 #[test]
 fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act_replicas_agree() {
-    let Some(database) = fresh_database() else {
+    let (Some(database), Some(objects)) = (fresh_database(), fresh_object_store()) else {
         return;
     };
     let started = Instant::now();
-    let data = tempfile::tempdir().unwrap();
-    let api = api_server("api", &database, data.path());
+    // Nothing on disk is shared: each process has its own data dir (its cache), and files
+    // travel through the object store.
+    let data: Vec<tempfile::TempDir> = (0..4).map(|_| tempfile::tempdir().unwrap()).collect();
+    let api = api_server("api", &database, &objects, data[0].path());
     let workers = [
-        worker("worker-a", &database, data.path()),
-        worker("worker-b", &database, data.path()),
+        worker("worker-a", &database, &objects, data[1].path()),
+        worker("worker-b", &database, &objects, data[2].path()),
     ];
     assert!(
         metrics_role(&api).contains("role=\"api\""),
@@ -134,6 +174,7 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
         metrics_role(&api)
     );
     assert!(metrics_role(&api).contains("database=\"PostgreSQL\""));
+    assert!(metrics_role(&api).contains("files=\"s3\""));
     for w in &workers {
         assert!(
             metrics_role(w).contains("role=\"worker\""),
@@ -305,8 +346,16 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
         checkpoint_ids.push(checkpoint);
     }
 
-    // Two /act replicas over the same store give the same π for the same request.
-    let replica = api_server("api-2", &database, data.path());
+    // The API server wrote no checkpoint: what it holds it fetched from the object store
+    // (for the weights downloads above).
+    let on_api = local_checkpoints(data[0].path());
+    assert_eq!(on_api.len(), 6, "{on_api:?}");
+    assert!(on_api.iter().all(|(_, fetched)| *fetched), "{on_api:?}");
+
+    // Two /act replicas over the same store, the second with an empty data dir, give the
+    // same π for the same request.
+    let replica = api_server("api-2", &database, &objects, data[3].path());
+    assert_eq!(local_checkpoints(data[3].path()), Vec::new());
     let frames: Vec<u8> = (0..4 * 36 * 36).map(|i| (i * 7 % 251) as u8).collect();
     let frames = base64::engine::general_purpose::STANDARD.encode(&frames);
     for checkpoint in [&checkpoint_ids[0], &killed_checkpoint(&api, &killed_job)] {
@@ -321,6 +370,10 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
         );
         assert_eq!(answers[0]["value"], answers[1]["value"]);
         assert_eq!(answers[0]["checkpoint"], json!(checkpoint));
+        assert!(
+            local_checkpoints(data[3].path()).contains(&(checkpoint.clone(), true)),
+            "the replica fetched {checkpoint}"
+        );
     }
     eprintln!("cluster test took {:?}", started.elapsed());
 }
@@ -354,4 +407,44 @@ fn an_unreachable_database_stops_start_up_with_its_name_and_url_without_the_pass
         );
         assert!(!output.contains("s3cret"), "{args:?}: {output}");
     }
+}
+
+#[test]
+fn an_unreachable_object_store_stops_start_up_naming_it_without_secrets() {
+    let data = tempfile::tempdir().unwrap();
+    // Nothing listens on the discard port of the loopback: refused at once.
+    for args in [
+        vec!["serve", "--addr", "127.0.0.1:0", "--no-demo"],
+        vec!["worker"],
+    ] {
+        let (status, output) = Spawn::new(args[0], &args)
+            .arg("--data-dir")
+            .arg(data.path())
+            .arg("--object-store")
+            .arg("s3://hausr-nowhere/some/prefix")
+            .env("AWS_ENDPOINT_URL", "http://127.0.0.1:9")
+            .env("AWS_ALLOW_HTTP", "true")
+            .env("AWS_REGION", "us-east-1")
+            .env("AWS_ACCESS_KEY_ID", "hausr")
+            .env("AWS_SECRET_ACCESS_KEY", "s3cret-key")
+            .run_to_exit(Duration::from_secs(60));
+        assert!(!status.success(), "{args:?}: {output}");
+        assert!(
+            output.contains("object store s3://hausr-nowhere/some/prefix is unreachable"),
+            "{args:?}: {output}"
+        );
+        assert!(!output.contains("s3cret-key"), "{args:?}: {output}");
+    }
+    // Neither is a URL of another kind.
+    let (status, output) = Spawn::new("serve", &["serve", "--addr", "127.0.0.1:0", "--no-demo"])
+        .arg("--data-dir")
+        .arg(data.path())
+        .arg("--object-store")
+        .arg("ftp://user:pw@host/x")
+        .run_to_exit(Duration::from_secs(60));
+    assert!(!status.success(), "{output}");
+    assert!(
+        output.contains("unsupported object store URL ftp://user:***@host/x"),
+        "{output}"
+    );
 }

@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
 # The tests that need real servers: starts a throwaway PostgreSQL (initdb + pg_ctl on a
-# temporary directory and a free port), runs the store's tests on it and the cluster test (one
-# API server, two `hausr worker` processes, a worker SIGKILLed mid-training, two /act
-# replicas), then stops the server whatever happened. `make test` runs this after `cargo test`.
+# temporary directory and a free port) and an S3 server (moto, from the venv), runs the
+# store's tests on them and the cluster test (one API server, two `hausr worker` processes,
+# each with its own data dir, sharing only PostgreSQL and S3; a worker SIGKILLed
+# mid-training; two /act replicas), then stops both servers whatever happened. `make test`
+# runs this after `cargo test`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source tests/scripts/postgres.sh
-trap pg_stop EXIT
+source tests/scripts/s3.sh
+trap 's3_stop; pg_stop' EXIT
 pg_start
+s3_start
 export HAUSR_REQUIRE_SERVERS=1
 started=$SECONDS
 cargo test ${CARGO_TEST_FLAGS:-} --lib store::
