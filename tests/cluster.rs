@@ -1,12 +1,16 @@
 //! hausr across processes on real servers: one API server (`serve --workers 0`) and two
 //! `hausr worker` processes, each with a data dir of its own, sharing only a PostgreSQL
 //! database and an S3 bucket, one worker killed with SIGKILL mid-training; two `/act` replicas
-//! with separate data dirs answering alike; and unreachable databases and object stores
-//! refused at start-up.
+//! with separate data dirs answering alike; the PostgreSQL server stopped under a worker's
+//! running job for longer than its lease, and started again (the worker stops the job, the
+//! lease requeues it, it resumes once); and unreachable databases and object stores refused at
+//! start-up.
 //!
 //! The PostgreSQL and S3 servers are started (and stopped) by `tests/cluster.sh`, which exports
-//! `HAUSR_TEST_DATABASE_URL`, `HAUSR_TEST_S3_URL` and the AWS variables; each test makes a
-//! database and a key prefix of its own on them. Without those variables the tests that need
+//! `HAUSR_TEST_DATABASE_URL`, `HAUSR_TEST_S3_URL` and the AWS variables, and `PG_DIR` and
+//! `PG_PORT` for the outage (`pg_pause`, `pg_resume` in `tests/scripts/postgres.sh`; the script
+//! runs the tests one at a time, so no other test sees it); each test makes a database and a key
+//! prefix of its own on them. Without those variables the tests that need
 //! them say so and pass, unless `HAUSR_REQUIRE_SERVERS=1` (the script sets it), where they
 //! fail.
 
@@ -378,6 +382,246 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
         );
     }
     eprintln!("cluster test took {:?}", started.elapsed());
+}
+
+/// Takes the test's PostgreSQL server down (`pg_pause` of `tests/scripts/postgres.sh`) and, when
+/// dropped, up again, so that a failing test leaves the server running for the next one.
+struct Outage {
+    down: bool,
+}
+
+impl Outage {
+    /// `None` (with a note) when the server was not started by `tests/cluster.sh`.
+    fn available() -> Option<()> {
+        if std::env::var("PG_DIR").is_ok_and(|d| !d.is_empty()) {
+            return Some(());
+        }
+        assert!(
+            std::env::var("HAUSR_REQUIRE_SERVERS").is_err(),
+            "HAUSR_REQUIRE_SERVERS is set but PG_DIR is not"
+        );
+        eprintln!("skipped: the PostgreSQL server is not ours to stop (run tests/cluster.sh)");
+        None
+    }
+
+    fn pg(function: &str) {
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/scripts/postgres.sh");
+        let status = std::process::Command::new("bash")
+            .args(["-c", &format!("source \"$0\" && {function}"), script])
+            .status()
+            .expect("bash runs");
+        assert!(status.success(), "{function} failed");
+    }
+
+    fn start() -> Outage {
+        Outage::pg("pg_pause");
+        Outage { down: true }
+    }
+
+    fn end(&mut self) {
+        if std::mem::take(&mut self.down) {
+            Outage::pg("pg_resume");
+        }
+    }
+}
+
+impl Drop for Outage {
+    fn drop(&mut self) {
+        self.end();
+    }
+}
+
+/// Waits until the process's log has a line with every one of `words`; the log.
+fn wait_for_log(process: &Process, words: &[&str], within: Duration) -> String {
+    let deadline = Instant::now() + within;
+    loop {
+        let log = process.log();
+        if log.lines().any(|l| words.iter().all(|w| l.contains(w))) {
+            return log;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no line with {words:?} in {}'s log within {within:?}:\n{log}",
+            process.name()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Index of the first line of `log` holding every one of `words`.
+fn line_of(log: &str, words: &[&str]) -> Option<usize> {
+    log.lines()
+        .position(|l| words.iter().all(|w| l.contains(w)))
+}
+
+const OUTAGE_STEPS: u64 = 8000;
+
+#[test]
+fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_resumes_once() {
+    let (Some(database), Some(objects), Some(())) =
+        (fresh_database(), fresh_object_store(), Outage::available())
+    else {
+        return;
+    };
+    let started = Instant::now();
+    let data: Vec<tempfile::TempDir> = (0..2).map(|_| tempfile::tempdir().unwrap()).collect();
+    let api = api_server("api", &database, &objects, data[0].path());
+    let mut worker = worker("worker", &database, &objects, data[1].path());
+    let worker_name = format!("worker-{}-0", worker.pid());
+    let lease = Duration::from_secs(3);
+
+    let scene_id = api.upload_tiny_with_goals(&[3, 10]);
+    let job = api.post_json(
+        "/jobs",
+        &json!({"kind": "train", "scene": scene_id, "config": {
+            "steps": OUTAGE_STEPS, "resolution": 36, "agents": 8, "device": "cpu", "threads": 1,
+            "report_every": REPORT_EVERY, "checkpoint_every": CHECKPOINT_EVERY,
+            "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}}}),
+        StatusCode::ACCEPTED,
+    );
+    let id = job["id"].as_str().unwrap().to_owned();
+
+    // Running, with a checkpoint recorded and far enough from its end that it is still
+    // training when the database goes.
+    let running = api.wait_for_job(&id, |job| {
+        ended(job)
+            || job["checkpoint_step"]
+                .as_u64()
+                .is_some_and(|s| s > 0 && s + 4 * CHECKPOINT_EVERY <= OUTAGE_STEPS)
+    });
+    assert_eq!(running["status"], "running", "{running}");
+    assert_eq!(running["worker"], json!(worker_name), "{running}");
+    assert_eq!(running["attempts"], 1, "{running}");
+    let checkpointed = running["checkpoint_step"].as_u64().unwrap();
+
+    // The whole server goes, for longer than the lease: every connection is cut and new ones
+    // are refused.
+    let mut outage = Outage::start();
+    let down = Instant::now();
+    eprintln!(
+        "{:?} in: PostgreSQL stopped while job {id} has a checkpoint at step {checkpointed}",
+        started.elapsed()
+    );
+    // Unable to renew its lease, the worker stops the job itself (before the lease can run
+    // out and another claim could start it), and stays up.
+    let log = wait_for_log(
+        &worker,
+        &[&id, "could not renew the job's lease; stopping it"],
+        Duration::from_secs(30),
+    );
+    assert!(worker.is_running(), "{log}");
+    while down.elapsed() < lease + Duration::from_secs(1) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(worker.is_running(), "{}", worker.log());
+    assert!(
+        line_of(&worker.log(), &["job started", &id, "attempt=2"]).is_none(),
+        "no second run while the database is down:\n{}",
+        worker.log()
+    );
+    outage.end();
+    eprintln!(
+        "{:?} in: PostgreSQL back after {:?}",
+        started.elapsed(),
+        down.elapsed()
+    );
+
+    // Requeued by its expired lease and claimed again by the same worker, which still claims;
+    // every look at the row shows one worker (or none, while queued) on it. The second run's
+    // row starts at the checkpoint (from scratch its first step would be REPORT_EVERY).
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let mut second_run_from = None;
+    let finished = loop {
+        let response = api
+            .http
+            .get(format!("{}/jobs/{id}", api.url))
+            .send()
+            .ok()
+            .filter(|r| r.status() == StatusCode::OK);
+        if let Some(response) = response {
+            let row: Value = response.json().unwrap();
+            assert!(
+                row["worker"].is_null() || row["worker"] == json!(worker_name),
+                "{row}"
+            );
+            if row["status"] == "running" && row["attempts"] == 2 && second_run_from.is_none() {
+                second_run_from = Some(row["step"].as_u64().unwrap());
+            }
+            if ended(&row) {
+                break row;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the job did not finish after the outage:\n{}",
+            worker.log()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let log = worker.log();
+    assert_eq!(finished["status"], "succeeded", "{finished}\n{log}");
+    let second_run_from = second_run_from.expect("the second run was seen running");
+    assert!(
+        second_run_from >= checkpointed,
+        "the second run started at step {second_run_from}, before the checkpoint at {checkpointed}"
+    );
+    assert_eq!(finished["attempts"], 2, "{finished}\n{log}");
+    assert!(worker.is_running(), "{log}");
+
+    // The first run was over before the second began, and each began once.
+    let first_start = line_of(&log, &["job started", &id, "attempt=1"]).expect("first run");
+    let first_stop = line_of(&log, &["stopped a job whose lease was lost", &id])
+        .unwrap_or_else(|| panic!("the first run stopped for its lease:\n{log}"));
+    let second_start = line_of(&log, &["job started", &id, "attempt=2"])
+        .unwrap_or_else(|| panic!("a second run:\n{log}"));
+    assert!(
+        first_start < first_stop && first_stop < second_start,
+        "runs overlap:\n{log}"
+    );
+    assert_eq!(log.matches("job started").count(), 2, "{log}");
+    assert_eq!(
+        log.lines()
+            .filter(|l| l.contains("job ended") && l.contains("succeeded"))
+            .count(),
+        1,
+        "{log}"
+    );
+
+    // Resumed, not restarted: the series runs up without a repeat (a restart would report
+    // REPORT_EVERY again), with points from both sides of the checkpoint.
+    let series = api.get_json(&format!("/jobs/{id}/metrics"));
+    let steps: Vec<u64> = series["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["step"].as_u64().unwrap())
+        .collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    assert!(steps.last() >= Some(&OUTAGE_STEPS), "{steps:?}");
+    assert!(
+        steps.iter().any(|&s| s <= checkpointed) && steps.iter().any(|&s| s > checkpointed),
+        "{steps:?}"
+    );
+
+    // One checkpoint, finished at the full budget.
+    let checkpoints = api.get_json("/checkpoints?limit=100");
+    let all = checkpoints["checkpoints"].as_array().unwrap();
+    assert_eq!(all.len(), 1, "{checkpoints}");
+    assert_eq!(all[0]["job"], json!(id));
+    let detail = api.get_json(&format!(
+        "/checkpoints/{}",
+        finished["output_checkpoint"].as_str().unwrap()
+    ));
+    assert_eq!(detail["finished"], true, "{detail}");
+    assert!(
+        detail["steps"].as_u64().unwrap() >= OUTAGE_STEPS,
+        "{detail}"
+    );
+    eprintln!(
+        "outage test took {:?}: checkpoint at {checkpointed} before the outage, second run from {second_run_from}, {} points",
+        started.elapsed(),
+        steps.len()
+    );
 }
 
 fn killed_checkpoint(api: &Process, job: &str) -> String {

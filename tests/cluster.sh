@@ -3,7 +3,8 @@
 # temporary directory and a free port) and an S3 server (moto, from the venv), runs the
 # store's tests on them and the cluster test (one API server, two `hausr worker` processes,
 # each with its own data dir, sharing only PostgreSQL and S3; a worker SIGKILLed
-# mid-training; two /act replicas), then stops both servers whatever happened. `make test`
+# mid-training; two /act replicas; the PostgreSQL server stopped and started again under a
+# running job), then stops both servers whatever happened. `make test`
 # runs this after `cargo test`.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -233,6 +233,11 @@ impl Process {
         self.child.id()
     }
 
+    /// Whether it has not exited.
+    pub fn is_running(&mut self) -> bool {
+        self.child.try_wait().unwrap().is_none()
+    }
+
     /// SIGKILL (what `Child::kill` sends on Unix): no handler runs, nothing is flushed.
     pub fn kill(mut self) {
         self.child.kill().expect("the process can be killed");

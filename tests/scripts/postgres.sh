@@ -1,7 +1,8 @@
 # Starts a throwaway PostgreSQL server for the tests (source this file, then `pg_start`).
 # initdb + pg_ctl on a temporary directory and a free port; `pg_stop` stops it and removes the
-# directory. Exports HAUSR_TEST_DATABASE_URL. PostgreSQL refuses to run as root, so as root it
-# runs as the `postgres` user the Debian package creates.
+# directory. Exports HAUSR_TEST_DATABASE_URL, and PG_BIN, PG_DIR and PG_PORT so that a test can
+# take the server down and up again (`pg_pause`, `pg_resume` through `bash -c`). PostgreSQL
+# refuses to run as root, so as root it runs as the `postgres` user the Debian package creates.
 
 PG_BIN=${PG_BIN:-$(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort -V | tail -1)}
 
@@ -20,11 +21,24 @@ pg_start() {
   PG_PORT=$(free_port)
   pg_as "$PG_BIN/initdb" -D "$PG_DIR/data" -U hausr --auth=trust -E UTF8 >"$PG_DIR/initdb.log" 2>&1 \
     || { cat "$PG_DIR/initdb.log" >&2; return 1; }
+  pg_resume || return 1
+  export PG_BIN PG_DIR PG_PORT
+  export HAUSR_TEST_DATABASE_URL="postgres://hausr@127.0.0.1:$PG_PORT/postgres"
+  echo "PostgreSQL on $HAUSR_TEST_DATABASE_URL ($PG_DIR)"
+}
+
+# Starts the server on PG_DIR and PG_PORT (again, after `pg_pause`), waiting until it accepts
+# connections.
+pg_resume() {
   pg_as "$PG_BIN/pg_ctl" -D "$PG_DIR/data" -l "$PG_DIR/server.log" -w -t 60 \
     -o "-p $PG_PORT -k $PG_DIR -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=200" start >/dev/null \
     || { cat "$PG_DIR/server.log" >&2; return 1; }
-  export HAUSR_TEST_DATABASE_URL="postgres://hausr@127.0.0.1:$PG_PORT/postgres"
-  echo "PostgreSQL on $HAUSR_TEST_DATABASE_URL ($PG_DIR)"
+}
+
+# Stops the server, ending its sessions (an outage: clients get refused connections), and keeps
+# its data for `pg_resume`.
+pg_pause() {
+  pg_as "$PG_BIN/pg_ctl" -D "$PG_DIR/data" -m fast -w -t 60 stop >/dev/null
 }
 
 # A fresh database on the test server; prints its URL.
