@@ -398,21 +398,28 @@ impl Worker {
         let handle = tokio::spawn(async move {
             let mut publication = Publication::None;
             while let Some(event) = receiver.recv().await {
+                // A run that lost its lease writes nothing more: the job's next claimant owns
+                // its row, and every write would first wait out a database that may be gone,
+                // keeping this worker (and the lease's expiry) waiting with it.
+                let lease_lost = stop.reason() == Some(StopReason::LeaseLost);
+                if lease_lost {
+                    if let ProgressEvent::CheckpointWritten {
+                        staged: Ok(Some(staged)),
+                        ..
+                    } = &event
+                    {
+                        let _ = crate::store::files::remove_path(staged);
+                    }
+                    continue;
+                }
                 let (written, event) = match event {
                     ProgressEvent::Report(report) => (
                         queue.store().record_progress(job, attempt, &report).await,
                         JobEvent::progress(job, &report),
                     ),
                     ProgressEvent::CheckpointWritten { step, staged } => {
-                        // A run that lost its lease must not replace what the job's next
-                        // claimant publishes.
-                        let lease_lost = stop.reason() == Some(StopReason::LeaseLost);
                         let published = match (staged, output) {
                             (Ok(None), _) => Ok(()),
-                            (Ok(Some(staged)), _) if lease_lost => {
-                                let _ = crate::store::files::remove_path(&staged);
-                                Err("the job's lease was lost".into())
-                            }
                             (Ok(Some(staged)), Some(id)) => queue
                                 .store()
                                 .publish_checkpoint(id, &staged)
