@@ -9,6 +9,9 @@ use super::config::JobConfig;
 use super::kind::{JobKind, Method};
 use super::net::NetConfig;
 
+/// The file of a checkpoint directory that says what it is (`meta.json`), written last.
+pub const META_FILE: &str = "meta.json";
+
 /// What a checkpoint is and where it came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {

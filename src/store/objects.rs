@@ -38,6 +38,7 @@ use tokio::io::AsyncWriteExt;
 
 use super::files::{self, TEMP_PREFIX};
 use super::{redact_url, Id, Store, StoreError};
+use crate::spec::checkpoint::META_FILE;
 
 /// How long the start-up check may wait for the store's first answer.
 const PROBE_TIMEOUT: Duration = Duration::from_secs(10);
@@ -48,9 +49,6 @@ pub const MANIFEST: &str = "manifest.json";
 /// In a fetched checkpoint directory: the version it holds. Written only by a fetch, into the
 /// temporary directory before it is renamed into place.
 pub const VERSION_MARKER: &str = ".published";
-
-/// The file whose presence marks a checkpoint directory complete (see `train::checkpoint`).
-const META_FILE: &str = crate::train::checkpoint::META_FILE;
 
 /// How often a reader starts over from the manifest when the version it was fetching was
 /// replaced (and removed) by a newer publish meanwhile.

@@ -18,7 +18,8 @@ use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method};
 
 pub const WEIGHTS_FILE: &str = "weights.safetensors";
 pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
-pub const META_FILE: &str = "meta.json";
+
+pub use crate::spec::checkpoint::META_FILE;
 
 /// A checkpoint directory on disk.
 #[derive(Debug, Clone)]
