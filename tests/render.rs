@@ -182,7 +182,6 @@ fn same_seed_same_pixels_other_seed_other_pixels() {
 fn distinguishable(scene: &Scene, side: u32, threshold: f64) -> (f64, f64) {
     let small: Vec<Vec<u8>> = scene
         .views()
-        .iter()
         .map(|v| resize(&grayscale(v), side, side, FilterType::Triangle).into_raw())
         .collect();
     let n = small.len();
@@ -331,11 +330,7 @@ fn a_custom_plan_with_every_object_renders() {
     assert_eq!(scene.view_size(), (48, 36));
     // Views are pictures, not blank frames, and no two are the same (some face a fridge door
     // from a quarter metre away, so single views may be nearly uniform).
-    let mut raws: Vec<&[u8]> = scene
-        .views()
-        .iter()
-        .map(|v| v.as_raw().as_slice())
-        .collect();
+    let mut raws: Vec<&[u8]> = scene.views().map(|v| v.as_raw().as_slice()).collect();
     let flat = raws
         .iter()
         .filter(|raw| {

@@ -125,11 +125,7 @@ const FILE_ORDER: [Action; 4] = [
 impl Dump {
     fn of(scene: &Scene) -> Dump {
         let n = scene.len();
-        let observation = scene
-            .views()
-            .iter()
-            .flat_map(|v| v.as_raw().clone())
-            .collect();
+        let observation = scene.views().flat_map(|v| v.as_raw().clone()).collect();
         let graph = scene
             .transitions()
             .iter()
@@ -798,7 +794,7 @@ fn jpeg_views_are_accepted() {
     let entries = entries_of(&scene);
     let mut manifest = manifest_of(&entries);
     let mut jpeg_entries = vec![entries[0].clone()];
-    for (state, view) in scene.views().iter().enumerate() {
+    for (state, view) in scene.views().enumerate() {
         let mut jpeg = Vec::new();
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 95)
             .encode_image(view)

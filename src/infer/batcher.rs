@@ -377,7 +377,7 @@ pub fn policy(
         );
     }
     let goal_features = goal_features.to_device(device).to_kind(precision.kind());
-    let (logits, value) = model.ac.policy_value(&state_features, &goal_features);
+    let (logits, value) = model.ac.policy_value(&state_features, &goal_features, &[]);
     let (logits, value) = (logits.narrow(0, 0, b), value.narrow(0, 0, b));
     let probabilities = host_f32(&logits.f_softmax(-1, Kind::Float).map_err(tch_error)?)?;
     let values = host_f32(&value)?;

@@ -47,6 +47,7 @@ fn write_fake_checkpoint(spec: &JobSpec, steps: u64) -> CheckpointMeta {
         config: spec.config.clone(),
         created_at: crate::spec::checkpoint::now_rfc3339(),
         held_out_goals: None,
+        scenes: Vec::new(),
     };
     write_meta(out, &meta).unwrap();
     meta

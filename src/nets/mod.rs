@@ -15,7 +15,7 @@ pub mod model;
 pub mod reward;
 pub mod state_repr;
 
-pub use actor_critic::{ActorCritic, ActorCriticOutput};
+pub use actor_critic::{room_branch_name, ActorCritic, ActorCriticOutput};
 pub use model::HausrModel;
 pub use reward::RewardNet;
 pub use state_repr::{RepresentationLosses, StateRepresentation};

@@ -25,13 +25,23 @@ pub struct HausrModel {
 
 impl HausrModel {
     pub fn new(config: &NetConfig, resolution: u32, device: Device) -> HausrModel {
+        HausrModel::with_rooms(config, resolution, device, &[])
+    }
+
+    /// A model whose actor-critic has a branch per room key (see [`ActorCritic`]).
+    pub fn with_rooms(
+        config: &NetConfig,
+        resolution: u32,
+        device: Device,
+        room_keys: &[String],
+    ) -> HausrModel {
         let vs = nn::VarStore::new(device);
         let root = vs.root();
         let resolution = i64::from(resolution);
         HausrModel {
             repr: StateRepresentation::new(&root / REPR, resolution, config),
             reward: RewardNet::new(&root / REWARD, resolution, config),
-            ac: ActorCritic::new(&root / ACTOR_CRITIC, resolution, config),
+            ac: ActorCritic::with_rooms(&root / ACTOR_CRITIC, resolution, config, room_keys),
             config: config.clone(),
             resolution,
             vs,
@@ -91,6 +101,45 @@ impl HausrModel {
             }
         }
         Ok(())
+    }
+
+    /// Loads every variable `path` holds under the same name and shape, and starts each room
+    /// branch it lacks from the `scene` branch (a room new to the network begins as the
+    /// scene-independent policy). Errors when anything but a room branch is missing.
+    pub fn load_adding_rooms(&mut self, path: &Path) -> anyhow::Result<Vec<String>> {
+        let saved = Tensor::read_safetensors(path)
+            .with_context(|| format!("loading weights from {}", path.display()))?;
+        let saved: std::collections::HashMap<String, Tensor> = saved.into_iter().collect();
+        let rooms = format!("{ACTOR_CRITIC}.rooms.");
+        let mut added = Vec::new();
+        for (name, mut variable) in self.vs.variables() {
+            let source = match saved.get(&name) {
+                Some(source) => source.shallow_clone(),
+                None => match name.strip_prefix(&rooms) {
+                    Some(rest) => {
+                        let suffix = rest.rsplit('.').next().unwrap_or_default();
+                        let generic = format!("{ACTOR_CRITIC}.scene.{suffix}");
+                        added.push(name.clone());
+                        saved
+                            .get(&generic)
+                            .with_context(|| format!("{}: no tensor '{generic}'", path.display()))?
+                            .shallow_clone()
+                    }
+                    None => anyhow::bail!("{}: no tensor '{name}'", path.display()),
+                },
+            };
+            if source.size() != variable.size() {
+                anyhow::bail!(
+                    "{}: '{name}' has shape {:?}, the network expects {:?}",
+                    path.display(),
+                    source.size(),
+                    variable.size()
+                );
+            }
+            tch::no_grad(|| variable.copy_(&source.to_device(variable.device())));
+        }
+        added.sort();
+        Ok(added)
     }
 
     /// Starts the actor-critic's siamese tower from the pretrained state encoder, so its

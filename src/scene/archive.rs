@@ -744,7 +744,7 @@ fn write_zip_to<W: Write + Seek>(scene: &Scene, out: W, target: &str) -> Result<
         .map_err(|e| fail(&e))?;
     // PNG is compressed already; deflating it again costs time for nothing.
     let stored = base.compression_method(zip::CompressionMethod::Stored);
-    for (state, view) in scene.views().iter().enumerate() {
+    for (state, view) in scene.views().enumerate() {
         let png = encode_png(view).map_err(|e| fail(&e))?;
         zip.start_file(view_entry(state), stored)
             .map_err(|e| fail(&e))?;
@@ -769,7 +769,7 @@ fn write_tar_gz_to<W: Write>(scene: &Scene, out: W, target: &str) -> Result<W, S
         tar.append_data(&mut header, name, data)
     };
     append(MANIFEST, &manifest_json(scene)?).map_err(|e| fail(&e))?;
-    for (state, view) in scene.views().iter().enumerate() {
+    for (state, view) in scene.views().enumerate() {
         let png = encode_png(view).map_err(|e| fail(&e))?;
         append(&view_entry(state), &png).map_err(|e| fail(&e))?;
     }

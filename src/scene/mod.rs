@@ -11,6 +11,7 @@ pub mod render;
 
 use std::collections::VecDeque;
 use std::path::Path;
+use std::sync::Arc;
 
 pub use error::SceneError;
 use image::RgbImage;
@@ -145,7 +146,8 @@ pub struct Scene {
     name: String,
     poses: Vec<Pose>,
     next: Vec<[Option<u32>; 4]>,
-    views: Vec<RgbImage>,
+    /// Shared, so that a house of rooms ([`Scene::side_by_side`]) holds each view once.
+    views: Vec<Arc<RgbImage>>,
     distances: Distances,
 }
 
@@ -256,9 +258,40 @@ impl Scene {
             name: name.into(),
             poses,
             next,
-            views,
+            views: views.into_iter().map(Arc::new).collect(),
             distances,
         })
+    }
+
+    /// Several rooms as one scene with no passage between them: room k's state s is state
+    /// `offset_k + s`, where `offset_k` is the state count of the rooms before it. Training over
+    /// many rooms runs on this, so every index into frames, goals and distances stays one
+    /// number; no episode can leave its room, since no state of one reaches another. Views are
+    /// shared with the rooms, not copied, and may differ in size between rooms; poses repeat
+    /// across rooms (a state's identity is its room and pose).
+    pub fn side_by_side(name: impl Into<String>, rooms: &[&Scene]) -> Scene {
+        let total: usize = rooms.iter().map(|room| room.len()).sum();
+        let mut poses = Vec::with_capacity(total);
+        let mut next = Vec::with_capacity(total);
+        let mut views = Vec::with_capacity(total);
+        for room in rooms {
+            let offset = poses.len() as u32;
+            poses.extend_from_slice(&room.poses);
+            next.extend(
+                room.next
+                    .iter()
+                    .map(|row| row.map(|successor| successor.map(|s| s + offset))),
+            );
+            views.extend(room.views.iter().cloned());
+        }
+        let distances = Distances::compute(&next);
+        Scene {
+            name: name.into(),
+            poses,
+            next,
+            views,
+            distances,
+        }
     }
 
     /// Reads a scene from a file in any supported format, told apart by content: HDF5
@@ -371,8 +404,8 @@ impl Scene {
         }
     }
 
-    pub fn views(&self) -> &[RgbImage] {
-        &self.views
+    pub fn views(&self) -> impl ExactSizeIterator<Item = &RgbImage> {
+        self.views.iter().map(|view| &**view)
     }
 
     pub fn view(&self, state: usize) -> &RgbImage {

@@ -43,6 +43,26 @@ pub struct CheckpointMeta {
     /// scene was a potential training goal except these, the only ones never trained on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub held_out_goals: Option<Vec<usize>>,
+    /// The rooms it was trained on, in the order their states are numbered: `goals` and
+    /// `held_out_goals` count states over all of them, room k's first state being the sum of
+    /// the state counts before it. Empty in checkpoints written before rooms were recorded,
+    /// which know one scene, the one `scene_name` names.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub scenes: Vec<SceneRecord>,
+}
+
+/// One room of a checkpoint: which scene, and what it was trained on there.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SceneRecord {
+    /// The scene's id in the store (or, for jobs run from the CLI, its file's name).
+    pub key: String,
+    pub name: String,
+    pub states: usize,
+    /// Goals trained on in this room, as its own state numbers.
+    pub goals: Vec<usize>,
+    /// Set when auxiliary goals were drawn in this room: its states never trained towards.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out_goals: Option<Vec<usize>>,
 }
 
 impl CheckpointMeta {
@@ -73,7 +93,29 @@ impl CheckpointMeta {
             config: config.clone(),
             created_at: now_rfc3339(),
             held_out_goals: None,
+            scenes: Vec::new(),
         }
+    }
+
+    /// Whether the actor-critic has a branch per room beside the scene-independent one, which
+    /// then trained on every room and serves rooms it never saw. A checkpoint of one room has
+    /// only the one branch, that room's.
+    pub fn has_room_branches(&self) -> bool {
+        self.scenes.len() > 1
+    }
+
+    /// The keys of the rooms whose branches the actor-critic has, in checkpoint order.
+    pub fn branch_keys(&self) -> Vec<String> {
+        if self.has_room_branches() {
+            self.scenes.iter().map(|room| room.key.clone()).collect()
+        } else {
+            Vec::new()
+        }
+    }
+
+    /// Which room `key` is, if the checkpoint was trained there.
+    pub fn room(&self, key: &str) -> Option<usize> {
+        self.scenes.iter().position(|room| room.key == key)
     }
 
     pub fn is_finished(&self) -> bool {

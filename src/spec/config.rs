@@ -33,6 +33,8 @@ pub struct JobConfig {
     pub evaluation: EvaluationConfig,
     #[serde(flatten)]
     pub pretrain: PretrainConfig,
+    #[serde(flatten)]
+    pub rooms: RoomsConfig,
     /// Network sizes.
     pub net: NetConfig,
 }
@@ -147,6 +149,24 @@ pub struct AidsConfig {
     pub freeze_siamese: bool,
 }
 
+/// Training over several rooms and adapting to a new one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RoomsConfig {
+    /// With several rooms, the share of the agents that act through the scene-independent
+    /// branch instead of their room's, so that it learns what serves any room (it is the
+    /// branch for rooms the checkpoint never saw).
+    pub scene_independent_share: f64,
+    /// When a fine-tune adds a room, the share of the agents that keep training in the
+    /// checkpoint's rooms on their goals, so that the shared layers do not forget them.
+    pub rehearsal_share: f64,
+    /// Random-walk transitions collected in the new rooms to adapt the state representation
+    /// before a fine-tune that adds rooms (0 = no adaptation pass).
+    pub adaptation_transitions: u64,
+    /// Gradient updates of that adaptation pass.
+    pub adaptation_updates: u64,
+}
+
 /// How an evaluate job measures a policy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -216,6 +236,17 @@ impl Default for SuccessorConfig {
             lambda: 0.001,
             lambda_initial: 0.0,
             lambda_warmup_iterations: 5_000,
+        }
+    }
+}
+
+impl Default for RoomsConfig {
+    fn default() -> Self {
+        RoomsConfig {
+            scene_independent_share: 0.25,
+            rehearsal_share: 0.25,
+            adaptation_transitions: 4_000,
+            adaptation_updates: 400,
         }
     }
 }
@@ -381,6 +412,7 @@ impl JobConfig {
             aids: group(&merged)?,
             evaluation: group(&merged)?,
             pretrain: group(&merged)?,
+            rooms: group(&merged)?,
             net: serde_path_to_error::deserialize(merged["net"].clone())
                 .map_err(|e| format!("config key 'net.{}': {}", e.path(), e.inner()))?,
         };
@@ -430,6 +462,17 @@ impl JobConfig {
                 "config key 'auxiliary_goals' must be in [0, 1), got {}",
                 self.goals.auxiliary_goals
             ));
+        }
+        for (key, value) in [
+            (
+                "scene_independent_share",
+                self.rooms.scene_independent_share,
+            ),
+            ("rehearsal_share", self.rooms.rehearsal_share),
+        ] {
+            if !(0.0..1.0).contains(&value) {
+                return Err(format!("config key '{key}' must be in [0, 1), got {value}"));
+            }
         }
         if !(0.0..=10.0).contains(&self.aids.reward_shaping) {
             return Err(format!(

@@ -10,9 +10,9 @@ pub mod net;
 pub mod preset;
 pub mod progress;
 
-pub use checkpoint::CheckpointMeta;
+pub use checkpoint::{CheckpointMeta, SceneRecord};
 pub use config::{
-    AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PretrainConfig, RunConfig,
+    AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PretrainConfig, RoomsConfig, RunConfig,
     SuccessorConfig, UpdateConfig,
 };
 pub use kind::{DeviceChoice, JobKind, Method};

@@ -82,7 +82,7 @@ pub fn load_model(
     device: Device,
     kind: Kind,
 ) -> anyhow::Result<HausrModel> {
-    let mut model = HausrModel::new(&meta.net, meta.resolution, device);
+    let mut model = HausrModel::with_rooms(&meta.net, meta.resolution, device, &meta.branch_keys());
     model.load(weights)?;
     match kind {
         Kind::Float => {}

@@ -19,7 +19,7 @@ use crate::env::{EnvConfig, NavEnv, SceneFrames};
 use crate::nets::model::FrameBank;
 use crate::nets::HausrModel;
 use crate::scene::{Action, Scene};
-use crate::spec::{JobConfig, ProgressReport};
+use crate::spec::{CheckpointMeta, JobConfig, ProgressReport};
 
 /// Episodes run side by side in one batched forward pass.
 const CONCURRENT_EPISODES: usize = 512;
@@ -71,6 +71,13 @@ impl EvaluationSummary {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvaluationReport {
     pub checkpoint: Option<String>,
+    /// The room evaluated, as the job named it (`None`: the checkpoint's own).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub room: Option<String>,
+    /// Whether the checkpoint trained in that room (else it is zero-shot, through the
+    /// scene-independent branch).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub room_known: Option<bool>,
     pub greedy: bool,
     pub episodes: usize,
     pub max_steps: u32,
@@ -101,6 +108,8 @@ impl EvaluationReport {
         };
         EvaluationReport {
             checkpoint,
+            room: None,
+            room_known: None,
             greedy: config.evaluation.greedy,
             episodes: config.evaluation.episodes,
             max_steps,
@@ -167,9 +176,65 @@ struct Outcome {
     shortest: u32,
 }
 
-/// Evaluates the checkpoint at `checkpoint` on `goals`; goals outside its training goals are
-/// marked unseen.
+/// Evaluates the checkpoint at `checkpoint` on `goals` of the scene it was trained on; goals
+/// outside its training goals are marked unseen.
 pub fn evaluate(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    checkpoint: &Path,
+    config: &JobConfig,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<EvaluationReport> {
+    evaluate_in(None, scene, goals, checkpoint, config, progress)
+}
+
+/// Which branch of a checkpoint serves a room, and which of its goals it was trained on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoomRoute {
+    /// The branch (see [`crate::nets::ActorCritic::heads_routed`]).
+    pub route: i64,
+    /// Whether the checkpoint trained in the room.
+    pub known: bool,
+    /// The room's index among the checkpoint's rooms, when it knows it.
+    pub room: Option<usize>,
+}
+
+impl RoomRoute {
+    /// The branch for room `key` (`None`: the checkpoint's only room). A room the checkpoint
+    /// never saw goes through the scene-independent branch, or the only branch of a one-room
+    /// checkpoint.
+    pub fn of(meta: &CheckpointMeta, key: Option<&str>) -> RoomRoute {
+        let known = match key {
+            None if meta.has_room_branches() => None,
+            None => Some(0),
+            // A checkpoint that does not record its room's key stands for whichever it is shown.
+            Some(_) if meta.scenes.is_empty() => Some(0),
+            Some(key) => meta.room(key),
+        };
+        match known {
+            Some(room) => RoomRoute {
+                route: if meta.has_room_branches() {
+                    room as i64 + 1
+                } else {
+                    0
+                },
+                known: true,
+                room: Some(room),
+            },
+            None => RoomRoute {
+                route: 0,
+                known: false,
+                room: None,
+            },
+        }
+    }
+}
+
+/// Evaluates the checkpoint in room `key` (see [`RoomRoute::of`]): in a room it trained in,
+/// through that room's branch, with goals marked trained or unseen as they were; in a room it
+/// never saw, through the scene-independent branch, every goal unseen.
+pub fn evaluate_in(
+    key: Option<&str>,
     scene: &Arc<Scene>,
     goals: &[usize],
     checkpoint: &Path,
@@ -179,14 +244,32 @@ pub fn evaluate(
     config.validate().map_err(anyhow::Error::msg)?;
     let checkpoint = Checkpoint::open(checkpoint)?;
     let meta = &checkpoint.meta;
-    if meta.scene_states != scene.len() {
-        anyhow::bail!(
-            "checkpoint was trained on scene '{}' with {} states; this scene has {}",
-            meta.scene_name,
-            meta.scene_states,
-            scene.len()
-        );
-    }
+    let route = RoomRoute::of(meta, key);
+    let trained: Vec<usize> = match route.room {
+        Some(room) => {
+            let record = meta.scenes.get(room);
+            let states = record.map_or(meta.scene_states, |r| r.states);
+            if states != scene.len() {
+                anyhow::bail!(
+                    "checkpoint was trained on scene '{}' with {states} states; this scene has {}",
+                    record.map_or(meta.scene_name.as_str(), |r| r.name.as_str()),
+                    scene.len()
+                );
+            }
+            goals
+                .iter()
+                .copied()
+                .filter(|&g| match record {
+                    Some(r) if meta.has_room_branches() => {
+                        r.goals.contains(&g)
+                            || r.held_out_goals.as_ref().is_some_and(|h| !h.contains(&g))
+                    }
+                    _ => meta.trained_on(g),
+                })
+                .collect()
+        }
+        None => Vec::new(),
+    };
     crate::device::set_torch_threads(
         config
             .run
@@ -197,13 +280,19 @@ pub fn evaluate(
     let model = checkpoint.load_model(device, Kind::Float)?;
     let frames = SceneFrames::new(scene, meta.resolution);
     let bank = FrameBank::new(&frames, device);
-    let trained: Vec<usize> = goals
-        .iter()
-        .copied()
-        .filter(|&g| meta.trained_on(g))
-        .collect();
-    let mut report = evaluate_with(&model, &bank, scene, goals, &trained, config, progress)?;
+    let mut report = evaluate_with(
+        &model,
+        &bank,
+        scene,
+        goals,
+        &trained,
+        route.route,
+        config,
+        progress,
+    )?;
     report.checkpoint = Some(checkpoint.dir.display().to_string());
+    report.room = key.map(str::to_string);
+    report.room_known = Some(route.known);
     Ok(report)
 }
 
@@ -216,24 +305,40 @@ pub fn evaluate_model(
     trained: &[usize],
     config: &JobConfig,
 ) -> anyhow::Result<EvaluationReport> {
+    evaluate_model_in(model, bank, scene, goals, trained, 0, config)
+}
+
+/// [`evaluate_model`] through branch `route`.
+pub fn evaluate_model_in(
+    model: &HausrModel,
+    bank: &FrameBank,
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    trained: &[usize],
+    route: i64,
+    config: &JobConfig,
+) -> anyhow::Result<EvaluationReport> {
     evaluate_with(
         model,
         bank,
         scene,
         goals,
         trained,
+        route,
         config,
         &mut super::NoProgress,
     )
 }
 
 /// The policy's and a random walk's episodes from the same starts, per goal.
+#[allow(clippy::too_many_arguments)]
 fn evaluate_with(
     model: &HausrModel,
     bank: &FrameBank,
     scene: &Arc<Scene>,
     goals: &[usize],
     trained: &[usize],
+    route: i64,
     config: &JobConfig,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<EvaluationReport> {
@@ -244,7 +349,7 @@ fn evaluate_with(
     let episodes_per_goal = config.evaluation.episodes;
     let episodes = draw_episodes(scene, goals, episodes_per_goal, config.run.seed)?;
     let policy = run_policy(
-        model, bank, scene, goals, &episodes, max_steps, config, progress,
+        model, bank, scene, goals, &episodes, route, max_steps, config, progress,
     )?;
     let random = run_random(scene, goals, &episodes, max_steps, config.run.seed);
     Ok(EvaluationReport::new(
@@ -304,6 +409,7 @@ fn run_policy(
     scene: &Arc<Scene>,
     goals: &[usize],
     episodes: &[Episode],
+    route: i64,
     max_steps: u32,
     config: &JobConfig,
     progress: &mut dyn Progress,
@@ -345,6 +451,7 @@ fn run_policy(
                 let (logits, _) = model.ac.policy_value(
                     &model.ac.embed(&states),
                     &goal_features.index_select(0, &slot_tensor),
+                    &[route],
                 );
                 let actions = if config.evaluation.greedy {
                     logits.argmax(-1, false)

@@ -6,6 +6,7 @@
 //! Every job takes a [`Progress`] sink, which the CLI draws as a progress bar and the service
 //! writes to SQLite and Server-Sent Events, and which can ask the job to stop.
 
+pub mod adapt;
 pub mod checkpoint;
 pub mod evaluate;
 mod goals;
@@ -16,14 +17,18 @@ pub mod pretrain;
 pub mod progress;
 pub mod rmsprop;
 pub mod rollout;
+pub mod rooms;
 mod stats;
 pub mod trainer;
 
 pub use checkpoint::Checkpoint;
-pub use evaluate::{evaluate, random_policy_evaluation, EvaluationReport, GoalEvaluation};
-pub use pretrain::pretrain;
+pub use evaluate::{
+    evaluate, evaluate_in, random_policy_evaluation, EvaluationReport, GoalEvaluation, RoomRoute,
+};
+pub use pretrain::{pretrain, pretrain_rooms};
 pub use progress::{NoProgress, Progress};
-pub use trainer::train;
+pub use rooms::Room;
+pub use trainer::{train, train_rooms};
 
 /// Why a job stopped early without failing.
 #[derive(Debug, thiserror::Error)]

@@ -16,6 +16,7 @@ use tch::{Kind, Tensor};
 
 use super::checkpoint;
 use super::progress::Progress;
+use super::rooms::{House, Room};
 use super::Stopped;
 use crate::env::nav::STACK;
 use crate::env::{EnvConfig, NavEnv, SceneFrames};
@@ -32,8 +33,8 @@ const POSITIVE_SHARE: f64 = 0.25;
 
 /// One remembered transition; frames stay indices into the scene.
 #[derive(Debug, Clone, Copy)]
-struct Transition {
-    goal_slot: usize,
+pub(crate) struct Transition {
+    pub goal_slot: usize,
     stack: [u32; STACK],
     action: u8,
     reward: f32,
@@ -48,10 +49,24 @@ pub fn pretrain(
     out: &Path,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<CheckpointMeta> {
+    let room = Room::new(scene.name(), scene.clone(), goals.to_vec());
+    pretrain_rooms(&[room], config, out, progress)
+}
+
+/// [`pretrain`] over several rooms: the transitions are shared out over every room's goals,
+/// and the checkpoint records the rooms.
+pub fn pretrain_rooms(
+    rooms: &[Room],
+    config: &JobConfig,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<CheckpointMeta> {
     config.validate().map_err(anyhow::Error::msg)?;
-    if goals.is_empty() {
+    if rooms.iter().all(|room| room.goals.is_empty()) {
         bail!("pretraining needs at least one goal");
     }
+    let house = House::new(rooms, &[], None)?;
+    let (scene, goals) = (&house.scene, house.goals(false));
     crate::device::set_torch_threads(
         config
             .run
@@ -63,103 +78,36 @@ pub fn pretrain(
     let mut rng = ChaCha8Rng::seed_from_u64(config.run.seed);
 
     // Lines 1–4: random rollouts for every goal into the history H.
-    let history = random_rollouts(scene, goals, config, &mut rng)?;
-    let positives: Vec<usize> = (0..history.len())
-        .filter(|&i| history[i].reward > 0.0)
-        .collect();
-
+    let history = random_rollouts(scene, &goals, config.run.steps, config, &mut rng)?;
     let frames = SceneFrames::new(scene, config.run.resolution);
     let bank = FrameBank::new(&frames, device);
     let model = HausrModel::new(&config.net, config.run.resolution, device);
-    // The actor-critic gets no gradients here, and Adam skips parameters without one.
-    let mut optimizer =
-        tch::nn::Adam::default().build(&model.vs, config.pretrain.pretrain_learning_rate)?;
-    let goal_states = Tensor::from_slice(&goals.iter().map(|&g| g as i64).collect::<Vec<_>>());
-    let goal_frames = bank.goal_frames(&goal_states);
-
     // Lines 5–10: minibatch descent.
     let updates = config
         .pretrain
         .pretrain_updates
         .unwrap_or((history.len() / config.pretrain.batch_size).max(1) as u64);
-    let batch = config.pretrain.batch_size;
-    let started = Instant::now();
-    let report_every = (updates / 100).max(1);
-    let mut metrics = BTreeMap::new();
-    let mut stack_buffer = vec![0i64; batch * STACK];
-    let mut next_buffer = vec![0i64; batch * STACK];
-    let mut reward_stack = vec![0i64; batch * STACK];
-    for update in 1..=updates {
-        let mut actions = Vec::with_capacity(batch);
-        let mut rewards = Vec::with_capacity(batch);
-        let mut slots = Vec::with_capacity(batch);
-        for b in 0..batch {
-            let t = &history[rng.gen_range(0..history.len())];
-            fill(&mut stack_buffer[b * STACK..], &t.stack);
-            fill(&mut next_buffer[b * STACK..], &t.next_stack);
-            actions.push(i64::from(t.action));
-            // The reward half of the batch over-samples the rare goal arrivals.
-            let r = if !positives.is_empty() && rng.gen_bool(POSITIVE_SHARE) {
-                &history[positives[rng.gen_range(0..positives.len())]]
-            } else {
-                t
-            };
-            fill(&mut reward_stack[b * STACK..], &r.next_stack);
-            rewards.push(r.reward);
-            slots.push(r.goal_slot as i64);
-        }
-        let states = bank.states(&Tensor::from_slice(&stack_buffer).reshape([batch as i64, 4]));
-        let next_states = bank.states(&Tensor::from_slice(&next_buffer).reshape([batch as i64, 4]));
-        let actions = Tensor::from_slice(&actions).to_device(device);
-        let losses = model.repr.losses(&states, &actions, &next_states);
-
-        let reward_arrivals =
-            bank.states(&Tensor::from_slice(&reward_stack).reshape([batch as i64, 4]));
-        let phi = tch::no_grad(|| model.repr.phi(&reward_arrivals));
-        let omega = model
-            .reward
-            .omega(&goal_frames)
-            .index_select(0, &Tensor::from_slice(&slots).to_device(device));
-        let reward_loss = (Tensor::from_slice(&rewards).to_device(device)
-            - RewardNet::predict(&phi, &omega))
-        .square()
-        .mean(Kind::Float);
-        let total = losses.total() + &reward_loss;
-        optimizer.backward_step(&total);
-
-        if update % report_every == 0 || update == updates {
-            metrics.insert(
-                "autoencoder_loss".to_string(),
-                losses.autoencoder.double_value(&[]),
-            );
-            metrics.insert("forward_loss".to_string(), losses.forward.double_value(&[]));
-            metrics.insert("inverse_loss".to_string(), losses.inverse.double_value(&[]));
-            metrics.insert("reward_loss".to_string(), reward_loss.double_value(&[]));
-            metrics.insert("transitions".to_string(), history.len() as f64);
-            metrics.insert("goal_arrivals".to_string(), positives.len() as f64);
-            progress.report(&ProgressReport {
-                step: update,
-                total: updates,
-                frames_per_second: (update as usize * batch) as f64
-                    / started.elapsed().as_secs_f64().max(1e-9),
-                metrics: metrics.clone(),
-            });
-            if progress.should_stop() {
-                return Err(Stopped { steps: update }.into());
-            }
-        }
-    }
-
+    let descent = Descent {
+        model: &model,
+        bank: &bank,
+        history: &history,
+        goals: &goals,
+        config,
+    };
+    let mut metrics = descent.run(updates, &mut rng, progress, true)?;
     let phi_separation = tch::no_grad(|| phi_separation(&model, &bank));
     metrics.insert("phi_min_distance".into(), phi_separation.0);
     metrics.insert("phi_mean_distance".into(), phi_separation.1);
+    let scenes = house.records(&goals, None, false);
     let meta = CheckpointMeta {
-        goals: goals.to_vec(),
+        goals: goals.clone(),
         // Progress counts gradient updates (the collected transitions are in the metrics).
         steps: updates,
         updates,
         total_steps: updates,
         metrics,
+        held_out_goals: house.held_out_of(&scenes),
+        scenes,
         ..CheckpointMeta::new(JobKind::Pretrain, config, scene.name(), scene.len())
     };
     checkpoint::save(out, &model, &[], &[], &meta)?;
@@ -174,15 +122,123 @@ pub fn pretrain(
     Ok(meta)
 }
 
-/// Algorithm 1, lines 1–4: `config.run.steps` random-policy transitions, shared out over the
-/// goals, into the history H.
-fn random_rollouts(
+/// Lines 5–10 of Algorithm 1 over a history: φ by its three losses, ω against the fixed φ.
+pub(crate) struct Descent<'a> {
+    pub model: &'a HausrModel,
+    pub bank: &'a FrameBank,
+    pub history: &'a [Transition],
+    /// The goal of each transition's `goal_slot`.
+    pub goals: &'a [usize],
+    pub config: &'a JobConfig,
+}
+
+impl Descent<'_> {
+    /// `updates` minibatch steps with Adam over the representation and reward networks (the
+    /// actor-critic gets no gradients, and Adam skips parameters without one). With `report`,
+    /// each hundredth is a progress report; without, the job is still asked whether to stop.
+    pub fn run(
+        &self,
+        updates: u64,
+        rng: &mut ChaCha8Rng,
+        progress: &mut dyn Progress,
+        report: bool,
+    ) -> anyhow::Result<BTreeMap<String, f64>> {
+        let (model, bank, history, config) = (self.model, self.bank, self.history, self.config);
+        let device = model.device();
+        let positives: Vec<usize> = (0..history.len())
+            .filter(|&i| history[i].reward > 0.0)
+            .collect();
+        let mut optimizer =
+            tch::nn::Adam::default().build(&model.vs, config.pretrain.pretrain_learning_rate)?;
+        let goal_states =
+            Tensor::from_slice(&self.goals.iter().map(|&g| g as i64).collect::<Vec<_>>());
+        let goal_frames = bank.goal_frames(&goal_states);
+        let batch = config.pretrain.batch_size;
+        let started = Instant::now();
+        let report_every = (updates / 100).max(1);
+        let mut metrics = BTreeMap::new();
+        let mut stack_buffer = vec![0i64; batch * STACK];
+        let mut next_buffer = vec![0i64; batch * STACK];
+        let mut reward_stack = vec![0i64; batch * STACK];
+        for update in 1..=updates {
+            let mut actions = Vec::with_capacity(batch);
+            let mut rewards = Vec::with_capacity(batch);
+            let mut slots = Vec::with_capacity(batch);
+            for b in 0..batch {
+                let t = &history[rng.gen_range(0..history.len())];
+                fill(&mut stack_buffer[b * STACK..], &t.stack);
+                fill(&mut next_buffer[b * STACK..], &t.next_stack);
+                actions.push(i64::from(t.action));
+                // The reward half of the batch over-samples the rare goal arrivals.
+                let r = if !positives.is_empty() && rng.gen_bool(POSITIVE_SHARE) {
+                    &history[positives[rng.gen_range(0..positives.len())]]
+                } else {
+                    t
+                };
+                fill(&mut reward_stack[b * STACK..], &r.next_stack);
+                rewards.push(r.reward);
+                slots.push(r.goal_slot as i64);
+            }
+            let stacks = |buffer: &[i64]| Tensor::from_slice(buffer).reshape([batch as i64, 4]);
+            let states = bank.states(&stacks(&stack_buffer));
+            let next_states = bank.states(&stacks(&next_buffer));
+            let actions = Tensor::from_slice(&actions).to_device(device);
+            let losses = model.repr.losses(&states, &actions, &next_states);
+
+            let reward_arrivals = bank.states(&stacks(&reward_stack));
+            let phi = tch::no_grad(|| model.repr.phi(&reward_arrivals));
+            let omega = model
+                .reward
+                .omega(&goal_frames)
+                .index_select(0, &Tensor::from_slice(&slots).to_device(device));
+            let reward_loss = (Tensor::from_slice(&rewards).to_device(device)
+                - RewardNet::predict(&phi, &omega))
+            .square()
+            .mean(Kind::Float);
+            let total = losses.total() + &reward_loss;
+            optimizer.backward_step(&total);
+
+            if update % report_every == 0 || update == updates {
+                metrics.insert(
+                    "autoencoder_loss".to_string(),
+                    losses.autoencoder.double_value(&[]),
+                );
+                metrics.insert("forward_loss".to_string(), losses.forward.double_value(&[]));
+                metrics.insert("inverse_loss".to_string(), losses.inverse.double_value(&[]));
+                metrics.insert("reward_loss".to_string(), reward_loss.double_value(&[]));
+                metrics.insert("transitions".to_string(), history.len() as f64);
+                metrics.insert("goal_arrivals".to_string(), positives.len() as f64);
+                if report {
+                    progress.report(&ProgressReport {
+                        step: update,
+                        total: updates,
+                        frames_per_second: (update as usize * batch) as f64
+                            / started.elapsed().as_secs_f64().max(1e-9),
+                        metrics: metrics.clone(),
+                    });
+                }
+                if progress.should_stop() {
+                    return Err(Stopped {
+                        steps: if report { update } else { 0 },
+                    }
+                    .into());
+                }
+            }
+        }
+        Ok(metrics)
+    }
+}
+
+/// Algorithm 1, lines 1–4: `steps` random-policy transitions, shared out over the goals, into
+/// the history H.
+pub(crate) fn random_rollouts(
     scene: &Arc<Scene>,
     goals: &[usize],
+    steps: u64,
     config: &JobConfig,
     rng: &mut ChaCha8Rng,
 ) -> anyhow::Result<Vec<Transition>> {
-    let per_goal = (config.run.steps as usize / goals.len()).max(1);
+    let per_goal = (steps as usize / goals.len()).max(1);
     let env_config = EnvConfig::training_with(config.run.max_steps);
     let mut history = Vec::with_capacity(per_goal * goals.len());
     for (slot, &goal) in goals.iter().enumerate() {

@@ -26,13 +26,14 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
 use super::checkpoint::{self, Checkpoint};
-use super::goals::{lineage_held_out, RolloutGoals};
+use super::goals::RolloutGoals;
 use super::group::{Aborted, Group};
 use super::phi_cache::PhiCache;
 use super::pose::PoseHeads;
 use super::progress::Progress;
 use super::rmsprop::RmsProp;
 use super::rollout::{self, RolloutBuffers};
+use super::rooms::{House, Room};
 use super::stats::{LossSums, MinibatchLosses, TrainingStats};
 use super::Stopped;
 use crate::env::{EnvConfig, EpisodeEnd, NavEnv, SceneFrames, VecNavEnv};
@@ -48,12 +49,8 @@ const POLICY_STREAM: u64 = 0x6a09_e667_f3bc_c909;
 /// Learner r's streams are the seed's mixed with r times this (learner 0 keeps the seed's).
 const LEARNER_STREAM: u64 = 0xbb67_ae85_84ca_a73b;
 
-/// Trains (or fine-tunes) the actor-critic on `goals` and writes checkpoints into `out`.
-///
-/// `init` is where the networks start: a pretrain checkpoint (its encoder also seeds the
-/// siamese tower), or for fine-tuning a trained checkpoint (with its optimizer state when the
-/// shapes match). If `out` already holds an unfinished checkpoint of the same kind, training
-/// resumes from it instead: weights, optimizer state and step count.
+/// Trains (or fine-tunes) the actor-critic on `goals` of one scene and writes checkpoints into
+/// `out`: [`train_rooms`] with one room, keyed by the scene's name.
 pub fn train(
     scene: &Arc<Scene>,
     goals: &[usize],
@@ -63,7 +60,40 @@ pub fn train(
     out: &Path,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<CheckpointMeta> {
-    let plan = Plan::new(scene, goals, method, config, init, out)?;
+    let held_out = &config.goals.held_out_goals;
+    if let Some(&bad) = held_out.iter().find(|&&g| g >= scene.len()) {
+        bail!(
+            "config key 'held_out_goals' names state {bad}, but the scene has {} states",
+            scene.len()
+        );
+    }
+    let room = Room {
+        held_out_goals: held_out.clone(),
+        ..Room::new(scene.name(), scene.clone(), goals.to_vec())
+    };
+    train_rooms(&[room], &[], method, config, init, out, progress)
+}
+
+/// Trains (or fine-tunes) the actor-critic over `rooms` and writes checkpoints into `out`.
+///
+/// `init` is where the networks start: a pretrain checkpoint (its encoder also seeds the
+/// siamese tower), or for fine-tuning a trained checkpoint (with its optimizer state when the
+/// shapes match). If `out` already holds an unfinished checkpoint of the same kind, training
+/// resumes from it instead: weights, optimizer state and step count.
+///
+/// A fine-tune may add rooms the checkpoint never saw: the state representation first adapts
+/// to their views, each gets a branch, and the checkpoint's other rooms, which must be among
+/// `rehearsal`, keep training on their goals with a share of the agents.
+pub fn train_rooms(
+    rooms: &[Room],
+    rehearsal: &[Room],
+    method: Method,
+    config: &JobConfig,
+    init: Option<&Path>,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<CheckpointMeta> {
+    let plan = Plan::new(rooms, rehearsal, method, config, init, out, progress)?;
     if plan.learners == 1 {
         return Trainer::new(&plan, Learner::alone())?.lead(progress);
     }
@@ -174,8 +204,11 @@ enum Start {
 /// What a run is, resolved and checked before any network is built: where it starts, the goals
 /// of its lineage, which states it may draw as auxiliary goals.
 struct Plan {
+    house: House,
     scene: Arc<Scene>,
+    /// The goals of the rooms the job named, then of the rooms it rehearses (house numbering).
     goals: Vec<usize>,
+    rehearsal_goals: Vec<usize>,
     method: Method,
     kind: JobKind,
     config: JobConfig,
@@ -184,28 +217,34 @@ struct Plan {
     parent: Option<String>,
     /// Goals of this checkpoint's lineage, newest last.
     lineage_goals: Vec<usize>,
-    held_out_goals: Option<Vec<usize>>,
     auxiliary_agents: usize,
+    rehearsal_agents: usize,
     auxiliary_pool: Vec<usize>,
     device: Device,
     /// One per core the job uses on a CPU; one on a GPU.
     learners: usize,
-    /// The scene's views at the job's resolution, shared by the learners.
+    /// The house's views at the job's resolution, shared by the learners.
     frames: SceneFrames,
+    /// The metadata of the checkpoint the run continues (resumed or fine-tuned).
+    inherited: Option<CheckpointMeta>,
 }
 
 impl Plan {
     fn new(
-        scene: &Arc<Scene>,
-        goals: &[usize],
+        rooms: &[Room],
+        rehearsal: &[Room],
         method: Method,
         config: &JobConfig,
         init: Option<&Path>,
         out: &Path,
+        progress: &mut dyn Progress,
     ) -> anyhow::Result<Plan> {
         config.validate().map_err(anyhow::Error::msg)?;
-        if goals.is_empty() {
+        if rooms.iter().all(|room| room.goals.is_empty()) {
             bail!("training needs at least one goal");
+        }
+        if rooms.len() > 1 && !config.goals.held_out_goals.is_empty() {
+            bail!("config key 'held_out_goals' names states of one scene: with several rooms, give each room its held-out goals");
         }
         let init_checkpoint = init.map(Checkpoint::open).transpose()?;
         let kind = match (method, &init_checkpoint) {
@@ -221,13 +260,19 @@ impl Plan {
             (None, Some(c)) => Start::Trained(c),
             (None, None) => Start::Fresh,
         };
-        let (mut lineage_goals, inherited_held_out) = match &start {
+        let trained_meta = match &start {
+            Start::Resume(c) | Start::Trained(c) => Some(&c.meta),
+            _ => None,
+        };
+        let house = House::new(rooms, rehearsal, trained_meta)?;
+        let scene = house.scene.clone();
+        let (mut lineage_goals, inherited) = match &start {
             Start::Resume(c) | Start::Trained(c) => {
-                check_compatible(&c.meta, config, scene)?;
-                (c.meta.goals.clone(), c.meta.held_out_goals.clone())
+                check_compatible(&c.meta, config)?;
+                (c.meta.goals.clone(), Some(c.meta.clone()))
             }
             Start::Pretrained(c) => {
-                check_representation_compatible(&c.meta, config, scene)?;
+                check_representation_compatible(&c.meta, config, &scene)?;
                 (Vec::new(), None)
             }
             Start::Fresh => (Vec::new(), None),
@@ -236,39 +281,49 @@ impl Plan {
             Start::Resume(c) => c.meta.parent.clone(),
             _ => init.map(|p| p.display().to_string()),
         };
-        for &goal in goals {
+        let goals = house.goals(false);
+        let rehearsal_goals = house.goals(true);
+        for &goal in &goals {
             if !lineage_goals.contains(&goal) {
                 lineage_goals.push(goal);
             }
         }
-        let held_out = &config.goals.held_out_goals;
-        if let Some(&bad) = held_out.iter().find(|&&g| g >= scene.len()) {
-            bail!(
-                "config key 'held_out_goals' names state {bad}, but the scene has {} states",
-                scene.len()
-            );
-        }
-        let auxiliary_agents = config.auxiliary_agents(goals.len());
+        let held_out = house.held_out();
+        let auxiliary_agents = config.auxiliary_agents(goals.len() + rehearsal_goals.len());
+        let job_agents = config.run.agents - auxiliary_agents;
+        let rehearsal_agents = if rehearsal_goals.is_empty() {
+            0
+        } else {
+            ((job_agents as f64 * config.rooms.rehearsal_share).round() as usize)
+                .clamp(1, job_agents.saturating_sub(1).max(1))
+        };
         let auxiliary_pool: Vec<usize> = (0..scene.len())
+            .filter(|&g| !house.rooms[house.room_of(g)].rehearsed)
             .filter(|g| !held_out.contains(g) && !scene.start_states(*g).is_empty())
             .collect();
         if auxiliary_agents > 0 && auxiliary_pool.is_empty() {
             bail!("every reachable state is held out: no auxiliary goals are left to draw");
         }
-        let held_out_goals = lineage_held_out(
-            inherited_held_out,
-            (auxiliary_agents > 0).then_some(held_out.as_slice()),
-            &lineage_goals,
-        );
         let device = config.run.device.resolve()?;
         let learners = if device == Device::Cpu {
             config.cores().clamp(1, config.run.agents)
         } else {
             1
         };
+        let frames = SceneFrames::new(&scene, config.run.resolution);
+        // A fine-tune into new rooms first adapts φ and ω to their views, once, before the
+        // learners copy the networks.
+        let start = match start {
+            Start::Trained(c) if house.new_rooms().next().is_some() => Start::Trained(
+                super::adapt::adapt(&c, &house, &frames, config, out, progress)?,
+            ),
+            start => start,
+        };
         Ok(Plan {
-            scene: scene.clone(),
-            goals: goals.to_vec(),
+            house,
+            scene,
+            goals,
+            rehearsal_goals,
             method,
             kind,
             config: config.clone(),
@@ -276,12 +331,13 @@ impl Plan {
             start,
             parent,
             lineage_goals,
-            held_out_goals,
             auxiliary_agents,
+            rehearsal_agents,
             auxiliary_pool,
             device,
             learners,
-            frames: SceneFrames::new(scene, config.run.resolution),
+            frames,
+            inherited,
         })
     }
 
@@ -320,10 +376,31 @@ impl Plan {
         self.config.aids.pose_weight > 0.0 || self.config.aids.relative_pose_weight > 0.0
     }
 
-    /// Whether agent `agent` (a global index) chases the job's goals; the rest chase
-    /// auxiliary goals.
+    /// Whether agent `agent` (a global index) chases the job's goals (or, among the last of
+    /// them, a rehearsed room's); the rest chase auxiliary goals.
     fn is_job_agent(&self, agent: usize) -> bool {
         agent < self.config.run.agents - self.auxiliary_agents
+    }
+
+    /// The goal agent `agent` starts with: the job's goals round-robin, the rehearsed rooms'
+    /// for the rehearsal agents, else an auxiliary draw.
+    fn first_goal(&self, agent: usize, rng: &mut ChaCha8Rng) -> usize {
+        let job_agents = self.config.run.agents - self.auxiliary_agents;
+        let focus = job_agents - self.rehearsal_agents;
+        if agent < focus {
+            self.goals[agent % self.goals.len()]
+        } else if agent < job_agents {
+            self.rehearsal_goals[(agent - focus) % self.rehearsal_goals.len()]
+        } else {
+            draw(rng, &self.auxiliary_pool)
+        }
+    }
+
+    /// Whether agent `agent` acts through the scene-independent branch: an even spread of
+    /// `scene_independent_share` of the agents, when the network has room branches.
+    fn is_independent(&self, agent: usize) -> bool {
+        let share = self.config.rooms.scene_independent_share;
+        self.house.branches && ((agent + 1) as f64 * share).floor() > (agent as f64 * share).floor()
     }
 
     /// An auxiliary agent's environment for `goal`.
@@ -344,6 +421,11 @@ impl Plan {
 
     /// The checkpoint metadata at `steps`, with `metrics`.
     fn meta(&self, steps: u64, updates: u64, metrics: BTreeMap<String, f64>) -> CheckpointMeta {
+        let scenes = self.house.records(
+            &self.lineage_goals,
+            self.inherited.as_ref(),
+            self.auxiliary_agents > 0,
+        );
         CheckpointMeta {
             method: Some(self.method),
             goals: self.lineage_goals.clone(),
@@ -351,8 +433,18 @@ impl Plan {
             updates,
             metrics,
             parent: self.parent.clone(),
-            held_out_goals: self.held_out_goals.clone(),
+            held_out_goals: self.house.held_out_of(&scenes),
+            scenes,
             ..CheckpointMeta::new(self.kind, &self.config, self.scene.name(), self.scene.len())
+        }
+    }
+
+    /// The keys of the rooms whose branches the networks have.
+    fn branch_keys(&self) -> Vec<String> {
+        if self.house.branches {
+            self.house.keys()
+        } else {
+            Vec::new()
         }
     }
 }
@@ -437,6 +529,10 @@ struct Trainer<'a> {
     policy_rng: ChaCha8Rng,
     buffers: RolloutBuffers,
     goal_slots: Vec<i64>,
+    /// Per local agent: whether it acts through the scene-independent branch.
+    independent: Vec<bool>,
+    /// Per sample of the rollout: the branch it went through (see [`House::route`]).
+    routes: Vec<i64>,
     /// Flattened gradients on their way through the group's all-reduce.
     exchange: Vec<f32>,
     stats: TrainingStats,
@@ -456,9 +552,17 @@ impl<'a> Trainer<'a> {
         let device = plan.device;
         tch::manual_seed(config.run.seed as i64);
         let bank = FrameBank::new(&plan.frames, device);
-        let mut model = HausrModel::new(&config.net, config.run.resolution, device);
+        let mut model = HausrModel::with_rooms(
+            &config.net,
+            config.run.resolution,
+            device,
+            &plan.branch_keys(),
+        );
         match &plan.start {
-            Start::Resume(c) | Start::Trained(c) => model.load(&c.weights_path())?,
+            Start::Resume(c) => model.load(&c.weights_path())?,
+            Start::Trained(c) => {
+                model.load_adding_rooms(&c.weights_path())?;
+            }
             Start::Pretrained(c) => {
                 model.load_groups(&c.weights_path(), &[REPR, REWARD])?;
                 model.init_siamese_from_encoder();
@@ -476,13 +580,7 @@ impl<'a> Trainer<'a> {
         let agents = plan.agents_of(learner.rank);
         let agent_goals: Vec<usize> = agents
             .iter()
-            .map(|&agent| {
-                if plan.is_job_agent(agent) {
-                    plan.goals[agent % plan.goals.len()]
-                } else {
-                    draw(&mut goal_rng, &plan.auxiliary_pool)
-                }
-            })
+            .map(|&agent| plan.first_goal(agent, &mut goal_rng))
             .collect();
         let env_config = EnvConfig::training_with(config.run.max_steps);
         let mut envs = VecNavEnv::new(plan.scene.clone(), &agent_goals, env_config, seed)
@@ -493,6 +591,7 @@ impl<'a> Trainer<'a> {
             }
         }
         let (t_max, local_agents) = (config.update.t_max, agents.len());
+        let independent = agents.iter().map(|&a| plan.is_independent(a)).collect();
         Ok(Trainer {
             plan,
             config,
@@ -510,6 +609,8 @@ impl<'a> Trainer<'a> {
             policy_rng: ChaCha8Rng::seed_from_u64(seed ^ POLICY_STREAM),
             buffers: RolloutBuffers::new(t_max, local_agents),
             goal_slots: vec![0; t_max * local_agents],
+            independent,
+            routes: vec![0; t_max * local_agents],
             exchange: Vec::new(),
             stats: TrainingStats::default(),
             auxiliary_stats: TrainingStats::default(),
@@ -591,6 +692,12 @@ impl<'a> Trainer<'a> {
                 self.next_checkpoint = self.steps + self.config.run.checkpoint_every;
                 self.checkpoint(self.steps, progress)?;
             }
+        }
+        // The adapted networks served the start only; the finished checkpoint holds them.
+        let adapted = super::adapt::adapted_dir(&self.plan.out);
+        if adapted.exists() {
+            std::fs::remove_dir_all(&adapted)
+                .with_context(|| format!("removing {}", adapted.display()))?;
         }
         let meta = self.checkpoint(self.steps, progress)?;
         if let Some(guard) = leaving {
@@ -720,9 +827,17 @@ impl<'a> Trainer<'a> {
             goals.slots(&goal_now, &mut self.goal_slots[range.clone()], embed_goals);
             let goal_features = goals.gather(&self.goal_slots[range.clone()], device);
             let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
-            let output = model
-                .ac
-                .heads(&model.ac.embed(&bank.states(&stacks)), &goal_features);
+            let routes = &mut self.routes[range.clone()];
+            for ((route, &goal), &independent) in
+                routes.iter_mut().zip(&goal_now).zip(&self.independent)
+            {
+                *route = self.plan.house.route(goal, independent);
+            }
+            let output = model.ac.heads_routed(
+                &model.ac.embed(&bank.states(&stacks)),
+                &goal_features,
+                routes,
+            );
             let probabilities: Vec<f32> = Vec::try_from(
                 output
                     .logits
@@ -774,9 +889,15 @@ impl<'a> Trainer<'a> {
         let mut last_slots = vec![0i64; agents];
         goals.slots(&goal_now, &mut last_slots, embed_goals);
         let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
-        let last = model.ac.heads(
+        let last_routes: Vec<i64> = goal_now
+            .iter()
+            .zip(&self.independent)
+            .map(|(&goal, &independent)| self.plan.house.route(goal, independent))
+            .collect();
+        let last = model.ac.heads_routed(
             &model.ac.embed(&bank.states(&stacks)),
             &goals.gather(&last_slots, device),
+            &last_routes,
         );
         // Every learner counts the whole job's frames, so they agree on when it ends.
         self.steps += (self.config.run.agents * t_max) as u64;
@@ -973,35 +1094,38 @@ impl<'a> Trainer<'a> {
             let mut start = 0;
             for k in 0..minibatches {
                 let length = minibatch_len(batch.size as usize, minibatches, k);
-                let index = Tensor::from_slice(&order[start..start + length]);
+                let samples = &order[start..start + length];
                 start += length;
                 let weight = self.minibatch_weight(k);
-                self.minibatch_step(batch, &index, passes > 1, learning_rate, weight, &mut sums)?;
+                self.minibatch_step(batch, samples, passes > 1, learning_rate, weight, &mut sums)?;
             }
         }
         Ok(sums)
     }
 
-    /// Forward, loss and backward on the samples at `index`, then the group's summed
+    /// Forward, loss and backward on the samples at `samples`, then the group's summed
     /// gradient (this learner's weighted by `weight`) and the optimiser step.
     fn minibatch_step(
         &mut self,
         batch: &Batch,
-        index: &Tensor,
+        samples: &[i64],
         clipped: bool,
         learning_rate: f64,
         weight: f64,
         sums: &mut LossSums,
     ) -> anyhow::Result<()> {
         let config = self.config;
+        let index = Tensor::from_slice(samples);
         let index_device = index.to_device(self.device);
+        let routes: Vec<i64> = samples.iter().map(|&i| self.routes[i as usize]).collect();
         let model = &self.model;
         let goal_features = model.ac.embed(&batch.goal_stacks);
-        let minibatch_stacks = batch.stacks.index_select(0, index);
+        let minibatch_stacks = batch.stacks.index_select(0, &index);
         let state_features = model.ac.embed(&self.bank.states(&minibatch_stacks));
-        let output = model.ac.heads(
+        let output = model.ac.heads_routed(
             &state_features,
             &goal_features.index_select(0, &batch.slots.index_select(0, &index_device)),
+            &routes,
         );
         let log_probs = output.logits.log_softmax(-1, Kind::Float);
         let chosen = log_probs
@@ -1226,13 +1350,9 @@ fn draw(rng: &mut ChaCha8Rng, pool: &[usize]) -> usize {
     pool[rng.gen_range(0..pool.len())]
 }
 
-/// A checkpoint can seed this run only if its networks have the same shapes and it was made
-/// on a scene of the same size.
-pub(crate) fn check_compatible(
-    meta: &CheckpointMeta,
-    config: &JobConfig,
-    scene: &Scene,
-) -> anyhow::Result<()> {
+/// A checkpoint can seed this run only if its networks have the same shapes (its rooms are
+/// checked by [`House::new`]).
+pub(crate) fn check_compatible(meta: &CheckpointMeta, config: &JobConfig) -> anyhow::Result<()> {
     if meta.net != config.net || meta.resolution != config.run.resolution {
         bail!(
             "checkpoint networks (resolution {}, {:?}) differ from this job's (resolution {}, {:?})",
@@ -1240,14 +1360,6 @@ pub(crate) fn check_compatible(
             meta.net,
             config.run.resolution,
             config.net
-        );
-    }
-    if meta.scene_states != scene.len() {
-        bail!(
-            "checkpoint was made on scene '{}' with {} states; this scene has {}",
-            meta.scene_name,
-            meta.scene_states,
-            scene.len()
         );
     }
     Ok(())
@@ -1273,12 +1385,13 @@ fn check_representation_compatible(
             config.net
         );
     }
-    check_compatible(
-        &CheckpointMeta {
-            net: config.net.clone(),
-            ..meta.clone()
-        },
-        config,
-        scene,
-    )
+    if meta.scene_states != scene.len() {
+        bail!(
+            "checkpoint was made on scene '{}' with {} states; this scene has {}",
+            meta.scene_name,
+            meta.scene_states,
+            scene.len()
+        );
+    }
+    Ok(())
 }
