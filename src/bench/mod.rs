@@ -5,3 +5,4 @@
 pub mod act;
 pub mod learn;
 pub mod train_speed;
+pub mod transfer;

@@ -19,6 +19,44 @@ pub enum BenchCommand {
     Train(TrainBenchArgs),
     /// /act latency and requests/s at 1, 8 and 64 clients beside the raw batched forward.
     Act(ActBenchArgs),
+    /// Carrying what was learned into a new room: trained over K generated rooms, then a new
+    /// one zero-shot, fine-tuned and from scratch, at marks in CPU-minutes.
+    Transfer(TransferBenchArgs),
+}
+
+/// The rooms are `hausr scene generate --layout random` rooms: seeds `first_room_seed` ..
+/// + K − 1 to train on, the next seed the new room.
+#[derive(Args)]
+pub struct TransferBenchArgs {
+    /// Rooms to train on (K).
+    #[arg(long, default_value_t = 4)]
+    pub rooms: usize,
+    #[arg(long, default_value_t = 0)]
+    pub first_room_seed: u64,
+    /// Free cells of each generated room, as MIN..MAX.
+    #[arg(long, default_value = "30..60", value_parser = render::rooms::parse_free_cells)]
+    pub cells: std::ops::RangeInclusive<usize>,
+    /// Goals per room.
+    #[arg(long, default_value_t = 5)]
+    pub goals_per_room: usize,
+    /// Held-out goals of the new room, never trained on.
+    #[arg(long, default_value_t = 20)]
+    pub held_out: usize,
+    /// Training budget over the K rooms, in minutes.
+    #[arg(long, default_value_t = 20.0)]
+    pub house_minutes: f64,
+    /// Training minutes at which the new room is evaluated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,5,10")]
+    pub marks: Vec<f64>,
+    #[arg(long, value_delimiter = ',', default_value = "hausr,baseline")]
+    pub methods: Vec<Method>,
+    /// Write the rows as JSON here too.
+    #[arg(long)]
+    pub json_out: Option<PathBuf>,
+    #[arg(long, default_value = "target/bench-transfer")]
+    pub work_dir: PathBuf,
+    #[command(flatten)]
+    pub learn: super::learn::LearnArgs,
 }
 
 /// The scene comes from `--scene FILE` or `--layout NAME` (default: the bathroom).
@@ -77,7 +115,81 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Learn(args) => run_learn(args),
         BenchCommand::Train(args) => run_train(args),
         BenchCommand::Act(args) => run_act(args),
+        BenchCommand::Transfer(args) => run_transfer(args),
     }
+}
+
+fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
+    use crate::bench::transfer::{self, TransferBench};
+    let cells = args.cells.clone();
+    let room = |seed: u64| -> anyhow::Result<train::Room> {
+        let options = render::RenderOptions {
+            seed,
+            ..Default::default()
+        };
+        let scene = std::sync::Arc::new(render::generate_random(cells.clone(), &options)?);
+        let (goals, held_out) = transfer::room_goals(&scene, args.goals_per_room, args.held_out);
+        Ok(train::Room {
+            held_out_goals: held_out,
+            ..train::Room::new(format!("random-{seed}"), scene, goals)
+        })
+    };
+    let rooms = (0..args.rooms as u64)
+        .map(|k| room(args.first_room_seed + k))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let new_room = room(args.first_room_seed + args.rooms as u64)?;
+    let config = args.learn.job_config(JobKind::Train, None)?;
+    let pretrain_steps = args.learn.job_config(JobKind::Pretrain, None)?.run.steps;
+    let mut eval_config = config.clone();
+    // Evaluation episodes per goal: `--episodes`, else 100.
+    eval_config.evaluation.episodes = args.learn.episodes.unwrap_or(100);
+    eval_config.evaluation.greedy = false;
+    let last_mark = args.marks.iter().copied().fold(0.0, f64::max);
+    // A preset's training budget is its ~20 minutes' frames; runs here are sized to theirs.
+    let frames_in = |minutes: f64| (config.run.steps as f64 * minutes / 20.0).max(1.0) as u64;
+    println!(
+        "preset {}; rooms {} ({} states), new room {} ({} states), {} goals each, {} held out in the new room; {} min over the rooms, marks {:?} min",
+        config.preset.map_or("none", |p| p.name()),
+        rooms.iter().map(|r| r.key.as_str()).collect::<Vec<_>>().join(", "),
+        rooms.iter().map(|r| r.scene.len().to_string()).collect::<Vec<_>>().join("+"),
+        new_room.key,
+        new_room.scene.len(),
+        args.goals_per_room,
+        new_room.held_out_goals.len(),
+        args.house_minutes,
+        args.marks,
+    );
+    let bench = TransferBench {
+        // The rooms trained on keep no held-out goals: what is measured there is their goals.
+        rooms: rooms
+            .into_iter()
+            .map(|r| train::Room {
+                held_out_goals: Vec::new(),
+                ..r
+            })
+            .collect(),
+        new_room,
+        config: config.clone(),
+        eval_config,
+        pretrain_steps,
+        house_minutes: args.house_minutes,
+        house_frames: frames_in(args.house_minutes),
+        marks: args.marks.clone(),
+        room_frames: frames_in(last_mark),
+        work_dir: args.work_dir.clone(),
+    };
+    let mut rows = Vec::new();
+    for &method in &args.methods {
+        rows.extend(bench.run(method)?);
+    }
+    println!("{}", transfer::header());
+    for row in &rows {
+        println!("{}", transfer::format_row(row));
+    }
+    if let Some(path) = &args.json_out {
+        std::fs::write(path, serde_json::to_string_pretty(&rows)?)?;
+    }
+    Ok(())
 }
 
 fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
