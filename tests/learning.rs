@@ -370,3 +370,174 @@ fn auxiliary_goals_spare_the_held_out_states() {
     .unwrap_err();
     assert!(format!("{err:#}").contains("held_out_goals"), "{err:#}");
 }
+
+/// Two rooms in one job: each room's goals are learned through the room's branch, the
+/// checkpoint records both rooms, and a fine-tune into a third room adapts to it, adds its
+/// branch and keeps the first two (their records, goals and branches), while an unknown room is
+/// evaluated zero-shot through the scene-independent branch.
+#[test]
+fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
+    let _serial = one_at_a_time();
+    let room = |key: &str, layout: &str, seed: u64, goals: Vec<usize>| {
+        let options = RenderOptions {
+            width: 64,
+            height: 48,
+            seed,
+            ..RenderOptions::default()
+        };
+        train::Room::new(key, Arc::new(generate(layout, &options).unwrap()), goals)
+    };
+    let (a, b) = (
+        room("a", "tiny", 0, vec![3, 10]),
+        room("b", "tiny", 7, vec![25]),
+    );
+    let c = room("c", "tiny", 9, vec![12]);
+    let dir = tempfile::tempdir().unwrap();
+    let base = config();
+    let pretrain = JobConfig {
+        run: RunConfig {
+            steps: 4_000,
+            ..base.run.clone()
+        },
+        ..base.clone()
+    };
+    let pretrained = dir.path().join("pretrain");
+    train::pretrain_rooms(
+        &[a.clone(), b.clone()],
+        &pretrain,
+        &pretrained,
+        &mut NoProgress,
+    )
+    .unwrap();
+    let config = JobConfig {
+        run: RunConfig {
+            steps: 120_000,
+            checkpoint_every: 1_000_000,
+            ..base.run.clone()
+        },
+        ..base.clone()
+    };
+    let house = dir.path().join("house");
+    let meta = train::train_rooms(
+        &[a.clone(), b.clone()],
+        &[],
+        Method::Hausr,
+        &config,
+        Some(&pretrained),
+        &house,
+        &mut NoProgress,
+    )
+    .unwrap();
+    let keys: Vec<&str> = meta.scenes.iter().map(|r| r.key.as_str()).collect();
+    assert_eq!(keys, ["a", "b"]);
+    assert_eq!(meta.scenes[1].goals, [25]);
+    assert_eq!(
+        meta.goals,
+        [3, 10, a.scene.len() + 25],
+        "goals count over both rooms"
+    );
+    assert_eq!(meta.scene_states, a.scene.len() + b.scene.len());
+    let eval = greedy(&config);
+    for r in [&a, &b] {
+        let report = train::evaluate_in(
+            Some(&r.key),
+            &r.scene,
+            &r.goals,
+            &house,
+            &eval,
+            &mut NoProgress,
+        )
+        .unwrap();
+        let (policy, random) = (
+            report.trained_mean.clone().unwrap(),
+            report.random_trained_mean.clone().unwrap(),
+        );
+        eprintln!(
+            "room {}: SPL {:.3} (random {:.3})",
+            r.key, policy.spl, random.spl
+        );
+        assert_eq!(report.room_known, Some(true));
+        assert!(
+            policy.spl > 2.0 * random.spl && policy.success_rate >= 0.8,
+            "room {}: SPL {:.3} against random {:.3}, success {:.2}",
+            r.key,
+            policy.spl,
+            random.spl,
+            policy.success_rate
+        );
+    }
+    let zero_shot = train::evaluate_in(
+        Some("c"),
+        &c.scene,
+        &c.goals,
+        &house,
+        &eval,
+        &mut NoProgress,
+    )
+    .unwrap();
+    assert_eq!(zero_shot.room_known, Some(false));
+    assert!(
+        zero_shot.trained_mean.is_none(),
+        "a room never seen has no trained goals"
+    );
+
+    let finetune = JobConfig {
+        run: RunConfig {
+            steps: 6_400,
+            ..config.run.clone()
+        },
+        ..config.clone()
+    };
+    let out = dir.path().join("finetune");
+    let grown = train::train_rooms(
+        std::slice::from_ref(&c),
+        &[b.clone(), a.clone()],
+        Method::Hausr,
+        &finetune,
+        Some(&house),
+        &out,
+        &mut NoProgress,
+    )
+    .unwrap();
+    let keys: Vec<&str> = grown.scenes.iter().map(|r| r.key.as_str()).collect();
+    assert_eq!(keys, ["a", "b", "c"]);
+    assert_eq!(grown.scenes[0].goals, [3, 10]);
+    assert_eq!(grown.scenes[2].goals, [12]);
+    assert!(
+        grown.metrics.contains_key("adaptation_reward_loss"),
+        "{:?}",
+        grown.metrics.keys()
+    );
+    assert!(
+        !out.join("adapted").exists(),
+        "the adapted networks are not left behind"
+    );
+    let weights: Vec<String> = tch::Tensor::read_safetensors(out.join("weights.safetensors"))
+        .unwrap()
+        .into_iter()
+        .map(|(name, _)| name)
+        .collect();
+    for name in [
+        "ac.rooms.a.weight",
+        "ac.rooms.b.weight",
+        "ac.rooms.c.weight",
+        "ac.scene.weight",
+    ] {
+        assert!(weights.iter().any(|w| w == name), "{name} missing");
+    }
+    let report =
+        train::evaluate_in(Some("a"), &a.scene, &a.goals, &out, &eval, &mut NoProgress).unwrap();
+    assert_eq!(report.trained_mean.unwrap().goals, 2);
+    // Without all of its rooms, a fine-tune cannot keep them.
+    let error = train::train_rooms(
+        std::slice::from_ref(&c),
+        std::slice::from_ref(&a),
+        Method::Hausr,
+        &finetune,
+        Some(&house),
+        &dir.path().join("refused"),
+        &mut NoProgress,
+    )
+    .unwrap_err();
+    assert!(error.to_string().contains("room 'b'"), "{error:#}");
+}

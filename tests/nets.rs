@@ -207,3 +207,77 @@ fn weights_saved_and_loaded_give_identical_outputs() {
     assert!(a.logits.equal(&b.logits) && a.value.equal(&b.value) && a.psi.equal(&b.psi));
     assert!(model.repr.phi(&states).equal(&other.repr.phi(&states)));
 }
+
+#[test]
+fn each_sample_goes_through_the_branch_its_route_names() {
+    tch::manual_seed(0);
+    let rooms = ["kitchen".to_string(), "study".to_string()];
+    let model = HausrModel::with_rooms(&tiny(), RESOLUTION, Device::Cpu, &rooms);
+    assert_eq!(model.ac.room_count(), 2);
+    let names: Vec<String> = model.vs.variables().into_keys().collect();
+    for name in [
+        "ac.scene.weight",
+        "ac.rooms.kitchen.weight",
+        "ac.rooms.study.bias",
+    ] {
+        assert!(names.iter().any(|n| n == name), "{name} in {names:?}");
+    }
+    let (states, goals) = (batch(6), batch(6));
+    let (s, g) = (model.ac.embed(&states), model.ac.embed(&goals));
+    let route = [0, 1, 2, 2, 1, 0];
+    let mixed = tch::no_grad(|| model.ac.heads_routed(&s, &g, &route));
+    for branch in 0..3 {
+        let alone = tch::no_grad(|| model.ac.heads_routed(&s, &g, &[branch]));
+        for (row, _) in route.iter().enumerate().filter(|(_, &r)| r == branch) {
+            let row = row as i64;
+            let gap = (mixed.logits.get(row) - alone.logits.get(row))
+                .abs()
+                .max()
+                .double_value(&[]);
+            assert!(gap < 1e-6, "row {row} through branch {branch}: {gap}");
+        }
+    }
+    // The branches differ, so a wrong route would show.
+    let scene = tch::no_grad(|| model.ac.heads_routed(&s, &g, &[0]));
+    let kitchen = tch::no_grad(|| model.ac.heads_routed(&s, &g, &[1]));
+    assert!((scene.value - kitchen.value).abs().max().double_value(&[]) > 1e-4);
+    // Gradients reach each branch only through its own samples.
+    let out = model.ac.heads_routed(&s, &g, &[1, 1, 1, 1, 1, 1]);
+    out.value.sum(Kind::Float).backward();
+    let grad = |name: &str| {
+        let grad = model.vs.variables()[name].grad();
+        // A branch no sample went through has no gradient at all.
+        if grad.defined() {
+            grad.abs().sum(Kind::Float).double_value(&[])
+        } else {
+            0.0
+        }
+    };
+    assert!(grad("ac.rooms.kitchen.weight") > 0.0);
+    assert_eq!(grad("ac.rooms.study.weight"), 0.0);
+}
+
+#[test]
+fn a_room_new_to_the_weights_starts_as_the_scene_independent_branch() {
+    tch::manual_seed(0);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("weights.safetensors");
+    let one = HausrModel::with_rooms(&tiny(), RESOLUTION, Device::Cpu, &["a".to_string()]);
+    one.save(&path).unwrap();
+    let mut two = HausrModel::with_rooms(
+        &tiny(),
+        RESOLUTION,
+        Device::Cpu,
+        &["a".to_string(), "b".to_string()],
+    );
+    let added = two.load_adding_rooms(&path).unwrap();
+    assert_eq!(added, ["ac.rooms.b.bias", "ac.rooms.b.weight"]);
+    let vars = two.vs.variables();
+    let same = |x: &str, y: &str| (&vars[x] - &vars[y]).abs().max().double_value(&[]) == 0.0;
+    assert!(same("ac.rooms.b.weight", "ac.scene.weight"));
+    assert!(same("ac.rooms.a.weight", "ac.rooms.a.weight"));
+    assert!(
+        !same("ac.rooms.a.weight", "ac.scene.weight"),
+        "a keeps its own weights"
+    );
+}

@@ -218,7 +218,12 @@ impl TransferBench {
 /// The means of a report whose goals were re-marked trained or unseen.
 fn resummarize(mut report: EvaluationReport) -> EvaluationReport {
     let split = |rows: &[train::GoalEvaluation], trained: bool| {
-        EvaluationSummary::of(&rows.iter().filter(|r| r.trained == trained).collect::<Vec<_>>())
+        EvaluationSummary::of(
+            &rows
+                .iter()
+                .filter(|r| r.trained == trained)
+                .collect::<Vec<_>>(),
+        )
     };
     report.trained_mean = split(&report.goals, true);
     report.unseen_mean = split(&report.goals, false);

@@ -16,6 +16,9 @@ use crate::env::SceneFrames;
 use crate::nets::model::FrameBank;
 use crate::spec::JobConfig;
 
+/// The adaptation's figures (losses, time taken) go into the fine-tune's metrics under this.
+pub const ADAPTATION_PREFIX: &str = "adaptation_";
+
 /// Mixed into the seed of the adaptation's random walks.
 const ADAPTATION_STREAM: u64 = 0x3c6e_f372_fe94_f82b;
 
@@ -87,10 +90,15 @@ pub(crate) fn adapt(
         goals: &goals,
         config,
     };
-    let metrics = descent.run(rooms.adaptation_updates, &mut rng, progress, false)?;
+    let started = std::time::Instant::now();
+    let mut metrics = descent.run(rooms.adaptation_updates, &mut rng, progress, false)?;
+    metrics.insert("seconds".into(), started.elapsed().as_secs_f64());
     let mut meta = trained.meta.clone();
+    meta.metrics
+        .retain(|key, _| !key.starts_with(ADAPTATION_PREFIX));
     for (key, value) in metrics {
-        meta.metrics.insert(format!("adaptation_{key}"), value);
+        meta.metrics
+            .insert(format!("{ADAPTATION_PREFIX}{key}"), value);
     }
     checkpoint::save(&dir, &model, &[], &[], &meta)?;
     Checkpoint::open(&dir)

@@ -316,3 +316,125 @@ pub(crate) fn known_rooms(meta: &CheckpointMeta) -> Vec<SceneRecord> {
         meta.scenes.clone()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Pose;
+    use crate::spec::{JobConfig, JobKind};
+
+    /// A corridor of `n` states, each a step forward from the one before.
+    fn corridor(name: &str, n: usize) -> Arc<Scene> {
+        let poses = (0..n)
+            .map(|i| Pose {
+                x: i as f32 * 0.5,
+                z: 0.0,
+                heading: 0,
+            })
+            .collect();
+        let next = (0..n)
+            .map(|i| {
+                [
+                    (i + 1 < n).then_some(i as u32 + 1),
+                    i.checked_sub(1).map(|j| j as u32),
+                    None,
+                    None,
+                ]
+            })
+            .collect();
+        let views = (0..n)
+            .map(|i| image::RgbImage::from_pixel(2, 2, image::Rgb([i as u8, 0, 0])))
+            .collect();
+        Arc::new(Scene::new("test", name, poses, next, views).unwrap())
+    }
+
+    fn meta_of(rooms: &[SceneRecord]) -> CheckpointMeta {
+        CheckpointMeta {
+            scenes: rooms.to_vec(),
+            ..CheckpointMeta::new(JobKind::Train, &JobConfig::default(), "x", 0)
+        }
+    }
+
+    #[test]
+    fn rooms_side_by_side_number_their_states_in_order_and_never_meet() {
+        let rooms = [
+            Room::new("a", corridor("a", 3), vec![2]),
+            Room::new("b", corridor("b", 4), vec![0, 3]),
+        ];
+        let house = House::new(&rooms, &[], None).unwrap();
+        assert_eq!(house.scene.len(), 7);
+        assert_eq!(house.goals(false), [2, 3, 6]);
+        assert_eq!((house.room_of(2), house.room_of(3)), (0, 1));
+        assert_eq!(house.scene.distance(3, 6), Some(3));
+        assert_eq!(house.scene.distance(2, 3), None, "no passage between rooms");
+        assert_eq!(house.scene.start_states(6), [3, 4, 5]);
+        assert_eq!((house.route(6, false), house.route(6, true)), (2, 0));
+        let one = House::new(&rooms[..1], &[], None).unwrap();
+        assert_eq!(one.route(2, false), 0, "one room has only the one branch");
+        let records = house.records(&[2, 3, 6], None, false);
+        assert_eq!(records[1].goals, [0, 3]);
+        assert_eq!(records[1].key, "b");
+        // Every state but the goals was never trained towards.
+        assert_eq!(house.held_out_of(&records), Some(vec![0, 1, 4, 5]));
+    }
+
+    #[test]
+    fn a_fine_tune_keeps_the_checkpoints_rooms_first_and_rehearses_the_unnamed() {
+        let (a, b, c) = (corridor("a", 3), corridor("b", 4), corridor("c", 5));
+        let known = House::new(
+            &[
+                Room::new("a", a.clone(), vec![1]),
+                Room::new("b", b.clone(), vec![2]),
+            ],
+            &[],
+            None,
+        )
+        .unwrap();
+        let meta = meta_of(&known.records(&[1, 5], None, false));
+        let new = [Room::new("c", c.clone(), vec![4])];
+        let rehearsal = [Room::new("b", b.clone(), vec![]), Room::new("a", a, vec![])];
+        let house = House::new(&new, &rehearsal, Some(&meta)).unwrap();
+        assert_eq!(house.keys(), ["a", "b", "c"]);
+        assert_eq!(house.goals(false), [7 + 4]);
+        assert_eq!(
+            house.goals(true),
+            [1, 5],
+            "the checkpoint's goals, rehearsed"
+        );
+        assert_eq!(
+            house
+                .new_rooms()
+                .map(|p| p.room.key.as_str())
+                .collect::<Vec<_>>(),
+            ["c"]
+        );
+        let missing = House::new(&new, &rehearsal[..1], Some(&meta))
+            .err()
+            .unwrap();
+        assert!(missing.to_string().contains("room 'a'"), "{missing}");
+        let resized = [Room::new("b", corridor("b", 9), vec![1])];
+        let error = House::new(&resized, &rehearsal, Some(&meta)).err().unwrap();
+        assert!(error.to_string().contains("with 4 states"), "{error}");
+    }
+
+    #[test]
+    fn bad_room_lists_are_named() {
+        let a = corridor("a", 3);
+        let twice = [
+            Room::new("a", a.clone(), vec![1]),
+            Room::new("a", a.clone(), vec![2]),
+        ];
+        let error = House::new(&twice, &[], None).err().unwrap().to_string();
+        assert!(error.contains("listed twice"), "{error}");
+        let outside = [Room::new("a", a.clone(), vec![3])];
+        let error = House::new(&outside, &[], None).err().unwrap().to_string();
+        assert!(error.contains("goal state 3"), "{error}");
+        let clash = [
+            Room::new("a.b", a.clone(), vec![1]),
+            Room::new("a_b", a, vec![1]),
+        ];
+        let error = House::new(&clash, &[], None).err().unwrap().to_string();
+        assert!(error.contains("share the branch name"), "{error}");
+        assert!(House::new(&[], &[], None).is_err());
+    }
+}

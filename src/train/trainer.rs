@@ -227,6 +227,8 @@ struct Plan {
     frames: SceneFrames,
     /// The metadata of the checkpoint the run continues (resumed or fine-tuned).
     inherited: Option<CheckpointMeta>,
+    /// What adapting to new rooms measured, kept in every checkpoint's metrics.
+    adaptation: BTreeMap<String, f64>,
 }
 
 impl Plan {
@@ -319,7 +321,26 @@ impl Plan {
             ),
             start => start,
         };
+        let adapted = house.new_rooms().next().is_some();
+        let adaptation = match &start {
+            Start::Trained(c) if adapted => c
+                .meta
+                .metrics
+                .iter()
+                .filter(|(key, _)| key.starts_with(super::adapt::ADAPTATION_PREFIX))
+                .map(|(key, value)| (key.clone(), *value))
+                .collect(),
+            Start::Resume(c) => c
+                .meta
+                .metrics
+                .iter()
+                .filter(|(key, _)| key.starts_with(super::adapt::ADAPTATION_PREFIX))
+                .map(|(key, value)| (key.clone(), *value))
+                .collect(),
+            _ => BTreeMap::new(),
+        };
         Ok(Plan {
+            adaptation,
             house,
             scene,
             goals,
@@ -426,6 +447,8 @@ impl Plan {
             self.inherited.as_ref(),
             self.auxiliary_agents > 0,
         );
+        let mut metrics = metrics;
+        metrics.extend(self.adaptation.clone());
         CheckpointMeta {
             method: Some(self.method),
             goals: self.lineage_goals.clone(),
@@ -1293,6 +1316,13 @@ fn sum_gradients(
 ) -> Result<(), Aborted> {
     if learner.group.is_none() {
         return Ok(());
+    }
+    // A room branch no sample of this learner's minibatch went through has no gradient; it
+    // gets a zero one, so that every learner exchanges the same parameters.
+    for (_, parameter) in optimizers.iter().flat_map(|o| o.params()) {
+        if !parameter.grad().defined() && parameter.requires_grad() {
+            (parameter.sum(Kind::Float) * 0.0).backward();
+        }
     }
     let grads: Vec<Tensor> = optimizers
         .iter()
