@@ -191,6 +191,7 @@ impl Harness {
             kind,
             scene: self.scene,
             goals: vec![1],
+            rooms: Vec::new(),
             checkpoint,
             config: JobConfig {
                 run: crate::spec::RunConfig {
@@ -580,6 +581,7 @@ async fn jobs_running_at_once_never_ask_for_more_cores_than_the_pool_has() {
                 kind: JobKind::Pretrain,
                 scene: h.scene,
                 goals: vec![1],
+                rooms: Vec::new(),
                 checkpoint: None,
                 config,
                 expected_seconds: None,

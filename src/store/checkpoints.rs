@@ -7,7 +7,7 @@ use sqlx::any::AnyRow;
 use sqlx::{AnyConnection, FromRow, Row};
 
 use super::{json_column, now, parsed_column, Id, Store, StoreError};
-use crate::spec::{CheckpointMeta, JobKind, Method};
+use crate::spec::{CheckpointMeta, JobKind, Method, SceneRecord};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct CheckpointRecord {
@@ -24,6 +24,9 @@ pub struct CheckpointRecord {
     /// preset continues with it).
     pub preset: Option<String>,
     pub goals: Vec<usize>,
+    /// The rooms it was trained in, in its state order (`key` is the scene id; empty for a
+    /// checkpoint of one room that did not record it, the one `scene` names).
+    pub scenes: Vec<SceneRecord>,
     pub steps: u64,
     pub total_steps: u64,
     /// Whether the job ran its whole budget (a cancelled job's checkpoint is unfinished).
@@ -55,7 +58,13 @@ impl FromRow<'_, AnyRow> for CheckpointRecord {
         let method: Option<String> = row.try_get("method")?;
         let goals: String = row.try_get("goals")?;
         let metrics: String = row.try_get("metrics")?;
+        let scenes: Option<String> = row.try_get("scenes")?;
         Ok(CheckpointRecord {
+            scenes: scenes
+                .map(|s| json_column("scenes", &s))
+                .transpose()
+                .map_err(decode_error)?
+                .unwrap_or_default(),
             id: row.try_get("id")?,
             job: row.try_get("job_id")?,
             scene: row.try_get("scene_id")?,
@@ -125,6 +134,11 @@ pub struct CheckpointFilter {
     pub limit: u32,
 }
 
+/// A `LIKE` pattern matching a `scenes` column that lists room `scene`.
+fn room_pattern(scene: Id) -> String {
+    format!("%\"key\":\"{scene}\"%")
+}
+
 /// Inserts a checkpoint row inside the caller's transaction (the job's end).
 pub(crate) async fn insert_checkpoint(
     connection: &mut AnyConnection,
@@ -133,8 +147,8 @@ pub(crate) async fn insert_checkpoint(
     let meta = &checkpoint.meta;
     sqlx::query(
         "INSERT INTO checkpoints (id, job_id, scene_id, parent_id, kind, method, resolution, goals, steps,
-                                  total_steps, finished, metrics, created_at, preset)
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14)",
+                                  total_steps, finished, metrics, created_at, preset, scenes)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15)",
     )
     .bind(checkpoint.id)
     .bind(checkpoint.job)
@@ -150,6 +164,7 @@ pub(crate) async fn insert_checkpoint(
     .bind(serde_json::to_string(&meta.metrics).map_err(StoreError::corrupt)?)
     .bind(now())
     .bind(meta.config.preset.map(|p| p.name()))
+    .bind(serde_json::to_string(&meta.scenes).map_err(StoreError::corrupt)?)
     .execute(connection)
     .await?;
     Ok(())
@@ -187,12 +202,13 @@ impl Store {
     ) -> Result<Vec<CheckpointRecord>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT * FROM checkpoints
-             WHERE ($1 IS NULL OR scene_id = $1) AND ($2 IS NULL OR kind = $2)
+             WHERE ($1 IS NULL OR scene_id = $1 OR scenes LIKE $4) AND ($2 IS NULL OR kind = $2)
              ORDER BY seq DESC LIMIT $3",
         )
         .bind(filter.scene)
         .bind(filter.kind.map(JobKind::name))
         .bind(i64::from(filter.limit))
+        .bind(filter.scene.map(room_pattern))
         .fetch_all(self.pool())
         .await?)
     }
@@ -225,17 +241,18 @@ impl Store {
         )
     }
 
-    /// The newest checkpoint of `scene` holding a policy (not a pretrain one), finished ones
-    /// first: what "the scene's model" means to `/act`.
+    /// The newest checkpoint trained in `scene` (its first room or another) holding a policy
+    /// (not a pretrain one), finished ones first: what "the scene's model" means to `/act`.
     pub async fn newest_policy_checkpoint(
         &self,
         scene: Id,
     ) -> Result<Option<CheckpointRecord>, StoreError> {
         Ok(sqlx::query_as(
-            "SELECT * FROM checkpoints WHERE scene_id = $1 AND kind != 'pretrain'
+            "SELECT * FROM checkpoints WHERE (scene_id = $1 OR scenes LIKE $2) AND kind != 'pretrain'
              ORDER BY finished DESC, seq DESC LIMIT 1",
         )
         .bind(scene)
+        .bind(room_pattern(scene))
         .fetch_optional(self.pool())
         .await?)
     }

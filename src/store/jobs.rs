@@ -5,7 +5,7 @@
 //! last checkpoint. Every transition is one statement guarded by the status it leaves, so two
 //! workers (or a worker and a cancel request) cannot both win it.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sqlx::any::AnyRow;
 use sqlx::{AnyConnection, FromRow, Row};
 
@@ -56,6 +56,19 @@ impl JobStatus {
     }
 }
 
+/// One room of a job: a scene and what the job does there (state numbers of that scene).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct JobRoom {
+    pub scene: Id,
+    /// The scene's name when the job was queued.
+    #[serde(default)]
+    pub name: String,
+    pub goals: Vec<usize>,
+    /// States never drawn there as auxiliary goals.
+    #[serde(default)]
+    pub held_out_goals: Vec<usize>,
+}
+
 /// A job as stored.
 #[derive(Debug, Clone, Serialize)]
 pub struct JobRecord {
@@ -64,8 +77,10 @@ pub struct JobRecord {
     pub status: JobStatus,
     /// `None` once the scene has been deleted (finished jobs only).
     pub scene: Option<Id>,
-    /// Goal states.
+    /// Goal states (of its first room).
     pub goals: Vec<usize>,
+    /// Its rooms, first the one `scene` and `goals` name (jobs queued before rooms: that one).
+    pub scenes: Vec<JobRoom>,
     /// The checkpoint it starts from.
     pub checkpoint: Option<Id>,
     /// The checkpoint it writes (its id is fixed at submission; the row appears when the job
@@ -110,6 +125,21 @@ impl FromRow<'_, AnyRow> for JobRecord {
         let config: String = row.try_get("config")?;
         let metrics: Option<String> = row.try_get("metrics")?;
         let config: serde_json::Value = json_column("config", &config).map_err(decode_error)?;
+        let rooms: Option<String> = row.try_get("rooms")?;
+        let scene: Option<Id> = row.try_get("scene_id")?;
+        let goals: Vec<usize> = json_column("goals", &goals).map_err(decode_error)?;
+        let scenes = match rooms {
+            Some(rooms) => json_column("rooms", &rooms).map_err(decode_error)?,
+            None => scene
+                .map(|scene| JobRoom {
+                    scene,
+                    name: String::new(),
+                    goals: goals.clone(),
+                    held_out_goals: Vec::new(),
+                })
+                .into_iter()
+                .collect(),
+        };
         Ok(JobRecord {
             preset: config
                 .get("preset")
@@ -118,8 +148,9 @@ impl FromRow<'_, AnyRow> for JobRecord {
             id: row.try_get("id")?,
             kind: parsed_column("kind", &kind, JobKind::parse).map_err(decode_error)?,
             status: parsed_column("status", &status, JobStatus::parse).map_err(decode_error)?,
-            scene: row.try_get("scene_id")?,
-            goals: json_column("goals", &goals).map_err(decode_error)?,
+            scene,
+            goals,
+            scenes,
             checkpoint: row.try_get("input_checkpoint_id")?,
             output_checkpoint: row.try_get("output_checkpoint_id")?,
             config,
@@ -151,8 +182,11 @@ impl FromRow<'_, AnyRow> for JobRecord {
 #[derive(Debug, Clone)]
 pub struct NewJob {
     pub kind: JobKind,
+    /// Its first room's scene and goals.
     pub scene: Id,
     pub goals: Vec<usize>,
+    /// Its rooms, `scene` and `goals` first (empty: that one room alone).
+    pub rooms: Vec<JobRoom>,
     pub checkpoint: Option<Id>,
     pub config: crate::spec::JobConfig,
     /// Seconds it should take on the server that queued it, when that server knows.
@@ -225,6 +259,17 @@ impl Store {
         let output = job.kind.writes_checkpoint().then(Id::new);
         let config = serde_json::to_string(&job.config).map_err(StoreError::corrupt)?;
         let goals = serde_json::to_string(&job.goals).map_err(StoreError::corrupt)?;
+        let rooms = if job.rooms.is_empty() {
+            vec![JobRoom {
+                scene: job.scene,
+                name: String::new(),
+                goals: job.goals.clone(),
+                held_out_goals: Vec::new(),
+            }]
+        } else {
+            job.rooms.clone()
+        };
+        let rooms = serde_json::to_string(&rooms).map_err(StoreError::corrupt)?;
         let total_steps = if job.kind == JobKind::Evaluate {
             0
         } else {
@@ -232,8 +277,8 @@ impl Store {
         };
         let inserted = sqlx::query_as(
             "INSERT INTO jobs (id, kind, status, scene_id, goals, input_checkpoint_id,
-                               output_checkpoint_id, config, total_steps, expected_seconds, created_at)
-             VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8, $9, $10)
+                               output_checkpoint_id, config, total_steps, expected_seconds, created_at, rooms)
+             VALUES ($1, $2, 'queued', $3, $4, $5, $6, $7, $8, $9, $10, $11)
              RETURNING *",
         )
         .bind(Id::new())
@@ -246,6 +291,7 @@ impl Store {
         .bind(total_steps as i64)
         .bind(job.expected_seconds.filter(|s| s.is_finite()))
         .bind(now())
+        .bind(rooms)
         .fetch_one(self.pool())
         .await;
         inserted.map_err(|e| {
@@ -280,13 +326,15 @@ impl Store {
     pub async fn jobs(&self, filter: &JobFilter) -> Result<Vec<JobRecord>, StoreError> {
         Ok(sqlx::query_as(
             "SELECT * FROM jobs
-             WHERE ($1 IS NULL OR status = $1) AND ($2 IS NULL OR kind = $2) AND ($3 IS NULL OR scene_id = $3)
+             WHERE ($1 IS NULL OR status = $1) AND ($2 IS NULL OR kind = $2)
+               AND ($3 IS NULL OR scene_id = $3 OR rooms LIKE $5)
              ORDER BY seq DESC LIMIT $4",
         )
         .bind(filter.status.map(JobStatus::name))
         .bind(filter.kind.map(JobKind::name))
         .bind(filter.scene)
         .bind(i64::from(filter.limit))
+        .bind(filter.scene.map(|s| format!("%\"scene\":\"{s}\"%")))
         .fetch_all(self.pool())
         .await?)
     }

@@ -75,6 +75,7 @@ fn pretrain(scene: Id) -> NewJob {
         kind: JobKind::Pretrain,
         scene,
         goals: vec![0],
+        rooms: Vec::new(),
         checkpoint: None,
         config: JobConfig::default(),
         expected_seconds: Some(12.5),
