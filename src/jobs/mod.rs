@@ -22,7 +22,7 @@ use tokio::sync::Notify;
 pub use events::{JobEvent, JobEvents};
 pub use rates::{Load, RateBook};
 pub use runner::{JobOutput, JobRunner, JobSpec, LibraryRunner};
-pub use submit::{JobRequest, SubmitDefaults, SubmitError};
+pub use submit::{JobRequest, SceneRequest, SubmitDefaults, SubmitError};
 pub use worker::{Worker, WorkerPool, WorkerSettings};
 
 use crate::spec::JobConfig;

@@ -14,18 +14,46 @@ use crate::store::Id;
 use crate::train::{self, Progress};
 
 /// Everything a job needs, resolved from its row.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct JobSpec {
     pub id: Id,
     pub kind: JobKind,
+    /// The first room's scene and goals.
     pub scene: Arc<Scene>,
     pub goals: Vec<usize>,
+    /// Every room of the job, the first one first; keys are scene ids.
+    pub rooms: Vec<train::Room>,
+    /// For a finetune, the rooms its checkpoint trained in that the job does not name (it keeps
+    /// training them on their old goals).
+    pub rehearsal: Vec<train::Room>,
     pub config: JobConfig,
     /// Directory of the checkpoint it starts from.
     pub init: Option<PathBuf>,
     /// Directory it writes its checkpoint into (and resumes from when it holds an unfinished
     /// one); `None` for evaluations.
     pub out: Option<PathBuf>,
+}
+
+impl std::fmt::Debug for JobSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let rooms = |rooms: &[train::Room]| {
+            rooms
+                .iter()
+                .map(|r| format!("{} ({} goals)", r.key, r.goals.len()))
+                .collect::<Vec<_>>()
+        };
+        f.debug_struct("JobSpec")
+            .field("id", &self.id)
+            .field("kind", &self.kind)
+            .field("scene", &self.scene)
+            .field("goals", &self.goals)
+            .field("rooms", &rooms(&self.rooms))
+            .field("rehearsal", &rooms(&self.rehearsal))
+            .field("config", &self.config)
+            .field("init", &self.init)
+            .field("out", &self.out)
+            .finish()
+    }
 }
 
 /// What a job produced.
@@ -55,10 +83,9 @@ impl JobRunner for LibraryRunner {
             })
         };
         let init = spec.init.as_deref();
-        let scene = &spec.scene;
         let method = match spec.kind {
             JobKind::Pretrain => {
-                return train::pretrain(scene, &spec.goals, &spec.config, out()?, progress)
+                return train::pretrain_rooms(&spec.rooms, &spec.config, out()?, progress)
                     .map(|meta| JobOutput::Checkpoint(Box::new(meta)));
             }
             JobKind::Train | JobKind::Finetune => Method::Hausr,
@@ -66,14 +93,24 @@ impl JobRunner for LibraryRunner {
             JobKind::Evaluate => {
                 let checkpoint =
                     init.ok_or_else(|| anyhow::anyhow!("an evaluate job needs a checkpoint"))?;
-                let report =
-                    train::evaluate(scene, &spec.goals, checkpoint, &spec.config, progress)?;
+                let room = spec
+                    .rooms
+                    .first()
+                    .ok_or_else(|| anyhow::anyhow!("an evaluate job needs a room"))?;
+                let report = train::evaluate_in(
+                    Some(&room.key),
+                    &room.scene,
+                    &room.goals,
+                    checkpoint,
+                    &spec.config,
+                    progress,
+                )?;
                 return Ok(JobOutput::Evaluation(serde_json::to_value(report)?));
             }
         };
-        train::train(
-            scene,
-            &spec.goals,
+        train::train_rooms(
+            &spec.rooms,
+            &spec.rehearsal,
             method,
             &spec.config,
             init,

@@ -5,13 +5,13 @@
 use serde::Deserialize;
 use serde_json::{Map, Value};
 
-use crate::spec::{DeviceChoice, JobConfig, JobKind, Preset};
-use crate::store::jobs::NewJob;
+use crate::spec::{CheckpointMeta, DeviceChoice, JobConfig, JobKind, Preset, SceneRecord};
+use crate::store::jobs::{JobRoom, NewJob};
 use crate::store::{Id, Store, StoreError};
 use crate::train::Checkpoint;
 
 /// A job as asked for. `goals` items are state numbers or goal ids of the scene; `config` keys
-/// are the CLI's flags.
+/// are the CLI's flags. `scenes` lists several rooms instead of one `scene` and its `goals`.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct JobRequest {
@@ -21,9 +21,23 @@ pub struct JobRequest {
     #[serde(default)]
     pub goals: Option<Vec<Value>>,
     #[serde(default)]
+    pub scenes: Option<Vec<SceneRequest>>,
+    #[serde(default)]
     pub checkpoint: Option<String>,
     #[serde(default)]
     pub config: Option<Value>,
+}
+
+/// One room of a job: a scene id, and its goals and held-out goals (state numbers or goal ids
+/// of that scene).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneRequest {
+    pub scene: String,
+    #[serde(default)]
+    pub goals: Option<Vec<Value>>,
+    #[serde(default)]
+    pub held_out_goals: Option<Vec<Value>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -68,6 +82,20 @@ impl SubmitDefaults {
     }
 }
 
+/// A room as asked for, with the name its errors go by (`scenes[1]: …`; nothing for `scene`).
+struct Entry {
+    label: String,
+    scene: String,
+    goals: Option<Vec<Value>>,
+    held_out_goals: Option<Vec<Value>>,
+}
+
+impl Entry {
+    fn invalid<T>(&self, reason: impl std::fmt::Display) -> Result<T, SubmitError> {
+        invalid(format!("{}{reason}", self.label))
+    }
+}
+
 /// Checks a request against the store and resolves it into a job.
 pub async fn prepare(
     request: JobRequest,
@@ -89,71 +117,183 @@ pub async fn prepare(
         }
         None => None,
     };
-    let scene_id = match (&request.scene, &checkpoint) {
-        (Some(text), _) => parse_id("scene", text)?,
-        (None, Some((record, _))) => match record.scene {
-            Some(scene) => scene,
-            None => return invalid("scene is required: the checkpoint's scene has been deleted"),
-        },
-        (None, None) => return invalid("scene is required"),
-    };
-    let scene = match store.scene(scene_id).await {
-        Ok(scene) => scene,
-        Err(StoreError::NotFound { .. }) => {
-            return invalid(format!("scene {scene_id} does not exist"))
+    let entries = match (request.scene, request.scenes) {
+        (Some(_), Some(_)) => {
+            return invalid("give \"scene\" (one room) or \"scenes\" (a list of rooms), not both")
         }
-        Err(e) => return Err(e.into()),
+        (None, Some(list)) => {
+            if list.is_empty() {
+                return invalid("scenes is empty: list at least one {\"scene\": id, \"goals\": [...]}");
+            }
+            if request.goals.is_some() {
+                return invalid("with \"scenes\", goals go in each entry: {\"scene\": id, \"goals\": [...]}");
+            }
+            if kind == JobKind::Evaluate && list.len() > 1 {
+                return invalid(format!(
+                    "an evaluate job evaluates in one scene; scenes lists {} (queue one evaluate job per scene)",
+                    list.len()
+                ));
+            }
+            list.into_iter()
+                .enumerate()
+                .map(|(i, entry)| Entry {
+                    label: format!("scenes[{i}]: "),
+                    scene: entry.scene,
+                    goals: entry.goals,
+                    held_out_goals: entry.held_out_goals,
+                })
+                .collect()
+        }
+        (Some(text), None) => vec![Entry {
+            label: String::new(),
+            scene: text,
+            goals: request.goals,
+            held_out_goals: None,
+        }],
+        (None, None) => match &checkpoint {
+            Some((record, _)) => match record.scene {
+                Some(scene) => vec![Entry {
+                    label: String::new(),
+                    scene: scene.to_string(),
+                    goals: request.goals,
+                    held_out_goals: None,
+                }],
+                None => {
+                    return invalid("scene is required: the checkpoint's scene has been deleted")
+                }
+            },
+            None => return invalid("scene is required"),
+        },
     };
     let meta = checkpoint.as_ref().map(|(_, opened)| &opened.meta);
-    if let Some(meta) = meta {
-        if kind.needs_checkpoint() && meta.scene_states != scene.states as usize {
-            return invalid(format!(
-                "the checkpoint was trained on scene '{}' with {} states; scene {scene_id} has {}",
-                meta.scene_name, meta.scene_states, scene.states
-            ));
-        }
-    }
     let config = job_config(kind, request.config, meta, defaults)?;
 
-    let goals = match request.goals.filter(|g| !g.is_empty()) {
-        Some(items) => {
-            let mut states = Vec::with_capacity(items.len());
-            for item in &items {
-                states.push(goal_state(item, scene_id, scene.states, store).await?);
-            }
-            states
+    let mut rooms: Vec<JobRoom> = Vec::with_capacity(entries.len());
+    for (index, entry) in entries.iter().enumerate() {
+        let scene_id = entry
+            .scene
+            .parse::<Id>()
+            .or_else(|_| entry.invalid(format!("scene '{}' is not an id (expected a UUID)", entry.scene)))?;
+        if let Some(first) = rooms.iter().position(|r| r.scene == scene_id) {
+            return entry.invalid(format!(
+                "scene {scene_id} is listed twice (also scenes[{first}])"
+            ));
         }
-        None => match (kind, meta) {
-            (JobKind::Evaluate, Some(meta)) => meta.goals.clone(),
-            _ => store
-                .goals(scene_id)
-                .await?
-                .into_iter()
-                .map(|g| g.state as usize)
-                .collect(),
-        },
-    };
-    let mut seen = std::collections::HashSet::new();
-    let goals: Vec<usize> = goals.into_iter().filter(|g| seen.insert(*g)).collect();
-    if goals.is_empty() {
-        return invalid(format!(
-            "no goals: give \"goals\" (state numbers or goal ids) or register goals for scene {scene_id} first"
-        ));
+        let scene = match store.scene(scene_id).await {
+            Ok(scene) => scene,
+            Err(StoreError::NotFound { .. }) => {
+                return entry.invalid(format!("scene {scene_id} does not exist"))
+            }
+            Err(e) => return Err(e.into()),
+        };
+        // The checkpoint's record of this room, when it trained there.
+        let known = meta.and_then(|meta| known_room(meta, &scene_id.to_string(), index));
+        if let Some(known) = &known {
+            // A room the checkpoint knows keeps its state numbering; a train or baseline job
+            // starts from a pretrain checkpoint's representation only, in any room.
+            let checks = kind.needs_checkpoint();
+            if checks && known.states != scene.states as usize {
+                return entry.invalid(format!(
+                    "the checkpoint was trained on scene '{}' with {} states; scene {scene_id} has {}",
+                    known.name, known.states, scene.states
+                ));
+            }
+        }
+        let goals = match entry.goals.as_ref().filter(|g| !g.is_empty()) {
+            Some(items) => {
+                let mut states = Vec::with_capacity(items.len());
+                for item in items {
+                    states.push(goal_state(entry, item, scene_id, scene.states, store).await?);
+                }
+                states
+            }
+            None => match (kind, &known) {
+                (JobKind::Evaluate, Some(known)) => known.goals.clone(),
+                _ => store
+                    .goals(scene_id)
+                    .await?
+                    .into_iter()
+                    .map(|g| g.state as usize)
+                    .collect(),
+            },
+        };
+        let goals = dedup(goals);
+        if goals.is_empty() {
+            return entry.invalid(format!(
+                "no goals: give \"goals\" (state numbers or goal ids) or register goals for scene {scene_id} first"
+            ));
+        }
+        if let Some(&outside) = goals.iter().find(|&&g| g >= scene.states as usize) {
+            return entry.invalid(format!(
+                "goal state {outside} is not in scene {scene_id} (states 0..{})",
+                scene.states - 1
+            ));
+        }
+        let mut held_out_goals = Vec::new();
+        for item in entry.held_out_goals.iter().flatten() {
+            held_out_goals.push(goal_state(entry, item, scene_id, scene.states, store).await?);
+        }
+        rooms.push(JobRoom {
+            scene: scene_id,
+            name: scene.name,
+            goals,
+            held_out_goals: dedup(held_out_goals),
+        });
     }
-    if let Some(&outside) = goals.iter().find(|&&g| g >= scene.states as usize) {
-        return invalid(format!(
-            "goal state {outside} is not in scene {scene_id} (states 0..{})",
-            scene.states - 1
-        ));
+    // A finetune keeps training the checkpoint's rooms the job does not name: their scenes
+    // must still be there.
+    if let (JobKind::Finetune, Some(meta)) = (kind, meta) {
+        for record in &meta.scenes {
+            if rooms.iter().any(|r| r.scene.to_string() == record.key) {
+                continue;
+            }
+            let missing = match record.key.parse::<Id>() {
+                Ok(id) => match store.scene(id).await {
+                    Ok(scene) if scene.states as usize == record.states => false,
+                    Ok(_) | Err(StoreError::NotFound { .. }) => true,
+                    Err(e) => return Err(e.into()),
+                },
+                Err(_) => true,
+            };
+            if missing {
+                return invalid(format!(
+                    "the checkpoint was trained in room '{}' ({}), which is not a scene in the store (or no longer has {} states); a finetune keeps training it there, so name it in \"scenes\" or restore it",
+                    record.key, record.name, record.states
+                ));
+            }
+        }
     }
+    let first = &rooms[0];
     Ok(NewJob {
         kind,
-        scene: scene_id,
-        goals,
+        scene: first.scene,
+        goals: first.goals.clone(),
+        rooms,
         checkpoint: checkpoint.map(|(record, _)| record.id),
         config,
         expected_seconds: None,
     })
+}
+
+/// Without repeats, in first-seen order.
+fn dedup(states: Vec<usize>) -> Vec<usize> {
+    let mut seen = std::collections::HashSet::new();
+    states.into_iter().filter(|g| seen.insert(*g)).collect()
+}
+
+/// The checkpoint's record of room `key`, the job's `index`th: by key among its rooms, or, for
+/// a checkpoint that did not record its one room, that room for the job's first.
+fn known_room(meta: &CheckpointMeta, key: &str, index: usize) -> Option<SceneRecord> {
+    if meta.scenes.is_empty() {
+        return (index == 0).then(|| SceneRecord {
+            key: key.to_owned(),
+            name: meta.scene_name.clone(),
+            states: meta.scene_states,
+            goals: meta.goals.clone(),
+            held_out_goals: meta.held_out_goals.clone(),
+        });
+    }
+    meta.room(key).map(|room| meta.scenes[room].clone())
 }
 
 fn parse_id(what: &str, text: &str) -> Result<Id, SubmitError> {
@@ -236,6 +376,7 @@ pub fn job_config(
 
 /// The state a goal item names: a state number of the scene or the id of one of its goals.
 async fn goal_state(
+    entry: &Entry,
     item: &Value,
     scene: Id,
     states: u32,
@@ -244,31 +385,31 @@ async fn goal_state(
     match item {
         Value::Number(n) => match n.as_u64() {
             Some(state) if state < u64::from(states) => Ok(state as usize),
-            Some(state) => invalid(format!(
+            Some(state) => entry.invalid(format!(
                 "goal state {state} is not in scene {scene} (states 0..{})",
                 states - 1
             )),
-            None => invalid(format!(
+            None => entry.invalid(format!(
                 "goal {n} is not a state number (a non-negative integer)"
             )),
         },
         Value::String(text) => {
             let Ok(id) = text.parse::<Id>() else {
-                return invalid(format!(
+                return entry.invalid(format!(
                     "goal '{text}' is neither a state number nor a goal id"
                 ));
             };
             match store.goal(id).await {
                 Ok(goal) if goal.scene == scene => Ok(goal.state as usize),
-                Ok(goal) => invalid(format!(
+                Ok(goal) => entry.invalid(format!(
                     "goal {id} belongs to scene {}, not to scene {scene}",
                     goal.scene
                 )),
-                Err(StoreError::NotFound { .. }) => invalid(format!("goal {id} does not exist")),
+                Err(StoreError::NotFound { .. }) => entry.invalid(format!("goal {id} does not exist")),
                 Err(e) => Err(e.into()),
             }
         }
-        other => invalid(format!(
+        other => entry.invalid(format!(
             "goal {other} is neither a state number nor a goal id"
         )),
     }

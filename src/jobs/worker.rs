@@ -22,7 +22,7 @@ use crate::store::cache::SceneCache;
 use crate::store::checkpoints::{NewCheckpoint, NewEvaluation};
 use crate::store::jobs::{JobEnd, JobRecord};
 use crate::store::{Id, Store, StoreError};
-use crate::train::{Checkpoint, Progress, Stopped};
+use crate::train::{Checkpoint, Progress, Room, Stopped};
 
 #[derive(Debug, Clone)]
 pub struct WorkerSettings {
@@ -176,6 +176,53 @@ impl Worker {
             .get(scene)
             .await
             .map_err(|e| format!("loading scene {scene}: {e}"))?;
+        let mut rooms = Vec::with_capacity(job.scenes.len());
+        for room in &job.scenes {
+            let scene = if room.scene == scene {
+                loaded.scene.clone()
+            } else {
+                self.scenes
+                    .get(room.scene)
+                    .await
+                    .map_err(|e| format!("loading scene {}: {e}", room.scene))?
+                    .scene
+                    .clone()
+            };
+            rooms.push(Room {
+                key: room.scene.to_string(),
+                scene,
+                goals: room.goals.clone(),
+                held_out_goals: room.held_out_goals.clone(),
+            });
+        }
+        if rooms.is_empty() {
+            rooms.push(Room::new(scene.to_string(), loaded.scene.clone(), job.goals.clone()));
+        }
+        // The checkpoint's rooms a finetune does not name, which it keeps training (the
+        // trainer takes their goals from the checkpoint and says which one it misses).
+        let mut rehearsal = Vec::new();
+        if let (JobKind::Finetune, Some(c)) = (job.kind, job.checkpoint) {
+            let record = self
+                .store()
+                .checkpoint(c)
+                .await
+                .map_err(|e| format!("reading checkpoint {c}: {e}"))?;
+            for known in &record.scenes {
+                if rooms.iter().any(|r| r.key == known.key) {
+                    continue;
+                }
+                let Ok(id) = known.key.parse::<Id>() else {
+                    continue;
+                };
+                if let Ok(loaded) = self.scenes.get(id).await {
+                    rehearsal.push(Room::new(
+                        known.key.clone(),
+                        loaded.scene.clone(),
+                        known.goals.clone(),
+                    ));
+                }
+            }
+        }
         // With an object store, both come from it: another machine may have written them.
         let init = match job.checkpoint {
             Some(c) => Some(
@@ -200,6 +247,8 @@ impl Worker {
             kind: job.kind,
             scene: loaded.scene.clone(),
             goals: job.goals.clone(),
+            rooms,
+            rehearsal,
             config,
             init,
             out,
@@ -217,7 +266,8 @@ impl Worker {
         let _cores = self.cores.acquire_many(cores).await.expect("never closed");
         let runner = self.runner.clone();
         let thread_stop = stop.clone();
-        let (kind, config, goals) = (spec.kind, spec.config.clone(), spec.goals.len());
+        let goals = spec.rooms.iter().map(|r| r.goals.len()).sum::<usize>();
+        let (kind, config, goals) = (spec.kind, spec.config.clone(), goals.max(spec.goals.len()));
         let started = std::time::Instant::now();
         let store = self.store().clone();
         let out = spec.out.clone();
