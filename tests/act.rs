@@ -346,8 +346,8 @@ async fn bad_act_requests_are_problems_that_name_the_fault() {
     let cases: Vec<(Value, &str)> = vec![
         (json!({"frames_raw": raw, "goal": p.goal}), "\"checkpoint\""),
         (
-            json!({"checkpoint": ck, "scene": p.scene, "frames_raw": raw, "goal": p.goal}),
-            "not both",
+            json!({"checkpoint": ck, "scene": empty_scene["id"], "frames_raw": raw, "goal": p.goal}),
+            "the scenes it knows",
         ),
         (
             json!({"checkpoint": "latest", "frames_raw": raw, "goal": p.goal}),

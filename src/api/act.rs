@@ -10,6 +10,12 @@
 //!   frames already preprocessed to 8-bit grayscale at the model's resolution `R`, row-major,
 //!   oldest first. The fast path: it only costs a base64 decode on the request path.
 //!
+//! A multi-room checkpoint has a branch per room beside a scene-independent one: `scene` (a
+//! scene id) picks the branch of that room, or the scene-independent one for a room it never
+//! saw; without it, the request goes through the checkpoint's only room or the
+//! scene-independent branch. A one-room checkpoint serves only its own room. With `scene` and
+//! no `checkpoint`, the newest trained checkpoint that knows the scene answers.
+//!
 //! The goal is a goal id (`"goal": "<uuid>"` or `{"goal_id": …}`), a state of the checkpoint's
 //! scene (`{"state": 26}`), or an image (`"goal": "<base64>"` or `{"image": …}`). Its siamese
 //! embedding is cached per model, so after the first request a goal costs nothing.
@@ -37,6 +43,7 @@ use crate::infer::{Goal, GoalKey, InferError, LoadedModel};
 use crate::nets::STACK;
 use crate::scene::Action;
 use crate::store::{Id, StoreError};
+use crate::train::RoomRoute;
 
 pub fn router() -> Routes {
     Routes::new().route("/act", post(act))
@@ -47,6 +54,8 @@ pub fn router() -> Routes {
 pub struct ActRequest {
     #[serde(default)]
     pub checkpoint: Option<String>,
+    /// The room the robot is in (a scene id): picks the branch, and the scene goal states and
+    /// goal ids are of. Alone, it also picks the checkpoint (the scene's newest trained one).
     #[serde(default)]
     pub scene: Option<String>,
     /// Four base64 images, or one base64 block of raw frames.
@@ -69,6 +78,13 @@ pub struct ActResponse {
     pub value: f32,
     /// The checkpoint that answered (the one chosen when the request named a scene).
     pub checkpoint: Id,
+    /// The room asked for, when the request named one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene: Option<Id>,
+    /// Whether the checkpoint was trained in that room (else it answered zero-shot, through
+    /// its scene-independent branch).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene_known: Option<bool>,
 }
 
 impl From<InferError> for ApiError {
@@ -108,10 +124,14 @@ async fn act(
 ) -> Result<Json<ActResponse>, ApiError> {
     let frames = parse_frames(request.frames, request.frames_raw)?;
     let goal = parse_goal(request.goal)?;
-    let checkpoint = match (request.checkpoint, request.scene) {
-        (Some(_), Some(_)) => return Err(unprocessable("give \"checkpoint\" or \"scene\", not both")),
-        (Some(text), None) => body_id("checkpoint", &text)?,
-        (None, Some(text)) => state.inference.newest_for_scene(body_id("scene", &text)?).await?,
+    let scene = request
+        .scene
+        .as_deref()
+        .map(|text| body_id("scene", text))
+        .transpose()?;
+    let checkpoint = match (request.checkpoint, scene) {
+        (Some(text), _) => body_id("checkpoint", &text)?,
+        (None, Some(scene)) => state.inference.newest_for_scene(scene).await?,
         (None, None) => {
             return Err(unprocessable(
                 "\"checkpoint\" (a checkpoint id) or \"scene\" (a scene id, for its newest trained checkpoint) is required",
@@ -120,10 +140,17 @@ async fn act(
     };
     let model = state.inference.model(checkpoint).await?;
     let resolution = model.resolution();
+    let room = match scene {
+        Some(scene) => Some(room_route(&state, &model, scene).await?),
+        None => None,
+    };
+    let route = room.as_ref().map_or(0, |r| r.route);
+    // The scene goal states and goal ids are of.
+    let goal_scene = scene.or(model.scene);
 
     // The goal first: it is cached after the first request, and a bad one should not cost
     // four image decodes.
-    let goal = resolve_goal(&state, &model, goal).await?;
+    let goal = resolve_goal(&state, &model, goal_scene, scene.is_some(), goal).await?;
     // The raw path is decoded here: a base64 decode of ~50 kB is tens of microseconds, less
     // than a hop to the blocking pool. Images are decoded on blocking threads.
     let pixels = match frames {
@@ -135,7 +162,7 @@ async fn act(
         Frames::Images(images) => image_frames(&state, images, resolution).await?,
     };
 
-    let output = model.act(pixels, goal).await?;
+    let output = model.act(pixels, goal, route).await?;
     let probabilities = output.probabilities;
     if probabilities.iter().any(|p| !p.is_finite()) {
         return Err(ApiError::Internal(format!(
@@ -154,7 +181,65 @@ async fn act(
         action: Action::ALL[index].name().to_owned(),
         value: output.value,
         checkpoint,
+        scene,
+        scene_known: room.as_ref().map(|r| r.known),
     }))
+}
+
+/// The branch a request in room `scene` acts through. A room the checkpoint never saw goes
+/// through its scene-independent branch; a checkpoint of one room has none, and serves only
+/// that room.
+async fn room_route(
+    state: &AppState,
+    model: &LoadedModel,
+    scene: Id,
+) -> Result<RoomRoute, ApiError> {
+    let meta = &model.meta;
+    let key = scene.to_string();
+    let route = RoomRoute::of(meta, Some(&key));
+    let own = meta.scenes.is_empty() && model.scene == Some(scene);
+    let unknown_here = if meta.scenes.is_empty() {
+        !own
+    } else {
+        !route.known && !meta.has_room_branches()
+    };
+    if unknown_here {
+        let known: Vec<String> = if meta.scenes.is_empty() {
+            model.scene.iter().map(|s| format!("{s} ('{}')", meta.scene_name)).collect()
+        } else {
+            meta.scenes
+                .iter()
+                .map(|r| format!("{} ('{}')", r.key, r.name))
+                .collect()
+        };
+        return Err(unprocessable(format!(
+            "\"scene\": checkpoint {} was trained in one room and has no scene-independent branch for scene {scene}; the scenes it knows: {}",
+            model.id,
+            if known.is_empty() {
+                "none recorded (its scene has been deleted)".to_owned()
+            } else {
+                known.join(", ")
+            }
+        )));
+    }
+    if !route.known {
+        // Zero-shot: the room must exist for its goals to mean anything.
+        state.store.scene(scene).await.map_err(|e| match e {
+            StoreError::NotFound { .. } => {
+                unprocessable(format!("\"scene\": scene {scene} does not exist"))
+            }
+            other => other.into(),
+        })?;
+    }
+    Ok(if own {
+        RoomRoute {
+            route: 0,
+            known: true,
+            room: Some(0),
+        }
+    } else {
+        route
+    })
 }
 
 /// The first index of the largest probability (ties go to the lower action index, as
@@ -348,11 +433,21 @@ async fn image_frames(
 async fn resolve_goal(
     state: &AppState,
     model: &Arc<LoadedModel>,
+    scene: Option<Id>,
+    asked_scene: bool,
     goal: GoalSpec,
 ) -> Result<Goal, ApiError> {
     let key = match &goal {
         GoalSpec::Id(id) => GoalKey::Id(*id),
-        GoalSpec::State(s) => GoalKey::State(*s),
+        GoalSpec::State(s) => match scene {
+            Some(scene) => GoalKey::State(scene, *s),
+            None => {
+                return Err(unprocessable(format!(
+                    "checkpoint {}'s scene has been deleted, so a goal state names nothing; send the goal as an image",
+                    model.id
+                )))
+            }
+        },
         GoalSpec::Image(text) => GoalKey::Image(text.as_str().into()),
     };
     if let Some(features) = model.cached_goal(&key) {
@@ -370,7 +465,17 @@ async fn resolve_goal(
                 StoreError::NotFound { .. } => unprocessable(format!("goal {id} does not exist")),
                 other => other.into(),
             })?;
-            if model.scene != Some(goal.scene) {
+            // Without a scene, a goal of any room the checkpoint trained in.
+            let in_room = scene == Some(goal.scene)
+                || (!asked_scene && model.meta.room(&goal.scene.to_string()).is_some());
+            if asked_scene && !in_room {
+                return Err(unprocessable(format!(
+                    "goal {id} is a goal of scene {}, but the request is in scene {}",
+                    goal.scene,
+                    scene.map_or_else(String::new, |s| s.to_string())
+                )));
+            }
+            if !in_room {
                 return Err(unprocessable(match model.scene {
                     Some(scene) => format!(
                         "goal {id} is a goal of scene {}, but checkpoint {} was trained on scene {scene}",
@@ -385,7 +490,7 @@ async fn resolve_goal(
             scene_frame(state, model, goal.scene, goal.state).await?
         }
         GoalSpec::State(goal_state) => {
-            let scene = model.scene.ok_or_else(|| {
+            let scene = scene.ok_or_else(|| {
                 unprocessable(format!(
                     "checkpoint {}'s scene has been deleted, so a goal state names nothing; send the goal as an image",
                     model.id

@@ -31,6 +31,9 @@ pub(super) enum JobGoal {
 pub(super) struct Job {
     pub frames: ModelFrames,
     pub goal: JobGoal,
+    /// The actor-critic branch it acts through (`train::RoomRoute`); 0: the checkpoint's only
+    /// room, or the scene-independent branch.
+    pub route: i64,
     pub reply: oneshot::Sender<Result<Output, String>>,
 }
 
@@ -250,7 +253,8 @@ fn forward(
         }
     }
     let frames: Vec<&ModelFrames> = batch.iter().map(|job| &job.frames).collect();
-    let (probabilities, values) = policy(model, &frames, &goal_host)?;
+    let routes: Vec<i64> = batch.iter().map(|job| job.route).collect();
+    let (probabilities, values) = policy_routed(model, &frames, &goal_host, &routes)?;
     Ok(fresh
         .into_iter()
         .enumerate()
@@ -340,6 +344,26 @@ pub fn policy(
     frames: &[&ModelFrames],
     goal_features: &[f32],
 ) -> Result<(Vec<f32>, Vec<f32>), String> {
+    policy_routed(model, frames, goal_features, &[])
+}
+
+/// [`policy`] with each row through its own branch of the actor-critic: `routes` holds one
+/// per row, or none (every row through branch 0). Padding rows go through branch 0.
+pub fn policy_routed(
+    model: &HausrModel,
+    frames: &[&ModelFrames],
+    goal_features: &[f32],
+    routes: &[i64],
+) -> Result<(Vec<f32>, Vec<f32>), String> {
+    if !routes.is_empty() && routes.len() != frames.len() {
+        return Err("a batch reached the model with a route count unlike its rows".into());
+    }
+    let max_route = model.ac.room_count() as i64;
+    if let Some(bad) = routes.iter().find(|&&r| r < 0 || r > max_route) {
+        return Err(format!(
+            "a request asked for branch {bad}; the model has branches 0..={max_route}"
+        ));
+    }
     let device = model.device();
     let r = model.resolution;
     let features = model.config.feature_dim;
@@ -377,7 +401,17 @@ pub fn policy(
         );
     }
     let goal_features = goal_features.to_device(device).to_kind(precision.kind());
-    let (logits, value) = model.ac.policy_value(&state_features, &goal_features, &[]);
+    // One route for all rows when they agree (one branch's matmul), else one per row.
+    let route: Vec<i64> = match routes.first() {
+        None => Vec::new(),
+        Some(&first) if routes.iter().all(|&r| r == first) => vec![first],
+        Some(_) => {
+            let mut route = routes.to_vec();
+            route.resize(padded as usize, 0);
+            route
+        }
+    };
+    let (logits, value) = model.ac.policy_value(&state_features, &goal_features, &route);
     let (logits, value) = (logits.narrow(0, 0, b), value.narrow(0, 0, b));
     let probabilities = host_f32(&logits.f_softmax(-1, Kind::Float).map_err(tch_error)?)?;
     let values = host_f32(&value)?;

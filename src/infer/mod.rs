@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::{oneshot, OnceCell};
 
-pub use batcher::{embed_goals, policy, BatchStats, Output};
+pub use batcher::{embed_goals, policy, policy_routed, BatchStats, Output};
 use batcher::{Job, JobGoal, ThreadConfig};
 use lru::Lru;
 pub use precision::{ModelFrames, Precision, PrecisionChoice};
@@ -133,8 +133,8 @@ impl From<StoreError> for InferError {
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum GoalKey {
     Id(Id),
-    /// A state of the checkpoint's scene.
-    State(u32),
+    /// A state of a scene (the request's, else the checkpoint's).
+    State(Id, u32),
     Image(Arc<str>),
 }
 
@@ -181,8 +181,8 @@ impl LoadedModel {
     }
 
     /// Queues one request and waits for its answer: `frames` is four preprocessed frames,
-    /// oldest first (`4×R×R`).
-    pub async fn act(&self, frames: Vec<u8>, goal: Goal) -> Result<Output, InferError> {
+    /// oldest first (`4×R×R`), acted on through branch `route` ([`crate::train::RoomRoute`]).
+    pub async fn act(&self, frames: Vec<u8>, goal: Goal, route: i64) -> Result<Output, InferError> {
         let frame_len = self.frame_len();
         if frames.len() != STACK as usize * frame_len {
             return Err(InferError::Invalid(format!(
@@ -217,6 +217,7 @@ impl LoadedModel {
         let job = Job {
             frames: ModelFrames::prepare(&frames, self.meta.resolution, self.precision),
             goal: job_goal,
+            route,
             reply,
         };
         match self.queue.try_send(job) {
