@@ -762,7 +762,7 @@ components:
         scene:
           type: string
           format: uuid
-          description: The scene; defaults to the checkpoint's scene.
+          description: The scene; defaults to the checkpoint's scene. Not with `scenes`.
         goals:
           type: array
           description: State numbers or goal ids of the scene. Defaults to the scene's registered goals (evaluate, the checkpoint's goals).
@@ -770,12 +770,65 @@ components:
             oneOf:
               - { type: integer, minimum: 0 }
               - { type: string, format: uuid }
+        scenes:
+          type: array
+          minItems: 1
+          description: "Several rooms instead of `scene` and `goals` (one entry is the same as `scene` and `goals`). A pretrain, train or baseline job trains over all of them side by side, with a branch of the actor-critic per room beside a scene-independent one. A finetune may name rooms its checkpoint never saw (it adapts to their views, adds a branch each, and keeps training the checkpoint's other rooms on their goals); a room it knows must have the same state count. An evaluate job takes one entry: a room the checkpoint knows, or any other (zero-shot, every goal unseen). 422 naming the entry (`scenes[1]: …`) for an empty list, a repeated scene, a scene that does not exist or goals outside a scene; a train or baseline job takes the rooms its pretrain checkpoint was made on."
+          items: { $ref: '#/components/schemas/JobSceneRequest' }
         checkpoint:
           type: string
           format: uuid
           description: Where to start. Optional pretrain checkpoint for train and baseline; required trained checkpoint for finetune and evaluate; not allowed for pretrain.
         config:
           $ref: '#/components/schemas/JobConfigOverrides'
+    JobSceneRequest:
+      type: object
+      additionalProperties: false
+      required: [scene]
+      properties:
+        scene: { type: string, format: uuid }
+        goals:
+          type: array
+          description: State numbers or goal ids of this scene. Defaults to its registered goals (evaluate, the checkpoint's goals there).
+          items:
+            oneOf:
+              - { type: integer, minimum: 0 }
+              - { type: string, format: uuid }
+        held_out_goals:
+          type: array
+          description: States never drawn in this room as auxiliary goals (state numbers or goal ids).
+          items:
+            oneOf:
+              - { type: integer, minimum: 0 }
+              - { type: string, format: uuid }
+    JobRoom:
+      type: object
+      required: [scene, name, goals, held_out_goals]
+      properties:
+        scene: { $ref: '#/components/schemas/Id' }
+        name: { type: string, description: "The scene's name when the job was queued (empty for jobs queued before rooms)." }
+        goals:
+          type: array
+          items: { type: integer, minimum: 0 }
+        held_out_goals:
+          type: array
+          items: { type: integer, minimum: 0 }
+    SceneRecord:
+      type: object
+      required: [key, name, states, goals]
+      description: One room a checkpoint was trained in.
+      properties:
+        key: { type: string, description: "The scene's id (for checkpoints made by the CLI, its file's name)." }
+        name: { type: string }
+        states: { type: integer, minimum: 1 }
+        goals:
+          type: array
+          description: Goals trained on there, as the room's own state numbers.
+          items: { type: integer, minimum: 0 }
+        held_out_goals:
+          type: array
+          description: Set when auxiliary goals were drawn there; its states never trained towards.
+          items: { type: integer, minimum: 0 }
     JobConfigOverrides:
       type: object
       additionalProperties: false
@@ -848,6 +901,26 @@ components:
           minimum: 0
           maximum: 100
           description: Weight of the auxiliary loss that reads where the goal lies from the agent out of the features the policy reads; 0 turns it off.
+        scene_independent_share:
+          type: number
+          minimum: 0
+          exclusiveMaximum: 1
+          description: With several rooms, the share of the agents that act through the scene-independent branch instead of their room's (the branch for rooms the checkpoint never saw).
+        rehearsal_share:
+          type: number
+          minimum: 0
+          exclusiveMaximum: 1
+          description: When a finetune adds rooms, the share of the agents that keep training in the checkpoint's other rooms on their goals.
+        adaptation_transitions:
+          type: integer
+          minimum: 0
+          maximum: 18446744073709551615
+          description: Random-walk transitions collected in a finetune's new rooms to adapt the state representation first (0 = no adaptation pass).
+        adaptation_updates:
+          type: integer
+          minimum: 0
+          maximum: 18446744073709551615
+          description: Gradient updates of that adaptation pass.
         max_steps: { type: [integer, 'null'], minimum: 1, maximum: 4294967295 }
         episodes: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         greedy: { type: boolean }
@@ -883,7 +956,7 @@ components:
       additionalProperties: { type: [number, 'null'] }
     Job:
       type: object
-      required: [id, kind, status, scene, goals, checkpoint, output_checkpoint, preset, config, expected_seconds, step, total_steps, progress, frames_per_second, metrics, checkpoint_step, error, cancel_requested, attempts, worker, created_at, started_at, heartbeat_at, finished_at]
+      required: [id, kind, status, scene, goals, scenes, checkpoint, output_checkpoint, preset, config, expected_seconds, step, total_steps, progress, frames_per_second, metrics, checkpoint_step, error, cancel_requested, attempts, worker, created_at, started_at, heartbeat_at, finished_at]
       properties:
         id: { $ref: '#/components/schemas/Id' }
         kind: { $ref: '#/components/schemas/JobKind' }
@@ -893,8 +966,12 @@ components:
           description: Null once the scene has been deleted.
         goals:
           type: array
-          description: Goal states.
+          description: Goal states (of its first room).
           items: { type: integer, minimum: 0 }
+        scenes:
+          type: array
+          description: Its rooms, the one `scene` and `goals` name first.
+          items: { $ref: '#/components/schemas/JobRoom' }
         checkpoint:
           $ref: '#/components/schemas/NullableId'
           description: The checkpoint the job starts from.
@@ -1001,7 +1078,7 @@ components:
 
     Checkpoint:
       type: object
-      required: [id, job, scene, parent, kind, method, resolution, preset, goals, steps, total_steps, finished, metrics, created_at]
+      required: [id, job, scene, parent, kind, method, resolution, preset, goals, scenes, steps, total_steps, finished, metrics, created_at]
       properties:
         id: { $ref: '#/components/schemas/Id' }
         job:
@@ -1019,7 +1096,12 @@ components:
           description: The preset its job's settings started from; a job that starts from this checkpoint and names no preset continues with it.
         goals:
           type: array
+          description: Goals of its lineage, numbered over its rooms side by side (room k's first state is the sum of the earlier rooms' state counts).
           items: { type: integer, minimum: 0 }
+        scenes:
+          type: array
+          description: The rooms it was trained in, in that order (empty for a checkpoint of one room that did not record it, the one `scene` names). `scene` is the first.
+          items: { $ref: '#/components/schemas/SceneRecord' }
         steps: { type: integer, minimum: 0 }
         total_steps: { type: integer, minimum: 0 }
         finished: { type: boolean, description: Whether its job ran its whole budget (a cancelled job's checkpoint is unfinished). }
@@ -1082,6 +1164,8 @@ components:
           additionalProperties: true
           properties:
             checkpoint: { type: [string, 'null'] }
+            room: { type: string, description: "The room evaluated in (its scene id), as the job named it." }
+            room_known: { type: boolean, description: "Whether the checkpoint trained in that room; false: zero-shot, through its scene-independent branch (or a one-room checkpoint's only branch), every goal unseen." }
             greedy: { type: boolean }
             episodes: { type: integer }
             max_steps: { type: integer }
@@ -1100,11 +1184,11 @@ components:
         checkpoint:
           type: string
           format: uuid
-          description: The checkpoint to act with (give this or `scene`).
+          description: The checkpoint to act with (give this, `scene`, or both).
         scene:
           type: string
           format: uuid
-          description: A scene, for its newest trained checkpoint.
+          description: "The room the robot is in: picks the checkpoint's branch for that room, or its scene-independent branch for a room it never saw (a one-room checkpoint serves only its own room: 422 listing the scenes it knows); goal states and goal ids are of this scene. Without `checkpoint`, the newest trained checkpoint that knows the scene answers. Absent: the checkpoint's only room, or the scene-independent branch."
         frames:
           description: The last four views, oldest first, as base64 PNG/JPEG images of any size up to 8192 pixels a side (data URLs accepted; JPEG baseline or progressive, 8-bit YCbCr, RGB or grayscale; PNG of any layout, 16-bit samples rounded to 8); or one base64 string of raw frames, as `frames_raw`.
           oneOf:
@@ -1117,7 +1201,7 @@ components:
           type: string
           description: Base64 of 4×R×R bytes, the four views already preprocessed to 8-bit grayscale (Rec. 601 luma, Y = 0.299 R + 0.587 G + 0.114 B) at the model's resolution R, row-major, oldest first.
         goal:
-          description: A goal id, a base64 PNG/JPEG image, or an object with one of `goal_id`, `state` (a state of the checkpoint's scene) or `image`.
+          description: A goal id, a base64 PNG/JPEG image, or an object with one of `goal_id`, `state` (a state of `scene`, else of the checkpoint's scene) or `image`.
           oneOf:
             - type: string
             - type: object
@@ -1147,6 +1231,12 @@ components:
         checkpoint:
           $ref: '#/components/schemas/Id'
           description: The checkpoint that answered.
+        scene:
+          $ref: '#/components/schemas/Id'
+          description: The room asked for (only when the request named one).
+        scene_known:
+          type: boolean
+          description: "Whether the checkpoint was trained in that room (false: zero-shot, through its scene-independent branch)."
 
     Health:
       type: object
