@@ -88,7 +88,16 @@ function summaryRow(label, summary, otherSummary, randomSummary, hasOther) {
 }
 
 /** The per-goal figure and table. */
-export function evaluationView({ evaluation, checkpoint, other }) {
+/** Which room an evaluation was in, and whether the checkpoint trained there. */
+function roomNote(report, scenes) {
+  if (!report.room) return '';
+  const scene = scenes && scenes.get(report.room);
+  const name = scene ? scene.name : shortId(report.room);
+  const how = report.room_known === false ? 'zero-shot: never trained there, every goal unseen' : 'trained there';
+  return ` · in room ${name} (${how})`;
+}
+
+export function evaluationView({ evaluation, checkpoint, other, scenes }) {
   const report = evaluation.report || {};
   const rows = report.goals || [];
   const random = byGoal(report.random);
@@ -193,6 +202,7 @@ export function evaluationView({ evaluation, checkpoint, other }) {
       { class: 'muted' },
       `${name} checkpoint ${shortId(evaluation.checkpoint)} · ${report.episodes ?? '?'} episodes per goal · at most ${report.max_steps ?? '?'} steps · ${report.greedy ? 'greedy actions' : 'actions sampled from π'} · evaluated `,
       timeElement(evaluation.created_at),
+      roomNote(report, scenes),
       other ? ` · compared with ${otherName} checkpoint ${shortId(other.checkpoint.id)}` : '',
     ),
     chart,

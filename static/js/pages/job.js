@@ -79,6 +79,24 @@ function weightsLink(checkpoint) {
   return h('button', { type: 'button', class: 'button', onclick: () => downloadWeights(checkpoint) }, 'Download weights');
 }
 
+/** A multi-room job's rooms: each scene (linked, by name) with its goals. */
+function roomList(rooms, scenes) {
+  return h(
+    'ul',
+    { class: 'rooms' },
+    rooms.map((room) =>
+      h(
+        'li',
+        {},
+        scenes.has(room.scene) ? sceneLink(room.scene, scenes) : h('a', { href: `#/scenes/${room.scene}` }, room.name || shortId(room.scene)),
+        ' — goals ',
+        goalList(room.goals),
+        room.held_out_goals && room.held_out_goals.length ? h('span', { class: 'muted' }, ` (held out: ${room.held_out_goals.join(', ')})`) : '',
+      ),
+    ),
+  );
+}
+
 export async function render(root, ctx) {
   const [id] = ctx.params;
   let job = await getJSON(`/jobs/${encodeURIComponent(id)}`, { signal: ctx.signal });
@@ -155,8 +173,12 @@ export async function render(root, ctx) {
   };
   factsBox.append(
     facts([
-      ['Scene', sceneLink(job.scene, scenes)],
-      ['Goals', goalList(job.goals)],
+      ...(job.scenes && job.scenes.length > 1
+        ? [['Rooms', roomList(job.scenes, scenes)]]
+        : [
+            ['Scene', sceneLink(job.scene, scenes)],
+            ['Goals', goalList(job.goals)],
+          ]),
       [job.kind === 'evaluate' ? 'Checkpoint' : 'Starts from', job.checkpoint ? h('span', { class: 'mono' }, shortId(job.checkpoint)) : 'scratch'],
       ['Writes', job.output_checkpoint ? h('span', { class: 'mono' }, shortId(job.output_checkpoint)) : job.kind === 'evaluate' ? 'an evaluation' : '—'],
       ['Preset', job.preset || 'none'],
@@ -235,7 +257,7 @@ export async function render(root, ctx) {
       if (job.kind === 'evaluate' && loaded.evaluation.job && loaded.evaluation.job !== job.id) {
         evaluationBox.append(h('p', { class: 'note' }, 'The checkpoint has been evaluated again since; this is its latest evaluation, from job ', h('a', { href: `#/jobs/${loaded.evaluation.job}` }, shortId(loaded.evaluation.job)), '.'));
       }
-      evaluationBox.append(evaluationView(loaded));
+      evaluationBox.append(evaluationView({ ...loaded, scenes }));
       evaluationBox.hidden = false;
     } catch (error) {
       if (ctx.signal.aborted) return;
