@@ -1517,3 +1517,242 @@ async fn presets_resolve_by_device_checkpoint_and_name_and_the_reply_says_which(
     assert_eq!(train["status"], "succeeded", "{train}");
     server.stop().await;
 }
+
+/// A generated room (`--layout random --seed K`) at 64×48, as a native zip.
+fn random_room_zip(seed: u64) -> Vec<u8> {
+    let options = hausr::scene::render::RenderOptions {
+        width: 64,
+        height: 48,
+        seed,
+        ..Default::default()
+    };
+    let scene = hausr::scene::render::generate("random", &options).expect("a random room renders");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("room.zip");
+    scene.save(&path).unwrap();
+    std::fs::read(path).unwrap()
+}
+
+impl TestServer {
+    async fn upload_zip(&self, zip: Vec<u8>) -> (String, u64) {
+        let response = self.post_bytes("/scenes", "application/zip", zip).await;
+        assert_eq!(response.status(), StatusCode::CREATED);
+        let scene: Value = response.json().await.unwrap();
+        (
+            scene["id"].as_str().unwrap().to_owned(),
+            scene["states"].as_u64().unwrap(),
+        )
+    }
+
+    /// Runs a job to success; returns its row.
+    async fn run_job(&self, body: Value) -> Value {
+        let job = self.submit(body).await;
+        let done = self.wait_for_job(job["id"].as_str().unwrap(), ended).await;
+        assert_eq!(done["status"], "succeeded", "{done}");
+        done
+    }
+
+    async fn checkpoint_rooms(&self, checkpoint: &str) -> Vec<String> {
+        let detail: Value = self
+            .get(&format!("/checkpoints/{checkpoint}"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        detail["scenes"]
+            .as_array()
+            .unwrap_or_else(|| panic!("the checkpoint lists its scenes: {detail}"))
+            .iter()
+            .map(|s| s["key"].as_str().unwrap().to_owned())
+            .collect()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
+    use base64::Engine;
+    let server = TestServer::start_with(|config| config.workers = 1).await;
+    let (a, _) = server.upload_zip(tiny_zip().to_vec()).await;
+    let (b, b_states) = server.upload_zip(random_room_zip(3)).await;
+    let (c, _) = server.upload_zip(random_room_zip(5)).await;
+    let missing = "00000000-0000-4000-8000-000000000000";
+
+    // Bad room lists, each refused naming its entry; nothing is queued.
+    let bad: Vec<(Value, String)> = vec![
+        (
+            json!({"kind": "pretrain", "scenes": []}),
+            "scenes is empty".into(),
+        ),
+        (
+            json!({"kind": "pretrain", "scenes": [{"scene": a, "goals": [3]}, {"scene": a, "goals": [4]}]}),
+            format!("scenes[1]: scene {a} is listed twice"),
+        ),
+        (
+            json!({"kind": "train", "scenes": [{"scene": a, "goals": [3]}, {"scene": missing, "goals": [4]}]}),
+            format!("scenes[1]: scene {missing} does not exist"),
+        ),
+        (
+            json!({"kind": "train", "scenes": [{"scene": a, "goals": [3]}, {"scene": b, "goals": [b_states]}]}),
+            format!("scenes[1]: goal state {b_states} is not in scene {b}"),
+        ),
+        (
+            json!({"kind": "train", "scene": a, "scenes": [{"scene": b, "goals": [0]}]}),
+            "not both".into(),
+        ),
+    ];
+    for (body, expected) in &bad {
+        let detail = problem(
+            server.post_json("/jobs", body).await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        )
+        .await;
+        assert!(detail.contains(expected.as_str()), "{body}: {detail}");
+    }
+    let queued: Value = server.get("/jobs").await.json().await.unwrap();
+    assert_eq!(queued["jobs"].as_array().unwrap().len(), 0);
+
+    // Two rooms: pretrain, then train, side by side.
+    let rooms = json!([{"scene": a, "goals": [3, 10]}, {"scene": b, "goals": [0, 5]}]);
+    let pretrain = server
+        .run_job(json!({"kind": "pretrain", "scenes": rooms, "config": quick(json!({"steps": 400, "batch_size": 32}))}))
+        .await;
+    assert_eq!(pretrain["scene"], json!(a));
+    assert_eq!(pretrain["goals"], json!([3, 10]));
+    assert_eq!(pretrain["scenes"][1]["scene"], json!(b));
+    assert_eq!(pretrain["scenes"][1]["goals"], json!([0, 5]));
+    assert_eq!(pretrain["scenes"][1]["name"], "random-3");
+    let pretrained = pretrain["output_checkpoint"].as_str().unwrap().to_owned();
+    // One learner (threads 1): two learners over several rooms stop with "another learner of
+    // this job stopped" in the trainer as it is now.
+    let fast = json!({"steps": 640, "agents": 8, "epochs": 1, "device": "cpu", "threads": 1,
+                      "report_every": 320, "checkpoint_every": 640,
+                      "adaptation_transitions": 200, "adaptation_updates": 10});
+    let train = server
+        .run_job(
+            json!({"kind": "train", "checkpoint": pretrained, "scenes": rooms, "config": fast}),
+        )
+        .await;
+    let trained = train["output_checkpoint"].as_str().unwrap().to_owned();
+    assert_eq!(
+        server.checkpoint_rooms(&trained).await,
+        [a.clone(), b.clone()]
+    );
+    let listed: Value = server
+        .get(&format!("/checkpoints?scene={b}&kind=train"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        listed["checkpoints"][0]["id"],
+        json!(trained),
+        "found by its second room"
+    );
+
+    // Evaluated in each room it knows, and zero-shot in one it never saw.
+    for (scene, goals, known) in [
+        (&a, json!([3]), true),
+        (&b, json!([5]), true),
+        (&c, json!([0, 7]), false),
+    ] {
+        server
+            .run_job(json!({"kind": "evaluate", "checkpoint": trained, "scenes": [{"scene": scene, "goals": goals}],
+                            "config": {"episodes": 2, "max_steps": 20, "device": "cpu", "threads": 2}}))
+            .await;
+        let evaluation: Value = server
+            .get(&format!("/checkpoints/{trained}/evaluation"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        let report = &evaluation["report"];
+        assert_eq!(report["room"], json!(scene), "{report}");
+        assert_eq!(report["room_known"], json!(known), "{report}");
+        let evaluated: Vec<&Value> = report["goals"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|g| &g["goal"])
+            .collect();
+        assert_eq!(json!(evaluated), goals);
+    }
+
+    // /act in each room, through its branch; in a room never seen, zero-shot.
+    let raw = base64::engine::general_purpose::STANDARD.encode(vec![90u8; 4 * 36 * 36]);
+    for (scene, known) in [(&a, true), (&b, true), (&c, false)] {
+        let response = server
+            .post_json("/act", &json!({"checkpoint": trained, "scene": scene, "frames_raw": raw, "goal": {"state": 3}}))
+            .await;
+        assert_eq!(response.status(), StatusCode::OK);
+        let answer: Value = response.json().await.unwrap();
+        assert_eq!(answer["scene"], json!(scene));
+        assert_eq!(answer["scene_known"], json!(known), "{answer}");
+        let total: f64 = answer["probabilities"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p.as_f64().unwrap())
+            .sum();
+        assert!((total - 1.0).abs() < 1e-3, "{answer}");
+    }
+    // A scene alone finds the newest checkpoint trained there, its second room included.
+    let by_scene: Value = server
+        .post_json(
+            "/act",
+            &json!({"scene": b, "frames_raw": raw, "goal": {"state": 5}}),
+        )
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(by_scene["checkpoint"], json!(trained), "{by_scene}");
+
+    // A finetune into a third room keeps the first two.
+    let finetune = server
+        .run_job(json!({"kind": "finetune", "checkpoint": trained, "scenes": [{"scene": c, "goals": [0, 7]}], "config": fast}))
+        .await;
+    let adapted = finetune["output_checkpoint"].as_str().unwrap().to_owned();
+    assert_eq!(
+        server.checkpoint_rooms(&adapted).await,
+        [a.clone(), b.clone(), c.clone()]
+    );
+
+    // A train job takes the rooms its pretrain checkpoint was made on.
+    let detail = problem(
+        server
+            .post_json("/jobs", &json!({"kind": "train", "checkpoint": pretrained, "scenes": [{"scene": a, "goals": [3]}]}))
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(
+        detail.contains("the pretrain checkpoint was made on scenes"),
+        "{detail}"
+    );
+
+    // A checkpoint of one room has no branch for another: /act there lists the one it knows.
+    let pretrain_a = server
+        .run_job(json!({"kind": "pretrain", "scenes": [{"scene": a, "goals": [3]}], "config": quick(json!({"steps": 200, "batch_size": 32}))}))
+        .await;
+    let single = server
+        .run_job(json!({"kind": "train", "checkpoint": pretrain_a["output_checkpoint"], "scenes": [{"scene": a, "goals": [3]}],
+                        "config": {"steps": 320, "agents": 4, "epochs": 1, "device": "cpu", "threads": 2, "report_every": 320}}))
+        .await;
+    let single = single["output_checkpoint"].as_str().unwrap().to_owned();
+    assert_eq!(server.checkpoint_rooms(&single).await, [a.clone()]);
+    let detail = problem(
+        server
+            .post_json(
+                "/act",
+                &json!({"checkpoint": single, "scene": b, "frames_raw": raw, "goal": {"state": 3}}),
+            )
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(
+        detail.contains("the scenes it knows") && detail.contains(&a),
+        "{detail}"
+    );
+    server.stop().await;
+}

@@ -205,7 +205,11 @@ async fn room_route(
     };
     if unknown_here {
         let known: Vec<String> = if meta.scenes.is_empty() {
-            model.scene.iter().map(|s| format!("{s} ('{}')", meta.scene_name)).collect()
+            model
+                .scene
+                .iter()
+                .map(|s| format!("{s} ('{}')", meta.scene_name))
+                .collect()
         } else {
             meta.scenes
                 .iter()

@@ -411,7 +411,9 @@ pub fn policy_routed(
             route
         }
     };
-    let (logits, value) = model.ac.policy_value(&state_features, &goal_features, &route);
+    let (logits, value) = model
+        .ac
+        .policy_value(&state_features, &goal_features, &route);
     let (logits, value) = (logits.narrow(0, 0, b), value.narrow(0, 0, b));
     let probabilities = host_f32(&logits.f_softmax(-1, Kind::Float).map_err(tch_error)?)?;
     let values = host_f32(&value)?;

@@ -123,10 +123,14 @@ pub async fn prepare(
         }
         (None, Some(list)) => {
             if list.is_empty() {
-                return invalid("scenes is empty: list at least one {\"scene\": id, \"goals\": [...]}");
+                return invalid(
+                    "scenes is empty: list at least one {\"scene\": id, \"goals\": [...]}",
+                );
             }
             if request.goals.is_some() {
-                return invalid("with \"scenes\", goals go in each entry: {\"scene\": id, \"goals\": [...]}");
+                return invalid(
+                    "with \"scenes\", goals go in each entry: {\"scene\": id, \"goals\": [...]}",
+                );
             }
             if kind == JobKind::Evaluate && list.len() > 1 {
                 return invalid(format!(
@@ -170,10 +174,12 @@ pub async fn prepare(
 
     let mut rooms: Vec<JobRoom> = Vec::with_capacity(entries.len());
     for (index, entry) in entries.iter().enumerate() {
-        let scene_id = entry
-            .scene
-            .parse::<Id>()
-            .or_else(|_| entry.invalid(format!("scene '{}' is not an id (expected a UUID)", entry.scene)))?;
+        let scene_id = entry.scene.parse::<Id>().or_else(|_| {
+            entry.invalid(format!(
+                "scene '{}' is not an id (expected a UUID)",
+                entry.scene
+            ))
+        })?;
         if let Some(first) = rooms.iter().position(|r| r.scene == scene_id) {
             return entry.invalid(format!(
                 "scene {scene_id} is listed twice (also scenes[{first}])"
@@ -239,6 +245,30 @@ pub async fn prepare(
             goals,
             held_out_goals: dedup(held_out_goals),
         });
+    }
+    // A train or baseline job starts from a pretrain checkpoint of the same house: the state
+    // representation's pose supervision numbers its states.
+    if let (JobKind::Train | JobKind::Baseline, Some(meta)) = (kind, meta) {
+        let mut states = 0;
+        for room in &rooms {
+            states += store.scene(room.scene).await?.states as usize;
+        }
+        if states != meta.scene_states {
+            let pretrained = if meta.scenes.is_empty() {
+                format!("scene '{}'", meta.scene_name)
+            } else {
+                let names: Vec<String> = meta
+                    .scenes
+                    .iter()
+                    .map(|r| format!("{} ('{}')", r.key, r.name))
+                    .collect();
+                format!("scenes {}", names.join(", "))
+            };
+            return invalid(format!(
+                "the pretrain checkpoint was made on {pretrained} with {} states; this job's rooms have {states} (train in the rooms it was pretrained on)",
+                meta.scene_states
+            ));
+        }
     }
     // A finetune keeps training the checkpoint's rooms the job does not name: their scenes
     // must still be there.
@@ -405,7 +435,9 @@ async fn goal_state(
                     "goal {id} belongs to scene {}, not to scene {scene}",
                     goal.scene
                 )),
-                Err(StoreError::NotFound { .. }) => entry.invalid(format!("goal {id} does not exist")),
+                Err(StoreError::NotFound { .. }) => {
+                    entry.invalid(format!("goal {id} does not exist"))
+                }
                 Err(e) => Err(e.into()),
             }
         }

@@ -196,7 +196,11 @@ impl Worker {
             });
         }
         if rooms.is_empty() {
-            rooms.push(Room::new(scene.to_string(), loaded.scene.clone(), job.goals.clone()));
+            rooms.push(Room::new(
+                scene.to_string(),
+                loaded.scene.clone(),
+                job.goals.clone(),
+            ));
         }
         // The checkpoint's rooms a finetune does not name, which it keeps training (the
         // trainer takes their goals from the checkpoint and says which one it misses).
