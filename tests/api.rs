@@ -1739,7 +1739,10 @@ async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
                         "config": {"steps": 320, "agents": 4, "epochs": 1, "device": "cpu", "threads": 2, "report_every": 320}}))
         .await;
     let single = single["output_checkpoint"].as_str().unwrap().to_owned();
-    assert_eq!(server.checkpoint_rooms(&single).await, [a.clone()]);
+    assert_eq!(
+        server.checkpoint_rooms(&single).await,
+        std::slice::from_ref(&a)
+    );
     let detail = problem(
         server
             .post_json(
