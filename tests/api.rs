@@ -1622,9 +1622,9 @@ async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
     assert_eq!(pretrain["scenes"][1]["goals"], json!([0, 5]));
     assert_eq!(pretrain["scenes"][1]["name"], "random-3");
     let pretrained = pretrain["output_checkpoint"].as_str().unwrap().to_owned();
-    // One learner (threads 1): two learners over several rooms stop with "another learner of
-    // this job stopped" in the trainer as it is now.
-    let fast = json!({"steps": 640, "agents": 8, "epochs": 1, "device": "cpu", "threads": 1,
+    // Two learners: each exchanges a gradient for every room's branch, even one its own
+    // minibatch never went through.
+    let fast = json!({"steps": 640, "agents": 8, "epochs": 1, "device": "cpu", "threads": 2,
                       "report_every": 320, "checkpoint_every": 640,
                       "adaptation_transitions": 200, "adaptation_updates": 10});
     let train = server

@@ -60,17 +60,7 @@ pub fn train(
     out: &Path,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<CheckpointMeta> {
-    let held_out = &config.goals.held_out_goals;
-    if let Some(&bad) = held_out.iter().find(|&&g| g >= scene.len()) {
-        bail!(
-            "config key 'held_out_goals' names state {bad}, but the scene has {} states",
-            scene.len()
-        );
-    }
-    let room = Room {
-        held_out_goals: held_out.clone(),
-        ..Room::new(scene.name(), scene.clone(), goals.to_vec())
-    };
+    let room = Room::new(scene.name(), scene.clone(), goals.to_vec());
     train_rooms(&[room], &[], method, config, init, out, progress)
 }
 
@@ -245,7 +235,22 @@ impl Plan {
         if rooms.iter().all(|room| room.goals.is_empty()) {
             bail!("training needs at least one goal");
         }
-        if rooms.len() > 1 && !config.goals.held_out_goals.is_empty() {
+        // `held_out_goals` in the config names states of a one-room job's room.
+        let held_out = &config.goals.held_out_goals;
+        let mut rooms = rooms.to_vec();
+        if let ([room], false) = (rooms.as_mut_slice(), held_out.is_empty()) {
+            if let Some(&bad) = held_out.iter().find(|&&g| g >= room.scene.len()) {
+                bail!(
+                    "config key 'held_out_goals' names state {bad}, but the scene has {} states",
+                    room.scene.len()
+                );
+            }
+            for &state in held_out {
+                if !room.held_out_goals.contains(&state) {
+                    room.held_out_goals.push(state);
+                }
+            }
+        } else if !held_out.is_empty() {
             bail!("config key 'held_out_goals' names states of one scene: with several rooms, give each room its held-out goals");
         }
         let init_checkpoint = init.map(Checkpoint::open).transpose()?;
@@ -266,7 +271,7 @@ impl Plan {
             Start::Resume(c) | Start::Trained(c) => Some(&c.meta),
             _ => None,
         };
-        let house = House::new(rooms, rehearsal, trained_meta)?;
+        let house = House::new(&rooms, rehearsal, trained_meta)?;
         let scene = house.scene.clone();
         let (mut lineage_goals, inherited) = match &start {
             Start::Resume(c) | Start::Trained(c) => {
@@ -291,13 +296,17 @@ impl Plan {
             }
         }
         let held_out = house.held_out();
-        let auxiliary_agents = config.auxiliary_agents(goals.len() + rehearsal_goals.len());
+        // The cap keeps an agent per goal of the job's rooms; the rehearsed rooms, whose
+        // agents are a share, count as one goal.
+        let rehearsing = usize::from(!rehearsal_goals.is_empty());
+        let auxiliary_agents = config.auxiliary_agents(goals.len() + rehearsing);
         let job_agents = config.run.agents - auxiliary_agents;
-        let rehearsal_agents = if rehearsal_goals.is_empty() {
+        // At least one agent each for the new rooms and the rehearsed ones, when there are two.
+        let share = config.rooms.rehearsal_share;
+        let rehearsal_agents = if rehearsal_goals.is_empty() || job_agents < 2 || share == 0.0 {
             0
         } else {
-            ((job_agents as f64 * config.rooms.rehearsal_share).round() as usize)
-                .clamp(1, job_agents.saturating_sub(1).max(1))
+            ((job_agents as f64 * share).round() as usize).clamp(1, job_agents - 1)
         };
         let auxiliary_pool: Vec<usize> = (0..scene.len())
             .filter(|&g| !house.rooms[house.room_of(g)].rehearsed)
@@ -560,6 +569,8 @@ struct Trainer<'a> {
     exchange: Vec<f32>,
     stats: TrainingStats,
     auxiliary_stats: TrainingStats,
+    /// The job's episodes room by room, when there are several rooms.
+    room_stats: Vec<TrainingStats>,
     steps: u64,
     updates: u64,
     started: Instant,
@@ -637,6 +648,15 @@ impl<'a> Trainer<'a> {
             exchange: Vec::new(),
             stats: TrainingStats::default(),
             auxiliary_stats: TrainingStats::default(),
+            room_stats: if plan.house.rooms.len() > 1 {
+                plan.house
+                    .rooms
+                    .iter()
+                    .map(|_| TrainingStats::default())
+                    .collect()
+            } else {
+                Vec::new()
+            },
             steps,
             updates,
             started: Instant::now(),
@@ -788,6 +808,12 @@ impl<'a> Trainer<'a> {
             for (job, episode) in &summary.episodes {
                 if *job {
                     self.stats.record(episode);
+                    if let Some(room) = self
+                        .room_stats
+                        .get_mut(self.plan.house.room_of(episode.goal))
+                    {
+                        room.record(episode);
+                    }
                 } else {
                     self.auxiliary_stats.record(episode);
                 }
@@ -1262,6 +1288,14 @@ impl<'a> Trainer<'a> {
         if self.plan.auxiliary_agents > 0 {
             for (key, value) in self.auxiliary_stats.metrics() {
                 metrics.insert(format!("auxiliary_{key}"), value);
+            }
+        }
+        // Each room's figures as `success_rate@KEY` and `spl@KEY`.
+        for (placed, room) in self.plan.house.rooms.iter().zip(&self.room_stats) {
+            for (name, value) in room.metrics() {
+                if name == "success_rate" || name == "spl" {
+                    metrics.insert(format!("{name}@{}", placed.room.key), value);
+                }
             }
         }
         metrics.extend(self.last_losses.clone());

@@ -79,8 +79,13 @@ function weightsLink(checkpoint) {
   return h('button', { type: 'button', class: 'button', onclick: () => downloadWeights(checkpoint) }, 'Download weights');
 }
 
-/** A multi-room job's rooms: each scene (linked, by name) with its goals. */
-function roomList(rooms, scenes) {
+/** A multi-room job's rooms: each scene (linked, by name) with its goals and, once training
+ * reports them, the success rate and SPL of its episodes there (`success_rate@ID`, `spl@ID`). */
+function roomList(rooms, scenes, metrics) {
+  const figure = (name, room) => {
+    const value = metrics && metrics[`${name}@${room.scene}`];
+    return typeof value === 'number' ? value.toFixed(2) : '—';
+  };
   return h(
     'ul',
     { class: 'rooms' },
@@ -92,6 +97,7 @@ function roomList(rooms, scenes) {
         ' — goals ',
         goalList(room.goals),
         room.held_out_goals && room.held_out_goals.length ? h('span', { class: 'muted' }, ` (held out: ${room.held_out_goals.join(', ')})`) : '',
+        h('span', { class: 'room-figures' }, ` — success ${figure('success_rate', room)}, SPL ${figure('spl', room)}`),
       ),
     ),
   );
@@ -174,7 +180,7 @@ export async function render(root, ctx) {
   factsBox.append(
     facts([
       ...(job.scenes && job.scenes.length > 1
-        ? [['Rooms', roomList(job.scenes, scenes)]]
+        ? [['Rooms', roomList(job.scenes, scenes, job.metrics)]]
         : [
             ['Scene', sceneLink(job.scene, scenes)],
             ['Goals', goalList(job.goals)],
