@@ -117,7 +117,45 @@ pub async fn prepare(
         }
         None => None,
     };
-    let entries = match (request.scene, request.scenes) {
+    let entries = entries(
+        kind,
+        request.scene,
+        request.scenes,
+        request.goals,
+        checkpoint.as_ref().map(|(record, _)| record),
+    )?;
+    let meta = checkpoint.as_ref().map(|(_, opened)| &opened.meta);
+    let config = job_config(kind, request.config, meta, defaults)?;
+    let mut rooms: Vec<JobRoom> = Vec::with_capacity(entries.len());
+    for (index, entry) in entries.iter().enumerate() {
+        let room = resolve_room(entry, index, kind, meta, &rooms, store).await?;
+        rooms.push(room);
+    }
+    if let Some(meta) = meta {
+        check_pretrained_house(kind, meta, &rooms, store).await?;
+        check_rehearsed_rooms(kind, meta, &rooms, store).await?;
+    }
+    let first = &rooms[0];
+    Ok(NewJob {
+        kind,
+        scene: first.scene,
+        goals: first.goals.clone(),
+        rooms,
+        checkpoint: checkpoint.map(|(record, _)| record.id),
+        config,
+        expected_seconds: None,
+    })
+}
+
+/// The rooms a request names: its `scenes` list, or its one `scene` (else the checkpoint's).
+fn entries(
+    kind: JobKind,
+    scene: Option<String>,
+    scenes: Option<Vec<SceneRequest>>,
+    goals: Option<Vec<Value>>,
+    checkpoint: Option<&crate::store::checkpoints::CheckpointRecord>,
+) -> Result<Vec<Entry>, SubmitError> {
+    Ok(match (scene, scenes) {
         (Some(_), Some(_)) => {
             return invalid("give \"scene\" (one room) or \"scenes\" (a list of rooms), not both")
         }
@@ -127,7 +165,7 @@ pub async fn prepare(
                     "scenes is empty: list at least one {\"scene\": id, \"goals\": [...]}",
                 );
             }
-            if request.goals.is_some() {
+            if goals.is_some() {
                 return invalid(
                     "with \"scenes\", goals go in each entry: {\"scene\": id, \"goals\": [...]}",
                 );
@@ -151,15 +189,15 @@ pub async fn prepare(
         (Some(text), None) => vec![Entry {
             label: String::new(),
             scene: text,
-            goals: request.goals,
+            goals,
             held_out_goals: None,
         }],
-        (None, None) => match &checkpoint {
-            Some((record, _)) => match record.scene {
+        (None, None) => match checkpoint {
+            Some(record) => match record.scene {
                 Some(scene) => vec![Entry {
                     label: String::new(),
                     scene: scene.to_string(),
-                    goals: request.goals,
+                    goals,
                     held_out_goals: None,
                 }],
                 None => {
@@ -168,89 +206,103 @@ pub async fn prepare(
             },
             None => return invalid("scene is required"),
         },
-    };
-    let meta = checkpoint.as_ref().map(|(_, opened)| &opened.meta);
-    let config = job_config(kind, request.config, meta, defaults)?;
+    })
+}
 
-    let mut rooms: Vec<JobRoom> = Vec::with_capacity(entries.len());
-    for (index, entry) in entries.iter().enumerate() {
-        let scene_id = entry.scene.parse::<Id>().or_else(|_| {
-            entry.invalid(format!(
-                "scene '{}' is not an id (expected a UUID)",
-                entry.scene
-            ))
-        })?;
-        if let Some(first) = rooms.iter().position(|r| r.scene == scene_id) {
-            return entry.invalid(format!(
-                "scene {scene_id} is listed twice (also scenes[{first}])"
-            ));
-        }
-        let scene = match store.scene(scene_id).await {
-            Ok(scene) => scene,
-            Err(StoreError::NotFound { .. }) => {
-                return entry.invalid(format!("scene {scene_id} does not exist"))
-            }
-            Err(e) => return Err(e.into()),
-        };
-        // The checkpoint's record of this room, when it trained there.
-        let known = meta.and_then(|meta| known_room(meta, &scene_id.to_string(), index));
-        if let Some(known) = &known {
-            // A room the checkpoint knows keeps its state numbering; a train or baseline job
-            // starts from a pretrain checkpoint's representation only, in any room.
-            let checks = kind.needs_checkpoint();
-            if checks && known.states != scene.states as usize {
-                return entry.invalid(format!(
-                    "the checkpoint was trained on scene '{}' with {} states; scene {scene_id} has {}",
-                    known.name, known.states, scene.states
-                ));
-            }
-        }
-        let goals = match entry.goals.as_ref().filter(|g| !g.is_empty()) {
-            Some(items) => {
-                let mut states = Vec::with_capacity(items.len());
-                for item in items {
-                    states.push(goal_state(entry, item, scene_id, scene.states, store).await?);
-                }
-                states
-            }
-            None => match (kind, &known) {
-                (JobKind::Evaluate, Some(known)) => known.goals.clone(),
-                _ => store
-                    .goals(scene_id)
-                    .await?
-                    .into_iter()
-                    .map(|g| g.state as usize)
-                    .collect(),
-            },
-        };
-        let goals = dedup(goals);
-        if goals.is_empty() {
-            return entry.invalid(format!(
-                "no goals: give \"goals\" (state numbers or goal ids) or register goals for scene {scene_id} first"
-            ));
-        }
-        if let Some(&outside) = goals.iter().find(|&&g| g >= scene.states as usize) {
-            return entry.invalid(format!(
-                "goal state {outside} is not in scene {scene_id} (states 0..{})",
-                scene.states - 1
-            ));
-        }
-        let mut held_out_goals = Vec::new();
-        for item in entry.held_out_goals.iter().flatten() {
-            held_out_goals.push(goal_state(entry, item, scene_id, scene.states, store).await?);
-        }
-        rooms.push(JobRoom {
-            scene: scene_id,
-            name: scene.name,
-            goals,
-            held_out_goals: dedup(held_out_goals),
-        });
+/// One entry checked against the store: its scene, goals and held-out goals, and, for a room
+/// the checkpoint knows, the same state count. `before` are the entries resolved so far.
+async fn resolve_room(
+    entry: &Entry,
+    index: usize,
+    kind: JobKind,
+    meta: Option<&CheckpointMeta>,
+    before: &[JobRoom],
+    store: &Store,
+) -> Result<JobRoom, SubmitError> {
+    let scene_id = entry.scene.parse::<Id>().or_else(|_| {
+        entry.invalid(format!(
+            "scene '{}' is not an id (expected a UUID)",
+            entry.scene
+        ))
+    })?;
+    if let Some(first) = before.iter().position(|r| r.scene == scene_id) {
+        return entry.invalid(format!(
+            "scene {scene_id} is listed twice (also scenes[{first}])"
+        ));
     }
+    let scene = match store.scene(scene_id).await {
+        Ok(scene) => scene,
+        Err(StoreError::NotFound { .. }) => {
+            return entry.invalid(format!("scene {scene_id} does not exist"))
+        }
+        Err(e) => return Err(e.into()),
+    };
+    // The checkpoint's record of this room, when it trained there.
+    let known = meta.and_then(|meta| known_room(meta, &scene_id.to_string(), index));
+    if let Some(known) = &known {
+        // A room the checkpoint knows keeps its state numbering; a train or baseline job
+        // starts from a pretrain checkpoint's representation only, in any room.
+        let checks = kind.needs_checkpoint();
+        if checks && known.states != scene.states as usize {
+            return entry.invalid(format!(
+                "the checkpoint was trained on scene '{}' with {} states; scene {scene_id} has {}",
+                known.name, known.states, scene.states
+            ));
+        }
+    }
+    let goals = match entry.goals.as_ref().filter(|g| !g.is_empty()) {
+        Some(items) => {
+            let mut states = Vec::with_capacity(items.len());
+            for item in items {
+                states.push(goal_state(entry, item, scene_id, scene.states, store).await?);
+            }
+            states
+        }
+        None => match (kind, &known) {
+            (JobKind::Evaluate, Some(known)) => known.goals.clone(),
+            _ => store
+                .goals(scene_id)
+                .await?
+                .into_iter()
+                .map(|g| g.state as usize)
+                .collect(),
+        },
+    };
+    let goals = dedup(goals);
+    if goals.is_empty() {
+        return entry.invalid(format!(
+            "no goals: give \"goals\" (state numbers or goal ids) or register goals for scene {scene_id} first"
+        ));
+    }
+    if let Some(&outside) = goals.iter().find(|&&g| g >= scene.states as usize) {
+        return entry.invalid(format!(
+            "goal state {outside} is not in scene {scene_id} (states 0..{})",
+            scene.states - 1
+        ));
+    }
+    let mut held_out_goals = Vec::new();
+    for item in entry.held_out_goals.iter().flatten() {
+        held_out_goals.push(goal_state(entry, item, scene_id, scene.states, store).await?);
+    }
+    Ok(JobRoom {
+        scene: scene_id,
+        name: scene.name,
+        goals,
+        held_out_goals: dedup(held_out_goals),
+    })
+}
+
+async fn check_pretrained_house(
+    kind: JobKind,
+    meta: &CheckpointMeta,
+    rooms: &[JobRoom],
+    store: &Store,
+) -> Result<(), SubmitError> {
     // A train or baseline job starts from a pretrain checkpoint of the same house: the state
     // representation's pose supervision numbers its states.
-    if let (JobKind::Train | JobKind::Baseline, Some(meta)) = (kind, meta) {
+    if matches!(kind, JobKind::Train | JobKind::Baseline) {
         let mut states = 0;
-        for room in &rooms {
+        for room in rooms {
             states += store.scene(room.scene).await?.states as usize;
         }
         if states != meta.scene_states {
@@ -270,9 +322,18 @@ pub async fn prepare(
             ));
         }
     }
+    Ok(())
+}
+
+async fn check_rehearsed_rooms(
+    kind: JobKind,
+    meta: &CheckpointMeta,
+    rooms: &[JobRoom],
+    store: &Store,
+) -> Result<(), SubmitError> {
     // A finetune keeps training the checkpoint's rooms the job does not name: their scenes
     // must still be there.
-    if let (JobKind::Finetune, Some(meta)) = (kind, meta) {
+    if kind == JobKind::Finetune {
         for record in &meta.scenes {
             if rooms.iter().any(|r| r.scene.to_string() == record.key) {
                 continue;
@@ -293,16 +354,7 @@ pub async fn prepare(
             }
         }
     }
-    let first = &rooms[0];
-    Ok(NewJob {
-        kind,
-        scene: first.scene,
-        goals: first.goals.clone(),
-        rooms,
-        checkpoint: checkpoint.map(|(record, _)| record.id),
-        config,
-        expected_seconds: None,
-    })
+    Ok(())
 }
 
 /// Without repeats, in first-seen order.
