@@ -89,15 +89,7 @@ impl HausrModel {
                 let source = saved
                     .get(&name)
                     .with_context(|| format!("{}: no tensor '{name}'", path.display()))?;
-                if source.size() != variable.size() {
-                    anyhow::bail!(
-                        "{}: '{name}' has shape {:?}, the network expects {:?}",
-                        path.display(),
-                        source.size(),
-                        variable.size()
-                    );
-                }
-                tch::no_grad(|| variable.copy_(&source.to_device(variable.device())));
+                copy_saved(path, &name, source, &mut variable)?;
             }
         }
         Ok(())
@@ -128,15 +120,7 @@ impl HausrModel {
                     None => anyhow::bail!("{}: no tensor '{name}'", path.display()),
                 },
             };
-            if source.size() != variable.size() {
-                anyhow::bail!(
-                    "{}: '{name}' has shape {:?}, the network expects {:?}",
-                    path.display(),
-                    source.size(),
-                    variable.size()
-                );
-            }
-            tch::no_grad(|| variable.copy_(&source.to_device(variable.device())));
+            copy_saved(path, &name, &source, &mut variable)?;
         }
         added.sort();
         Ok(added)
@@ -166,6 +150,25 @@ impl HausrModel {
             .copy(&other.vs)
             .context("copying weights between models")
     }
+}
+
+/// Copies the tensor saved in `path` as `name` into `variable`, which must have its shape.
+fn copy_saved(
+    path: &Path,
+    name: &str,
+    source: &Tensor,
+    variable: &mut Tensor,
+) -> anyhow::Result<()> {
+    if source.size() != variable.size() {
+        anyhow::bail!(
+            "{}: '{name}' has shape {:?}, the network expects {:?}",
+            path.display(),
+            source.size(),
+            variable.size()
+        );
+    }
+    tch::no_grad(|| variable.copy_(&source.to_device(variable.device())));
+    Ok(())
 }
 
 /// A scene's preprocessed frames as one `[N, R, R]` u8 tensor on the model's device; state
