@@ -305,26 +305,13 @@ pub fn evaluate_model(
     trained: &[usize],
     config: &JobConfig,
 ) -> anyhow::Result<EvaluationReport> {
-    evaluate_model_in(model, bank, scene, goals, trained, 0, config)
-}
-
-/// [`evaluate_model`] through branch `route`.
-pub fn evaluate_model_in(
-    model: &HausrModel,
-    bank: &FrameBank,
-    scene: &Arc<Scene>,
-    goals: &[usize],
-    trained: &[usize],
-    route: i64,
-    config: &JobConfig,
-) -> anyhow::Result<EvaluationReport> {
     evaluate_with(
         model,
         bank,
         scene,
         goals,
         trained,
-        route,
+        0,
         config,
         &mut super::NoProgress,
     )
