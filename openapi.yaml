@@ -921,6 +921,16 @@ components:
           minimum: 0
           maximum: 18446744073709551615
           description: Gradient updates of that adaptation pass.
+        shared_layers_rate:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: In a finetune that adds rooms, the learning rate of the actor-critic layers the known rooms use (all but the new rooms' branches and the scene-independent one), as a share of the job's; 0 freezes them, so the known rooms' policies do not change and none of them is rehearsed.
+        rehearsal_distillation:
+          type: number
+          minimum: 0
+          maximum: 100
+          description: Weight of the loss that holds the policy, on the rehearsal agents' samples, to the checkpoint's own action probabilities (KL from them); 0 rehearses on rewards alone.
         max_steps: { type: [integer, 'null'], minimum: 1, maximum: 4294967295 }
         episodes: { type: integer, minimum: 1, maximum: 18446744073709551615 }
         greedy: { type: boolean }

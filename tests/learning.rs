@@ -540,4 +540,59 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
     )
     .unwrap_err();
     assert!(error.to_string().contains("room 'b'"), "{error:#}");
+
+    // With the known rooms' layers frozen, only the new branch (and the scene-independent one)
+    // learns: every other actor-critic weight, and its optimizer state, is the house's.
+    let frozen = JobConfig {
+        rooms: hausr::spec::RoomsConfig {
+            shared_layers_rate: 0.0,
+            ..finetune.rooms.clone()
+        },
+        ..finetune.clone()
+    };
+    let out = dir.path().join("frozen");
+    train::train_rooms(
+        std::slice::from_ref(&c),
+        &[a.clone(), b.clone()],
+        Method::Hausr,
+        &frozen,
+        Some(&house),
+        &out,
+        &mut NoProgress,
+    )
+    .unwrap();
+    let read = |path: std::path::PathBuf| -> std::collections::HashMap<String, tch::Tensor> {
+        tch::Tensor::read_safetensors(path)
+            .unwrap()
+            .into_iter()
+            .collect()
+    };
+    let (before, after) = (
+        read(house.join("weights.safetensors")),
+        read(out.join("weights.safetensors")),
+    );
+    let (state_before, state_after) = (
+        read(house.join("optimizer.safetensors")),
+        read(out.join("optimizer.safetensors")),
+    );
+    let mut kept = 0;
+    for (name, weight) in &after {
+        let learns = name.starts_with("ac.rooms.c.") || name.starts_with("ac.scene.");
+        if !name.starts_with("ac.") || learns {
+            continue;
+        }
+        assert!(weight.equal(&before[name]), "{name} changed");
+        let state = format!("rmsprop.{name}");
+        assert!(
+            state_after[&state].equal(&state_before[&state]),
+            "{state} is not the house's"
+        );
+        kept += 1;
+    }
+    assert!(kept > 10, "only {kept} frozen tensors compared");
+    let branch = &after["ac.rooms.c.weight"];
+    assert!(
+        !branch.equal(&before["ac.scene.weight"]),
+        "the new room's branch did not learn"
+    );
 }

@@ -50,6 +50,10 @@ pub struct TransferBench {
     /// Frames a run in the new room is expected to reach by the last mark.
     pub room_frames: u64,
     pub work_dir: PathBuf,
+    /// A work directory whose `<method>/house` checkpoints the run starts from, instead of
+    /// training over the rooms.
+    pub house_from: Option<PathBuf>,
+    pub skip_scratch: bool,
 }
 
 impl TransferBench {
@@ -57,13 +61,84 @@ impl TransferBench {
     pub fn run(&self, method: Method) -> anyhow::Result<Vec<TransferRow>> {
         let name = format!("{method:?}").to_lowercase();
         let dir = self.work_dir.join(&name);
-        let _ = std::fs::remove_dir_all(&dir);
         let mut rows = Vec::new();
-
-        // 1. The K rooms: pretrain, then train for the budget.
-        let started = Instant::now();
         let mut pretrain_config = self.config.clone();
         pretrain_config.run.steps = self.pretrain_steps;
+        let house = match &self.house_from {
+            Some(from) => {
+                for phase in ["finetune", "scratch-pretrain", "scratch"] {
+                    let _ = std::fs::remove_dir_all(dir.join(phase));
+                }
+                self.trained_house(&from.join(&name).join("house"))?
+            }
+            None => {
+                let _ = std::fs::remove_dir_all(&dir);
+                let house = dir.join("house");
+                rows.push(self.train_house(method, &name, &dir, &pretrain_config)?);
+                house
+            }
+        };
+
+        // 2. The new room, zero-shot, then fine-tuned.
+        let zero = self.evaluate_new(&house)?;
+        rows.push(row(&name, "zero-shot", 0.0, 0, &zero));
+        let finetuned = dir.join("finetune");
+        let mut config = self.config.clone();
+        config.run.steps = self.room_frames;
+        config.run.checkpoint_every = (self.room_frames / 40).max(1);
+        let mut sink = Budget::new(self.last_mark(), &self.marks, Duration::ZERO);
+        let finetune = train::train_rooms(
+            std::slice::from_ref(&self.new_room),
+            &self.rooms,
+            method,
+            &config,
+            Some(&house),
+            &finetuned,
+            &mut sink.with(self, &name, "finetune"),
+        );
+        run_budgeted(finetune, &finetuned, &mut sink)?;
+        sink.finish(self, &name, "finetune", &finetuned);
+        rows.append(&mut sink.rows);
+        rows.push(self.old_rooms(&name, "old rooms after", &finetuned, &sink)?);
+        if self.skip_scratch {
+            return Ok(rows);
+        }
+
+        // 3. The new room from scratch: pretrain (counted) and train.
+        let started = Instant::now();
+        let scratch_pretrain = dir.join("scratch-pretrain");
+        train::pretrain_rooms(
+            std::slice::from_ref(&self.new_room),
+            &pretrain_config,
+            &scratch_pretrain,
+            &mut train::NoProgress,
+        )?;
+        let scratch = dir.join("scratch");
+        let mut sink = Budget::new(self.last_mark(), &self.marks, started.elapsed());
+        let trained = train::train_rooms(
+            std::slice::from_ref(&self.new_room),
+            &[],
+            method,
+            &config,
+            Some(&scratch_pretrain),
+            &scratch,
+            &mut sink.with(self, &name, "scratch"),
+        );
+        run_budgeted(trained, &scratch, &mut sink)?;
+        sink.finish(self, &name, "scratch", &scratch);
+        rows.append(&mut sink.rows);
+        Ok(rows)
+    }
+
+    /// 1. The K rooms: pretrain, then train for the budget; the row of their trained goals.
+    fn train_house(
+        &self,
+        method: Method,
+        name: &str,
+        dir: &Path,
+        pretrain_config: &JobConfig,
+    ) -> anyhow::Result<TransferRow> {
+        let started = Instant::now();
         train::pretrain_rooms(
             &self.rooms,
             &pretrain_config,
@@ -94,54 +169,26 @@ impl TransferBench {
             sink.frames,
             sink.minutes()
         );
-        rows.push(self.old_rooms(&name, "old rooms before", &house, &sink)?);
+        self.old_rooms(name, "old rooms before", &house, &sink)
+    }
 
-        // 2. The new room, zero-shot, then fine-tuned.
-        let zero = self.evaluate_new(&house)?;
-        rows.push(row(&name, "zero-shot", 0.0, 0, &zero));
-        let finetuned = dir.join("finetune");
-        let mut config = self.config.clone();
-        config.run.steps = self.room_frames;
-        config.run.checkpoint_every = (self.room_frames / 40).max(1);
-        let mut sink = Budget::new(self.last_mark(), &self.marks, Duration::ZERO);
-        let finetune = train::train_rooms(
-            std::slice::from_ref(&self.new_room),
-            &self.rooms,
-            method,
-            &config,
-            Some(&house),
-            &finetuned,
-            &mut sink.with(self, &name, "finetune"),
-        );
-        run_budgeted(finetune, &finetuned, &mut sink)?;
-        sink.finish(self, &name, "finetune", &finetuned);
-        rows.append(&mut sink.rows);
-        rows.push(self.old_rooms(&name, "old rooms after", &finetuned, &sink)?);
-
-        // 3. The new room from scratch: pretrain (counted) and train.
-        let started = Instant::now();
-        let scratch_pretrain = dir.join("scratch-pretrain");
-        train::pretrain_rooms(
-            std::slice::from_ref(&self.new_room),
-            &pretrain_config,
-            &scratch_pretrain,
-            &mut train::NoProgress,
-        )?;
-        let scratch = dir.join("scratch");
-        let mut sink = Budget::new(self.last_mark(), &self.marks, started.elapsed());
-        let trained = train::train_rooms(
-            std::slice::from_ref(&self.new_room),
-            &[],
-            method,
-            &config,
-            Some(&scratch_pretrain),
-            &scratch,
-            &mut sink.with(self, &name, "scratch"),
-        );
-        run_budgeted(trained, &scratch, &mut sink)?;
-        sink.finish(self, &name, "scratch", &scratch);
-        rows.append(&mut sink.rows);
-        Ok(rows)
+    /// A finished K-room checkpoint from an earlier run, checked against the rooms.
+    fn trained_house(&self, house: &Path) -> anyhow::Result<PathBuf> {
+        let checkpoint = train::Checkpoint::open(house)?;
+        let keys: Vec<&str> = checkpoint
+            .meta
+            .scenes
+            .iter()
+            .map(|r| r.key.as_str())
+            .collect();
+        let wanted: Vec<&str> = self.rooms.iter().map(|r| r.key.as_str()).collect();
+        if keys != wanted || !checkpoint.meta.is_finished() {
+            anyhow::bail!(
+                "{} is not a finished checkpoint of rooms {wanted:?} (it has {keys:?})",
+                house.display()
+            );
+        }
+        Ok(house.to_path_buf())
     }
 
     fn last_mark(&self) -> f64 {

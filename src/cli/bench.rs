@@ -55,6 +55,13 @@ pub struct TransferBenchArgs {
     pub json_out: Option<PathBuf>,
     #[arg(long, default_value = "target/bench-transfer")]
     pub work_dir: PathBuf,
+    /// Start from the K-room checkpoints an earlier run left (`<DIR>/<method>/house`, made with
+    /// the same room flags) instead of training over the rooms again; their rows are not printed.
+    #[arg(long)]
+    pub house_from: Option<PathBuf>,
+    /// Leave out the from-scratch run in the new room.
+    #[arg(long)]
+    pub skip_scratch: bool,
     #[command(flatten)]
     pub learn: super::learn::LearnArgs,
 }
@@ -177,6 +184,8 @@ fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
         marks: args.marks.clone(),
         room_frames: frames_in(last_mark),
         work_dir: args.work_dir.clone(),
+        house_from: args.house_from.clone(),
+        skip_scratch: args.skip_scratch,
     };
     let mut rows = Vec::new();
     for &method in &args.methods {

@@ -102,15 +102,12 @@ impl HausrModel {
         let saved = Tensor::read_safetensors(path)
             .with_context(|| format!("loading weights from {}", path.display()))?;
         let saved: std::collections::HashMap<String, Tensor> = saved.into_iter().collect();
-        let rooms = format!("{ACTOR_CRITIC}.rooms.");
         let mut added = Vec::new();
         for (name, mut variable) in self.vs.variables() {
             let source = match saved.get(&name) {
                 Some(source) => source.shallow_clone(),
-                None => match name.strip_prefix(&rooms) {
-                    Some(rest) => {
-                        let suffix = rest.rsplit('.').next().unwrap_or_default();
-                        let generic = format!("{ACTOR_CRITIC}.scene.{suffix}");
+                None => match branch_source(&name) {
+                    Some(generic) => {
                         added.push(name.clone());
                         saved
                             .get(&generic)
@@ -150,6 +147,14 @@ impl HausrModel {
             .copy(&other.vs)
             .context("copying weights between models")
     }
+}
+
+/// The `scene` branch's variable that a room branch's variable `name` starts from (see
+/// [`HausrModel::load_adding_rooms`]); `None` when `name` is not in a room branch.
+pub fn branch_source(name: &str) -> Option<String> {
+    let rest = name.strip_prefix(&format!("{ACTOR_CRITIC}.rooms."))?;
+    let suffix = rest.rsplit('.').next().unwrap_or_default();
+    Some(format!("{ACTOR_CRITIC}.scene.{suffix}"))
 }
 
 /// Copies the tensor saved in `path` as `name` into `variable`, which must have its shape.

@@ -165,6 +165,15 @@ pub struct RoomsConfig {
     pub adaptation_transitions: u64,
     /// Gradient updates of that adaptation pass.
     pub adaptation_updates: u64,
+    /// In a fine-tune that adds rooms, the learning rate of the actor-critic's layers that the
+    /// known rooms use (all but the new rooms' branches and the scene-independent one), as a
+    /// share of the job's rate: 1 trains them alike, 0 freezes them, so nothing the known rooms
+    /// act through changes and no agent needs to rehearse them.
+    pub shared_layers_rate: f64,
+    /// Weight of the loss that holds the policy, on the rehearsal agents' samples, to the
+    /// checkpoint's own (KL from the checkpoint's action probabilities); 0 rehearses on
+    /// rewards alone.
+    pub rehearsal_distillation: f64,
 }
 
 /// How an evaluate job measures a policy.
@@ -247,6 +256,8 @@ impl Default for RoomsConfig {
             rehearsal_share: 0.25,
             adaptation_transitions: 4_000,
             adaptation_updates: 400,
+            shared_layers_rate: 1.0,
+            rehearsal_distillation: 0.0,
         }
     }
 }
@@ -473,6 +484,18 @@ impl JobConfig {
             if !(0.0..1.0).contains(&value) {
                 return Err(format!("config key '{key}' must be in [0, 1), got {value}"));
             }
+        }
+        if !(0.0..=1.0).contains(&self.rooms.shared_layers_rate) {
+            return Err(format!(
+                "config key 'shared_layers_rate' must be in [0, 1], got {}",
+                self.rooms.shared_layers_rate
+            ));
+        }
+        if !(0.0..=100.0).contains(&self.rooms.rehearsal_distillation) {
+            return Err(format!(
+                "config key 'rehearsal_distillation' must be in [0, 100], got {}",
+                self.rooms.rehearsal_distillation
+            ));
         }
         if !(0.0..=10.0).contains(&self.aids.reward_shaping) {
             return Err(format!(

@@ -4,9 +4,10 @@
 
 use std::path::{Path, PathBuf};
 
+use anyhow::Context;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tch::Kind;
+use tch::{Kind, Tensor};
 
 use super::checkpoint::{self, Checkpoint};
 use super::pretrain::{random_rollouts, Descent};
@@ -100,6 +101,15 @@ pub(crate) fn adapt(
         meta.metrics
             .insert(format!("{ADAPTATION_PREFIX}{key}"), value);
     }
-    checkpoint::save(&dir, &model, &[], &[], &meta)?;
+    // The fine-tune goes on from the trained optimizer's state: restarted from zero, RMSProp's
+    // first steps move every weight by up to ten times the rate, and the rooms it knew are lost.
+    let optimizer = trained.optimizer_path();
+    let state = if optimizer.is_file() {
+        Tensor::read_safetensors(&optimizer)
+            .with_context(|| format!("reading {}", optimizer.display()))?
+    } else {
+        Vec::new()
+    };
+    checkpoint::save(&dir, &model, &[], &state, &meta)?;
     Checkpoint::open(&dir)
 }

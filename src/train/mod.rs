@@ -8,6 +8,7 @@
 
 pub mod adapt;
 pub mod checkpoint;
+mod distill;
 pub mod evaluate;
 mod goals;
 mod group;

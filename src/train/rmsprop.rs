@@ -14,6 +14,8 @@ use tch::Tensor;
 pub struct RmsProp {
     params: Vec<(String, Tensor)>,
     square_avg: Vec<Tensor>,
+    /// Each parameter's learning rate as a share of the one `step` is given.
+    rate_shares: Vec<f64>,
     decay: f64,
     epsilon: f64,
 }
@@ -23,10 +25,23 @@ impl RmsProp {
     pub fn new(params: Vec<(String, Tensor)>, decay: f64, epsilon: f64) -> RmsProp {
         let square_avg = params.iter().map(|(_, p)| p.zeros_like()).collect();
         RmsProp {
+            rate_shares: vec![1.0; params.len()],
             params,
             square_avg,
             decay,
             epsilon,
+        }
+    }
+
+    /// Sets each parameter's share of the learning rate to `share(name)`. A parameter at 0
+    /// stops requiring gradients (no backward pass reaches it) but keeps its state, which
+    /// checkpoints still save.
+    pub fn share_rates(&mut self, share: impl Fn(&str) -> f64) {
+        for ((name, param), rate) in self.params.iter_mut().zip(&mut self.rate_shares) {
+            *rate = share(name);
+            if *rate == 0.0 {
+                let _ = param.set_requires_grad(false);
+            }
         }
     }
 
@@ -71,9 +86,10 @@ impl RmsProp {
             return;
         }
         tch::no_grad(|| {
-            for ((_, param), ms) in self.params.iter_mut().zip(self.square_avg.iter_mut()) {
+            let parameters = self.params.iter_mut().zip(self.square_avg.iter_mut());
+            for (((_, param), ms), &share) in parameters.zip(&self.rate_shares) {
                 let grad = param.grad();
-                if !grad.defined() {
+                if !grad.defined() || share == 0.0 {
                     continue;
                 }
                 // In place where libtorch allows: this runs for every parameter at every
@@ -83,7 +99,7 @@ impl RmsProp {
                 // p + g / (−sqrt(ms + ε) / lr) = p − lr·g / sqrt(ms + ε)
                 let mut denominator = ms.g_add_scalar(self.epsilon);
                 let _ = denominator.sqrt_();
-                let _ = denominator.g_mul_scalar_(-1.0 / learning_rate);
+                let _ = denominator.g_mul_scalar_(-1.0 / (learning_rate * share));
                 let _ = param.addcdiv_(&grad, &denominator);
             }
         });
@@ -137,5 +153,39 @@ mod tests {
         // ms = 0.01 * 0.0001 = 1e-6; update = 0.01 / sqrt(1e-6 + 0.1)
         let expected = 1.0 - 0.01 / (1e-6f64 + 0.1).sqrt();
         assert!((p.double_value(&[0]) - expected).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_share_of_the_rate_scales_the_step_and_zero_freezes() {
+        let params: Vec<(String, Tensor)> = ["full", "half", "frozen"]
+            .iter()
+            .map(|name| {
+                let p = Tensor::from_slice(&[1.0f32]).set_requires_grad(true);
+                (name.to_string(), p)
+            })
+            .collect();
+        let shared = params
+            .iter()
+            .map(|(n, p)| (n.clone(), p.shallow_clone()))
+            .collect();
+        let mut opt = RmsProp::new(shared, 0.99, 1e-5);
+        opt.share_rates(|name| match name {
+            "full" => 1.0,
+            "half" => 0.5,
+            _ => 0.0,
+        });
+        assert!(!params[2].1.requires_grad());
+        let loss = params
+            .iter()
+            .map(|(_, p)| p * 3.0)
+            .fold(Tensor::zeros([1], tch::kind::FLOAT_CPU), |a, b| a + b)
+            .sum(tch::Kind::Float);
+        loss.backward();
+        opt.step(0.01);
+        let moved = |i: usize| 1.0 - params[i].1.double_value(&[0]);
+        assert!(moved(0) > 0.0);
+        assert!((moved(1) - moved(0) / 2.0).abs() < 1e-6);
+        assert_eq!(moved(2), 0.0);
+        assert_eq!(opt.state().len(), 3, "a frozen parameter keeps its state");
     }
 }

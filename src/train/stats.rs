@@ -11,7 +11,8 @@ use crate::env::EpisodeEnd;
 /// Episodes the moving-window metrics average over.
 const METRIC_WINDOW: usize = 200;
 
-/// Sums of one update's minibatch losses; ψ and pose are absent when the run has no such head.
+/// Sums of one update's minibatch losses; ψ, pose and distillation are absent when the run has
+/// no such term.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub(crate) struct LossSums {
     pub(crate) count: f64,
@@ -19,6 +20,7 @@ pub(crate) struct LossSums {
     pub(crate) value: f64,
     pub(crate) psi: Option<f64>,
     pub(crate) pose: Option<f64>,
+    pub(crate) distillation: Option<f64>,
     pub(crate) entropy: f64,
     pub(crate) grad_norm: f64,
 }
@@ -29,6 +31,7 @@ pub(crate) struct MinibatchLosses<'a> {
     pub(crate) value: &'a Tensor,
     pub(crate) psi: Option<&'a Tensor>,
     pub(crate) pose: Option<&'a Tensor>,
+    pub(crate) distillation: Option<&'a Tensor>,
     pub(crate) entropy: &'a Tensor,
     pub(crate) grad_norm: f64,
 }
@@ -43,6 +46,9 @@ impl LossSums {
         }
         if let Some(pose) = losses.pose {
             *self.pose.get_or_insert(0.0) += pose.double_value(&[]);
+        }
+        if let Some(distillation) = losses.distillation {
+            *self.distillation.get_or_insert(0.0) += distillation.double_value(&[]);
         }
         self.entropy += losses.entropy.double_value(&[]);
         self.grad_norm += losses.grad_norm;
@@ -59,6 +65,9 @@ impl LossSums {
         if let Some(pose) = other.pose {
             *self.pose.get_or_insert(0.0) += pose;
         }
+        if let Some(distillation) = other.distillation {
+            *self.distillation.get_or_insert(0.0) += distillation;
+        }
         self.entropy += other.entropy;
         self.grad_norm += other.grad_norm;
     }
@@ -73,6 +82,9 @@ impl LossSums {
         }
         if let Some(pose) = self.pose {
             m.insert("pose_loss".into(), pose / n);
+        }
+        if let Some(distillation) = self.distillation {
+            m.insert("distillation_loss".into(), distillation / n);
         }
         m.insert("entropy".into(), self.entropy / n);
         m.insert("grad_norm".into(), self.grad_norm / n);

@@ -26,6 +26,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
 use super::checkpoint::{self, Checkpoint};
+use super::distill::{Teacher, TeacherTargets};
 use super::goals::RolloutGoals;
 use super::group::{Aborted, Group};
 use super::phi_cache::PhiCache;
@@ -33,12 +34,12 @@ use super::pose::PoseHeads;
 use super::progress::Progress;
 use super::rmsprop::RmsProp;
 use super::rollout::{self, RolloutBuffers};
-use super::rooms::{House, Room};
+use super::rooms::{known_rooms, House, Room};
 use super::stats::{LossSums, MinibatchLosses, TrainingStats};
 use super::Stopped;
 use crate::env::{EnvConfig, EpisodeEnd, NavEnv, SceneFrames, VecNavEnv};
-use crate::nets::model::{FrameBank, ACTOR_CRITIC, REPR, REWARD};
-use crate::nets::{HausrModel, RewardNet, ACTIONS, STACK};
+use crate::nets::model::{branch_source, FrameBank, ACTOR_CRITIC, REPR, REWARD};
+use crate::nets::{room_branch_name, HausrModel, RewardNet, ACTIONS, STACK};
 use crate::scene::Scene;
 use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method, ProgressReport};
 
@@ -219,6 +220,12 @@ struct Plan {
     inherited: Option<CheckpointMeta>,
     /// What adapting to new rooms measured, kept in every checkpoint's metrics.
     adaptation: BTreeMap<String, f64>,
+    /// Variable-name prefixes of the branches of rooms new to the trained checkpoint the job
+    /// fine-tunes (also when it resumes); empty for any other job.
+    new_branches: Vec<String>,
+    /// The weights of the trained checkpoint whose policy teaches the rehearsal agents'
+    /// samples (see `distill`), when the job rehearses and distils.
+    teacher_weights: Option<PathBuf>,
 }
 
 impl Plan {
@@ -261,6 +268,12 @@ impl Plan {
         };
         let resume = Checkpoint::open_if_present(out)?
             .filter(|c| c.meta.kind == kind && !c.meta.is_finished());
+        // The rooms of the trained checkpoint a fine-tune starts from, also when it resumes.
+        let init_trained = init_checkpoint
+            .as_ref()
+            .filter(|c| c.meta.kind != JobKind::Pretrain);
+        let init_known = init_trained.map(|c| known_rooms(&c.meta));
+        let init_weights = init_trained.map(Checkpoint::weights_path);
         let start = match (resume, init_checkpoint) {
             (Some(own), _) => Start::Resume(own),
             (None, Some(c)) if c.meta.kind == JobKind::Pretrain => Start::Pretrained(c),
@@ -296,6 +309,17 @@ impl Plan {
             }
         }
         let held_out = house.held_out();
+        let new_branches: Vec<String> = match &init_known {
+            Some(known) if house.branches => house
+                .rooms
+                .iter()
+                .filter(|p| !known.iter().any(|r| r.key == p.room.key))
+                .map(|p| format!("{ACTOR_CRITIC}.rooms.{}.", room_branch_name(&p.room.key)))
+                .collect(),
+            _ => Vec::new(),
+        };
+        // With the layers the known rooms use frozen, rehearsing them would change nothing.
+        let frozen = !new_branches.is_empty() && config.rooms.shared_layers_rate == 0.0;
         // The cap keeps an agent per goal of the job's rooms; the rehearsed rooms, whose
         // agents are a share, count as one goal.
         let rehearsing = usize::from(!rehearsal_goals.is_empty());
@@ -303,11 +327,12 @@ impl Plan {
         let job_agents = config.run.agents - auxiliary_agents;
         // At least one agent each for the new rooms and the rehearsed ones, when there are two.
         let share = config.rooms.rehearsal_share;
-        let rehearsal_agents = if rehearsal_goals.is_empty() || job_agents < 2 || share == 0.0 {
-            0
-        } else {
-            ((job_agents as f64 * share).round() as usize).clamp(1, job_agents - 1)
-        };
+        let rehearsal_agents =
+            if rehearsal_goals.is_empty() || job_agents < 2 || share == 0.0 || frozen {
+                0
+            } else {
+                ((job_agents as f64 * share).round() as usize).clamp(1, job_agents - 1)
+            };
         let auxiliary_pool: Vec<usize> = (0..scene.len())
             .filter(|&g| !house.rooms[house.room_of(g)].rehearsed)
             .filter(|g| !held_out.contains(g) && !scene.start_states(*g).is_empty())
@@ -348,8 +373,11 @@ impl Plan {
                 .collect(),
             _ => BTreeMap::new(),
         };
+        let distils = rehearsal_agents > 0 && config.rooms.rehearsal_distillation > 0.0;
         Ok(Plan {
             adaptation,
+            new_branches,
+            teacher_weights: init_weights.filter(|_| distils),
             house,
             scene,
             goals,
@@ -410,6 +438,12 @@ impl Plan {
     /// them, a rehearsed room's); the rest chase auxiliary goals.
     fn is_job_agent(&self, agent: usize) -> bool {
         agent < self.config.run.agents - self.auxiliary_agents
+    }
+
+    /// Whether agent `agent` (a global index) chases the rehearsed rooms' goals.
+    fn is_rehearsal_agent(&self, agent: usize) -> bool {
+        let job_agents = self.config.run.agents - self.auxiliary_agents;
+        (job_agents - self.rehearsal_agents..job_agents).contains(&agent)
     }
 
     /// The goal agent `agent` starts with: the job's goals round-robin, the rehearsed rooms'
@@ -538,6 +572,8 @@ struct Batch {
     value_advantage_scale: f64,
     psi_advantage_scale: Option<f64>,
     rollout_goals: usize,
+    /// The checkpoint's policy on the rehearsal agents' samples, when the job distils.
+    teacher: Option<TeacherTargets>,
 }
 
 /// One learner's training loop and everything it mutates. Alone, or as the lead of a group,
@@ -552,6 +588,10 @@ struct Trainer<'a> {
     optimizers: Optimizers,
     pose_heads: Option<PoseHeads>,
     phi_cache: PhiCache,
+    /// The checkpoint's policy, frozen, when the job distils it into its rehearsal.
+    teacher: Option<Teacher>,
+    /// Per local agent: whether it rehearses a known room.
+    rehearsing: Vec<bool>,
     /// Global indices of this learner's agents, one per environment.
     agents: Vec<usize>,
     envs: VecNavEnv,
@@ -592,18 +632,17 @@ impl<'a> Trainer<'a> {
             device,
             &plan.branch_keys(),
         );
+        let mut added = Vec::new();
         match &plan.start {
             Start::Resume(c) => model.load(&c.weights_path())?,
-            Start::Trained(c) => {
-                model.load_adding_rooms(&c.weights_path())?;
-            }
+            Start::Trained(c) => added = model.load_adding_rooms(&c.weights_path())?,
             Start::Pretrained(c) => {
                 model.load_groups(&c.weights_path(), &[REPR, REWARD])?;
                 model.init_siamese_from_encoder();
             }
             Start::Fresh => {}
         }
-        let (optimizers, pose_heads) = Self::optimizers(plan, &model, device);
+        let (optimizers, pose_heads) = Self::optimizers(plan, &model, &added, device);
         let (steps, updates) = match &plan.start {
             Start::Resume(c) => (c.meta.steps, c.meta.updates),
             _ => (0, 0),
@@ -626,6 +665,17 @@ impl<'a> Trainer<'a> {
         }
         let (t_max, local_agents) = (config.update.t_max, agents.len());
         let independent = agents.iter().map(|&a| plan.is_independent(a)).collect();
+        let rehearsing = agents.iter().map(|&a| plan.is_rehearsal_agent(a)).collect();
+        let teacher = match &plan.teacher_weights {
+            Some(weights) => Some(Teacher::new(
+                weights,
+                &config.net,
+                config.run.resolution,
+                &plan.branch_keys(),
+                device,
+            )?),
+            None => None,
+        };
         Ok(Trainer {
             plan,
             config,
@@ -633,6 +683,8 @@ impl<'a> Trainer<'a> {
             device,
             bank,
             phi_cache: PhiCache::new(config.net.feature_dim, device),
+            teacher,
+            rehearsing,
             model,
             optimizers,
             pose_heads,
@@ -668,10 +720,12 @@ impl<'a> Trainer<'a> {
     }
 
     /// The optimizers (and pose heads), with the state of the checkpoint the run starts from
-    /// when it has one of the same shapes.
+    /// when it has one of the same shapes. The `added` room branches, which start as copies of
+    /// the scene-independent branch, start from its optimizer state too.
     fn optimizers(
         plan: &Plan,
         model: &HausrModel,
+        added: &[String],
         device: Device,
     ) -> (Optimizers, Option<PoseHeads>) {
         let update = &plan.config.update;
@@ -688,7 +742,19 @@ impl<'a> Trainer<'a> {
                 !frozen
             });
         }
-        let actor_critic = rmsprop(ac_parameters);
+        let mut actor_critic = rmsprop(ac_parameters);
+        if !plan.new_branches.is_empty() {
+            let share = plan.config.rooms.shared_layers_rate;
+            let own = format!("{ACTOR_CRITIC}.scene.");
+            actor_critic.share_rates(|name| {
+                let new = plan.new_branches.iter().any(|b| name.starts_with(b));
+                if new || name.starts_with(&own) {
+                    1.0
+                } else {
+                    share
+                }
+            });
+        }
         let reward = rmsprop(model.group(REWARD));
         let net = &plan.config.net;
         let pose_heads = plan
@@ -704,7 +770,16 @@ impl<'a> Trainer<'a> {
             Start::Pretrained(c) => Some(c.optimizer_path()).filter(|p| p.is_file()),
             Start::Fresh => None,
         };
-        if let Some(Ok(saved)) = saved.map(Tensor::read_safetensors) {
+        if let Some(Ok(mut saved)) = saved.map(Tensor::read_safetensors) {
+            let aliases: Vec<(String, Tensor)> = added
+                .iter()
+                .filter_map(|name| {
+                    let source = format!("rmsprop.{}", branch_source(name)?);
+                    let (_, state) = saved.iter().find(|(n, _)| *n == source)?;
+                    Some((format!("rmsprop.{name}"), state.shallow_clone()))
+                })
+                .collect();
+            saved.extend(aliases);
             optimizers.actor_critic.load_state(&saved);
             optimizers.reward.load_state(&saved);
             if let (Some(heads), Some(optimizer)) = (&pose_heads, optimizers.pose.as_mut()) {
@@ -923,9 +998,16 @@ impl<'a> Trainer<'a> {
                 &mut ended,
             );
             for episode in &ended[ended_before..] {
-                if !self.plan.is_job_agent(self.agents[episode.env]) {
+                let agent = self.agents[episode.env];
+                if !self.plan.is_job_agent(agent) {
                     let goal = draw(&mut self.goal_rng, &self.plan.auxiliary_pool);
                     let env = self.plan.auxiliary_env(goal, self.env_config);
+                    self.envs.replace(episode.env, env);
+                } else if self.rehearsing[episode.env] {
+                    // A few agents rehearse every known goal, one episode at a time.
+                    let goal = draw(&mut self.goal_rng, &self.plan.rehearsal_goals);
+                    let env = NavEnv::new(self.plan.scene.clone(), goal, self.env_config)
+                        .expect("rehearsed goals are states of the house");
                     self.envs.replace(episode.env, env);
                 }
             }
@@ -1061,9 +1143,25 @@ impl<'a> Trainer<'a> {
         } else {
             advantages
         };
+        let stacks = Tensor::from_slice(&buffers.stacks).reshape([size, STACK]);
+        let teacher = self.teacher.as_ref().map(|teacher| {
+            // Samples are laid out step by step, every local agent within a step.
+            let rehearsed: Vec<bool> = (0..size as usize)
+                .map(|i| self.rehearsing[i % agents])
+                .collect();
+            teacher.targets(
+                &self.bank,
+                &stacks,
+                &goal_stacks,
+                &slots,
+                &self.routes,
+                &rehearsed,
+            )
+        });
         Ok(Batch {
+            teacher,
             size,
-            stacks: Tensor::from_slice(&buffers.stacks).reshape([size, STACK]),
+            stacks,
             actions: Tensor::from_slice(&buffers.actions).to_device(device),
             old_log_probs: rollout.old_log_probs.reshape([size]),
             advantages,
@@ -1232,6 +1330,13 @@ impl<'a> Trainer<'a> {
         if let Some(pose_loss) = &pose_loss {
             loss += pose_loss;
         }
+        let distillation = batch
+            .teacher
+            .as_ref()
+            .map(|teacher| teacher.loss(&index_device, &log_probs));
+        if let Some(distillation) = &distillation {
+            loss += distillation * config.rooms.rehearsal_distillation;
+        }
         let optimizers = &mut self.optimizers;
         optimizers.actor_critic.zero_grad();
         if let Some(optimizer) = optimizers.pose.as_mut() {
@@ -1253,6 +1358,7 @@ impl<'a> Trainer<'a> {
             value: &value_loss,
             psi: psi_loss.as_ref(),
             pose: pose_loss.as_ref(),
+            distillation: distillation.as_ref(),
             entropy: &entropy,
             grad_norm,
         });
