@@ -154,7 +154,7 @@ impl JobQueue {
         let load = self.load_beside(&job.config, active);
         job.expected_seconds = self
             .rates
-            .estimate_when_ready(job.kind, &job.config, job.goals.len(), load)
+            .estimate_when_ready(job.kind, &job.config, job.goal_count(), load)
             .await;
         let record = self.store.insert_job(job).await?;
         self.events.publish(JobEvent::status(&record));

@@ -600,3 +600,35 @@ async fn jobs_running_at_once_never_ask_for_more_cores_than_the_pool_has() {
         );
     }
 }
+
+#[tokio::test]
+async fn the_estimate_at_submission_counts_every_rooms_goals() {
+    let h = Harness::new().await;
+    let rates = Arc::new(RateBook::new(false));
+    let config = JobConfig::default();
+    // One goal's episodes took ten seconds, so each goal's take ten.
+    rates.observe(JobKind::Evaluate, &config, 1, Duration::from_secs(10));
+    let queue = JobQueue::with_rates(h.store.clone(), rates, (1, 1));
+    let room = |goals: Vec<usize>| crate::store::jobs::JobRoom {
+        scene: h.scene,
+        name: "two-states".into(),
+        goals,
+        held_out_goals: Vec::new(),
+    };
+    let job = NewJob {
+        kind: JobKind::Evaluate,
+        scene: h.scene,
+        goals: vec![1],
+        rooms: vec![room(vec![1]), room(vec![0, 1])],
+        checkpoint: None,
+        config,
+        expected_seconds: None,
+    };
+    assert_eq!(job.goal_count(), 3);
+    let record = queue.submit(job).await.unwrap();
+    let expected = record.expected_seconds.expect("a rate was observed");
+    assert!(
+        (expected - 30.0).abs() < 1e-9,
+        "three goals over two rooms at ten seconds each, not the first room's one: {expected}"
+    );
+}

@@ -193,6 +193,18 @@ pub struct NewJob {
     pub expected_seconds: Option<f64>,
 }
 
+impl NewJob {
+    /// Goals over all its rooms (its first room's alone when it lists none): what a job's
+    /// budget counts, the same count its worker records the job's rate with.
+    pub fn goal_count(&self) -> usize {
+        if self.rooms.is_empty() {
+            self.goals.len()
+        } else {
+            self.rooms.iter().map(|r| r.goals.len()).sum()
+        }
+    }
+}
+
 /// One point of a job's metric series.
 #[derive(Debug, Clone, Serialize)]
 pub struct MetricPoint {
