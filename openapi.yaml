@@ -495,6 +495,25 @@ paths:
         '500': { $ref: '#/components/responses/Internal' }
         '503': { $ref: '#/components/responses/Unavailable' }
 
+  /checkpoints/{id}/evaluations:
+    parameters:
+      - $ref: '#/components/parameters/CheckpointId'
+    get:
+      tags: [checkpoints]
+      operationId: listCheckpointEvaluations
+      summary: Every evaluation of the checkpoint, newest first.
+      description: A checkpoint of several rooms is evaluated in each room by its own evaluate job (and in rooms it never saw, zero-shot); each report's `room` and `room_known` say which. An empty list when none has run yet.
+      responses:
+        '200':
+          description: The evaluations.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/EvaluationList' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
   /act:
     post:
       tags: [act]
@@ -1176,6 +1195,13 @@ components:
               type: array
               items: { $ref: '#/components/schemas/GoalEvaluation' }
         created_at: { $ref: '#/components/schemas/Timestamp' }
+    EvaluationList:
+      type: object
+      required: [evaluations]
+      properties:
+        evaluations:
+          type: array
+          items: { $ref: '#/components/schemas/Evaluation' }
 
     ActRequest:
       type: object

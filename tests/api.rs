@@ -1676,6 +1676,42 @@ async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
             .collect();
         assert_eq!(json!(evaluated), goals);
     }
+    // Every evaluation stays readable, one per room, newest first: the web page's table.
+    let all: Value = server
+        .get(&format!("/checkpoints/{trained}/evaluations"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let rooms_evaluated: Vec<(&Value, &Value)> = all["evaluations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (&e["report"]["room"], &e["report"]["room_known"]))
+        .collect();
+    assert_eq!(
+        rooms_evaluated,
+        [
+            (&json!(c), &json!(false)),
+            (&json!(b), &json!(true)),
+            (&json!(a), &json!(true))
+        ],
+        "{all}"
+    );
+    let none: Value = server
+        .get(&format!("/checkpoints/{pretrained}/evaluations"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(none, json!({"evaluations": []}));
+    assert_eq!(
+        server
+            .get(&format!("/checkpoints/{missing}/evaluations"))
+            .await
+            .status(),
+        StatusCode::NOT_FOUND
+    );
 
     // /act in each room, through its branch; in a room never seen, zero-shot.
     let raw = base64::engine::general_purpose::STANDARD.encode(vec![90u8; 4 * 36 * 36]);

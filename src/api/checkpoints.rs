@@ -1,5 +1,5 @@
 //! `/checkpoints`: list, describe (metadata and lineage), download weights, read the latest
-//! evaluation.
+//! evaluation or all of them.
 
 use axum::extract::{Path, Request, State};
 use axum::http::{header, HeaderValue};
@@ -28,6 +28,7 @@ pub fn router() -> Routes {
         .route("/checkpoints/{id}", get(get_checkpoint))
         .route("/checkpoints/{id}/weights", get(checkpoint_weights))
         .route("/checkpoints/{id}/evaluation", get(checkpoint_evaluation))
+        .route("/checkpoints/{id}/evaluations", get(checkpoint_evaluations))
 }
 
 #[derive(Deserialize)]
@@ -180,4 +181,22 @@ async fn checkpoint_evaluation(
                 "checkpoint {id} has not been evaluated yet (queue an evaluate job)"
             ))
         })
+}
+
+#[derive(Serialize)]
+struct EvaluationList {
+    evaluations: Vec<EvaluationRecord>,
+}
+
+/// Every evaluation of the checkpoint, newest first: one per room for a checkpoint evaluated in
+/// several (an empty list when none ran yet).
+async fn checkpoint_evaluations(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<EvaluationList>, ApiError> {
+    let id = parse_id("checkpoint", &id)?;
+    state.store.checkpoint(id).await?;
+    Ok(Json(EvaluationList {
+        evaluations: state.store.evaluations(id).await?,
+    }))
 }

@@ -257,6 +257,17 @@ impl Store {
         .await?)
     }
 
+    /// Every evaluation of a checkpoint, newest first (a checkpoint of several rooms is
+    /// evaluated in each separately).
+    pub async fn evaluations(&self, checkpoint: Id) -> Result<Vec<EvaluationRecord>, StoreError> {
+        Ok(
+            sqlx::query_as("SELECT * FROM evaluations WHERE checkpoint_id = $1 ORDER BY seq DESC")
+                .bind(checkpoint)
+                .fetch_all(self.pool())
+                .await?,
+        )
+    }
+
     /// The newest evaluation of a checkpoint.
     pub async fn latest_evaluation(
         &self,
