@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 
 use common::process::{Process, Spawn};
 use hausr::scene::render::{generate, RenderOptions};
+use hausr::scene::Scene;
 use serde_json::{json, Value};
 use webdriver::{Browser, ENTER};
 
@@ -368,11 +369,21 @@ fn start_browser(chromium: &Path, driver: &Path, shots: &Path, base: &str, log: 
     page
 }
 
+/// One browser tour at a time: each runs a server with jobs, and CI has two cores.
+static ONE_TOUR_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_tour_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_TOUR_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 #[test]
 fn the_web_page_in_a_real_browser() {
     let Some((chromium, driver)) = browser_binaries() else {
         return;
     };
+    let _alone = one_tour_at_a_time();
     let shots = screenshot_dir();
     let files = tempfile::tempdir().unwrap();
     let (zip, goal_png) = tiny_files(files.path());
@@ -793,4 +804,222 @@ fn the_web_page_in_a_real_browser() {
     page.assert_no_console_errors("the token flow");
     drop(page);
     guarded.stop();
+}
+
+/// A generated room (`--layout random --seed SEED`) at 64×48, as a native zip file.
+fn random_room_file(dir: &Path, seed: u64) -> PathBuf {
+    let options = RenderOptions {
+        width: 64,
+        height: 48,
+        seed,
+        ..RenderOptions::default()
+    };
+    let scene: Scene = generate("random", &options).expect("a random room renders");
+    let zip = dir.join(format!("room-{seed}.zip"));
+    scene.save(&zip).expect("the scene saves");
+    zip
+}
+
+/// The page's text in the cell `figure` of the room row of `room`.
+fn room_cell(page: &Page, room: &str, figure: &str) -> String {
+    page.js(
+        "const c = document.querySelector(`tr.room-row[data-room='${arguments[0]}'] td[data-figure='${arguments[1]}']`); return c ? c.textContent : null;",
+        vec![json!(room), json!(figure)],
+    )
+    .as_str()
+    .unwrap_or_else(|| panic!("room {room} has a {figure} cell"))
+    .to_owned()
+}
+
+fn percent(fraction: &Value) -> String {
+    format!("{}%", (fraction.as_f64().unwrap() * 100.0).round())
+}
+
+#[test]
+fn a_multi_room_job_page_shows_each_room_evaluated_and_a_finetune_beside_scratch() {
+    let Some((chromium, driver)) = browser_binaries() else {
+        return;
+    };
+    let _alone = one_tour_at_a_time();
+    let shots = screenshot_dir();
+    let files = tempfile::tempdir().unwrap();
+    let (tiny, _) = tiny_files(files.path());
+    let server = Server::start(2, None);
+    let a = server.upload_scene(&tiny);
+    let b = server.upload_scene(&random_room_file(files.path(), 3));
+    let c = server.upload_scene(&random_room_file(files.path(), 5));
+    // Short episodes, so that every room reports its figures within a few hundred frames.
+    let training = |steps: u64| {
+        quick(
+            json!({"steps": steps, "max_steps": 30, "held_out_goals": [],
+        "adaptation_transitions": 200, "adaptation_updates": 10}),
+        )
+    };
+    let pretraining = quick(json!({"steps": 300, "batch_size": 32, "held_out_goals": []}));
+    let evaluating = json!({"episodes": 2, "max_steps": 20, "device": "cpu", "threads": 1});
+
+    // Two rooms trained together, and, beside them, room c trained from scratch.
+    let rooms = json!([{"scene": a, "goals": [3, 10], "held_out_goals": [20]}, {"scene": b, "goals": [0, 5]}]);
+    let pretrain =
+        server.submit(json!({"kind": "pretrain", "scenes": rooms, "config": pretraining}));
+    let pretrain_c = server.submit(json!({"kind": "pretrain", "scenes": [{"scene": c, "goals": [0, 7]}], "config": pretraining}));
+    let pretrain = server.wait_job(
+        pretrain["id"].as_str().unwrap(),
+        "the two-room pretrain",
+        succeeded,
+    );
+    let two = server.submit(json!({"kind": "train", "checkpoint": pretrain["output_checkpoint"], "scenes": rooms, "config": training(640)}));
+    let pretrain_c = server.wait_job(
+        pretrain_c["id"].as_str().unwrap(),
+        "room c's pretrain",
+        succeeded,
+    );
+    let scratch = server.submit(
+        json!({"kind": "train", "checkpoint": pretrain_c["output_checkpoint"],
+        "scenes": [{"scene": c, "goals": [0, 7]}], "config": training(640)}),
+    );
+    let two = server.wait_job(
+        two["id"].as_str().unwrap(),
+        "the two-room training",
+        succeeded,
+    );
+    let trained = two["output_checkpoint"].as_str().unwrap().to_owned();
+
+    // Evaluated in room a (goal 20 held out there) and zero-shot in room c; room b not at all.
+    let in_a = server.submit(json!({"kind": "evaluate", "checkpoint": trained,
+        "scenes": [{"scene": a, "goals": [3, 10, 20]}], "config": evaluating}));
+    let in_c = server.submit(json!({"kind": "evaluate", "checkpoint": trained,
+        "scenes": [{"scene": c, "goals": [0, 7]}], "config": evaluating}));
+    let finetune = server.submit(json!({"kind": "finetune", "checkpoint": trained,
+        "scenes": [{"scene": c, "goals": [0, 7]}], "config": training(640)}));
+    server.wait_job(
+        in_a["id"].as_str().unwrap(),
+        "the evaluation in room a",
+        succeeded,
+    );
+    server.wait_job(
+        in_c["id"].as_str().unwrap(),
+        "the zero-shot evaluation",
+        succeeded,
+    );
+    let evaluations = server.get(&format!("/checkpoints/{trained}/evaluations"));
+    let report_in = |room: &str| {
+        evaluations["evaluations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["report"]["room"] == room)
+            .map(|e| e["report"].clone())
+            .unwrap_or_else(|| panic!("an evaluation in room {room}: {evaluations}"))
+    };
+    let (report_a, report_c) = (report_in(&a), report_in(&c));
+
+    let mut page = start_browser(
+        &chromium,
+        &driver,
+        &shots,
+        &server.url,
+        "chromedriver-rooms.log",
+    );
+    page.open(&format!("#/jobs/{}", two["id"].as_str().unwrap()));
+    page.element("table.rooms-table tr.room-row");
+    let rows = page.js(
+        "return [...document.querySelectorAll('tr.room-row')].map(r => [r.dataset.room, r.dataset.known, r.dataset.evaluated]);",
+        vec![],
+    );
+    assert_eq!(
+        rows,
+        json!([
+            [a, "true", "true"],
+            [b, "true", "false"],
+            [c, "false", "true"]
+        ]),
+        "the rooms it trained in, then the one it was evaluated in zero-shot"
+    );
+    assert_eq!(
+        room_cell(&page, &a, "trained-success"),
+        percent(&report_a["trained_mean"]["success_rate"])
+    );
+    assert_eq!(
+        room_cell(&page, &a, "held-out-success"),
+        percent(&report_a["unseen_mean"]["success_rate"])
+    );
+    assert_eq!(
+        room_cell(&page, &a, "random-trained-success"),
+        percent(&report_a["random_trained_mean"]["success_rate"])
+    );
+    assert_eq!(
+        room_cell(&page, &c, "trained-success"),
+        "—",
+        "zero-shot: no trained goal"
+    );
+    assert_eq!(
+        room_cell(&page, &c, "held-out-success"),
+        percent(&report_c["unseen_mean"]["success_rate"])
+    );
+    assert_ne!(room_cell(&page, &c, "random-held-out-spl"), "—");
+    // Room a's goals, one row each, behind its button.
+    let hidden = "return [...document.querySelectorAll(`tr.goal-row[data-room='${arguments[0]}']`)].filter(r => !r.hidden).map(r => [r.dataset.goal, r.dataset.trained]);";
+    assert_eq!(page.js(hidden, vec![json!(a)]), json!([]));
+    page.click(&format!(
+        "tr.room-row[data-room='{a}'] button[aria-expanded]"
+    ));
+    assert_eq!(
+        page.js(hidden, vec![json!(a)]),
+        json!([["3", "true"], ["10", "true"], ["20", "false"]])
+    );
+    page.shot("job-rooms");
+    page.assert_no_console_errors("a multi-room job's page");
+
+    // The finetune into room c, beside the from-scratch run there.
+    let scratch = server.wait_job(
+        scratch["id"].as_str().unwrap(),
+        "the from-scratch run",
+        succeeded,
+    );
+    let finetune_id = finetune["id"].as_str().unwrap().to_owned();
+    server.wait_job(&finetune_id, "the finetune", succeeded);
+    page.open(&format!("#/jobs/{finetune_id}"));
+    let link = page.wait(
+        "the from-scratch run named beside the finetune",
+        "const a = document.querySelector(`.scratch-comparison[data-room='${arguments[0]}'] a.scratch-job`); return a && a.dataset.job;",
+        vec![json!(c)],
+    );
+    assert_eq!(link, scratch["id"], "the newest train job in room c");
+    let curves = page.wait(
+        "both curves drawn",
+        "const f = [...document.querySelectorAll('.scratch-comparison figure[data-metric]')]; return f.length === 2 && f.every(x => x.dataset.seriesPoints) && f.map(x => [x.dataset.metric, x.dataset.seriesPoints]);",
+        vec![],
+    );
+    for (figure, metric) in curves
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(["success_rate", "spl"])
+    {
+        assert_eq!(figure[0], format!("{metric}@{c}"), "{curves}");
+        let counts: Vec<u64> = figure[1]
+            .as_str()
+            .unwrap()
+            .split(',')
+            .map(|n| n.parse().unwrap())
+            .collect();
+        assert_eq!(
+            counts.len(),
+            2,
+            "the finetune and the scratch run: {curves}"
+        );
+        assert!(counts.iter().all(|&n| n > 0), "both have points: {curves}");
+    }
+    // The finetune's own page lists the three rooms its checkpoint now knows.
+    page.element("table.rooms-table");
+    let known = page.js(
+        "return [...document.querySelectorAll('tr.room-row')].map(r => r.dataset.room);",
+        vec![],
+    );
+    assert_eq!(known, json!([a, b, c]));
+    page.shot("job-finetune-beside-scratch");
+    page.assert_no_console_errors("a finetune's page");
+    drop(page);
+    server.stop();
 }

@@ -47,11 +47,13 @@ function thin(points) {
 }
 
 /**
- * A line chart of [step, value] points. Returns { el, update(points) }; `update` redraws
- * (live series call it on each progress event).
+ * A line chart of [step, value] points. Returns { el, update(points), compare(series) };
+ * `update` redraws one line (live series call it on each progress event), `compare` draws
+ * several on the same axes, `series` being [{ name, points }] with the first the primary.
  */
 export function lineChart({ title, key, format = fmtNumber, xLabel = 'steps', fixedRange }) {
   const latest = h('span', { class: 'chart-latest' });
+  const legend = h('ul', { class: 'legend', hidden: true });
   const svg = s('svg', {
     viewBox: `0 0 ${W} ${H}`,
     class: 'line-chart',
@@ -62,11 +64,11 @@ export function lineChart({ title, key, format = fmtNumber, xLabel = 'steps', fi
   const figure = h(
     'figure',
     { class: 'chart', dataset: { metric: key } },
-    h('figcaption', {}, h('span', { class: 'chart-title' }, title), latest),
+    h('figcaption', {}, h('span', { class: 'chart-title' }, title), latest, legend),
     svg,
     empty,
   );
-  let data = [];
+  let lines = [{ name: title, points: [] }];
   let scale = null;
 
   const tip = s('g', { class: 'chart-tip', visibility: 'hidden' });
@@ -78,19 +80,23 @@ export function lineChart({ title, key, format = fmtNumber, xLabel = 'steps', fi
 
   function draw() {
     clear(svg);
-    const points = data.filter(([x, y]) => Number.isFinite(x) && Number.isFinite(y));
-    empty.hidden = points.length > 0;
-    svg.classList.toggle('is-empty', points.length === 0);
+    const finite = lines.map((line) => line.points.filter(([x, y]) => Number.isFinite(x) && Number.isFinite(y)));
+    const points = finite[0];
+    const everyPoint = finite.flat();
+    empty.hidden = everyPoint.length > 0;
+    svg.classList.toggle('is-empty', everyPoint.length === 0);
     figure.dataset.points = String(points.length);
-    if (!points.length) {
+    figure.dataset.seriesPoints = finite.map((line) => line.length).join(',');
+    if (!everyPoint.length) {
       latest.textContent = '';
       scale = null;
       return;
     }
-    const last = points[points.length - 1];
-    latest.textContent = format(last[1]);
-    const xs = points.map((p) => p[0]);
-    const ys = points.map((p) => p[1]);
+    // A compared line may have points before the primary one has any.
+    const last = points.length ? points[points.length - 1] : null;
+    latest.textContent = last ? format(last[1]) : '';
+    const xs = everyPoint.map((p) => p[0]);
+    const ys = everyPoint.map((p) => p[1]);
     const xMin = Math.min(...xs);
     const xMax = Math.max(...xs);
     const yr = fixedRange
@@ -122,18 +128,25 @@ export function lineChart({ title, key, format = fmtNumber, xLabel = 'steps', fi
     );
     svg.append(grid);
 
-    const drawn = thin(points);
-    if (drawn.length > 1) {
-      const d = drawn.map(([x, y], i) => `${i ? 'L' : 'M'}${px(x).toFixed(1)},${py(y).toFixed(1)}`).join('');
-      svg.append(s('path', { class: 'chart-line', d }));
+    // The primary line last, so that it is drawn over the others.
+    for (let index = finite.length - 1; index >= 0; index -= 1) {
+      const drawn = thin(finite[index]);
+      if (drawn.length > 1) {
+        const d = drawn.map(([x, y], i) => `${i ? 'L' : 'M'}${px(x).toFixed(1)},${py(y).toFixed(1)}`).join('');
+        svg.append(s('path', { class: `chart-line series-${index}`, d, dataset: { series: index } }));
+      }
+      const end = drawn[drawn.length - 1];
+      if (end) svg.append(s('circle', { class: `chart-last series-${index}`, cx: px(end[0]), cy: py(end[1]), r: 3 }));
     }
-    svg.append(s('circle', { class: 'chart-last', cx: px(last[0]), cy: py(last[1]), r: 3 }));
     svg.append(tip);
-    svg.setAttribute('aria-label', `${title} against ${xLabel}: ${points.length} points, latest ${format(last[1])} at step ${fmtNumber(last[0])}`);
+    svg.setAttribute(
+      'aria-label',
+      last ? `${title} against ${xLabel}: ${points.length} points, latest ${format(last[1])} at step ${fmtNumber(last[0])}` : `${title} against ${xLabel}: no points of its own yet`,
+    );
   }
 
   function showTip(event) {
-    if (!scale) return;
+    if (!scale || !scale.points.length) return;
     const matrix = svg.getScreenCTM();
     if (!matrix) return;
     const point = new DOMPoint(event.clientX, event.clientY).matrixTransform(matrix.inverse());
@@ -164,7 +177,14 @@ export function lineChart({ title, key, format = fmtNumber, xLabel = 'steps', fi
   return {
     el: figure,
     update(points) {
-      data = points;
+      lines = [{ name: title, points }];
+      legend.hidden = true;
+      draw();
+    },
+    compare(series) {
+      lines = series.length ? series : [{ name: title, points: [] }];
+      clear(legend).append(...lines.map((line, i) => h('li', {}, h('span', { class: `swatch series-${i}`, 'aria-hidden': 'true' }), line.name)));
+      legend.hidden = lines.length < 2;
       draw();
     },
   };

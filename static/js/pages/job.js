@@ -21,6 +21,8 @@ import {
 import { lineChart } from '../charts.js';
 import { scenesById, sceneLink, goalList, cancelButton, syncCancelButton, KIND_LABELS } from '../common.js';
 import { loadEvaluation, evaluationView } from '../evaluation.js';
+import { loadRoomEvaluations, roomEvaluationView } from '../room-evaluations.js';
+import { loadScratchComparisons, scratchComparisonView } from '../scratch-comparison.js';
 
 const METRICS = {
   episode_length: { title: 'Episode length' },
@@ -124,6 +126,8 @@ export async function render(root, ctx) {
   const moreCharts = h('div', { class: 'charts' });
   const moreDetails = h('details', { class: 'more-charts', hidden: true }, h('summary', {}, 'More metrics'), moreCharts);
   const evaluationBox = h('section', { class: 'panel', hidden: true, 'aria-labelledby': 'evaluation-heading' });
+  const roomsBox = h('section', { class: 'panel', hidden: true, 'aria-labelledby': 'rooms-heading' });
+  const comparisonBox = h('section', { class: 'panel', hidden: true, 'aria-labelledby': 'comparison-heading' });
   const configBox = h('pre', { class: 'config' });
 
   const sections = [
@@ -143,7 +147,7 @@ export async function render(root, ctx) {
       ),
     );
   }
-  sections.push(evaluationBox);
+  sections.push(comparisonBox, roomsBox, evaluationBox);
   sections.push(h('details', { class: 'panel' }, h('summary', {}, 'Configuration'), configBox));
   clear(root).append(...sections);
 
@@ -166,6 +170,42 @@ export async function render(root, ctx) {
     for (const key of [...extra].sort()) ensureChart(key, moreCharts);
     moreDetails.hidden = extra.size === 0;
     for (const [key, chart] of charts) chart.update(series.map((p) => [p.step, valueOf(p, key)]));
+    if (comparison) comparison.redraw(series);
+  }
+
+  // A finetune into a room new to its checkpoint: its curve there beside a from-scratch run's.
+  let comparison = null;
+  async function showComparison() {
+    try {
+      const comparisons = await loadScratchComparisons(job, ctx.signal);
+      if (!comparisons.length) return;
+      comparison = scratchComparisonView({ job, comparisons, scenes });
+      clear(comparisonBox).append(h('h2', { id: 'comparison-heading' }, 'Against training from scratch'), comparison.el);
+      comparisonBox.hidden = false;
+      comparison.redraw(series);
+    } catch (error) {
+      if (ctx.signal.aborted) return;
+      clear(comparisonBox).append(h('h2', { id: 'comparison-heading' }, 'Against training from scratch'), errorBox(error));
+      comparisonBox.hidden = false;
+    }
+  }
+
+  // A checkpoint of several rooms (this job's, or the one this evaluation ran): each room's
+  // figures from the evaluate jobs run on it.
+  async function showRoomEvaluations() {
+    const checkpointId = job.kind === 'evaluate' ? job.checkpoint : job.output_checkpoint;
+    if (!checkpointId || job.kind === 'pretrain') return;
+    if (job.kind !== 'evaluate' && job.status !== 'succeeded' && !(job.status === 'cancelled' && job.checkpoint_step)) return;
+    try {
+      const loaded = await loadRoomEvaluations(checkpointId, ctx.signal);
+      if (loaded.rooms.length < 2) return;
+      clear(roomsBox).append(h('h2', { id: 'rooms-heading' }, 'Evaluation per room'), roomEvaluationView({ ...loaded, scenes }));
+      roomsBox.hidden = false;
+    } catch (error) {
+      if (ctx.signal.aborted) return;
+      clear(roomsBox).append(h('h2', { id: 'rooms-heading' }, 'Evaluation per room'), errorBox(error));
+      roomsBox.hidden = false;
+    }
   }
 
   const live = {
@@ -289,6 +329,7 @@ export async function render(root, ctx) {
       // The live points stay.
     }
     showEvaluation();
+    showRoomEvaluations();
   }
 
   function follow() {
@@ -319,8 +360,12 @@ export async function render(root, ctx) {
 
   paint();
   drawCharts();
+  showComparison();
   if (isActive(job)) follow();
-  else showEvaluation();
+  else {
+    showEvaluation();
+    showRoomEvaluations();
+  }
 
   const clock = setInterval(() => {
     if (isActive(job)) tick();
