@@ -90,10 +90,9 @@ function roomRow({ key, name, known, evaluation, scenes, newEvaluation }) {
       pair(report.random_unseen_mean, 'random-held-out'),
       h(
         'td',
-        {},
+        { class: 'evaluated-by' },
         evaluation.job ? h('a', { href: `#/jobs/${evaluation.job}` }, `job ${shortId(evaluation.job)}`) : 'an evaluation',
-        ' · ',
-        timeElement(evaluation.created_at),
+        h('span', { class: 'muted' }, timeElement(evaluation.created_at)),
       ),
     ),
     ...rows,

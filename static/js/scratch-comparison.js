@@ -24,10 +24,13 @@ async function newRooms(job, signal) {
   return (job.scenes || []).map((r) => r.scene).filter((room) => !known.has(room));
 }
 
-/** The newest train or baseline job in `room` that has reported, else null. */
+// A job in these states has a curve to show (a failed one's may stop anywhere).
+const HAS_CURVE = new Set(['running', 'succeeded', 'cancelled']);
+
+/** The newest train or baseline job in `room` with a curve, else null. */
 async function newestFromScratch(room, signal) {
   const { jobs } = await getJSON(`/jobs?scene=${room}&limit=1000`, { signal });
-  return jobs.find((j) => FROM_SCRATCH.has(j.kind) && j.status !== 'queued' && (j.scenes || []).some((r) => r.scene === room)) || null;
+  return jobs.find((j) => FROM_SCRATCH.has(j.kind) && HAS_CURVE.has(j.status) && (j.scenes || []).some((r) => r.scene === room)) || null;
 }
 
 /**
