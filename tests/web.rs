@@ -969,6 +969,16 @@ fn a_multi_room_job_page_shows_each_room_evaluated_and_a_finetune_beside_scratch
         json!([["3", "true"], ["10", "true"], ["20", "false"]])
     );
     page.shot("job-rooms");
+    // An evaluation's page shows the same table for its checkpoint.
+    page.open(&format!("#/jobs/{}", in_a["id"].as_str().unwrap()));
+    page.element("table.rooms-table tr.room-row");
+    assert_eq!(
+        page.js(
+            "return [...document.querySelectorAll('tr.room-row')].map(r => r.dataset.room);",
+            vec![]
+        ),
+        json!([a, b, c])
+    );
     page.assert_no_console_errors("a multi-room job's page");
 
     // The finetune into room c, beside the from-scratch run there.
