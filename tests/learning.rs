@@ -486,6 +486,10 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
             steps: 6_400,
             ..config.run.clone()
         },
+        rooms: hausr::spec::RoomsConfig {
+            rehearsal_distillation: 1.0,
+            ..config.rooms.clone()
+        },
         ..config.clone()
     };
     let out = dir.path().join("finetune");
@@ -507,6 +511,19 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
         grown.metrics.contains_key("adaptation_reward_loss"),
         "{:?}",
         grown.metrics.keys()
+    );
+    // Few agents rehearse, but over the run they visit every known room.
+    for key in ["success_rate@a", "success_rate@b", "success_rate@c"] {
+        assert!(
+            grown.metrics.contains_key(key),
+            "{key} missing: {:?}",
+            grown.metrics.keys()
+        );
+    }
+    let distillation = grown.metrics["distillation_loss"];
+    assert!(
+        distillation.is_finite() && distillation >= 0.0,
+        "a KL divergence: {distillation}"
     );
     assert!(
         !out.join("adapted").exists(),

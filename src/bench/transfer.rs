@@ -141,7 +141,7 @@ impl TransferBench {
         let started = Instant::now();
         train::pretrain_rooms(
             &self.rooms,
-            &pretrain_config,
+            pretrain_config,
             &dir.join("house-pretrain"),
             &mut train::NoProgress,
         )?;

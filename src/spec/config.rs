@@ -257,7 +257,7 @@ impl Default for RoomsConfig {
             adaptation_transitions: 4_000,
             adaptation_updates: 400,
             shared_layers_rate: 1.0,
-            rehearsal_distillation: 0.0,
+            rehearsal_distillation: 1.0,
         }
     }
 }
