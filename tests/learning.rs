@@ -613,3 +613,45 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
         "the new room's branch did not learn"
     );
 }
+
+#[test]
+fn every_goal_is_chased_when_the_goals_outnumber_the_agents() {
+    let _serial = one_at_a_time();
+    let room = |key: &str, seed: u64, goals: Vec<usize>| {
+        let options = RenderOptions {
+            width: 64,
+            height: 48,
+            seed,
+            ..RenderOptions::default()
+        };
+        train::Room::new(key, Arc::new(generate("tiny", &options).unwrap()), goals)
+    };
+    // Four agents for five goals: the last goal, room b's only one, has no agent of its own.
+    let (a, b) = (room("a", 0, vec![3, 10, 20, 30]), room("b", 7, vec![25]));
+    let base = config();
+    let config = JobConfig {
+        run: RunConfig {
+            agents: 4,
+            steps: 8_000,
+            checkpoint_every: 1_000_000,
+            ..base.run.clone()
+        },
+        ..base.clone()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let meta = train::train_rooms(
+        &[a, b],
+        &[],
+        Method::Baseline,
+        &config,
+        None,
+        &dir.path().join("out"),
+        &mut NoProgress,
+    )
+    .unwrap();
+    assert!(
+        meta.metrics.contains_key("success_rate@b"),
+        "no episode chased room b's goal: {:?}",
+        meta.metrics.keys()
+    );
+}

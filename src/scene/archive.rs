@@ -434,166 +434,46 @@ fn manifest_root(source: &str, entries: &Entries) -> Result<String, SceneError> 
     }
 }
 
+/// Where a manifest's errors point: the archive, and the manifest inside it.
+struct ManifestPlace<'a> {
+    source: &'a str,
+    /// The folder the manifest sits in (empty, or ending in `/`).
+    root: String,
+    name: String,
+}
+
+impl ManifestPlace<'_> {
+    fn field(&self, path: &str) -> String {
+        format!("{}: {path}", self.name)
+    }
+
+    fn invalid(&self, path: &str, state: Option<usize>, reason: String) -> SceneError {
+        SceneError::invalid(self.source, self.field(path), state, reason)
+    }
+}
+
 fn scene_from_entries(
     source: &str,
     entries: &Entries,
     limits: &Limits,
 ) -> Result<Scene, SceneError> {
     let root = manifest_root(source, entries)?;
-    let manifest_name = format!("{root}{MANIFEST}");
-    let field = |path: &str| format!("{manifest_name}: {path}");
-    let invalid = |path: &str, state: Option<usize>, reason: String| {
-        SceneError::invalid(source, field(path), state, reason)
+    let place = ManifestPlace {
+        source,
+        name: format!("{root}{MANIFEST}"),
+        root,
     };
-
-    let value: serde_json::Value =
-        serde_json::from_slice(&entries[&manifest_name]).map_err(|e| {
-            SceneError::invalid(source, &manifest_name, None, format!("not valid JSON: {e}"))
-        })?;
-    // Checked before the full parse so that a newer manifest is reported as such, not as a
-    // list of unknown fields.
-    match value.get("format").and_then(|f| f.as_str()) {
-        Some(FORMAT) => {}
-        other => {
-            return Err(invalid(
-                "format",
-                None,
-                format!("{other:?}, expected \"{FORMAT}\": not a hausr scene manifest"),
-            ))
-        }
-    }
-    if let Some(version) = value.get("version").and_then(|v| v.as_u64()) {
-        if version != u64::from(VERSION) {
-            return Err(invalid(
-                "version",
-                None,
-                format!("version {version} is not supported; this hausr reads version {VERSION}"),
-            ));
-        }
-    }
-    let manifest: ManifestRead = serde_json::from_value(value)
-        .map_err(|e| SceneError::invalid(source, &manifest_name, None, e.to_string()))?;
-
-    if (manifest.grid_size - f64::from(GRID_SIZE)).abs() > 1e-6 {
-        return Err(invalid(
-            "grid_size",
-            None,
-            format!(
-                "{} m, but hausr scenes use a {GRID_SIZE} m grid",
-                manifest.grid_size
-            ),
-        ));
-    }
-    if manifest.name.trim().is_empty() {
-        return Err(invalid("name", None, "the scene name is empty".into()));
-    }
-    let ViewSize { width, height } = manifest.view;
-    if width == 0 || height == 0 {
-        return Err(invalid("view", None, format!("{width}x{height} is empty")));
-    }
-    let columns =
-        action_columns(&manifest.actions).map_err(|reason| invalid("actions", None, reason))?;
-
+    let manifest = read_manifest(&place, entries)?;
+    let columns = check_manifest(&place, &manifest, limits)?;
     let count = manifest.states.len();
-    if count == 0 {
-        return Err(invalid("states", None, "the scene has no states".into()));
-    }
-    let pixels = (count as u64)
-        .saturating_mul(u64::from(width))
-        .saturating_mul(u64::from(height))
-        .saturating_mul(3);
-    if pixels > limits.max_total_uncompressed {
-        return Err(SceneError::TooLarge {
-            file: source.into(),
-            what: format!("decoded views ({count} of {width}x{height})"),
-            limit: limits.max_total_uncompressed,
-        });
-    }
-
     let mut poses = Vec::with_capacity(count);
     let mut next = Vec::with_capacity(count);
     let mut views = Vec::with_capacity(count);
-    for (index, value) in manifest.states.into_iter().enumerate() {
-        let at = |path: &str| format!("states[{index}]{path}");
-        let state: StateEntry = serde_json::from_value(value)
-            .map_err(|e| invalid(&at(""), Some(index), e.to_string()))?;
-        if state.id != index as u64 {
-            return Err(invalid(
-                &at(".id"),
-                Some(index),
-                format!(
-                    "id {}, expected {index}: ids must be 0..N in order",
-                    state.id
-                ),
-            ));
-        }
-        let heading = u16::try_from(state.heading)
-            .ok()
-            .filter(|h| HEADINGS.contains(h))
-            .ok_or_else(|| {
-                invalid(
-                    &at(".heading"),
-                    Some(index),
-                    format!("heading {} is not one of 0, 90, 180, 270", state.heading),
-                )
-            })?;
-        if state.next.len() != Action::COUNT {
-            return Err(invalid(
-                &at(".next"),
-                Some(index),
-                format!(
-                    "{} entries, expected {} (one per action)",
-                    state.next.len(),
-                    Action::COUNT
-                ),
-            ));
-        }
-        let mut row = [None; Action::COUNT];
-        for (column, target) in state.next.iter().enumerate() {
-            let Some(target) = *target else { continue };
-            if target < 0 || target >= count as i64 {
-                return Err(invalid(
-                    &at(".next"),
-                    Some(index),
-                    format!(
-                        "{} leads to {target}, out of range 0..{count} (null = blocked)",
-                        manifest.actions[column]
-                    ),
-                ));
-            }
-            row[columns[column].index()] = Some(target as u32);
-        }
-        let view_path = entry_name(source, &state.view)
-            .map_err(|_| {
-                invalid(
-                    &at(".view"),
-                    Some(index),
-                    format!(
-                        "{:?} must be a relative path inside the archive",
-                        state.view
-                    ),
-                )
-            })?
-            .ok_or_else(|| invalid(&at(".view"), Some(index), "empty path".into()))?;
-        let entry = format!("{root}{view_path}");
-        let Some(data) = entries.get(&entry) else {
-            return Err(SceneError::invalid(
-                source,
-                &entry,
-                Some(index),
-                format!(
-                    "missing: {} refers to it, but the archive has no such entry",
-                    field(&at(".view"))
-                ),
-            ));
-        };
-        views.push(decode_view(source, &entry, index, data, width, height)?);
-        poses.push(Pose {
-            x: state.x,
-            z: state.z,
-            heading,
-        });
+    for (index, value) in manifest.states.iter().enumerate() {
+        let (pose, row, view) = read_state(&place, &manifest, &columns, entries, index, value)?;
+        poses.push(pose);
         next.push(row);
+        views.push(view);
     }
 
     Scene::new(source, manifest.name, poses, next, views).map_err(|e| match e {
@@ -612,13 +492,175 @@ fn scene_from_entries(
             };
             SceneError::Invalid {
                 file,
-                field: field(&format!("states[{state}]{path}")),
+                field: place.field(&format!("states[{state}]{path}")),
                 state: Some(state),
                 reason,
             }
         }
         other => other,
     })
+}
+
+/// The manifest parsed, once its format and version are ones this hausr reads.
+fn read_manifest(place: &ManifestPlace, entries: &Entries) -> Result<ManifestRead, SceneError> {
+    let (source, name) = (place.source, &place.name);
+    let value: serde_json::Value = serde_json::from_slice(&entries[name])
+        .map_err(|e| SceneError::invalid(source, name, None, format!("not valid JSON: {e}")))?;
+    // Checked before the full parse so that a newer manifest is reported as such, not as a
+    // list of unknown fields.
+    match value.get("format").and_then(|f| f.as_str()) {
+        Some(FORMAT) => {}
+        other => {
+            return Err(place.invalid(
+                "format",
+                None,
+                format!("{other:?}, expected \"{FORMAT}\": not a hausr scene manifest"),
+            ))
+        }
+    }
+    if let Some(version) = value.get("version").and_then(|v| v.as_u64()) {
+        if version != u64::from(VERSION) {
+            return Err(place.invalid(
+                "version",
+                None,
+                format!("version {version} is not supported; this hausr reads version {VERSION}"),
+            ));
+        }
+    }
+    serde_json::from_value(value)
+        .map_err(|e| SceneError::invalid(source, name, None, e.to_string()))
+}
+
+/// The manifest's scene-wide fields checked; returns the hausr action of each `next` column.
+fn check_manifest(
+    place: &ManifestPlace,
+    manifest: &ManifestRead,
+    limits: &Limits,
+) -> Result<[Action; Action::COUNT], SceneError> {
+    if (manifest.grid_size - f64::from(GRID_SIZE)).abs() > 1e-6 {
+        return Err(place.invalid(
+            "grid_size",
+            None,
+            format!(
+                "{} m, but hausr scenes use a {GRID_SIZE} m grid",
+                manifest.grid_size
+            ),
+        ));
+    }
+    if manifest.name.trim().is_empty() {
+        return Err(place.invalid("name", None, "the scene name is empty".into()));
+    }
+    let ViewSize { width, height } = manifest.view;
+    if width == 0 || height == 0 {
+        return Err(place.invalid("view", None, format!("{width}x{height} is empty")));
+    }
+    let columns = action_columns(&manifest.actions)
+        .map_err(|reason| place.invalid("actions", None, reason))?;
+
+    let count = manifest.states.len();
+    if count == 0 {
+        return Err(place.invalid("states", None, "the scene has no states".into()));
+    }
+    let pixels = (count as u64)
+        .saturating_mul(u64::from(width))
+        .saturating_mul(u64::from(height))
+        .saturating_mul(3);
+    if pixels > limits.max_total_uncompressed {
+        return Err(SceneError::TooLarge {
+            file: place.source.into(),
+            what: format!("decoded views ({count} of {width}x{height})"),
+            limit: limits.max_total_uncompressed,
+        });
+    }
+    Ok(columns)
+}
+
+/// State `index` of the manifest: its pose, its row of the graph and its decoded view.
+fn read_state(
+    place: &ManifestPlace,
+    manifest: &ManifestRead,
+    columns: &[Action; Action::COUNT],
+    entries: &Entries,
+    index: usize,
+    value: &serde_json::Value,
+) -> Result<(Pose, [Option<u32>; Action::COUNT], RgbImage), SceneError> {
+    let count = manifest.states.len();
+    let at = |path: &str| format!("states[{index}]{path}");
+    let invalid = |path: &str, reason: String| place.invalid(&at(path), Some(index), reason);
+    let state = StateEntry::deserialize(value).map_err(|e| invalid("", e.to_string()))?;
+    if state.id != index as u64 {
+        return Err(invalid(
+            ".id",
+            format!(
+                "id {}, expected {index}: ids must be 0..N in order",
+                state.id
+            ),
+        ));
+    }
+    let heading = u16::try_from(state.heading)
+        .ok()
+        .filter(|h| HEADINGS.contains(h))
+        .ok_or_else(|| {
+            invalid(
+                ".heading",
+                format!("heading {} is not one of 0, 90, 180, 270", state.heading),
+            )
+        })?;
+    if state.next.len() != Action::COUNT {
+        return Err(invalid(
+            ".next",
+            format!(
+                "{} entries, expected {} (one per action)",
+                state.next.len(),
+                Action::COUNT
+            ),
+        ));
+    }
+    let mut row = [None; Action::COUNT];
+    for (column, target) in state.next.iter().enumerate() {
+        let Some(target) = *target else { continue };
+        if target < 0 || target >= count as i64 {
+            return Err(invalid(
+                ".next",
+                format!(
+                    "{} leads to {target}, out of range 0..{count} (null = blocked)",
+                    manifest.actions[column]
+                ),
+            ));
+        }
+        row[columns[column].index()] = Some(target as u32);
+    }
+    let view_path = entry_name(place.source, &state.view)
+        .map_err(|_| {
+            invalid(
+                ".view",
+                format!(
+                    "{:?} must be a relative path inside the archive",
+                    state.view
+                ),
+            )
+        })?
+        .ok_or_else(|| invalid(".view", "empty path".into()))?;
+    let entry = format!("{}{view_path}", place.root);
+    let Some(data) = entries.get(&entry) else {
+        return Err(SceneError::invalid(
+            place.source,
+            &entry,
+            Some(index),
+            format!(
+                "missing: {} refers to it, but the archive has no such entry",
+                place.field(&at(".view"))
+            ),
+        ));
+    };
+    let ViewSize { width, height } = manifest.view;
+    let view = decode_view(place.source, &entry, index, data, width, height)?;
+    let pose = Pose {
+        x: state.x,
+        z: state.z,
+        heading,
+    };
+    Ok((pose, row, view))
 }
 
 /// For each position in the manifest's `actions`, the hausr action it names.

@@ -41,7 +41,7 @@ use crate::env::{EnvConfig, EpisodeEnd, NavEnv, SceneFrames, VecNavEnv};
 use crate::nets::model::{branch_source, FrameBank, ACTOR_CRITIC, REPR, REWARD};
 use crate::nets::{room_branch_name, HausrModel, RewardNet, ACTIONS, STACK};
 use crate::scene::Scene;
-use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method, ProgressReport};
+use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method, ProgressReport, SceneRecord};
 
 /// Mixed into the seed of the auxiliary-goal draws, so they do not repeat the start states'.
 const AUXILIARY_GOAL_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
@@ -309,15 +309,7 @@ impl Plan {
             }
         }
         let held_out = house.held_out();
-        let new_branches: Vec<String> = match &init_known {
-            Some(known) if house.branches => house
-                .rooms
-                .iter()
-                .filter(|p| !known.iter().any(|r| r.key == p.room.key))
-                .map(|p| format!("{ACTOR_CRITIC}.rooms.{}.", room_branch_name(&p.room.key)))
-                .collect(),
-            _ => Vec::new(),
-        };
+        let new_branches = new_branches(&house, init_known.as_deref());
         // With the layers the known rooms use frozen, rehearsing them would change nothing.
         let frozen = !new_branches.is_empty() && config.rooms.shared_layers_rate == 0.0;
         // The cap keeps an agent per goal of the job's rooms; the rehearsed rooms, whose
@@ -357,20 +349,8 @@ impl Plan {
         };
         let adapted = house.new_rooms().next().is_some();
         let adaptation = match &start {
-            Start::Trained(c) if adapted => c
-                .meta
-                .metrics
-                .iter()
-                .filter(|(key, _)| key.starts_with(super::adapt::ADAPTATION_PREFIX))
-                .map(|(key, value)| (key.clone(), *value))
-                .collect(),
-            Start::Resume(c) => c
-                .meta
-                .metrics
-                .iter()
-                .filter(|(key, _)| key.starts_with(super::adapt::ADAPTATION_PREFIX))
-                .map(|(key, value)| (key.clone(), *value))
-                .collect(),
+            Start::Trained(c) if adapted => adaptation_metrics(&c.meta),
+            Start::Resume(c) => adaptation_metrics(&c.meta),
             _ => BTreeMap::new(),
         };
         let distils = rehearsal_agents > 0 && config.rooms.rehearsal_distillation > 0.0;
@@ -440,6 +420,13 @@ impl Plan {
         agent < self.config.run.agents - self.auxiliary_agents
     }
 
+    /// Whether the job has more goals than agents to chase them, so that no agent can keep
+    /// one goal for the whole run.
+    fn goals_outnumber_agents(&self) -> bool {
+        let job_agents = self.config.run.agents - self.auxiliary_agents;
+        self.goals.len() > job_agents - self.rehearsal_agents
+    }
+
     /// Whether agent `agent` (a global index) chases the rehearsed rooms' goals.
     fn is_rehearsal_agent(&self, agent: usize) -> bool {
         let job_agents = self.config.run.agents - self.auxiliary_agents;
@@ -465,6 +452,22 @@ impl Plan {
     fn is_independent(&self, agent: usize) -> bool {
         let share = self.config.rooms.scene_independent_share;
         self.house.branches && ((agent + 1) as f64 * share).floor() > (agent as f64 * share).floor()
+    }
+
+    /// A job agent's environment for `goal`. A rehearsal episode ends at
+    /// `auxiliary_max_steps`: it keeps what the checkpoint learned, and a goal the checkpoint
+    /// never learned would otherwise hold a rehearsal agent for a whole episode limit.
+    fn job_env(&self, goal: usize, rehearsal: bool, env_config: EnvConfig) -> NavEnv {
+        let config = if rehearsal {
+            EnvConfig {
+                max_steps: self.config.goals.auxiliary_max_steps,
+                ..env_config
+            }
+        } else {
+            env_config
+        };
+        NavEnv::new(self.scene.clone(), goal, config)
+            .expect("the job's goals are states of the house")
     }
 
     /// An auxiliary agent's environment for `goal`.
@@ -661,6 +664,8 @@ impl<'a> Trainer<'a> {
         for (index, (&agent, &goal)) in agents.iter().zip(&agent_goals).enumerate() {
             if !plan.is_job_agent(agent) {
                 envs.replace(index, plan.auxiliary_env(goal, env_config));
+            } else if plan.is_rehearsal_agent(agent) {
+                envs.replace(index, plan.job_env(goal, true, env_config));
             }
         }
         let (t_max, local_agents) = (config.update.t_max, agents.len());
@@ -1003,11 +1008,18 @@ impl<'a> Trainer<'a> {
                     let goal = draw(&mut self.goal_rng, &self.plan.auxiliary_pool);
                     let env = self.plan.auxiliary_env(goal, self.env_config);
                     self.envs.replace(episode.env, env);
-                } else if self.rehearsing[episode.env] {
-                    // A few agents rehearse every known goal, one episode at a time.
-                    let goal = draw(&mut self.goal_rng, &self.plan.rehearsal_goals);
-                    let env = NavEnv::new(self.plan.scene.clone(), goal, self.env_config)
-                        .expect("rehearsed goals are states of the house");
+                } else if self.rehearsing[episode.env] || self.plan.goals_outnumber_agents() {
+                    // A few agents rehearse every known goal (or chase every one of more goals
+                    // than there are agents), one episode at a time.
+                    let goals = if self.rehearsing[episode.env] {
+                        &self.plan.rehearsal_goals
+                    } else {
+                        &self.plan.goals
+                    };
+                    let goal = draw(&mut self.goal_rng, goals);
+                    let env =
+                        self.plan
+                            .job_env(goal, self.rehearsing[episode.env], self.env_config);
                     self.envs.replace(episode.env, env);
                 }
             }
@@ -1444,6 +1456,29 @@ impl<'a> Trainer<'a> {
         progress.checkpoint_written(&self.plan.out, self.steps);
         Ok(meta)
     }
+}
+
+/// Variable-name prefixes of the branches of the house's rooms that a trained checkpoint
+/// knowing `known` lacks.
+fn new_branches(house: &House, known: Option<&[SceneRecord]>) -> Vec<String> {
+    match known {
+        Some(known) if house.branches => house
+            .rooms
+            .iter()
+            .filter(|p| !known.iter().any(|r| r.key == p.room.key))
+            .map(|p| format!("{ACTOR_CRITIC}.rooms.{}.", room_branch_name(&p.room.key)))
+            .collect(),
+        _ => Vec::new(),
+    }
+}
+
+/// What the adaptation pass measured, as a checkpoint's metrics keep it.
+fn adaptation_metrics(meta: &CheckpointMeta) -> BTreeMap<String, f64> {
+    meta.metrics
+        .iter()
+        .filter(|(key, _)| key.starts_with(super::adapt::ADAPTATION_PREFIX))
+        .map(|(key, value)| (key.clone(), *value))
+        .collect()
 }
 
 /// Replaces the gradients of `optimizers`' parameters by their sum over the learners, this
