@@ -6,6 +6,7 @@
 //! (their trained goals and the auxiliary ones), since each embeds them, with gradients, in
 //! every minibatch.
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -29,6 +30,9 @@ pub struct TrainSpeed {
     /// Distinct goals per learner's rollout in the timed run, as the bound embeds per
     /// minibatch.
     pub goals_per_update: usize,
+    /// Milliseconds per update of each phase (`ms_rollout`, …), the learners' mean, over the
+    /// same updates as the frames/s.
+    pub phases: Vec<(String, f64)>,
 }
 
 /// Frames/s between the first report (after the first update, whose allocations and one-off
@@ -38,6 +42,8 @@ struct SteadyRate {
     first: Option<(u64, Instant)>,
     last: Option<(u64, Instant)>,
     rollout_goals: Vec<f64>,
+    first_metrics: BTreeMap<String, f64>,
+    last_metrics: BTreeMap<String, f64>,
 }
 
 impl Progress for SteadyRate {
@@ -45,8 +51,10 @@ impl Progress for SteadyRate {
         let now = (report.step, Instant::now());
         if self.first.is_none() {
             self.first = Some(now);
+            self.first_metrics = report.metrics.clone();
         }
         self.last = Some(now);
+        self.last_metrics = report.metrics.clone();
         if let Some(&goals) = report.metrics.get("rollout_goals") {
             self.rollout_goals.push(goals);
         }
@@ -57,6 +65,25 @@ impl SteadyRate {
     fn goals_per_update(&self) -> Option<usize> {
         let n = self.rollout_goals.len();
         (n > 0).then(|| (self.rollout_goals.iter().sum::<f64>() / n as f64).round() as usize)
+    }
+
+    /// Each phase's milliseconds per update between the first report and the last: the
+    /// reports carry means since the start, so the totals are differenced.
+    fn phases(&self) -> Vec<(String, f64)> {
+        let updates = |m: &BTreeMap<String, f64>| m.get("updates").copied().unwrap_or(0.0);
+        let (u0, u1) = (updates(&self.first_metrics), updates(&self.last_metrics));
+        train::phases::keys()
+            .filter_map(|key| Some((key, *self.last_metrics.get(key)?)))
+            .map(|(key, last)| {
+                let first = self.first_metrics.get(key).copied().unwrap_or(0.0);
+                let steady = if u1 > u0 {
+                    (last * u1 - first * u0) / (u1 - u0)
+                } else {
+                    last
+                };
+                (key.to_string(), steady)
+            })
+            .collect()
     }
 
     fn frames_per_second(&self) -> f64 {
@@ -127,6 +154,7 @@ pub fn measure(
         bound_samples_per_second: rates.iter().map(|r| r.0).sum(),
         acting_samples_per_second: rates.iter().map(|r| r.1).sum(),
         goals_per_update: goal_count,
+        phases: sink.phases(),
     })
 }
 

@@ -305,6 +305,7 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
         run.resolution, run.agents, update.t_max, update.epochs, update.minibatches, config.net
     );
     let mut rows = Vec::new();
+    let mut phase_rows = Vec::new();
     for &n in &cores {
         let mut config = config.clone();
         config.run.threads = Some(n);
@@ -336,6 +337,7 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
         } else {
             None
         };
+        phase_rows.push((n, speed.phases.clone()));
         rows.push((n, speed.training_frames_per_second, bound, pytorch));
     }
     let one = rows.iter().find(|row| row.0 == 1).map(|row| row.1);
@@ -353,7 +355,28 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
             cell(pytorch.map(|p| frames / p), 2),
         );
     }
+    print_phases(&phase_rows);
     Ok(())
+}
+
+/// Where a learner's time per update goes, per core count: what does not shrink with more
+/// cores is what keeps them from scaling.
+fn print_phases(rows: &[(usize, Vec<(String, f64)>)]) {
+    let Some((_, first)) = rows.first() else {
+        return;
+    };
+    let names: Vec<&str> = first
+        .iter()
+        .map(|(k, _)| k.trim_start_matches("ms_"))
+        .collect();
+    println!("\nms per update, each learner (the learners' mean):");
+    println!("| cores | {} | total |", names.join(" | "));
+    println!("|---|{}---|", "---|".repeat(names.len()));
+    for (n, phases) in rows {
+        let cells: Vec<String> = phases.iter().map(|(_, ms)| format!("{ms:.0}")).collect();
+        let total: f64 = phases.iter().map(|(_, ms)| ms).sum();
+        println!("| {n} | {} | {total:.0} |", cells.join(" | "));
+    }
 }
 
 /// Runs `bench/train_step.py` on `threads` threads with the job's sizes; its frames/s.

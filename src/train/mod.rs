@@ -12,6 +12,7 @@ mod distill;
 pub mod evaluate;
 mod goals;
 mod group;
+pub(crate) mod phases;
 mod phi_cache;
 pub mod pose;
 pub mod pretrain;

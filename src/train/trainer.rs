@@ -29,6 +29,7 @@ use super::checkpoint::{self, Checkpoint};
 use super::distill::{Teacher, TeacherTargets};
 use super::goals::RolloutGoals;
 use super::group::{Aborted, Group};
+use super::phases::{Phase, PhaseTimes};
 use super::phi_cache::PhiCache;
 use super::pose::PoseHeads;
 use super::progress::Progress;
@@ -177,6 +178,8 @@ struct Summary {
     value_advantage_scale: f64,
     psi_advantage_scale: Option<f64>,
     rollout_goals: usize,
+    /// The learner's time per phase since the run started.
+    times: PhaseTimes,
 }
 
 /// Where a run's networks come from.
@@ -621,6 +624,7 @@ struct Trainer<'a> {
     next_report: u64,
     next_checkpoint: u64,
     last_losses: BTreeMap<String, f64>,
+    times: PhaseTimes,
 }
 
 impl<'a> Trainer<'a> {
@@ -721,6 +725,7 @@ impl<'a> Trainer<'a> {
             next_report: steps + config.run.report_every,
             next_checkpoint: steps + config.run.checkpoint_every,
             last_losses: BTreeMap::new(),
+            times: PhaseTimes::default(),
         })
     }
 
@@ -852,11 +857,17 @@ impl<'a> Trainer<'a> {
 
     /// One update of every learner: rollout, targets, the actor-critic's passes, ω.
     fn step(&mut self) -> anyhow::Result<Summary> {
+        let started = Instant::now();
         let (rollout, episodes) = self.rollout()?;
+        let rolled_out = self.times.lap(Phase::Rollout, started);
         let batch = self.targets(rollout)?;
+        self.times.lap(Phase::Targets, rolled_out);
         let learning_rate = self.learning_rate();
         let losses = self.update(&batch, learning_rate)?;
+        let updated = Instant::now();
         let reward_loss = self.update_reward(&batch, learning_rate)?;
+        self.times.lap(Phase::Reward, updated);
+        self.times.end_update();
         self.updates += 1;
         self.last_losses = BTreeMap::from([
             ("learning_rate".to_string(), learning_rate),
@@ -869,6 +880,7 @@ impl<'a> Trainer<'a> {
             value_advantage_scale: batch.value_advantage_scale,
             psi_advantage_scale: batch.psi_advantage_scale,
             rollout_goals: batch.rollout_goals,
+            times: self.times.clone(),
         })
     }
 
@@ -910,6 +922,9 @@ impl<'a> Trainer<'a> {
         }
         let recorded = &mut self.last_losses;
         recorded.extend(losses.means());
+        recorded.extend(PhaseTimes::metrics(
+            &summaries.iter().map(|s| &s.times).collect::<Vec<_>>(),
+        ));
         // Each is embedded, with gradients, in every minibatch of a learner: part of an
         // update's cost.
         recorded.insert("rollout_goals".into(), goals);
@@ -1274,6 +1289,7 @@ impl<'a> Trainer<'a> {
         sums: &mut LossSums,
     ) -> anyhow::Result<()> {
         let config = self.config;
+        let started = Instant::now();
         let index = Tensor::from_slice(samples);
         let index_device = index.to_device(self.device);
         let routes: Vec<i64> = samples.iter().map(|&i| self.routes[i as usize]).collect();
@@ -1349,15 +1365,24 @@ impl<'a> Trainer<'a> {
         if let Some(distillation) = &distillation {
             loss += distillation * config.rooms.rehearsal_distillation;
         }
+        let times = &mut self.times;
+        let computed = times.lap(Phase::Forward, started);
         let optimizers = &mut self.optimizers;
         optimizers.actor_critic.zero_grad();
         if let Some(optimizer) = optimizers.pose.as_mut() {
             optimizer.zero_grad();
         }
+        let zeroed = times.lap(Phase::Optimizer, computed);
+        // Weighted here, so that the group's sum of the gradients is the minibatch's mean.
+        if weight != 1.0 {
+            loss *= weight;
+        }
         loss.backward();
-        let mut exchanged = vec![&optimizers.actor_critic];
-        exchanged.extend(optimizers.pose.as_ref());
-        sum_gradients(&self.learner, &mut self.exchange, &exchanged, weight)?;
+        let backward = times.lap(Phase::Backward, zeroed);
+        let mut exchanged = vec![&mut optimizers.actor_critic];
+        exchanged.extend(optimizers.pose.as_mut());
+        sum_gradients(&self.learner, &mut self.exchange, &mut exchanged)?;
+        let summed = times.lap(Phase::Exchange, backward);
         let grad_clip = config.update.grad_clip;
         let grad_norm = optimizers.actor_critic.clip_grad_norm(grad_clip);
         optimizers.actor_critic.step(learning_rate);
@@ -1365,6 +1390,7 @@ impl<'a> Trainer<'a> {
             optimizer.clip_grad_norm(grad_clip);
             optimizer.step(learning_rate);
         }
+        times.lap(Phase::Optimizer, summed);
         sums.add(&MinibatchLosses {
             policy: &policy_loss,
             value: &value_loss,
@@ -1392,9 +1418,9 @@ impl<'a> Trainer<'a> {
             .mean(Kind::Float);
         let optimizer = &mut self.optimizers.reward;
         optimizer.zero_grad();
-        loss.backward();
         let weight = self.agents.len() as f64 / self.config.run.agents as f64;
-        sum_gradients(&self.learner, &mut self.exchange, &[&*optimizer], weight)?;
+        (&loss * weight).backward();
+        sum_gradients(&self.learner, &mut self.exchange, &mut [&mut *optimizer])?;
         optimizer.clip_grad_norm(self.config.update.grad_clip);
         optimizer.step(learning_rate);
         Ok(Some(loss.double_value(&[])))
@@ -1483,48 +1509,42 @@ fn adaptation_metrics(meta: &CheckpointMeta) -> BTreeMap<String, f64> {
 
 /// Replaces the gradients of `optimizers`' parameters by their sum over the learners, this
 /// learner's scaled by `weight` (alone: left as they are). `buffer` is reused between calls.
+/// Replaces each optimizer's gradient by the group's sum of it (each learner's already
+/// weighted by its share, through its loss).
 fn sum_gradients(
     learner: &Learner,
     buffer: &mut Vec<f32>,
-    optimizers: &[&RmsProp],
-    weight: f64,
+    optimizers: &mut [&mut RmsProp],
 ) -> Result<(), Aborted> {
     if learner.group.is_none() {
         return Ok(());
     }
-    // A room branch no sample of this learner's minibatch went through has no gradient; it
-    // gets a zero one, so that every learner exchanges the same parameters.
-    for (_, parameter) in optimizers.iter().flat_map(|o| o.params()) {
-        if !parameter.grad().defined() && parameter.requires_grad() {
-            (parameter.sum(Kind::Float) * 0.0).backward();
-        }
+    let mut grads: Vec<Tensor> = optimizers.iter_mut().filter_map(|o| o.gradient()).collect();
+    buffer.clear();
+    for grad in &mut grads {
+        buffer.extend_from_slice(cpu_floats(grad));
     }
-    let grads: Vec<Tensor> = optimizers
-        .iter()
-        .flat_map(|o| o.params().iter().map(|(_, p)| p.grad()))
-        .filter(Tensor::defined)
-        .collect();
-    let Some(device) = grads.first().map(Tensor::device) else {
-        return learner.all_reduce(&mut []);
-    };
-    let flat = tch::no_grad(|| {
-        Tensor::cat(&grads.iter().map(|g| g.view([-1])).collect::<Vec<_>>(), 0) * weight
-    })
-    .to_device(Device::Cpu);
-    let n = flat.numel();
-    buffer.resize(n, 0.0);
-    flat.copy_data(buffer, n);
     learner.all_reduce(buffer)?;
-    let summed = Tensor::from_slice(buffer.as_slice()).to_device(device);
-    tch::no_grad(|| {
-        let mut offset = 0;
-        for mut grad in grads {
-            let numel = grad.numel() as i64;
-            grad.copy_(&summed.narrow(0, offset, numel).view_as(&grad));
-            offset += numel;
-        }
-    });
+    let mut offset = 0;
+    for grad in &mut grads {
+        let span = cpu_floats(grad);
+        span.copy_from_slice(&buffer[offset..offset + span.len()]);
+        offset += span.len();
+    }
     Ok(())
+}
+
+/// The memory of a contiguous `f32` tensor on the CPU (the learners of a group all run
+/// there), without the copies `copy_data` and `from_slice` make.
+fn cpu_floats(tensor: &mut Tensor) -> &mut [f32] {
+    assert!(
+        tensor.device() == Device::Cpu && tensor.kind() == Kind::Float && tensor.is_contiguous(),
+        "a group exchanges contiguous f32 CPU tensors"
+    );
+    let len = tensor.numel();
+    // SAFETY: the tensor is contiguous f32 of `len` elements on the CPU, owned by this
+    // learner's thread, and nothing else reads or writes it while the borrow lasts.
+    unsafe { std::slice::from_raw_parts_mut(tensor.data_ptr() as *mut f32, len) }
 }
 
 /// Length of minibatch `k` of `minibatches` over `size` samples; the last takes the rest.
