@@ -310,7 +310,7 @@ pub async fn start_with_runner(
         store.clone(),
         scenes.clone(),
         config.act.clone(),
-    ));
+    )?);
     let state = AppState {
         store: store.clone(),
         scenes,

@@ -34,7 +34,7 @@ use rand::distributions::{Distribution, WeightedIndex};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use super::error::join_error;
+use super::error::{decode_failed, join_error};
 use super::extract::ApiJson;
 use super::images::decode_frame;
 use super::{ApiError, AppState, Routes};
@@ -396,8 +396,8 @@ fn image_frame(field: &str, text: &str, resolution: u32) -> Result<Vec<u8>, ApiE
 }
 
 /// The four views preprocessed, oldest first. Views sent before come from the frame cache (a
-/// hit costs one keyed hash of the text); the others are decoded on the blocking pool, one task
-/// each, so a lone robot's new views use every core the inference thread leaves.
+/// hit costs one keyed hash of the text); the others are decoded side by side on the decoding
+/// threads, so a lone robot's new views use every core.
 async fn image_frames(
     state: &AppState,
     images: Vec<String>,
@@ -422,7 +422,7 @@ async fn image_frames(
     // Side by side; every decode is awaited, so a bad frame leaves no work running unseen, and
     // the lowest-numbered bad frame is the one reported.
     for (index, key, decoded) in futures::future::join_all(pending).await {
-        let frame: Arc<[u8]> = decoded.map_err(join_error)??.into();
+        let frame: Arc<[u8]> = decoded.map_err(decode_failed)??.into();
         cache.insert(key, frame.clone());
         frames[index] = Some(frame);
     }
@@ -463,7 +463,7 @@ async fn resolve_goal(
             .inference
             .decode(move || image_frame("goal", &text, resolution))
             .await
-            .map_err(join_error)??,
+            .map_err(decode_failed)??,
         GoalSpec::Id(id) => {
             let goal = state.store.goal(id).await.map_err(|e| match e {
                 StoreError::NotFound { .. } => unprocessable(format!("goal {id} does not exist")),

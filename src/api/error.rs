@@ -196,3 +196,7 @@ pub fn scene_upload_error(error: SceneError) -> ApiError {
 pub fn join_error(error: tokio::task::JoinError) -> ApiError {
     ApiError::internal(format!("a worker thread failed: {error}"))
 }
+
+pub fn decode_failed(error: crate::infer::decode_pool::DecodeFailed) -> ApiError {
+    ApiError::internal(error.to_string())
+}

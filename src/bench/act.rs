@@ -224,7 +224,7 @@ pub struct ActBenchConfig {
     /// Tokio worker threads (`None`: as `hausr serve` chooses, [`server::http_worker_threads`]).
     /// The clients run on them too.
     pub http_workers: Option<usize>,
-    /// Images the server decodes at once (`None`: as `hausr serve` chooses,
+    /// Threads decoding the server's images (`None`: as `hausr serve` chooses,
     /// [`InferenceSettings::decoders`]).
     pub decode_threads: Option<usize>,
 }
@@ -310,6 +310,8 @@ pub struct ActBenchReport {
     pub cores: usize,
     /// Tokio worker threads of the server (and the clients).
     pub http_workers: usize,
+    /// The server's threads decoding images.
+    pub decode_threads: usize,
     pub precision: String,
     /// The 1-minute load average before and after the points (other processes' share of the
     /// cores shows up here).
@@ -404,7 +406,7 @@ impl ActBenchReport {
             out += &format!("  {batch:>5}  {rate:>9.0}  {ms:>8.2}\n");
         }
         let best = self.forward.iter().map(|f| f.1).fold(0.0, f64::max);
-        out += &format!("\n/act over HTTP (tokio workers: {}, shared with the closed-loop clients in the same process; cached goal id):\n", self.http_workers);
+        out += &format!("\n/act over HTTP (tokio workers: {}, shared with the closed-loop clients in the same process; decoding threads: {}; cached goal id):\n", self.http_workers, self.decode_threads);
         out += "workload      clients  requests  errors  p50 ms  p99 ms    req/s  batch  raw fwd/s@batch  % of it  % of best raw\n";
         for row in &self.rows {
             out += &format!(
@@ -721,6 +723,9 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
             .map_or_else(tch::get_num_threads, |t| t as i32),
         cores: crate::device::available_cores(),
         http_workers,
+        decode_threads: config
+            .inference()
+            .decoders(crate::device::available_cores()),
         load_average: (load_before, load_average()),
         precision: config
             .precision

@@ -443,8 +443,8 @@ pub struct ActBenchArgs {
     /// (0: the cores the inference thread leaves, at least one).
     #[arg(long, default_value_t = 0)]
     pub http_workers: usize,
-    /// Images the server decodes at once, as `hausr serve --act-decode-threads` (0: the cores
-    /// the inference thread leaves, at least one).
+    /// Threads decoding the server's images, as `hausr serve --act-decode-threads` (0: one per
+    /// core).
     #[arg(long, default_value_t = 0)]
     pub decode_threads: usize,
     /// Write the report as JSON here too.

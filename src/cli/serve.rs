@@ -233,8 +233,7 @@ pub struct InferenceArgs {
     /// is ~4× faster, f32 elsewhere), f32 (the trained policy exactly) or bf16 (π to ~3 digits).
     #[arg(long, env = "HAUSR_ACT_PRECISION", default_value = "auto")]
     pub act_precision: PrecisionChoice,
-    /// PNG/JPEG frames decoded at once for /act (0: the cores the inference thread leaves, at
-    /// least one).
+    /// Threads decoding /act's PNG/JPEG frames (0: one per core).
     #[arg(long, env = "HAUSR_ACT_DECODE_THREADS", default_value_t = 0)]
     pub act_decode_threads: usize,
 }

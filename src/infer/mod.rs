@@ -9,6 +9,7 @@
 //! checked here first, so a bad request can never reach libtorch.
 
 pub mod batcher;
+pub mod decode_pool;
 mod lru;
 pub mod precision;
 
@@ -22,6 +23,7 @@ use tokio::sync::{oneshot, OnceCell};
 
 pub use batcher::{embed_goals, policy, policy_routed, BatchStats, Output};
 use batcher::{Job, JobGoal, ThreadConfig};
+use decode_pool::{DecodeFailed, DecodePool};
 use lru::Lru;
 pub use precision::{ModelFrames, Precision, PrecisionChoice};
 
@@ -58,10 +60,9 @@ pub struct InferenceSettings {
     /// How long "the newest checkpoint of scene S" is remembered before asking the database
     /// again: a robot calling 100 times a second should not cost 100 queries a second.
     pub newest_ttl: Duration,
-    /// Images decoded at once on the blocking pool (`None`: the cores the inference thread
-    /// leaves, at least one). More decoding threads than free cores only take turns with the
-    /// inference thread and the HTTP workers, and a flood of new frames would otherwise start
-    /// a thread per frame.
+    /// Threads decoding `/act`'s images (`None`: one per core). They share the cores with the
+    /// inference thread and the HTTP workers, but each request's frames decode side by side,
+    /// and a flood of new frames queues for them instead of starting a thread per frame.
     pub decode_threads: Option<usize>,
 }
 
@@ -75,11 +76,11 @@ impl InferenceSettings {
         }
     }
 
-    /// Images decoded at once: [`InferenceSettings::decode_threads`] resolved on `cores`.
+    /// Decoding threads: [`InferenceSettings::decode_threads`] resolved on `cores`.
     pub fn decoders(&self, cores: usize) -> usize {
         self.decode_threads
             .filter(|&n| n > 0)
-            .unwrap_or_else(|| cores.saturating_sub(self.cpu_cores_busy(cores)))
+            .unwrap_or(cores)
             .max(1)
     }
 }
@@ -316,22 +317,24 @@ pub struct InferenceService {
     models: Mutex<Lru<Id, Slot>>,
     newest: Mutex<std::collections::HashMap<Id, (Id, Instant)>>,
     frames: FrameCache,
-    decoders: Arc<tokio::sync::Semaphore>,
+    decoders: DecodePool,
 }
 
 impl InferenceService {
-    pub fn new(store: Store, scenes: SceneCache, settings: InferenceSettings) -> InferenceService {
-        InferenceService {
+    pub fn new(
+        store: Store,
+        scenes: SceneCache,
+        settings: InferenceSettings,
+    ) -> std::io::Result<InferenceService> {
+        Ok(InferenceService {
             models: Mutex::new(Lru::new(settings.max_models)),
             newest: Mutex::new(Default::default()),
             frames: FrameCache::new(settings.frame_cache),
-            decoders: Arc::new(tokio::sync::Semaphore::new(
-                settings.decoders(crate::device::available_cores()),
-            )),
+            decoders: DecodePool::new(settings.decoders(crate::device::available_cores()))?,
             store,
             scenes,
             settings,
-        }
+        })
     }
 
     pub fn settings(&self) -> &InferenceSettings {
@@ -350,23 +353,12 @@ impl InferenceService {
         &self.frames
     }
 
-    /// Runs `decode` on the blocking pool once one of the
-    /// [`InferenceSettings::decoders`] slots is free; waiting for one costs no thread.
+    /// Runs `decode` on one of the [`InferenceSettings::decoders`] decoding threads.
     pub async fn decode<T: Send + 'static>(
         &self,
         decode: impl FnOnce() -> T + Send + 'static,
-    ) -> Result<T, tokio::task::JoinError> {
-        let permit = self
-            .decoders
-            .clone()
-            .acquire_owned()
-            .await
-            .expect("the decoders' semaphore is never closed");
-        tokio::task::spawn_blocking(move || {
-            let _permit = permit;
-            decode()
-        })
-        .await
+    ) -> Result<T, DecodeFailed> {
+        self.decoders.run(decode).await
     }
 
     /// The model of checkpoint `id`, loading it onto a new inference thread on first use.
