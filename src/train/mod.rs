@@ -14,6 +14,7 @@ mod goals;
 mod group;
 pub(crate) mod phases;
 mod phi_cache;
+mod plan;
 pub mod pose;
 pub mod pretrain;
 pub mod progress;
