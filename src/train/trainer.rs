@@ -25,7 +25,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
-use super::checkpoint::{self};
+use super::checkpoint;
 use super::distill::{Teacher, TeacherTargets};
 use super::goals::RolloutGoals;
 use super::group::{Aborted, Group};
