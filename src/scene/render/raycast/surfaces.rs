@@ -153,226 +153,37 @@ impl World {
     /// A primitive's colour at a point, and whether it glows.
     pub(super) fn prim_surface(&self, prim: &Prim, info: &CellInfo, p: V3, n: V3) -> (Rgb, bool) {
         let pal = &self.palette;
-        let top = n.y > 0.5;
-        let vertical = n.y.abs() < 0.5;
-        // Coordinate along a vertical face, continuous across a group.
-        let along = if n.x.abs() > 0.5 { p.z } else { p.x };
-        let front = front_normal(info.back);
-        let facing_front = vertical && n.dot(front) > 0.5;
-        let frac = along.rem_euclid(S);
-        let seam = !(0.008..=S - 0.008).contains(&frac);
+        let hit = PrimHit::new(prim, info, p, n);
+        let PrimHit {
+            top,
+            vertical,
+            along,
+            ..
+        } = hit;
         let colour = match prim.mat {
             Mat::Enamel => scale(pal.enamel, 0.97 + 0.06 * n.y.abs()),
-            Mat::Tub => {
-                let g = info.group;
-                let inset = 0.07;
-                if top
-                    && p.x > g[0] + inset
-                    && p.x < g[2] - inset
-                    && p.z > g[1] + inset
-                    && p.z < g[3] - inset
-                {
-                    let depth = (p.x - g[0]).min(g[2] - p.x).min(p.z - g[1]).min(g[3] - p.z);
-                    mix(
-                        pal.enamel,
-                        scale(srgb(170, 190, 200), 0.8),
-                        (depth * 4.0).min(1.0),
-                    )
-                } else if vertical && (p.y - 0.5).abs() < 0.01 {
-                    scale(pal.enamel, 0.85)
-                } else {
-                    pal.enamel
-                }
-            }
-            Mat::ToiletBowl => {
-                if top {
-                    let (cx, cz) = match prim.shape {
-                        Shape::Cylinder { cx, cz, .. } => (cx, cz),
-                        _ => (p.x, p.z),
-                    };
-                    let r = ((p.x - cx).powi(2) + (p.z - cz).powi(2)).sqrt();
-                    if r > 0.14 {
-                        pal.enamel
-                    } else if r > 0.125 {
-                        scale(pal.enamel, 0.7)
-                    } else {
-                        scale(pal.cushion, 0.9)
-                    }
-                } else {
-                    pal.enamel
-                }
-            }
-            Mat::Basin | Mat::KitchenSinkTop => {
-                let (lo, hi) = match prim.shape {
-                    Shape::Cuboid { lo, hi } => (lo, hi),
-                    _ => (p, p),
-                };
-                let rim = if prim.mat == Mat::Basin { 0.05 } else { 0.07 };
-                let inside =
-                    p.x > lo.x + rim && p.x < hi.x - rim && p.z > lo.z + rim && p.z < hi.z - rim;
-                let body = if prim.mat == Mat::Basin {
-                    pal.enamel
-                } else {
-                    pal.stone(p.x, p.z)
-                };
-                if top && inside {
-                    let edge = (p.x - lo.x - rim)
-                        .min(hi.x - rim - p.x)
-                        .min(p.z - lo.z - rim)
-                        .min(hi.z - rim - p.z);
-                    let bowl = if prim.mat == Mat::Basin {
-                        scale(srgb(185, 200, 210), 0.85)
-                    } else {
-                        scale(pal.metal, 0.75)
-                    };
-                    let drain = {
-                        let (mx, mz) = ((lo.x + hi.x) * 0.5, (lo.z + hi.z) * 0.5);
-                        (p.x - mx).powi(2) + (p.z - mz).powi(2) < 0.02 * 0.02
-                    };
-                    if drain {
-                        srgb(40, 40, 45)
-                    } else {
-                        scale(bowl, 0.8 + 0.2 * (edge * 10.0).min(1.0))
-                    }
-                } else if prim.mat == Mat::KitchenSinkTop && vertical {
-                    pal.stone(along, p.y)
-                } else {
-                    body
-                }
-            }
+            Mat::Tub => self.tub_colour(&hit),
+            Mat::ToiletBowl => self.toilet_bowl_colour(&hit),
+            Mat::Basin | Mat::KitchenSinkTop => self.sink_top_colour(&hit),
             Mat::Chrome => {
                 let k = 0.55 + 0.45 * (n.x * 0.6 + n.z * 0.8).abs();
                 scale(pal.metal, k)
             }
-            Mat::Cabinet | Mat::Counter => {
-                let wood = prim.mat == Mat::Cabinet;
-                if top {
-                    if wood {
-                        pal.wood(0, p.x, p.z, info.group_id)
-                    } else {
-                        pal.cabinet_paint
-                    }
-                } else {
-                    let body = if wood {
-                        pal.wood(1, p.y, along, info.group_id)
-                    } else {
-                        pal.cabinet_paint
-                    };
-                    if facing_front {
-                        cabinet_front(body, frac, p.y, seam, pal.metal)
-                    } else {
-                        body
-                    }
-                }
-            }
+            Mat::Cabinet | Mat::Counter => self.cabinet_colour(&hit),
             Mat::CounterTop => pal.stone(
                 if vertical { along } else { p.x },
                 if vertical { p.y * 3.0 } else { p.z },
             ),
-            Mat::Fridge => {
-                let body = scale(pal.enamel, 0.95 - 0.08 * (p.y / 1.85));
-                if facing_front {
-                    let g = info.group;
-                    let end = if n.x.abs() > 0.5 { g[1] } else { g[0] };
-                    let rel = along - end;
-                    if (p.y - 1.2).abs() < 0.008 {
-                        scale(body, 0.35)
-                    } else if rel > 0.04
-                        && rel < 0.065
-                        && ((p.y > 1.3 && p.y < 1.6) || (p.y > 0.75 && p.y < 1.1))
-                    {
-                        pal.metal
-                    } else {
-                        body
-                    }
-                } else {
-                    body
-                }
-            }
-            Mat::Stove => {
-                if top {
-                    let (fx, fz) = (p.x.rem_euclid(S) - S * 0.5, p.z.rem_euclid(S) - S * 0.5);
-                    let (bx, bz) = (fx.abs() - 0.12, fz.abs() - 0.12);
-                    let r = (bx * bx + bz * bz).sqrt();
-                    if (r - 0.065).abs() < 0.012 || r < 0.02 {
-                        scale(pal.metal, 0.55)
-                    } else {
-                        srgb(28, 28, 30)
-                    }
-                } else if facing_front {
-                    let f = frac - S * 0.5;
-                    if p.y > 0.15 && p.y < 0.62 && f.abs() < 0.17 {
-                        if p.y > 0.22 && p.y < 0.55 && f.abs() < 0.14 {
-                            srgb(25, 22, 20)
-                        } else {
-                            scale(pal.metal, 0.6)
-                        }
-                    } else if (p.y - 0.78).abs() < 0.025
-                        && ((f + 0.15).rem_euclid(0.1) - 0.05).abs() < 0.018
-                    {
-                        srgb(30, 30, 30)
-                    } else {
-                        pal.metal
-                    }
-                } else {
-                    pal.metal
-                }
-            }
-            Mat::Washer => {
-                let body = pal.enamel;
-                if facing_front {
-                    let f = frac - S * 0.5;
-                    let r = (f * f + (p.y - 0.42).powi(2)).sqrt();
-                    if r < 0.13 {
-                        scale(srgb(60, 75, 95), 0.5 + 0.6 * r / 0.13)
-                    } else if r < 0.165 {
-                        pal.metal
-                    } else if p.y > 0.72 && p.y < 0.82 {
-                        scale(pal.metal, 0.7)
-                    } else {
-                        body
-                    }
-                } else {
-                    body
-                }
-            }
+            Mat::Fridge => self.fridge_colour(&hit),
+            Mat::Stove => self.stove_colour(&hit),
+            Mat::Washer => self.washer_colour(&hit),
             Mat::Fabric => pal.fabric(
                 pal.fabric,
                 along + p.z * (top as i32 as f32),
                 p.y + p.x * (top as i32 as f32),
             ),
-            Mat::Cushion => {
-                let c = pal.fabric(pal.cushion, along, p.y + p.x + p.z);
-                if top && (seam || (p.x.rem_euclid(S) < 0.01 || p.z.rem_euclid(S) < 0.01)) {
-                    scale(c, 0.6)
-                } else {
-                    c
-                }
-            }
-            Mat::Mattress => {
-                let g = info.group;
-                // Sheets near the headboard, a striped blanket over the rest.
-                let from_head = match info.back {
-                    Dir::N => g[3] - p.z,
-                    Dir::S => p.z - g[1],
-                    Dir::E => g[2] - p.x,
-                    Dir::W => p.x - g[0],
-                };
-                if from_head < 0.55 || (vertical && p.y < 0.38) {
-                    pal.fabric(srgb(238, 236, 230), p.x + p.y, p.z)
-                } else {
-                    let stripe = ((from_head * 6.0).floor() as i32) & 1 == 0;
-                    pal.fabric(
-                        if stripe {
-                            pal.blanket
-                        } else {
-                            pal.blanket_stripe
-                        },
-                        p.x + p.y,
-                        p.z,
-                    )
-                }
-            }
+            Mat::Cushion => self.cushion_colour(&hit),
+            Mat::Mattress => self.mattress_colour(&hit),
             Mat::Pillow => pal.fabric(srgb(245, 245, 240), p.x, p.z + p.y),
             Mat::Wood(tone) => {
                 if top {
@@ -381,27 +192,7 @@ impl World {
                     pal.wood(usize::from(tone), p.y, along, info.group_id)
                 }
             }
-            Mat::Shelf => {
-                if facing_front {
-                    let g = info.group;
-                    let (e0, e1) = if n.x.abs() > 0.5 {
-                        (g[1], g[3])
-                    } else {
-                        (g[0], g[2])
-                    };
-                    let boards = 0.36;
-                    let slot = (p.y / boards).floor();
-                    let above = p.y - slot * boards;
-                    if along < e0 + 0.03 || along > e1 - 0.03 || above < 0.025 || p.y > 1.86 {
-                        pal.wood(1, p.y, along, info.group_id)
-                    } else {
-                        pal.book(along, above - 0.025, slot as i32)
-                            .unwrap_or_else(|| scale(pal.woods[2], 0.45))
-                    }
-                } else {
-                    pal.wood(1, p.y, along, info.group_id)
-                }
-            }
+            Mat::Shelf => self.shelf_colour(&hit),
             Mat::ChairSeat => pal.fabric(pal.chair, along, p.y + p.x + p.z),
             Mat::Pot => {
                 if top {
@@ -423,27 +214,398 @@ impl World {
                 return (scale(pal.lamp_colour, k), true);
             }
             Mat::DarkMetal => scale(pal.metal, 0.3),
-            Mat::Screen => {
-                if facing_front {
-                    let g = info.group;
-                    let (e0, e1) = if n.x.abs() > 0.5 {
-                        (g[1], g[3])
-                    } else {
-                        (g[0], g[2])
-                    };
-                    if along < e0 + 0.06 || along > e1 - 0.06 || p.y < 0.58 || p.y > 1.17 {
-                        srgb(20, 20, 22)
-                    } else {
-                        let sheen = 0.04 + 0.05 * ((along - e0) / (e1 - e0) + (p.y - 0.58)).fract();
-                        [sheen * 0.6, sheen * 0.7, sheen]
-                    }
-                } else {
-                    srgb(20, 20, 22)
-                }
-            }
+            Mat::Screen => self.screen_colour(&hit),
             Mat::Trim => pal.room(info.zone).ceiling,
         };
         (colour, false)
+    }
+
+    /// A bath: enamel, with a bluish basin sunk into the top and a line around the side.
+    fn tub_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit {
+            info,
+            p,
+            top,
+            vertical,
+            ..
+        } = *hit;
+        let g = info.group;
+        let inset = 0.07;
+        if top
+            && p.x > g[0] + inset
+            && p.x < g[2] - inset
+            && p.z > g[1] + inset
+            && p.z < g[3] - inset
+        {
+            let depth = (p.x - g[0]).min(g[2] - p.x).min(p.z - g[1]).min(g[3] - p.z);
+            mix(
+                pal.enamel,
+                scale(srgb(170, 190, 200), 0.8),
+                (depth * 4.0).min(1.0),
+            )
+        } else if vertical && (p.y - 0.5).abs() < 0.01 {
+            scale(pal.enamel, 0.85)
+        } else {
+            pal.enamel
+        }
+    }
+
+    /// A toilet bowl: enamel, with a rim ring and a seat-coloured disc seen from above.
+    fn toilet_bowl_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit { prim, p, top, .. } = *hit;
+        if top {
+            let (cx, cz) = match prim.shape {
+                Shape::Cylinder { cx, cz, .. } => (cx, cz),
+                _ => (p.x, p.z),
+            };
+            let r = ((p.x - cx).powi(2) + (p.z - cz).powi(2)).sqrt();
+            if r > 0.14 {
+                pal.enamel
+            } else if r > 0.125 {
+                scale(pal.enamel, 0.7)
+            } else {
+                scale(pal.cushion, 0.9)
+            }
+        } else {
+            pal.enamel
+        }
+    }
+
+    /// A washbasin or a kitchen sink's worktop: a rim around a shaded bowl with a drain. The
+    /// two share the shape and differ in rim width and materials.
+    fn sink_top_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit {
+            prim,
+            p,
+            top,
+            vertical,
+            along,
+            ..
+        } = *hit;
+        let (lo, hi) = match prim.shape {
+            Shape::Cuboid { lo, hi } => (lo, hi),
+            _ => (p, p),
+        };
+        let rim = if prim.mat == Mat::Basin { 0.05 } else { 0.07 };
+        let inside = p.x > lo.x + rim && p.x < hi.x - rim && p.z > lo.z + rim && p.z < hi.z - rim;
+        let body = if prim.mat == Mat::Basin {
+            pal.enamel
+        } else {
+            pal.stone(p.x, p.z)
+        };
+        if top && inside {
+            let edge = (p.x - lo.x - rim)
+                .min(hi.x - rim - p.x)
+                .min(p.z - lo.z - rim)
+                .min(hi.z - rim - p.z);
+            let bowl = if prim.mat == Mat::Basin {
+                scale(srgb(185, 200, 210), 0.85)
+            } else {
+                scale(pal.metal, 0.75)
+            };
+            let drain = {
+                let (mx, mz) = ((lo.x + hi.x) * 0.5, (lo.z + hi.z) * 0.5);
+                (p.x - mx).powi(2) + (p.z - mz).powi(2) < 0.02 * 0.02
+            };
+            if drain {
+                srgb(40, 40, 45)
+            } else {
+                scale(bowl, 0.8 + 0.2 * (edge * 10.0).min(1.0))
+            }
+        } else if prim.mat == Mat::KitchenSinkTop && vertical {
+            pal.stone(along, p.y)
+        } else {
+            body
+        }
+    }
+
+    /// A wooden cabinet or a painted counter: plain on top, drawers and doors on the front.
+    fn cabinet_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit {
+            prim,
+            info,
+            p,
+            top,
+            along,
+            facing_front,
+            frac,
+            seam,
+            ..
+        } = *hit;
+        let wood = prim.mat == Mat::Cabinet;
+        if top {
+            if wood {
+                pal.wood(0, p.x, p.z, info.group_id)
+            } else {
+                pal.cabinet_paint
+            }
+        } else {
+            let body = if wood {
+                pal.wood(1, p.y, along, info.group_id)
+            } else {
+                pal.cabinet_paint
+            };
+            if facing_front {
+                cabinet_front(body, frac, p.y, seam, pal.metal)
+            } else {
+                body
+            }
+        }
+    }
+
+    /// A fridge: enamel darkening upwards, with the freezer seam and two handles on its front.
+    fn fridge_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit {
+            info,
+            p,
+            n,
+            along,
+            facing_front,
+            ..
+        } = *hit;
+        let body = scale(pal.enamel, 0.95 - 0.08 * (p.y / 1.85));
+        if facing_front {
+            let g = info.group;
+            let end = if n.x.abs() > 0.5 { g[1] } else { g[0] };
+            let rel = along - end;
+            if (p.y - 1.2).abs() < 0.008 {
+                scale(body, 0.35)
+            } else if rel > 0.04
+                && rel < 0.065
+                && ((p.y > 1.3 && p.y < 1.6) || (p.y > 0.75 && p.y < 1.1))
+            {
+                pal.metal
+            } else {
+                body
+            }
+        } else {
+            body
+        }
+    }
+
+    /// A stove: four burner rings on a dark hob, an oven door and a row of knobs on the front.
+    fn stove_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit {
+            p,
+            top,
+            facing_front,
+            frac,
+            ..
+        } = *hit;
+        if top {
+            let (fx, fz) = (p.x.rem_euclid(S) - S * 0.5, p.z.rem_euclid(S) - S * 0.5);
+            let (bx, bz) = (fx.abs() - 0.12, fz.abs() - 0.12);
+            let r = (bx * bx + bz * bz).sqrt();
+            if (r - 0.065).abs() < 0.012 || r < 0.02 {
+                scale(pal.metal, 0.55)
+            } else {
+                srgb(28, 28, 30)
+            }
+        } else if facing_front {
+            let f = frac - S * 0.5;
+            if p.y > 0.15 && p.y < 0.62 && f.abs() < 0.17 {
+                if p.y > 0.22 && p.y < 0.55 && f.abs() < 0.14 {
+                    srgb(25, 22, 20)
+                } else {
+                    scale(pal.metal, 0.6)
+                }
+            } else if (p.y - 0.78).abs() < 0.025
+                && ((f + 0.15).rem_euclid(0.1) - 0.05).abs() < 0.018
+            {
+                srgb(30, 30, 30)
+            } else {
+                pal.metal
+            }
+        } else {
+            pal.metal
+        }
+    }
+
+    /// A washing machine: enamel, with a round glass door and a control strip on the front.
+    fn washer_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit {
+            p,
+            facing_front,
+            frac,
+            ..
+        } = *hit;
+        let body = pal.enamel;
+        if facing_front {
+            let f = frac - S * 0.5;
+            let r = (f * f + (p.y - 0.42).powi(2)).sqrt();
+            if r < 0.13 {
+                scale(srgb(60, 75, 95), 0.5 + 0.6 * r / 0.13)
+            } else if r < 0.165 {
+                pal.metal
+            } else if p.y > 0.72 && p.y < 0.82 {
+                scale(pal.metal, 0.7)
+            } else {
+                body
+            }
+        } else {
+            body
+        }
+    }
+
+    /// A sofa cushion: fabric, with dark seams between cells on its top.
+    fn cushion_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit {
+            p,
+            top,
+            along,
+            seam,
+            ..
+        } = *hit;
+        let c = pal.fabric(pal.cushion, along, p.y + p.x + p.z);
+        if top && (seam || (p.x.rem_euclid(S) < 0.01 || p.z.rem_euclid(S) < 0.01)) {
+            scale(c, 0.6)
+        } else {
+            c
+        }
+    }
+
+    /// A bed's mattress, made up.
+    fn mattress_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit {
+            info, p, vertical, ..
+        } = *hit;
+        let g = info.group;
+        // Sheets near the headboard, a striped blanket over the rest.
+        let from_head = match info.back {
+            Dir::N => g[3] - p.z,
+            Dir::S => p.z - g[1],
+            Dir::E => g[2] - p.x,
+            Dir::W => p.x - g[0],
+        };
+        if from_head < 0.55 || (vertical && p.y < 0.38) {
+            pal.fabric(srgb(238, 236, 230), p.x + p.y, p.z)
+        } else {
+            let stripe = ((from_head * 6.0).floor() as i32) & 1 == 0;
+            pal.fabric(
+                if stripe {
+                    pal.blanket
+                } else {
+                    pal.blanket_stripe
+                },
+                p.x + p.y,
+                p.z,
+            )
+        }
+    }
+
+    /// A bookshelf: a wooden frame whose front shows rows of books between the boards.
+    fn shelf_colour(&self, hit: &PrimHit) -> Rgb {
+        let pal = &self.palette;
+        let PrimHit {
+            info,
+            p,
+            n,
+            along,
+            facing_front,
+            ..
+        } = *hit;
+        if facing_front {
+            let g = info.group;
+            let (e0, e1) = if n.x.abs() > 0.5 {
+                (g[1], g[3])
+            } else {
+                (g[0], g[2])
+            };
+            let boards = 0.36;
+            let slot = (p.y / boards).floor();
+            let above = p.y - slot * boards;
+            if along < e0 + 0.03 || along > e1 - 0.03 || above < 0.025 || p.y > 1.86 {
+                pal.wood(1, p.y, along, info.group_id)
+            } else {
+                pal.book(along, above - 0.025, slot as i32)
+                    .unwrap_or_else(|| scale(pal.woods[2], 0.45))
+            }
+        } else {
+            pal.wood(1, p.y, along, info.group_id)
+        }
+    }
+
+    /// A television: a dark case with a faintly sheened screen on its front.
+    fn screen_colour(&self, hit: &PrimHit) -> Rgb {
+        let PrimHit {
+            info,
+            p,
+            n,
+            along,
+            facing_front,
+            ..
+        } = *hit;
+        if facing_front {
+            let g = info.group;
+            let (e0, e1) = if n.x.abs() > 0.5 {
+                (g[1], g[3])
+            } else {
+                (g[0], g[2])
+            };
+            if along < e0 + 0.06 || along > e1 - 0.06 || p.y < 0.58 || p.y > 1.17 {
+                srgb(20, 20, 22)
+            } else {
+                let sheen = 0.04 + 0.05 * ((along - e0) / (e1 - e0) + (p.y - 0.58)).fract();
+                [sheen * 0.6, sheen * 0.7, sheen]
+            }
+        } else {
+            srgb(20, 20, 22)
+        }
+    }
+}
+
+/// Where a ray met a furniture primitive, and the quantities many materials' patterns read.
+/// `prim_surface` works them out once per hit and hands them to each material's method.
+#[derive(Clone, Copy)]
+struct PrimHit<'a> {
+    prim: &'a Prim,
+    info: &'a CellInfo,
+    p: V3,
+    n: V3,
+    /// The face points up.
+    top: bool,
+    /// The face is a side, neither top nor bottom.
+    vertical: bool,
+    /// Coordinate along a vertical face, continuous across a group.
+    along: f32,
+    /// A side facing into the room, away from the group's back.
+    facing_front: bool,
+    /// `along` within its cell, in `0..S`.
+    frac: f32,
+    /// The point lies on the line between two cells of a group.
+    seam: bool,
+}
+
+impl<'a> PrimHit<'a> {
+    fn new(prim: &'a Prim, info: &'a CellInfo, p: V3, n: V3) -> PrimHit<'a> {
+        let top = n.y > 0.5;
+        let vertical = n.y.abs() < 0.5;
+        let along = if n.x.abs() > 0.5 { p.z } else { p.x };
+        let front = front_normal(info.back);
+        let facing_front = vertical && n.dot(front) > 0.5;
+        let frac = along.rem_euclid(S);
+        let seam = !(0.008..=S - 0.008).contains(&frac);
+        PrimHit {
+            prim,
+            info,
+            p,
+            n,
+            top,
+            vertical,
+            along,
+            facing_front,
+            frac,
+            seam,
+        }
     }
 }
 
