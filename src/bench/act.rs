@@ -477,6 +477,14 @@ impl ActBenchReport {
         );
         out += "targets (issue 4, raw frames): p50 <= 3 ms at 1 client, p99 <= 25 ms at 64 clients, >= 60 % of raw batched throughput\n";
         out += "targets (issue 18, 64 clients): jpeg-sliding >= 2500 req/s and p99 <= 40 ms, jpeg-cold >= 1000 req/s; 1 client with JPEGs p50 <= 3 ms; max |Δπ| vs the exact frames < 0.01\n";
+        // What the decoding alone allows if it had every core and a request cost nothing else.
+        let decodes = self.cores as f64 * 1e3 / self.decoding.jpeg_fast_ms.max(1e-9);
+        out += &format!(
+            "bound from decoding alone on {} cores (no HTTP, model or clients): jpeg-sliding {:.0} req/s (one new view a request), jpeg-cold {:.0} req/s (four)\n",
+            self.cores,
+            decodes,
+            decodes / 4.0
+        );
         out
     }
 }
