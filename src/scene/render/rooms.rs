@@ -189,7 +189,43 @@ impl Grid {
 }
 
 /// One drawing; `None` when it misses the range or comes out too bare, to be drawn again.
+/// The stages draw from `rng` in this order, so the same seed gives the same plan.
 fn draw(rng: &mut ChaCha8Rng, free_cells: &RangeInclusive<usize>) -> Option<Grid> {
+    let shape = draw_shape(rng, free_cells);
+    let mut grid = Grid::walled_rectangle(shape.inner_w, shape.inner_h, *free_cells.start());
+    if shape.l_shaped && shape.inner_w >= 4 && shape.inner_h >= 4 {
+        cut_corner(&mut grid, rng, &shape);
+    }
+    let mut purposes = vec![*PURPOSES.choose(rng).expect("purposes")];
+    if shape.two_rooms {
+        divide_rooms(&mut grid, rng, &shape);
+        purposes.push(other_purpose(rng, purposes[0]));
+    }
+    lay_floors(&mut grid, rng, &purposes);
+    add_fixtures(&mut grid, rng, &purposes);
+    let furnished = furnish(&mut grid, rng, &purposes, shape.target);
+    let filled = add_fillers(&mut grid, rng, &purposes, shape.target);
+    let placed = furnished + filled;
+
+    let free = grid.free_count();
+    (free_cells.contains(&free) && placed >= 3 && grid.connected()).then_some(grid)
+}
+
+/// The size and kind of a drawing, chosen before any cell is set.
+struct Shape {
+    /// The free cells that furnishing brings the plan down to.
+    target: usize,
+    /// Interior columns and rows, inside the outer walls.
+    inner_w: usize,
+    inner_h: usize,
+    /// One room with a corner cut away.
+    l_shaped: bool,
+    /// Two rooms joined by a doorway.
+    two_rooms: bool,
+}
+
+/// Draws the target free cells, the kind of room and its interior size.
+fn draw_shape(rng: &mut ChaCha8Rng, free_cells: &RangeInclusive<usize>) -> Shape {
     let (lo, hi) = (*free_cells.start(), *free_cells.end());
     let target = rng.gen_range(lo..=hi);
     let furniture_share = rng.gen_range(0.18..0.36);
@@ -218,85 +254,108 @@ fn draw(rng: &mut ChaCha8Rng, free_cells: &RangeInclusive<usize>) -> Option<Grid
             inner_h += 1;
         }
     }
-    let (width, height) = (inner_w + 2, inner_h + 2);
-    let mut grid = Grid {
-        width,
-        height,
-        cells: vec![Cell::Wall; width * height],
-        room: vec![0; width * height],
-        min_free: lo,
-    };
-    for r in 1..=inner_h as i64 {
-        for c in 1..=inner_w as i64 {
-            let i = grid.index(c, r).expect("interior cell");
-            grid.cells[i] = Cell::Floor;
-            grid.room[i] = 1;
-        }
+    Shape {
+        target,
+        inner_w,
+        inner_h,
+        l_shaped,
+        two_rooms,
     }
+}
 
-    if l_shaped && inner_w >= 4 && inner_h >= 4 {
-        let cut_w =
-            ((inner_w as f64 * rng.gen_range(0.3..0.6)).round() as usize).clamp(2, inner_w - 2);
-        let cut_h =
-            ((inner_h as f64 * rng.gen_range(0.3..0.6)).round() as usize).clamp(2, inner_h - 2);
-        let (left, top) = (rng.gen_bool(0.5), rng.gen_bool(0.5));
-        let columns = if left {
-            1..=cut_w
-        } else {
-            inner_w - cut_w + 1..=inner_w
+impl Grid {
+    /// A rectangle of floor, all of it room 1, inside a ring of wall.
+    fn walled_rectangle(inner_w: usize, inner_h: usize, min_free: usize) -> Grid {
+        let (width, height) = (inner_w + 2, inner_h + 2);
+        let mut grid = Grid {
+            width,
+            height,
+            cells: vec![Cell::Wall; width * height],
+            room: vec![0; width * height],
+            min_free,
         };
-        let rows = if top {
-            1..=cut_h
-        } else {
-            inner_h - cut_h + 1..=inner_h
-        };
-        for r in rows {
-            for c in columns.clone() {
-                let i = grid.index(c as i64, r as i64).expect("interior cell");
-                grid.cells[i] = Cell::Wall;
-                grid.room[i] = 0;
-            }
-        }
-    }
-
-    let mut purposes = vec![*PURPOSES.choose(rng).expect("purposes")];
-    if two_rooms {
-        // A dividing wall across the longer side, each room at least two cells deep, with a
-        // doorway one or two cells wide.
-        let across_columns = inner_w >= inner_h;
-        let long = if across_columns { inner_w } else { inner_h };
-        let short = if across_columns { inner_h } else { inner_w };
-        let at = rng.gen_range(3..=long - 2) as i64;
-        let door_width = if short >= 5 && rng.gen_bool(0.4) {
-            2
-        } else {
-            1
-        };
-        let door_at = rng.gen_range(1..=short + 1 - door_width) as i64;
-        for k in 1..=short as i64 {
-            let (c, r) = if across_columns { (at, k) } else { (k, at) };
-            let doorway = (door_at..door_at + door_width as i64).contains(&k);
-            grid.set(c, r, if doorway { Cell::Doorway } else { Cell::Wall });
-            let i = grid.index(c, r).expect("interior cell");
-            grid.room[i] = 0;
-        }
         for r in 1..=inner_h as i64 {
             for c in 1..=inner_w as i64 {
-                let beyond = if across_columns { c > at } else { r > at };
                 let i = grid.index(c, r).expect("interior cell");
-                if beyond && grid.room[i] == 1 {
-                    grid.room[i] = 2;
-                }
+                grid.cells[i] = Cell::Floor;
+                grid.room[i] = 1;
             }
         }
-        let other = loop {
-            let p = *PURPOSES.choose(rng).expect("purposes");
-            if p != purposes[0] {
-                break p;
-            }
-        };
-        purposes.push(other);
+        grid
     }
+}
+
+/// Walls off one corner of the interior to make an L, leaving each arm at least two cells
+/// wide.
+fn cut_corner(grid: &mut Grid, rng: &mut ChaCha8Rng, shape: &Shape) {
+    let (inner_w, inner_h) = (shape.inner_w, shape.inner_h);
+    let cut_w = ((inner_w as f64 * rng.gen_range(0.3..0.6)).round() as usize).clamp(2, inner_w - 2);
+    let cut_h = ((inner_h as f64 * rng.gen_range(0.3..0.6)).round() as usize).clamp(2, inner_h - 2);
+    let (left, top) = (rng.gen_bool(0.5), rng.gen_bool(0.5));
+    let columns = if left {
+        1..=cut_w
+    } else {
+        inner_w - cut_w + 1..=inner_w
+    };
+    let rows = if top {
+        1..=cut_h
+    } else {
+        inner_h - cut_h + 1..=inner_h
+    };
+    for r in rows {
+        for c in columns.clone() {
+            let i = grid.index(c as i64, r as i64).expect("interior cell");
+            grid.cells[i] = Cell::Wall;
+            grid.room[i] = 0;
+        }
+    }
+}
+
+/// A dividing wall across the longer side, each room at least two cells deep, with a doorway
+/// one or two cells wide; the cells beyond the wall become room 2.
+fn divide_rooms(grid: &mut Grid, rng: &mut ChaCha8Rng, shape: &Shape) {
+    let (inner_w, inner_h) = (shape.inner_w, shape.inner_h);
+    let across_columns = inner_w >= inner_h;
+    let long = if across_columns { inner_w } else { inner_h };
+    let short = if across_columns { inner_h } else { inner_w };
+    let at = rng.gen_range(3..=long - 2) as i64;
+    let door_width = if short >= 5 && rng.gen_bool(0.4) {
+        2
+    } else {
+        1
+    };
+    let door_at = rng.gen_range(1..=short + 1 - door_width) as i64;
+    for k in 1..=short as i64 {
+        let (c, r) = if across_columns { (at, k) } else { (k, at) };
+        let doorway = (door_at..door_at + door_width as i64).contains(&k);
+        grid.set(c, r, if doorway { Cell::Doorway } else { Cell::Wall });
+        let i = grid.index(c, r).expect("interior cell");
+        grid.room[i] = 0;
+    }
+    for r in 1..=inner_h as i64 {
+        for c in 1..=inner_w as i64 {
+            let beyond = if across_columns { c > at } else { r > at };
+            let i = grid.index(c, r).expect("interior cell");
+            if beyond && grid.room[i] == 1 {
+                grid.room[i] = 2;
+            }
+        }
+    }
+}
+
+/// A purpose for the second room, drawn until it differs from the first's.
+fn other_purpose(rng: &mut ChaCha8Rng, first: Purpose) -> Purpose {
+    loop {
+        let p = *PURPOSES.choose(rng).expect("purposes");
+        if p != first {
+            break p;
+        }
+    }
+}
+
+/// Wood for living rooms and bedrooms and plain floor for the rest, each flipped now and then
+/// so that not every room of a purpose looks alike.
+fn lay_floors(grid: &mut Grid, rng: &mut ChaCha8Rng, purposes: &[Purpose]) {
     for (k, &purpose) in purposes.iter().enumerate() {
         let wooden = matches!(purpose, Purpose::Living | Purpose::Bedroom) != rng.gen_bool(0.15);
         let room = k as u8 + 1;
@@ -309,10 +368,12 @@ fn draw(rng: &mut ChaCha8Rng, free_cells: &RangeInclusive<usize>) -> Option<Grid
             *cell = if wooden { Cell::Wood } else { Cell::Floor };
         }
     }
+}
 
-    add_fixtures(&mut grid, rng, &purposes);
-
-    // Two rooms take turns, so that the first does not use up the furniture share alone.
+/// Places each room's furnishing, piece by piece, until the free cells come down to `target`
+/// or the lists run out; returns how many pieces were placed. Two rooms take turns, so that
+/// the first does not use up the furniture share alone.
+fn furnish(grid: &mut Grid, rng: &mut ChaCha8Rng, purposes: &[Purpose], target: usize) -> usize {
     let mut lists: Vec<std::vec::IntoIter<Piece>> = purposes
         .iter()
         .map(|&purpose| furnishing(purpose, rng).into_iter())
@@ -328,7 +389,7 @@ fn draw(rng: &mut ChaCha8Rng, free_cells: &RangeInclusive<usize>) -> Option<Grid
             if grid.free_count() <= target {
                 break 'furnish;
             }
-            if place(&mut grid, rng, k as u8 + 1, piece) {
+            if place(grid, rng, k as u8 + 1, piece) {
                 placed += 1;
             }
         }
@@ -336,20 +397,29 @@ fn draw(rng: &mut ChaCha8Rng, free_cells: &RangeInclusive<usize>) -> Option<Grid
             break;
         }
     }
-    // Rooms drawn larger than the target get more of what they already hold.
+    placed
+}
+
+/// Rooms drawn larger than the target get more of what they already hold, until the free
+/// cells come down to `target` or 24 pieces have failed to fit; returns how many were placed.
+fn add_fillers(
+    grid: &mut Grid,
+    rng: &mut ChaCha8Rng,
+    purposes: &[Purpose],
+    target: usize,
+) -> usize {
+    let mut placed = 0;
     let mut misses = 0;
     while grid.free_count() > target && misses < 24 {
         let room = rng.gen_range(1..=purposes.len() as u8);
         let piece = filler(purposes[room as usize - 1], rng);
-        if place(&mut grid, rng, room, piece) {
+        if place(grid, rng, room, piece) {
             placed += 1;
         } else {
             misses += 1;
         }
     }
-
-    let free = grid.free_count();
-    (free_cells.contains(&free) && placed >= 3 && grid.connected()).then_some(grid)
+    placed
 }
 
 /// Windows, a door, pictures and mirrors on the walls around the rooms, each a run of one to
