@@ -3,11 +3,12 @@
 //! learner steps its own agents, computes gradients on its own samples, and applies the same
 //! summed gradients, so their weights stay identical without ever being copied.
 //!
-//! The sum is reduce-scattered (learner r adds up chunk r of every learner's buffer) and then
-//! gathered, so each learner reads and writes O(parameters) per exchange whatever the group's
-//! size, and adds in a fixed order, so a seeded run is reproducible.
+//! The sum runs in place over the learners' own buffers: learner r adds up chunk r of every
+//! learner's buffer and writes the total back into each of them, so each learner reads and
+//! writes O(parameters) per exchange whatever the group's size, copies nothing else, and adds
+//! in a fixed order, so a seeded run is reproducible.
 
-use std::sync::{Condvar, Mutex, RwLock};
+use std::sync::{Condvar, Mutex};
 
 /// A learner left the group (its error or panic); the others stop at their next exchange.
 #[derive(Debug, thiserror::Error)]
@@ -16,10 +17,10 @@ pub struct Aborted;
 
 pub(crate) struct Group {
     size: usize,
-    /// Each learner's contribution to the exchange under way.
-    slots: Vec<RwLock<Vec<f32>>>,
-    /// Chunk r of the sum, added up by learner r.
-    sums: Vec<Mutex<Vec<f32>>>,
+    /// Each learner's buffer in the exchange under way, as (address, length) spans.
+    published: Vec<Mutex<Vec<(usize, usize)>>>,
+    /// Learner r's running total of a segment of its chunk.
+    scratch: Vec<Mutex<Vec<f32>>>,
     barrier: Barrier,
 }
 
@@ -27,8 +28,8 @@ impl Group {
     pub(crate) fn new(size: usize) -> Group {
         Group {
             size,
-            slots: (0..size).map(|_| RwLock::new(Vec::new())).collect(),
-            sums: (0..size).map(|_| Mutex::new(Vec::new())).collect(),
+            published: (0..size).map(|_| Mutex::new(Vec::new())).collect(),
+            scratch: (0..size).map(|_| Mutex::new(Vec::new())).collect(),
             barrier: Barrier::new(size),
         }
     }
@@ -36,38 +37,70 @@ impl Group {
     /// Replaces `data` by the element-wise sum of every learner's `data`. Every learner calls
     /// it with buffers of the same length, in the same order of exchanges.
     pub(crate) fn all_reduce(&self, rank: usize, data: &mut [f32]) -> Result<(), Aborted> {
-        {
-            let mut slot = self.slots[rank].write().map_err(|_| Aborted)?;
-            slot.clear();
-            slot.extend_from_slice(data);
-        }
+        // SAFETY: `data` is borrowed for the whole call and reached only through this span.
+        unsafe { self.all_reduce_spans(rank, &[(data.as_mut_ptr(), data.len())]) }
+    }
+
+    /// Replaces the floats of `spans`, taken in order as one buffer, by their element-wise
+    /// sum over every learner's spans. Every learner calls it with spans of the same lengths,
+    /// in the same order of exchanges.
+    ///
+    /// # Safety
+    /// Each span is valid for reads and writes of its length in `f32`s, the spans do not
+    /// overlap, and nothing but this call reads or writes them until it returns: the other
+    /// learners write their totals into them meanwhile.
+    pub(crate) unsafe fn all_reduce_spans(
+        &self,
+        rank: usize,
+        spans: &[(*mut f32, usize)],
+    ) -> Result<(), Aborted> {
+        *self.published[rank].lock().map_err(|_| Aborted)? = spans
+            .iter()
+            .map(|&(ptr, len)| (ptr as usize, len))
+            .collect();
         self.barrier.wait()?;
-        let len = data.len();
+        let peers = self
+            .published
+            .iter()
+            .map(|p| p.lock().map(|p| p.clone()).map_err(|_| Aborted))
+            .collect::<Result<Vec<_>, _>>()?;
+        let lengths = |p: &Vec<(usize, usize)>| p.iter().map(|s| s.1).collect::<Vec<_>>();
+        if peers.iter().any(|p| lengths(p) != lengths(&peers[rank])) {
+            // Learners disagree on what they exchange: a bug, never a silent average.
+            self.abort();
+            return Err(Aborted);
+        }
+        let len: usize = spans.iter().map(|s| s.1).sum();
         let chunk = len.div_ceil(self.size).max(1);
-        let range = |r: usize| (r * chunk).min(len)..((r + 1) * chunk).min(len);
-        {
-            let mine = range(rank);
-            let mut sum = self.sums[rank].lock().map_err(|_| Aborted)?;
-            sum.clear();
-            sum.resize(mine.len(), 0.0);
-            for slot in &self.slots {
-                let slot = slot.read().map_err(|_| Aborted)?;
-                if slot.len() != len {
-                    // Learners disagree on what they exchange: a bug, never a silent average.
-                    self.abort();
-                    return Err(Aborted);
-                }
-                for (total, value) in sum.iter_mut().zip(&slot[mine.clone()]) {
-                    *total += value;
+        let mine = (rank * chunk).min(len)..((rank + 1) * chunk).min(len);
+        let mut total = self.scratch[rank].lock().map_err(|_| Aborted)?;
+        let mut offset = 0;
+        for (span, &(_, span_len)) in spans.iter().enumerate() {
+            // The part of this span inside this learner's chunk, relative to the span.
+            let from = mine.start.clamp(offset, offset + span_len) - offset;
+            let to = mine.end.clamp(offset, offset + span_len) - offset;
+            offset += span_len;
+            if from == to {
+                continue;
+            }
+            let at = |peer: &Vec<(usize, usize)>| (peer[span].0 as *mut f32).add(from);
+            total.clear();
+            total.resize(to - from, 0.0);
+            for peer in &peers {
+                // SAFETY: only this learner touches its chunk of any learner's buffer
+                // between the two barriers.
+                let values = std::slice::from_raw_parts(at(peer), to - from);
+                for (sum, value) in total.iter_mut().zip(values) {
+                    *sum += value;
                 }
             }
+            for peer in &peers {
+                std::slice::from_raw_parts_mut(at(peer), to - from).copy_from_slice(&total);
+            }
         }
-        self.barrier.wait()?;
-        for r in 0..self.size {
-            let sum = self.sums[r].lock().map_err(|_| Aborted)?;
-            data[range(r)].copy_from_slice(&sum);
-        }
-        Ok(())
+        drop(total);
+        // Every chunk is summed everywhere before anyone goes on to use its buffer.
+        self.barrier.wait()
     }
 
     /// Wakes every waiting learner with [`Aborted`], and fails every later exchange.
@@ -191,6 +224,34 @@ mod tests {
             .collect();
         for result in results {
             assert_eq!(result, expected);
+        }
+    }
+
+    #[test]
+    fn spans_are_summed_as_one_buffer_whose_chunks_cross_them() {
+        // 2 + 5 values over 3 learners: the first chunk ends inside the second span.
+        let group = Group::new(3);
+        let results: Vec<(Vec<f32>, Vec<f32>)> = std::thread::scope(|scope| {
+            let group = &group;
+            let handles: Vec<_> = (0..3)
+                .map(|rank| {
+                    scope.spawn(move || {
+                        let value = |i: usize| (i * 10 + rank) as f32;
+                        let mut head: Vec<f32> = (0..2).map(value).collect();
+                        let mut tail: Vec<f32> = (2..7).map(value).collect();
+                        let spans = [(head.as_mut_ptr(), 2), (tail.as_mut_ptr(), 5)];
+                        // SAFETY: both vectors outlive the call and are not touched during it.
+                        unsafe { group.all_reduce_spans(rank, &spans) }.unwrap();
+                        (head, tail)
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        let sum = |i: usize| (3 * i * 10 + 3) as f32;
+        for (head, tail) in results {
+            assert_eq!(head, (0..2).map(sum).collect::<Vec<_>>());
+            assert_eq!(tail, (2..7).map(sum).collect::<Vec<_>>());
         }
     }
 

@@ -273,8 +273,6 @@ struct Trainer<'a> {
     independent: Vec<bool>,
     /// Per sample of the rollout: the branch it went through (see [`House::route`]).
     routes: Vec<i64>,
-    /// Flattened gradients on their way through the group's all-reduce.
-    exchange: Vec<f32>,
     stats: TrainingStats,
     auxiliary_stats: TrainingStats,
     /// The job's episodes room by room, when there are several rooms.
@@ -368,7 +366,6 @@ impl<'a> Trainer<'a> {
             goal_slots: vec![0; t_max * local_agents],
             independent,
             routes: vec![0; t_max * local_agents],
-            exchange: Vec::new(),
             stats: TrainingStats::default(),
             auxiliary_stats: TrainingStats::default(),
             room_stats: if plan.house.rooms.len() > 1 {
@@ -1043,7 +1040,7 @@ impl<'a> Trainer<'a> {
         let backward = times.lap(Phase::Backward, zeroed);
         let mut exchanged = vec![&mut optimizers.actor_critic];
         exchanged.extend(optimizers.pose.as_mut());
-        sum_gradients(&self.learner, &mut self.exchange, &mut exchanged)?;
+        sum_gradients(&self.learner, &mut exchanged)?;
         let summed = times.lap(Phase::Exchange, backward);
         let grad_clip = config.update.grad_clip;
         let grad_norm = optimizers.actor_critic.clip_grad_norm(grad_clip);
@@ -1082,7 +1079,7 @@ impl<'a> Trainer<'a> {
         optimizer.zero_grad();
         let weight = self.agents.len() as f64 / self.config.run.agents as f64;
         (&loss * weight).backward();
-        sum_gradients(&self.learner, &mut self.exchange, &mut [&mut *optimizer])?;
+        sum_gradients(&self.learner, &mut [&mut *optimizer])?;
         optimizer.clip_grad_norm(self.config.update.grad_clip);
         optimizer.step(learning_rate);
         Ok(Some(loss.double_value(&[])))
@@ -1148,40 +1145,24 @@ impl<'a> Trainer<'a> {
 
 /// Replaces each optimizer's gradient by the group's sum of it (each learner's already
 /// weighted by its share, through its loss).
-fn sum_gradients(
-    learner: &Learner,
-    buffer: &mut Vec<f32>,
-    optimizers: &mut [&mut RmsProp],
-) -> Result<(), Aborted> {
-    if learner.group.is_none() {
+fn sum_gradients(learner: &Learner, optimizers: &mut [&mut RmsProp]) -> Result<(), Aborted> {
+    let Some(group) = learner.group else {
         return Ok(());
-    }
-    let mut grads: Vec<Tensor> = optimizers.iter_mut().filter_map(|o| o.gradient()).collect();
-    buffer.clear();
-    for grad in &mut grads {
-        buffer.extend_from_slice(cpu_floats(grad));
-    }
-    learner.all_reduce(buffer)?;
-    let mut offset = 0;
-    for grad in &mut grads {
-        let span = cpu_floats(grad);
-        span.copy_from_slice(&buffer[offset..offset + span.len()]);
-        offset += span.len();
-    }
-    Ok(())
-}
-
-/// The memory of a contiguous `f32` tensor on the CPU (the learners of a group all run
-/// there), without the copies `copy_data` and `from_slice` make.
-fn cpu_floats(tensor: &mut Tensor) -> &mut [f32] {
-    assert!(
-        tensor.device() == Device::Cpu && tensor.kind() == Kind::Float && tensor.is_contiguous(),
-        "a group exchanges contiguous f32 CPU tensors"
-    );
-    let len = tensor.numel();
-    // SAFETY: the tensor is contiguous f32 of `len` elements on the CPU, owned by this
-    // learner's thread, and nothing else reads or writes it while the borrow lasts.
-    unsafe { std::slice::from_raw_parts_mut(tensor.data_ptr() as *mut f32, len) }
+    };
+    let grads: Vec<Tensor> = optimizers.iter_mut().filter_map(|o| o.gradient()).collect();
+    let spans: Vec<(*mut f32, usize)> = grads
+        .iter()
+        .map(|grad| {
+            assert!(
+                grad.device() == Device::Cpu && grad.kind() == Kind::Float && grad.is_contiguous(),
+                "a group exchanges contiguous f32 CPU tensors"
+            );
+            (grad.data_ptr() as *mut f32, grad.numel())
+        })
+        .collect();
+    // SAFETY: each gradient is a distinct contiguous f32 buffer on the CPU, owned by this
+    // learner's thread, which runs no libtorch op on it until the exchange returns.
+    unsafe { group.all_reduce_spans(learner.rank, &spans) }
 }
 
 /// Length of minibatch `k` of `minibatches` over `size` samples; the last takes the rest.
