@@ -5,6 +5,10 @@
 //! exchange). The bound embeds as many goals per minibatch as the timed run's learners had
 //! (their trained goals and the auxiliary ones), since each embeds them, with gradients, in
 //! every minibatch.
+//!
+//! On N > 1 cores it also runs N one-core jobs of the job's agents / N at once, each on its
+//! own: the learners with nothing to exchange. N times the slowest of them is what the job
+//! could reach if its exchange were free, the ceiling of splitting its agents N ways.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -30,6 +34,9 @@ pub struct TrainSpeed {
     /// Distinct goals per learner's rollout in the timed run, as the bound embeds per
     /// minibatch.
     pub goals_per_update: usize,
+    /// `cores` times the slowest frames/s of `cores` one-core jobs of a learner's agents run
+    /// at once (none on one core).
+    pub ceiling_frames_per_second: Option<f64>,
     /// Milliseconds per update of each phase (`ms_rollout`, …), the learners' mean, over the
     /// same updates as the frames/s.
     pub phases: Vec<(String, f64)>,
@@ -111,23 +118,30 @@ pub fn measure(
         1
     };
     let dir = tempfile::tempdir()?;
-    let mut run_config = config.clone();
-    run_config.run.steps = (config.run.agents * config.update.t_max) as u64 * (updates + 1);
-    run_config.run.report_every = 1;
-    run_config.run.checkpoint_every = u64::MAX / 2;
-    let mut sink = SteadyRate::default();
-    train::train(
-        scene,
-        goals,
-        Method::Hausr,
-        &run_config,
-        None,
-        &dir.path().join("speed"),
-        &mut sink,
-    )?;
+    let sink = steady_run(scene, goals, config, updates, &dir.path().join("speed"))?;
     let goal_count = sink.goals_per_update().unwrap_or(goals.len()).max(1);
     // Each core runs a learner's share of the work: its agents, its minibatches.
     let agents = config.run.agents.div_ceil(cores);
+    let ceiling = if cores > 1 {
+        let mut alone = config.clone();
+        alone.run.threads = Some(1);
+        alone.run.agents = agents;
+        let rates = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..cores)
+                .map(|i| {
+                    let (alone, out) = (&alone, dir.path().join(format!("alone-{i}")));
+                    scope.spawn(move || steady_run(scene, goals, alone, updates, &out))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| Ok(h.join().expect("one-core job")?.frames_per_second()))
+                .collect::<anyhow::Result<Vec<f64>>>()
+        })?;
+        Some(cores as f64 * rates.into_iter().fold(f64::INFINITY, f64::min))
+    } else {
+        None
+    };
     let start = std::sync::Barrier::new(cores);
     let rates: Vec<(f64, f64)> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..cores)
@@ -154,8 +168,34 @@ pub fn measure(
         bound_samples_per_second: rates.iter().map(|r| r.0).sum(),
         acting_samples_per_second: rates.iter().map(|r| r.1).sum(),
         goals_per_update: goal_count,
+        ceiling_frames_per_second: ceiling,
         phases: sink.phases(),
     })
+}
+
+/// Trains `updates` updates with `config` into `out`, reporting after each.
+fn steady_run(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    config: &JobConfig,
+    updates: u64,
+    out: &std::path::Path,
+) -> anyhow::Result<SteadyRate> {
+    let mut run_config = config.clone();
+    run_config.run.steps = (config.run.agents * config.update.t_max) as u64 * (updates + 1);
+    run_config.run.report_every = 1;
+    run_config.run.checkpoint_every = u64::MAX / 2;
+    let mut sink = SteadyRate::default();
+    train::train(
+        scene,
+        goals,
+        Method::Hausr,
+        &run_config,
+        None,
+        out,
+        &mut sink,
+    )?;
+    Ok(sink)
 }
 
 /// One core's forward+backward samples/s at a minibatch of `agents` × t_max / minibatches,

@@ -14,8 +14,8 @@ use crate::train::{self, NoProgress};
 pub enum BenchCommand {
     /// Learning in CPU-minutes: trained and unseen goals, HAUSR vs baseline vs random.
     Learn(LearnBenchArgs),
-    /// Training frames/s on 1 and N cores against the compute bound (and PyTorch's, with
-    /// `--pytorch`).
+    /// Training frames/s on 1 and N cores against the compute bound, the exchange-free
+    /// ceiling of N learners (and PyTorch's, with `--pytorch`).
     Train(TrainBenchArgs),
     /// /act latency and requests/s at 1, 8 and 64 clients beside the raw batched forward.
     Act(ActBenchArgs),
@@ -330,6 +330,12 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
             "goals per update               {:>9} per learner (trained and auxiliary; the bound embeds as many per minibatch)",
             speed.goals_per_update
         );
+        if let Some(ceiling) = speed.ceiling_frames_per_second {
+            println!(
+                "ceiling, exchange free          {ceiling:>9.0} frames/s  ({n} × the slowest of {n} one-core jobs of {} agents at once)",
+                run.agents.div_ceil(speed.cores)
+            );
+        }
         let pytorch = if args.pytorch {
             let frames = pytorch_frames_per_second(&config, n, speed.goals_per_update)?;
             println!("pytorch training step          {frames:>9.0} frames/s on {n} thread(s)");
@@ -338,18 +344,21 @@ fn run_train(args: TrainBenchArgs) -> anyhow::Result<()> {
             None
         };
         phase_rows.push((n, speed.phases.clone()));
-        rows.push((n, speed.training_frames_per_second, bound, pytorch));
+        let ceiling = speed.ceiling_frames_per_second;
+        rows.push((n, speed.training_frames_per_second, ceiling, bound, pytorch));
     }
     let one = rows.iter().find(|row| row.0 == 1).map(|row| row.1);
-    println!("\n| cores | hausr frames/s | × 1 core | bound frames/s | share of bound | PyTorch frames/s | × PyTorch |");
-    println!("|---|---|---|---|---|---|---|");
-    for (n, frames, bound, pytorch) in rows {
+    println!("\n| cores | hausr frames/s | × 1 core | ceiling × 1 core | bound frames/s | share of bound | PyTorch frames/s | × PyTorch |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (n, frames, ceiling, bound, pytorch) in rows {
         let cell = |v: Option<f64>, digits: usize| {
             v.map_or("–".to_string(), |v| format!("{v:.digits$}"))
         };
+        let per_one_core = |v: Option<f64>| cell(v.zip(one).map(|(v, one)| v / one), 2);
         println!(
-            "| {n} | {frames:.0} | {} | {bound:.0} | {:.0} % | {} | {} |",
-            cell(one.map(|one| frames / one), 2),
+            "| {n} | {frames:.0} | {} | {} | {bound:.0} | {:.0} % | {} | {} |",
+            per_one_core(Some(frames)),
+            per_one_core(ceiling),
             100.0 * frames / bound,
             cell(pytorch, 0),
             cell(pytorch.map(|p| frames / p), 2),
