@@ -123,22 +123,14 @@ pub fn measure(
     // Each core runs a learner's share of the work: its agents, its minibatches.
     let agents = config.run.agents.div_ceil(cores);
     let ceiling = if cores > 1 {
-        let mut alone = config.clone();
-        alone.run.threads = Some(1);
-        alone.run.agents = agents;
-        let rates = std::thread::scope(|scope| {
-            let handles: Vec<_> = (0..cores)
-                .map(|i| {
-                    let (alone, out) = (&alone, dir.path().join(format!("alone-{i}")));
-                    scope.spawn(move || steady_run(scene, goals, alone, updates, &out))
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| Ok(h.join().expect("one-core job")?.frames_per_second()))
-                .collect::<anyhow::Result<Vec<f64>>>()
-        })?;
-        Some(cores as f64 * rates.into_iter().fold(f64::INFINITY, f64::min))
+        Some(exchange_free_ceiling(
+            scene,
+            goals,
+            config,
+            cores,
+            updates,
+            dir.path(),
+        )?)
     } else {
         None
     };
@@ -171,6 +163,34 @@ pub fn measure(
         ceiling_frames_per_second: ceiling,
         phases: sink.phases(),
     })
+}
+
+/// `cores` times the slowest frames/s of `cores` one-core jobs, each of a learner's share of
+/// the agents, run at once in `dir`.
+fn exchange_free_ceiling(
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    config: &JobConfig,
+    cores: usize,
+    updates: u64,
+    dir: &std::path::Path,
+) -> anyhow::Result<f64> {
+    let mut alone = config.clone();
+    alone.run.threads = Some(1);
+    alone.run.agents = config.run.agents.div_ceil(cores);
+    let rates = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..cores)
+            .map(|i| {
+                let (alone, out) = (&alone, dir.join(format!("alone-{i}")));
+                scope.spawn(move || steady_run(scene, goals, alone, updates, &out))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| Ok(h.join().expect("one-core job")?.frames_per_second()))
+            .collect::<anyhow::Result<Vec<f64>>>()
+    })?;
+    Ok(cores as f64 * rates.into_iter().fold(f64::INFINITY, f64::min))
 }
 
 /// Trains `updates` updates with `config` into `out`, reporting after each.
