@@ -16,14 +16,15 @@ use std::rc::Rc;
 use image::{ImageEncoder, RgbImage};
 use serde::{Deserialize, Serialize};
 
-use super::{Action, Pose, Scene, SceneError, SceneFormat, GRID_SIZE, HEADINGS};
+use super::{Action, Pose, Scene, SceneCamera, SceneError, SceneFormat, GRID_SIZE, HEADINGS};
 
 /// Name of the manifest inside an archive.
 pub const MANIFEST: &str = "scene.json";
 /// Value of the manifest's `format` field.
 pub const FORMAT: &str = "hausr-scene";
-/// The manifest version this code reads and writes.
-pub const VERSION: u32 = 1;
+/// The newest manifest version this code reads and writes. Version 2 added `camera`, `capture`
+/// and grids other than 0.5 m; a scene that needs none of them is written as version 1.
+pub const VERSION: u32 = 2;
 
 /// Entries smaller than this are exempt from the ratio check: a short, repetitive
 /// `scene.json` compresses far beyond any sane image ratio without being a bomb.
@@ -62,6 +63,10 @@ struct Manifest<'a> {
     name: &'a str,
     grid_size: f32,
     view: ViewSize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    camera: Option<SceneCamera>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    capture: Option<&'a serde_json::Value>,
     actions: Vec<&'static str>,
     states: Vec<StateEntry>,
 }
@@ -72,11 +77,14 @@ struct ManifestRead {
     // Required here so serde reports them missing; their values are checked on the raw JSON.
     #[allow(dead_code)]
     format: String,
-    #[allow(dead_code)]
     version: u32,
     name: String,
     grid_size: f64,
     view: ViewSize,
+    #[serde(default)]
+    camera: Option<SceneCamera>,
+    #[serde(default)]
+    capture: Option<serde_json::Value>,
     actions: Vec<String>,
     states: Vec<serde_json::Value>,
 }
@@ -120,6 +128,36 @@ pub fn read_bytes(source: &str, bytes: &[u8], limits: &Limits) -> Result<Scene, 
         }
     };
     scene_from_entries(source, &entries, limits)
+}
+
+/// Reads the files of an archive (zip or tar.gz, told apart by content) under the same checks
+/// and limits as a scene archive, without interpreting them: a capture's folder.
+pub fn read_files(
+    source: &str,
+    bytes: &[u8],
+    limits: &Limits,
+) -> Result<super::capture::Files, SceneError> {
+    if bytes.len() as u64 > limits.max_input_bytes {
+        return Err(SceneError::TooLarge {
+            file: source.into(),
+            what: "archive".into(),
+            limit: limits.max_input_bytes,
+        });
+    }
+    match SceneFormat::sniff(bytes) {
+        Some(SceneFormat::Zip) => zip_entries(source, bytes, limits),
+        Some(SceneFormat::TarGz) => tar_gz_entries(source, bytes, limits),
+        _ => Err(SceneError::UnknownFormat {
+            file: source.into(),
+        }),
+    }
+}
+
+/// Whether archive files hold a native scene (a `scene.json` at the root or under one folder).
+pub fn holds_manifest(files: &super::capture::Files) -> bool {
+    files
+        .keys()
+        .any(|name| name == MANIFEST || name.split_once('/').is_some_and(|(_, rest)| rest == MANIFEST))
 }
 
 /// Checks an entry name and returns it normalised (`./` and empty components dropped), or
@@ -476,7 +514,15 @@ fn scene_from_entries(
         views.push(view);
     }
 
-    Scene::new(source, manifest.name, poses, next, views).map_err(|e| match e {
+    let scene = Scene::on_grid(
+        source,
+        manifest.name,
+        poses,
+        next,
+        views,
+        manifest.grid_size as f32,
+    )
+    .map_err(|e| match e {
         // Scene::new names its own fields; point at the manifest's instead.
         SceneError::Invalid {
             file,
@@ -498,6 +544,19 @@ fn scene_from_entries(
             }
         }
         other => other,
+    })?;
+    let scene = match manifest.camera {
+        Some(camera) => scene
+            .with_camera(source, camera)
+            .map_err(|e| match e {
+                SceneError::Invalid { reason, .. } => place.invalid("camera", None, reason),
+                other => other,
+            })?,
+        None => scene,
+    };
+    Ok(match manifest.capture {
+        Some(report) => scene.with_capture_report(report),
+        None => scene,
     })
 }
 
@@ -519,11 +578,13 @@ fn read_manifest(place: &ManifestPlace, entries: &Entries) -> Result<ManifestRea
         }
     }
     if let Some(version) = value.get("version").and_then(|v| v.as_u64()) {
-        if version != u64::from(VERSION) {
+        if version == 0 || version > u64::from(VERSION) {
             return Err(place.invalid(
                 "version",
                 None,
-                format!("version {version} is not supported; this hausr reads version {VERSION}"),
+                format!(
+                    "version {version} is not supported; this hausr reads versions 1 to {VERSION}"
+                ),
             ));
         }
     }
@@ -537,13 +598,33 @@ fn check_manifest(
     manifest: &ManifestRead,
     limits: &Limits,
 ) -> Result<[Action; Action::COUNT], SceneError> {
-    if (manifest.grid_size - f64::from(GRID_SIZE)).abs() > 1e-6 {
+    if manifest.version == 1 && (manifest.grid_size - f64::from(GRID_SIZE)).abs() > 1e-6 {
         return Err(place.invalid(
             "grid_size",
             None,
             format!(
-                "{} m, but hausr scenes use a {GRID_SIZE} m grid",
+                "{} m, but version-1 scenes use a {GRID_SIZE} m grid (version 2 allows others)",
                 manifest.grid_size
+            ),
+        ));
+    }
+    if manifest.version == 1 && (manifest.camera.is_some() || manifest.capture.is_some()) {
+        return Err(place.invalid(
+            "version",
+            None,
+            "`camera` and `capture` need version 2".into(),
+        ));
+    }
+    let grid = manifest.grid_size as f32;
+    if !(grid.is_finite() && super::GRID_SIZE_RANGE.contains(&grid)) {
+        return Err(place.invalid(
+            "grid_size",
+            None,
+            format!(
+                "{} m; a grid must be {} to {} m",
+                manifest.grid_size,
+                super::GRID_SIZE_RANGE.start(),
+                super::GRID_SIZE_RANGE.end()
             ),
         ));
     }
@@ -743,12 +824,17 @@ fn manifest_json(scene: &Scene) -> Result<Vec<u8>, SceneError> {
             next: row.iter().map(|s| s.map(i64::from)).collect(),
         })
         .collect();
+    let needs_v2 = scene.grid_size() != GRID_SIZE
+        || scene.camera().is_some()
+        || scene.capture_report().is_some();
     let manifest = Manifest {
         format: FORMAT,
-        version: VERSION,
+        version: if needs_v2 { VERSION } else { 1 },
         name: scene.name(),
-        grid_size: GRID_SIZE,
+        grid_size: scene.grid_size(),
         view: ViewSize { width, height },
+        camera: scene.camera(),
+        capture: scene.capture_report(),
         actions: Action::ALL.iter().map(|a| a.name()).collect(),
         states,
     };

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use super::{Scene, GRID_SIZE};
+use super::Scene;
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SceneSummary {
@@ -36,7 +36,13 @@ pub fn summarize(scene: &Scene) -> SceneSummary {
             })
     };
     let cells: std::collections::BTreeSet<(i64, i64)> =
-        poses.iter().map(|p| (p.key().0, p.key().1)).collect();
+        poses
+            .iter()
+            .map(|p| {
+                let (x, z, _) = p.key(scene.grid_size());
+                (x, z)
+            })
+            .collect();
     let (view_width, view_height) = scene.view_size();
     let mut diameter = 0;
     for from in 0..scene.len() {
@@ -54,7 +60,7 @@ pub fn summarize(scene: &Scene) -> SceneSummary {
         view_height,
         x_range: fold(|p| p.x),
         z_range: fold(|p| p.z),
-        grid_size: GRID_SIZE,
+        grid_size: scene.grid_size(),
         unreachable_pairs: scene.distances().unreachable_pairs(),
         blocked_moves: scene.blocked_moves(),
         diameter,

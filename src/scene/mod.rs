@@ -4,6 +4,7 @@
 //! ([`render`]) and describe them ([`inspect`]).
 
 pub mod archive;
+pub mod capture;
 pub mod error;
 pub mod hdf5;
 pub mod inspect;
@@ -17,8 +18,46 @@ pub use error::SceneError;
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
-/// Grid spacing of every scene, in metres.
+/// Grid spacing of the built-in renderer's scenes and of every version-1 scene file, in metres.
+/// A scene built from a capture may have another ([`Scene::grid_size`]).
 pub const GRID_SIZE: f32 = 0.5;
+
+/// Finest and coarsest grid a scene may have, metres.
+pub const GRID_SIZE_RANGE: std::ops::RangeInclusive<f32> = 0.05..=5.0;
+
+/// The camera a scene's views were taken with: what a robot's camera must match for the
+/// policy to see what it learned from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneCamera {
+    /// Horizontal field of view of every view, degrees.
+    pub fov_degrees: f32,
+    /// Height of the camera above the floor, metres.
+    pub height_m: f32,
+    /// Downward tilt of the viewing direction below the horizon, degrees.
+    pub tilt_degrees: f32,
+}
+
+impl SceneCamera {
+    /// Why the camera is not one a scene can have, if it is not.
+    pub fn check(&self) -> Result<(), String> {
+        let SceneCamera {
+            fov_degrees,
+            height_m,
+            tilt_degrees,
+        } = *self;
+        if !(fov_degrees.is_finite() && fov_degrees > 0.0 && fov_degrees < 180.0) {
+            return Err(format!("fov_degrees {fov_degrees}: must be between 0 and 180"));
+        }
+        if !(height_m.is_finite() && (0.0..=10.0).contains(&height_m)) {
+            return Err(format!("height_m {height_m}: must be 0 to 10 metres"));
+        }
+        if !(tilt_degrees.is_finite() && (-90.0..=90.0).contains(&tilt_degrees)) {
+            return Err(format!("tilt_degrees {tilt_degrees}: must be -90 to 90"));
+        }
+        Ok(())
+    }
+}
 
 /// The four actions of the paper. The discriminant is the index used everywhere in hausr
 /// (transition tables, policy outputs, checkpoints); file formats with another order map to it.
@@ -72,12 +111,12 @@ pub struct Pose {
 }
 
 impl Pose {
-    /// Grid cell and heading as integers, the identity of a state (two states with the same key
-    /// are duplicates).
-    pub fn key(&self) -> (i64, i64, u16) {
+    /// Grid cell and heading as integers on a grid of `grid` metres, the identity of a state
+    /// (two states with the same key are duplicates).
+    pub fn key(&self, grid: f32) -> (i64, i64, u16) {
         (
-            (self.x / GRID_SIZE).round() as i64,
-            (self.z / GRID_SIZE).round() as i64,
+            (self.x / grid).round() as i64,
+            (self.z / grid).round() as i64,
             self.heading,
         )
     }
@@ -149,6 +188,10 @@ pub struct Scene {
     /// Shared, so that a house of rooms ([`Scene::side_by_side`]) holds each view once.
     views: Vec<Arc<RgbImage>>,
     distances: Distances,
+    grid_size: f32,
+    camera: Option<SceneCamera>,
+    /// How the scene was built from a capture (`capture::CaptureReport` as JSON), when it was.
+    capture: Option<Arc<serde_json::Value>>,
 }
 
 impl Scene {
@@ -162,6 +205,31 @@ impl Scene {
         next: Vec<[Option<u32>; 4]>,
         views: Vec<RgbImage>,
     ) -> Result<Scene, SceneError> {
+        Scene::on_grid(source, name, poses, next, views, GRID_SIZE)
+    }
+
+    /// [`Scene::new`] on a grid of `grid` metres (within [`GRID_SIZE_RANGE`]); poses are
+    /// duplicates when they share a cell and heading on that grid.
+    pub fn on_grid(
+        source: &str,
+        name: impl Into<String>,
+        poses: Vec<Pose>,
+        next: Vec<[Option<u32>; 4]>,
+        views: Vec<RgbImage>,
+        grid: f32,
+    ) -> Result<Scene, SceneError> {
+        if !(grid.is_finite() && GRID_SIZE_RANGE.contains(&grid)) {
+            return Err(SceneError::invalid(
+                source,
+                "grid_size",
+                None,
+                format!(
+                    "{grid} m; a grid must be {} to {} m",
+                    GRID_SIZE_RANGE.start(),
+                    GRID_SIZE_RANGE.end()
+                ),
+            ));
+        }
         let invalid = |field: &str, state: Option<usize>, reason: String| SceneError::Invalid {
             file: source.to_string(),
             field: field.to_string(),
@@ -209,7 +277,7 @@ impl Scene {
                     format!("position ({}, {}) is not finite", pose.x, pose.z),
                 ));
             }
-            if let Some(first) = seen.insert(pose.key(), state) {
+            if let Some(first) = seen.insert(pose.key(grid), state) {
                 return Err(invalid(
                     "location",
                     Some(state),
@@ -260,7 +328,40 @@ impl Scene {
             next,
             views: views.into_iter().map(Arc::new).collect(),
             distances,
+            grid_size: grid,
+            camera: None,
+            capture: None,
         })
+    }
+
+    /// The same scene, recording the camera its views were taken with.
+    pub fn with_camera(mut self, source: &str, camera: SceneCamera) -> Result<Scene, SceneError> {
+        camera
+            .check()
+            .map_err(|reason| SceneError::invalid(source, "camera", None, reason))?;
+        self.camera = Some(camera);
+        Ok(self)
+    }
+
+    /// The same scene, recording how it was built from a capture.
+    pub fn with_capture_report(mut self, report: serde_json::Value) -> Scene {
+        self.capture = Some(Arc::new(report));
+        self
+    }
+
+    /// Metres between neighbouring cells.
+    pub fn grid_size(&self) -> f32 {
+        self.grid_size
+    }
+
+    /// The camera the views were taken with, when the scene records it.
+    pub fn camera(&self) -> Option<SceneCamera> {
+        self.camera
+    }
+
+    /// How the scene was built from a capture, when it was (`capture::CaptureReport`).
+    pub fn capture_report(&self) -> Option<&serde_json::Value> {
+        self.capture.as_deref()
     }
 
     /// Several rooms as one scene with no passage between them: room k's state s is state
@@ -291,6 +392,9 @@ impl Scene {
             next,
             views,
             distances,
+            grid_size: rooms.first().map_or(GRID_SIZE, |room| room.grid_size),
+            camera: None,
+            capture: None,
         }
     }
 

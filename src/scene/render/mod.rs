@@ -26,7 +26,7 @@ use thiserror::Error;
 pub use plan::{Cell, Plan, PlanError, LEGEND};
 pub use rooms::{random_plan, RANDOM_LAYOUT};
 
-use crate::scene::{Pose, Scene, HEADINGS};
+use crate::scene::{Pose, Scene, SceneCamera, HEADINGS};
 
 /// The layout `generate` and the CLI use when none is named.
 pub const DEFAULT_LAYOUT: &str = "bathroom";
@@ -185,8 +185,19 @@ pub fn render_scene(
     }
     let renderer = Renderer::new(plan, options)?;
     let views = render_all(&renderer, &poses, &free);
-    Scene::new(&format!("render:{name}"), name, poses, next, views)
+    let source = format!("render:{name}");
+    Scene::new(&source, name, poses, next, views)
+        .and_then(|scene| scene.with_camera(&source, camera(options)))
         .map_err(|e| RenderError::Scene(e.to_string()))
+}
+
+/// The camera the renderer's views are taken with.
+pub fn camera(options: &RenderOptions) -> SceneCamera {
+    SceneCamera {
+        fov_degrees: options.fov_degrees,
+        height_m: raycast::EYE,
+        tilt_degrees: raycast::PITCH_DEGREES,
+    }
 }
 
 /// Renders the views of all states on every available core; states are handed out one at a

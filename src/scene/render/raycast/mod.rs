@@ -34,7 +34,7 @@ pub const CEILING: f32 = 2.5;
 /// tables are seen from above and stay in view.
 pub const EYE: f32 = 1.1;
 /// Downward tilt of the camera, degrees: shows more floor and furniture, less blank ceiling.
-const PITCH_DEGREES: f32 = 6.0;
+pub const PITCH_DEGREES: f32 = 6.0;
 /// Mirror-in-mirror depth.
 const MAX_BOUNCES: u32 = 2;
 

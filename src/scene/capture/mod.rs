@@ -1,0 +1,156 @@
+//! Scenes from walk-through captures: posed frames (a phone's nerfstudio `transforms.json`, a
+//! COLMAP sparse model, a robot's odometry log) turned into a grid scene.
+//!
+//! Reading ([`read`]) gives a [`Capture`]: every frame's camera, its pose as camera-to-world in
+//! one convention, and any 3-D evidence (depth maps, `points3D`). Building ([`build`]) finds
+//! the floor and the grid in it, picks and warps one frame per state and links the cells. The
+//! rules are in `docs/scene-format.md`, "Scenes from a capture".
+
+pub mod build;
+pub mod camera;
+pub mod colmap;
+pub mod nerfstudio;
+pub mod odometry;
+pub mod report;
+
+use std::collections::BTreeMap;
+
+pub use build::{build, BuildOptions, Built, Connect};
+pub use camera::{Camera, Distortion};
+pub use report::CaptureReport;
+
+use super::SceneError;
+
+/// Files of a capture by normalised, `/`-separated relative name, as an archive or a folder
+/// holds them.
+pub type Files = BTreeMap<String, Vec<u8>>;
+
+/// A 3-vector in the capture's world frame (its units, its axes).
+pub type Vec3 = [f64; 3];
+/// A 3×3 matrix, rows first.
+pub type Mat3 = [[f64; 3]; 3];
+
+/// The three layouts a capture may come in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Layout {
+    /// nerfstudio's `transforms.json`.
+    Nerfstudio,
+    /// A COLMAP sparse model (`cameras`, `images`, `points3D`, text or binary).
+    Colmap,
+    /// A robot log `poses.csv`: `image,x,y,yaw_degrees`.
+    Odometry,
+}
+
+impl Layout {
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::Nerfstudio => "nerfstudio",
+            Layout::Colmap => "colmap",
+            Layout::Odometry => "odometry",
+        }
+    }
+}
+
+/// One posed frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// The image's name in [`Files`] (resolved against the layout's folder).
+    pub image: String,
+    /// The name the capture gave it (`file_path`, COLMAP's `NAME`, the CSV's `image`), for
+    /// messages and the report.
+    pub label: String,
+    pub camera: Camera,
+    /// Camera-to-world rotation in the OpenCV camera convention: its columns are the camera's
+    /// +X (right), +Y (down) and +Z (viewing direction) in world coordinates.
+    pub rotation: Mat3,
+    /// The camera centre in world coordinates.
+    pub centre: Vec3,
+    /// A depth map in [`Files`] (nerfstudio's `depth_file_path`): z-depth along the viewing
+    /// direction, 16-bit PNG in millimetres (scaled by the capture's units).
+    pub depth: Option<String>,
+}
+
+/// A point of the capture's sparse reconstruction (COLMAP's `points3D`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point {
+    pub position: Vec3,
+    /// Frames (indices into [`Capture::frames`]) that observed it.
+    pub seen_by: Vec<usize>,
+}
+
+/// A capture as read: frames in capture order, in the file's own units and axes.
+#[derive(Debug, Clone)]
+pub struct Capture {
+    pub layout: Layout,
+    /// Names the capture in messages (the upload or folder, and the file read).
+    pub source: String,
+    pub frames: Vec<Frame>,
+    pub points: Vec<Point>,
+    /// Metres per unit the file itself implies (odometry: 1; nerfstudio: 1, ARKit is metric),
+    /// `None` when the file says nothing (COLMAP).
+    pub default_meters_per_unit: Option<f64>,
+    /// The world's up direction when the layout fixes it (odometry: +z).
+    pub known_up: Option<Vec3>,
+    /// Camera height above the floor, in units, when the layout records it (odometry's
+    /// `height` column or flag).
+    pub camera_height: Option<f64>,
+    /// What the reader chose that the user should know ("took sparse/1, the largest of 3").
+    pub notes: Vec<String>,
+}
+
+/// Options of reading that the formats need from outside.
+#[derive(Debug, Clone, Default)]
+pub struct ReadOptions {
+    /// Horizontal field of view of the capture's camera, degrees: odometry logs carry no
+    /// intrinsics (a `camera.json` beside `poses.csv` does).
+    pub capture_fov_degrees: Option<f64>,
+    /// Camera height above the floor in metres, for an odometry log without a `height` column.
+    pub camera_height: Option<f64>,
+}
+
+/// Which layout `files` hold, and the folder (prefix ending in `/`, or empty) it sits in. A
+/// native scene (`scene.json`) is none of them.
+pub fn detect(files: &Files) -> Option<(Layout, String)> {
+    let mut best: Option<(usize, Layout, String)> = None;
+    for name in files.keys() {
+        let (dir, base) = match name.rfind('/') {
+            Some(i) => (&name[..=i], &name[i + 1..]),
+            None => ("", name.as_str()),
+        };
+        let layout = match base {
+            "transforms.json" => Layout::Nerfstudio,
+            "poses.csv" => Layout::Odometry,
+            "images.txt" | "images.bin" => Layout::Colmap,
+            _ => continue,
+        };
+        // COLMAP's model sits in sparse/N/; the capture's root is above it.
+        let root = if layout == Layout::Colmap {
+            colmap::capture_root(dir)
+        } else {
+            dir.to_string()
+        };
+        let depth = root.matches('/').count();
+        if best.as_ref().is_none_or(|(d, _, _)| depth < *d) {
+            best = Some((depth, layout, root));
+        }
+    }
+    best.map(|(_, layout, root)| (layout, root))
+}
+
+/// Reads a capture from its files.
+pub fn read(source: &str, files: &Files, options: &ReadOptions) -> Result<Capture, SceneError> {
+    let Some((layout, root)) = detect(files) else {
+        return Err(SceneError::invalid(
+            source,
+            "capture",
+            None,
+            "no transforms.json, COLMAP model (sparse/…/images.txt or images.bin) or poses.csv found",
+        ));
+    };
+    match layout {
+        Layout::Nerfstudio => nerfstudio::read(source, files, &root),
+        Layout::Colmap => colmap::read(source, files, &root),
+        Layout::Odometry => odometry::read(source, files, &root, options),
+    }
+}
