@@ -11,7 +11,9 @@ PYTHON ?= python3
 DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm postgresql
 ADDR ?= 127.0.0.1:8080
 DATA_DIR ?= data
-CARGO_TEST_FLAGS ?= --no-fail-fast
+# Tests build in the release profile: `make run` then `make test` compile every dependency once
+# (docs/deployment.md has the figures).
+CARGO_TEST_FLAGS ?= --release --no-fail-fast
 
 .PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster
 
@@ -21,7 +23,7 @@ run: deps venv
 
 test: deps venv
 	cargo test $(CARGO_TEST_FLAGS)
-	VENV=$(VENV) bash tests/schemathesis.sh
+	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/schemathesis.sh
 	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
 
 # The tests on real servers: a throwaway PostgreSQL and S3 server for the store's tests and the
@@ -31,7 +33,7 @@ cluster: deps venv
 
 # Fuzzes a live server against openapi.yaml (installs schemathesis into the venv if missing).
 schemathesis: deps venv
-	VENV=$(VENV) bash tests/schemathesis.sh
+	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/schemathesis.sh
 
 build: deps venv
 	cargo build --release

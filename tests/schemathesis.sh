@@ -31,9 +31,9 @@ if ! "$ST" --version 2>/dev/null | grep -qF "$ST_VERSION"; then
 fi
 
 if [ -z "${HAUSR_BIN:-}" ]; then
-  # `cargo build` would rebuild the crate in the dev profile, and the next cargo test would
-  # rebuild it back; the test profile's binary is already there.
-  HAUSR_BIN=$(cargo test --no-run --quiet --message-format=json-render-diagnostics | "$PY" -c '
+  # The binary of the profile cargo test just used (CARGO_TEST_FLAGS may say --release) is
+  # already there; another profile would build everything again.
+  HAUSR_BIN=$(cargo test ${CARGO_TEST_FLAGS:-} --no-run --quiet --message-format=json-render-diagnostics | "$PY" -c '
 import json, sys
 for line in sys.stdin:
     message = json.loads(line)
