@@ -32,8 +32,8 @@ pub const GRID_SIZE_RANGE: std::ops::RangeInclusive<f32> = 0.05..=5.0;
 pub struct SceneCamera {
     /// Horizontal field of view of every view, degrees.
     pub fov_degrees: f32,
-    /// Height of the camera above the floor, metres.
-    pub height_m: f32,
+    /// Height of the camera above the floor, metres (`None`: the capture could not tell).
+    pub height_m: Option<f32>,
     /// Downward tilt of the viewing direction below the horizon, degrees.
     pub tilt_degrees: f32,
 }
@@ -49,8 +49,10 @@ impl SceneCamera {
         if !(fov_degrees.is_finite() && fov_degrees > 0.0 && fov_degrees < 180.0) {
             return Err(format!("fov_degrees {fov_degrees}: must be between 0 and 180"));
         }
-        if !(height_m.is_finite() && (0.0..=10.0).contains(&height_m)) {
-            return Err(format!("height_m {height_m}: must be 0 to 10 metres"));
+        if let Some(height_m) = height_m {
+            if !(height_m.is_finite() && (0.0..=10.0).contains(&height_m)) {
+                return Err(format!("height_m {height_m}: must be 0 to 10 metres"));
+            }
         }
         if !(tilt_degrees.is_finite() && (-90.0..=90.0).contains(&tilt_degrees)) {
             return Err(format!("tilt_degrees {tilt_degrees}: must be -90 to 90"));

@@ -195,7 +195,7 @@ pub fn render_scene(
 pub fn camera(options: &RenderOptions) -> SceneCamera {
     SceneCamera {
         fov_degrees: options.fov_degrees,
-        height_m: raycast::EYE,
+        height_m: Some(raycast::EYE),
         tilt_degrees: raycast::PITCH_DEGREES,
     }
 }
