@@ -29,6 +29,9 @@ pub enum SceneCommand {
     /// free-cell count in `--cells` (four states per cell); the same seed and `--cells` give the
     /// same room and pixels. Its plan is printed, to read or to edit and pass as `--plan`.
     Generate(GenerateArgs),
+    /// Build a scene from a walk-through capture (nerfstudio transforms.json, a COLMAP model,
+    /// or a robot's poses.csv) and print how: frames used, cells, pose errors, links.
+    FromCapture(super::capture::FromCaptureArgs),
 }
 
 #[derive(Args)]
@@ -58,6 +61,7 @@ pub struct GenerateArgs {
 
 pub fn run(command: SceneCommand) -> anyhow::Result<()> {
     match command {
+        SceneCommand::FromCapture(args) => super::capture::from_capture(&args)?,
         SceneCommand::Inspect { file, json } => {
             let scene = load_reporting(&file)?;
             let summary = inspect::summarize(&scene);

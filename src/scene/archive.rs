@@ -155,9 +155,12 @@ pub fn read_files(
 
 /// Whether archive files hold a native scene (a `scene.json` at the root or under one folder).
 pub fn holds_manifest(files: &super::capture::Files) -> bool {
-    files
-        .keys()
-        .any(|name| name == MANIFEST || name.split_once('/').is_some_and(|(_, rest)| rest == MANIFEST))
+    files.keys().any(|name| {
+        name == MANIFEST
+            || name
+                .split_once('/')
+                .is_some_and(|(_, rest)| rest == MANIFEST)
+    })
 }
 
 /// Checks an entry name and returns it normalised (`./` and empty components dropped), or
@@ -546,12 +549,10 @@ fn scene_from_entries(
         other => other,
     })?;
     let scene = match manifest.camera {
-        Some(camera) => scene
-            .with_camera(source, camera)
-            .map_err(|e| match e {
-                SceneError::Invalid { reason, .. } => place.invalid("camera", None, reason),
-                other => other,
-            })?,
+        Some(camera) => scene.with_camera(source, camera).map_err(|e| match e {
+            SceneError::Invalid { reason, .. } => place.invalid("camera", None, reason),
+            other => other,
+        })?,
         None => scene,
     };
     Ok(match manifest.capture {

@@ -35,14 +35,13 @@ pub fn summarize(scene: &Scene) -> SceneSummary {
                 [lo.min(v), hi.max(v)]
             })
     };
-    let cells: std::collections::BTreeSet<(i64, i64)> =
-        poses
-            .iter()
-            .map(|p| {
-                let (x, z, _) = p.key(scene.grid_size());
-                (x, z)
-            })
-            .collect();
+    let cells: std::collections::BTreeSet<(i64, i64)> = poses
+        .iter()
+        .map(|p| {
+            let (x, z, _) = p.key(scene.grid_size());
+            (x, z)
+        })
+        .collect();
     let (view_width, view_height) = scene.view_size();
     let mut diameter = 0;
     for from in 0..scene.len() {

@@ -47,7 +47,9 @@ impl SceneCamera {
             tilt_degrees,
         } = *self;
         if !(fov_degrees.is_finite() && fov_degrees > 0.0 && fov_degrees < 180.0) {
-            return Err(format!("fov_degrees {fov_degrees}: must be between 0 and 180"));
+            return Err(format!(
+                "fov_degrees {fov_degrees}: must be between 0 and 180"
+            ));
         }
         if let Some(height_m) = height_m {
             if !(height_m.is_finite() && (0.0..=10.0).contains(&height_m)) {

@@ -1,10 +1,21 @@
 //! From a read capture to a grid scene: up and floor, scale, grid alignment, one warped frame
 //! per (cell, heading), and the links between cells.
 
+use std::collections::{BTreeMap, BTreeSet, HashSet};
+
+use image::RgbImage;
+use nalgebra::Matrix3;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{Files, ReadOptions};
-use crate::scene::{Scene, SceneError};
+use super::floor::{self, v3, V3};
+use super::frames::{self, Look, ViewCamera};
+use super::grid::{self, Grid};
+use super::links::{self, Evidence2d, Sighting};
+use super::report::{ChosenView, DroppedCell, EdgeCounts, Evidence, Link, UnusedFrame};
+use super::select::{self, Placed};
+use super::{depth, Camera, Capture, CaptureReport, Files, ReadOptions};
+use crate::scene::{Pose, Scene, SceneCamera, SceneError, HEADINGS};
 
 /// Which moves between neighbouring covered cells become transitions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -36,7 +47,8 @@ pub struct BuildOptions {
     /// Origin (x, z) of the grid in metres, instead of the fitted one.
     pub grid_origin: Option<[f64; 2]>,
     /// Horizontal field of view of the scene's views, degrees (the robot's camera); default:
-    /// the capture's, cropped so every view is covered.
+    /// the capture's median frame's, narrowed when the views' aspect is wider than the
+    /// frames'.
     pub fov: Option<f64>,
     /// Downward tilt of the views, degrees; default: the capture's median.
     pub tilt: Option<f64>,
@@ -88,7 +100,21 @@ impl BuildOptions {
 #[derive(Debug, Clone)]
 pub struct Built {
     pub scene: Scene,
-    pub report: super::report::CaptureReport,
+    pub report: CaptureReport,
+}
+
+/// The capture in metres, on its floor, with the grid laid.
+struct Placement {
+    grid: Grid,
+    meters_per_unit: f64,
+    scale_from: &'static str,
+    up_from: &'static str,
+    camera_height: Option<f64>,
+    /// Per frame: continuous cell coordinates, heading (grid degrees), pitch (degrees down).
+    at: Vec<[f64; 2]>,
+    headings: Vec<f64>,
+    pitches: Vec<f64>,
+    sightings: Vec<Sighting>,
 }
 
 /// Reads and builds. `progress` hears the fraction done (0 to 1) and what is being done.
@@ -98,7 +124,679 @@ pub fn build(
     options: &BuildOptions,
     progress: &mut dyn FnMut(f64, &str),
 ) -> Result<Built, SceneError> {
+    check_options(source, options)?;
     progress(0.0, "reading the capture");
-    let _capture = super::read(source, files, &options.read_options())?;
-    Err(SceneError::invalid(source, "capture", None, "building is being written"))
+    let capture = super::read(source, files, &options.read_options())?;
+    if capture.frames.is_empty() {
+        return Err(SceneError::invalid(
+            source,
+            "capture",
+            None,
+            "the capture has no frames",
+        ));
+    }
+    progress(0.05, "finding the floor and the grid");
+    let placement = place(source, files, &capture, options)?;
+    let view = view_camera_model(&capture, options);
+    let tilt = options
+        .tilt
+        .unwrap_or_else(|| floor::median(&placement.pitches));
+    let looks = looks(source, files, &capture, progress)?;
+    progress(0.5, "choosing a frame per cell and heading");
+    let limits = select::Limits {
+        max_offset: options.max_offset,
+        max_heading_error: options.max_heading_error,
+    };
+    let views = Views {
+        grid: &placement.grid,
+        camera: view,
+        tilt,
+    };
+    let chosen = choose_frames(&capture, &placement, &views, &looks, &limits);
+    let cells = complete_cells(&chosen.slots);
+    if cells.kept.len() < 2 {
+        return Err(SceneError::invalid(
+            source,
+            "capture",
+            None,
+            format!(
+                "the capture covers {} cell(s) with all four headings ({} cells seen in all); a scene needs at least 2: turn in place through a full circle at points about a cell ({} m) apart",
+                cells.kept.len(),
+                cells.kept.len() + cells.dropped.len(),
+                options.grid
+            ),
+        ));
+    }
+    let states = number_states(&cells.kept);
+    progress(0.55, "warping the chosen frames");
+    let images = warp_chosen(source, files, &capture, &chosen, &states, &views)?;
+    progress(0.95, "linking the cells");
+    let links = link_cells(&placement, &cells.kept, options.connect);
+    let scene = assemble(
+        source, options, &capture, &placement, &views, states, images, &links,
+    )?;
+    let report = report(
+        &capture, options, &placement, &views, &chosen, &cells, &scene, &links,
+    );
+    let json = serde_json::to_value(&report)
+        .map_err(|e| SceneError::invalid(source, "capture", None, format!("report: {e}")))?;
+    progress(1.0, "done");
+    Ok(Built {
+        scene: scene.with_capture_report(json),
+        report,
+    })
+}
+
+fn check_options(source: &str, o: &BuildOptions) -> Result<(), SceneError> {
+    let bad = |field: &str, reason: String| Err(SceneError::invalid(source, field, None, reason));
+    if !(o.grid.is_finite() && (0.05..=5.0).contains(&o.grid)) {
+        return bad("grid", format!("{} m: a cell must be 0.05 to 5 m", o.grid));
+    }
+    for (field, value) in [
+        ("meters_per_unit", o.meters_per_unit),
+        ("camera_height", o.camera_height),
+    ] {
+        if let Some(v) = value {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, format!("{v}: must be a positive number"));
+            }
+        }
+    }
+    if let Some(fov) = o.fov.or(o.capture_fov) {
+        if !(fov.is_finite() && (10.0..=170.0).contains(&fov)) {
+            return bad("fov", format!("{fov} degrees: must be 10 to 170"));
+        }
+    }
+    if o.width == 0 || o.height == 0 || o.width > 4096 || o.height > 4096 {
+        return bad(
+            "width",
+            format!(
+                "{}x{}: each side must be 1 to 4096 pixels",
+                o.width, o.height
+            ),
+        );
+    }
+    if !(o.max_offset.is_finite() && o.max_offset > 0.0 && o.max_offset <= 0.5) {
+        return bad(
+            "max_offset",
+            format!("{} cells: must be over 0 and at most 0.5", o.max_offset),
+        );
+    }
+    if !(o.max_heading_error.is_finite()
+        && o.max_heading_error > 0.0
+        && o.max_heading_error <= 45.0)
+    {
+        return bad(
+            "max_heading_error",
+            format!(
+                "{} degrees: must be over 0 and at most 45",
+                o.max_heading_error
+            ),
+        );
+    }
+    if let Some(t) = o.tilt {
+        if !(t.is_finite() && (-60.0..=60.0).contains(&t)) {
+            return bad("tilt", format!("{t} degrees: must be -60 to 60"));
+        }
+    }
+    Ok(())
+}
+
+/// Up, floor, scale and the grid, and every frame's place on it.
+fn place(
+    source: &str,
+    files: &Files,
+    capture: &Capture,
+    options: &BuildOptions,
+) -> Result<Placement, SceneError> {
+    let raw = depth::sightings(source, files, capture)?;
+    let mut up = floor::up_from_cameras(capture);
+    let mut up_from = if capture.known_up.is_some() {
+        "the layout (z up)"
+    } else {
+        "the cameras' level right axes"
+    };
+    let centres: Vec<V3> = capture.frames.iter().map(|f| v3(f.centre)).collect();
+    let heights = |up: &V3| {
+        centres
+            .iter()
+            .map(|c| floor::height(c, up))
+            .collect::<Vec<_>>()
+    };
+    let points: Vec<V3> = raw.iter().map(|(_, p)| *p).collect();
+    let mut floor_height = None;
+    if let Some((h, refined)) = floor::floor_from_points(&points, &up, &heights(&up)) {
+        if capture.known_up.is_none() {
+            up = refined;
+            up_from = "the cameras, refined by the floor's points";
+        }
+        // Measured again along the refined up.
+        floor_height = floor::floor_from_points(&points, &up, &heights(&up))
+            .map(|(h2, _)| h2)
+            .or(Some(h));
+    }
+    let camera_heights = heights(&up);
+    let median_camera = floor::median(&camera_heights);
+    if floor_height.is_none() {
+        if let Some(h) = capture.camera_height {
+            floor_height = Some(median_camera - h);
+        }
+    }
+    let (meters_per_unit, scale_from) =
+        scale(source, capture, options, floor_height, median_camera)?;
+    let camera_height = floor_height
+        .map(|f| (median_camera - f) * meters_per_unit)
+        .or(options.camera_height);
+    let centres: Vec<V3> = centres.iter().map(|c| c * meters_per_unit).collect();
+    let (ref_x, ref_z) = grid::reference_axes(&up);
+    let forwards: Vec<V3> = capture
+        .frames
+        .iter()
+        .map(|f| floor::rotation(f).column(2).into_owned())
+        .collect();
+    let reference = |p: &V3| [p.dot(&ref_x), p.dot(&ref_z)];
+    let positions: Vec<[f64; 2]> = centres.iter().map(reference).collect();
+    let ref_headings: Vec<f64> = forwards
+        .iter()
+        .map(|d| d.dot(&ref_x).atan2(d.dot(&ref_z)))
+        .collect();
+    let (yaw, origin) = grid::fit(
+        &positions,
+        &ref_headings,
+        options.grid,
+        options.grid_yaw.map(f64::to_radians),
+        options.grid_origin,
+    );
+    let grid = Grid {
+        up,
+        ref_x,
+        ref_z,
+        yaw,
+        origin,
+        cell: options.grid,
+        floor: floor_height.map(|f| f * meters_per_unit),
+    };
+    let at = centres
+        .iter()
+        .map(|c| grid.cell_coordinates(grid.planar(c)))
+        .collect();
+    let headings = forwards.iter().map(|d| grid.heading_degrees(d)).collect();
+    let pitches = forwards
+        .iter()
+        .map(|d| (-d.dot(&up)).clamp(-1.0, 1.0).asin().to_degrees())
+        .collect();
+    let sightings = match grid.floor {
+        Some(floor) => raw
+            .iter()
+            .map(|(c, p)| {
+                let (c, p) = (c * meters_per_unit, p * meters_per_unit);
+                Sighting {
+                    camera: grid.cell_coordinates(grid.planar(&c)),
+                    camera_height: c.dot(&up) - floor,
+                    point: grid.cell_coordinates(grid.planar(&p)),
+                    point_height: p.dot(&up) - floor,
+                }
+            })
+            .collect(),
+        None => Vec::new(),
+    };
+    Ok(Placement {
+        grid,
+        meters_per_unit,
+        scale_from,
+        up_from,
+        camera_height,
+        at,
+        headings,
+        pitches,
+        sightings,
+    })
+}
+
+/// Metres per unit, and where that came from.
+fn scale(
+    source: &str,
+    capture: &Capture,
+    options: &BuildOptions,
+    floor_height: Option<f64>,
+    median_camera: f64,
+) -> Result<(f64, &'static str), SceneError> {
+    if let Some(m) = options.meters_per_unit {
+        return Ok((m, "given"));
+    }
+    if let (Some(h), Some(floor), None) =
+        (options.camera_height, floor_height, capture.camera_height)
+    {
+        let units = median_camera - floor;
+        if units > 0.0 {
+            return Ok((h / units, "the camera's height over the measured floor"));
+        }
+    }
+    if let Some(m) = capture.default_meters_per_unit {
+        return Ok((m, "the layout's units (metres)"));
+    }
+    Err(SceneError::invalid(
+        source,
+        "meters_per_unit",
+        None,
+        format!(
+            "a {} model has no scale: give --meters-per-unit (metres per unit of the model), or --camera-height with a model whose points show the floor{}",
+            capture.layout.name(),
+            if floor_height.is_none() { " (this one's do not)" } else { "" }
+        ),
+    ))
+}
+
+/// The views' pinhole: the options' size, and their field of view or else the capture's (its
+/// median frame's, narrowed so that the view's height fits in the frame's).
+fn view_camera_model(capture: &Capture, options: &BuildOptions) -> Camera {
+    let fov = options.fov.unwrap_or_else(|| {
+        let horizontal: Vec<f64> = capture
+            .frames
+            .iter()
+            .map(|f| f.camera.horizontal_fov_degrees())
+            .collect();
+        let vertical: Vec<f64> = capture
+            .frames
+            .iter()
+            .map(|f| (2.0 * (f64::from(f.camera.height) / (2.0 * f.camera.fy)).atan()).to_degrees())
+            .collect();
+        let aspect = f64::from(options.width) / f64::from(options.height);
+        let fits = (2.0 * ((floor::median(&vertical).to_radians() / 2.0).tan() * aspect).atan())
+            .to_degrees();
+        floor::median(&horizontal).min(fits)
+    });
+    Camera::with_fov(options.width, options.height, fov)
+}
+
+/// The views to render: the grid, the pinhole and the tilt.
+struct Views<'a> {
+    grid: &'a Grid,
+    camera: Camera,
+    tilt: f64,
+}
+
+impl Views<'_> {
+    /// The view camera of a grid heading (index 0..4).
+    fn at(&self, heading: usize) -> ViewCamera {
+        let up = self.grid.up;
+        let level = self.grid.direction(HEADINGS[heading] as f64);
+        let (s, c) = self.tilt.to_radians().sin_cos();
+        let forward = level * c - up * s;
+        let right = level.cross(&up).normalize();
+        let down = forward.cross(&right);
+        ViewCamera {
+            camera: self.camera,
+            rotation: Matrix3::from_columns(&[right, down, forward]),
+        }
+    }
+}
+
+/// Every frame's look, decoding each image once, on every core.
+fn looks(
+    source: &str,
+    files: &Files,
+    capture: &Capture,
+    progress: &mut dyn FnMut(f64, &str),
+) -> Result<Vec<Look>, SceneError> {
+    let mut looks = Vec::with_capacity(capture.frames.len());
+    let total = capture.frames.len();
+    for chunk in capture.frames.chunks(32) {
+        let part: Vec<Look> = chunk
+            .par_iter()
+            .map(|frame| frames::decode(source, files, frame).map(|image| frames::look(&image)))
+            .collect::<Result<_, _>>()?;
+        looks.extend(part);
+        progress(
+            0.05 + 0.45 * looks.len() as f64 / total as f64,
+            &format!("scoring frames: {} of {total}", looks.len()),
+        );
+    }
+    Ok(looks)
+}
+
+type Slot = ((i64, i64), usize);
+
+/// What choosing found.
+struct Chosen {
+    placed: Vec<Placed>,
+    /// The frame of each (cell, heading) that has one.
+    slots: BTreeMap<Slot, usize>,
+    /// Why each frame that is not a slot's is unused.
+    unused: BTreeMap<usize, String>,
+}
+
+fn choose_frames(
+    capture: &Capture,
+    placement: &Placement,
+    views: &Views,
+    looks: &[Look],
+    limits: &select::Limits,
+) -> Chosen {
+    let targets: Vec<ViewCamera> = (0..4).map(|h| views.at(h)).collect();
+    let placed: Vec<Placed> = capture
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(i, frame)| {
+            let at = placement.at[i];
+            let cell = (at[0].round() as i64, at[1].round() as i64);
+            let offset = ((at[0] - cell.0 as f64).powi(2) + (at[1] - cell.1 as f64).powi(2)).sqrt();
+            let heading = ((placement.headings[i] / 90.0).round() as usize) % 4;
+            let error =
+                (placement.headings[i] - 90.0 * heading as f64 + 180.0).rem_euclid(360.0) - 180.0;
+            Placed {
+                cell,
+                offset,
+                heading,
+                heading_error: error.abs(),
+                coverage: frames::coverage(
+                    &frame.camera,
+                    &floor::rotation(frame),
+                    &targets[heading],
+                ),
+            }
+        })
+        .collect();
+    let mut unused = BTreeMap::new();
+    let mut candidates: BTreeMap<Slot, Vec<usize>> = BTreeMap::new();
+    for (i, p) in placed.iter().enumerate() {
+        match select::refusal(p, limits) {
+            Some(reason) => {
+                unused.insert(i, reason);
+            }
+            None => candidates.entry((p.cell, p.heading)).or_default().push(i),
+        }
+    }
+    let labels: Vec<String> = capture.frames.iter().map(|f| f.label.clone()).collect();
+    let jumps = select::exposure_jumps(looks);
+    let mut slots = BTreeMap::new();
+    for (slot, choice) in select::choose(&candidates, &placed, looks, &jumps, &labels, limits) {
+        slots.insert(slot, choice.chosen);
+        unused.extend(choice.passed_over);
+    }
+    Chosen {
+        placed,
+        slots,
+        unused,
+    }
+}
+
+/// Cells with a frame for every heading, and those missing some.
+struct Cells {
+    kept: Vec<(i64, i64)>,
+    dropped: Vec<DroppedCell>,
+}
+
+fn complete_cells(slots: &BTreeMap<Slot, usize>) -> Cells {
+    let mut seen: BTreeMap<(i64, i64), [bool; 4]> = BTreeMap::new();
+    for &(cell, heading) in slots.keys() {
+        seen.entry(cell).or_default()[heading] = true;
+    }
+    let mut kept = Vec::new();
+    let mut dropped = Vec::new();
+    for (cell, headings) in seen {
+        if headings.iter().all(|&h| h) {
+            kept.push(cell);
+        } else {
+            dropped.push(DroppedCell {
+                cell: [cell.0, cell.1],
+                missing: (0..4)
+                    .filter(|&h| !headings[h])
+                    .map(|h| HEADINGS[h])
+                    .collect(),
+            });
+        }
+    }
+    // Reading order of a map, as the renderer numbers states: rows from the top (largest z),
+    // each from the left.
+    kept.sort_by_key(|&(i, j)| (-j, i));
+    Cells { kept, dropped }
+}
+
+/// State of each kept (cell, heading): cell by cell, headings 0, 90, 180, 270.
+fn number_states(kept: &[(i64, i64)]) -> BTreeMap<Slot, usize> {
+    kept.iter()
+        .enumerate()
+        .flat_map(|(c, &cell)| (0..4).map(move |h| ((cell, h), c * 4 + h)))
+        .collect()
+}
+
+fn warp_chosen(
+    source: &str,
+    files: &Files,
+    capture: &Capture,
+    chosen: &Chosen,
+    states: &BTreeMap<Slot, usize>,
+    views: &Views,
+) -> Result<Vec<RgbImage>, SceneError> {
+    let mut order: Vec<(usize, usize, usize)> = states
+        .iter()
+        .map(|(&slot, &state)| (state, chosen.slots[&slot], slot.1))
+        .collect();
+    order.sort_unstable();
+    order
+        .par_iter()
+        .map(|&(_, frame, heading)| {
+            let frame = &capture.frames[frame];
+            let image = frames::decode(source, files, frame)?;
+            Ok(frames::warp(
+                &image,
+                &frame.camera,
+                &floor::rotation(frame),
+                &views.at(heading),
+            ))
+        })
+        .collect()
+}
+
+/// Every pair of neighbouring kept cells with what the capture says between them.
+fn link_cells(placement: &Placement, kept: &[(i64, i64)], connect: Connect) -> Vec<Link> {
+    let walked = links::walked(&placement.at);
+    let band = (0.08, placement.camera_height.map_or(1.5, |h| h + 0.2));
+    let evidence = Evidence2d::from_sightings(&placement.sightings, band);
+    let cells: BTreeSet<(i64, i64)> = kept.iter().copied().collect();
+    let mut out = Vec::new();
+    for &(i, j) in &cells {
+        for other in [(i + 1, j), (i, j + 1)] {
+            if !cells.contains(&other) {
+                continue;
+            }
+            let e = links::edge((i, j), other);
+            let evidence = if walked.contains(&e) {
+                Evidence::Walked
+            } else {
+                evidence.between(e)
+            };
+            let linked = match evidence {
+                Evidence::Walked => true,
+                Evidence::Blocked => false,
+                Evidence::SeenClear | Evidence::NoEvidence => connect == Connect::Evidence,
+            };
+            out.push(Link {
+                from: [e.0 .0, e.0 .1],
+                to: [e.1 .0, e.1 .1],
+                evidence,
+                linked,
+            });
+        }
+    }
+    out
+}
+
+/// (Δi, Δj) of a forward move at each heading: 0 faces +z, 90 faces +x.
+const FORWARD: [(i64, i64); 4] = [(0, 1), (1, 0), (0, -1), (-1, 0)];
+
+#[allow(clippy::too_many_arguments)]
+fn assemble(
+    source: &str,
+    options: &BuildOptions,
+    capture: &Capture,
+    placement: &Placement,
+    views: &Views,
+    states: BTreeMap<Slot, usize>,
+    images: Vec<RgbImage>,
+    links: &[Link],
+) -> Result<Scene, SceneError> {
+    let linked: HashSet<links::Edge> = links
+        .iter()
+        .filter(|l| l.linked)
+        .map(|l| links::edge((l.from[0], l.from[1]), (l.to[0], l.to[1])))
+        .collect();
+    let mut by_state: Vec<Slot> = vec![((0, 0), 0); states.len()];
+    for (&slot, &state) in &states {
+        by_state[state] = slot;
+    }
+    let g = options.grid;
+    let mut poses = Vec::with_capacity(by_state.len());
+    let mut next = Vec::with_capacity(by_state.len());
+    for &((i, j), h) in &by_state {
+        poses.push(Pose {
+            x: (i as f64 * g) as f32,
+            z: (j as f64 * g) as f32,
+            heading: HEADINGS[h],
+        });
+        let (di, dj) = FORWARD[h];
+        let step = |to: (i64, i64)| {
+            linked
+                .contains(&links::edge((i, j), to))
+                .then(|| states.get(&(to, h)).map(|&s| s as u32))
+                .flatten()
+        };
+        let turn = |h2: usize| states.get(&((i, j), h2)).map(|&s| s as u32);
+        next.push([
+            step((i + di, j + dj)),
+            step((i - di, j - dj)),
+            turn((h + 3) % 4),
+            turn((h + 1) % 4),
+        ]);
+    }
+    let name = options.name.clone().unwrap_or_else(|| default_name(source));
+    let camera = SceneCamera {
+        fov_degrees: views.camera.horizontal_fov_degrees() as f32,
+        height_m: placement.camera_height.map(|h| h as f32),
+        tilt_degrees: views.tilt as f32,
+    };
+    let _ = capture;
+    Scene::on_grid(source, name, poses, next, images, g as f32)?.with_camera(source, camera)
+}
+
+/// A scene name from the capture's file or folder name.
+fn default_name(source: &str) -> String {
+    let base = source
+        .trim_end_matches('/')
+        .rsplit('/')
+        .next()
+        .unwrap_or(source);
+    let base = [".tar.gz", ".tgz", ".zip"]
+        .iter()
+        .find_map(|ext| base.strip_suffix(ext))
+        .unwrap_or(base);
+    if base.trim().is_empty() {
+        "capture".into()
+    } else {
+        base.to_string()
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn report(
+    capture: &Capture,
+    options: &BuildOptions,
+    placement: &Placement,
+    views: &Views,
+    chosen: &Chosen,
+    cells: &Cells,
+    scene: &Scene,
+    links: &[Link],
+) -> CaptureReport {
+    let mut unused = chosen.unused.clone();
+    let kept: BTreeSet<(i64, i64)> = cells.kept.iter().copied().collect();
+    let mut chosen_views = Vec::new();
+    let states = number_states(&cells.kept);
+    let mut errors = (Vec::new(), Vec::new());
+    for (slot, &frame) in &chosen.slots {
+        if kept.contains(&slot.0) {
+            let p = &chosen.placed[frame];
+            errors.0.push(p.offset * options.grid);
+            errors.1.push(p.heading_error);
+            chosen_views.push(ChosenView {
+                state: states[slot],
+                frame: capture.frames[frame].label.clone(),
+                at: placement.at[frame],
+            });
+        } else {
+            unused.insert(
+                frame,
+                format!(
+                    "its cell ({}, {}) lacks a heading, so it is no state",
+                    slot.0 .0, slot.0 .1
+                ),
+            );
+        }
+    }
+    chosen_views.sort_by_key(|c| c.state);
+    let mut by_reason: BTreeMap<String, usize> = BTreeMap::new();
+    for reason in unused.values() {
+        let kind = reason
+            .split([':', '('])
+            .next()
+            .unwrap_or(reason)
+            .trim()
+            .to_string();
+        *by_reason.entry(kind).or_default() += 1;
+    }
+    let span = |axis: usize| {
+        let (lo, hi) = placement
+            .at
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), a| {
+                (lo.min(a[axis]), hi.max(a[axis]))
+            });
+        (hi - lo) * options.grid
+    };
+    let mut edges = EdgeCounts::default();
+    for link in links {
+        match link.evidence {
+            Evidence::Walked => edges.walked += 1,
+            Evidence::SeenClear => edges.seen_clear += 1,
+            Evidence::NoEvidence => edges.no_evidence += 1,
+            Evidence::Blocked => edges.blocked += 1,
+        }
+    }
+    let g = &placement.grid;
+    CaptureReport {
+        layout: capture.layout.name().into(),
+        notes: capture.notes.clone(),
+        frames_read: capture.frames.len(),
+        frames_used: chosen_views.len(),
+        unused: unused
+            .into_iter()
+            .map(|(f, reason)| UnusedFrame {
+                frame: capture.frames[f].label.clone(),
+                reason,
+            })
+            .collect(),
+        unused_by_reason: by_reason.into_iter().collect(),
+        grid: options.grid,
+        meters_per_unit: placement.meters_per_unit,
+        scale_from: placement.scale_from.into(),
+        up: [g.up.x, g.up.y, g.up.z],
+        up_from: placement.up_from.into(),
+        camera_height: placement.camera_height,
+        grid_yaw: g.yaw.to_degrees(),
+        grid_origin: g.origin,
+        fov: views.camera.horizontal_fov_degrees(),
+        tilt: views.tilt,
+        extent: [span(0), span(1)],
+        cells: cells.kept.len(),
+        states: scene.len(),
+        dropped_cells: cells.dropped.clone(),
+        position_error: [floor::median(&errors.0), floor::quantile(&errors.0, 0.95)],
+        heading_error: [floor::median(&errors.1), floor::quantile(&errors.1, 0.95)],
+        edges,
+        unreachable_pairs: scene.distances().unreachable_pairs(),
+        chosen: chosen_views,
+        links: links.to_vec(),
+    }
 }

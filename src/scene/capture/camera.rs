@@ -5,13 +5,27 @@
 pub enum Distortion {
     None,
     /// COLMAP's SIMPLE_RADIAL (k2 = 0) and RADIAL: `r' = r (1 + k1 r² + k2 r⁴)`.
-    Radial { k1: f64, k2: f64 },
+    Radial {
+        k1: f64,
+        k2: f64,
+    },
     /// OpenCV's (nerfstudio's OPENCV, COLMAP's OPENCV and FULL_OPENCV without the rational
     /// terms): radial k1 k2 k3 and tangential p1 p2.
-    OpenCv { k1: f64, k2: f64, k3: f64, p1: f64, p2: f64 },
+    OpenCv {
+        k1: f64,
+        k2: f64,
+        k3: f64,
+        p1: f64,
+        p2: f64,
+    },
     /// OpenCV's fisheye (nerfstudio's OPENCV_FISHEYE, COLMAP's OPENCV_FISHEYE): equidistant
     /// with k1..k4.
-    Fisheye { k1: f64, k2: f64, k3: f64, k4: f64 },
+    Fisheye {
+        k1: f64,
+        k2: f64,
+        k3: f64,
+        k4: f64,
+    },
 }
 
 /// Intrinsics of one image: pixel size, focal lengths and principal point in pixels (the

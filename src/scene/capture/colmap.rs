@@ -8,5 +8,10 @@ pub fn capture_root(dir: &str) -> String {
 }
 
 pub fn read(source: &str, _files: &Files, root: &str) -> Result<Capture, SceneError> {
-    Err(SceneError::invalid(source, format!("{root}sparse"), None, "not read yet"))
+    Err(SceneError::invalid(
+        source,
+        format!("{root}sparse"),
+        None,
+        "not read yet",
+    ))
 }

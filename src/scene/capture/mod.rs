@@ -9,9 +9,16 @@
 pub mod build;
 pub mod camera;
 pub mod colmap;
+mod depth;
+mod floor;
+mod frames;
+mod grid;
+mod links;
+pub mod map;
 pub mod nerfstudio;
 pub mod odometry;
 pub mod report;
+mod select;
 
 use std::collections::BTreeMap;
 
@@ -136,6 +143,58 @@ pub fn detect(files: &Files) -> Option<(Layout, String)> {
         }
     }
     best.map(|(_, layout, root)| (layout, root))
+}
+
+/// Most bytes of a capture folder read into memory.
+pub const MAX_FOLDER_BYTES: u64 = 8 << 30;
+/// Most files of a capture folder.
+pub const MAX_FOLDER_FILES: usize = 100_000;
+
+/// Reads a capture folder's files that a layout may use (images, depth maps, JSON, CSV and
+/// COLMAP's text and binary files), by name relative to the folder.
+pub fn files_from_dir(dir: &std::path::Path) -> Result<Files, SceneError> {
+    let source = dir.display().to_string();
+    let wanted = |name: &str| {
+        let lower = name.to_ascii_lowercase();
+        ["json", "csv", "txt", "bin", "png", "jpg", "jpeg"]
+            .iter()
+            .any(|ext| lower.ends_with(&format!(".{ext}")))
+    };
+    let mut files = Files::new();
+    let mut total = 0u64;
+    let mut pending = vec![dir.to_path_buf()];
+    while let Some(folder) = pending.pop() {
+        let entries = std::fs::read_dir(&folder).map_err(|e| SceneError::io(&source, e))?;
+        for entry in entries {
+            let entry = entry.map_err(|e| SceneError::io(&source, e))?;
+            let path = entry.path();
+            let kind = entry.file_type().map_err(|e| SceneError::io(&source, e))?;
+            if kind.is_dir() {
+                pending.push(path);
+                continue;
+            }
+            let relative = path
+                .strip_prefix(dir)
+                .ok()
+                .and_then(|p| p.to_str())
+                .map(|p| p.replace(std::path::MAIN_SEPARATOR, "/"));
+            let Some(relative) = relative.filter(|r| wanted(r)) else {
+                continue;
+            };
+            let bytes =
+                std::fs::read(&path).map_err(|e| SceneError::io(&path.display().to_string(), e))?;
+            total += bytes.len() as u64;
+            if total > MAX_FOLDER_BYTES || files.len() >= MAX_FOLDER_FILES {
+                return Err(SceneError::TooLarge {
+                    file: source,
+                    what: format!("the capture folder (over {MAX_FOLDER_FILES} files or)"),
+                    limit: MAX_FOLDER_BYTES,
+                });
+            }
+            files.insert(relative, bytes);
+        }
+    }
+    Ok(files)
 }
 
 /// Reads a capture from its files.

@@ -3,5 +3,10 @@ use super::{Capture, Files};
 use crate::scene::SceneError;
 
 pub fn read(source: &str, _files: &Files, root: &str) -> Result<Capture, SceneError> {
-    Err(SceneError::invalid(source, format!("{root}transforms.json"), None, "not read yet"))
+    Err(SceneError::invalid(
+        source,
+        format!("{root}transforms.json"),
+        None,
+        "not read yet",
+    ))
 }

@@ -8,5 +8,10 @@ pub fn read(
     root: &str,
     _options: &ReadOptions,
 ) -> Result<Capture, SceneError> {
-    Err(SceneError::invalid(source, format!("{root}poses.csv"), None, "not read yet"))
+    Err(SceneError::invalid(
+        source,
+        format!("{root}poses.csv"),
+        None,
+        "not read yet",
+    ))
 }
