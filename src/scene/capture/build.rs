@@ -127,6 +127,18 @@ pub fn build(
     check_options(source, options)?;
     progress(0.0, "reading the capture");
     let capture = super::read(source, files, &options.read_options())?;
+    build_from(source, files, &capture, options, progress)
+}
+
+/// Builds from a capture already read; its images are in `files`.
+pub fn build_from(
+    source: &str,
+    files: &Files,
+    capture: &Capture,
+    options: &BuildOptions,
+    progress: &mut dyn FnMut(f64, &str),
+) -> Result<Built, SceneError> {
+    check_options(source, options)?;
     if capture.frames.is_empty() {
         return Err(SceneError::invalid(
             source,
@@ -136,12 +148,12 @@ pub fn build(
         ));
     }
     progress(0.05, "finding the floor and the grid");
-    let placement = place(source, files, &capture, options)?;
-    let view = view_camera_model(&capture, options);
+    let placement = place(source, files, capture, options)?;
+    let view = view_camera_model(capture, options);
     let tilt = options
         .tilt
         .unwrap_or_else(|| floor::median(&placement.pitches));
-    let looks = looks(source, files, &capture, progress)?;
+    let looks = looks(source, files, capture, progress)?;
     progress(0.5, "choosing a frame per cell and heading");
     let limits = select::Limits {
         max_offset: options.max_offset,
@@ -152,7 +164,7 @@ pub fn build(
         camera: view,
         tilt,
     };
-    let chosen = choose_frames(&capture, &placement, &views, &looks, &limits);
+    let chosen = choose_frames(capture, &placement, &views, &looks, &limits);
     let cells = complete_cells(&chosen.slots);
     if cells.kept.len() < 2 {
         return Err(SceneError::invalid(
@@ -169,14 +181,12 @@ pub fn build(
     }
     let states = number_states(&cells.kept);
     progress(0.55, "warping the chosen frames");
-    let images = warp_chosen(source, files, &capture, &chosen, &states, &views)?;
+    let images = warp_chosen(source, files, capture, &chosen, &states, &views)?;
     progress(0.95, "linking the cells");
     let links = link_cells(&placement, &cells.kept, options.connect);
-    let scene = assemble(
-        source, options, &capture, &placement, &views, states, images, &links,
-    )?;
+    let scene = assemble(source, options, &placement, &views, states, images, &links)?;
     let report = report(
-        &capture, options, &placement, &views, &chosen, &cells, &scene, &links,
+        capture, options, &placement, &views, &chosen, &cells, &scene, &links,
     );
     let json = serde_json::to_value(&report)
         .map_err(|e| SceneError::invalid(source, "capture", None, format!("report: {e}")))?;
@@ -631,7 +641,6 @@ const FORWARD: [(i64, i64); 4] = [(0, 1), (1, 0), (0, -1), (-1, 0)];
 fn assemble(
     source: &str,
     options: &BuildOptions,
-    capture: &Capture,
     placement: &Placement,
     views: &Views,
     states: BTreeMap<Slot, usize>,
@@ -677,7 +686,6 @@ fn assemble(
         height_m: placement.camera_height.map(|h| h as f32),
         tilt_degrees: views.tilt as f32,
     };
-    let _ = capture;
     Scene::on_grid(source, name, poses, next, images, g as f32)?.with_camera(source, camera)
 }
 
@@ -798,5 +806,101 @@ fn report(
         unreachable_pairs: scene.distances().unreachable_pairs(),
         chosen: chosen_views,
         links: links.to_vec(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::capture::{Frame, Layout};
+    use crate::scene::render::{Plan, RenderOptions, Renderer};
+
+    /// A capture of the exact grid of a rendered plan: one frame per state, at its pose, in a
+    /// z-up world (x = the scene's x, y = its z).
+    fn exact_capture(plan: &Plan, options: &RenderOptions) -> (Capture, Files) {
+        let renderer = Renderer::new(plan, options).unwrap();
+        let camera = Camera::with_fov(
+            options.width,
+            options.height,
+            f64::from(options.fov_degrees),
+        );
+        let up = V3::z();
+        let (mut frames, mut files) = (Vec::new(), Files::new());
+        for (c, r) in plan.free_cells() {
+            let (x, z) = plan.position(c, r);
+            for heading in HEADINGS {
+                let name = format!("images/{c}-{r}-{heading}.png");
+                let view = renderer.view(c, r, heading);
+                let mut png = Vec::new();
+                view.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+                    .unwrap();
+                files.insert(name.clone(), png);
+                let (sh, ch) = f64::from(heading).to_radians().sin_cos();
+                let level = V3::new(sh, ch, 0.0);
+                let (sp, cp) = 6f64.to_radians().sin_cos();
+                let forward = level * cp - up * sp;
+                let right = level.cross(&up);
+                let down = forward.cross(&right);
+                let m = Matrix3::from_columns(&[right, down, forward]);
+                frames.push(Frame {
+                    image: name.clone(),
+                    label: name,
+                    camera,
+                    rotation: std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)])),
+                    centre: [f64::from(x), f64::from(z), 1.1],
+                    depth: None,
+                });
+            }
+        }
+        let capture = Capture {
+            layout: Layout::Odometry,
+            source: "exact".into(),
+            frames,
+            points: Vec::new(),
+            default_meters_per_unit: Some(1.0),
+            known_up: Some([0.0, 0.0, 1.0]),
+            camera_height: Some(1.1),
+            notes: Vec::new(),
+        };
+        (capture, files)
+    }
+
+    #[test]
+    fn the_exact_grid_of_a_rendered_room_builds_back_into_that_room() {
+        let plan = Plan::builtin("tiny").unwrap();
+        let options = RenderOptions {
+            width: 48,
+            height: 36,
+            ..RenderOptions::default()
+        };
+        let exact = crate::scene::render::render_scene(&plan, "tiny", &options).unwrap();
+        let (capture, files) = exact_capture(&plan, &options);
+        let build_options = BuildOptions {
+            width: 48,
+            height: 36,
+            ..BuildOptions::default()
+        };
+        let built = build_from("exact", &files, &capture, &build_options, &mut |_, _| {}).unwrap();
+        let scene = &built.scene;
+        assert_eq!(scene.len(), exact.len(), "{}", built.report);
+        assert_eq!(scene.poses(), exact.poses());
+        assert_eq!(scene.transitions(), exact.transitions(), "{}", built.report);
+        for state in 0..scene.len() {
+            let (a, b) = (scene.view(state), exact.view(state));
+            let diff: f64 = a
+                .as_raw()
+                .iter()
+                .zip(b.as_raw())
+                .map(|(x, y)| f64::from(x.abs_diff(*y)))
+                .sum::<f64>()
+                / a.as_raw().len() as f64;
+            assert!(diff < 1.0, "state {state}: mean difference {diff}");
+        }
+        assert!(built.report.grid_yaw.abs() < 0.1, "{}", built.report);
+        assert_eq!(built.report.unused.len(), 0);
+        let camera = scene.camera().unwrap();
+        assert!(
+            (camera.fov_degrees - 90.0).abs() < 1e-3 && (camera.tilt_degrees - 6.0).abs() < 1e-3
+        );
     }
 }
