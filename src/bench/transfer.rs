@@ -33,6 +33,7 @@ pub struct TransferRow {
     pub random_unseen_spl: f64,
 }
 
+#[derive(Clone)]
 pub struct TransferBench {
     /// The rooms trained on, each with its goals.
     pub rooms: Vec<Room>,
@@ -54,6 +55,11 @@ pub struct TransferBench {
     /// training over the rooms.
     pub house_from: Option<PathBuf>,
     pub skip_scratch: bool,
+    pub skip_finetune: bool,
+    /// Where the new room's figures are read, when not in the room trained on: the exact
+    /// grid of a room whose training scene was built from a capture (the same cells and
+    /// headings, so the same state numbers matter only through `goals`).
+    pub read_in: Option<Room>,
 }
 
 impl TransferBench {
@@ -82,34 +88,59 @@ impl TransferBench {
         // 2. The new room, zero-shot, then fine-tuned.
         let zero = self.evaluate_new(&house)?;
         rows.push(row(&name, "zero-shot", 0.0, 0, &zero));
+        if !self.skip_finetune {
+            self.finetune(method, &name, &dir, &house, &mut rows)?;
+        }
+        if self.skip_scratch {
+            return Ok(rows);
+        }
+        self.scratch(method, &name, &dir, &pretrain_config, &mut rows)?;
+        Ok(rows)
+    }
+
+    /// 2. Fine-tuned from the house into the new room, evaluated at the marks; the old rooms
+    /// after.
+    fn finetune(
+        &self,
+        method: Method,
+        name: &str,
+        dir: &Path,
+        house: &Path,
+        rows: &mut Vec<TransferRow>,
+    ) -> anyhow::Result<()> {
         let finetuned = dir.join("finetune");
-        let mut config = self.config.clone();
-        config.run.steps = self.room_frames;
-        config.run.checkpoint_every = (self.room_frames / 40).max(1);
+        let config = self.room_config();
         let mut sink = Budget::new(self.last_mark(), &self.marks, Duration::ZERO);
         let finetune = train::train_rooms(
             std::slice::from_ref(&self.new_room),
             &self.rooms,
             method,
             &config,
-            Some(&house),
+            Some(house),
             &finetuned,
-            &mut sink.with(self, &name, "finetune"),
+            &mut sink.with(self, name, "finetune"),
         );
         run_budgeted(finetune, &finetuned, &mut sink)?;
-        sink.finish(self, &name, "finetune", &finetuned);
+        sink.finish(self, name, "finetune", &finetuned);
         rows.append(&mut sink.rows);
-        rows.push(self.old_rooms(&name, "old rooms after", &finetuned, &sink)?);
-        if self.skip_scratch {
-            return Ok(rows);
-        }
+        rows.push(self.old_rooms(name, "old rooms after", &finetuned, &sink)?);
+        Ok(())
+    }
 
-        // 3. The new room from scratch: pretrain (counted) and train.
+    /// 3. The new room from scratch: pretrain (counted) and train, evaluated at the marks.
+    fn scratch(
+        &self,
+        method: Method,
+        name: &str,
+        dir: &Path,
+        pretrain_config: &JobConfig,
+        rows: &mut Vec<TransferRow>,
+    ) -> anyhow::Result<()> {
         let started = Instant::now();
         let scratch_pretrain = dir.join("scratch-pretrain");
         train::pretrain_rooms(
             std::slice::from_ref(&self.new_room),
-            &pretrain_config,
+            pretrain_config,
             &scratch_pretrain,
             &mut train::NoProgress,
         )?;
@@ -119,15 +150,24 @@ impl TransferBench {
             std::slice::from_ref(&self.new_room),
             &[],
             method,
-            &config,
+            &self.room_config(),
             Some(&scratch_pretrain),
             &scratch,
-            &mut sink.with(self, &name, "scratch"),
+            &mut sink.with(self, name, "scratch"),
         );
         run_budgeted(trained, &scratch, &mut sink)?;
-        sink.finish(self, &name, "scratch", &scratch);
+        sink.finish(self, name, "scratch", &scratch);
         rows.append(&mut sink.rows);
-        Ok(rows)
+        Ok(())
+    }
+
+    /// A run in the new room: its frames, a checkpoint every fortieth of them (the marks are
+    /// read at the first checkpoint past each).
+    fn room_config(&self) -> JobConfig {
+        let mut config = self.config.clone();
+        config.run.steps = self.room_frames;
+        config.run.checkpoint_every = (self.room_frames / 40).max(1);
+        config
     }
 
     /// 1. The K rooms: pretrain, then train for the budget; the row of their trained goals.
@@ -197,11 +237,13 @@ impl TransferBench {
 
     /// The new room's goals and held-out goals, evaluated with `checkpoint` in that room.
     fn evaluate_new(&self, checkpoint: &Path) -> anyhow::Result<EvaluationReport> {
-        let room = &self.new_room;
+        // Through the new room's branch, in the room its figures are read in.
+        let key = &self.new_room.key;
+        let room = self.read_in.as_ref().unwrap_or(&self.new_room);
         let mut goals = room.goals.clone();
         goals.extend(&room.held_out_goals);
         let mut report = train::evaluate_in(
-            Some(&room.key),
+            Some(key),
             &room.scene,
             &goals,
             checkpoint,

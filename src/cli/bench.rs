@@ -186,6 +186,8 @@ fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
         work_dir: args.work_dir.clone(),
         house_from: args.house_from.clone(),
         skip_scratch: args.skip_scratch,
+        skip_finetune: false,
+        read_in: None,
     };
     let mut rows = Vec::new();
     for &method in &args.methods {

@@ -9,6 +9,7 @@
 pub mod build;
 pub mod camera;
 pub mod colmap;
+pub mod compare;
 mod depth;
 mod floor;
 mod frames;

@@ -1,0 +1,208 @@
+//! A scene built from a capture against the exact grid of the same room: which captured
+//! state is which exact one, whether their moves agree, and how near each view is.
+//!
+//! The two grids may differ by a quarter turn and a whole number of cells (a COLMAP model's
+//! axes are arbitrary), so the match is the rotation and shift that pair the most states by
+//! cell and heading.
+
+use std::collections::HashMap;
+
+use serde::Serialize;
+
+use crate::scene::{Action, Scene};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    /// Quarter turns and shift (cells) that carry captured cells onto exact ones.
+    pub quarter_turns: u8,
+    pub shift: [i64; 2],
+    pub exact_states: usize,
+    pub captured_states: usize,
+    /// Captured states with an exact counterpart.
+    pub matched: usize,
+    /// For each captured state, its exact state (None: no counterpart).
+    #[serde(skip)]
+    pub to_exact: Vec<Option<usize>>,
+    /// (state, action) pairs whose outcome agrees (the exact successor's counterpart, or
+    /// blocked where the exact successor has none), and all pairs.
+    pub transitions_equal: usize,
+    pub transitions: usize,
+    /// Moves the capture has that the exact grid blocks, and moves between captured states
+    /// the exact grid has but the capture blocks.
+    pub extra_moves: usize,
+    pub missing_moves: usize,
+    /// Mean absolute difference (0..255) of each matched view from its exact view: median,
+    /// 95th percentile and largest.
+    pub view_difference: [f64; 3],
+    /// Share of matched views whose nearest exact view (of all the exact room's) is their own.
+    pub views_nearest_own: f64,
+}
+
+fn key(grid: f32, x: f32, z: f32) -> (i64, i64) {
+    ((x / grid).round() as i64, (z / grid).round() as i64)
+}
+
+/// Rotates a cell by quarter turns (clockwise seen from above: +z to +x) about the origin.
+fn turn((i, j): (i64, i64), quarters: u8) -> (i64, i64) {
+    match quarters % 4 {
+        0 => (i, j),
+        1 => (j, -i),
+        2 => (-i, -j),
+        _ => (-j, i),
+    }
+}
+
+/// Mean absolute difference of two same-sized images, 0..255.
+pub fn mean_difference(a: &image::RgbImage, b: &image::RgbImage) -> f64 {
+    let total: u64 = a
+        .as_raw()
+        .iter()
+        .zip(b.as_raw())
+        .map(|(x, y)| u64::from(x.abs_diff(*y)))
+        .sum();
+    total as f64 / a.as_raw().len().max(1) as f64
+}
+
+pub fn compare(captured: &Scene, exact: &Scene) -> Comparison {
+    let (gc, ge) = (captured.grid_size(), exact.grid_size());
+    let exact_index: HashMap<((i64, i64), u16), usize> = exact
+        .poses()
+        .iter()
+        .enumerate()
+        .map(|(s, p)| ((key(ge, p.x, p.z), p.heading), s))
+        .collect();
+    let captured_cells: Vec<((i64, i64), u16)> = captured
+        .poses()
+        .iter()
+        .map(|p| (key(gc, p.x, p.z), p.heading))
+        .collect();
+    let mut best = (0usize, 0u8, (0i64, 0i64));
+    let exact_cells: Vec<(i64, i64)> = exact.poses().iter().map(|p| key(ge, p.x, p.z)).collect();
+    let anchor = captured_cells[0].0;
+    for quarters in 0..4u8 {
+        let turned = turn(anchor, quarters);
+        let mut shifts: Vec<(i64, i64)> = exact_cells
+            .iter()
+            .map(|c| (c.0 - turned.0, c.1 - turned.1))
+            .collect();
+        shifts.sort_unstable();
+        shifts.dedup();
+        for shift in shifts {
+            let matched = captured_cells
+                .iter()
+                .filter(|(cell, heading)| {
+                    let t = turn(*cell, quarters);
+                    let h = (heading + 90 * u16::from(quarters)) % 360;
+                    exact_index.contains_key(&((t.0 + shift.0, t.1 + shift.1), h))
+                })
+                .count();
+            if matched > best.0 {
+                best = (matched, quarters, shift);
+            }
+        }
+    }
+    let (matched, quarters, shift) = best;
+    let to_exact: Vec<Option<usize>> = captured_cells
+        .iter()
+        .map(|(cell, heading)| {
+            let t = turn(*cell, quarters);
+            let h = (heading + 90 * u16::from(quarters)) % 360;
+            exact_index
+                .get(&((t.0 + shift.0, t.1 + shift.1), h))
+                .copied()
+        })
+        .collect();
+    let mut from_exact = vec![None; exact.len()];
+    for (c, e) in to_exact.iter().enumerate() {
+        if let Some(e) = e {
+            from_exact[*e] = Some(c);
+        }
+    }
+    let (mut equal, mut total, mut extra, mut missing) = (0, 0, 0, 0);
+    for (c, e) in to_exact.iter().enumerate() {
+        let Some(e) = *e else { continue };
+        for action in Action::ALL {
+            total += 1;
+            let ours = captured.transitions()[c][action.index()].map(|s| s as usize);
+            let theirs =
+                exact.transitions()[e][action.index()].and_then(|s| from_exact[s as usize]);
+            if ours == theirs {
+                equal += 1;
+            } else if ours.is_some() && exact.transitions()[e][action.index()].is_none() {
+                extra += 1;
+            } else if ours.is_none() && theirs.is_some() {
+                missing += 1;
+            }
+        }
+    }
+    let mut differences = Vec::new();
+    let mut nearest_own = 0usize;
+    // Which exact view is nearest is judged on 40×30 thumbnails: every pair is compared.
+    let thumb = |v: &image::RgbImage| image::imageops::thumbnail(v, 40, 30);
+    let exact_thumbs: Vec<image::RgbImage> = exact.views().map(thumb).collect();
+    for (c, e) in to_exact.iter().enumerate() {
+        let Some(e) = *e else { continue };
+        let view = captured.view(c);
+        if view.dimensions() != exact.view(e).dimensions() {
+            continue;
+        }
+        differences.push(mean_difference(view, exact.view(e)));
+        let small = thumb(view);
+        let own = mean_difference(&small, &exact_thumbs[e]);
+        let beaten = (0..exact.len())
+            .filter(|&o| o != e)
+            .any(|o| mean_difference(&small, &exact_thumbs[o]) < own);
+        if !beaten {
+            nearest_own += 1;
+        }
+    }
+    differences.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        if differences.is_empty() {
+            f64::NAN
+        } else {
+            differences
+                [((q * differences.len() as f64).ceil() as usize).clamp(1, differences.len()) - 1]
+        }
+    };
+    Comparison {
+        quarter_turns: quarters,
+        shift: [shift.0, shift.1],
+        exact_states: exact.len(),
+        captured_states: captured.len(),
+        matched,
+        to_exact,
+        transitions_equal: equal,
+        transitions: total,
+        extra_moves: extra,
+        missing_moves: missing,
+        view_difference: [
+            at(0.5),
+            at(0.95),
+            differences.last().copied().unwrap_or(f64::NAN),
+        ],
+        views_nearest_own: nearest_own as f64 / differences.len().max(1) as f64,
+    }
+}
+
+impl std::fmt::Display for Comparison {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "states {} of the exact {} ({} matched, turned {}×90°, shifted {:?}); transitions equal {}/{} ({} extra, {} missing); view difference median {:.1}, p95 {:.1}, max {:.1} grey levels; nearest exact view is its own for {:.0}%",
+            self.captured_states,
+            self.exact_states,
+            self.matched,
+            self.quarter_turns,
+            self.shift,
+            self.transitions_equal,
+            self.transitions,
+            self.extra_moves,
+            self.missing_moves,
+            self.view_difference[0],
+            self.view_difference[1],
+            self.view_difference[2],
+            self.views_nearest_own * 100.0
+        )
+    }
+}
