@@ -5,13 +5,27 @@
 pub enum Distortion {
     None,
     /// COLMAP's SIMPLE_RADIAL (k2 = 0) and RADIAL: `r' = r (1 + k1 r² + k2 r⁴)`.
-    Radial { k1: f64, k2: f64 },
+    Radial {
+        k1: f64,
+        k2: f64,
+    },
     /// OpenCV's (nerfstudio's OPENCV, COLMAP's OPENCV and FULL_OPENCV without the rational
     /// terms): radial k1 k2 k3 and tangential p1 p2.
-    OpenCv { k1: f64, k2: f64, k3: f64, p1: f64, p2: f64 },
+    OpenCv {
+        k1: f64,
+        k2: f64,
+        k3: f64,
+        p1: f64,
+        p2: f64,
+    },
     /// OpenCV's fisheye (nerfstudio's OPENCV_FISHEYE, COLMAP's OPENCV_FISHEYE): equidistant
     /// with k1..k4.
-    Fisheye { k1: f64, k2: f64, k3: f64, k4: f64 },
+    Fisheye {
+        k1: f64,
+        k2: f64,
+        k3: f64,
+        k4: f64,
+    },
 }
 
 /// Intrinsics of one image: pixel size, focal lengths and principal point in pixels (the
@@ -40,6 +54,45 @@ impl Camera {
             cy: f64::from(height) / 2.0,
             distortion: Distortion::None,
         }
+    }
+
+    /// Refuses intrinsics that contradict each other or cannot be a camera: an empty image, a
+    /// focal length that is not positive and finite, a principal point outside the image,
+    /// distortion coefficients that are not finite.
+    pub fn check(&self) -> Result<(), String> {
+        if self.width == 0 || self.height == 0 {
+            return Err(format!(
+                "image size {}x{} is empty",
+                self.width, self.height
+            ));
+        }
+        for (name, f) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(format!("focal length {name} = {f} is not positive"));
+            }
+        }
+        let (w, h) = (f64::from(self.width), f64::from(self.height));
+        if !(self.cx.is_finite() && self.cy.is_finite())
+            || !(0.0..=w).contains(&self.cx)
+            || !(0.0..=h).contains(&self.cy)
+        {
+            return Err(format!(
+                "principal point ({}, {}) lies outside the {}x{} image",
+                self.cx, self.cy, self.width, self.height
+            ));
+        }
+        let coefficients: Vec<f64> = match self.distortion {
+            Distortion::None => vec![],
+            Distortion::Radial { k1, k2 } => vec![k1, k2],
+            Distortion::OpenCv { k1, k2, k3, p1, p2 } => vec![k1, k2, k3, p1, p2],
+            Distortion::Fisheye { k1, k2, k3, k4 } => vec![k1, k2, k3, k4],
+        };
+        if coefficients.iter().any(|k| !k.is_finite()) {
+            return Err(format!(
+                "distortion coefficients {coefficients:?} are not all finite"
+            ));
+        }
+        Ok(())
     }
 
     /// Horizontal field of view, degrees (of the pinhole, ignoring distortion).

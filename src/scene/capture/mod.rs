@@ -9,6 +9,7 @@
 pub mod build;
 pub mod camera;
 pub mod colmap;
+mod common;
 pub mod nerfstudio;
 pub mod odometry;
 pub mod report;
