@@ -56,6 +56,45 @@ impl Camera {
         }
     }
 
+    /// Refuses intrinsics that contradict each other or cannot be a camera: an empty image, a
+    /// focal length that is not positive and finite, a principal point outside the image,
+    /// distortion coefficients that are not finite.
+    pub fn check(&self) -> Result<(), String> {
+        if self.width == 0 || self.height == 0 {
+            return Err(format!(
+                "image size {}x{} is empty",
+                self.width, self.height
+            ));
+        }
+        for (name, f) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(format!("focal length {name} = {f} is not positive"));
+            }
+        }
+        let (w, h) = (f64::from(self.width), f64::from(self.height));
+        if !(self.cx.is_finite() && self.cy.is_finite())
+            || !(0.0..=w).contains(&self.cx)
+            || !(0.0..=h).contains(&self.cy)
+        {
+            return Err(format!(
+                "principal point ({}, {}) lies outside the {}x{} image",
+                self.cx, self.cy, self.width, self.height
+            ));
+        }
+        let coefficients: Vec<f64> = match self.distortion {
+            Distortion::None => vec![],
+            Distortion::Radial { k1, k2 } => vec![k1, k2],
+            Distortion::OpenCv { k1, k2, k3, p1, p2 } => vec![k1, k2, k3, p1, p2],
+            Distortion::Fisheye { k1, k2, k3, k4 } => vec![k1, k2, k3, k4],
+        };
+        if coefficients.iter().any(|k| !k.is_finite()) {
+            return Err(format!(
+                "distortion coefficients {coefficients:?} are not all finite"
+            ));
+        }
+        Ok(())
+    }
+
     /// Horizontal field of view, degrees (of the pinhole, ignoring distortion).
     pub fn horizontal_fov_degrees(&self) -> f64 {
         (2.0 * (f64::from(self.width) / (2.0 * self.fx)).atan()).to_degrees()
