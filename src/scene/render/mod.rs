@@ -24,6 +24,7 @@ use image::RgbImage;
 use thiserror::Error;
 
 pub use plan::{Cell, Plan, PlanError, LEGEND};
+pub use raycast::{EYE, PITCH_DEGREES};
 pub use rooms::{random_plan, RANDOM_LAYOUT};
 
 use crate::scene::{Pose, Scene, SceneCamera, HEADINGS};
@@ -107,6 +108,61 @@ impl Renderer {
             self.options.height,
             self.options.fov_degrees,
         )
+    }
+
+    /// The view from any camera pose, and its z-depth in metres (distance along the viewing
+    /// axis, row by row, 0 where the ray hit nothing). At a cell centre with a whole heading,
+    /// [`EYE`], [`PITCH_DEGREES`] and roll 0 ([`CameraPose::of_view`]) the pixels are exactly
+    /// those of [`Renderer::view`]. From inside a wall or off the plan the view is fog.
+    pub fn view_at(&self, pose: &CameraPose) -> (RgbImage, Vec<f32>) {
+        self.world.view_at(
+            pose,
+            self.options.width,
+            self.options.height,
+            self.options.fov_degrees,
+        )
+    }
+
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    pub fn options(&self) -> &RenderOptions {
+        &self.options
+    }
+}
+
+/// A camera anywhere in a plan, for [`Renderer::view_at`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CameraPose {
+    /// Pose coordinates in metres (see [`plan`]): a cell's centre is [`Plan::position`].
+    pub x: f64,
+    pub z: f64,
+    /// Height of the eye above the floor, metres.
+    pub height: f64,
+    /// Heading, degrees clockwise from +z (up the map) toward +x, as [`Pose::heading`] but
+    /// any angle.
+    pub yaw_degrees: f64,
+    /// Downward tilt, degrees (down positive).
+    pub pitch_degrees: f64,
+    /// Roll about the viewing axis, degrees: positive turns the camera clockwise as seen from
+    /// behind it (its right side drops).
+    pub roll_degrees: f64,
+}
+
+impl CameraPose {
+    /// The pose [`Renderer::view`] renders from: a cell's centre, a heading, the renderer's
+    /// eye height and pitch, no roll.
+    pub fn of_view(plan: &Plan, column: usize, row: usize, heading: f64) -> CameraPose {
+        let (x, z) = plan.position(column, row);
+        CameraPose {
+            x: f64::from(x),
+            z: f64::from(z),
+            height: f64::from(EYE),
+            yaw_degrees: heading,
+            pitch_degrees: f64::from(PITCH_DEGREES),
+            roll_degrees: 0.0,
+        }
     }
 }
 

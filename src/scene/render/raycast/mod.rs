@@ -21,6 +21,7 @@ use image::RgbImage;
 
 use super::plan::Cell;
 use super::textures::{mul, scale, Palette, Rgb};
+use super::CameraPose;
 use furniture::Prim;
 use geometry::{hit_shape, v3, V3};
 use surfaces::WallLook;
@@ -103,6 +104,63 @@ impl World {
             }
         }
         image
+    }
+
+    /// Renders the view from any camera pose (see [`CameraPose`]), with its z-depth: metres
+    /// along the viewing axis per pixel, row by row, 0 where the ray hit nothing. With the
+    /// parameters of [`World::view`] (a cell centre, a whole heading, [`EYE`],
+    /// [`PITCH_DEGREES`], roll 0) the pixels are the same bit for bit: the same vectors reach
+    /// the same per-pixel arithmetic.
+    pub fn view_at(
+        &self,
+        pose: &CameraPose,
+        width: u32,
+        height: u32,
+        fov_degrees: f32,
+    ) -> (RgbImage, Vec<f32>) {
+        let quarter = f64::from(S) * 0.5;
+        let eye = v3(
+            (pose.x + quarter) as f32,
+            pose.height as f32,
+            (pose.z + quarter) as f32,
+        );
+        let h = (pose.yaw_degrees as f32).to_radians();
+        let (sin_h, cos_h) = h.sin_cos();
+        let (sin_p, cos_p) = (pose.pitch_degrees as f32).to_radians().sin_cos();
+        let forward = v3(sin_h * cos_p, -sin_p, cos_h * cos_p);
+        let mut right = v3(cos_h, 0.0, -sin_h);
+        let mut up = v3(sin_h * sin_p, cos_p, cos_h * sin_p);
+        if pose.roll_degrees != 0.0 {
+            // Positive roll turns the camera clockwise as seen from behind it: its right side
+            // drops, so the picture turns counter-clockwise.
+            let (sin_r, cos_r) = (pose.roll_degrees as f32).to_radians().sin_cos();
+            (right, up) = (
+                right.mul(cos_r).sub(up.mul(sin_r)),
+                right.mul(sin_r).add(up.mul(cos_r)),
+            );
+        }
+        let tan_x = (fov_degrees.to_radians() * 0.5).tan();
+        let tan_y = tan_x * height as f32 / width as f32;
+        let mut image = RgbImage::new(width, height);
+        let mut depth = vec![0.0f32; width as usize * height as usize];
+        for ((j, line), depths) in image
+            .rows_mut()
+            .enumerate()
+            .zip(depth.chunks_mut(width as usize))
+        {
+            let sy = (1.0 - 2.0 * (j as f32 + 0.5) / height as f32) * tan_y;
+            let row_dir = forward.add(up.mul(sy));
+            for ((i, pixel), z) in line.enumerate().zip(depths) {
+                let sx = (2.0 * (i as f32 + 0.5) / width as f32 - 1.0) * tan_x;
+                let dir = row_dir.add(right.mul(sx));
+                let hit = self.intersect(eye, dir);
+                // `dir` has a unit component along `forward`, so `t` is the z-depth.
+                *z = hit.map_or(0.0, |hit| hit.t);
+                let c = self.shade(eye, dir, hit, 0, 0.0);
+                pixel.0 = [encode(c[0]), encode(c[1]), encode(c[2])];
+            }
+        }
+        (image, depth)
     }
 
     fn cell(&self, c: i64, r: i64) -> (&CellInfo, usize) {
@@ -219,8 +277,13 @@ impl World {
 
     /// Colour seen along a ray, fogged by the distance travelled so far (`dist0`) plus this leg.
     fn trace(&self, o: V3, d: V3, bounce: u32, dist0: f32) -> Rgb {
+        self.shade(o, d, self.intersect(o, d), bounce, dist0)
+    }
+
+    /// The colour of a ray's first hit (fog for none); [`World::trace`] without the walk.
+    fn shade(&self, o: V3, d: V3, hit: Option<Hit>, bounce: u32, dist0: f32) -> Rgb {
         let pal = &self.palette;
-        let Some(hit) = self.intersect(o, d) else {
+        let Some(hit) = hit else {
             return pal.fog;
         };
         let p = o.add(d.mul(hit.t));
