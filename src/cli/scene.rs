@@ -1,4 +1,4 @@
-//! `hausr scene inspect|convert|generate`.
+//! `hausr scene inspect|convert|generate|walk`.
 
 use std::ops::RangeInclusive;
 use std::path::PathBuf;
@@ -29,6 +29,55 @@ pub enum SceneCommand {
     /// free-cell count in `--cells` (four states per cell); the same seed and `--cells` give the
     /// same room and pixels. Its plan is printed, to read or to edit and pass as `--plan`.
     Generate(GenerateArgs),
+    /// Render a capture of a generated room as a person with a phone would walk it: a
+    /// depth-first walk over the free cells (a few left out), a slow turn in place at each,
+    /// frames while walking between them, some exposure changes and motion blur, and tracked
+    /// poses a little off the true ones. Written in the three capture layouts (nerfstudio,
+    /// COLMAP in a random gauge, odometry) under DIR, with DIR/walk.json holding the truth.
+    Walk(WalkArgs),
+}
+
+/// Capture layouts `scene walk` writes.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum WalkFormat {
+    All,
+    Nerfstudio,
+    Colmap,
+    Odometry,
+}
+
+#[derive(Args)]
+pub struct WalkArgs {
+    /// Built-in floor plan (bathroom, kitchen, flat, tiny), or `random` for a room drawn from
+    /// the seed.
+    #[arg(long, default_value = render::DEFAULT_LAYOUT)]
+    pub layout: String,
+    /// Free cells of a random room, `MIN..MAX` (inclusive) or one number; only with
+    /// `--layout random`. [default: 30..60]
+    #[arg(long, value_parser = rooms::parse_free_cells)]
+    pub cells: Option<RangeInclusive<usize>>,
+    /// Draws the walk, its noise and COLMAP's gauge, and (as for `generate`) the palette and a
+    /// random room.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 400)]
+    pub width: u32,
+    #[arg(long, default_value_t = 300)]
+    pub height: u32,
+    /// Horizontal field of view, degrees.
+    #[arg(long, default_value_t = 90.0)]
+    pub fov: f32,
+    /// Degrees turned between frames of a turn in place (1 to 90).
+    #[arg(long, default_value_t = 10.0)]
+    pub yaw_step: f64,
+    #[arg(long, value_enum, default_value_t = WalkFormat::All)]
+    pub format: WalkFormat,
+    /// Write COLMAP's model as .bin instead of .txt.
+    #[arg(long)]
+    pub colmap_binary: bool,
+    /// The folder to write (must not exist, or be empty).
+    #[arg(short, long)]
+    pub output: PathBuf,
 }
 
 #[derive(Args)]
@@ -89,6 +138,66 @@ pub fn run(command: SceneCommand) -> anyhow::Result<()> {
                 started.elapsed().as_secs_f64()
             );
         }
+        SceneCommand::Walk(args) => walk(&args)?,
+    }
+    Ok(())
+}
+
+fn walk(args: &WalkArgs) -> anyhow::Result<()> {
+    use crate::scene::walk::{self, WalkFormats, WalkOptions};
+    if !(args.yaw_step.is_finite() && (1.0..=90.0).contains(&args.yaw_step)) {
+        anyhow::bail!("--yaw-step {}: it must be 1 to 90 degrees", args.yaw_step);
+    }
+    let plan = if args.layout == render::RANDOM_LAYOUT {
+        render::random_plan(
+            args.seed,
+            args.cells.clone().unwrap_or(rooms::DEFAULT_FREE_CELLS),
+        )?
+    } else {
+        if args.cells.is_some() {
+            anyhow::bail!("--cells sizes a random room; it needs --layout random");
+        }
+        Plan::builtin(&args.layout).ok_or_else(|| render::RenderError::UnknownLayout {
+            name: args.layout.clone(),
+            known: render::layout_names().join(", "),
+        })?
+    };
+    let options = WalkOptions {
+        render: RenderOptions {
+            width: args.width,
+            height: args.height,
+            seed: args.seed,
+            fov_degrees: args.fov,
+        },
+        seed: args.seed,
+        yaw_step_degrees: args.yaw_step,
+    };
+    let only = |f: WalkFormat| args.format == WalkFormat::All || args.format == f;
+    let formats = WalkFormats {
+        nerfstudio: only(WalkFormat::Nerfstudio),
+        colmap: only(WalkFormat::Colmap),
+        odometry: only(WalkFormat::Odometry),
+        colmap_binary: args.colmap_binary,
+    };
+    let started = std::time::Instant::now();
+    let summary = walk::write(&args.output, &args.layout, &plan, &options, formats)?;
+    println!(
+        "wrote {} ({}): {} frames at {}×{}, {} cells visited, {} skipped {:?}, in {:.1} s",
+        args.output.display(),
+        summary.formats.join(", "),
+        summary.frames,
+        args.width,
+        args.height,
+        summary.visited.len(),
+        summary.skipped.len(),
+        summary.skipped,
+        started.elapsed().as_secs_f64()
+    );
+    if formats.colmap {
+        println!(
+            "COLMAP model in a random gauge: build it with --meters-per-unit {}",
+            summary.colmap.meters_per_unit
+        );
     }
     Ok(())
 }

@@ -9,6 +9,7 @@ pub mod error;
 pub mod hdf5;
 pub mod inspect;
 pub mod render;
+pub mod walk;
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -47,7 +48,9 @@ impl SceneCamera {
             tilt_degrees,
         } = *self;
         if !(fov_degrees.is_finite() && fov_degrees > 0.0 && fov_degrees < 180.0) {
-            return Err(format!("fov_degrees {fov_degrees}: must be between 0 and 180"));
+            return Err(format!(
+                "fov_degrees {fov_degrees}: must be between 0 and 180"
+            ));
         }
         if !(height_m.is_finite() && (0.0..=10.0).contains(&height_m)) {
             return Err(format!("height_m {height_m}: must be 0 to 10 metres"));
