@@ -9,6 +9,7 @@ pub mod error;
 pub mod hdf5;
 pub mod inspect;
 pub mod render;
+pub mod walk;
 
 use std::collections::VecDeque;
 use std::path::Path;
