@@ -344,3 +344,65 @@ fn written_folders_are_complete_or_absent() {
     assert!(walk::write(&dir, "tiny", &plan, &small(1), formats).is_err());
     assert_eq!(std::fs::read_dir(temp.path()).unwrap().count(), 1);
 }
+
+/// The layouts' files alone, as an upload of that layout would hold them.
+fn layout_files(files: &Files, layout: &str) -> Files {
+    files
+        .iter()
+        .filter_map(|(k, v)| {
+            k.strip_prefix(&format!("{layout}/"))
+                .map(|k| (k.to_string(), v.clone()))
+        })
+        .collect()
+}
+
+#[test]
+fn the_readers_read_every_layout_back() {
+    use hausr::scene::capture::{read, Layout, ReadOptions};
+    let (files, truth) = tiny_walk(9, WalkFormats::ALL);
+    let walk = summary(&files);
+    let scale = walk["colmap"]["scale"].as_f64().unwrap();
+    for (layout, kind) in [
+        ("nerfstudio", Layout::Nerfstudio),
+        ("colmap", Layout::Colmap),
+        ("odometry", Layout::Odometry),
+    ] {
+        let capture = read(
+            layout,
+            &layout_files(&files, layout),
+            &ReadOptions::default(),
+        )
+        .unwrap_or_else(|e| panic!("{layout}: {e}"));
+        assert_eq!(capture.layout, kind);
+        assert_eq!(capture.frames.len(), truth.frames, "{layout}");
+        // Distances between consecutive camera centres, in metres, are the recorded ones.
+        let units = if kind == Layout::Colmap {
+            1.0 / scale
+        } else {
+            1.0
+        };
+        for (pair, t) in capture.frames.windows(2).zip(truth.truth.windows(2)) {
+            let d = |a: [f64; 3], b: [f64; 3]| {
+                (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
+            };
+            let read = d(pair[0].centre, pair[1].centre) * units;
+            let p = |f: &hausr::scene::walk::WalkFrame| {
+                let r = if kind == Layout::Odometry {
+                    f.robot().1
+                } else {
+                    f.recorded
+                };
+                [r.x, r.height, r.z]
+            };
+            let expected = d(p(&t[0]), p(&t[1]));
+            assert!(
+                (read - expected).abs() < 1e-4,
+                "{layout}: {read} vs {expected}"
+            );
+        }
+        // The intrinsics come through: 90° over 64 pixels.
+        let first = &capture.frames[0];
+        let fx = first.camera.fx;
+        assert!((fx - 32.0).abs() < 1e-6, "{layout}: fx {fx}");
+    }
+}
