@@ -3,6 +3,7 @@
 //! targets live here, not in timed tests.
 
 pub mod act;
+pub mod capture;
 pub mod learn;
 pub mod train_speed;
 pub mod transfer;

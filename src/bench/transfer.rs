@@ -242,14 +242,25 @@ impl TransferBench {
         let room = self.read_in.as_ref().unwrap_or(&self.new_room);
         let mut goals = room.goals.clone();
         goals.extend(&room.held_out_goals);
-        let mut report = train::evaluate_in(
-            Some(key),
-            &room.scene,
-            &goals,
-            checkpoint,
-            &self.eval_config,
-            &mut train::NoProgress,
-        )?;
+        let mut report = match &self.read_in {
+            Some(room) => train::evaluate::evaluate_as(
+                key,
+                &room.scene,
+                &goals,
+                &room.goals,
+                checkpoint,
+                &self.eval_config,
+                &mut train::NoProgress,
+            )?,
+            None => train::evaluate_in(
+                Some(key),
+                &room.scene,
+                &goals,
+                checkpoint,
+                &self.eval_config,
+                &mut train::NoProgress,
+            )?,
+        };
         // In the room it never saw every goal is unseen; split as the fine-tune will be.
         for rows in [&mut report.goals, &mut report.random] {
             for goal in rows.iter_mut() {

@@ -22,6 +22,9 @@ pub enum BenchCommand {
     /// Carrying what was learned into a new room: trained over K generated rooms, then a new
     /// one zero-shot, fine-tuned and from scratch, at marks in CPU-minutes.
     Transfer(TransferBenchArgs),
+    /// A room walked with a simulated phone, built into a scene, learned there and walked on
+    /// the room's exact grid, beside training on the exact grid; `--build-only` times builds.
+    Capture(super::bench_capture::CaptureBenchArgs),
 }
 
 /// The rooms are `hausr scene generate --layout random` rooms: seeds `first_room_seed` ..
@@ -123,6 +126,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Train(args) => run_train(args),
         BenchCommand::Act(args) => run_act(args),
         BenchCommand::Transfer(args) => run_transfer(args),
+        BenchCommand::Capture(args) => super::bench_capture::run(args),
     }
 }
 

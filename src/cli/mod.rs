@@ -2,6 +2,7 @@
 //! Each subcommand is a thin shell over the library.
 
 mod bench;
+mod bench_capture;
 mod capture;
 mod learn;
 mod robot;

@@ -270,6 +270,61 @@ pub fn evaluate_in(
         }
         None => Vec::new(),
     };
+    evaluate_route(
+        &checkpoint,
+        &route,
+        key,
+        scene,
+        goals,
+        &trained,
+        config,
+        progress,
+    )
+}
+
+/// Evaluates the checkpoint through room `key`'s branch in `scene`, another grid of that same
+/// room (the exact grid of a room whose training scene was built from a capture), where goals
+/// are states of `scene` and `trained` marks those it trained on. A checkpoint that never saw
+/// the room goes through its scene-independent branch, as [`evaluate_in`] does. A checkpoint that never saw
+/// the room goes through its scene-independent branch, as [`evaluate_in`] does.
+pub fn evaluate_as(
+    key: &str,
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    trained: &[usize],
+    checkpoint: &Path,
+    config: &JobConfig,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<EvaluationReport> {
+    config.validate().map_err(anyhow::Error::msg)?;
+    let checkpoint = Checkpoint::open(checkpoint)?;
+    let route = RoomRoute::of(&checkpoint.meta, Some(key));
+    // A checkpoint that never saw the room reads it zero-shot: every goal unseen.
+    let trained = if route.known { trained } else { &[] };
+    evaluate_route(
+        &checkpoint,
+        &route,
+        Some(key),
+        scene,
+        goals,
+        trained,
+        config,
+        progress,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn evaluate_route(
+    checkpoint: &Checkpoint,
+    route: &RoomRoute,
+    key: Option<&str>,
+    scene: &Arc<Scene>,
+    goals: &[usize],
+    trained: &[usize],
+    config: &JobConfig,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<EvaluationReport> {
+    let meta = &checkpoint.meta;
     crate::device::set_torch_threads(
         config
             .run
@@ -285,7 +340,7 @@ pub fn evaluate_in(
         &bank,
         scene,
         goals,
-        &trained,
+        trained,
         route.route,
         config,
         progress,

@@ -1,0 +1,236 @@
+//! `hausr bench capture`: a room captured as a person with a phone would walk it, built into
+//! a scene, learned there and walked on the room's exact grid. For each method: trained from
+//! scratch on the captured scene (a job with no settings) and read on the exact grid, beside
+//! the same run trained on the exact grid itself; and fine-tuned into the captured scene from
+//! a checkpoint trained over other rooms, read on the exact grid at marks in CPU-minutes.
+//! Goals are given as the exact room's views, matched to the captured states as `/goals`
+//! matches an uploaded photograph.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::env::SceneFrames;
+use crate::scene::capture::{self, compare, BuildOptions, Files};
+use crate::scene::render::{self, RenderOptions};
+use crate::scene::walk::{self, WalkFormats, WalkOptions};
+use crate::scene::Scene;
+use crate::train::Room;
+
+/// A capture layout to walk and build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CaptureLayout {
+    Nerfstudio,
+    Colmap,
+    Odometry,
+}
+
+impl CaptureLayout {
+    pub fn name(self) -> &'static str {
+        match self {
+            CaptureLayout::Nerfstudio => "nerfstudio",
+            CaptureLayout::Colmap => "colmap",
+            CaptureLayout::Odometry => "odometry",
+        }
+    }
+
+    fn formats(self) -> WalkFormats {
+        WalkFormats {
+            nerfstudio: self == CaptureLayout::Nerfstudio,
+            colmap: self == CaptureLayout::Colmap,
+            odometry: self == CaptureLayout::Odometry,
+            colmap_binary: false,
+        }
+    }
+}
+
+/// One build of a walk: how long it took and how it compares with the exact grid.
+#[derive(Debug, Clone, Serialize)]
+pub struct BuildRow {
+    pub layout: String,
+    pub width: u32,
+    pub height: u32,
+    pub frames: usize,
+    pub render_seconds: f64,
+    pub build_seconds: f64,
+    pub states: usize,
+    pub exact_states: usize,
+    pub comparison: compare::Comparison,
+}
+
+/// A room, walked and built.
+pub struct CapturedRoom {
+    pub exact: Arc<Scene>,
+    pub captured: Arc<Scene>,
+    pub row: BuildRow,
+}
+
+/// Renders the random room `seed` and a walk of it in `layout`, and builds the walk.
+pub fn capture_room(
+    seed: u64,
+    cells: std::ops::RangeInclusive<usize>,
+    layout: CaptureLayout,
+    size: (u32, u32),
+    yaw_step: f64,
+) -> anyhow::Result<CapturedRoom> {
+    let options = RenderOptions {
+        seed,
+        width: size.0,
+        height: size.1,
+        ..RenderOptions::default()
+    };
+    let plan = render::random_plan(seed, cells)?;
+    let exact = Arc::new(render::render_scene(
+        &plan,
+        &format!("random-{seed}"),
+        &options,
+    )?);
+    let started = Instant::now();
+    let (files, summary) = walk::render(
+        render::RANDOM_LAYOUT,
+        &plan,
+        &WalkOptions {
+            render: options,
+            seed,
+            yaw_step_degrees: yaw_step,
+        },
+        layout.formats(),
+    )?;
+    let render_seconds = started.elapsed().as_secs_f64();
+    let prefix = format!("{}/", layout.name());
+    let files: Files = files
+        .into_iter()
+        .filter_map(|(name, bytes)| name.strip_prefix(&prefix).map(|n| (n.to_string(), bytes)))
+        .collect();
+    let build_options = BuildOptions {
+        name: Some(format!("captured-{seed}")),
+        width: size.0,
+        height: size.1,
+        meters_per_unit: (layout == CaptureLayout::Colmap)
+            .then_some(summary.colmap.meters_per_unit),
+        ..BuildOptions::default()
+    };
+    let started = Instant::now();
+    let built = capture::build(
+        &format!("walk-{seed}"),
+        &files,
+        &build_options,
+        &mut |_, _| {},
+    )?;
+    let build_seconds = started.elapsed().as_secs_f64();
+    let comparison = compare::compare(&built.scene, &exact);
+    let row = BuildRow {
+        layout: layout.name().into(),
+        width: size.0,
+        height: size.1,
+        frames: summary.frames,
+        render_seconds,
+        build_seconds,
+        states: built.scene.len(),
+        exact_states: exact.len(),
+        comparison,
+    };
+    Ok(CapturedRoom {
+        exact,
+        captured: Arc::new(built.scene),
+        row,
+    })
+}
+
+/// Goals of the exact room (spread over those the capture has), and the captured states that
+/// their views match at `resolution`, as a photographed goal is matched.
+pub struct MatchedGoals {
+    pub exact_trained: Vec<usize>,
+    pub exact_unseen: Vec<usize>,
+    pub captured_trained: Vec<usize>,
+    pub captured_unseen: Vec<usize>,
+    /// Goals whose match is the captured state at the same cell and heading.
+    pub correct: usize,
+}
+
+pub fn match_goals(
+    room: &CapturedRoom,
+    trained: usize,
+    unseen: usize,
+    resolution: u32,
+) -> MatchedGoals {
+    let to_exact = &room.row.comparison.to_exact;
+    let uncovered: Vec<usize> = (0..room.exact.len())
+        .filter(|e| !to_exact.contains(&Some(*e)))
+        .collect();
+    let exact_trained = super::learn::spread_goals(&room.exact, trained, &uncovered);
+    let mut skip = uncovered.clone();
+    skip.extend(&exact_trained);
+    let exact_unseen = super::learn::spread_goals(&room.exact, unseen, &skip);
+    let frames = SceneFrames::new(&room.captured, resolution);
+    let matched = |goals: &[usize]| -> Vec<usize> {
+        goals
+            .iter()
+            .map(|&g| {
+                let view = crate::env::preprocess::preprocess_view(room.exact.view(g), resolution);
+                frames.nearest(&view).0
+            })
+            .collect()
+    };
+    let (captured_trained, captured_unseen) = (matched(&exact_trained), matched(&exact_unseen));
+    let correct = exact_trained
+        .iter()
+        .chain(&exact_unseen)
+        .zip(captured_trained.iter().chain(&captured_unseen))
+        .filter(|(e, c)| to_exact[**c] == Some(**e))
+        .count();
+    MatchedGoals {
+        exact_trained,
+        exact_unseen,
+        captured_trained,
+        captured_unseen,
+        correct,
+    }
+}
+
+/// The captured room as the room trained in, and the exact room as where it is read.
+pub fn rooms(room: &CapturedRoom, goals: &MatchedGoals) -> (Room, Room) {
+    let captured = Room {
+        held_out_goals: goals.captured_unseen.clone(),
+        ..Room::new(
+            "captured",
+            room.captured.clone(),
+            goals.captured_trained.clone(),
+        )
+    };
+    let exact = Room {
+        held_out_goals: goals.exact_unseen.clone(),
+        ..Room::new("exact", room.exact.clone(), goals.exact_trained.clone())
+    };
+    (captured, exact)
+}
+
+pub fn build_header() -> String {
+    "layout      size      frames  render s  build s  ms/frame | states (exact) matched | transitions equal  extra  missing | view diff median  p95 | nearest own".into()
+}
+
+pub fn format_build_row(r: &BuildRow) -> String {
+    let c = &r.comparison;
+    format!(
+        "{:<10} {:>4}×{:<4} {:>6}  {:>8.1}  {:>7.2}  {:>8.2} | {:>6} ({:>5}) {:>7} | {:>8}/{:<8} {:>5}  {:>7} | {:>16.1} {:>4.1} | {:>10.0}%",
+        r.layout,
+        r.width,
+        r.height,
+        r.frames,
+        r.render_seconds,
+        r.build_seconds,
+        r.build_seconds * 1e3 / r.frames.max(1) as f64,
+        r.states,
+        r.exact_states,
+        c.matched,
+        c.transitions_equal,
+        c.transitions,
+        c.extra_moves,
+        c.missing_moves,
+        c.view_difference[0],
+        c.view_difference[1],
+        c.views_nearest_own * 100.0
+    )
+}

@@ -1,0 +1,265 @@
+//! Scenes from walk-through captures: a generated room walked as a person with a phone would
+//! (`hausr::scene::walk`), in each layout, built into a scene and compared with the same
+//! room's exact grid; and the bad captures the CLI refuses.
+
+use std::path::Path;
+use std::process::Command;
+
+use hausr::scene::capture::{self, compare, BuildOptions, Files};
+use hausr::scene::render::{self, Plan, RenderOptions};
+use hausr::scene::walk::{self, WalkFormats, WalkOptions};
+use hausr::scene::Scene;
+
+const W: u32 = 48;
+const H: u32 = 36;
+
+fn options(seed: u64) -> RenderOptions {
+    RenderOptions {
+        width: W,
+        height: H,
+        seed,
+        ..RenderOptions::default()
+    }
+}
+
+fn formats(layout: &str, colmap_binary: bool) -> WalkFormats {
+    WalkFormats {
+        nerfstudio: layout == "nerfstudio",
+        colmap: layout == "colmap",
+        odometry: layout == "odometry",
+        colmap_binary,
+    }
+}
+
+/// A walk of `plan` in one layout, its files relative to that layout's folder, and the COLMAP
+/// scale a user would pass.
+fn walked(plan: &Plan, seed: u64, layout: &str, colmap_binary: bool) -> (Files, f64) {
+    let walk_options = WalkOptions {
+        render: options(seed),
+        seed,
+        ..WalkOptions::default()
+    };
+    let (files, summary) =
+        walk::render("test", plan, &walk_options, formats(layout, colmap_binary)).unwrap();
+    let prefix = format!("{layout}/");
+    let files = files
+        .into_iter()
+        .filter_map(|(n, b)| n.strip_prefix(&prefix).map(|n| (n.to_string(), b)))
+        .collect();
+    (files, summary.colmap.meters_per_unit)
+}
+
+fn build(files: &Files, options: BuildOptions) -> capture::Built {
+    capture::build("walk", files, &options, &mut |_, _| {}).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn small(meters_per_unit: Option<f64>) -> BuildOptions {
+    BuildOptions {
+        width: W,
+        height: H,
+        meters_per_unit,
+        ..BuildOptions::default()
+    }
+}
+
+/// The captured scene against the exact grid: every captured state is one of the room's,
+/// most of the room is there, the moves agree, and each view is near its exact one.
+fn assert_like_exact(built: &capture::Built, exact: &Scene) -> compare::Comparison {
+    let c = compare::compare(&built.scene, exact);
+    let report = &built.report;
+    assert_eq!(c.matched, c.captured_states, "{c}\n{report}");
+    assert!(c.captured_states * 4 >= exact.len() * 3, "{c}\n{report}");
+    assert_eq!(c.extra_moves, 0, "{c}\n{report}");
+    assert_eq!(c.transitions_equal, c.transitions, "{c}\n{report}");
+    assert!(c.view_difference[0] < 12.0, "{c}");
+    assert!(c.views_nearest_own >= 0.9, "{c}");
+    c
+}
+
+#[test]
+fn a_nerfstudio_walk_builds_the_exact_grid_in_its_own_frame() {
+    let plan = Plan::builtin("bathroom").unwrap();
+    let exact = render::render_scene(&plan, "bathroom", &options(7)).unwrap();
+    let (files, _) = walked(&plan, 7, "nerfstudio", false);
+    let built = build(&files, small(None));
+    let c = assert_like_exact(&built, &exact);
+    // Metric and ARKit's axes: no turn, no shift; the floor from the depth maps.
+    assert_eq!((c.quarter_turns, c.shift), (0, [0, 0]), "{c}");
+    let height = built
+        .report
+        .camera_height
+        .expect("the depth maps show the floor");
+    assert!((height - 1.1).abs() < 0.05, "camera height {height}");
+    assert!(built.report.edges.seen_clear > 0, "{}", built.report);
+    assert!(!built.report.unused.is_empty());
+}
+
+#[test]
+fn an_odometry_walk_builds_the_exact_grid() {
+    let plan = Plan::builtin("bathroom").unwrap();
+    let exact = render::render_scene(&plan, "bathroom", &options(3)).unwrap();
+    let (files, _) = walked(&plan, 3, "odometry", false);
+    let built = build(&files, small(None));
+    let c = assert_like_exact(&built, &exact);
+    assert_eq!((c.quarter_turns, c.shift), (0, [0, 0]), "{c}");
+    // No depth: edges the walk never crossed rest on no evidence.
+    assert_eq!(built.report.edges.seen_clear, 0);
+    assert!(built.report.edges.no_evidence > 0);
+    // Walked edges only: a scene with fewer moves, none of them wrong.
+    let walked_only = build(
+        &files,
+        BuildOptions {
+            connect: capture::Connect::Walked,
+            ..small(None)
+        },
+    );
+    let w = compare::compare(&walked_only.scene, &exact);
+    assert_eq!(w.extra_moves, 0, "{w}");
+    assert!(w.missing_moves > 0, "{w}");
+}
+
+#[test]
+fn a_colmap_model_in_a_turned_shifted_scaled_frame_builds_the_exact_grid() {
+    let plan = Plan::builtin("kitchen").unwrap();
+    let exact = render::render_scene(&plan, "kitchen", &options(5)).unwrap();
+    for binary in [false, true] {
+        let (files, meters_per_unit) = walked(&plan, 5, "colmap", binary);
+        let built = build(&files, small(Some(meters_per_unit)));
+        assert_like_exact(&built, &exact);
+        assert!((built.report.meters_per_unit - meters_per_unit).abs() < 1e-9);
+        // The scale from the camera's height over the floor that points3D shows instead.
+        let by_height = build(
+            &files,
+            BuildOptions {
+                camera_height: Some(1.1),
+                ..small(None)
+            },
+        );
+        let ratio = by_height.report.meters_per_unit / meters_per_unit;
+        assert!(
+            (ratio - 1.0).abs() < 0.05,
+            "scale from the height off by {ratio}"
+        );
+    }
+}
+
+#[test]
+fn a_captured_scene_round_trips_through_its_archive_with_its_camera_and_report() {
+    let plan = Plan::builtin("tiny").unwrap();
+    let (files, _) = walked(&plan, 1, "odometry", false);
+    let built = build(&files, small(None));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("room.zip");
+    built.scene.save(&path).unwrap();
+    let back = Scene::load(&path).unwrap();
+    assert_eq!(back.camera(), built.scene.camera());
+    assert_eq!(back.grid_size(), built.scene.grid_size());
+    assert_eq!(back.capture_report(), built.scene.capture_report());
+    assert_eq!(back.transitions(), built.scene.transitions());
+    let png = capture::map::map_png(&back).unwrap();
+    assert!(png.starts_with(b"\x89PNG"));
+}
+
+fn hausr(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_hausr"))
+        .args(args)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), text)
+}
+
+fn write_files(dir: &Path, files: &Files) {
+    for (name, bytes) in files {
+        let path = dir.join(name);
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(path, bytes).unwrap();
+    }
+}
+
+#[test]
+fn the_cli_builds_a_walk_folder_and_refuses_bad_captures() {
+    let plan = Plan::builtin("tiny").unwrap();
+    let root = tempfile::tempdir().unwrap();
+    let (odometry, _) = walked(&plan, 2, "odometry", false);
+    let good = root.path().join("good");
+    write_files(&good, &odometry);
+    let out = root.path().join("room.zip");
+    let (ok, text) = hausr(&[
+        "scene",
+        "from-capture",
+        good.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--width",
+        "48",
+        "--height",
+        "36",
+    ]);
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("walk extent") && text.contains("states"),
+        "{text}"
+    );
+    assert!(Scene::load(&out).is_ok());
+
+    let refuse = |name: &str, files: &Files, extra: &[&str], wanted: &[&str]| {
+        let dir = root.path().join(name);
+        write_files(&dir, files);
+        let target = root.path().join(format!("{name}.zip"));
+        let mut args = vec![
+            "scene",
+            "from-capture",
+            dir.to_str().unwrap(),
+            "-o",
+            target.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let (ok, text) = hausr(&args);
+        assert!(!ok, "{name}: accepted\n{text}");
+        for w in wanted {
+            assert!(text.contains(w), "{name}: {w:?} not in\n{text}");
+        }
+        assert!(!target.exists(), "{name}: a scene was written");
+    };
+    // A NaN pose, named by its line.
+    let mut nan = odometry.clone();
+    let csv = String::from_utf8(nan["poses.csv"].clone()).unwrap();
+    let mut lines: Vec<String> = csv.lines().map(str::to_string).collect();
+    let mut fields: Vec<String> = lines[3].split(',').map(str::to_string).collect();
+    fields[1] = "NaN".into();
+    lines[3] = fields.join(",");
+    nan.insert("poses.csv".into(), (lines.join("\n") + "\n").into_bytes());
+    refuse("nan", &nan, &[], &["poses.csv", "line 4"]);
+    // A missing image, by name.
+    let mut missing = odometry.clone();
+    let image = missing
+        .keys()
+        .find(|k| k.ends_with(".png"))
+        .unwrap()
+        .clone();
+    missing.remove(&image);
+    refuse("missing", &missing, &[], &[image.as_str()]);
+    // An image of another size than its camera says.
+    let mut resized = odometry.clone();
+    let small = image::RgbImage::new(20, 10);
+    let mut png = Vec::new();
+    small
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    resized.insert(image.clone(), png);
+    refuse("resized", &resized, &[], &[image.as_str(), "20x10"]);
+    // A COLMAP model with no scale given.
+    let (colmap, _) = walked(&plan, 2, "colmap", false);
+    refuse("colmap", &colmap, &[], &["meters-per-unit"]);
+    // Too few cells: one cell's frames only.
+    let mut one = odometry.clone();
+    let csv = String::from_utf8(one["poses.csv"].clone()).unwrap();
+    let head: Vec<&str> = csv.lines().take(12).collect();
+    one.insert("poses.csv".into(), (head.join("\n") + "\n").into_bytes());
+    refuse("few", &one, &[], &["cell"]);
+}
