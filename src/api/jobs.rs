@@ -84,7 +84,7 @@ async fn list_jobs(
         .kind
         .map(|k| {
             JobKind::parse(&k).ok_or_else(|| {
-                let known: Vec<_> = JobKind::ALL.iter().map(|k| k.name()).collect();
+                let known: Vec<_> = JobKind::EVERY.iter().map(|k| k.name()).collect();
                 ApiError::BadRequest(format!(
                     "unknown kind '{k}'; expected one of {}",
                     known.join(", ")

@@ -239,6 +239,7 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
                 print!("{}", report.table());
             }
         }
+        JobKind::Capture => bail!("a capture job builds a scene (POST /scenes); it is not a learning command"),
     }
     Ok(())
 }

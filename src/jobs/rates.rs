@@ -79,6 +79,7 @@ impl RateBook {
                 "work": "evaluate", "gpu": on_gpu, "resolution": run.resolution, "net": config.net,
                 "max_steps": run.max_steps, "greedy": config.evaluation.greedy,
             }),
+            JobKind::Capture => serde_json::json!({ "work": "capture" }),
             JobKind::Train | JobKind::Baseline | JobKind::Finetune => serde_json::json!({
                 "work": "train", "gpu": on_gpu, "cores": cores, "resolution": run.resolution,
                 "net": config.net, "agents": run.agents, "t_max": update.t_max,

@@ -90,6 +90,9 @@ impl JobRunner for LibraryRunner {
             }
             JobKind::Train | JobKind::Finetune => Method::Hausr,
             JobKind::Baseline => Method::Baseline,
+            JobKind::Capture => {
+                anyhow::bail!("a capture job is built by its worker, not by a job runner")
+            }
             JobKind::Evaluate => {
                 let checkpoint =
                     init.ok_or_else(|| anyhow::anyhow!("an evaluate job needs a checkpoint"))?;

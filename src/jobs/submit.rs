@@ -102,6 +102,12 @@ pub async fn prepare(
     store: &Store,
     defaults: &SubmitDefaults,
 ) -> Result<NewJob, SubmitError> {
+    if JobKind::parse(&request.kind) == Some(JobKind::Capture) {
+        return invalid(
+            "capture jobs are queued by uploading a capture to POST /scenes, not by POST /jobs"
+                .to_string(),
+        );
+    }
     let Some(kind) = JobKind::parse(&request.kind) else {
         let known: Vec<_> = JobKind::ALL.iter().map(|k| k.name()).collect();
         return invalid(format!(

@@ -13,9 +13,13 @@ pub enum JobKind {
     Baseline,
     Finetune,
     Evaluate,
+    /// Builds a scene from an uploaded walk-through capture (queued by `POST /scenes`, not by
+    /// `POST /jobs`).
+    Capture,
 }
 
 impl JobKind {
+    /// The kinds `POST /jobs` queues: training and evaluation (with a [`crate::spec::JobConfig`]).
     pub const ALL: [JobKind; 5] = [
         JobKind::Pretrain,
         JobKind::Train,
@@ -31,11 +35,22 @@ impl JobKind {
             JobKind::Baseline => "baseline",
             JobKind::Finetune => "finetune",
             JobKind::Evaluate => "evaluate",
+            JobKind::Capture => "capture",
         }
     }
 
+    /// Every kind a job row may have: [`JobKind::ALL`] and capture.
+    pub const EVERY: [JobKind; 6] = [
+        JobKind::Pretrain,
+        JobKind::Train,
+        JobKind::Baseline,
+        JobKind::Finetune,
+        JobKind::Evaluate,
+        JobKind::Capture,
+    ];
+
     pub fn parse(name: &str) -> Option<JobKind> {
-        Self::ALL.into_iter().find(|k| k.name() == name)
+        Self::EVERY.into_iter().find(|k| k.name() == name)
     }
 
     /// Whether the job needs a checkpoint to start from.
@@ -45,7 +60,13 @@ impl JobKind {
 
     /// Whether the job writes a checkpoint.
     pub fn writes_checkpoint(self) -> bool {
-        !matches!(self, JobKind::Evaluate)
+        !matches!(self, JobKind::Evaluate | JobKind::Capture)
+    }
+
+    /// Whether the job trains or evaluates a policy (runs with a `JobConfig`); a capture job
+    /// builds a scene instead.
+    pub fn is_training(self) -> bool {
+        self != JobKind::Capture
     }
 }
 

@@ -6,6 +6,7 @@
 //! <data dir>/scenes/<id>.zip       every scene, re-saved as a native zip whatever it came as
 //! <data dir>/goals/<id>.png        the image a goal was given as
 //! <data dir>/checkpoints/<id>/     a checkpoint directory (weights, optimizer, meta.json)
+//! <data dir>/captures/<job id>     a capture upload (zip or tar.gz) while its capture job lives
 //! ```
 //!
 //! Every path is derived from an [`Id`]; nothing here accepts a name from outside. With an
@@ -35,7 +36,12 @@ impl DataDir {
         let dir = DataDir {
             root: root.to_path_buf(),
         };
-        for sub in [dir.scenes_dir(), dir.goals_dir(), dir.checkpoints_dir()] {
+        for sub in [
+            dir.scenes_dir(),
+            dir.goals_dir(),
+            dir.checkpoints_dir(),
+            dir.captures_dir(),
+        ] {
             std::fs::create_dir_all(&sub).map_err(|e| StoreError::io(&sub, e))?;
         }
         Ok(dir)
@@ -59,6 +65,15 @@ impl DataDir {
 
     pub fn checkpoints_dir(&self) -> PathBuf {
         self.root.join("checkpoints")
+    }
+
+    pub fn captures_dir(&self) -> PathBuf {
+        self.root.join("captures")
+    }
+
+    /// The upload of capture job `job`, kept until the job ends.
+    pub fn capture_upload(&self, job: Id) -> PathBuf {
+        self.captures_dir().join(job.to_string())
     }
 
     pub fn scene_file(&self, id: Id) -> PathBuf {

@@ -10,6 +10,7 @@ use sqlx::any::AnyRow;
 use sqlx::{AnyConnection, FromRow, Row};
 
 use super::checkpoints::{insert_checkpoint, insert_evaluation, NewCheckpoint, NewEvaluation};
+use super::scenes::{insert_scene_row, SavedScene, SceneSource};
 use super::{json_column, now, parsed_column, Id, Store, StoreError};
 use crate::spec::JobKind;
 use crate::spec::ProgressReport;
@@ -111,6 +112,10 @@ pub struct JobRecord {
     pub started_at: Option<String>,
     pub heartbeat_at: Option<String>,
     pub finished_at: Option<String>,
+    /// The scene a capture job built and stored (once it succeeded; `None` once deleted).
+    pub output_scene: Option<Id>,
+    /// A capture job's report (`capture::CaptureReport`), once it succeeded.
+    pub result: Option<serde_json::Value>,
 }
 
 fn decode_error(e: StoreError) -> sqlx::Error {
@@ -124,6 +129,7 @@ impl FromRow<'_, AnyRow> for JobRecord {
         let goals: String = row.try_get("goals")?;
         let config: String = row.try_get("config")?;
         let metrics: Option<String> = row.try_get("metrics")?;
+        let result: Option<String> = row.try_get("result")?;
         let config: serde_json::Value = json_column("config", &config).map_err(decode_error)?;
         let rooms: Option<String> = row.try_get("rooms")?;
         let scene: Option<Id> = row.try_get("scene_id")?;
@@ -174,6 +180,11 @@ impl FromRow<'_, AnyRow> for JobRecord {
             started_at: row.try_get("started_at")?,
             heartbeat_at: row.try_get("heartbeat_at")?,
             finished_at: row.try_get("finished_at")?,
+            output_scene: row.try_get("output_scene_id")?,
+            result: result
+                .map(|r| json_column("result", &r))
+                .transpose()
+                .map_err(decode_error)?,
         })
     }
 }
@@ -243,6 +254,12 @@ pub enum JobEnd {
     Succeeded {
         checkpoint: Option<NewCheckpoint>,
         evaluation: Option<NewEvaluation>,
+    },
+    /// A capture job built its scene: the archive is saved (not yet registered), its row is
+    /// added in the transaction that ends the job.
+    Captured {
+        scene: SavedScene,
+        report: serde_json::Value,
     },
     /// Failed or panicked. A checkpoint it wrote before failing stays in its directory,
     /// unregistered: it is not a result.
@@ -510,6 +527,9 @@ impl Store {
         let mut tx = self.pool().begin().await?;
         let finished_at = now();
         let (status, error, checkpoint, evaluation) = match end {
+            JobEnd::Captured { scene, report } => {
+                return self.end_capture(tx, id, attempt, scene, report).await;
+            }
             JobEnd::Succeeded {
                 checkpoint,
                 evaluation,
@@ -552,6 +572,88 @@ impl Store {
         let record = record.ok_or_else(|| lease_lost(id))?;
         tx.commit().await?;
         Ok(record)
+    }
+
+    /// Ends a capture job `succeeded`: registers the scene it saved and records it and the
+    /// report on the job, in one transaction.
+    async fn end_capture(
+        &self,
+        mut tx: sqlx::Transaction<'static, sqlx::Any>,
+        id: Id,
+        attempt: u32,
+        scene: SavedScene,
+        report: serde_json::Value,
+    ) -> Result<JobRecord, StoreError> {
+        let report = serde_json::to_string(&report).map_err(StoreError::corrupt)?;
+        insert_scene_row(&mut *tx, &scene, SceneSource::Capture).await?;
+        let record: Option<JobRecord> = sqlx::query_as(
+            "UPDATE jobs
+             SET status = 'succeeded', error = NULL, finished_at = $1, worker = NULL,
+                 progress = 1.0, step = total_steps, output_scene_id = $2, result = $3
+             WHERE id = $4 AND status = 'running' AND attempts = $5
+             RETURNING *",
+        )
+        .bind(now())
+        .bind(scene.id)
+        .bind(report)
+        .bind(id)
+        .bind(i64::from(attempt))
+        .fetch_optional(&mut *tx)
+        .await?;
+        let record = record.ok_or_else(|| lease_lost(id))?;
+        tx.commit().await?;
+        Ok(record)
+    }
+
+    /// Queues a capture job under `id` (its upload is already kept under that id) with its
+    /// build options as its config. Its progress counts in thousandths.
+    pub async fn insert_capture_job(
+        &self,
+        id: Id,
+        options: &serde_json::Value,
+    ) -> Result<JobRecord, StoreError> {
+        let config = serde_json::to_string(options).map_err(StoreError::corrupt)?;
+        Ok(sqlx::query_as(
+            "INSERT INTO jobs (id, kind, status, goals, config, total_steps, created_at)
+             VALUES ($1, 'capture', 'queued', '[]', $2, $3, $4)
+             RETURNING *",
+        )
+        .bind(id)
+        .bind(config)
+        .bind(CAPTURE_STEPS as i64)
+        .bind(now())
+        .fetch_one(self.pool())
+        .await?)
+    }
+
+    /// Records how far run `attempt` of a capture job is (`fraction`, 0..=1) and what it is
+    /// doing (the job's `metrics` become `{"message": …}`); no metric series.
+    pub async fn record_capture_progress(
+        &self,
+        id: Id,
+        attempt: u32,
+        fraction: f64,
+        message: &str,
+    ) -> Result<(), StoreError> {
+        let fraction = if fraction.is_finite() { fraction.clamp(0.0, 1.0) } else { 0.0 };
+        let metrics = serde_json::json!({ "message": message }).to_string();
+        let updated = sqlx::query(
+            "UPDATE jobs SET step = $1, progress = $2, metrics = $3, heartbeat_at = $4
+             WHERE id = $5 AND status = 'running' AND attempts = $6",
+        )
+        .bind((fraction * CAPTURE_STEPS as f64).round() as i64)
+        .bind(fraction)
+        .bind(metrics)
+        .bind(now())
+        .bind(id)
+        .bind(i64::from(attempt))
+        .execute(self.pool())
+        .await?
+        .rows_affected();
+        if updated == 0 {
+            return Err(lease_lost(id));
+        }
+        Ok(())
     }
 
     /// Cancels a queued job at once, or asks a running one to stop.
@@ -612,6 +714,9 @@ impl Store {
         Ok(requeued)
     }
 }
+
+/// The steps a capture job's progress counts (thousandths).
+pub const CAPTURE_STEPS: u64 = 1000;
 
 fn lease_lost(id: Id) -> StoreError {
     StoreError::Conflict(format!(

@@ -173,11 +173,15 @@ impl Store {
         let checkpoints = ids("SELECT id FROM checkpoints
              UNION SELECT output_checkpoint_id FROM jobs WHERE output_checkpoint_id IS NOT NULL")
         .await?;
+        // A capture upload lives while its job may still run.
+        let captures = ids("SELECT id FROM jobs WHERE kind = 'capture' AND status IN ('queued', 'running')")
+            .await?;
         let dir = self.dir.clone();
         let removed = tokio::task::spawn_blocking(move || {
             let mut orphans = dir.orphans(&dir.scenes_dir(), |id| scenes.contains(&id))?;
             orphans.extend(dir.orphans(&dir.goals_dir(), |id| goals.contains(&id))?);
             orphans.extend(dir.orphans(&dir.checkpoints_dir(), |id| checkpoints.contains(&id))?);
+            orphans.extend(dir.orphans(&dir.captures_dir(), |id| captures.contains(&id))?);
             for orphan in &orphans {
                 tracing::info!(path = %orphan.display(), "removing a file no row owns");
                 files::remove_path(orphan)?;

@@ -484,6 +484,11 @@ pub fn scene_key(id: Id) -> String {
     format!("scenes/{id}.zip")
 }
 
+/// The upload of capture job `job`.
+pub fn capture_key(job: Id) -> String {
+    format!("captures/{job}")
+}
+
 pub fn goal_key(id: Id) -> String {
     format!("goals/{id}.png")
 }
@@ -589,6 +594,57 @@ impl Store {
                 .await?;
         }
         Ok(())
+    }
+
+    /// Keeps a capture upload for job `job` (before its row is added): written to
+    /// `captures/<job>` in the data dir (a temporary file, then renamed) and, with an object
+    /// store, uploaded as `captures/<job>` so any worker can fetch it. Nothing is left behind
+    /// when it fails.
+    pub async fn put_capture_upload(
+        &self,
+        job: Id,
+        bytes: impl AsRef<[u8]> + Send + 'static,
+    ) -> Result<(), StoreError> {
+        let path = self.dir().capture_upload(job);
+        let written = path.clone();
+        tokio::task::spawn_blocking(move || files::write_atomic(&written, bytes.as_ref()))
+            .await
+            .map_err(|e| StoreError::corrupt(format!("writing a capture upload panicked: {e}")))??;
+        if let Some(objects) = &self.objects {
+            if let Err(e) = objects.put_file(&capture_key(job), &path).await {
+                let _ = files::remove_path(&path);
+                return Err(e);
+            }
+        }
+        Ok(())
+    }
+
+    /// The local path of capture job `job`'s upload, fetched from the object store when this
+    /// process has no copy.
+    pub async fn capture_upload_path(&self, job: Id) -> Result<PathBuf, StoreError> {
+        let path = self.dir().capture_upload(job);
+        if let Some(objects) = &self.objects {
+            if !tokio::fs::try_exists(&path).await.unwrap_or(false)
+                && objects.fetch_file(&capture_key(job), &path).await?.is_none()
+            {
+                return Err(StoreError::corrupt(format!(
+                    "capture job {job}'s upload {} is not in the object store {}",
+                    capture_key(job),
+                    objects.url()
+                )));
+            }
+        }
+        Ok(path)
+    }
+
+    /// Removes capture job `job`'s upload (its job has ended, or was never queued); a failure
+    /// is logged, and the start-up sweep removes what is left.
+    pub async fn remove_capture_upload(&self, job: Id) {
+        let path = self.dir().capture_upload(job);
+        if let Err(e) = files::remove_path(&path) {
+            tracing::warn!(%job, error = %e, "could not remove a capture upload");
+        }
+        self.delete_objects(vec![capture_key(job)]).await;
     }
 
     /// The local path of scene `id`'s archive, fetched from the object store when this

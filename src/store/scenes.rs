@@ -22,6 +22,9 @@ pub enum SceneSource {
     /// Rendered by hausr (the demo scene).
     #[serde(rename = "generated")]
     Generated,
+    /// Built by a capture job from a walk-through capture.
+    #[serde(rename = "capture")]
+    Capture,
 }
 
 impl SceneSource {
@@ -31,6 +34,7 @@ impl SceneSource {
             SceneSource::TarGz => "tar.gz",
             SceneSource::Hdf5 => "hdf5",
             SceneSource::Generated => "generated",
+            SceneSource::Capture => "capture",
         }
     }
 
@@ -40,6 +44,7 @@ impl SceneSource {
             SceneSource::TarGz,
             SceneSource::Hdf5,
             SceneSource::Generated,
+            SceneSource::Capture,
         ]
         .into_iter()
         .find(|s| s.name() == name)
@@ -100,6 +105,18 @@ impl Store {
         scene: Arc<Scene>,
         source: SceneSource,
     ) -> Result<SceneRecord, StoreError> {
+        let saved = self.save_scene_file(scene).await?;
+        let mut connection = self.pool().acquire().await?;
+        let inserted = insert_scene_row(&mut *connection, &saved, source).await;
+        if inserted.is_err() {
+            self.discard_scene_file(saved.id).await;
+        }
+        inserted
+    }
+
+    /// Writes a new scene's archive under a fresh id (and uploads it to the object store), for
+    /// [`insert_scene_row`] to register. Nothing is left behind when it fails.
+    pub(crate) async fn save_scene_file(&self, scene: Arc<Scene>) -> Result<SavedScene, StoreError> {
         let id = Id::new();
         let path = self.dir().scene_file(id);
         let saved_path = path.clone();
@@ -124,33 +141,17 @@ impl Store {
             let _ = files::remove_path(&path);
             return Err(e);
         }
-        let (width, height) = scene.view_size();
-        let inserted = sqlx::query_as::<_, SceneRecord>(
-            "INSERT INTO scenes (id, name, states, view_width, view_height, unreachable_pairs,
-                                 blocked_moves, source_format, file_bytes, created_at)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)
-             RETURNING *",
-        )
-        .bind(id)
-        .bind(scene.name())
-        .bind(scene.len() as i64)
-        .bind(i64::from(width))
-        .bind(i64::from(height))
-        .bind(scene.distances().unreachable_pairs() as i64)
-        .bind(scene.blocked_moves() as i64)
-        .bind(source.name())
-        .bind(file_bytes as i64)
-        .bind(now())
-        .fetch_one(self.pool())
-        .await;
-        match inserted {
-            Ok(record) => Ok(record),
-            Err(e) => {
-                let _ = files::remove_path(&path);
-                self.delete_objects(vec![objects::scene_key(id)]).await;
-                Err(e.into())
-            }
-        }
+        Ok(SavedScene {
+            id,
+            scene,
+            file_bytes,
+        })
+    }
+
+    /// Removes a saved scene's archive whose row was not added.
+    pub(crate) async fn discard_scene_file(&self, id: Id) {
+        let _ = files::remove_path(&self.dir().scene_file(id));
+        self.delete_objects(vec![objects::scene_key(id)]).await;
     }
 
     /// All scenes, oldest first.
@@ -224,4 +225,40 @@ impl Store {
         }
         Ok(())
     }
+}
+
+/// A scene whose archive is written, waiting for its row.
+#[derive(Debug)]
+pub struct SavedScene {
+    pub id: Id,
+    pub scene: Arc<Scene>,
+    pub file_bytes: u64,
+}
+
+/// Registers a saved scene (in the caller's transaction, when it has one).
+pub(crate) async fn insert_scene_row(
+    connection: &mut sqlx::AnyConnection,
+    saved: &SavedScene,
+    source: SceneSource,
+) -> Result<SceneRecord, StoreError> {
+    let scene = &saved.scene;
+    let (width, height) = scene.view_size();
+    Ok(sqlx::query_as::<_, SceneRecord>(
+        "INSERT INTO scenes (id, name, states, view_width, view_height, unreachable_pairs,
+                             blocked_moves, source_format, file_bytes, created_at)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)
+         RETURNING *",
+    )
+    .bind(saved.id)
+    .bind(scene.name())
+    .bind(scene.len() as i64)
+    .bind(i64::from(width))
+    .bind(i64::from(height))
+    .bind(scene.distances().unreachable_pairs() as i64)
+    .bind(scene.blocked_moves() as i64)
+    .bind(source.name())
+    .bind(saved.file_bytes as i64)
+    .bind(now())
+    .fetch_one(&mut *connection)
+    .await?)
 }

@@ -374,3 +374,129 @@ async fn a_data_dir_whose_path_reads_as_url_syntax_opens_where_it_says() {
     let reopened = Store::open(&dir).await.unwrap();
     assert_eq!(reopened.scene_count().await.unwrap(), 1);
 }
+
+/// Migration 0004 rebuilds `scenes` and `jobs` on SQLite (to change their CHECKs): a database
+/// made by the earlier migrations keeps every row, and the rows of other tables that reference
+/// them (goals, checkpoints, job metrics, evaluations) keep pointing at them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_capture_migration_keeps_jobs_and_what_references_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = DataDir::create(dir.path()).unwrap();
+    sqlx::any::install_default_drivers();
+    let pool = AnyPoolOptions::new()
+        .max_connections(1)
+        .after_connect(|connection, _| Box::pin(async move { sqlite_settings(connection).await }))
+        .connect(&sqlite_url(&data.database()))
+        .await
+        .unwrap();
+    let mut before = sqlx::migrate!("./migrations");
+    let earlier: Vec<_> = before.migrations.iter().filter(|m| m.version < 4).cloned().collect();
+    assert_eq!(earlier.len(), 3);
+    before.migrations = std::borrow::Cow::Owned(earlier);
+    before.run(&pool).await.unwrap();
+    let (scene, job, checkpoint) = (Id::new(), Id::new(), Id::new());
+    let at = now();
+    for (sql, binds) in [
+        (
+            "INSERT INTO scenes (id, name, states, view_width, view_height, unreachable_pairs,
+                                 blocked_moves, source_format, file_bytes, created_at)
+             VALUES ($1, 'old', 4, 8, 6, 0, 0, 'zip', 10, $2)",
+            vec![scene.to_string(), at.clone()],
+        ),
+        (
+            "INSERT INTO goals (id, scene_id, state, source, has_image, created_at)
+             VALUES ($1, $2, 0, 'state', 0, $3)",
+            vec![Id::new().to_string(), scene.to_string(), at.clone()],
+        ),
+        (
+            "INSERT INTO jobs (id, kind, status, scene_id, goals, output_checkpoint_id, config,
+                               step, total_steps, created_at, expected_seconds, rooms)
+             VALUES ($1, 'train', 'succeeded', $2, '[0]', $3, '{}', 10, 10, $4, 12.5, NULL)",
+            vec![job.to_string(), scene.to_string(), checkpoint.to_string(), at.clone()],
+        ),
+        (
+            "INSERT INTO job_metrics (job_id, step, total_steps, frames_per_second, metrics, recorded_at)
+             VALUES ($1, 10, 10, 100.0, '{\"loss\": 1.0}', $2)",
+            vec![job.to_string(), at.clone()],
+        ),
+        (
+            "INSERT INTO checkpoints (id, job_id, scene_id, kind, method, resolution, goals, steps,
+                                      total_steps, finished, metrics, created_at)
+             VALUES ($1, $2, $3, 'train', 'hausr', 84, '[0]', 10, 10, 1, '{}', $4)",
+            vec![checkpoint.to_string(), job.to_string(), scene.to_string(), at.clone()],
+        ),
+        (
+            "INSERT INTO evaluations (id, checkpoint_id, job_id, report, created_at)
+             VALUES ($1, $2, $3, '{}', $4)",
+            vec![Id::new().to_string(), checkpoint.to_string(), job.to_string(), at.clone()],
+        ),
+    ] {
+        let mut query = sqlx::query(sql);
+        for bind in binds {
+            query = query.bind(bind);
+        }
+        query.execute(&pool).await.unwrap();
+    }
+    pool.close().await;
+
+    let store = Store::open(dir.path()).await.unwrap();
+    let record = store.job(job).await.unwrap();
+    assert_eq!((record.kind, record.status), (JobKind::Train, JobStatus::Succeeded));
+    assert_eq!((record.output_scene, record.result), (None, None));
+    assert_eq!(record.expected_seconds, Some(12.5));
+    assert_eq!(record.scene, Some(scene));
+    assert_eq!(store.job_metrics(job).await.unwrap().len(), 1);
+    let count = |sql: &'static str| {
+        let store = store.clone();
+        async move {
+            let (n,): (i64,) = sqlx::query_as(sql).bind(job).fetch_one(store.pool()).await.unwrap();
+            n
+        }
+    };
+    assert_eq!(count("SELECT COUNT(*) FROM checkpoints WHERE job_id = $1").await, 1);
+    assert_eq!(
+        count("SELECT COUNT(*) FROM checkpoints WHERE scene_id = (SELECT scene_id FROM jobs WHERE id = $1)").await,
+        1
+    );
+    assert_eq!(count("SELECT COUNT(*) FROM evaluations WHERE job_id = $1").await, 1);
+    assert_eq!(
+        count("SELECT COUNT(*) FROM goals WHERE scene_id = (SELECT scene_id FROM jobs WHERE id = $1)").await,
+        1
+    );
+    assert_eq!(store.scene(scene).await.unwrap().source_format, SceneSource::Zip);
+    let broken: Vec<(String,)> = sqlx::query_as("SELECT \"table\" FROM pragma_foreign_key_check")
+        .fetch_all(store.pool())
+        .await
+        .unwrap();
+    assert!(broken.is_empty(), "{broken:?}");
+    let indexes: Vec<(String,)> =
+        sqlx::query_as("SELECT name FROM sqlite_master WHERE type = 'index' AND tbl_name = 'jobs' AND name LIKE 'jobs_by_%' ORDER BY name")
+            .fetch_all(store.pool())
+            .await
+            .unwrap();
+    let indexes: Vec<&str> = indexes.iter().map(|(n,)| n.as_str()).collect();
+    assert_eq!(indexes, ["jobs_by_input_checkpoint", "jobs_by_scene", "jobs_by_status"]);
+    // Foreign keys are back on, and the new kind and columns are taken.
+    let orphan = sqlx::query(
+        "INSERT INTO job_metrics (job_id, step, total_steps, frames_per_second, metrics, recorded_at)
+         VALUES ('no-such-job', 0, 0, 0, '{}', '')",
+    )
+    .execute(store.pool())
+    .await;
+    assert!(orphan.is_err(), "foreign keys are enforced after the migration");
+    let capture = store
+        .insert_capture_job(Id::new(), &serde_json::json!({ "grid": 0.5 }))
+        .await
+        .unwrap();
+    assert_eq!((capture.kind, capture.scene), (JobKind::Capture, None));
+    let leftovers: Vec<(String,)> =
+        sqlx::query_as("SELECT name FROM sqlite_master WHERE name LIKE 'keep_%' OR name LIKE '%_new'")
+            .fetch_all(store.pool())
+            .await
+            .unwrap();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    // The old job's scene still cascades like before: deleting the job drops its series.
+    sqlx::query("DELETE FROM jobs WHERE id = $1").bind(job).execute(store.pool()).await.unwrap();
+    assert_eq!(store.job_metrics(job).await.unwrap().len(), 0);
+    assert_eq!(count("SELECT COUNT(*) FROM checkpoints WHERE job_id = $1").await, 0);
+}

@@ -157,7 +157,7 @@ pub fn write_fresh(
     let model = HausrModel::new(&config.net, config.run.resolution, Device::Cpu);
     edit(&model)?;
     let method = match kind {
-        JobKind::Pretrain | JobKind::Evaluate => None,
+        JobKind::Pretrain | JobKind::Evaluate | JobKind::Capture => None,
         JobKind::Baseline => Some(Method::Baseline),
         JobKind::Train | JobKind::Finetune => Some(Method::Hausr),
     };
