@@ -162,11 +162,31 @@ impl JobQueue {
         Ok(record)
     }
 
+    /// Queues a capture job whose upload is already kept under `id`
+    /// ([`Store::put_capture_upload`]), with its build options as its config, and wakes an
+    /// idle worker.
+    pub async fn submit_capture(
+        &self,
+        id: Id,
+        options: &serde_json::Value,
+    ) -> Result<JobRecord, StoreError> {
+        let record = self.store.insert_capture_job(id, options).await?;
+        self.events.publish(JobEvent::status(&record));
+        self.wake.notify_waiters();
+        Ok(record)
+    }
+
     /// Cancels a queued job, or asks a running one to stop.
     pub async fn cancel(&self, id: Id) -> Result<CancelOutcome, StoreError> {
         let outcome = self.store.request_cancel(id).await?;
         match &outcome {
-            CancelOutcome::Cancelled(job) => self.events.publish(JobEvent::status(job)),
+            CancelOutcome::Cancelled(job) => {
+                // No worker will run it: its upload goes now.
+                if job.kind == crate::spec::JobKind::Capture {
+                    self.store.remove_capture_upload(job.id).await;
+                }
+                self.events.publish(JobEvent::status(job))
+            }
             CancelOutcome::Stopping(_) => {
                 // A job running in this process stops at its next update; one claimed but not
                 // yet registered learns of it from its first heartbeat.

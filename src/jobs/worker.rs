@@ -126,28 +126,46 @@ impl Worker {
         if job.cancel_requested {
             stop.request(StopReason::Cancel);
         }
-        let end = match self.prepare(&job).await {
-            Ok(spec) => {
-                // Released before waiting for them all, so two workers each holding one core
-                // never wait on each other; the semaphore serves waiters in order.
-                drop(free);
-                self.run(&job, spec, stop.clone()).await
+        let end = if job.kind == JobKind::Capture {
+            // One core, held by the build thread until it ends.
+            self.run_capture(&job, stop.clone(), free).await
+        } else {
+            match self.prepare(&job).await {
+                Ok(spec) => {
+                    // Released before waiting for them all, so two workers each holding one
+                    // core never wait on each other; the semaphore serves waiters in order.
+                    drop(free);
+                    self.run(&job, spec, stop.clone()).await
+                }
+                Err(reason) => JobEnd::Failed { error: reason },
             }
-            Err(reason) => JobEnd::Failed { error: reason },
         };
         self.queue.unregister(job.id);
+        let built = match &end {
+            JobEnd::Captured { scene, .. } => Some(scene.id),
+            _ => None,
+        };
         if stop.reason() == Some(StopReason::LeaseLost) {
             tracing::warn!(job = %job.id, worker = %self.name, "stopped a job whose lease was lost; its next claimant resumes it");
+            self.discard_capture(built).await;
             return Ok(Some(job));
         }
         let ended = match self.store().end_job(job.id, job.attempts, end).await {
             Ok(ended) => ended,
             Err(StoreError::Conflict(reason)) => {
                 tracing::warn!(job = %job.id, worker = %self.name, %reason, "could not record a job's end");
+                self.discard_capture(built).await;
                 return Ok(Some(job));
             }
-            Err(e) => return Err(e),
+            Err(e) => {
+                self.discard_capture(built).await;
+                return Err(e);
+            }
         };
+        // A capture job's upload lives until the job ends.
+        if ended.kind == JobKind::Capture && ended.status.is_terminal() {
+            self.store().remove_capture_upload(ended.id).await;
+        }
         match &ended.error {
             Some(error) => {
                 tracing::warn!(job = %ended.id, status = ended.status.name(), %error, "job ended")
@@ -551,6 +569,8 @@ impl Worker {
         })
     }
 }
+
+mod capture;
 
 /// Aborts the task when dropped, on every way out of the function holding it.
 struct AbortOnDrop(JoinHandle<()>);
