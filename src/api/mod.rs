@@ -9,6 +9,7 @@
 
 pub mod act;
 mod auth;
+mod captures;
 pub mod checkpoints;
 mod error;
 pub mod extract;

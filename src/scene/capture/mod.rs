@@ -9,6 +9,7 @@
 pub mod build;
 pub mod camera;
 pub mod colmap;
+pub mod map;
 pub mod nerfstudio;
 pub mod odometry;
 pub mod report;

@@ -1,0 +1,266 @@
+//! Capture uploads to `POST /scenes`: an archive holding a walk-through capture (not a native
+//! `scene.json`) is kept and answered `202 Accepted` with a `capture` job, whose config is the
+//! [`BuildOptions`] given as query parameters.
+
+use axum::body::Bytes;
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde_json::{Map, Value};
+
+use super::{ApiError, AppState};
+use crate::scene::capture::{BuildOptions, Files, Layout};
+use crate::scene::GRID_SIZE_RANGE;
+use crate::store::Id;
+
+/// What an archive that is neither a scene nor a capture was looked through for.
+pub const LOOKED_FOR: &str = "a native scene (scene.json at the root or under one folder) or a \
+     capture: nerfstudio's transforms.json, a COLMAP model (sparse/…/images.txt or images.bin) \
+     or an odometry log (poses.csv)";
+
+/// Largest side of a built scene's views, pixels.
+const MAX_VIEW_SIDE: u32 = 4096;
+
+/// The build options a capture upload's query parameters give (each parameter once; every
+/// one optional). An unknown parameter or a value that does not parse or is out of range is
+/// `400`, naming it.
+pub fn options_from_query(pairs: &[(String, String)]) -> Result<BuildOptions, ApiError> {
+    let mut fields = Map::new();
+    for (key, text) in pairs {
+        if fields.contains_key(key) {
+            return Err(bad(format!("query parameter '{key}' is given more than once")));
+        }
+        fields.insert(key.clone(), query_value(key, text)?);
+    }
+    let options: BuildOptions = serde_path_to_error::deserialize(Value::Object(fields))
+        .map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            if path == "." {
+                bad(format!("query parameters: {inner}"))
+            } else {
+                bad(format!("query parameter '{path}': {inner}"))
+            }
+        })?;
+    check_options(&options)?;
+    Ok(options)
+}
+
+/// A query parameter's text as the JSON value its field takes: text for `name` and
+/// `connect`, `x,z` for `grid_origin`, a number for the rest.
+fn query_value(key: &str, text: &str) -> Result<Value, ApiError> {
+    match key {
+        "name" | "connect" => Ok(Value::String(text.to_owned())),
+        "grid_origin" => {
+            let parts: Vec<&str> = text.split(',').collect();
+            match parts.as_slice() {
+                [x, z] => Ok(Value::Array(vec![number(key, x)?, number(key, z)?])),
+                _ => Err(bad(format!(
+                    "query parameter 'grid_origin': '{text}' is not two numbers 'x,z' (metres)"
+                ))),
+            }
+        }
+        _ => number(key, text),
+    }
+}
+
+fn number(key: &str, text: &str) -> Result<Value, ApiError> {
+    let text = text.trim();
+    if let Ok(n) = text.parse::<u64>() {
+        return Ok(Value::from(n));
+    }
+    text.parse::<f64>()
+        .ok()
+        .and_then(serde_json::Number::from_f64)
+        .map(Value::Number)
+        .ok_or_else(|| {
+            bad(format!(
+                "query parameter '{key}': '{text}' is not a finite number"
+            ))
+        })
+}
+
+fn bad(detail: String) -> ApiError {
+    ApiError::BadRequest(detail)
+}
+
+/// The ranges the options must lie in.
+fn check_options(o: &BuildOptions) -> Result<(), ApiError> {
+    let out_of = |key: &str, value: f64, range: &str| {
+        Err(bad(format!(
+            "query parameter '{key}': {value} is out of range ({range})"
+        )))
+    };
+    let grid = GRID_SIZE_RANGE;
+    if !(o.grid.is_finite() && grid.contains(&(o.grid as f32))) {
+        return out_of(
+            "grid",
+            o.grid,
+            &format!("{} to {} metres", grid.start(), grid.end()),
+        );
+    }
+    let positive = [
+        ("meters_per_unit", o.meters_per_unit),
+        ("max_offset", Some(o.max_offset)),
+    ];
+    for (key, value) in positive {
+        if let Some(v) = value.filter(|v| !(v.is_finite() && *v > 0.0)) {
+            return out_of(key, v, "above 0");
+        }
+    }
+    if let Some(v) = o.camera_height.filter(|v| !(*v > 0.0 && *v <= 10.0)) {
+        return out_of("camera_height", v, "above 0, at most 10 metres");
+    }
+    for (key, value) in [("fov", o.fov), ("capture_fov", o.capture_fov)] {
+        if let Some(v) = value.filter(|v| !(*v > 0.0 && *v < 180.0)) {
+            return out_of(key, v, "between 0 and 180 degrees");
+        }
+    }
+    if let Some(v) = o.tilt.filter(|v| !(-90.0..=90.0).contains(v)) {
+        return out_of("tilt", v, "-90 to 90 degrees");
+    }
+    if let Some(v) = o.grid_yaw.filter(|v| !(-360.0..=360.0).contains(v)) {
+        return out_of("grid_yaw", v, "-360 to 360 degrees");
+    }
+    if !(o.max_heading_error > 0.0 && o.max_heading_error <= 45.0) {
+        return out_of(
+            "max_heading_error",
+            o.max_heading_error,
+            "above 0, at most 45 degrees",
+        );
+    }
+    for (key, side) in [("width", o.width), ("height", o.height)] {
+        if side == 0 || side > MAX_VIEW_SIDE {
+            return out_of(key, f64::from(side), &format!("1 to {MAX_VIEW_SIDE} pixels"));
+        }
+    }
+    if o.name.as_deref().is_some_and(|n| n.trim().is_empty()) {
+        return Err(bad("query parameter 'name': must not be empty".into()));
+    }
+    Ok(())
+}
+
+/// What the options must give for this layout before a build is worth queuing.
+pub fn check_layout(layout: Layout, options: &BuildOptions) -> Result<(), ApiError> {
+    if layout == Layout::Colmap && options.meters_per_unit.is_none() && options.camera_height.is_none()
+    {
+        return Err(bad(
+            "a COLMAP model has no scale of its own: give meters_per_unit (metres per unit of \
+             the model's coordinates), or camera_height with a model whose points show the floor"
+                .into(),
+        ));
+    }
+    Ok(())
+}
+
+/// The upload's name without its archive extension: the scene's default name.
+pub fn default_name(filename: Option<&str>) -> Option<String> {
+    let name = filename?.rsplit(['/', '\\']).next()?;
+    let stem = [".tar.gz", ".tgz", ".zip"]
+        .iter()
+        .find_map(|ext| {
+            name.len()
+                .checked_sub(ext.len())
+                .filter(|&at| name.is_char_boundary(at) && name[at..].eq_ignore_ascii_case(ext))
+                .map(|at| &name[..at])
+        })
+        .unwrap_or(name);
+    (!stem.trim().is_empty()).then(|| stem.to_owned())
+}
+
+/// Keeps the upload and queues its capture job: `202` with the job, `Location: /jobs/{id}`.
+/// When queuing fails the upload is removed.
+pub async fn queue_capture(
+    state: &AppState,
+    files: &Files,
+    layout: Layout,
+    mut options: BuildOptions,
+    filename: Option<&str>,
+    bytes: Bytes,
+) -> Result<Response, ApiError> {
+    check_layout(layout, &options)?;
+    if options.name.is_none() {
+        options.name = default_name(filename);
+    }
+    let config = serde_json::to_value(&options).map_err(ApiError::internal)?;
+    let id = Id::new();
+    state.store.put_capture_upload(id, bytes).await?;
+    let record = match state.jobs.submit_capture(id, &config).await {
+        Ok(record) => record,
+        Err(e) => {
+            state.store.remove_capture_upload(id).await;
+            return Err(e.into());
+        }
+    };
+    tracing::info!(job = %record.id, layout = layout.name(), files = files.len(), "capture queued");
+    let location = format!("/jobs/{}", record.id);
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(record),
+    )
+        .into_response())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pairs(query: &[(&str, &str)]) -> Vec<(String, String)> {
+        query
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+    }
+
+    fn refused(query: &[(&str, &str)]) -> String {
+        match options_from_query(&pairs(query)) {
+            Err(ApiError::BadRequest(detail)) => detail,
+            other => panic!("{query:?}: expected 400, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn query_parameters_become_build_options() {
+        let options = options_from_query(&pairs(&[
+            ("grid", "0.5"),
+            ("meters_per_unit", "0.37"),
+            ("camera_height", "1.1"),
+            ("fov", "90"),
+            ("connect", "walked"),
+            ("name", "flat"),
+            ("grid_origin", "1.5,-2"),
+            ("width", "64"),
+        ]))
+        .unwrap();
+        assert_eq!(options.grid, 0.5);
+        assert_eq!(options.meters_per_unit, Some(0.37));
+        assert_eq!(options.fov, Some(90.0));
+        assert_eq!(options.connect, crate::scene::capture::Connect::Walked);
+        assert_eq!(options.grid_origin, Some([1.5, -2.0]));
+        assert_eq!(options.width, 64);
+        assert_eq!(options.name.as_deref(), Some("flat"));
+        assert_eq!(options_from_query(&[]).unwrap(), BuildOptions::default());
+    }
+
+    #[test]
+    fn bad_query_parameters_are_named() {
+        assert!(refused(&[("colour", "red")]).contains("colour"));
+        assert!(refused(&[("grid", "big")]).contains("'grid'"));
+        assert!(refused(&[("grid", "NaN")]).contains("'grid'"));
+        assert!(refused(&[("grid", "0")]).contains("'grid'"));
+        assert!(refused(&[("fov", "200")]).contains("'fov'"));
+        assert!(refused(&[("width", "-3")]).contains("width"));
+        assert!(refused(&[("connect", "any")]).contains("connect"));
+        assert!(refused(&[("grid_origin", "1")]).contains("grid_origin"));
+        assert!(refused(&[("grid", "1"), ("grid", "2")]).contains("more than once"));
+    }
+
+    #[test]
+    fn the_default_name_is_the_upload_without_its_extension() {
+        assert_eq!(default_name(Some("walk.zip")).as_deref(), Some("walk"));
+        assert_eq!(default_name(Some("a/b/flat.TAR.GZ")).as_deref(), Some("flat"));
+        assert_eq!(default_name(Some(".zip")), None);
+        assert_eq!(default_name(None), None);
+    }
+}
