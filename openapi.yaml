@@ -48,7 +48,7 @@ paths:
     post:
       tags: [scenes]
       operationId: uploadScene
-      summary: Upload a scene file.
+      summary: Upload a scene file, or a walk-through capture to build a scene from.
       description: |
         The body is a scene file: a native `.zip` or `.tar.gz` archive, or a Zhu et al. `.h5`
         dump, told apart by content (the content type is not consulted), sent raw or as the
@@ -56,6 +56,29 @@ paths:
         Archives are checked before anything is unpacked (no absolute paths, `..`, links,
         entry count, uncompressed size, compression ratio); nothing is stored for a file that
         is refused.
+
+        An archive is told apart by what it holds: one holding `scene.json` is a native scene
+        (`201`). One holding a walk-through capture (nerfstudio's `transforms.json`, a COLMAP
+        model `sparse/…/images.txt` or `images.bin`, or an odometry log `poses.csv`) is kept
+        and answered `202` with a `capture` job that builds the scene; the query parameters
+        are its build options (they apply to captures only). One holding neither is `400`.
+        The job's `output_scene` names the scene once it succeeds, its `result` the report;
+        a failed build stores nothing, and the upload is removed when the job ends.
+      parameters:
+        - { name: name, in: query, required: false, description: "Capture only: the scene's name (default: the upload's file name, or the capture's folder).", schema: { type: string, minLength: 1 } }
+        - { name: grid, in: query, required: false, description: 'Capture only: cell size, metres (default 0.5).', schema: { type: number, minimum: 0.05, maximum: 5 } }
+        - { name: meters_per_unit, in: query, required: false, description: "Capture only: metres per unit of the capture's coordinates; a COLMAP model needs it (or camera_height with floor points).", schema: { type: number, exclusiveMinimum: 0 } }
+        - { name: camera_height, in: query, required: false, description: "Capture only: the camera's height above the floor, metres.", schema: { type: number, exclusiveMinimum: 0, maximum: 10 } }
+        - { name: grid_yaw, in: query, required: false, description: "Capture only: yaw of the grid's axes, degrees, instead of the fitted one.", schema: { type: number, minimum: -360, maximum: 360 } }
+        - { name: grid_origin, in: query, required: false, description: "Capture only: origin of the grid as `x,z` in metres, instead of the fitted one.", schema: { type: string, pattern: '^-?[0-9.eE+-]+,-?[0-9.eE+-]+$' } }
+        - { name: fov, in: query, required: false, description: "Capture only: horizontal field of view of the scene's views, degrees (default: the capture's, cropped).", schema: { type: number, exclusiveMinimum: 0, exclusiveMaximum: 180 } }
+        - { name: tilt, in: query, required: false, description: "Capture only: downward tilt of the views, degrees (default: the capture's median).", schema: { type: number, minimum: -90, maximum: 90 } }
+        - { name: width, in: query, required: false, description: "Capture only: width of the scene's views, pixels (default 400).", schema: { type: integer, minimum: 1, maximum: 4096 } }
+        - { name: height, in: query, required: false, description: "Capture only: height of the scene's views, pixels (default 300).", schema: { type: integer, minimum: 1, maximum: 4096 } }
+        - { name: max_offset, in: query, required: false, description: "Capture only: largest distance of a chosen frame from its cell's centre, in cells (default 0.3).", schema: { type: number, exclusiveMinimum: 0 } }
+        - { name: max_heading_error, in: query, required: false, description: "Capture only: largest heading error of a chosen frame, degrees (default 15).", schema: { type: number, exclusiveMinimum: 0, maximum: 45 } }
+        - { name: connect, in: query, required: false, description: "Capture only: which moves between covered cells become transitions: `evidence` (walked, and those the capture shows nothing in; the default) or `walked`.", schema: { type: string, enum: [evidence, walked] } }
+        - { name: capture_fov, in: query, required: false, description: "Capture only: horizontal field of view of an odometry log's camera, degrees (when it has no camera.json).", schema: { type: number, exclusiveMinimum: 0, exclusiveMaximum: 180 } }
       requestBody:
         required: true
         content:
@@ -85,6 +108,15 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Scene' }
+        '202':
+          description: The archive holds a capture; it is kept and a `capture` job builds the scene.
+          headers:
+            Location:
+              description: The capture job's URL.
+              schema: { type: string }
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Job' }
         '400': { $ref: '#/components/responses/BadRequest' }
         '401': { $ref: '#/components/responses/Unauthorized' }
         '413': { $ref: '#/components/responses/PayloadTooLarge' }
@@ -141,6 +173,24 @@ paths:
       responses:
         '200':
           description: The view.
+          content:
+            image/png:
+              schema: { type: string, contentMediaType: image/png }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /scenes/{id}/map.png:
+    parameters:
+      - $ref: '#/components/parameters/SceneId'
+    get:
+      tags: [scenes]
+      operationId: getSceneMap
+      summary: The scene from above, as PNG (its cells and moves; for a captured scene also where the frames were).
+      responses:
+        '200':
+          description: The map.
           content:
             image/png:
               schema: { type: string, contentMediaType: image/png }
@@ -705,19 +755,68 @@ components:
         view_height: { type: integer, minimum: 1 }
         unreachable_pairs: { type: integer, minimum: 0, description: Ordered (from, to) state pairs with no path. }
         blocked_moves: { type: integer, minimum: 0, description: (state, action) pairs whose move is blocked. }
-        source_format: { type: string, enum: [zip, tar.gz, hdf5, generated], description: What the scene was uploaded as. }
+        source_format: { type: string, enum: [zip, tar.gz, hdf5, generated, capture], description: What the scene was uploaded as (capture - built by a capture job). }
         file_bytes: { type: integer, minimum: 0, description: Size of the stored zip. }
         created_at: { $ref: '#/components/schemas/Timestamp' }
     SceneDetail:
       allOf:
         - { $ref: '#/components/schemas/Scene' }
         - type: object
-          required: [poses]
+          required: [poses, grid_size, camera, capture]
           properties:
             poses:
               type: array
               description: Every state's pose, indexed by state.
               items: { $ref: '#/components/schemas/Pose' }
+            grid_size: { type: number, exclusiveMinimum: 0, description: Metres between neighbouring cells. }
+            camera:
+              description: The camera the views were taken with, or null when the scene does not record it.
+              oneOf:
+                - $ref: '#/components/schemas/SceneCamera'
+                - type: 'null'
+            capture:
+              description: How the scene was built from a capture (the capture job's report), or null.
+              oneOf:
+                - $ref: '#/components/schemas/CaptureReport'
+                - type: 'null'
+    SceneCamera:
+      type: object
+      required: [fov_degrees, height_m, tilt_degrees]
+      properties:
+        fov_degrees: { type: number, description: Horizontal field of view of every view, degrees. }
+        height_m: { type: [number, 'null'], description: Height of the camera above the floor, metres (null - unknown). }
+        tilt_degrees: { type: number, description: Downward tilt below the horizon, degrees. }
+    CaptureReport:
+      type: object
+      description: What building a scene from a capture found (frames read, used and unused with reasons, cells, states, dropped cells, pose errors, edges walked and inferred, unreachable pairs).
+      required: [layout, frames_read, frames_used]
+      properties:
+        layout: { type: string, enum: [nerfstudio, colmap, odometry] }
+        frames_read: { type: integer, minimum: 0 }
+        frames_used: { type: integer, minimum: 0 }
+      additionalProperties: true
+    BuildOptions:
+      type: object
+      additionalProperties: false
+      description: A capture job's config - how the capture becomes a scene (the query parameters of the upload, defaults resolved).
+      properties:
+        name: { type: [string, 'null'] }
+        grid: { type: number }
+        meters_per_unit: { type: [number, 'null'] }
+        camera_height: { type: [number, 'null'] }
+        grid_yaw: { type: [number, 'null'] }
+        grid_origin:
+          oneOf:
+            - { type: array, items: { type: number }, minItems: 2, maxItems: 2 }
+            - type: 'null'
+        fov: { type: [number, 'null'] }
+        tilt: { type: [number, 'null'] }
+        width: { type: integer }
+        height: { type: integer }
+        max_offset: { type: number }
+        max_heading_error: { type: number }
+        connect: { type: string, enum: [evidence, walked] }
+        capture_fov: { type: [number, 'null'] }
     SceneList:
       type: object
       required: [scenes]
@@ -763,7 +862,8 @@ components:
 
     JobKind:
       type: string
-      enum: [pretrain, train, baseline, finetune, evaluate]
+      enum: [pretrain, train, baseline, finetune, evaluate, capture]
+      description: What a job does; `capture` jobs are queued by uploading a capture to POST /scenes, not by POST /jobs.
     CheckpointKind:
       type: string
       enum: [pretrain, train, baseline, finetune]
@@ -985,7 +1085,7 @@ components:
       additionalProperties: { type: [number, 'null'] }
     Job:
       type: object
-      required: [id, kind, status, scene, goals, scenes, checkpoint, output_checkpoint, preset, config, expected_seconds, step, total_steps, progress, frames_per_second, metrics, checkpoint_step, error, cancel_requested, attempts, worker, created_at, started_at, heartbeat_at, finished_at]
+      required: [id, kind, status, scene, goals, scenes, checkpoint, output_checkpoint, preset, config, expected_seconds, step, total_steps, progress, frames_per_second, metrics, checkpoint_step, error, cancel_requested, attempts, worker, created_at, started_at, heartbeat_at, finished_at, output_scene, result]
       properties:
         id: { $ref: '#/components/schemas/Id' }
         kind: { $ref: '#/components/schemas/JobKind' }
@@ -1010,7 +1110,11 @@ components:
         preset:
           type: [string, 'null']
           description: The preset its settings started from (null for jobs queued before presets).
-        config: { $ref: '#/components/schemas/JobConfig' }
+        config:
+          description: The job's configuration; a capture job's is its build options.
+          anyOf:
+            - $ref: '#/components/schemas/JobConfig'
+            - $ref: '#/components/schemas/BuildOptions'
         expected_seconds:
           type: [number, 'null']
           description: Seconds it was expected to take when queued, from the measured speed of jobs like it on the server that queued it (null where none had been measured).
@@ -1019,8 +1123,10 @@ components:
         progress: { type: number, minimum: 0, maximum: 1 }
         frames_per_second: { type: [number, 'null'] }
         metrics:
+          description: The latest report's metrics; a capture job's is what it is doing.
           oneOf:
             - $ref: '#/components/schemas/Metrics'
+            - $ref: '#/components/schemas/CaptureProgress'
             - type: 'null'
         checkpoint_step:
           type: [integer, 'null']
@@ -1033,6 +1139,20 @@ components:
         started_at: { $ref: '#/components/schemas/NullableTimestamp' }
         heartbeat_at: { $ref: '#/components/schemas/NullableTimestamp' }
         finished_at: { $ref: '#/components/schemas/NullableTimestamp' }
+        output_scene:
+          $ref: '#/components/schemas/NullableId'
+          description: The scene a capture job built (null until it succeeds, for other kinds, and once the scene is deleted).
+        result:
+          description: A capture job's report, once it succeeded (null otherwise).
+          oneOf:
+            - $ref: '#/components/schemas/CaptureReport'
+            - type: 'null'
+    CaptureProgress:
+      type: object
+      required: [message]
+      additionalProperties: false
+      properties:
+        message: { type: string, description: What the capture build is doing. }
     PresetList:
       type: object
       required: [default, measured, presets]
@@ -1097,7 +1217,7 @@ components:
             total_steps: { type: integer }
             progress: { type: number }
             frames_per_second: { type: number }
-            metrics: { $ref: '#/components/schemas/Metrics' }
+            metrics: { oneOf: [{ $ref: '#/components/schemas/Metrics' }, { $ref: '#/components/schemas/CaptureProgress' }] }
         - type: object
           required: [event, job, step]
           properties:

@@ -173,8 +173,13 @@ async fn scenes_upload_list_describe_view_and_delete() {
         .json()
         .await
         .unwrap();
-    // The detail is the listing's record plus every state's pose.
-    let poses = described.as_object_mut().unwrap().remove("poses").unwrap();
+    // The detail is the listing's record plus every state's pose, the grid, the camera and
+    // (for a captured scene) the capture report.
+    let detail = described.as_object_mut().unwrap();
+    let poses = detail.remove("poses").unwrap();
+    assert_eq!(detail.remove("grid_size").unwrap(), 0.5);
+    assert_eq!(detail.remove("camera").unwrap()["fov_degrees"], 90.0);
+    assert_eq!(detail.remove("capture").unwrap(), Value::Null);
     assert_eq!(
         poses.as_array().unwrap().len() as u64,
         created["states"].as_u64().unwrap()
