@@ -250,9 +250,15 @@ export async function render(root, ctx) {
   function paint() {
     bar.value = job.progress || 0;
     const unit = job.kind === 'evaluate' ? 'episode' : 'step';
-    pct.textContent = job.step > job.total_steps
-      ? `${fmtPercent(job.progress)} · ${fmtNumber(job.step)} ${unit}s`
-      : `${fmtPercent(job.progress)} · ${unit} ${fmtNumber(job.step)} of ${fmtNumber(job.total_steps)}`;
+    if (job.kind === 'capture') {
+      // A capture build says what it is doing instead of counting steps.
+      const message = job.metrics && typeof job.metrics.message === 'string' ? job.metrics.message : '';
+      pct.textContent = message ? `${fmtPercent(job.progress)} · ${message}` : fmtPercent(job.progress);
+    } else {
+      pct.textContent = job.step > job.total_steps
+        ? `${fmtPercent(job.progress)} · ${fmtNumber(job.step)} ${unit}s`
+        : `${fmtPercent(job.progress)} · ${unit} ${fmtNumber(job.step)} of ${fmtNumber(job.total_steps)}`;
+    }
     live.fps.textContent = job.frames_per_second > 0 ? fmtNumber(job.frames_per_second) : '—';
     live.checkpointStep.textContent = job.checkpoint_step == null ? '—' : `step ${fmtNumber(job.checkpoint_step)}`;
     clear(live.started).append(timeElement(job.started_at));
@@ -269,6 +275,9 @@ export async function render(root, ctx) {
     if (job.error) errorArea.append(errorBox({ detail: job.error }, job.status === 'failed' ? 'Failed' : 'Note'));
     clear(actions);
     const out = job.output_checkpoint;
+    if (job.kind === 'capture' && job.status === 'succeeded' && job.output_scene) {
+      actions.append(h('a', { class: 'button primary', href: `#/scenes/${job.output_scene}` }, 'Open the built scene'));
+    }
     if (job.status === 'succeeded' || (job.status === 'cancelled' && out && job.checkpoint_step)) {
       if (job.kind === 'pretrain' && out) {
         actions.append(

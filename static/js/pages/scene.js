@@ -1,21 +1,25 @@
-// #/scenes/ID: a scene's views (click one to make it a goal), its goals, a top-down map, and a
-// form to register a goal from an image.
+// #/scenes/ID: a scene's views (click one to make it a goal), its goals, a top-down map, a
+// form to register a goal from an image, and for a scene built from a capture, how it was built
+// (the capture job's report) with the server's map of it.
 
 import { getJSON, postJSON, postFile, viewPath, lazyImages, request } from '../api.js';
 import { h, s, clear, fmtBytes, fmtNumber, fmtPose, timeElement, errorBox, facts, toast } from '../dom.js';
 
 const HEADINGS = [0, 90, 180, 270];
 
-/** The top-down map: a square per grid cell, goals as arrows pointing their heading. */
-function sceneMap(poses, goals, complete) {
+/** The top-down map: a square per grid cell (`gridSize` metres), goals as arrows pointing their heading. */
+function sceneMap(poses, goals, complete, gridSize) {
   const cells = new Map();
   for (const pose of poses) cells.set(`${pose.x},${pose.z}`, pose);
   const xs = [...cells.values()].map((p) => p.x);
   const zs = [...cells.values()].map((p) => p.z);
   const distinct = (values) => [...new Set(values)].sort((a, b) => a - b);
-  let cell = 0.5;
-  for (const values of [distinct(xs), distinct(zs)]) {
-    for (let i = 1; i < values.length; i += 1) cell = Math.min(cell, values[i] - values[i - 1] || cell);
+  // The scene's grid when the server gives it; else the smallest step between positions.
+  let cell = Number(gridSize) > 0 ? Number(gridSize) : 0.5;
+  if (!(Number(gridSize) > 0)) {
+    for (const values of [distinct(xs), distinct(zs)]) {
+      for (let i = 1; i < values.length; i += 1) cell = Math.min(cell, values[i] - values[i - 1] || cell);
+    }
   }
   const minX = Math.min(...xs);
   const maxX = Math.max(...xs);
@@ -63,6 +67,65 @@ function sceneMap(poses, goals, complete) {
       if (pose) marker.append(arrow(pose, 'current-arrow'));
     },
   };
+}
+
+/** The camera the views were taken with, in words. */
+function cameraText(camera) {
+  if (!camera) return undefined;
+  const parts = [`${fmtNumber(camera.fov_degrees)}° wide`];
+  if (camera.height_m !== null && camera.height_m !== undefined) parts.push(`${fmtNumber(camera.height_m)} m high`);
+  parts.push(`tilted ${fmtNumber(camera.tilt_degrees)}° down`);
+  return parts.join(', ');
+}
+
+// The report's figures, in the order they read best; anything else it holds follows.
+const REPORT_LABELS = [
+  ['layout', 'Capture layout'],
+  ['frames_read', 'Frames read'],
+  ['frames_used', 'Frames used'],
+  ['frames_unused', 'Frames unused'],
+  ['unused', 'Frames unused'],
+  ['cells', 'Cells'],
+  ['states', 'States'],
+  ['dropped_cells', 'Dropped cells'],
+  ['pose_error', 'Pose error'],
+  ['pose_errors', 'Pose errors'],
+  ['edges_walked', 'Edges walked'],
+  ['edges_inferred', 'Edges inferred'],
+  ['unreachable_pairs', 'Unreachable pairs'],
+  ['notes', 'Notes'],
+];
+
+const labelOf = (key) => REPORT_LABELS.find(([k]) => k === key)?.[1] || key.replace(/_/g, ' ').replace(/^./, (c) => c.toUpperCase());
+
+/** One value of the report: numbers and text as they are; lists as a count with the items; objects as key: value lines. */
+function reportValue(value) {
+  if (value === null || value === undefined) return '—';
+  if (typeof value === 'number') return fmtNumber(value);
+  if (typeof value !== 'object') return String(value);
+  const line = (item) => (item && typeof item === 'object' ? Object.entries(item).map(([k, v]) => `${k}: ${typeof v === 'number' ? fmtNumber(v) : typeof v === 'object' ? JSON.stringify(v) : v}`).join(', ') : reportValue(item));
+  if (Array.isArray(value)) {
+    if (!value.length) return '0';
+    return h('details', {}, h('summary', {}, fmtNumber(value.length)), h('ul', { class: 'report-list' }, value.map((item) => h('li', {}, line(item)))));
+  }
+  const entries = Object.entries(value);
+  if (!entries.length) return '—';
+  return h('ul', { class: 'report-list' }, entries.map(([k, v]) => h('li', {}, `${k.replace(/_/g, ' ')}: `, typeof v === 'object' && v !== null ? line(v) : reportValue(v))));
+}
+
+/** How a captured scene was built: the report's figures and the server's map of it. */
+function capturePanel(scene, images) {
+  const report = scene.capture;
+  if (!report || typeof report !== 'object') return null;
+  const keys = [...REPORT_LABELS.map(([k]) => k).filter((k) => k in report), ...Object.keys(report).filter((k) => !REPORT_LABELS.some(([known]) => known === k))];
+  const map = h('img', { alt: `Map of ${scene.name} built from its capture`, class: 'capture-map', id: 'capture-map' });
+  images.observe(map, `/scenes/${encodeURIComponent(scene.id)}/map.png`);
+  return h(
+    'section',
+    { class: 'panel', 'aria-labelledby': 'capture-heading', id: 'capture-report' },
+    h('h2', { id: 'capture-heading' }, 'Built from a capture'),
+    h('div', { class: 'scene-top' }, facts(keys.map((key) => [labelOf(key), reportValue(report[key])])), h('figure', {}, map, h('figcaption', { class: 'help' }, 'The server’s map of the scene from above.'))),
+  );
 }
 
 export async function render(root, ctx) {
@@ -227,7 +290,7 @@ export async function render(root, ctx) {
       mapBox.append(h('p', { class: 'muted' }, 'The map shows the goals once there are some.'));
       return;
     }
-    map = sceneMap(poses, goals, Boolean(allPoses));
+    map = sceneMap(poses, goals, Boolean(allPoses), scene.grid_size);
     mapBox.append(map.el);
     if (!allPoses) mapBox.append(h('p', { class: 'help' }, 'This server lists the positions of goals only, so the map shows the goals, not the whole grid.'));
   }
@@ -275,6 +338,8 @@ export async function render(root, ctx) {
         facts([
           ['States', fmtNumber(scene.states)],
           ['View size', `${scene.view_width}×${scene.view_height}`],
+          ['Grid', scene.grid_size ? `${fmtNumber(scene.grid_size)} m` : undefined],
+          ['Camera', cameraText(scene.camera)],
           ['Unreachable pairs', fmtNumber(scene.unreachable_pairs)],
           ['Blocked moves', fmtNumber(scene.blocked_moves)],
           ['Uploaded as', scene.source_format],
@@ -284,6 +349,7 @@ export async function render(root, ctx) {
       ),
       h('section', { class: 'panel', 'aria-labelledby': 'map-heading' }, h('h2', { id: 'map-heading' }, 'Map'), mapBox),
     ),
+    capturePanel(scene, images),
     h('section', { class: 'panel', 'aria-labelledby': 'goals-heading' }, h('h2', { id: 'goals-heading' }, 'Goals'), goalsBox, imageForm),
     h(
       'section',

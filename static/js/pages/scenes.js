@@ -40,9 +40,10 @@ export async function render(root, ctx) {
     submit.disabled = true;
     message.append(h('p', { class: 'muted' }, `Uploading ${file.name} (${fmtBytes(file.size)})…`));
     try {
-      const scene = await postFile('/scenes', 'file', file, { signal: ctx.signal });
+      const answer = await postFile('/scenes', 'file', file, { signal: ctx.signal });
       forgetScenes();
-      location.hash = `#/scenes/${scene.id}`;
+      // A capture is answered with the job that builds its scene.
+      location.hash = answer.kind === 'capture' ? `#/jobs/${answer.id}` : `#/scenes/${answer.id}`;
     } catch (error) {
       if (ctx.signal.aborted) return;
       clear(message).append(errorBox(error, 'The scene was refused'));
