@@ -67,10 +67,8 @@ fn tiny_capture() -> Vec<(String, Vec<u8>)> {
 }
 
 fn zip_owned(files: &[(String, Vec<u8>)]) -> Vec<u8> {
-    let borrowed: Vec<(&str, Vec<u8>)> = files
-        .iter()
-        .map(|(n, b)| (n.as_str(), b.clone()))
-        .collect();
+    let borrowed: Vec<(&str, Vec<u8>)> =
+        files.iter().map(|(n, b)| (n.as_str(), b.clone())).collect();
     zip(&borrowed)
 }
 
@@ -158,7 +156,10 @@ async fn assert_refused(server: &TestServer, query: &str, body: Vec<u8>, needles
         problem(response, status).await
     };
     for needle in needles {
-        assert!(message.contains(needle), "{message:?} does not name {needle:?}");
+        assert!(
+            message.contains(needle),
+            "{message:?} does not name {needle:?}"
+        );
     }
     assert_nothing_stored(server).await;
 }
@@ -213,8 +214,14 @@ async fn a_capture_upload_is_accepted_as_a_capture_job() {
         .await
         .unwrap();
     assert_eq!(cancelled.status(), StatusCode::OK);
-    assert_eq!(files_in(&server.data_dir().join("captures")), Vec::<String>::new());
-    assert_eq!(files_in(&objects.path().join("captures")), Vec::<String>::new());
+    assert_eq!(
+        files_in(&server.data_dir().join("captures")),
+        Vec::<String>::new()
+    );
+    assert_eq!(
+        files_in(&objects.path().join("captures")),
+        Vec::<String>::new()
+    );
     server.stop().await;
 }
 
@@ -253,7 +260,11 @@ async fn bad_query_parameters_are_refused_by_name() {
         ("?width=0", "width"),
         ("?grid_origin=1", "grid_origin"),
     ] {
-        let detail = problem(upload(&server, query, body()).await, StatusCode::BAD_REQUEST).await;
+        let detail = problem(
+            upload(&server, query, body()).await,
+            StatusCode::BAD_REQUEST,
+        )
+        .await;
         assert!(detail.contains(named), "{query}: {detail}");
     }
     // A native scene takes no build options.
@@ -285,7 +296,10 @@ async fn an_archive_of_neither_kind_says_what_was_looked_for() {
 async fn a_colmap_model_without_a_scale_is_refused() {
     let server = start_with_worker().await;
     let body = zip(&[
-        ("sparse/0/cameras.txt", b"1 PINHOLE 64 48 32 32 32 24\n".to_vec()),
+        (
+            "sparse/0/cameras.txt",
+            b"1 PINHOLE 64 48 32 32 32 24\n".to_vec(),
+        ),
         ("sparse/0/images.txt", b"".to_vec()),
         ("sparse/0/points3D.txt", b"".to_vec()),
     ]);
@@ -307,7 +321,10 @@ async fn archive_tricks_are_refused() {
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
-    assert!(detail.contains("archive rejected") && detail.contains(".."), "{detail}");
+    assert!(
+        detail.contains("archive rejected") && detail.contains(".."),
+        "{detail}"
+    );
 
     // A tar.gz whose frame is a symlink out of the archive.
     let mut tar = tar::Builder::new(flate2::write::GzEncoder::new(
@@ -325,9 +342,7 @@ async fn archive_tricks_are_refused() {
     link.set_size(0);
     tar.append_link(&mut link, "a.png", "/etc/passwd").unwrap();
     let body = tar.into_inner().unwrap().finish().unwrap();
-    let response = server
-        .post_bytes("/scenes", "application/gzip", body)
-        .await;
+    let response = server.post_bytes("/scenes", "application/gzip", body).await;
     let detail = problem(response, StatusCode::UNPROCESSABLE_ENTITY).await;
     assert!(detail.contains("archive rejected"), "{detail}");
     assert_nothing_stored(&server).await;
@@ -386,7 +401,10 @@ async fn an_odometry_capture_of_the_tiny_layout_becomes_a_scene() {
     assert_eq!(map.headers()["content-type"], "image/png");
     let bytes = map.bytes().await.unwrap();
     image::load_from_memory(&bytes).expect("the map is a PNG");
-    assert_eq!(files_in(&server.data_dir().join("captures")), Vec::<String>::new());
+    assert_eq!(
+        files_in(&server.data_dir().join("captures")),
+        Vec::<String>::new()
+    );
     server.stop().await;
 }
 

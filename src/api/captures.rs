@@ -28,12 +28,14 @@ pub fn options_from_query(pairs: &[(String, String)]) -> Result<BuildOptions, Ap
     let mut fields = Map::new();
     for (key, text) in pairs {
         if fields.contains_key(key) {
-            return Err(bad(format!("query parameter '{key}' is given more than once")));
+            return Err(bad(format!(
+                "query parameter '{key}' is given more than once"
+            )));
         }
         fields.insert(key.clone(), query_value(key, text)?);
     }
-    let options: BuildOptions = serde_path_to_error::deserialize(Value::Object(fields))
-        .map_err(|e| {
+    let options: BuildOptions =
+        serde_path_to_error::deserialize(Value::Object(fields)).map_err(|e| {
             let path = e.path().to_string();
             let inner = e.into_inner();
             if path == "." {
@@ -131,7 +133,11 @@ fn check_options(o: &BuildOptions) -> Result<(), ApiError> {
     }
     for (key, side) in [("width", o.width), ("height", o.height)] {
         if side == 0 || side > MAX_VIEW_SIDE {
-            return out_of(key, f64::from(side), &format!("1 to {MAX_VIEW_SIDE} pixels"));
+            return out_of(
+                key,
+                f64::from(side),
+                &format!("1 to {MAX_VIEW_SIDE} pixels"),
+            );
         }
     }
     if o.name.as_deref().is_some_and(|n| n.trim().is_empty()) {
@@ -142,7 +148,9 @@ fn check_options(o: &BuildOptions) -> Result<(), ApiError> {
 
 /// What the options must give for this layout before a build is worth queuing.
 pub fn check_layout(layout: Layout, options: &BuildOptions) -> Result<(), ApiError> {
-    if layout == Layout::Colmap && options.meters_per_unit.is_none() && options.camera_height.is_none()
+    if layout == Layout::Colmap
+        && options.meters_per_unit.is_none()
+        && options.camera_height.is_none()
     {
         return Err(bad(
             "a COLMAP model has no scale of its own: give meters_per_unit (metres per unit of \
@@ -259,7 +267,10 @@ mod tests {
     #[test]
     fn the_default_name_is_the_upload_without_its_extension() {
         assert_eq!(default_name(Some("walk.zip")).as_deref(), Some("walk"));
-        assert_eq!(default_name(Some("a/b/flat.TAR.GZ")).as_deref(), Some("flat"));
+        assert_eq!(
+            default_name(Some("a/b/flat.TAR.GZ")).as_deref(),
+            Some("flat")
+        );
         assert_eq!(default_name(Some(".zip")), None);
         assert_eq!(default_name(None), None);
     }

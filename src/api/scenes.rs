@@ -63,8 +63,7 @@ async fn upload_scene(
                 )));
             };
             let filename = upload.filename.as_deref();
-            return captures::queue_capture(&state, &files, layout, options, filename, bytes)
-                .await;
+            return captures::queue_capture(&state, &files, layout, options, filename, bytes).await;
         }
     }
     if !query.is_empty() {

@@ -239,7 +239,9 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
                 print!("{}", report.table());
             }
         }
-        JobKind::Capture => bail!("a capture job builds a scene (POST /scenes); it is not a learning command"),
+        JobKind::Capture => {
+            bail!("a capture job builds a scene (POST /scenes); it is not a learning command")
+        }
     }
     Ok(())
 }

@@ -585,7 +585,7 @@ impl Store {
         report: serde_json::Value,
     ) -> Result<JobRecord, StoreError> {
         let report = serde_json::to_string(&report).map_err(StoreError::corrupt)?;
-        insert_scene_row(&mut *tx, &scene, SceneSource::Capture).await?;
+        insert_scene_row(&mut tx, &scene, SceneSource::Capture).await?;
         let record: Option<JobRecord> = sqlx::query_as(
             "UPDATE jobs
              SET status = 'succeeded', error = NULL, finished_at = $1, worker = NULL,
@@ -635,7 +635,11 @@ impl Store {
         fraction: f64,
         message: &str,
     ) -> Result<(), StoreError> {
-        let fraction = if fraction.is_finite() { fraction.clamp(0.0, 1.0) } else { 0.0 };
+        let fraction = if fraction.is_finite() {
+            fraction.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let metrics = serde_json::json!({ "message": message }).to_string();
         let updated = sqlx::query(
             "UPDATE jobs SET step = $1, progress = $2, metrics = $3, heartbeat_at = $4

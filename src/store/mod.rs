@@ -174,8 +174,9 @@ impl Store {
              UNION SELECT output_checkpoint_id FROM jobs WHERE output_checkpoint_id IS NOT NULL")
         .await?;
         // A capture upload lives while its job may still run.
-        let captures = ids("SELECT id FROM jobs WHERE kind = 'capture' AND status IN ('queued', 'running')")
-            .await?;
+        let captures =
+            ids("SELECT id FROM jobs WHERE kind = 'capture' AND status IN ('queued', 'running')")
+                .await?;
         let dir = self.dir.clone();
         let removed = tokio::task::spawn_blocking(move || {
             let mut orphans = dir.orphans(&dir.scenes_dir(), |id| scenes.contains(&id))?;

@@ -609,7 +609,9 @@ impl Store {
         let written = path.clone();
         tokio::task::spawn_blocking(move || files::write_atomic(&written, bytes.as_ref()))
             .await
-            .map_err(|e| StoreError::corrupt(format!("writing a capture upload panicked: {e}")))??;
+            .map_err(|e| {
+                StoreError::corrupt(format!("writing a capture upload panicked: {e}"))
+            })??;
         if let Some(objects) = &self.objects {
             if let Err(e) = objects.put_file(&capture_key(job), &path).await {
                 let _ = files::remove_path(&path);
@@ -625,7 +627,10 @@ impl Store {
         let path = self.dir().capture_upload(job);
         if let Some(objects) = &self.objects {
             if !tokio::fs::try_exists(&path).await.unwrap_or(false)
-                && objects.fetch_file(&capture_key(job), &path).await?.is_none()
+                && objects
+                    .fetch_file(&capture_key(job), &path)
+                    .await?
+                    .is_none()
             {
                 return Err(StoreError::corrupt(format!(
                     "capture job {job}'s upload {} is not in the object store {}",

@@ -107,7 +107,7 @@ impl Store {
     ) -> Result<SceneRecord, StoreError> {
         let saved = self.save_scene_file(scene).await?;
         let mut connection = self.pool().acquire().await?;
-        let inserted = insert_scene_row(&mut *connection, &saved, source).await;
+        let inserted = insert_scene_row(&mut connection, &saved, source).await;
         if inserted.is_err() {
             self.discard_scene_file(saved.id).await;
         }
@@ -116,7 +116,10 @@ impl Store {
 
     /// Writes a new scene's archive under a fresh id (and uploads it to the object store), for
     /// [`insert_scene_row`] to register. Nothing is left behind when it fails.
-    pub(crate) async fn save_scene_file(&self, scene: Arc<Scene>) -> Result<SavedScene, StoreError> {
+    pub(crate) async fn save_scene_file(
+        &self,
+        scene: Arc<Scene>,
+    ) -> Result<SavedScene, StoreError> {
         let id = Id::new();
         let path = self.dir().scene_file(id);
         let saved_path = path.clone();

@@ -381,7 +381,15 @@ async fn a_data_dir_whose_path_reads_as_url_syntax_opens_where_it_says() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_capture_migration_keeps_jobs_and_what_references_them() {
     let dir = tempfile::tempdir().unwrap();
-    let data = DataDir::create(dir.path()).unwrap();
+    let (scene, job) = database_before_captures(dir.path()).await;
+    let store = Store::open(dir.path()).await.unwrap();
+    check_migrated(&store, scene, job).await;
+}
+
+/// A SQLite database in `dir` made by migrations 1 to 3, holding a scene with a goal, and a
+/// job on it with a metric point, a checkpoint and an evaluation of it. Returns (scene, job).
+async fn database_before_captures(dir: &std::path::Path) -> (Id, Id) {
+    let data = DataDir::create(dir).unwrap();
     sqlx::any::install_default_drivers();
     let pool = AnyPoolOptions::new()
         .max_connections(1)
@@ -390,7 +398,12 @@ async fn the_capture_migration_keeps_jobs_and_what_references_them() {
         .await
         .unwrap();
     let mut before = sqlx::migrate!("./migrations");
-    let earlier: Vec<_> = before.migrations.iter().filter(|m| m.version < 4).cloned().collect();
+    let earlier: Vec<_> = before
+        .migrations
+        .iter()
+        .filter(|m| m.version < 4)
+        .cloned()
+        .collect();
     assert_eq!(earlier.len(), 3);
     before.migrations = std::borrow::Cow::Owned(earlier);
     before.run(&pool).await.unwrap();
@@ -438,10 +451,16 @@ async fn the_capture_migration_keeps_jobs_and_what_references_them() {
         query.execute(&pool).await.unwrap();
     }
     pool.close().await;
+    (scene, job)
+}
 
-    let store = Store::open(dir.path()).await.unwrap();
+/// What [`database_before_captures`] held, after every migration.
+async fn check_migrated(store: &Store, scene: Id, job: Id) {
     let record = store.job(job).await.unwrap();
-    assert_eq!((record.kind, record.status), (JobKind::Train, JobStatus::Succeeded));
+    assert_eq!(
+        (record.kind, record.status),
+        (JobKind::Train, JobStatus::Succeeded)
+    );
     assert_eq!((record.output_scene, record.result), (None, None));
     assert_eq!(record.expected_seconds, Some(12.5));
     assert_eq!(record.scene, Some(scene));
@@ -449,21 +468,37 @@ async fn the_capture_migration_keeps_jobs_and_what_references_them() {
     let count = |sql: &'static str| {
         let store = store.clone();
         async move {
-            let (n,): (i64,) = sqlx::query_as(sql).bind(job).fetch_one(store.pool()).await.unwrap();
+            let (n,): (i64,) = sqlx::query_as(sql)
+                .bind(job)
+                .fetch_one(store.pool())
+                .await
+                .unwrap();
             n
         }
     };
-    assert_eq!(count("SELECT COUNT(*) FROM checkpoints WHERE job_id = $1").await, 1);
+    assert_eq!(
+        count("SELECT COUNT(*) FROM checkpoints WHERE job_id = $1").await,
+        1
+    );
     assert_eq!(
         count("SELECT COUNT(*) FROM checkpoints WHERE scene_id = (SELECT scene_id FROM jobs WHERE id = $1)").await,
         1
     );
-    assert_eq!(count("SELECT COUNT(*) FROM evaluations WHERE job_id = $1").await, 1);
     assert_eq!(
-        count("SELECT COUNT(*) FROM goals WHERE scene_id = (SELECT scene_id FROM jobs WHERE id = $1)").await,
+        count("SELECT COUNT(*) FROM evaluations WHERE job_id = $1").await,
         1
     );
-    assert_eq!(store.scene(scene).await.unwrap().source_format, SceneSource::Zip);
+    assert_eq!(
+        count(
+            "SELECT COUNT(*) FROM goals WHERE scene_id = (SELECT scene_id FROM jobs WHERE id = $1)"
+        )
+        .await,
+        1
+    );
+    assert_eq!(
+        store.scene(scene).await.unwrap().source_format,
+        SceneSource::Zip
+    );
     let broken: Vec<(String,)> = sqlx::query_as("SELECT \"table\" FROM pragma_foreign_key_check")
         .fetch_all(store.pool())
         .await
@@ -475,7 +510,14 @@ async fn the_capture_migration_keeps_jobs_and_what_references_them() {
             .await
             .unwrap();
     let indexes: Vec<&str> = indexes.iter().map(|(n,)| n.as_str()).collect();
-    assert_eq!(indexes, ["jobs_by_input_checkpoint", "jobs_by_scene", "jobs_by_status"]);
+    assert_eq!(
+        indexes,
+        [
+            "jobs_by_input_checkpoint",
+            "jobs_by_scene",
+            "jobs_by_status"
+        ]
+    );
     // Foreign keys are back on, and the new kind and columns are taken.
     let orphan = sqlx::query(
         "INSERT INTO job_metrics (job_id, step, total_steps, frames_per_second, metrics, recorded_at)
@@ -483,20 +525,31 @@ async fn the_capture_migration_keeps_jobs_and_what_references_them() {
     )
     .execute(store.pool())
     .await;
-    assert!(orphan.is_err(), "foreign keys are enforced after the migration");
+    assert!(
+        orphan.is_err(),
+        "foreign keys are enforced after the migration"
+    );
     let capture = store
         .insert_capture_job(Id::new(), &serde_json::json!({ "grid": 0.5 }))
         .await
         .unwrap();
     assert_eq!((capture.kind, capture.scene), (JobKind::Capture, None));
-    let leftovers: Vec<(String,)> =
-        sqlx::query_as("SELECT name FROM sqlite_master WHERE name LIKE 'keep_%' OR name LIKE '%_new'")
-            .fetch_all(store.pool())
-            .await
-            .unwrap();
+    let leftovers: Vec<(String,)> = sqlx::query_as(
+        "SELECT name FROM sqlite_master WHERE name LIKE 'keep_%' OR name LIKE '%_new'",
+    )
+    .fetch_all(store.pool())
+    .await
+    .unwrap();
     assert!(leftovers.is_empty(), "{leftovers:?}");
     // The old job's scene still cascades like before: deleting the job drops its series.
-    sqlx::query("DELETE FROM jobs WHERE id = $1").bind(job).execute(store.pool()).await.unwrap();
+    sqlx::query("DELETE FROM jobs WHERE id = $1")
+        .bind(job)
+        .execute(store.pool())
+        .await
+        .unwrap();
     assert_eq!(store.job_metrics(job).await.unwrap().len(), 0);
-    assert_eq!(count("SELECT COUNT(*) FROM checkpoints WHERE job_id = $1").await, 0);
+    assert_eq!(
+        count("SELECT COUNT(*) FROM checkpoints WHERE job_id = $1").await,
+        0
+    );
 }

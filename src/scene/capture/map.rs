@@ -2,4 +2,6 @@
 use crate::scene::{Scene, SceneError};
 
 /// The scene drawn from above as PNG.
-pub fn map_png(_scene: &Scene) -> Result<Vec<u8>, SceneError> { todo!("capture::map::map_png is being written") }
+pub fn map_png(_scene: &Scene) -> Result<Vec<u8>, SceneError> {
+    todo!("capture::map::map_png is being written")
+}
