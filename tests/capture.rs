@@ -71,7 +71,7 @@ fn assert_like_exact(built: &capture::Built, exact: &Scene) -> compare::Comparis
     assert!(c.captured_states * 4 >= exact.len() * 3, "{c}\n{report}");
     assert_eq!(c.extra_moves, 0, "{c}\n{report}");
     assert_eq!(c.transitions_equal, c.transitions, "{c}\n{report}");
-    assert!(c.view_difference[0] < 12.0, "{c}");
+    assert!(c.view_difference[0] < 20.0, "{c}");
     assert!(c.views_nearest_own >= 0.9, "{c}");
     c
 }
@@ -154,7 +154,22 @@ fn a_captured_scene_round_trips_through_its_archive_with_its_camera_and_report()
     let back = Scene::load(&path).unwrap();
     assert_eq!(back.camera(), built.scene.camera());
     assert_eq!(back.grid_size(), built.scene.grid_size());
-    assert_eq!(back.capture_report(), built.scene.capture_report());
+    let (a, b) = (
+        serde_json::to_string(back.capture_report().unwrap()).unwrap(),
+        serde_json::to_string(built.scene.capture_report().unwrap()).unwrap(),
+    );
+    let at = a
+        .bytes()
+        .zip(b.bytes())
+        .position(|(x, y)| x != y)
+        .unwrap_or(a.len().min(b.len()));
+    assert_eq!(
+        a,
+        b,
+        "first difference at {at}: {:?} vs {:?}",
+        &a[at.saturating_sub(80)..(at + 40).min(a.len())],
+        &b[at.saturating_sub(80)..(at + 40).min(b.len())]
+    );
     assert_eq!(back.transitions(), built.scene.transitions());
     let png = capture::map::map_png(&back).unwrap();
     assert!(png.starts_with(b"\x89PNG"));

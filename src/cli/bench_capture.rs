@@ -77,6 +77,9 @@ pub struct CaptureBenchArgs {
     /// Start from the house checkpoints an earlier run left (`<DIR>/capture/<method>/house`).
     #[arg(long)]
     pub house_from: Option<PathBuf>,
+    /// Leave out the fine-tune (with `--house-from`: only the runs from scratch).
+    #[arg(long)]
+    pub skip_finetune: bool,
     #[arg(long, default_value = "target/bench-capture")]
     pub work_dir: PathBuf,
     #[arg(long)]

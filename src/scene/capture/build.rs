@@ -737,7 +737,7 @@ fn report(
             unused.insert(
                 frame,
                 format!(
-                    "its cell ({}, {}) lacks a heading, so it is no state",
+                    "cell dropped: its cell ({}, {}) lacks a heading, so it is no state",
                     slot.0 .0, slot.0 .1
                 ),
             );

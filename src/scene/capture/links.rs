@@ -6,8 +6,10 @@
 //! the camera that saw it to the point marks every fifth-cell it passes over in that height
 //! band seen free. Between two neighbouring cells the corridor is the band of fifth-cells from
 //! 0.1 to 0.9 of the way, 0.3 cells to either side of the line between the centres: three
-//! points in it block the move; without them, the move is "seen clear" when three quarters of
-//! the corridor was seen free twice, and rests on "no evidence" otherwise.
+//! points in it block the move (see below); without them, the move is "seen clear" when three quarters of
+//! the corridor was seen free twice, and rests on "no evidence" otherwise. Points count as an
+//! obstacle only when they are at least a twentieth of the rays that passed the corridor:
+//! a pose a few millimetres off scatters a few stray points where thousands of rays pass.
 
 use std::collections::{HashMap, HashSet};
 
@@ -148,7 +150,7 @@ impl Evidence2d {
         let (lo, across) = if along_x { (a.0, a.1) } else { (a.1, a.0) };
         let base = |c: i64| c * FINE as i64;
         let mut occupied = 0;
-        let (mut seen, mut total) = (0, 0);
+        let (mut seen, mut total, mut passed) = (0, 0, 0);
         for along in base(lo) + 3..=base(lo) + 6 {
             for side in base(across) + 1..=base(across) + 3 {
                 let key = if along_x {
@@ -158,12 +160,16 @@ impl Evidence2d {
                 };
                 occupied += self.occupied.get(&key).copied().unwrap_or(0);
                 total += 1;
-                if self.free.get(&key).copied().unwrap_or(0) >= 2 {
+                let free = self.free.get(&key).copied().unwrap_or(0);
+                passed += free;
+                if free >= 2 {
                     seen += 1;
                 }
             }
         }
-        if occupied >= 3 {
+        // Noise (a pose a little off) leaves stray points where many rays passed: an obstacle
+        // is where points are a real share of the sightings, not a few among thousands.
+        if occupied >= 3 && occupied * 20 >= passed {
             Evidence::Blocked
         } else if seen * 4 >= total * 3 {
             Evidence::SeenClear

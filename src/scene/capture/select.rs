@@ -47,12 +47,12 @@ pub fn refusal(placed: &Placed, limits: &Limits) -> Option<String> {
         ))
     } else if placed.heading_error > limits.max_heading_error {
         Some(format!(
-            "heading {:.1}° from the nearest grid heading (limit {:.1}°)",
+            "heading off: {:.1}° from the nearest grid heading (limit {:.1}°)",
             placed.heading_error, limits.max_heading_error
         ))
     } else if placed.coverage < MIN_COVERAGE {
         Some(format!(
-            "covers {:.0}% of the view once levelled (at least {:.0}% needed): tilted or rolled",
+            "does not cover the view: {:.0}% of it once levelled (at least {:.0}% needed), tilted or rolled",
             placed.coverage * 100.0,
             MIN_COVERAGE * 100.0
         ))
@@ -117,11 +117,11 @@ pub fn choose(
                 .filter(|&&f| f != chosen)
                 .map(|&f| {
                     let why = if jumps[f] && !jumps[chosen] {
-                        "its exposure jumps against the frames around it"
+                        "exposure jump: its brightness jumps against the frames around it"
                     } else if blurred(f) && !blurred(chosen) {
                         "blurred: under 60% of the sharpest frame of its cell and heading"
                     } else {
-                        "another frame of its cell and heading is nearer in pose"
+                        "not chosen: another frame of its cell and heading is nearer in pose"
                     };
                     (f, format!("{why} ({} was chosen)", labels[chosen]))
                 })
