@@ -350,7 +350,6 @@ async fn archive_tricks_are_refused() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs the capture readers (odometry)"]
 async fn a_capture_missing_an_image_is_refused_naming_it() {
     let server = start_with_worker().await;
     let poses = format!("{}missing.png,1,0,90,1.1,6\n", two_poses());
@@ -359,7 +358,6 @@ async fn a_capture_missing_an_image_is_refused_naming_it() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs the capture readers (odometry)"]
 async fn a_capture_with_a_nan_pose_is_refused_naming_it() {
     let server = start_with_worker().await;
     let poses = format!("{POSES_HEADER}\na.png,0,0,90,1.1,6\nb.png,NaN,0,90,1.1,6\n");
@@ -368,7 +366,6 @@ async fn a_capture_with_a_nan_pose_is_refused_naming_it() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs the capture builder"]
 async fn an_odometry_capture_of_the_tiny_layout_becomes_a_scene() {
     let server = start_with_worker().await;
     let query = "?grid=0.5&camera_height=1.1&fov=90&width=64&height=48&name=tiny-walk";

@@ -10,16 +10,12 @@ use serde_json::{Map, Value};
 
 use super::{ApiError, AppState};
 use crate::scene::capture::{BuildOptions, Files, Layout};
-use crate::scene::GRID_SIZE_RANGE;
 use crate::store::Id;
 
 /// What an archive that is neither a scene nor a capture was looked through for.
 pub const LOOKED_FOR: &str = "a native scene (scene.json at the root or under one folder) or a \
      capture: nerfstudio's transforms.json, a COLMAP model (sparse/…/images.txt or images.bin) \
      or an odometry log (poses.csv)";
-
-/// Largest side of a built scene's views, pixels.
-const MAX_VIEW_SIDE: u32 = 4096;
 
 /// The build options a capture upload's query parameters give (each parameter once; every
 /// one optional). An unknown parameter or a value that does not parse or is out of range is
@@ -88,62 +84,8 @@ fn bad(detail: String) -> ApiError {
 
 /// The ranges the options must lie in.
 fn check_options(o: &BuildOptions) -> Result<(), ApiError> {
-    let out_of = |key: &str, value: f64, range: &str| {
-        Err(bad(format!(
-            "query parameter '{key}': {value} is out of range ({range})"
-        )))
-    };
-    let grid = GRID_SIZE_RANGE;
-    if !(o.grid.is_finite() && grid.contains(&(o.grid as f32))) {
-        return out_of(
-            "grid",
-            o.grid,
-            &format!("{} to {} metres", grid.start(), grid.end()),
-        );
-    }
-    let positive = [
-        ("meters_per_unit", o.meters_per_unit),
-        ("max_offset", Some(o.max_offset)),
-    ];
-    for (key, value) in positive {
-        if let Some(v) = value.filter(|v| !(v.is_finite() && *v > 0.0)) {
-            return out_of(key, v, "above 0");
-        }
-    }
-    if let Some(v) = o.camera_height.filter(|v| !(*v > 0.0 && *v <= 10.0)) {
-        return out_of("camera_height", v, "above 0, at most 10 metres");
-    }
-    for (key, value) in [("fov", o.fov), ("capture_fov", o.capture_fov)] {
-        if let Some(v) = value.filter(|v| !(*v > 0.0 && *v < 180.0)) {
-            return out_of(key, v, "between 0 and 180 degrees");
-        }
-    }
-    if let Some(v) = o.tilt.filter(|v| !(-90.0..=90.0).contains(v)) {
-        return out_of("tilt", v, "-90 to 90 degrees");
-    }
-    if let Some(v) = o.grid_yaw.filter(|v| !(-360.0..=360.0).contains(v)) {
-        return out_of("grid_yaw", v, "-360 to 360 degrees");
-    }
-    if !(o.max_heading_error > 0.0 && o.max_heading_error <= 45.0) {
-        return out_of(
-            "max_heading_error",
-            o.max_heading_error,
-            "above 0, at most 45 degrees",
-        );
-    }
-    for (key, side) in [("width", o.width), ("height", o.height)] {
-        if side == 0 || side > MAX_VIEW_SIDE {
-            return out_of(
-                key,
-                f64::from(side),
-                &format!("1 to {MAX_VIEW_SIDE} pixels"),
-            );
-        }
-    }
-    if o.name.as_deref().is_some_and(|n| n.trim().is_empty()) {
-        return Err(bad("query parameter 'name': must not be empty".into()));
-    }
-    Ok(())
+    o.check()
+        .map_err(|(key, reason)| bad(format!("query parameter '{key}': {reason}")))
 }
 
 /// What the options must give for this layout before a build is worth queuing.

@@ -87,6 +87,64 @@ impl Default for BuildOptions {
 }
 
 impl BuildOptions {
+    /// The first option out of its range, as (field, why), if any.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        let o = self;
+        let out_of = |field: &'static str, value: f64, range: &str| {
+            Err((field, format!("{value} is out of range ({range})")))
+        };
+        let grid = crate::scene::GRID_SIZE_RANGE;
+        if !(o.grid.is_finite() && grid.contains(&(o.grid as f32))) {
+            return out_of(
+                "grid",
+                o.grid,
+                &format!("{} to {} metres", grid.start(), grid.end()),
+            );
+        }
+        if let Some(v) = o.meters_per_unit.filter(|v| !(v.is_finite() && *v > 0.0)) {
+            return out_of("meters_per_unit", v, "above 0");
+        }
+        if let Some(v) = o.camera_height.filter(|v| !(*v > 0.0 && *v <= 10.0)) {
+            return out_of("camera_height", v, "above 0, at most 10 metres");
+        }
+        for (field, value) in [("fov", o.fov), ("capture_fov", o.capture_fov)] {
+            if let Some(v) = value.filter(|v| !(*v >= 10.0 && *v <= 170.0)) {
+                return out_of(field, v, "10 to 170 degrees");
+            }
+        }
+        if let Some(v) = o.tilt.filter(|v| !(-60.0..=60.0).contains(v)) {
+            return out_of("tilt", v, "-60 to 60 degrees");
+        }
+        if let Some(v) = o.grid_yaw.filter(|v| !(-360.0..=360.0).contains(v)) {
+            return out_of("grid_yaw", v, "-360 to 360 degrees");
+        }
+        if let Some([x, z]) = o
+            .grid_origin
+            .filter(|[x, z]| !(x.is_finite() && z.is_finite()))
+        {
+            return Err(("grid_origin", format!("({x}, {z}) is not finite")));
+        }
+        if !(o.max_offset > 0.0 && o.max_offset <= 0.5) {
+            return out_of("max_offset", o.max_offset, "above 0, at most 0.5 cells");
+        }
+        if !(o.max_heading_error > 0.0 && o.max_heading_error <= 45.0) {
+            return out_of(
+                "max_heading_error",
+                o.max_heading_error,
+                "above 0, at most 45 degrees",
+            );
+        }
+        for (field, side) in [("width", o.width), ("height", o.height)] {
+            if side == 0 || side > 4096 {
+                return out_of(field, f64::from(side), "1 to 4096 pixels");
+            }
+        }
+        if o.name.as_deref().is_some_and(|n| n.trim().is_empty()) {
+            return Err(("name", "must not be empty".into()));
+        }
+        Ok(())
+    }
+
     pub fn read_options(&self) -> ReadOptions {
         ReadOptions {
             capture_fov_degrees: self.capture_fov,
@@ -198,58 +256,8 @@ pub fn build_from(
 }
 
 fn check_options(source: &str, o: &BuildOptions) -> Result<(), SceneError> {
-    let bad = |field: &str, reason: String| Err(SceneError::invalid(source, field, None, reason));
-    if !(o.grid.is_finite() && (0.05..=5.0).contains(&o.grid)) {
-        return bad("grid", format!("{} m: a cell must be 0.05 to 5 m", o.grid));
-    }
-    for (field, value) in [
-        ("meters_per_unit", o.meters_per_unit),
-        ("camera_height", o.camera_height),
-    ] {
-        if let Some(v) = value {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(field, format!("{v}: must be a positive number"));
-            }
-        }
-    }
-    if let Some(fov) = o.fov.or(o.capture_fov) {
-        if !(fov.is_finite() && (10.0..=170.0).contains(&fov)) {
-            return bad("fov", format!("{fov} degrees: must be 10 to 170"));
-        }
-    }
-    if o.width == 0 || o.height == 0 || o.width > 4096 || o.height > 4096 {
-        return bad(
-            "width",
-            format!(
-                "{}x{}: each side must be 1 to 4096 pixels",
-                o.width, o.height
-            ),
-        );
-    }
-    if !(o.max_offset.is_finite() && o.max_offset > 0.0 && o.max_offset <= 0.5) {
-        return bad(
-            "max_offset",
-            format!("{} cells: must be over 0 and at most 0.5", o.max_offset),
-        );
-    }
-    if !(o.max_heading_error.is_finite()
-        && o.max_heading_error > 0.0
-        && o.max_heading_error <= 45.0)
-    {
-        return bad(
-            "max_heading_error",
-            format!(
-                "{} degrees: must be over 0 and at most 45",
-                o.max_heading_error
-            ),
-        );
-    }
-    if let Some(t) = o.tilt {
-        if !(t.is_finite() && (-60.0..=60.0).contains(&t)) {
-            return bad("tilt", format!("{t} degrees: must be -60 to 60"));
-        }
-    }
-    Ok(())
+    o.check()
+        .map_err(|(field, reason)| SceneError::invalid(source, field, None, reason))
 }
 
 /// Up, floor, scale and the grid, and every frame's place on it.
