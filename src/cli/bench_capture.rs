@@ -169,14 +169,16 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         read_in,
         ..finetune.clone()
     };
-    let runs = [
-        ("capture", finetune.clone()),
+    let mut runs = vec![
         (
             "capture",
             scratch(captured, "capture-scratch", Some(exact.clone())),
         ),
         ("exact", scratch(exact, "exact-scratch", None)),
     ];
+    if !args.skip_finetune {
+        runs.insert(0, ("capture", finetune.clone()));
+    }
     let mut rows = Vec::new();
     for &method in &args.methods {
         for (trained_on, bench) in &runs {
