@@ -53,6 +53,10 @@ async fn read_goal_body(request: Request) -> Result<GoalBody, ApiError> {
     Ok(GoalBody::Image(upload.bytes.to_vec()))
 }
 
+/// How much farther a photograph may be from a scene built from a capture than from a
+/// rendered one.
+pub const CAPTURED_MATCH_FACTOR: f32 = 2.0;
+
 async fn add_goal(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -78,7 +82,12 @@ async fn add_goal(
         }
         GoalBody::Image(bytes) => {
             let loaded = state.scenes.get(scene_id).await?;
-            let max_distance = state.settings.goal_match_max_distance;
+            // A captured scene's views are photographs too: a new photograph of the same spot
+            // differs from the chosen frame by exposure and a few centimetres of position.
+            let max_distance = match loaded.scene.capture_report() {
+                Some(_) => CAPTURED_MATCH_FACTOR * state.settings.goal_match_max_distance,
+                None => state.settings.goal_match_max_distance,
+            };
             let (matched, png) = tokio::task::spawn_blocking(move || {
                 let image = decode_image(&bytes)?;
                 let matched = match_goal(&loaded, &image, max_distance)?;

@@ -75,17 +75,17 @@ pub fn floor_from_points(points: &[V3], up: &V3, camera_heights: &[f64]) -> Opti
         return None;
     }
     let bin = span / 40.0;
-    let mut best = (0usize, below[0]);
-    for (i, &start) in below.iter().enumerate() {
-        let count = below[i..].partition_point(|&h| h < start + bin);
-        // Only the lower half of the span can be floor; the first dense layer wins.
-        if start > below[0] + span / 2.0 {
-            break;
-        }
-        if count > best.0 {
-            best = (count, start);
-        }
-    }
+    // Counts of every layer a bin thick starting at a point in the lower half of the span.
+    let layers: Vec<(usize, f64)> = below
+        .iter()
+        .enumerate()
+        .take_while(|(_, &start)| start <= below[0] + span / 2.0)
+        .map(|(i, &start)| (below[i..].partition_point(|&h| h < start + bin), start))
+        .collect();
+    let densest = layers.iter().map(|l| l.0).max().unwrap_or(0);
+    // The floor is the lowest layer about as dense as the densest: a table top or a bed
+    // seen from above can hold more points than the floor, but lies above it.
+    let best = *layers.iter().find(|l| l.0 * 2 >= densest)?;
     let floor: Vec<f64> = below
         .iter()
         .copied()
