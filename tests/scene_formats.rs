@@ -1059,8 +1059,8 @@ fn other_manifest_mistakes_are_named() {
         &["scene.json: format", "hausr-scene"],
     );
     manifest_error(
-        |m| m["version"] = json!(2),
-        &["scene.json: version", "version 2"],
+        |m| m["version"] = json!(3),
+        &["scene.json: version", "version 3"],
     );
     manifest_error(
         |m| m["grid_size"] = json!(0.25),

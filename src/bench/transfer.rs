@@ -98,8 +98,8 @@ impl TransferBench {
         Ok(rows)
     }
 
-    /// 2. Fine-tuned from the house into the new room, evaluated at the marks; the old rooms
-    /// after.
+    /// Phase 2: fine-tuned from the house into the new room, evaluated at the marks; the old
+    /// rooms after.
     fn finetune(
         &self,
         method: Method,
@@ -127,7 +127,7 @@ impl TransferBench {
         Ok(())
     }
 
-    /// 3. The new room from scratch: pretrain (counted) and train, evaluated at the marks.
+    /// Phase 3: the new room from scratch, pretrain (counted) and train, evaluated at the marks.
     fn scratch(
         &self,
         method: Method,

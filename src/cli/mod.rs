@@ -25,6 +25,8 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+// Parsed once per run: boxing the large benchmark arguments would buy nothing.
+#[allow(clippy::large_enum_variant)]
 enum Command {
     /// Inspect, convert and generate scenes.
     #[command(subcommand)]

@@ -72,10 +72,8 @@ impl Camera {
             }
         }
         let (w, h) = (f64::from(self.width), f64::from(self.height));
-        if !(self.cx.is_finite() && self.cy.is_finite())
-            || !(0.0..=w).contains(&self.cx)
-            || !(0.0..=h).contains(&self.cy)
-        {
+        let inside = |v: f64, side: f64| v.is_finite() && (0.0..=side).contains(&v);
+        if !inside(self.cx, w) || !inside(self.cy, h) {
             return Err(format!(
                 "principal point ({}, {}) lies outside the {}x{} image",
                 self.cx, self.cy, self.width, self.height

@@ -71,7 +71,7 @@ pub fn floor_from_points(points: &[V3], up: &V3, camera_heights: &[f64]) -> Opti
     // The densest thin layer among the lowest points: a histogram over the span below the
     // cameras, in bins of a fortieth of the median camera's height above the lowest point.
     let span = median(camera_heights) - below[0];
-    if !(span > 0.0) {
+    if span.is_nan() || span <= 0.0 {
         return None;
     }
     let bin = span / 40.0;
