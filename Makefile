@@ -11,8 +11,8 @@ PYTHON ?= python3
 DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm postgresql
 ADDR ?= 127.0.0.1:8080
 DATA_DIR ?= data
-# Tests build in the release profile: `make run` then `make test` compile every dependency once
-# (docs/deployment.md has the figures).
+# Tests build in the release profile, so `make run` then `make test` compile every dependency
+# once instead of once per profile.
 CARGO_TEST_FLAGS ?= --release --no-fail-fast
 
 .PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster
