@@ -208,24 +208,8 @@ fn nerfstudio_frames_look_along_the_rendered_heading() {
     );
 }
 
-fn quaternion_to_rotation([w, x, y, z]: [f64; 4]) -> [[f64; 3]; 3] {
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - z * w),
-            2.0 * (x * z + y * w),
-        ],
-        [
-            2.0 * (x * y + z * w),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - x * w),
-        ],
-        [
-            2.0 * (x * z - y * w),
-            2.0 * (y * z + x * w),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
+fn quaternion_to_rotation(q: [f64; 4]) -> [[f64; 3]; 3] {
+    hausr::scene::capture::colmap::quaternion_to_rotation(&q)
 }
 
 #[test]

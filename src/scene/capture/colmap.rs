@@ -129,23 +129,9 @@ pub fn rotation_to_quaternion(r: &Mat3) -> [f64; 4] {
 /// The rotation matrix (rows first) of a unit Hamilton quaternion `w x y z`.
 pub fn quaternion_to_rotation(q: &[f64; 4]) -> Mat3 {
     let [w, x, y, z] = *q;
-    [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ]
+    let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
+        .to_rotation_matrix();
+    std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)]))
 }
 
 fn join(values: impl IntoIterator<Item = String>) -> String {

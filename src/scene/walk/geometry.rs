@@ -77,23 +77,7 @@ impl Similarity {
             b * (tau * u3).sin(),
             b * (tau * u3).cos(),
         );
-        let rotation = [
-            [
-                1.0 - 2.0 * (y * y + z * z),
-                2.0 * (x * y - z * w),
-                2.0 * (x * z + y * w),
-            ],
-            [
-                2.0 * (x * y + z * w),
-                1.0 - 2.0 * (x * x + z * z),
-                2.0 * (y * z - x * w),
-            ],
-            [
-                2.0 * (x * z - y * w),
-                2.0 * (y * z + x * w),
-                1.0 - 2.0 * (x * x + y * y),
-            ],
-        ];
+        let rotation = crate::scene::capture::colmap::quaternion_to_rotation(&[w, x, y, z]);
         let shift = std::array::from_fn(|_| rng.gen_range(-10.0..10.0));
         let scale = rng.gen_range(0.3f64.ln()..=3.0f64.ln()).exp();
         Similarity {
