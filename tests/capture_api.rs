@@ -270,7 +270,7 @@ async fn bad_query_parameters_are_refused_by_name() {
     // A native scene takes no build options.
     let detail = problem(
         upload(&server, "?grid=0.5", common::tiny_zip().to_vec()).await,
-        StatusCode::BAD_REQUEST,
+        StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
     assert!(detail.contains("native scene"), "{detail}");
@@ -284,7 +284,11 @@ async fn bad_query_parameters_are_refused_by_name() {
 async fn an_archive_of_neither_kind_says_what_was_looked_for() {
     let server = TestServer::launch(|_| {}, None).await;
     let body = zip(&[("notes/readme.txt", b"hello".to_vec())]);
-    let detail = problem(upload(&server, "", body).await, StatusCode::BAD_REQUEST).await;
+    let detail = problem(
+        upload(&server, "", body).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
     for needle in ["scene.json", "transforms.json", "poses.csv", "images.txt"] {
         assert!(detail.contains(needle), "{detail}");
     }

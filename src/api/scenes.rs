@@ -58,7 +58,7 @@ async fn upload_scene(
         .map_err(scene_upload_error)?;
         if !archive::holds_manifest(&files) {
             let Some((layout, _root)) = capture::detect(&files) else {
-                return Err(ApiError::BadRequest(format!(
+                return Err(ApiError::Unprocessable(format!(
                     "{source_name}: holds neither {LOOKED_FOR}"
                 )));
             };
@@ -66,8 +66,9 @@ async fn upload_scene(
             return captures::queue_capture(&state, &files, layout, options, filename, bytes).await;
         }
     }
+    // The request is well formed; what it uploaded takes no build options.
     if !query.is_empty() {
-        return Err(ApiError::BadRequest(format!(
+        return Err(ApiError::Unprocessable(format!(
             "query parameters ({}) are build options of a capture upload; {source_name} is a native scene",
             query.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>().join(", ")
         )));
