@@ -70,7 +70,7 @@ paths:
         - { name: meters_per_unit, in: query, required: false, description: "Capture only: metres per unit of the capture's coordinates; a COLMAP model needs it (or camera_height with floor points).", schema: { type: number, exclusiveMinimum: 0 } }
         - { name: camera_height, in: query, required: false, description: "Capture only: the camera's height above the floor, metres.", schema: { type: number, exclusiveMinimum: 0, maximum: 10 } }
         - { name: grid_yaw, in: query, required: false, description: "Capture only: yaw of the grid's axes, degrees, instead of the fitted one.", schema: { type: number, minimum: -360, maximum: 360 } }
-        - { name: grid_origin, in: query, required: false, description: "Capture only: origin of the grid as `x,z` in metres, instead of the fitted one.", schema: { type: string, pattern: '^-?[0-9.eE+-]+,-?[0-9.eE+-]+$' } }
+        - { name: grid_origin, in: query, required: false, description: "Capture only: origin of the grid as `x,z` in metres, instead of the fitted one.", schema: { type: string, pattern: '^-?[0-9]{1,6}(\.[0-9]{1,6})?,-?[0-9]{1,6}(\.[0-9]{1,6})?$' } }
         - { name: fov, in: query, required: false, description: "Capture only: horizontal field of view of the scene's views, degrees (default: the capture's, cropped).", schema: { type: number, exclusiveMinimum: 0, exclusiveMaximum: 180 } }
         - { name: tilt, in: query, required: false, description: "Capture only: downward tilt of the views, degrees (default: the capture's median).", schema: { type: number, minimum: -90, maximum: 90 } }
         - { name: width, in: query, required: false, description: "Capture only: width of the scene's views, pixels (default 400).", schema: { type: integer, minimum: 1, maximum: 4096 } }
