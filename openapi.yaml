@@ -61,7 +61,7 @@ paths:
         (`201`). One holding a walk-through capture (nerfstudio's `transforms.json`, a COLMAP
         model `sparse/…/images.txt` or `images.bin`, or an odometry log `poses.csv`) is kept
         and answered `202` with a `capture` job that builds the scene; the query parameters
-        are its build options (they apply to captures only). One holding neither is `400`.
+        are its build options (they apply to captures only). One holding neither is `422`.
         The job's `output_scene` names the scene once it succeeds, its `result` the report;
         a failed build stores nothing, and the upload is removed when the job ends.
       parameters:
@@ -71,14 +71,14 @@ paths:
         - { name: camera_height, in: query, required: false, description: "Capture only: the camera's height above the floor, metres.", schema: { type: number, exclusiveMinimum: 0, maximum: 10 } }
         - { name: grid_yaw, in: query, required: false, description: "Capture only: yaw of the grid's axes, degrees, instead of the fitted one.", schema: { type: number, minimum: -360, maximum: 360 } }
         - { name: grid_origin, in: query, required: false, description: "Capture only: origin of the grid as `x,z` in metres, instead of the fitted one.", schema: { type: string, pattern: '^-?[0-9]{1,6}(\.[0-9]{1,6})?,-?[0-9]{1,6}(\.[0-9]{1,6})?$' } }
-        - { name: fov, in: query, required: false, description: "Capture only: horizontal field of view of the scene's views, degrees (default: the capture's, cropped).", schema: { type: number, exclusiveMinimum: 0, exclusiveMaximum: 180 } }
-        - { name: tilt, in: query, required: false, description: "Capture only: downward tilt of the views, degrees (default: the capture's median).", schema: { type: number, minimum: -90, maximum: 90 } }
+        - { name: fov, in: query, required: false, description: "Capture only: horizontal field of view of the scene's views, degrees (default: the capture's, cropped).", schema: { type: number, minimum: 10, maximum: 170 } }
+        - { name: tilt, in: query, required: false, description: "Capture only: downward tilt of the views, degrees (default: the capture's median).", schema: { type: number, minimum: -60, maximum: 60 } }
         - { name: width, in: query, required: false, description: "Capture only: width of the scene's views, pixels (default 400).", schema: { type: integer, minimum: 1, maximum: 4096 } }
         - { name: height, in: query, required: false, description: "Capture only: height of the scene's views, pixels (default 300).", schema: { type: integer, minimum: 1, maximum: 4096 } }
-        - { name: max_offset, in: query, required: false, description: "Capture only: largest distance of a chosen frame from its cell's centre, in cells (default 0.3).", schema: { type: number, exclusiveMinimum: 0 } }
+        - { name: max_offset, in: query, required: false, description: "Capture only: largest distance of a chosen frame from its cell's centre, in cells (default 0.3).", schema: { type: number, exclusiveMinimum: 0, maximum: 0.5 } }
         - { name: max_heading_error, in: query, required: false, description: "Capture only: largest heading error of a chosen frame, degrees (default 15).", schema: { type: number, exclusiveMinimum: 0, maximum: 45 } }
         - { name: connect, in: query, required: false, description: "Capture only: which moves between covered cells become transitions: `evidence` (walked, and those the capture shows nothing in; the default) or `walked`.", schema: { type: string, enum: [evidence, walked] } }
-        - { name: capture_fov, in: query, required: false, description: "Capture only: horizontal field of view of an odometry log's camera, degrees (when it has no camera.json).", schema: { type: number, exclusiveMinimum: 0, exclusiveMaximum: 180 } }
+        - { name: capture_fov, in: query, required: false, description: "Capture only: horizontal field of view of an odometry log's camera, degrees (when it has no camera.json).", schema: { type: number, minimum: 10, maximum: 170 } }
       requestBody:
         required: true
         content:

@@ -206,6 +206,68 @@ mod tests {
         assert!(refused(&[("grid", "1"), ("grid", "2")]).contains("more than once"));
     }
 
+    /// Every bound `openapi.yaml` gives a numeric build option is the one the server keeps:
+    /// the bound itself (or the smallest number past an exclusive one) is accepted, and the
+    /// nearest number outside it refused. Schemathesis sends exactly such edge values.
+    #[test]
+    fn the_documented_ranges_are_the_checked_ones() {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.yaml")).unwrap();
+        let spec: serde_yaml::Value = serde_yaml::from_str(&text).unwrap();
+        let params = spec["paths"]["/scenes"]["post"]["parameters"]
+            .as_sequence()
+            .unwrap();
+        let ok = |key: &str, value: String| {
+            let query = [(key.to_owned(), value.clone())];
+            if let Err(e) = options_from_query(&query) {
+                panic!("{key}={value} is within openapi.yaml's range but refused: {e:?}")
+            }
+        };
+        let refused = |key: &str, value: String| {
+            let query = [(key.to_owned(), value.clone())];
+            assert!(
+                options_from_query(&query).is_err(),
+                "{key}={value} is outside openapi.yaml's range but accepted"
+            );
+        };
+        let mut checked = 0;
+        for param in params {
+            let key = param["name"].as_str().unwrap();
+            let schema = &param["schema"];
+            let bound = |name: &str| schema[name].as_f64();
+            match schema["type"].as_str() {
+                Some("integer") => {
+                    let (lo, hi) = (bound("minimum").unwrap(), bound("maximum").unwrap());
+                    ok(key, format!("{lo}"));
+                    ok(key, format!("{hi}"));
+                    refused(key, format!("{}", lo - 1.0));
+                    refused(key, format!("{}", hi + 1.0));
+                }
+                Some("number") => {
+                    if let Some(lo) = bound("minimum") {
+                        ok(key, format!("{lo:e}"));
+                        refused(key, format!("{:e}", lo.next_down()));
+                    }
+                    if let Some(lo) = bound("exclusiveMinimum") {
+                        ok(key, format!("{:e}", lo.next_up()));
+                        refused(key, format!("{lo:e}"));
+                    }
+                    if let Some(hi) = bound("maximum") {
+                        ok(key, format!("{hi:e}"));
+                        refused(key, format!("{:e}", hi.next_up()));
+                    }
+                    if let Some(hi) = bound("exclusiveMaximum") {
+                        ok(key, format!("{:e}", hi.next_down()));
+                        refused(key, format!("{hi:e}"));
+                    }
+                }
+                _ => continue,
+            }
+            checked += 1;
+        }
+        assert!(checked >= 10, "only {checked} numeric parameters found");
+    }
+
     #[test]
     fn the_default_name_is_the_upload_without_its_extension() {
         assert_eq!(default_name(Some("walk.zip")).as_deref(), Some("walk"));

@@ -617,7 +617,7 @@ fn check_manifest(
         ));
     }
     let grid = manifest.grid_size as f32;
-    if !(grid.is_finite() && super::GRID_SIZE_RANGE.contains(&grid)) {
+    if !(grid.is_finite() && super::GRID_SIZE_RANGE.contains(&f64::from(grid))) {
         return Err(place.invalid(
             "grid_size",
             None,

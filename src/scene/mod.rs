@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 pub const GRID_SIZE: f32 = 0.5;
 
 /// Finest and coarsest grid a scene may have, metres.
-pub const GRID_SIZE_RANGE: std::ops::RangeInclusive<f32> = 0.05..=5.0;
+pub const GRID_SIZE_RANGE: std::ops::RangeInclusive<f64> = 0.05..=5.0;
 
 /// The camera a scene's views were taken with: what a robot's camera must match for the
 /// policy to see what it learned from.
@@ -223,7 +223,7 @@ impl Scene {
         views: Vec<RgbImage>,
         grid: f32,
     ) -> Result<Scene, SceneError> {
-        if !(grid.is_finite() && GRID_SIZE_RANGE.contains(&grid)) {
+        if !(grid.is_finite() && GRID_SIZE_RANGE.contains(&f64::from(grid))) {
             return Err(SceneError::invalid(
                 source,
                 "grid_size",

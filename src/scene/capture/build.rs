@@ -94,7 +94,7 @@ impl BuildOptions {
             Err((field, format!("{value} is out of range ({range})")))
         };
         let grid = crate::scene::GRID_SIZE_RANGE;
-        if !(o.grid.is_finite() && grid.contains(&(o.grid as f32))) {
+        if !(o.grid.is_finite() && grid.contains(&o.grid)) {
             return out_of(
                 "grid",
                 o.grid,
