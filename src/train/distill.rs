@@ -42,6 +42,22 @@ impl Teacher {
         Ok(Teacher { model })
     }
 
+    /// The teacher's probabilities on a rollout's samples of the agents `rehearsing` marks
+    /// (samples laid out step by step, every agent within a step).
+    pub(crate) fn rollout_targets(
+        &self,
+        bank: &FrameBank,
+        stacks: &Tensor,
+        goal_stacks: &Tensor,
+        slots: &Tensor,
+        routes: &[i64],
+        rehearsing: &[bool],
+    ) -> TeacherTargets {
+        let agents = rehearsing.len();
+        let rehearsed: Vec<bool> = (0..routes.len()).map(|i| rehearsing[i % agents]).collect();
+        self.targets(bank, stacks, goal_stacks, slots, routes, &rehearsed)
+    }
+
     /// The teacher's probabilities on the samples where `rehearsed` is true. `stacks` are the
     /// samples' frame-stack indices (host), `goal_stacks` the rollout's distinct goals and
     /// `slots` each sample's goal among them, `routes` each sample's branch.

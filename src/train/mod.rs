@@ -9,18 +9,24 @@
 pub mod adapt;
 pub mod checkpoint;
 mod distill;
+mod episodes;
 pub mod evaluate;
 mod goals;
 mod group;
+mod learners;
+mod optimizers;
 pub(crate) mod phases;
 mod phi_cache;
 mod plan;
 pub mod pose;
+mod ppo;
 pub mod pretrain;
 pub mod progress;
 pub mod rmsprop;
 pub mod rollout;
 pub mod rooms;
+mod run;
+mod shaping;
 mod stats;
 pub mod trainer;
 
@@ -31,7 +37,7 @@ pub use evaluate::{
 pub use pretrain::{pretrain, pretrain_rooms};
 pub use progress::{NoProgress, Progress};
 pub use rooms::Room;
-pub use trainer::{train, train_rooms};
+pub use run::{train, train_rooms};
 
 /// Why a job stopped early without failing.
 #[derive(Debug, thiserror::Error)]

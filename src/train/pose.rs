@@ -13,10 +13,28 @@
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
+use crate::nets::STACK;
 use crate::scene::Scene;
+use crate::spec::AidsConfig;
 
 /// Pose components a head predicts: two coordinates, cos and sin of a heading.
 const POSE_DIM: i64 = 4;
+
+/// What the pose aids read of one minibatch.
+pub(crate) struct PoseMinibatch<'t> {
+    /// `[b, 4]` frame-stack indices of the minibatch's states (host).
+    pub stacks: &'t Tensor,
+    /// `[b, d]` their tower features.
+    pub state_features: &'t Tensor,
+    /// `[g, d]` tower features of the rollout's distinct goals, taken at `goal_states`.
+    pub goal_features: &'t Tensor,
+    pub goal_states: &'t Tensor,
+    /// `[b, h]` fused (state, goal) features.
+    pub shared: &'t Tensor,
+    /// `[B]` every sample's goal state, and the minibatch's samples among them.
+    pub agent_goals: &'t Tensor,
+    pub index: &'t Tensor,
+}
 
 pub struct PoseHeads {
     vs: nn::VarStore,
@@ -72,6 +90,27 @@ impl PoseHeads {
                 }
             }
         });
+    }
+
+    /// The pose aids' loss on a minibatch, each term at its weight in `aids`: the absolute
+    /// pose of its states and of the rollout's goals from their tower features, and the goal's
+    /// pose relative to the agent from the fused features.
+    pub(crate) fn aid_loss(&self, aids: &AidsConfig, minibatch: &PoseMinibatch) -> Tensor {
+        let device = self.poses.device();
+        // The newest frame of a stack is the state it stands for.
+        let states = minibatch.stacks.select(1, STACK - 1).to_device(device);
+        let mut pose = Tensor::zeros([], (Kind::Float, device));
+        if aids.pose_weight > 0.0 {
+            pose += (self.absolute_loss(minibatch.state_features, &states)
+                + self.absolute_loss(minibatch.goal_features, minibatch.goal_states))
+                * aids.pose_weight;
+        }
+        if aids.relative_pose_weight > 0.0 {
+            let goals = minibatch.agent_goals.index_select(0, minibatch.index);
+            pose +=
+                self.relative_loss(minibatch.shared, &states, &goals) * aids.relative_pose_weight;
+        }
+        pose
     }
 
     /// Mean squared error of the absolute pose read from tower features `[B, d]` of views
