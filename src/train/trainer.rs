@@ -37,6 +37,7 @@ use super::rollout::{self, RolloutBuffers};
 use super::shaping;
 use super::stats::{LossSums, MinibatchLosses, TrainingStats};
 use crate::env::{EnvConfig, EpisodeEnd, VecNavEnv};
+use crate::nets::actor_critic::ActorCriticOutput;
 use crate::nets::model::{FrameBank, REPR, REWARD};
 use crate::nets::{HausrModel, RewardNet, ACTIONS, STACK};
 use crate::spec::JobConfig;
@@ -301,28 +302,7 @@ impl<'a> Trainer<'a> {
                 &goal_features,
                 routes,
             );
-            let probabilities: Vec<f32> = Vec::try_from(
-                output
-                    .logits
-                    .softmax(-1, Kind::Float)
-                    .to_device(Device::Cpu)
-                    .reshape([-1]),
-            )?;
-            for (action, p) in actions
-                .iter_mut()
-                .zip(probabilities.chunks_exact(ACTIONS as usize))
-            {
-                *action = sample(&mut self.policy_rng, p);
-            }
-            let chosen = output
-                .logits
-                .log_softmax(-1, Kind::Float)
-                .gather(
-                    1,
-                    &Tensor::from_slice(&actions).to_device(device).unsqueeze(-1),
-                    false,
-                )
-                .squeeze_dim(-1);
+            let chosen = sample_actions(&mut self.policy_rng, &output.logits, &mut actions)?;
             let buffers = &mut self.buffers;
             let stack_range = range.start * 4..range.end * 4;
             buffers.stacks[stack_range.clone()].copy_from_slice(&stack_now);
@@ -349,21 +329,7 @@ impl<'a> Trainer<'a> {
             values.push(output.value);
             psis.push(output.psi);
         }
-        self.envs.write_stack_indices(&mut stack_now);
-        self.envs.write_goals(&mut goal_now);
-        let mut last_slots = vec![0i64; agents];
-        goals.slots(&goal_now, &mut last_slots, embed_goals);
-        let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
-        let last_routes: Vec<i64> = goal_now
-            .iter()
-            .zip(&self.independent)
-            .map(|(&goal, &independent)| self.plan.house.route(goal, independent))
-            .collect();
-        let last = model.ac.heads_routed(
-            &model.ac.embed(&bank.states(&stacks)),
-            &goals.gather(&last_slots, device),
-            &last_routes,
-        );
+        let last = self.bootstrap(&mut goals);
         // Every learner counts the whole job's frames, so they agree on when it ends.
         self.steps += (self.config.run.agents * t_max) as u64;
         let episodes = ended
@@ -379,6 +345,30 @@ impl<'a> Trainer<'a> {
             bootstrap_psi: last.psi,
         };
         Ok((rollout, episodes))
+    }
+
+    /// The heads on the state after a rollout's last step, which its returns bootstrap from.
+    fn bootstrap(&mut self, goals: &mut RolloutGoals) -> ActorCriticOutput {
+        let agents = self.agents.len();
+        let (model, bank, device) = (&self.model, &self.bank, self.device);
+        let embed_goals = |states: &Tensor| model.ac.embed(&bank.goal_stacks(states));
+        let mut stack_now = vec![0i64; agents * STACK as usize];
+        let mut goal_now = vec![0usize; agents];
+        self.envs.write_stack_indices(&mut stack_now);
+        self.envs.write_goals(&mut goal_now);
+        let mut last_slots = vec![0i64; agents];
+        goals.slots(&goal_now, &mut last_slots, embed_goals);
+        let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
+        let last_routes: Vec<i64> = goal_now
+            .iter()
+            .zip(&self.independent)
+            .map(|(&goal, &independent)| self.plan.house.route(goal, independent))
+            .collect();
+        model.ac.heads_routed(
+            &model.ac.embed(&bank.states(&stacks)),
+            &goals.gather(&last_slots, device),
+            &last_routes,
+        )
     }
 
     /// Returns, ÂV, Âψ and ψ's targets of a rollout: the batch the update trains on.
@@ -700,6 +690,32 @@ struct Terms {
     psi: Option<Tensor>,
     pose: Option<Tensor>,
     distillation: Option<Tensor>,
+}
+
+/// Draws each agent's action from the policy's `logits` `[M, 4]` into `actions`; the log π of
+/// the actions drawn.
+fn sample_actions(
+    rng: &mut ChaCha8Rng,
+    logits: &Tensor,
+    actions: &mut [i64],
+) -> anyhow::Result<Tensor> {
+    let probabilities: Vec<f32> = Vec::try_from(
+        logits
+            .softmax(-1, Kind::Float)
+            .to_device(Device::Cpu)
+            .reshape([-1]),
+    )?;
+    for (action, p) in actions
+        .iter_mut()
+        .zip(probabilities.chunks_exact(ACTIONS as usize))
+    {
+        *action = sample(rng, p);
+    }
+    let taken = Tensor::from_slice(actions).to_device(logits.device());
+    Ok(logits
+        .log_softmax(-1, Kind::Float)
+        .gather(1, &taken.unsqueeze(-1), false)
+        .squeeze_dim(-1))
 }
 
 /// An index drawn from the distribution `p` (probabilities summing to about one).
