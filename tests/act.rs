@@ -35,7 +35,7 @@ fn job_config() -> Value {
         "steps": 1,
         "resolution": RESOLUTION,
         "seed": 7,
-        "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32},
+        "net": common::tiny_net_json(),
     })
 }
 

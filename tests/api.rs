@@ -1039,7 +1039,7 @@ fn quick(overrides: Value) -> Value {
         "report_every": 320,
         "checkpoint_every": 640,
         "lambda_warmup_iterations": 40,
-        "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}
+        "net": common::tiny_net_json()
     });
     for (key, value) in overrides.as_object().unwrap() {
         config[key] = value.clone();

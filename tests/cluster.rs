@@ -203,7 +203,7 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
             &json!({"kind": "train", "scene": scene_id, "config": {
                 "steps": STEPS, "resolution": 36, "agents": 8, "device": "cpu", "threads": 1,
                 "report_every": REPORT_EVERY, "checkpoint_every": CHECKPOINT_EVERY,
-                "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}}}),
+                "net": common::tiny_net_json()}}),
             StatusCode::ACCEPTED,
         );
         let id = job["id"].as_str().unwrap().to_owned();
@@ -476,7 +476,7 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
         &json!({"kind": "train", "scene": scene_id, "config": {
             "steps": OUTAGE_STEPS, "resolution": 36, "agents": 8, "device": "cpu", "threads": 1,
             "report_every": REPORT_EVERY, "checkpoint_every": CHECKPOINT_EVERY,
-            "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}}}),
+            "net": common::tiny_net_json()}}),
         StatusCode::ACCEPTED,
     );
     let id = job["id"].as_str().unwrap().to_owned();

@@ -39,11 +39,6 @@ fn start_server(data_dir: &Path) -> Process {
     server
 }
 
-/// Network sizes that train in seconds on two cores.
-fn tiny_net() -> Value {
-    json!({"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32})
-}
-
 #[test]
 fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothing() {
     let started = Instant::now();
@@ -56,7 +51,7 @@ fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothin
         "/jobs",
         &json!({"kind": "pretrain", "scene": scene_id, "config": {
             "steps": 400, "batch_size": 32, "agents": 4, "resolution": 36, "device": "cpu",
-            "threads": 2, "report_every": 200, "net": tiny_net()}}),
+            "threads": 2, "report_every": 200, "net": common::tiny_net_json()}}),
         StatusCode::ACCEPTED,
     );
     let pretrain_id = pretrain["id"].as_str().unwrap().to_owned();

@@ -1,6 +1,8 @@
 //! Shapes of every head, losses that decrease on a fixed batch, and checkpoints that reload to
 //! identical outputs — on tiny versions of the paper's networks.
 
+mod common;
+
 use hausr::nets::{HausrModel, NetConfig, RewardNet};
 use tch::nn::OptimizerConfig;
 use tch::{Device, Kind, Tensor};
@@ -8,13 +10,7 @@ use tch::{Device, Kind, Tensor};
 const RESOLUTION: u32 = 36;
 
 fn tiny() -> NetConfig {
-    NetConfig {
-        channels: [8, 16, 16],
-        feature_dim: 32,
-        fusion_dim: 64,
-        hidden_dim: 32,
-        ..NetConfig::default()
-    }
+    common::tiny_net()
 }
 
 fn batch(n: i64) -> Tensor {

@@ -40,7 +40,7 @@ fn quick(overrides: Value) -> Value {
         "lambda_warmup_iterations": 40,
         // Goal 20 stays unseen: never drawn as an auxiliary goal, so the evaluation marks it so.
         "held_out_goals": [20],
-        "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}
+        "net": common::tiny_net_json()
     });
     for (key, value) in overrides.as_object().unwrap() {
         config[key] = value.clone();

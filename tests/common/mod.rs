@@ -39,6 +39,16 @@ pub fn tiny_zip() -> &'static [u8] {
     })
 }
 
+/// A network small enough to train in seconds, as the API's `net` config key.
+pub fn tiny_net_json() -> serde_json::Value {
+    serde_json::json!({"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32})
+}
+
+/// [`tiny_net_json`] as a [`NetConfig`].
+pub fn tiny_net() -> NetConfig {
+    serde_json::from_value(tiny_net_json()).expect("the tiny network is a NetConfig")
+}
+
 /// A CPU training run of `steps` frames at 36×36 with 16 agents and a tiny network.
 pub fn tiny_training(steps: u64) -> JobConfig {
     JobConfig {
@@ -49,13 +59,7 @@ pub fn tiny_training(steps: u64) -> JobConfig {
             device: DeviceChoice::Cpu,
             ..RunConfig::default()
         },
-        net: NetConfig {
-            channels: [8, 16, 16],
-            feature_dim: 32,
-            fusion_dim: 64,
-            hidden_dim: 32,
-            ..NetConfig::default()
-        },
+        net: tiny_net(),
         ..JobConfig::default()
     }
 }
