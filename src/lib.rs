@@ -15,6 +15,7 @@ pub mod jobs;
 pub mod nets;
 pub mod robot;
 pub mod scene;
+pub mod scene_cache;
 pub mod server;
 pub mod spec;
 pub mod store;

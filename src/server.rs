@@ -33,8 +33,8 @@ use crate::jobs::{
     WorkerSettings,
 };
 use crate::scene::render::{self, RenderOptions};
+use crate::scene_cache::SceneCache;
 use crate::spec::Preset;
-use crate::store::cache::SceneCache;
 use crate::store::objects::Objects;
 use crate::store::scenes::SceneSource;
 use crate::store::{Backend, DataDir, Store};

@@ -9,7 +9,7 @@ use image::{ImageFormat, RgbImage};
 use super::ApiError;
 use crate::env::decode::{self, DecodeError};
 use crate::env::preprocess_view;
-use crate::store::cache::LoadedScene;
+use crate::scene_cache::LoadedScene;
 
 pub use crate::env::decode::MAX_IMAGE_SIDE;
 

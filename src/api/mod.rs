@@ -42,7 +42,7 @@ pub use metrics::HttpMetrics;
 
 use crate::infer::InferenceService;
 use crate::jobs::{JobQueue, SubmitDefaults};
-use crate::store::cache::SceneCache;
+use crate::scene_cache::SceneCache;
 use crate::store::Store;
 
 /// Choices of the API that the server's configuration makes.

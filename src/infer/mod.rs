@@ -28,9 +28,9 @@ use lru::Lru;
 pub use precision::{ModelFrames, Precision, PrecisionChoice};
 
 use crate::nets::{MIN_RESOLUTION, STACK};
+use crate::scene_cache::SceneCache;
 use crate::spec::DeviceChoice;
 use crate::spec::{CheckpointMeta, JobKind};
-use crate::store::cache::SceneCache;
 use crate::store::{Id, Store, StoreError};
 use crate::train::Checkpoint;
 

@@ -9,8 +9,8 @@ use image::RgbImage;
 
 use super::*;
 use crate::scene::{Pose, Scene};
+use crate::scene_cache::SceneCache;
 use crate::spec::{CheckpointMeta, JobConfig, JobKind, ProgressReport};
-use crate::store::cache::SceneCache;
 use crate::store::jobs::{JobStatus, NewJob};
 use crate::train::checkpoint::{write_meta, WEIGHTS_FILE};
 use crate::train::{Progress, Stopped};

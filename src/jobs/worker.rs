@@ -17,8 +17,8 @@ use tokio::task::JoinHandle;
 
 use super::runner::{JobOutput, JobRunner, JobSpec};
 use super::{JobEvent, JobQueue, StopFlag, StopReason};
+use crate::scene_cache::SceneCache;
 use crate::spec::{DeviceChoice, JobConfig, JobKind, ProgressReport};
-use crate::store::cache::SceneCache;
 use crate::store::checkpoints::{NewCheckpoint, NewEvaluation};
 use crate::store::jobs::{JobEnd, JobRecord};
 use crate::store::{Id, Store, StoreError};

@@ -17,7 +17,6 @@
 //! query) for the same SQL; `Any` costs a narrower set of column types (integers are BIGINT,
 //! flags are 0/1 integers, ids and timestamps are TEXT on both), which this schema already was.
 
-pub mod cache;
 pub mod checkpoints;
 mod error;
 pub mod files;

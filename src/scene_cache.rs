@@ -8,10 +8,10 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use tokio::sync::OnceCell;
 
-use super::{DataDir, Id, Store, StoreError};
 use crate::env::preprocess::SceneFrames;
 use crate::env::DEFAULT_RESOLUTION;
 use crate::scene::Scene;
+use crate::store::{DataDir, Id, Store, StoreError};
 
 /// A scene in memory, with its views preprocessed for goal matching on first use.
 #[derive(Debug)]
