@@ -3,9 +3,10 @@
 //! when many requests ask at the same time. Stored scenes never change, so an entry is never
 //! stale; a deleted scene is evicted.
 
-use std::collections::HashMap;
+use std::num::NonZeroUsize;
 use std::sync::{Arc, Mutex, OnceLock};
 
+use lru::LruCache;
 use tokio::sync::OnceCell;
 
 use crate::env::preprocess::SceneFrames;
@@ -36,14 +37,9 @@ impl LoadedScene {
     }
 }
 
+/// A scene's place in the cache, there before its load finishes so that concurrent requests
+/// share one load.
 type Slot = Arc<OnceCell<Arc<LoadedScene>>>;
-
-#[derive(Debug)]
-struct Entries {
-    slots: HashMap<Id, Slot>,
-    /// Least recently used first.
-    order: Vec<Id>,
-}
 
 /// Loaded scenes, at most `capacity` of them.
 #[derive(Debug, Clone)]
@@ -51,8 +47,7 @@ pub struct SceneCache {
     dir: DataDir,
     /// Where a scene this process has no file of is fetched from.
     store: Option<Store>,
-    capacity: usize,
-    entries: Arc<Mutex<Entries>>,
+    entries: Arc<Mutex<LruCache<Id, Slot>>>,
 }
 
 impl SceneCache {
@@ -61,11 +56,7 @@ impl SceneCache {
         SceneCache {
             dir,
             store: None,
-            capacity: capacity.max(1),
-            entries: Arc::new(Mutex::new(Entries {
-                slots: HashMap::new(),
-                order: Vec::new(),
-            })),
+            entries: slots(capacity),
         }
     }
 
@@ -74,11 +65,7 @@ impl SceneCache {
         SceneCache {
             dir: store.dir().clone(),
             store: Some(store.clone()),
-            capacity: capacity.max(1),
-            entries: Arc::new(Mutex::new(Entries {
-                slots: HashMap::new(),
-                order: Vec::new(),
-            })),
+            entries: slots(capacity),
         }
     }
 
@@ -116,21 +103,18 @@ impl SceneCache {
     }
 
     pub fn evict(&self, id: Id) {
-        let mut entries = self.entries.lock().expect("scene cache lock");
-        entries.slots.remove(&id);
-        entries.order.retain(|e| *e != id);
+        self.entries.lock().expect("scene cache lock").pop(&id);
     }
 
     /// The slot for `id`, marked most recently used; evicts the least recently used beyond
     /// the capacity (holders of its `Arc` keep their copy).
     fn slot(&self, id: Id) -> Slot {
         let mut entries = self.entries.lock().expect("scene cache lock");
-        entries.order.retain(|e| *e != id);
-        entries.order.push(id);
-        while entries.order.len() > self.capacity {
-            let oldest = entries.order.remove(0);
-            entries.slots.remove(&oldest);
-        }
-        entries.slots.entry(id).or_default().clone()
+        entries.get_or_insert(id, Slot::default).clone()
     }
+}
+
+fn slots(capacity: usize) -> Arc<Mutex<LruCache<Id, Slot>>> {
+    let capacity = NonZeroUsize::new(capacity).unwrap_or(NonZeroUsize::MIN);
+    Arc::new(Mutex::new(LruCache::new(capacity)))
 }

@@ -10,7 +10,6 @@
 
 pub mod batcher;
 pub mod decode_pool;
-mod lru;
 pub mod precision;
 
 use std::fmt::Write;
@@ -24,7 +23,7 @@ use tokio::sync::{oneshot, OnceCell};
 pub use batcher::{embed_goals, policy, policy_routed, BatchStats, Output};
 use batcher::{Job, JobGoal, ThreadConfig};
 use decode_pool::{DecodeFailed, DecodePool};
-use lru::Lru;
+use lru::LruCache;
 pub use precision::{ModelFrames, Precision, PrecisionChoice};
 
 use crate::nets::{MIN_RESOLUTION, STACK};
@@ -157,7 +156,7 @@ pub struct LoadedModel {
     queue: SyncSender<Job>,
     depth: Arc<AtomicUsize>,
     capacity: usize,
-    goals: Mutex<Lru<GoalKey, Arc<[f32]>>>,
+    goals: Mutex<LruCache<GoalKey, Arc<[f32]>>>,
     stats: Arc<BatchStats>,
     refused: AtomicU64,
 }
@@ -178,7 +177,11 @@ impl LoadedModel {
     }
 
     pub fn cached_goal(&self, key: &GoalKey) -> Option<Arc<[f32]>> {
-        self.goals.lock().expect("goal cache lock").get(key)
+        self.goals
+            .lock()
+            .expect("goal cache lock")
+            .get(key)
+            .cloned()
     }
 
     /// Queues one request and waits for its answer: `frames` is four preprocessed frames,
@@ -255,7 +258,7 @@ impl LoadedModel {
             self.goals
                 .lock()
                 .expect("goal cache lock")
-                .insert(key, features.clone());
+                .put(key, features.clone());
         }
         Ok(output)
     }
@@ -275,14 +278,14 @@ pub struct FrameKey {
 /// themselves instead would cost ~35 kB per entry.
 pub struct FrameCache {
     hasher: std::collections::hash_map::RandomState,
-    entries: Mutex<Lru<FrameKey, Arc<[u8]>>>,
+    entries: Mutex<LruCache<FrameKey, Arc<[u8]>>>,
 }
 
 impl FrameCache {
     pub fn new(capacity: usize) -> FrameCache {
         FrameCache {
             hasher: Default::default(),
-            entries: Mutex::new(Lru::new(capacity)),
+            entries: Mutex::new(bounded(capacity)),
         }
     }
 
@@ -296,15 +299,24 @@ impl FrameCache {
     }
 
     pub fn get(&self, key: &FrameKey) -> Option<Arc<[u8]>> {
-        self.entries.lock().expect("frame cache lock").get(key)
+        self.entries
+            .lock()
+            .expect("frame cache lock")
+            .get(key)
+            .cloned()
     }
 
     pub fn insert(&self, key: FrameKey, frame: Arc<[u8]>) {
         self.entries
             .lock()
             .expect("frame cache lock")
-            .insert(key, frame);
+            .put(key, frame);
     }
+}
+
+/// A least-recently-used map of at most `capacity` entries (at least one).
+fn bounded<K: std::hash::Hash + Eq, V>(capacity: usize) -> LruCache<K, V> {
+    LruCache::new(std::num::NonZeroUsize::new(capacity).unwrap_or(std::num::NonZeroUsize::MIN))
 }
 
 type Slot = Arc<OnceCell<Arc<LoadedModel>>>;
@@ -314,7 +326,7 @@ pub struct InferenceService {
     store: Store,
     scenes: SceneCache,
     settings: InferenceSettings,
-    models: Mutex<Lru<Id, Slot>>,
+    models: Mutex<LruCache<Id, Slot>>,
     newest: Mutex<std::collections::HashMap<Id, (Id, Instant)>>,
     frames: FrameCache,
     decoders: DecodePool,
@@ -327,7 +339,7 @@ impl InferenceService {
         settings: InferenceSettings,
     ) -> std::io::Result<InferenceService> {
         Ok(InferenceService {
-            models: Mutex::new(Lru::new(settings.max_models)),
+            models: Mutex::new(bounded(settings.max_models)),
             newest: Mutex::new(Default::default()),
             frames: FrameCache::new(settings.frame_cache),
             decoders: DecodePool::new(settings.decoders(crate::device::available_cores()))?,
@@ -366,14 +378,7 @@ impl InferenceService {
     pub async fn model(&self, id: Id) -> Result<Arc<LoadedModel>, InferError> {
         let slot = {
             let mut models = self.models.lock().expect("models lock");
-            match models.get(&id) {
-                Some(slot) => slot,
-                None => {
-                    let slot = Slot::default();
-                    models.insert(id, slot.clone());
-                    slot
-                }
-            }
+            models.get_or_insert(id, Slot::default).clone()
         };
         if let Some(model) = slot.get() {
             return Ok(model.clone());
@@ -384,8 +389,8 @@ impl InferenceService {
             Err(e) => {
                 // A failed load is not remembered: the next request tries again.
                 let mut models = self.models.lock().expect("models lock");
-                if models.get(&id).is_some_and(|s| Arc::ptr_eq(&s, &slot)) {
-                    models.remove(&id);
+                if models.get(&id).is_some_and(|s| Arc::ptr_eq(s, &slot)) {
+                    models.pop(&id);
                 }
                 Err(e)
             }
@@ -494,7 +499,7 @@ impl InferenceService {
             scene: record.scene,
             precision,
             capacity: self.settings.queue_capacity.max(1),
-            goals: Mutex::new(Lru::new(self.settings.goal_cache)),
+            goals: Mutex::new(bounded(self.settings.goal_cache)),
             meta,
             queue,
             depth,
@@ -507,8 +512,8 @@ impl InferenceService {
     pub fn loaded(&self) -> Vec<Arc<LoadedModel>> {
         let models = self.models.lock().expect("models lock");
         models
-            .values()
-            .filter_map(|slot| slot.get().cloned())
+            .iter()
+            .filter_map(|(_, slot)| slot.get().cloned())
             .collect()
     }
 
