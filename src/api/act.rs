@@ -42,8 +42,8 @@ use crate::env::preprocess_view;
 use crate::infer::{Goal, GoalKey, InferError, LoadedModel};
 use crate::nets::STACK;
 use crate::scene::Action;
+use crate::spec::RoomRoute;
 use crate::store::{Id, StoreError};
-use crate::train::RoomRoute;
 
 pub fn router() -> Routes {
     Routes::new().route("/act", post(act))

@@ -31,7 +31,7 @@ pub(super) enum JobGoal {
 pub(super) struct Job {
     pub frames: ModelFrames,
     pub goal: JobGoal,
-    /// The actor-critic branch it acts through (`train::RoomRoute`); 0: the checkpoint's only
+    /// The actor-critic branch it acts through (`spec::RoomRoute`); 0: the checkpoint's only
     /// room, or the scene-independent branch.
     pub route: i64,
     pub reply: oneshot::Sender<Result<Output, String>>,

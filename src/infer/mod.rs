@@ -185,7 +185,7 @@ impl LoadedModel {
     }
 
     /// Queues one request and waits for its answer: `frames` is four preprocessed frames,
-    /// oldest first (`4×R×R`), acted on through branch `route` ([`crate::train::RoomRoute`]).
+    /// oldest first (`4×R×R`), acted on through branch `route` ([`crate::spec::RoomRoute`]).
     pub async fn act(&self, frames: Vec<u8>, goal: Goal, route: i64) -> Result<Output, InferError> {
         let frame_len = self.frame_len();
         if frames.len() != STACK as usize * frame_len {

@@ -9,6 +9,7 @@ pub mod kind;
 pub mod net;
 pub mod preset;
 pub mod progress;
+pub mod route;
 
 pub use checkpoint::{CheckpointMeta, SceneRecord};
 pub use config::{
@@ -19,3 +20,4 @@ pub use kind::{DeviceChoice, JobKind, Method};
 pub use net::{Fusion, NetConfig, DEFAULT_RESOLUTION, MIN_RESOLUTION};
 pub use preset::Preset;
 pub use progress::ProgressReport;
+pub use route::RoomRoute;

@@ -26,7 +26,7 @@ pub mod trainer;
 
 pub use checkpoint::Checkpoint;
 pub use evaluate::{
-    evaluate, evaluate_in, random_policy_evaluation, EvaluationReport, GoalEvaluation, RoomRoute,
+    evaluate, evaluate_in, random_policy_evaluation, EvaluationReport, GoalEvaluation,
 };
 pub use pretrain::{pretrain, pretrain_rooms};
 pub use progress::{NoProgress, Progress};
