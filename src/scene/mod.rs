@@ -6,12 +6,12 @@
 pub mod archive;
 pub mod capture;
 pub mod error;
+pub(crate) mod graph;
 pub mod hdf5;
 pub mod inspect;
 pub mod render;
 pub mod walk;
 
-use std::collections::VecDeque;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -145,22 +145,23 @@ impl Distances {
     pub fn compute(next: &[[Option<u32>; 4]]) -> Distances {
         let count = next.len();
         let mut steps = vec![UNREACHABLE; count * count];
-        let mut queue = VecDeque::with_capacity(count);
+        let mut queue = Vec::with_capacity(count);
         for source in 0..count {
             let row = &mut steps[source * count..(source + 1) * count];
             row[source] = 0;
             queue.clear();
-            queue.push_back(source);
-            while let Some(state) = queue.pop_front() {
-                let here = row[state];
-                for successor in next[state].iter().flatten() {
-                    let successor = *successor as usize;
-                    if row[successor] == UNREACHABLE {
-                        row[successor] = here + 1;
-                        queue.push_back(successor);
+            queue.push(source);
+            graph::breadth_first(
+                &mut queue,
+                |state| next[state].iter().flatten().map(|&s| s as usize),
+                |state, successor| {
+                    let unseen = row[successor] == UNREACHABLE;
+                    if unseen {
+                        row[successor] = row[state] + 1;
                     }
-                }
-            }
+                    unseen
+                },
+            );
         }
         Distances { count, steps }
     }

@@ -19,6 +19,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::plan::{Cell, Plan};
 use super::RenderError;
+use crate::scene::graph::breadth_first;
 
 /// The layout name that asks for a random room.
 pub const RANDOM_LAYOUT: &str = "random";
@@ -150,20 +151,20 @@ impl Grid {
         let mut seen = vec![false; self.cells.len()];
         seen[start] = true;
         let mut queue = vec![start];
-        let mut head = 0;
-        while head < queue.len() {
-            let i = queue[head];
-            head += 1;
-            let (c, r) = ((i % self.width) as i64, (i / self.width) as i64);
-            for (dc, dr) in STEPS {
-                if let Some(n) = self.index(c + dc, r + dr) {
-                    if !seen[n] && self.cells[n].is_free() {
-                        seen[n] = true;
-                        queue.push(n);
-                    }
-                }
-            }
-        }
+        breadth_first(
+            &mut queue,
+            |i| {
+                let (c, r) = ((i % self.width) as i64, (i / self.width) as i64);
+                STEPS
+                    .into_iter()
+                    .filter_map(move |(dc, dr)| self.index(c + dc, r + dr))
+            },
+            |_, n| {
+                let reached = !seen[n] && self.cells[n].is_free();
+                seen[n] |= reached;
+                reached
+            },
+        );
         queue.len() == self.free_count()
     }
 

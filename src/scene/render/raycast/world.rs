@@ -4,6 +4,7 @@
 use super::furniture::{build, shadows_floor, Prim};
 use super::geometry::{v3, Dir, V3};
 use super::{World, CEILING, S};
+use crate::scene::graph::breadth_first;
 use crate::scene::render::plan::{Cell, Plan};
 use crate::scene::render::textures::{scale, srgb, Palette, Rgb};
 
@@ -163,17 +164,17 @@ impl<'a> Grid<'a> {
             let id = rooms.len() as u32;
             let mut members = vec![start];
             zone[start] = Some(id);
-            let mut head = 0;
-            while head < members.len() {
-                let here = members[head];
-                head += 1;
-                for n in self.neighbours(here) {
-                    if zone[n].is_none() && is_floor(cells[n].kind) {
+            breadth_first(
+                &mut members,
+                |i| self.neighbours(i),
+                |_, n| {
+                    let reached = zone[n].is_none() && is_floor(cells[n].kind);
+                    if reached {
                         zone[n] = Some(id);
-                        members.push(n);
                     }
-                }
-            }
+                    reached
+                },
+            );
             rooms.push(members);
         }
         rooms
@@ -190,18 +191,18 @@ impl<'a> Grid<'a> {
         }
         let mut queue: Vec<usize> = rooms.iter().flatten().copied().collect();
         queue.sort_unstable();
-        let mut head = 0;
-        while head < queue.len() {
-            let here = queue[head];
-            head += 1;
-            for n in self.neighbours(here) {
-                if zone[n].is_none() && !cells[n].kind.is_wall() {
+        breadth_first(
+            &mut queue,
+            |i| self.neighbours(i),
+            |here, n| {
+                let reached = zone[n].is_none() && !cells[n].kind.is_wall();
+                if reached {
                     zone[n] = zone[here];
                     cells[n].wood = cells[here].wood;
-                    queue.push(n);
                 }
-            }
-        }
+                reached
+            },
+        );
         for (cell, z) in cells.iter_mut().zip(&zone) {
             cell.zone = z.unwrap_or(0);
         }
@@ -249,17 +250,15 @@ impl<'a> Grid<'a> {
         let kind = cells[start].kind;
         let mut members = vec![start];
         grouped[start] = true;
-        let mut head = 0;
-        while head < members.len() {
-            let here = members[head];
-            head += 1;
-            for n in self.neighbours(here) {
-                if !grouped[n] && cells[n].kind == kind {
-                    grouped[n] = true;
-                    members.push(n);
-                }
-            }
-        }
+        breadth_first(
+            &mut members,
+            |i| self.neighbours(i),
+            |_, n| {
+                let reached = !grouped[n] && cells[n].kind == kind;
+                grouped[n] |= reached;
+                reached
+            },
+        );
         let (mut x0, mut z0, mut x1, mut z1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
         for &m in &members {
             let (c, r) = ((m % self.cols) as f32, (m / self.cols) as f32);
