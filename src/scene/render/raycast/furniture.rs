@@ -1,8 +1,8 @@
 //! Furniture as primitives: each furniture cell of a plan becomes a few cuboids, cylinders and
 //! spheres, placed in the frame of the object it belongs to, each with a material.
 
+use super::cell::CellInfo;
 use super::geometry::{v3, Dir, Shape};
-use super::world::CellInfo;
 use super::{CEILING, S};
 use crate::scene::render::plan::Cell;
 

@@ -1,8 +1,8 @@
 //! Lighting: the sky, sun and room lights, distance fog, and the contact shadows near walls
 //! and furniture.
 
+use super::cell::CellInfo;
 use super::geometry::V3;
-use super::world::CellInfo;
 use super::{World, S};
 use crate::scene::render::plan::Cell;
 use crate::scene::render::textures::{mix, Rgb};

@@ -11,6 +11,7 @@
 //! first cell along the ray holding a hit holds the nearest one, so no cell is revisited and
 //! no acceleration structure is needed.
 
+mod cell;
 mod furniture;
 mod geometry;
 mod lighting;
@@ -22,10 +23,11 @@ use image::RgbImage;
 use super::plan::Cell;
 use super::textures::{mul, scale, Palette, Rgb};
 use super::CameraPose;
+use cell::CellInfo;
 use furniture::Prim;
 use geometry::{hit_shape, v3, V3};
 use surfaces::WallLook;
-use world::{CellInfo, Light};
+use world::Light;
 
 /// Cell side, metres (the scene grid).
 const S: f32 = crate::scene::GRID_SIZE;

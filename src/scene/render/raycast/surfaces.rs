@@ -1,9 +1,9 @@
 //! What surfaces look like: wall fixtures (windows, mirrors, pictures, doors) on wall faces,
 //! and the materials of furniture primitives.
 
+use super::cell::CellInfo;
 use super::furniture::{Mat, Prim};
 use super::geometry::{v3, Dir, Shape, V3};
-use super::world::CellInfo;
 use super::{World, CEILING, MAX_BOUNCES, S};
 use crate::scene::render::plan::Cell;
 use crate::scene::render::textures::{mix, scale, srgb, Rgb};
