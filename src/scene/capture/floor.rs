@@ -35,6 +35,12 @@ pub fn up_from_cameras(capture: &Capture) -> V3 {
         // OpenCV's +Y points down the image.
         camera_up -= r.column(1).into_owned();
     }
+    smallest_eigenvector(scatter, &camera_up)
+}
+
+/// The unit eigenvector of the symmetric `scatter`'s smallest eigenvalue (the direction the
+/// scattered vectors vary least along), signed to agree with `toward`.
+fn smallest_eigenvector(scatter: Matrix3<f64>, toward: &V3) -> V3 {
     let eigen = SymmetricEigen::new(scatter);
     let smallest = eigen
         .eigenvalues
@@ -42,11 +48,11 @@ pub fn up_from_cameras(capture: &Capture) -> V3 {
         .enumerate()
         .min_by(|a, b| a.1.total_cmp(b.1))
         .map_or(0, |(i, _)| i);
-    let up = eigen.eigenvectors.column(smallest).into_owned().normalize();
-    if up.dot(&camera_up) < 0.0 {
-        -up
+    let vector = eigen.eigenvectors.column(smallest).into_owned().normalize();
+    if vector.dot(toward) < 0.0 {
+        -vector
     } else {
-        up
+        vector
     }
 }
 
@@ -109,19 +115,7 @@ fn refine_up(layer: &[&V3], up: &V3) -> V3 {
         let d = **p - mean;
         s + d * d.transpose()
     });
-    let eigen = SymmetricEigen::new(scatter);
-    let smallest = eigen
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))
-        .map_or(0, |(i, _)| i);
-    let normal = eigen.eigenvectors.column(smallest).into_owned().normalize();
-    let normal = if normal.dot(up) < 0.0 {
-        -normal
-    } else {
-        normal
-    };
+    let normal = smallest_eigenvector(scatter, up);
     if normal.dot(up) > 10f64.to_radians().cos() {
         normal
     } else {
