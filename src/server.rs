@@ -35,6 +35,7 @@ use crate::jobs::{
 use crate::scene::render::{self, RenderOptions};
 use crate::scene_cache::SceneCache;
 use crate::spec::Preset;
+use crate::store::files::DataDirLock;
 use crate::store::objects::Objects;
 use crate::store::scenes::SceneSource;
 use crate::store::{Backend, DataDir, Store};
@@ -221,43 +222,16 @@ pub async fn start(config: ServeConfig) -> anyhow::Result<RunningServer> {
     start_with_runner(config, Arc::new(LibraryRunner)).await
 }
 
-/// Starts the server with another job runner (tests use runners that fail, panic or wait).
+/// Starts the server with another [`JobRunner`]: what runs each claimed job (the library's
+/// training in [`start`]).
 pub async fn start_with_runner(
     config: ServeConfig,
     runner: Arc<dyn JobRunner>,
 ) -> anyhow::Result<RunningServer> {
     let database_url = config.database_url.clone().filter(|u| !u.is_empty());
-    let (store, lock) = match &database_url {
-        None => {
-            let dir = DataDir::create(&config.data_dir)
-                .with_context(|| format!("preparing the data dir {}", config.data_dir.display()))?;
-            let lock = dir.lock()?;
-            let store = Store::open(&config.data_dir).await.with_context(|| {
-                format!(
-                    "opening the SQLite database in {}",
-                    config.data_dir.display()
-                )
-            })?;
-            (store, Some(lock))
-        }
-        Some(url) => (Store::connect(Some(url), &config.data_dir).await?, None),
-    };
-    let store = match config.object_store.as_deref().filter(|u| !u.is_empty()) {
-        Some(url) => store.with_objects(Objects::connect(url).await?),
-        None => store,
-    };
+    let (store, lock) = open_store(&config, database_url.as_deref()).await?;
     if store.backend() == Backend::Sqlite {
-        let requeued = store.requeue_interrupted_jobs().await?;
-        if requeued > 0 {
-            tracing::info!(
-                requeued,
-                "jobs interrupted by the last shutdown are back in the queue"
-            );
-        }
-        let swept = store.sweep_orphan_files().await?;
-        if swept > 0 {
-            tracing::info!(swept, "removed files no row owned");
-        }
+        recover_from_last_run(&store).await?;
     }
     let scenes = SceneCache::for_store(&store, config.scene_cache_size);
     if config.role == Role::Serve && config.demo_scene && store.scene_count().await? == 0 {
@@ -269,14 +243,7 @@ pub async fn start_with_runner(
     let cores = config.worker_settings.cores;
     let queue = JobQueue::with_rates(store.clone(), rates.clone(), (config.workers, cores));
     if config.calibrate && config.workers > 0 {
-        let presets = crate::jobs::rates::presets_to_measure(cuda_available);
-        let workers = config.workers;
-        rates.begin_calibration();
-        tokio::task::spawn_blocking(move || {
-            if let Err(e) = crate::jobs::rates::calibrate(&rates, &presets, workers, cores) {
-                tracing::warn!(error = %format!("{e:#}"), "could not measure the presets' speeds; jobs are queued without an expected time until one like them has run");
-            }
-        });
+        calibrate_presets(rates, cuda_available, config.workers, cores);
     }
     // Named by process, so a job's row says which process of many is running it.
     let worker = Worker::new(
@@ -291,11 +258,7 @@ pub async fn start_with_runner(
         Some(url) => crate::jobs::relay::start(store.clone(), queue.clone(), url.clone()),
         None => Vec::new(),
     };
-    let role = match (config.role, config.workers) {
-        (Role::Worker, _) => "worker",
-        (Role::Serve, 0) => "api",
-        (Role::Serve, _) => "serve",
-    };
+    let role = role_name(&config);
     tracing::info!(
         role,
         database = store.backend().name(),
@@ -316,21 +279,7 @@ pub async fn start_with_runner(
         scenes,
         jobs: queue,
         http_metrics: Arc::new(HttpMetrics::default()),
-        settings: Arc::new(ApiSettings {
-            api_token: config.api_token.clone().filter(|t| !t.is_empty()),
-            max_upload_bytes: config.max_upload_bytes,
-            request_timeout: config.request_timeout,
-            goal_match_max_distance: config.goal_match_max_distance,
-            static_dir: config.static_dir.clone(),
-            submit: SubmitDefaults {
-                job_threads: config.job_threads,
-                preset: config.preset,
-                cuda_available,
-            },
-            workers: config.workers,
-            role,
-            jobs_only: config.role == Role::Worker,
-        }),
+        settings: Arc::new(api_settings(&config, role, cuda_available)),
         shutdown: stopped.clone(),
         inference,
     };
@@ -355,6 +304,90 @@ pub async fn start_with_runner(
         served.context("serving HTTP")
     });
     Ok(RunningServer { addr, stop, task })
+}
+
+/// The store: SQLite in the data dir, under the data dir's lock (held while the server runs),
+/// or the shared PostgreSQL database at `database_url`; with the object store when one is given.
+async fn open_store(
+    config: &ServeConfig,
+    database_url: Option<&str>,
+) -> anyhow::Result<(Store, Option<DataDirLock>)> {
+    let (store, lock) = match database_url {
+        None => {
+            let dir = DataDir::create(&config.data_dir)
+                .with_context(|| format!("preparing the data dir {}", config.data_dir.display()))?;
+            let lock = dir.lock()?;
+            let store = Store::open(&config.data_dir).await.with_context(|| {
+                format!(
+                    "opening the SQLite database in {}",
+                    config.data_dir.display()
+                )
+            })?;
+            (store, Some(lock))
+        }
+        Some(url) => (Store::connect(Some(url), &config.data_dir).await?, None),
+    };
+    let store = match config.object_store.as_deref().filter(|u| !u.is_empty()) {
+        Some(url) => store.with_objects(Objects::connect(url).await?),
+        None => store,
+    };
+    Ok((store, lock))
+}
+
+/// A single process's store after the last one stopped: jobs it left `running` go back to the
+/// queue, and files no row owns are removed.
+async fn recover_from_last_run(store: &Store) -> anyhow::Result<()> {
+    let requeued = store.requeue_interrupted_jobs().await?;
+    if requeued > 0 {
+        tracing::info!(
+            requeued,
+            "jobs interrupted by the last shutdown are back in the queue"
+        );
+    }
+    let swept = store.sweep_orphan_files().await?;
+    if swept > 0 {
+        tracing::info!(swept, "removed files no row owned");
+    }
+    Ok(())
+}
+
+/// Measures the presets' speeds on a blocking thread, so that jobs are queued with the time
+/// they will take once it is done.
+fn calibrate_presets(rates: Arc<RateBook>, cuda_available: bool, workers: usize, cores: usize) {
+    let presets = crate::jobs::rates::presets_to_measure(cuda_available);
+    rates.begin_calibration();
+    tokio::task::spawn_blocking(move || {
+        if let Err(e) = crate::jobs::rates::calibrate(&rates, &presets, workers, cores) {
+            tracing::warn!(error = %format!("{e:#}"), "could not measure the presets' speeds; jobs are queued without an expected time until one like them has run");
+        }
+    });
+}
+
+/// What the process is, as `/metrics` and the logs say it.
+fn role_name(config: &ServeConfig) -> &'static str {
+    match (config.role, config.workers) {
+        (Role::Worker, _) => "worker",
+        (Role::Serve, 0) => "api",
+        (Role::Serve, _) => "serve",
+    }
+}
+
+fn api_settings(config: &ServeConfig, role: &'static str, cuda_available: bool) -> ApiSettings {
+    ApiSettings {
+        api_token: config.api_token.clone().filter(|t| !t.is_empty()),
+        max_upload_bytes: config.max_upload_bytes,
+        request_timeout: config.request_timeout,
+        goal_match_max_distance: config.goal_match_max_distance,
+        static_dir: config.static_dir.clone(),
+        submit: SubmitDefaults {
+            job_threads: config.job_threads,
+            preset: config.preset,
+            cuda_available,
+        },
+        workers: config.workers,
+        role,
+        jobs_only: config.role == Role::Worker,
+    }
 }
 
 /// Renders the default layout and registers it.

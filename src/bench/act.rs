@@ -630,42 +630,19 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         .iter()
         .flat_map(|&s| preprocess_view(scene.view(s), config.resolution))
         .collect();
-    let raw_body = serde_json::to_vec(&json!({
-        "checkpoint": provisioned.checkpoint,
-        "frames_raw": BASE64.encode(&raw),
-        "goal": {"goal_id": provisioned.goal},
-    }))?;
-    let mut jpegs = Vec::new();
-    let mut pngs = Vec::new();
-    for &s in &states {
-        jpegs.push(jpeg(scene.view(s))?);
-        pngs.push(crate::robot::encode_png(scene.view(s))?);
-    }
-    let bodies = Arc::new(Bodies {
-        checkpoint: provisioned.checkpoint.clone(),
-        goal: provisioned.goal.clone(),
-        raw: Bytes::from(raw_body),
-        jpegs,
-        pngs,
-        serial: AtomicU64::new(0),
-    });
+    let bodies = Arc::new(Bodies::new(&provisioned, &scene, &states, &raw)?);
 
     let load_before = load_average();
     let dir = data
         .path()
         .join("checkpoints")
         .join(&provisioned.checkpoint);
-    let raw_forward = |batches: Vec<usize>, seconds: f64| {
-        let (dir, raw) = (dir.clone(), raw.clone());
-        let (threads, precision, device) = (config.threads, config.precision, config.device);
-        async move {
-            let device = device.resolve()?;
-            let precision = precision.resolve(device);
-            tokio::task::spawn_blocking(move || {
-                time_forward(&dir, threads, precision, device, &batches, &raw, seconds)
-            })
-            .await?
-        }
+    let raw_forward = RawForward {
+        dir: dir.clone(),
+        raw,
+        threads: config.threads,
+        precision: config.precision,
+        device: config.device,
     };
     let mut batches: Vec<usize> = config
         .clients
@@ -674,50 +651,10 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         .collect();
     batches.sort_unstable();
     batches.dedup();
-    let forward = raw_forward(batches, config.seconds).await?;
-
-    let mut rows = Vec::new();
-    for workload in [
-        Workload::Raw,
-        Workload::JpegCold,
-        Workload::JpegSliding,
-        Workload::PngSliding,
-    ] {
-        for &clients in &config.clients {
-            let batch = clients.clamp(1, config.max_batch);
-            // Timed again right before the point: other processes' load drifts within a run,
-            // and the ratio should compare like with like.
-            let raw_rate = raw_forward(vec![batch], (config.seconds / 3.0).max(0.5)).await?[0].1;
-            let before = batch_counters(&http, &url).await?;
-            let point = load(&http, &url, &bodies, workload, clients, config.seconds).await?;
-            let after = batch_counters(&http, &url).await?;
-            rows.push(ActBenchRow {
-                workload,
-                clients,
-                requests: point.latencies.len(),
-                errors: point.errors,
-                p50_ms: percentile(&point.latencies, 0.5),
-                p99_ms: percentile(&point.latencies, 0.99),
-                requests_per_second: point.latencies.len() as f64 / point.seconds,
-                mean_batch: (after.1 - before.1) / (after.0 - before.0).max(1.0),
-                raw_forward_per_second: raw_rate,
-            });
-        }
-    }
+    let forward = raw_forward.time(batches, config.seconds).await?;
+    let rows = measure_workloads(config, &http, &url, &bodies, &raw_forward).await?;
     running.shutdown().await?;
-    let served = config.precision.resolve(config.device.resolve()?);
-    let agreement = if served == Precision::F32 {
-        None
-    } else {
-        let (dir, scene, device) = (dir.clone(), scene.clone(), config.device.resolve()?);
-        let resolution = config.resolution;
-        Some(
-            tokio::task::spawn_blocking(move || {
-                precision_agreement(&dir, served, device, &scene, resolution)
-            })
-            .await??,
-        )
-    };
+    let agreement = served_precision_agreement(config, &dir, &scene).await?;
     let decoding = {
         let (dir, scene) = (dir.clone(), scene.clone());
         let resolution = config.resolution;
@@ -743,6 +680,127 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         forward,
         rows,
     })
+}
+
+impl Bodies {
+    /// The bodies of requests for `provisioned`'s checkpoint and goal with the views of
+    /// `states` (oldest first), `raw` being them preprocessed.
+    fn new(
+        provisioned: &Provisioned,
+        scene: &Scene,
+        states: &[usize],
+        raw: &[u8],
+    ) -> anyhow::Result<Bodies> {
+        let raw_body = serde_json::to_vec(&json!({
+            "checkpoint": provisioned.checkpoint,
+            "frames_raw": BASE64.encode(raw),
+            "goal": {"goal_id": provisioned.goal},
+        }))?;
+        let mut jpegs = Vec::new();
+        let mut pngs = Vec::new();
+        for &s in states {
+            jpegs.push(jpeg(scene.view(s))?);
+            pngs.push(crate::robot::encode_png(scene.view(s))?);
+        }
+        Ok(Bodies {
+            checkpoint: provisioned.checkpoint.clone(),
+            goal: provisioned.goal.clone(),
+            raw: Bytes::from(raw_body),
+            jpegs,
+            pngs,
+            serial: AtomicU64::new(0),
+        })
+    }
+}
+
+/// The served checkpoint's batched forward on raw frames, timed apart from the server.
+struct RawForward {
+    dir: std::path::PathBuf,
+    raw: Vec<u8>,
+    threads: Option<usize>,
+    precision: PrecisionChoice,
+    device: DeviceChoice,
+}
+
+impl RawForward {
+    /// (batch, samples/s, ms per batch) at each of `batches`, each timed for `seconds`.
+    async fn time(
+        &self,
+        batches: Vec<usize>,
+        seconds: f64,
+    ) -> anyhow::Result<Vec<(usize, f64, f64)>> {
+        let (dir, raw) = (self.dir.clone(), self.raw.clone());
+        let (threads, precision, device) = (self.threads, self.precision, self.device);
+        let device = device.resolve()?;
+        let precision = precision.resolve(device);
+        tokio::task::spawn_blocking(move || {
+            time_forward(&dir, threads, precision, device, &batches, &raw, seconds)
+        })
+        .await?
+    }
+}
+
+/// One row per workload and client count: the closed-loop clients' latency and throughput,
+/// the server's mean batch, and the raw forward at that batch timed right before.
+async fn measure_workloads(
+    config: &ActBenchConfig,
+    http: &reqwest::Client,
+    url: &str,
+    bodies: &Arc<Bodies>,
+    raw_forward: &RawForward,
+) -> anyhow::Result<Vec<ActBenchRow>> {
+    let mut rows = Vec::new();
+    for workload in [
+        Workload::Raw,
+        Workload::JpegCold,
+        Workload::JpegSliding,
+        Workload::PngSliding,
+    ] {
+        for &clients in &config.clients {
+            let batch = clients.clamp(1, config.max_batch);
+            // Timed again right before the point: other processes' load drifts within a run,
+            // and the ratio should compare like with like.
+            let raw_rate = raw_forward
+                .time(vec![batch], (config.seconds / 3.0).max(0.5))
+                .await?[0]
+                .1;
+            let before = batch_counters(http, url).await?;
+            let point = load(http, url, bodies, workload, clients, config.seconds).await?;
+            let after = batch_counters(http, url).await?;
+            rows.push(ActBenchRow {
+                workload,
+                clients,
+                requests: point.latencies.len(),
+                errors: point.errors,
+                p50_ms: percentile(&point.latencies, 0.5),
+                p99_ms: percentile(&point.latencies, 0.99),
+                requests_per_second: point.latencies.len() as f64 / point.seconds,
+                mean_batch: (after.1 - before.1) / (after.0 - before.0).max(1.0),
+                raw_forward_per_second: raw_rate,
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// How far the served precision's policy is from f32's (`None` when it serves f32).
+async fn served_precision_agreement(
+    config: &ActBenchConfig,
+    dir: &std::path::Path,
+    scene: &Arc<Scene>,
+) -> anyhow::Result<Option<Agreement>> {
+    let served = config.precision.resolve(config.device.resolve()?);
+    if served == Precision::F32 {
+        return Ok(None);
+    }
+    let (dir, scene, device) = (dir.to_path_buf(), scene.clone(), config.device.resolve()?);
+    let resolution = config.resolution;
+    Ok(Some(
+        tokio::task::spawn_blocking(move || {
+            precision_agreement(&dir, served, device, &scene, resolution)
+        })
+        .await??,
+    ))
 }
 
 /// The server's (forward passes, requests in them) so far, from `/metrics`.

@@ -69,6 +69,23 @@ pub(super) struct Plan {
     pub(super) teacher_weights: Option<PathBuf>,
 }
 
+/// Where a run starts, read from its `init` checkpoint and its own unfinished one.
+struct Origin {
+    kind: JobKind,
+    start: Start,
+    /// The rooms of the trained checkpoint a fine-tune starts from, also when it resumes.
+    init_known: Option<Vec<SceneRecord>>,
+    /// That checkpoint's weights, which may teach the rehearsal agents.
+    init_weights: Option<PathBuf>,
+}
+
+/// How the job's agents divide: the auxiliary ones chase drawn goals, the rehearsal ones the
+/// rehearsed rooms' goals.
+struct AgentSplit {
+    auxiliary: usize,
+    rehearsal: usize,
+}
+
 impl Plan {
     pub(super) fn new(
         rooms: &[Room],
@@ -79,100 +96,30 @@ impl Plan {
         out: &Path,
         progress: &mut dyn Progress,
     ) -> anyhow::Result<Plan> {
-        config.validate().map_err(anyhow::Error::msg)?;
-        if rooms.iter().all(|room| room.goals.is_empty()) {
-            bail!("training needs at least one goal");
-        }
-        // `held_out_goals` in the config names states of a one-room job's room.
-        let held_out = &config.goals.held_out_goals;
-        let mut rooms = rooms.to_vec();
-        if let ([room], false) = (rooms.as_mut_slice(), held_out.is_empty()) {
-            if let Some(&bad) = held_out.iter().find(|&&g| g >= room.scene.len()) {
-                bail!(
-                    "config key 'held_out_goals' names state {bad}, but the scene has {} states",
-                    room.scene.len()
-                );
-            }
-            for &state in held_out {
-                if !room.held_out_goals.contains(&state) {
-                    room.held_out_goals.push(state);
-                }
-            }
-        } else if !held_out.is_empty() {
-            bail!("config key 'held_out_goals' names states of one scene: with several rooms, give each room its held-out goals");
-        }
-        let init_checkpoint = init.map(Checkpoint::open).transpose()?;
-        let kind = match (method, &init_checkpoint) {
-            (Method::Baseline, _) => JobKind::Baseline,
-            (Method::Hausr, Some(c)) if c.meta.kind != JobKind::Pretrain => JobKind::Finetune,
-            (Method::Hausr, _) => JobKind::Train,
-        };
-        let resume = Checkpoint::open_if_present(out)?
-            .filter(|c| c.meta.kind == kind && !c.meta.is_finished());
-        // The rooms of the trained checkpoint a fine-tune starts from, also when it resumes.
-        let init_trained = init_checkpoint
-            .as_ref()
-            .filter(|c| c.meta.kind != JobKind::Pretrain);
-        let init_known = init_trained.map(|c| known_rooms(&c.meta));
-        let init_weights = init_trained.map(Checkpoint::weights_path);
-        let start = match (resume, init_checkpoint) {
-            (Some(own), _) => Start::Resume(own),
-            (None, Some(c)) if c.meta.kind == JobKind::Pretrain => Start::Pretrained(c),
-            (None, Some(c)) => Start::Trained(c),
-            (None, None) => Start::Fresh,
-        };
+        let rooms = checked_rooms(rooms, config)?;
+        let Origin {
+            kind,
+            start,
+            init_known,
+            init_weights,
+        } = Origin::read(method, init, out)?;
         let trained_meta = match &start {
             Start::Resume(c) | Start::Trained(c) => Some(&c.meta),
             _ => None,
         };
         let house = House::new(&rooms, rehearsal, trained_meta)?;
         let scene = house.scene.clone();
-        let (mut lineage_goals, inherited) = match &start {
-            Start::Resume(c) | Start::Trained(c) => {
-                check_compatible(&c.meta, config)?;
-                (c.meta.goals.clone(), Some(c.meta.clone()))
-            }
-            Start::Pretrained(c) => {
-                check_representation_compatible(&c.meta, config, &scene)?;
-                (Vec::new(), None)
-            }
-            Start::Fresh => (Vec::new(), None),
-        };
+        let (lineage_goals, inherited) = lineage(&start, config, &scene)?;
         let parent = match &start {
             Start::Resume(c) => c.meta.parent.clone(),
             _ => init.map(|p| p.display().to_string()),
         };
         let goals = house.goals(false);
         let rehearsal_goals = house.goals(true);
-        for &goal in &goals {
-            if !lineage_goals.contains(&goal) {
-                lineage_goals.push(goal);
-            }
-        }
-        let held_out = house.held_out();
+        let lineage_goals = with_goals(lineage_goals, &goals);
         let new_branches = new_branches(&house, init_known.as_deref());
-        // With the layers the known rooms use frozen, rehearsing them would change nothing.
-        let frozen = !new_branches.is_empty() && config.rooms.shared_layers_rate == 0.0;
-        // The cap keeps an agent per goal of the job's rooms; the rehearsed rooms, whose
-        // agents are a share, count as one goal.
-        let rehearsing = usize::from(!rehearsal_goals.is_empty());
-        let auxiliary_agents = config.auxiliary_agents(goals.len() + rehearsing);
-        let job_agents = config.run.agents - auxiliary_agents;
-        // At least one agent each for the new rooms and the rehearsed ones, when there are two.
-        let share = config.rooms.rehearsal_share;
-        let rehearsal_agents =
-            if rehearsal_goals.is_empty() || job_agents < 2 || share == 0.0 || frozen {
-                0
-            } else {
-                ((job_agents as f64 * share).round() as usize).clamp(1, job_agents - 1)
-            };
-        let auxiliary_pool: Vec<usize> = (0..scene.len())
-            .filter(|&g| !house.rooms[house.room_of(g)].rehearsed)
-            .filter(|g| !held_out.contains(g) && !scene.start_states(*g).is_empty())
-            .collect();
-        if auxiliary_agents > 0 && auxiliary_pool.is_empty() {
-            bail!("every reachable state is held out: no auxiliary goals are left to draw");
-        }
+        let agents = AgentSplit::new(config, &goals, &rehearsal_goals, &new_branches);
+        let auxiliary_pool = auxiliary_pool(&house, agents.auxiliary)?;
         let device = config.run.device.resolve()?;
         let learners = if device == Device::Cpu {
             config.cores().clamp(1, config.run.agents)
@@ -180,21 +127,9 @@ impl Plan {
             1
         };
         let frames = SceneFrames::new(&scene, config.run.resolution);
-        // A fine-tune into new rooms first adapts φ and ω to their views, once, before the
-        // learners copy the networks.
-        let start = match start {
-            Start::Trained(c) if house.new_rooms().next().is_some() => Start::Trained(
-                super::adapt::adapt(&c, &house, &frames, config, out, progress)?,
-            ),
-            start => start,
-        };
-        let adapted = house.new_rooms().next().is_some();
-        let adaptation = match &start {
-            Start::Trained(c) if adapted => adaptation_metrics(&c.meta),
-            Start::Resume(c) => adaptation_metrics(&c.meta),
-            _ => BTreeMap::new(),
-        };
-        let distils = rehearsal_agents > 0 && config.rooms.rehearsal_distillation > 0.0;
+        let (start, adaptation) =
+            adapt_to_new_rooms(start, &house, &frames, config, out, progress)?;
+        let distils = agents.rehearsal > 0 && config.rooms.rehearsal_distillation > 0.0;
         Ok(Plan {
             adaptation,
             new_branches,
@@ -210,8 +145,8 @@ impl Plan {
             start,
             parent,
             lineage_goals,
-            auxiliary_agents,
-            rehearsal_agents,
+            auxiliary_agents: agents.auxiliary,
+            rehearsal_agents: agents.rehearsal,
             auxiliary_pool,
             device,
             learners,
@@ -362,6 +297,164 @@ impl Plan {
             Vec::new()
         }
     }
+}
+
+/// The job's rooms, checked, with the config's `held_out_goals` (states of a one-room job's
+/// room) added to its room's.
+fn checked_rooms(rooms: &[Room], config: &JobConfig) -> anyhow::Result<Vec<Room>> {
+    config.validate().map_err(anyhow::Error::msg)?;
+    if rooms.iter().all(|room| room.goals.is_empty()) {
+        bail!("training needs at least one goal");
+    }
+    let held_out = &config.goals.held_out_goals;
+    let mut rooms = rooms.to_vec();
+    if let ([room], false) = (rooms.as_mut_slice(), held_out.is_empty()) {
+        if let Some(&bad) = held_out.iter().find(|&&g| g >= room.scene.len()) {
+            bail!(
+                "config key 'held_out_goals' names state {bad}, but the scene has {} states",
+                room.scene.len()
+            );
+        }
+        for &state in held_out {
+            if !room.held_out_goals.contains(&state) {
+                room.held_out_goals.push(state);
+            }
+        }
+    } else if !held_out.is_empty() {
+        bail!("config key 'held_out_goals' names states of one scene: with several rooms, give each room its held-out goals");
+    }
+    Ok(rooms)
+}
+
+impl Origin {
+    /// The job's kind and start: its own unfinished checkpoint in `out` when there is one of
+    /// that kind, else the `init` checkpoint, else fresh weights.
+    fn read(method: Method, init: Option<&Path>, out: &Path) -> anyhow::Result<Origin> {
+        let init_checkpoint = init.map(Checkpoint::open).transpose()?;
+        let kind = match (method, &init_checkpoint) {
+            (Method::Baseline, _) => JobKind::Baseline,
+            (Method::Hausr, Some(c)) if c.meta.kind != JobKind::Pretrain => JobKind::Finetune,
+            (Method::Hausr, _) => JobKind::Train,
+        };
+        let resume = Checkpoint::open_if_present(out)?
+            .filter(|c| c.meta.kind == kind && !c.meta.is_finished());
+        let init_trained = init_checkpoint
+            .as_ref()
+            .filter(|c| c.meta.kind != JobKind::Pretrain);
+        let init_known = init_trained.map(|c| known_rooms(&c.meta));
+        let init_weights = init_trained.map(Checkpoint::weights_path);
+        let start = match (resume, init_checkpoint) {
+            (Some(own), _) => Start::Resume(own),
+            (None, Some(c)) if c.meta.kind == JobKind::Pretrain => Start::Pretrained(c),
+            (None, Some(c)) => Start::Trained(c),
+            (None, None) => Start::Fresh,
+        };
+        Ok(Origin {
+            kind,
+            start,
+            init_known,
+            init_weights,
+        })
+    }
+}
+
+/// The goals of the lineage the run continues and the metadata it inherits, once the start's
+/// networks are checked against the job's.
+fn lineage(
+    start: &Start,
+    config: &JobConfig,
+    scene: &Scene,
+) -> anyhow::Result<(Vec<usize>, Option<CheckpointMeta>)> {
+    Ok(match start {
+        Start::Resume(c) | Start::Trained(c) => {
+            check_compatible(&c.meta, config)?;
+            (c.meta.goals.clone(), Some(c.meta.clone()))
+        }
+        Start::Pretrained(c) => {
+            check_representation_compatible(&c.meta, config, scene)?;
+            (Vec::new(), None)
+        }
+        Start::Fresh => (Vec::new(), None),
+    })
+}
+
+/// `lineage` with the job's goals it lacks added at its end.
+fn with_goals(mut lineage: Vec<usize>, goals: &[usize]) -> Vec<usize> {
+    for &goal in goals {
+        if !lineage.contains(&goal) {
+            lineage.push(goal);
+        }
+    }
+    lineage
+}
+
+impl AgentSplit {
+    fn new(
+        config: &JobConfig,
+        goals: &[usize],
+        rehearsal_goals: &[usize],
+        new_branches: &[String],
+    ) -> AgentSplit {
+        // With the layers the known rooms use frozen, rehearsing them would change nothing.
+        let frozen = !new_branches.is_empty() && config.rooms.shared_layers_rate == 0.0;
+        // The cap keeps an agent per goal of the job's rooms; the rehearsed rooms, whose
+        // agents are a share, count as one goal.
+        let rehearsing = usize::from(!rehearsal_goals.is_empty());
+        let auxiliary = config.auxiliary_agents(goals.len() + rehearsing);
+        let job_agents = config.run.agents - auxiliary;
+        // At least one agent each for the new rooms and the rehearsed ones, when there are two.
+        let share = config.rooms.rehearsal_share;
+        let rehearsal = if rehearsal_goals.is_empty() || job_agents < 2 || share == 0.0 || frozen {
+            0
+        } else {
+            ((job_agents as f64 * share).round() as usize).clamp(1, job_agents - 1)
+        };
+        AgentSplit {
+            auxiliary,
+            rehearsal,
+        }
+    }
+}
+
+/// The states auxiliary agents may draw as goals: reachable ones, neither held out nor in a
+/// rehearsed room.
+fn auxiliary_pool(house: &House, auxiliary_agents: usize) -> anyhow::Result<Vec<usize>> {
+    let held_out = house.held_out();
+    let scene = &house.scene;
+    let pool: Vec<usize> = (0..scene.len())
+        .filter(|&g| !house.rooms[house.room_of(g)].rehearsed)
+        .filter(|g| !held_out.contains(g) && !scene.start_states(*g).is_empty())
+        .collect();
+    if auxiliary_agents > 0 && pool.is_empty() {
+        bail!("every reachable state is held out: no auxiliary goals are left to draw");
+    }
+    Ok(pool)
+}
+
+/// A fine-tune into new rooms first adapts φ and ω to their views, once, before the learners
+/// copy the networks; the start it then goes on from, and what adapting measured (also kept
+/// when the job resumes).
+fn adapt_to_new_rooms(
+    start: Start,
+    house: &House,
+    frames: &SceneFrames,
+    config: &JobConfig,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<(Start, BTreeMap<String, f64>)> {
+    let adapted = house.new_rooms().next().is_some();
+    let start = match start {
+        Start::Trained(c) if adapted => Start::Trained(super::adapt::adapt(
+            &c, house, frames, config, out, progress,
+        )?),
+        start => start,
+    };
+    let adaptation = match &start {
+        Start::Trained(c) if adapted => adaptation_metrics(&c.meta),
+        Start::Resume(c) => adaptation_metrics(&c.meta),
+        _ => BTreeMap::new(),
+    };
+    Ok((start, adaptation))
 }
 
 /// Variable-name prefixes of the branches of the house's rooms that a trained checkpoint

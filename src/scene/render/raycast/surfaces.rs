@@ -6,9 +6,81 @@ use super::furniture::{Mat, Prim};
 use super::geometry::{v3, Dir, Shape, V3};
 use super::{World, CEILING, MAX_BOUNCES, S};
 use crate::scene::render::plan::Cell;
-use crate::scene::render::textures::{mix, scale, srgb, Rgb};
+use crate::scene::render::textures::{mix, scale, srgb, Palette, Rgb};
+
+/// Where a ray meets a wall face, in the face's own coordinates.
+struct WallSpot<'a> {
+    /// The wall cell.
+    info: &'a CellInfo,
+    /// The room in front of the wall, whose style it takes.
+    zone: u32,
+    /// Whether the face runs along z (it faces ±x).
+    along_z: bool,
+    /// Across the face (x or z, metres) and up it.
+    u: f32,
+    v: f32,
+    /// Which of the four faces: +x, −x, +z, −z.
+    face: i32,
+    /// Where the fixture's group starts and ends across the face.
+    g0: f32,
+    g1: f32,
+}
+
+impl<'a> WallSpot<'a> {
+    fn new(world: &'a World, wall: usize, front: usize, p: V3, n: V3) -> WallSpot<'a> {
+        let info = world.info(wall);
+        let zone = world.info(front).zone;
+        let along_z = n.x != 0.0;
+        let (u, face) = if along_z {
+            (p.z, if n.x > 0.0 { 0 } else { 1 })
+        } else {
+            (p.x, if n.z > 0.0 { 2 } else { 3 })
+        };
+        let (g0, g1) = if along_z {
+            (info.group[1], info.group[3])
+        } else {
+            (info.group[0], info.group[2])
+        };
+        WallSpot {
+            info,
+            zone,
+            along_z,
+            u,
+            v: p.y,
+            face,
+            g0,
+            g1,
+        }
+    }
+
+    /// The room's plain wall here.
+    fn plain(&self, pal: &Palette) -> Rgb {
+        pal.wall(self.zone, self.u, self.v, self.face)
+    }
+
+    /// Whether the spot is on the frame (`Some(true)`) or inside (`Some(false)`) of a framed
+    /// rectangle `[u0, u1] × [v0, v1]` with a border `border` wide, or outside it (`None`).
+    fn framed(&self, u0: f32, u1: f32, v0: f32, v1: f32, border: f32) -> Option<bool> {
+        let (u, v) = (self.u, self.v);
+        if u < u0 || u > u1 || v < v0 || v > v1 {
+            None
+        } else {
+            Some(u < u0 + border || u > u1 - border || v < v0 + border || v > v1 - border)
+        }
+    }
+}
+
+/// What a wall fixture shows at a spot.
+enum FixtureLook {
+    /// A colour lit like the wall's.
+    Lit(Rgb),
+    /// A colour already lit: the view out of a window or in a mirror.
+    Final(Rgb),
+}
 
 impl World {
+    /// How wall `wall` looks where a ray from cell `front` meets it at `p` (face normal `n`,
+    /// ray direction `d`): its fixture, or the room's wall, and the shadow gathered there.
     #[allow(clippy::too_many_arguments)]
     pub(super) fn wall_surface(
         &self,
@@ -20,17 +92,24 @@ impl World {
         bounce: u32,
         dist: f32,
     ) -> WallLook {
-        let pal = &self.palette;
-        let info = self.info(wall);
-        let zone = self.info(front).zone;
-        let along_z = n.x != 0.0;
-        let (u, face) = if along_z {
-            (p.z, if n.x > 0.0 { 0 } else { 1 })
-        } else {
-            (p.x, if n.z > 0.0 { 2 } else { 3 })
+        let spot = WallSpot::new(self, wall, front, p, n);
+        let ao = self.wall_occlusion(&spot, front);
+        let look = match spot.info.kind {
+            Cell::Window => self.window_look(&spot, d, dist),
+            Cell::Mirror => self.mirror_look(&spot, p, n, d, bounce, dist),
+            Cell::Picture => FixtureLook::Lit(self.picture_colour(&spot)),
+            Cell::Door => FixtureLook::Lit(self.door_colour(&spot)),
+            _ => FixtureLook::Lit(spot.plain(&self.palette)),
         };
-        let v = p.y;
-        // Concave corners and the floor and ceiling edges gather shadow.
+        match look {
+            FixtureLook::Lit(colour) => WallLook::Lit(colour, ao),
+            FixtureLook::Final(colour) => WallLook::Final(colour),
+        }
+    }
+
+    /// Concave corners and the floor and ceiling edges gather shadow.
+    fn wall_occlusion(&self, spot: &WallSpot, front: usize) -> f32 {
+        let (u, v, along_z) = (spot.u, spot.v, spot.along_z);
         let (fc, fr) = ((front % self.cols) as i64, (front / self.cols) as i64);
         let mut ao =
             (1.0 - 0.38 * (-v / 0.12).exp()) * (1.0 - 0.25 * (-(CEILING - v) / 0.12).exp());
@@ -50,104 +129,114 @@ impl World {
         if hi.is_wall() {
             ao *= 1.0 - 0.35 * (-(cell_u0 + S - u) / 0.1).exp();
         }
-        let (g0, g1) = if along_z {
-            (info.group[1], info.group[3])
-        } else {
-            (info.group[0], info.group[2])
-        };
-        let plain = || pal.wall(zone, u, v, face);
-        let framed = |u0: f32, u1: f32, v0: f32, v1: f32, border: f32| -> Option<bool> {
-            if u < u0 || u > u1 || v < v0 || v > v1 {
-                None
-            } else {
-                Some(u < u0 + border || u > u1 - border || v < v0 + border || v > v1 - border)
-            }
-        };
-        let colour = match info.kind {
-            Cell::Window => {
-                let (u0, u1) = (g0 + 0.07, g1 - 0.07);
-                match framed(u0, u1, 0.9, 2.15, 0.05) {
-                    Some(true) => pal.room(zone).ceiling,
-                    Some(false) => {
-                        let rel = u - g0;
-                        let mullion = (rel - S * (rel / S).round()).abs() < 0.015
-                            && rel > 0.1
-                            && rel < g1 - g0 - 0.1;
-                        if mullion || (v - 1.75).abs() < 0.015 {
-                            pal.room(zone).ceiling
-                        } else {
-                            let dl = d.len();
-                            let view = [d.x / dl, d.y / dl, d.z / dl];
-                            let sky = pal.outside(view);
-                            return WallLook::Final(self.fog(scale(sky, 0.95), dist));
-                        }
-                    }
-                    None if v > 0.84 && v < 0.9 && u > u0 - 0.04 && u < u1 + 0.04 => {
-                        scale(pal.room(zone).trim, 1.3)
-                    }
-                    None => plain(),
+        ao
+    }
+
+    /// A window: frame, mullions and transom in the ceiling's colour, a sill below, and the
+    /// outside through the glass.
+    fn window_look(&self, spot: &WallSpot, d: V3, dist: f32) -> FixtureLook {
+        let pal = &self.palette;
+        let (zone, u, v, g0, g1) = (spot.zone, spot.u, spot.v, spot.g0, spot.g1);
+        let (u0, u1) = (g0 + 0.07, g1 - 0.07);
+        FixtureLook::Lit(match spot.framed(u0, u1, 0.9, 2.15, 0.05) {
+            Some(true) => pal.room(zone).ceiling,
+            Some(false) => {
+                let rel = u - g0;
+                let mullion =
+                    (rel - S * (rel / S).round()).abs() < 0.015 && rel > 0.1 && rel < g1 - g0 - 0.1;
+                if mullion || (v - 1.75).abs() < 0.015 {
+                    pal.room(zone).ceiling
+                } else {
+                    let dl = d.len();
+                    let view = [d.x / dl, d.y / dl, d.z / dl];
+                    let sky = pal.outside(view);
+                    return FixtureLook::Final(self.fog(scale(sky, 0.95), dist));
                 }
             }
-            Cell::Mirror => match framed(g0 + 0.06, g1 - 0.06, 0.95, 1.95, 0.035) {
-                Some(true) => scale(pal.woods[2], 0.8),
-                Some(false) => {
-                    if bounce >= MAX_BOUNCES {
-                        scale(pal.metal, 0.5)
-                    } else {
-                        let reflected = d.sub(n.mul(2.0 * d.dot(n)));
-                        let origin = p.add(n.mul(1e-3));
-                        let seen = self.trace(origin, reflected, bounce + 1, dist);
-                        return WallLook::Final(mix(
-                            scale(seen, 0.88),
-                            self.fog(pal.metal, dist),
-                            0.08,
-                        ));
-                    }
-                }
-                None => plain(),
-            },
-            Cell::Picture => match framed(g0 + 0.09, g1 - 0.09, 1.15, 1.72, 0.03) {
-                Some(true) => scale(pal.woods[(info.group_id % 3) as usize], 0.7),
-                Some(false) => {
-                    let s = (u - g0 - 0.12) / (g1 - g0 - 0.24);
-                    let t = (v - 1.18) / 0.51;
-                    let id = info.group_id.wrapping_mul(2 + face as u32);
-                    // Flip on the faces where u runs right to left for someone facing the
-                    // wall, so pictures are never mirrored.
-                    pal.art(id, if face == 1 || face == 2 { 1.0 - s } else { s }, t)
-                }
-                None => plain(),
-            },
-            Cell::Door => {
-                let (u0, u1) = (g0 + 0.05, g1 - 0.05);
-                match framed(u0, u1, -1.0, 2.08, 0.06) {
-                    Some(true) => pal.room(zone).skirting,
-                    Some(false) => {
-                        let leaf = pal.wood(1, v, u, info.group_id);
-                        let (pu0, pu1) = (u0 + 0.14, u1 - 0.14);
-                        let in_panel = |v0: f32, v1: f32| u > pu0 && u < pu1 && v > v0 && v < v1;
-                        let edge = |v0: f32, v1: f32| {
-                            in_panel(v0, v1)
-                                && (u < pu0 + 0.02
-                                    || u > pu1 - 0.02
-                                    || v < v0 + 0.02
-                                    || v > v1 - 0.02)
-                        };
-                        let (ku, kv) = (u1 - 0.16, 1.0);
-                        if (u - ku) * (u - ku) + (v - kv) * (v - kv) < 0.03 * 0.03 {
-                            pal.metal
-                        } else if edge(0.2, 0.95) || edge(1.15, 1.9) {
-                            scale(leaf, 0.6)
-                        } else {
-                            leaf
-                        }
-                    }
-                    None => plain(),
+            None if v > 0.84 && v < 0.9 && u > u0 - 0.04 && u < u1 + 0.04 => {
+                scale(pal.room(zone).trim, 1.3)
+            }
+            None => spot.plain(pal),
+        })
+    }
+
+    /// A mirror in a wooden frame: the ray traced on, reflected, until the bounces run out.
+    fn mirror_look(
+        &self,
+        spot: &WallSpot,
+        p: V3,
+        n: V3,
+        d: V3,
+        bounce: u32,
+        dist: f32,
+    ) -> FixtureLook {
+        let pal = &self.palette;
+        let (g0, g1) = (spot.g0, spot.g1);
+        FixtureLook::Lit(match spot.framed(g0 + 0.06, g1 - 0.06, 0.95, 1.95, 0.035) {
+            Some(true) => scale(pal.woods[2], 0.8),
+            Some(false) => {
+                if bounce >= MAX_BOUNCES {
+                    scale(pal.metal, 0.5)
+                } else {
+                    let reflected = d.sub(n.mul(2.0 * d.dot(n)));
+                    let origin = p.add(n.mul(1e-3));
+                    let seen = self.trace(origin, reflected, bounce + 1, dist);
+                    return FixtureLook::Final(mix(
+                        scale(seen, 0.88),
+                        self.fog(pal.metal, dist),
+                        0.08,
+                    ));
                 }
             }
-            _ => plain(),
-        };
-        WallLook::Lit(colour, ao)
+            None => spot.plain(pal),
+        })
+    }
+
+    /// A framed picture, its art drawn from the group's id.
+    fn picture_colour(&self, spot: &WallSpot) -> Rgb {
+        let pal = &self.palette;
+        let (u, v, face, g0, g1) = (spot.u, spot.v, spot.face, spot.g0, spot.g1);
+        let group_id = spot.info.group_id;
+        match spot.framed(g0 + 0.09, g1 - 0.09, 1.15, 1.72, 0.03) {
+            Some(true) => scale(pal.woods[(group_id % 3) as usize], 0.7),
+            Some(false) => {
+                let s = (u - g0 - 0.12) / (g1 - g0 - 0.24);
+                let t = (v - 1.18) / 0.51;
+                let id = group_id.wrapping_mul(2 + face as u32);
+                // Flip on the faces where u runs right to left for someone facing the
+                // wall, so pictures are never mirrored.
+                pal.art(id, if face == 1 || face == 2 { 1.0 - s } else { s }, t)
+            }
+            None => spot.plain(pal),
+        }
+    }
+
+    /// A wooden door in its frame: two sunk panels and a round handle.
+    fn door_colour(&self, spot: &WallSpot) -> Rgb {
+        let pal = &self.palette;
+        let (zone, u, v, g0, g1) = (spot.zone, spot.u, spot.v, spot.g0, spot.g1);
+        let (u0, u1) = (g0 + 0.05, g1 - 0.05);
+        match spot.framed(u0, u1, -1.0, 2.08, 0.06) {
+            Some(true) => pal.room(zone).skirting,
+            Some(false) => {
+                let leaf = pal.wood(1, v, u, spot.info.group_id);
+                let (pu0, pu1) = (u0 + 0.14, u1 - 0.14);
+                let in_panel = |v0: f32, v1: f32| u > pu0 && u < pu1 && v > v0 && v < v1;
+                let edge = |v0: f32, v1: f32| {
+                    in_panel(v0, v1)
+                        && (u < pu0 + 0.02 || u > pu1 - 0.02 || v < v0 + 0.02 || v > v1 - 0.02)
+                };
+                let (ku, kv) = (u1 - 0.16, 1.0);
+                if (u - ku) * (u - ku) + (v - kv) * (v - kv) < 0.03 * 0.03 {
+                    pal.metal
+                } else if edge(0.2, 0.95) || edge(1.15, 1.9) {
+                    scale(leaf, 0.6)
+                } else {
+                    leaf
+                }
+            }
+            None => spot.plain(pal),
+        }
     }
 
     /// A primitive's colour at a point, and whether it glows.
