@@ -70,5 +70,6 @@ $(MOTO_SERVER): $(TORCH_LIB)
 fmt:
 	cargo fmt --check
 
+# Release, as the tests build: the debug profile would build every dependency again.
 clippy:
-	cargo clippy --all-targets -- -D warnings
+	cargo clippy --release --all-targets -- -D warnings
