@@ -119,20 +119,7 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         goals.exact_trained.len() + goals.exact_unseen.len()
     );
     let (captured, exact) = capture::rooms(&room, &goals);
-    let house: Vec<train::Room> = (0..args.house_rooms as u64)
-        .map(|k| {
-            let seed = args.first_house_seed + k;
-            let options = render::RenderOptions {
-                seed,
-                width: args.width,
-                height: args.height,
-                ..Default::default()
-            };
-            let scene = std::sync::Arc::new(render::generate_random(args.cells.clone(), &options)?);
-            let (goals, _) = transfer::room_goals(&scene, args.goals, 0);
-            Ok(train::Room::new(format!("random-{seed}"), scene, goals))
-        })
-        .collect::<anyhow::Result<_>>()?;
+    let house = house_rooms(&args)?;
     let pretrain_steps = args.learn.job_config(JobKind::Pretrain, None)?.run.steps;
     let mut eval_config = config.clone();
     eval_config.evaluation.episodes = args.learn.episodes.unwrap_or(100);
@@ -198,6 +185,24 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         std::fs::write(path, serde_json::to_string_pretty(&out)?)?;
     }
     Ok(())
+}
+
+/// The generated rooms the fine-tuned runs first train over.
+fn house_rooms(args: &CaptureBenchArgs) -> anyhow::Result<Vec<train::Room>> {
+    (0..args.house_rooms as u64)
+        .map(|k| {
+            let seed = args.first_house_seed + k;
+            let options = render::RenderOptions {
+                seed,
+                width: args.width,
+                height: args.height,
+                ..Default::default()
+            };
+            let scene = std::sync::Arc::new(render::generate_random(args.cells.clone(), &options)?);
+            let (goals, _) = transfer::room_goals(&scene, args.goals, 0);
+            Ok(train::Room::new(format!("random-{seed}"), scene, goals))
+        })
+        .collect()
 }
 
 fn build_table(args: &CaptureBenchArgs) -> anyhow::Result<()> {

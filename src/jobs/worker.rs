@@ -346,25 +346,7 @@ impl Worker {
                     .map(|id| self.new_checkpoint(job, id, *meta)),
                 evaluation: None,
             },
-            Ok(JobOutput::Evaluation(mut report)) => match job.checkpoint {
-                Some(checkpoint) => {
-                    // The library names the checkpoint by its path; the service by its id.
-                    if let Some(fields) = report.as_object_mut() {
-                        fields.insert("checkpoint".into(), serde_json::json!(checkpoint));
-                    }
-                    JobEnd::Succeeded {
-                        checkpoint: None,
-                        evaluation: Some(NewEvaluation {
-                            checkpoint,
-                            job: job.id,
-                            report,
-                        }),
-                    }
-                }
-                None => JobEnd::Failed {
-                    error: "an evaluation finished without a checkpoint to attach it to".into(),
-                },
-            },
+            Ok(JobOutput::Evaluation(report)) => evaluation_end(job, report),
             Err(error) if error.downcast_ref::<Stopped>().is_some() => match stop.reason() {
                 Some(StopReason::Cancel) => JobEnd::Cancelled {
                     checkpoint: self.checkpoint_left(job, left),
@@ -715,5 +697,28 @@ impl Worker {
                 _ = shutdown.changed() => {}
             }
         }
+    }
+}
+
+/// The end of an evaluation job: its report, attached to the checkpoint it evaluated.
+fn evaluation_end(job: &JobRecord, mut report: serde_json::Value) -> JobEnd {
+    match job.checkpoint {
+        Some(checkpoint) => {
+            // The library names the checkpoint by its path; the service by its id.
+            if let Some(fields) = report.as_object_mut() {
+                fields.insert("checkpoint".into(), serde_json::json!(checkpoint));
+            }
+            JobEnd::Succeeded {
+                checkpoint: None,
+                evaluation: Some(NewEvaluation {
+                    checkpoint,
+                    job: job.id,
+                    report,
+                }),
+            }
+        }
+        None => JobEnd::Failed {
+            error: "an evaluation finished without a checkpoint to attach it to".into(),
+        },
     }
 }
