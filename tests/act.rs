@@ -9,11 +9,12 @@ use base64::engine::general_purpose::STANDARD as BASE64;
 use base64::Engine;
 mod common;
 
+use common::provision::{provision, Provisioned};
 use common::server::TestServer;
 use common::tiny_scene;
-use hausr::bench::act::{provision, FreshModelRunner, Provisioned};
 use hausr::env::{decode, preprocess_view};
 use hausr::infer::{InferenceSettings, PrecisionChoice};
+use hausr::jobs::FreshModelRunner;
 use hausr::nets::model::frames_from_u8;
 use hausr::nets::{frames_to_float, HausrModel};
 use hausr::robot::{self, GoalAs, RobotConfig};

@@ -2,7 +2,7 @@
 //! forward of the same model in the same run.
 //!
 //! The real server starts in-process on port 0 with a temporary data dir. Its checkpoint comes
-//! from a real `train` job whose runner ([`FreshModelRunner`]) writes a freshly initialised
+//! from a real `train` job whose runner ([`FreshModelRunner`](crate::jobs::FreshModelRunner)) writes a freshly initialised
 //! model instead of training one: latency does not depend on the weights, and the bench should
 //! take seconds, not a training run. Closed-loop clients (1, 8, 64 at once) then call `/act`
 //! with a cached goal id and each [`Workload`]: raw frames; four never-seen 300×400 JPEGs; and
@@ -30,110 +30,25 @@ use crate::spec::DeviceChoice;
 use axum::body::Bytes;
 
 use crate::infer::{self, InferenceSettings, ModelFrames, Precision, PrecisionChoice};
-use crate::jobs::{JobOutput, JobRunner, JobSpec};
+use crate::jobs::{sharpen_policy, FreshModelRunner};
 use crate::nets::HausrModel;
 use crate::robot::percentile;
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::Scene;
 use crate::server::{self, ServeConfig};
-use crate::train::checkpoint;
-use crate::train::{Checkpoint, Progress};
+use crate::train::Checkpoint;
 
-/// A job runner that writes a freshly initialised model (seeded by the job's `seed`) as the
-/// job's checkpoint, for benchmarks and tests that need a servable checkpoint at once. With
-/// `policy_scale` ≠ 1 the policy is sharpened ([`sharpen_policy`]): the paper's near-uniform
-/// initial policy makes greedy actions hinge on float noise, and a test comparing two greedy
-/// walks wants decisive ones that still depend on what the agent sees.
-#[derive(Debug, Clone, Copy)]
-pub struct FreshModelRunner {
-    pub policy_scale: f64,
-}
-
-impl Default for FreshModelRunner {
-    fn default() -> Self {
-        FreshModelRunner { policy_scale: 1.0 }
-    }
-}
-
-impl JobRunner for FreshModelRunner {
-    fn run(&self, spec: &JobSpec, _progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
-        let out = spec
-            .out
-            .as_deref()
-            .context("a checkpoint job needs an output directory")?;
-        let goal = spec.goals.first().copied().unwrap_or(0);
-        let meta = checkpoint::write_fresh(
-            out,
-            spec.kind,
-            &spec.config,
-            &spec.scene,
-            &spec.goals,
-            |model| {
-                if self.policy_scale == 1.0 {
-                    Ok(())
-                } else {
-                    sharpen_policy(model, &spec.scene, goal, self.policy_scale)
-                }
-            },
-        )?;
-        Ok(JobOutput::Checkpoint(Box::new(meta)))
-    }
-}
-
-/// Makes a fresh model's greedy policy decisive and input-dependent (tests and this bench's
-/// agreement figures). A random network's logits
-/// are dominated by a part shared by every input, so one action wins everywhere; centring them
-/// over the scene's states (for `goal`) leaves the per-state part, which `scale` then blows up.
-pub fn sharpen_policy(
-    model: &HausrModel,
-    scene: &Scene,
-    goal: usize,
-    scale: f64,
-) -> anyhow::Result<()> {
-    let resolution = model.resolution as u32;
-    let frames = crate::env::SceneFrames::new(scene, resolution);
-    let bank = crate::nets::model::FrameBank::new(&frames, model.device());
-    let states = tch::Tensor::arange(scene.len() as i64, (tch::Kind::Int64, model.device()));
-    let stacks = states.unsqueeze(1).repeat([1, crate::nets::STACK]);
-    tch::no_grad(|| {
-        let goal = tch::Tensor::from_slice(&[goal as i64]);
-        let goal_features = model
-            .ac
-            .embed(&bank.goal_stacks(&goal))
-            .expand([scene.len() as i64, -1], false);
-        let logits = model
-            .ac
-            .heads(&model.ac.embed(&bank.states(&stacks)), &goal_features)
-            .logits;
-        let mean = logits.mean_dim(0, false, tch::Kind::Float);
-        let variables = model.vs.variables();
-        let mut weight = variables
-            .get("ac.policy.weight")
-            .context("no policy weight")?
-            .shallow_clone();
-        let mut bias = variables
-            .get("ac.policy.bias")
-            .context("no policy bias")?
-            .shallow_clone();
-        let _ = bias.f_sub_(&mean)?;
-        let _ = bias.f_mul_scalar_(scale)?;
-        let _ = weight.f_mul_scalar_(scale)?;
-        Ok(())
-    })
-}
-
-/// What [`provision`] registered.
+/// What [`provision`] registered: the goal the clients name and the checkpoint they call.
 #[derive(Debug, Clone)]
-pub struct Provisioned {
-    pub scene: String,
-    pub goal: String,
-    pub checkpoint: String,
+struct Provisioned {
+    goal: String,
+    checkpoint: String,
 }
 
 /// Uploads `scene`, registers `goal_state` as a goal and runs a `train` job with `config`
 /// (the job config's overrides) on a server whose runner is a [`FreshModelRunner`]; waits for
 /// the checkpoint.
-pub async fn provision(
+async fn provision(
     http: &reqwest::Client,
     url: &str,
     scene: &Scene,
@@ -182,7 +97,6 @@ pub async fn provision(
                     .context("no output checkpoint")?
                     .to_string();
                 return Ok(Provisioned {
-                    scene: scene_id,
                     goal: goal_id,
                     checkpoint,
                 });

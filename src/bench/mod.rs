@@ -1,6 +1,19 @@
-//! Benchmarks that print their figures (`hausr bench ...`): learning in CPU-minutes
-//! ([`learn`]) and training throughput against the compute bound ([`train_speed`]). Speed
-//! targets live here, not in timed tests.
+//! Every benchmark lives in this folder. They print their figures rather than assert them:
+//! speed targets live here, not in timed tests. The `hausr bench …` subcommands' arguments are
+//! parsed, and their reports printed, in `cli/bench.rs` and `cli/bench_capture.rs`; the measuring
+//! is here.
+//!
+//! | Benchmark | What it measures | Compared with |
+//! |---|---|---|
+//! | `hausr bench learn` ([`learn`]) | success and SPL on trained and unseen goals at marks in CPU-minutes | the λ = 0 baseline and a random walk on the same starts; SB3's PPO on the same budget with `python/sb3_ppo.py` |
+//! | `hausr bench train` ([`train_speed`]) | training frames/s on 1 and N cores | the compute bound of the same networks, the exchange-free ceiling of N one-core jobs, and (`--pytorch`) the same step in PyTorch, `python/train_step.py` |
+//! | `hausr bench act` ([`act`]) | `/act` latency and requests/s at 1, 8 and 64 clients over real HTTP, decoding costs | the raw batched forward of the same model in the same run |
+//! | `hausr bench transfer` ([`transfer`]) | a new room after K trained ones: zero-shot, fine-tuned, old rooms before and after | training the new room from scratch, and a random walk |
+//! | `hausr bench capture` ([`capture`]) | a room captured with a simulated phone, built, learned and walked on its exact grid | the same runs trained on the exact grid itself |
+//! | `cargo bench --bench env` (`env_steps.rs`, Criterion) | environment steps/s on one thread, with and without writing observations | its target, 5 M steps/s for step + stack |
+//!
+//! `env_steps.rs` is a Cargo bench target of its own (see `Cargo.toml`), not a module of the
+//! library; the Python scripts run with the project's venv (`.venv/bin/python`).
 
 pub mod act;
 pub mod capture;

@@ -112,8 +112,8 @@ pub struct TrainBenchArgs {
     /// or 1 and every core).
     #[arg(long, value_delimiter = ',')]
     pub cores: Vec<usize>,
-    /// Also time `bench/train_step.py`, the same step in PyTorch, on as many threads (needs
-    /// the project's `.venv`).
+    /// Also time `src/bench/python/train_step.py`, the same step in PyTorch, on as many
+    /// threads (needs the project's `.venv`).
     #[arg(long)]
     pub pytorch: bool,
     #[command(flatten)]
@@ -394,7 +394,7 @@ fn print_phases(rows: &[(usize, Vec<(String, f64)>)]) {
     }
 }
 
-/// Runs `bench/train_step.py` on `threads` threads with the job's sizes; its frames/s.
+/// Runs `src/bench/python/train_step.py` on `threads` threads with the job's sizes; its frames/s.
 fn pytorch_frames_per_second(
     config: &crate::spec::JobConfig,
     threads: usize,
@@ -403,7 +403,7 @@ fn pytorch_frames_per_second(
     let (run, update, net) = (&config.run, &config.update, &config.net);
     let channels = net.channels.map(|c| c.to_string()).join(",");
     let output = std::process::Command::new(".venv/bin/python")
-        .arg("bench/train_step.py")
+        .arg("src/bench/python/train_step.py")
         .args(["--resolution", &run.resolution.to_string()])
         .args(["--agents", &run.agents.to_string()])
         .args(["--t-max", &update.t_max.to_string()])
@@ -417,7 +417,9 @@ fn pytorch_frames_per_second(
         .args(["--hidden-dim", &net.hidden_dim.to_string()])
         .args(["--updates", "8"])
         .output()
-        .map_err(|e| anyhow::anyhow!("running .venv/bin/python bench/train_step.py: {e}"))?;
+        .map_err(|e| {
+            anyhow::anyhow!("running .venv/bin/python src/bench/python/train_step.py: {e}")
+        })?;
     let text = String::from_utf8_lossy(&output.stdout);
     text.lines()
         .find_map(|line| line.strip_prefix("pytorch training step:"))
@@ -425,7 +427,7 @@ fn pytorch_frames_per_second(
         .and_then(|n| n.parse().ok())
         .ok_or_else(|| {
             anyhow::anyhow!(
-                "bench/train_step.py printed no frames/s: {}",
+                "src/bench/python/train_step.py printed no frames/s: {}",
                 String::from_utf8_lossy(&output.stderr)
             )
         })

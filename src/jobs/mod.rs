@@ -7,6 +7,7 @@
 //! waiting for a heartbeat) and hands out event subscriptions.
 
 pub mod events;
+pub mod fresh_model;
 pub mod rates;
 pub mod relay;
 pub mod runner;
@@ -20,6 +21,7 @@ use std::sync::{Arc, Mutex};
 use tokio::sync::Notify;
 
 pub use events::{JobEvent, JobEvents};
+pub use fresh_model::{sharpen_policy, FreshModelRunner};
 pub use rates::{Load, RateBook};
 pub use runner::{JobOutput, JobRunner, JobSpec, LibraryRunner};
 pub use submit::{JobRequest, SceneRequest, SubmitDefaults, SubmitError};

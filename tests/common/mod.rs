@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 pub mod process;
+pub mod provision;
 pub mod server;
 
 use std::sync::{Arc, OnceLock};

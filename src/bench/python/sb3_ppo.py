@@ -9,7 +9,7 @@ sampled policy, success rate / SPL / length over shortest, a uniformly random po
 on the same starts beside them.
 
     hausr scene generate --layout bathroom -o target/bathroom.h5
-    .venv/bin/python bench/sb3_ppo.py --scene target/bathroom.h5 \\
+    .venv/bin/python src/bench/python/sb3_ppo.py --scene target/bathroom.h5 \\
         --trained 0,179,166,62,30 --unseen 1,154,78,... --minutes 20
 
 The trained/unseen goal lists are the ones `hausr bench learn` prints. `--reward-shaping C`

@@ -11,7 +11,7 @@ losses (linear heads on the state and goal features and on the fused features). 
 the number of distinct goals per rollout, each embedded with gradients in every minibatch:
 `hausr bench train` prints the count its run had (the trained goals and the auxiliary ones).
 Prints training frames/s. Run with the project's venv:
-`.venv/bin/python bench/train_step.py`.
+`.venv/bin/python src/bench/python/train_step.py`.
 """
 import argparse
 import time
