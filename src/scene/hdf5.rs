@@ -130,70 +130,14 @@ pub fn read_checked(path: &Path, source: &str) -> Result<(Scene, Hdf5Report), Sc
     };
 
     let graph = reader.dataset("graph")?;
-    let graph_shape = graph.shape();
-    if graph_shape.len() != 2 || graph_shape[1] != 4 {
-        return Err(reader.invalid(
-            "graph",
-            None,
-            format!("shape {graph_shape:?}, expected (N, 4)"),
-        ));
-    }
-    let count = graph_shape[0];
-    if count == 0 {
-        return Err(reader.invalid("graph", None, "the scene has no states"));
-    }
-    if count >= usize::from(super::UNREACHABLE) {
-        return Err(reader.invalid(
-            "graph",
-            None,
-            format!(
-                "{count} states; at most {} are supported",
-                super::UNREACHABLE - 1
-            ),
-        ));
-    }
+    let count = reader.state_count(&graph)?;
 
     let observation = reader.dataset("observation")?;
     let location = reader.dataset("location")?;
     let rotation = reader.dataset("rotation")?;
 
-    let obs_shape = observation.shape();
-    if obs_shape.len() != 4 || obs_shape[3] != 3 {
-        return Err(reader.invalid(
-            "observation",
-            None,
-            format!("shape {obs_shape:?}, expected (N, height, width, 3)"),
-        ));
-    }
-    reader.same_count("observation", obs_shape[0], count)?;
-    let (height, width) = (obs_shape[1], obs_shape[2]);
-    if height == 0 || width == 0 {
-        return Err(reader.invalid("observation", None, "the views are empty"));
-    }
-    let (Ok(width32), Ok(height32)) = (u32::try_from(width), u32::try_from(height)) else {
-        return Err(reader.invalid("observation", None, "the views are too large"));
-    };
-
-    let loc_shape = location.shape();
-    if loc_shape.len() != 2 || loc_shape[1] != 2 {
-        return Err(reader.invalid(
-            "location",
-            None,
-            format!("shape {loc_shape:?}, expected (N, 2)"),
-        ));
-    }
-    reader.same_count("location", loc_shape[0], count)?;
-
-    let rot_shape = rotation.shape();
-    // Some exporters keep a trailing unit axis; it carries the same numbers.
-    if !(rot_shape.len() == 1 || (rot_shape.len() == 2 && rot_shape[1] == 1)) {
-        return Err(reader.invalid(
-            "rotation",
-            None,
-            format!("shape {rot_shape:?}, expected (N,)"),
-        ));
-    }
-    reader.same_count("rotation", rot_shape[0], count)?;
+    let (width32, height32) = reader.view_size(&observation, count)?;
+    reader.pose_shapes(&location, &rotation, count)?;
 
     let next = read_graph(&reader, &graph, count)?;
     let headings = read_rotation(&reader, &rotation)?;
@@ -247,6 +191,88 @@ struct Reader<'a> {
 }
 
 impl Reader<'_> {
+    /// The number of states: the rows of the `(N, 4)` `graph`.
+    fn state_count(&self, graph: &hdf5::Dataset) -> Result<usize, SceneError> {
+        let graph_shape = graph.shape();
+        if graph_shape.len() != 2 || graph_shape[1] != 4 {
+            return Err(self.invalid(
+                "graph",
+                None,
+                format!("shape {graph_shape:?}, expected (N, 4)"),
+            ));
+        }
+        let count = graph_shape[0];
+        if count == 0 {
+            return Err(self.invalid("graph", None, "the scene has no states"));
+        }
+        if count >= usize::from(super::UNREACHABLE) {
+            return Err(self.invalid(
+                "graph",
+                None,
+                format!(
+                    "{count} states; at most {} are supported",
+                    super::UNREACHABLE - 1
+                ),
+            ));
+        }
+        Ok(count)
+    }
+
+    /// The views' (width, height), from the `(N, height, width, 3)` `observation`.
+    fn view_size(
+        &self,
+        observation: &hdf5::Dataset,
+        count: usize,
+    ) -> Result<(u32, u32), SceneError> {
+        let obs_shape = observation.shape();
+        if obs_shape.len() != 4 || obs_shape[3] != 3 {
+            return Err(self.invalid(
+                "observation",
+                None,
+                format!("shape {obs_shape:?}, expected (N, height, width, 3)"),
+            ));
+        }
+        self.same_count("observation", obs_shape[0], count)?;
+        let (height, width) = (obs_shape[1], obs_shape[2]);
+        if height == 0 || width == 0 {
+            return Err(self.invalid("observation", None, "the views are empty"));
+        }
+        let (Ok(width32), Ok(height32)) = (u32::try_from(width), u32::try_from(height)) else {
+            return Err(self.invalid("observation", None, "the views are too large"));
+        };
+        Ok((width32, height32))
+    }
+
+    /// `location` is `(N, 2)` and `rotation` `(N,)`.
+    fn pose_shapes(
+        &self,
+        location: &hdf5::Dataset,
+        rotation: &hdf5::Dataset,
+        count: usize,
+    ) -> Result<(), SceneError> {
+        let loc_shape = location.shape();
+        if loc_shape.len() != 2 || loc_shape[1] != 2 {
+            return Err(self.invalid(
+                "location",
+                None,
+                format!("shape {loc_shape:?}, expected (N, 2)"),
+            ));
+        }
+        self.same_count("location", loc_shape[0], count)?;
+
+        let rot_shape = rotation.shape();
+        // Some exporters keep a trailing unit axis; it carries the same numbers.
+        if !(rot_shape.len() == 1 || (rot_shape.len() == 2 && rot_shape[1] == 1)) {
+            return Err(self.invalid(
+                "rotation",
+                None,
+                format!("shape {rot_shape:?}, expected (N,)"),
+            ));
+        }
+        self.same_count("rotation", rot_shape[0], count)?;
+        Ok(())
+    }
+
     fn invalid(&self, field: &str, state: Option<usize>, reason: impl Into<String>) -> SceneError {
         SceneError::invalid(self.source, field, state, reason)
     }

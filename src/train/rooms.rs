@@ -73,112 +73,11 @@ impl House {
         rehearsal: &[Room],
         checkpoint: Option<&CheckpointMeta>,
     ) -> anyhow::Result<House> {
-        if rooms.is_empty() {
-            bail!("a job needs at least one room");
-        }
-        for (i, room) in rooms.iter().enumerate() {
-            if rooms[..i].iter().any(|other| other.key == room.key) {
-                bail!("room '{}' is listed twice", room.key);
-            }
-            if let Some(&bad) = room.goals.iter().find(|&&g| g >= room.scene.len()) {
-                bail!(
-                    "room '{}': goal state {bad} is not in the scene (states 0..{})",
-                    room.key,
-                    room.scene.len() - 1
-                );
-            }
-            if let Some(&bad) = room.held_out_goals.iter().find(|&&g| g >= room.scene.len()) {
-                bail!(
-                    "room '{}': held-out state {bad} is not in the scene (states 0..{})",
-                    room.key,
-                    room.scene.len() - 1
-                );
-            }
-        }
-        let mut placed: Vec<Placed> = Vec::new();
-        let mut offset = 0;
+        check_rooms(rooms)?;
         let known = checkpoint.map(known_rooms).unwrap_or_default();
-        for record in &known {
-            let named = rooms
-                .iter()
-                .find(|r| r.key == record.key || record.key.is_empty());
-            let (room, rehearsed) = match named {
-                Some(room) => (room.clone(), false),
-                None => match rehearsal.iter().find(|r| r.key == record.key) {
-                    Some(room) => (
-                        Room {
-                            goals: record.goals.clone(),
-                            held_out_goals: Vec::new(),
-                            ..room.clone()
-                        },
-                        true,
-                    ),
-                    None => bail!(
-                        "the checkpoint was trained in room '{}' ({}), which this job does not have: \
-                         it is needed to keep what was learned there",
-                        record.key,
-                        record.name
-                    ),
-                },
-            };
-            if room.scene.len() != record.states {
-                bail!(
-                    "the checkpoint was trained on scene '{}' with {} states; room '{}' has {}",
-                    record.name,
-                    record.states,
-                    room.key,
-                    room.scene.len()
-                );
-            }
-            let room = Room {
-                key: if record.key.is_empty() {
-                    room.key
-                } else {
-                    record.key.clone()
-                },
-                ..room
-            };
-            offset += room.scene.len();
-            placed.push(Placed {
-                offset: offset - room.scene.len(),
-                room,
-                rehearsed,
-                known: true,
-            });
-        }
-        for room in rooms {
-            if placed.iter().any(|p| p.room.key == room.key) {
-                continue;
-            }
-            if known.len() == 1 && known[0].key.is_empty() {
-                bail!(
-                    "the checkpoint does not record which room it was trained in, so it can only \
-                     continue in that room"
-                );
-            }
-            placed.push(Placed {
-                offset,
-                room: room.clone(),
-                rehearsed: false,
-                known: false,
-            });
-            offset += room.scene.len();
-        }
-        let names: Vec<String> = placed
-            .iter()
-            .map(|p| room_branch_name(&p.room.key))
-            .collect();
-        for (i, name) in names.iter().enumerate() {
-            if names[..i].contains(name) {
-                bail!(
-                    "rooms '{}' and '{}' would share the branch name '{name}'",
-                    placed[names.iter().position(|n| n == name).unwrap()]
-                        .room
-                        .key,
-                    placed[i].room.key
-                );
-            }
-        }
+        let mut placed = place_known_rooms(rooms, rehearsal, &known)?;
+        place_new_rooms(rooms, &known, &mut placed)?;
+        check_branch_names(&placed)?;
         let scene = if placed.len() == 1 {
             placed[0].room.scene.clone()
         } else {
@@ -299,6 +198,141 @@ impl House {
         }
         Some(states)
     }
+}
+
+/// The job's rooms: at least one, each key once, every goal and held-out state in its scene.
+fn check_rooms(rooms: &[Room]) -> anyhow::Result<()> {
+    if rooms.is_empty() {
+        bail!("a job needs at least one room");
+    }
+    for (i, room) in rooms.iter().enumerate() {
+        if rooms[..i].iter().any(|other| other.key == room.key) {
+            bail!("room '{}' is listed twice", room.key);
+        }
+        if let Some(&bad) = room.goals.iter().find(|&&g| g >= room.scene.len()) {
+            bail!(
+                "room '{}': goal state {bad} is not in the scene (states 0..{})",
+                room.key,
+                room.scene.len() - 1
+            );
+        }
+        if let Some(&bad) = room.held_out_goals.iter().find(|&&g| g >= room.scene.len()) {
+            bail!(
+                "room '{}': held-out state {bad} is not in the scene (states 0..{})",
+                room.key,
+                room.scene.len() - 1
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The checkpoint's rooms, in its order, each the job's room of that key or else a rehearsed
+/// one (with the checkpoint's goals), checked to have the state count it was trained with.
+fn place_known_rooms(
+    rooms: &[Room],
+    rehearsal: &[Room],
+    known: &[SceneRecord],
+) -> anyhow::Result<Vec<Placed>> {
+    let mut placed: Vec<Placed> = Vec::new();
+    let mut offset = 0;
+    for record in known {
+        let named = rooms
+            .iter()
+            .find(|r| r.key == record.key || record.key.is_empty());
+        let (room, rehearsed) = match named {
+            Some(room) => (room.clone(), false),
+            None => match rehearsal.iter().find(|r| r.key == record.key) {
+                Some(room) => (
+                    Room {
+                        goals: record.goals.clone(),
+                        held_out_goals: Vec::new(),
+                        ..room.clone()
+                    },
+                    true,
+                ),
+                None => bail!(
+                    "the checkpoint was trained in room '{}' ({}), which this job does not have: \
+                     it is needed to keep what was learned there",
+                    record.key,
+                    record.name
+                ),
+            },
+        };
+        if room.scene.len() != record.states {
+            bail!(
+                "the checkpoint was trained on scene '{}' with {} states; room '{}' has {}",
+                record.name,
+                record.states,
+                room.key,
+                room.scene.len()
+            );
+        }
+        let room = Room {
+            key: if record.key.is_empty() {
+                room.key
+            } else {
+                record.key.clone()
+            },
+            ..room
+        };
+        offset += room.scene.len();
+        placed.push(Placed {
+            offset: offset - room.scene.len(),
+            room,
+            rehearsed,
+            known: true,
+        });
+    }
+    Ok(placed)
+}
+
+/// The job's rooms the checkpoint does not know, after its own.
+fn place_new_rooms(
+    rooms: &[Room],
+    known: &[SceneRecord],
+    placed: &mut Vec<Placed>,
+) -> anyhow::Result<()> {
+    let mut offset: usize = placed.iter().map(|p| p.room.scene.len()).sum();
+    for room in rooms {
+        if placed.iter().any(|p| p.room.key == room.key) {
+            continue;
+        }
+        if known.len() == 1 && known[0].key.is_empty() {
+            bail!(
+                "the checkpoint does not record which room it was trained in, so it can only \
+                 continue in that room"
+            );
+        }
+        placed.push(Placed {
+            offset,
+            room: room.clone(),
+            rehearsed: false,
+            known: false,
+        });
+        offset += room.scene.len();
+    }
+    Ok(())
+}
+
+/// Every room's branch name is its own.
+fn check_branch_names(placed: &[Placed]) -> anyhow::Result<()> {
+    let names: Vec<String> = placed
+        .iter()
+        .map(|p| room_branch_name(&p.room.key))
+        .collect();
+    for (i, name) in names.iter().enumerate() {
+        if names[..i].contains(name) {
+            bail!(
+                "rooms '{}' and '{}' would share the branch name '{name}'",
+                placed[names.iter().position(|n| n == name).unwrap()]
+                    .room
+                    .key,
+                placed[i].room.key
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The rooms a checkpoint knows: its records, or for a checkpoint written before rooms were

@@ -260,6 +260,27 @@ fn check_options(source: &str, o: &BuildOptions) -> Result<(), SceneError> {
         .map_err(|(field, reason)| SceneError::invalid(source, field, None, reason))
 }
 
+/// The depth sightings (camera centre, point seen, in capture units) on the grid, heights
+/// above its floor; none when the floor is unknown.
+fn grid_sightings(grid: &Grid, raw: &[(V3, V3)], meters_per_unit: f64) -> Vec<Sighting> {
+    let up = grid.up;
+    match grid.floor {
+        Some(floor) => raw
+            .iter()
+            .map(|(c, p)| {
+                let (c, p) = (c * meters_per_unit, p * meters_per_unit);
+                Sighting {
+                    camera: grid.cell_coordinates(grid.planar(&c)),
+                    camera_height: c.dot(&up) - floor,
+                    point: grid.cell_coordinates(grid.planar(&p)),
+                    point_height: p.dot(&up) - floor,
+                }
+            })
+            .collect(),
+        None => Vec::new(),
+    }
+}
+
 /// Up, floor, scale and the grid, and every frame's place on it.
 fn place(
     source: &str,
@@ -343,21 +364,7 @@ fn place(
         .iter()
         .map(|d| (-d.dot(&up)).clamp(-1.0, 1.0).asin().to_degrees())
         .collect();
-    let sightings = match grid.floor {
-        Some(floor) => raw
-            .iter()
-            .map(|(c, p)| {
-                let (c, p) = (c * meters_per_unit, p * meters_per_unit);
-                Sighting {
-                    camera: grid.cell_coordinates(grid.planar(&c)),
-                    camera_height: c.dot(&up) - floor,
-                    point: grid.cell_coordinates(grid.planar(&p)),
-                    point_height: p.dot(&up) - floor,
-                }
-            })
-            .collect(),
-        None => Vec::new(),
-    };
+    let sightings = grid_sightings(&grid, &raw, meters_per_unit);
     Ok(Placement {
         grid,
         meters_per_unit,

@@ -65,43 +65,18 @@ pub fn mean_difference(a: &image::RgbImage, b: &image::RgbImage) -> f64 {
 
 pub fn compare(captured: &Scene, exact: &Scene) -> Comparison {
     let (gc, ge) = (captured.grid_size(), exact.grid_size());
-    let exact_index: HashMap<((i64, i64), u16), usize> = exact
+    let exact_index: HashMap<CellKey, usize> = exact
         .poses()
         .iter()
         .enumerate()
         .map(|(s, p)| ((key(ge, p.x, p.z), p.heading), s))
         .collect();
-    let captured_cells: Vec<((i64, i64), u16)> = captured
+    let captured_cells: Vec<CellKey> = captured
         .poses()
         .iter()
         .map(|p| (key(gc, p.x, p.z), p.heading))
         .collect();
-    let mut best = (0usize, 0u8, (0i64, 0i64));
-    let exact_cells: Vec<(i64, i64)> = exact.poses().iter().map(|p| key(ge, p.x, p.z)).collect();
-    let anchor = captured_cells[0].0;
-    for quarters in 0..4u8 {
-        let turned = turn(anchor, quarters);
-        let mut shifts: Vec<(i64, i64)> = exact_cells
-            .iter()
-            .map(|c| (c.0 - turned.0, c.1 - turned.1))
-            .collect();
-        shifts.sort_unstable();
-        shifts.dedup();
-        for shift in shifts {
-            let matched = captured_cells
-                .iter()
-                .filter(|(cell, heading)| {
-                    let t = turn(*cell, quarters);
-                    let h = (heading + 90 * u16::from(quarters)) % 360;
-                    exact_index.contains_key(&((t.0 + shift.0, t.1 + shift.1), h))
-                })
-                .count();
-            if matched > best.0 {
-                best = (matched, quarters, shift);
-            }
-        }
-    }
-    let (matched, quarters, shift) = best;
+    let (matched, quarters, shift) = best_alignment(&captured_cells, exact, &exact_index);
     let to_exact: Vec<Option<usize>> = captured_cells
         .iter()
         .map(|(cell, heading)| {
@@ -112,50 +87,8 @@ pub fn compare(captured: &Scene, exact: &Scene) -> Comparison {
                 .copied()
         })
         .collect();
-    let mut from_exact = vec![None; exact.len()];
-    for (c, e) in to_exact.iter().enumerate() {
-        if let Some(e) = e {
-            from_exact[*e] = Some(c);
-        }
-    }
-    let (mut equal, mut total, mut extra, mut missing) = (0, 0, 0, 0);
-    for (c, e) in to_exact.iter().enumerate() {
-        let Some(e) = *e else { continue };
-        for action in Action::ALL {
-            total += 1;
-            let ours = captured.transitions()[c][action.index()].map(|s| s as usize);
-            let theirs =
-                exact.transitions()[e][action.index()].and_then(|s| from_exact[s as usize]);
-            if ours == theirs {
-                equal += 1;
-            } else if ours.is_some() && exact.transitions()[e][action.index()].is_none() {
-                extra += 1;
-            } else if ours.is_none() && theirs.is_some() {
-                missing += 1;
-            }
-        }
-    }
-    let mut differences = Vec::new();
-    let mut nearest_own = 0usize;
-    // Which exact view is nearest is judged on 40×30 thumbnails: every pair is compared.
-    let thumb = |v: &image::RgbImage| image::imageops::thumbnail(v, 40, 30);
-    let exact_thumbs: Vec<image::RgbImage> = exact.views().map(thumb).collect();
-    for (c, e) in to_exact.iter().enumerate() {
-        let Some(e) = *e else { continue };
-        let view = captured.view(c);
-        if view.dimensions() != exact.view(e).dimensions() {
-            continue;
-        }
-        differences.push(mean_difference(view, exact.view(e)));
-        let small = thumb(view);
-        let own = mean_difference(&small, &exact_thumbs[e]);
-        let beaten = (0..exact.len())
-            .filter(|&o| o != e)
-            .any(|o| mean_difference(&small, &exact_thumbs[o]) < own);
-        if !beaten {
-            nearest_own += 1;
-        }
-    }
+    let (equal, total, extra, missing) = transition_agreement(captured, exact, &to_exact);
+    let (mut differences, nearest_own) = view_differences(captured, exact, &to_exact);
     differences.sort_by(f64::total_cmp);
     let at = |q: f64| {
         if differences.is_empty() {
@@ -183,6 +116,109 @@ pub fn compare(captured: &Scene, exact: &Scene) -> Comparison {
         ],
         views_nearest_own: nearest_own as f64 / differences.len().max(1) as f64,
     }
+}
+
+type CellKey = ((i64, i64), u16);
+
+/// The quarter turns and shift that put the most captured states on exact ones of the same
+/// heading: (how many, quarter turns, shift). The anchor is the first captured cell, tried on
+/// every exact cell.
+fn best_alignment(
+    captured_cells: &[CellKey],
+    exact: &Scene,
+    exact_index: &HashMap<CellKey, usize>,
+) -> (usize, u8, (i64, i64)) {
+    let ge = exact.grid_size();
+    let mut best = (0usize, 0u8, (0i64, 0i64));
+    let exact_cells: Vec<(i64, i64)> = exact.poses().iter().map(|p| key(ge, p.x, p.z)).collect();
+    let anchor = captured_cells[0].0;
+    for quarters in 0..4u8 {
+        let turned = turn(anchor, quarters);
+        let mut shifts: Vec<(i64, i64)> = exact_cells
+            .iter()
+            .map(|c| (c.0 - turned.0, c.1 - turned.1))
+            .collect();
+        shifts.sort_unstable();
+        shifts.dedup();
+        for shift in shifts {
+            let matched = captured_cells
+                .iter()
+                .filter(|(cell, heading)| {
+                    let t = turn(*cell, quarters);
+                    let h = (heading + 90 * u16::from(quarters)) % 360;
+                    exact_index.contains_key(&((t.0 + shift.0, t.1 + shift.1), h))
+                })
+                .count();
+            if matched > best.0 {
+                best = (matched, quarters, shift);
+            }
+        }
+    }
+    best
+}
+
+/// Of the matched states' moves: (the same in both, all, only the captured scene's, only the
+/// exact scene's).
+fn transition_agreement(
+    captured: &Scene,
+    exact: &Scene,
+    to_exact: &[Option<usize>],
+) -> (usize, usize, usize, usize) {
+    let mut from_exact = vec![None; exact.len()];
+    for (c, e) in to_exact.iter().enumerate() {
+        if let Some(e) = e {
+            from_exact[*e] = Some(c);
+        }
+    }
+    let (mut equal, mut total, mut extra, mut missing) = (0, 0, 0, 0);
+    for (c, e) in to_exact.iter().enumerate() {
+        let Some(e) = *e else { continue };
+        for action in Action::ALL {
+            total += 1;
+            let ours = captured.transitions()[c][action.index()].map(|s| s as usize);
+            let theirs =
+                exact.transitions()[e][action.index()].and_then(|s| from_exact[s as usize]);
+            if ours == theirs {
+                equal += 1;
+            } else if ours.is_some() && exact.transitions()[e][action.index()].is_none() {
+                extra += 1;
+            } else if ours.is_none() && theirs.is_some() {
+                missing += 1;
+            }
+        }
+    }
+    (equal, total, extra, missing)
+}
+
+/// The mean difference of each matched view from its exact one, and how many matched views
+/// are nearer their own exact view than any other.
+fn view_differences(
+    captured: &Scene,
+    exact: &Scene,
+    to_exact: &[Option<usize>],
+) -> (Vec<f64>, usize) {
+    let mut differences = Vec::new();
+    let mut nearest_own = 0usize;
+    // Which exact view is nearest is judged on 40×30 thumbnails: every pair is compared.
+    let thumb = |v: &image::RgbImage| image::imageops::thumbnail(v, 40, 30);
+    let exact_thumbs: Vec<image::RgbImage> = exact.views().map(thumb).collect();
+    for (c, e) in to_exact.iter().enumerate() {
+        let Some(e) = *e else { continue };
+        let view = captured.view(c);
+        if view.dimensions() != exact.view(e).dimensions() {
+            continue;
+        }
+        differences.push(mean_difference(view, exact.view(e)));
+        let small = thumb(view);
+        let own = mean_difference(&small, &exact_thumbs[e]);
+        let beaten = (0..exact.len())
+            .filter(|&o| o != e)
+            .any(|o| mean_difference(&small, &exact_thumbs[o]) < own);
+        if !beaten {
+            nearest_own += 1;
+        }
+    }
+    (differences, nearest_own)
 }
 
 impl std::fmt::Display for Comparison {
