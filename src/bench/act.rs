@@ -2,7 +2,7 @@
 //! forward of the same model in the same run.
 //!
 //! The real server starts in-process on port 0 with a temporary data dir. Its checkpoint comes
-//! from a real `train` job whose runner ([`FreshModelRunner`]) writes a freshly initialised
+//! from a real `train` job whose runner ([`FreshModelRunner`](crate::jobs::FreshModelRunner)) writes a freshly initialised
 //! model instead of training one: latency does not depend on the weights, and the bench should
 //! take seconds, not a training run. Closed-loop clients (1, 8, 64 at once) then call `/act`
 //! with a cached goal id and each [`Workload`]: raw frames; four never-seen 300×400 JPEGs; and
@@ -30,110 +30,25 @@ use crate::spec::DeviceChoice;
 use axum::body::Bytes;
 
 use crate::infer::{self, InferenceSettings, ModelFrames, Precision, PrecisionChoice};
-use crate::jobs::{JobOutput, JobRunner, JobSpec};
+use crate::jobs::{sharpen_policy, FreshModelRunner};
 use crate::nets::HausrModel;
 use crate::robot::percentile;
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::Scene;
 use crate::server::{self, ServeConfig};
-use crate::train::checkpoint;
-use crate::train::{Checkpoint, Progress};
+use crate::train::Checkpoint;
 
-/// A job runner that writes a freshly initialised model (seeded by the job's `seed`) as the
-/// job's checkpoint, for benchmarks and tests that need a servable checkpoint at once. With
-/// `policy_scale` ≠ 1 the policy is sharpened ([`sharpen_policy`]): the paper's near-uniform
-/// initial policy makes greedy actions hinge on float noise, and a test comparing two greedy
-/// walks wants decisive ones that still depend on what the agent sees.
-#[derive(Debug, Clone, Copy)]
-pub struct FreshModelRunner {
-    pub policy_scale: f64,
-}
-
-impl Default for FreshModelRunner {
-    fn default() -> Self {
-        FreshModelRunner { policy_scale: 1.0 }
-    }
-}
-
-impl JobRunner for FreshModelRunner {
-    fn run(&self, spec: &JobSpec, _progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
-        let out = spec
-            .out
-            .as_deref()
-            .context("a checkpoint job needs an output directory")?;
-        let goal = spec.goals.first().copied().unwrap_or(0);
-        let meta = checkpoint::write_fresh(
-            out,
-            spec.kind,
-            &spec.config,
-            &spec.scene,
-            &spec.goals,
-            |model| {
-                if self.policy_scale == 1.0 {
-                    Ok(())
-                } else {
-                    sharpen_policy(model, &spec.scene, goal, self.policy_scale)
-                }
-            },
-        )?;
-        Ok(JobOutput::Checkpoint(Box::new(meta)))
-    }
-}
-
-/// Makes a fresh model's greedy policy decisive and input-dependent (tests and this bench's
-/// agreement figures). A random network's logits
-/// are dominated by a part shared by every input, so one action wins everywhere; centring them
-/// over the scene's states (for `goal`) leaves the per-state part, which `scale` then blows up.
-pub fn sharpen_policy(
-    model: &HausrModel,
-    scene: &Scene,
-    goal: usize,
-    scale: f64,
-) -> anyhow::Result<()> {
-    let resolution = model.resolution as u32;
-    let frames = crate::env::SceneFrames::new(scene, resolution);
-    let bank = crate::nets::model::FrameBank::new(&frames, model.device());
-    let states = tch::Tensor::arange(scene.len() as i64, (tch::Kind::Int64, model.device()));
-    let stacks = states.unsqueeze(1).repeat([1, crate::nets::STACK]);
-    tch::no_grad(|| {
-        let goal = tch::Tensor::from_slice(&[goal as i64]);
-        let goal_features = model
-            .ac
-            .embed(&bank.goal_stacks(&goal))
-            .expand([scene.len() as i64, -1], false);
-        let logits = model
-            .ac
-            .heads(&model.ac.embed(&bank.states(&stacks)), &goal_features)
-            .logits;
-        let mean = logits.mean_dim(0, false, tch::Kind::Float);
-        let variables = model.vs.variables();
-        let mut weight = variables
-            .get("ac.policy.weight")
-            .context("no policy weight")?
-            .shallow_clone();
-        let mut bias = variables
-            .get("ac.policy.bias")
-            .context("no policy bias")?
-            .shallow_clone();
-        let _ = bias.f_sub_(&mean)?;
-        let _ = bias.f_mul_scalar_(scale)?;
-        let _ = weight.f_mul_scalar_(scale)?;
-        Ok(())
-    })
-}
-
-/// What [`provision`] registered.
+/// What [`provision`] registered: the goal the clients name and the checkpoint they call.
 #[derive(Debug, Clone)]
-pub struct Provisioned {
-    pub scene: String,
-    pub goal: String,
-    pub checkpoint: String,
+struct Provisioned {
+    goal: String,
+    checkpoint: String,
 }
 
 /// Uploads `scene`, registers `goal_state` as a goal and runs a `train` job with `config`
 /// (the job config's overrides) on a server whose runner is a [`FreshModelRunner`]; waits for
 /// the checkpoint.
-pub async fn provision(
+async fn provision(
     http: &reqwest::Client,
     url: &str,
     scene: &Scene,
@@ -182,7 +97,6 @@ pub async fn provision(
                     .context("no output checkpoint")?
                     .to_string();
                 return Ok(Provisioned {
-                    scene: scene_id,
                     goal: goal_id,
                     checkpoint,
                 });
@@ -630,42 +544,19 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         .iter()
         .flat_map(|&s| preprocess_view(scene.view(s), config.resolution))
         .collect();
-    let raw_body = serde_json::to_vec(&json!({
-        "checkpoint": provisioned.checkpoint,
-        "frames_raw": BASE64.encode(&raw),
-        "goal": {"goal_id": provisioned.goal},
-    }))?;
-    let mut jpegs = Vec::new();
-    let mut pngs = Vec::new();
-    for &s in &states {
-        jpegs.push(jpeg(scene.view(s))?);
-        pngs.push(crate::robot::encode_png(scene.view(s))?);
-    }
-    let bodies = Arc::new(Bodies {
-        checkpoint: provisioned.checkpoint.clone(),
-        goal: provisioned.goal.clone(),
-        raw: Bytes::from(raw_body),
-        jpegs,
-        pngs,
-        serial: AtomicU64::new(0),
-    });
+    let bodies = Arc::new(Bodies::new(&provisioned, &scene, &states, &raw)?);
 
     let load_before = load_average();
     let dir = data
         .path()
         .join("checkpoints")
         .join(&provisioned.checkpoint);
-    let raw_forward = |batches: Vec<usize>, seconds: f64| {
-        let (dir, raw) = (dir.clone(), raw.clone());
-        let (threads, precision, device) = (config.threads, config.precision, config.device);
-        async move {
-            let device = device.resolve()?;
-            let precision = precision.resolve(device);
-            tokio::task::spawn_blocking(move || {
-                time_forward(&dir, threads, precision, device, &batches, &raw, seconds)
-            })
-            .await?
-        }
+    let raw_forward = RawForward {
+        dir: dir.clone(),
+        raw,
+        threads: config.threads,
+        precision: config.precision,
+        device: config.device,
     };
     let mut batches: Vec<usize> = config
         .clients
@@ -674,50 +565,10 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         .collect();
     batches.sort_unstable();
     batches.dedup();
-    let forward = raw_forward(batches, config.seconds).await?;
-
-    let mut rows = Vec::new();
-    for workload in [
-        Workload::Raw,
-        Workload::JpegCold,
-        Workload::JpegSliding,
-        Workload::PngSliding,
-    ] {
-        for &clients in &config.clients {
-            let batch = clients.clamp(1, config.max_batch);
-            // Timed again right before the point: other processes' load drifts within a run,
-            // and the ratio should compare like with like.
-            let raw_rate = raw_forward(vec![batch], (config.seconds / 3.0).max(0.5)).await?[0].1;
-            let before = batch_counters(&http, &url).await?;
-            let point = load(&http, &url, &bodies, workload, clients, config.seconds).await?;
-            let after = batch_counters(&http, &url).await?;
-            rows.push(ActBenchRow {
-                workload,
-                clients,
-                requests: point.latencies.len(),
-                errors: point.errors,
-                p50_ms: percentile(&point.latencies, 0.5),
-                p99_ms: percentile(&point.latencies, 0.99),
-                requests_per_second: point.latencies.len() as f64 / point.seconds,
-                mean_batch: (after.1 - before.1) / (after.0 - before.0).max(1.0),
-                raw_forward_per_second: raw_rate,
-            });
-        }
-    }
+    let forward = raw_forward.time(batches, config.seconds).await?;
+    let rows = measure_workloads(config, &http, &url, &bodies, &raw_forward).await?;
     running.shutdown().await?;
-    let served = config.precision.resolve(config.device.resolve()?);
-    let agreement = if served == Precision::F32 {
-        None
-    } else {
-        let (dir, scene, device) = (dir.clone(), scene.clone(), config.device.resolve()?);
-        let resolution = config.resolution;
-        Some(
-            tokio::task::spawn_blocking(move || {
-                precision_agreement(&dir, served, device, &scene, resolution)
-            })
-            .await??,
-        )
-    };
+    let agreement = served_precision_agreement(config, &dir, &scene).await?;
     let decoding = {
         let (dir, scene) = (dir.clone(), scene.clone());
         let resolution = config.resolution;
@@ -743,6 +594,127 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         forward,
         rows,
     })
+}
+
+impl Bodies {
+    /// The bodies of requests for `provisioned`'s checkpoint and goal with the views of
+    /// `states` (oldest first), `raw` being them preprocessed.
+    fn new(
+        provisioned: &Provisioned,
+        scene: &Scene,
+        states: &[usize],
+        raw: &[u8],
+    ) -> anyhow::Result<Bodies> {
+        let raw_body = serde_json::to_vec(&json!({
+            "checkpoint": provisioned.checkpoint,
+            "frames_raw": BASE64.encode(raw),
+            "goal": {"goal_id": provisioned.goal},
+        }))?;
+        let mut jpegs = Vec::new();
+        let mut pngs = Vec::new();
+        for &s in states {
+            jpegs.push(jpeg(scene.view(s))?);
+            pngs.push(crate::robot::encode_png(scene.view(s))?);
+        }
+        Ok(Bodies {
+            checkpoint: provisioned.checkpoint.clone(),
+            goal: provisioned.goal.clone(),
+            raw: Bytes::from(raw_body),
+            jpegs,
+            pngs,
+            serial: AtomicU64::new(0),
+        })
+    }
+}
+
+/// The served checkpoint's batched forward on raw frames, timed apart from the server.
+struct RawForward {
+    dir: std::path::PathBuf,
+    raw: Vec<u8>,
+    threads: Option<usize>,
+    precision: PrecisionChoice,
+    device: DeviceChoice,
+}
+
+impl RawForward {
+    /// (batch, samples/s, ms per batch) at each of `batches`, each timed for `seconds`.
+    async fn time(
+        &self,
+        batches: Vec<usize>,
+        seconds: f64,
+    ) -> anyhow::Result<Vec<(usize, f64, f64)>> {
+        let (dir, raw) = (self.dir.clone(), self.raw.clone());
+        let (threads, precision, device) = (self.threads, self.precision, self.device);
+        let device = device.resolve()?;
+        let precision = precision.resolve(device);
+        tokio::task::spawn_blocking(move || {
+            time_forward(&dir, threads, precision, device, &batches, &raw, seconds)
+        })
+        .await?
+    }
+}
+
+/// One row per workload and client count: the closed-loop clients' latency and throughput,
+/// the server's mean batch, and the raw forward at that batch timed right before.
+async fn measure_workloads(
+    config: &ActBenchConfig,
+    http: &reqwest::Client,
+    url: &str,
+    bodies: &Arc<Bodies>,
+    raw_forward: &RawForward,
+) -> anyhow::Result<Vec<ActBenchRow>> {
+    let mut rows = Vec::new();
+    for workload in [
+        Workload::Raw,
+        Workload::JpegCold,
+        Workload::JpegSliding,
+        Workload::PngSliding,
+    ] {
+        for &clients in &config.clients {
+            let batch = clients.clamp(1, config.max_batch);
+            // Timed again right before the point: other processes' load drifts within a run,
+            // and the ratio should compare like with like.
+            let raw_rate = raw_forward
+                .time(vec![batch], (config.seconds / 3.0).max(0.5))
+                .await?[0]
+                .1;
+            let before = batch_counters(http, url).await?;
+            let point = load(http, url, bodies, workload, clients, config.seconds).await?;
+            let after = batch_counters(http, url).await?;
+            rows.push(ActBenchRow {
+                workload,
+                clients,
+                requests: point.latencies.len(),
+                errors: point.errors,
+                p50_ms: percentile(&point.latencies, 0.5),
+                p99_ms: percentile(&point.latencies, 0.99),
+                requests_per_second: point.latencies.len() as f64 / point.seconds,
+                mean_batch: (after.1 - before.1) / (after.0 - before.0).max(1.0),
+                raw_forward_per_second: raw_rate,
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// How far the served precision's policy is from f32's (`None` when it serves f32).
+async fn served_precision_agreement(
+    config: &ActBenchConfig,
+    dir: &std::path::Path,
+    scene: &Arc<Scene>,
+) -> anyhow::Result<Option<Agreement>> {
+    let served = config.precision.resolve(config.device.resolve()?);
+    if served == Precision::F32 {
+        return Ok(None);
+    }
+    let (dir, scene, device) = (dir.to_path_buf(), scene.clone(), config.device.resolve()?);
+    let resolution = config.resolution;
+    Ok(Some(
+        tokio::task::spawn_blocking(move || {
+            precision_agreement(&dir, served, device, &scene, resolution)
+        })
+        .await??,
+    ))
 }
 
 /// The server's (forward passes, requests in them) so far, from `/metrics`.

@@ -1,30 +1,13 @@
 //! Building a [`World`] from a plan: rooms, groups of like cells and the way each object faces,
 //! the primitives of every cell, and the lights.
 
+use super::cell::CellInfo;
 use super::furniture::{build, shadows_floor, Prim};
 use super::geometry::{v3, Dir, V3};
 use super::{World, CEILING, S};
+use crate::scene::graph::breadth_first;
 use crate::scene::render::plan::{Cell, Plan};
 use crate::scene::render::textures::{scale, srgb, Palette, Rgb};
-
-/// What the renderer knows of one cell.
-#[derive(Debug, Clone)]
-pub(super) struct CellInfo {
-    pub(super) kind: Cell,
-    /// Room index; for walls unused (a wall takes the room it faces). Picks the room's style
-    /// and the lights that reach it.
-    pub(super) zone: u32,
-    pub(super) wood: bool,
-    pub(super) prims: (u32, u32),
-    /// Bounding box (x0, z0, x1, z1) of the group of like cells this cell belongs to, so a
-    /// run of counter or a two-cell window is drawn as one piece.
-    pub(super) group: [f32; 4],
-    pub(super) group_id: u32,
-    /// Side the object's back is against.
-    pub(super) back: Dir,
-    /// Darkens the floor next to it (contact shadow).
-    pub(super) shadows_floor: bool,
-}
 
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Light {
@@ -57,23 +40,6 @@ impl World {
             lights,
             fixtures,
             palette,
-        }
-    }
-}
-
-impl CellInfo {
-    /// The cell every lookup off the plan answers with: a bare wall, so rays leaving the
-    /// plan stop at its edge.
-    fn outside_wall() -> CellInfo {
-        CellInfo {
-            kind: Cell::Wall,
-            zone: 0,
-            wood: false,
-            prims: (0, 0),
-            group: [0.0; 4],
-            group_id: 0,
-            back: Dir::S,
-            shadows_floor: true,
         }
     }
 }
@@ -163,17 +129,17 @@ impl<'a> Grid<'a> {
             let id = rooms.len() as u32;
             let mut members = vec![start];
             zone[start] = Some(id);
-            let mut head = 0;
-            while head < members.len() {
-                let here = members[head];
-                head += 1;
-                for n in self.neighbours(here) {
-                    if zone[n].is_none() && is_floor(cells[n].kind) {
+            breadth_first(
+                &mut members,
+                |i| self.neighbours(i),
+                |_, n| {
+                    let reached = zone[n].is_none() && is_floor(cells[n].kind);
+                    if reached {
                         zone[n] = Some(id);
-                        members.push(n);
                     }
-                }
-            }
+                    reached
+                },
+            );
             rooms.push(members);
         }
         rooms
@@ -190,18 +156,18 @@ impl<'a> Grid<'a> {
         }
         let mut queue: Vec<usize> = rooms.iter().flatten().copied().collect();
         queue.sort_unstable();
-        let mut head = 0;
-        while head < queue.len() {
-            let here = queue[head];
-            head += 1;
-            for n in self.neighbours(here) {
-                if zone[n].is_none() && !cells[n].kind.is_wall() {
+        breadth_first(
+            &mut queue,
+            |i| self.neighbours(i),
+            |here, n| {
+                let reached = zone[n].is_none() && !cells[n].kind.is_wall();
+                if reached {
                     zone[n] = zone[here];
                     cells[n].wood = cells[here].wood;
-                    queue.push(n);
                 }
-            }
-        }
+                reached
+            },
+        );
         for (cell, z) in cells.iter_mut().zip(&zone) {
             cell.zone = z.unwrap_or(0);
         }
@@ -249,17 +215,15 @@ impl<'a> Grid<'a> {
         let kind = cells[start].kind;
         let mut members = vec![start];
         grouped[start] = true;
-        let mut head = 0;
-        while head < members.len() {
-            let here = members[head];
-            head += 1;
-            for n in self.neighbours(here) {
-                if !grouped[n] && cells[n].kind == kind {
-                    grouped[n] = true;
-                    members.push(n);
-                }
-            }
-        }
+        breadth_first(
+            &mut members,
+            |i| self.neighbours(i),
+            |_, n| {
+                let reached = !grouped[n] && cells[n].kind == kind;
+                grouped[n] |= reached;
+                reached
+            },
+        );
         let (mut x0, mut z0, mut x1, mut z1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
         for &m in &members {
             let (c, r) = ((m % self.cols) as f32, (m / self.cols) as f32);
