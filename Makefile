@@ -7,6 +7,10 @@ SHELL := /bin/bash
 VENV := .venv
 TORCH_LIB := $(VENV)/lib/python3.11/site-packages/torch/lib/libtorch.so
 MOTO_SERVER := $(VENV)/bin/moto_server
+# The Python robot client (clients/python) and pytest, installed into the venv; the stamp is
+# newer than every file of the client once it is installed.
+CLIENT_STAMP := $(VENV)/.hausr-client-installed
+CLIENT_FILES := $(shell find clients/python -name '*.py' -o -name pyproject.toml -o -name py.typed 2>/dev/null)
 PYTHON ?= python3
 DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm postgresql
 ADDR ?= 127.0.0.1:8080
@@ -15,7 +19,7 @@ DATA_DIR ?= data
 # once instead of once per profile.
 CARGO_TEST_FLAGS ?= --release --no-fail-fast
 
-.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster
+.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster python-client
 
 run: deps venv
 	cargo build --release
@@ -25,6 +29,11 @@ test: deps venv
 	cargo test $(CARGO_TEST_FLAGS)
 	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/schemathesis.sh
 	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
+	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/python_client.sh
+
+# The Python client's tests (pytest) against a real `hausr serve`.
+python-client: deps venv
+	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/python_client.sh
 
 # The tests on real servers: a throwaway PostgreSQL and S3 server for the store's tests and the
 # cluster test.
@@ -56,7 +65,7 @@ deps:
 
 # libtorch 2.13.0 for tch 0.26, from PyPI's torch wheel, in a project-local venv; and moto's
 # S3 server for the object-store tests (tests/scripts/s3.sh).
-venv: $(TORCH_LIB) $(MOTO_SERVER)
+venv: $(TORCH_LIB) $(MOTO_SERVER) $(CLIENT_STAMP)
 
 $(TORCH_LIB):
 	$(PYTHON) -m venv $(VENV)
@@ -66,6 +75,13 @@ $(TORCH_LIB):
 $(MOTO_SERVER): $(TORCH_LIB)
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check 'moto[server]==5.2.5'
 	@test -x $(MOTO_SERVER) || { echo "moto installed but $(MOTO_SERVER) is missing"; exit 1; }
+
+# setuptools first, then the client without build isolation: nothing is fetched to build it.
+$(CLIENT_STAMP): $(TORCH_LIB) $(CLIENT_FILES)
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check 'setuptools>=61' 'pytest==9.2.0' 'requests>=2.28' 'numpy>=1.23' 'Pillow>=9.1'
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check --no-build-isolation --no-deps ./clients/python
+	@$(VENV)/bin/python -c 'import hausr_client' || { echo "hausr-client installed but not importable"; exit 1; }
+	touch $(CLIENT_STAMP)
 
 fmt:
 	cargo fmt --check

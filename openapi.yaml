@@ -482,11 +482,16 @@ paths:
 
   /checkpoints/{id}:
     parameters:
-      - $ref: '#/components/parameters/CheckpointId'
+      - $ref: '#/components/parameters/CheckpointIdOrAlias'
     get:
       tags: [checkpoints]
       operationId: getCheckpoint
-      summary: A checkpoint's metadata and lineage.
+      summary: A checkpoint's metadata, lineage and camera contract.
+      description: |
+        `meta.provenance` says what made it (`hausr_version`, `git_commit`, `preprocessing`:
+        checkpoints written before these were recorded read as "unknown" code and the current
+        preprocessing), `meta.arrival` how `/act` decides `arrived` for it, and
+        `camera_contract` what frames its model expects in each room (docs/serving.md).
       responses:
         '200':
           description: The checkpoint.
@@ -598,7 +603,103 @@ paths:
         '401': { $ref: '#/components/responses/Unauthorized' }
         '413': { $ref: '#/components/responses/PayloadTooLarge' }
         '415': { $ref: '#/components/responses/UnsupportedMediaType' }
+        '404':
+          description: 'A step named an episode this server does not know: it was idle too long (5 minutes by default), was pushed out by newer episodes, or was started on another replica or before a restart. Start it again: send the four latest views with `"episode": "new"`.'
+          content:
+            application/problem+json:
+              schema: { $ref: '#/components/schemas/Problem' }
         '422': { $ref: '#/components/responses/Unprocessable' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /aliases:
+    get:
+      tags: [checkpoints]
+      operationId: listAliases
+      summary: Every checkpoint alias, by name.
+      responses:
+        '200':
+          description: The aliases.
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [aliases]
+                properties:
+                  aliases:
+                    type: array
+                    items: { $ref: '#/components/schemas/Alias' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /aliases/{name}:
+    parameters:
+      - name: name
+        in: path
+        required: true
+        description: The alias (1 to 64 characters of a-z, 0-9, '.', '_', '-', starting with a letter or digit; not a UUID).
+        schema: { type: string }
+    get:
+      tags: [checkpoints]
+      operationId: getAlias
+      summary: The checkpoint an alias points at.
+      responses:
+        '200':
+          description: The alias.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Alias' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+    put:
+      tags: [checkpoints]
+      operationId: putAlias
+      summary: Points an alias at a checkpoint (creates it, or moves it).
+      description: |
+        The alias is then usable wherever a checkpoint id is: `/act`'s `checkpoint`, a job's
+        `checkpoint`, `GET /checkpoints/{id}`. A moved alias is seen at once by this server and
+        within a second by other replicas (they remember an alias for a second).
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              type: object
+              additionalProperties: false
+              required: [checkpoint]
+              properties:
+                checkpoint:
+                  type: string
+                  description: A checkpoint id, or another alias (this one then points where that one does now).
+      responses:
+        '200':
+          description: The alias was moved.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Alias' }
+        '201':
+          description: The alias was created.
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/Alias' }
+        '400': { $ref: '#/components/responses/BadRequest' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '413': { $ref: '#/components/responses/PayloadTooLarge' }
+        '415': { $ref: '#/components/responses/UnsupportedMediaType' }
+        '422': { $ref: '#/components/responses/Unprocessable' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+    delete:
+      tags: [checkpoints]
+      operationId: deleteAlias
+      summary: Deletes an alias (the checkpoint stays).
+      responses:
+        '204': { description: Deleted. }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
         '500': { $ref: '#/components/responses/Internal' }
         '503': { $ref: '#/components/responses/Unavailable' }
 
@@ -665,6 +766,12 @@ components:
       required: true
       description: A checkpoint id.
       schema: { type: string, format: uuid }
+    CheckpointIdOrAlias:
+      name: id
+      in: path
+      required: true
+      description: A checkpoint id, or an alias (`PUT /aliases/{name}`).
+      schema: { type: string }
 
   responses:
     BadRequest:
@@ -896,8 +1003,7 @@ components:
           items: { $ref: '#/components/schemas/JobSceneRequest' }
         checkpoint:
           type: string
-          format: uuid
-          description: Where to start. Optional pretrain checkpoint for train and baseline; required trained checkpoint for finetune and evaluate; not allowed for pretrain.
+          description: Where to start, by checkpoint id or alias. Optional pretrain checkpoint for train and baseline; required trained checkpoint for finetune and evaluate; not allowed for pretrain.
         config:
           $ref: '#/components/schemas/JobConfigOverrides'
     JobSceneRequest:
@@ -1271,12 +1377,49 @@ components:
         kind: { $ref: '#/components/schemas/CheckpointKind' }
         steps: { type: integer }
         created_at: { $ref: '#/components/schemas/Timestamp' }
+    Alias:
+      type: object
+      required: [name, checkpoint, created_at, updated_at]
+      properties:
+        name: { type: string }
+        checkpoint: { $ref: '#/components/schemas/Id' }
+        created_at: { type: string }
+        updated_at: { type: string }
     CheckpointDetail:
       allOf:
         - $ref: '#/components/schemas/Checkpoint'
         - type: object
-          required: [meta, ancestors, children]
+          required: [meta, ancestors, children, camera_contract]
           properties:
+            camera_contract:
+              type: object
+              description: What frames the model expects (docs/serving.md, "The camera contract").
+              required: [resolution, preprocessing_version, preprocessing, window, first_frame, rooms]
+              properties:
+                resolution: { type: integer, description: Frames are R×R 8-bit gray. }
+                preprocessing_version: { type: integer }
+                preprocessing: { type: string, description: The colour conversion and resize `frames_raw` must reproduce. }
+                window: { type: string }
+                first_frame: { type: string }
+                rooms:
+                  type: array
+                  items:
+                    type: object
+                    required: [scene, name, camera, view_width, view_height]
+                    properties:
+                      scene: { type: string }
+                      name: { type: string }
+                      camera:
+                        description: The room's camera (from its scene); null when the scene records none or is no longer stored.
+                        oneOf:
+                          - type: 'null'
+                          - type: object
+                            properties:
+                              fov_degrees: { type: number }
+                              height_m: { type: [number, 'null'] }
+                              tilt_degrees: { type: number }
+                      view_width: { type: [integer, 'null'] }
+                      view_height: { type: [integer, 'null'] }
             meta:
               type: object
               description: The checkpoint's meta.json (kind, method, network sizes, resolution, scene, goals, steps, metrics, configuration).
@@ -1339,8 +1482,7 @@ components:
       properties:
         checkpoint:
           type: string
-          format: uuid
-          description: The checkpoint to act with (give this, `scene`, or both).
+          description: The checkpoint to act with, by id or alias (give this, `scene`, or both).
         scene:
           type: string
           format: uuid
@@ -1356,6 +1498,15 @@ components:
         frames_raw:
           type: string
           description: Base64 of 4×R×R bytes, the four views already preprocessed to 8-bit grayscale (Rec. 601 luma, Y = 0.299 R + 0.587 G + 0.114 B) at the model's resolution R, row-major, oldest first.
+        frame:
+          type: string
+          description: "One view as a base64 PNG/JPEG: the newest frame of an episode's step, or a robot's first view, which then stands for all four (the first-frame rule: training fills the window with the start view)."
+        frame_raw:
+          type: string
+          description: One view already preprocessed, base64 of R×R bytes (as one frame of `frames_raw`).
+        episode:
+          type: string
+          description: '`"new"` starts an episode (the answer carries its id; give the model, goal and window as usual). An episode id makes the request a step of it: then send only `frame` or `frame_raw` (and `sample`): the server keeps the window, the checkpoint, the room and the goal.'
         goal:
           description: A goal id, a base64 PNG/JPEG image, or an object with one of `goal_id`, `state` (a state of `scene`, else of the checkpoint's scene) or `image`.
           oneOf:
@@ -1374,7 +1525,7 @@ components:
           description: Sample the action from π instead of taking the most probable one.
     ActResponse:
       type: object
-      required: [probabilities, action, value, checkpoint]
+      required: [probabilities, action, value, arrived, arrival, checkpoint, chosen_by]
       properties:
         probabilities:
           type: array
@@ -1384,9 +1535,29 @@ components:
           description: π over move_forward, move_backward, turn_left, turn_right.
         action: { type: string, enum: [move_forward, move_backward, turn_left, turn_right] }
         value: { type: number }
+        arrived:
+          type: boolean
+          description: Whether the robot is at its goal (`arrival.probability ≥ arrival.threshold`). A robot stops here.
+        arrival:
+          type: object
+          required: [probability, threshold, distance, max_distance, signal, calibrated]
+          properties:
+            probability: { type: number, description: The probability that the newest view is the goal's. }
+            threshold: { type: number, description: The probability at which `arrived` turns true, fitted when the checkpoint was written. }
+            distance: { type: number, description: Mean absolute difference (0–255) of the newest preprocessed frame and the goal's. }
+            max_distance: { type: number, description: The distance at which the probability is the threshold. }
+            signal: { type: string, description: What the signal is computed from (`frame-distance`). }
+            calibrated: { type: boolean, description: "Whether the checkpoint carries its own calibration (false: written before arrival was calibrated, served with a fixed fallback)." }
         checkpoint:
           $ref: '#/components/schemas/Id'
           description: The checkpoint that answered.
+        chosen_by:
+          type: string
+          description: "Why that checkpoint answered: `checkpoint` (named by id), `alias '<name>'`, or `scene: …` (the newest trained checkpoint of the scene)."
+        alias: { type: string, description: The alias the request named, if it named one. }
+        episode:
+          $ref: '#/components/schemas/Id'
+          description: The episode this answer belongs to (when the request started or continued one).
         scene:
           $ref: '#/components/schemas/Id'
           description: The room asked for (only when the request named one).

@@ -3,6 +3,12 @@
 //! (or, with `raw`, as preprocessed frames), and reports success, path length, SPL and the
 //! round-trip latency of each step.
 //!
+//! It stops as a real robot must: when `/act` answers `arrived`. An episode succeeds under that
+//! protocol (`stopped_at_goal`) only if the robot stops at the goal; arriving at the goal state
+//! ends the walk (the environment's episode is over there), so a robot that reaches the goal
+//! without `arrived` fails under the protocol, however close it was. `success` is today's
+//! measure, reaching the goal state, as evaluation counts it.
+//!
 //! Starts are drawn exactly as [`crate::train::evaluate`] draws them for one goal (same seed
 //! mixing, same RNG), so a greedy robot run and a greedy in-process evaluation of the same
 //! checkpoint walk the same episodes and must agree: that is the check that the served policy
@@ -52,6 +58,8 @@ pub struct RobotConfig {
     pub raw: bool,
     pub seed: u64,
     pub timeout: Duration,
+    /// Stop the episode when `/act` answers `arrived` (as a real robot does).
+    pub stop_on_arrived: bool,
 }
 
 impl Default for RobotConfig {
@@ -69,6 +77,7 @@ impl Default for RobotConfig {
             raw: false,
             seed: 0,
             timeout: Duration::from_secs(30),
+            stop_on_arrived: true,
         }
     }
 }
@@ -82,6 +91,10 @@ pub struct EpisodeOutcome {
     /// The state the episode ended in: where a cycling policy ends up after the step limit
     /// depends on every action it took, so it fingerprints the whole walk.
     pub end: usize,
+    /// Whether the robot stopped on `arrived` at the goal (the robot's protocol).
+    pub stopped_at_goal: bool,
+    /// Whether it stopped on `arrived` somewhere else.
+    pub stopped_elsewhere: bool,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -95,6 +108,11 @@ pub struct RobotReport {
     /// Mean of length ÷ shortest path over successful episodes.
     pub length_ratio: Option<f64>,
     pub spl: f64,
+    /// Share of episodes that stopped on `arrived` at the goal: success under a real robot's
+    /// protocol.
+    pub stopped_success_rate: f64,
+    /// Share of episodes that stopped on `arrived` away from the goal.
+    pub stopped_elsewhere_rate: f64,
     /// `/act` calls timed (the warm-up call that loads the model is not among them).
     pub steps: usize,
     pub latency_ms_p50: f64,
@@ -107,12 +125,14 @@ pub struct RobotReport {
 impl RobotReport {
     pub fn summary(&self) -> String {
         format!(
-            "checkpoint {}, goal {}: {} episodes, success {:.2}, mean length {:.1}, len/shortest {}, SPL {:.3}\n\
+            "checkpoint {}, goal {}: {} episodes, success {:.2} (stopped on arrived at the goal {:.2}, elsewhere {:.2}), mean length {:.1}, len/shortest {}, SPL {:.3}\n\
              /act round trip over {} steps: p50 {:.2} ms, p99 {:.2} ms, mean {:.2} ms, max {:.2} ms",
             self.checkpoint,
             self.goal,
             self.episodes,
             self.success_rate,
+            self.stopped_success_rate,
+            self.stopped_elsewhere_rate,
             self.mean_length,
             self.length_ratio.map_or("-".into(), |r| format!("{r:.2}")),
             self.spl,
@@ -168,6 +188,7 @@ struct ActBody<'a> {
 struct ActAnswer {
     action: String,
     checkpoint: String,
+    arrived: bool,
 }
 
 struct Client {
@@ -355,22 +376,48 @@ pub fn run(scene: Arc<Scene>, config: &RobotConfig) -> anyhow::Result<RobotRepor
     let mut outcomes = Vec::with_capacity(starts.len());
     for &start in &starts {
         env.reset_to(start);
+        let shortest = scene.distance(start, config.goal).unwrap_or(0);
+        let mut steps = 0;
         loop {
             let body = views.body(&target, env.stack(), &goal, config.sample)?;
             let sent = Instant::now();
             let answer = client.act(body)?;
             latencies.push(sent.elapsed().as_secs_f64() * 1e3);
+            if config.stop_on_arrived && answer.arrived {
+                // Stopped short of (or away from) the goal: today's success says no too.
+                outcomes.push(EpisodeOutcome {
+                    start,
+                    success: false,
+                    length: steps,
+                    shortest,
+                    end: env.state(),
+                    stopped_at_goal: false,
+                    stopped_elsewhere: true,
+                });
+                break;
+            }
             let action = Action::from_name(&answer.action).with_context(|| {
                 format!("the server answered an unknown action '{}'", answer.action)
             })?;
             let step = env.step(action);
+            steps = step.steps;
             if step.done {
+                // At the goal, the robot asks once more: does it know it has arrived?
+                let stopped_at_goal = step.reached_goal && config.stop_on_arrived && {
+                    let body = views.body(&target, env.stack(), &goal, config.sample)?;
+                    let sent = Instant::now();
+                    let answer = client.act(body)?;
+                    latencies.push(sent.elapsed().as_secs_f64() * 1e3);
+                    answer.arrived
+                };
                 outcomes.push(EpisodeOutcome {
                     start,
                     success: step.reached_goal,
                     length: step.steps,
-                    shortest: scene.distance(start, config.goal).unwrap_or(0),
+                    shortest,
                     end: env.state(),
+                    stopped_at_goal,
+                    stopped_elsewhere: false,
                 });
                 break;
             }
@@ -411,7 +458,12 @@ fn report(
         outcomes.iter().map(|o| (o.success, o.length, o.shortest)),
     );
     latencies.sort_by(f64::total_cmp);
+    let share = |f: fn(&EpisodeOutcome) -> bool| {
+        outcomes.iter().filter(|o| f(o)).count() as f64 / outcomes.len().max(1) as f64
+    };
     RobotReport {
+        stopped_success_rate: share(|o| o.stopped_at_goal),
+        stopped_elsewhere_rate: share(|o| o.stopped_elsewhere),
         checkpoint,
         goal,
         episodes: outcomes.len(),

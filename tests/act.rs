@@ -976,3 +976,301 @@ async fn bf16_serving_is_close_to_f32_and_says_so_in_metrics() {
     assert!(metrics.contains(&info), "{info} in\n{metrics}");
     server.stop().await;
 }
+
+// Issue 28: aliases, provenance, episodes and `arrived`.
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn aliases_pin_a_checkpoint_wherever_an_id_goes() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let raw = BASE64.encode(raw_frames(&tiny_scene()));
+    let put = |name: &str, checkpoint: &str| {
+        server
+            .request(reqwest::Method::PUT, &format!("/aliases/{name}"))
+            .json(&json!({ "checkpoint": checkpoint }))
+            .send()
+    };
+    assert_eq!(
+        put("prod", &p.checkpoint).await.unwrap().status(),
+        StatusCode::CREATED
+    );
+    let moved = put("prod", &p.checkpoint).await.unwrap();
+    assert_eq!(moved.status(), StatusCode::OK, "putting it again moves it");
+    let alias: Value = server.get("/aliases/prod").await.json().await.unwrap();
+    assert_eq!(alias["checkpoint"], json!(p.checkpoint));
+    let listed: Value = server.get("/aliases").await.json().await.unwrap();
+    assert_eq!(listed["aliases"][0]["name"], json!("prod"));
+
+    // /act by alias answers as by id, and says why its checkpoint answered.
+    let by_alias = server
+        .act_ok(&json!({"checkpoint": "prod", "frames_raw": raw, "goal": p.goal}))
+        .await;
+    let by_id = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": p.goal}))
+        .await;
+    assert_eq!(by_alias["checkpoint"], json!(p.checkpoint));
+    assert_eq!(by_alias["chosen_by"], json!("alias 'prod'"));
+    assert_eq!(by_alias["alias"], json!("prod"));
+    assert_eq!(by_id["chosen_by"], json!("checkpoint"));
+    assert_eq!(probabilities(&by_alias), probabilities(&by_id));
+    let by_scene = server
+        .act_ok(&json!({"scene": p.scene, "frames_raw": raw, "goal": p.goal}))
+        .await;
+    assert!(
+        by_scene["chosen_by"]
+            .as_str()
+            .unwrap()
+            .starts_with("scene: the newest"),
+        "{by_scene}"
+    );
+    // GET /checkpoints/{alias}, and a job from an alias.
+    let detail: Value = server.get("/checkpoints/prod").await.json().await.unwrap();
+    assert_eq!(detail["id"], json!(p.checkpoint));
+    let job = server
+        .post_json("/jobs", &json!({"kind": "evaluate", "checkpoint": "prod"}))
+        .await;
+    let status = job.status();
+    let job: Value = job.json().await.unwrap();
+    assert!(status.is_success(), "{job}");
+    assert!(job.to_string().contains(&p.checkpoint), "{job}");
+
+    // Bad names and targets are refused, naming what is wrong.
+    for (name, checkpoint, needle) in [
+        ("Prod", p.checkpoint.as_str(), "not a valid name"),
+        (
+            "c0ffee00-0000-4000-8000-000000000001",
+            p.checkpoint.as_str(),
+            "is a UUID",
+        ),
+        (
+            "other",
+            "c0ffee00-0000-4000-8000-000000000001",
+            "does not exist",
+        ),
+        ("other", "nothing-here", "neither a checkpoint id"),
+    ] {
+        let response = put(name, checkpoint).await.unwrap();
+        let detail = problem(response, StatusCode::UNPROCESSABLE_ENTITY).await;
+        assert!(detail.contains(needle), "{name} → {checkpoint}: {detail}");
+    }
+    assert_eq!(
+        server.delete("/aliases/prod").await.status(),
+        StatusCode::NO_CONTENT
+    );
+    assert_eq!(
+        server.delete("/aliases/prod").await.status(),
+        StatusCode::NOT_FOUND
+    );
+    let gone = server
+        .act(&json!({"checkpoint": "prod", "frames_raw": raw, "goal": p.goal}))
+        .await;
+    let detail = problem(gone, StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert!(detail.contains("no alias has that name"), "{detail}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn checkpoints_record_provenance_and_refuse_other_preprocessing() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let detail: Value = server
+        .get(&format!("/checkpoints/{}", p.checkpoint))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let provenance = &detail["meta"]["provenance"];
+    assert_eq!(
+        provenance["hausr_version"],
+        json!(env!("CARGO_PKG_VERSION"))
+    );
+    assert_eq!(provenance["preprocessing"], json!(2));
+    assert!(!provenance["git_commit"].as_str().unwrap().is_empty());
+    let contract = &detail["camera_contract"];
+    assert_eq!(contract["resolution"], json!(RESOLUTION));
+    assert_eq!(contract["rooms"][0]["scene"], json!(p.scene));
+    assert!(contract["preprocessing"]
+        .as_str()
+        .unwrap()
+        .contains("Rec. 601"));
+    assert!(contract["rooms"][0]["view_width"].as_u64().unwrap() > 0);
+
+    // A checkpoint from before provenance was recorded reads as the current preprocessing;
+    // one of another preprocessing is refused, saying why.
+    let meta_path = server.checkpoint_dir(&p.checkpoint).join("meta.json");
+    let mut meta: Value =
+        serde_json::from_str(&std::fs::read_to_string(&meta_path).unwrap()).unwrap();
+    meta.as_object_mut().unwrap().remove("provenance");
+    std::fs::write(&meta_path, meta.to_string()).unwrap();
+    let old: Value = server
+        .get(&format!("/checkpoints/{}", p.checkpoint))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(old["meta"]["provenance"]["preprocessing"], json!(2));
+    assert_eq!(old["meta"]["provenance"]["git_commit"], json!("unknown"));
+    meta["provenance"] = json!({"hausr_version": "0.0.9", "git_commit": "abc", "preprocessing": 1});
+    std::fs::write(&meta_path, meta.to_string()).unwrap();
+    let raw = BASE64.encode(raw_frames(&tiny_scene()));
+    let refused = server
+        .act(&json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": p.goal}))
+        .await;
+    let detail = problem(refused, StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert!(
+        detail.contains("preprocessing version 1") && detail.contains("commit abc"),
+        "{detail}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_episode_keeps_the_window_and_sends_one_frame() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let frame = |s: usize| preprocess_view(scene.view(s), RESOLUTION);
+    let window =
+        |states: &[usize]| BASE64.encode(states.iter().flat_map(|&s| frame(s)).collect::<Vec<_>>());
+
+    let started = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": window(&[5, 6, 7, 11]), "goal": p.goal, "episode": "new"}))
+        .await;
+    let episode = started["episode"]
+        .as_str()
+        .expect("an episode id")
+        .to_owned();
+    // Two steps of one frame each: the window is then 7, 11, 3, 9.
+    for s in [3, 9] {
+        let step = server
+            .act_ok(&json!({"episode": episode, "frame_raw": BASE64.encode(frame(s))}))
+            .await;
+        assert_eq!(step["episode"], json!(episode));
+        assert_eq!(step["checkpoint"], json!(p.checkpoint));
+    }
+    let png_step = server
+        .act_ok(&json!({"episode": episode, "frame": png(scene.view(2))}))
+        .await;
+    let four = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": window(&[11, 3, 9, 2]), "goal": p.goal}))
+        .await;
+    assert_close(
+        &probabilities(&png_step),
+        &probabilities(&four),
+        "an episode step against its window sent whole",
+    );
+    assert!(four.get("episode").is_none());
+
+    // The first-frame rule: one frame stands for four.
+    let one = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frame_raw": BASE64.encode(frame(4)), "goal": p.goal}))
+        .await;
+    let repeated = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": window(&[4, 4, 4, 4]), "goal": p.goal}))
+        .await;
+    assert_eq!(probabilities(&one), probabilities(&repeated));
+
+    // A step names only its frame; an unknown episode is 404, telling the robot to start again.
+    let named = server
+        .act(&json!({"episode": episode, "checkpoint": p.checkpoint, "frame_raw": BASE64.encode(frame(1))}))
+        .await;
+    let detail = problem(named, StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert!(
+        detail.contains("sends only") && detail.contains("checkpoint"),
+        "{detail}"
+    );
+    let short = server
+        .act(&json!({"episode": episode, "frame_raw": BASE64.encode([0u8; 10])}))
+        .await;
+    let detail = problem(short, StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert!(detail.contains("frame_raw holds 10 bytes"), "{detail}");
+    let unknown = server
+        .act(&json!({"episode": "c0ffee00-0000-4000-8000-000000000001", "frame_raw": BASE64.encode(frame(1))}))
+        .await;
+    let detail = problem(unknown, StatusCode::NOT_FOUND).await;
+    assert!(detail.contains("start it again"), "{detail}");
+    let bad = server
+        .act(&json!({"episode": "old", "frame_raw": BASE64.encode(frame(1))}))
+        .await;
+    assert!(problem(bad, StatusCode::UNPROCESSABLE_ENTITY)
+        .await
+        .contains("\"episode\""));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_answer_says_whether_the_robot_has_arrived() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let frame = |s: usize| BASE64.encode(preprocess_view(scene.view(s), RESOLUTION));
+    let at_goal = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frame_raw": frame(GOAL), "goal": p.goal}))
+        .await;
+    assert_eq!(at_goal["arrived"], json!(true), "{at_goal}");
+    let arrival = &at_goal["arrival"];
+    assert_eq!(
+        arrival["calibrated"],
+        json!(true),
+        "a fresh checkpoint is calibrated too"
+    );
+    assert_eq!(arrival["signal"], json!("frame-distance"));
+    assert_eq!(arrival["distance"], json!(0.0));
+    assert!(arrival["probability"].as_f64().unwrap() >= arrival["threshold"].as_f64().unwrap());
+    // Its calibration on the trained goal, in the checkpoint: every state against the goal.
+    let detail: Value = server
+        .get(&format!("/checkpoints/{}", p.checkpoint))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let calibration = &detail["meta"]["arrival"];
+    assert_eq!(calibration["pairs"], json!(scene.len()));
+    assert_eq!(calibration["positives"], json!(1));
+    assert!(
+        calibration["precision"].as_f64().unwrap() >= 0.95,
+        "{calibration}"
+    );
+    assert_eq!(calibration["recall"], json!(1.0));
+    let mut called = 0;
+    for s in (0..scene.len()).filter(|&s| s != GOAL) {
+        let answer = server
+            .act_ok(&json!({"checkpoint": p.checkpoint, "frame_raw": frame(s), "goal": p.goal}))
+            .await;
+        let probability = answer["arrival"]["probability"].as_f64().unwrap();
+        assert_eq!(
+            answer["arrived"].as_bool().unwrap(),
+            answer["arrival"]["distance"].as_f64().unwrap()
+                <= answer["arrival"]["max_distance"].as_f64().unwrap()
+        );
+        assert!(probability < arrival["probability"].as_f64().unwrap());
+        called += usize::from(answer["arrived"].as_bool().unwrap());
+    }
+    assert_eq!(
+        called, 0,
+        "no other view of the tiny room is taken for the goal's"
+    );
+}
+
+#[test]
+fn the_arrival_threshold_keeps_precision_with_a_margin() {
+    use hausr::env::arrival::fit;
+    // Goals at distance 0, 0.5 and 1; a near-duplicate negative at 1.5; the rest far.
+    let mut pairs = vec![(0.0, true), (1.0, true), (1.5, false), (0.5, true)];
+    pairs.extend((0..100).map(|i| (20.0 + f64::from(i), false)));
+    let c = fit(&mut pairs);
+    assert_eq!(c.max_distance, 1.25, "halfway to the next distance seen");
+    assert_eq!((c.precision, c.recall), (Some(1.0), Some(1.0)));
+    assert!(c.slope < 0.0, "{c:?}");
+    assert!(c.probability(0.0) > c.threshold && c.probability(30.0) < c.threshold);
+    assert!(c.arrived(1.0) && !c.arrived(1.5));
+    // Every goal with an identical twin elsewhere: precision 0.5 at best, and it says so.
+    let mut twins = vec![
+        (0.0, true),
+        (0.0, false),
+        (0.0, true),
+        (0.0, false),
+        (9.0, false),
+    ];
+    let c = fit(&mut twins);
+    assert_eq!((c.precision, c.recall), (Some(0.5), Some(1.0)));
+    let fallback = hausr::spec::ArrivalCalibration::fallback();
+    assert!((fallback.probability(fallback.max_distance) - fallback.threshold).abs() < 1e-9);
+}

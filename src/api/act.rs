@@ -20,6 +20,20 @@
 //! scene (`{"state": 26}`), or an image (`"goal": "<base64>"` or `{"image": …}`). Its siamese
 //! embedding is cached per model, so after the first request a goal costs nothing.
 //!
+//! `checkpoint` is a checkpoint id or an alias (`PUT /aliases/{name}`); the answer says which
+//! checkpoint answered and why that one (`chosen_by`).
+//!
+//! Episodes ([`crate::infer::episodes`]): `"episode": "new"` on a full request starts one and
+//! the answer carries its id; each later step sends `{"episode": id, "frame": …}` (or
+//! `frame_raw`, one `R×R` frame) and nothing else. An episode this server does not know (idle
+//! too long, or started on another replica or before a restart) is `404`: start it again.
+//!
+//! The first-frame rule: a robot that has only one frame so far sends it as `frame` (or
+//! `frame_raw`): it stands for all four, as training fills the window with the start view.
+//!
+//! Every answer says whether the robot has arrived (`arrived`, with `arrival`: the probability,
+//! the threshold and the checkpoint's calibration it comes from).
+//!
 //! Everything is checked before the model sees it; every refusal is a problem document naming
 //! the field at fault.
 
@@ -39,6 +53,7 @@ use super::extract::ApiJson;
 use super::images::decode_frame;
 use super::{ApiError, AppState, Routes};
 use crate::env::preprocess_view;
+use crate::infer::episodes::Episode;
 use crate::infer::{Goal, GoalKey, InferError, LoadedModel};
 use crate::nets::STACK;
 use crate::scene::Action;
@@ -63,6 +78,15 @@ pub struct ActRequest {
     pub frames: Option<Value>,
     #[serde(default)]
     pub frames_raw: Option<String>,
+    /// One view: the newest of an episode's step, or a robot's first (standing for all four).
+    #[serde(default)]
+    pub frame: Option<String>,
+    /// One preprocessed frame, `R×R` bytes, base64.
+    #[serde(default)]
+    pub frame_raw: Option<String>,
+    /// `"new"` starts an episode; an episode id makes this a step of it.
+    #[serde(default)]
+    pub episode: Option<String>,
     #[serde(default)]
     pub goal: Option<Value>,
     /// Sample the action from π instead of taking the most probable one.
@@ -76,8 +100,18 @@ pub struct ActResponse {
     pub probabilities: [f32; 4],
     pub action: String,
     pub value: f32,
-    /// The checkpoint that answered (the one chosen when the request named a scene).
+    /// Whether the robot is at its goal: `arrival.probability ≥ arrival.threshold`.
+    pub arrived: bool,
+    pub arrival: ArrivalAnswer,
+    /// The checkpoint that answered (the one chosen when the request named a scene or alias).
     pub checkpoint: Id,
+    /// Why that checkpoint: `checkpoint` (named by id), `alias '<name>'`, or the scene rule.
+    pub chosen_by: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alias: Option<String>,
+    /// The episode this step belongs to (when the request started or continued one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode: Option<Id>,
     /// The room asked for, when the request named one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scene: Option<Id>,
@@ -85,6 +119,22 @@ pub struct ActResponse {
     /// its scene-independent branch).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scene_known: Option<bool>,
+}
+
+/// The arrival signal of an answer and the calibration it comes from.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct ArrivalAnswer {
+    pub probability: f64,
+    pub threshold: f64,
+    /// Mean absolute difference (0–255) between the newest frame and the goal's.
+    pub distance: f64,
+    /// `arrived` iff `distance ≤ max_distance` (where the probability is the threshold).
+    pub max_distance: f64,
+    /// What the signal is computed from (`frame-distance`).
+    pub signal: String,
+    /// Whether the checkpoint carries its own calibration, fitted on its trained goals when it
+    /// was written; `false`: written before arrival was calibrated, served with the fallback.
+    pub calibrated: bool,
 }
 
 impl From<InferError> for ApiError {
@@ -109,6 +159,9 @@ impl From<InferError> for ApiError {
 enum Frames {
     Images(Vec<String>),
     Raw(String),
+    /// One view standing for all four (the first-frame rule).
+    OneImage(String),
+    OneRaw(String),
 }
 
 /// The goal as sent.
@@ -122,19 +175,49 @@ async fn act(
     State(state): State<AppState>,
     ApiJson(request): ApiJson<ActRequest>,
 ) -> Result<Json<ActResponse>, ApiError> {
-    let frames = parse_frames(request.frames, request.frames_raw)?;
+    match request.episode.as_deref() {
+        None | Some("new") => start(state, request).await,
+        Some(text) => {
+            let id = text.parse::<Id>().map_err(|_| {
+                unprocessable(format!(
+                    "\"episode\": '{text}' is neither \"new\" (to start an episode) nor an episode id (a UUID)"
+                ))
+            })?;
+            step(state, id, request).await
+        }
+    }
+}
+
+/// A request that names its model, goal and window (and may start an episode).
+async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>, ApiError> {
+    let frames = parse_frames(
+        request.frames,
+        request.frames_raw,
+        request.frame,
+        request.frame_raw,
+    )?;
     let goal = parse_goal(request.goal)?;
     let scene = request
         .scene
         .as_deref()
         .map(|text| body_id("scene", text))
         .transpose()?;
-    let checkpoint = match (request.checkpoint, scene) {
-        (Some(text), _) => body_id("checkpoint", &text)?,
-        (None, Some(scene)) => state.inference.newest_for_scene(scene).await?,
+    let (checkpoint, chosen_by, alias) = match (request.checkpoint, scene) {
+        (Some(text), _) => match text.parse::<Id>() {
+            Ok(id) => (id, "checkpoint".to_owned(), None),
+            Err(_) => {
+                let id = state.inference.resolve_alias(&text).await?;
+                (id, format!("alias '{text}'"), Some(text))
+            }
+        },
+        (None, Some(scene)) => (
+            state.inference.newest_for_scene(scene).await?,
+            format!("scene: the newest checkpoint holding a policy trained in scene {scene} (finished ones first); name \"checkpoint\" or an alias to pin one"),
+            None,
+        ),
         (None, None) => {
             return Err(unprocessable(
-                "\"checkpoint\" (a checkpoint id) or \"scene\" (a scene id, for its newest trained checkpoint) is required",
+                "\"checkpoint\" (a checkpoint id or an alias) or \"scene\" (a scene id, for its newest trained checkpoint) is required",
             ))
         }
     };
@@ -150,9 +233,14 @@ async fn act(
 
     // The goal first: it is cached after the first request, and a bad one should not cost
     // four image decodes.
-    let goal = resolve_goal(&state, &model, goal_scene, scene.is_some(), goal).await?;
+    let (goal_key, goal) = resolve_goal(&state, &model, goal_scene, scene.is_some(), goal).await?;
+    let goal_frame: Arc<[u8]> = match &goal {
+        Goal::Cached(cached) => cached.frame.clone(),
+        Goal::Frame { frame, .. } => frame.as_slice().into(),
+    };
     // The raw path is decoded here: a base64 decode of ~50 kB is tens of microseconds, less
     // than a hop to the blocking pool. Images are decoded on blocking threads.
+    let frame_len = (resolution as usize).pow(2);
     let pixels = match frames {
         Frames::Raw(text) => {
             let pixels = decode_base64("frames_raw", &text)?;
@@ -160,30 +248,191 @@ async fn act(
             pixels
         }
         Frames::Images(images) => image_frames(&state, images, resolution).await?,
+        Frames::OneRaw(text) => one_raw("frame_raw", &text, resolution)?.repeat(STACK as usize),
+        Frames::OneImage(text) => one_image(&state, text, resolution)
+            .await?
+            .repeat(STACK as usize),
     };
+    let window: Vec<Arc<[u8]>> = pixels.chunks_exact(frame_len).map(Arc::from).collect();
+    let answer = model.act(pixels, goal, route).await?;
+    let episode = match request.episode.as_deref() {
+        Some("new") => Some(
+            state.inference.episodes().start(Episode::new(
+                checkpoint,
+                chosen_by.clone(),
+                alias.clone(),
+                scene,
+                room.as_ref().map(|r| r.known),
+                route,
+                goal_key,
+                goal_frame,
+                window
+                    .try_into()
+                    .map_err(|_| ApiError::Internal("a window of the wrong length".into()))?,
+            )),
+        ),
+        _ => None,
+    };
+    respond(
+        &model,
+        answer,
+        request.sample,
+        Chosen {
+            checkpoint,
+            chosen_by,
+            alias,
+            scene,
+            scene_known: room.as_ref().map(|r| r.known),
+            episode,
+        },
+    )
+}
 
-    let output = model.act(pixels, goal, route).await?;
+/// A step of an episode: its newest frame only.
+async fn step(state: AppState, id: Id, request: ActRequest) -> Result<Json<ActResponse>, ApiError> {
+    let named: Vec<&str> = [
+        ("checkpoint", request.checkpoint.is_some()),
+        ("scene", request.scene.is_some()),
+        ("goal", request.goal.is_some()),
+        ("frames", request.frames.is_some()),
+        ("frames_raw", request.frames_raw.is_some()),
+    ]
+    .into_iter()
+    .filter_map(|(field, given)| given.then_some(field))
+    .collect();
+    if !named.is_empty() {
+        return Err(unprocessable(format!(
+            "a step of episode {id} sends only \"frame\" or \"frame_raw\" (its checkpoint, room and goal were named when it started, its window is kept here); got {}",
+            named.join(", ")
+        )));
+    }
+    let Some(mut episode) = state.inference.episodes().get(id) else {
+        return Err(ApiError::NotFound(format!(
+            "episode {id} is unknown to this server: it was idle over {} s, was pushed out by newer episodes, or was started on another replica or before a restart; start it again with its four latest frames and \"episode\": \"new\"",
+            state.inference.episodes().idle().as_secs()
+        )));
+    };
+    let model = state.inference.model(episode.checkpoint).await?;
+    let resolution = model.resolution();
+    let frame: Arc<[u8]> = match (request.frame, request.frame_raw) {
+        (Some(_), Some(_)) => return Err(unprocessable("give \"frame\" or \"frame_raw\", not both")),
+        (Some(text), None) => one_image(&state, text, resolution).await?.into(),
+        (None, Some(text)) => one_raw("frame_raw", &text, resolution)?.into(),
+        (None, None) => {
+            return Err(unprocessable(format!(
+                "a step of episode {id} needs its newest view: \"frame\" (a base64 PNG/JPEG) or \"frame_raw\" (base64 of {resolution}×{resolution} grayscale bytes)"
+            )))
+        }
+    };
+    if frame.len() != (resolution as usize).pow(2) {
+        return Err(unprocessable(format!(
+            "the frame has {} pixels; episode {id}'s checkpoint takes {resolution}×{resolution}",
+            frame.len()
+        )));
+    }
+    episode.push(frame);
+    let goal = match model.cached_goal(&episode.goal) {
+        Some(cached) => Goal::Cached(cached),
+        None => Goal::Frame {
+            key: episode.goal.clone(),
+            frame: episode.goal_frame.to_vec(),
+        },
+    };
+    let answer = model.act(episode.window(), goal, episode.route).await?;
+    let chosen = Chosen {
+        checkpoint: episode.checkpoint,
+        chosen_by: episode.chosen_by.clone(),
+        alias: episode.alias.clone(),
+        scene: episode.scene,
+        scene_known: episode.scene_known,
+        episode: Some(id),
+    };
+    state.inference.episodes().update(id, episode);
+    respond(&model, answer, request.sample, chosen)
+}
+
+/// Which checkpoint answered, and for what.
+struct Chosen {
+    checkpoint: Id,
+    chosen_by: String,
+    alias: Option<String>,
+    scene: Option<Id>,
+    scene_known: Option<bool>,
+    episode: Option<Id>,
+}
+
+fn respond(
+    model: &LoadedModel,
+    answer: crate::infer::Answer,
+    sample: bool,
+    chosen: Chosen,
+) -> Result<Json<ActResponse>, ApiError> {
+    let output = answer.output;
     let probabilities = output.probabilities;
+    let checkpoint = chosen.checkpoint;
     if probabilities.iter().any(|p| !p.is_finite()) {
         return Err(ApiError::Internal(format!(
             "checkpoint {checkpoint} produced non-finite probabilities {probabilities:?}"
         )));
     }
-    let index = if request.sample {
+    let index = if sample {
         WeightedIndex::new(probabilities)
             .map_err(|e| ApiError::Internal(format!("cannot sample from {probabilities:?}: {e}")))?
             .sample(&mut rand::thread_rng())
     } else {
         argmax(&probabilities)
     };
+    let arrival = answer.arrival;
     Ok(Json(ActResponse {
         probabilities,
         action: Action::ALL[index].name().to_owned(),
         value: output.value,
+        arrived: arrival.arrived,
+        arrival: ArrivalAnswer {
+            probability: arrival.probability,
+            threshold: model.arrival.threshold,
+            distance: arrival.distance,
+            max_distance: model.arrival.max_distance,
+            signal: model.arrival.signal.clone(),
+            calibrated: model.meta.arrival.is_some(),
+        },
         checkpoint,
-        scene,
-        scene_known: room.as_ref().map(|r| r.known),
+        chosen_by: chosen.chosen_by,
+        alias: chosen.alias,
+        episode: chosen.episode,
+        scene: chosen.scene,
+        scene_known: chosen.scene_known,
     }))
+}
+
+/// One raw frame, `R×R` bytes.
+fn one_raw(field: &str, text: &str, resolution: u32) -> Result<Vec<u8>, ApiError> {
+    let pixels = decode_base64(field, text)?;
+    let frame = (resolution as usize).pow(2);
+    if pixels.len() != frame {
+        return Err(unprocessable(format!(
+            "{field} holds {} bytes; this checkpoint takes one frame of {resolution}×{resolution} 8-bit grayscale, {frame} bytes",
+            pixels.len()
+        )));
+    }
+    Ok(pixels)
+}
+
+/// One image, through the frame cache.
+async fn one_image(state: &AppState, text: String, resolution: u32) -> Result<Vec<u8>, ApiError> {
+    let cache = state.inference.frames();
+    let key = cache.key(resolution, &text);
+    if let Some(frame) = cache.get(&key) {
+        return Ok(frame.to_vec());
+    }
+    let frame: Arc<[u8]> = state
+        .inference
+        .decode(move || image_frame("frame", &text, resolution))
+        .await
+        .map_err(decode_failed)??
+        .into();
+    cache.insert(key, frame.clone());
+    Ok(frame.to_vec())
 }
 
 /// The branch a request in room `scene` acts through. A room the checkpoint never saw goes
@@ -270,7 +519,29 @@ fn body_id(field: &str, text: &str) -> Result<Id, ApiError> {
     })
 }
 
-fn parse_frames(frames: Option<Value>, raw: Option<String>) -> Result<Frames, ApiError> {
+fn parse_frames(
+    frames: Option<Value>,
+    raw: Option<String>,
+    frame: Option<String>,
+    frame_raw: Option<String>,
+) -> Result<Frames, ApiError> {
+    let given = [
+        frames.is_some(),
+        raw.is_some(),
+        frame.is_some(),
+        frame_raw.is_some(),
+    ];
+    if given.iter().filter(|g| **g).count() > 1 {
+        return Err(unprocessable(
+            "give one of \"frames\", \"frames_raw\", \"frame\" and \"frame_raw\"",
+        ));
+    }
+    if let Some(frame) = frame {
+        return Ok(Frames::OneImage(frame));
+    }
+    if let Some(frame) = frame_raw {
+        return Ok(Frames::OneRaw(frame));
+    }
     match (frames, raw) {
         (Some(_), Some(_)) => Err(unprocessable("give \"frames\" or \"frames_raw\", not both")),
         (None, Some(raw)) => Ok(Frames::Raw(raw)),
@@ -300,7 +571,7 @@ fn parse_frames(frames: Option<Value>, raw: Option<String>) -> Result<Frames, Ap
             json_kind(&other)
         ))),
         (None, None) => Err(unprocessable(
-            "the views are required: \"frames\" (4 base64 PNG/JPEG images, oldest first) or \"frames_raw\" (base64 of 4×R×R grayscale bytes)",
+            "the views are required: \"frames\" (4 base64 PNG/JPEG images, oldest first), \"frames_raw\" (base64 of 4×R×R grayscale bytes), or a first view alone as \"frame\" or \"frame_raw\"",
         )),
     }
 }
@@ -440,7 +711,7 @@ async fn resolve_goal(
     scene: Option<Id>,
     asked_scene: bool,
     goal: GoalSpec,
-) -> Result<Goal, ApiError> {
+) -> Result<(GoalKey, Goal), ApiError> {
     let key = match &goal {
         GoalSpec::Id(id) => GoalKey::Id(*id),
         GoalSpec::State(s) => match scene {
@@ -454,8 +725,8 @@ async fn resolve_goal(
         },
         GoalSpec::Image(text) => GoalKey::Image(text.as_str().into()),
     };
-    if let Some(features) = model.cached_goal(&key) {
-        return Ok(Goal::Cached(features));
+    if let Some(cached) = model.cached_goal(&key) {
+        return Ok((key, Goal::Cached(cached)));
     }
     let resolution = model.resolution();
     let frame = match goal {
@@ -503,7 +774,7 @@ async fn resolve_goal(
             scene_frame(state, model, scene, goal_state).await?
         }
     };
-    Ok(Goal::Frame { key, frame })
+    Ok((key.clone(), Goal::Frame { key, frame }))
 }
 
 /// A state's view of a stored scene, preprocessed as in training.

@@ -13,7 +13,7 @@ use tower_http::services::ServeFile;
 use super::error::join_error;
 use super::extract::{parse_id, ApiQuery};
 use super::{ApiError, AppState, Routes};
-use crate::spec::{CheckpointMeta, JobKind};
+use crate::spec::{CheckpointMeta, JobKind, PREPROCESSING};
 use crate::store::checkpoints::{CheckpointFilter, CheckpointRecord, EvaluationRecord};
 use crate::store::Id;
 use crate::train::checkpoint::WEIGHTS_FILE;
@@ -87,6 +87,85 @@ struct CheckpointDetail {
     ancestors: Vec<LineageEntry>,
     /// Checkpoints initialised from this one.
     children: Vec<LineageEntry>,
+    /// What frames the model expects, per room.
+    camera_contract: CameraContract,
+}
+
+/// The frames a checkpoint's model expects: what a robot's camera and its preprocessing must
+/// reproduce (docs/serving.md, "The camera contract").
+#[derive(Serialize)]
+struct CameraContract {
+    /// Frames are `resolution × resolution` 8-bit gray.
+    resolution: u32,
+    preprocessing_version: u32,
+    /// What `frames_raw` must reproduce from a camera frame.
+    preprocessing: &'static str,
+    window: &'static str,
+    first_frame: &'static str,
+    /// The camera of each room it was trained in: the views it learned from were taken so.
+    rooms: Vec<RoomCamera>,
+}
+
+#[derive(Serialize)]
+struct RoomCamera {
+    scene: String,
+    name: String,
+    /// Horizontal field of view (degrees), camera height (metres; null when the capture could
+    /// not tell) and downward tilt (degrees) from the room's scene; null for a scene that
+    /// records no camera or is no longer stored.
+    camera: Option<crate::scene::SceneCamera>,
+    /// The size of the room's views, before the squash to `resolution²`.
+    view_width: Option<u32>,
+    view_height: Option<u32>,
+}
+
+const WINDOW: &str = "the last four views, oldest first (frames, frames_raw), or, in an /act episode, the newest one (frame, frame_raw)";
+const FIRST_FRAME: &str = "before a robot has four views, it sends its first view alone as frame or frame_raw: that view fills the whole window, as training fills it with the start view at every episode's start";
+
+async fn camera_contract(
+    state: &AppState,
+    record: &CheckpointRecord,
+    meta: &CheckpointMeta,
+) -> CameraContract {
+    let mut rooms: Vec<(String, String)> = meta
+        .scenes
+        .iter()
+        .map(|room| (room.key.clone(), room.name.clone()))
+        .collect();
+    if rooms.is_empty() {
+        if let Some(scene) = record.scene {
+            rooms.push((scene.to_string(), meta.scene_name.clone()));
+        }
+    }
+    let mut cameras = Vec::with_capacity(rooms.len());
+    for (key, name) in rooms {
+        let loaded = match key.parse::<Id>() {
+            Ok(id) => state.scenes.get(id).await.ok(),
+            Err(_) => None,
+        };
+        let (camera, size) = match &loaded {
+            Some(loaded) if !loaded.scene.is_empty() => (
+                loaded.scene.camera(),
+                Some(loaded.scene.view(0).dimensions()),
+            ),
+            _ => (None, None),
+        };
+        cameras.push(RoomCamera {
+            scene: key,
+            name,
+            camera,
+            view_width: size.map(|s| s.0),
+            view_height: size.map(|s| s.1),
+        });
+    }
+    CameraContract {
+        resolution: meta.resolution,
+        preprocessing_version: meta.provenance.preprocessing,
+        preprocessing: PREPROCESSING,
+        window: WINDOW,
+        first_frame: FIRST_FRAME,
+        rooms: cameras,
+    }
 }
 
 #[derive(Serialize)]
@@ -112,7 +191,22 @@ async fn get_checkpoint(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Json<CheckpointDetail>, ApiError> {
-    let id = parse_id("checkpoint", &id)?;
+    // An alias names the checkpoint here too.
+    let id = match id.parse::<Id>() {
+        Ok(id) => id,
+        Err(_) => {
+            state
+                .store
+                .resolve_checkpoint(&id)
+                .await
+                .map_err(|_| {
+                    ApiError::NotFound(format!(
+                        "no checkpoint with id '{id}' (ids are UUIDs), and no alias of that name"
+                    ))
+                })?
+                .0
+        }
+    };
     let checkpoint = state.store.checkpoint(id).await?;
     let dir = state.store.checkpoint_path(id).await?;
     let opened = tokio::task::spawn_blocking(move || Checkpoint::open(&dir))
@@ -125,7 +219,9 @@ async fn get_checkpoint(
         })?;
     let ancestors = state.store.checkpoint_ancestors(id).await?;
     let children = state.store.checkpoint_children(id).await?;
+    let camera_contract = camera_contract(&state, &checkpoint, &opened.meta).await;
     Ok(Json(CheckpointDetail {
+        camera_contract,
         checkpoint,
         meta: opened.meta,
         ancestors: ancestors.into_iter().map(LineageEntry::from).collect(),

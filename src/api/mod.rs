@@ -8,6 +8,7 @@
 //! data and a browser cannot attach a token to a page load.
 
 pub mod act;
+pub mod aliases;
 mod auth;
 mod captures;
 pub mod checkpoints;
@@ -140,6 +141,7 @@ fn protected_routes() -> Routes {
         .merge(checkpoints::router())
         .merge(metrics::router())
         .merge(act::router())
+        .merge(aliases::router())
 }
 
 /// Every path the API serves (static files aside), in OpenAPI's `{param}` form.

@@ -274,6 +274,11 @@ pub enum Workload {
     JpegSliding,
     /// As `JpegSliding`, with PNGs (made unique by a `tEXt` chunk).
     PngSliding,
+    /// An `/act` episode of raw frames: each step sends one `R×R` frame (`frame_raw`) and the
+    /// episode id; the server keeps the window. Compare with `Raw`.
+    RawEpisode,
+    /// An episode of JPEGs: each step sends the one new view. Compare with `JpegSliding`.
+    JpegEpisode,
 }
 
 impl Workload {
@@ -283,6 +288,8 @@ impl Workload {
             Workload::JpegCold => "jpeg-cold",
             Workload::JpegSliding => "jpeg-sliding",
             Workload::PngSliding => "png-sliding",
+            Workload::RawEpisode => "raw-episode",
+            Workload::JpegEpisode => "jpeg-episode",
         }
     }
 }
@@ -500,6 +507,8 @@ struct Bodies {
     checkpoint: String,
     goal: String,
     raw: Bytes,
+    /// One raw frame, base64 (an episode's step).
+    raw_frame: String,
     /// The four views as JPEG.
     jpegs: Vec<Vec<u8>>,
     /// The four views as PNG.
@@ -561,12 +570,34 @@ impl Bodies {
         body.extend_from_slice(b"\"}}");
         Bytes::from(body)
     }
+
+    /// The body of a step of `episode` carrying one view (`field` is `frame` or `frame_raw`).
+    fn step_body(episode: &str, field: &str, frame: &str) -> Bytes {
+        let mut body = Vec::with_capacity(frame.len() + 96);
+        body.extend_from_slice(b"{\"episode\":\"");
+        body.extend_from_slice(episode.as_bytes());
+        body.extend_from_slice(b"\",\"");
+        body.extend_from_slice(field.as_bytes());
+        body.extend_from_slice(b"\":\"");
+        body.extend_from_slice(frame.as_bytes());
+        body.extend_from_slice(b"\"}");
+        Bytes::from(body)
+    }
+
+    /// `body` (a JSON object) starting an episode.
+    fn starting(body: &[u8]) -> Bytes {
+        let mut out = b"{\"episode\":\"new\",".to_vec();
+        out.extend_from_slice(&body[1..]);
+        Bytes::from(out)
+    }
 }
 
 /// One client's state between requests.
 struct ClientFrames {
     window: std::collections::VecDeque<String>,
     next_view: usize,
+    /// The client's episode, once its first answer named it.
+    episode: Option<String>,
 }
 
 impl ClientFrames {
@@ -590,7 +621,29 @@ impl ClientFrames {
                 self.window.pop_front();
                 body
             }
+            Workload::RawEpisode => match &self.episode {
+                None => Bodies::starting(&bodies.raw),
+                Some(id) => Bodies::step_body(id, "frame_raw", &bodies.raw_frame),
+            },
+            Workload::JpegEpisode => match &self.episode {
+                None => {
+                    let frames: Vec<String> = (0..4)
+                        .map(|i| bodies.unique_jpeg(self.next_view + i))
+                        .collect();
+                    self.next_view += 4;
+                    Bodies::starting(&bodies.image_body(&frames))
+                }
+                Some(id) => {
+                    let frame = bodies.unique_jpeg(self.next_view);
+                    self.next_view += 1;
+                    Bodies::step_body(id, "frame", &frame)
+                }
+            },
         }
+    }
+
+    fn episodic(workload: Workload) -> bool {
+        matches!(workload, Workload::RawEpisode | Workload::JpegEpisode)
     }
 }
 
@@ -645,6 +698,7 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         checkpoint: provisioned.checkpoint.clone(),
         goal: provisioned.goal.clone(),
         raw: Bytes::from(raw_body),
+        raw_frame: BASE64.encode(&raw[raw.len() - (config.resolution as usize).pow(2)..]),
         jpegs,
         pngs,
         serial: AtomicU64::new(0),
@@ -679,8 +733,10 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
     let mut rows = Vec::new();
     for workload in [
         Workload::Raw,
+        Workload::RawEpisode,
         Workload::JpegCold,
         Workload::JpegSliding,
+        Workload::JpegEpisode,
         Workload::PngSliding,
     ] {
         for &clients in &config.clients {
@@ -794,6 +850,7 @@ async fn load(
             let mut frames = ClientFrames {
                 window: Default::default(),
                 next_view: client,
+                episode: None,
             };
             let mut latencies = Vec::new();
             let mut errors = 0usize;
@@ -812,7 +869,21 @@ async fn load(
                 let ok = match response {
                     Ok(r) => {
                         let ok = r.status().is_success();
-                        r.bytes().await.is_ok() && ok
+                        match r.bytes().await {
+                            Ok(body)
+                                if ok
+                                    && ClientFrames::episodic(workload)
+                                    && frames.episode.is_none() =>
+                            {
+                                // The episode's first answer names it; its steps send one view.
+                                frames.episode = serde_json::from_slice::<Value>(&body)
+                                    .ok()
+                                    .and_then(|v| v["episode"].as_str().map(str::to_owned));
+                                frames.episode.is_some()
+                            }
+                            Ok(_) => ok,
+                            Err(_) => false,
+                        }
                     }
                     Err(_) => false,
                 };
@@ -1095,6 +1166,7 @@ mod tests {
             checkpoint: "c0ffee00-0000-4000-8000-000000000001".into(),
             goal: "c0ffee00-0000-4000-8000-000000000002".into(),
             raw: Bytes::new(),
+            raw_frame: String::new(),
             jpegs: vec![jpeg(&view).unwrap()],
             pngs: vec![crate::robot::encode_png(&view).unwrap()],
             serial: AtomicU64::new(0),

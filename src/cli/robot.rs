@@ -46,6 +46,10 @@ pub struct RobotArgs {
     /// Send preprocessed frames (frames_raw) instead of PNG views.
     #[arg(long)]
     pub raw: bool,
+    /// Walk on when /act answers `arrived` (by default the robot stops there, as a real one
+    /// must; the episode then succeeds only if it stopped at the goal).
+    #[arg(long)]
+    pub ignore_arrived: bool,
     /// Seeds the start states (the same draw as `hausr evaluate --seed`).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -91,6 +95,7 @@ pub fn run(args: RobotArgs) -> anyhow::Result<()> {
         raw: args.raw,
         seed: args.seed,
         timeout: Duration::from_secs_f64(args.timeout.max(0.001)),
+        stop_on_arrived: !args.ignore_arrived,
     };
     let report = library::run(Arc::new(scene), &config)?;
     println!("{}", report.summary());

@@ -2,6 +2,7 @@
 //! into the network's frames ([`preprocess`]; image files straight to frames: [`decode`]), one
 //! environment ([`nav`]) and M of them stepped together into preallocated batches ([`vec`]).
 
+pub mod arrival;
 pub mod decode;
 pub mod nav;
 pub mod preprocess;

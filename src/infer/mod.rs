@@ -10,6 +10,7 @@
 
 pub mod batcher;
 pub mod decode_pool;
+pub mod episodes;
 mod lru;
 pub mod precision;
 
@@ -27,7 +28,9 @@ use decode_pool::{DecodeFailed, DecodePool};
 use lru::Lru;
 pub use precision::{ModelFrames, Precision, PrecisionChoice};
 
+use crate::env::arrival::frame_distance;
 use crate::nets::{MIN_RESOLUTION, STACK};
+use crate::spec::ArrivalCalibration;
 use crate::spec::DeviceChoice;
 use crate::spec::{CheckpointMeta, JobKind};
 use crate::store::cache::SceneCache;
@@ -64,6 +67,10 @@ pub struct InferenceSettings {
     /// inference thread and the HTTP workers, but each request's frames decode side by side,
     /// and a flood of new frames queues for them instead of starting a thread per frame.
     pub decode_threads: Option<usize>,
+    /// `/act` episodes kept (the least recently used is dropped beyond), and how long one
+    /// lives without a step.
+    pub episodes: usize,
+    pub episode_idle: Duration,
 }
 
 impl InferenceSettings {
@@ -98,6 +105,8 @@ impl Default for InferenceSettings {
             precision: PrecisionChoice::Auto,
             newest_ttl: Duration::from_secs(1),
             decode_threads: None,
+            episodes: 4096,
+            episode_idle: Duration::from_secs(300),
         }
     }
 }
@@ -139,11 +148,34 @@ pub enum GoalKey {
     Image(Arc<str>),
 }
 
-/// A goal as the model needs it: cached features, or its preprocessed frame (`R×R`) to embed
+/// A goal as the model needs it: cached features (with the frame they came from, which the
+/// arrival signal compares the robot's view with), or its preprocessed frame (`R×R`) to embed
 /// (the features are then cached under `key`).
 pub enum Goal {
-    Cached(Arc<[f32]>),
+    Cached(CachedGoal),
     Frame { key: GoalKey, frame: Vec<u8> },
+}
+
+/// A goal's siamese features and its preprocessed frame.
+#[derive(Clone)]
+pub struct CachedGoal {
+    pub features: Arc<[f32]>,
+    pub frame: Arc<[u8]>,
+}
+
+/// Whether the robot is at its goal, by the checkpoint's [`ArrivalCalibration`].
+#[derive(Debug, Clone, Copy)]
+pub struct Arrival {
+    /// Mean absolute difference (0–255) of the newest frame and the goal's.
+    pub distance: f64,
+    pub probability: f64,
+    pub arrived: bool,
+}
+
+/// A model's answer: the policy's output and the arrival signal.
+pub struct Answer {
+    pub output: Output,
+    pub arrival: Arrival,
 }
 
 /// A model on its inference thread.
@@ -157,9 +189,11 @@ pub struct LoadedModel {
     queue: SyncSender<Job>,
     depth: Arc<AtomicUsize>,
     capacity: usize,
-    goals: Mutex<Lru<GoalKey, Arc<[f32]>>>,
+    goals: Mutex<Lru<GoalKey, CachedGoal>>,
     stats: Arc<BatchStats>,
     refused: AtomicU64,
+    /// The checkpoint's arrival calibration, or the fallback for checkpoints without one.
+    pub arrival: ArrivalCalibration,
 }
 
 impl LoadedModel {
@@ -177,13 +211,23 @@ impl LoadedModel {
         self.depth.load(Ordering::Relaxed)
     }
 
-    pub fn cached_goal(&self, key: &GoalKey) -> Option<Arc<[f32]>> {
+    pub fn cached_goal(&self, key: &GoalKey) -> Option<CachedGoal> {
         self.goals.lock().expect("goal cache lock").get(key)
+    }
+
+    /// The arrival signal of a newest frame against a goal frame.
+    pub fn arrival_of(&self, newest: &[u8], goal: &[u8]) -> Arrival {
+        let distance = frame_distance(newest, goal);
+        Arrival {
+            distance,
+            probability: self.arrival.probability(distance),
+            arrived: self.arrival.arrived(distance),
+        }
     }
 
     /// Queues one request and waits for its answer: `frames` is four preprocessed frames,
     /// oldest first (`4×R×R`), acted on through branch `route` ([`crate::train::RoomRoute`]).
-    pub async fn act(&self, frames: Vec<u8>, goal: Goal, route: i64) -> Result<Output, InferError> {
+    pub async fn act(&self, frames: Vec<u8>, goal: Goal, route: i64) -> Result<Answer, InferError> {
         let frame_len = self.frame_len();
         if frames.len() != STACK as usize * frame_len {
             return Err(InferError::Invalid(format!(
@@ -194,14 +238,16 @@ impl LoadedModel {
                 r = self.meta.resolution
             )));
         }
-        let (job_goal, key) = match goal {
-            Goal::Cached(features) => {
-                if features.len() != self.meta.net.feature_dim as usize {
+        let newest = &frames[(STACK as usize - 1) * frame_len..];
+        let (job_goal, key, arrival) = match goal {
+            Goal::Cached(cached) => {
+                if cached.features.len() != self.meta.net.feature_dim as usize {
                     return Err(InferError::Internal(
                         "cached goal features of the wrong width".into(),
                     ));
                 }
-                (JobGoal::Features(features), None)
+                let arrival = self.arrival_of(newest, &cached.frame);
+                (JobGoal::Features(cached.features), None, arrival)
             }
             Goal::Frame { key, frame } => {
                 if frame.len() != frame_len {
@@ -210,7 +256,9 @@ impl LoadedModel {
                         frame.len()
                     )));
                 }
-                (JobGoal::Frame(frame), Some(key))
+                let arrival = self.arrival_of(newest, &frame);
+                let kept: Arc<[u8]> = frame.as_slice().into();
+                (JobGoal::Frame(frame), Some((key, kept)), arrival)
             }
         };
         let (reply, answer) = oneshot::channel();
@@ -251,13 +299,16 @@ impl LoadedModel {
                 ))
             })?
             .map_err(InferError::Internal)?;
-        if let (Some(key), Some(features)) = (key, &output.goal_features) {
-            self.goals
-                .lock()
-                .expect("goal cache lock")
-                .insert(key, features.clone());
+        if let (Some((key, frame)), Some(features)) = (key, &output.goal_features) {
+            self.goals.lock().expect("goal cache lock").insert(
+                key,
+                CachedGoal {
+                    features: features.clone(),
+                    frame,
+                },
+            );
         }
-        Ok(output)
+        Ok(Answer { output, arrival })
     }
 }
 
@@ -318,6 +369,8 @@ pub struct InferenceService {
     newest: Mutex<std::collections::HashMap<Id, (Id, Instant)>>,
     frames: FrameCache,
     decoders: DecodePool,
+    aliases: Mutex<std::collections::HashMap<String, (Id, Instant)>>,
+    episodes: episodes::Episodes,
 }
 
 impl InferenceService {
@@ -330,6 +383,8 @@ impl InferenceService {
             models: Mutex::new(Lru::new(settings.max_models)),
             newest: Mutex::new(Default::default()),
             frames: FrameCache::new(settings.frame_cache),
+            aliases: Mutex::new(Default::default()),
+            episodes: episodes::Episodes::new(settings.episodes, settings.episode_idle),
             decoders: DecodePool::new(settings.decoders(crate::device::available_cores()))?,
             store,
             scenes,
@@ -351,6 +406,37 @@ impl InferenceService {
 
     pub fn frames(&self) -> &FrameCache {
         &self.frames
+    }
+
+    pub fn episodes(&self) -> &episodes::Episodes {
+        &self.episodes
+    }
+
+    /// The checkpoint alias `name` points at, remembered for [`InferenceSettings::newest_ttl`]
+    /// (a robot acting 100 times a second through an alias costs no query per step; a moved
+    /// alias is seen within that time by every replica, at once by this one).
+    pub async fn resolve_alias(&self, name: &str) -> Result<Id, InferError> {
+        if let Some((id, at)) = self.aliases.lock().expect("aliases lock").get(name) {
+            if at.elapsed() < self.settings.newest_ttl {
+                return Ok(*id);
+            }
+        }
+        let alias = self.store.alias(name).await.map_err(|e| match e {
+            StoreError::NotFound { .. } => InferError::Unknown(format!(
+                "\"checkpoint\": '{name}' is not an id (a UUID), and no alias has that name (PUT /aliases/{name} makes one)"
+            )),
+            other => other.into(),
+        })?;
+        self.aliases
+            .lock()
+            .expect("aliases lock")
+            .insert(name.to_owned(), (alias.checkpoint, Instant::now()));
+        Ok(alias.checkpoint)
+    }
+
+    /// Drops what this process remembers of alias `name` (it was moved or deleted here).
+    pub fn forget_alias(&self, name: &str) {
+        self.aliases.lock().expect("aliases lock").remove(name);
     }
 
     /// Runs `decode` on one of the [`InferenceSettings::decoders`] decoding threads.
@@ -439,6 +525,11 @@ impl InferenceService {
                 ))
             })?;
         let meta = checkpoint.meta.clone();
+        if let Some(why) = meta.provenance.unservable() {
+            return Err(InferError::Invalid(format!(
+                "checkpoint {id} cannot be served here: {why}"
+            )));
+        }
         if meta.kind == JobKind::Pretrain {
             return Err(InferError::Invalid(format!(
                 "checkpoint {id} is a pretrain checkpoint: it holds no trained policy (use a train, baseline or finetune checkpoint)"
@@ -488,6 +579,10 @@ impl InferenceService {
                 ))
             })?
             .map_err(|e| InferError::Internal(format!("loading checkpoint {id}: {e}")))?;
+        let meta_arrival = meta
+            .arrival
+            .clone()
+            .unwrap_or_else(ArrivalCalibration::fallback);
         tracing::info!(checkpoint = %id, resolution = meta.resolution, ?device, precision = precision.name(), "loaded a model for /act");
         Ok(Arc::new(LoadedModel {
             id,
@@ -500,6 +595,7 @@ impl InferenceService {
             depth,
             stats,
             refused: AtomicU64::new(0),
+            arrival: meta_arrival,
         }))
     }
 

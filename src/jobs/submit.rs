@@ -384,11 +384,6 @@ fn known_room(meta: &CheckpointMeta, key: &str, index: usize) -> Option<SceneRec
     meta.room(key).map(|room| meta.scenes[room].clone())
 }
 
-fn parse_id(what: &str, text: &str) -> Result<Id, SubmitError> {
-    text.parse()
-        .or_else(|_| invalid(format!("{what} '{text}' is not an id (expected a UUID)")))
-}
-
 /// The checkpoint a job starts from: registered, on disk, and of a kind the job can start from.
 async fn checkpoint_for(
     kind: JobKind,
@@ -398,7 +393,16 @@ async fn checkpoint_for(
     if kind == JobKind::Pretrain {
         return invalid("a pretrain job starts from scratch and takes no checkpoint");
     }
-    let id = parse_id("checkpoint", text)?;
+    // An alias (`PUT /aliases/{name}`) names a checkpoint wherever an id does.
+    let id = match store.resolve_checkpoint(text).await {
+        Ok((id, _)) => id,
+        Err(StoreError::NotFound { .. }) => {
+            return invalid(format!(
+                "checkpoint '{text}' is neither a checkpoint id (a UUID) nor an alias"
+            ))
+        }
+        Err(e) => return Err(e.into()),
+    };
     let record = match store.checkpoint(id).await {
         Ok(record) => record,
         Err(StoreError::NotFound { .. }) => {

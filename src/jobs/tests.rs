@@ -48,6 +48,8 @@ fn write_fake_checkpoint(spec: &JobSpec, steps: u64) -> CheckpointMeta {
         created_at: crate::spec::checkpoint::now_rfc3339(),
         held_out_goals: None,
         scenes: Vec::new(),
+        provenance: Default::default(),
+        arrival: None,
     };
     write_meta(out, &meta).unwrap();
     meta

@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::arrival::ArrivalCalibration;
 use super::config::JobConfig;
 use super::kind::{JobKind, Method};
 use super::net::NetConfig;
@@ -49,7 +50,77 @@ pub struct CheckpointMeta {
     /// which know one scene, the one `scene_name` names.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub scenes: Vec<SceneRecord>,
+    /// What built it: `hausr_version` (the crate's), `git_commit` (the commit the binary was
+    /// built from, "unknown" outside git) and the preprocessing its frames went through.
+    /// Checkpoints written before these were recorded read as "unknown" code and the current
+    /// preprocessing ([`PREPROCESSING_VERSION`]).
+    #[serde(default)]
+    pub provenance: Provenance,
+    /// How `/act` says "arrived" for it; `None` in pretrain checkpoints and in checkpoints
+    /// written before arrival was calibrated (those get [`ArrivalCalibration::fallback`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arrival: Option<ArrivalCalibration>,
 }
+
+/// The preprocessing of frames this code trains on and serves: 2 is Rec. 601 luma (a JPEG's Y
+/// plane) and `fast_image_resize`'s bilinear convolution; 1 was Rec. 709 luma and `image`'s
+/// triangle filter (issue 18 changed it), which this server no longer produces.
+pub const PREPROCESSING_VERSION: u32 = 2;
+
+/// The preprocessing versions this server can feed a model the frames it was trained on.
+pub const SERVED_PREPROCESSING: &[u32] = &[PREPROCESSING_VERSION];
+
+/// What [`PREPROCESSING_VERSION`] does to a camera frame, in words (the camera contract).
+pub const PREPROCESSING: &str = "8-bit gray by Rec. 601 luma (Y = (19595 R + 38470 G + 7471 B + 32768) >> 16, a JPEG's Y plane), then the whole frame squashed to R×R (no crop: the aspect ratio is not kept) by a bilinear convolution whose support widens with the downscale (fast_image_resize's Bilinear, like PIL's BILINEAR with reducing_gap off)";
+
+/// The code and preprocessing that made a checkpoint.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Provenance {
+    pub hausr_version: String,
+    pub git_commit: String,
+    pub preprocessing: u32,
+}
+
+impl Default for Provenance {
+    /// A checkpoint from before provenance was recorded.
+    fn default() -> Self {
+        Provenance {
+            hausr_version: "unknown".into(),
+            git_commit: "unknown".into(),
+            preprocessing: PREPROCESSING_VERSION,
+        }
+    }
+}
+
+impl Provenance {
+    /// This build's.
+    pub fn current() -> Provenance {
+        Provenance {
+            hausr_version: env!("CARGO_PKG_VERSION").into(),
+            git_commit: GIT_COMMIT.into(),
+            preprocessing: PREPROCESSING_VERSION,
+        }
+    }
+
+    /// Why this server cannot serve a checkpoint of this provenance, if it cannot.
+    pub fn unservable(&self) -> Option<String> {
+        (!SERVED_PREPROCESSING.contains(&self.preprocessing)).then(|| {
+            format!(
+                "it was trained on frames of preprocessing version {}, and this server (hausr {}, commit {}) produces only version {PREPROCESSING_VERSION} ({PREPROCESSING}); serve it with the hausr that trained it (commit {}) or fine-tune it here",
+                self.preprocessing,
+                env!("CARGO_PKG_VERSION"),
+                GIT_COMMIT,
+                self.git_commit
+            )
+        })
+    }
+}
+
+/// The git commit this binary was built from (build.rs), "unknown" outside git.
+pub const GIT_COMMIT: &str = match option_env!("HAUSR_GIT_COMMIT") {
+    Some(commit) => commit,
+    None => "unknown",
+};
 
 /// One room of a checkpoint: which scene, and what it was trained on there.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -94,6 +165,8 @@ impl CheckpointMeta {
             created_at: now_rfc3339(),
             held_out_goals: None,
             scenes: Vec::new(),
+            provenance: Provenance::current(),
+            arrival: None,
         }
     }
 

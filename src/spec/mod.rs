@@ -3,6 +3,7 @@
 //! them, [`store`](crate::store) keeps them, [`jobs`](crate::jobs) and the API pass them on,
 //! so they live below all of those and know nothing of the learning code.
 
+pub mod arrival;
 pub mod checkpoint;
 pub mod config;
 pub mod kind;
@@ -10,7 +11,10 @@ pub mod net;
 pub mod preset;
 pub mod progress;
 
-pub use checkpoint::{CheckpointMeta, SceneRecord};
+pub use arrival::ArrivalCalibration;
+pub use checkpoint::{
+    CheckpointMeta, Provenance, SceneRecord, PREPROCESSING, PREPROCESSING_VERSION,
+};
 pub use config::{
     AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PretrainConfig, RoomsConfig, RunConfig,
     SuccessorConfig, UpdateConfig,

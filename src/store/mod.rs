@@ -17,6 +17,7 @@
 //! query) for the same SQL; `Any` costs a narrower set of column types (integers are BIGINT,
 //! flags are 0/1 integers, ids and timestamps are TEXT on both), which this schema already was.
 
+pub mod aliases;
 pub mod cache;
 pub mod checkpoints;
 mod error;

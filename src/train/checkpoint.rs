@@ -165,6 +165,13 @@ pub fn write_fresh(
         method,
         goals: goals.to_vec(),
         steps: config.run.steps,
+        // Calibrated as a trained checkpoint is, on its goals (a pretrain checkpoint has none).
+        arrival: method.and_then(|_| {
+            crate::env::arrival::calibrate(
+                &crate::env::SceneFrames::new(scene, config.run.resolution),
+                goals,
+            )
+        }),
         ..CheckpointMeta::new(kind, config, scene.name(), scene.len())
     };
     save(out, &model, &[], &[], &meta)?;

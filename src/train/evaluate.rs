@@ -38,6 +38,18 @@ pub struct GoalEvaluation {
     pub spl: f64,
     /// Mean shortest path from the starts drawn.
     pub mean_shortest: f64,
+    /// Success under a real robot's protocol: the episode ends at the first state where
+    /// `/act` would answer `arrived` (the checkpoint's calibration), and succeeds only if that
+    /// state is the goal; reaching the goal without `arrived` fails. `None` for the random walk.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stopped_success_rate: Option<f64>,
+    /// `arrived` over every state the episodes visited (the goal included when reached): of the
+    /// states called arrived, the share that were the goal; of the goal visits, the share called
+    /// arrived. `None` when nothing was called arrived (precision) or the goal never reached.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arrival_precision: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arrival_recall: Option<f64>,
 }
 
 /// Means over a set of goals.
@@ -48,6 +60,19 @@ pub struct EvaluationSummary {
     pub mean_length: f64,
     pub length_ratio: Option<f64>,
     pub spl: f64,
+    /// Means over the goals that have them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stopped_success_rate: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arrival_precision: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arrival_recall: Option<f64>,
+}
+
+/// The mean of the values present, if any.
+fn mean_of(values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let present: Vec<f64> = values.flatten().collect();
+    (!present.is_empty()).then(|| present.iter().sum::<f64>() / present.len() as f64)
 }
 
 impl EvaluationSummary {
@@ -64,6 +89,9 @@ impl EvaluationSummary {
             length_ratio: (!ratios.is_empty())
                 .then(|| ratios.iter().sum::<f64>() / ratios.len() as f64),
             spl: rows.iter().map(|r| r.spl).sum::<f64>() / n,
+            stopped_success_rate: mean_of(rows.iter().map(|r| r.stopped_success_rate)),
+            arrival_precision: mean_of(rows.iter().map(|r| r.arrival_precision)),
+            arrival_recall: mean_of(rows.iter().map(|r| r.arrival_recall)),
         })
     }
 }
@@ -156,6 +184,14 @@ impl EvaluationReport {
                     r.success_rate,
                     r.spl
                 );
+                if let Some(stopped) = p.stopped_success_rate {
+                    let figure = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.3}"));
+                    out += &format!(
+                        "  robot protocol (stops on arrived): success {stopped:.2}; arrival precision {}, recall {} over the states visited\n",
+                        figure(p.arrival_precision),
+                        figure(p.arrival_recall)
+                    );
+                }
             }
         }
         out
@@ -174,7 +210,13 @@ struct Outcome {
     success: bool,
     length: u32,
     shortest: u32,
+    /// Under the robot's protocol (`None`: not measured).
+    stopped_at_goal: Option<bool>,
 }
+
+/// Arrival counts of one goal's episodes: (arrived at the goal, arrived elsewhere, at the goal
+/// but not arrived).
+type ArrivalCounts = (u64, u64, u64);
 
 /// Evaluates the checkpoint at `checkpoint` on `goals` of the scene it was trained on; goals
 /// outside its training goals are marked unseen.
@@ -335,6 +377,10 @@ fn evaluate_route(
     let model = checkpoint.load_model(device, Kind::Float)?;
     let frames = SceneFrames::new(scene, meta.resolution);
     let bank = FrameBank::new(&frames, device);
+    let calibration = meta
+        .arrival
+        .clone()
+        .unwrap_or_else(crate::spec::ArrivalCalibration::fallback);
     let mut report = evaluate_with(
         &model,
         &bank,
@@ -342,6 +388,7 @@ fn evaluate_route(
         goals,
         trained,
         route.route,
+        Some((&calibration, &frames)),
         config,
         progress,
     )?;
@@ -367,6 +414,7 @@ pub fn evaluate_model(
         goals,
         trained,
         0,
+        None,
         config,
         &mut super::NoProgress,
     )
@@ -381,6 +429,7 @@ fn evaluate_with(
     goals: &[usize],
     trained: &[usize],
     route: i64,
+    arrival: Option<(&crate::spec::ArrivalCalibration, &SceneFrames)>,
     config: &JobConfig,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<EvaluationReport> {
@@ -390,16 +439,48 @@ fn evaluate_with(
         .unwrap_or(EnvConfig::EVALUATION_MAX_STEPS);
     let episodes_per_goal = config.evaluation.episodes;
     let episodes = draw_episodes(scene, goals, episodes_per_goal, config.run.seed)?;
-    let policy = run_policy(
-        model, bank, scene, goals, &episodes, route, max_steps, config, progress,
+    // Whether `/act` would answer `arrived` at each state, per goal.
+    let arrived: Option<Vec<Vec<bool>>> = arrival.map(|(calibration, frames)| {
+        goals
+            .iter()
+            .map(|&goal| {
+                (0..frames.len())
+                    .map(|state| {
+                        calibration.arrived(crate::env::arrival::frame_distance(
+                            frames.frame(state),
+                            frames.frame(goal),
+                        ))
+                    })
+                    .collect()
+            })
+            .collect()
+    });
+    let (policy, counts) = run_policy(
+        model,
+        bank,
+        scene,
+        goals,
+        &episodes,
+        route,
+        max_steps,
+        arrived.as_deref(),
+        config,
+        progress,
     )?;
     let random = run_random(scene, goals, &episodes, max_steps, config.run.seed);
     Ok(EvaluationReport::new(
         None,
         config,
         max_steps,
-        summarize(goals, trained, &episodes, &policy, episodes_per_goal),
-        summarize(goals, trained, &episodes, &random, episodes_per_goal),
+        summarize(
+            goals,
+            trained,
+            &episodes,
+            &policy,
+            episodes_per_goal,
+            counts.as_deref(),
+        ),
+        summarize(goals, trained, &episodes, &random, episodes_per_goal, None),
     ))
 }
 
@@ -420,6 +501,7 @@ pub fn random_policy_evaluation(
         &episodes,
         &random,
         episodes_per_goal,
+        None,
     ))
 }
 
@@ -453,9 +535,13 @@ fn run_policy(
     episodes: &[Episode],
     route: i64,
     max_steps: u32,
+    arrived: Option<&[Vec<bool>]>,
     config: &JobConfig,
     progress: &mut dyn Progress,
-) -> anyhow::Result<Vec<Outcome>> {
+) -> anyhow::Result<(Vec<Outcome>, Option<Vec<ArrivalCounts>>)> {
+    let mut counts = vec![(0u64, 0u64, 0u64); goals.len()];
+    // Per episode, the robot protocol's verdict once its first `arrived` came.
+    let mut stopped: Vec<Option<bool>> = vec![None; episodes.len()];
     let device = model.device();
     let env_config = EnvConfig {
         max_steps,
@@ -484,7 +570,13 @@ fn run_policy(
             slots.clear();
             for (index, env) in &active {
                 stacks.extend(env.stack().iter().map(|&s| i64::from(s)));
-                slots.push(episodes[*index].goal_index as i64);
+                let goal_index = episodes[*index].goal_index;
+                slots.push(goal_index as i64);
+                // An active episode is never at its goal: `arrived` here is a false one.
+                if arrived.is_some_and(|a| a[goal_index][env.state()]) {
+                    counts[goal_index].1 += 1;
+                    stopped[*index].get_or_insert(false);
+                }
             }
             let n = active.len() as i64;
             let actions: Vec<i64> = tch::no_grad(|| {
@@ -509,12 +601,27 @@ fn run_policy(
             for ((index, mut env), action) in active.into_iter().zip(actions) {
                 let outcome = env.step(Action::ALL[action as usize]);
                 if outcome.done {
+                    let goal_index = episodes[index].goal_index;
+                    let stopped_at_goal = arrived.map(|a| {
+                        if outcome.reached_goal {
+                            let at_goal = a[goal_index][env.state()];
+                            if at_goal {
+                                counts[goal_index].0 += 1;
+                            } else {
+                                counts[goal_index].2 += 1;
+                            }
+                            *stopped[index].get_or_insert(at_goal)
+                        } else {
+                            false
+                        }
+                    });
                     outcomes[index] = Outcome {
                         success: outcome.reached_goal,
                         length: outcome.steps,
                         shortest: scene
                             .distance(episodes[index].start, env.goal())
                             .unwrap_or(0),
+                        stopped_at_goal,
                     };
                     done_count += 1;
                 } else {
@@ -536,7 +643,7 @@ fn run_policy(
             .into());
         }
     }
-    Ok(outcomes)
+    Ok((outcomes, arrived.map(|_| counts)))
 }
 
 fn run_random(
@@ -561,6 +668,7 @@ fn run_random(
                 success: state == goal,
                 length,
                 shortest: scene.distance(episode.start, goal).unwrap_or(0),
+                stopped_at_goal: None,
             }
         })
         .collect()
@@ -608,6 +716,7 @@ fn summarize(
     episodes: &[Episode],
     outcomes: &[Outcome],
     per_goal: usize,
+    arrival: Option<&[ArrivalCounts]>,
 ) -> Vec<GoalEvaluation> {
     goals
         .iter()
@@ -631,6 +740,20 @@ fn summarize(
                 length_ratio: figures.length_ratio,
                 spl: figures.spl,
                 mean_shortest: rows.iter().map(|o| f64::from(o.shortest)).sum::<f64>() / n,
+                stopped_success_rate: arrival.map(|_| {
+                    rows.iter()
+                        .filter(|o| o.stopped_at_goal == Some(true))
+                        .count() as f64
+                        / n
+                }),
+                arrival_precision: arrival.and_then(|c| {
+                    let (tp, fp, _) = c[goal_index];
+                    (tp + fp > 0).then(|| tp as f64 / (tp + fp) as f64)
+                }),
+                arrival_recall: arrival.and_then(|c| {
+                    let (tp, _, missed) = c[goal_index];
+                    (tp + missed > 0).then(|| tp as f64 / (tp + missed) as f64)
+                }),
             }
         })
         .collect()

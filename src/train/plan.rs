@@ -350,6 +350,9 @@ impl Plan {
             parent: self.parent.clone(),
             held_out_goals: self.house.held_out_of(&scenes),
             scenes,
+            // Fitted at every write (states × goals frame distances, milliseconds), so the
+            // final checkpoint's is fitted at the end of training.
+            arrival: crate::env::arrival::calibrate(&self.frames, &self.lineage_goals),
             ..CheckpointMeta::new(self.kind, &self.config, self.scene.name(), self.scene.len())
         }
     }

@@ -1,0 +1,176 @@
+"""hausr-client against a real ``hausr serve`` (conftest.py): a whole episode in a generated
+room, the errors, the retry on a busy server, lost episodes and resets."""
+
+from __future__ import annotations
+
+import threading
+import uuid
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import hausr_client
+from hausr_client import EpisodeLost, NotFound, Policy, Unprocessable, navigate, preprocess
+
+from conftest import GOAL
+
+
+def start_near(room, goal, distance):
+    dist = room.distances_to(goal)
+    return next(s for s, d in enumerate(dist) if d == distance)
+
+
+def test_a_whole_episode_reaches_the_goal_and_stops_on_arrived(server, trained):
+    scene, checkpoint, room = trained
+    policy = Policy(server.url, checkpoint=checkpoint, scene=scene, goal=room.views[GOAL])
+    # Sampled, as evaluation acts by default: a briefly trained greedy policy can cycle.
+    policy.sample = True
+    reached = 0
+    for distance in (1, 2, 3):
+        state = start_near(room, GOAL, distance)
+        policy.reset()
+
+        def step(action, _box=[state]):
+            if action is not None:
+                _box[0] = room.step(_box[0], action)
+            return room.views[_box[0]]
+
+        result = navigate(policy, step, max_steps=300)
+        end = step(None)
+        if result.arrived:
+            # Stopped on arrived: it must be at the goal (the frame is the goal's).
+            assert np.array_equal(end, room.views[GOAL]), f"arrived away from the goal, start {state}"
+            reached += 1
+        assert result.last.episode is not None
+        assert result.last.checkpoint == checkpoint
+    assert reached == 3, f"reached the goal and stopped in {reached} of 3 episodes"
+    latency = policy.latency()
+    assert latency["count"] > 3 and 0 < latency["p50"] <= latency["p99"]
+
+
+def test_one_frame_per_step_after_the_first(server, trained):
+    scene, checkpoint, room = trained
+    policy = Policy(server.url, checkpoint=checkpoint, scene=scene, goal=GOAL)
+    first = policy.act(room.views[0])
+    episode = first.episode
+    assert episode is not None
+    frames = [room.views[s] for s in (1, 2, 3, 4)]
+    for frame in frames:
+        step = policy.act(frame)
+        assert step.episode == episode
+    # The server's window now holds views 1..4: a four-frame request of those answers the same.
+    r = policy.resolution
+    raw = b"".join(preprocess(f, r) for f in frames)
+    import base64
+
+    direct = server.http.post(f"{server.url}/act", json={
+        "checkpoint": checkpoint, "scene": scene, "goal": {"state": GOAL},
+        "frames_raw": base64.b64encode(raw).decode()}).json()
+    assert np.allclose(direct["probabilities"], step.probabilities, atol=1e-6)
+    assert direct["arrived"] == step.arrived
+
+
+def test_preprocessing_matches_the_servers(server, trained):
+    # The client's frame of a view against the server's: the goal state's own view sent as
+    # an image is at distance 0 from the goal state's frame only if both preprocess alike.
+    scene, checkpoint, room = trained
+    policy = Policy(server.url, checkpoint=checkpoint, scene=scene, goal=GOAL)
+    step = policy.act(Image.fromarray(room.views[GOAL]))
+    assert step.raw["arrival"]["distance"] <= 1.0, step.raw["arrival"]
+    assert step.arrived
+
+
+def test_an_alias_pins_the_model_and_the_answer_says_so(server, trained):
+    scene, checkpoint, room = trained
+    put = server.http.put(f"{server.url}/aliases/robot-prod", json={"checkpoint": checkpoint})
+    assert put.status_code in (200, 201), put.text
+    policy = Policy(server.url, alias="robot-prod", scene=scene, goal=GOAL)
+    step = policy.act(room.views[0])
+    assert step.checkpoint == checkpoint
+    assert step.raw["chosen_by"] == "alias 'robot-prod'"
+    # By scene alone, the answer says why its checkpoint was chosen.
+    by_scene = Policy(server.url, scene=scene, goal=GOAL).act(room.views[0])
+    assert by_scene.raw["chosen_by"].startswith("scene:")
+
+
+def test_errors_are_typed_and_carry_the_detail(server, trained):
+    scene, checkpoint, room = trained
+    with pytest.raises(NotFound) as missing:
+        Policy(server.url, checkpoint=str(uuid.uuid4()), goal=GOAL)
+    assert "no checkpoint" in missing.value.detail
+    with pytest.raises(NotFound):
+        Policy(server.url, alias="no-such-alias", goal=GOAL)
+    policy = Policy(server.url, checkpoint=checkpoint, scene=scene, goal=len(room))
+    with pytest.raises(Unprocessable) as bad_goal:
+        policy.act(room.views[0])
+    assert "not in scene" in bad_goal.value.detail, bad_goal.value.detail
+    # A 4xx is never retried.
+    assert policy.retried == 0
+    with pytest.raises(ValueError):
+        policy.act(np.zeros((10, 10, 2), dtype=np.uint8))
+
+
+def test_a_lost_episode_is_started_again_from_the_window(server, trained):
+    scene, checkpoint, room = trained
+    policy = Policy(server.url, checkpoint=checkpoint, scene=scene, goal=GOAL)
+    for s in (0, 1, 2):
+        policy.act(room.views[s])
+    # As after a restart or on another replica: an episode this server does not know.
+    policy._episode = str(uuid.uuid4())
+    # The server says so, as the typed error the client recovers from.
+    with pytest.raises(EpisodeLost):
+        policy._request("POST", "/act", {"episode": policy._episode, "frame_raw": ""},
+                        episode_step=True)
+    lost = policy._episode
+    step = policy.act(room.views[3])
+    assert policy.recovered == 1
+    assert step.episode not in (None, lost)
+
+
+def test_reset_starts_a_new_episode_and_may_change_the_goal(server, trained):
+    scene, checkpoint, room = trained
+    policy = Policy(server.url, checkpoint=checkpoint, scene=scene, goal=GOAL)
+    first = policy.act(room.views[0]).episode
+    policy.reset()
+    assert policy.episode is None
+    second = policy.act(room.views[0]).episode
+    assert second != first
+    # A new goal: at the new goal's view, it has arrived; at the old one's, not.
+    other = (GOAL + 9) % len(room)
+    policy.reset(goal=room.views[other])
+    assert policy.act(room.views[other]).arrived
+    policy.reset(goal=room.views[other])
+    assert not policy.act(room.views[GOAL]).arrived
+
+
+def test_a_busy_server_is_retried(server, trained):
+    # The server's /act queue holds one request: 16 robots at once meet 503 and retry.
+    scene, checkpoint, room = trained
+    policies = [Policy(server.url, checkpoint=checkpoint, scene=scene, goal=GOAL, retries=20)
+                for _ in range(16)]
+    errors = []
+
+    def robot(policy):
+        try:
+            for s in range(20):
+                policy.act(room.views[s % len(room)])
+        except Exception as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    for _ in range(10):
+        threads = [threading.Thread(target=robot, args=(p,)) for p in policies]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        if sum(p.retried for p in policies):
+            break
+    assert not errors, errors
+    assert sum(p.retried for p in policies) > 0, "no request met a full queue"
+
+
+def test_an_incompatible_version_is_refused(server, monkeypatch):
+    monkeypatch.setattr(hausr_client, "SUPPORTED_SERVERS", ("9.9",))
+    with pytest.raises(hausr_client.IncompatibleServer):
+        Policy(server.url, scene=str(uuid.uuid4()), goal=0)
