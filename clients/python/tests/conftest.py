@@ -2,7 +2,7 @@
 free port, in a fresh data dir, its URL read from its first line. One training worker; the
 ``/act`` queue holds one request, so concurrent robots really meet ``503``.
 
-The room is a generated one (``hausr scene generate --layout random``, eight cells), trained
+The room is a generated one (``hausr scene generate --layout random``, twelve cells), trained
 for real (``quick`` preset: pretrain, then train) towards one goal, once per session."""
 
 from __future__ import annotations
@@ -37,7 +37,8 @@ class Server:
         self.log = work / "server.log"
         self.process = subprocess.Popen(
             [str(binary()), "serve", "--addr", "127.0.0.1:0", "--data-dir", str(work / "data"),
-             "--workers", "1", "--static-dir", str(work / "no-static"), *extra],
+             "--workers", "1", "--static-dir", str(work / "no-static"), "--no-calibrate",
+             "--no-demo", *extra],
             stdout=open(self.log, "w"), stderr=subprocess.STDOUT,
         )
         self.url = ""
@@ -57,7 +58,11 @@ class Server:
     def stop(self) -> None:
         if self.process.poll() is None:
             self.process.terminate()
-            self.process.wait(timeout=30)
+            try:
+                self.process.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
 
     def wait_job(self, job: str, timeout: float = 900) -> Dict:
         deadline = time.time() + timeout
@@ -131,7 +136,7 @@ def trained(server, work):
     """(scene id, checkpoint id, Room) of a generated room trained towards GOAL."""
     path = work / "room.zip"
     subprocess.run(
-        [str(binary()), "scene", "generate", "--layout", "random", "--seed", "3", "--cells", "8",
+        [str(binary()), "scene", "generate", "--layout", "random", "--seed", "3", "--cells", "12",
          "--width", "96", "--height", "72", "-o", str(path)],
         check=True, capture_output=True,
     )
