@@ -930,14 +930,23 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
             shortest, expected.mean_shortest,
             "the same starts as evaluate"
         );
+        // One /act call per step, and one more where the episode ended at the goal (does the
+        // robot know it has arrived?) or stopped on `arrived` elsewhere.
         assert_eq!(
             report.steps,
             report
                 .outcomes
                 .iter()
-                .map(|o| o.length as usize)
+                .map(|o| o.length as usize + usize::from(o.success || o.stopped_elsewhere))
                 .sum::<usize>()
         );
+        assert!(
+            report.outcomes.iter().all(|o| !o.stopped_elsewhere),
+            "no false arrival in the tiny room"
+        );
+        for o in &report.outcomes {
+            assert!(!o.stopped_at_goal || o.success);
+        }
         assert!(report.latency_ms_p50 > 0.0 && report.latency_ms_p99 >= report.latency_ms_p50);
     }
     server.stop().await;

@@ -533,7 +533,7 @@ fn parse_frames(
     ];
     if given.iter().filter(|g| **g).count() > 1 {
         return Err(unprocessable(
-            "give one of \"frames\", \"frames_raw\", \"frame\" and \"frame_raw\"",
+            "give \"frames\" or \"frames_raw\" (or one view alone as \"frame\" or \"frame_raw\"), not both",
         ));
     }
     if let Some(frame) = frame {
