@@ -925,7 +925,10 @@ const METHODS: [&str; 5] = ["get", "post", "put", "patch", "delete"];
 /// `/scenes/{id}/states/{state}/view` → a path that route matches.
 fn sample_path(template: &str) -> String {
     let id = uuid::Uuid::new_v4().to_string();
-    template.replace("{id}", &id).replace("{state}", "0")
+    template
+        .replace("{id}", &id)
+        .replace("{state}", "0")
+        .replace("{name}", "an-alias")
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
