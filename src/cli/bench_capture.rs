@@ -32,13 +32,14 @@ impl From<LayoutArg> for CaptureLayout {
 /// checkpoint the fine-tune starts from are the seeds after `--first-house-seed`.
 #[derive(Args)]
 pub struct CaptureBenchArgs {
-    /// The room (seed 10: 192 states).
+    /// The room's seed (10: 192 states); `--seed` is the training seed, as elsewhere.
     #[arg(long, default_value_t = 10)]
-    pub seed: u64,
+    pub room_seed: u64,
     #[arg(long, default_value = "30..60", value_parser = render::rooms::parse_free_cells)]
     pub cells: std::ops::RangeInclusive<usize>,
+    /// The capture's layout (`--layout` is a scene layout, as elsewhere).
     #[arg(long, value_enum, default_value = "nerfstudio")]
-    pub layout: LayoutArg,
+    pub capture_layout: LayoutArg,
     /// Views of the exact room, of the walk's frames and of the captured scene.
     #[arg(long, default_value_t = 400)]
     pub width: u32,
@@ -54,8 +55,9 @@ pub struct CaptureBenchArgs {
     pub sizes: Vec<String>,
     #[arg(long, value_delimiter = ',', default_value = "30,10")]
     pub yaw_steps: Vec<f64>,
+    /// Goals trained on (`--goals` lists goal states, as elsewhere).
     #[arg(long, default_value_t = 5)]
-    pub goals: usize,
+    pub goal_count: usize,
     #[arg(long, default_value_t = 20)]
     pub unseen: usize,
     /// Rooms of the house checkpoint.
@@ -100,16 +102,16 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         return build_table(&args);
     }
     let room = capture::capture_room(
-        args.seed,
+        args.room_seed,
         args.cells.clone(),
-        args.layout.into(),
+        args.capture_layout.into(),
         (args.width, args.height),
         args.yaw_step,
     )?;
     println!("{}", capture::build_header());
     println!("{}", capture::format_build_row(&room.row));
     let config = args.learn.job_config(JobKind::Train, None)?;
-    let goals = capture::match_goals(&room, args.goals, args.unseen, config.run.resolution);
+    let goals = capture::match_goals(&room, args.goal_count, args.unseen, config.run.resolution);
     println!(
         "goals: exact {:?} (+ {} unseen) matched by image to captured {:?}; {} of {} matched to the state at the same cell and heading",
         goals.exact_trained,
@@ -129,7 +131,7 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
                 ..Default::default()
             };
             let scene = std::sync::Arc::new(render::generate_random(args.cells.clone(), &options)?);
-            let (goals, _) = transfer::room_goals(&scene, args.goals, 0);
+            let (goals, _) = transfer::room_goals(&scene, args.goal_count, 0);
             Ok(train::Room::new(format!("random-{seed}"), scene, goals))
         })
         .collect::<anyhow::Result<_>>()?;
@@ -212,7 +214,7 @@ fn build_table(args: &CaptureBenchArgs) -> anyhow::Result<()> {
                 CaptureLayout::Odometry,
             ] {
                 let room =
-                    capture::capture_room(args.seed, args.cells.clone(), layout, size, step)?;
+                    capture::capture_room(args.room_seed, args.cells.clone(), layout, size, step)?;
                 println!("{}", capture::format_build_row(&room.row));
                 rows.push(room.row);
             }

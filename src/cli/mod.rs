@@ -78,3 +78,39 @@ pub fn main() -> ExitCode {
 fn hausr_kind(name: &str) -> crate::spec::JobKind {
     crate::spec::JobKind::parse(name).expect("known job kind")
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::{CommandFactory, Parser};
+
+    /// clap checks a command's definition (duplicate flags, conflicting names) only in debug
+    /// builds when it parses; this checks the whole CLI in any build the tests run in.
+    #[test]
+    fn the_whole_cli_is_well_formed() {
+        super::Cli::command().debug_assert();
+    }
+
+    /// A job's resolved config, as `GET /jobs/{id}/config` serves it (the job row's `config`),
+    /// read back by `--config FILE` gives the same settings; flags still override it.
+    #[test]
+    fn a_resolved_config_file_repeats_the_run() {
+        use crate::spec::{JobConfig, JobKind, Preset};
+        let mut resolved = Preset::Quick.config(JobKind::Train);
+        resolved.run.seed = 7;
+        resolved.update.entropy_beta = 0.02;
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("config.json");
+        std::fs::write(&file, serde_json::to_vec_pretty(&resolved).unwrap()).unwrap();
+        let parse = |extra: &[&str]| {
+            let mut argv = vec!["hausr", "train", "--config", file.to_str().unwrap()];
+            argv.extend_from_slice(extra);
+            match super::Cli::try_parse_from(argv).unwrap().command {
+                super::Command::Train(args) => args.job_config(JobKind::Train, None).unwrap(),
+                _ => unreachable!("parsed as train"),
+            }
+        };
+        let read: JobConfig = parse(&[]);
+        assert_eq!(read, resolved);
+        assert_eq!(parse(&["--seed", "8"]).run.seed, 8);
+    }
+}
