@@ -7,8 +7,9 @@ SHELL := /bin/bash
 VENV := .venv
 TORCH_LIB := $(VENV)/lib/python3.11/site-packages/torch/lib/libtorch.so
 MOTO_SERVER := $(VENV)/bin/moto_server
+TENSORBOARD := $(VENV)/bin/tensorboard
 PYTHON ?= python3
-DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm postgresql
+DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm postgresql curl jq zip
 ADDR ?= 127.0.0.1:8080
 DATA_DIR ?= data
 # Tests build in the release profile, so `make run` then `make test` compile every dependency
@@ -45,7 +46,8 @@ bench: deps venv
 # Debian packages: HDF5 for the Zhu et al. scene dumps; Chromium and its driver for the web
 # page's end-to-end test; CMake and NASM to build libjpeg-turbo 3 with its SIMD code for the
 # `turbojpeg` crate (Debian's libturbojpeg is 2.x, older than the crate's API); PostgreSQL for
-# the shared store's tests (tests/cluster.sh).
+# the shared store's tests (tests/cluster.sh); curl, jq and zip for the README's curl session
+# (tests/readme.rs runs it).
 deps:
 	@missing=""; for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
@@ -54,9 +56,10 @@ deps:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
 	fi
 
-# libtorch 2.13.0 for tch 0.26, from PyPI's torch wheel, in a project-local venv; and moto's
-# S3 server for the object-store tests (tests/scripts/s3.sh).
-venv: $(TORCH_LIB) $(MOTO_SERVER)
+# libtorch 2.13.0 for tch 0.26, from PyPI's torch wheel, in a project-local venv; moto's S3
+# server for the object-store tests (tests/scripts/s3.sh); TensorBoard, whose reader the tests
+# read the jobs' event files back with (tests/scripts/read_tensorboard.py).
+venv: $(TORCH_LIB) $(MOTO_SERVER) $(TENSORBOARD)
 
 $(TORCH_LIB):
 	$(PYTHON) -m venv $(VENV)
@@ -66,6 +69,10 @@ $(TORCH_LIB):
 $(MOTO_SERVER): $(TORCH_LIB)
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check 'moto[server]==5.2.5'
 	@test -x $(MOTO_SERVER) || { echo "moto installed but $(MOTO_SERVER) is missing"; exit 1; }
+
+$(TENSORBOARD): $(TORCH_LIB)
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check 'tensorboard==2.21.0'
+	@test -x $(TENSORBOARD) || { echo "tensorboard installed but $(TENSORBOARD) is missing"; exit 1; }
 
 fmt:
 	cargo fmt --check

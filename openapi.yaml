@@ -363,12 +363,24 @@ paths:
       tags: [jobs]
       operationId: getJob
       summary: A job's status, progress, latest metrics and error.
+      description: |
+        With `wait`, the answer is held until the job has ended (succeeded, failed or
+        cancelled) or the time is up, whichever comes first, so a client can wait for a job
+        without a poll loop: `until [ "$(curl -s "$H/jobs/$ID?wait=60" | jq -r .status)" = succeeded ]; do :; done`.
+        It is held at most until a second before the server's request timeout.
+      parameters:
+        - name: wait
+          in: query
+          required: false
+          description: Seconds to wait for the job to end, 0–60 (default 0, answer at once).
+          schema: { type: integer, minimum: 0, maximum: 60 }
       responses:
         '200':
           description: The job.
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
+        '400': { $ref: '#/components/responses/BadRequest' }
         '401': { $ref: '#/components/responses/Unauthorized' }
         '404': { $ref: '#/components/responses/NotFound' }
         '500': { $ref: '#/components/responses/Internal' }
@@ -387,6 +399,64 @@ paths:
           content:
             application/json:
               schema: { $ref: '#/components/schemas/MetricSeries' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /jobs/{id}/metrics.csv:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: getJobMetricsCsv
+      summary: The job's metric series as CSV, one row per progress report, oldest first.
+      description: Columns `step`, `total_steps`, `frames_per_second`, `recorded_at`, then every metric any report had, by name, sorted; a metric a report lacks, or that was not a finite number, is an empty cell. A header row only while the job has reported nothing.
+      responses:
+        '200':
+          description: The series (served as an attachment, `job-ID-metrics.csv`).
+          content:
+            text/csv:
+              schema: { type: string }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /jobs/{id}/config:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: getJobConfig
+      summary: The job's resolved configuration, as a file to repeat the run with.
+      description: Every key with the value the job ran with, `preset` included; the body is accepted as is by `hausr pretrain|train|baseline|finetune|evaluate --config FILE` and as the `config` of `POST /jobs`, so a run can be repeated exactly (with the same scene, goals and checkpoint).
+      responses:
+        '200':
+          description: The configuration (served as an attachment, `job-ID-config.json`).
+          content:
+            application/json:
+              schema: { $ref: '#/components/schemas/JobConfig' }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '409': { $ref: '#/components/responses/Conflict' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
+  /jobs/{id}/tensorboard:
+    parameters:
+      - $ref: '#/components/parameters/JobId'
+    get:
+      tags: [jobs]
+      operationId: getJobTensorboard
+      summary: The job's TensorBoard run, as a tar.
+      description: A training job (pretrain, train, baseline, finetune) writes a run in the server's TensorBoard log directory (`hausr serve --tensorboard-dir`, default the data dir's `tensorboard`) once it starts, `SCENE/CREATED-KIND-JOB`, holding its config as text and every progress report's metrics per step; each evaluate job run on its checkpoint adds its per-goal figures there. The tar's entries are named from the log directory down, so unpacking it in a log directory adds the run. 404 for a job with no run on this server (capture and evaluate jobs, a job not started yet, a job another machine's worker ran).
+      responses:
+        '200':
+          description: The run directory (served as an attachment, `job-ID-tensorboard.tar`).
+          content:
+            application/x-tar:
+              schema: { type: string, contentMediaType: application/x-tar }
         '401': { $ref: '#/components/responses/Unauthorized' }
         '404': { $ref: '#/components/responses/NotFound' }
         '500': { $ref: '#/components/responses/Internal' }
@@ -564,6 +634,25 @@ paths:
         '500': { $ref: '#/components/responses/Internal' }
         '503': { $ref: '#/components/responses/Unavailable' }
 
+  /checkpoints/{id}/evaluations.csv:
+    parameters:
+      - $ref: '#/components/parameters/CheckpointId'
+    get:
+      tags: [checkpoints]
+      operationId: getCheckpointEvaluationsCsv
+      summary: Every evaluation of the checkpoint as CSV, one row per goal and policy, newest evaluation first.
+      description: Columns `evaluation_job`, `room` (empty for the checkpoint's own room), `room_known`, `greedy`, `max_steps`, `policy` (`agent`, or `random` for the random walk on the same starts), `goal`, `trained`, `episodes`, `success_rate`, `spl`, `mean_length`, `length_ratio` (empty where no episode succeeded), `mean_shortest`. A header row only when none has run yet.
+      responses:
+        '200':
+          description: The per-goal tables (served as an attachment, `checkpoint-ID-evaluations.csv`).
+          content:
+            text/csv:
+              schema: { type: string }
+        '401': { $ref: '#/components/responses/Unauthorized' }
+        '404': { $ref: '#/components/responses/NotFound' }
+        '500': { $ref: '#/components/responses/Internal' }
+        '503': { $ref: '#/components/responses/Unavailable' }
+
   /act:
     post:
       tags: [act]
@@ -624,8 +713,11 @@ paths:
       description: |
         `hausr_http_requests_total{method,route,status}`,
         `hausr_http_request_duration_seconds{method,route}` (histogram), `hausr_jobs{status}`,
-        `hausr_job_queue_depth`, `hausr_jobs_running_here`, `hausr_workers`; for `/act`,
-        `hausr_act_models_loaded` and per loaded checkpoint `hausr_act_queue_depth`,
+        `hausr_job_queue_depth`, `hausr_jobs_running_here`, `hausr_workers`,
+        `hausr_process{role,database,files}` (what this process is: `serve`, `api` or `worker`,
+        its database, and where its files live); for `/act`, `hausr_act_models_loaded` and per
+        loaded checkpoint `hausr_act_model_info{checkpoint,precision,resolution}` (the
+        precision its forward runs in), `hausr_act_queue_depth`,
         `hausr_act_batches_total`, `hausr_act_batched_requests_total`,
         `hausr_act_goal_embeddings_total`, `hausr_act_refused_total`,
         `hausr_act_failed_batches_total`.

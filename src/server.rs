@@ -150,11 +150,8 @@ impl RunningServer {
 
 /// Tokio worker threads for the HTTP side: `requested`, or else the cores left once a busy
 /// `/act` inference thread has its own (at least one). Jobs and image decoding run on the
-/// blocking pool, which this does not limit. On the 2-core development machine, two workers
-/// beside a saturated inference thread made three busy threads on two cores, and the
-/// inference thread's forward of ~26 requests took 4.4–4.7 ms against 2.7 ms alone. At 64
-/// clients one worker answered 5.6–6.7 k req/s at p99 14.8–17.8 ms where two answered
-/// 4.0–4.5 k at 23.3–27.2 ms (three runs each, interleaved; docs/serving.md).
+/// blocking pool, which this does not limit. More workers than free cores slow the inference
+/// thread they share cores with, and with it every answer (measured in docs/serving.md).
 pub fn http_worker_threads(requested: Option<usize>, act: &InferenceSettings) -> usize {
     let cores = crate::device::available_cores();
     workers_beside(cores, requested, act.cpu_cores_busy(cores))
@@ -223,9 +220,15 @@ pub async fn start(config: ServeConfig) -> anyhow::Result<RunningServer> {
 
 /// Starts the server with another job runner (tests use runners that fail, panic or wait).
 pub async fn start_with_runner(
-    config: ServeConfig,
+    mut config: ServeConfig,
     runner: Arc<dyn JobRunner>,
 ) -> anyhow::Result<RunningServer> {
+    // Every training job gets a TensorBoard run, in the data dir unless named elsewhere.
+    let tensorboard_dir = config
+        .worker_settings
+        .tensorboard_dir
+        .get_or_insert_with(|| config.data_dir.join("tensorboard"))
+        .clone();
     let database_url = config.database_url.clone().filter(|u| !u.is_empty());
     let (store, lock) = match &database_url {
         None => {
@@ -322,6 +325,7 @@ pub async fn start_with_runner(
             request_timeout: config.request_timeout,
             goal_match_max_distance: config.goal_match_max_distance,
             static_dir: config.static_dir.clone(),
+            tensorboard_dir: Some(tensorboard_dir),
             submit: SubmitDefaults {
                 job_threads: config.job_threads,
                 preset: config.preset,

@@ -682,6 +682,23 @@ async fn job_submissions_are_validated_queued_listed_and_cancelled() {
     .await;
     let fetched: Value = server.get(&location).await.json().await.unwrap();
     assert_eq!(fetched["id"], job["id"]);
+    // `?wait=` holds a job that never starts (no workers here) until the time is up, then
+    // answers it as it is; more than 60 s, or not a number of seconds, is refused.
+    let waited: Value = server
+        .get(&format!("{location}?wait=1"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(waited["status"], "queued", "{waited}");
+    for bad in ["61", "soon", "-1"] {
+        let detail = problem(
+            server.get(&format!("{location}?wait={bad}")).await,
+            StatusCode::BAD_REQUEST,
+        )
+        .await;
+        assert!(detail.contains("wait"), "wait={bad}: {detail}");
+    }
 
     let detail = problem(
         server.delete(&format!("/scenes/{scene}")).await,
@@ -850,6 +867,25 @@ async fn metrics_health_static_files_and_fallbacks() {
         .unwrap()
         .starts_with("text/plain"));
     let text = response.text().await.unwrap();
+    // Every family the server writes is in openapi.yaml's list; the per-model ones appear only
+    // with a model loaded, so the two the docs tell users to read are checked by name too.
+    let spec: Value = serde_yaml::from_str(
+        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.yaml")).unwrap(),
+    )
+    .unwrap();
+    let listed = spec["paths"]["/metrics"]["get"]["description"]
+        .as_str()
+        .unwrap();
+    for family in text.lines().filter_map(|l| l.strip_prefix("# TYPE ")) {
+        let name = family.split_whitespace().next().unwrap();
+        assert!(
+            listed.contains(&format!("`{name}`")) || listed.contains(&format!("`{name}{{")),
+            "/metrics family {name} is not in openapi.yaml's list"
+        );
+    }
+    for family in ["hausr_process", "hausr_act_model_info"] {
+        assert!(listed.contains(&format!("`{family}{{")), "{family}");
+    }
     for expected in [
         "hausr_http_requests_total{method=\"POST\",route=\"/scenes\",status=\"201\"} 1",
         "hausr_http_requests_total{method=\"GET\",route=\"/scenes/{id}\",status=\"200\"} 1",
@@ -1026,6 +1062,23 @@ async fn openapi_documents_every_route_and_parses() {
         net, documented_net,
         "NetConfig in openapi.yaml vs NetConfig"
     );
+
+    // docs/training.md's "Every config key" has a row for each.
+    let training =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/training.md")).unwrap();
+    let rows: Vec<String> = keys
+        .iter()
+        .map(|k| k.to_string())
+        .chain(net.iter().map(|k| format!("net.{k}")))
+        .collect();
+    let undocumented: Vec<&String> = rows
+        .iter()
+        .filter(|k| !training.contains(&format!("| `{k}` |")))
+        .collect();
+    assert!(
+        undocumented.is_empty(),
+        "config keys missing from docs/training.md's table: {undocumented:?}"
+    );
 }
 
 /// Network sizes and settings that train in seconds on two cores.
@@ -1082,6 +1135,23 @@ impl TestServer {
         }
     }
 
+    /// Waits for the job's end with `GET /jobs/{id}?wait=60`, as a client without a poll
+    /// loop would (at most two minutes).
+    async fn wait_until_ended(&self, job: &str) -> Value {
+        for _ in 0..2 {
+            let current: Value = self
+                .get(&format!("/jobs/{job}?wait=60"))
+                .await
+                .json()
+                .await
+                .unwrap();
+            if ended(&current) {
+                return current;
+            }
+        }
+        panic!("job {job} did not end within two minutes");
+    }
+
     /// Reads the job's event stream to its end: (event name, data) pairs.
     async fn follow(&self, job: &str) -> Vec<(String, Value)> {
         let mut response = self.get(&format!("/jobs/{job}/events")).await;
@@ -1102,6 +1172,23 @@ impl TestServer {
             })
             .collect()
     }
+}
+
+/// Every run under `logdir` as TensorBoard's reader sees it (`tests/scripts/read_tensorboard.py`
+/// in the project's venv).
+fn read_tensorboard(logdir: &Path) -> Value {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let output = std::process::Command::new(root.join(".venv/bin/python"))
+        .arg(root.join("tests/scripts/read_tensorboard.py"))
+        .arg(logdir)
+        .output()
+        .expect("the venv's python runs (make venv)");
+    assert!(
+        output.status.success(),
+        "read_tensorboard.py: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_slice(&output.stdout).unwrap()
 }
 
 fn ended(job: &Value) -> bool {
@@ -1148,7 +1235,7 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
     assert_eq!(train["goals"], json!([3, 10]));
     assert_eq!(train["config"]["resolution"], 36);
     let train_id = train["id"].as_str().unwrap();
-    let trained_job = server.wait_for_job(train_id, ended).await;
+    let trained_job = server.wait_until_ended(train_id).await;
     assert_eq!(trained_job["status"], "succeeded", "{trained_job}");
     assert_eq!(trained_job["progress"], 1.0);
     assert!(trained_job["metrics"].is_object());
@@ -1168,6 +1255,42 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
         steps.len() >= 3 && steps.windows(2).all(|w| w[0] < w[1]),
         "{steps:?}"
     );
+    // The same series as CSV: a row per point, every metric a column.
+    let response = server.get(&format!("/jobs/{train_id}/metrics.csv")).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    assert!(response.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .starts_with("text/csv"));
+    let csv_text = response.text().await.unwrap();
+    let mut reader = csv::Reader::from_reader(csv_text.as_bytes());
+    let header: Vec<String> = reader.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(
+        header[..4],
+        ["step", "total_steps", "frames_per_second", "recorded_at"]
+    );
+    let rows: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), steps.len(), "{csv_text}");
+    let points = series["points"].as_array().unwrap();
+    for (row, point) in rows.iter().zip(points) {
+        assert_eq!(row[0].parse::<u64>().unwrap(), point["step"]);
+        for (name, value) in point["metrics"].as_object().unwrap() {
+            let column = header.iter().position(|h| h == name).expect(name);
+            match value.as_f64() {
+                Some(v) => assert_eq!(row[column].parse::<f64>().unwrap(), v, "{name}"),
+                None => assert_eq!(&row[column], "", "{name}"),
+            }
+        }
+    }
+    // The resolved config comes back in a form a job accepts, and resolves to itself.
+    let response = server.get(&format!("/jobs/{train_id}/config")).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    assert!(response.headers()["content-disposition"]
+        .to_str()
+        .unwrap()
+        .contains(".json"));
+    let config: Value = response.json().await.unwrap();
+    assert_eq!(config, train["config"]);
     let trained = trained_job["output_checkpoint"]
         .as_str()
         .unwrap()
@@ -1233,6 +1356,124 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
         .collect();
     assert_eq!(goals, vec![3, 10]);
     assert_eq!(evaluation["report"]["random"].as_array().unwrap().len(), 2);
+    // The per-goal table as CSV: the agent's rows, then the random walk's.
+    let csv_text = server
+        .get(&format!("/checkpoints/{trained}/evaluations.csv"))
+        .await
+        .text()
+        .await
+        .unwrap();
+    let mut reader = csv::Reader::from_reader(csv_text.as_bytes());
+    let header: Vec<String> = reader.headers().unwrap().iter().map(String::from).collect();
+    let column = |name: &str| header.iter().position(|h| h == name).expect(name);
+    let rows: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), 4, "{csv_text}");
+    for (row, (policy, expected)) in rows.iter().zip(
+        evaluation["report"]["goals"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|g| ("agent", g))
+            .chain(
+                evaluation["report"]["random"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|g| ("random", g)),
+            ),
+    ) {
+        assert_eq!(&row[column("policy")], policy);
+        assert_eq!(
+            &row[column("evaluation_job")],
+            evaluate["id"].as_str().unwrap()
+        );
+        assert_eq!(
+            row[column("goal")].parse::<u64>().unwrap(),
+            expected["goal"]
+        );
+        for name in ["success_rate", "spl", "mean_length"] {
+            assert_eq!(
+                row[column(name)].parse::<f64>().unwrap(),
+                expected[name].as_f64().unwrap(),
+                "{policy} {name}"
+            );
+        }
+    }
+
+    // TensorBoard: the train job's run, downloaded and read back by TensorBoard's own reader,
+    // holds the series the API serves, its config, and the evaluation's per-goal figures.
+    let response = server.get(&format!("/jobs/{train_id}/tensorboard")).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    let tar = response.bytes().await.unwrap();
+    let logdir = tempfile::tempdir().unwrap();
+    tar::Archive::new(Cursor::new(tar.to_vec()))
+        .unpack(logdir.path())
+        .unwrap();
+    let runs = read_tensorboard(logdir.path());
+    let runs = runs.as_object().unwrap();
+    assert_eq!(runs.len(), 1, "{runs:?}");
+    let (run_name, run) = runs.iter().next().unwrap();
+    assert!(
+        run_name.starts_with(&format!("{}/", tiny_scene().name()))
+            && run_name.ends_with(&format!("-train-{train_id}")),
+        "{run_name}"
+    );
+    for point in points {
+        for (name, value) in point["metrics"].as_object().unwrap() {
+            let Some(value) = value.as_f64() else {
+                continue;
+            };
+            let curve = run["scalars"][format!("train/{name}")].as_array().unwrap();
+            let at = curve
+                .iter()
+                .find(|p| p[0] == point["step"])
+                .unwrap_or_else(|| panic!("train/{name} has no step {}", point["step"]));
+            let read = at[1].as_f64().unwrap();
+            assert!(
+                (read - value).abs() <= 1e-6 * value.abs().max(1.0),
+                "train/{name} at {}: {read} against {value}",
+                point["step"]
+            );
+        }
+    }
+    let text = run["text"]["config"][0].as_str().unwrap();
+    let logged: Value = serde_json::from_str(&text.lines().map(str::trim).collect::<String>())
+        .unwrap_or_else(|e| panic!("{e}: {text}"));
+    assert_eq!(logged, train["config"]);
+    let checkpoint_steps = detail["steps"].as_u64().unwrap();
+    for goal in evaluation["report"]["goals"].as_array().unwrap() {
+        let tag = format!("evaluation/agent/goal_{}/spl", goal["goal"]);
+        let curve = run["scalars"][&tag]
+            .as_array()
+            .unwrap_or_else(|| panic!("{tag}"));
+        assert_eq!(curve[0][0], checkpoint_steps, "{tag}");
+        let read = curve[0][1].as_f64().unwrap();
+        assert!((read - goal["spl"].as_f64().unwrap()).abs() < 1e-6, "{tag}");
+    }
+    // The pretrain job's run sits beside it, in the scene's directory.
+    let scene_dir = server
+        .data_dir()
+        .join("tensorboard")
+        .join(tiny_scene().name());
+    let mut beside: Vec<String> = std::fs::read_dir(&scene_dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    beside.sort();
+    assert!(
+        beside[0].ends_with(&format!("-pretrain-{pretrain_id}")),
+        "{beside:?}"
+    );
+    problem(
+        server
+            .get(&format!(
+                "/jobs/{}/tensorboard",
+                evaluate["id"].as_str().unwrap()
+            ))
+            .await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
 
     let listed: Value = server
         .get(&format!("/checkpoints?scene={scene}"))
@@ -1248,6 +1489,14 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
         .await
         .unwrap();
     assert_eq!(pretrains["checkpoints"][0]["id"], json!(pretrained));
+    // Last, as it queues another training job: the downloaded config, submitted as it is,
+    // resolves to the same settings.
+    let again = server
+        .submit(json!({"kind": "train", "checkpoint": pretrained, "config": config}))
+        .await;
+    assert_eq!(again["config"], train["config"]);
+    assert_eq!(again["preset"], train["preset"]);
+    server.cancel(again["id"].as_str().unwrap()).await;
     server.stop().await;
 }
 

@@ -29,6 +29,10 @@ pub fn router() -> Routes {
         .route("/checkpoints/{id}/weights", get(checkpoint_weights))
         .route("/checkpoints/{id}/evaluation", get(checkpoint_evaluation))
         .route("/checkpoints/{id}/evaluations", get(checkpoint_evaluations))
+        .route(
+            "/checkpoints/{id}/evaluations.csv",
+            get(checkpoint_evaluations_csv),
+        )
 }
 
 #[derive(Deserialize)]
@@ -199,4 +203,21 @@ async fn checkpoint_evaluations(
     Ok(Json(EvaluationList {
         evaluations: state.store.evaluations(id).await?,
     }))
+}
+
+/// Every evaluation's per-goal table as CSV (`jobs::export::evaluations_csv`).
+async fn checkpoint_evaluations_csv(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let id = parse_id("checkpoint", &id)?;
+    state.store.checkpoint(id).await?;
+    let evaluations = state.store.evaluations(id).await?;
+    let csv = crate::jobs::export::evaluations_csv(&evaluations)
+        .map_err(|e| ApiError::Internal(format!("writing the evaluations CSV: {e}")))?;
+    Ok(super::jobs::download(
+        "text/csv; charset=utf-8",
+        &format!("checkpoint-{id}-evaluations.csv"),
+        csv,
+    ))
 }

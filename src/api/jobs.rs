@@ -17,7 +17,7 @@ use tokio::sync::{broadcast, watch};
 
 use super::extract::{parse_id, ApiJson, ApiQuery};
 use super::{ApiError, AppState, Routes};
-use crate::jobs::{submit, JobEvent, JobRequest};
+use crate::jobs::{export, submit, JobEvent, JobRequest};
 use crate::spec::JobKind;
 use crate::store::jobs::{CancelOutcome, JobFilter, JobRecord, JobStatus, MetricPoint};
 use crate::store::{Id, Store};
@@ -30,6 +30,9 @@ pub fn router() -> Routes {
         .route("/jobs", get(list_jobs).post(submit_job))
         .route("/jobs/{id}", get(get_job))
         .route("/jobs/{id}/metrics", get(job_metrics))
+        .route("/jobs/{id}/metrics.csv", get(job_metrics_csv))
+        .route("/jobs/{id}/config", get(job_config))
+        .route("/jobs/{id}/tensorboard", get(job_tensorboard))
         .route("/jobs/{id}/events", get(job_events))
         .route("/jobs/{id}/cancel", post(cancel_job))
 }
@@ -110,11 +113,68 @@ async fn list_jobs(
     }))
 }
 
+/// Longest `?wait=` on `GET /jobs/{id}`, in seconds.
+pub const MAX_WAIT_SECONDS: u64 = 60;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JobWait {
+    wait: Option<u64>,
+}
+
+/// The job; with `?wait=SECONDS`, once it has ended or when the time is up, whichever is
+/// first (held a second short of the request timeout, so the answer is the job, not a timeout).
 async fn get_job(
     State(state): State<AppState>,
     Path(id): Path<String>,
+    ApiQuery(query): ApiQuery<JobWait>,
 ) -> Result<Json<JobRecord>, ApiError> {
     let id = parse_id("job", &id)?;
+    let wait = match query.wait {
+        Some(seconds) if seconds > MAX_WAIT_SECONDS => {
+            return Err(ApiError::BadRequest(format!(
+                "wait={seconds}: at most {MAX_WAIT_SECONDS} seconds"
+            )))
+        }
+        Some(seconds) => Duration::from_secs(seconds).min(
+            state
+                .settings
+                .request_timeout
+                .saturating_sub(Duration::from_secs(1)),
+        ),
+        None => Duration::ZERO,
+    };
+    // Subscribed before reading the row, so an end between the two is not missed.
+    let mut receiver = state.jobs.events().subscribe();
+    let job = state.store.job(id).await?;
+    if job.status.is_terminal() || wait.is_zero() {
+        return Ok(Json(job));
+    }
+    let deadline = tokio::time::Instant::now() + wait;
+    let mut shutdown = state.shutdown.clone();
+    // The row is read again now and then too, in case an event went missing on the way.
+    let mut recheck = tokio::time::interval(Duration::from_secs(5));
+    recheck.tick().await;
+    loop {
+        tokio::select! {
+            received = receiver.recv() => match received {
+                Ok(event) if event.job() == id && event.is_final() => break,
+                Ok(_) => continue,
+                Err(RecvError::Lagged(_)) => {}
+                Err(RecvError::Closed) => break,
+            },
+            _ = recheck.tick() => {}
+            _ = tokio::time::sleep_until(deadline) => break,
+            changed = shutdown.changed() => {
+                if changed.is_err() || *shutdown.borrow() {
+                    break;
+                }
+            }
+        }
+        if state.store.job(id).await?.status.is_terminal() {
+            break;
+        }
+    }
     Ok(Json(state.store.job(id).await?))
 }
 
@@ -134,6 +194,92 @@ async fn job_metrics(
         job: id,
         points: state.store.job_metrics(id).await?,
     }))
+}
+
+/// The metric series as CSV, one row per progress report (`jobs::export::metrics_csv`).
+async fn job_metrics_csv(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let id = parse_id("job", &id)?;
+    state.store.job(id).await?;
+    let points = state.store.job_metrics(id).await?;
+    let csv = export::metrics_csv(&points)
+        .map_err(|e| ApiError::Internal(format!("writing the metrics CSV: {e}")))?;
+    Ok(download(
+        "text/csv; charset=utf-8",
+        &format!("job-{id}-metrics.csv"),
+        csv,
+    ))
+}
+
+/// The job's resolved configuration, every key with its preset, as a file that `--config
+/// FILE` and a job's `config` take, so the run can be repeated exactly.
+async fn job_config(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let id = parse_id("job", &id)?;
+    let job = state.store.job(id).await?;
+    if job.kind == JobKind::Capture {
+        return Err(ApiError::Conflict(format!(
+            "job {id} is a capture build: its options are POST /scenes's query parameters, not a job config"
+        )));
+    }
+    let body = serde_json::to_vec_pretty(&job.config)
+        .map_err(|e| ApiError::Internal(format!("writing the config: {e}")))?;
+    Ok(download(
+        "application/json",
+        &format!("job-{id}-config.json"),
+        body,
+    ))
+}
+
+/// The job's TensorBoard run as a tar, its entries named from the log directory down
+/// (`SCENE/RUN/events.out.tfevents…`): unpacked in a log directory, it adds the run.
+async fn job_tensorboard(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let id = parse_id("job", &id)?;
+    let job = state.store.job(id).await?;
+    let logdir = state.settings.tensorboard_dir.clone();
+    let no_run = || {
+        ApiError::NotFound(format!(
+            "job {id} ({}, {}) has no TensorBoard run on this server: capture and evaluate jobs write none of their own (an evaluation goes to its checkpoint's run), a job writes its run once it starts, and a job run by another machine's worker is in that machine's log directory",
+            job.kind.name(),
+            job.status.name()
+        ))
+    };
+    let logdir = logdir.ok_or_else(no_run)?;
+    let tar = tokio::task::spawn_blocking(move || {
+        crate::jobs::tensorboard::find_run(&logdir, id)
+            .map(|run| crate::jobs::tensorboard::run_tar(&logdir, &run))
+    })
+    .await
+    .map_err(|e| ApiError::Internal(format!("packing the TensorBoard run: {e}")))?
+    .ok_or_else(no_run)?
+    .map_err(|e| ApiError::Internal(format!("packing the TensorBoard run: {e}")))?;
+    Ok(download(
+        "application/x-tar",
+        &format!("job-{id}-tensorboard.tar"),
+        tar,
+    ))
+}
+
+/// A body served as a file to save, named.
+pub(super) fn download(content_type: &'static str, filename: &str, body: Vec<u8>) -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, content_type.to_string()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"{filename}\""),
+            ),
+        ],
+        body,
+    )
+        .into_response()
 }
 
 /// `200` with the job when it is now cancelled, `202` when a running job has been asked to

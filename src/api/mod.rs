@@ -57,6 +57,8 @@ pub struct ApiSettings {
     pub goal_match_max_distance: f32,
     /// Served at `/`; `None` serves no files.
     pub static_dir: Option<PathBuf>,
+    /// Where this process's workers write the jobs' TensorBoard runs (`GET /jobs/{id}/tensorboard`).
+    pub tensorboard_dir: Option<PathBuf>,
     pub submit: SubmitDefaults,
     /// Workers in the pool (reported by `/healthz`).
     pub workers: usize,
@@ -75,6 +77,7 @@ impl Default for ApiSettings {
             request_timeout: Duration::from_secs(120),
             goal_match_max_distance: 10.0,
             static_dir: None,
+            tensorboard_dir: None,
             submit: SubmitDefaults::default(),
             workers: 0,
             role: "api",

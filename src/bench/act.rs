@@ -475,8 +475,8 @@ impl ActBenchReport {
             show(self.load_average.1),
             self.cores
         );
-        out += "targets (issue 4, raw frames): p50 <= 3 ms at 1 client, p99 <= 25 ms at 64 clients, >= 60 % of raw batched throughput\n";
-        out += "targets (issue 18, 64 clients): jpeg-sliding >= 2500 req/s and p99 <= 40 ms, jpeg-cold >= 1000 req/s; 1 client with JPEGs p50 <= 3 ms; max |Δπ| vs the exact frames < 0.01\n";
+        out += "targets, raw frames: p50 <= 3 ms at 1 client, p99 <= 25 ms at 64 clients, >= 60 % of raw batched throughput\n";
+        out += "targets, camera frames at 64 clients: jpeg-sliding >= 2500 req/s and p99 <= 40 ms, jpeg-cold >= 1000 req/s; 1 client with JPEGs p50 <= 3 ms; max |Δπ| vs the exact frames < 0.01\n";
         // What the decoding alone allows if it had every core and a request cost nothing else.
         let decodes = self.cores as f64 * 1e3 / self.decoding.jpeg_fast_ms.max(1e-9);
         out += &format!(

@@ -86,11 +86,16 @@ pub struct LearnBenchArgs {
     /// anneals the learning rate; default: the preset's training budget, or `--steps`).
     #[arg(long)]
     pub expected_frames: Option<u64>,
-    #[arg(long, default_value_t = 100)]
-    pub episodes: usize,
-    /// Methods to train, in order (`hausr`, `baseline`).
+    /// Methods to train (`hausr`, `baseline`), side by side.
     #[arg(long, value_delimiter = ',', default_value = "hausr,baseline")]
     pub methods: Vec<Method>,
+    /// Training seeds, comma-separated: every method trains once per seed, from the one shared
+    /// pretrained checkpoint (default: the config's seed).
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Vec<u64>,
+    /// Runs at once (default: the cores over each run's `threads`, at least one).
+    #[arg(long)]
+    pub parallel: Option<usize>,
     /// Random-policy transitions collected for pretraining (default: the preset's).
     #[arg(long)]
     pub pretrain_steps: Option<u64>,
@@ -228,7 +233,8 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
         }
     }
     let mut eval_config = config.clone();
-    eval_config.evaluation.episodes = args.episodes;
+    // Evaluation episodes per goal: `--episodes`, else 100.
+    eval_config.evaluation.episodes = args.learn.episodes.unwrap_or(100);
     eval_config.evaluation.greedy = false;
     println!(
         "preset {}; scene {} ({} states); trained goals {:?}; unseen goals {:?} (held out); {} min or {expected_frames} frames per method; resolution {}, {} agents, auxiliary goals {}",
@@ -270,14 +276,39 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
         evaluations: args.evaluations,
         work_dir: args.work_dir.clone(),
     };
-    let mut rows = Vec::new();
-    for &method in &args.methods {
-        rows.extend(bench.run(method, &pretrained)?);
-    }
+    let seeds = if args.seeds.is_empty() {
+        vec![bench.config.run.seed]
+    } else {
+        args.seeds.clone()
+    };
+    let runs: Vec<(Method, u64)> = args
+        .methods
+        .iter()
+        .flat_map(|&m| seeds.iter().map(move |&s| (m, s)))
+        .collect();
+    let cores = crate::device::available_cores();
+    let parallel = args
+        .parallel
+        .unwrap_or(cores / bench.config.cores().max(1))
+        .max(1);
+    println!(
+        "{} runs ({} methods × {} seeds), {parallel} at a time on {cores} cores",
+        runs.len(),
+        args.methods.len(),
+        seeds.len()
+    );
+    let started = std::time::Instant::now();
+    let rows = bench.run_all(&runs, parallel, &pretrained)?;
+    println!(
+        "all runs: {:.1} min of wall clock",
+        started.elapsed().as_secs_f64() / 60.0
+    );
     println!("{}", learn::header());
     for row in &rows {
         println!("{}", learn::format_row(row));
     }
+    println!();
+    print!("{}", learn::summary(&rows));
     if let Some(path) = &args.json_out {
         std::fs::write(path, serde_json::to_string_pretty(&rows)?)?;
     }

@@ -9,6 +9,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::jobs::tensorboard::{self, RunWriter};
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::Scene;
 use crate::spec::{
@@ -65,6 +66,10 @@ pub struct LearnArgs {
     /// Append every progress report as a JSON line to this file.
     #[arg(long)]
     pub metrics_out: Option<PathBuf>,
+    /// Write a TensorBoard run here, `SCENE/STARTED-KIND-ID`: the config as text, every
+    /// progress report's metrics per step, an evaluation's per-goal figures.
+    #[arg(long)]
+    pub tensorboard_dir: Option<PathBuf>,
     /// A JSON file of config keys (see docs/training.md); flags override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -190,6 +195,20 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
         );
     }
     let mut progress = CliProgress::new(kind, args.metrics_out.as_deref())?;
+    if let Some(logdir) = &args.tensorboard_dir {
+        let started = crate::spec::checkpoint::now_rfc3339();
+        let run = logdir.join(tensorboard::run_path(
+            scene.name(),
+            &started,
+            kind,
+            crate::store::Id::new(),
+        ));
+        let mut writer = RunWriter::open(&run)
+            .with_context(|| format!("writing a TensorBoard run in {}", run.display()))?;
+        writer.config(&serde_json::to_value(&config)?)?;
+        eprintln!("TensorBoard run: {}", run.display());
+        progress.board = Some((kind, writer));
+    }
     let out = args
         .out
         .clone()
@@ -233,6 +252,10 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
                 .context("evaluate needs --checkpoint")?;
             let report = train::evaluate(&scene, &goals, checkpoint, &config, &mut progress)?;
             progress.finish();
+            if let Some((_, writer)) = &mut progress.board {
+                let step = train::Checkpoint::open(checkpoint)?.meta.steps;
+                writer.evaluation(step, report.room.as_deref(), &report)?;
+            }
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
@@ -250,6 +273,7 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
 struct CliProgress {
     bar: ProgressBar,
     metrics_out: Option<std::io::BufWriter<std::fs::File>>,
+    board: Option<(JobKind, RunWriter)>,
 }
 
 impl CliProgress {
@@ -272,7 +296,11 @@ impl CliProgress {
             })
             .transpose()?
             .map(std::io::BufWriter::new);
-        Ok(CliProgress { bar, metrics_out })
+        Ok(CliProgress {
+            bar,
+            metrics_out,
+            board: None,
+        })
     }
 
     fn finish(&mut self) {
@@ -302,6 +330,13 @@ impl Progress for CliProgress {
             if let Ok(line) = serde_json::to_string(report) {
                 // Flushed per line so the file can be followed while the job runs.
                 let _ = writeln!(out, "{line}").and_then(|()| out.flush());
+            }
+        }
+        if let Some((kind, writer)) = &mut self.board {
+            if let Err(e) = writer.report(*kind, report) {
+                self.bar
+                    .println(format!("TensorBoard run not written further: {e}"));
+                self.board = None;
             }
         }
     }

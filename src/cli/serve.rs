@@ -77,6 +77,10 @@ pub struct ClusterArgs {
     /// the data dir is then a local cache. Unset: the data dir holds everything.
     #[arg(long, env = "HAUSR_OBJECT_STORE")]
     pub object_store: Option<String>,
+    /// TensorBoard log directory: one run per training job, `SCENE/CREATED-KIND-JOB`, with
+    /// its metrics per step and its config (default: the data dir's `tensorboard`).
+    #[arg(long, env = "HAUSR_TENSORBOARD_DIR")]
+    pub tensorboard_dir: Option<PathBuf>,
     /// Job kinds this process's workers take, comma-separated (e.g. train,finetune);
     /// default: every kind.
     #[arg(long, env = "HAUSR_KINDS", value_delimiter = ',', value_parser = parse_kind)]
@@ -113,6 +117,7 @@ impl ClusterArgs {
             idle_poll: seconds("idle-poll-s", self.idle_poll_s)?,
             lease: seconds("lease-s", self.lease_s)?,
             kinds: self.kinds.clone(),
+            tensorboard_dir: self.tensorboard_dir.clone(),
             ..WorkerSettings::default()
         };
         // A worker stops its job after half a lease without renewal; it needs a few

@@ -303,11 +303,9 @@ pub fn embed_goals(
 }
 
 /// The batch size a batch of `requests` runs at: the next of a few fixed sizes (multiples of 4
-/// up to 64, of 32 beyond), the extra rows padding. oneDNN builds and JIT-compiles kernels for
-/// each new input shape, 4–15 ms at the paper's size on the development machine; with every
-/// size from 1 to 64 possible, these compilations kept arriving through a run and stalled all
-/// 64 clients at once (the p99 at 64 clients was 5× the p50). With a fixed set, [`warm_up`]
-/// compiles them all when the model loads.
+/// up to 64, of 32 beyond), the extra rows padding. oneDNN compiles kernels for each new input
+/// shape, and with every size possible those compilations kept stalling every client through a
+/// run (docs/serving.md); with a fixed set, [`warm_up`] compiles them all when the model loads.
 pub fn batch_bucket(requests: usize) -> usize {
     match requests {
         0..=2 => requests.max(1),

@@ -43,9 +43,8 @@ pub struct InferenceSettings {
     pub max_batch: usize,
     /// libtorch intra-op threads of each inference thread (`None`: libtorch's default, one per
     /// core). One by default: the cores are shared with training workers, and an OpenMP team
-    /// as wide as the machine stalls at every barrier when another process holds a core (on a
-    /// loaded 2-core machine two threads made batch-1 forwards ~3× slower and p99 ~6× worse
-    /// than one). See [`batcher`] on why this is per thread.
+    /// as wide as the machine stalls at every barrier when another process holds a core
+    /// (measured in docs/serving.md). See [`batcher`] on why this is per thread.
     pub threads: Option<usize>,
     pub device: DeviceChoice,
     /// Models kept loaded (least recently used is dropped first).

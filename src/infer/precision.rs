@@ -2,9 +2,9 @@
 //! that precision before they are queued.
 //!
 //! bfloat16 is the default where the CPU computes it natively (AVX-512 BF16, and AMX on the
-//! Xeons that have it): on the 2-core development machine the paper-sized model's batch of 64
-//! runs 4× faster than in f32, which is what lets 64 robots share two cores. Elsewhere, and on
-//! GPUs (fast enough in f32), the served policy is the trained one to float rounding.
+//! Xeons that have it), because there it is what lets many robots share few cores (measured
+//! in docs/serving.md). Elsewhere, and on GPUs (fast enough in f32), the served policy is the
+//! trained one to float rounding.
 
 use std::sync::LazyLock;
 

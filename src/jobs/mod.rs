@@ -7,10 +7,12 @@
 //! waiting for a heartbeat) and hands out event subscriptions.
 
 pub mod events;
+pub mod export;
 pub mod rates;
 pub mod relay;
 pub mod runner;
 pub mod submit;
+pub mod tensorboard;
 pub mod worker;
 
 use std::collections::HashMap;

@@ -16,12 +16,14 @@ use tokio::sync::{mpsc, watch, Semaphore};
 use tokio::task::JoinHandle;
 
 use super::runner::{JobOutput, JobRunner, JobSpec};
+use super::tensorboard::{self, RunWriter};
 use super::{JobEvent, JobQueue, StopFlag, StopReason};
 use crate::spec::{DeviceChoice, JobConfig, JobKind, ProgressReport};
 use crate::store::cache::SceneCache;
 use crate::store::checkpoints::{NewCheckpoint, NewEvaluation};
 use crate::store::jobs::{JobEnd, JobRecord};
 use crate::store::{Id, Store, StoreError};
+use crate::train::evaluate::EvaluationReport;
 use crate::train::{Checkpoint, Progress, Room, Stopped};
 
 #[derive(Debug, Clone)]
@@ -40,6 +42,9 @@ pub struct WorkerSettings {
     pub lease: Duration,
     /// The job kinds this worker takes; empty: every kind.
     pub kinds: Vec<JobKind>,
+    /// TensorBoard log directory: a run per training job ([`super::tensorboard`]); `None`
+    /// writes none.
+    pub tensorboard_dir: Option<PathBuf>,
 }
 
 impl Default for WorkerSettings {
@@ -50,6 +55,7 @@ impl Default for WorkerSettings {
             cores: crate::device::available_cores(),
             lease: Duration::from_secs(30),
             kinds: Vec::new(),
+            tensorboard_dir: None,
         }
     }
 }
@@ -279,8 +285,9 @@ impl Worker {
 
     /// Runs the job on a blocking thread beside its heartbeat and its recorder.
     async fn run(&self, job: &JobRecord, spec: JobSpec, stop: Arc<StopFlag>) -> JobEnd {
+        let board = self.open_run(job, &spec);
         let (reports, recorder) =
-            self.spawn_recorder(job.id, job.attempts, job.output_checkpoint, stop.clone());
+            self.spawn_recorder(job, job.output_checkpoint, stop.clone(), board);
         // Renewed until the end is known, the last checkpoint's publication included.
         let _heartbeat = AbortOnDrop(self.spawn_heartbeat(job.id, job.attempts, stop.clone()));
         // The lease is kept while the job waits for its cores.
@@ -348,6 +355,7 @@ impl Worker {
             },
             Ok(JobOutput::Evaluation(mut report)) => match job.checkpoint {
                 Some(checkpoint) => {
+                    self.add_evaluation_to_run(checkpoint, &report).await;
                     // The library names the checkpoint by its path; the service by its id.
                     if let Some(fields) = report.as_object_mut() {
                         fields.insert("checkpoint".into(), serde_json::json!(checkpoint));
@@ -452,19 +460,116 @@ impl Worker {
         }
     }
 
-    /// Writes progress to the database and the event stream in arrival order. With an object
-    /// store, a written checkpoint is published before its step is recorded, so the step a
-    /// requeued job resumes from is one every machine can fetch.
+    /// The job's TensorBoard run, with its config written when the run is new (a resumed job
+    /// appends to the run it started); `None` without a log directory, for jobs that do not
+    /// train, or when it cannot be written (the job runs anyway).
+    fn open_run(&self, job: &JobRecord, spec: &JobSpec) -> Option<RunWriter> {
+        let logdir = self.settings.tensorboard_dir.as_ref()?;
+        if matches!(job.kind, JobKind::Capture | JobKind::Evaluate) {
+            return None;
+        }
+        let found = tensorboard::find_run(logdir, job.id);
+        let dir = found.clone().unwrap_or_else(|| {
+            logdir.join(tensorboard::run_path(
+                spec.scene.name(),
+                &job.created_at,
+                job.kind,
+                job.id,
+            ))
+        });
+        let opened = RunWriter::open(&dir).and_then(|mut writer| {
+            if found.is_none() {
+                writer.config(&job.config)?;
+            }
+            Ok(writer)
+        });
+        match opened {
+            Ok(writer) => Some(writer),
+            Err(e) => {
+                tracing::warn!(job = %job.id, dir = %dir.display(), error = %e, "could not write the job's TensorBoard run");
+                None
+            }
+        }
+    }
+
+    /// Adds an evaluation's per-goal figures to the run of the job that wrote the checkpoint,
+    /// at the checkpoint's step (made now if that job wrote none).
+    async fn add_evaluation_to_run(&self, checkpoint: Id, report: &serde_json::Value) {
+        let Some(logdir) = self.settings.tensorboard_dir.clone() else {
+            return;
+        };
+        let Ok(record) = self.store().checkpoint(checkpoint).await else {
+            return;
+        };
+        let Some(owner) = record.job else {
+            return;
+        };
+        let dir = match tensorboard::find_run(&logdir, owner) {
+            Some(dir) => dir,
+            None => {
+                let Ok(owner_job) = self.store().job(owner).await else {
+                    return;
+                };
+                let mut name = record.scenes.first().map(|s| s.name.clone());
+                if name.is_none() {
+                    if let Some(scene) = record.scene {
+                        name = self.store().scene(scene).await.ok().map(|s| s.name);
+                    }
+                }
+                logdir.join(tensorboard::run_path(
+                    name.as_deref().unwrap_or("scene"),
+                    &owner_job.created_at,
+                    owner_job.kind,
+                    owner,
+                ))
+            }
+        };
+        let report: EvaluationReport = match serde_json::from_value(report.clone()) {
+            Ok(report) => report,
+            Err(e) => {
+                tracing::warn!(%checkpoint, error = %e, "an evaluation report that does not parse is not added to the TensorBoard run");
+                return;
+            }
+        };
+        // Tagged by room (its name) unless it is the one room the checkpoint was trained in.
+        let room = match report.room.as_deref() {
+            Some(key)
+                if record.scenes.len() > 1
+                    || record.scene.map(|s| s.to_string()).as_deref() != Some(key) =>
+            {
+                match record.scenes.iter().find(|s| s.key == key) {
+                    Some(known) => Some(known.name.clone()),
+                    None => match key.parse::<Id>() {
+                        Ok(id) => self.store().scene(id).await.ok().map(|s| s.name),
+                        Err(_) => None,
+                    }
+                    .or_else(|| Some(key.to_string())),
+                }
+            }
+            _ => None,
+        };
+        let written = RunWriter::open(&dir)
+            .and_then(|mut writer| writer.evaluation(record.steps, room.as_deref(), &report))
+            .map_err(|e| e.to_string());
+        if let Err(error) = written {
+            tracing::warn!(%checkpoint, dir = %dir.display(), %error, "could not add an evaluation to the TensorBoard run");
+        }
+    }
+
+    /// Writes progress to the database, the event stream and the job's TensorBoard run in
+    /// arrival order. With an object store, a written checkpoint is published before its step
+    /// is recorded, so the step a requeued job resumes from is one every machine can fetch.
     fn spawn_recorder(
         &self,
-        job: Id,
-        attempt: u32,
+        record: &JobRecord,
         output: Option<Id>,
         stop: Arc<StopFlag>,
+        mut board: Option<RunWriter>,
     ) -> (
         mpsc::UnboundedSender<ProgressEvent>,
         JoinHandle<Publication>,
     ) {
+        let (job, attempt, kind) = (record.id, record.attempts, record.kind);
         let (sender, mut receiver) = mpsc::unbounded_channel();
         let queue = self.queue.clone();
         let handle = tokio::spawn(async move {
@@ -485,10 +590,18 @@ impl Worker {
                     continue;
                 }
                 let (written, event) = match event {
-                    ProgressEvent::Report(report) => (
-                        queue.store().record_progress(job, attempt, &report).await,
-                        JobEvent::progress(job, &report),
-                    ),
+                    ProgressEvent::Report(report) => {
+                        if let Some(writer) = &mut board {
+                            if let Err(e) = writer.report(kind, &report) {
+                                tracing::warn!(%job, dir = %writer.dir().display(), error = %e, "could not write to the TensorBoard run; no more will be written");
+                                board = None;
+                            }
+                        }
+                        (
+                            queue.store().record_progress(job, attempt, &report).await,
+                            JobEvent::progress(job, &report),
+                        )
+                    }
                     ProgressEvent::CheckpointWritten { step, staged } => {
                         let published = match (staged, output) {
                             (Ok(None), _) => Ok(()),

@@ -27,10 +27,9 @@ pub const STACK: i64 = crate::env::nav::STACK as i64;
 /// Actions of the policy.
 pub const ACTIONS: i64 = crate::scene::Action::COUNT as i64;
 
-/// The same `[B, C, H, W]` values laid out channels-last (NHWC strides). oneDNN's convolutions
-/// take a faster path for such inputs, most of all in bfloat16 with AMX (measured on the
-/// 2-core development machine at 110×110, batch 64: 9.3 k samples/s against 6.5 k in NCHW;
-/// in f32 2.5 k against 2.2 k). Values are unchanged; only the strides differ.
+/// The same `[B, C, H, W]` values laid out channels-last (NHWC strides), because oneDNN's
+/// convolutions take a faster path for such inputs, most of all in bfloat16 with AMX
+/// (docs/serving.md). Values are unchanged; only the strides differ.
 pub fn channels_last(frames: &tch::Tensor) -> tch::Tensor {
     frames
         .permute([0, 2, 3, 1])
