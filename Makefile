@@ -16,7 +16,7 @@ DATA_DIR ?= data
 # once instead of once per profile.
 CARGO_TEST_FLAGS ?= --release --no-fail-fast
 
-.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster
+.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster readme
 
 run: deps venv
 	cargo build --release
@@ -24,6 +24,7 @@ run: deps venv
 
 test: deps venv
 	cargo test $(CARGO_TEST_FLAGS)
+	cargo test $(CARGO_TEST_FLAGS) --test readme -- --ignored
 	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/schemathesis.sh
 	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
 
@@ -31,6 +32,10 @@ test: deps venv
 # cluster test.
 cluster: deps venv
 	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
+
+# The README's curl session, run as written against the release binary (tests/readme.rs).
+readme: deps venv
+	cargo test $(CARGO_TEST_FLAGS) --test readme -- --ignored
 
 # Fuzzes a live server against openapi.yaml (installs schemathesis into the venv if missing).
 schemathesis: deps venv

@@ -39,7 +39,10 @@ fn session_blocks(readme: &str) -> Vec<String> {
     blocks
 }
 
+// Every job of the session trains for real, so it takes minutes; `make test` runs it on its own
+// line (`make readme`) rather than in every `cargo test`.
 #[test]
+#[ignore = "trains every job of the README's session: make readme"]
 fn the_readme_session_runs_as_written() {
     let readme =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
