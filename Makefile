@@ -11,15 +11,16 @@ MOTO_SERVER := $(VENV)/bin/moto_server
 # newer than every file of the client once it is installed.
 CLIENT_STAMP := $(VENV)/.hausr-client-installed
 CLIENT_FILES := $(shell find clients/python -name '*.py' -o -name pyproject.toml -o -name py.typed 2>/dev/null)
+TENSORBOARD := $(VENV)/bin/tensorboard
 PYTHON ?= python3
-DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm postgresql
+DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm postgresql curl jq zip
 ADDR ?= 127.0.0.1:8080
 DATA_DIR ?= data
 # Tests build in the release profile, so `make run` then `make test` compile every dependency
 # once instead of once per profile.
 CARGO_TEST_FLAGS ?= --release --no-fail-fast
 
-.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster python-client
+.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster python-client readme
 
 run: deps venv
 	cargo build --release
@@ -40,6 +41,10 @@ python-client: deps venv
 cluster: deps venv
 	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
 
+# The README's curl session, run as written against the release binary (tests/readme.rs).
+readme: deps venv
+	cargo test $(CARGO_TEST_FLAGS) --test readme -- --ignored
+
 # Fuzzes a live server against openapi.yaml (installs schemathesis into the venv if missing).
 schemathesis: deps venv
 	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/schemathesis.sh
@@ -54,7 +59,8 @@ bench: deps venv
 # Debian packages: HDF5 for the Zhu et al. scene dumps; Chromium and its driver for the web
 # page's end-to-end test; CMake and NASM to build libjpeg-turbo 3 with its SIMD code for the
 # `turbojpeg` crate (Debian's libturbojpeg is 2.x, older than the crate's API); PostgreSQL for
-# the shared store's tests (tests/cluster.sh).
+# the shared store's tests (tests/cluster.sh); curl, jq and zip for the README's curl session
+# (tests/readme.rs runs it).
 deps:
 	@missing=""; for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
@@ -63,9 +69,11 @@ deps:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
 	fi
 
-# libtorch 2.13.0 for tch 0.26, from PyPI's torch wheel, in a project-local venv; and moto's
-# S3 server for the object-store tests (tests/scripts/s3.sh).
-venv: $(TORCH_LIB) $(MOTO_SERVER) $(CLIENT_STAMP)
+# libtorch 2.13.0 for tch 0.26, from PyPI's torch wheel, in a project-local venv; moto's S3
+# server for the object-store tests (tests/scripts/s3.sh); TensorBoard, whose reader the tests
+# read the jobs' event files back with (tests/scripts/read_tensorboard.py); the Python robot
+# client and pytest.
+venv: $(TORCH_LIB) $(MOTO_SERVER) $(TENSORBOARD) $(CLIENT_STAMP)
 
 $(TORCH_LIB):
 	$(PYTHON) -m venv $(VENV)
@@ -82,6 +90,10 @@ $(CLIENT_STAMP): $(TORCH_LIB) $(CLIENT_FILES)
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check --no-build-isolation --no-deps ./clients/python
 	@$(VENV)/bin/python -c 'import hausr_client' || { echo "hausr-client installed but not importable"; exit 1; }
 	touch $(CLIENT_STAMP)
+
+$(TENSORBOARD): $(TORCH_LIB)
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check 'tensorboard==2.21.0'
+	@test -x $(TENSORBOARD) || { echo "tensorboard installed but $(TENSORBOARD) is missing"; exit 1; }
 
 fmt:
 	cargo fmt --check

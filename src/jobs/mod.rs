@@ -7,11 +7,13 @@
 //! waiting for a heartbeat) and hands out event subscriptions.
 
 pub mod events;
+pub mod export;
 pub mod fresh_model;
 pub mod rates;
 pub mod relay;
 pub mod runner;
 pub mod submit;
+pub mod tensorboard;
 pub mod worker;
 
 use std::collections::HashMap;
