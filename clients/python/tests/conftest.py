@@ -3,7 +3,8 @@ free port, in a fresh data dir, its URL read from its first line. One training w
 ``/act`` queue holds one request, so concurrent robots really meet ``503``.
 
 The room is a generated one (``hausr scene generate --layout random``, twelve cells), trained
-for real (``quick`` preset: pretrain, then train) towards one goal, once per session."""
+for real (the ``quick`` preset, shortened to 30,000 frames of a tiny network: pretrain, then
+train) towards one goal, once per session."""
 
 from __future__ import annotations
 
@@ -144,7 +145,10 @@ def trained(server, work):
         f"{server.url}/scenes", data=path.read_bytes(),
         headers={"Content-Type": "application/octet-stream"},
     ).json()["id"]
-    config = {"preset": "quick"}
+    # A short run of a tiny network: in a 48-state room the episode tests need a policy that
+    # reaches the goal, not a good one, and CI's two cores run every other test too.
+    config = {"preset": "quick", "steps": 30000, "agents": 8,
+              "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}}
     pretrain = server.http.post(f"{server.url}/jobs", json={
         "kind": "pretrain", "scene": scene, "goals": [GOAL], "config": config}).json()
     pre = server.wait_job(pretrain["id"])["output_checkpoint"]
