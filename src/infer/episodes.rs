@@ -102,10 +102,7 @@ impl Episodes {
     /// Starts an episode; its id.
     pub fn start(&self, episode: Episode) -> Id {
         let id = Id::new();
-        self.entries
-            .lock()
-            .expect("episodes lock")
-            .put(id, episode);
+        self.entries.lock().expect("episodes lock").put(id, episode);
         id
     }
 
@@ -123,9 +120,6 @@ impl Episodes {
     /// Stores the episode after a step.
     pub fn update(&self, id: Id, mut episode: Episode) {
         episode.last_used = Instant::now();
-        self.entries
-            .lock()
-            .expect("episodes lock")
-            .put(id, episode);
+        self.entries.lock().expect("episodes lock").put(id, episode);
     }
 }
