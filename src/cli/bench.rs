@@ -1,13 +1,15 @@
 //! `hausr bench learn|train`: benchmarks that print tables.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use clap::{Args, Subcommand};
 
 use crate::bench::learn::{self, LearnBench};
 use crate::bench::train_speed;
 use crate::scene::render;
-use crate::spec::{JobKind, Method};
+use crate::scene::Scene;
+use crate::spec::{JobConfig, JobKind, Method};
 use crate::train::{self, NoProgress};
 
 #[derive(Subcommand)]
@@ -250,20 +252,7 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
     );
     std::fs::create_dir_all(&args.work_dir)?;
     let pretrained = args.work_dir.join("pretrain");
-    let started = std::time::Instant::now();
-    let mut pretrain_config = config.clone();
-    pretrain_config.run.steps = pretrain_steps;
-    train::pretrain(
-        &scene,
-        &trained,
-        &pretrain_config,
-        &pretrained,
-        &mut NoProgress,
-    )?;
-    println!(
-        "pretraining: {:.1} min",
-        started.elapsed().as_secs_f64() / 60.0
-    );
+    pretrain_for_learn(&scene, &trained, &config, pretrain_steps, &pretrained)?;
     let mut run_config = config.clone();
     run_config.run.steps = expected_frames;
     let bench = LearnBench {
@@ -312,6 +301,25 @@ fn run_learn(args: LearnBenchArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.json_out {
         std::fs::write(path, serde_json::to_string_pretty(&rows)?)?;
     }
+    Ok(())
+}
+
+/// The pretraining every method and seed of `bench learn` starts from, timed.
+fn pretrain_for_learn(
+    scene: &Arc<Scene>,
+    trained: &[usize],
+    config: &JobConfig,
+    steps: u64,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let started = std::time::Instant::now();
+    let mut pretrain_config = config.clone();
+    pretrain_config.run.steps = steps;
+    train::pretrain(scene, trained, &pretrain_config, out, &mut NoProgress)?;
+    println!(
+        "pretraining: {:.1} min",
+        started.elapsed().as_secs_f64() / 60.0
+    );
     Ok(())
 }
 

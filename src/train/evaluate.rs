@@ -484,6 +484,38 @@ fn draw_episodes(
     Ok(episodes)
 }
 
+/// The policy's actions for the episodes whose frame stacks are `stacks` (`STACK` per
+/// episode) and whose goals are `slots` of `goal_features`: the most probable, or drawn.
+fn choose_actions(
+    model: &HausrModel,
+    bank: &FrameBank,
+    goal_features: &Tensor,
+    stacks: &[i64],
+    slots: &[i64],
+    route: i64,
+    greedy: bool,
+) -> Vec<i64> {
+    let n = slots.len() as i64;
+    tch::no_grad(|| {
+        let states = bank.states(&Tensor::from_slice(stacks).reshape([n, STACK as i64]));
+        let slot_tensor = Tensor::from_slice(slots).to_device(model.device());
+        let (logits, _) = model.ac.policy_value(
+            &model.ac.embed(&states),
+            &goal_features.index_select(0, &slot_tensor),
+            &[route],
+        );
+        let actions = if greedy {
+            logits.argmax(-1, false)
+        } else {
+            logits
+                .softmax(-1, Kind::Float)
+                .multinomial(1, true)
+                .squeeze_dim(-1)
+        };
+        Vec::try_from(actions.to_device(tch::Device::Cpu)).expect("actions")
+    })
+}
+
 #[allow(clippy::too_many_arguments)]
 fn run_policy(
     model: &HausrModel,
@@ -500,7 +532,6 @@ fn run_policy(
     let mut counts = vec![(0u64, 0u64, 0u64); goals.len()];
     // Per episode, the robot protocol's verdict once its first `arrived` came.
     let mut stopped: Vec<Option<bool>> = vec![None; episodes.len()];
-    let device = model.device();
     let env_config = EnvConfig {
         max_steps,
         ..EnvConfig::evaluation()
@@ -536,25 +567,9 @@ fn run_policy(
                     stopped[*index].get_or_insert(false);
                 }
             }
-            let n = active.len() as i64;
-            let actions: Vec<i64> = tch::no_grad(|| {
-                let states = bank.states(&Tensor::from_slice(&stacks).reshape([n, STACK as i64]));
-                let slot_tensor = Tensor::from_slice(&slots).to_device(device);
-                let (logits, _) = model.ac.policy_value(
-                    &model.ac.embed(&states),
-                    &goal_features.index_select(0, &slot_tensor),
-                    &[route],
-                );
-                let actions = if config.evaluation.greedy {
-                    logits.argmax(-1, false)
-                } else {
-                    logits
-                        .softmax(-1, Kind::Float)
-                        .multinomial(1, true)
-                        .squeeze_dim(-1)
-                };
-                Vec::try_from(actions.to_device(tch::Device::Cpu)).expect("actions")
-            });
+            let greedy = config.evaluation.greedy;
+            let actions =
+                choose_actions(model, bank, &goal_features, &stacks, &slots, route, greedy);
             let mut still = Vec::with_capacity(active.len());
             for ((index, mut env), action) in active.into_iter().zip(actions) {
                 let outcome = env.step(Action::ALL[action as usize]);
