@@ -28,6 +28,7 @@ run: deps venv
 
 test: deps venv
 	cargo test $(CARGO_TEST_FLAGS)
+	cargo test $(CARGO_TEST_FLAGS) --test readme -- --ignored
 	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/schemathesis.sh
 	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
 	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/python_client.sh
