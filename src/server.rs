@@ -27,6 +27,7 @@ use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
 use crate::api::{self, ApiSettings, AppState, HttpMetrics};
+use crate::domain::Preset;
 use crate::infer::{InferenceService, InferenceSettings};
 use crate::jobs::{
     JobQueue, JobRunner, LibraryRunner, RateBook, SubmitDefaults, Worker, WorkerPool,
@@ -34,7 +35,6 @@ use crate::jobs::{
 };
 use crate::scene::render::{self, RenderOptions};
 use crate::scene_cache::SceneCache;
-use crate::spec::Preset;
 use crate::store::files::DataDirLock;
 use crate::store::objects::Objects;
 use crate::store::scenes::SceneSource;

@@ -12,6 +12,8 @@ mod common;
 use common::provision::{provision, Provisioned};
 use common::server::TestServer;
 use common::tiny_scene;
+use hausr::domain::DeviceChoice;
+use hausr::domain::JobConfig;
 use hausr::env::{decode, preprocess_view};
 use hausr::infer::{InferenceSettings, PrecisionChoice};
 use hausr::jobs::FreshModelRunner;
@@ -20,8 +22,6 @@ use hausr::nets::{frames_to_float, HausrModel};
 use hausr::robot::{self, GoalAs, RobotConfig};
 use hausr::scene::{Action, Scene};
 use hausr::server::ServeConfig;
-use hausr::spec::DeviceChoice;
-use hausr::spec::JobConfig;
 use hausr::train::Checkpoint;
 use reqwest::StatusCode;
 use serde_json::{json, Value};
@@ -826,16 +826,16 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
     let (episodes, max_steps, seed) = (6, 40, 3);
 
     let config = JobConfig {
-        evaluation: hausr::spec::EvaluationConfig {
+        evaluation: hausr::domain::EvaluationConfig {
             greedy: true,
             episodes,
         },
-        run: hausr::spec::RunConfig {
+        run: hausr::domain::RunConfig {
             max_steps: Some(max_steps),
             seed,
             device: DeviceChoice::Cpu,
             threads: Some(1),
-            ..hausr::spec::RunConfig::default()
+            ..hausr::domain::RunConfig::default()
         },
         ..JobConfig::default()
     };
@@ -1281,6 +1281,6 @@ fn the_arrival_threshold_keeps_precision_with_a_margin() {
     ];
     let c = fit(&mut twins);
     assert_eq!((c.precision, c.recall), (Some(0.5), Some(1.0)));
-    let fallback = hausr::spec::ArrivalCalibration::fallback();
+    let fallback = hausr::domain::ArrivalCalibration::fallback();
     assert!((fallback.probability(fallback.max_distance) - fallback.threshold).abs() < 1e-9);
 }

@@ -11,8 +11,8 @@ use std::collections::BTreeSet;
 use std::io::{Cursor, Read, Write};
 use std::path::Path;
 
+use hausr::domain::Preset;
 use hausr::server::{self, ServeConfig};
-use hausr::spec::Preset;
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
@@ -1046,7 +1046,7 @@ async fn openapi_documents_every_route_and_parses() {
     }
 
     // The config schema lists exactly the keys a job config has.
-    let config = serde_json::to_value(hausr::spec::JobConfig::default()).unwrap();
+    let config = serde_json::to_value(hausr::domain::JobConfig::default()).unwrap();
     let keys: BTreeSet<&String> = config.as_object().unwrap().keys().collect();
     let schema = &spec["components"]["schemas"]["JobConfigOverrides"]["properties"];
     let documented_keys: BTreeSet<&String> = schema.as_object().unwrap().keys().collect();

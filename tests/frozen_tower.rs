@@ -4,7 +4,7 @@
 
 mod common;
 
-use hausr::spec::{JobConfig, Method};
+use hausr::domain::{JobConfig, Method};
 use hausr::train::{self, NoProgress};
 
 #[test]
@@ -12,7 +12,7 @@ fn a_frozen_siamese_tower_keeps_its_weights_while_the_heads_learn() {
     let scene = common::tiny_scene();
     let dir = tempfile::tempdir().unwrap();
     let config = |steps| JobConfig {
-        aids: hausr::spec::AidsConfig {
+        aids: hausr::domain::AidsConfig {
             freeze_siamese: true,
             ..common::tiny_training(steps).aids.clone()
         },

@@ -15,8 +15,8 @@ use std::sync::Arc;
 use sha2::{Digest, Sha256};
 use tch::{Kind, Tensor};
 
+use hausr::domain::{JobConfig, Method, RoomsConfig, RunConfig, SuccessorConfig, UpdateConfig};
 use hausr::scene::render::{generate, RenderOptions};
-use hausr::spec::{JobConfig, Method, RoomsConfig, RunConfig, SuccessorConfig, UpdateConfig};
 use hausr::train::{self, NoProgress, Room};
 
 /// SHA-256 over a safetensors file's tensors in name order: name, kind, shape and data.
@@ -103,7 +103,7 @@ fn ppo_baseline(out: &Path) {
             anneal_learning_rate: true,
             ..base.update.clone()
         },
-        aids: hausr::spec::AidsConfig {
+        aids: hausr::domain::AidsConfig {
             freeze_siamese: true,
             ..base.aids.clone()
         },

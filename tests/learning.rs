@@ -5,12 +5,12 @@
 
 use std::sync::Arc;
 
+use hausr::domain::{
+    EvaluationConfig, JobConfig, Method, ProgressReport, RunConfig, SuccessorConfig,
+};
 use hausr::nets::NetConfig;
 use hausr::scene::render::{generate, RenderOptions};
 use hausr::scene::Scene;
-use hausr::spec::{
-    EvaluationConfig, JobConfig, Method, ProgressReport, RunConfig, SuccessorConfig,
-};
 use hausr::train::{self, Checkpoint, NoProgress, Progress};
 
 const TRAINED: [usize; 2] = [3, 10];
@@ -44,7 +44,7 @@ fn config() -> JobConfig {
             agents: 16,
             steps: 300_000,
             seed: 0,
-            device: hausr::spec::DeviceChoice::Cpu,
+            device: hausr::domain::DeviceChoice::Cpu,
             // One core: these networks are too small to gain from two learners, and the CI
             // machine's second core runs the other test binaries.
             threads: Some(1),
@@ -73,7 +73,7 @@ fn config() -> JobConfig {
 
 fn greedy(config: &JobConfig) -> JobConfig {
     JobConfig {
-        evaluation: hausr::spec::EvaluationConfig {
+        evaluation: hausr::domain::EvaluationConfig {
             greedy: true,
             ..config.evaluation.clone()
         },
@@ -92,11 +92,11 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
         &scene,
         &TRAINED,
         &JobConfig {
-            run: hausr::spec::RunConfig {
+            run: hausr::domain::RunConfig {
                 steps: 8_000,
                 ..config.run.clone()
             },
-            pretrain: hausr::spec::PretrainConfig {
+            pretrain: hausr::domain::PretrainConfig {
                 batch_size: 32,
                 ..config.pretrain.clone()
             },
@@ -123,7 +123,7 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
     let trained = dir.path().join("train");
     // The third goal stays unseen until fine-tuning: never drawn as an auxiliary goal.
     let config = JobConfig {
-        goals: hausr::spec::GoalsConfig {
+        goals: hausr::domain::GoalsConfig {
             held_out_goals: vec![THIRD],
             ..config.goals.clone()
         },
@@ -183,7 +183,7 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
         &[THIRD],
         Method::Hausr,
         &JobConfig {
-            run: hausr::spec::RunConfig {
+            run: hausr::domain::RunConfig {
                 steps: 60_000,
                 ..config.run.clone()
             },
@@ -194,7 +194,7 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
         &mut Print("finetune"),
     )
     .unwrap();
-    assert_eq!(meta.kind, hausr::spec::JobKind::Finetune);
+    assert_eq!(meta.kind, hausr::domain::JobKind::Finetune);
     assert!(
         meta.goals.contains(&THIRD) && meta.goals.contains(&TRAINED[0]),
         "lineage keeps all goals: {:?}",
@@ -249,7 +249,7 @@ fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let config = JobConfig {
-        run: hausr::spec::RunConfig {
+        run: hausr::domain::RunConfig {
             steps: 6_400,
             report_every: 1_000,
             ..config().run.clone()
@@ -304,11 +304,11 @@ fn auxiliary_goals_spare_the_held_out_states() {
     let out = dir.path().join("run");
     let held_out = vec![THIRD, 30];
     let config = JobConfig {
-        run: hausr::spec::RunConfig {
+        run: hausr::domain::RunConfig {
             steps: 6_400,
             ..config().run.clone()
         },
-        goals: hausr::spec::GoalsConfig {
+        goals: hausr::domain::GoalsConfig {
             auxiliary_goals: 0.5,
             held_out_goals: held_out.clone(),
             ..config().goals.clone()
@@ -340,7 +340,7 @@ fn auxiliary_goals_spare_the_held_out_states() {
         &[TRAINED[0], 7, THIRD],
         &out,
         &JobConfig {
-            evaluation: hausr::spec::EvaluationConfig {
+            evaluation: hausr::domain::EvaluationConfig {
                 episodes: 2,
                 ..config.evaluation.clone()
             },
@@ -357,7 +357,7 @@ fn auxiliary_goals_spare_the_held_out_states() {
         &TRAINED,
         Method::Hausr,
         &JobConfig {
-            goals: hausr::spec::GoalsConfig {
+            goals: hausr::domain::GoalsConfig {
                 held_out_goals: vec![scene.len()],
                 ..config.goals.clone()
             },
@@ -486,7 +486,7 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
             steps: 6_400,
             ..config.run.clone()
         },
-        rooms: hausr::spec::RoomsConfig {
+        rooms: hausr::domain::RoomsConfig {
             rehearsal_distillation: 1.0,
             ..config.rooms.clone()
         },
@@ -561,7 +561,7 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
     // With the known rooms' layers frozen, only the new branch (and the scene-independent one)
     // learns: every other actor-critic weight, and its optimizer state, is the house's.
     let frozen = JobConfig {
-        rooms: hausr::spec::RoomsConfig {
+        rooms: hausr::domain::RoomsConfig {
             shared_layers_rate: 0.0,
             ..finetune.rooms.clone()
         },

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use hausr::spec::Method;
+use hausr::domain::Method;
 use hausr::train::{self, NoProgress};
 
 /// Trains the tiny scene for a few updates on `threads` cores into `out`; the policy weights.

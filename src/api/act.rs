@@ -52,12 +52,12 @@ use super::error::{decode_failed, join_error};
 use super::extract::ApiJson;
 use super::images::decode_frame;
 use super::{ApiError, AppState, Routes};
+use crate::domain::RoomRoute;
 use crate::env::preprocess_view;
 use crate::infer::episodes::Episode;
 use crate::infer::{Goal, GoalKey, InferError, LoadedModel};
 use crate::nets::STACK;
 use crate::scene::Action;
-use crate::spec::RoomRoute;
 use crate::store::{Id, StoreError};
 
 pub fn router() -> Routes {

@@ -13,7 +13,7 @@ use tower_http::services::ServeFile;
 use super::error::join_error;
 use super::extract::{parse_id, ApiQuery};
 use super::{ApiError, AppState, Routes};
-use crate::spec::{CheckpointMeta, JobKind, PREPROCESSING};
+use crate::domain::{CheckpointMeta, JobKind, PREPROCESSING};
 use crate::store::checkpoints::{CheckpointFilter, CheckpointRecord, EvaluationRecord};
 use crate::store::Id;
 use crate::train::checkpoint::WEIGHTS_FILE;

@@ -17,8 +17,8 @@ use tokio::sync::{broadcast, watch};
 
 use super::extract::{parse_id, ApiJson, ApiQuery};
 use super::{ApiError, AppState, Routes};
+use crate::domain::JobKind;
 use crate::jobs::{export, submit, JobEvent, JobRequest};
-use crate::spec::JobKind;
 use crate::store::jobs::{CancelOutcome, JobFilter, JobRecord, JobStatus, MetricPoint};
 use crate::store::{Id, Store};
 

@@ -8,8 +8,8 @@ use serde::Serialize;
 use serde_json::Map;
 
 use super::{ApiError, AppState, Routes};
+use crate::domain::{JobConfig, JobKind, Preset};
 use crate::jobs::{submit, RateBook};
-use crate::spec::{JobConfig, JobKind, Preset};
 
 pub fn router() -> Routes {
     Routes::new().route("/presets", get(list_presets))

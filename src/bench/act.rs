@@ -25,8 +25,8 @@ use base64::Engine;
 use serde::Serialize;
 use serde_json::{json, Value};
 
+use crate::domain::DeviceChoice;
 use crate::env::{decode, preprocess_view};
-use crate::spec::DeviceChoice;
 use axum::body::Bytes;
 
 use crate::infer::{self, InferenceSettings, ModelFrames, Precision, PrecisionChoice};

@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
+use crate::domain::{JobConfig, Method, ProgressReport};
 use crate::scene::Scene;
-use crate::spec::{JobConfig, Method, ProgressReport};
 use crate::train::{self, Progress};
 
 /// One row of the learning table.

@@ -16,9 +16,9 @@ use std::time::Instant;
 
 use tch::{Device, Kind, Tensor};
 
+use crate::domain::{JobConfig, Method, ProgressReport};
 use crate::nets::HausrModel;
 use crate::scene::Scene;
-use crate::spec::{JobConfig, Method, ProgressReport};
 use crate::train::{self, Progress};
 
 pub struct TrainSpeed {

@@ -12,8 +12,8 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use super::learn::spread_goals;
+use crate::domain::{JobConfig, Method, ProgressReport};
 use crate::scene::Scene;
-use crate::spec::{JobConfig, Method, ProgressReport};
 use crate::train::evaluate::EvaluationSummary;
 use crate::train::{self, EvaluationReport, Progress, Room};
 
@@ -352,7 +352,7 @@ fn row(method: &str, phase: &str, minutes: f64, frames: u64, r: &EvaluationRepor
 
 /// A run stopped by its budget is a finished run here.
 fn run_budgeted(
-    result: anyhow::Result<crate::spec::CheckpointMeta>,
+    result: anyhow::Result<crate::domain::CheckpointMeta>,
     out: &Path,
     sink: &mut Budget,
 ) -> anyhow::Result<()> {

@@ -7,9 +7,9 @@ use clap::{Args, Subcommand};
 
 use crate::bench::learn::{self, LearnBench};
 use crate::bench::train_speed;
+use crate::domain::{JobConfig, JobKind, Method};
 use crate::scene::render;
 use crate::scene::Scene;
-use crate::spec::{JobConfig, JobKind, Method};
 use crate::train::{self, NoProgress};
 
 #[derive(Subcommand)]
@@ -435,7 +435,7 @@ fn print_phases(rows: &[(usize, Vec<(String, f64)>)]) {
 
 /// Runs `src/bench/python/train_step.py` on `threads` threads with the job's sizes; its frames/s.
 fn pytorch_frames_per_second(
-    config: &crate::spec::JobConfig,
+    config: &crate::domain::JobConfig,
     threads: usize,
     goals: usize,
 ) -> anyhow::Result<f64> {
@@ -491,7 +491,7 @@ pub struct ActBenchArgs {
     #[arg(long, default_value_t = 3.0)]
     pub seconds: f64,
     #[arg(long, default_value = "cpu")]
-    pub device: crate::spec::DeviceChoice,
+    pub device: crate::domain::DeviceChoice,
     /// auto (as `hausr serve`: bf16 where the CPU has native bfloat16), f32 or bf16.
     #[arg(long, default_value = "auto")]
     pub precision: crate::infer::PrecisionChoice,

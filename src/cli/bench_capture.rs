@@ -7,8 +7,8 @@ use clap::{Args, ValueEnum};
 
 use crate::bench::capture::{self, CaptureLayout};
 use crate::bench::transfer::{self, TransferBench};
+use crate::domain::{JobKind, Method};
 use crate::scene::render;
-use crate::spec::{JobKind, Method};
 use crate::train;
 
 #[derive(Clone, Copy, ValueEnum)]

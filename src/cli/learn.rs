@@ -9,12 +9,12 @@ use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::domain::{
+    CheckpointMeta, DeviceChoice, JobConfig, JobKind, Method, Preset, ProgressReport,
+};
 use crate::jobs::tensorboard::{self, RunWriter};
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::Scene;
-use crate::spec::{
-    CheckpointMeta, DeviceChoice, JobConfig, JobKind, Method, Preset, ProgressReport,
-};
 use crate::train::{self, Progress};
 
 #[derive(Args, Debug)]
@@ -196,7 +196,7 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
     }
     let mut progress = CliProgress::new(kind, args.metrics_out.as_deref())?;
     if let Some(logdir) = &args.tensorboard_dir {
-        let started = crate::spec::checkpoint::now_rfc3339();
+        let started = crate::domain::checkpoint::now_rfc3339();
         let run = logdir.join(tensorboard::run_path(
             scene.name(),
             &started,

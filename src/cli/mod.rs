@@ -75,8 +75,8 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn hausr_kind(name: &str) -> crate::spec::JobKind {
-    crate::spec::JobKind::parse(name).expect("known job kind")
+fn hausr_kind(name: &str) -> crate::domain::JobKind {
+    crate::domain::JobKind::parse(name).expect("known job kind")
 }
 
 #[cfg(test)]
@@ -94,7 +94,7 @@ mod tests {
     /// read back by `--config FILE` gives the same settings; flags still override it.
     #[test]
     fn a_resolved_config_file_repeats_the_run() {
-        use crate::spec::{JobConfig, JobKind, Preset};
+        use crate::domain::{JobConfig, JobKind, Preset};
         let mut resolved = Preset::Quick.config(JobKind::Train);
         resolved.run.seed = 7;
         resolved.update.entropy_beta = 0.02;

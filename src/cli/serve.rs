@@ -8,10 +8,10 @@ use std::time::Duration;
 use clap::builder::BoolishValueParser;
 use clap::Args;
 
+use crate::domain::{DeviceChoice, JobKind, Preset};
 use crate::infer::{InferenceSettings, PrecisionChoice};
 use crate::jobs::WorkerSettings;
 use crate::server::{self, Role, ServeConfig};
-use crate::spec::{DeviceChoice, JobKind, Preset};
 
 #[derive(Args)]
 pub struct ServeArgs {

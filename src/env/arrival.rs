@@ -1,10 +1,10 @@
-//! Fitting a checkpoint's "arrived" signal ([`crate::spec::arrival`]): on every state of its
+//! Fitting a checkpoint's "arrived" signal ([`crate::domain::arrival`]): on every state of its
 //! rooms against every goal it was trained on, the distance between the state's frame and the
 //! goal's; a logistic curve over that distance, and the distance threshold that keeps the
 //! highest recall at a precision of at least [`TARGET_PRECISION`] (the target), moved
 //! halfway to the next distance seen.
 
-use crate::spec::arrival::{ArrivalCalibration, ARRIVAL_SIGNAL};
+use crate::domain::arrival::{ArrivalCalibration, ARRIVAL_SIGNAL};
 
 use super::SceneFrames;
 

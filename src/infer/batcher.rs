@@ -17,8 +17,8 @@ use tch::{Device, Kind, Tensor};
 use tokio::sync::oneshot;
 
 use super::precision::{ModelFrames, Precision};
+use crate::domain::CheckpointMeta;
 use crate::nets::{channels_last, frames_to_float, HausrModel, ACTIONS, STACK};
-use crate::spec::CheckpointMeta;
 
 /// The goal of one request: features from the cache, or the goal's preprocessed frame
 /// (`R×R`) to embed in this batch.
@@ -31,7 +31,7 @@ pub(super) enum JobGoal {
 pub(super) struct Job {
     pub frames: ModelFrames,
     pub goal: JobGoal,
-    /// The actor-critic branch it acts through (`spec::RoomRoute`); 0: the checkpoint's only
+    /// The actor-critic branch it acts through (`domain::RoomRoute`); 0: the checkpoint's only
     /// room, or the scene-independent branch.
     pub route: i64,
     pub reply: oneshot::Sender<Result<Output, String>>,

@@ -27,12 +27,12 @@ use decode_pool::{DecodeFailed, DecodePool};
 use lru::LruCache;
 pub use precision::{ModelFrames, Precision, PrecisionChoice};
 
+use crate::domain::ArrivalCalibration;
+use crate::domain::DeviceChoice;
+use crate::domain::{CheckpointMeta, JobKind};
 use crate::env::arrival::frame_distance;
 use crate::nets::{MIN_RESOLUTION, STACK};
 use crate::scene_cache::SceneCache;
-use crate::spec::ArrivalCalibration;
-use crate::spec::DeviceChoice;
-use crate::spec::{CheckpointMeta, JobKind};
 use crate::store::{Id, Store, StoreError};
 use crate::train::Checkpoint;
 
@@ -228,7 +228,7 @@ impl LoadedModel {
     }
 
     /// Queues one request and waits for its answer: `frames` is four preprocessed frames,
-    /// oldest first (`4×R×R`), acted on through branch `route` ([`crate::spec::RoomRoute`]).
+    /// oldest first (`4×R×R`), acted on through branch `route` ([`crate::domain::RoomRoute`]).
     pub async fn act(&self, frames: Vec<u8>, goal: Goal, route: i64) -> Result<Answer, InferError> {
         let frame_len = self.frame_len();
         if frames.len() != STACK as usize * frame_len {

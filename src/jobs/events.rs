@@ -11,7 +11,7 @@ use std::sync::{Arc, OnceLock};
 use serde::Serialize;
 use tokio::sync::{broadcast, mpsc};
 
-use crate::spec::ProgressReport;
+use crate::domain::ProgressReport;
 use crate::store::jobs::JobRecord;
 use crate::store::Id;
 

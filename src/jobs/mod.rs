@@ -29,7 +29,7 @@ pub use runner::{JobOutput, JobRunner, JobSpec, LibraryRunner};
 pub use submit::{JobRequest, SceneRequest, SubmitDefaults, SubmitError};
 pub use worker::{Worker, WorkerPool, WorkerSettings};
 
-use crate::spec::JobConfig;
+use crate::domain::JobConfig;
 use crate::store::jobs::{CancelOutcome, JobRecord, NewJob};
 use crate::store::{Id, Store, StoreError};
 
@@ -186,7 +186,7 @@ impl JobQueue {
         match &outcome {
             CancelOutcome::Cancelled(job) => {
                 // No worker will run it: its upload goes now.
-                if job.kind == crate::spec::JobKind::Capture {
+                if job.kind == crate::domain::JobKind::Capture {
                     self.store.remove_capture_upload(job.id).await;
                 }
                 self.events.publish(JobEvent::status(job))

@@ -14,9 +14,9 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use tokio::sync::watch;
 
+use crate::domain::{DeviceChoice, JobConfig, JobKind, Method, Preset, ProgressReport};
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::Scene;
-use crate::spec::{DeviceChoice, JobConfig, JobKind, Method, Preset, ProgressReport};
 use crate::train::{self, NoProgress, Progress};
 
 /// Whether a job runs by itself or beside as many others as the pool holds.

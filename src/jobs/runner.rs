@@ -8,8 +8,8 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use crate::domain::{CheckpointMeta, JobConfig, JobKind, Method};
 use crate::scene::Scene;
-use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method};
 use crate::store::Id;
 use crate::train::{self, Progress};
 

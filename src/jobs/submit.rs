@@ -5,7 +5,7 @@
 use serde::Deserialize;
 use serde_json::{Map, Value};
 
-use crate::spec::{CheckpointMeta, DeviceChoice, JobConfig, JobKind, Preset, SceneRecord};
+use crate::domain::{CheckpointMeta, DeviceChoice, JobConfig, JobKind, Preset, SceneRecord};
 use crate::store::jobs::{JobRoom, NewJob};
 use crate::store::{Id, Store, StoreError};
 use crate::train::Checkpoint;
@@ -439,7 +439,7 @@ async fn checkpoint_for(
 pub fn job_config(
     kind: JobKind,
     overrides: Option<Value>,
-    meta: Option<&crate::spec::CheckpointMeta>,
+    meta: Option<&crate::domain::CheckpointMeta>,
     defaults: &SubmitDefaults,
 ) -> Result<JobConfig, SubmitError> {
     let overrides = match overrides {

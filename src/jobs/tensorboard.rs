@@ -18,7 +18,7 @@ use tfrecord::protobuf::summary_metadata::PluginData;
 use tfrecord::protobuf::{DataType, Summary, SummaryMetadata, TensorProto, TensorShapeProto};
 use tfrecord::{EventMeta, EventWriter, EventWriterConfig};
 
-use crate::spec::{JobKind, ProgressReport};
+use crate::domain::{JobKind, ProgressReport};
 use crate::store::Id;
 use crate::train::evaluate::EvaluationReport;
 

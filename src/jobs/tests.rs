@@ -8,9 +8,9 @@ use std::time::{Duration, Instant};
 use image::RgbImage;
 
 use super::*;
+use crate::domain::{CheckpointMeta, JobConfig, JobKind, ProgressReport};
 use crate::scene::{Pose, Scene};
 use crate::scene_cache::SceneCache;
-use crate::spec::{CheckpointMeta, JobConfig, JobKind, ProgressReport};
 use crate::store::jobs::{JobStatus, NewJob};
 use crate::train::checkpoint::{write_meta, WEIGHTS_FILE};
 use crate::train::{Progress, Stopped};
@@ -45,7 +45,7 @@ fn write_fake_checkpoint(spec: &JobSpec, steps: u64) -> CheckpointMeta {
         metrics: [("value_loss".to_string(), 0.5)].into(),
         parent: None,
         config: spec.config.clone(),
-        created_at: crate::spec::checkpoint::now_rfc3339(),
+        created_at: crate::domain::checkpoint::now_rfc3339(),
         held_out_goals: None,
         scenes: Vec::new(),
         provenance: Default::default(),
@@ -196,9 +196,9 @@ impl Harness {
             rooms: Vec::new(),
             checkpoint,
             config: JobConfig {
-                run: crate::spec::RunConfig {
+                run: crate::domain::RunConfig {
                     steps: 100,
-                    ..crate::spec::RunConfig::default()
+                    ..crate::domain::RunConfig::default()
                 },
                 ..JobConfig::default()
             },
@@ -578,7 +578,7 @@ async fn jobs_running_at_once_never_ask_for_more_cores_than_the_pool_has() {
             let mut config = JobConfig::default();
             config.run.steps = 100;
             config.run.threads = Some(threads);
-            config.run.device = crate::spec::DeviceChoice::Cpu;
+            config.run.device = crate::domain::DeviceChoice::Cpu;
             let job = NewJob {
                 kind: JobKind::Pretrain,
                 scene: h.scene,

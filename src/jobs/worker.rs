@@ -18,8 +18,8 @@ use tokio::task::JoinHandle;
 use super::runner::{JobOutput, JobRunner, JobSpec};
 use super::tensorboard::{self, RunWriter};
 use super::{JobEvent, JobQueue, StopFlag, StopReason};
+use crate::domain::{DeviceChoice, JobConfig, JobKind, ProgressReport};
 use crate::scene_cache::SceneCache;
-use crate::spec::{DeviceChoice, JobConfig, JobKind, ProgressReport};
 use crate::store::checkpoints::{NewCheckpoint, NewEvaluation};
 use crate::store::jobs::{JobEnd, JobRecord};
 use crate::store::{Id, Store, StoreError};
@@ -418,7 +418,7 @@ impl Worker {
         &self,
         job: &JobRecord,
         id: Id,
-        meta: crate::spec::CheckpointMeta,
+        meta: crate::domain::CheckpointMeta,
     ) -> NewCheckpoint {
         NewCheckpoint {
             id,

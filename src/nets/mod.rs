@@ -20,7 +20,7 @@ pub use model::HausrModel;
 pub use reward::RewardNet;
 pub use state_repr::{RepresentationLosses, StateRepresentation};
 
-pub use crate::spec::net::{Fusion, NetConfig, MIN_RESOLUTION};
+pub use crate::domain::net::{Fusion, NetConfig, MIN_RESOLUTION};
 
 /// Frames per state (the paper stacks four).
 pub const STACK: i64 = crate::env::nav::STACK as i64;

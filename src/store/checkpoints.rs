@@ -7,7 +7,7 @@ use sqlx::any::AnyRow;
 use sqlx::{AnyConnection, FromRow, Row};
 
 use super::{json_column, now, parsed_column, Id, Store, StoreError};
-use crate::spec::{CheckpointMeta, JobKind, Method, SceneRecord};
+use crate::domain::{CheckpointMeta, JobKind, Method, SceneRecord};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct CheckpointRecord {

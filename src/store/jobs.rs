@@ -12,8 +12,8 @@ use sqlx::{AnyConnection, FromRow, Row};
 use super::checkpoints::{insert_checkpoint, insert_evaluation, NewCheckpoint, NewEvaluation};
 use super::scenes::{insert_scene_row, SavedScene, SceneSource};
 use super::{json_column, now, parsed_column, Id, Store, StoreError};
-use crate::spec::JobKind;
-use crate::spec::ProgressReport;
+use crate::domain::JobKind;
+use crate::domain::ProgressReport;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -199,7 +199,7 @@ pub struct NewJob {
     /// Its rooms, `scene` and `goals` first (empty: that one room alone).
     pub rooms: Vec<JobRoom>,
     pub checkpoint: Option<Id>,
-    pub config: crate::spec::JobConfig,
+    pub config: crate::domain::JobConfig,
     /// Seconds it should take on the server that queued it, when that server knows.
     pub expected_seconds: Option<f64>,
 }

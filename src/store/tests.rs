@@ -14,8 +14,8 @@ use image::RgbImage;
 use super::jobs::{JobStatus, NewJob};
 use super::scenes::SceneSource;
 use super::*;
+use crate::domain::{JobConfig, JobKind};
 use crate::scene::{Pose, Scene};
-use crate::spec::{JobConfig, JobKind};
 
 /// The URL of a new, empty database on the test PostgreSQL server, when there is one.
 pub(crate) async fn fresh_postgres_url() -> Option<String> {
@@ -196,7 +196,7 @@ async fn a_worker_takes_only_its_kinds() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_expired_lease_requeues_the_job_and_fences_the_old_run() {
-    use crate::spec::ProgressReport;
+    use crate::domain::ProgressReport;
     use std::time::Duration;
     for (_dir, store, scene) in stores_with_scene().await {
         let backend = store.backend();

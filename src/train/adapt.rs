@@ -13,9 +13,9 @@ use super::checkpoint::{self, Checkpoint};
 use super::pretrain::{random_rollouts, Descent};
 use super::progress::Progress;
 use super::rooms::House;
+use crate::domain::JobConfig;
 use crate::env::SceneFrames;
 use crate::nets::model::FrameBank;
-use crate::spec::JobConfig;
 
 /// The adaptation's figures (losses, time taken) go into the fine-tune's metrics under this.
 pub const ADAPTATION_PREFIX: &str = "adaptation_";

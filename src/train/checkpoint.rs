@@ -12,14 +12,14 @@ use anyhow::Context;
 use tch::{Device, Kind, Tensor};
 
 use super::rmsprop::RmsProp;
+use crate::domain::{CheckpointMeta, JobConfig, JobKind, Method};
 use crate::nets::HausrModel;
 use crate::scene::Scene;
-use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method};
 
 pub const WEIGHTS_FILE: &str = "weights.safetensors";
 pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
 
-pub use crate::spec::checkpoint::META_FILE;
+pub use crate::domain::checkpoint::META_FILE;
 
 /// A checkpoint directory on disk.
 #[derive(Debug, Clone)]

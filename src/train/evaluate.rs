@@ -14,12 +14,12 @@ use tch::{Kind, Tensor};
 use super::checkpoint::Checkpoint;
 use super::progress::Progress;
 use super::Stopped;
+use crate::domain::{JobConfig, ProgressReport, RoomRoute};
 use crate::env::nav::STACK;
 use crate::env::{EnvConfig, NavEnv, SceneFrames};
 use crate::nets::model::FrameBank;
 use crate::nets::HausrModel;
 use crate::scene::{Action, Scene};
-use crate::spec::{JobConfig, ProgressReport, RoomRoute};
 
 /// Episodes run side by side in one batched forward pass.
 const CONCURRENT_EPISODES: usize = 512;
@@ -338,7 +338,7 @@ fn evaluate_route(
     let calibration = meta
         .arrival
         .clone()
-        .unwrap_or_else(crate::spec::ArrivalCalibration::fallback);
+        .unwrap_or_else(crate::domain::ArrivalCalibration::fallback);
     let mut report = evaluate_with(
         &model,
         &bank,
@@ -387,7 +387,7 @@ fn evaluate_with(
     goals: &[usize],
     trained: &[usize],
     route: i64,
-    arrival: Option<(&crate::spec::ArrivalCalibration, &SceneFrames)>,
+    arrival: Option<(&crate::domain::ArrivalCalibration, &SceneFrames)>,
     config: &JobConfig,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<EvaluationReport> {

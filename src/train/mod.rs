@@ -1,6 +1,6 @@
 //! The learning jobs of HAUSR (Siriwardhana et al., Algorithms 1 and 2): [`pretrain`] the state
 //! representation and reward networks, [`train`] the actor-critic with the hybrid advantage
-//! (also as the λ = 0, ψ-free [`baseline`](crate::spec::Method::Baseline) and as fine-tuning from a
+//! (also as the λ = 0, ψ-free [`baseline`](crate::domain::Method::Baseline) and as fine-tuning from a
 //! checkpoint), and [`evaluate`] a checkpoint per goal beside a random policy.
 //!
 //! Every job takes a [`Progress`] sink, which the CLI draws as a progress bar and the service

@@ -14,11 +14,11 @@ use tch::Device;
 use super::checkpoint::Checkpoint;
 use super::progress::Progress;
 use super::rooms::{known_rooms, House, Room};
+use crate::domain::{CheckpointMeta, JobConfig, JobKind, Method, SceneRecord};
 use crate::env::{EnvConfig, NavEnv, SceneFrames};
 use crate::nets::model::ACTOR_CRITIC;
 use crate::nets::room_branch_name;
 use crate::scene::Scene;
-use crate::spec::{CheckpointMeta, JobConfig, JobKind, Method, SceneRecord};
 
 /// Where a run's networks come from.
 pub(super) enum Start {

@@ -13,9 +13,9 @@
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
+use crate::domain::AidsConfig;
 use crate::nets::STACK;
 use crate::scene::Scene;
-use crate::spec::AidsConfig;
 
 /// Pose components a head predicts: two coordinates, cos and sin of a heading.
 const POSE_DIM: i64 = 4;

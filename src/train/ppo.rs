@@ -7,7 +7,7 @@ use tch::{Kind, Tensor};
 use super::group::Aborted;
 use super::learners::Learner;
 use super::plan::Plan;
-use crate::spec::UpdateConfig;
+use crate::domain::UpdateConfig;
 
 /// Minibatches per pass: one for the paper's single pass.
 pub(super) fn minibatches(update: &UpdateConfig) -> usize {

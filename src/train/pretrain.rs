@@ -18,12 +18,12 @@ use super::checkpoint;
 use super::progress::Progress;
 use super::rooms::{House, Room};
 use super::Stopped;
+use crate::domain::{CheckpointMeta, JobConfig, JobKind, ProgressReport};
 use crate::env::nav::STACK;
 use crate::env::{EnvConfig, NavEnv, SceneFrames};
 use crate::nets::model::FrameBank;
 use crate::nets::{HausrModel, RewardNet};
 use crate::scene::{Action, Scene};
-use crate::spec::{CheckpointMeta, JobConfig, JobKind, ProgressReport};
 
 /// Reconstructions kept for the paper's reconstruction figure.
 const RECONSTRUCTIONS: usize = 4;

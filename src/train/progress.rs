@@ -1,6 +1,6 @@
 //! How a running job tells the world what it is doing, and learns that it should stop.
 
-use crate::spec::ProgressReport;
+use crate::domain::ProgressReport;
 
 /// A sink for progress. Jobs call `report` every few thousand steps and poll `should_stop`
 /// between updates, so cancellation takes effect within one update.

@@ -8,9 +8,9 @@ use std::sync::Arc;
 use anyhow::bail;
 
 use super::goals::lineage_held_out;
+use crate::domain::{CheckpointMeta, SceneRecord};
 use crate::nets::room_branch_name;
 use crate::scene::Scene;
-use crate::spec::{CheckpointMeta, SceneRecord};
 
 /// One room of a job: its key (the store's scene id, or the file's name), the scene, the goals
 /// the job trains on there, and the states never to draw there as auxiliary goals.
@@ -354,8 +354,8 @@ pub(crate) fn known_rooms(meta: &CheckpointMeta) -> Vec<SceneRecord> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::domain::{JobConfig, JobKind};
     use crate::scene::Pose;
-    use crate::spec::{JobConfig, JobKind};
 
     /// A corridor of `n` states, each a step forward from the one before.
     fn corridor(name: &str, n: usize) -> Arc<Scene> {

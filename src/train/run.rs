@@ -19,8 +19,8 @@ use super::rooms::Room;
 use super::stats::LossSums;
 use super::trainer::Trainer;
 use super::Stopped;
+use crate::domain::{CheckpointMeta, JobConfig, Method, ProgressReport};
 use crate::scene::Scene;
-use crate::spec::{CheckpointMeta, JobConfig, Method, ProgressReport};
 
 /// Trains (or fine-tunes) the actor-critic on `goals` of one scene and writes checkpoints into
 /// `out`: [`train_rooms`] with one room, keyed by the scene's name.

@@ -9,7 +9,7 @@
 //! (`docs/training.md`). On a CPU each of the job's cores runs a learner with its share of the
 //! agents ([`super::learners`], [`super::run`] around this update).
 //!
-//! With [`Method::Baseline`](crate::spec::Method::Baseline) the same loop trains the siamese
+//! With [`Method::Baseline`](crate::domain::Method::Baseline) the same loop trains the siamese
 //! A3C of Zhu et al.: λ = 0 and no ψ loss. The aids each live in a file of their own and enter
 //! here through one call: [`super::shaping`] (the returns' rewards), [`super::ppo`] (clipped
 //! passes, normalised advantages), [`super::pose`] and [`super::distill`] (loss terms),
@@ -36,11 +36,11 @@ use super::ppo;
 use super::rollout::{self, RolloutBuffers};
 use super::shaping;
 use super::stats::{LossSums, MinibatchLosses, TrainingStats};
+use crate::domain::JobConfig;
 use crate::env::{EnvConfig, EpisodeEnd, VecNavEnv};
 use crate::nets::actor_critic::ActorCriticOutput;
 use crate::nets::model::{FrameBank, REPR, REWARD};
 use crate::nets::{HausrModel, RewardNet, ACTIONS, STACK};
-use crate::spec::JobConfig;
 
 /// Mixed into the seed of the auxiliary-goal draws, so they do not repeat the start states'.
 const AUXILIARY_GOAL_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;

@@ -9,10 +9,10 @@ pub mod server;
 
 use std::sync::{Arc, OnceLock};
 
+use hausr::domain::{DeviceChoice, JobConfig, RunConfig};
 use hausr::nets::NetConfig;
 use hausr::scene::render::{generate, RenderOptions};
 use hausr::scene::Scene;
-use hausr::spec::{DeviceChoice, JobConfig, RunConfig};
 
 /// The `tiny` layout (40 states) at 64×48, rendered once per test binary.
 pub fn tiny_scene() -> Arc<Scene> {

@@ -19,7 +19,7 @@ pub enum JobKind {
 }
 
 impl JobKind {
-    /// The kinds `POST /jobs` queues: training and evaluation (with a [`crate::spec::JobConfig`]).
+    /// The kinds `POST /jobs` queues: training and evaluation (with a [`crate::domain::JobConfig`]).
     pub const ALL: [JobKind; 5] = [
         JobKind::Pretrain,
         JobKind::Train,
