@@ -926,7 +926,7 @@ fn precision_agreement(
 
 /// π for every state (`frames[s..s+4]`, wrapping, as the four frames) and every goal (the
 /// goal frames, each embedded alone), goal-major: `goals × states × 4`.
-fn policies(
+pub(crate) fn policies(
     model: &HausrModel,
     precision: Precision,
     frames: &[Vec<u8>],
@@ -962,7 +962,7 @@ fn policies(
 }
 
 /// How far two sets of π (as [`policies`] writes them) are apart.
-fn agreement(exact: &[f32], other: &[f32]) -> Agreement {
+pub(crate) fn agreement(exact: &[f32], other: &[f32]) -> Agreement {
     let differences: Vec<f64> = exact
         .iter()
         .zip(other)

@@ -21,6 +21,8 @@ pub enum BenchCommand {
     Train(TrainBenchArgs),
     /// /act latency and requests/s at 1, 8 and 64 clients beside the raw batched forward.
     Act(ActBenchArgs),
+    /// A checkpoint's policy in bf16 against f32 on every (state, goal) pair of a scene.
+    Precision(super::bench_precision::PrecisionBenchArgs),
     /// Carrying what was learned into a new room: trained over K generated rooms, then a new
     /// one zero-shot, fine-tuned and from scratch, at marks in CPU-minutes.
     Transfer(TransferBenchArgs),
@@ -132,6 +134,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Learn(args) => run_learn(args),
         BenchCommand::Train(args) => run_train(args),
         BenchCommand::Act(args) => run_act(args),
+        BenchCommand::Precision(args) => super::bench_precision::run(args),
         BenchCommand::Transfer(args) => run_transfer(args),
         BenchCommand::Capture(args) => super::bench_capture::run(args),
     }

@@ -3,6 +3,7 @@
 
 mod bench;
 mod bench_capture;
+mod bench_precision;
 mod capture;
 mod learn;
 mod robot;

@@ -45,9 +45,9 @@ pub enum PrecisionChoice {
     /// The trained weights as they are: the served policy equals the trained one to float
     /// rounding.
     F32,
-    /// Weights and activations in bfloat16 (π and V still come back as f32): π agrees with the
-    /// f32 policy to about three significant digits, so a greedy action can differ from the
-    /// trained policy's only where two actions are nearly tied.
+    /// Weights and activations in bfloat16 (π and V still come back as f32): π moves a little
+    /// (`docs/serving.md` measures how much), so a greedy action can differ from the trained
+    /// policy's where two actions are nearly tied.
     Bf16,
 }
 
