@@ -1,7 +1,10 @@
 //! A robot in the loop (`hausr robot`): walks a scene's graph like evaluation does, but asks
-//! a running server's `POST /act` what to do at every step, sending its last four views as PNG
-//! (or, with `raw`, as preprocessed frames), and reports success, path length, SPL and the
-//! round-trip latency of each step.
+//! a running server's `POST /act` what to do at every step, and reports success, path length,
+//! SPL and the round-trip latency of each step. Each walk is an `/act` episode, as a real
+//! robot's should be: the first request sends the start view and the goal, each step only its
+//! new view (a PNG, or with `raw` a preprocessed frame). An episode the server no longer knows
+//! (a restart, another replica) is started again with the last four views; `resend_window`
+//! sends the four views on every step instead.
 //!
 //! It stops as a real robot must: when `/act` answers `arrived`. An episode succeeds under that
 //! protocol (`stopped_at_goal`) only if the robot stops at the goal; arriving at the goal state
@@ -60,6 +63,8 @@ pub struct RobotConfig {
     pub timeout: Duration,
     /// Stop the episode when `/act` answers `arrived` (as a real robot does).
     pub stop_on_arrived: bool,
+    /// Send the last four views on every step instead of keeping an `/act` episode.
+    pub resend_window: bool,
 }
 
 impl Default for RobotConfig {
@@ -78,6 +83,7 @@ impl Default for RobotConfig {
             seed: 0,
             timeout: Duration::from_secs(30),
             stop_on_arrived: true,
+            resend_window: false,
         }
     }
 }
@@ -115,6 +121,9 @@ pub struct RobotReport {
     pub stopped_elsewhere_rate: f64,
     /// `/act` calls timed (the warm-up call that loads the model is not among them).
     pub steps: usize,
+    /// Of those, the calls that sent one new view as a step of an `/act` episode; the others
+    /// sent the last four views.
+    pub episode_steps: usize,
     pub latency_ms_p50: f64,
     pub latency_ms_p99: f64,
     pub latency_ms_mean: f64,
@@ -126,7 +135,7 @@ impl RobotReport {
     pub fn summary(&self) -> String {
         format!(
             "checkpoint {}, goal {}: {} episodes, success {:.2} (stopped on arrived at the goal {:.2}, elsewhere {:.2}), mean length {:.1}, len/shortest {}, SPL {:.3}\n\
-             /act round trip over {} steps: p50 {:.2} ms, p99 {:.2} ms, mean {:.2} ms, max {:.2} ms",
+             /act round trip over {} steps ({} of them one new view in an episode): p50 {:.2} ms, p99 {:.2} ms, mean {:.2} ms, max {:.2} ms",
             self.checkpoint,
             self.goal,
             self.episodes,
@@ -137,6 +146,7 @@ impl RobotReport {
             self.length_ratio.map_or("-".into(), |r| format!("{r:.2}")),
             self.spl,
             self.steps,
+            self.episode_steps,
             self.latency_ms_p50,
             self.latency_ms_p99,
             self.latency_ms_mean,
@@ -180,7 +190,14 @@ struct ActBody<'a> {
     frames: Option<[&'a str; 4]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     frames_raw: Option<&'a str>,
-    goal: &'a Value,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frame: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frame_raw: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    episode: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    goal: Option<&'a Value>,
     sample: bool,
 }
 
@@ -189,6 +206,8 @@ struct ActAnswer {
     action: String,
     checkpoint: String,
     arrived: bool,
+    #[serde(default)]
+    episode: Option<String>,
 }
 
 struct Client {
@@ -215,14 +234,24 @@ impl Client {
     }
 
     fn act(&self, body: Vec<u8>) -> anyhow::Result<ActAnswer> {
+        self.act_unless_unknown_episode(body)?
+            .context("/act answered 404 to a request that names no episode")
+    }
+
+    /// `None` when the server answers 404: the step's episode is unknown to it.
+    fn act_unless_unknown_episode(&self, body: Vec<u8>) -> anyhow::Result<Option<ActAnswer>> {
         let response = self
             .request(reqwest::Method::POST, "/act")
             .header(reqwest::header::CONTENT_TYPE, "application/json")
             .body(body)
             .send()
             .context("POST /act")?;
-        serde_json::from_value(read_json(response, "/act")?)
-            .context("an /act answer of an unexpected shape")
+        if response.status() == reqwest::StatusCode::NOT_FOUND {
+            return Ok(None);
+        }
+        let answer = serde_json::from_value(read_json(response, "/act")?)
+            .context("an /act answer of an unexpected shape")?;
+        Ok(Some(answer))
     }
 }
 
@@ -265,11 +294,11 @@ impl Views {
             .or_insert_with(|| preprocess_view(scene.view(state), resolution))
     }
 
-    /// The body of one `/act` call for the stack `states` (oldest first).
+    /// The body of one `/act` call.
     fn body(
         &mut self,
         target: &Target,
-        states: &[u32; 4],
+        send: Send<'_>,
         goal: &Value,
         sample: bool,
     ) -> anyhow::Result<Vec<u8>> {
@@ -277,38 +306,126 @@ impl Views {
             Target::Checkpoint(id) => (Some(id.as_str()), None),
             Target::Scene(id) => (None, Some(id.as_str())),
         };
-        let body = match self.raw_resolution {
-            Some(resolution) => {
+        let mut body = ActBody {
+            checkpoint,
+            scene,
+            frames: None,
+            frames_raw: None,
+            frame: None,
+            frame_raw: None,
+            episode: None,
+            goal: Some(goal),
+            sample,
+        };
+        let (raw, frames);
+        match (send, self.raw_resolution) {
+            (Send::Step { episode, state }, resolution) => {
+                body = ActBody {
+                    checkpoint: None,
+                    scene: None,
+                    goal: None,
+                    episode: Some(episode),
+                    ..body
+                };
+                match resolution {
+                    Some(resolution) => {
+                        raw = BASE64.encode(self.raw(state as usize, resolution));
+                        body.frame_raw = Some(&raw);
+                    }
+                    None => body.frame = Some(self.png(state as usize)?),
+                }
+                return Ok(serde_json::to_vec(&body)?);
+            }
+            (
+                Send::Window {
+                    states,
+                    new_episode,
+                },
+                Some(resolution),
+            ) => {
                 let mut pixels = Vec::new();
                 for &state in states {
                     pixels.extend_from_slice(self.raw(state as usize, resolution));
                 }
-                let raw = BASE64.encode(&pixels);
-                serde_json::to_vec(&ActBody {
-                    checkpoint,
-                    scene,
-                    frames: None,
-                    frames_raw: Some(&raw),
-                    goal,
-                    sample,
-                })?
+                raw = BASE64.encode(&pixels);
+                body.frames_raw = Some(&raw);
+                body.episode = new_episode.then_some("new");
             }
-            None => {
+            (
+                Send::Window {
+                    states,
+                    new_episode,
+                },
+                None,
+            ) => {
                 for &state in states {
                     self.png(state as usize)?;
                 }
-                let frames = states.map(|s| self.png[&(s as usize)].as_str());
-                serde_json::to_vec(&ActBody {
-                    checkpoint,
-                    scene,
-                    frames: Some(frames),
-                    frames_raw: None,
-                    goal,
-                    sample,
-                })?
+                frames = states.map(|s| self.png[&(s as usize)].as_str());
+                body.frames = Some(frames);
+                body.episode = new_episode.then_some("new");
+            }
+        }
+        Ok(serde_json::to_vec(&body)?)
+    }
+}
+
+/// What one `/act` call sends.
+#[derive(Clone, Copy)]
+enum Send<'s> {
+    /// The last four views (oldest first), starting an episode if `new_episode`.
+    Window {
+        states: &'s [u32; 4],
+        new_episode: bool,
+    },
+    /// The newest view, as a step of the server's `episode`.
+    Step { episode: &'s str, state: u32 },
+}
+
+/// One walk's conversation with `/act`: the episode the server keeps for it, if any.
+struct Walk<'c> {
+    client: &'c Client,
+    target: &'c Target,
+    goal: &'c Value,
+    sample: bool,
+    resend_window: bool,
+    episode: Option<String>,
+    latencies: &'c mut Vec<f64>,
+    episode_steps: &'c mut usize,
+}
+
+impl Walk<'_> {
+    /// Asks for the action at the window `stack` (oldest first), whose newest view is new.
+    fn act(&mut self, views: &mut Views, stack: &[u32; 4]) -> anyhow::Result<ActAnswer> {
+        let sent = Instant::now();
+        let answer = match &self.episode {
+            Some(episode) => {
+                let send = Send::Step {
+                    episode,
+                    state: stack[3],
+                };
+                let body = views.body(self.target, send, self.goal, self.sample)?;
+                let answer = self.client.act_unless_unknown_episode(body)?;
+                *self.episode_steps += usize::from(answer.is_some());
+                answer
+            }
+            None => None,
+        };
+        let answer = match answer {
+            Some(answer) => answer,
+            None => {
+                let send = Send::Window {
+                    states: stack,
+                    new_episode: !self.resend_window,
+                };
+                let body = views.body(self.target, send, self.goal, self.sample)?;
+                let answer = self.client.act(body)?;
+                self.episode = answer.episode.clone().filter(|_| !self.resend_window);
+                answer
             }
         };
-        Ok(body)
+        self.latencies.push(sent.elapsed().as_secs_f64() * 1e3);
+        Ok(answer)
     }
 }
 
@@ -357,7 +474,11 @@ pub fn run(scene: Arc<Scene>, config: &RobotConfig) -> anyhow::Result<RobotRepor
     // The warm-up call loads the model and caches the goal; it also pins the checkpoint, so a
     // checkpoint finished mid-run does not change the policy under the robot's feet.
     let first = [starts[0] as u32; 4];
-    let warm = client.act(views.body(&target, &first, &goal, config.sample)?)?;
+    let window = Send::Window {
+        states: &first,
+        new_episode: false,
+    };
+    let warm = client.act(views.body(&target, window, &goal, config.sample)?)?;
     let target = Target::Checkpoint(warm.checkpoint.clone());
     if config.raw {
         let detail = client.get_json(&format!("/checkpoints/{}", warm.checkpoint))?;
@@ -373,16 +494,24 @@ pub fn run(scene: Arc<Scene>, config: &RobotConfig) -> anyhow::Result<RobotRepor
     };
     let mut env = NavEnv::new(scene.clone(), config.goal, env_config)?;
     let mut latencies = Vec::new();
+    let mut episode_steps = 0;
     let mut outcomes = Vec::with_capacity(starts.len());
     for &start in &starts {
         env.reset_to(start);
         let shortest = scene.distance(start, config.goal).unwrap_or(0);
         let mut steps = 0;
+        let mut walk = Walk {
+            client: &client,
+            target: &target,
+            goal: &goal,
+            sample: config.sample,
+            resend_window: config.resend_window,
+            episode: None,
+            latencies: &mut latencies,
+            episode_steps: &mut episode_steps,
+        };
         loop {
-            let body = views.body(&target, env.stack(), &goal, config.sample)?;
-            let sent = Instant::now();
-            let answer = client.act(body)?;
-            latencies.push(sent.elapsed().as_secs_f64() * 1e3);
+            let answer = walk.act(&mut views, env.stack())?;
             if config.stop_on_arrived && answer.arrived {
                 // Stopped short of (or away from) the goal: today's success says no too.
                 outcomes.push(EpisodeOutcome {
@@ -403,13 +532,9 @@ pub fn run(scene: Arc<Scene>, config: &RobotConfig) -> anyhow::Result<RobotRepor
             steps = step.steps;
             if step.done {
                 // At the goal, the robot asks once more: does it know it has arrived?
-                let stopped_at_goal = step.reached_goal && config.stop_on_arrived && {
-                    let body = views.body(&target, env.stack(), &goal, config.sample)?;
-                    let sent = Instant::now();
-                    let answer = client.act(body)?;
-                    latencies.push(sent.elapsed().as_secs_f64() * 1e3);
-                    answer.arrived
-                };
+                let stopped_at_goal = step.reached_goal
+                    && config.stop_on_arrived
+                    && walk.act(&mut views, env.stack())?.arrived;
                 outcomes.push(EpisodeOutcome {
                     start,
                     success: step.reached_goal,
@@ -423,7 +548,13 @@ pub fn run(scene: Arc<Scene>, config: &RobotConfig) -> anyhow::Result<RobotRepor
             }
         }
     }
-    Ok(report(warm.checkpoint, config.goal, outcomes, latencies))
+    Ok(report(
+        warm.checkpoint,
+        config.goal,
+        outcomes,
+        latencies,
+        episode_steps,
+    ))
 }
 
 /// The server's copy of `scene`: the newest stored scene with the same name and state count.
@@ -453,6 +584,7 @@ fn report(
     goal: usize,
     outcomes: Vec<EpisodeOutcome>,
     mut latencies: Vec<f64>,
+    episode_steps: usize,
 ) -> RobotReport {
     let figures = crate::train::evaluate::EpisodeFigures::of(
         outcomes.iter().map(|o| (o.success, o.length, o.shortest)),
@@ -472,6 +604,7 @@ fn report(
         length_ratio: figures.length_ratio,
         spl: figures.spl,
         steps: latencies.len(),
+        episode_steps,
         latency_ms_p50: percentile(&latencies, 0.5),
         latency_ms_p99: percentile(&latencies, 0.99),
         latency_ms_mean: latencies.iter().sum::<f64>() / latencies.len().max(1) as f64,

@@ -881,9 +881,11 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
         }
     }
 
-    for (raw, goal_as, checkpoint) in [
-        (false, GoalAs::Image, None),
-        (true, GoalAs::State, Some(p.checkpoint.clone())),
+    // One new view per step of an /act episode (PNG and raw), and the whole window each step.
+    for (raw, goal_as, checkpoint, resend_window) in [
+        (false, GoalAs::Image, None, false),
+        (true, GoalAs::State, Some(p.checkpoint.clone()), false),
+        (false, GoalAs::State, None, true),
     ] {
         let robot_config = RobotConfig {
             server: server.url.clone(),
@@ -894,6 +896,7 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
             max_steps,
             raw,
             seed,
+            resend_window,
             ..RobotConfig::default()
         };
         let robot_scene = scene.clone();
@@ -912,6 +915,15 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
         );
         assert_eq!(report.checkpoint, p.checkpoint);
         assert_eq!(report.episodes, episodes);
+        let expected_episode_steps = if resend_window {
+            0
+        } else {
+            report.steps - episodes
+        };
+        assert_eq!(
+            report.episode_steps, expected_episode_steps,
+            "raw {raw}, resend_window {resend_window}: each walk sends its window once"
+        );
         assert_eq!(
             report.success_rate, expected.success_rate,
             "raw {raw}: success over HTTP vs in process"

@@ -50,6 +50,10 @@ pub struct RobotArgs {
     /// must; the episode then succeeds only if it stopped at the goal).
     #[arg(long)]
     pub ignore_arrived: bool,
+    /// Send the last four views on every step instead of one new view per step of an /act
+    /// episode.
+    #[arg(long)]
+    pub resend_window: bool,
     /// Seeds the start states (the same draw as `hausr evaluate --seed`).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -96,6 +100,7 @@ pub fn run(args: RobotArgs) -> anyhow::Result<()> {
         seed: args.seed,
         timeout: Duration::from_secs_f64(args.timeout.max(0.001)),
         stop_on_arrived: !args.ignore_arrived,
+        resend_window: args.resend_window,
     };
     let report = library::run(Arc::new(scene), &config)?;
     println!("{}", report.summary());
