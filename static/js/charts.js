@@ -191,11 +191,29 @@ export function lineChart({ title, key, format = fmtNumber, xLabel = 'steps', fi
 }
 
 /**
- * Grouped bars: one group of bars per category (a goal), one bar per series. Categories carry
- * a `group` ('trained' or 'unseen'), drawn apart with a label. `series` items are
- * { key, name, values: Map(categoryKey → { value, tip }) }; the first series is the primary.
+ * Grouped bars: one group of bars per category (a goal), one bar per series, in one panel per
+ * figure (`panels`: [{ key, label, format, yMax }], such as success and SPL), all under one
+ * legend. Categories carry a `group` ('trained' or 'unseen'), drawn apart with a label.
+ * `series` items are { key, name, rows: Map(categoryKey → row), tip(category, row) }, a panel's
+ * bar being `row[panel.key]`; the first series is the primary.
  */
-export function groupedBars({ title, categories, series, yMax = 1, format }) {
+export function groupedBars({ title, categories, series, panels }) {
+  const legend = h(
+    'ul',
+    { class: 'legend' },
+    series.map((serie, si) => h('li', { dataset: { series: serie.key } }, h('span', { class: `swatch series-${si}`, 'aria-hidden': 'true' }), serie.name)),
+  );
+  return h(
+    'figure',
+    { class: 'chart bars' },
+    h('figcaption', {}, h('span', { class: 'chart-title' }, title), legend),
+    h('div', { class: 'bar-panels' }, panels.map((panel) => h('div', { class: 'scroll-x' }, barPanel(panel, categories, series)))),
+  );
+}
+
+/** One panel of `groupedBars`: the bars of `panel.key`, with its value axis labelled. */
+function barPanel(panel, categories, series) {
+  const { key, label, format, yMax = 1 } = panel;
   const barWidth = series.length > 2 ? 16 : 20;
   const gap = 16;
   const groupGap = 28;
@@ -206,11 +224,13 @@ export function groupedBars({ title, categories, series, yMax = 1, format }) {
     if (last && last.name === category.group) last.items.push(category);
     else groups.push({ name: category.group, items: [category] });
   }
-  const top = 22;
+  // Room for the panel's title above the unseen goals' band.
+  const top = 32;
   const bottom = 36;
-  const left = 42;
+  // Room for the rotated axis label left of the tick labels.
+  const left = 56;
   const innerWidth = categories.length * groupWidth + (groups.length - 1) * groupGap;
-  const width = Math.max(360, left + innerWidth + 12);
+  const width = Math.max(320, left + innerWidth + 12);
   const height = 240;
   const py = (v) => height - bottom - (Math.min(v, yMax) / yMax) * (height - top - bottom);
   const svg = s('svg', {
@@ -219,7 +239,8 @@ export function groupedBars({ title, categories, series, yMax = 1, format }) {
     height,
     class: 'bar-chart per-goal',
     role: 'img',
-    'aria-label': `${title}: ${categories.length} goals; the table below has the figures`,
+    dataset: { figure: key },
+    'aria-label': `${label} per goal: ${categories.length} goals, ${series.map((serie) => serie.name).join(', ')}; the table below has the figures`,
   });
   const grid = s('g', { class: 'chart-grid' });
   for (const t of [0, 0.25, 0.5, 0.75, 1].map((f) => f * yMax)) {
@@ -228,6 +249,8 @@ export function groupedBars({ title, categories, series, yMax = 1, format }) {
       s('text', { x: left - 6, y: py(t), 'text-anchor': 'end', 'dominant-baseline': 'middle' }, format(t)),
     );
   }
+  const middle = (top + height - bottom) / 2;
+  grid.append(s('text', { class: 'axis-label', x: 12, y: middle, 'text-anchor': 'middle', transform: `rotate(-90 12 ${middle})` }, label));
   svg.append(grid);
 
   let x = left + gap / 2;
@@ -236,22 +259,24 @@ export function groupedBars({ title, categories, series, yMax = 1, format }) {
     const start = x;
     for (const category of group.items) {
       series.forEach((serie, si) => {
-        const entry = serie.values.get(category.key);
-        if (!entry || !Number.isFinite(entry.value)) return;
-        const y = py(entry.value);
-        const rect = s(
-          'rect',
-          {
-            class: `bar series-${si} ${si === 0 ? 'primary' : ''} group-${group.name}`,
-            x: x + si * barWidth,
-            y,
-            width: barWidth - 2,
-            height: Math.max(0.5, height - bottom - y),
-            dataset: { goal: category.key, series: serie.key },
-          },
-          s('title', {}, entry.tip),
+        const row = serie.rows.get(category.key);
+        const value = row ? Number(row[key]) : NaN;
+        if (!Number.isFinite(value)) return;
+        const y = py(value);
+        svg.append(
+          s(
+            'rect',
+            {
+              class: `bar series-${si} ${si === 0 ? 'primary' : ''} group-${group.name}`,
+              x: x + si * barWidth,
+              y,
+              width: barWidth - 2,
+              height: Math.max(0.5, height - bottom - y),
+              dataset: { goal: category.key, series: serie.key, value: String(value) },
+            },
+            s('title', {}, serie.tip(category.key, row)),
+          ),
         );
-        svg.append(rect);
       });
       svg.append(
         s(
@@ -276,16 +301,6 @@ export function groupedBars({ title, categories, series, yMax = 1, format }) {
     }
   });
   svg.append(s('line', { class: 'axis', x1: left, x2: width - 8, y1: py(0), y2: py(0) }));
-
-  const legend = h(
-    'ul',
-    { class: 'legend' },
-    series.map((serie, si) => h('li', {}, h('span', { class: `swatch series-${si}`, 'aria-hidden': 'true' }), serie.name)),
-  );
-  return h(
-    'figure',
-    { class: 'chart bars' },
-    h('figcaption', {}, h('span', { class: 'chart-title' }, title), legend),
-    h('div', { class: 'scroll-x' }, svg),
-  );
+  svg.append(s('text', { class: 'panel-title', x: left, y: 12 }, `${label} per goal`));
+  return svg;
 }

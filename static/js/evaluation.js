@@ -1,6 +1,7 @@
-// An evaluation's per-goal results (the paper's results figure): a bar per goal, trained goals
-// apart from unseen ones, the random policy (and the other method, when evaluated on the same
-// scene) beside it, and a table with mean length, length ÷ shortest path and SPL.
+// An evaluation's per-goal results (the paper's results figure): a success bar and an SPL bar
+// per goal, trained goals apart from unseen ones, the random policy (and the other method, when
+// evaluated on the same scene) beside them, and a table with mean length, length ÷ shortest
+// path and SPL.
 
 import { getJSON } from './api.js';
 import { h, fmtNumber, fmtPercent, shortId, timeElement } from './dom.js';
@@ -106,38 +107,20 @@ export function evaluationView({ evaluation, checkpoint, other, scenes }) {
   const otherName = other ? methodName(other.checkpoint) : null;
   const ordered = [...rows.filter((r) => r.trained), ...rows.filter((r) => !r.trained)];
 
-  const series = [
-    {
-      key: 'policy',
-      name,
-      values: new Map(ordered.map((r) => [String(r.goal), { value: r.success_rate, tip: tip(name, r.goal, r) }])),
-    },
-  ];
-  if (otherRows) {
-    series.push({
-      key: 'other',
-      name: otherName,
-      values: new Map(
-        ordered
-          .filter((r) => otherRows.has(r.goal))
-          .map((r) => [String(r.goal), { value: otherRows.get(r.goal).success_rate, tip: tip(otherName, r.goal, otherRows.get(r.goal)) }]),
-      ),
-    });
-  }
-  series.push({
-    key: 'random',
-    name: 'Random policy',
-    values: new Map(
-      ordered.filter((r) => random.has(r.goal)).map((r) => [String(r.goal), { value: random.get(r.goal).success_rate, tip: tip('random policy', r.goal, random.get(r.goal)) }]),
-    ),
-  });
+  // Success alone says little in a small room, where a random walk reaches every goal too;
+  // SPL, beside it, says how directly the goals were reached.
+  const series = [{ key: 'policy', name, rows: byGoal(ordered), tip: (goal, row) => tip(name, goal, row) }];
+  if (otherRows) series.push({ key: 'other', name: otherName, rows: otherRows, tip: (goal, row) => tip(otherName, goal, row) });
+  series.push({ key: 'random', name: 'Random policy', rows: random, tip: (goal, row) => tip('random policy', goal, row) });
 
   const chart = groupedBars({
-    title: 'Success rate per goal',
-    categories: ordered.map((r) => ({ key: String(r.goal), label: String(r.goal), group: r.trained ? 'trained' : 'unseen' })),
+    title: 'Success rate and SPL per goal',
+    categories: ordered.map((r) => ({ key: r.goal, label: String(r.goal), group: r.trained ? 'trained' : 'unseen' })),
     series,
-    yMax: 1,
-    format: fmtPercent,
+    panels: [
+      { key: 'success_rate', label: 'Success rate', format: fmtPercent, yMax: 1 },
+      { key: 'spl', label: 'SPL', format: (v) => fmtNumber(v, 2), yMax: 1 },
+    ],
   });
 
   const hasOther = Boolean(otherRows);

@@ -23,6 +23,7 @@ import { scenesById, sceneLink, goalList, cancelButton, syncCancelButton, KIND_L
 import { loadEvaluation, evaluationView } from '../evaluation.js';
 import { loadRoomEvaluations, roomEvaluationView } from '../room-evaluations.js';
 import { loadScratchComparisons, scratchComparisonView } from '../scratch-comparison.js';
+import { comparable, comparisonControl, jobLabel } from '../job-comparison.js';
 
 const METRICS = {
   episode_length: { title: 'Episode length' },
@@ -81,28 +82,58 @@ function weightsLink(checkpoint) {
   return h('button', { type: 'button', class: 'button', onclick: () => downloadWeights(checkpoint) }, 'Download weights');
 }
 
-/** A multi-room job's rooms: each scene (linked, by name) with its goals and, once training
- * reports them, the success rate and SPL of its episodes there (`success_rate@ID`, `spl@ID`). */
-function roomList(rooms, scenes, metrics) {
-  const figure = (name, room) => {
-    const value = metrics && metrics[`${name}@${room.scene}`];
-    return typeof value === 'number' ? value.toFixed(2) : '—';
-  };
-  return h(
-    'ul',
-    { class: 'rooms' },
-    rooms.map((room) =>
+/**
+ * A multi-room job's rooms, one row each: the scene (linked, by name), its goals and held-out
+ * goals and, once training reports them, the success rate and SPL of its episodes there
+ * (`success_rate@ID`, `spl@ID`). `update(metrics)` refills the figures from a newer report.
+ */
+function roomsTable(rooms, scenes) {
+  const cells = rooms.map((room) => ({
+    room,
+    success: h('td', { class: 'num', dataset: { figure: 'success' } }, '—'),
+    spl: h('td', { class: 'num', dataset: { figure: 'spl' } }, '—'),
+  }));
+  const head = h(
+    'thead',
+    {},
+    h(
+      'tr',
+      {},
+      ['Room', 'Goals', 'Held-out goals'].map((label) => h('th', { scope: 'col' }, label)),
+      ['Success', 'SPL'].map((label) => h('th', { scope: 'col', class: 'num' }, label)),
+    ),
+  );
+  const body = h(
+    'tbody',
+    {},
+    cells.map(({ room, success, spl }) =>
       h(
-        'li',
-        {},
-        scenes.has(room.scene) ? sceneLink(room.scene, scenes) : h('a', { href: `#/scenes/${room.scene}` }, room.name || shortId(room.scene)),
-        ' — goals ',
-        goalList(room.goals),
-        room.held_out_goals && room.held_out_goals.length ? h('span', { class: 'muted' }, ` (held out: ${room.held_out_goals.join(', ')})`) : '',
-        h('span', { class: 'room-figures' }, ` — success ${figure('success_rate', room)}, SPL ${figure('spl', room)}`),
+        'tr',
+        { class: 'job-room', dataset: { room: room.scene } },
+        h('th', { scope: 'row' }, scenes.has(room.scene) ? sceneLink(room.scene, scenes) : h('a', { href: `#/scenes/${room.scene}` }, room.name || shortId(room.scene))),
+        h('td', {}, goalList(room.goals)),
+        h('td', {}, room.held_out_goals && room.held_out_goals.length ? room.held_out_goals.join(', ') : h('span', { class: 'muted' }, 'none')),
+        success,
+        spl,
       ),
     ),
   );
+  const el = h('div', { class: 'table-wrap' }, h('table', { class: 'eval-table job-rooms' }, h('caption', {}, 'Success and SPL of the latest report’s episodes, room by room'), head, body));
+  function update(metrics) {
+    for (const { room, success, spl } of cells) {
+      const figure = (name) => {
+        const value = metrics && metrics[`${name}@${room.scene}`];
+        return typeof value === 'number' ? value : null;
+      };
+      const s = figure('success_rate');
+      const p = figure('spl');
+      success.textContent = s === null ? '—' : fmtPercent(s);
+      success.dataset.value = s === null ? '' : String(s);
+      spl.textContent = p === null ? '—' : fmtNumber(p, 2);
+      spl.dataset.value = p === null ? '' : String(p);
+    }
+  }
+  return { el, update };
 }
 
 export async function render(root, ctx) {
@@ -128,14 +159,31 @@ export async function render(root, ctx) {
   const evaluationBox = h('section', { class: 'panel', hidden: true, 'aria-labelledby': 'evaluation-heading' });
   const roomsBox = h('section', { class: 'panel', hidden: true, 'aria-labelledby': 'rooms-heading' });
   const comparisonBox = h('section', { class: 'panel', hidden: true, 'aria-labelledby': 'comparison-heading' });
+  const multiRoom = Boolean(job.scenes && job.scenes.length > 1);
+  const jobRooms = multiRoom ? roomsTable(job.scenes, scenes) : null;
+  // The job picked to compare with ({ job, name, points }), if any.
+  let compared = null;
   const configBox = h('pre', { class: 'config' });
 
   const sections = [
     h('div', { class: 'page-head' }, h('div', {}, title, h('p', { class: 'breadcrumbs' }, h('a', { href: '#/jobs' }, '← All jobs'))), h('div', { class: 'toolbar' }, badge, cancel)),
     h('div', { class: 'panel progress-panel' }, h('div', { class: 'progress-line' }, bar, pct), factsBox, errorArea, actions),
   ];
+  if (jobRooms) sections.push(h('section', { class: 'panel', 'aria-labelledby': 'job-rooms-heading' }, h('h2', { id: 'job-rooms-heading' }, 'Rooms'), jobRooms.el));
   if (job.kind !== 'evaluate') {
-    sections.push(h('section', { class: 'panel', 'aria-labelledby': 'curves-heading' }, h('h2', { id: 'curves-heading' }, 'Curves'), chartsBox, moreDetails));
+    // A second job's curves on the same charts, picked here.
+    const picker = comparable(job.kind)
+      ? comparisonControl({
+          job,
+          scenes,
+          signal: ctx.signal,
+          onChange(other) {
+            compared = other;
+            drawCharts();
+          },
+        }).el
+      : null;
+    sections.push(h('section', { class: 'panel', 'aria-labelledby': 'curves-heading' }, h('h2', { id: 'curves-heading' }, 'Curves'), picker, chartsBox, moreDetails));
   }
   if (job.kind === 'pretrain') {
     sections.push(
@@ -169,7 +217,16 @@ export async function render(root, ctx) {
     for (const p of series) for (const [k, v] of Object.entries(p.metrics || {})) if (typeof v === 'number' && !NOT_CHARTED.has(k) && !primary.includes(k)) extra.add(k);
     for (const key of [...extra].sort()) ensureChart(key, moreCharts);
     moreDetails.hidden = extra.size === 0;
-    for (const [key, chart] of charts) chart.update(series.map((p) => [p.step, valueOf(p, key)]));
+    for (const [key, chart] of charts) {
+      const own = series.map((p) => [p.step, valueOf(p, key)]);
+      if (!compared) chart.update(own);
+      else {
+        const theirs = compared.points.map((p) => [p.step, valueOf(p, key)]);
+        // A legend names the other job even where it has no such curve, and says so.
+        const name = theirs.some(([, v]) => Number.isFinite(v)) ? compared.name : `${compared.name}: not reported`;
+        chart.compare([{ name: `this job, ${jobLabel(job)}`, points: own }, { name, points: theirs }]);
+      }
+    }
     if (comparison) comparison.redraw(series);
   }
 
@@ -219,8 +276,8 @@ export async function render(root, ctx) {
   };
   factsBox.append(
     facts([
-      ...(job.scenes && job.scenes.length > 1
-        ? [['Rooms', roomList(job.scenes, scenes, job.metrics)]]
+      ...(multiRoom
+        ? [['Rooms', `${job.scenes.length}, in the table below`]]
         : [
             ['Scene', sceneLink(job.scene, scenes)],
             ['Goals', goalList(job.goals)],
@@ -264,6 +321,7 @@ export async function render(root, ctx) {
     clear(live.started).append(timeElement(job.started_at));
     clear(live.finished).append(timeElement(job.finished_at));
     live.attempts.textContent = String(job.attempts);
+    if (jobRooms) jobRooms.update(job.metrics);
     tick();
     syncCancelButton(cancel, job);
     const statusKey = `${job.status}/${job.cancel_requested}/${job.error}`;
@@ -308,7 +366,7 @@ export async function render(root, ctx) {
     try {
       const loaded = await loadEvaluation({ sceneId: job.scene, checkpointId, known: job.kind === 'evaluate', signal: ctx.signal });
       if (!loaded) return;
-      clear(evaluationBox).append(h('h2', { id: 'evaluation-heading' }, job.kind === 'evaluate' ? 'Per-goal success' : 'Evaluation of this checkpoint'));
+      clear(evaluationBox).append(h('h2', { id: 'evaluation-heading' }, job.kind === 'evaluate' ? 'Per-goal success and SPL' : 'Evaluation of this checkpoint'));
       if (job.kind === 'evaluate' && loaded.evaluation.job && loaded.evaluation.job !== job.id) {
         evaluationBox.append(h('p', { class: 'note' }, 'The checkpoint has been evaluated again since; this is its latest evaluation, from job ', h('a', { href: `#/jobs/${loaded.evaluation.job}` }, shortId(loaded.evaluation.job)), '.'));
       }
@@ -323,7 +381,7 @@ export async function render(root, ctx) {
 
   if (job.kind === 'evaluate' && job.status !== 'succeeded') {
     clear(evaluationBox).append(
-      h('h2', { id: 'evaluation-heading' }, 'Per-goal success'),
+      h('h2', { id: 'evaluation-heading' }, 'Per-goal success and SPL'),
       h('p', { class: 'muted' }, isActive(job) ? 'The per-goal results appear here when the evaluation ends.' : 'This evaluation did not finish, so there are no results.'),
     );
     evaluationBox.hidden = false;
