@@ -1,11 +1,13 @@
 //! The web page end to end, in a real browser: headless Chromium (Debian's `chromium`) driven
 //! through `chromedriver` (`chromium-driver`) against the real server, with real (tiny) jobs
 //! running. It checks that the jobs list shows a running job and its progress advancing, that
-//! the job page draws live curves, that an evaluation's per-goal chart has one bar per goal,
-//! that a scene's thumbnails load and a click makes a goal, that uploading works, that the
-//! start-work form shows the API's own message for a refused request, that a cancel from the
-//! list stops a job, that a server with a token asks for it once, and that the browser logged
-//! no console errors. A screenshot of each page is kept in `target/e2e-screenshots/`.
+//! the job page draws live curves and another job's beside them, that an evaluation's per-goal
+//! chart draws the API's success and SPL per goal beside the random walk's, that a multi-room
+//! job's page has a row per room, that a scene's thumbnails load and a click makes a goal, that
+//! uploading works, that the start-work form shows the API's own message for a refused
+//! request, that a cancel from the list stops a job, that a server with a token asks for it
+//! once, and that the browser logged no console errors. A screenshot of each page is kept in
+//! `target/e2e-screenshots/`.
 //!
 //! Without the browser the test fails and says what to install; `HAUSR_SKIP_BROWSER=1` skips
 //! it instead. `HAUSR_CHROMIUM` and `HAUSR_CHROMEDRIVER` override where they are looked for.
@@ -378,39 +380,141 @@ fn one_tour_at_a_time() -> std::sync::MutexGuard<'static, ()> {
         .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
+/// The main tour's server, browser and the jobs it starts, shared by its steps (each a
+/// function below, run in order by [`the_web_page_in_a_real_browser`]).
+struct Tour {
+    page: Page,
+    server: Server,
+    scene: String,
+    zip: PathBuf,
+    goal_png: PathBuf,
+    /// Runs for the whole tour, until the list cancels it.
+    long_id: String,
+    hausr: Value,
+    baseline: Value,
+    pretrain: Value,
+    _files: tempfile::TempDir,
+    _alone: std::sync::MutexGuard<'static, ()>,
+}
+
+impl Tour {
+    /// A server with a scene of two goals and, on its two workers, one long job that runs
+    /// for the whole tour beside HAUSR, the baseline and a pretraining trained briefly.
+    /// None when the browser test is skipped.
+    fn start() -> Option<Tour> {
+        let (chromium, driver) = browser_binaries()?;
+        let alone = one_tour_at_a_time();
+        let shots = screenshot_dir();
+        let files = tempfile::tempdir().unwrap();
+        let (zip, goal_png) = tiny_files(files.path());
+
+        let server = Server::start(2, None);
+        let scene = server.upload_scene(&zip);
+        for state in [3, 10] {
+            let (status, _) =
+                server.post(&format!("/scenes/{scene}/goals"), &json!({"state": state}));
+            assert_eq!(status, 201);
+        }
+        let long = server.submit(json!({"kind": "train", "scene": scene,
+            "config": quick(json!({"steps": 1_500_000, "report_every": 160, "checkpoint_every": 1_000_000}))}));
+        let hausr = server.submit(
+            json!({"kind": "train", "scene": scene, "config": quick(json!({"steps": 1280}))}),
+        );
+        let baseline = server.submit(
+            json!({"kind": "baseline", "scene": scene, "config": quick(json!({"steps": 1280}))}),
+        );
+        let pretrain = server.submit(json!({"kind": "pretrain", "scene": scene, "config": quick(json!({"steps": 400, "batch_size": 32, "report_every": 40}))}));
+        let page = start_browser(&chromium, &driver, &shots, &server.url, "chromedriver.log");
+        Some(Tour {
+            page,
+            long_id: long["id"].as_str().unwrap().to_owned(),
+            server,
+            scene,
+            zip,
+            goal_png,
+            hausr,
+            baseline,
+            pretrain,
+            _files: files,
+            _alone: alone,
+        })
+    }
+
+    /// The long job's row in the jobs list.
+    fn long_row(&self) -> String {
+        format!("tr[data-job-id='{}']", self.long_id)
+    }
+
+    /// Waits for a job the tour started to succeed, and returns it as it then is.
+    fn succeeded(&self, job: &Value, what: &str) -> Value {
+        self.server
+            .wait_job(job["id"].as_str().unwrap(), what, succeeded)
+    }
+}
+
+/// The per-goal chart's panel of `figure` (`success_rate` or `spl`).
+fn per_goal(figure: &str) -> String {
+    format!("svg.per-goal[data-figure='{figure}']")
+}
+
+/// The page's per-goal bars of `series` in the panel of `figure`, as { goal: value }.
+fn bar_values(page: &Page, figure: &str, series: &str) -> Value {
+    page.js(
+        "return Object.fromEntries([...document.querySelectorAll(`${arguments[0]} rect.bar[data-series='${arguments[1]}']`)].map(r => [r.dataset.goal, Number(r.dataset.value)]));",
+        vec![json!(per_goal(figure)), json!(series)],
+    )
+}
+
+/// Asserts that the bars of `series` in the panel of `figure` are `rows`' values of it, goal
+/// by goal (`rows` being an evaluation report's `goals` or `random`).
+fn assert_bars_are(page: &Page, figure: &str, series: &str, rows: &Value) {
+    let drawn = bar_values(page, figure, series);
+    let rows = rows.as_array().unwrap();
+    assert_eq!(
+        drawn.as_object().unwrap().len(),
+        rows.len(),
+        "one {series} {figure} bar per goal: {drawn}"
+    );
+    for row in rows {
+        let goal = row["goal"].to_string();
+        let expected = row[figure].as_f64().unwrap();
+        let shown = drawn[&goal]
+            .as_f64()
+            .unwrap_or_else(|| panic!("a {series} {figure} bar for goal {goal}: {drawn}"));
+        assert!(
+            (shown - expected).abs() < 1e-9,
+            "goal {goal}'s {series} {figure}: drawn {shown}, the API says {expected}"
+        );
+    }
+}
+
 #[test]
 fn the_web_page_in_a_real_browser() {
-    let Some((chromium, driver)) = browser_binaries() else {
+    let Some(mut tour) = Tour::start() else {
         return;
     };
-    let _alone = one_tour_at_a_time();
-    let shots = screenshot_dir();
-    let files = tempfile::tempdir().unwrap();
-    let (zip, goal_png) = tiny_files(files.path());
+    the_jobs_list_shows_the_running_job_advance(&mut tour);
+    a_running_jobs_page_draws_live_curves(&mut tour);
+    a_scene_makes_goals_from_a_click_a_key_and_an_image(&mut tour);
+    the_scenes_list_uploads_a_scene(&mut tour);
+    the_form_shows_preset_times_and_the_apis_refusal(&mut tour);
+    let evaluation = an_evaluation_from_the_form_draws_a_bar_per_goal(&mut tour);
+    an_evaluation_shows_success_and_spl_beside_the_baseline_and_random(&mut tour, &evaluation);
+    a_job_page_draws_a_second_jobs_curves_beside_its_own(&mut tour);
+    a_pretraining_page_draws_its_losses(&mut tour);
+    the_pages_fit_a_phone(&mut tour, &evaluation);
+    a_cancel_from_the_list_stops_the_job(&mut tour);
+    tour.page.assert_no_console_errors("the whole tour");
+    let Tour { page, server, .. } = tour;
+    drop(page);
+    server.stop();
+}
 
-    let server = Server::start(2, None);
-    let scene = server.upload_scene(&zip);
-    for state in [3, 10] {
-        let (status, _) = server.post(&format!("/scenes/{scene}/goals"), &json!({"state": state}));
-        assert_eq!(status, 201);
-    }
-    // One job that runs for the whole test (cancelled from the list at the end) and, on the
-    // other worker, HAUSR and the baseline trained briefly, for the evaluations.
-    let long = server.submit(json!({"kind": "train", "scene": scene,
-        "config": quick(json!({"steps": 1_500_000, "report_every": 160, "checkpoint_every": 1_000_000}))}));
-    let long_id = long["id"].as_str().unwrap().to_owned();
-    let hausr = server
-        .submit(json!({"kind": "train", "scene": scene, "config": quick(json!({"steps": 1280}))}));
-    let baseline = server.submit(
-        json!({"kind": "baseline", "scene": scene, "config": quick(json!({"steps": 1280}))}),
-    );
-    let pretrain = server.submit(json!({"kind": "pretrain", "scene": scene, "config": quick(json!({"steps": 400, "batch_size": 32, "report_every": 40}))}));
-
-    let mut page = start_browser(&chromium, &driver, &shots, &server.url, "chromedriver.log");
-
-    // The jobs list: the long job appears and its progress advances, live.
+/// The jobs list: the long job appears and its progress advances, live.
+fn the_jobs_list_shows_the_running_job_advance(tour: &mut Tour) {
+    let row = tour.long_row();
+    let page = &mut tour.page;
     page.open("#/jobs");
-    let row = format!("tr[data-job-id='{long_id}']");
     page.element(&row);
     let first_step = page
         .wait(
@@ -433,11 +537,14 @@ fn the_web_page_in_a_real_browser() {
         "return [...document.querySelectorAll('tr[data-job-id]')].map(r => r.dataset.jobId);",
         vec![],
     );
-    for job in [&long, &hausr, &baseline] {
+    for job in [
+        &json!(tour.long_id),
+        &tour.hausr["id"],
+        &tour.baseline["id"],
+    ] {
         assert!(
-            listed.as_array().unwrap().contains(&job["id"]),
-            "job {} is listed: {listed}",
-            job["id"]
+            listed.as_array().unwrap().contains(job),
+            "job {job} is listed: {listed}"
         );
     }
     let bar = page.js(
@@ -448,9 +555,12 @@ fn the_web_page_in_a_real_browser() {
     assert!(bar["value"].as_f64().unwrap() > 0.0, "{bar}");
     page.shot("jobs");
     page.assert_no_console_errors("jobs list");
+}
 
-    // The running job's page: live curves.
-    page.open(&format!("#/jobs/{long_id}"));
+/// The running job's page: every primary curve drawn, and growing live.
+fn a_running_jobs_page_draws_live_curves(tour: &mut Tour) {
+    let page = &mut tour.page;
+    page.open(&format!("#/jobs/{}", tour.long_id));
     let points = page
         .wait(
             "the episode-length curve to get points",
@@ -483,9 +593,12 @@ fn the_web_page_in_a_real_browser() {
         );
     }
     page.shot("job-running");
+}
 
-    // A scene: every thumbnail loads; a click (and the keyboard) makes a goal.
-    page.open(&format!("#/scenes/{scene}"));
+/// A scene: every thumbnail loads; a click, the keyboard and an image each make a goal.
+fn a_scene_makes_goals_from_a_click_a_key_and_an_image(tour: &mut Tour) {
+    let page = &mut tour.page;
+    page.open(&format!("#/scenes/{}", tour.scene));
     page.element("#views button.view");
     let count = page.js(
         "return document.querySelectorAll('#views img.thumb').length;",
@@ -516,7 +629,7 @@ fn the_web_page_in_a_real_browser() {
     // A goal from an image: the view of state 7, matched back to state 7.
     let image = page.element("#goal-image");
     page.browser
-        .send_keys(&image, &goal_png.display().to_string())
+        .send_keys(&image, &tour.goal_png.display().to_string())
         .unwrap();
     page.click("#goal-image-form button[type=submit]");
     page.wait(
@@ -524,7 +637,7 @@ fn the_web_page_in_a_real_browser() {
         "return !!document.querySelector(\".goal-card[data-state='7']\") && document.querySelector('#goal-image-form .ok')?.textContent;",
         vec![],
     );
-    let goals = server.get(&format!("/scenes/{scene}/goals"));
+    let goals = tour.server.get(&format!("/scenes/{}/goals", tour.scene));
     let states: Vec<u64> = goals["goals"]
         .as_array()
         .unwrap()
@@ -535,8 +648,11 @@ fn the_web_page_in_a_real_browser() {
     page.js("window.scrollTo(0, 0);", vec![]);
     page.shot("scene");
     page.assert_no_console_errors("scene page");
+}
 
-    // The scenes list, and an upload through the form.
+/// The scenes list, and an upload through its form that opens the new scene.
+fn the_scenes_list_uploads_a_scene(tour: &mut Tour) {
+    let page = &mut tour.page;
     page.open("#/scenes");
     page.wait(
         "the scene card's thumbnail",
@@ -546,22 +662,29 @@ fn the_web_page_in_a_real_browser() {
     page.shot("scenes");
     let file = page.element("#scene-file");
     page.browser
-        .send_keys(&file, &zip.display().to_string())
+        .send_keys(&file, &tour.zip.display().to_string())
         .unwrap();
     page.click("#scene-upload button[type=submit]");
     let uploaded = page.wait(
         "the uploaded scene's page",
         "const m = /^#\\/scenes\\/([0-9a-f-]{36})$/.exec(location.hash); return m && m[1] !== arguments[0] && document.querySelector('#views') && m[1];",
-        vec![json!(scene)],
+        vec![json!(tour.scene)],
     );
     assert_eq!(
-        server.get("/scenes")["scenes"].as_array().unwrap().len(),
+        tour.server.get("/scenes")["scenes"]
+            .as_array()
+            .unwrap()
+            .len(),
         2,
         "uploaded {uploaded}"
     );
+}
 
-    // The start-work form offers the presets with their times on this server, and blank
-    // fields show the chosen preset's values.
+/// The start-work form offers the presets with their times on this server, blank fields show
+/// the chosen preset's values, and a refused request shows the API's own detail by the field.
+fn the_form_shows_preset_times_and_the_apis_refusal(tour: &mut Tour) {
+    let page = &mut tour.page;
+    let scene = &tour.scene;
     page.open(&format!("#/new?kind=train&scene={scene}"));
     let options = page.wait(
         "the presets with their times",
@@ -578,7 +701,6 @@ fn the_web_page_in_a_real_browser() {
     assert_eq!(page.js(choose, vec![json!("quick")]), "150,000");
     assert_eq!(page.js(choose, vec![json!("")]), "1,500,000");
 
-    // A refused request shows the API's own detail next to the field.
     page.element("#field-agents");
     page.type_into("#field-agents", "0");
     page.click("#job-form button[type=submit]");
@@ -587,7 +709,7 @@ fn the_web_page_in_a_real_browser() {
         "const e = document.querySelector('#error-agents'); return e && !e.hidden && e.textContent;",
         vec![],
     );
-    let (status, problem) = server.post(
+    let (status, problem) = tour.server.post(
         "/jobs",
         &json!({"kind": "train", "scene": scene, "config": {"agents": 0}}),
     );
@@ -614,21 +736,19 @@ fn the_web_page_in_a_real_browser() {
     page.collect_console(&[
         "/jobs - Failed to load resource: the server responded with a status of 422",
     ]);
+}
 
-    // An evaluation queued through the form, on trained and unseen goals.
-    let hausr = server.wait_job(
-        hausr["id"].as_str().unwrap(),
-        "the HAUSR training",
-        succeeded,
-    );
-    let hausr_checkpoint = hausr["output_checkpoint"].as_str().unwrap().to_owned();
-    page.open(&format!(
-        "#/new?kind=evaluate&checkpoint={hausr_checkpoint}"
-    ));
+/// An evaluation of the HAUSR checkpoint queued through the form, on trained and unseen
+/// goals: its page, open while it runs, draws a bar per goal when it ends. Returns its id.
+fn an_evaluation_from_the_form_draws_a_bar_per_goal(tour: &mut Tour) -> String {
+    let hausr = tour.succeeded(&tour.hausr, "the HAUSR training");
+    let checkpoint = hausr["output_checkpoint"].as_str().unwrap().to_owned();
+    let page = &mut tour.page;
+    page.open(&format!("#/new?kind=evaluate&checkpoint={checkpoint}"));
     page.wait(
         "the checkpoint to be chosen",
         "return document.querySelector('#field-checkpoint').value === arguments[0];",
-        vec![json!(hausr_checkpoint)],
+        vec![json!(checkpoint)],
     );
     page.type_into("#field-goals", "3, 10, 20");
     page.type_into("#field-episodes", "3");
@@ -644,49 +764,54 @@ fn the_web_page_in_a_real_browser() {
         .as_str()
         .unwrap()
         .to_owned();
-    let evaluation = server.get(&format!("/jobs/{evaluation_id}"));
+    let evaluation = tour.server.get(&format!("/jobs/{evaluation_id}"));
     assert_eq!(evaluation["kind"], "evaluate");
     assert_eq!(evaluation["goals"], json!([3, 10, 20]));
     assert_eq!(evaluation["config"]["episodes"], 3);
-    // The baseline's evaluation, for the side-by-side figure.
-    let baseline = server.wait_job(
-        baseline["id"].as_str().unwrap(),
-        "the baseline training",
-        succeeded,
-    );
-    let baseline_evaluation = server.submit(json!({"kind": "evaluate", "checkpoint": baseline["output_checkpoint"], "goals": [3, 10, 20],
-        "config": {"episodes": 3, "max_steps": 40, "device": "cpu", "threads": 1}}));
-    server.wait_job(&evaluation_id, "the HAUSR evaluation", succeeded);
-    // The page was open while it ran: the results appear when it ends.
+    tour.server
+        .wait_job(&evaluation_id, "the HAUSR evaluation", succeeded);
+    let primary = format!("{} rect.bar.primary", per_goal("success_rate"));
     page.wait(
         "the per-goal chart",
-        "return document.querySelectorAll('svg.per-goal rect.bar.primary').length > 0;",
-        vec![],
+        "return document.querySelectorAll(arguments[0]).length > 0;",
+        vec![json!(primary)],
     );
     let bars = page.js(
-        "return document.querySelectorAll('svg.per-goal rect.bar.primary').length;",
-        vec![],
+        "return document.querySelectorAll(arguments[0]).length;",
+        vec![json!(primary)],
     );
     assert_eq!(bars, 3, "one bar per goal");
-    server.wait_job(
-        baseline_evaluation["id"].as_str().unwrap(),
-        "the baseline evaluation",
-        succeeded,
-    );
+    evaluation_id
+}
+
+/// With the baseline evaluated too, the evaluation's page draws success and SPL per goal for
+/// HAUSR, the baseline and the random walk, each bar the API's figure, under one legend.
+fn an_evaluation_shows_success_and_spl_beside_the_baseline_and_random(
+    tour: &mut Tour,
+    evaluation_id: &str,
+) {
+    let baseline = tour.succeeded(&tour.baseline, "the baseline training");
+    let baseline_evaluation = tour.server.submit(json!({"kind": "evaluate", "checkpoint": baseline["output_checkpoint"], "goals": [3, 10, 20],
+        "config": {"episodes": 3, "max_steps": 40, "device": "cpu", "threads": 1}}));
+    tour.succeeded(&baseline_evaluation, "the baseline evaluation");
+    let page = &mut tour.page;
     page.open(&format!("#/jobs/{evaluation_id}"));
     page.wait(
         "HAUSR and the baseline side by side",
-        "return document.querySelectorAll('svg.per-goal rect.bar[data-series=\"other\"]').length === 3;",
-        vec![],
+        "return document.querySelectorAll(`${arguments[0]} rect.bar[data-series='other']`).length === 3;",
+        vec![json!(per_goal("success_rate"))],
     );
     let figure = page.js(
-        "return { primary: document.querySelectorAll('svg.per-goal rect.bar.primary').length,
-                  random: document.querySelectorAll('svg.per-goal rect.bar[data-series=\"random\"]').length,
-                  trained: document.querySelectorAll('svg.per-goal rect.bar.primary.group-trained').length,
-                  unseen: document.querySelectorAll('svg.per-goal rect.bar.primary.group-unseen').length,
+        "const q = (css) => document.querySelectorAll(`${arguments[0]} ${css}`).length;
+         return { primary: q('rect.bar.primary'),
+                  random: q(\"rect.bar[data-series='random']\"),
+                  trained: q('rect.bar.primary.group-trained'),
+                  unseen: q('rect.bar.primary.group-unseen'),
+                  panels: document.querySelectorAll('svg.per-goal').length,
+                  axes: [...document.querySelectorAll('svg.per-goal .axis-label')].map(t => t.textContent),
                   rows: document.querySelectorAll('.eval-table tbody tr').length,
                   legend: [...document.querySelectorAll('.legend li')].map(l => l.textContent) };",
-        vec![],
+        vec![json!(per_goal("success_rate"))],
     );
     assert_eq!(figure["primary"], 3, "{figure}");
     assert_eq!(figure["random"], 3, "{figure}");
@@ -695,23 +820,128 @@ fn the_web_page_in_a_real_browser() {
         (Some(2), Some(1)),
         "{figure}"
     );
+    assert_eq!(figure["panels"], 2, "success and SPL: {figure}");
+    assert_eq!(figure["axes"], json!(["Success rate", "SPL"]), "{figure}");
     assert_eq!(figure["rows"], 3, "{figure}");
     assert_eq!(
         figure["legend"],
         json!(["HAUSR", "Baseline (A3C)", "Random policy"]),
-        "{figure}"
+        "one legend for both panels: {figure}"
     );
+    // Each bar is the API's figure: this evaluation's and the random walk's on its starts.
+    let checkpoint = tour.server.get(&format!("/jobs/{evaluation_id}"))["checkpoint"].clone();
+    let evaluation = tour.server.get(&format!(
+        "/checkpoints/{}/evaluation",
+        checkpoint.as_str().unwrap()
+    ));
+    let report = &evaluation["report"];
+    for figure in ["success_rate", "spl"] {
+        assert_bars_are(page, figure, "policy", &report["goals"]);
+        assert_bars_are(page, figure, "random", &report["random"]);
+    }
     page.shot("evaluation");
+}
 
-    // The finished training job's page.
-    page.open(&format!("#/jobs/{}", hausr["id"].as_str().unwrap()));
+/// The finished HAUSR job's page, with its checkpoint's evaluation, draws the baseline's curves
+/// over its own once the baseline is picked, names both in each legend, and drops them again.
+fn a_job_page_draws_a_second_jobs_curves_beside_its_own(tour: &mut Tour) {
+    let hausr_id = tour.hausr["id"].as_str().unwrap().to_owned();
+    let baseline_id = tour.baseline["id"].as_str().unwrap().to_owned();
+    // Each job's points that carry a value loss, the curve looked at below.
+    let reported = |id: &str| {
+        tour.server.get(&format!("/jobs/{id}/metrics"))["points"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|p| p["metrics"]["value_loss"].is_number())
+            .count()
+    };
+    let (own, other) = (reported(&hausr_id), reported(&baseline_id));
+    assert!(own > 1 && other > 1, "both jobs reported: {own}, {other}");
+    let page = &mut tour.page;
+    page.open(&format!("#/jobs/{hausr_id}"));
     page.element("svg.per-goal");
     page.shot("job-finished");
 
-    // A pretraining job's page: its loss curves.
-    let pretrain_id = pretrain["id"].as_str().unwrap();
-    server.wait_job(pretrain_id, "the pretraining", succeeded);
-    page.open(&format!("#/jobs/{pretrain_id}"));
+    // An option has no box of its own to wait for, so the wait is for it to exist.
+    page.wait(
+        "the baseline offered to compare with",
+        "return !!document.querySelector(`#compare-job option[value='${arguments[0]}']`);",
+        vec![json!(baseline_id)],
+    );
+    assert_eq!(
+        page.js(
+            "return document.querySelector(`#compare-job option[value='${arguments[0]}']`);",
+            vec![json!(hausr_id)]
+        ),
+        Value::Null,
+        "a job is not offered to compare with itself"
+    );
+    assert_eq!(
+        page.js(
+            "return document.querySelector(\"label[for='compare-job']\").textContent;",
+            vec![]
+        ),
+        "Compare with"
+    );
+    page.js(
+        "const s = document.querySelector('#compare-job'); s.value = arguments[0]; s.dispatchEvent(new Event('change', { bubbles: true }));",
+        vec![json!(baseline_id)],
+    );
+    let chart = "figure[data-metric='value_loss']";
+    let drawn = page.wait(
+        "the baseline's curve over this job's",
+        "const f = document.querySelector(arguments[0]); return f.dataset.seriesPoints && f.dataset.seriesPoints.split(',').length === 2 && f.querySelectorAll('path.chart-line').length === 2 && { points: f.dataset.seriesPoints, legend: [...f.querySelectorAll('.legend li')].map(l => l.textContent), legendShown: !f.querySelector('.legend').hidden };",
+        vec![json!(chart)],
+    );
+    assert_eq!(
+        drawn["points"],
+        format!("{own},{other}"),
+        "every reported point of both jobs: {drawn}"
+    );
+    assert_eq!(drawn["legendShown"], true, "{drawn}");
+    let legend: Vec<String> = serde_json::from_value(drawn["legend"].clone()).unwrap();
+    assert_eq!(legend.len(), 2, "{drawn}");
+    assert!(
+        legend[0].contains(&hausr_id[..8]) && legend[0].contains("this job"),
+        "the legend names this job first: {legend:?}"
+    );
+    assert!(
+        legend[1].contains(&baseline_id[..8]) && legend[1].contains("Baseline"),
+        "the legend names the baseline job: {legend:?}"
+    );
+    let compared = page.js(
+        "return [...document.querySelectorAll('.charts figure[data-metric]')].filter(f => f.querySelectorAll('path.chart-line').length === 2).map(f => f.dataset.metric);",
+        vec![],
+    );
+    for metric in ["value_loss", "policy_loss", "entropy", "fps"] {
+        assert!(
+            compared.as_array().unwrap().contains(&json!(metric)),
+            "the {metric} curves of both jobs are drawn: {compared}"
+        );
+    }
+    page.shot("job-compared");
+
+    page.click("#compare-remove");
+    page.wait(
+        "the comparison taken off",
+        "const f = document.querySelector(arguments[0]); return f.dataset.seriesPoints === arguments[1] && f.querySelectorAll('path.chart-line').length === 1 && f.querySelector('.legend').hidden;",
+        vec![json!(chart), json!(own.to_string())],
+    );
+    assert_eq!(
+        page.js(
+            "return document.querySelector('#compare-remove').hidden;",
+            vec![]
+        ),
+        true
+    );
+}
+
+/// A pretraining job's page: its loss curves.
+fn a_pretraining_page_draws_its_losses(tour: &mut Tour) {
+    let pretrain = tour.succeeded(&tour.pretrain, "the pretraining");
+    let page = &mut tour.page;
+    page.open(&format!("#/jobs/{}", pretrain["id"].as_str().unwrap()));
     page.wait(
         "the pretraining loss curves",
         "const f = document.querySelector('figure[data-metric=\"autoencoder_loss\"]'); return f && Number(f.dataset.points) >= 1;",
@@ -719,8 +949,12 @@ fn the_web_page_in_a_real_browser() {
     );
     page.shot("job-pretrain");
     page.assert_no_console_errors("job pages");
+}
 
-    // On a phone.
+/// The pages at a phone's width (screenshots to look at).
+fn the_pages_fit_a_phone(tour: &mut Tour, evaluation_id: &str) {
+    let row = tour.long_row();
+    let page = &mut tour.page;
     page.resize(PHONE);
     page.open("#/jobs");
     page.element(&row);
@@ -728,15 +962,19 @@ fn the_web_page_in_a_real_browser() {
     page.open(&format!("#/jobs/{evaluation_id}"));
     page.element("svg.per-goal");
     page.shot("phone-evaluation");
-    page.open(&format!("#/scenes/{scene}"));
+    page.open(&format!("#/scenes/{}", tour.scene));
     page.element("#views button.view");
     page.shot("phone-scene");
     page.open("#/new");
     page.element("#field-steps");
     page.shot("phone-new-job");
     page.resize(DESKTOP);
+}
 
-    // Cancel from the list: the running job stops and the list says so, live.
+/// Cancel from the list: the running job stops and the list says so, live.
+fn a_cancel_from_the_list_stops_the_job(tour: &mut Tour) {
+    let row = tour.long_row();
+    let page = &mut tour.page;
     page.open("#/jobs");
     page.click(&format!("{row} button[data-action='cancel']"));
     page.wait(
@@ -744,14 +982,22 @@ fn the_web_page_in_a_real_browser() {
         "return document.querySelector(arguments[0]).dataset.status === 'cancelled';",
         vec![json!(row)],
     );
-    let cancelled = server.get(&format!("/jobs/{long_id}"));
+    let cancelled = tour.server.get(&format!("/jobs/{}", tour.long_id));
     assert_eq!(cancelled["status"], "cancelled");
     page.shot("jobs-after-cancel");
-    page.assert_no_console_errors("the whole tour");
-    drop(page);
-    server.stop();
+}
 
-    // A server with a token: the page asks for it once, keeps it, and sends it.
+/// A server with a token: the page asks for it once, says when it is refused, keeps it, and
+/// sends it.
+#[test]
+fn a_server_with_a_token_asks_for_it_once() {
+    let Some((chromium, driver)) = browser_binaries() else {
+        return;
+    };
+    let _alone = one_tour_at_a_time();
+    let shots = screenshot_dir();
+    let files = tempfile::tempdir().unwrap();
+    let (zip, _) = tiny_files(files.path());
     let token = "e2e-secret-token";
     let guarded = Server::start(0, Some(token));
     guarded.upload_scene(&zip);
@@ -829,6 +1075,19 @@ fn room_cell(page: &Page, room: &str, figure: &str) -> String {
     .as_str()
     .unwrap_or_else(|| panic!("room {room} has a {figure} cell"))
     .to_owned()
+}
+
+/// The text and the exact value (`data-value`) of the cell `figure` in the row of `room` in a
+/// multi-room job's own rooms table.
+fn job_room_cell(page: &Page, room: &str, figure: &str) -> (String, f64) {
+    let cell = page.js(
+        "const c = document.querySelector(`table.job-rooms tr.job-room[data-room='${arguments[0]}'] td[data-figure='${arguments[1]}']`); return c && [c.textContent, Number(c.dataset.value)];",
+        vec![json!(room), json!(figure)],
+    );
+    let text = cell[0]
+        .as_str()
+        .unwrap_or_else(|| panic!("room {room} has a {figure} cell in the job's rooms: {cell}"));
+    (text.to_owned(), cell[1].as_f64().unwrap_or(f64::NAN))
 }
 
 fn percent(fraction: &Value) -> String {
@@ -923,6 +1182,39 @@ fn a_multi_room_job_page_shows_each_room_evaluated_and_a_finetune_beside_scratch
     );
     page.open(&format!("#/jobs/{}", two["id"].as_str().unwrap()));
     page.element("table.rooms-table tr.room-row");
+    // The job's rooms in a table of their own: one row each, with training's latest figures.
+    let own_rooms = page.js(
+        "return [...document.querySelectorAll('table.job-rooms tr.job-room')].map(r => r.dataset.room);",
+        vec![],
+    );
+    assert_eq!(
+        own_rooms,
+        json!([a, b]),
+        "one row per room the job trained in"
+    );
+    for room in [&a, &b] {
+        let figure = |name: &str| {
+            two["metrics"][format!("{name}@{room}")]
+                .as_f64()
+                .unwrap_or_else(|| panic!("the job reported {name} in room {room}: {two}"))
+        };
+        let (success, _) = job_room_cell(&page, room, "success");
+        assert_eq!(
+            success,
+            percent(&json!(figure("success_rate"))),
+            "room {room}"
+        );
+        let (shown, spl) = job_room_cell(&page, room, "spl");
+        assert_eq!(spl, figure("spl"), "room {room}'s SPL: shown {shown}");
+    }
+    let facts = page.js(
+        "return [...document.querySelectorAll('.facts dt')].find(d => d.textContent === 'Rooms').nextElementSibling.textContent;",
+        vec![],
+    );
+    assert_eq!(
+        facts, "2, in the table below",
+        "the facts grid only counts them"
+    );
     let rows = page.js(
         "return [...document.querySelectorAll('tr.room-row')].map(r => [r.dataset.room, r.dataset.known, r.dataset.evaluated]);",
         vec![],
