@@ -1094,95 +1094,151 @@ fn percent(fraction: &Value) -> String {
     format!("{}%", (fraction.as_f64().unwrap() * 100.0).round())
 }
 
+/// The multi-room test's server and jobs: rooms a and b trained together (goal 20 held out
+/// in a), that checkpoint evaluated in room a and zero-shot in room c (room b not at all),
+/// room c trained from scratch, and a finetune of the checkpoint into room c.
+struct House {
+    page: Page,
+    server: Server,
+    a: String,
+    b: String,
+    c: String,
+    /// The two-room training, succeeded.
+    two: Value,
+    in_a: Value,
+    /// The checkpoint's evaluation reports in rooms a and c.
+    report_a: Value,
+    report_c: Value,
+    scratch: Value,
+    finetune: Value,
+    _files: tempfile::TempDir,
+    _alone: std::sync::MutexGuard<'static, ()>,
+}
+
+impl House {
+    /// Runs the jobs up to both evaluations (the from-scratch run and the finetune go on).
+    /// None when the browser test is skipped.
+    fn start() -> Option<House> {
+        let (chromium, driver) = browser_binaries()?;
+        let alone = one_tour_at_a_time();
+        let shots = screenshot_dir();
+        let files = tempfile::tempdir().unwrap();
+        let (tiny, _) = tiny_files(files.path());
+        let server = Server::start(2, None);
+        let a = server.upload_scene(&tiny);
+        let b = server.upload_scene(&random_room_file(files.path(), 3));
+        let c = server.upload_scene(&random_room_file(files.path(), 5));
+        // Short episodes, so that every room reports its figures within a few hundred frames.
+        let training = |steps: u64| {
+            quick(
+                json!({"steps": steps, "max_steps": 30, "held_out_goals": [],
+            "adaptation_transitions": 200, "adaptation_updates": 10}),
+            )
+        };
+        let pretraining = quick(json!({"steps": 300, "batch_size": 32, "held_out_goals": []}));
+        let evaluating = json!({"episodes": 2, "max_steps": 20, "device": "cpu", "threads": 1});
+
+        // Two rooms trained together, and, beside them, room c trained from scratch.
+        let rooms = json!([{"scene": a, "goals": [3, 10], "held_out_goals": [20]}, {"scene": b, "goals": [0, 5]}]);
+        let pretrain =
+            server.submit(json!({"kind": "pretrain", "scenes": rooms, "config": pretraining}));
+        let pretrain_c = server.submit(json!({"kind": "pretrain", "scenes": [{"scene": c, "goals": [0, 7]}], "config": pretraining}));
+        let pretrain = server.wait_job(
+            pretrain["id"].as_str().unwrap(),
+            "the two-room pretrain",
+            succeeded,
+        );
+        let two = server.submit(json!({"kind": "train", "checkpoint": pretrain["output_checkpoint"], "scenes": rooms, "config": training(640)}));
+        let pretrain_c = server.wait_job(
+            pretrain_c["id"].as_str().unwrap(),
+            "room c's pretrain",
+            succeeded,
+        );
+        let scratch = server.submit(
+            json!({"kind": "train", "checkpoint": pretrain_c["output_checkpoint"],
+            "scenes": [{"scene": c, "goals": [0, 7]}], "config": training(640)}),
+        );
+        let two = server.wait_job(
+            two["id"].as_str().unwrap(),
+            "the two-room training",
+            succeeded,
+        );
+        let trained = two["output_checkpoint"].as_str().unwrap().to_owned();
+
+        let in_a = server.submit(json!({"kind": "evaluate", "checkpoint": trained,
+            "scenes": [{"scene": a, "goals": [3, 10, 20]}], "config": evaluating}));
+        let in_c = server.submit(json!({"kind": "evaluate", "checkpoint": trained,
+            "scenes": [{"scene": c, "goals": [0, 7]}], "config": evaluating}));
+        let finetune = server.submit(json!({"kind": "finetune", "checkpoint": trained,
+            "scenes": [{"scene": c, "goals": [0, 7]}], "config": training(640)}));
+        server.wait_job(
+            in_a["id"].as_str().unwrap(),
+            "the evaluation in room a",
+            succeeded,
+        );
+        server.wait_job(
+            in_c["id"].as_str().unwrap(),
+            "the zero-shot evaluation",
+            succeeded,
+        );
+        let evaluations = server.get(&format!("/checkpoints/{trained}/evaluations"));
+        let report_in = |room: &str| {
+            evaluations["evaluations"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|e| e["report"]["room"] == room)
+                .map(|e| e["report"].clone())
+                .unwrap_or_else(|| panic!("an evaluation in room {room}: {evaluations}"))
+        };
+        let (report_a, report_c) = (report_in(&a), report_in(&c));
+
+        let page = start_browser(
+            &chromium,
+            &driver,
+            &shots,
+            &server.url,
+            "chromedriver-rooms.log",
+        );
+        Some(House {
+            page,
+            server,
+            a,
+            b,
+            c,
+            two,
+            in_a,
+            report_a,
+            report_c,
+            scratch,
+            finetune,
+            _files: files,
+            _alone: alone,
+        })
+    }
+}
+
 #[test]
 fn a_multi_room_job_page_shows_each_room_evaluated_and_a_finetune_beside_scratch() {
-    let Some((chromium, driver)) = browser_binaries() else {
+    let Some(mut house) = House::start() else {
         return;
     };
-    let _alone = one_tour_at_a_time();
-    let shots = screenshot_dir();
-    let files = tempfile::tempdir().unwrap();
-    let (tiny, _) = tiny_files(files.path());
-    let server = Server::start(2, None);
-    let a = server.upload_scene(&tiny);
-    let b = server.upload_scene(&random_room_file(files.path(), 3));
-    let c = server.upload_scene(&random_room_file(files.path(), 5));
-    // Short episodes, so that every room reports its figures within a few hundred frames.
-    let training = |steps: u64| {
-        quick(
-            json!({"steps": steps, "max_steps": 30, "held_out_goals": [],
-        "adaptation_transitions": 200, "adaptation_updates": 10}),
-        )
-    };
-    let pretraining = quick(json!({"steps": 300, "batch_size": 32, "held_out_goals": []}));
-    let evaluating = json!({"episodes": 2, "max_steps": 20, "device": "cpu", "threads": 1});
+    a_multi_room_jobs_page_lists_its_rooms_in_a_table(&mut house);
+    its_checkpoints_evaluations_show_a_row_per_room_and_per_goal(&mut house);
+    an_evaluations_page_shows_the_same_rooms(&mut house);
+    a_finetune_into_a_new_room_is_drawn_beside_a_from_scratch_run(&mut house);
+    let House { page, server, .. } = house;
+    drop(page);
+    server.stop();
+}
 
-    // Two rooms trained together, and, beside them, room c trained from scratch.
-    let rooms = json!([{"scene": a, "goals": [3, 10], "held_out_goals": [20]}, {"scene": b, "goals": [0, 5]}]);
-    let pretrain =
-        server.submit(json!({"kind": "pretrain", "scenes": rooms, "config": pretraining}));
-    let pretrain_c = server.submit(json!({"kind": "pretrain", "scenes": [{"scene": c, "goals": [0, 7]}], "config": pretraining}));
-    let pretrain = server.wait_job(
-        pretrain["id"].as_str().unwrap(),
-        "the two-room pretrain",
-        succeeded,
-    );
-    let two = server.submit(json!({"kind": "train", "checkpoint": pretrain["output_checkpoint"], "scenes": rooms, "config": training(640)}));
-    let pretrain_c = server.wait_job(
-        pretrain_c["id"].as_str().unwrap(),
-        "room c's pretrain",
-        succeeded,
-    );
-    let scratch = server.submit(
-        json!({"kind": "train", "checkpoint": pretrain_c["output_checkpoint"],
-        "scenes": [{"scene": c, "goals": [0, 7]}], "config": training(640)}),
-    );
-    let two = server.wait_job(
-        two["id"].as_str().unwrap(),
-        "the two-room training",
-        succeeded,
-    );
-    let trained = two["output_checkpoint"].as_str().unwrap().to_owned();
-
-    // Evaluated in room a (goal 20 held out there) and zero-shot in room c; room b not at all.
-    let in_a = server.submit(json!({"kind": "evaluate", "checkpoint": trained,
-        "scenes": [{"scene": a, "goals": [3, 10, 20]}], "config": evaluating}));
-    let in_c = server.submit(json!({"kind": "evaluate", "checkpoint": trained,
-        "scenes": [{"scene": c, "goals": [0, 7]}], "config": evaluating}));
-    let finetune = server.submit(json!({"kind": "finetune", "checkpoint": trained,
-        "scenes": [{"scene": c, "goals": [0, 7]}], "config": training(640)}));
-    server.wait_job(
-        in_a["id"].as_str().unwrap(),
-        "the evaluation in room a",
-        succeeded,
-    );
-    server.wait_job(
-        in_c["id"].as_str().unwrap(),
-        "the zero-shot evaluation",
-        succeeded,
-    );
-    let evaluations = server.get(&format!("/checkpoints/{trained}/evaluations"));
-    let report_in = |room: &str| {
-        evaluations["evaluations"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|e| e["report"]["room"] == room)
-            .map(|e| e["report"].clone())
-            .unwrap_or_else(|| panic!("an evaluation in room {room}: {evaluations}"))
-    };
-    let (report_a, report_c) = (report_in(&a), report_in(&c));
-
-    let mut page = start_browser(
-        &chromium,
-        &driver,
-        &shots,
-        &server.url,
-        "chromedriver-rooms.log",
-    );
+/// The two-room job's page: its rooms in a table of their own, one row each with training's
+/// latest success and SPL there; the facts grid only counts them.
+fn a_multi_room_jobs_page_lists_its_rooms_in_a_table(house: &mut House) {
+    let (a, b, two) = (&house.a, &house.b, &house.two);
+    let page = &mut house.page;
     page.open(&format!("#/jobs/{}", two["id"].as_str().unwrap()));
-    page.element("table.rooms-table tr.room-row");
-    // The job's rooms in a table of their own: one row each, with training's latest figures.
+    page.element("table.job-rooms tr.job-room");
     let own_rooms = page.js(
         "return [...document.querySelectorAll('table.job-rooms tr.job-room')].map(r => r.dataset.room);",
         vec![],
@@ -1192,19 +1248,19 @@ fn a_multi_room_job_page_shows_each_room_evaluated_and_a_finetune_beside_scratch
         json!([a, b]),
         "one row per room the job trained in"
     );
-    for room in [&a, &b] {
+    for room in [a, b] {
         let figure = |name: &str| {
             two["metrics"][format!("{name}@{room}")]
                 .as_f64()
                 .unwrap_or_else(|| panic!("the job reported {name} in room {room}: {two}"))
         };
-        let (success, _) = job_room_cell(&page, room, "success");
+        let (success, _) = job_room_cell(page, room, "success");
         assert_eq!(
             success,
             percent(&json!(figure("success_rate"))),
             "room {room}"
         );
-        let (shown, spl) = job_room_cell(&page, room, "spl");
+        let (shown, spl) = job_room_cell(page, room, "spl");
         assert_eq!(spl, figure("spl"), "room {room}'s SPL: shown {shown}");
     }
     let facts = page.js(
@@ -1215,6 +1271,15 @@ fn a_multi_room_job_page_shows_each_room_evaluated_and_a_finetune_beside_scratch
         facts, "2, in the table below",
         "the facts grid only counts them"
     );
+}
+
+/// The same page's evaluation per room: the rooms it trained in, then the one it was
+/// evaluated in zero-shot, each with its report's figures, and room a's goals behind a button.
+fn its_checkpoints_evaluations_show_a_row_per_room_and_per_goal(house: &mut House) {
+    let (a, b, c) = (&house.a, &house.b, &house.c);
+    let (report_a, report_c) = (&house.report_a, &house.report_c);
+    let page = &mut house.page;
+    page.element("table.rooms-table tr.room-row");
     let rows = page.js(
         "return [...document.querySelectorAll('tr.room-row')].map(r => [r.dataset.room, r.dataset.known, r.dataset.evaluated]);",
         vec![],
@@ -1229,27 +1294,27 @@ fn a_multi_room_job_page_shows_each_room_evaluated_and_a_finetune_beside_scratch
         "the rooms it trained in, then the one it was evaluated in zero-shot"
     );
     assert_eq!(
-        room_cell(&page, &a, "trained-success"),
+        room_cell(page, a, "trained-success"),
         percent(&report_a["trained_mean"]["success_rate"])
     );
     assert_eq!(
-        room_cell(&page, &a, "held-out-success"),
+        room_cell(page, a, "held-out-success"),
         percent(&report_a["unseen_mean"]["success_rate"])
     );
     assert_eq!(
-        room_cell(&page, &a, "random-trained-success"),
+        room_cell(page, a, "random-trained-success"),
         percent(&report_a["random_trained_mean"]["success_rate"])
     );
     assert_eq!(
-        room_cell(&page, &c, "trained-success"),
+        room_cell(page, c, "trained-success"),
         "—",
         "zero-shot: no trained goal"
     );
     assert_eq!(
-        room_cell(&page, &c, "held-out-success"),
+        room_cell(page, c, "held-out-success"),
         percent(&report_c["unseen_mean"]["success_rate"])
     );
-    assert_ne!(room_cell(&page, &c, "random-held-out-spl"), "—");
+    assert_ne!(room_cell(page, c, "random-held-out-spl"), "—");
     // Room a's goals, one row each, behind its button.
     let hidden = "return [...document.querySelectorAll(`tr.goal-row[data-room='${arguments[0]}']`)].filter(r => !r.hidden).map(r => [r.dataset.goal, r.dataset.trained]);";
     assert_eq!(page.js(hidden, vec![json!(a)]), json!([]));
@@ -1261,26 +1326,37 @@ fn a_multi_room_job_page_shows_each_room_evaluated_and_a_finetune_beside_scratch
         json!([["3", "true"], ["10", "true"], ["20", "false"]])
     );
     page.shot("job-rooms");
-    // An evaluation's page shows the same table for its checkpoint.
-    page.open(&format!("#/jobs/{}", in_a["id"].as_str().unwrap()));
+}
+
+/// An evaluation's page shows the same table for its checkpoint.
+fn an_evaluations_page_shows_the_same_rooms(house: &mut House) {
+    let page = &mut house.page;
+    page.open(&format!("#/jobs/{}", house.in_a["id"].as_str().unwrap()));
     page.element("table.rooms-table tr.room-row");
     assert_eq!(
         page.js(
             "return [...document.querySelectorAll('tr.room-row')].map(r => r.dataset.room);",
             vec![]
         ),
-        json!([a, b, c])
+        json!([house.a, house.b, house.c])
     );
     page.assert_no_console_errors("a multi-room job's page");
+}
 
-    // The finetune into room c, beside the from-scratch run there.
-    let scratch = server.wait_job(
-        scratch["id"].as_str().unwrap(),
+/// The finetune into room c: its success and SPL there beside the from-scratch run's, and its
+/// page lists the three rooms its checkpoint now knows.
+fn a_finetune_into_a_new_room_is_drawn_beside_a_from_scratch_run(house: &mut House) {
+    let c = &house.c;
+    let scratch = house.server.wait_job(
+        house.scratch["id"].as_str().unwrap(),
         "the from-scratch run",
         succeeded,
     );
-    let finetune_id = finetune["id"].as_str().unwrap().to_owned();
-    server.wait_job(&finetune_id, "the finetune", succeeded);
+    let finetune_id = house.finetune["id"].as_str().unwrap().to_owned();
+    house
+        .server
+        .wait_job(&finetune_id, "the finetune", succeeded);
+    let page = &mut house.page;
     page.open(&format!("#/jobs/{finetune_id}"));
     let link = page.wait(
         "the from-scratch run named beside the finetune",
@@ -1319,9 +1395,7 @@ fn a_multi_room_job_page_shows_each_room_evaluated_and_a_finetune_beside_scratch
         "return [...document.querySelectorAll('tr.room-row')].map(r => r.dataset.room);",
         vec![],
     );
-    assert_eq!(known, json!([a, b, c]));
+    assert_eq!(known, json!([house.a, house.b, c]));
     page.shot("job-finetune-beside-scratch");
     page.assert_no_console_errors("a finetune's page");
-    drop(page);
-    server.stop();
 }

@@ -76,7 +76,9 @@ export function comparisonControl({ job, scenes, signal, onChange }) {
       const { points } = await getJSON(`/jobs/${other.id}/metrics`, { signal });
       if (pick !== picks) return;
       remove.hidden = false;
-      say(points.length ? `Drawn beside this job: ${jobLabel(other)} (${other.status}).` : `${jobLabel(other)} has reported no points yet.`);
+      // A running job's curve is its points so far; picking it afresh fetches the newer ones.
+      const state = other.status === 'running' ? 'running: its points so far' : other.status;
+      say(points.length ? `Drawn beside this job: ${jobLabel(other)} (${state}).` : `${jobLabel(other)} has reported no points yet.`);
       onChange({ job: other, name: jobLabel(other), points });
     } catch (error) {
       if (signal.aborted || pick !== picks) return;
