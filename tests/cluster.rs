@@ -3,16 +3,15 @@
 //! database and an S3 bucket, one worker killed with SIGKILL mid-training; two `/act` replicas
 //! with separate data dirs answering alike; the PostgreSQL server stopped under a worker's
 //! running job for longer than its lease, and started again (the worker stops the job, the
-//! lease requeues it, it resumes once); and unreachable databases and object stores refused at
-//! start-up.
+//! lease requeues it, it resumes once); the S3 server stopped under a running job across a
+//! checkpoint's publish and past the lease (the job goes back to the queue and resumes once,
+//! from its last published checkpoint, and no reader sees a partial one); and unreachable
+//! databases and object stores refused at start-up.
 //!
-//! The PostgreSQL and S3 servers are started (and stopped) by `tests/cluster.sh`, which exports
-//! `HAUSR_TEST_DATABASE_URL`, `HAUSR_TEST_S3_URL` and the AWS variables, and `PG_DIR` and
-//! `PG_PORT` for the outage (`pg_pause`, `pg_resume` in `tests/scripts/postgres.sh`; the script
-//! runs the tests one at a time, so no other test sees it); each test makes a database and a key
-//! prefix of its own on them. Without those variables the tests that need
-//! them say so and pass, unless `HAUSR_REQUIRE_SERVERS=1` (the script sets it), where they
-//! fail.
+//! The PostgreSQL and S3 servers are started (and stopped) by `tests/cluster.sh`; the tests
+//! reach them, and take them down and up again, through [`common::servers`] (the script runs
+//! the tests one at a time, so no other test sees an outage). Each test makes a database and a
+//! key prefix of its own on them.
 
 mod common;
 
@@ -21,57 +20,14 @@ use std::time::{Duration, Instant};
 
 use base64::Engine;
 use common::process::{collect_events, ended, Process, Spawn};
+use common::servers::{self, Outage, Server};
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
-/// A new database on the test server, or `None` (with a note) when there is no server.
-fn fresh_database() -> Option<String> {
-    let Some(base) = std::env::var("HAUSR_TEST_DATABASE_URL")
-        .ok()
-        .filter(|u| !u.is_empty())
-    else {
-        assert!(
-            std::env::var("HAUSR_REQUIRE_SERVERS").is_err(),
-            "HAUSR_REQUIRE_SERVERS is set but HAUSR_TEST_DATABASE_URL is not"
-        );
-        eprintln!("skipped: no PostgreSQL (run tests/cluster.sh)");
-        return None;
-    };
-    let name = format!("hausr_cluster_{}", uuid::Uuid::new_v4().simple());
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap();
-    runtime.block_on(async {
-        sqlx::any::install_default_drivers();
-        let admin = sqlx::AnyPool::connect(&base)
-            .await
-            .expect("HAUSR_TEST_DATABASE_URL is reachable");
-        sqlx::query(&format!("CREATE DATABASE {name}"))
-            .execute(&admin)
-            .await
-            .unwrap();
-        admin.close().await;
-    });
-    let (server, _) = base.rsplit_once('/').unwrap();
-    Some(format!("{server}/{name}"))
-}
-
-/// A key prefix of its own in the test S3 bucket, or `None` (with a note) when there is no
-/// server.
-fn fresh_object_store() -> Option<String> {
-    let Some(base) = std::env::var("HAUSR_TEST_S3_URL")
-        .ok()
-        .filter(|u| !u.is_empty())
-    else {
-        assert!(
-            std::env::var("HAUSR_REQUIRE_SERVERS").is_err(),
-            "HAUSR_REQUIRE_SERVERS is set but HAUSR_TEST_S3_URL is not"
-        );
-        eprintln!("skipped: no S3 server (run tests/cluster.sh)");
-        return None;
-    };
-    Some(format!("{base}/cluster-{}", uuid::Uuid::new_v4().simple()))
+/// A database and a key prefix of the test's own on the script's servers, or `None` (with a
+/// note) when they are not there.
+fn shared_store() -> Option<(String, String)> {
+    Some((servers::postgres_blocking()?, servers::s3()?))
 }
 
 /// `hausr serve --workers 0` on the shared store.
@@ -162,7 +118,7 @@ const CHECKPOINT_EVERY: u64 = 400;
 
 #[test]
 fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act_replicas_agree() {
-    let (Some(database), Some(objects)) = (fresh_database(), fresh_object_store()) else {
+    let Some((database, objects)) = shared_store() else {
         return;
     };
     let started = Instant::now();
@@ -282,13 +238,7 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
     // the second run's first report is past it (from scratch it would be REPORT_EVERY).
     let killed_row = api.get_json(&format!("/jobs/{killed_job}"));
     let series = api.get_json(&format!("/jobs/{killed_job}/metrics"));
-    let steps: Vec<u64> = series["points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["step"].as_u64().unwrap())
-        .collect();
-    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    let steps = common::series_steps(&series);
     assert!(steps.last() >= Some(&STEPS), "{steps:?}");
     assert!(
         steps.iter().any(|&s| s <= checkpointed) && steps.iter().any(|&s| s > checkpointed),
@@ -384,53 +334,6 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
     eprintln!("cluster test took {:?}", started.elapsed());
 }
 
-/// Takes the test's PostgreSQL server down (`pg_pause` of `tests/scripts/postgres.sh`) and, when
-/// dropped, up again, so that a failing test leaves the server running for the next one.
-struct Outage {
-    down: bool,
-}
-
-impl Outage {
-    /// `None` (with a note) when the server was not started by `tests/cluster.sh`.
-    fn available() -> Option<()> {
-        if std::env::var("PG_DIR").is_ok_and(|d| !d.is_empty()) {
-            return Some(());
-        }
-        assert!(
-            std::env::var("HAUSR_REQUIRE_SERVERS").is_err(),
-            "HAUSR_REQUIRE_SERVERS is set but PG_DIR is not"
-        );
-        eprintln!("skipped: the PostgreSQL server is not ours to stop (run tests/cluster.sh)");
-        None
-    }
-
-    fn pg(function: &str) {
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/scripts/postgres.sh");
-        let status = std::process::Command::new("bash")
-            .args(["-c", &format!("source \"$0\" && {function}"), script])
-            .status()
-            .expect("bash runs");
-        assert!(status.success(), "{function} failed");
-    }
-
-    fn start() -> Outage {
-        Outage::pg("pg_pause");
-        Outage { down: true }
-    }
-
-    fn end(&mut self) {
-        if std::mem::take(&mut self.down) {
-            Outage::pg("pg_resume");
-        }
-    }
-}
-
-impl Drop for Outage {
-    fn drop(&mut self) {
-        self.end();
-    }
-}
-
 /// Waits until the process's log has a line with every one of `words`; the log.
 fn wait_for_log(process: &Process, words: &[&str], within: Duration) -> String {
     let deadline = Instant::now() + within;
@@ -458,8 +361,7 @@ const OUTAGE_STEPS: u64 = 8000;
 
 #[test]
 fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_resumes_once() {
-    let (Some(database), Some(objects), Some(())) =
-        (fresh_database(), fresh_object_store(), Outage::available())
+    let Some((database, objects)) = shared_store().filter(|_| Outage::available(Server::Postgres))
     else {
         return;
     };
@@ -496,7 +398,7 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
 
     // The whole server goes, for longer than the lease: every connection is cut and new ones
     // are refused.
-    let mut outage = Outage::start();
+    let mut outage = Outage::start(Server::Postgres);
     let down = Instant::now();
     eprintln!(
         "{:?} in: PostgreSQL stopped while job {id} has a checkpoint at step {checkpointed}",
@@ -510,9 +412,7 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
         Duration::from_secs(30),
     );
     assert!(worker.is_running(), "{log}");
-    while down.elapsed() < lease + Duration::from_secs(1) {
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    servers::wait_until_elapsed(down, lease + Duration::from_secs(1));
     assert!(worker.is_running(), "{}", worker.log());
     assert!(
         line_of(&worker.log(), &["job started", &id, "attempt=2"]).is_none(),
@@ -590,13 +490,7 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
     // Resumed, not restarted: the series runs up without a repeat (a restart would report
     // REPORT_EVERY again), with points from both sides of the checkpoint.
     let series = api.get_json(&format!("/jobs/{id}/metrics"));
-    let steps: Vec<u64> = series["points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["step"].as_u64().unwrap())
-        .collect();
-    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    let steps = common::series_steps(&series);
     assert!(steps.last() >= Some(&OUTAGE_STEPS), "{steps:?}");
     assert!(
         steps.iter().any(|&s| s <= checkpointed) && steps.iter().any(|&s| s > checkpointed),
@@ -621,6 +515,253 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
         "outage test took {:?}: checkpoint at {checkpointed} before the outage, second run from {second_run_from}, {} points",
         started.elapsed(),
         steps.len()
+    );
+}
+
+/// Whether `bytes` is a whole safetensors file: its header's length, the header (JSON), and
+/// exactly the data its tensors' offsets span.
+fn whole_safetensors(bytes: &[u8]) -> bool {
+    let Some(length) = bytes.get(..8) else {
+        return false;
+    };
+    let length = u64::from_le_bytes(length.try_into().unwrap()) as usize;
+    let Some(header) = bytes.get(8..8 + length) else {
+        return false;
+    };
+    let Ok(Value::Object(header)) = serde_json::from_slice::<Value>(header) else {
+        return false;
+    };
+    let end = header
+        .values()
+        .filter_map(|t| t["data_offsets"][1].as_u64())
+        .max()
+        .unwrap_or(0) as usize;
+    !header.is_empty() && bytes.len() == 8 + length + end
+}
+
+/// What the readers of a checkpoint got while a test ran: GETs of its detail and weights and
+/// `/act` with it, over and over on their own thread until the handle is told to stop.
+struct Readers {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<HashMap<String, usize>>,
+}
+
+impl Readers {
+    /// Reads `checkpoints` on `url` until [`Readers::finish`]; panics on a 200 that answers a
+    /// partial checkpoint (weights that are not a whole file, a π that is not a distribution).
+    fn start(url: &str, checkpoints: Vec<String>) -> Readers {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (url, done) = (url.to_owned(), stop.clone());
+        let frames = base64::engine::general_purpose::STANDARD.encode(
+            (0..4 * 36 * 36)
+                .map(|i| (i * 7 % 251) as u8)
+                .collect::<Vec<u8>>(),
+        );
+        let thread = std::thread::spawn(move || {
+            let http = reqwest::blocking::Client::builder()
+                .timeout(Duration::from_secs(60))
+                .build()
+                .unwrap();
+            let mut seen: HashMap<String, usize> = HashMap::new();
+            while !done.load(std::sync::atomic::Ordering::SeqCst) {
+                for id in &checkpoints {
+                    let weights = http.get(format!("{url}/checkpoints/{id}/weights")).send();
+                    if let Ok(response) = weights {
+                        let status = response.status();
+                        if status == StatusCode::OK {
+                            let bytes = response.bytes().unwrap_or_default();
+                            assert!(
+                                whole_safetensors(&bytes),
+                                "checkpoint {id}: partial weights ({} bytes)",
+                                bytes.len()
+                            );
+                        }
+                        *seen.entry(format!("weights {status}")).or_default() += 1;
+                    }
+                    let detail = http.get(format!("{url}/checkpoints/{id}")).send();
+                    if let Ok(response) = detail {
+                        let status = response.status();
+                        if status == StatusCode::OK {
+                            let detail: Value = response.json().unwrap();
+                            assert!(detail["meta"].is_object(), "checkpoint {id}: {detail}");
+                        }
+                        *seen.entry(format!("detail {status}")).or_default() += 1;
+                    }
+                    let body =
+                        json!({"checkpoint": id, "frames_raw": frames, "goal": {"state": 10}});
+                    if let Ok(response) = http.post(format!("{url}/act")).json(&body).send() {
+                        let status = response.status();
+                        if status == StatusCode::OK {
+                            let answer: Value = response.json().unwrap();
+                            let total: f64 = answer["probabilities"]
+                                .as_array()
+                                .unwrap_or_else(|| panic!("checkpoint {id}: {answer}"))
+                                .iter()
+                                .map(|p| p.as_f64().unwrap())
+                                .sum();
+                            assert!((total - 1.0).abs() < 1e-3, "checkpoint {id}: {answer}");
+                        }
+                        *seen.entry(format!("act {status}")).or_default() += 1;
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            seen
+        });
+        Readers { stop, thread }
+    }
+
+    /// Stops them; how many answers of each kind they got.
+    fn finish(self) -> HashMap<String, usize> {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        self.thread
+            .join()
+            .expect("no reader saw a partial checkpoint")
+    }
+}
+
+#[test]
+fn an_object_store_outage_requeues_the_running_job_which_resumes_once_from_its_last_published_checkpoint(
+) {
+    let Some((database, objects)) = shared_store().filter(|_| Outage::available(Server::S3)) else {
+        return;
+    };
+    let started = Instant::now();
+    let data: Vec<tempfile::TempDir> = (0..2).map(|_| tempfile::tempdir().unwrap()).collect();
+    let api = api_server("api", &database, &objects, data[0].path());
+    let worker = worker("worker", &database, &objects, data[1].path());
+    let lease = Duration::from_secs(3);
+    let scene_id = api.upload_tiny_with_goals(&[3, 10]);
+    let train = |steps: u64| {
+        let job = api.post_json(
+            "/jobs",
+            &json!({"kind": "train", "scene": scene_id, "config": {
+                "steps": steps, "resolution": 36, "agents": 8, "device": "cpu", "threads": 1,
+                "report_every": REPORT_EVERY, "checkpoint_every": CHECKPOINT_EVERY,
+                "net": common::tiny_net_json()}}),
+            StatusCode::ACCEPTED,
+        );
+        job["id"].as_str().unwrap().to_owned()
+    };
+
+    // A checkpoint finished before the outage, read throughout beside the running job's.
+    let earlier = api.wait_for_job(&train(CHECKPOINT_EVERY), ended);
+    assert_eq!(
+        earlier["status"],
+        "succeeded",
+        "{earlier}\n{}",
+        worker.log()
+    );
+    let earlier_checkpoint = earlier["output_checkpoint"].as_str().unwrap().to_owned();
+    let earlier_weights = api
+        .get(&format!("/checkpoints/{earlier_checkpoint}/weights"))
+        .bytes()
+        .unwrap();
+    assert!(whole_safetensors(&earlier_weights));
+
+    let id = train(OUTAGE_STEPS);
+    let output = api.get_json(&format!("/jobs/{id}"))["output_checkpoint"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let readers = Readers::start(&api.url, vec![earlier_checkpoint.clone(), output.clone()]);
+    let running = api.wait_for_job(&id, |job| {
+        ended(job)
+            || job["checkpoint_step"]
+                .as_u64()
+                .is_some_and(|s| s > 0 && s + 4 * CHECKPOINT_EVERY <= OUTAGE_STEPS)
+    });
+    assert_eq!(running["status"], "running", "{running}");
+    assert_eq!(running["attempts"], 1, "{running}");
+    let published_before = running["checkpoint_step"].as_u64().unwrap();
+
+    // The S3 server goes: the job's next publish (a checkpoint's, or the last one's if it
+    // finishes first) fails once the object store client's retries give up. The job goes back
+    // to the queue, and the worker, up all along, claims nothing while the store is down.
+    let mut outage = Outage::start(Server::S3);
+    let down = Instant::now();
+    eprintln!(
+        "{:?} in: S3 stopped while job {id} has a published checkpoint at step {published_before}",
+        started.elapsed()
+    );
+    let log = wait_for_log(
+        &worker,
+        &[&id, "the job goes back to the queue"],
+        Duration::from_secs(240),
+    );
+    let requeued_after = down.elapsed();
+    assert!(
+        line_of(&log, &["could not publish a checkpoint", &id]).is_some(),
+        "a publish failed:\n{log}"
+    );
+    let requeued = api.get_json(&format!("/jobs/{id}"));
+    assert_eq!(requeued["status"], "queued", "{requeued}\n{log}");
+    // Wound back to the last checkpoint it published (one may have landed as the server went).
+    let resume_from = requeued["checkpoint_step"].as_u64().unwrap();
+    assert!(resume_from >= published_before, "{requeued}");
+    assert_eq!(requeued["step"].as_u64(), Some(resume_from), "{requeued}");
+    // Down past the lease after that: still queued, never claimed again meanwhile.
+    servers::wait_until_elapsed(down, requeued_after + lease + Duration::from_secs(1));
+    let waiting = api.get_json(&format!("/jobs/{id}"));
+    assert_eq!(
+        (waiting["status"].as_str(), waiting["attempts"].as_u64()),
+        (Some("queued"), Some(1)),
+        "{waiting}\n{}",
+        worker.log()
+    );
+    assert!(line_of(&worker.log(), &["job started", &id, "attempt=2"]).is_none());
+    outage.end();
+    eprintln!(
+        "{:?} in: S3 back after {:?} (the job requeued {requeued_after:?} into the outage, at step {resume_from})",
+        started.elapsed(),
+        down.elapsed()
+    );
+
+    // Claimed once more, resumed from that checkpoint, and finished.
+    let finished = api.wait_for_job(&id, ended);
+    let log = worker.log();
+    assert_eq!(finished["status"], "succeeded", "{finished}\n{log}");
+    assert_eq!(finished["attempts"], 2, "{finished}\n{log}");
+    assert_eq!(
+        log.lines()
+            .filter(|l| l.contains("job started") && l.contains(&id))
+            .count(),
+        2,
+        "{log}"
+    );
+    let steps = common::series_steps(&api.get_json(&format!("/jobs/{id}/metrics")));
+    assert!(steps.last() >= Some(&OUTAGE_STEPS), "{steps:?}");
+    assert!(
+        steps.iter().any(|&s| s <= resume_from) && steps.iter().any(|&s| s > resume_from),
+        "points from both runs: {steps:?}"
+    );
+    let detail = api.get_json(&format!("/checkpoints/{output}"));
+    assert_eq!(detail["finished"], true, "{detail}");
+    assert!(
+        detail["steps"].as_u64().unwrap() >= OUTAGE_STEPS,
+        "{detail}"
+    );
+
+    // The readers saw whole checkpoints or none: the earlier one as it was, the job's the
+    // version its worker wrote last.
+    std::thread::sleep(Duration::from_secs(1));
+    let seen = readers.finish();
+    let weights = |id: &str| {
+        api.get(&format!("/checkpoints/{id}/weights"))
+            .bytes()
+            .unwrap()
+    };
+    assert!(weights(&earlier_checkpoint) == earlier_weights);
+    let written = data[1].path().join("checkpoints").join(&output);
+    let written = std::fs::read(written.join("weights.safetensors")).unwrap();
+    assert!(
+        weights(&output).as_ref() == written.as_slice(),
+        "the job's weights are those its worker wrote last"
+    );
+    assert!(seen.get("act 200 OK").is_some_and(|&n| n > 0), "{seen:?}");
+    eprintln!(
+        "S3 outage test took {:?}: published at {published_before} before the outage, resumed once from {resume_from}; readers saw {seen:?}",
+        started.elapsed()
     );
 }
 

@@ -44,6 +44,10 @@ pub enum StopReason {
     /// reached for long enough that the lease may have run out): it stops without recording
     /// anything, and whoever claims the job next resumes it.
     LeaseLost,
+    /// One of its checkpoints could not be published to the object store: it goes back to
+    /// the queue, wound back to the last one that was, and its worker claims nothing until
+    /// the store answers again. Training on would be work no other machine could resume from.
+    Unpublished,
 }
 
 /// A running job's stop request, read by its `Progress::should_stop` between updates.
@@ -55,10 +59,11 @@ impl StopFlag {
     const CANCEL: u8 = 1;
     const SHUTDOWN: u8 = 2;
     const LEASE_LOST: u8 = 3;
+    const UNPUBLISHED: u8 = 4;
 
     /// Asks the job to stop. A lost lease outranks everything (the run may not write any
-    /// more); a cancel outranks a shutdown: a job cancelled during a shutdown must not come
-    /// back after the restart.
+    /// more); a cancel outranks a shutdown or a failed publish: a job cancelled during a
+    /// shutdown must not come back after the restart.
     pub fn request(&self, reason: StopReason) {
         match reason {
             StopReason::LeaseLost => self.0.store(Self::LEASE_LOST, Ordering::SeqCst),
@@ -69,13 +74,14 @@ impl StopFlag {
                         (now != Self::LEASE_LOST).then_some(Self::CANCEL)
                     });
             }
-            StopReason::Shutdown => {
-                let _ = self.0.compare_exchange(
-                    Self::RUN,
-                    Self::SHUTDOWN,
-                    Ordering::SeqCst,
-                    Ordering::SeqCst,
-                );
+            StopReason::Shutdown | StopReason::Unpublished => {
+                let to = match reason {
+                    StopReason::Shutdown => Self::SHUTDOWN,
+                    _ => Self::UNPUBLISHED,
+                };
+                let _ = self
+                    .0
+                    .compare_exchange(Self::RUN, to, Ordering::SeqCst, Ordering::SeqCst);
             }
         }
     }
@@ -85,6 +91,7 @@ impl StopFlag {
             Self::CANCEL => Some(StopReason::Cancel),
             Self::SHUTDOWN => Some(StopReason::Shutdown),
             Self::LEASE_LOST => Some(StopReason::LeaseLost),
+            Self::UNPUBLISHED => Some(StopReason::Unpublished),
             _ => None,
         }
     }

@@ -6,9 +6,12 @@
 //! How a job ends: its output is registered (checkpoint row or evaluation) in the same
 //! transaction that marks it `succeeded`; an error or a panic marks it `failed` with the
 //! message; a stop on cancel marks it `cancelled` and registers the checkpoint it wrote on the
-//! way out; a stop on shutdown puts it back in the queue.
+//! way out; a stop on shutdown puts it back in the queue. So does an object store that fails a
+//! checkpoint's publish (or a job's start): the job resumes from its last published checkpoint,
+//! and its worker claims nothing until the store answers again.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -74,6 +77,9 @@ pub struct Worker {
     settings: WorkerSettings,
     /// One permit per core, shared by the workers cloned from this one.
     cores: Arc<Semaphore>,
+    /// The object store failed this process's last try; until it answers again, no job is
+    /// claimed (none could fetch its inputs or publish its checkpoints).
+    objects_down: Arc<AtomicBool>,
 }
 
 impl Worker {
@@ -90,6 +96,7 @@ impl Worker {
             scenes,
             runner,
             cores: Arc::new(Semaphore::new(settings.cores.max(1))),
+            objects_down: Arc::default(),
             settings,
         }
     }
@@ -98,7 +105,8 @@ impl Worker {
         self.queue.store()
     }
 
-    /// Claims the oldest queued job and runs it to its end; `None` when the queue is empty.
+    /// Claims the oldest queued job and runs it to its end; `None` when the queue is empty (or
+    /// the object store, having failed, does not answer yet).
     /// Errors are the database's: a job's own failure is its row's `failed` status.
     pub async fn try_execute_next(&self) -> Result<Option<JobRecord>, StoreError> {
         // Jobs would disturb a start-up measurement of the presets' speeds, and it of them.
@@ -111,6 +119,9 @@ impl Worker {
             .await?
         {
             tracing::warn!(job = %id, lease = ?self.settings.lease, "a job's lease ran out; it is back in the queue");
+        }
+        if !self.objects_answer().await {
+            return Ok(None);
         }
         // A job is claimed only while a core is free, and runs once all of its cores are.
         let free = self
@@ -143,7 +154,8 @@ impl Worker {
                     drop(free);
                     self.run(&job, spec, stop.clone()).await
                 }
-                Err(reason) => JobEnd::Failed { error: reason },
+                Err(Hitch::Fatal(reason)) => JobEnd::Failed { error: reason },
+                Err(Hitch::ObjectStore(reason)) => self.object_store_failed(&job, &reason),
             }
         };
         self.queue.unregister(job.id);
@@ -182,6 +194,32 @@ impl Worker {
         Ok(Some(ended))
     }
 
+    /// Whether jobs may be claimed as far as the object store goes: it did not fail last, or
+    /// answers again now.
+    async fn objects_answer(&self) -> bool {
+        if !self.objects_down.load(Ordering::SeqCst) {
+            return true;
+        }
+        let Some(objects) = self.store().objects() else {
+            return true;
+        };
+        if !objects.answers().await {
+            return false;
+        }
+        if self.objects_down.swap(false, Ordering::SeqCst) {
+            tracing::info!(worker = %self.name, object_store = objects.url(), "the object store answers again; claiming jobs");
+        }
+        true
+    }
+
+    /// A job that could not go on for the object store: back to the queue, from its last
+    /// published checkpoint, and no claims until the store answers.
+    fn object_store_failed(&self, job: &JobRecord, reason: &str) -> JobEnd {
+        self.objects_down.store(true, Ordering::SeqCst);
+        tracing::warn!(job = %job.id, worker = %self.name, %reason, "the object store is failing; the job goes back to the queue, to resume from its last published checkpoint");
+        JobEnd::Requeued
+    }
+
     /// The pool's cores a job takes: its `threads` on a CPU (all of them when unset), one for a
     /// job whose networks run on a GPU.
     fn cores_of(&self, config: &JobConfig) -> usize {
@@ -190,8 +228,9 @@ impl Worker {
         cores.clamp(1, self.settings.cores.max(1))
     }
 
-    /// Resolves the row into what the runner needs; an error is the job's failure reason.
-    async fn prepare(&self, job: &JobRecord) -> Result<JobSpec, String> {
+    /// Resolves the row into what the runner needs; an error is the job's failure reason, or
+    /// the object store's, which the job waits out in the queue.
+    async fn prepare(&self, job: &JobRecord) -> Result<JobSpec, Hitch> {
         let config: JobConfig = serde_json::from_value(job.config.clone())
             .map_err(|e| format!("the stored job config does not parse: {e}"))?;
         let scene = job.scene.ok_or("the job's scene has been deleted")?;
@@ -257,7 +296,7 @@ impl Worker {
                 self.store()
                     .checkpoint_path(c)
                     .await
-                    .map_err(|e| format!("fetching checkpoint {c}: {e}"))?,
+                    .map_err(|e| Hitch::of(e, format!("fetching checkpoint {c}")))?,
             ),
             None => None,
         };
@@ -266,7 +305,7 @@ impl Worker {
                 self.store()
                     .job_checkpoint_path(c)
                     .await
-                    .map_err(|e| format!("fetching the job's own checkpoint {c}: {e}"))?,
+                    .map_err(|e| Hitch::of(e, format!("fetching the job's own checkpoint {c}")))?,
             ),
             None => None,
         };
@@ -342,8 +381,10 @@ impl Worker {
         let registers = matches!(&result, Ok(JobOutput::Checkpoint(_)))
             || (stop.reason() == Some(StopReason::Cancel) && matches!(&left, Some(Ok(Some(_)))));
         if registers {
-            if let Err(error) = self.publish_final(job, out.as_deref(), published).await {
-                return JobEnd::Failed { error };
+            match self.publish_final(job, out.as_deref(), published).await {
+                Ok(()) => {}
+                Err(Hitch::Fatal(error)) => return JobEnd::Failed { error },
+                Err(Hitch::ObjectStore(error)) => return self.object_store_failed(job, &error),
             }
         }
         match result {
@@ -364,6 +405,9 @@ impl Worker {
                     checkpoint: self.checkpoint_left(job, left),
                 },
                 Some(StopReason::Shutdown | StopReason::LeaseLost) => JobEnd::Requeued,
+                Some(StopReason::Unpublished) => {
+                    self.object_store_failed(job, "a checkpoint could not be published")
+                }
                 None => JobEnd::Failed {
                     error: format!("the job stopped unasked: {error:#}"),
                 },
@@ -376,13 +420,14 @@ impl Worker {
 
     /// Makes sure the checkpoint the job's end registers is the published one: a job that
     /// wrote its checkpoint without saying so is published now; one whose last publish failed
-    /// fails, since other machines could not read what its row would name.
+    /// fails, since other machines could not read what its row would name, unless it was the
+    /// object store that failed: then the job waits it out in the queue.
     async fn publish_final(
         &self,
         job: &JobRecord,
         out: Option<&Path>,
         published: Publication,
-    ) -> Result<(), String> {
+    ) -> Result<(), Hitch> {
         let (Some(id), Some(out)) = (job.output_checkpoint, out) else {
             return Ok(());
         };
@@ -391,23 +436,24 @@ impl Worker {
         };
         match published {
             Publication::Published => Ok(()),
-            Publication::Failed(error) => Err(format!(
+            Publication::Failed(error) => Err(Hitch::Fatal(format!(
                 "checkpoint {id} could not be published to the object store {}: {error}",
                 objects.url()
-            )),
+            ))),
+            Publication::Unreachable(error) => Err(Hitch::ObjectStore(error)),
             Publication::None => {
                 let store = self.store().clone();
                 let dir = out.to_path_buf();
                 let staged = tokio::task::spawn_blocking(move || store.stage_checkpoint(&dir))
                     .await
-                    .map_err(|e| format!("staging checkpoint {id} panicked: {e}"))?
-                    .map_err(|e| format!("staging checkpoint {id}: {e}"))?;
+                    .map_err(|e| Hitch::Fatal(format!("staging checkpoint {id} panicked: {e}")))?
+                    .map_err(|e| Hitch::of(e, format!("staging checkpoint {id}")))?;
                 match staged {
                     Some(staged) => self
                         .store()
                         .publish_checkpoint(id, &staged)
                         .await
-                        .map_err(|e| format!("publishing checkpoint {id}: {e}")),
+                        .map_err(|e| Hitch::of(e, format!("publishing checkpoint {id}"))),
                     None => Ok(()),
                 }
             }
@@ -589,13 +635,29 @@ impl Worker {
                         )
                     }
                     ProgressEvent::CheckpointWritten { step, staged } => {
+                        // After a publish the object store failed, the job is stopping, to
+                        // resume from the last published checkpoint: later ones wait for
+                        // nothing but the store's retries.
+                        if stop.reason() == Some(StopReason::Unpublished) {
+                            if let Ok(Some(staged)) = &staged {
+                                let _ = crate::store::files::remove_path(staged);
+                            }
+                            continue;
+                        }
                         let published = match (staged, output) {
                             (Ok(None), _) => Ok(()),
-                            (Ok(Some(staged)), Some(id)) => queue
-                                .store()
-                                .publish_checkpoint(id, &staged)
-                                .await
-                                .map_err(|e| e.to_string()),
+                            (Ok(Some(staged)), Some(id)) => {
+                                match queue.store().publish_checkpoint(id, &staged).await {
+                                    Ok(()) => Ok(()),
+                                    Err(StoreError::Objects(error)) => {
+                                        tracing::warn!(%job, step, %error, "could not publish a checkpoint; the job stops, to resume from the last one published");
+                                        stop.request(StopReason::Unpublished);
+                                        publication = Publication::Unreachable(error);
+                                        continue;
+                                    }
+                                    Err(e) => Err(e.to_string()),
+                                }
+                            }
                             (Ok(Some(staged)), None) => {
                                 let _ = crate::store::files::remove_path(&staged);
                                 Ok(())
@@ -708,6 +770,37 @@ enum Publication {
     None,
     Published,
     Failed(String),
+    /// The object store failed the last publish.
+    Unreachable(String),
+}
+
+/// Why a job could not start or end as it should.
+enum Hitch {
+    /// The job's own fault: it fails with this reason.
+    Fatal(String),
+    /// The object store's: the job goes back to the queue.
+    ObjectStore(String),
+}
+
+impl Hitch {
+    fn of(error: StoreError, doing: String) -> Hitch {
+        match error {
+            StoreError::Objects(_) => Hitch::ObjectStore(format!("{doing}: {error}")),
+            error => Hitch::Fatal(format!("{doing}: {error}")),
+        }
+    }
+}
+
+impl From<String> for Hitch {
+    fn from(reason: String) -> Hitch {
+        Hitch::Fatal(reason)
+    }
+}
+
+impl From<&str> for Hitch {
+    fn from(reason: &str) -> Hitch {
+        Hitch::Fatal(reason.to_owned())
+    }
 }
 
 /// The job thread's [`Progress`]: hands reports to the recorder without blocking, and reads

@@ -58,6 +58,8 @@ const FETCH_TRIES: usize = 3;
 #[derive(Clone)]
 pub struct Objects {
     store: Arc<dyn ObjectStore>,
+    /// The same store through a client that does not retry, for [`Objects::answers`].
+    probe: Arc<dyn ObjectStore>,
     /// The URL it was opened with, without a password.
     url: String,
     /// One fetch at a time per checkpoint in this process, so two readers do not both download
@@ -223,21 +225,37 @@ impl Objects {
                 "unsupported object store URL {shown} (expected s3://BUCKET/PREFIX or file:///PATH)"
             )));
             };
-        match tokio::time::timeout(PROBE_TIMEOUT, probe.list_with_delimiter(None)).await {
-            Ok(Ok(_)) => {}
-            Ok(Err(e)) => return Err(refused(format!("is unreachable: {e}"))),
-            Err(_) => {
-                return Err(refused(format!(
-                    "is unreachable: no answer within {} s",
-                    PROBE_TIMEOUT.as_secs()
-                )))
+        let objects = Objects {
+            store,
+            probe,
+            url: shown.clone(),
+            fetching: Arc::default(),
+        };
+        objects
+            .check()
+            .await
+            .map_err(|e| refused(format!("is unreachable: {e}")))?;
+        Ok(objects)
+    }
+
+    /// One request, not retried, that the store must answer within [`PROBE_TIMEOUT`].
+    async fn check(&self) -> Result<(), String> {
+        match tokio::time::timeout(PROBE_TIMEOUT, self.probe.list_with_delimiter(None)).await {
+            Ok(Ok(_)) => Ok(()),
+            Ok(Err(e)) => Err(e.to_string()),
+            Err(_) => Err(format!("no answer within {} s", PROBE_TIMEOUT.as_secs())),
+        }
+    }
+
+    /// Whether the store answers now (one request, not retried); a failure is logged.
+    pub async fn answers(&self) -> bool {
+        match self.check().await {
+            Ok(()) => true,
+            Err(error) => {
+                tracing::warn!(object_store = %self.url, %error, "the object store does not answer");
+                false
             }
         }
-        Ok(Objects {
-            store,
-            url: shown,
-            fetching: Arc::default(),
-        })
     }
 
     /// The URL it was opened with, without a password.
@@ -749,206 +767,38 @@ impl Store {
 mod tests {
     use super::*;
 
-    /// The stores to test on: a `file://` one always, and the test S3 server's bucket (a
-    /// prefix of its own) when `tests/cluster.sh` started one.
-    async fn stores(scratch: &Path) -> Vec<Objects> {
-        let mut stores =
-            vec![
-                Objects::connect(&format!("file://{}", scratch.join("objects").display()))
-                    .await
-                    .unwrap(),
-            ];
-        match std::env::var("HAUSR_TEST_S3_URL")
-            .ok()
-            .filter(|u| !u.is_empty())
-        {
-            Some(base) => stores.push(
-                Objects::connect(&format!("{base}/unit-{}", Id::new()))
-                    .await
-                    .expect("the test S3 server answers"),
-            ),
-            None => {
-                assert!(
-                    std::env::var("HAUSR_REQUIRE_SERVERS").is_err(),
-                    "HAUSR_REQUIRE_SERVERS is set but HAUSR_TEST_S3_URL is not"
-                );
-                eprintln!("skipped on S3: no server (run tests/cluster.sh); file:// only");
-            }
-        }
-        stores
-    }
-
-    /// A checkpoint directory whose every file says which version it is.
-    fn write_checkpoint(dir: &Path, version: &str) {
-        std::fs::create_dir_all(dir.join("reconstructions")).unwrap();
-        std::fs::write(
-            dir.join("weights.safetensors"),
-            format!("weights {version}"),
-        )
-        .unwrap();
-        std::fs::write(dir.join("reconstructions/0.png"), format!("png {version}")).unwrap();
-        std::fs::write(
-            dir.join(META_FILE),
-            format!("{{\"version\": \"{version}\"}}"),
-        )
-        .unwrap();
-    }
-
-    /// The files of a fetched directory and their contents, marker aside.
-    fn contents(dir: &Path) -> Vec<(String, String)> {
-        checkpoint_files(dir)
-            .unwrap()
-            .into_iter()
-            .map(|p| {
-                let text = std::fs::read_to_string(dir.join(&p)).unwrap();
-                (p, text)
-            })
-            .collect()
-    }
-
-    fn expected(version: &str) -> Vec<(String, String)> {
-        vec![
-            (META_FILE.into(), format!("{{\"version\": \"{version}\"}}")),
-            ("reconstructions/0.png".into(), format!("png {version}")),
-            ("weights.safetensors".into(), format!("weights {version}")),
-        ]
-    }
-
-    async fn keys(objects: &Objects, id: Id) -> Vec<String> {
-        let mut keys: Vec<String> = objects
-            .store
-            .list(Some(&checkpoint_prefix(id)))
-            .map(|m| m.unwrap().location.to_string())
-            .collect()
-            .await;
-        keys.sort();
-        keys
-    }
-
-    /// Nothing left in `dir` but the entries named.
-    fn entries(dir: &Path) -> Vec<String> {
-        let mut names: Vec<String> = std::fs::read_dir(dir)
-            .map(|d| {
-                d.map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-                    .collect()
-            })
-            .unwrap_or_default();
-        names.sort();
-        names
-    }
-
-    #[tokio::test]
-    async fn a_publish_interrupted_before_its_manifest_leaves_readers_the_previous_version_or_nothing(
-    ) {
-        let scratch = tempfile::tempdir().unwrap();
-        for objects in stores(scratch.path()).await {
-            let id = Id::new();
-            let writer = scratch.path().join(format!("writer-{id}"));
-            let reader = |name: &str| {
-                scratch
-                    .path()
-                    .join(format!("{name}-{id}"))
-                    .join(id.to_string())
-            };
-            let (first, second) = (reader("first"), reader("second"));
-
-            // Interrupted before anything was ever published: every file is in the store
-            // under its version, and a reader accepts none of it.
-            write_checkpoint(&writer, "v0");
-            let pending = objects.upload_checkpoint(id, &writer).await.unwrap();
-            let uploaded = keys(&objects, id).await;
-            assert_eq!(uploaded.len(), 3, "{uploaded:?}");
-            drop(pending);
-            assert_eq!(objects.fetch_checkpoint(id, &first).await.unwrap(), None);
-            assert!(!first.exists());
-            assert_eq!(entries(first.parent().unwrap()), Vec::<String>::new());
-
-            // Published: a reader gets that version whole, marked.
-            write_checkpoint(&writer, "v1");
-            let v1 = objects.publish_checkpoint(id, &writer).await.unwrap();
-            let fetched = objects.fetch_checkpoint(id, &first).await.unwrap();
-            assert_eq!(fetched.as_ref(), Some(&v1));
-            assert_eq!(contents(&first), expected("v1"));
-            assert_eq!(
-                std::fs::read_to_string(first.join(VERSION_MARKER)).unwrap(),
-                v1.version
-            );
-
-            // A second version uploaded but not published: readers old and new see v1.
-            write_checkpoint(&writer, "v2");
-            let pending = objects.upload_checkpoint(id, &writer).await.unwrap();
-            let unpublished = pending.manifest().version.clone();
-            drop(pending);
-            assert!(keys(&objects, id)
-                .await
-                .iter()
-                .any(|k| k.contains(&unpublished)));
-            for dir in [&first, &second] {
-                let fetched = objects.fetch_checkpoint(id, dir).await.unwrap();
-                assert_eq!(fetched.as_ref(), Some(&v1));
-                assert_eq!(contents(dir), expected("v1"));
-            }
-
-            // The next publish replaces v1 for a reader holding it, and leaves only itself
-            // and its manifest in the store (the interrupted uploads' objects are gone).
-            write_checkpoint(&writer, "v3");
-            let v3 = objects.publish_checkpoint(id, &writer).await.unwrap();
-            let fetched = objects.fetch_checkpoint(id, &first).await.unwrap();
-            assert_eq!(fetched.as_ref(), Some(&v3));
-            assert_eq!(contents(&first), expected("v3"));
-            let mut left: Vec<String> = expected("v3")
-                .into_iter()
-                .map(|(p, _)| format!("checkpoints/{id}/{}/{p}", v3.version))
-                .collect();
-            left.push(format!("checkpoints/{id}/{MANIFEST}"));
-            left.sort();
-            assert_eq!(keys(&objects, id).await, left, "{}", objects.url());
-            // No temporary directory is left beside the reader's.
-            assert_eq!(entries(first.parent().unwrap()), vec![id.to_string()]);
-        }
-    }
-
-    #[tokio::test]
-    async fn a_fetch_that_cannot_complete_leaves_the_reader_what_it_had() {
-        let scratch = tempfile::tempdir().unwrap();
-        for objects in stores(scratch.path()).await {
-            let id = Id::new();
-            let writer = scratch.path().join(format!("writer-{id}"));
-            let reader = scratch
-                .path()
-                .join(format!("reader-{id}"))
-                .join(id.to_string());
-            write_checkpoint(&writer, "v1");
-            objects.publish_checkpoint(id, &writer).await.unwrap();
-            objects.fetch_checkpoint(id, &reader).await.unwrap();
-
-            // v2 is published, then loses a file: the reader's fetch fails, and it still holds
-            // v1 whole, with nothing half-downloaded beside it.
-            write_checkpoint(&writer, "v2");
-            let v2 = objects.publish_checkpoint(id, &writer).await.unwrap();
-            objects
-                .delete(&version_key(id, &v2.version, "weights.safetensors"))
-                .await
-                .unwrap();
-            let error = objects.fetch_checkpoint(id, &reader).await.unwrap_err();
-            assert!(error.to_string().contains("missing"), "{error}");
-            assert_eq!(contents(&reader), expected("v1"));
-            assert_eq!(entries(reader.parent().unwrap()), vec![id.to_string()]);
-        }
-    }
-
     #[test]
     fn a_snapshot_keeps_its_content_when_the_trainer_renames_new_files_over_the_originals() {
         let scratch = tempfile::tempdir().unwrap();
         let dir = scratch.path().join("checkpoint");
-        write_checkpoint(&dir, "v1");
+        std::fs::create_dir_all(dir.join("reconstructions")).unwrap();
+        let files = [
+            (META_FILE, "meta v1"),
+            ("reconstructions/0.png", "png v1"),
+            ("weights.safetensors", "weights v1"),
+        ];
+        for (path, text) in files {
+            std::fs::write(dir.join(path), text).unwrap();
+        }
         std::fs::write(dir.join(".tmp-1.weights.safetensors"), "half").unwrap();
         let staged = scratch.path().join("staged");
         snapshot(&dir, &staged).unwrap();
         // What the trainer does next: write a temporary file and rename it over the old one.
         std::fs::write(dir.join("new"), "weights v2").unwrap();
         std::fs::rename(dir.join("new"), dir.join("weights.safetensors")).unwrap();
-        assert_eq!(contents(&staged), expected("v1"));
+        let kept: Vec<(String, String)> = checkpoint_files(&staged)
+            .unwrap()
+            .into_iter()
+            .map(|p| {
+                let text = std::fs::read_to_string(staged.join(&p)).unwrap();
+                (p, text)
+            })
+            .collect();
+        let files: Vec<(String, String)> = files
+            .iter()
+            .map(|(p, t)| (p.to_string(), t.to_string()))
+            .collect();
+        assert_eq!(kept, files);
     }
 
     #[test]

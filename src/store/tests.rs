@@ -1,52 +1,16 @@
-//! The store's guarantees: connection settings in force, one claimant per job under
-//! concurrency, leases that run out and fence the old run, scene deletion guarded by active
-//! jobs, orphan files swept.
-//!
-//! The database-level tests run on SQLite, and also on PostgreSQL when the test script has
-//! started one and exported `HAUSR_TEST_DATABASE_URL` (each test gets a database of its own on
-//! that server). Set but unreachable fails the tests rather than skipping them.
+//! What holds on SQLite: connection settings in force, URLs of unusual data dirs, migrations
+//! that keep what references the rows they rebuild. The guarantees every database must keep
+//! (claims, leases, deletion) are tested on SQLite and PostgreSQL alike in `tests/store.rs`.
 
-use std::collections::HashSet;
 use std::sync::Arc;
 
 use image::RgbImage;
 
-use super::jobs::{JobStatus, NewJob};
+use super::jobs::JobStatus;
 use super::scenes::SceneSource;
 use super::*;
-use crate::domain::{JobConfig, JobKind};
+use crate::domain::JobKind;
 use crate::scene::{Pose, Scene};
-
-/// The URL of a new, empty database on the test PostgreSQL server, when there is one.
-pub(crate) async fn fresh_postgres_url() -> Option<String> {
-    let base = std::env::var("HAUSR_TEST_DATABASE_URL")
-        .ok()
-        .filter(|u| !u.is_empty())?;
-    sqlx::any::install_default_drivers();
-    let name = format!("hausr_test_{}", Id::new().uuid().simple());
-    let admin = sqlx::AnyPool::connect(&base)
-        .await
-        .expect("HAUSR_TEST_DATABASE_URL is set but unreachable");
-    sqlx::query(&format!("CREATE DATABASE {name}"))
-        .execute(&admin)
-        .await
-        .unwrap();
-    admin.close().await;
-    let (server, _) = base.rsplit_once('/').expect("a URL with a database name");
-    Some(format!("{server}/{name}"))
-}
-
-/// A store on each database available to the tests: SQLite always, PostgreSQL when started.
-async fn stores_with_scene() -> Vec<(tempfile::TempDir, Store, Id)> {
-    let mut stores = vec![store_with_scene().await];
-    if let Some(url) = fresh_postgres_url().await {
-        let dir = tempfile::tempdir().unwrap();
-        let store = Store::open_postgres(&url, dir.path()).await.unwrap();
-        let scene = add_test_scene(&store).await;
-        stores.push((dir, store, scene));
-    }
-    stores
-}
 
 async fn store_with_scene() -> (tempfile::TempDir, Store, Id) {
     let dir = tempfile::tempdir().unwrap();
@@ -68,18 +32,6 @@ async fn add_test_scene(store: &Store) -> Id {
         .await
         .unwrap()
         .id
-}
-
-fn pretrain(scene: Id) -> NewJob {
-    NewJob {
-        kind: JobKind::Pretrain,
-        scene,
-        goals: vec![0],
-        rooms: Vec::new(),
-        checkpoint: None,
-        config: JobConfig::default(),
-        expected_seconds: Some(12.5),
-    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -118,175 +70,6 @@ async fn every_connection_has_wal_foreign_keys_and_the_busy_timeout() {
     assert!(orphan.is_err());
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn concurrent_claims_take_each_job_once_oldest_first() {
-    for (_dir, store, scene) in stores_with_scene().await {
-        concurrent_claims(store, scene).await;
-    }
-}
-
-async fn concurrent_claims(store: Store, scene: Id) {
-    let mut submitted = Vec::new();
-    for _ in 0..24 {
-        submitted.push(store.insert_job(pretrain(scene)).await.unwrap().id);
-    }
-    let claimants: Vec<_> = (0..6)
-        .map(|worker| {
-            let store = store.clone();
-            tokio::spawn(async move {
-                let mut claimed = Vec::new();
-                while let Some(job) = store
-                    .claim_next_job(&format!("w{worker}"), &[])
-                    .await
-                    .unwrap()
-                {
-                    claimed.push(job.id);
-                }
-                claimed
-            })
-        })
-        .collect();
-    let mut all = Vec::new();
-    for claimant in claimants {
-        let claimed = claimant.await.unwrap();
-        // Each claimant sees the queue in submission order.
-        let positions: Vec<_> = claimed
-            .iter()
-            .map(|id| submitted.iter().position(|s| s == id).unwrap())
-            .collect();
-        assert!(positions.windows(2).all(|w| w[0] < w[1]), "{positions:?}");
-        all.extend(claimed);
-    }
-    assert_eq!(all.len(), submitted.len(), "every job claimed exactly once");
-    assert_eq!(all.iter().collect::<HashSet<_>>().len(), submitted.len());
-    let counts = store.job_counts().await.unwrap();
-    assert!(
-        counts.contains(&(JobStatus::Running, 24)) && counts.contains(&(JobStatus::Queued, 0)),
-        "{:?}: {counts:?}",
-        store.backend()
-    );
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_worker_takes_only_its_kinds() {
-    for (_dir, store, scene) in stores_with_scene().await {
-        let pretrain_job = store.insert_job(pretrain(scene)).await.unwrap();
-        assert_eq!(
-            pretrain_job.expected_seconds,
-            Some(12.5),
-            "{:?}",
-            store.backend()
-        );
-        assert_eq!(store.active_job_count().await.unwrap(), 1);
-        let train_job = store
-            .insert_job(NewJob {
-                kind: JobKind::Train,
-                ..pretrain(scene)
-            })
-            .await
-            .unwrap();
-        let only = [JobKind::Train, JobKind::Finetune];
-        let claimed = store.claim_next_job("gpu", &only).await.unwrap().unwrap();
-        assert_eq!(claimed.id, train_job.id, "{:?}", store.backend());
-        assert!(store.claim_next_job("gpu", &only).await.unwrap().is_none());
-        let rest = store.claim_next_job("any", &[]).await.unwrap().unwrap();
-        assert_eq!(rest.id, pretrain_job.id);
-    }
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_expired_lease_requeues_the_job_and_fences_the_old_run() {
-    use crate::domain::ProgressReport;
-    use std::time::Duration;
-    for (_dir, store, scene) in stores_with_scene().await {
-        let backend = store.backend();
-        let job = store.insert_job(pretrain(scene)).await.unwrap();
-        let first = store.claim_next_job("dies", &[]).await.unwrap().unwrap();
-        let report = |step| ProgressReport {
-            step,
-            total: 100,
-            frames_per_second: 1.0,
-            metrics: Default::default(),
-        };
-        store
-            .record_progress(job.id, first.attempts, &report(10))
-            .await
-            .unwrap();
-        store
-            .record_checkpoint_written(job.id, first.attempts, 10)
-            .await
-            .unwrap();
-        store
-            .record_progress(job.id, first.attempts, &report(15))
-            .await
-            .unwrap();
-        // A fresh heartbeat holds the lease.
-        assert_eq!(
-            store.heartbeat(job.id, first.attempts).await.unwrap(),
-            Some(false)
-        );
-        assert!(store
-            .requeue_expired_leases(Duration::from_secs(60))
-            .await
-            .unwrap()
-            .is_empty());
-        // Its worker goes quiet past the lease: the job is queued again, wound back to its
-        // checkpoint, and the next claim is a new attempt that resumes there.
-        tokio::time::sleep(Duration::from_millis(50)).await;
-        let requeued = store
-            .requeue_expired_leases(Duration::from_millis(20))
-            .await
-            .unwrap();
-        assert_eq!(requeued, vec![job.id], "{backend:?}");
-        let queued = store.job(job.id).await.unwrap();
-        assert_eq!((queued.status, queued.step), (JobStatus::Queued, 10));
-        let steps: Vec<u64> = store
-            .job_metrics(job.id)
-            .await
-            .unwrap()
-            .iter()
-            .map(|p| p.step)
-            .collect();
-        assert_eq!(steps, vec![10]);
-        let second = store.claim_next_job("lives", &[]).await.unwrap().unwrap();
-        assert_eq!((second.id, second.attempts, second.step), (job.id, 2, 10));
-        // The old run, if it still runs somewhere, can no longer write or end the job.
-        assert_eq!(store.heartbeat(job.id, first.attempts).await.unwrap(), None);
-        assert!(matches!(
-            store
-                .record_progress(job.id, first.attempts, &report(20))
-                .await,
-            Err(StoreError::Conflict(_))
-        ));
-        assert!(matches!(
-            store
-                .end_job(
-                    job.id,
-                    first.attempts,
-                    jobs::JobEnd::Failed {
-                        error: "late".into()
-                    }
-                )
-                .await,
-            Err(StoreError::Conflict(_))
-        ));
-        let ended = store
-            .end_job(
-                job.id,
-                second.attempts,
-                jobs::JobEnd::Failed {
-                    error: "done".into(),
-                },
-            )
-            .await
-            .unwrap();
-        assert_eq!(
-            (ended.status, ended.error.as_deref(), ended.attempts),
-            (JobStatus::Failed, Some("done"), 2)
-        );
-    }
-}
-
 #[tokio::test]
 async fn an_unreachable_database_is_named_without_its_password() {
     // Port 9 (discard) on the loopback: nothing listens, the connection is refused at once.
@@ -314,46 +97,6 @@ async fn an_unreachable_database_is_named_without_its_password() {
     );
     assert_eq!(redact_url("postgres://h/db"), "postgres://h/db");
     assert_eq!(redact_url("postgres://u@h/db"), "postgres://u@h/db");
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_scene_in_use_cannot_be_deleted_and_orphans_are_swept() {
-    for (_dir, store, scene) in stores_with_scene().await {
-        let job = store.insert_job(pretrain(scene)).await.unwrap();
-        assert!(matches!(
-            store.delete_scene(scene).await,
-            Err(StoreError::Conflict(_))
-        ));
-        store.request_cancel(job.id).await.unwrap();
-        store.delete_scene(scene).await.unwrap();
-        assert!(!store.dir().scene_file(scene).exists());
-        assert_eq!(store.job(job.id).await.unwrap().scene, None);
-        assert!(matches!(
-            store.delete_scene(scene).await,
-            Err(StoreError::NotFound { .. })
-        ));
-    }
-
-    // Leftovers of interrupted writes and deletions go; live files stay.
-    let (_dir2, store, live) = store_with_scene().await;
-    let orphan_scene = store.dir().scene_file(Id::new());
-    std::fs::write(&orphan_scene, b"zip?").unwrap();
-    let temp = store.dir().goals_dir().join(".tmp-123-goal.png");
-    std::fs::write(&temp, b"half").unwrap();
-    let stray_checkpoint = store.dir().checkpoint_dir(Id::new());
-    std::fs::create_dir_all(&stray_checkpoint).unwrap();
-    let kept_checkpoint = store.dir().checkpoint_dir(
-        store
-            .insert_job(pretrain(live))
-            .await
-            .unwrap()
-            .output_checkpoint
-            .unwrap(),
-    );
-    std::fs::create_dir_all(&kept_checkpoint).unwrap();
-    assert_eq!(store.sweep_orphan_files().await.unwrap(), 3);
-    assert!(!orphan_scene.exists() && !temp.exists() && !stray_checkpoint.exists());
-    assert!(store.dir().scene_file(live).exists() && kept_checkpoint.exists());
 }
 
 #[tokio::test]

@@ -1,11 +1,12 @@
 //! What the tests share: the generated tiny scene at a low view size, a network small enough to
-//! train in a second, the in-process test server and the process harness. Each test binary uses
-//! part of it.
+//! train in a second, the in-process test server, the process harness and the real servers of
+//! `tests/cluster.sh`. Each test binary uses part of it.
 #![allow(dead_code)]
 
 pub mod process;
 pub mod provision;
 pub mod server;
+pub mod servers;
 
 use std::sync::{Arc, OnceLock};
 
@@ -63,4 +64,18 @@ pub fn tiny_training(steps: u64) -> JobConfig {
         net: tiny_net(),
         ..JobConfig::default()
     }
+}
+
+/// The steps of a job's metric series (the body of `GET /jobs/{id}/metrics`), checked to rise
+/// without a repeat: a run resumed from a checkpoint continues the series where the checkpoint
+/// left it, while one restarted from scratch would report its steps again.
+pub fn series_steps(series: &serde_json::Value) -> Vec<u64> {
+    let steps: Vec<u64> = series["points"]
+        .as_array()
+        .expect("a metric series")
+        .iter()
+        .map(|p| p["step"].as_u64().unwrap())
+        .collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    steps
 }

@@ -53,6 +53,11 @@ impl Spawn {
         self
     }
 
+    pub fn args(mut self, args: &[&str]) -> Spawn {
+        self.command.args(args);
+        self
+    }
+
     pub fn env(mut self, key: &str, value: impl AsRef<std::ffi::OsStr>) -> Spawn {
         self.command.env(key, value);
         self

@@ -1,13 +1,15 @@
-//! A servable checkpoint over real HTTP: a scene uploaded, a goal registered and a `train` job
-//! run on a server whose runner writes a fresh model at once (`hausr::jobs::FreshModelRunner`).
+//! A servable checkpoint over real HTTP, for a [`TestServer`] whose runner writes a fresh model
+//! at once (`hausr::jobs::FreshModelRunner`): the tiny scene uploaded, a goal registered and a
+//! `train` job run to its checkpoint.
 
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context};
-use hausr::scene::Scene;
+use reqwest::StatusCode;
 use serde_json::{json, Value};
 
-/// What [`provision`] registered.
+use super::server::TestServer;
+
+/// What [`TestServer::provision_checkpoint`] registered.
 #[derive(Debug, Clone)]
 pub struct Provisioned {
     pub scene: String,
@@ -15,81 +17,67 @@ pub struct Provisioned {
     pub checkpoint: String,
 }
 
-/// Uploads `scene`, registers `goal_state` as a goal and runs a `train` job with `config`
-/// (the job config's overrides) on a server whose runner is a `FreshModelRunner`; waits for
-/// the checkpoint.
-pub async fn provision(
-    http: &reqwest::Client,
-    url: &str,
-    scene: &Scene,
-    goal_state: usize,
-    config: Value,
-) -> anyhow::Result<Provisioned> {
-    let dir = tempfile::tempdir()?;
-    let path = dir.path().join("scene.zip");
-    scene.save(&path)?;
-    let zip = std::fs::read(&path)?;
-    let uploaded: Value =
-        ok_json(http.post(format!("{url}/scenes")).body(zip).send().await?).await?;
-    let scene_id = uploaded["id"]
-        .as_str()
-        .context("the upload answered no id")?
-        .to_string();
-    let goal: Value = ok_json(
-        http.post(format!("{url}/scenes/{scene_id}/goals"))
-            .json(&json!({ "state": goal_state }))
-            .send()
-            .await?,
-    )
-    .await?;
-    let goal_id = goal["id"]
-        .as_str()
-        .context("the goal answered no id")?
-        .to_string();
-    let job: Value = ok_json(
-        http.post(format!("{url}/jobs"))
-            .json(&json!({"kind": "train", "scene": scene_id, "goals": [goal_state], "config": config}))
-            .send()
-            .await?,
-    )
-    .await?;
-    let job_id = job["id"]
-        .as_str()
-        .context("the job answered no id")?
-        .to_string();
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
-        let job: Value = ok_json(http.get(format!("{url}/jobs/{job_id}")).send().await?).await?;
-        match job["status"].as_str() {
-            Some("succeeded") => {
-                let checkpoint = job["output_checkpoint"]
-                    .as_str()
-                    .context("no output checkpoint")?
-                    .to_string();
-                return Ok(Provisioned {
-                    scene: scene_id,
-                    goal: goal_id,
-                    checkpoint,
-                });
+impl TestServer {
+    /// Uploads the tiny scene, registers `goal_state` and runs a `train` job with `config` (the
+    /// job config's overrides) for it; panics unless each step succeeds within two minutes.
+    pub async fn provision_checkpoint(&self, goal_state: usize, config: Value) -> Provisioned {
+        let scene = self
+            .created("/scenes", |r| r.body(super::tiny_zip().to_vec()))
+            .await;
+        let scene = scene["id"].as_str().unwrap().to_owned();
+        let goal = self
+            .created(&format!("/scenes/{scene}/goals"), |r| {
+                r.json(&json!({ "state": goal_state }))
+            })
+            .await;
+        let body =
+            json!({"kind": "train", "scene": scene, "goals": [goal_state], "config": config});
+        let job = self.created("/jobs", |r| r.json(&body)).await;
+        let job = job["id"].as_str().unwrap().to_owned();
+        let deadline = Instant::now() + Duration::from_secs(120);
+        let done = loop {
+            let row: Value = self
+                .get(&format!("/jobs/{job}"))
+                .await
+                .json()
+                .await
+                .unwrap();
+            if matches!(
+                row["status"].as_str(),
+                Some("succeeded" | "failed" | "cancelled")
+            ) {
+                break row;
             }
-            Some("failed" | "cancelled") => bail!(
-                "the checkpoint job ended {}: {}",
-                job["status"],
-                job["error"]
-            ),
-            _ if Instant::now() > deadline => {
-                bail!("the checkpoint job did not finish within 2 minutes")
-            }
-            _ => tokio::time::sleep(Duration::from_millis(20)).await,
+            assert!(
+                Instant::now() < deadline,
+                "the checkpoint job is still {row}"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        };
+        assert_eq!(done["status"], "succeeded", "the checkpoint job: {done}");
+        Provisioned {
+            scene,
+            goal: goal["id"].as_str().unwrap().to_owned(),
+            checkpoint: done["output_checkpoint"].as_str().unwrap().to_owned(),
         }
     }
-}
 
-async fn ok_json(response: reqwest::Response) -> anyhow::Result<Value> {
-    let status = response.status();
-    let body: Value = response.json().await?;
-    if !status.is_success() {
-        bail!("{status}: {}", body["detail"]);
+    /// POSTs to `path` with what `body` adds and expects 201 or 202; the reply.
+    async fn created(
+        &self,
+        path: &str,
+        body: impl FnOnce(reqwest::RequestBuilder) -> reqwest::RequestBuilder,
+    ) -> Value {
+        let response = body(self.request(reqwest::Method::POST, path))
+            .send()
+            .await
+            .unwrap();
+        let status = response.status();
+        let reply: Value = response.json().await.unwrap();
+        assert!(
+            status == StatusCode::CREATED || status == StatusCode::ACCEPTED,
+            "POST {path}: {status} {reply}"
+        );
+        reply
     }
-    Ok(body)
 }

@@ -158,6 +158,6 @@ fn failed(error: String) -> JobEnd {
 fn stopped(reason: StopReason) -> JobEnd {
     match reason {
         StopReason::Cancel => JobEnd::Cancelled { checkpoint: None },
-        StopReason::Shutdown | StopReason::LeaseLost => JobEnd::Requeued,
+        StopReason::Shutdown | StopReason::LeaseLost | StopReason::Unpublished => JobEnd::Requeued,
     }
 }
