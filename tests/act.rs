@@ -9,7 +9,7 @@ use base64::engine::general_purpose::STANDARD as BASE64;
 use base64::Engine;
 mod common;
 
-use common::provision::{provision, Provisioned};
+use common::provision::Provisioned;
 use common::server::TestServer;
 use common::tiny_scene;
 use hausr::domain::DeviceChoice;
@@ -77,9 +77,7 @@ impl ActServer for TestServer {
     }
 
     async fn provision(&self) -> Provisioned {
-        provision(&self.http, &self.url, &tiny_scene(), GOAL, job_config())
-            .await
-            .expect("a checkpoint is provisioned")
+        self.provision_checkpoint(GOAL, job_config()).await
     }
 
     async fn act(&self, body: &Value) -> reqwest::Response {
@@ -289,9 +287,7 @@ async fn bad_act_requests_are_problems_that_name_the_fault() {
     let missing = uuid::Uuid::new_v4().to_string();
 
     // Another scene, with no checkpoint; and a pretrain checkpoint of the first scene.
-    let other = provision(&server.http, &server.url, &tiny_scene(), 3, job_config())
-        .await
-        .unwrap();
+    let other = server.provision_checkpoint(3, job_config()).await;
     let pretrain: Value = server
         .http
         .post(format!("{}/jobs", server.url))
@@ -759,15 +755,9 @@ async fn a_full_queue_answers_503_with_retry_after() {
         .await,
     );
     // The paper-sized network, so a forward takes long enough for the queue to fill.
-    let p = provision(
-        &server.http,
-        &server.url,
-        &tiny_scene(),
-        GOAL,
-        json!({"steps": 1, "resolution": 110}),
-    )
-    .await
-    .unwrap();
+    let p = server
+        .provision_checkpoint(GOAL, json!({"steps": 1, "resolution": 110}))
+        .await;
     let raw: Vec<u8> = STACK_STATES
         .iter()
         .flat_map(|&s| preprocess_view(tiny_scene().view(s), 110))

@@ -1248,16 +1248,8 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
         .json()
         .await
         .unwrap();
-    let steps: Vec<u64> = series["points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["step"].as_u64().unwrap())
-        .collect();
-    assert!(
-        steps.len() >= 3 && steps.windows(2).all(|w| w[0] < w[1]),
-        "{steps:?}"
-    );
+    let steps = common::series_steps(&series);
+    assert!(steps.len() >= 3, "{steps:?}");
     // The same series as CSV: a row per point, every metric a column.
     let response = server.get(&format!("/jobs/{train_id}/metrics.csv")).await;
     assert_eq!(response.status(), StatusCode::OK);
@@ -1585,13 +1577,7 @@ async fn a_restarted_server_finishes_the_job_from_its_checkpoint() {
         .json()
         .await
         .unwrap();
-    let steps: Vec<u64> = series["points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["step"].as_u64().unwrap())
-        .collect();
-    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    common::series_steps(&series);
     server.stop().await;
 }
 

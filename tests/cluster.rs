@@ -19,7 +19,7 @@ use std::collections::{HashMap, HashSet};
 use std::time::{Duration, Instant};
 
 use base64::Engine;
-use common::process::{collect_events, ended, Process, Spawn};
+use common::process::{collect_events, ended, poll, Process, Spawn};
 use common::servers::{self, Outage, Server};
 use reqwest::StatusCode;
 use serde_json::{json, Value};
@@ -116,6 +116,35 @@ const STEPS: u64 = 2000;
 const REPORT_EVERY: u64 = 200;
 const CHECKPOINT_EVERY: u64 = 400;
 
+/// Queues a small training job of `steps` frames on the tiny scene `scene`; its id.
+fn train(api: &Process, scene: &str, steps: u64) -> String {
+    let job = api.post_json(
+        "/jobs",
+        &json!({"kind": "train", "scene": scene, "config": {
+            "steps": steps, "resolution": 36, "agents": 8, "device": "cpu", "threads": 1,
+            "report_every": REPORT_EVERY, "checkpoint_every": CHECKPOINT_EVERY,
+            "net": common::tiny_net_json()}}),
+        StatusCode::ACCEPTED,
+    );
+    job["id"].as_str().unwrap().to_owned()
+}
+
+/// Waits until job `id` (of [`OUTAGE_STEPS`]) runs its first attempt on `worker` with a
+/// checkpoint recorded, far enough from its end that it is still training when a server goes;
+/// that checkpoint's step.
+fn checkpointed_first_run(api: &Process, id: &str, worker: &str) -> u64 {
+    let running = api.wait_for_job(id, |job| {
+        ended(job)
+            || job["checkpoint_step"]
+                .as_u64()
+                .is_some_and(|s| s > 0 && s + 4 * CHECKPOINT_EVERY <= OUTAGE_STEPS)
+    });
+    assert_eq!(running["status"], "running", "{running}");
+    assert_eq!(running["worker"], json!(worker), "{running}");
+    assert_eq!(running["attempts"], 1, "{running}");
+    running["checkpoint_step"].as_u64().unwrap()
+}
+
 #[test]
 fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act_replicas_agree() {
     let Some((database, objects)) = shared_store() else {
@@ -154,15 +183,7 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
     let mut jobs = Vec::new();
     let mut streams = HashMap::new();
     for _ in 0..6 {
-        let job = api.post_json(
-            "/jobs",
-            &json!({"kind": "train", "scene": scene_id, "config": {
-                "steps": STEPS, "resolution": 36, "agents": 8, "device": "cpu", "threads": 1,
-                "report_every": REPORT_EVERY, "checkpoint_every": CHECKPOINT_EVERY,
-                "net": common::tiny_net_json()}}),
-            StatusCode::ACCEPTED,
-        );
-        let id = job["id"].as_str().unwrap().to_owned();
+        let id = train(&api, &scene_id, STEPS);
         streams.insert(
             id.clone(),
             collect_events(&api.http, format!("{}/jobs/{id}/events", api.url)),
@@ -176,8 +197,7 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
         .enumerate()
         .map(|(i, w)| (format!("worker-{}-0", w.pid()), i))
         .collect();
-    let deadline = Instant::now() + Duration::from_secs(300);
-    let (victim, killed_job, checkpointed) = loop {
+    let (victim, killed_job, checkpointed) = poll(Duration::from_secs(300), || {
         let listing = api.get_json("/jobs?status=running");
         let found = listing["jobs"].as_array().unwrap().iter().find_map(|job| {
             let step = job["checkpoint_step"].as_u64()?;
@@ -185,16 +205,8 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
             (step > 0 && step + 2 * CHECKPOINT_EVERY <= STEPS)
                 .then(|| (*worker, job["id"].as_str().unwrap().to_owned(), step))
         });
-        if let Some(found) = found {
-            break found;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no job got to a checkpoint:\n{}",
-            api.log()
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+        found.ok_or_else(|| format!("no job got to a checkpoint:\n{}", api.log()))
+    });
     let [a, b] = workers;
     let (killed, survivor) = if victim == 0 { (a, b) } else { (b, a) };
     eprintln!(
@@ -334,23 +346,6 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
     eprintln!("cluster test took {:?}", started.elapsed());
 }
 
-/// Waits until the process's log has a line with every one of `words`; the log.
-fn wait_for_log(process: &Process, words: &[&str], within: Duration) -> String {
-    let deadline = Instant::now() + within;
-    loop {
-        let log = process.log();
-        if log.lines().any(|l| words.iter().all(|w| l.contains(w))) {
-            return log;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no line with {words:?} in {}'s log within {within:?}:\n{log}",
-            process.name()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 /// Index of the first line of `log` holding every one of `words`.
 fn line_of(log: &str, words: &[&str]) -> Option<usize> {
     log.lines()
@@ -373,46 +368,20 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
     let lease = Duration::from_secs(3);
 
     let scene_id = api.upload_tiny_with_goals(&[3, 10]);
-    let job = api.post_json(
-        "/jobs",
-        &json!({"kind": "train", "scene": scene_id, "config": {
-            "steps": OUTAGE_STEPS, "resolution": 36, "agents": 8, "device": "cpu", "threads": 1,
-            "report_every": REPORT_EVERY, "checkpoint_every": CHECKPOINT_EVERY,
-            "net": common::tiny_net_json()}}),
-        StatusCode::ACCEPTED,
-    );
-    let id = job["id"].as_str().unwrap().to_owned();
-
-    // Running, with a checkpoint recorded and far enough from its end that it is still
-    // training when the database goes.
-    let running = api.wait_for_job(&id, |job| {
-        ended(job)
-            || job["checkpoint_step"]
-                .as_u64()
-                .is_some_and(|s| s > 0 && s + 4 * CHECKPOINT_EVERY <= OUTAGE_STEPS)
-    });
-    assert_eq!(running["status"], "running", "{running}");
-    assert_eq!(running["worker"], json!(worker_name), "{running}");
-    assert_eq!(running["attempts"], 1, "{running}");
-    let checkpointed = running["checkpoint_step"].as_u64().unwrap();
+    let id = train(&api, &scene_id, OUTAGE_STEPS);
+    let checkpointed = checkpointed_first_run(&api, &id, &worker_name);
 
     // The whole server goes, for longer than the lease: every connection is cut and new ones
     // are refused.
     let mut outage = Outage::start(Server::Postgres);
-    let down = Instant::now();
-    eprintln!(
-        "{:?} in: PostgreSQL stopped while job {id} has a checkpoint at step {checkpointed}",
-        started.elapsed()
-    );
     // Unable to renew its lease, the worker stops the job itself (before the lease can run
     // out and another claim could start it), and stays up.
-    let log = wait_for_log(
-        &worker,
+    let log = worker.wait_for_log(
         &[&id, "could not renew the job's lease; stopping it"],
         Duration::from_secs(30),
     );
     assert!(worker.is_running(), "{log}");
-    servers::wait_until_elapsed(down, lease + Duration::from_secs(1));
+    servers::wait_until_elapsed(outage.since(), lease + Duration::from_secs(1));
     assert!(worker.is_running(), "{}", worker.log());
     assert!(
         line_of(&worker.log(), &["job started", &id, "attempt=2"]).is_none(),
@@ -420,18 +389,12 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
         worker.log()
     );
     outage.end();
-    eprintln!(
-        "{:?} in: PostgreSQL back after {:?}",
-        started.elapsed(),
-        down.elapsed()
-    );
 
     // Requeued by its expired lease and claimed again by the same worker, which still claims;
     // every look at the row shows one worker (or none, while queued) on it. The second run's
     // row starts at the checkpoint (from scratch its first step would be REPORT_EVERY).
-    let deadline = Instant::now() + Duration::from_secs(120);
     let mut second_run_from = None;
-    let finished = loop {
+    let finished = poll(Duration::from_secs(120), || {
         let response = api
             .http
             .get(format!("{}/jobs/{id}", api.url))
@@ -448,16 +411,14 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
                 second_run_from = Some(row["step"].as_u64().unwrap());
             }
             if ended(&row) {
-                break row;
+                return Ok(row);
             }
         }
-        assert!(
-            Instant::now() < deadline,
+        Err(format!(
             "the job did not finish after the outage:\n{}",
             worker.log()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+        ))
+    });
     let log = worker.log();
     assert_eq!(finished["status"], "succeeded", "{finished}\n{log}");
     let second_run_from = second_run_from.expect("the second run was seen running");
@@ -630,22 +591,12 @@ fn an_object_store_outage_requeues_the_running_job_which_resumes_once_from_its_l
     let data: Vec<tempfile::TempDir> = (0..2).map(|_| tempfile::tempdir().unwrap()).collect();
     let api = api_server("api", &database, &objects, data[0].path());
     let worker = worker("worker", &database, &objects, data[1].path());
+    let worker_name = format!("worker-{}-0", worker.pid());
     let lease = Duration::from_secs(3);
     let scene_id = api.upload_tiny_with_goals(&[3, 10]);
-    let train = |steps: u64| {
-        let job = api.post_json(
-            "/jobs",
-            &json!({"kind": "train", "scene": scene_id, "config": {
-                "steps": steps, "resolution": 36, "agents": 8, "device": "cpu", "threads": 1,
-                "report_every": REPORT_EVERY, "checkpoint_every": CHECKPOINT_EVERY,
-                "net": common::tiny_net_json()}}),
-            StatusCode::ACCEPTED,
-        );
-        job["id"].as_str().unwrap().to_owned()
-    };
 
     // A checkpoint finished before the outage, read throughout beside the running job's.
-    let earlier = api.wait_for_job(&train(CHECKPOINT_EVERY), ended);
+    let earlier = api.wait_for_job(&train(&api, &scene_id, CHECKPOINT_EVERY), ended);
     assert_eq!(
         earlier["status"],
         "succeeded",
@@ -659,37 +610,21 @@ fn an_object_store_outage_requeues_the_running_job_which_resumes_once_from_its_l
         .unwrap();
     assert!(whole_safetensors(&earlier_weights));
 
-    let id = train(OUTAGE_STEPS);
+    let id = train(&api, &scene_id, OUTAGE_STEPS);
     let output = api.get_json(&format!("/jobs/{id}"))["output_checkpoint"]
         .as_str()
         .unwrap()
         .to_owned();
     let readers = Readers::start(&api.url, vec![earlier_checkpoint.clone(), output.clone()]);
-    let running = api.wait_for_job(&id, |job| {
-        ended(job)
-            || job["checkpoint_step"]
-                .as_u64()
-                .is_some_and(|s| s > 0 && s + 4 * CHECKPOINT_EVERY <= OUTAGE_STEPS)
-    });
-    assert_eq!(running["status"], "running", "{running}");
-    assert_eq!(running["attempts"], 1, "{running}");
-    let published_before = running["checkpoint_step"].as_u64().unwrap();
+    let published_before = checkpointed_first_run(&api, &id, &worker_name);
 
     // The S3 server goes: the job's next publish (a checkpoint's, or the last one's if it
     // finishes first) fails once the object store client's retries give up. The job goes back
     // to the queue, and the worker, up all along, claims nothing while the store is down.
     let mut outage = Outage::start(Server::S3);
-    let down = Instant::now();
-    eprintln!(
-        "{:?} in: S3 stopped while job {id} has a published checkpoint at step {published_before}",
-        started.elapsed()
-    );
-    let log = wait_for_log(
-        &worker,
-        &[&id, "the job goes back to the queue"],
-        Duration::from_secs(240),
-    );
-    let requeued_after = down.elapsed();
+    let requeued = "the job goes back to the queue";
+    let log = worker.wait_for_log(&[&id, requeued], Duration::from_secs(240));
+    let requeued_after = outage.since().elapsed();
     assert!(
         line_of(&log, &["could not publish a checkpoint", &id]).is_some(),
         "a publish failed:\n{log}"
@@ -701,7 +636,8 @@ fn an_object_store_outage_requeues_the_running_job_which_resumes_once_from_its_l
     assert!(resume_from >= published_before, "{requeued}");
     assert_eq!(requeued["step"].as_u64(), Some(resume_from), "{requeued}");
     // Down past the lease after that: still queued, never claimed again meanwhile.
-    servers::wait_until_elapsed(down, requeued_after + lease + Duration::from_secs(1));
+    let past_the_lease = requeued_after + lease + Duration::from_secs(1);
+    servers::wait_until_elapsed(outage.since(), past_the_lease);
     let waiting = api.get_json(&format!("/jobs/{id}"));
     assert_eq!(
         (waiting["status"].as_str(), waiting["attempts"].as_u64()),
@@ -712,9 +648,8 @@ fn an_object_store_outage_requeues_the_running_job_which_resumes_once_from_its_l
     assert!(line_of(&worker.log(), &["job started", &id, "attempt=2"]).is_none());
     outage.end();
     eprintln!(
-        "{:?} in: S3 back after {:?} (the job requeued {requeued_after:?} into the outage, at step {resume_from})",
-        started.elapsed(),
-        down.elapsed()
+        "{:?} in: S3 back (the job was requeued {requeued_after:?} into the outage, at step {resume_from})",
+        started.elapsed()
     );
 
     // Claimed once more, resumed from that checkpoint, and finished.
@@ -772,66 +707,59 @@ fn killed_checkpoint(api: &Process, job: &str) -> String {
         .to_owned()
 }
 
-#[test]
-fn an_unreachable_database_stops_start_up_with_its_name_and_url_without_the_password() {
+/// `hausr serve` and `hausr worker` on a fresh data dir with `configure`'s flags, each run to
+/// its exit: each must fail, saying `says` and not `secret`.
+fn refused_at_start_up(configure: impl Fn(Spawn) -> Spawn, says: &str, secret: &str) {
     let data = tempfile::tempdir().unwrap();
-    // Nothing listens on the discard port of the loopback: refused at once.
-    let url = "postgres://hausr:s3cret@127.0.0.1:9/hausr";
     for args in [
         vec!["serve", "--addr", "127.0.0.1:0", "--no-demo"],
         vec!["worker"],
     ] {
-        let (status, output) = Spawn::new(args[0], &args)
+        let spawn = Spawn::new(args[0], &args)
             .arg("--data-dir")
-            .arg(data.path())
-            .arg("--database-url")
-            .arg(url)
-            .run_to_exit(Duration::from_secs(60));
+            .arg(data.path());
+        let (status, output) = configure(spawn).run_to_exit(Duration::from_secs(60));
         assert!(!status.success(), "{args:?}: {output}");
-        assert!(
-            output.contains("PostgreSQL at postgres://hausr:***@127.0.0.1:9/hausr is unreachable"),
-            "{args:?}: {output}"
-        );
-        assert!(!output.contains("s3cret"), "{args:?}: {output}");
+        assert!(output.contains(says), "{args:?}: {output}");
+        assert!(!output.contains(secret), "{args:?}: {output}");
     }
 }
 
 #[test]
-fn an_unreachable_object_store_stops_start_up_naming_it_without_secrets() {
-    let data = tempfile::tempdir().unwrap();
+fn an_unreachable_database_stops_start_up_with_its_name_and_url_without_the_password() {
     // Nothing listens on the discard port of the loopback: refused at once.
-    for args in [
-        vec!["serve", "--addr", "127.0.0.1:0", "--no-demo"],
-        vec!["worker"],
-    ] {
-        let (status, output) = Spawn::new(args[0], &args)
-            .arg("--data-dir")
-            .arg(data.path())
-            .arg("--object-store")
-            .arg("s3://hausr-nowhere/some/prefix")
-            .env("AWS_ENDPOINT_URL", "http://127.0.0.1:9")
-            .env("AWS_ALLOW_HTTP", "true")
-            .env("AWS_REGION", "us-east-1")
-            .env("AWS_ACCESS_KEY_ID", "hausr")
-            .env("AWS_SECRET_ACCESS_KEY", "s3cret-key")
-            .run_to_exit(Duration::from_secs(60));
-        assert!(!status.success(), "{args:?}: {output}");
-        assert!(
-            output.contains("object store s3://hausr-nowhere/some/prefix is unreachable"),
-            "{args:?}: {output}"
-        );
-        assert!(!output.contains("s3cret-key"), "{args:?}: {output}");
-    }
-    // Neither is a URL of another kind.
-    let (status, output) = Spawn::new("serve", &["serve", "--addr", "127.0.0.1:0", "--no-demo"])
-        .arg("--data-dir")
-        .arg(data.path())
-        .arg("--object-store")
-        .arg("ftp://user:pw@host/x")
-        .run_to_exit(Duration::from_secs(60));
-    assert!(!status.success(), "{output}");
-    assert!(
-        output.contains("unsupported object store URL ftp://user:***@host/x"),
-        "{output}"
+    refused_at_start_up(
+        |spawn| {
+            spawn
+                .arg("--database-url")
+                .arg("postgres://hausr:s3cret@127.0.0.1:9/hausr")
+        },
+        "PostgreSQL at postgres://hausr:***@127.0.0.1:9/hausr is unreachable",
+        "s3cret",
+    );
+}
+
+#[test]
+fn an_unreachable_object_store_stops_start_up_naming_it_without_secrets() {
+    // Nothing listens on the discard port of the loopback: refused at once.
+    refused_at_start_up(
+        |spawn| {
+            spawn
+                .arg("--object-store")
+                .arg("s3://hausr-nowhere/some/prefix")
+                .env("AWS_ENDPOINT_URL", "http://127.0.0.1:9")
+                .env("AWS_ALLOW_HTTP", "true")
+                .env("AWS_REGION", "us-east-1")
+                .env("AWS_ACCESS_KEY_ID", "hausr")
+                .env("AWS_SECRET_ACCESS_KEY", "s3cret-key")
+        },
+        "object store s3://hausr-nowhere/some/prefix is unreachable",
+        "s3cret-key",
+    );
+    // Nor is a URL of another kind.
+    refused_at_start_up(
+        |spawn| spawn.arg("--object-store").arg("ftp://user:pw@host/x"),
+        "unsupported object store URL ftp://user:***@host/x",
+        "user:pw",
     );
 }

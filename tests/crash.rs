@@ -136,13 +136,7 @@ fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothin
     // Resumed, not restarted: the second attempt's reports continue after the checkpoint (a
     // run from scratch would report steps the first attempt already reported).
     let series = server.get_json(&format!("/jobs/{train_id}/metrics"));
-    let steps: Vec<u64> = series["points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["step"].as_u64().unwrap())
-        .collect();
-    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    let steps = common::series_steps(&series);
     assert!(
         steps.iter().any(|&s| s <= resume_step) && steps.iter().any(|&s| s > resume_step),
         "points from both attempts: {steps:?}"

@@ -17,15 +17,13 @@ use std::time::Duration;
 
 use futures::StreamExt;
 use hausr::domain::{JobConfig, JobKind, ProgressReport};
-use hausr::scene::{Pose, Scene};
 use hausr::store::jobs::{JobEnd, JobStatus, NewJob};
 use hausr::store::objects::{checkpoint_files, Objects, MANIFEST, VERSION_MARKER};
 use hausr::store::scenes::SceneSource;
 use hausr::store::{Id, Store, StoreError};
-use image::RgbImage;
 use object_store::ObjectStore;
 
-/// A store with a one-state scene on each database there is: SQLite always, PostgreSQL under
+/// A store with the tiny scene on each database there is: SQLite always, PostgreSQL under
 /// the script. Each comes with its data dir and the scene's id.
 async fn stores_with_scene() -> Vec<(tempfile::TempDir, Store, Id)> {
     let mut stores = Vec::new();
@@ -39,25 +37,16 @@ async fn stores_with_scene() -> Vec<(tempfile::TempDir, Store, Id)> {
     }
     let mut with_scene = Vec::new();
     for (dir, store) in stores {
-        let scene = add_one_state_scene(&store).await;
+        let scene = add_scene(&store).await;
         with_scene.push((dir, store, scene));
     }
     with_scene
 }
 
-async fn add_one_state_scene(store: &Store) -> Id {
-    let poses = vec![Pose {
-        x: 0.0,
-        z: 0.0,
-        heading: 0,
-    }];
-    let views = vec![RgbImage::from_pixel(4, 3, image::Rgb([1, 2, 3]))];
-    let scene = Scene::new("test", "one-state", poses, vec![[None; 4]], views).unwrap();
-    store
-        .add_scene(Arc::new(scene), SceneSource::Generated)
-        .await
-        .unwrap()
-        .id
+async fn add_scene(store: &Store) -> Id {
+    let scene = common::tiny_scene();
+    let added = store.add_scene(scene, SceneSource::Generated).await;
+    added.unwrap().id
 }
 
 fn pretrain(scene: Id) -> NewJob {
@@ -242,7 +231,7 @@ async fn a_scene_in_use_cannot_be_deleted_and_orphans_are_swept() {
         ));
 
         // Leftovers of interrupted writes and deletions go; live files stay.
-        let live = add_one_state_scene(&store).await;
+        let live = add_scene(&store).await;
         let orphan_scene = store.dir().scene_file(Id::new());
         std::fs::write(&orphan_scene, b"zip?").unwrap();
         let temp = store.dir().goals_dir().join(".tmp-123-goal.png");

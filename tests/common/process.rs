@@ -218,19 +218,27 @@ impl Process {
 
     /// Polls the job until `done` holds (five minutes at most).
     pub fn wait_for_job(&self, job: &str, done: impl Fn(&Value) -> bool) -> Value {
-        let deadline = Instant::now() + Duration::from_secs(300);
-        loop {
+        poll(Duration::from_secs(300), || {
             let current = self.get_json(&format!("/jobs/{job}"));
             if done(&current) {
-                return current;
+                return Ok(current);
             }
-            assert!(
-                Instant::now() < deadline,
-                "job never got there: {current}\n{}",
-                self.log()
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
+            Err(format!("job never got there: {current}\n{}", self.log()))
+        })
+    }
+
+    /// Waits until its log has a line with every one of `words`; the log.
+    pub fn wait_for_log(&self, words: &[&str], within: Duration) -> String {
+        poll(within, || {
+            let log = self.log();
+            if log.lines().any(|l| words.iter().all(|w| l.contains(w))) {
+                return Ok(log);
+            }
+            Err(format!(
+                "no line with {words:?} in {}'s log within {within:?}:\n{log}",
+                self.name
+            ))
+        })
     }
 
     /// The process's id, for signals.
@@ -270,6 +278,19 @@ impl Drop for Process {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+}
+
+/// Tries `attempt` every 50 ms until it gives a value; past `within`, panics with what its
+/// last try said.
+pub fn poll<T>(within: Duration, mut attempt: impl FnMut() -> Result<T, String>) -> T {
+    let deadline = Instant::now() + within;
+    loop {
+        match attempt() {
+            Ok(value) => return value,
+            Err(why) => assert!(Instant::now() < deadline, "{why}"),
+        }
+        std::thread::sleep(Duration::from_millis(50));
     }
 }
 

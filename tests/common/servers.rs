@@ -86,7 +86,8 @@ impl Server {
 /// A server taken down by its script, and up again by [`Outage::end`] or on drop.
 pub struct Outage {
     server: Server,
-    down: bool,
+    /// Since when it is down.
+    down: Option<std::time::Instant>,
 }
 
 impl Outage {
@@ -111,12 +112,26 @@ impl Outage {
 
     pub fn start(server: Server) -> Outage {
         Outage::call(server, server.script().1);
-        Outage { server, down: true }
+        eprintln!("{server:?} server down");
+        Outage {
+            server,
+            down: Some(std::time::Instant::now()),
+        }
+    }
+
+    /// When the server went down.
+    pub fn since(&self) -> std::time::Instant {
+        self.down.expect("the server is down")
     }
 
     pub fn end(&mut self) {
-        if std::mem::take(&mut self.down) {
+        if let Some(since) = self.down.take() {
             Outage::call(self.server, self.server.script().2);
+            eprintln!(
+                "{:?} server up again after {:?}",
+                self.server,
+                since.elapsed()
+            );
         }
     }
 }
