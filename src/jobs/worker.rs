@@ -238,7 +238,7 @@ impl Worker {
             .scenes
             .get(scene)
             .await
-            .map_err(|e| format!("loading scene {scene}: {e}"))?;
+            .map_err(|e| Hitch::of(e, format!("loading scene {scene}")))?;
         let mut rooms = Vec::with_capacity(job.scenes.len());
         for room in &job.scenes {
             let scene = if room.scene == scene {
@@ -247,7 +247,7 @@ impl Worker {
                 self.scenes
                     .get(room.scene)
                     .await
-                    .map_err(|e| format!("loading scene {}: {e}", room.scene))?
+                    .map_err(|e| Hitch::of(e, format!("loading scene {}", room.scene)))?
                     .scene
                     .clone()
             };
