@@ -395,6 +395,54 @@ struct Walk<'c> {
 }
 
 impl Walk<'_> {
+    /// Walks one episode from `start` until the goal, the step limit, or (if
+    /// `stop_on_arrived`) the first `arrived`.
+    fn walk(
+        &mut self,
+        views: &mut Views,
+        env: &mut NavEnv,
+        start: usize,
+        stop_on_arrived: bool,
+    ) -> anyhow::Result<EpisodeOutcome> {
+        env.reset_to(start);
+        let shortest = views.scene.distance(start, env.goal()).unwrap_or(0);
+        let mut steps = 0;
+        loop {
+            let answer = self.act(views, env.stack())?;
+            if stop_on_arrived && answer.arrived {
+                // Stopped short of (or away from) the goal: today's success says no too.
+                return Ok(EpisodeOutcome {
+                    start,
+                    success: false,
+                    length: steps,
+                    shortest,
+                    end: env.state(),
+                    stopped_at_goal: false,
+                    stopped_elsewhere: true,
+                });
+            }
+            let action = Action::from_name(&answer.action).with_context(|| {
+                format!("the server answered an unknown action '{}'", answer.action)
+            })?;
+            let step = env.step(action);
+            steps = step.steps;
+            if step.done {
+                // At the goal, the robot asks once more: does it know it has arrived?
+                let stopped_at_goal =
+                    step.reached_goal && stop_on_arrived && self.act(views, env.stack())?.arrived;
+                return Ok(EpisodeOutcome {
+                    start,
+                    success: step.reached_goal,
+                    length: step.steps,
+                    shortest,
+                    end: env.state(),
+                    stopped_at_goal,
+                    stopped_elsewhere: false,
+                });
+            }
+        }
+    }
+
     /// Asks for the action at the window `stack` (oldest first), whose newest view is new.
     fn act(&mut self, views: &mut Views, stack: &[u32; 4]) -> anyhow::Result<ActAnswer> {
         let sent = Instant::now();
@@ -497,9 +545,6 @@ pub fn run(scene: Arc<Scene>, config: &RobotConfig) -> anyhow::Result<RobotRepor
     let mut episode_steps = 0;
     let mut outcomes = Vec::with_capacity(starts.len());
     for &start in &starts {
-        env.reset_to(start);
-        let shortest = scene.distance(start, config.goal).unwrap_or(0);
-        let mut steps = 0;
         let mut walk = Walk {
             client: &client,
             target: &target,
@@ -510,43 +555,7 @@ pub fn run(scene: Arc<Scene>, config: &RobotConfig) -> anyhow::Result<RobotRepor
             latencies: &mut latencies,
             episode_steps: &mut episode_steps,
         };
-        loop {
-            let answer = walk.act(&mut views, env.stack())?;
-            if config.stop_on_arrived && answer.arrived {
-                // Stopped short of (or away from) the goal: today's success says no too.
-                outcomes.push(EpisodeOutcome {
-                    start,
-                    success: false,
-                    length: steps,
-                    shortest,
-                    end: env.state(),
-                    stopped_at_goal: false,
-                    stopped_elsewhere: true,
-                });
-                break;
-            }
-            let action = Action::from_name(&answer.action).with_context(|| {
-                format!("the server answered an unknown action '{}'", answer.action)
-            })?;
-            let step = env.step(action);
-            steps = step.steps;
-            if step.done {
-                // At the goal, the robot asks once more: does it know it has arrived?
-                let stopped_at_goal = step.reached_goal
-                    && config.stop_on_arrived
-                    && walk.act(&mut views, env.stack())?.arrived;
-                outcomes.push(EpisodeOutcome {
-                    start,
-                    success: step.reached_goal,
-                    length: step.steps,
-                    shortest,
-                    end: env.state(),
-                    stopped_at_goal,
-                    stopped_elsewhere: false,
-                });
-                break;
-            }
-        }
+        outcomes.push(walk.walk(&mut views, &mut env, start, config.stop_on_arrived)?);
     }
     Ok(report(
         warm.checkpoint,
