@@ -1208,6 +1208,21 @@ components:
         freeze_siamese:
           type: boolean
           description: Keep the actor-critic's siamese tower at the pretrained encoder's weights instead of training it.
+        augment_shift:
+          type: integer
+          minimum: 0
+          maximum: 64
+          description: Frame augmentation (off at 0, the default); the frames the actor-critic's update trains on, the rollout's states and its goal images, shift by up to this many pixels each way (edges replicated), one draw per sample from a stream of its own, so a run is reproducible under its seed. At most a quarter of the resolution (422 otherwise). Acting and evaluation see frames unchanged.
+        augment_brightness:
+          type: number
+          minimum: 0
+          maximum: 0.5
+          description: Frame augmentation, as augment_shift; up to this much (frames in [0, 1]) added to or taken from each sample's brightness (0 = off).
+        augment_contrast:
+          type: number
+          minimum: 0
+          maximum: 0.5
+          description: Frame augmentation, as augment_shift; each sample's contrast scaled about its mean by a factor within 1 ± this (0 = off).
         pose_weight:
           type: number
           minimum: 0

@@ -147,6 +147,20 @@ pub struct AidsConfig {
     /// trains it): goal images then embed as the autoencoder learned them from every state's
     /// view, not as reinforcement learning reshaped them for the goals it trained on.
     pub freeze_siamese: bool,
+    /// Frame augmentation (`train::augment`, off at 0): the frames the actor-critic's update
+    /// trains on (states and goal images) shift by up to this many pixels each way.
+    pub augment_shift: u32,
+    /// ... and have up to this much (frames in [0, 1]) added to or taken from their brightness.
+    pub augment_brightness: f64,
+    /// ... and have their contrast scaled by a factor within 1 ± this.
+    pub augment_contrast: f64,
+}
+
+impl AidsConfig {
+    /// Whether frame augmentation is on.
+    pub fn augments(&self) -> bool {
+        self.augment_shift > 0 || self.augment_brightness > 0.0 || self.augment_contrast > 0.0
+    }
 }
 
 /// Training over several rooms and adapting to a new one.
@@ -282,6 +296,9 @@ impl Default for AidsConfig {
             pose_weight: 3.0,
             relative_pose_weight: 3.0,
             freeze_siamese: false,
+            augment_shift: 0,
+            augment_brightness: 0.0,
+            augment_contrast: 0.0,
         }
     }
 }
@@ -513,6 +530,7 @@ impl JobConfig {
                 ));
             }
         }
+        self.validate_augmentation()?;
         if self.goals.held_out_goals.len() > 100_000 {
             return Err("config key 'held_out_goals' lists more than 100000 states".into());
         }
@@ -529,6 +547,30 @@ impl JobConfig {
             ));
         }
         self.net.validate()?;
+        Ok(())
+    }
+
+    /// A shift under a quarter of the frame (more would move most of the view out of it), and
+    /// jitters that keep frames in a visible range.
+    fn validate_augmentation(&self) -> Result<(), String> {
+        let aids = &self.aids;
+        let max_shift = self.run.resolution / 4;
+        if aids.augment_shift > max_shift {
+            return Err(format!(
+                "config key 'augment_shift' must be at most a quarter of the resolution ({max_shift} px at {}), got {}",
+                self.run.resolution, aids.augment_shift
+            ));
+        }
+        for (key, value) in [
+            ("augment_brightness", aids.augment_brightness),
+            ("augment_contrast", aids.augment_contrast),
+        ] {
+            if !(0.0..=0.5).contains(&value) {
+                return Err(format!(
+                    "config key '{key}' must be in [0, 0.5], got {value}"
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -715,6 +757,31 @@ mod tests {
             "no preset in the checkpoint: the default"
         );
         assert_eq!(fallback.run.resolution, 48, "on the checkpoint's networks");
+    }
+
+    #[test]
+    fn augmentation_is_off_by_default_and_its_ranges_are_checked() {
+        assert!(!JobConfig::default().aids.augments());
+        let on = JobConfig::from_json(&serde_json::json!({
+            "resolution": 48, "augment_shift": 4, "augment_brightness": 0.1, "augment_contrast": 0.2
+        }))
+        .unwrap();
+        assert!(on.aids.augments());
+        assert_eq!(on.aids.augment_shift, 4);
+        let err = JobConfig::from_json(&serde_json::json!({"resolution": 48, "augment_shift": 13}))
+            .unwrap_err();
+        assert!(
+            err.contains("'augment_shift'") && err.contains("12 px"),
+            "{err}"
+        );
+        for key in ["augment_brightness", "augment_contrast"] {
+            for bad in [-0.1, 0.6] {
+                let err = JobConfig::from_json(&serde_json::json!({ key: bad })).unwrap_err();
+                assert!(err.contains(key) && err.contains("[0, 0.5]"), "{err}");
+            }
+        }
+        let err = JobConfig::from_json(&serde_json::json!({"augment_shift": -1})).unwrap_err();
+        assert!(err.contains("'augment_shift'"), "{err}");
     }
 
     #[test]

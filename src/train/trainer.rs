@@ -13,7 +13,8 @@
 //! A3C of Zhu et al.: λ = 0 and no ψ loss. The aids each live in a file of their own and enter
 //! here through one call: [`super::shaping`] (the returns' rewards), [`super::ppo`] (clipped
 //! passes, normalised advantages), [`super::pose`] and [`super::distill`] (loss terms),
-//! [`super::episodes`] (auxiliary and rehearsal goals).
+//! [`super::episodes`] (auxiliary and rehearsal goals), [`super::augment`] (the frames a
+//! minibatch trains on).
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -23,6 +24,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
+use super::augment::{self, Augment};
 use super::distill::{Teacher, TeacherTargets};
 use super::episodes;
 use super::goals::RolloutGoals;
@@ -46,6 +48,8 @@ use crate::nets::{HausrModel, RewardNet, ACTIONS, STACK};
 const AUXILIARY_GOAL_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
 /// Mixed into the seed of the action and minibatch draws.
 const POLICY_STREAM: u64 = 0x6a09_e667_f3bc_c909;
+/// Mixed into the seed of the augmentation draws, so they leave the other streams as they are.
+const AUGMENT_STREAM: u64 = 0x3c6e_f372_fe94_f82b;
 /// Learner r's streams are the seed's mixed with r times this (learner 0 keeps the seed's).
 const LEARNER_STREAM: u64 = 0xbb67_ae85_84ca_a73b;
 
@@ -125,6 +129,8 @@ pub(super) struct Trainer<'a> {
     goal_rng: ChaCha8Rng,
     /// Draws actions and minibatch orders.
     policy_rng: ChaCha8Rng,
+    /// Shifts and jitters the frames a minibatch trains on, when the job augments.
+    augment: Option<Augment>,
     buffers: RolloutBuffers,
     goal_slots: Vec<i64>,
     /// Per local agent: whether it acts through the scene-independent branch.
@@ -195,6 +201,7 @@ impl<'a> Trainer<'a> {
             env_config,
             goal_rng,
             policy_rng: ChaCha8Rng::seed_from_u64(seed ^ POLICY_STREAM),
+            augment: Augment::new(&config.aids, seed ^ AUGMENT_STREAM),
             buffers: RolloutBuffers::new(t_max, local_agents),
             goal_slots: vec![0; t_max * local_agents],
             routes: vec![0; t_max * local_agents],
@@ -581,15 +588,17 @@ impl<'a> Trainer<'a> {
 
     /// Algorithm 2's loss on the samples at `samples`: the policy gradient with the hybrid
     /// advantage, V's and ψ's regressions and the entropy bonus, plus each aid's term.
-    fn minibatch_loss(&self, batch: &Batch, samples: &[i64], clipped: bool) -> (Tensor, Terms) {
+    fn minibatch_loss(&mut self, batch: &Batch, samples: &[i64], clipped: bool) -> (Tensor, Terms) {
         let config = self.config;
         let index = Tensor::from_slice(samples);
         let index_device = index.to_device(self.device);
         let routes: Vec<i64> = samples.iter().map(|&i| self.routes[i as usize]).collect();
-        let model = &self.model;
-        let goal_features = model.ac.embed(&batch.goal_stacks);
         let minibatch_stacks = batch.stacks.index_select(0, &index);
-        let state_features = model.ac.embed(&self.bank.states(&minibatch_stacks));
+        let goal_stacks = augment::frames(self.augment.as_mut(), batch.goal_stacks.shallow_clone());
+        let states = augment::frames(self.augment.as_mut(), self.bank.states(&minibatch_stacks));
+        let model = &self.model;
+        let goal_features = model.ac.embed(&goal_stacks);
+        let state_features = model.ac.embed(&states);
         let output = model.ac.heads_routed(
             &state_features,
             &goal_features.index_select(0, &batch.slots.index_select(0, &index_device)),
