@@ -1825,6 +1825,91 @@ impl TestServer {
     }
 }
 
+/// The state representation pretrained over many rooms' views and moves (issue 30's first
+/// lever), then the actor-critic trained in two of them, with frame augmentation on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_pretrain_over_many_rooms_seeds_a_train_job_in_some_of_them() {
+    let server = TestServer::start_with(|config| config.workers = 1).await;
+    let mut rooms = Vec::new();
+    for seed in [11, 12, 13] {
+        let (scene, states) = server.upload_zip(random_room_zip(seed)).await;
+        rooms.push((scene, states));
+    }
+    let entry = |(scene, states): &(String, u64)| json!({"scene": scene, "goals": [0, states / 2]});
+    let all: Vec<Value> = rooms.iter().map(entry).collect();
+    let pretrain = server
+        .run_job(json!({"kind": "pretrain", "scenes": all, "config": quick(json!({"steps": 600, "batch_size": 32}))}))
+        .await;
+    let pretrained = pretrain["output_checkpoint"].as_str().unwrap().to_owned();
+    let keys: Vec<String> = rooms.iter().map(|(scene, _)| scene.clone()).collect();
+    assert_eq!(server.checkpoint_rooms(&pretrained).await, keys);
+    let detail: Value = server
+        .get(&format!("/checkpoints/{pretrained}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let states: u64 = rooms.iter().map(|(_, states)| states).sum();
+    assert_eq!(detail["meta"]["scene_states"], json!(states), "{detail}");
+
+    // Two of its three rooms, the last two, in another order than the pretrain's.
+    let some = json!([entry(&rooms[2]), entry(&rooms[1])]);
+    let config = json!({"steps": 320, "agents": 4, "epochs": 1, "device": "cpu", "threads": 2,
+                        "report_every": 160, "augment_shift": 2, "augment_brightness": 0.1,
+                        "augment_contrast": 0.1});
+    let train = server
+        .run_job(
+            json!({"kind": "train", "checkpoint": pretrained, "scenes": some, "config": config}),
+        )
+        .await;
+    let trained = train["output_checkpoint"].as_str().unwrap().to_owned();
+    assert_eq!(
+        server.checkpoint_rooms(&trained).await,
+        [keys[2].clone(), keys[1].clone()]
+    );
+    let detail: Value = server
+        .get(&format!("/checkpoints/{trained}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        detail["meta"]["config"]["augment_shift"],
+        json!(2),
+        "{detail}"
+    );
+    // The trained checkpoint serves both rooms it trained in.
+    let evaluation = server
+        .run_job(
+            json!({"kind": "evaluate", "checkpoint": trained, "scenes": [entry(&rooms[1])],
+                        "config": {"episodes": 2, "max_steps": 20, "device": "cpu", "threads": 2}}),
+        )
+        .await;
+    assert_eq!(evaluation["status"], "succeeded");
+    let report: Value = server
+        .get(&format!("/checkpoints/{trained}/evaluation"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(report["report"]["room"], json!(keys[1]), "{report}");
+    assert_eq!(report["report"]["room_known"], json!(true), "{report}");
+    // An augmentation out of range is refused at submission, naming its key.
+    let detail = problem(
+        server
+            .post_json(
+                "/jobs",
+                &json!({"kind": "train", "checkpoint": pretrained, "scenes": some,
+                                        "config": {"augment_brightness": 0.9}}),
+            )
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(detail.contains("augment_brightness"), "{detail}");
+    server.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
     use base64::Engine;
@@ -2010,16 +2095,17 @@ async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
         [a.clone(), b.clone(), c.clone()]
     );
 
-    // A train job takes the rooms its pretrain checkpoint was made on.
+    // A train job takes rooms its pretrain checkpoint was made on, not one it never saw.
     let detail = problem(
         server
-            .post_json("/jobs", &json!({"kind": "train", "checkpoint": pretrained, "scenes": [{"scene": a, "goals": [3]}]}))
+            .post_json("/jobs", &json!({"kind": "train", "checkpoint": pretrained, "scenes": [{"scene": c, "goals": [3]}]}))
             .await,
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
     assert!(
-        detail.contains("the pretrain checkpoint was made on scenes"),
+        detail.contains("the pretrain checkpoint was made on 2 rooms")
+            && detail.contains(&format!("scene {c}")),
         "{detail}"
     );
 

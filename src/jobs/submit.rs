@@ -304,9 +304,26 @@ async fn check_pretrained_house(
     rooms: &[JobRoom],
     store: &Store,
 ) -> Result<(), SubmitError> {
-    // A train or baseline job starts from a pretrain checkpoint of the same house: the state
-    // representation's pose supervision numbers its states.
+    // A train or baseline job starts from a pretrain checkpoint of the same house, or, when it
+    // was pretrained over several rooms, of rooms among them (see train::plan).
     if matches!(kind, JobKind::Train | JobKind::Baseline) {
+        if meta.scenes.len() > 1 {
+            for room in rooms {
+                let states = store.scene(room.scene).await?.states as usize;
+                let key = room.scene.to_string();
+                if !meta
+                    .scenes
+                    .iter()
+                    .any(|r| r.key == key && r.states == states)
+                {
+                    return invalid(format!(
+                        "the pretrain checkpoint was made on {} rooms, and scene {key} ({states} states) is not one of them (train in rooms it was pretrained on)",
+                        meta.scenes.len()
+                    ));
+                }
+            }
+            return Ok(());
+        }
         let mut states = 0;
         for room in rooms {
             states += store.scene(room.scene).await?.states as usize;

@@ -109,7 +109,7 @@ impl Plan {
         };
         let house = House::new(&rooms, rehearsal, trained_meta)?;
         let scene = house.scene.clone();
-        let (lineage_goals, inherited) = lineage(&start, config, &scene)?;
+        let (lineage_goals, inherited) = lineage(&start, config, &scene, &rooms)?;
         let parent = match &start {
             Start::Resume(c) => c.meta.parent.clone(),
             _ => init.map(|p| p.display().to_string()),
@@ -367,6 +367,7 @@ fn lineage(
     start: &Start,
     config: &JobConfig,
     scene: &Scene,
+    rooms: &[Room],
 ) -> anyhow::Result<(Vec<usize>, Option<CheckpointMeta>)> {
     Ok(match start {
         Start::Resume(c) | Start::Trained(c) => {
@@ -374,7 +375,7 @@ fn lineage(
             (c.meta.goals.clone(), Some(c.meta.clone()))
         }
         Start::Pretrained(c) => {
-            check_representation_compatible(&c.meta, config, scene)?;
+            check_representation_compatible(&c.meta, config, scene, rooms)?;
             (Vec::new(), None)
         }
         Start::Fresh => (Vec::new(), None),
@@ -499,11 +500,14 @@ pub(crate) fn check_compatible(meta: &CheckpointMeta, config: &JobConfig) -> any
 }
 
 /// A pretrain checkpoint seeds this run if its representation and reward networks have this
-/// run's shapes (its untrained actor-critic is not used).
+/// run's shapes (its untrained actor-critic is not used), and it was made on this run's rooms:
+/// on all of them, or, pretrained over several rooms, on each (the state representation of
+/// many rooms is what a job in a few of them starts from).
 fn check_representation_compatible(
     meta: &CheckpointMeta,
     config: &JobConfig,
     scene: &Scene,
+    rooms: &[Room],
 ) -> anyhow::Result<()> {
     let same = meta.resolution == config.run.resolution
         && meta.net.channels == config.net.channels
@@ -517,6 +521,20 @@ fn check_representation_compatible(
             config.run.resolution,
             config.net
         );
+    }
+    if meta.scenes.len() > 1 {
+        for room in rooms {
+            let known = meta.scenes.iter().find(|r| r.key == room.key);
+            if known.is_none_or(|r| r.states != room.scene.len()) {
+                bail!(
+                    "the pretrain checkpoint was made on {} rooms, and room '{}' ({} states) is not one of them",
+                    meta.scenes.len(),
+                    room.key,
+                    room.scene.len()
+                );
+            }
+        }
+        return Ok(());
     }
     if meta.scene_states != scene.len() {
         bail!(
