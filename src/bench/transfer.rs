@@ -4,6 +4,9 @@
 //! in training minutes (the adaptation pass counted); train the same room from scratch
 //! (pretrain counted) and evaluate at the same marks; and measure the old rooms before and
 //! after the fine-tune. A random walk's figures on the same starts stand beside every row.
+//! With several test rooms (the new room the first of them) and validation rooms, the house is
+//! also evaluated zero-shot in each, and a row gives their mean and spread; with pretrain
+//! rooms, the state representation is pretrained over them as well as over the K rooms.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -31,6 +34,11 @@ pub struct TransferRow {
     pub unseen_spl: f64,
     pub random_trained_spl: f64,
     pub random_unseen_spl: f64,
+    /// Rooms the figures are the mean over (1 but for the zero-shot rows of a room set).
+    pub rooms: usize,
+    /// Standard deviation over those rooms of the goals' and the held-out goals' SPL.
+    pub trained_spl_spread: f64,
+    pub unseen_spl_spread: f64,
 }
 
 #[derive(Clone)]
@@ -39,6 +47,13 @@ pub struct TransferBench {
     pub rooms: Vec<Room>,
     /// The new room: its goals to fine-tune on and its held-out goals.
     pub new_room: Room,
+    /// Rooms never trained on where the house is measured zero-shot, the new room first
+    /// (empty: the new room alone).
+    pub test_rooms: Vec<Room>,
+    /// Rooms never trained on where configurations are compared, apart from the test rooms.
+    pub validation_rooms: Vec<Room>,
+    /// Rooms whose views and moves only the pretraining sees, besides the K rooms'.
+    pub pretrain_rooms: Vec<Room>,
     pub config: JobConfig,
     pub eval_config: JobConfig,
     pub pretrain_steps: u64,
@@ -88,6 +103,14 @@ impl TransferBench {
         // 2. The new room, zero-shot, then fine-tuned.
         let zero = self.evaluate_new(&house)?;
         rows.push(row(&name, "zero-shot", 0.0, 0, &zero));
+        for (phase, set) in [
+            ("zero-shot test", &self.test_rooms),
+            ("zero-shot valid", &self.validation_rooms),
+        ] {
+            if set.len() > 1 || (phase == "zero-shot valid" && !set.is_empty()) {
+                rows.push(self.zero_shot_rooms(&name, phase, set, &house)?);
+            }
+        }
         if !self.skip_finetune {
             self.finetune(method, &name, &dir, &house, &mut rows)?;
         }
@@ -179,8 +202,17 @@ impl TransferBench {
         pretrain_config: &JobConfig,
     ) -> anyhow::Result<TransferRow> {
         let started = Instant::now();
+        let mut pretrain_rooms = self.rooms.clone();
+        pretrain_rooms.extend(self.pretrain_rooms.iter().cloned());
+        if !self.pretrain_rooms.is_empty() {
+            let states: usize = pretrain_rooms.iter().map(|r| r.scene.len()).sum();
+            eprintln!(
+                "{name}: pretraining over {} rooms ({states} states)",
+                pretrain_rooms.len()
+            );
+        }
         train::pretrain_rooms(
-            &self.rooms,
+            &pretrain_rooms,
             pretrain_config,
             &dir.join("house-pretrain"),
             &mut train::NoProgress,
@@ -238,37 +270,85 @@ impl TransferBench {
 
     /// The new room's goals and held-out goals, evaluated with `checkpoint` in that room.
     fn evaluate_new(&self, checkpoint: &Path) -> anyhow::Result<EvaluationReport> {
-        // Through the new room's branch, in the room its figures are read in.
-        let key = &self.new_room.key;
-        let room = self.read_in.as_ref().unwrap_or(&self.new_room);
+        match &self.read_in {
+            // Through the new room's branch, in the room its figures are read in.
+            Some(room) => {
+                let mut goals = room.goals.clone();
+                goals.extend(&room.held_out_goals);
+                let report = train::evaluate::evaluate_as(
+                    &self.new_room.key,
+                    &room.scene,
+                    &goals,
+                    &room.goals,
+                    checkpoint,
+                    &self.eval_config,
+                    &mut train::NoProgress,
+                )?;
+                Ok(split_by(report, room))
+            }
+            None => self.evaluate_room(&self.new_room, checkpoint),
+        }
+    }
+
+    /// `room`'s goals and held-out goals, evaluated with `checkpoint` through its branch for
+    /// the room (the scene-independent one for a room it never saw).
+    fn evaluate_room(&self, room: &Room, checkpoint: &Path) -> anyhow::Result<EvaluationReport> {
         let mut goals = room.goals.clone();
         goals.extend(&room.held_out_goals);
-        let mut report = match &self.read_in {
-            Some(room) => train::evaluate::evaluate_as(
-                key,
-                &room.scene,
-                &goals,
-                &room.goals,
-                checkpoint,
-                &self.eval_config,
-                &mut train::NoProgress,
-            )?,
-            None => train::evaluate_in(
-                Some(key),
-                &room.scene,
-                &goals,
-                checkpoint,
-                &self.eval_config,
-                &mut train::NoProgress,
-            )?,
-        };
-        // In the room it never saw every goal is unseen; split as the fine-tune will be.
-        for rows in [&mut report.goals, &mut report.random] {
-            for goal in rows.iter_mut() {
-                goal.trained = room.goals.contains(&goal.goal);
-            }
+        let report = train::evaluate_in(
+            Some(&room.key),
+            &room.scene,
+            &goals,
+            checkpoint,
+            &self.eval_config,
+            &mut train::NoProgress,
+        )?;
+        Ok(split_by(report, room))
+    }
+
+    /// The house zero-shot in each room of `set`: the mean over the rooms, and the spread.
+    fn zero_shot_rooms(
+        &self,
+        method: &str,
+        phase: &str,
+        set: &[Room],
+        checkpoint: &Path,
+    ) -> anyhow::Result<TransferRow> {
+        let mut rows = Vec::new();
+        for room in set {
+            let report = self.evaluate_room(room, checkpoint)?;
+            let r = row(method, phase, 0.0, 0, &report);
+            eprintln!(
+                "  {method} {phase}: room {} ({} states) SPL {:.3} / held out {:.3}; random {:.3} / {:.3}",
+                room.key,
+                room.scene.len(),
+                r.trained_spl,
+                r.unseen_spl,
+                r.random_trained_spl,
+                r.random_unseen_spl
+            );
+            rows.push(r);
         }
-        Ok(resummarize(report))
+        let mean = |f: fn(&TransferRow) -> f64| rows.iter().map(f).sum::<f64>() / rows.len() as f64;
+        let spread = |f: fn(&TransferRow) -> f64| {
+            let m = mean(f);
+            (rows.iter().map(|r| (f(r) - m).powi(2)).sum::<f64>() / rows.len() as f64).sqrt()
+        };
+        Ok(TransferRow {
+            method: method.to_string(),
+            phase: phase.to_string(),
+            minutes: 0.0,
+            frames: 0,
+            trained_success: mean(|r| r.trained_success),
+            trained_spl: mean(|r| r.trained_spl),
+            unseen_success: mean(|r| r.unseen_success),
+            unseen_spl: mean(|r| r.unseen_spl),
+            random_trained_spl: mean(|r| r.random_trained_spl),
+            random_unseen_spl: mean(|r| r.random_unseen_spl),
+            rooms: rows.len(),
+            trained_spl_spread: spread(|r| r.trained_spl),
+            unseen_spl_spread: spread(|r| r.unseen_spl),
+        })
     }
 
     /// Trained-goal figures over the K rooms, each through its own branch.
@@ -312,8 +392,21 @@ impl TransferBench {
             unseen_spl: f64::NAN,
             random_trained_spl: mean(&|r| spl(&r.random_trained_mean)),
             random_unseen_spl: f64::NAN,
+            rooms: reports.len(),
+            trained_spl_spread: f64::NAN,
+            unseen_spl_spread: f64::NAN,
         })
     }
+}
+
+/// A report in a room never trained on, its goals split as a fine-tune there would train them.
+fn split_by(mut report: EvaluationReport, room: &Room) -> EvaluationReport {
+    for rows in [&mut report.goals, &mut report.random] {
+        for goal in rows.iter_mut() {
+            goal.trained = room.goals.contains(&goal.goal);
+        }
+    }
+    resummarize(report)
 }
 
 /// The means of a report whose goals were re-marked trained or unseen.
@@ -347,6 +440,9 @@ fn row(method: &str, phase: &str, minutes: f64, frames: u64, r: &EvaluationRepor
         unseen_spl: spl(&r.unseen_mean),
         random_trained_spl: spl(&r.random_trained_mean),
         random_unseen_spl: spl(&r.random_unseen_mean),
+        rooms: 1,
+        trained_spl_spread: 0.0,
+        unseen_spl_spread: 0.0,
     }
 }
 
@@ -509,8 +605,16 @@ pub fn format_row(row: &TransferRow) -> String {
             format!("{v:>5.3}")
         }
     };
+    let spread = if row.rooms > 1 && row.unseen_spl_spread.is_finite() {
+        format!(
+            " | over {} rooms, spread (sd) of SPL {:.3} / held out {:.3}",
+            row.rooms, row.trained_spl_spread, row.unseen_spl_spread
+        )
+    } else {
+        String::new()
+    };
     format!(
-        "{:<8} {:<16} {:>5.1} {:>8} |                    {}  {} |           {}  {} |              {}         {}",
+        "{:<8} {:<16} {:>5.1} {:>8} |                    {}  {} |           {}  {} |              {}         {}{spread}",
         row.method,
         row.phase,
         row.minutes,

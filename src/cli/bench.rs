@@ -30,12 +30,39 @@ pub enum BenchCommand {
 }
 
 /// The rooms are `hausr scene generate --layout random` rooms: seeds `first_room_seed` ..
-/// + K − 1 to train on, the next seed the new room.
+/// + K − 1 to train on, the next `--test-rooms` seeds the test rooms (the first of them the new
+/// room), the next `--validation-rooms` the validation rooms, the next `--pretrain-rooms` the
+/// rooms only the pretraining sees: no room is in two sets.
 #[derive(Args)]
 pub struct TransferBenchArgs {
     /// Rooms to train on (K).
     #[arg(long, default_value_t = 4)]
     pub rooms: usize,
+    /// Rooms never trained on where the house is measured zero-shot (mean and spread); the
+    /// first is the new room the fine-tune and the from-scratch run learn.
+    #[arg(long, default_value_t = 1)]
+    pub test_rooms: usize,
+    /// Rooms never trained on, apart from the test rooms, to choose configurations on.
+    #[arg(long, default_value_t = 0)]
+    pub validation_rooms: usize,
+    /// Generated rooms whose views and moves the state representation is pretrained on besides
+    /// the K rooms' (rendered at 160×120, which the 48 px frames do not resolve further).
+    #[arg(long, default_value_t = 0)]
+    pub pretrain_rooms: usize,
+    /// Random-walk transitions collected for the pretraining (default: the preset's).
+    #[arg(long)]
+    pub pretrain_steps: Option<u64>,
+    /// Frames of the training over the K rooms (default: the preset's budget scaled to
+    /// `--house-minutes`); the minutes still stop it.
+    #[arg(long)]
+    pub house_frames: Option<u64>,
+    /// Frame augmentation as SHIFT,BRIGHTNESS,CONTRAST: the config keys `augment_shift`,
+    /// `augment_brightness` and `augment_contrast` of every training phase.
+    #[arg(long, value_delimiter = ',')]
+    pub augment: Vec<f64>,
+    /// Leave out the fine-tune in the new room.
+    #[arg(long)]
+    pub skip_finetune: bool,
     #[arg(long, default_value_t = 0)]
     pub first_room_seed: u64,
     /// Free cells of each generated room, as MIN..MAX.
@@ -140,9 +167,11 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
 fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
     use crate::bench::transfer::{self, TransferBench};
     let cells = args.cells.clone();
-    let room = |seed: u64| -> anyhow::Result<train::Room> {
+    let rendered = |seed: u64, width: u32, height: u32| -> anyhow::Result<train::Room> {
         let options = render::RenderOptions {
             seed,
+            width,
+            height,
             ..Default::default()
         };
         let scene = std::sync::Arc::new(render::generate_random(cells.clone(), &options)?);
@@ -152,12 +181,43 @@ fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
             ..train::Room::new(format!("random-{seed}"), scene, goals)
         })
     };
-    let rooms = (0..args.rooms as u64)
-        .map(|k| room(args.first_room_seed + k))
+    let room = |seed: u64| rendered(seed, 400, 300);
+    let seeds = |first: usize, count: usize| {
+        let first = args.first_room_seed + first as u64;
+        first..first + count as u64
+    };
+    let rooms = seeds(0, args.rooms)
+        .map(room)
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let new_room = room(args.first_room_seed + args.rooms as u64)?;
-    let config = args.learn.job_config(JobKind::Train, None)?;
-    let pretrain_steps = args.learn.job_config(JobKind::Pretrain, None)?.run.steps;
+    let test_rooms = seeds(args.rooms, args.test_rooms.max(1))
+        .map(room)
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let after_tests = args.rooms + args.test_rooms.max(1);
+    let validation_rooms = seeds(after_tests, args.validation_rooms)
+        .map(room)
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let pretrain_rooms = seeds(after_tests + args.validation_rooms, args.pretrain_rooms)
+        .map(|seed| rendered(seed, 160, 120))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let new_room = test_rooms[0].clone();
+    let mut config = args.learn.job_config(JobKind::Train, None)?;
+    match args.augment[..] {
+        [] => {}
+        [shift, brightness, contrast] => {
+            if shift < 0.0 || shift.fract() != 0.0 {
+                anyhow::bail!("--augment's shift is whole pixels, got {shift}");
+            }
+            config.aids.augment_shift = shift as u32;
+            config.aids.augment_brightness = brightness;
+            config.aids.augment_contrast = contrast;
+            config.validate().map_err(anyhow::Error::msg)?;
+        }
+        _ => anyhow::bail!("--augment takes SHIFT,BRIGHTNESS,CONTRAST (three numbers)"),
+    }
+    let pretrain_steps = match args.pretrain_steps {
+        Some(steps) => steps,
+        None => args.learn.job_config(JobKind::Pretrain, None)?.run.steps,
+    };
     let mut eval_config = config.clone();
     // Evaluation episodes per goal: `--episodes`, else 100.
     eval_config.evaluation.episodes = args.learn.episodes.unwrap_or(100);
@@ -166,7 +226,7 @@ fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
     // A preset's training budget is its ~20 minutes' frames; runs here are sized to theirs.
     let frames_in = |minutes: f64| (config.run.steps as f64 * minutes / 20.0).max(1.0) as u64;
     println!(
-        "preset {}; rooms {} ({} states), new room {} ({} states), {} goals each, {} held out in the new room; {} min over the rooms, marks {:?} min",
+        "preset {}; rooms {} ({} states), new room {} ({} states), {} goals each, {} held out in the new room; {} min over the rooms, marks {:?} min; {} test rooms, {} validation rooms, {} pretrain rooms ({} transitions)",
         config.preset.map_or("none", |p| p.name()),
         rooms.iter().map(|r| r.key.as_str()).collect::<Vec<_>>().join(", "),
         rooms.iter().map(|r| r.scene.len().to_string()).collect::<Vec<_>>().join("+"),
@@ -176,6 +236,10 @@ fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
         new_room.held_out_goals.len(),
         args.house_minutes,
         args.marks,
+        test_rooms.len(),
+        validation_rooms.len(),
+        pretrain_rooms.len(),
+        pretrain_steps,
     );
     let bench = TransferBench {
         // The rooms trained on keep no held-out goals: what is measured there is their goals.
@@ -187,17 +251,22 @@ fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
             })
             .collect(),
         new_room,
+        test_rooms,
+        validation_rooms,
+        pretrain_rooms,
         config: config.clone(),
         eval_config,
         pretrain_steps,
         house_minutes: args.house_minutes,
-        house_frames: frames_in(args.house_minutes),
+        house_frames: args
+            .house_frames
+            .unwrap_or_else(|| frames_in(args.house_minutes)),
         marks: args.marks.clone(),
         room_frames: frames_in(last_mark),
         work_dir: args.work_dir.clone(),
         house_from: args.house_from.clone(),
         skip_scratch: args.skip_scratch,
-        skip_finetune: false,
+        skip_finetune: args.skip_finetune,
         read_in: None,
     };
     let mut rows = Vec::new();

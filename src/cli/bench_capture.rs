@@ -133,6 +133,9 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
     let finetune = TransferBench {
         rooms: house,
         new_room: captured.clone(),
+        test_rooms: Vec::new(),
+        validation_rooms: Vec::new(),
+        pretrain_rooms: Vec::new(),
         config: config.clone(),
         eval_config,
         pretrain_steps,
