@@ -29,10 +29,10 @@ pub enum BenchCommand {
     Capture(super::bench_capture::CaptureBenchArgs),
 }
 
-/// The rooms are `hausr scene generate --layout random` rooms: seeds `first_room_seed` ..
-/// + K − 1 to train on, the next `--test-rooms` seeds the test rooms (the first of them the new
-/// room), the next `--validation-rooms` the validation rooms, the next `--pretrain-rooms` the
-/// rooms only the pretraining sees: no room is in two sets.
+/// The rooms are `hausr scene generate --layout random` rooms: K seeds from `first_room_seed`
+/// to train on, the next `--test-rooms` seeds the test rooms (the first of them the new room),
+/// the next `--validation-rooms` the validation rooms, the next `--pretrain-rooms` the rooms
+/// only the pretraining sees: no room is in two sets.
 #[derive(Args)]
 pub struct TransferBenchArgs {
     /// Rooms to train on (K).

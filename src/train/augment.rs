@@ -72,10 +72,11 @@ impl Augment {
         if self.brightness > 0.0 {
             let b = self.brightness;
             let offset: Vec<f32> = (0..n).map(|_| self.rng.gen_range(-b..=b) as f32).collect();
-            out = out
-                + Tensor::from_slice(&offset)
-                    .to_device(device)
-                    .view([batch, 1, 1, 1]);
+            let offset = Tensor::from_slice(&offset)
+                .to_device(device)
+                .view([batch, 1, 1, 1]);
+            // Not `+=`: `out` may still share the caller's (possibly expanded) frames.
+            out = out.g_add(&offset);
         }
         if self.contrast > 0.0 || self.brightness > 0.0 {
             out = out.clamp(0.0, 1.0);
