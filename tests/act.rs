@@ -991,6 +991,33 @@ async fn bf16_serving_is_close_to_f32_and_says_so_in_metrics() {
 
 // Issue 28: aliases, provenance, episodes and `arrived`.
 
+/// Many robots' deploy scripts moving aliases at once: every PUT is answered, none with the
+/// database's "locked" (a read-then-write transaction on SQLite that lost the race).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_alias_puts_all_succeed() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let puts = (0..48).map(|i| {
+        server
+            .request(reqwest::Method::PUT, &format!("/aliases/robot-{}", i % 6))
+            .json(&json!({ "checkpoint": p.checkpoint }))
+            .send()
+    });
+    let answers = futures::future::join_all(puts).await;
+    let mut created = 0;
+    for answer in answers {
+        let answer = answer.unwrap();
+        let status = answer.status();
+        let body = answer.text().await.unwrap();
+        assert!(status.is_success(), "{status}: {body}");
+        created += usize::from(status == StatusCode::CREATED);
+    }
+    assert_eq!(created, 6, "each alias is created once, then moved");
+    let listed: Value = server.get("/aliases").await.json().await.unwrap();
+    assert_eq!(listed["aliases"].as_array().unwrap().len(), 6);
+    server.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn aliases_pin_a_checkpoint_wherever_an_id_goes() {
     let server = TestServer::start().await;

@@ -52,6 +52,24 @@ pub fn check_alias_name(name: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// Points an existing alias at `checkpoint`; the rows it changed (0: no such alias).
+async fn move_alias(
+    tx: &mut sqlx::AnyConnection,
+    name: &str,
+    checkpoint: Id,
+    at: &str,
+) -> Result<u64, sqlx::Error> {
+    Ok(
+        sqlx::query("UPDATE aliases SET checkpoint_id = $1, updated_at = $2 WHERE name = $3")
+            .bind(checkpoint)
+            .bind(at)
+            .bind(name)
+            .execute(tx)
+            .await?
+            .rows_affected(),
+    )
+}
+
 impl Store {
     /// Points `name` at `checkpoint` (creating the alias or moving it); `true` when created.
     pub async fn put_alias(
@@ -59,7 +77,7 @@ impl Store {
         name: &str,
         checkpoint: Id,
     ) -> Result<(AliasRecord, bool), StoreError> {
-        let mut tx = self.pool().begin().await?;
+        let mut tx = self.begin_write().await?;
         let exists: Option<String> = sqlx::query_scalar("SELECT id FROM checkpoints WHERE id = $1")
             .bind(checkpoint)
             .fetch_optional(&mut *tx)
@@ -68,22 +86,21 @@ impl Store {
             return Err(StoreError::not_found("checkpoint", checkpoint));
         }
         let at = now();
-        let created =
-            sqlx::query("UPDATE aliases SET checkpoint_id = $1, updated_at = $2 WHERE name = $3")
+        let mut created = false;
+        if move_alias(&mut tx, name, checkpoint, &at).await? == 0 {
+            created = sqlx::query("INSERT INTO aliases (name, checkpoint_id, created_at, updated_at) VALUES ($1, $2, $3, $3) ON CONFLICT (name) DO NOTHING")
+                .bind(name)
                 .bind(checkpoint)
                 .bind(&at)
-                .bind(name)
                 .execute(&mut *tx)
                 .await?
                 .rows_affected()
-                == 0;
-        if created {
-            sqlx::query("INSERT INTO aliases (name, checkpoint_id, created_at, updated_at) VALUES ($1, $2, $3, $3)")
-                .bind(name)
-                .bind(checkpoint)
-                .bind(&at)
-                .execute(&mut *tx)
-                .await?;
+                == 1;
+            // Another PUT of the same new name created it meanwhile (PostgreSQL runs the two
+            // side by side): this one moves it.
+            if !created {
+                move_alias(&mut tx, name, checkpoint, &at).await?;
+            }
         }
         let record: AliasRecord = sqlx::query_as("SELECT * FROM aliases WHERE name = $1")
             .bind(name)

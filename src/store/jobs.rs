@@ -447,7 +447,7 @@ impl Store {
     ) -> Result<(), StoreError> {
         let metrics = serde_json::to_string(&report.metrics).map_err(StoreError::corrupt)?;
         let recorded_at = now();
-        let mut tx = self.pool().begin().await?;
+        let mut tx = self.begin_write().await?;
         let updated = sqlx::query(
             "UPDATE jobs SET step = $1, total_steps = $2, progress = $3, frames_per_second = $4, metrics = $5,
                              heartbeat_at = $6
@@ -524,7 +524,7 @@ impl Store {
         attempt: u32,
         end: JobEnd,
     ) -> Result<JobRecord, StoreError> {
-        let mut tx = self.pool().begin().await?;
+        let mut tx = self.begin_write().await?;
         let finished_at = now();
         let (status, error, checkpoint, evaluation) = match end {
             JobEnd::Captured { scene, report } => {
@@ -695,7 +695,7 @@ impl Store {
     /// died: the caller holds the data dir's lock, so no other process runs jobs). Returns how
     /// many.
     pub async fn requeue_interrupted_jobs(&self) -> Result<u64, StoreError> {
-        let mut tx = self.pool().begin().await?;
+        let mut tx = self.begin_write().await?;
         let requeued = requeue(&mut tx, Requeue::All).await?;
         tx.commit().await?;
         Ok(requeued.len() as u64)
@@ -712,7 +712,7 @@ impl Store {
         let cutoff =
             chrono::Utc::now() - chrono::Duration::from_std(lease).map_err(StoreError::corrupt)?;
         let cutoff = cutoff.to_rfc3339_opts(chrono::SecondsFormat::Millis, true);
-        let mut tx = self.pool().begin().await?;
+        let mut tx = self.begin_write().await?;
         let requeued = requeue(&mut tx, Requeue::HeartbeatBefore(cutoff)).await?;
         tx.commit().await?;
         Ok(requeued)

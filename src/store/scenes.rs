@@ -182,7 +182,7 @@ impl Store {
     /// Deletes a scene with its goals, unless a queued or running job uses it (`Conflict`).
     /// Finished jobs and checkpoints keep their rows with the scene unset.
     pub async fn delete_scene(&self, id: Id) -> Result<(), StoreError> {
-        let mut tx = self.pool().begin().await?;
+        let mut tx = self.begin_write().await?;
         let goal_images: Vec<(Id,)> =
             sqlx::query_as("SELECT id FROM goals WHERE scene_id = $1 AND has_image = 1")
                 .bind(id)
