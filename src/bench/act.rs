@@ -764,12 +764,9 @@ async fn served_precision_agreement(
         return Ok(None);
     }
     let (dir, scene, device) = (dir.to_path_buf(), scene.clone(), config.device.resolve()?);
-    let resolution = config.resolution;
     Ok(Some(
-        tokio::task::spawn_blocking(move || {
-            precision_agreement(&dir, served, device, &scene, resolution)
-        })
-        .await??,
+        tokio::task::spawn_blocking(move || precision_agreement(&dir, served, device, &scene))
+            .await??,
     ))
 }
 
@@ -903,25 +900,8 @@ fn precision_agreement(
     precision: Precision,
     device: tch::Device,
     scene: &Scene,
-    resolution: u32,
 ) -> anyhow::Result<Agreement> {
-    let checkpoint = Checkpoint::open(dir)?;
-    let views: Vec<Vec<u8>> = (0..scene.len())
-        .map(|s| preprocess_view(scene.view(s), resolution))
-        .collect();
-    let exact = policies(
-        &checkpoint.load_model(device, Precision::F32.kind())?,
-        Precision::F32,
-        &views,
-        &views,
-    )?;
-    let served = policies(
-        &checkpoint.load_model(device, precision.kind())?,
-        precision,
-        &views,
-        &views,
-    )?;
-    Ok(agreement(&exact, &served))
+    Ok(crate::bench::precision::run(dir, scene, precision, device)?.all_goals)
 }
 
 /// π for every state (`frames[s..s+4]`, wrapping, as the four frames) and every goal (the

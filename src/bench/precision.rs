@@ -116,16 +116,17 @@ mod tests {
     use crate::scene::render::{self, RenderOptions};
     use crate::train::checkpoint;
 
+    fn tiny_scene() -> Scene {
+        let options = RenderOptions {
+            width: 64,
+            height: 48,
+            ..RenderOptions::default()
+        };
+        render::generate("tiny", &options).unwrap()
+    }
+
     fn tiny_checkpoint(goals: &[usize]) -> (tempfile::TempDir, Scene) {
-        let scene = render::generate(
-            "tiny",
-            &RenderOptions {
-                width: 64,
-                height: 48,
-                ..RenderOptions::default()
-            },
-        )
-        .unwrap();
+        let scene = tiny_scene();
         let dir = tempfile::tempdir().unwrap();
         let config = Preset::Quick.config(JobKind::Train);
         checkpoint::write_fresh(dir.path(), JobKind::Train, &config, &scene, goals, |_| {
@@ -159,15 +160,7 @@ mod tests {
     #[test]
     fn goals_outside_the_scene_are_refused() {
         let (dir, _) = tiny_checkpoint(&[1]);
-        let other = render::generate(
-            "tiny",
-            &RenderOptions {
-                width: 64,
-                height: 48,
-                ..RenderOptions::default()
-            },
-        )
-        .unwrap();
+        let other = tiny_scene();
         let mut meta_path = dir.path().to_path_buf();
         meta_path.push("meta.json");
         let text = std::fs::read_to_string(&meta_path).unwrap();

@@ -167,8 +167,11 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     }
 }
 
-fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
-    use crate::bench::transfer::{self, TransferBench};
+/// `bench transfer`'s rooms, rendered from consecutive seeds so that no room is in two sets:
+/// the K trained rooms, the test rooms (at least one: the first is the new room), the
+/// validation rooms and the pretrain-only rooms.
+fn transfer_rooms(args: &TransferBenchArgs) -> anyhow::Result<[Vec<train::Room>; 4]> {
+    use crate::bench::transfer;
     let cells = args.cells.clone();
     let rendered = |seed: u64, width: u32, height: u32| -> anyhow::Result<train::Room> {
         let options = render::RenderOptions {
@@ -202,9 +205,12 @@ fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
     let pretrain_rooms = seeds(after_tests + args.validation_rooms, args.pretrain_rooms)
         .map(|seed| rendered(seed, 160, 120))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let new_room = test_rooms[0].clone();
-    let mut config = args.learn.job_config(JobKind::Train, None)?;
-    match args.augment[..] {
+    Ok([rooms, test_rooms, validation_rooms, pretrain_rooms])
+}
+
+/// `--augment SHIFT,BRIGHTNESS,CONTRAST` into the config's augmentation keys, checked.
+fn with_augmentation(config: &mut JobConfig, augment: &[f64]) -> anyhow::Result<()> {
+    match augment[..] {
         [] => {}
         [shift, brightness, contrast] => {
             if shift < 0.0 || shift.fract() != 0.0 {
@@ -217,6 +223,15 @@ fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
         }
         _ => anyhow::bail!("--augment takes SHIFT,BRIGHTNESS,CONTRAST (three numbers)"),
     }
+    Ok(())
+}
+
+fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
+    use crate::bench::transfer::{self, TransferBench};
+    let [rooms, test_rooms, validation_rooms, pretrain_rooms] = transfer_rooms(&args)?;
+    let new_room = test_rooms[0].clone();
+    let mut config = args.learn.job_config(JobKind::Train, None)?;
+    with_augmentation(&mut config, &args.augment)?;
     let pretrain_steps = match args.pretrain_steps {
         Some(steps) => steps,
         None => args.learn.job_config(JobKind::Pretrain, None)?.run.steps,
