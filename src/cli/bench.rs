@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use anyhow::Context;
 use clap::{Args, Subcommand};
 
 use crate::bench::learn::{self, LearnBench};
@@ -34,7 +35,8 @@ pub enum BenchCommand {
 /// The rooms are `hausr scene generate --layout random` rooms: K seeds from `first_room_seed`
 /// to train on, the next `--test-rooms` seeds the test rooms (the first of them the new room),
 /// the next `--validation-rooms` the validation rooms, the next `--pretrain-rooms` the rooms
-/// only the pretraining sees: no room is in two sets.
+/// only the pretraining sees: no room is in two sets. `--test-room-seed` pins the test and
+/// validation rooms, so that runs with different K are measured on the same rooms.
 #[derive(Args)]
 pub struct TransferBenchArgs {
     /// Rooms to train on (K).
@@ -67,6 +69,14 @@ pub struct TransferBenchArgs {
     pub skip_finetune: bool,
     #[arg(long, default_value_t = 0)]
     pub first_room_seed: u64,
+    /// Seed of the first test room, the validation rooms following (default: just after the K
+    /// rooms). The K rooms and the pretrain rooms then skip these seeds.
+    #[arg(long)]
+    pub test_room_seed: Option<u64>,
+    /// The new room (zero-shot, fine-tune, from scratch) from a scene file (HDF5, .zip or
+    /// .tar.gz: a Zhu et al. dump, a captured room) instead of the first test room.
+    #[arg(long)]
+    pub new_room: Option<PathBuf>,
     /// Free cells of each generated room, as MIN..MAX.
     #[arg(long, default_value = "30..60", value_parser = render::rooms::parse_free_cells)]
     pub cells: std::ops::RangeInclusive<usize>,
@@ -167,12 +177,47 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     }
 }
 
-/// `bench transfer`'s rooms, rendered from consecutive seeds so that no room is in two sets:
-/// the K trained rooms, the test rooms (at least one: the first is the new room), the
-/// validation rooms and the pretrain-only rooms.
-fn transfer_rooms(args: &TransferBenchArgs) -> anyhow::Result<[Vec<train::Room>; 4]> {
+/// The seeds of `bench transfer`'s rooms: the K trained rooms, the test rooms (at least one),
+/// the validation rooms and the pretrain-only rooms, no seed in two sets. The test and
+/// validation rooms are consecutive from `test_seed` (default: just after the K rooms); the K
+/// rooms count up from `first` around them, the pretrain rooms after every other seed.
+fn transfer_seeds(args: &TransferBenchArgs) -> [Vec<u64>; 4] {
+    let first = args.first_room_seed;
+    let test_seed = args.test_room_seed.unwrap_or(first + args.rooms as u64);
+    let tests = args.test_rooms.max(1) as u64;
+    let held = test_seed..test_seed + tests + args.validation_rooms as u64;
+    let trained: Vec<u64> = (first..)
+        .filter(|seed| !held.contains(seed))
+        .take(args.rooms)
+        .collect();
+    let after = trained
+        .iter()
+        .copied()
+        .chain(held.clone())
+        .max()
+        .map_or(first, |s| s + 1);
+    [
+        trained,
+        (held.start..held.start + tests).collect(),
+        (held.start + tests..held.end).collect(),
+        (after..after + args.pretrain_rooms as u64).collect(),
+    ]
+}
+
+/// `bench transfer`'s rooms (`transfer_seeds`), and the new room: the first test room, or the
+/// scene of `--new-room`.
+fn transfer_rooms(
+    args: &TransferBenchArgs,
+) -> anyhow::Result<([Vec<train::Room>; 4], train::Room)> {
     use crate::bench::transfer;
     let cells = args.cells.clone();
+    let with_goals = |key: String, scene: Arc<Scene>| {
+        let (goals, held_out) = transfer::room_goals(&scene, args.goals_per_room, args.held_out);
+        train::Room {
+            held_out_goals: held_out,
+            ..train::Room::new(key, scene, goals)
+        }
+    };
     let rendered = |seed: u64, width: u32, height: u32| -> anyhow::Result<train::Room> {
         let options = render::RenderOptions {
             seed,
@@ -180,32 +225,31 @@ fn transfer_rooms(args: &TransferBenchArgs) -> anyhow::Result<[Vec<train::Room>;
             height,
             ..Default::default()
         };
-        let scene = std::sync::Arc::new(render::generate_random(cells.clone(), &options)?);
-        let (goals, held_out) = transfer::room_goals(&scene, args.goals_per_room, args.held_out);
-        Ok(train::Room {
-            held_out_goals: held_out,
-            ..train::Room::new(format!("random-{seed}"), scene, goals)
-        })
+        let scene = Arc::new(render::generate_random(cells.clone(), &options)?);
+        Ok(with_goals(format!("random-{seed}"), scene))
     };
-    let room = |seed: u64| rendered(seed, 400, 300);
-    let seeds = |first: usize, count: usize| {
-        let first = args.first_room_seed + first as u64;
-        first..first + count as u64
+    let [trained, tests, validation, pretrain] = transfer_seeds(args);
+    let rooms = |seeds: Vec<u64>, width: u32, height: u32| {
+        seeds
+            .into_iter()
+            .map(|seed| rendered(seed, width, height))
+            .collect::<anyhow::Result<Vec<_>>>()
     };
-    let rooms = seeds(0, args.rooms)
-        .map(room)
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let test_rooms = seeds(args.rooms, args.test_rooms.max(1))
-        .map(room)
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let after_tests = args.rooms + args.test_rooms.max(1);
-    let validation_rooms = seeds(after_tests, args.validation_rooms)
-        .map(room)
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let pretrain_rooms = seeds(after_tests + args.validation_rooms, args.pretrain_rooms)
-        .map(|seed| rendered(seed, 160, 120))
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    Ok([rooms, test_rooms, validation_rooms, pretrain_rooms])
+    let sets = [
+        rooms(trained, 400, 300)?,
+        rooms(tests, 400, 300)?,
+        rooms(validation, 400, 300)?,
+        rooms(pretrain, 160, 120)?,
+    ];
+    let new_room = match &args.new_room {
+        Some(path) => {
+            let scene =
+                Scene::load(path).with_context(|| format!("--new-room {}", path.display()))?;
+            with_goals(scene.name().to_string(), Arc::new(scene))
+        }
+        None => sets[1][0].clone(),
+    };
+    Ok((sets, new_room))
 }
 
 /// `--augment SHIFT,BRIGHTNESS,CONTRAST` into the config's augmentation keys, checked.
@@ -228,8 +272,10 @@ fn with_augmentation(config: &mut JobConfig, augment: &[f64]) -> anyhow::Result<
 
 fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
     use crate::bench::transfer::{self, TransferBench};
-    let [rooms, test_rooms, validation_rooms, pretrain_rooms] = transfer_rooms(&args)?;
-    let new_room = test_rooms[0].clone();
+    if args.learn.scene.is_some() || args.learn.layout.is_some() {
+        anyhow::bail!("bench transfer renders its rooms; give a scene file as --new-room FILE");
+    }
+    let ([rooms, test_rooms, validation_rooms, pretrain_rooms], new_room) = transfer_rooms(&args)?;
     let mut config = args.learn.job_config(JobKind::Train, None)?;
     with_augmentation(&mut config, &args.augment)?;
     let pretrain_steps = match args.pretrain_steps {
@@ -614,4 +660,49 @@ fn run_act(args: ActBenchArgs) -> anyhow::Result<()> {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        transfer: TransferBenchArgs,
+    }
+
+    fn seeds(flags: &str) -> [Vec<u64>; 4] {
+        let argv = std::iter::once("transfer").chain(flags.split_whitespace());
+        transfer_seeds(&Cli::parse_from(argv).transfer)
+    }
+
+    #[test]
+    fn transfer_rooms_follow_one_another_by_default() {
+        let [trained, tests, validation, pretrain] =
+            seeds("--rooms 4 --test-rooms 8 --validation-rooms 2 --pretrain-rooms 3");
+        assert_eq!(trained, vec![0, 1, 2, 3]);
+        assert_eq!(tests, (4..12).collect::<Vec<_>>());
+        assert_eq!(validation, vec![12, 13]);
+        assert_eq!(pretrain, vec![14, 15, 16]);
+    }
+
+    #[test]
+    fn a_pinned_test_seed_keeps_the_test_rooms_whatever_k_and_no_seed_is_in_two_sets() {
+        let four = seeds("--rooms 4 --test-rooms 8 --validation-rooms 2 --test-room-seed 4");
+        let [trained, tests, validation, pretrain] = seeds(
+            "--rooms 16 --test-rooms 8 --validation-rooms 2 --test-room-seed 4 --pretrain-rooms 2",
+        );
+        assert_eq!((&tests, &validation), (&four[1], &four[2]));
+        let expected: Vec<u64> = (0..4).chain(14..26).collect();
+        assert_eq!(trained, expected);
+        assert_eq!(pretrain, vec![26, 27]);
+        let mut all: Vec<u64> = [trained, tests, validation, pretrain].concat();
+        let count = all.len();
+        all.sort();
+        all.dedup();
+        assert_eq!(all.len(), count);
+    }
 }

@@ -269,19 +269,37 @@ fn fill(dst: &mut [i64], stack: &[u32; STACK]) {
     }
 }
 
-/// Smallest and mean distance between the unit φ of every state (a still stack of its own
-/// frame): a φ that tells states apart has a minimum well above zero.
+/// States whose φ the separation compares at most: their distance matrix is 64 MB, where a
+/// pretrain over hundreds of rooms' states would need tens of gigabytes.
+const SEPARATION_STATES: i64 = 4096;
+
+/// Smallest and mean distance between the unit φ of the states (a still stack of each one's
+/// frame): a φ that tells states apart has a minimum well above zero. Over more than
+/// `SEPARATION_STATES` states, over that many spread evenly through them (the minimum is then
+/// the sample's).
 fn phi_separation(model: &HausrModel, bank: &FrameBank) -> (f64, f64) {
+    phi_separation_over(model, bank, SEPARATION_STATES)
+}
+
+fn phi_separation_over(model: &HausrModel, bank: &FrameBank, most: i64) -> (f64, f64) {
     let states = bank.len();
-    let stacks = Tensor::arange(states, (Kind::Int64, tch::Device::Cpu))
-        .unsqueeze(-1)
-        .repeat([1, STACK as i64]);
-    let phi = model.repr.phi(&bank.states(&stacks));
+    let count = states.min(most);
+    let sample = Tensor::from_slice(&(0..count).map(|k| k * states / count).collect::<Vec<_>>());
+    let phi = Tensor::cat(
+        &sample
+            .split(512, 0)
+            .iter()
+            .map(|chunk| {
+                let stacks = chunk.unsqueeze(-1).repeat([1, STACK as i64]);
+                model.repr.phi(&bank.states(&stacks))
+            })
+            .collect::<Vec<_>>(),
+        0,
+    );
     let distances = Tensor::cdist(&phi, &phi, 2.0, None::<i64>);
-    let off_diagonal = &distances + Tensor::eye(states, (Kind::Float, phi.device())) * 1e9;
+    let off_diagonal = &distances + Tensor::eye(count, (Kind::Float, phi.device())) * 1e9;
     let min = off_diagonal.min().double_value(&[]);
-    let mean =
-        distances.sum(Kind::Float).double_value(&[]) / ((states * (states - 1)).max(1) as f64);
+    let mean = distances.sum(Kind::Float).double_value(&[]) / ((count * (count - 1)).max(1) as f64);
     (min, mean)
 }
 
@@ -319,4 +337,34 @@ fn save_reconstructions(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::{JobKind, Preset};
+    use crate::env::SceneFrames;
+    use crate::scene::render::{self, RenderOptions};
+
+    #[test]
+    fn phi_separation_over_a_sample_is_that_of_the_sampled_states() {
+        let options = RenderOptions {
+            width: 64,
+            height: 48,
+            ..RenderOptions::default()
+        };
+        let scene = render::generate("tiny", &options).unwrap();
+        let config = Preset::Quick.config(JobKind::Pretrain);
+        let model = HausrModel::new(&config.net, config.run.resolution, tch::Device::Cpu);
+        let frames = SceneFrames::new(&scene, config.run.resolution);
+        let bank = FrameBank::new(&frames, tch::Device::Cpu);
+        let n = bank.len();
+        let (min, mean) = tch::no_grad(|| phi_separation_over(&model, &bank, n));
+        let (sample_min, sample_mean) = tch::no_grad(|| phi_separation_over(&model, &bank, n / 2));
+        assert!(min > 0.0 && mean > min, "{min} {mean}");
+        // A sample's closest pair is a pair of the whole, so never closer than the whole's.
+        assert!(sample_min >= min, "{sample_min} < {min}");
+        assert!(sample_mean > 0.0 && sample_mean.is_finite());
+        assert_ne!((sample_min, sample_mean), (min, mean));
+    }
 }
