@@ -48,7 +48,7 @@ pub struct TransferBench {
     /// The new room: its goals to fine-tune on and its held-out goals.
     pub new_room: Room,
     /// Rooms never trained on where the house is measured zero-shot, the new room first
-    /// (empty: the new room alone).
+    /// unless it came from a file (empty: the new room alone).
     pub test_rooms: Vec<Room>,
     /// Rooms never trained on where configurations are compared, apart from the test rooms.
     pub validation_rooms: Vec<Room>,
