@@ -33,7 +33,8 @@ pub enum BenchCommand {
 }
 
 /// The rooms are `hausr scene generate --layout random` rooms: K seeds from `first_room_seed`
-/// to train on, the next `--test-rooms` seeds the test rooms (the first of them the new room),
+/// to train on, the next `--test-rooms` seeds the test rooms (the first of them the new room,
+/// unless `--new-room` gives one),
 /// the next `--validation-rooms` the validation rooms, the next `--pretrain-rooms` the rooms
 /// only the pretraining sees: no room is in two sets. `--test-room-seed` pins the test and
 /// validation rooms, so that runs with different K are measured on the same rooms.
