@@ -2,15 +2,17 @@
 //! two), with PPO's clipped passes, and a fine-tune into a new room that rehearses and distils,
 //! end in weights and optimizer state whose hashes were recorded before the trainer was
 //! restructured. A change that reorders a float operation or a random draw changes them.
-//! Recorded on x86-64 with libtorch 2.13.0; another CPU or libtorch may round differently,
-//! so `HAUSR_GOLDEN=print` prints the hashes instead of checking them.
 //!
-//! In a test binary of its own: libtorch's generator is process-wide.
+//! libtorch picks its kernels by the CPU it finds, and an AVX-512 kernel rounds differently
+//! from an AVX2 one, so the test pins every dispatcher to AVX2 before libtorch's first call
+//! ([`pin_kernels`]). `HAUSR_GOLDEN=print` prints the hashes for recording, and fails.
+//!
+//! In a test binary of its own: libtorch's generator and its kernel choice are process-wide.
 
 mod common;
 
 use std::path::Path;
-use std::sync::Arc;
+use std::sync::{Arc, Once};
 
 use sha2::{Digest, Sha256};
 use tch::{Kind, Tensor};
@@ -18,6 +20,30 @@ use tch::{Kind, Tensor};
 use hausr::domain::{JobConfig, Method, RoomsConfig, RunConfig, SuccessorConfig, UpdateConfig};
 use hausr::scene::render::{generate, RenderOptions};
 use hausr::train::{self, NoProgress, Room};
+
+/// The instruction set the hashes were recorded with, for each of libtorch's three kernel
+/// dispatchers: oneDNN (convolutions), MKL (matrix products) and ATen's own vectorised
+/// kernels. Each reads its variable once, at its first call, so this runs before any tensor
+/// exists; it overrides whatever the caller's environment says.
+const PINNED_KERNELS: [(&str, &str); 3] = [
+    ("ONEDNN_MAX_CPU_ISA", "AVX2"),
+    ("MKL_ENABLE_INSTRUCTIONS", "AVX2"),
+    ("ATEN_CPU_CAPABILITY", "avx2"),
+];
+
+/// Pins libtorch's kernels to [`PINNED_KERNELS`], once per process, before its first call.
+fn pin_kernels() {
+    static PIN: Once = Once::new();
+    PIN.call_once(|| {
+        assert!(
+            std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
+            "the recorded hashes are AVX2 kernels' and this CPU has no AVX2 and FMA"
+        );
+        for (name, value) in PINNED_KERNELS {
+            std::env::set_var(name, value);
+        }
+    });
+}
 
 /// SHA-256 over a safetensors file's tensors in name order: name, kind, shape and data.
 fn tensors_hash(path: &Path) -> String {
@@ -49,14 +75,20 @@ fn tensors_hash(path: &Path) -> String {
     format!("{:x}", hasher.finalize())
 }
 
+/// Whether this run records (`HAUSR_GOLDEN=print`): it prints every case's hashes, then fails,
+/// so that a recording run never passes for a check.
+fn recording() -> bool {
+    std::env::var("HAUSR_GOLDEN").as_deref() == Ok("print")
+}
+
 /// The checkpoint in `dir`'s weights and optimizer hashes, checked against `expected` (or
-/// printed with `HAUSR_GOLDEN=print`).
+/// printed when [`recording`]).
 fn check(case: &str, dir: &Path, expected: [&str; 2]) {
     let got = [
         tensors_hash(&dir.join("weights.safetensors")),
         tensors_hash(&dir.join("optimizer.safetensors")),
     ];
-    if std::env::var("HAUSR_GOLDEN").as_deref() == Ok("print") {
+    if recording() {
         eprintln!("{case}: [\"{}\", \"{}\"]", got[0], got[1]);
         return;
     }
@@ -187,6 +219,7 @@ fn finetune_rehearsal(dir: &Path) -> std::path::PathBuf {
 /// One test, so that no other training thread draws from libtorch's generator meanwhile.
 #[test]
 fn seeded_runs_end_in_the_recorded_weights_and_optimizer_state() {
+    pin_kernels();
     let dir = tempfile::tempdir().unwrap();
     let one = dir.path().join("one");
     default_aids(&one, 1);
@@ -199,6 +232,10 @@ fn seeded_runs_end_in_the_recorded_weights_and_optimizer_state() {
     check("PPO baseline", &ppo, PPO_BASELINE);
     let finetune = finetune_rehearsal(dir.path());
     check("fine-tune with rehearsal", &finetune, FINETUNE);
+    assert!(
+        !recording(),
+        "HAUSR_GOLDEN=print: the hashes above were printed, not checked"
+    );
 }
 
 const ONE_CORE: [&str; 2] = [
