@@ -77,7 +77,7 @@ paths:
         - { name: height, in: query, required: false, description: "Capture only: height of the scene's views, pixels (default 300).", schema: { type: integer, minimum: 1, maximum: 4096 } }
         - { name: max_offset, in: query, required: false, description: "Capture only: largest distance of a chosen frame from its cell's centre, in cells (default 0.3).", schema: { type: number, exclusiveMinimum: 0, maximum: 0.5 } }
         - { name: max_heading_error, in: query, required: false, description: "Capture only: largest heading error of a chosen frame, degrees (default 15).", schema: { type: number, exclusiveMinimum: 0, maximum: 45 } }
-        - { name: connect, in: query, required: false, description: "Capture only: which moves between covered cells become transitions: `evidence` (walked, and those the capture shows nothing in; the default) or `walked`.", schema: { type: string, enum: [evidence, walked] } }
+        - { name: connect, in: query, required: false, description: "Capture only: which moves between covered cells become transitions: `free` (walked, and those whose space depth or points show free; the default), `evidence` (as `free`, and also those the capture shows nothing in, wall or no wall) or `walked`.", schema: { type: string, enum: [free, evidence, walked] } }
         - { name: capture_fov, in: query, required: false, description: "Capture only: horizontal field of view of an odometry log's camera, degrees (when it has no camera.json).", schema: { type: number, minimum: 10, maximum: 170 } }
       requestBody:
         required: true
@@ -1014,7 +1014,7 @@ components:
         height: { type: integer }
         max_offset: { type: number }
         max_heading_error: { type: number }
-        connect: { type: string, enum: [evidence, walked] }
+        connect: { type: string, enum: [free, evidence, walked] }
         capture_fov: { type: [number, 'null'] }
     SceneList:
       type: object

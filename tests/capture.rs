@@ -34,10 +34,22 @@ fn formats(layout: &str, colmap_binary: bool) -> WalkFormats {
 /// A walk of `plan` in one layout, its files relative to that layout's folder, and the COLMAP
 /// scale a user would pass.
 fn walked(plan: &Plan, seed: u64, layout: &str, colmap_binary: bool) -> (Files, f64) {
+    let (files, summary) = walk_turning(plan, seed, layout, colmap_binary, 10.0);
+    (files, summary.colmap.meters_per_unit)
+}
+
+/// A walk whose turns in place take a frame every `yaw_step` degrees, and its truth.
+fn walk_turning(
+    plan: &Plan,
+    seed: u64,
+    layout: &str,
+    colmap_binary: bool,
+    yaw_step: f64,
+) -> (Files, walk::WalkSummary) {
     let walk_options = WalkOptions {
         render: options(seed),
         seed,
-        ..WalkOptions::default()
+        yaw_step_degrees: yaw_step,
     };
     let (files, summary) =
         walk::render("test", plan, &walk_options, formats(layout, colmap_binary)).unwrap();
@@ -46,7 +58,7 @@ fn walked(plan: &Plan, seed: u64, layout: &str, colmap_binary: bool) -> (Files, 
         .into_iter()
         .filter_map(|(n, b)| n.strip_prefix(&prefix).map(|n| (n.to_string(), b)))
         .collect();
-    (files, summary.colmap.meters_per_unit)
+    (files, summary)
 }
 
 fn build(files: &Files, options: BuildOptions) -> capture::Built {
@@ -94,28 +106,61 @@ fn a_nerfstudio_walk_builds_the_exact_grid_in_its_own_frame() {
     assert!(!built.report.unused.is_empty());
 }
 
+/// Six photos a turn, 60° apart with a hand's jitter, leave most headings to no single frame:
+/// their views are composed from the turn's frames that cover them together.
+#[test]
+fn six_photos_a_turn_yield_every_heading_of_the_cells_they_visit() {
+    let plan = Plan::builtin("kitchen").unwrap();
+    let exact = render::render_scene(&plan, "kitchen", &options(11)).unwrap();
+    let (files, summary) = walk_turning(&plan, 11, "nerfstudio", false, 60.0);
+    let built = build(&files, small(None));
+    let visited_states = summary.visited.len() * 4;
+    assert!(
+        built.scene.len() * 100 >= visited_states * 95,
+        "{} of {visited_states} states\n{}",
+        built.scene.len(),
+        built.report
+    );
+    let report = &built.report;
+    assert!(report.composed_views * 4 >= built.scene.len(), "{report}");
+    assert!(report.composed_from > report.composed_views, "{report}");
+    let composed = report.chosen.iter().filter(|c| c.composed_of.len() > 1);
+    assert_eq!(composed.count(), report.composed_views);
+    assert_eq!(report.fov, 90.0, "{report}");
+    let c = assert_like_exact(&built, &exact);
+    assert_eq!((c.quarter_turns, c.shift), (0, [0, 0]), "{c}");
+}
+
 #[test]
 fn an_odometry_walk_builds_the_exact_grid() {
     let plan = Plan::builtin("bathroom").unwrap();
     let exact = render::render_scene(&plan, "bathroom", &options(3)).unwrap();
     let (files, _) = walked(&plan, 3, "odometry", false);
+    // No depth: edges the walk never crossed rest on no evidence, and by default the scene
+    // links only what was walked: fewer moves than the room has, none it lacks.
     let built = build(&files, small(None));
-    let c = assert_like_exact(&built, &exact);
-    assert_eq!((c.quarter_turns, c.shift), (0, [0, 0]), "{c}");
-    // No depth: edges the walk never crossed rest on no evidence.
-    assert_eq!(built.report.edges.seen_clear, 0);
-    assert!(built.report.edges.no_evidence > 0);
-    // Walked edges only: a scene with fewer moves, none of them wrong.
-    let walked_only = build(
+    let edges = &built.report.edges;
+    assert_eq!(edges.seen_clear, 0);
+    assert!(edges.no_evidence > 0);
+    assert_eq!(edges.linked, edges.walked, "{}", built.report);
+    let w = compare::compare(&built.scene, &exact);
+    assert_eq!((w.matched, w.extra_moves), (w.captured_states, 0), "{w}");
+    assert!(w.missing_moves > 0, "{w}");
+    // `connect=evidence` links the edges on no evidence too: in this room, whose neighbouring
+    // free cells have no wall between them, that is the exact grid.
+    let inferred = build(
         &files,
         BuildOptions {
-            connect: capture::Connect::Walked,
+            connect: capture::Connect::Evidence,
             ..small(None)
         },
     );
-    let w = compare::compare(&walked_only.scene, &exact);
-    assert_eq!(w.extra_moves, 0, "{w}");
-    assert!(w.missing_moves > 0, "{w}");
+    assert_eq!(
+        inferred.report.edges.linked,
+        edges.walked + edges.no_evidence
+    );
+    let c = assert_like_exact(&inferred, &exact);
+    assert_eq!((c.quarter_turns, c.shift), (0, [0, 0]), "{c}");
 }
 
 #[test]

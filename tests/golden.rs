@@ -36,7 +36,8 @@ fn pin_kernels() {
     static PIN: Once = Once::new();
     PIN.call_once(|| {
         assert!(
-            std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma"),
+            std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma"),
             "the recorded hashes are AVX2 kernels' and this CPU has no AVX2 and FMA"
         );
         for (name, value) in PINNED_KERNELS {

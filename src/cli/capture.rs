@@ -10,7 +10,9 @@ use crate::scene::capture::{self, BuildOptions, Connect};
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum ConnectArg {
-    /// Walked edges, and the others the capture shows nothing between.
+    /// Walked edges, and those whose space depth or points show free.
+    Free,
+    /// As `free`, and also those the capture shows nothing between, wall or no wall.
     Evidence,
     /// Only the edges the walk crossed.
     Walked,
@@ -62,7 +64,7 @@ pub struct FromCaptureArgs {
     #[arg(long, default_value_t = 15.0)]
     pub max_heading_error: f64,
     /// Which neighbouring cells are linked.
-    #[arg(long, value_enum, default_value = "evidence")]
+    #[arg(long, value_enum, default_value = "free")]
     pub connect: ConnectArg,
     /// Horizontal field of view of an odometry log's camera, degrees, when it has no
     /// `camera.json`.
@@ -100,6 +102,7 @@ impl FromCaptureArgs {
             max_offset: self.max_offset,
             max_heading_error: self.max_heading_error,
             connect: match self.connect {
+                ConnectArg::Free => Connect::Free,
                 ConnectArg::Evidence => Connect::Evidence,
                 ConnectArg::Walked => Connect::Walked,
             },

@@ -1,5 +1,6 @@
-//! From a read capture to a grid scene: up and floor, scale, grid alignment, one warped frame
-//! per (cell, heading), and the links between cells.
+//! From a read capture to a grid scene: up and floor, scale, grid alignment, one view per
+//! (cell, heading) warped from the frame that covers it or composed from the frames of the
+//! turn in place that cover it together, and the links between cells.
 
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 
@@ -21,8 +22,11 @@ use crate::scene::{Pose, Scene, SceneCamera, SceneError, HEADINGS};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Connect {
-    /// Edges the walk crossed, and every other one the capture shows nothing in.
+    /// Edges the walk crossed, and those whose space depth or points show free.
     #[default]
+    Free,
+    /// As `free`, and also every edge the capture shows nothing in, wall or no wall: for a
+    /// capture without depth whose walk left out moves the room has.
     Evidence,
     /// Only edges the walk crossed.
     Walked,
@@ -80,7 +84,7 @@ impl Default for BuildOptions {
             height: 300,
             max_offset: 0.3,
             max_heading_error: 15.0,
-            connect: Connect::Evidence,
+            connect: Connect::Free,
             capture_fov: None,
         }
     }
@@ -207,7 +211,6 @@ pub fn build_from(
     }
     progress(0.05, "finding the floor and the grid");
     let placement = place(source, files, capture, options)?;
-    let view = view_camera_model(capture, options);
     let tilt = options
         .tilt
         .unwrap_or_else(|| floor::median(&placement.pitches));
@@ -217,13 +220,8 @@ pub fn build_from(
         max_offset: options.max_offset,
         max_heading_error: options.max_heading_error,
     };
-    let views = Views {
-        grid: &placement.grid,
-        camera: view,
-        tilt,
-    };
-    let chosen = choose_frames(capture, &placement, &views, &looks, &limits);
-    let cells = complete_cells(&chosen.slots);
+    let choice = choose_field_of_view(capture, options, &placement, tilt, &looks, &limits);
+    let (views, chosen, cells) = (choice.views, choice.chosen, choice.cells);
     if cells.kept.len() < 2 {
         return Err(SceneError::invalid(
             source,
@@ -243,9 +241,10 @@ pub fn build_from(
     progress(0.95, "linking the cells");
     let links = link_cells(&placement, &cells.kept, options.connect);
     let scene = assemble(source, options, &placement, &views, states, images, &links)?;
-    let report = report(
+    let mut report = report(
         capture, options, &placement, &views, &chosen, &cells, &scene, &links,
     );
+    report.notes.extend(choice.note);
     let json = serde_json::to_value(&report)
         .map_err(|e| SceneError::invalid(source, "capture", None, format!("report: {e}")))?;
     progress(1.0, "done");
@@ -434,6 +433,75 @@ fn view_camera_model(capture: &Capture, options: &BuildOptions) -> Camera {
     Camera::with_fov(options.width, options.height, fov)
 }
 
+/// Fields of view tried when none is given, as fractions of the capture's own.
+const FOV_CROPS: [f64; 5] = [1.0, 0.9, 0.8, 0.7, 0.6];
+/// A narrower crop is taken only for more than this share more cells: a cell in twenty is
+/// worth less than the room that narrower views lose.
+const FOV_CROP_GAIN: f64 = 0.05;
+
+/// The views, their frames and the cells they complete, at the field of view chosen.
+struct FieldOfView<'a> {
+    views: Views<'a>,
+    chosen: Chosen,
+    cells: Cells,
+    /// Said when the default was narrowed.
+    note: Option<String>,
+}
+
+/// With `fov` given, its views; otherwise the crop of the capture's field of view
+/// ([`FOV_CROPS`]) that keeps the most cells, the widest of those within [`FOV_CROP_GAIN`] of
+/// the most: frames tilted, rolled or far apart in a turn cover a narrower view whole.
+fn choose_field_of_view<'a>(
+    capture: &Capture,
+    options: &BuildOptions,
+    placement: &'a Placement,
+    tilt: f64,
+    looks: &[Look],
+    limits: &select::Limits,
+) -> FieldOfView<'a> {
+    let widest = view_camera_model(capture, options);
+    let crops: &[f64] = if options.fov.is_some() {
+        &[1.0]
+    } else {
+        &FOV_CROPS
+    };
+    let tried: Vec<FieldOfView> = crops
+        .iter()
+        .map(|&crop| {
+            let fov = widest.horizontal_fov_degrees() * crop;
+            let views = Views {
+                grid: &placement.grid,
+                camera: Camera::with_fov(widest.width, widest.height, fov),
+                tilt,
+            };
+            let chosen = choose_frames(capture, placement, &views, looks, limits);
+            let cells = complete_cells(&chosen.slots);
+            FieldOfView {
+                views,
+                chosen,
+                cells,
+                note: None,
+            }
+        })
+        .collect();
+    let most = tried.iter().map(|t| t.cells.kept.len()).max().unwrap_or(0);
+    let enough = most as f64 / (1.0 + FOV_CROP_GAIN);
+    let mut best = tried
+        .into_iter()
+        .find(|t| t.cells.kept.len() as f64 >= enough)
+        .expect("at least one field of view is tried");
+    let chosen_fov = best.views.camera.horizontal_fov_degrees();
+    if chosen_fov < widest.horizontal_fov_degrees() - 1e-6 {
+        best.note = Some(format!(
+            "field of view narrowed from the capture's {:.0}° to {:.0}°, which keeps the most cells ({}): its frames cover a narrower view whole; give fov to choose",
+            widest.horizontal_fov_degrees(),
+            chosen_fov,
+            best.cells.kept.len()
+        ));
+    }
+    best
+}
+
 /// The views to render: the grid, the pinhole and the tilt.
 struct Views<'a> {
     grid: &'a Grid,
@@ -485,8 +553,9 @@ type Slot = ((i64, i64), usize);
 /// What choosing found.
 struct Chosen {
     placed: Vec<Placed>,
-    /// The frame of each (cell, heading) that has one.
-    slots: BTreeMap<Slot, usize>,
+    /// The frames of each (cell, heading) that has a view: one, or the parts of a composed
+    /// view, the widest first.
+    slots: BTreeMap<Slot, Vec<usize>>,
     /// Why each frame that is not a slot's is unused.
     unused: BTreeMap<usize, String>,
 }
@@ -537,14 +606,135 @@ fn choose_frames(
     let jumps = select::exposure_jumps(looks);
     let mut slots = BTreeMap::new();
     for (slot, choice) in select::choose(&candidates, &placed, looks, &jumps, &labels, limits) {
-        slots.insert(slot, choice.chosen);
+        slots.insert(slot, vec![choice.chosen]);
         unused.extend(choice.passed_over);
     }
+    let turns = turn_frames(&placed, &placement.headings, looks, &jumps, limits);
+    let composed = compose_slots(capture, &turns, &slots, &targets, &placed);
+    for frame in composed.values().flatten() {
+        unused.remove(frame);
+    }
+    slots.extend(composed);
     Chosen {
         placed,
         slots,
         unused,
     }
+}
+
+/// Most frames a composed view is made of.
+const MAX_PARTS: usize = 4;
+/// Least share of the view a frame must add to a composed view.
+const MIN_PART: f64 = 0.05;
+
+/// The frames of each cell's turn in place that a composed view may use: those at the cell
+/// within the offset limit, at any heading, each marked whether it is preferred: not an
+/// exposure jump, nor blurred against the sharpest of the cell's frames within 45° of its
+/// heading (sharpness compares views of the same things only).
+fn turn_frames(
+    placed: &[Placed],
+    headings: &[f64],
+    looks: &[Look],
+    jumps: &[bool],
+    limits: &select::Limits,
+) -> BTreeMap<(i64, i64), Vec<(usize, bool)>> {
+    let mut at_cell: BTreeMap<(i64, i64), Vec<usize>> = BTreeMap::new();
+    for (i, p) in placed.iter().enumerate() {
+        if p.offset <= limits.max_offset {
+            at_cell.entry(p.cell).or_default().push(i);
+        }
+    }
+    let apart = |a: usize, b: usize| ((headings[a] - headings[b] + 540.0) % 360.0 - 180.0).abs();
+    at_cell
+        .into_iter()
+        .map(|(cell, frames)| {
+            let marked = frames
+                .iter()
+                .map(|&f| {
+                    let sharpest = frames
+                        .iter()
+                        .filter(|&&g| apart(f, g) <= 45.0)
+                        .map(|&g| looks[g].sharpness)
+                        .fold(0.0, f64::max);
+                    (
+                        f,
+                        !jumps[f] && looks[f].sharpness >= select::BLUR_SHARE * sharpest,
+                    )
+                })
+                .collect();
+            (cell, marked)
+        })
+        .collect()
+}
+
+/// For each (cell, heading) that no single frame covers: the frames of its turn in place
+/// ([`turn_frames`]) that together cover at least [`select::MIN_COVERAGE`] of the view, each
+/// adding at least [`MIN_PART`], the widest first; of the preferred frames alone where they
+/// suffice.
+fn compose_slots(
+    capture: &Capture,
+    turns: &BTreeMap<(i64, i64), Vec<(usize, bool)>>,
+    slots: &BTreeMap<Slot, Vec<usize>>,
+    targets: &[ViewCamera],
+    placed: &[Placed],
+) -> BTreeMap<Slot, Vec<usize>> {
+    let mut composed = BTreeMap::new();
+    for (&cell, frames) in turns {
+        for (heading, target) in targets.iter().enumerate() {
+            if slots.contains_key(&(cell, heading)) {
+                continue;
+            }
+            let masks: Vec<(usize, bool, [bool; frames::LATTICE])> = frames
+                .iter()
+                .map(|&(f, preferred)| {
+                    let frame = &capture.frames[f];
+                    let mask =
+                        frames::coverage_mask(&frame.camera, &floor::rotation(frame), target);
+                    (f, preferred, mask)
+                })
+                .collect();
+            let preferred: Vec<_> = masks.iter().filter(|m| m.1).map(|m| (m.0, m.2)).collect();
+            let all: Vec<_> = masks.iter().map(|m| (m.0, m.2)).collect();
+            if let Some(parts) = cover(&preferred, placed).or_else(|| cover(&all, placed)) {
+                composed.insert((cell, heading), parts);
+            }
+        }
+    }
+    composed
+}
+
+/// Greedily, the frames whose masks cover [`select::MIN_COVERAGE`] of the lattice together:
+/// each time the one that adds the most (the nearest the cell's centre on a tie).
+fn cover(masks: &[(usize, [bool; frames::LATTICE])], placed: &[Placed]) -> Option<Vec<usize>> {
+    let mut union = [false; frames::LATTICE];
+    let mut parts: Vec<usize> = Vec::new();
+    let share = |n: usize| n as f64 / frames::LATTICE as f64;
+    while parts.len() < MAX_PARTS {
+        let gain = |mask: &[bool; frames::LATTICE]| {
+            mask.iter().zip(&union).filter(|(m, u)| **m && !**u).count()
+        };
+        let (frame, mask) =
+            masks
+                .iter()
+                .filter(|(f, _)| !parts.contains(f))
+                .max_by(|(a, ma), (b, mb)| {
+                    gain(ma)
+                        .cmp(&gain(mb))
+                        .then(placed[*b].offset.total_cmp(&placed[*a].offset))
+                        .then(b.cmp(a))
+                })?;
+        if share(gain(mask)) < MIN_PART {
+            return None;
+        }
+        for (u, m) in union.iter_mut().zip(mask) {
+            *u |= *m;
+        }
+        parts.push(*frame);
+        if share(union.iter().filter(|&&u| u).count()) >= select::MIN_COVERAGE {
+            return Some(parts);
+        }
+    }
+    None
 }
 
 /// Cells with a frame for every heading, and those missing some.
@@ -553,7 +743,7 @@ struct Cells {
     dropped: Vec<DroppedCell>,
 }
 
-fn complete_cells(slots: &BTreeMap<Slot, usize>) -> Cells {
+fn complete_cells(slots: &BTreeMap<Slot, Vec<usize>>) -> Cells {
     let mut seen: BTreeMap<(i64, i64), [bool; 4]> = BTreeMap::new();
     for &(cell, heading) in slots.keys() {
         seen.entry(cell).or_default()[heading] = true;
@@ -595,22 +785,39 @@ fn warp_chosen(
     states: &BTreeMap<Slot, usize>,
     views: &Views,
 ) -> Result<Vec<RgbImage>, SceneError> {
-    let mut order: Vec<(usize, usize, usize)> = states
+    let mut order: Vec<(usize, &[usize], usize)> = states
         .iter()
-        .map(|(&slot, &state)| (state, chosen.slots[&slot], slot.1))
+        .map(|(&slot, &state)| (state, chosen.slots[&slot].as_slice(), slot.1))
         .collect();
     order.sort_unstable();
     order
         .par_iter()
-        .map(|&(_, frame, heading)| {
-            let frame = &capture.frames[frame];
-            let image = frames::decode(source, files, frame)?;
-            Ok(frames::warp(
-                &image,
-                &frame.camera,
-                &floor::rotation(frame),
-                &views.at(heading),
-            ))
+        .map(|&(_, parts, heading)| {
+            let out = views.at(heading);
+            if let [one] = parts {
+                let frame = &capture.frames[*one];
+                let image = frames::decode(source, files, frame)?;
+                return Ok(frames::warp(
+                    &image,
+                    &frame.camera,
+                    &floor::rotation(frame),
+                    &out,
+                ));
+            }
+            let images = parts
+                .iter()
+                .map(|&f| frames::decode(source, files, &capture.frames[f]))
+                .collect::<Result<Vec<_>, _>>()?;
+            let parts: Vec<frames::Part> = parts
+                .iter()
+                .zip(&images)
+                .map(|(&f, image)| frames::Part {
+                    image,
+                    camera: &capture.frames[f].camera,
+                    rotation: floor::rotation(&capture.frames[f]),
+                })
+                .collect();
+            Ok(frames::compose(&parts, &out))
         })
         .collect()
 }
@@ -636,7 +843,8 @@ fn link_cells(placement: &Placement, kept: &[(i64, i64)], connect: Connect) -> V
             let linked = match evidence {
                 Evidence::Walked => true,
                 Evidence::Blocked => false,
-                Evidence::SeenClear | Evidence::NoEvidence => connect == Connect::Evidence,
+                Evidence::SeenClear => connect != Connect::Walked,
+                Evidence::NoEvidence => connect == Connect::Evidence,
             };
             out.push(Link {
                 from: [e.0 .0, e.0 .1],
@@ -738,17 +946,35 @@ fn report(
     let mut chosen_views = Vec::new();
     let states = number_states(&cells.kept);
     let mut errors = (Vec::new(), Vec::new());
-    for (slot, &frame) in &chosen.slots {
-        if kept.contains(&slot.0) {
-            let p = &chosen.placed[frame];
-            errors.0.push(p.offset * options.grid);
-            errors.1.push(p.heading_error);
-            chosen_views.push(ChosenView {
-                state: states[slot],
-                frame: capture.frames[frame].label.clone(),
-                at: placement.at[frame],
-            });
-        } else {
+    let mut used = BTreeSet::new();
+    let mut composed_from = BTreeSet::new();
+    for (slot, parts) in &chosen.slots {
+        if !kept.contains(&slot.0) {
+            continue;
+        }
+        let frame = parts[0];
+        let p = &chosen.placed[frame];
+        errors.0.push(p.offset * options.grid);
+        errors.1.push(p.heading_error);
+        used.extend(parts.iter().copied());
+        if parts.len() > 1 {
+            composed_from.extend(parts.iter().copied());
+        }
+        chosen_views.push(ChosenView {
+            state: states[slot],
+            frame: capture.frames[frame].label.clone(),
+            at: placement.at[frame],
+            composed_of: match parts.len() {
+                1 => Vec::new(),
+                _ => parts
+                    .iter()
+                    .map(|&f| capture.frames[f].label.clone())
+                    .collect(),
+            },
+        });
+    }
+    for (slot, parts) in &chosen.slots {
+        for &frame in parts.iter().filter(|f| !used.contains(f)) {
             unused.insert(
                 frame,
                 format!(
@@ -786,13 +1012,19 @@ fn report(
             Evidence::NoEvidence => edges.no_evidence += 1,
             Evidence::Blocked => edges.blocked += 1,
         }
+        edges.linked += usize::from(link.linked);
     }
     let g = &placement.grid;
     CaptureReport {
         layout: capture.layout.name().into(),
         notes: capture.notes.clone(),
         frames_read: capture.frames.len(),
-        frames_used: chosen_views.len(),
+        frames_used: used.len(),
+        composed_views: chosen_views
+            .iter()
+            .filter(|c| !c.composed_of.is_empty())
+            .count(),
+        composed_from: composed_from.len(),
         unused: unused
             .into_iter()
             .map(|(f, reason)| UnusedFrame {
@@ -832,7 +1064,9 @@ mod tests {
 
     /// A capture of the exact grid of a rendered plan: one frame per state, at its pose, in a
     /// z-up world (x = the scene's x, y = its z).
-    fn exact_capture(plan: &Plan, options: &RenderOptions) -> (Capture, Files) {
+    /// Every view of the plan as a frame at its exact pose; `roll` (degrees) turns each
+    /// recorded camera about its axis (the images stay level: for coverage alone).
+    fn exact_capture(plan: &Plan, options: &RenderOptions, roll: f64) -> (Capture, Files) {
         let renderer = Renderer::new(plan, options).unwrap();
         let camera = Camera::with_fov(
             options.width,
@@ -854,7 +1088,9 @@ mod tests {
                 let level = V3::new(sh, ch, 0.0);
                 let (sp, cp) = 6f64.to_radians().sin_cos();
                 let forward = level * cp - up * sp;
-                let right = level.cross(&up);
+                let (sr, cr) = roll.to_radians().sin_cos();
+                let level_right = level.cross(&up);
+                let right = level_right * cr + forward.cross(&level_right) * sr;
                 let down = forward.cross(&right);
                 let m = Matrix3::from_columns(&[right, down, forward]);
                 frames.push(Frame {
@@ -889,10 +1125,12 @@ mod tests {
             ..RenderOptions::default()
         };
         let exact = crate::scene::render::render_scene(&plan, "tiny", &options).unwrap();
-        let (capture, files) = exact_capture(&plan, &options);
+        let (capture, files) = exact_capture(&plan, &options, 0.0);
+        // No depth and a "walk" in reading order: the room's moves are linked on no evidence.
         let build_options = BuildOptions {
             width: 48,
             height: 36,
+            connect: Connect::Evidence,
             ..BuildOptions::default()
         };
         let built = build_from("exact", &files, &capture, &build_options, &mut |_, _| {}).unwrap();
@@ -916,6 +1154,41 @@ mod tests {
         let camera = scene.camera().unwrap();
         assert!(
             (camera.fov_degrees - 90.0).abs() < 1e-3 && (camera.tilt_degrees - 6.0).abs() < 1e-3
+        );
+    }
+
+    #[test]
+    fn frames_rolled_out_of_the_view_narrow_the_field_of_view_until_it_keeps_the_cells() {
+        let plan = Plan::builtin("tiny").unwrap();
+        let options = RenderOptions {
+            width: 48,
+            height: 36,
+            ..RenderOptions::default()
+        };
+        let (capture, files) = exact_capture(&plan, &options, 30.0);
+        let build = |fov: Option<f64>| {
+            let options = BuildOptions {
+                width: 48,
+                height: 36,
+                fov,
+                connect: Connect::Evidence,
+                ..BuildOptions::default()
+            };
+            build_from("rolled", &files, &capture, &options, &mut |_, _| {})
+        };
+        // At the frames' own 90°, a frame rolled 30° covers under 85 % of a level view.
+        match build(Some(90.0)) {
+            Ok(built) => panic!("built at 90°:\n{}", built.report),
+            Err(e) => assert!(e.to_string().contains("covers 0 cell(s)"), "{e}"),
+        }
+        let built = build(None).unwrap();
+        assert_eq!(built.scene.len(), 40, "{}", built.report);
+        assert!(built.report.fov < 90.0 - 1.0, "{}", built.report);
+        let note = built.report.notes.iter().find(|n| n.contains("narrowed"));
+        assert!(
+            note.is_some_and(|n| n.contains("(10)")),
+            "{:?}",
+            built.report.notes
         );
     }
 }

@@ -1,5 +1,6 @@
 //! A capture's images: decoded (checked against their camera), scored for sharpness and
-//! exposure, and warped to a cell's heading.
+//! exposure, and warped to a cell's heading, alone or composed with the other frames of a
+//! turn in place.
 
 use fast_image_resize as fr;
 use image::{GrayImage, RgbImage};
@@ -131,23 +132,35 @@ fn source_point(
     source.project([d.x, d.y, d.z])
 }
 
-/// Share of the view (sampled on a 16 × 12 lattice) that the frame covers.
-pub fn coverage(source: &Camera, source_rotation: &Matrix3<f64>, out: &ViewCamera) -> f64 {
+/// Points of the lattice (16 × 12 over the view) that coverage is sampled on.
+pub const LATTICE: usize = 16 * 12;
+
+/// Which points of the view's lattice the frame covers, row by row.
+pub fn coverage_mask(
+    source: &Camera,
+    source_rotation: &Matrix3<f64>,
+    out: &ViewCamera,
+) -> [bool; LATTICE] {
     let to_source = source_rotation.transpose() * out.rotation;
     let (w, h) = (f64::from(out.camera.width), f64::from(out.camera.height));
-    let (w_src, h_src) = (f64::from(source.width), f64::from(source.height));
-    let mut inside = 0;
-    for j in 0..12 {
-        for i in 0..16 {
-            let (u, v) = ((i as f64 + 0.5) / 16.0 * w, (j as f64 + 0.5) / 12.0 * h);
-            if let Some([x, y]) = source_point(out, &to_source, source, u, v) {
-                if (0.0..=w_src).contains(&x) && (0.0..=h_src).contains(&y) {
-                    inside += 1;
-                }
-            }
-        }
+    let mut mask = [false; LATTICE];
+    for (k, inside) in mask.iter_mut().enumerate() {
+        let (i, j) = (k % 16, k / 16);
+        let (u, v) = ((i as f64 + 0.5) / 16.0 * w, (j as f64 + 0.5) / 12.0 * h);
+        *inside = source_point(out, &to_source, source, u, v)
+            .is_some_and(|[x, y]| inside_frame(source, x, y));
     }
-    f64::from(inside) / 192.0
+    mask
+}
+
+/// Share of the view (sampled on the lattice) that the frame covers.
+pub fn coverage(source: &Camera, source_rotation: &Matrix3<f64>, out: &ViewCamera) -> f64 {
+    let mask = coverage_mask(source, source_rotation, out);
+    mask.iter().filter(|&&m| m).count() as f64 / LATTICE as f64
+}
+
+fn inside_frame(camera: &Camera, x: f64, y: f64) -> bool {
+    (0.0..=f64::from(camera.width)).contains(&x) && (0.0..=f64::from(camera.height)).contains(&y)
 }
 
 /// Scales an RGB image with `fast_image_resize`.
@@ -178,8 +191,82 @@ pub fn warp(
     rotation: &Matrix3<f64>,
     out: &ViewCamera,
 ) -> RgbImage {
+    let (image, camera) = fitted(image, camera, out);
+    let to_source = rotation.transpose() * out.rotation;
+    let mut view = RgbImage::new(out.camera.width, out.camera.height);
+    for (v, row) in view.rows_mut().enumerate() {
+        for (u, pixel) in row.enumerate() {
+            let Some([x, y]) =
+                source_point(out, &to_source, &camera, u as f64 + 0.5, v as f64 + 0.5)
+            else {
+                continue;
+            };
+            pixel.0 = sample(&image, x, y).map(to_u8);
+        }
+    }
+    view
+}
+
+/// One frame of a composed view.
+pub struct Part<'a> {
+    pub image: &'a RgbImage,
+    pub camera: &'a Camera,
+    pub rotation: Matrix3<f64>,
+}
+
+/// A view composed from frames taken from one point (a turn in place), each turned to the
+/// view by its rotation-only homography, as [`warp`] turns one. Where several frames cover a
+/// pixel they are blended, each weighted by how far inside it the pixel falls, so that the
+/// seams fade; a pixel none covers repeats the nearest edge of the first.
+pub fn compose(parts: &[Part], out: &ViewCamera) -> RgbImage {
+    let prepared: Vec<(std::borrow::Cow<RgbImage>, Camera, Matrix3<f64>)> = parts
+        .iter()
+        .map(|p| {
+            let (image, camera) = fitted(p.image, p.camera, out);
+            (image, camera, p.rotation.transpose() * out.rotation)
+        })
+        .collect();
+    let mut view = RgbImage::new(out.camera.width, out.camera.height);
+    for (v, row) in view.rows_mut().enumerate() {
+        for (u, pixel) in row.enumerate() {
+            let (u, v) = (u as f64 + 0.5, v as f64 + 0.5);
+            let mut sum = [0.0; 3];
+            let mut total = 0.0;
+            let mut fallback = None;
+            for (image, camera, to_source) in &prepared {
+                let Some([x, y]) = source_point(out, to_source, camera, u, v) else {
+                    continue;
+                };
+                let texel = sample(image, x, y);
+                fallback.get_or_insert(texel);
+                if inside_frame(camera, x, y) {
+                    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+                    let weight = x.min(w - x).min(y).min(h - y) + 1e-3;
+                    for c in 0..3 {
+                        sum[c] += weight * texel[c];
+                    }
+                    total += weight;
+                }
+            }
+            if total > 0.0 {
+                pixel.0 = sum.map(|s| to_u8(s / total));
+            } else if let Some(texel) = fallback {
+                pixel.0 = texel.map(to_u8);
+            }
+        }
+    }
+    view
+}
+
+/// The frame at a size that samples the view without aliasing: scaled down first when it is
+/// much finer than the view.
+fn fitted<'a>(
+    image: &'a RgbImage,
+    camera: &Camera,
+    out: &ViewCamera,
+) -> (std::borrow::Cow<'a, RgbImage>, Camera) {
     let scale = (out.camera.fx / camera.fx).min(1.0);
-    let (image, camera) = if scale < 0.7 {
+    if scale < 0.7 {
         let width = ((f64::from(image.width()) * scale).round() as u32).max(1);
         let height = ((f64::from(image.height()) * scale).round() as u32).max(1);
         let s = f64::from(width) / f64::from(image.width());
@@ -189,34 +276,29 @@ pub fn warp(
         )
     } else {
         (std::borrow::Cow::Borrowed(image), *camera)
-    };
-    let to_source = rotation.transpose() * out.rotation;
-    let (w, h) = (out.camera.width, out.camera.height);
-    let mut view = RgbImage::new(w, h);
+    }
+}
+
+/// The bilinear sample of the image at continuous coordinates (pixel centres at +0.5),
+/// clamped to its edge.
+fn sample(image: &RgbImage, x: f64, y: f64) -> [f64; 3] {
     let (sw, sh) = (image.width() as usize, image.height() as usize);
     let raw = image.as_raw();
     let texel = |x: usize, y: usize, c: usize| f64::from(raw[(y * sw + x) * 3 + c]);
-    for (v, row) in view.rows_mut().enumerate() {
-        for (u, pixel) in row.enumerate() {
-            let Some([x, y]) =
-                source_point(out, &to_source, &camera, u as f64 + 0.5, v as f64 + 0.5)
-            else {
-                continue;
-            };
-            // Pixel centres sit at +0.5; clamp to the frame's edge.
-            let x = (x - 0.5).clamp(0.0, (sw - 1) as f64);
-            let y = (y - 0.5).clamp(0.0, (sh - 1) as f64);
-            let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-            let (x1, y1) = ((x0 + 1).min(sw - 1), (y0 + 1).min(sh - 1));
-            let (fx, fy) = (x - x0 as f64, y - y0 as f64);
-            for c in 0..3 {
-                let top = texel(x0, y0, c) * (1.0 - fx) + texel(x1, y0, c) * fx;
-                let bottom = texel(x0, y1, c) * (1.0 - fx) + texel(x1, y1, c) * fx;
-                pixel.0[c] = (top * (1.0 - fy) + bottom * fy).round().clamp(0.0, 255.0) as u8;
-            }
-        }
-    }
-    view
+    let x = (x - 0.5).clamp(0.0, (sw - 1) as f64);
+    let y = (y - 0.5).clamp(0.0, (sh - 1) as f64);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(sw - 1), (y0 + 1).min(sh - 1));
+    let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+    std::array::from_fn(|c| {
+        let top = texel(x0, y0, c) * (1.0 - fx) + texel(x1, y0, c) * fx;
+        let bottom = texel(x0, y1, c) * (1.0 - fx) + texel(x1, y1, c) * fx;
+        top * (1.0 - fy) + bottom * fy
+    })
+}
+
+fn to_u8(value: f64) -> u8 {
+    value.round().clamp(0.0, 255.0) as u8
 }
 
 #[cfg(test)]
@@ -240,6 +322,78 @@ mod tests {
         };
         assert_eq!(warp(&image, &camera, &Matrix3::identity(), &out), image);
         assert_eq!(coverage(&camera, &Matrix3::identity(), &out), 1.0);
+    }
+
+    /// A camera turned `degrees` to the right of +z (OpenCV axes: x right, y down, z forward).
+    fn turned(degrees: f64) -> Matrix3<f64> {
+        let (s, c) = degrees.to_radians().sin_cos();
+        Matrix3::from_columns(&[
+            Vector3::new(c, 0.0, -s),
+            Vector3::new(0.0, 1.0, 0.0),
+            Vector3::new(s, 0.0, c),
+        ])
+    }
+
+    /// What a camera sees from the centre of a room whose walls are a smooth pattern of
+    /// direction alone, as every frame of a turn in place sees it.
+    fn seen(camera: &Camera, rotation: &Matrix3<f64>) -> RgbImage {
+        RgbImage::from_fn(camera.width, camera.height, |u, v| {
+            let ray = Vector3::new(
+                (f64::from(u) + 0.5 - camera.cx) / camera.fx,
+                (f64::from(v) + 0.5 - camera.cy) / camera.fy,
+                1.0,
+            );
+            let d = rotation * ray;
+            let yaw = d.x.atan2(d.z);
+            let pitch = d.y.atan2(d.x.hypot(d.z));
+            let grey = 128.0 + 90.0 * (3.0 * yaw).sin() * (2.0 * pitch).cos();
+            image::Rgb([grey as u8, (255.0 - grey) as u8, 100])
+        })
+    }
+
+    #[test]
+    fn two_frames_of_a_turn_compose_the_view_neither_covers() {
+        let camera = Camera::with_fov(64, 48, 90.0);
+        let out = ViewCamera {
+            camera,
+            rotation: turned(0.0),
+        };
+        let (left, right) = (turned(-30.0), turned(30.0));
+        let (a, b) = (seen(&camera, &left), seen(&camera, &right));
+        for rotation in [&left, &right] {
+            let alone = coverage(&camera, rotation, &out);
+            assert!((0.5..0.85).contains(&alone), "{alone}");
+        }
+        let union = coverage_mask(&camera, &left, &out)
+            .iter()
+            .zip(coverage_mask(&camera, &right, &out))
+            .filter(|(x, y)| **x || *y)
+            .count();
+        // Turned about the vertical, a frame sees less above and below the view's centre line,
+        // so a sliver at the top and bottom stays uncovered.
+        assert!(union as f64 >= 0.95 * LATTICE as f64, "{union}");
+        let parts = [
+            Part {
+                image: &a,
+                camera: &camera,
+                rotation: left,
+            },
+            Part {
+                image: &b,
+                camera: &camera,
+                rotation: right,
+            },
+        ];
+        let composed = compose(&parts, &out);
+        let truth = seen(&camera, &out.rotation);
+        let difference = crate::scene::capture::compare::mean_difference(&composed, &truth);
+        assert!(difference < 3.0, "{difference}");
+        // Either frame alone, edge repeated, is far from it.
+        let alone = crate::scene::capture::compare::mean_difference(
+            &warp(&a, &camera, &left, &out),
+            &truth,
+        );
+        assert!(alone > 4.0 * difference, "{alone} vs {difference}");
     }
 
     #[test]

@@ -14,6 +14,12 @@ pub struct CaptureReport {
     pub notes: Vec<String>,
     pub frames_read: usize,
     pub frames_used: usize,
+    /// Views no single frame covered, composed from the frames of their turn in place that
+    /// cover them together, and how many frames those are.
+    #[serde(default)]
+    pub composed_views: usize,
+    #[serde(default)]
+    pub composed_from: usize,
     /// Every frame not used, with its reason.
     pub unused: Vec<UnusedFrame>,
     /// Unused frames counted by reason kind.
@@ -70,18 +76,25 @@ pub struct EdgeCounts {
     pub walked: usize,
     /// Not walked, seen clear (depth or points): linked unless `connect` is `walked`.
     pub seen_clear: usize,
-    /// Not walked, no evidence either way: linked unless `connect` is `walked`.
+    /// Not walked, no evidence either way: linked only when `connect` is `evidence`.
     pub no_evidence: usize,
     /// Something seen between them: not linked.
     pub blocked: usize,
+    /// Of all of them, those the scene has as moves (older reports: none counted).
+    #[serde(default)]
+    pub linked: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ChosenView {
     pub state: usize,
+    /// The frame, or a composed view's widest part.
     pub frame: String,
     /// Where the frame was taken, in cell coordinates.
     pub at: [f64; 2],
+    /// A composed view's frames, the widest first; empty for a view of one frame.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub composed_of: Vec<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -117,6 +130,13 @@ impl fmt::Display for CaptureReport {
         )?;
         for (reason, count) in &self.unused_by_reason {
             writeln!(f, "  unused      {count} {reason}")?;
+        }
+        if self.composed_views > 0 {
+            writeln!(
+                f,
+                "composed      {} views that no single frame covered, from {} frames of their turns",
+                self.composed_views, self.composed_from
+            )?;
         }
         writeln!(
             f,
@@ -156,8 +176,8 @@ impl fmt::Display for CaptureReport {
         let e = &self.edges;
         writeln!(
             f,
-            "edges         {} walked, {} seen clear, {} on no evidence, {} blocked",
-            e.walked, e.seen_clear, e.no_evidence, e.blocked
+            "edges         {} walked, {} seen clear, {} on no evidence, {} blocked; {} linked",
+            e.walked, e.seen_clear, e.no_evidence, e.blocked, e.linked
         )?;
         write!(f, "unreachable   {} pairs", self.unreachable_pairs)
     }

@@ -83,6 +83,8 @@ const REPORT_LABELS = [
   ['layout', 'Capture layout'],
   ['frames_read', 'Frames read'],
   ['frames_used', 'Frames used'],
+  ['composed_views', 'Views composed from a turn'],
+  ['composed_from', 'Frames in composed views'],
   ['frames_unused', 'Frames unused'],
   ['unused', 'Frames unused'],
   ['cells', 'Cells'],
