@@ -222,10 +222,12 @@ paths:
       summary: Register a goal by state number or by image.
       description: |
         `{"state": 26}` registers a state directly. An image (a raw PNG or JPEG body, or the
-        file part of a multipart body) is preprocessed exactly as training preprocesses views
-        and matched to the nearest view; the answer gives the matched state and how close the
-        match was (mean absolute difference, 0–255). An image farther than the server's limit
-        from every view is `422`: a goal is never guessed. A state is a goal of its scene once:
+        file part of a multipart body) is preprocessed exactly as training preprocesses views,
+        brought to one brightness and contrast like every view, and matched to the nearest
+        view; the answer gives the matched state, how close the match was (mean absolute
+        difference, 0–255) and the runner-up. An image farther than the server's limit from
+        every view, or within 2 of two states (the 422 names both), is `422`: a goal is never
+        guessed. A state is a goal of its scene once:
         registering it again answers `200` with the existing goal.
       requestBody:
         required: true
@@ -1047,10 +1049,17 @@ components:
         source: { type: string, enum: [state, image] }
         match_distance:
           type: [number, 'null']
-          description: For image goals, the mean absolute difference (0–255) between the preprocessed image and the matched view.
+          description: For image goals, the mean absolute difference (0–255) between the image and the matched view, both preprocessed as in training at 110 × 110 and brought to one brightness and contrast (mean 128, standard deviation 48).
         has_image: { type: boolean }
         created_at: { $ref: '#/components/schemas/Timestamp' }
         pose: { $ref: '#/components/schemas/Pose' }
+        runner_up:
+          type: object
+          description: Only in the answer that registered an image goal, the nearest other state and its distance. An image whose runner-up is within 2 of the match is refused (422 naming both states).
+          required: [state, distance]
+          properties:
+            state: { type: integer, minimum: 0 }
+            distance: { type: number }
     GoalList:
       type: object
       required: [goals]

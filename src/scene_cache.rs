@@ -9,31 +9,31 @@ use std::sync::{Arc, Mutex, OnceLock};
 use lru::LruCache;
 use tokio::sync::OnceCell;
 
-use crate::env::preprocess::SceneFrames;
+use crate::env::goal_match::GoalViews;
 use crate::env::DEFAULT_RESOLUTION;
 use crate::scene::Scene;
 use crate::store::{DataDir, Id, Store, StoreError};
 
-/// A scene in memory, with its views preprocessed for goal matching on first use.
+/// A scene in memory, with its views made ready for goal matching on first use.
 #[derive(Debug)]
 pub struct LoadedScene {
     pub scene: Arc<Scene>,
-    match_frames: OnceLock<SceneFrames>,
+    goal_views: OnceLock<GoalViews>,
 }
 
 impl LoadedScene {
     pub fn new(scene: Arc<Scene>) -> LoadedScene {
         LoadedScene {
             scene,
-            match_frames: OnceLock::new(),
+            goal_views: OnceLock::new(),
         }
     }
 
-    /// Every view after the training preprocessing at the paper's resolution: what goal images
-    /// are compared with. Blocking (it preprocesses every view the first time).
-    pub fn match_frames(&self) -> &SceneFrames {
-        self.match_frames
-            .get_or_init(|| SceneFrames::new(&self.scene, DEFAULT_RESOLUTION))
+    /// Every view as goal matching compares it, at the paper's resolution. Blocking (it
+    /// preprocesses every view the first time).
+    pub fn goal_views(&self) -> &GoalViews {
+        self.goal_views
+            .get_or_init(|| GoalViews::new(&self.scene, DEFAULT_RESOLUTION))
     }
 }
 

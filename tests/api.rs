@@ -247,6 +247,55 @@ async fn scenes_upload_list_describe_view_and_delete() {
     server.stop().await;
 }
 
+/// A photo that two states match about as well names no goal: the 422 names both, and
+/// nothing is stored.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_goal_photo_two_states_match_alike_is_refused_naming_both() {
+    let server = TestServer::start().await;
+    let tiny = tiny_scene();
+    // State 9 shows what state 4 shows.
+    let mut views: Vec<image::RgbImage> = tiny.views().cloned().collect();
+    views[9] = views[4].clone();
+    let twin = hausr::scene::Scene::on_grid(
+        "twin",
+        "twin",
+        tiny.poses().to_vec(),
+        tiny.transitions().to_vec(),
+        views,
+        tiny.grid_size(),
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    twin.save(&dir.path().join("twin.zip")).unwrap();
+    let zip = std::fs::read(dir.path().join("twin.zip")).unwrap();
+    let response = server.post_bytes("/scenes", "application/zip", zip).await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let id = response.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let goals = format!("/scenes/{id}/goals");
+    let detail = problem(
+        server
+            .post_bytes(&goals, "image/png", png(tiny.view(4)))
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(
+        detail.contains("state 4") && detail.contains("state 9"),
+        "{detail}"
+    );
+    let listed: Value = server.get(&goals).await.json().await.unwrap();
+    assert_eq!(listed["goals"], json!([]));
+    // Any other view still names its state.
+    let response = server
+        .post_bytes(&goals, "image/png", png(tiny.view(5)))
+        .await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    server.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn goals_by_state_by_raw_image_and_by_multipart() {
     let server = TestServer::start().await;
@@ -282,6 +331,12 @@ async fn goals_by_state_by_raw_image_and_by_multipart() {
     assert_eq!(by_png["source"], "image");
     assert!(
         by_png["match_distance"].as_f64().unwrap() < 0.01,
+        "{by_png}"
+    );
+    // The answer names the runner-up, a state that is not the match, farther away.
+    assert_ne!(by_png["runner_up"]["state"], 7, "{by_png}");
+    assert!(
+        by_png["runner_up"]["distance"].as_f64().unwrap() > 2.0,
         "{by_png}"
     );
     let image_file = server

@@ -4,6 +4,7 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
+use hausr::env::goal_match::GoalViews;
 use hausr::env::{preprocess_view, EnvConfig, NavEnv, SceneFrames, VecNavEnv};
 use hausr::scene::{Action, Pose, Scene};
 use image::{Rgb, RgbImage};
@@ -167,18 +168,19 @@ fn vectorised_envs_reset_themselves_and_write_batches() {
 }
 
 #[test]
-fn preprocessing_gives_square_grayscale_and_matches_views() {
+fn preprocessing_gives_square_grayscale_and_goal_matching_finds_views() {
     let scene = corridor(4);
     let frames = SceneFrames::new(&scene, 16);
     assert_eq!(frames.frame_len(), 256);
     let view = scene.view(2);
     let frame = preprocess_view(view, 16);
     assert_eq!(frame, frames.frame(2));
-    let (state, distance) = frames.nearest(&frame);
-    assert_eq!((state, distance), (2, 0.0));
+    let goals = GoalViews::new(&scene, 16);
+    let best = goals.match_frame(&frame).best;
+    assert_eq!((best.state, best.distance), (2, 0.0));
     // A larger rendition of the same view preprocesses to nearly the same frame.
     let big = image::imageops::resize(view, 64, 48, image::imageops::FilterType::Nearest);
-    let (state, distance) = frames.nearest(&preprocess_view(&big, 16));
-    assert_eq!(state, 2);
-    assert!(distance < 1.0);
+    let best = goals.match_image(&big).best;
+    assert_eq!(best.state, 2);
+    assert!(best.distance < 1.0);
 }

@@ -25,12 +25,21 @@ struct StateGoal {
     state: u32,
 }
 
-/// A goal with where it is.
+/// A goal with where it is; registered from an image, the answer also names the runner-up
+/// (the nearest other state) and its distance.
 #[derive(Serialize)]
 struct GoalView {
     #[serde(flatten)]
     goal: GoalRecord,
     pose: Pose,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    runner_up: Option<RunnerUp>,
+}
+
+#[derive(Serialize)]
+struct RunnerUp {
+    state: usize,
+    distance: f32,
 }
 
 #[derive(Serialize)]
@@ -64,6 +73,7 @@ async fn add_goal(
 ) -> Result<Response, ApiError> {
     let scene_id = parse_id("scene", &id)?;
     let record = state.store.scene(scene_id).await?;
+    let mut runner_up = None;
     let new_goal = match read_goal_body(request).await? {
         GoalBody::State(goal_state) => {
             if goal_state >= record.states {
@@ -95,17 +105,24 @@ async fn add_goal(
             })
             .await
             .map_err(join_error)??;
+            runner_up = matched.runner_up.map(|r| RunnerUp {
+                state: r.state,
+                distance: r.distance,
+            });
             NewGoal {
                 scene: scene_id,
-                state: matched.state as u32,
+                state: matched.best.state as u32,
                 source: GoalSource::Image,
-                match_distance: Some(f64::from(matched.distance)),
+                match_distance: Some(f64::from(matched.best.distance)),
                 image_png: Some(png),
             }
         }
     };
     let (goal, created) = state.store.add_goal(new_goal).await?;
-    let view = goal_view(&state, goal).await?;
+    let view = GoalView {
+        runner_up,
+        ..goal_view(&state, goal).await?
+    };
     let status = if created {
         StatusCode::CREATED
     } else {
@@ -131,5 +148,9 @@ async fn list_goals(
 async fn goal_view(state: &AppState, goal: GoalRecord) -> Result<GoalView, ApiError> {
     let loaded = state.scenes.get(goal.scene).await?;
     let pose = loaded.scene.pose(goal.state as usize);
-    Ok(GoalView { goal, pose })
+    Ok(GoalView {
+        goal,
+        pose,
+        runner_up: None,
+    })
 }

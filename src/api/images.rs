@@ -1,5 +1,5 @@
 //! Images arriving in requests: decoded with size limits (a small file can claim a huge
-//! image), and goal images matched to a scene's views after the training preprocessing. All
+//! image), and goal images matched to a scene's views by the one goal-matching rule. All
 //! functions here are CPU work: call them from a blocking thread.
 
 use std::io::Cursor;
@@ -8,7 +8,7 @@ use image::{ImageFormat, RgbImage};
 
 use super::ApiError;
 use crate::env::decode::{self, DecodeError};
-use crate::env::preprocess_view;
+use crate::env::goal_match::{GoalMatch, MIN_MARGIN};
 use crate::scene_cache::LoadedScene;
 
 pub use crate::env::decode::MAX_IMAGE_SIDE;
@@ -41,31 +41,29 @@ pub fn encode_png(image: &RgbImage) -> Result<Vec<u8>, ApiError> {
     Ok(out.into_inner())
 }
 
-/// The scene state an image shows.
-#[derive(Debug, Clone, Copy)]
-pub struct GoalMatch {
-    pub state: usize,
-    /// Mean absolute difference (0..255) between the preprocessed image and the state's
-    /// preprocessed view.
-    pub distance: f32,
-}
-
-/// Matches `image` to the nearest view of the scene, both preprocessed as in training; an
-/// image farther than `max_distance` from every view is `422`: a goal is never guessed.
+/// Matches `image` to a state of the scene by the one goal-matching rule
+/// ([`crate::env::goal_match`]). An image farther than `max_distance` from every view, or as
+/// near two states as to tell them apart, is `422` naming them: a goal is never guessed.
 pub fn match_goal(
     loaded: &LoadedScene,
     image: &RgbImage,
     max_distance: f32,
 ) -> Result<GoalMatch, ApiError> {
-    let frames = loaded.match_frames();
-    let frame = preprocess_view(image, frames.resolution());
-    let (state, distance) = frames.nearest(&frame);
-    if distance > max_distance {
+    let matched = loaded.goal_views().match_image(image);
+    let (best, name) = (matched.best, loaded.scene.name());
+    if best.distance > max_distance {
         return Err(ApiError::Unprocessable(format!(
-            "the image matches no view of scene '{}' closely enough: the nearest is state {state} at a mean \
-             difference of {distance:.1}/255, and at most {max_distance:.1} is accepted",
-            loaded.scene.name()
+            "the image matches no view of scene '{name}' closely enough: the nearest is state {} at a mean \
+             difference of {:.1}/255 (brightness and contrast normalised), and at most {max_distance:.1} is accepted",
+            best.state, best.distance
         )));
     }
-    Ok(GoalMatch { state, distance })
+    if let (true, Some(runner_up)) = (matched.ambiguous(), matched.runner_up) {
+        return Err(ApiError::Unprocessable(format!(
+            "the image matches two views of scene '{name}' about as well: state {} at {:.1}/255 and state {} at {:.1}/255, \
+             closer than the {MIN_MARGIN:.1} that tells places apart; take a photo that shows more of the place",
+            best.state, best.distance, runner_up.state, runner_up.distance
+        )));
+    }
+    Ok(matched)
 }

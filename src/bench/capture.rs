@@ -11,7 +11,8 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::env::SceneFrames;
+use crate::env::goal_match::GoalViews;
+use crate::env::DEFAULT_RESOLUTION;
 use crate::scene::capture::{self, compare, BuildOptions, Files};
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::walk::{self, WalkFormats, WalkOptions};
@@ -58,6 +59,12 @@ pub struct BuildRow {
     pub states: usize,
     pub exact_states: usize,
     pub comparison: compare::Comparison,
+    /// Every exact view the capture has a state for, matched as a goal photo is (the one rule,
+    /// at the server's resolution): how many named their own state, and how many were refused
+    /// as too near two states.
+    pub goal_photos: usize,
+    pub goals_matched_own: usize,
+    pub goals_ambiguous: usize,
 }
 
 /// A room, walked and built.
@@ -121,6 +128,8 @@ pub fn capture_room(
     )?;
     let build_seconds = started.elapsed().as_secs_f64();
     let comparison = compare::compare(&built.scene, &exact);
+    let (goal_photos, goals_matched_own, goals_ambiguous) =
+        match_every_view(&built.scene, &exact, &comparison);
     let row = BuildRow {
         layout: layout.name().into(),
         width: size.0,
@@ -131,6 +140,9 @@ pub fn capture_room(
         states: built.scene.len(),
         exact_states: exact.len(),
         comparison,
+        goal_photos,
+        goals_matched_own,
+        goals_ambiguous,
     };
     Ok(CapturedRoom {
         exact,
@@ -139,8 +151,27 @@ pub fn capture_room(
     })
 }
 
+/// Each exact view that has a captured counterpart, matched against the captured scene as a
+/// goal photo is: (views, matched to their own state, refused as ambiguous).
+fn match_every_view(
+    captured: &Scene,
+    exact: &Scene,
+    comparison: &compare::Comparison,
+) -> (usize, usize, usize) {
+    let views = GoalViews::new(captured, DEFAULT_RESOLUTION);
+    let (mut photos, mut own, mut ambiguous) = (0, 0, 0);
+    for (state, counterpart) in comparison.to_exact.iter().enumerate() {
+        let Some(e) = *counterpart else { continue };
+        let m = views.match_image(exact.view(e));
+        photos += 1;
+        own += usize::from(m.best.state == state && !m.ambiguous());
+        ambiguous += usize::from(m.ambiguous());
+    }
+    (photos, own, ambiguous)
+}
+
 /// Goals of the exact room (spread over those the capture has), and the captured states that
-/// their views match at `resolution`, as a photographed goal is matched.
+/// their views match by the one goal-matching rule, as a photographed goal is matched.
 pub struct MatchedGoals {
     pub exact_trained: Vec<usize>,
     pub exact_unseen: Vec<usize>,
@@ -150,12 +181,7 @@ pub struct MatchedGoals {
     pub correct: usize,
 }
 
-pub fn match_goals(
-    room: &CapturedRoom,
-    trained: usize,
-    unseen: usize,
-    resolution: u32,
-) -> MatchedGoals {
+pub fn match_goals(room: &CapturedRoom, trained: usize, unseen: usize) -> MatchedGoals {
     let to_exact = &room.row.comparison.to_exact;
     let uncovered: Vec<usize> = (0..room.exact.len())
         .filter(|e| !to_exact.contains(&Some(*e)))
@@ -164,14 +190,11 @@ pub fn match_goals(
     let mut skip = uncovered.clone();
     skip.extend(&exact_trained);
     let exact_unseen = super::learn::spread_goals(&room.exact, unseen, &skip);
-    let frames = SceneFrames::new(&room.captured, resolution);
+    let views = GoalViews::new(&room.captured, DEFAULT_RESOLUTION);
     let matched = |goals: &[usize]| -> Vec<usize> {
         goals
             .iter()
-            .map(|&g| {
-                let view = crate::env::preprocess::preprocess_view(room.exact.view(g), resolution);
-                frames.nearest(&view).0
-            })
+            .map(|&g| views.match_image(room.exact.view(g)).best.state)
             .collect()
     };
     let (captured_trained, captured_unseen) = (matched(&exact_trained), matched(&exact_unseen));
@@ -208,13 +231,13 @@ pub fn rooms(room: &CapturedRoom, goals: &MatchedGoals) -> (Room, Room) {
 }
 
 pub fn build_header() -> String {
-    "layout      size      frames  render s  build s  ms/frame | states (exact) matched | transitions equal  extra  missing | view diff median  p95 | nearest own".into()
+    "layout      size      frames  render s  build s  ms/frame | states (exact) matched | transitions equal  extra  missing | view diff median  p95 | nearest own | goal photos own  refused  wrong".into()
 }
 
 pub fn format_build_row(r: &BuildRow) -> String {
     let c = &r.comparison;
     format!(
-        "{:<10} {:>4}×{:<4} {:>6}  {:>8.1}  {:>7.2}  {:>8.2} | {:>6} ({:>5}) {:>7} | {:>8}/{:<8} {:>5}  {:>7} | {:>16.1} {:>4.1} | {:>10.0}%",
+        "{:<10} {:>4}×{:<4} {:>6}  {:>8.1}  {:>7.2}  {:>8.2} | {:>6} ({:>5}) {:>7} | {:>8}/{:<8} {:>5}  {:>7} | {:>16.1} {:>4.1} | {:>10.0}% | {:>14.1}%  {:>7}  {:>5}",
         r.layout,
         r.width,
         r.height,
@@ -231,6 +254,9 @@ pub fn format_build_row(r: &BuildRow) -> String {
         c.missing_moves,
         c.view_difference[0],
         c.view_difference[1],
-        c.views_nearest_own * 100.0
+        c.views_nearest_own * 100.0,
+        r.goals_matched_own as f64 * 100.0 / r.goal_photos.max(1) as f64,
+        r.goals_ambiguous,
+        r.goal_photos - r.goals_matched_own - r.goals_ambiguous
     )
 }

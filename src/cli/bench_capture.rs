@@ -111,7 +111,7 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
     println!("{}", capture::build_header());
     println!("{}", capture::format_build_row(&room.row));
     let config = args.learn.job_config(JobKind::Train, None)?;
-    let goals = capture::match_goals(&room, args.goal_count, args.unseen, config.run.resolution);
+    let goals = capture::match_goals(&room, args.goal_count, args.unseen);
     println!(
         "goals: exact {:?} (+ {} unseen) matched by image to captured {:?}; {} of {} matched to the state at the same cell and heading",
         goals.exact_trained,

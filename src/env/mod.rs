@@ -4,6 +4,7 @@
 
 pub mod arrival;
 pub mod decode;
+pub mod goal_match;
 pub mod nav;
 pub mod preprocess;
 pub mod vec;

@@ -118,6 +118,21 @@ impl SceneFrames {
         &self.pixels[state * self.frame_len..(state + 1) * self.frame_len]
     }
 
+    /// The same frames, each passed through `f` (which keeps its length).
+    pub fn map_frames(&self, f: impl Fn(&[u8]) -> Vec<u8>) -> SceneFrames {
+        let mut pixels = Vec::with_capacity(self.pixels.len());
+        for frame in self.pixels.chunks_exact(self.frame_len) {
+            let mapped = f(frame);
+            assert_eq!(
+                mapped.len(),
+                self.frame_len,
+                "a mapped frame keeps its length"
+            );
+            pixels.extend(mapped);
+        }
+        SceneFrames { pixels, ..*self }
+    }
+
     /// All frames back to back, `[states, resolution, resolution]`.
     pub fn as_slice(&self) -> &[u8] {
         &self.pixels
@@ -129,25 +144,5 @@ impl SceneFrames {
         for (state, dst) in stack.iter().zip(out.chunks_exact_mut(self.frame_len)) {
             dst.copy_from_slice(self.frame(*state as usize));
         }
-    }
-
-    /// The state whose frame is nearest `frame` by mean absolute difference, and that difference
-    /// in 0..=255 units. Used to match goal images to views.
-    pub fn nearest(&self, frame: &[u8]) -> (usize, f32) {
-        assert_eq!(frame.len(), self.frame_len, "frame at the wrong resolution");
-        let mut best = (0, f32::INFINITY);
-        for state in 0..self.len() {
-            let total: u64 = self
-                .frame(state)
-                .iter()
-                .zip(frame)
-                .map(|(&a, &b)| u64::from(a.abs_diff(b)))
-                .sum();
-            let mean = total as f32 / self.frame_len as f32;
-            if mean < best.1 {
-                best = (state, mean);
-            }
-        }
-        best
     }
 }

@@ -1,0 +1,210 @@
+//! Which state an image shows: the one rule of goal matching, for goal photos
+//! (`POST /scenes/{id}/goals`) and `hausr bench capture`'s goals alike.
+//!
+//! The image and every view are preprocessed as in training at the match resolution, then
+//! each is brought to one brightness and contrast ([`normalise`]): a photo taken at another
+//! exposure, or a captured view the phone exposed differently, is compared by what it shows.
+//! The answer is the nearest state by mean absolute difference, with the runner-up (the
+//! nearest other state): a runner-up within [`MIN_MARGIN`] of the best cannot be told apart
+//! from it, and a goal is never guessed between two places.
+
+use image::RgbImage;
+
+use super::preprocess::{preprocess_view, SceneFrames};
+use crate::scene::Scene;
+
+/// The brightness and contrast every matched frame is brought to, grey levels.
+pub const NORMALISED_MEAN: f64 = 128.0;
+pub const NORMALISED_SD: f64 = 32.0;
+/// Least gap, in grey levels of the normalised frames, between the best state's distance and
+/// the runner-up's for the match to name one place.
+pub const MIN_MARGIN: f32 = 1.5;
+
+/// A frame at one brightness and contrast: mean [`NORMALISED_MEAN`] and standard deviation
+/// [`NORMALISED_SD`], clamped to 0..=255. A flat frame (deviation under one grey level) keeps
+/// its deviations unscaled.
+pub fn normalise(frame: &[u8]) -> Vec<u8> {
+    let n = frame.len().max(1) as f64;
+    let mean = frame.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+    let variance = frame
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    let scale = NORMALISED_SD / variance.sqrt().max(1.0);
+    frame
+        .iter()
+        .map(|&v| {
+            (NORMALISED_MEAN + (f64::from(v) - mean) * scale)
+                .round()
+                .clamp(0.0, 255.0) as u8
+        })
+        .collect()
+}
+
+/// A state and how far the image is from its view: mean absolute difference of the
+/// normalised frames, 0..=255.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Nearest {
+    pub state: usize,
+    pub distance: f32,
+}
+
+/// What an image matched.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalMatch {
+    pub best: Nearest,
+    /// The nearest other state (none in a scene of one state).
+    pub runner_up: Option<Nearest>,
+}
+
+impl GoalMatch {
+    /// Whether the runner-up is too near the best to tell the two apart.
+    pub fn ambiguous(&self) -> bool {
+        self.runner_up
+            .is_some_and(|r| r.distance - self.best.distance < MIN_MARGIN)
+    }
+}
+
+/// A scene's views as goal matching compares them, computed once.
+#[derive(Debug, Clone)]
+pub struct GoalViews {
+    frames: SceneFrames,
+}
+
+impl GoalViews {
+    pub fn new(scene: &Scene, resolution: u32) -> GoalViews {
+        GoalViews {
+            frames: SceneFrames::new(scene, resolution).map_frames(normalise),
+        }
+    }
+
+    pub fn resolution(&self) -> u32 {
+        self.frames.resolution()
+    }
+
+    /// The states nearest an image.
+    pub fn match_image(&self, image: &RgbImage) -> GoalMatch {
+        self.match_frame(&preprocess_view(image, self.resolution()))
+    }
+
+    /// The states nearest a frame already preprocessed at [`GoalViews::resolution`] (not yet
+    /// normalised).
+    pub fn match_frame(&self, frame: &[u8]) -> GoalMatch {
+        assert_eq!(
+            frame.len(),
+            self.frames.frame_len(),
+            "frame at the wrong resolution"
+        );
+        let frame = normalise(frame);
+        let mut best: Option<Nearest> = None;
+        let mut runner_up: Option<Nearest> = None;
+        for state in 0..self.frames.len() {
+            let total: u64 = self
+                .frames
+                .frame(state)
+                .iter()
+                .zip(&frame)
+                .map(|(&a, &b)| u64::from(a.abs_diff(b)))
+                .sum();
+            let here = Nearest {
+                state,
+                distance: total as f32 / frame.len() as f32,
+            };
+            if best.is_none_or(|b| here.distance < b.distance) {
+                runner_up = best;
+                best = Some(here);
+            } else if runner_up.is_none_or(|r| here.distance < r.distance) {
+                runner_up = Some(here);
+            }
+        }
+        GoalMatch {
+            best: best.expect("a scene has at least one state"),
+            runner_up,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normalising_takes_out_exposure_and_keeps_the_picture() {
+        let frame: Vec<u8> = (0..100u32).map(|i| (60 + (i * 7) % 80) as u8).collect();
+        let darker: Vec<u8> = frame.iter().map(|&v| (f64::from(v) * 0.7) as u8).collect();
+        let (a, b) = (normalise(&frame), normalise(&darker));
+        let mean = a.iter().map(|&v| f64::from(v)).sum::<f64>() / 100.0;
+        assert!((mean - NORMALISED_MEAN).abs() < 1.0, "{mean}");
+        let difference: u32 = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| u32::from(x.abs_diff(*y)))
+            .sum();
+        assert!(difference <= 100 * 2, "{difference}");
+        // A flat frame stays flat, at the mean.
+        assert!(normalise(&[90; 16]).iter().all(|&v| v == 128));
+    }
+
+    #[test]
+    fn a_view_matches_its_own_state_with_the_runner_up_beside_it() {
+        let scene = crate::scene::render::generate(
+            "tiny",
+            &crate::scene::render::RenderOptions {
+                width: 48,
+                height: 36,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let views = GoalViews::new(&scene, 24);
+        for state in [0, 7, 21] {
+            let m = views.match_image(scene.view(state));
+            assert_eq!(
+                m.best,
+                Nearest {
+                    state,
+                    distance: 0.0
+                }
+            );
+            let runner_up = m.runner_up.unwrap();
+            assert_ne!(runner_up.state, state);
+            assert!(runner_up.distance > MIN_MARGIN, "{m:?}");
+            assert!(!m.ambiguous());
+            // The same view at another exposure matches the same state.
+            let darker = image::RgbImage::from_fn(48, 36, |x, y| {
+                image::Rgb(
+                    scene
+                        .view(state)
+                        .get_pixel(x, y)
+                        .0
+                        .map(|v| (f32::from(v) * 0.6) as u8),
+                )
+            });
+            assert_eq!(views.match_image(&darker).best.state, state);
+        }
+    }
+
+    #[test]
+    fn two_states_with_one_view_are_ambiguous() {
+        let m = GoalMatch {
+            best: Nearest {
+                state: 3,
+                distance: 4.0,
+            },
+            runner_up: Some(Nearest {
+                state: 9,
+                distance: 5.5,
+            }),
+        };
+        assert!(m.ambiguous());
+        let clear = GoalMatch {
+            runner_up: Some(Nearest {
+                state: 9,
+                distance: 9.0,
+            }),
+            ..m
+        };
+        assert!(!clear.ambiguous());
+    }
+}
