@@ -13,16 +13,20 @@ CLIENT_STAMP := $(VENV)/.hausr-client-installed
 CLIENT_FILES := $(shell find clients/python -name '*.py' -o -name pyproject.toml -o -name py.typed 2>/dev/null)
 TENSORBOARD := $(VENV)/bin/tensorboard
 PYTHON ?= python3
-DEBIAN_PACKAGES := libhdf5-dev pkg-config chromium chromium-driver fonts-dejavu-core cmake nasm postgresql curl jq zip
+# What building and running need; what only the tests need comes with `make test`.
+RUN_DEBIAN_PACKAGES := libhdf5-dev pkg-config cmake nasm
+TEST_DEBIAN_PACKAGES := chromium chromium-driver fonts-dejavu-core postgresql curl jq zip
 ADDR ?= 127.0.0.1:8080
 DATA_DIR ?= data
 # Tests build in the release profile, so `make run` then `make test` compile every dependency
 # once instead of once per profile.
 CARGO_TEST_FLAGS ?= --release --no-fail-fast
 
-.PHONY: run test build deps venv bench fmt clippy clean-data schemathesis cluster python-client readme
+.PHONY: run test build deps deps-run venv bench fmt clippy clean-data schemathesis cluster python-client readme
 
-run: deps venv
+# Running needs libtorch alone: the test tools (Chromium, PostgreSQL, moto, TensorBoard, pytest)
+# are installed by `make test`.
+run: deps-run $(TORCH_LIB)
 	cargo build --release
 	./target/release/hausr serve --addr $(ADDR) --data-dir $(DATA_DIR)
 
@@ -50,7 +54,7 @@ readme: deps venv
 schemathesis: deps venv
 	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/schemathesis.sh
 
-build: deps venv
+build: deps-run $(TORCH_LIB)
 	cargo build --release
 
 bench: deps venv
@@ -62,13 +66,21 @@ bench: deps venv
 # `turbojpeg` crate (Debian's libturbojpeg is 2.x, older than the crate's API); PostgreSQL for
 # the shared store's tests (tests/cluster.sh); curl, jq and zip for the README's curl session
 # (tests/readme.rs runs it).
+deps-run:
+	@$(call apt_install,$(RUN_DEBIAN_PACKAGES))
+
 deps:
-	@missing=""; for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
-	if [ -n "$$missing" ]; then \
-	  echo "installing Debian packages:$$missing"; \
-	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
-	fi
+	@$(call apt_install,$(RUN_DEBIAN_PACKAGES) $(TEST_DEBIAN_PACKAGES))
+
+# Installs those of the Debian packages $(1) that are missing, and nothing when none is.
+define apt_install
+missing=""; for p in $(1); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+if [ -n "$$missing" ]; then \
+  echo "installing Debian packages:$$missing"; \
+  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+fi
+endef
 
 # libtorch 2.13.0 for tch 0.26, from PyPI's torch wheel, in a project-local venv; moto's S3
 # server for the object-store tests (tests/scripts/s3.sh); TensorBoard, whose reader the tests
