@@ -276,6 +276,7 @@ fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
         saved.iter().any(|(name, _)| name == "pose.relative.weight"),
         "pose heads missing from the optimizer file"
     );
+    let mut resumed = Steps(Vec::new());
     let finished = train::train(
         &scene,
         &TRAINED,
@@ -283,14 +284,31 @@ fn a_stopped_run_keeps_its_checkpoint_and_resumes_from_it() {
         &config,
         None,
         &out,
-        &mut NoProgress,
+        &mut resumed,
     )
     .unwrap();
     assert!(finished.steps >= config.run.steps && finished.updates > stopped.updates);
-    assert_eq!(
-        finished.steps - stopped.steps,
-        config.run.steps.div_ceil(320) * 320 - stopped.steps
+    // The second run began where the first stopped: its first report comes one report's
+    // frames after the stopped step, where a run restarted from zero would report the first
+    // run's steps again.
+    let frames_per_update = (config.run.agents * config.update.t_max) as u64;
+    let first = *resumed.0.first().expect("the resumed run reports");
+    assert!(
+        first > stopped.steps
+            && first <= stopped.steps + config.run.report_every + frames_per_update,
+        "resumed from step {}: reports at {:?}",
+        stopped.steps,
+        resumed.0
     );
+}
+
+/// Records the step of every progress report.
+struct Steps(Vec<u64>);
+
+impl Progress for Steps {
+    fn report(&mut self, r: &ProgressReport) {
+        self.0.push(r.step);
+    }
 }
 
 /// Auxiliary goals: half the agents chase goals drawn from the scene's other states, never

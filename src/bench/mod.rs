@@ -17,6 +17,7 @@
 //! library; the Python scripts run with the project's venv (`.venv/bin/python`).
 
 pub mod act;
+pub mod agreement;
 pub mod capture;
 pub mod learn;
 pub mod precision;

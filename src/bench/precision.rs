@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use crate::bench::act::{agreement, policies, Agreement};
+use super::agreement::{agreement, policies, Agreement};
 use crate::env::preprocess_view;
 use crate::infer::Precision;
 use crate::scene::Scene;

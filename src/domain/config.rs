@@ -7,10 +7,8 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 
-use super::checkpoint::CheckpointMeta;
-use super::kind::{DeviceChoice, JobKind};
+use super::kind::{DeviceChoice, JobKind, Preset};
 use super::net::{NetConfig, DEFAULT_RESOLUTION, MIN_RESOLUTION};
-use super::preset::Preset;
 
 /// Every tunable of every job.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -331,7 +329,8 @@ fn group<T: DeserializeOwned>(merged: &Map<String, Value>) -> Result<T, String> 
 
 impl JobConfig {
     /// Parses a JSON object of overrides onto the paper's defaults; unknown keys and wrong
-    /// types are errors that name the key. A job's settings come from [`JobConfig::for_job`].
+    /// types are errors that name the key. A job's settings come from [`JobConfig::for_job`]
+    /// (in `preset.rs`).
     pub fn from_json(value: &Value) -> Result<JobConfig, String> {
         if value.get("preset").is_some() {
             return Err("config key 'preset' needs the job's kind: use JobConfig::for_job".into());
@@ -339,67 +338,8 @@ impl JobConfig {
         JobConfig::default().overridden(value)
     }
 
-    /// A job's settings: the preset it names (`preset`, else `default`) for its kind, plus
-    /// the keys it overrides.
-    pub fn for_job(kind: JobKind, value: &Value, default: Preset) -> Result<JobConfig, String> {
-        let preset = Preset::named_in(value)?.unwrap_or(default);
-        preset.config(kind).overridden(value)
-    }
-
-    /// A job's settings when it may start from a checkpoint. It must build the checkpoint's
-    /// networks, so it inherits its resolution and network sizes and may not ask for others;
-    /// naming no preset, it continues the checkpoint's (else `default`). A named preset
-    /// whose networks differ from the checkpoint's is a conflict, named.
-    pub fn for_job_on(
-        kind: JobKind,
-        overrides: &Map<String, Value>,
-        default: Preset,
-        checkpoint: Option<&CheckpointMeta>,
-    ) -> Result<JobConfig, String> {
-        let Some(meta) = checkpoint else {
-            return JobConfig::for_job(kind, &Value::Object(overrides.clone()), default);
-        };
-        let mut overrides = overrides.clone();
-        if let Some(given) = overrides.get("resolution") {
-            if *given != serde_json::json!(meta.resolution) {
-                return Err(format!(
-                    "config key 'resolution' is {given}, but the checkpoint was trained at {}",
-                    meta.resolution
-                ));
-            }
-        }
-        if let Some(named) = Preset::named_in(&Value::Object(overrides.clone()))? {
-            let preset = named.config(kind);
-            let leave_out = "leave 'preset' out to continue with the checkpoint's settings";
-            if !overrides.contains_key("resolution") && preset.run.resolution != meta.resolution {
-                return Err(format!(
-                    "preset '{named}' trains at resolution {}, but the checkpoint was trained at {}: {leave_out}",
-                    preset.run.resolution, meta.resolution
-                ));
-            }
-            if !overrides.contains_key("net") && preset.net != meta.net {
-                return Err(format!(
-                    "preset '{named}' builds other networks than the checkpoint's (config key 'net': {} against {}): {leave_out}",
-                    serde_json::json!(preset.net),
-                    serde_json::json!(meta.net)
-                ));
-            }
-        }
-        overrides.insert("resolution".into(), serde_json::json!(meta.resolution));
-        // A partial `net` object is compared once parsed, below.
-        if !overrides.contains_key("net") {
-            overrides.insert("net".into(), serde_json::json!(meta.net));
-        }
-        let default = meta.config.preset.unwrap_or(default);
-        let config = JobConfig::for_job(kind, &Value::Object(overrides), default)?;
-        if config.net != meta.net {
-            return Err("config key 'net' differs from the checkpoint's network sizes".into());
-        }
-        Ok(config)
-    }
-
     /// `value`'s keys (but `preset`) over these settings.
-    fn overridden(&self, value: &Value) -> Result<JobConfig, String> {
+    pub(super) fn overridden(&self, value: &Value) -> Result<JobConfig, String> {
         let Value::Object(mut merged) = serde_json::to_value(self).expect("config serialises")
         else {
             unreachable!("a config serialises to an object")
@@ -658,105 +598,6 @@ mod tests {
         assert!(overridden.evaluation.greedy);
         assert_eq!(overridden.pretrain.batch_size, 8);
         assert_eq!(overridden.net.hidden_dim, 16);
-    }
-
-    #[test]
-    fn a_job_is_its_preset_for_its_kind_plus_its_overrides() {
-        let none = serde_json::json!({});
-        let cpu = JobConfig::for_job(JobKind::Train, &none, Preset::Cpu).unwrap();
-        assert_eq!(cpu, Preset::Cpu.config(JobKind::Train));
-        let pretrain = JobConfig::for_job(JobKind::Pretrain, &none, Preset::Cpu).unwrap();
-        assert_eq!(
-            pretrain.run.steps,
-            Preset::Cpu.config(JobKind::Pretrain).run.steps
-        );
-        let named = serde_json::json!({"preset": "quick", "steps": 10, "net": {"hidden_dim": 16}});
-        let quick = JobConfig::for_job(JobKind::Train, &named, Preset::Cpu).unwrap();
-        assert_eq!(quick.preset, Some(Preset::Quick));
-        assert_eq!((quick.run.steps, quick.run.resolution), (10, 36));
-        assert_eq!(quick.net.hidden_dim, 16);
-        assert_eq!(
-            quick.net.feature_dim,
-            Preset::Quick.config(JobKind::Train).net.feature_dim
-        );
-        let err = JobConfig::for_job(
-            JobKind::Train,
-            &serde_json::json!({"preset": "gpu"}),
-            Preset::Cpu,
-        )
-        .unwrap_err();
-        assert!(
-            err.contains("'gpu'") && err.contains("cpu, paper, quick"),
-            "{err}"
-        );
-        let err = JobConfig::for_job(
-            JobKind::Train,
-            &serde_json::json!({"preset": 1}),
-            Preset::Cpu,
-        )
-        .unwrap_err();
-        assert!(err.contains("config key 'preset'"), "{err}");
-        let err = JobConfig::from_json(&serde_json::json!({"preset": "cpu"})).unwrap_err();
-        assert!(err.contains("preset"), "{err}");
-    }
-
-    #[test]
-    fn a_job_from_a_checkpoint_keeps_its_networks_and_preset_or_names_the_conflict() {
-        let pretrained = Preset::Quick.config(JobKind::Pretrain);
-        let meta = CheckpointMeta::new(JobKind::Pretrain, &pretrained, "tiny", 40);
-        let none = Map::new();
-        let train = JobConfig::for_job_on(JobKind::Train, &none, Preset::Cpu, Some(&meta)).unwrap();
-        assert_eq!(
-            train.preset,
-            Some(Preset::Quick),
-            "the checkpoint's preset, not the device's"
-        );
-        assert_eq!(
-            train.run.steps,
-            Preset::Quick.config(JobKind::Train).run.steps
-        );
-        assert_eq!((train.run.resolution, &train.net), (36, &pretrained.net));
-
-        let overrides = |v: serde_json::Value| v.as_object().unwrap().clone();
-        let err = JobConfig::for_job_on(
-            JobKind::Train,
-            &overrides(serde_json::json!({"preset": "paper"})),
-            Preset::Cpu,
-            Some(&meta),
-        )
-        .unwrap_err();
-        assert!(
-            err.contains("preset 'paper' trains at resolution 110") && err.contains("at 36"),
-            "{err}"
-        );
-        let err = JobConfig::for_job_on(
-            JobKind::Train,
-            &overrides(serde_json::json!({"resolution": 48})),
-            Preset::Cpu,
-            Some(&meta),
-        )
-        .unwrap_err();
-        assert!(err.contains("'resolution' is 48"), "{err}");
-        // A preset with the checkpoint's networks but other budgets is no conflict.
-        let mut custom = Preset::Cpu.config(JobKind::Pretrain);
-        custom.preset = None;
-        let meta = CheckpointMeta::new(JobKind::Pretrain, &custom, "tiny", 40);
-        let cpu = JobConfig::for_job_on(
-            JobKind::Train,
-            &overrides(serde_json::json!({"preset": "cpu", "steps": 5})),
-            Preset::Quick,
-            Some(&meta),
-        )
-        .unwrap();
-        assert_eq!((cpu.preset, cpu.run.steps), (Some(Preset::Cpu), 5));
-        let fallback =
-            JobConfig::for_job_on(JobKind::Train, &none, Preset::Quick, Some(&meta)).unwrap();
-        assert_eq!(
-            fallback.preset,
-            Some(Preset::Quick),
-            "no preset in the checkpoint: the default"
-        );
-        assert_eq!(fallback.run.resolution, 48, "on the checkpoint's networks");
     }
 
     #[test]

@@ -1,5 +1,7 @@
-//! What a job does, which advantage trains its actor-critic, and where it asks to run.
+//! What a job does, which advantage trains its actor-critic, where it asks to run, and the
+//! names of the presets its settings start from (their values: [`super::preset`]).
 
+use std::fmt;
 use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
@@ -123,5 +125,84 @@ impl FromStr for DeviceChoice {
                 "unknown device '{other}': expected cpu, cuda or auto"
             )),
         }
+    }
+}
+
+/// A named starting point for a job's settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// The configuration measured to learn in about 20 minutes on one CPU core.
+    Cpu,
+    /// The paper's network sizes and 110 px input, for a GPU.
+    Paper,
+    /// A demo that finishes in a couple of minutes on a small room.
+    Quick,
+}
+
+impl Preset {
+    pub const ALL: [Preset; 3] = [Preset::Cpu, Preset::Paper, Preset::Quick];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Cpu => "cpu",
+            Preset::Paper => "paper",
+            Preset::Quick => "quick",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<Preset> {
+        Self::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    /// The known names, for error messages.
+    pub fn names() -> String {
+        Self::ALL.map(Preset::name).join(", ")
+    }
+
+    /// The preset a config object names with its `preset` key, if any.
+    pub fn named_in(config: &serde_json::Value) -> Result<Option<Preset>, String> {
+        match config.get("preset") {
+            None | Some(serde_json::Value::Null) => Ok(None),
+            Some(serde_json::Value::String(name)) => name.parse().map(Some),
+            Some(other) => Err(format!(
+                "config key 'preset' must be a preset name ({}), got {other}",
+                Preset::names()
+            )),
+        }
+    }
+
+    /// One line saying what it is for.
+    pub fn summary(self) -> &'static str {
+        match self {
+            Preset::Cpu => "48 px, small networks, one core per job: learns a ~190-state room in about 20 CPU-minutes",
+            Preset::Paper => "the paper's network sizes at 110 px and 2 M frames: for a GPU (hours on a CPU)",
+            Preset::Quick => "36 px, tiny networks, 150 k frames: a demo of a few minutes that beats a random walk",
+        }
+    }
+
+    /// The preset a job gets when it names none: `paper` where its networks run on a GPU,
+    /// `cpu` elsewhere.
+    pub fn for_device(device: DeviceChoice, cuda_available: bool) -> Preset {
+        match device {
+            DeviceChoice::Cuda => Preset::Paper,
+            DeviceChoice::Auto if cuda_available => Preset::Paper,
+            DeviceChoice::Cpu | DeviceChoice::Auto => Preset::Cpu,
+        }
+    }
+}
+
+impl fmt::Display for Preset {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Preset {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Preset::parse(s)
+            .ok_or_else(|| format!("unknown preset '{s}'; known presets: {}", Preset::names()))
     }
 }

@@ -20,8 +20,7 @@ pub use config::{
     AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PretrainConfig, RoomsConfig, RunConfig,
     SuccessorConfig, UpdateConfig,
 };
-pub use kind::{DeviceChoice, JobKind, Method};
+pub use kind::{DeviceChoice, JobKind, Method, Preset};
 pub use net::{Fusion, NetConfig, DEFAULT_RESOLUTION, MIN_RESOLUTION};
-pub use preset::Preset;
 pub use progress::ProgressReport;
 pub use route::RoomRoute;

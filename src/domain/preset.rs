@@ -2,77 +2,14 @@
 //! (docs/training.md, "Presets"). A job's configuration is its preset's values for its kind plus
 //! the keys the job overrides; with no preset named, a job gets the one that fits its device.
 
-use std::fmt;
-use std::str::FromStr;
+use serde_json::{Map, Value};
 
-use serde::{Deserialize, Serialize};
-
+use super::checkpoint::CheckpointMeta;
 use super::config::JobConfig;
-use super::kind::{DeviceChoice, JobKind};
+use super::kind::{JobKind, Preset};
 use super::net::NetConfig;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Preset {
-    /// The configuration measured to learn in about 20 minutes on one CPU core.
-    Cpu,
-    /// The paper's network sizes and 110 px input, for a GPU.
-    Paper,
-    /// A demo that finishes in a couple of minutes on a small room.
-    Quick,
-}
-
 impl Preset {
-    pub const ALL: [Preset; 3] = [Preset::Cpu, Preset::Paper, Preset::Quick];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Preset::Cpu => "cpu",
-            Preset::Paper => "paper",
-            Preset::Quick => "quick",
-        }
-    }
-
-    pub fn parse(name: &str) -> Option<Preset> {
-        Self::ALL.into_iter().find(|p| p.name() == name)
-    }
-
-    /// The known names, for error messages.
-    pub fn names() -> String {
-        Self::ALL.map(Preset::name).join(", ")
-    }
-
-    /// The preset a config object names with its `preset` key, if any.
-    pub fn named_in(config: &serde_json::Value) -> Result<Option<Preset>, String> {
-        match config.get("preset") {
-            None | Some(serde_json::Value::Null) => Ok(None),
-            Some(serde_json::Value::String(name)) => name.parse().map(Some),
-            Some(other) => Err(format!(
-                "config key 'preset' must be a preset name ({}), got {other}",
-                Preset::names()
-            )),
-        }
-    }
-
-    /// One line saying what it is for.
-    pub fn summary(self) -> &'static str {
-        match self {
-            Preset::Cpu => "48 px, small networks, one core per job: learns a ~190-state room in about 20 CPU-minutes",
-            Preset::Paper => "the paper's network sizes at 110 px and 2 M frames: for a GPU (hours on a CPU)",
-            Preset::Quick => "36 px, tiny networks, 150 k frames: a demo of a few minutes that beats a random walk",
-        }
-    }
-
-    /// The preset a job gets when it names none: `paper` where its networks run on a GPU,
-    /// `cpu` elsewhere.
-    pub fn for_device(device: DeviceChoice, cuda_available: bool) -> Preset {
-        match device {
-            DeviceChoice::Cuda => Preset::Paper,
-            DeviceChoice::Auto if cuda_available => Preset::Paper,
-            DeviceChoice::Cpu | DeviceChoice::Auto => Preset::Cpu,
-        }
-    }
-
     /// The preset's settings for a job of `kind` (`steps` means transitions for a pretrain job,
     /// frames otherwise, so the budget depends on the kind).
     pub fn config(self, kind: JobKind) -> JobConfig {
@@ -118,24 +55,71 @@ impl Preset {
     }
 }
 
-impl fmt::Display for Preset {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
+impl JobConfig {
+    /// A job's settings: the preset it names (`preset`, else `default`) for its kind, plus
+    /// the keys it overrides.
+    pub fn for_job(kind: JobKind, value: &Value, default: Preset) -> Result<JobConfig, String> {
+        let preset = Preset::named_in(value)?.unwrap_or(default);
+        preset.config(kind).overridden(value)
     }
-}
 
-impl FromStr for Preset {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Preset::parse(s)
-            .ok_or_else(|| format!("unknown preset '{s}'; known presets: {}", Preset::names()))
+    /// A job's settings when it may start from a checkpoint. It must build the checkpoint's
+    /// networks, so it inherits its resolution and network sizes and may not ask for others;
+    /// naming no preset, it continues the checkpoint's (else `default`). A named preset
+    /// whose networks differ from the checkpoint's is a conflict, named.
+    pub fn for_job_on(
+        kind: JobKind,
+        overrides: &Map<String, Value>,
+        default: Preset,
+        checkpoint: Option<&CheckpointMeta>,
+    ) -> Result<JobConfig, String> {
+        let Some(meta) = checkpoint else {
+            return JobConfig::for_job(kind, &Value::Object(overrides.clone()), default);
+        };
+        let mut overrides = overrides.clone();
+        if let Some(given) = overrides.get("resolution") {
+            if *given != serde_json::json!(meta.resolution) {
+                return Err(format!(
+                    "config key 'resolution' is {given}, but the checkpoint was trained at {}",
+                    meta.resolution
+                ));
+            }
+        }
+        if let Some(named) = Preset::named_in(&Value::Object(overrides.clone()))? {
+            let preset = named.config(kind);
+            let leave_out = "leave 'preset' out to continue with the checkpoint's settings";
+            if !overrides.contains_key("resolution") && preset.run.resolution != meta.resolution {
+                return Err(format!(
+                    "preset '{named}' trains at resolution {}, but the checkpoint was trained at {}: {leave_out}",
+                    preset.run.resolution, meta.resolution
+                ));
+            }
+            if !overrides.contains_key("net") && preset.net != meta.net {
+                return Err(format!(
+                    "preset '{named}' builds other networks than the checkpoint's (config key 'net': {} against {}): {leave_out}",
+                    serde_json::json!(preset.net),
+                    serde_json::json!(meta.net)
+                ));
+            }
+        }
+        overrides.insert("resolution".into(), serde_json::json!(meta.resolution));
+        // A partial `net` object is compared once parsed, below.
+        if !overrides.contains_key("net") {
+            overrides.insert("net".into(), serde_json::json!(meta.net));
+        }
+        let default = meta.config.preset.unwrap_or(default);
+        let config = JobConfig::for_job(kind, &Value::Object(overrides), default)?;
+        if config.net != meta.net {
+            return Err("config key 'net' differs from the checkpoint's network sizes".into());
+        }
+        Ok(config)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::domain::DeviceChoice;
 
     #[test]
     fn the_default_follows_the_device() {
@@ -175,5 +159,104 @@ mod tests {
             err.contains("'gpu'") && err.contains("cpu, paper, quick"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_job_is_its_preset_for_its_kind_plus_its_overrides() {
+        let none = serde_json::json!({});
+        let cpu = JobConfig::for_job(JobKind::Train, &none, Preset::Cpu).unwrap();
+        assert_eq!(cpu, Preset::Cpu.config(JobKind::Train));
+        let pretrain = JobConfig::for_job(JobKind::Pretrain, &none, Preset::Cpu).unwrap();
+        assert_eq!(
+            pretrain.run.steps,
+            Preset::Cpu.config(JobKind::Pretrain).run.steps
+        );
+        let named = serde_json::json!({"preset": "quick", "steps": 10, "net": {"hidden_dim": 16}});
+        let quick = JobConfig::for_job(JobKind::Train, &named, Preset::Cpu).unwrap();
+        assert_eq!(quick.preset, Some(Preset::Quick));
+        assert_eq!((quick.run.steps, quick.run.resolution), (10, 36));
+        assert_eq!(quick.net.hidden_dim, 16);
+        assert_eq!(
+            quick.net.feature_dim,
+            Preset::Quick.config(JobKind::Train).net.feature_dim
+        );
+        let err = JobConfig::for_job(
+            JobKind::Train,
+            &serde_json::json!({"preset": "gpu"}),
+            Preset::Cpu,
+        )
+        .unwrap_err();
+        assert!(
+            err.contains("'gpu'") && err.contains("cpu, paper, quick"),
+            "{err}"
+        );
+        let err = JobConfig::for_job(
+            JobKind::Train,
+            &serde_json::json!({"preset": 1}),
+            Preset::Cpu,
+        )
+        .unwrap_err();
+        assert!(err.contains("config key 'preset'"), "{err}");
+        let err = JobConfig::from_json(&serde_json::json!({"preset": "cpu"})).unwrap_err();
+        assert!(err.contains("preset"), "{err}");
+    }
+
+    #[test]
+    fn a_job_from_a_checkpoint_keeps_its_networks_and_preset_or_names_the_conflict() {
+        let pretrained = Preset::Quick.config(JobKind::Pretrain);
+        let meta = CheckpointMeta::new(JobKind::Pretrain, &pretrained, "tiny", 40);
+        let none = Map::new();
+        let train = JobConfig::for_job_on(JobKind::Train, &none, Preset::Cpu, Some(&meta)).unwrap();
+        assert_eq!(
+            train.preset,
+            Some(Preset::Quick),
+            "the checkpoint's preset, not the device's"
+        );
+        assert_eq!(
+            train.run.steps,
+            Preset::Quick.config(JobKind::Train).run.steps
+        );
+        assert_eq!((train.run.resolution, &train.net), (36, &pretrained.net));
+
+        let overrides = |v: serde_json::Value| v.as_object().unwrap().clone();
+        let err = JobConfig::for_job_on(
+            JobKind::Train,
+            &overrides(serde_json::json!({"preset": "paper"})),
+            Preset::Cpu,
+            Some(&meta),
+        )
+        .unwrap_err();
+        assert!(
+            err.contains("preset 'paper' trains at resolution 110") && err.contains("at 36"),
+            "{err}"
+        );
+        let err = JobConfig::for_job_on(
+            JobKind::Train,
+            &overrides(serde_json::json!({"resolution": 48})),
+            Preset::Cpu,
+            Some(&meta),
+        )
+        .unwrap_err();
+        assert!(err.contains("'resolution' is 48"), "{err}");
+        // A preset with the checkpoint's networks but other budgets is no conflict.
+        let mut custom = Preset::Cpu.config(JobKind::Pretrain);
+        custom.preset = None;
+        let meta = CheckpointMeta::new(JobKind::Pretrain, &custom, "tiny", 40);
+        let cpu = JobConfig::for_job_on(
+            JobKind::Train,
+            &overrides(serde_json::json!({"preset": "cpu", "steps": 5})),
+            Preset::Quick,
+            Some(&meta),
+        )
+        .unwrap();
+        assert_eq!((cpu.preset, cpu.run.steps), (Some(Preset::Cpu), 5));
+        let fallback =
+            JobConfig::for_job_on(JobKind::Train, &none, Preset::Quick, Some(&meta)).unwrap();
+        assert_eq!(
+            fallback.preset,
+            Some(Preset::Quick),
+            "no preset in the checkpoint: the default"
+        );
+        assert_eq!(fallback.run.resolution, 48, "on the checkpoint's networks");
     }
 }

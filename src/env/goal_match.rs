@@ -194,7 +194,7 @@ mod tests {
             },
             runner_up: Some(Nearest {
                 state: 9,
-                distance: 5.5,
+                distance: 5.0,
             }),
         };
         assert!(m.ambiguous());

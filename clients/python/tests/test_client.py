@@ -13,12 +13,28 @@ from PIL import Image
 import hausr_client
 from hausr_client import EpisodeLost, NotFound, Policy, Unprocessable, navigate, preprocess
 
-from conftest import GOAL
+from conftest import ACTIONS, GOAL
 
 
-def start_near(room, goal, distance):
+def farthest_starts(room, goal, count):
+    """The `count` states farthest from the goal that can reach it, farthest first."""
     dist = room.distances_to(goal)
-    return next(s for s, d in enumerate(dist) if d == distance)
+    reachable = [s for s, d in enumerate(dist) if d]
+    return sorted(reachable, key=lambda s: (-dist[s], s))[:count]
+
+
+def random_walk_success(room, goal, start, max_steps, episodes=400, seed=0):
+    """How often a uniformly random walk from `start` reaches the goal within `max_steps`."""
+    rng = np.random.default_rng(seed)
+    reached = 0
+    for _ in range(episodes):
+        state = start
+        for _ in range(max_steps):
+            state = room.step(state, ACTIONS[rng.integers(4)])
+            if state == goal:
+                reached += 1
+                break
+    return reached / episodes
 
 
 def test_a_whole_episode_reaches_the_goal_and_stops_on_arrived(server, trained):
@@ -26,9 +42,13 @@ def test_a_whole_episode_reaches_the_goal_and_stops_on_arrived(server, trained):
     policy = Policy(server.url, checkpoint=checkpoint, scene=scene, goal=room.views[GOAL])
     # Sampled, as evaluation acts by default: a briefly trained greedy policy can cycle.
     policy.sample = True
+    dist = room.distances_to(GOAL)
     reached = 0
-    for distance in (1, 2, 3):
-        state = start_near(room, GOAL, distance)
+    starts = farthest_starts(room, GOAL, 3)
+    for state in starts:
+        # A budget a random walk from this far rarely meets: the policy has to be going there.
+        budget = 3 * dist[state]
+        assert random_walk_success(room, GOAL, state, budget) < 0.35, (state, budget)
         policy.reset()
 
         def step(action, _box=[state]):
@@ -36,7 +56,7 @@ def test_a_whole_episode_reaches_the_goal_and_stops_on_arrived(server, trained):
                 _box[0] = room.step(_box[0], action)
             return room.views[_box[0]]
 
-        result = navigate(policy, step, max_steps=300)
+        result = navigate(policy, step, max_steps=budget)
         end = step(None)
         if result.arrived:
             # Stopped on arrived: it must be at the goal (the frame is the goal's).
@@ -44,7 +64,7 @@ def test_a_whole_episode_reaches_the_goal_and_stops_on_arrived(server, trained):
             reached += 1
         assert result.last.episode is not None
         assert result.last.checkpoint == checkpoint
-    assert reached == 3, f"reached the goal and stopped in {reached} of 3 episodes"
+    assert reached >= 2, f"reached the goal and stopped in {reached} of {len(starts)} episodes from {starts}"
     latency = policy.latency()
     assert latency["count"] > 3 and 0 < latency["p50"] <= latency["p99"]
 

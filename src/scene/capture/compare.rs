@@ -242,3 +242,106 @@ impl std::fmt::Display for Comparison {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::render::{generate, RenderOptions};
+    use crate::scene::Pose;
+
+    /// The bathroom: no quarter turn maps its free cells onto themselves, so the turn that
+    /// pairs a turned copy with it is one.
+    fn room() -> Scene {
+        let options = RenderOptions {
+            width: 32,
+            height: 24,
+            ..RenderOptions::default()
+        };
+        generate("bathroom", &options).unwrap()
+    }
+
+    /// `scene` with its poses, moves and views replaced as given.
+    fn rebuilt(
+        scene: &Scene,
+        poses: Vec<Pose>,
+        next: Vec<[Option<u32>; 4]>,
+        views: Vec<image::RgbImage>,
+    ) -> Scene {
+        Scene::on_grid("test", "test", poses, next, views, scene.grid_size()).unwrap()
+    }
+
+    fn views(scene: &Scene) -> Vec<image::RgbImage> {
+        scene.views().cloned().collect()
+    }
+
+    #[test]
+    fn a_scene_against_itself_agrees_everywhere() {
+        let exact = room();
+        let c = compare(&exact, &exact);
+        assert_eq!((c.quarter_turns, c.shift), (0, [0, 0]));
+        assert_eq!(c.matched, exact.len());
+        assert_eq!(c.to_exact, (0..exact.len()).map(Some).collect::<Vec<_>>());
+        assert_eq!((c.transitions_equal, c.transitions), (exact.len() * 4, exact.len() * 4));
+        assert_eq!((c.extra_moves, c.missing_moves), (0, 0));
+        assert_eq!(c.view_difference, [0.0, 0.0, 0.0]);
+        assert_eq!(c.views_nearest_own, 1.0);
+    }
+
+    #[test]
+    fn a_turned_shifted_copy_is_found_and_paired_state_for_state() {
+        let exact = room();
+        let g = exact.grid_size();
+        // A quarter turn clockwise (+z to +x) and a shift of (3, -2) cells.
+        let poses = exact
+            .poses()
+            .iter()
+            .map(|p| {
+                let (i, j) = key(g, p.x, p.z);
+                let (ti, tj) = turn((i, j), 1);
+                Pose {
+                    x: (ti + 3) as f32 * g,
+                    z: (tj - 2) as f32 * g,
+                    heading: (p.heading + 90) % 360,
+                }
+            })
+            .collect();
+        let moved = rebuilt(&exact, poses, exact.transitions().to_vec(), views(&exact));
+        let c = compare(&moved, &exact);
+        assert_eq!(c.quarter_turns, 3, "{c:?}");
+        assert_eq!(c.to_exact, (0..exact.len()).map(Some).collect::<Vec<_>>());
+        assert_eq!(c.transitions_equal, c.transitions);
+    }
+
+    #[test]
+    fn a_move_removed_is_missing_and_a_move_through_a_wall_is_extra() {
+        let exact = room();
+        let forward = Action::MoveForward.index();
+        let open = (0..exact.len())
+            .find(|&s| exact.transitions()[s][forward].is_some())
+            .unwrap();
+        let blocked = (0..exact.len())
+            .find(|&s| exact.transitions()[s][forward].is_none())
+            .unwrap();
+        let mut next = exact.transitions().to_vec();
+        next[open][forward] = None;
+        next[blocked][forward] = Some(open as u32);
+        let edited = rebuilt(&exact, exact.poses().to_vec(), next, views(&exact));
+        let c = compare(&edited, &exact);
+        assert_eq!((c.extra_moves, c.missing_moves), (1, 1), "{c:?}");
+        assert_eq!(c.transitions_equal, c.transitions - 2);
+    }
+
+    #[test]
+    fn a_view_of_another_state_is_far_and_not_nearest_its_own() {
+        let exact = room();
+        let mut swapped = views(&exact);
+        swapped.swap(0, 21);
+        let edited = rebuilt(&exact, exact.poses().to_vec(), exact.transitions().to_vec(), swapped);
+        let c = compare(&edited, &exact);
+        let expected = mean_difference(exact.view(0), exact.view(21));
+        assert!(expected > 5.0, "{expected}");
+        assert_eq!(c.view_difference[2], expected);
+        let own = 1.0 - 2.0 / exact.len() as f64;
+        assert!((c.views_nearest_own - own).abs() < 1e-9, "{}", c.views_nearest_own);
+    }
+}
