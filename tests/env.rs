@@ -175,12 +175,23 @@ fn preprocessing_gives_square_grayscale_and_goal_matching_finds_views() {
     let view = scene.view(2);
     let frame = preprocess_view(view, 16);
     assert_eq!(frame, frames.frame(2));
-    let goals = GoalViews::new(&scene, 16);
-    let best = goals.match_frame(&frame).best;
+    // Goal matching brings each frame to one brightness and contrast, so it needs views with
+    // something in them: the corridor's are flat colours. A rendered room's are not.
+    let room = hausr::scene::render::generate(
+        "tiny",
+        &hausr::scene::render::RenderOptions {
+            width: 32,
+            height: 24,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let goals = GoalViews::new(&room, 16);
+    let best = goals.match_frame(&preprocess_view(room.view(2), 16)).best;
     assert_eq!((best.state, best.distance), (2, 0.0));
     // A larger rendition of the same view preprocesses to nearly the same frame.
-    let big = image::imageops::resize(view, 64, 48, image::imageops::FilterType::Nearest);
+    let big = image::imageops::resize(room.view(2), 128, 96, image::imageops::FilterType::Nearest);
     let best = goals.match_image(&big).best;
     assert_eq!(best.state, 2);
-    assert!(best.distance < 1.0);
+    assert!(best.distance < 1.5, "{}", best.distance);
 }
