@@ -65,7 +65,13 @@ pub struct BuildRow {
     pub goal_photos: usize,
     pub goals_matched_own: usize,
     pub goals_ambiguous: usize,
+    /// The same photos at [`DARKER`] their brightness, as another exposure takes them: how
+    /// many named their own state.
+    pub goals_matched_own_darker: usize,
 }
+
+/// The brightness of the goal photos taken at another exposure.
+pub const DARKER: f32 = 0.8;
 
 /// A room, walked and built.
 pub struct CapturedRoom {
@@ -128,7 +134,7 @@ pub fn capture_room(
     )?;
     let build_seconds = started.elapsed().as_secs_f64();
     let comparison = compare::compare(&built.scene, &exact);
-    let (goal_photos, goals_matched_own, goals_ambiguous) =
+    let [goal_photos, goals_matched_own, goals_ambiguous, goals_matched_own_darker] =
         match_every_view(&built.scene, &exact, &comparison);
     let row = BuildRow {
         layout: layout.name().into(),
@@ -143,6 +149,7 @@ pub fn capture_room(
         goal_photos,
         goals_matched_own,
         goals_ambiguous,
+        goals_matched_own_darker,
     };
     Ok(CapturedRoom {
         exact,
@@ -152,22 +159,31 @@ pub fn capture_room(
 }
 
 /// Each exact view that has a captured counterpart, matched against the captured scene as a
-/// goal photo is: (views, matched to their own state, refused as ambiguous).
+/// goal photo is: [views, matched to their own state, refused as ambiguous, matched to their
+/// own state at [`DARKER`] the brightness].
 fn match_every_view(
     captured: &Scene,
     exact: &Scene,
     comparison: &compare::Comparison,
-) -> (usize, usize, usize) {
+) -> [usize; 4] {
     let views = GoalViews::new(captured, DEFAULT_RESOLUTION);
-    let (mut photos, mut own, mut ambiguous) = (0, 0, 0);
+    let own = |m: &crate::env::goal_match::GoalMatch, state: usize| {
+        usize::from(m.best.state == state && !m.ambiguous())
+    };
+    let mut counts = [0; 4];
     for (state, counterpart) in comparison.to_exact.iter().enumerate() {
         let Some(e) = *counterpart else { continue };
         let m = views.match_image(exact.view(e));
-        photos += 1;
-        own += usize::from(m.best.state == state && !m.ambiguous());
-        ambiguous += usize::from(m.ambiguous());
+        let mut darker = exact.view(e).clone();
+        for v in darker.iter_mut() {
+            *v = (f32::from(*v) * DARKER).round() as u8;
+        }
+        counts[0] += 1;
+        counts[1] += own(&m, state);
+        counts[2] += usize::from(m.ambiguous());
+        counts[3] += own(&views.match_image(&darker), state);
     }
-    (photos, own, ambiguous)
+    counts
 }
 
 /// Goals of the exact room (spread over those the capture has), and the captured states that
@@ -231,13 +247,13 @@ pub fn rooms(room: &CapturedRoom, goals: &MatchedGoals) -> (Room, Room) {
 }
 
 pub fn build_header() -> String {
-    "layout      size      frames  render s  build s  ms/frame | states (exact) matched | transitions equal  extra  missing | view diff median  p95 | nearest own | goal photos own  refused  wrong".into()
+    "layout      size      frames  render s  build s  ms/frame | states (exact) matched | transitions equal  extra  missing | view diff median  p95 | nearest own | goal photos own  refused  wrong  own at 0.8×".into()
 }
 
 pub fn format_build_row(r: &BuildRow) -> String {
     let c = &r.comparison;
     format!(
-        "{:<10} {:>4}×{:<4} {:>6}  {:>8.1}  {:>7.2}  {:>8.2} | {:>6} ({:>5}) {:>7} | {:>8}/{:<8} {:>5}  {:>7} | {:>16.1} {:>4.1} | {:>10.0}% | {:>14.1}%  {:>7}  {:>5}",
+        "{:<10} {:>4}×{:<4} {:>6}  {:>8.1}  {:>7.2}  {:>8.2} | {:>6} ({:>5}) {:>7} | {:>8}/{:<8} {:>5}  {:>7} | {:>16.1} {:>4.1} | {:>10.0}% | {:>14.1}%  {:>7}  {:>5}  {:>10.1}%",
         r.layout,
         r.width,
         r.height,
@@ -257,6 +273,7 @@ pub fn format_build_row(r: &BuildRow) -> String {
         c.views_nearest_own * 100.0,
         r.goals_matched_own as f64 * 100.0 / r.goal_photos.max(1) as f64,
         r.goals_ambiguous,
-        r.goal_photos - r.goals_matched_own - r.goals_ambiguous
+        r.goal_photos - r.goals_matched_own - r.goals_ambiguous,
+        r.goals_matched_own_darker as f64 * 100.0 / r.goal_photos.max(1) as f64
     )
 }
