@@ -7,7 +7,7 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 
-use super::kind::{DeviceChoice, JobKind, Preset};
+use super::kind::{DeviceChoice, Preset};
 use super::net::{NetConfig, DEFAULT_RESOLUTION, MIN_RESOLUTION};
 
 /// Every tunable of every job.

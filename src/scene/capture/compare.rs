@@ -281,7 +281,10 @@ mod tests {
         assert_eq!((c.quarter_turns, c.shift), (0, [0, 0]));
         assert_eq!(c.matched, exact.len());
         assert_eq!(c.to_exact, (0..exact.len()).map(Some).collect::<Vec<_>>());
-        assert_eq!((c.transitions_equal, c.transitions), (exact.len() * 4, exact.len() * 4));
+        assert_eq!(
+            (c.transitions_equal, c.transitions),
+            (exact.len() * 4, exact.len() * 4)
+        );
         assert_eq!((c.extra_moves, c.missing_moves), (0, 0));
         assert_eq!(c.view_difference, [0.0, 0.0, 0.0]);
         assert_eq!(c.views_nearest_own, 1.0);
@@ -336,12 +339,21 @@ mod tests {
         let exact = room();
         let mut swapped = views(&exact);
         swapped.swap(0, 21);
-        let edited = rebuilt(&exact, exact.poses().to_vec(), exact.transitions().to_vec(), swapped);
+        let edited = rebuilt(
+            &exact,
+            exact.poses().to_vec(),
+            exact.transitions().to_vec(),
+            swapped,
+        );
         let c = compare(&edited, &exact);
         let expected = mean_difference(exact.view(0), exact.view(21));
         assert!(expected > 5.0, "{expected}");
         assert_eq!(c.view_difference[2], expected);
         let own = 1.0 - 2.0 / exact.len() as f64;
-        assert!((c.views_nearest_own - own).abs() < 1e-9, "{}", c.views_nearest_own);
+        assert!(
+            (c.views_nearest_own - own).abs() < 1e-9,
+            "{}",
+            c.views_nearest_own
+        );
     }
 }
