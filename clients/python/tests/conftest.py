@@ -118,6 +118,7 @@ class Room:
 
 
 GOAL = 5
+TRAIN_FRAMES = 150000
 
 
 @pytest.fixture(scope="session")
@@ -145,14 +146,15 @@ def trained(server, work):
         f"{server.url}/scenes", data=path.read_bytes(),
         headers={"Content-Type": "application/octet-stream"},
     ).json()["id"]
-    # A short run of a tiny network: in a 48-state room the episode tests need a policy that
-    # reaches the goal, not a good one, and CI's two cores run every other test too.
-    config = {"preset": "quick", "steps": 30000, "agents": 8,
-              "net": {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}}
+    # A tiny network trained until it walks to the goal from across the 48-state room, on a
+    # budget a random walk rarely meets (test_client.py): 30,000 frames did not.
+    net = {"channels": [8, 16, 16], "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}
+    config = {"preset": "quick", "agents": 8, "net": net}
     pretrain = server.http.post(f"{server.url}/jobs", json={
-        "kind": "pretrain", "scene": scene, "goals": [GOAL], "config": config}).json()
+        "kind": "pretrain", "scene": scene, "goals": [GOAL], "config": {**config, "steps": 30000}}).json()
     pre = server.wait_job(pretrain["id"])["output_checkpoint"]
     train = server.http.post(f"{server.url}/jobs", json={
-        "kind": "train", "checkpoint": pre, "scene": scene, "goals": [GOAL], "config": config}).json()
+        "kind": "train", "checkpoint": pre, "scene": scene, "goals": [GOAL],
+        "config": {**config, "steps": TRAIN_FRAMES}}).json()
     checkpoint = server.wait_job(train["id"])["output_checkpoint"]
     return scene, checkpoint, Room(path)

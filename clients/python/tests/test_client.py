@@ -64,6 +64,7 @@ def test_a_whole_episode_reaches_the_goal_and_stops_on_arrived(server, trained):
             reached += 1
         assert result.last.episode is not None
         assert result.last.checkpoint == checkpoint
+    print(f"reached the goal and stopped in {reached} of {len(starts)} episodes from {starts}")
     assert reached >= 2, f"reached the goal and stopped in {reached} of {len(starts)} episodes from {starts}"
     latency = policy.latency()
     assert latency["count"] > 3 and 0 < latency["p50"] <= latency["p99"]
