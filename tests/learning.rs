@@ -200,14 +200,16 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
         "lineage keeps all goals: {:?}",
         meta.goals
     );
-    let after = train::evaluate(&scene, &[THIRD], &tuned, &config, &mut NoProgress)
-        .unwrap()
-        .goals[0]
-        .spl;
-    eprintln!("fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3}");
+    let tuned_report = train::evaluate(&scene, &[THIRD], &tuned, &config, &mut NoProgress).unwrap();
+    let (after, random) = (tuned_report.goals[0].spl, tuned_report.random[0].spl);
+    eprintln!(
+        "fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3} (random walk {random:.3})"
+    );
+    // A fine-tune that learned nothing stays near `before`; the random walk on the same starts
+    // is the floor.
     assert!(
-        after > before,
-        "fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3}"
+        after >= 0.9 && after >= before + 0.1 && after >= 3.0 * random,
+        "fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3}, random walk {random:.3}"
     );
 }
 
