@@ -930,6 +930,31 @@ fn default_name(source: &str) -> String {
     }
 }
 
+/// Unused frames counted by the kind of their reason (the words before its first ':' or '(').
+fn count_by_reason(unused: &BTreeMap<usize, String>) -> Vec<(String, usize)> {
+    let mut by_reason: BTreeMap<String, usize> = BTreeMap::new();
+    for reason in unused.values() {
+        let kind = reason.split([':', '(']).next().unwrap_or(reason).trim();
+        *by_reason.entry(kind.to_string()).or_default() += 1;
+    }
+    by_reason.into_iter().collect()
+}
+
+/// Neighbouring pairs counted by evidence, and how many are linked.
+fn count_edges(links: &[Link]) -> EdgeCounts {
+    let mut edges = EdgeCounts::default();
+    for link in links {
+        match link.evidence {
+            Evidence::Walked => edges.walked += 1,
+            Evidence::SeenClear => edges.seen_clear += 1,
+            Evidence::NoEvidence => edges.no_evidence += 1,
+            Evidence::Blocked => edges.blocked += 1,
+        }
+        edges.linked += usize::from(link.linked);
+    }
+    edges
+}
+
 #[allow(clippy::too_many_arguments)]
 fn report(
     capture: &Capture,
@@ -985,16 +1010,7 @@ fn report(
         }
     }
     chosen_views.sort_by_key(|c| c.state);
-    let mut by_reason: BTreeMap<String, usize> = BTreeMap::new();
-    for reason in unused.values() {
-        let kind = reason
-            .split([':', '('])
-            .next()
-            .unwrap_or(reason)
-            .trim()
-            .to_string();
-        *by_reason.entry(kind).or_default() += 1;
-    }
+    let by_reason = count_by_reason(&unused);
     let span = |axis: usize| {
         let (lo, hi) = placement
             .at
@@ -1004,16 +1020,6 @@ fn report(
             });
         (hi - lo) * options.grid
     };
-    let mut edges = EdgeCounts::default();
-    for link in links {
-        match link.evidence {
-            Evidence::Walked => edges.walked += 1,
-            Evidence::SeenClear => edges.seen_clear += 1,
-            Evidence::NoEvidence => edges.no_evidence += 1,
-            Evidence::Blocked => edges.blocked += 1,
-        }
-        edges.linked += usize::from(link.linked);
-    }
     let g = &placement.grid;
     CaptureReport {
         layout: capture.layout.name().into(),
@@ -1032,7 +1038,7 @@ fn report(
                 reason,
             })
             .collect(),
-        unused_by_reason: by_reason.into_iter().collect(),
+        unused_by_reason: by_reason,
         grid: options.grid,
         meters_per_unit: placement.meters_per_unit,
         scale_from: placement.scale_from.into(),
@@ -1049,7 +1055,7 @@ fn report(
         dropped_cells: cells.dropped.clone(),
         position_error: [floor::median(&errors.0), floor::quantile(&errors.0, 0.95)],
         heading_error: [floor::median(&errors.1), floor::quantile(&errors.1, 0.95)],
-        edges,
+        edges: count_edges(links),
         unreachable_pairs: scene.distances().unreachable_pairs(),
         chosen: chosen_views,
         links: links.to_vec(),
