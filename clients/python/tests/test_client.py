@@ -11,9 +11,9 @@ import pytest
 from PIL import Image
 
 import hausr_client
-from hausr_client import EpisodeLost, NotFound, Policy, Unprocessable, navigate, preprocess
+from hausr_client import EpisodeLost, NotFound, Policy, Unauthorized, Unprocessable, navigate, preprocess
 
-from conftest import ACTIONS, GOAL
+from conftest import ACTIONS, GOAL, Server
 
 
 def farthest_starts(room, goal, count):
@@ -195,3 +195,24 @@ def test_an_incompatible_version_is_refused(server, monkeypatch):
     monkeypatch.setattr(hausr_client, "SUPPORTED_SERVERS", ("9.9",))
     with pytest.raises(hausr_client.IncompatibleServer):
         Policy(server.url, scene=str(uuid.uuid4()), goal=0)
+
+
+def test_the_token_is_read_from_hausr_api_token(work, monkeypatch):
+    """A server that wants a token refuses a client without one; the client reads it from
+    HAUSR_API_TOKEN when none is given, as `hausr robot` does."""
+    (work / "guarded").mkdir()
+    guarded = Server(work / "guarded", "--api-token", "s3cret")
+    try:
+        frame = np.zeros((48, 64, 3), np.uint8)
+        missing = str(uuid.uuid4())
+        monkeypatch.delenv("HAUSR_API_TOKEN", raising=False)
+        with pytest.raises(Unauthorized):
+            Policy(guarded.url, checkpoint=missing, goal=0).act(frame)
+        monkeypatch.setenv("HAUSR_API_TOKEN", "s3cret")
+        with pytest.raises(NotFound):
+            Policy(guarded.url, checkpoint=missing, goal=0).act(frame)
+        # A token given outright wins over the variable.
+        with pytest.raises(Unauthorized):
+            Policy(guarded.url, checkpoint=missing, goal=0, token="wrong").act(frame)
+    finally:
+        guarded.stop()

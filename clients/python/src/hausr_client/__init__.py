@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import base64
 import io
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Union
@@ -67,7 +68,7 @@ class BadRequest(HausrError):
 
 
 class Unauthorized(HausrError):
-    """401: a token is needed (``token=``) or wrong."""
+    """401: a token is needed (``token=``, else ``HAUSR_API_TOKEN``) or wrong."""
 
 
 class NotFound(HausrError):
@@ -185,7 +186,8 @@ class Policy:
     Name the model by ``checkpoint`` (an id), ``alias`` (``PUT /aliases/{name}``) or ``scene``
     (its newest trained checkpoint); ``goal`` is an image (numpy array or PIL image), a state
     number of the scene (``int``) or a goal id (``str``). ``retries`` bounds the retries of a
-    busy server, ``max_backoff`` (seconds) the wait between two."""
+    busy server, ``max_backoff`` (seconds) the wait between two. ``token`` defaults to the
+    ``HAUSR_API_TOKEN`` environment variable."""
 
     def __init__(
         self,
@@ -215,6 +217,8 @@ class Policy:
         self.sample = sample
         # One connection, kept alive across steps.
         self.session = session or requests.Session()
+        # As `hausr robot` and `hausr serve` read it.
+        token = token if token is not None else os.environ.get("HAUSR_API_TOKEN")
         if token:
             self.session.headers["Authorization"] = f"Bearer {token}"
         self.session.headers["Content-Type"] = "application/json"
