@@ -14,7 +14,8 @@
 # Environment: VENV (default .venv), HAUSR_BIN (a built binary; default: the one
 # `cargo test --no-run` builds, the same one cargo test just used), ST_MAX_EXAMPLES (default
 # 25), ST_SEED (default random; a failure prints the seed to rerun it with), ST_ARGS (more
-# `schemathesis run` arguments, e.g. `--include-operation-id getJob --report har`).
+# `schemathesis run` arguments, e.g. `--include-operation-id getJob --report har`), ST (the
+# schemathesis command; default: the venv's).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -22,7 +23,7 @@ VENV=${VENV:-.venv}
 ST_VERSION=4.32.5
 ST_MAX_EXAMPLES=${ST_MAX_EXAMPLES:-25}
 PY="$VENV/bin/python"
-ST="$VENV/bin/schemathesis"
+ST=${ST:-"$VENV/bin/schemathesis"}
 
 # Pinned: its command line and configuration changed between releases.
 if ! "$ST" --version 2>/dev/null | grep -qF "$ST_VERSION"; then
@@ -150,17 +151,30 @@ quote() { printf '"%s", ' "$@" | sed 's/, $//'; }
 
 seed_args=()
 if [ -n "${ST_SEED:-}" ]; then seed_args=(--seed "$ST_SEED"); fi
-status=0
 # The outer timeout is a guard against a hung run; a normal one takes well under a minute.
 # Hypothesis keeps caches in .hypothesis/ under the current directory unless told otherwise.
-NO_COLOR=1 HYPOTHESIS_STORAGE_DIRECTORY="$work/hypothesis" timeout 300 "$ST" --config-file "$config" run openapi.yaml \
-  --url "$URL" \
-  --checks all \
-  --max-examples "$ST_MAX_EXAMPLES" \
-  --workers 2 \
-  --request-timeout 20 \
-  --no-color \
-  "${seed_args[@]}" ${ST_ARGS:-} || status=$?
+fuzz() {
+  NO_COLOR=1 HYPOTHESIS_STORAGE_DIRECTORY="$work/hypothesis" timeout 300 "$ST" --config-file "$config" run openapi.yaml \
+    --url "$URL" \
+    --checks all \
+    --max-examples "$ST_MAX_EXAMPLES" \
+    --workers 2 \
+    --request-timeout 20 \
+    --no-color \
+    "${seed_args[@]}" ${ST_ARGS:-} 2>&1 | tee "$work/schemathesis.out"
+  return "${PIPESTATUS[0]}"
+}
+status=0
+fuzz || status=$?
+# CPython 3.11 before 3.11.8 can raise a spurious SystemError in ast.parse from threads
+# (CPython gh-106905), which kills schemathesis's own case generation: that crash alone, and
+# no finding, earns one more run.
+if [ "$status" != 0 ] && grep -q "AST constructor recursion depth mismatch" "$work/schemathesis.out" \
+  && ! grep -q "= FAILURES =" "$work/schemathesis.out"; then
+  echo "schemathesis crashed inside CPython's ast module (gh-106905): running it once more"
+  status=0
+  fuzz || status=$?
+fi
 
 if ! curl -fsS --max-time 10 "$URL/healthz" >/dev/null; then
   echo "the server is not healthy after the fuzzing:"; tail -n 50 "$work/fuzz.log"; status=1
