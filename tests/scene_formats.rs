@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use hausr::scene::archive::{self, Limits};
 use hausr::scene::hdf5::{self as zhu, DistanceCheck};
-use hausr::scene::{Action, Pose, Scene, SceneError, SceneFormat};
+use hausr::scene::{Action, Pose, Scene, SceneError, SceneFormat, ViewFit};
 use image::RgbImage;
 use serde_json::{json, Value};
 
@@ -1059,8 +1059,8 @@ fn other_manifest_mistakes_are_named() {
         &["scene.json: format", "hausr-scene"],
     );
     manifest_error(
-        |m| m["version"] = json!(3),
-        &["scene.json: version", "version 3"],
+        |m| m["version"] = json!(4),
+        &["scene.json: version", "version 4", "versions 1 to 3"],
     );
     manifest_error(
         |m| m["grid_size"] = json!(0.25),
@@ -1139,4 +1139,185 @@ fn corrupt_archives_are_errors() {
         &Limits::default(),
     ));
     assert_names(&err, &["cut.tgz"]);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Version 3: several views a state, with their fits.
+
+fn fit(offset_m: f32) -> ViewFit {
+    ViewFit {
+        offset_m,
+        heading_error_degrees: 2.5,
+        sharpness: 0.25,
+        frames: 1,
+    }
+}
+
+/// The tiny scene with two more views of state 3 and one of state 7, every view fitted.
+fn many_view_scene() -> Scene {
+    let mut more = vec![Vec::new(); 16];
+    more[3] = vec![view(100, W), view(101, W)];
+    more[7] = vec![view(102, W)];
+    let fits = (0..16)
+        .map(|s| {
+            (0..1 + more[s].len())
+                .map(|k| fit(0.01 * k as f32))
+                .collect()
+        })
+        .collect();
+    tiny_scene()
+        .with_more_views("tiny", more, Some(fits))
+        .unwrap()
+}
+
+#[track_caller]
+fn assert_same_views(a: &Scene, b: &Scene) {
+    assert_same_scene(a, b);
+    assert_eq!(a.total_views(), b.total_views());
+    for state in 0..a.len() {
+        let raw = |s: &Scene| -> Vec<Vec<u8>> {
+            s.state_views(state).map(|v| v.as_raw().clone()).collect()
+        };
+        assert_eq!(raw(a), raw(b), "views of state {state}");
+        assert_eq!(
+            a.view_fits(state),
+            b.view_fits(state),
+            "fits of state {state}"
+        );
+    }
+}
+
+#[test]
+fn version_3_keeps_every_view_and_fit_in_zip_and_tar_gz() {
+    let scene = many_view_scene();
+    assert_eq!(
+        (
+            scene.total_views(),
+            scene.view_count(3),
+            scene.view_count(0)
+        ),
+        (19, 3, 1)
+    );
+    // Views are numbered best first, then the others state by state.
+    assert_eq!(
+        [
+            scene.view_index(3, 0),
+            scene.view_index(3, 1),
+            scene.view_index(3, 2),
+            scene.view_index(7, 1)
+        ],
+        [3, 16, 17, 18]
+    );
+    let zip = archive::write_zip_bytes(&scene).unwrap();
+    assert_same_views(
+        &scene,
+        &archive::read_bytes("t.zip", &zip, &Limits::default()).unwrap(),
+    );
+    let tgz = archive::write_tar_gz_bytes(&scene).unwrap();
+    assert_same_views(
+        &scene,
+        &archive::read_bytes("t.tar.gz", &tgz, &Limits::default()).unwrap(),
+    );
+
+    let manifest = manifest_of(&entries_of(&scene));
+    assert_eq!(manifest["version"], 3);
+    assert_eq!(manifest["view_count"], 19);
+    assert_eq!(manifest["states"][3]["view"], "views/00003.png");
+    assert_eq!(
+        manifest["states"][3]["more_views"][1]["view"],
+        "views/00003_2.png"
+    );
+    assert_eq!(
+        manifest["states"][3]["more_views"][1]["fit"]["offset_m"],
+        0.02
+    );
+    assert!(manifest["states"][0].get("more_views").is_none());
+    // A scene of one view a state and no fits is still written at the oldest version.
+    assert_eq!(manifest_of(&entries_of(&tiny_scene()))["version"], 1);
+    // HDF5 holds one view a state: the best.
+    let dir = temp_dir();
+    let path = dump_path(&dir, "many.h5");
+    scene.save(&path).unwrap();
+    let back = Scene::load(&path).unwrap();
+    assert_same_scene(&scene, &back);
+    assert_eq!(back.total_views(), 16);
+}
+
+/// Applies `edit` to the many-view scene's manifest; both archive kinds must fail naming `parts`.
+fn many_view_error(edit: impl Fn(&mut Value), parts: &[&str]) {
+    let entries = entries_of(&many_view_scene());
+    let mut manifest = manifest_of(&entries);
+    edit(&mut manifest);
+    let entries = with_manifest(&entries, &manifest);
+    for error in [
+        expect_err(read_zip(&entries)),
+        expect_err(read_tgz(&entries)),
+    ] {
+        assert_names(&error, parts);
+    }
+}
+
+#[test]
+fn version_3_fields_the_archive_contradicts_are_refused_by_name() {
+    many_view_error(
+        |m| m["view_count"] = json!(18),
+        &["view_count", "18", "19 views"],
+    );
+    many_view_error(
+        |m| m["version"] = json!(2),
+        &["view_count", "needs version 3"],
+    );
+    many_view_error(
+        |m| {
+            m["version"] = json!(2);
+            m.as_object_mut().unwrap().remove("view_count");
+        },
+        &["states[0].fit", "needs version 3"],
+    );
+    many_view_error(
+        |m| m["states"][3]["more_views"][0]["fit"]["offset_m"] = json!(-0.1),
+        &["states[3].more_views[0].fit", "offset_m -0.1"],
+    );
+    many_view_error(
+        |m| m["states"][3]["more_views"][1]["fit"]["heading_error_degrees"] = json!(400),
+        &["states[3].more_views[1].fit", "heading_error_degrees"],
+    );
+    many_view_error(
+        |m| {
+            m["states"][7]["more_views"][0]
+                .as_object_mut()
+                .unwrap()
+                .remove("fit");
+        },
+        &["states[7].more_views[0].fit", "missing"],
+    );
+    many_view_error(
+        |m| {
+            m["states"][5].as_object_mut().unwrap().remove("fit");
+        },
+        &["states[5].fit", "missing", "all or none"],
+    );
+    many_view_error(
+        |m| m["states"][3]["more_views"][0]["view"] = json!("views/nowhere.png"),
+        &[
+            "views/nowhere.png",
+            "states[3].more_views[0].view",
+            "missing",
+        ],
+    );
+    many_view_error(
+        |m| m["states"][3]["more_views"][0]["angle"] = json!(3),
+        &["states[3]", "angle"],
+    );
+}
+
+#[test]
+fn another_view_of_the_wrong_size_is_refused_by_state() {
+    let mut more = vec![Vec::new(); 16];
+    more[4] = vec![view(1, W + 1)];
+    let error = expect_err(tiny_scene().with_more_views("odd", more, None));
+    assert_names(
+        &error,
+        &["odd", "views", "state 4", &format!("{}x{H}", W + 1)],
+    );
 }

@@ -1,4 +1,5 @@
-//! Native scene archives (`.zip`, `.tar.gz`): a `scene.json` manifest plus one image per state.
+//! Native scene archives (`.zip`, `.tar.gz`): a `scene.json` manifest plus each state's images
+//! (one, or from version 3 several: the best first).
 //! The format is specified in `docs/scene-format.md`.
 //!
 //! Archives arrive as uploads, so reading assumes a hostile sender: names are checked before
@@ -16,15 +17,18 @@ use std::rc::Rc;
 use image::{ImageEncoder, RgbImage};
 use serde::{Deserialize, Serialize};
 
-use super::{Action, Pose, Scene, SceneCamera, SceneError, SceneFormat, GRID_SIZE, HEADINGS};
+use super::{
+    Action, Pose, Scene, SceneCamera, SceneError, SceneFormat, ViewFit, GRID_SIZE, HEADINGS,
+};
 
 /// Name of the manifest inside an archive.
 pub const MANIFEST: &str = "scene.json";
 /// Value of the manifest's `format` field.
 pub const FORMAT: &str = "hausr-scene";
 /// The newest manifest version this code reads and writes. Version 2 added `camera`, `capture`
-/// and grids other than 0.5 m; a scene that needs none of them is written as version 1.
-pub const VERSION: u32 = 2;
+/// and grids other than 0.5 m; version 3 each state's other views and every view's fit. A scene
+/// is written at the oldest version that holds it.
+pub const VERSION: u32 = 3;
 
 /// Entries smaller than this are exempt from the ratio check: a short, repetitive
 /// `scene.json` compresses far beyond any sane image ratio without being a bomb.
@@ -67,6 +71,8 @@ struct Manifest<'a> {
     camera: Option<SceneCamera>,
     #[serde(skip_serializing_if = "Option::is_none")]
     capture: Option<&'a serde_json::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    view_count: Option<u64>,
     actions: Vec<&'static str>,
     states: Vec<StateEntry>,
 }
@@ -85,6 +91,9 @@ struct ManifestRead {
     camera: Option<SceneCamera>,
     #[serde(default)]
     capture: Option<serde_json::Value>,
+    /// Version 3: views of all states together, which the states' lists must add up to.
+    #[serde(default)]
+    view_count: Option<u64>,
     actions: Vec<String>,
     states: Vec<serde_json::Value>,
 }
@@ -106,6 +115,28 @@ struct StateEntry {
     heading: i64,
     view: String,
     next: Vec<Option<i64>>,
+    /// Version 3: how the best view fits the state.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fit: Option<ViewFit>,
+    /// Version 3: the state's other views, best first.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    more_views: Vec<MoreView>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MoreView {
+    view: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fit: Option<ViewFit>,
+}
+
+/// A state as read: its pose, its row of the graph, its views (best first) and their fits.
+struct StateRead {
+    pose: Pose,
+    row: [Option<u32>; Action::COUNT],
+    views: Vec<RgbImage>,
+    fits: Option<Vec<ViewFit>>,
 }
 
 /// Reads a native archive (zip or tar.gz, told apart by content) held in memory. `source`
@@ -510,12 +541,42 @@ fn scene_from_entries(
     let mut poses = Vec::with_capacity(count);
     let mut next = Vec::with_capacity(count);
     let mut views = Vec::with_capacity(count);
+    let mut more = Vec::with_capacity(count);
+    let mut fits = Vec::with_capacity(count);
     for (index, value) in manifest.states.iter().enumerate() {
-        let (pose, row, view) = read_state(&place, &manifest, &columns, entries, index, value)?;
-        poses.push(pose);
-        next.push(row);
-        views.push(view);
+        let state = read_state(&place, &manifest, &columns, entries, index, value)?;
+        poses.push(state.pose);
+        next.push(state.row);
+        let mut state_views = state.views.into_iter();
+        views.push(state_views.next().expect("a state has its best view"));
+        more.push(state_views.collect::<Vec<_>>());
+        fits.push(state.fits);
     }
+    let total: usize = count + more.iter().map(Vec::len).sum::<usize>();
+    if let Some(claimed) = manifest.view_count {
+        if claimed != total as u64 {
+            return Err(place.invalid(
+                "view_count",
+                None,
+                format!("{claimed}, but the states list {total} views"),
+            ));
+        }
+    }
+    let fitted = fits.iter().filter(|f| f.is_some()).count();
+    if fitted != 0 && fitted != count {
+        let state = fits
+            .iter()
+            .position(Option::is_none)
+            .expect("some lack fits");
+        return Err(place.invalid(
+            &format!("states[{state}].fit"),
+            Some(state),
+            format!(
+                "missing, but {fitted} of {count} states give their views' fits: all or none must"
+            ),
+        ));
+    }
+    let fits: Option<Vec<Vec<ViewFit>>> = fits.into_iter().collect();
 
     let scene = Scene::on_grid(
         source,
@@ -548,6 +609,7 @@ fn scene_from_entries(
         }
         other => other,
     })?;
+    let scene = scene.with_more_views(source, more, fits)?;
     let scene = match manifest.camera {
         Some(camera) => scene.with_camera(source, camera).map_err(|e| match e {
             SceneError::Invalid { reason, .. } => place.invalid("camera", None, reason),
@@ -616,6 +678,16 @@ fn check_manifest(
             "`camera` and `capture` need version 2".into(),
         ));
     }
+    if manifest.version < 3 && manifest.view_count.is_some() {
+        return Err(place.invalid(
+            "view_count",
+            None,
+            format!(
+                "needs version 3 (the manifest says version {})",
+                manifest.version
+            ),
+        ));
+    }
     let grid = manifest.grid_size as f32;
     if !(grid.is_finite() && super::GRID_SIZE_RANGE.contains(&f64::from(grid))) {
         return Err(place.invalid(
@@ -643,6 +715,18 @@ fn check_manifest(
     if count == 0 {
         return Err(place.invalid("states", None, "the scene has no states".into()));
     }
+    // Other views count too; a manifest that lists them is bounded by what it lists.
+    let listed: usize = manifest
+        .states
+        .iter()
+        .map(|s| {
+            1 + s
+                .get("more_views")
+                .and_then(|v| v.as_array())
+                .map_or(0, Vec::len)
+        })
+        .sum();
+    let count = listed;
     let pixels = (count as u64)
         .saturating_mul(u64::from(width))
         .saturating_mul(u64::from(height))
@@ -657,7 +741,7 @@ fn check_manifest(
     Ok(columns)
 }
 
-/// State `index` of the manifest: its pose, its row of the graph and its decoded view.
+/// State `index` of the manifest: its pose, its row of the graph and its decoded views.
 fn read_state(
     place: &ManifestPlace,
     manifest: &ManifestRead,
@@ -665,7 +749,7 @@ fn read_state(
     entries: &Entries,
     index: usize,
     value: &serde_json::Value,
-) -> Result<(Pose, [Option<u32>; Action::COUNT], RgbImage), SceneError> {
+) -> Result<StateRead, SceneError> {
     let count = manifest.states.len();
     let at = |path: &str| format!("states[{index}]{path}");
     let invalid = |path: &str, reason: String| place.invalid(&at(path), Some(index), reason);
@@ -712,17 +796,100 @@ fn read_state(
         }
         row[columns[column].index()] = Some(target as u32);
     }
-    let view_path = entry_name(place.source, &state.view)
+    if manifest.version < 3 && (state.fit.is_some() || !state.more_views.is_empty()) {
+        let field = if state.fit.is_some() {
+            ".fit"
+        } else {
+            ".more_views"
+        };
+        return Err(invalid(
+            field,
+            format!(
+                "needs version 3 (the manifest says version {})",
+                manifest.version
+            ),
+        ));
+    }
+    let mut views = vec![read_view(
+        place,
+        entries,
+        index,
+        &at(".view"),
+        &state.view,
+        manifest,
+    )?];
+    let mut fits = vec![state.fit];
+    for (k, more) in state.more_views.iter().enumerate() {
+        let path = at(&format!(".more_views[{k}]"));
+        views.push(read_view(
+            place,
+            entries,
+            index,
+            &format!("{path}.view"),
+            &more.view,
+            manifest,
+        )?);
+        fits.push(more.fit);
+    }
+    let given = fits.iter().filter(|f| f.is_some()).count();
+    if given != 0 && given != fits.len() {
+        let k = fits
+            .iter()
+            .position(Option::is_none)
+            .expect("some fit is missing");
+        let path = if k == 0 {
+            ".fit".to_string()
+        } else {
+            format!(".more_views[{}].fit", k - 1)
+        };
+        return Err(invalid(
+            &path,
+            format!(
+                "missing, but {given} of the state's {} views give theirs: all or none must",
+                fits.len()
+            ),
+        ));
+    }
+    for (k, fit) in fits.iter().enumerate() {
+        if let Some(reason) = fit.and_then(|f| f.check().err()) {
+            let path = if k == 0 {
+                ".fit".to_string()
+            } else {
+                format!(".more_views[{}].fit", k - 1)
+            };
+            return Err(invalid(&path, reason));
+        }
+    }
+    let pose = Pose {
+        x: state.x,
+        z: state.z,
+        heading,
+    };
+    Ok(StateRead {
+        pose,
+        row,
+        views,
+        fits: fits.into_iter().collect(),
+    })
+}
+
+/// The image at `path` (as the manifest's field `field` of state `index` gives it), decoded.
+fn read_view(
+    place: &ManifestPlace,
+    entries: &Entries,
+    index: usize,
+    field: &str,
+    path: &str,
+    manifest: &ManifestRead,
+) -> Result<RgbImage, SceneError> {
+    let invalid = |reason: String| place.invalid(field, Some(index), reason);
+    let view_path = entry_name(place.source, path)
         .map_err(|_| {
-            invalid(
-                ".view",
-                format!(
-                    "{:?} must be a relative path inside the archive",
-                    state.view
-                ),
-            )
+            invalid(format!(
+                "{path:?} must be a relative path inside the archive"
+            ))
         })?
-        .ok_or_else(|| invalid(".view", "empty path".into()))?;
+        .ok_or_else(|| invalid("empty path".into()))?;
     let entry = format!("{}{view_path}", place.root);
     let Some(data) = entries.get(&entry) else {
         return Err(SceneError::invalid(
@@ -731,18 +898,12 @@ fn read_state(
             Some(index),
             format!(
                 "missing: {} refers to it, but the archive has no such entry",
-                place.field(&at(".view"))
+                place.field(field)
             ),
         ));
     };
     let ViewSize { width, height } = manifest.view;
-    let view = decode_view(place.source, &entry, index, data, width, height)?;
-    let pose = Pose {
-        x: state.x,
-        z: state.z,
-        heading,
-    };
-    Ok((pose, row, view))
+    decode_view(place.source, &entry, index, data, width, height)
 }
 
 /// For each position in the manifest's `actions`, the hausr action it names.
@@ -804,9 +965,23 @@ fn decode_view(
     Ok(image.to_rgb8())
 }
 
-/// Where hausr puts a state's view; zero-padded so that name order is state order.
-fn view_entry(state: usize) -> String {
-    format!("views/{state:05}.png")
+/// Where hausr puts view `view` of state `state` (0: its best); zero-padded so that name
+/// order is state order.
+fn view_entry(state: usize, view: usize) -> String {
+    match view {
+        0 => format!("views/{state:05}.png"),
+        k => format!("views/{state:05}_{k}.png"),
+    }
+}
+
+/// Every view with the entry hausr writes it to.
+fn view_entries(scene: &Scene) -> impl Iterator<Item = (String, &RgbImage)> {
+    (0..scene.len()).flat_map(move |state| {
+        scene
+            .state_views(state)
+            .enumerate()
+            .map(move |(k, view)| (view_entry(state, k), view))
+    })
 }
 
 fn manifest_json(scene: &Scene) -> Result<Vec<u8>, SceneError> {
@@ -816,21 +991,37 @@ fn manifest_json(scene: &Scene) -> Result<Vec<u8>, SceneError> {
         .iter()
         .zip(scene.transitions())
         .enumerate()
-        .map(|(id, (pose, row))| StateEntry {
-            id: id as u64,
-            x: pose.x,
-            z: pose.z,
-            heading: i64::from(pose.heading),
-            view: view_entry(id),
-            next: row.iter().map(|s| s.map(i64::from)).collect(),
+        .map(|(id, (pose, row))| {
+            let fit = |k: usize| scene.view_fits(id).map(|fits| fits[k]);
+            StateEntry {
+                id: id as u64,
+                x: pose.x,
+                z: pose.z,
+                heading: i64::from(pose.heading),
+                view: view_entry(id, 0),
+                next: row.iter().map(|s| s.map(i64::from)).collect(),
+                fit: fit(0),
+                more_views: (1..scene.view_count(id))
+                    .map(|k| MoreView {
+                        view: view_entry(id, k),
+                        fit: fit(k),
+                    })
+                    .collect(),
+            }
         })
         .collect();
+    let needs_v3 = scene.has_more_views() || scene.view_fits(0).is_some();
     let needs_v2 = scene.grid_size() != GRID_SIZE
         || scene.camera().is_some()
         || scene.capture_report().is_some();
     let manifest = Manifest {
         format: FORMAT,
-        version: if needs_v2 { VERSION } else { 1 },
+        version: match (needs_v3, needs_v2) {
+            (true, _) => 3,
+            (false, true) => 2,
+            (false, false) => 1,
+        },
+        view_count: needs_v3.then_some(scene.total_views() as u64),
         name: scene.name(),
         grid_size: scene.grid_size(),
         view: ViewSize { width, height },
@@ -873,10 +1064,9 @@ fn write_zip_to<W: Write + Seek>(scene: &Scene, out: W, target: &str) -> Result<
         .map_err(|e| fail(&e))?;
     // PNG is compressed already; deflating it again costs time for nothing.
     let stored = base.compression_method(zip::CompressionMethod::Stored);
-    for (state, view) in scene.views().enumerate() {
+    for (entry, view) in view_entries(scene) {
         let png = encode_png(view).map_err(|e| fail(&e))?;
-        zip.start_file(view_entry(state), stored)
-            .map_err(|e| fail(&e))?;
+        zip.start_file(entry, stored).map_err(|e| fail(&e))?;
         zip.write_all(&png).map_err(|e| fail(&e))?;
     }
     zip.finish().map_err(|e| fail(&e))
@@ -898,9 +1088,9 @@ fn write_tar_gz_to<W: Write>(scene: &Scene, out: W, target: &str) -> Result<W, S
         tar.append_data(&mut header, name, data)
     };
     append(MANIFEST, &manifest_json(scene)?).map_err(|e| fail(&e))?;
-    for (state, view) in scene.views().enumerate() {
+    for (entry, view) in view_entries(scene) {
         let png = encode_png(view).map_err(|e| fail(&e))?;
-        append(&view_entry(state), &png).map_err(|e| fail(&e))?;
+        append(&entry, &png).map_err(|e| fail(&e))?;
     }
     let gz = tar.into_inner().map_err(|e| fail(&e))?;
     gz.finish().map_err(|e| fail(&e))

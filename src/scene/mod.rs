@@ -184,6 +184,50 @@ impl Distances {
     }
 }
 
+/// How one of a state's views fits the state's exact pose, as a capture measured it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViewFit {
+    /// Distance of the camera from the cell's centre, metres.
+    pub offset_m: f32,
+    /// Degrees between the camera's heading and the state's, before it was turned to it.
+    pub heading_error_degrees: f32,
+    /// The frame's sharpness as the capture build scores it (variance of the Laplacian over
+    /// the variance of the image), the least of a composed view's parts.
+    pub sharpness: f32,
+    /// Frames the view was made of: 1, or the parts of a composed view.
+    pub frames: u32,
+}
+
+impl ViewFit {
+    /// Why the fit is not one a view can have, if it is not.
+    pub fn check(&self) -> Result<(), String> {
+        let ViewFit {
+            offset_m,
+            heading_error_degrees,
+            sharpness,
+            frames,
+        } = *self;
+        if !(offset_m.is_finite() && offset_m >= 0.0) {
+            return Err(format!(
+                "offset_m {offset_m}: must be a distance of 0 or more"
+            ));
+        }
+        if !(heading_error_degrees.is_finite() && (0.0..=180.0).contains(&heading_error_degrees)) {
+            return Err(format!(
+                "heading_error_degrees {heading_error_degrees}: must be 0 to 180"
+            ));
+        }
+        if !(sharpness.is_finite() && sharpness >= 0.0) {
+            return Err(format!("sharpness {sharpness}: must be 0 or more"));
+        }
+        if frames == 0 {
+            return Err("frames 0: a view is made of at least one frame".into());
+        }
+        Ok(())
+    }
+}
+
 /// A validated scene. Construct with [`Scene::new`], which checks every invariant the rest of
 /// hausr relies on, so holders of a `Scene` never re-check.
 #[derive(Debug, Clone)]
@@ -191,8 +235,16 @@ pub struct Scene {
     name: String,
     poses: Vec<Pose>,
     next: Vec<[Option<u32>; 4]>,
-    /// Shared, so that a house of rooms ([`Scene::side_by_side`]) holds each view once.
+    /// Each state's best view. Shared, so that a house of rooms ([`Scene::side_by_side`])
+    /// holds each view once.
     views: Vec<Arc<RgbImage>>,
+    /// Each state's other views (a capture's other frames of it), best first; most are empty.
+    more_views: Vec<Vec<Arc<RgbImage>>>,
+    /// `more_offsets[s]..more_offsets[s + 1]` numbers state `s`'s other views among all
+    /// states' other views.
+    more_offsets: Vec<u32>,
+    /// Each view's fit, best view first, when the scene records them (empty otherwise).
+    fits: Vec<Vec<ViewFit>>,
     distances: Distances,
     grid_size: f32,
     camera: Option<SceneCamera>,
@@ -333,6 +385,9 @@ impl Scene {
             poses,
             next,
             views: views.into_iter().map(Arc::new).collect(),
+            more_views: vec![Vec::new(); count],
+            more_offsets: vec![0; count + 1],
+            fits: Vec::new(),
             distances,
             grid_size: grid,
             camera: None,
@@ -346,6 +401,75 @@ impl Scene {
             .check()
             .map_err(|reason| SceneError::invalid(source, "camera", None, reason))?;
         self.camera = Some(camera);
+        Ok(self)
+    }
+
+    /// The same scene with more views of its states (`more[s]`: state `s`'s other views, best
+    /// first, each the scene's view size) and, when known, every view's fit (`fits[s]`: the
+    /// best view's, then the others').
+    pub fn with_more_views(
+        mut self,
+        source: &str,
+        more: Vec<Vec<RgbImage>>,
+        fits: Option<Vec<Vec<ViewFit>>>,
+    ) -> Result<Scene, SceneError> {
+        let invalid = |field: &str, state: Option<usize>, reason: String| {
+            SceneError::invalid(source, field, state, reason)
+        };
+        let count = self.len();
+        if more.len() != count {
+            return Err(invalid(
+                "views",
+                None,
+                format!(
+                    "other views for {} states, but the scene has {count}",
+                    more.len()
+                ),
+            ));
+        }
+        let size = self.view_size();
+        for (state, views) in more.iter().enumerate() {
+            if let Some(view) = views.iter().find(|v| v.dimensions() != size) {
+                return Err(invalid(
+                    "views",
+                    Some(state),
+                    format!(
+                        "another view is {}x{}, but the scene's views are {}x{}",
+                        view.width(),
+                        view.height(),
+                        size.0,
+                        size.1
+                    ),
+                ));
+            }
+        }
+        if let Some(fits) = &fits {
+            if fits.len() != count {
+                return Err(invalid(
+                    "fits",
+                    None,
+                    format!("fits for {} states, but the scene has {count}", fits.len()),
+                ));
+            }
+            for (state, (fit, views)) in fits.iter().zip(&more).enumerate() {
+                if fit.len() != 1 + views.len() {
+                    return Err(invalid(
+                        "fits",
+                        Some(state),
+                        format!("{} fits for {} views", fit.len(), 1 + views.len()),
+                    ));
+                }
+                if let Some(reason) = fit.iter().find_map(|f| f.check().err()) {
+                    return Err(invalid("fits", Some(state), reason));
+                }
+            }
+        }
+        self.more_offsets = offsets(more.iter().map(Vec::len));
+        self.more_views = more
+            .into_iter()
+            .map(|views| views.into_iter().map(Arc::new).collect())
+            .collect();
+        self.fits = fits.unwrap_or_default();
         Ok(self)
     }
 
@@ -381,6 +505,9 @@ impl Scene {
         let mut poses = Vec::with_capacity(total);
         let mut next = Vec::with_capacity(total);
         let mut views = Vec::with_capacity(total);
+        let mut more_views = Vec::with_capacity(total);
+        let mut fits = Vec::with_capacity(total);
+        let every_fit = rooms.iter().all(|room| !room.fits.is_empty());
         for room in rooms {
             let offset = poses.len() as u32;
             poses.extend_from_slice(&room.poses);
@@ -390,6 +517,10 @@ impl Scene {
                     .map(|row| row.map(|successor| successor.map(|s| s + offset))),
             );
             views.extend(room.views.iter().cloned());
+            more_views.extend(room.more_views.iter().cloned());
+            if every_fit {
+                fits.extend(room.fits.iter().cloned());
+            }
         }
         let distances = Distances::compute(&next);
         Scene {
@@ -397,6 +528,9 @@ impl Scene {
             poses,
             next,
             views,
+            more_offsets: offsets(more_views.iter().map(Vec::len)),
+            more_views,
+            fits,
             distances,
             grid_size: rooms.first().map_or(GRID_SIZE, |room| room.grid_size),
             camera: None,
@@ -522,6 +656,51 @@ impl Scene {
         &self.views[state]
     }
 
+    /// How many views state `state` has: its best and its others.
+    pub fn view_count(&self, state: usize) -> usize {
+        1 + self.more_views[state].len()
+    }
+
+    /// Views of all states together.
+    pub fn total_views(&self) -> usize {
+        self.len() + self.more_views.iter().map(Vec::len).sum::<usize>()
+    }
+
+    /// Whether some state has more than one view.
+    pub fn has_more_views(&self) -> bool {
+        self.total_views() > self.len()
+    }
+
+    /// State `state`'s views, its best first.
+    pub fn state_views(&self, state: usize) -> impl Iterator<Item = &RgbImage> {
+        std::iter::once(&*self.views[state]).chain(self.more_views[state].iter().map(|v| &**v))
+    }
+
+    /// Every view's fit (`[state][view]`, best view first), when the scene records them.
+    pub fn view_fits(&self, state: usize) -> Option<&[ViewFit]> {
+        self.fits.get(state).map(Vec::as_slice)
+    }
+
+    /// The number of view `view` of state `state` among all the scene's views: the best views
+    /// are `0..len()` in state order (a state's best view has the state's number), the others
+    /// follow, state by state.
+    #[inline]
+    pub fn view_index(&self, state: usize, view: usize) -> usize {
+        if view == 0 {
+            state
+        } else {
+            self.len() + self.more_offsets[state] as usize + view - 1
+        }
+    }
+
+    /// Every view in [`Scene::view_index`] order, with the state it shows.
+    pub fn all_views(&self) -> impl Iterator<Item = (usize, &RgbImage)> {
+        let best = self.views.iter().enumerate().map(|(s, v)| (s, &**v));
+        let more = (self.more_views.iter().enumerate())
+            .flat_map(|(s, views)| views.iter().map(move |v| (s, &**v)));
+        best.chain(more)
+    }
+
     /// (width, height) of every view.
     pub fn view_size(&self) -> (u32, u32) {
         self.views[0].dimensions()
@@ -547,6 +726,16 @@ impl Scene {
     pub fn blocked_moves(&self) -> usize {
         self.next.iter().flatten().filter(|s| s.is_none()).count()
     }
+}
+
+/// Running sums of `counts`, starting at 0: `counts.len() + 1` entries.
+fn offsets(counts: impl Iterator<Item = usize>) -> Vec<u32> {
+    std::iter::once(0)
+        .chain(counts.scan(0u32, |sum, n| {
+            *sum += n as u32;
+            Some(*sum)
+        }))
+        .collect()
 }
 
 /// File formats a scene can come in, recognised by their first bytes.

@@ -16,7 +16,7 @@ use super::links::{self, Evidence2d, Sighting};
 use super::report::{ChosenView, DroppedCell, EdgeCounts, Evidence, Link, UnusedFrame};
 use super::select::{self, Placed};
 use super::{depth, Camera, Capture, CaptureReport, Files, ReadOptions};
-use crate::scene::{Pose, Scene, SceneCamera, SceneError, HEADINGS};
+use crate::scene::{Pose, Scene, SceneCamera, SceneError, ViewFit, HEADINGS};
 
 /// Which moves between neighbouring covered cells become transitions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -237,10 +237,12 @@ pub fn build_from(
     }
     let states = number_states(&cells.kept);
     progress(0.55, "warping the chosen frames");
-    let images = warp_chosen(source, files, capture, &chosen, &states, &views)?;
+    let (images, more) = warp_chosen(source, files, capture, &chosen, &states, &views)?;
+    let fits = view_fits(&chosen, &states, &looks, options.grid);
     progress(0.95, "linking the cells");
     let links = link_cells(&placement, &cells.kept, options.connect);
-    let scene = assemble(source, options, &placement, &views, states, images, &links)?;
+    let scene = assemble(source, options, &placement, &views, states, images, &links)?
+        .with_more_views(source, more, Some(fits))?;
     let mut report = report(
         capture, options, &placement, &views, &chosen, &cells, &scene, &links,
     );
@@ -550,12 +552,17 @@ fn looks(
 
 type Slot = ((i64, i64), usize);
 
+/// Most views a state keeps: its best and the nearest of its other candidates.
+const MAX_VIEWS: usize = 4;
+
 /// What choosing found.
 struct Chosen {
     placed: Vec<Placed>,
     /// The frames of each (cell, heading) that has a view: one, or the parts of a composed
     /// view, the widest first.
     slots: BTreeMap<Slot, Vec<usize>>,
+    /// The slot's other candidates kept as its other views, nearest in pose first.
+    more: BTreeMap<Slot, Vec<usize>>,
     /// Why each frame that is not a slot's is unused.
     unused: BTreeMap<usize, String>,
 }
@@ -605,9 +612,23 @@ fn choose_frames(
     let labels: Vec<String> = capture.frames.iter().map(|f| f.label.clone()).collect();
     let jumps = select::exposure_jumps(looks);
     let mut slots = BTreeMap::new();
+    let mut more = BTreeMap::new();
     for (slot, choice) in select::choose(&candidates, &placed, looks, &jumps, &labels, limits) {
         slots.insert(slot, vec![choice.chosen]);
-        unused.extend(choice.passed_over);
+        let mut others: Vec<usize> = choice.passed_over.iter().map(|(f, _)| *f).collect();
+        others.sort_by(|&a, &b| {
+            select::cost(&placed[a], limits).total_cmp(&select::cost(&placed[b], limits))
+        });
+        others.truncate(MAX_VIEWS - 1);
+        unused.extend(
+            choice
+                .passed_over
+                .into_iter()
+                .filter(|(f, _)| !others.contains(f)),
+        );
+        if !others.is_empty() {
+            more.insert(slot, others);
+        }
     }
     let turns = turn_frames(&placed, &placement.headings, looks, &jumps, limits);
     let composed = compose_slots(capture, &turns, &slots, &targets, &placed);
@@ -618,6 +639,7 @@ fn choose_frames(
     Chosen {
         placed,
         slots,
+        more,
         unused,
     }
 }
@@ -777,6 +799,7 @@ fn number_states(kept: &[(i64, i64)]) -> BTreeMap<Slot, usize> {
         .collect()
 }
 
+/// Each state's views, warped to its heading: `(best, others)`, state by state.
 fn warp_chosen(
     source: &str,
     files: &Files,
@@ -784,42 +807,97 @@ fn warp_chosen(
     chosen: &Chosen,
     states: &BTreeMap<Slot, usize>,
     views: &Views,
-) -> Result<Vec<RgbImage>, SceneError> {
-    let mut order: Vec<(usize, &[usize], usize)> = states
-        .iter()
-        .map(|(&slot, &state)| (state, chosen.slots[&slot].as_slice(), slot.1))
-        .collect();
+) -> Result<(Vec<RgbImage>, Vec<Vec<RgbImage>>), SceneError> {
+    let mut order: Vec<(usize, Slot)> =
+        states.iter().map(|(&slot, &state)| (state, slot)).collect();
     order.sort_unstable();
-    order
+    // One job per view: (state, parts, heading); a state's best view first.
+    let mut jobs: Vec<(usize, &[usize], usize)> = Vec::new();
+    for &(state, slot) in &order {
+        jobs.push((state, chosen.slots[&slot].as_slice(), slot.1));
+        for frame in chosen.more.get(&slot).into_iter().flatten() {
+            jobs.push((state, std::slice::from_ref(frame), slot.1));
+        }
+    }
+    let images: Vec<RgbImage> = jobs
         .par_iter()
-        .map(|&(_, parts, heading)| {
-            let out = views.at(heading);
-            if let [one] = parts {
-                let frame = &capture.frames[*one];
-                let image = frames::decode(source, files, frame)?;
-                return Ok(frames::warp(
-                    &image,
-                    &frame.camera,
-                    &floor::rotation(frame),
-                    &out,
-                ));
-            }
-            let images = parts
-                .iter()
-                .map(|&f| frames::decode(source, files, &capture.frames[f]))
-                .collect::<Result<Vec<_>, _>>()?;
-            let parts: Vec<frames::Part> = parts
-                .iter()
-                .zip(&images)
-                .map(|(&f, image)| frames::Part {
-                    image,
-                    camera: &capture.frames[f].camera,
-                    rotation: floor::rotation(&capture.frames[f]),
-                })
-                .collect();
-            Ok(frames::compose(&parts, &out))
+        .map(|&(_, parts, heading)| warp_view(source, files, capture, parts, &views.at(heading)))
+        .collect::<Result<_, _>>()?;
+    let mut best = Vec::with_capacity(order.len());
+    let mut more: Vec<Vec<RgbImage>> = vec![Vec::new(); order.len()];
+    let mut last = None;
+    for ((state, _, _), image) in jobs.iter().zip(images) {
+        if last == Some(*state) {
+            more[*state].push(image);
+        } else {
+            best.push(image);
+            last = Some(*state);
+        }
+    }
+    Ok((best, more))
+}
+
+/// One view: a frame turned to the heading, or the parts of a composed view blended.
+fn warp_view(
+    source: &str,
+    files: &Files,
+    capture: &Capture,
+    parts: &[usize],
+    out: &ViewCamera,
+) -> Result<RgbImage, SceneError> {
+    if let [one] = parts {
+        let frame = &capture.frames[*one];
+        let image = frames::decode(source, files, frame)?;
+        return Ok(frames::warp(
+            &image,
+            &frame.camera,
+            &floor::rotation(frame),
+            out,
+        ));
+    }
+    let images = parts
+        .iter()
+        .map(|&f| frames::decode(source, files, &capture.frames[f]))
+        .collect::<Result<Vec<_>, _>>()?;
+    let parts: Vec<frames::Part> = parts
+        .iter()
+        .zip(&images)
+        .map(|(&f, image)| frames::Part {
+            image,
+            camera: &capture.frames[f].camera,
+            rotation: floor::rotation(&capture.frames[f]),
         })
-        .collect()
+        .collect();
+    Ok(frames::compose(&parts, out))
+}
+
+/// Each state's views' fits, in [`warp_chosen`]'s order.
+fn view_fits(
+    chosen: &Chosen,
+    states: &BTreeMap<Slot, usize>,
+    looks: &[Look],
+    grid: f64,
+) -> Vec<Vec<ViewFit>> {
+    let fit = |parts: &[usize]| {
+        let widest = &chosen.placed[parts[0]];
+        ViewFit {
+            offset_m: (widest.offset * grid) as f32,
+            heading_error_degrees: widest.heading_error as f32,
+            sharpness: parts
+                .iter()
+                .map(|&f| looks[f].sharpness)
+                .fold(f64::INFINITY, f64::min) as f32,
+            frames: parts.len() as u32,
+        }
+    };
+    let mut fits = vec![Vec::new(); states.len()];
+    for (slot, &state) in states {
+        fits[state].push(fit(&chosen.slots[slot]));
+        for &frame in chosen.more.get(slot).into_iter().flatten() {
+            fits[state].push(fit(&[frame]));
+        }
+    }
+    fits
 }
 
 /// Every pair of neighbouring kept cells with what the capture says between them.
@@ -982,6 +1060,7 @@ fn report(
         errors.0.push(p.offset * options.grid);
         errors.1.push(p.heading_error);
         used.extend(parts.iter().copied());
+        used.extend(chosen.more.get(slot).into_iter().flatten().copied());
         if parts.len() > 1 {
             composed_from.extend(parts.iter().copied());
         }
@@ -999,7 +1078,8 @@ fn report(
         });
     }
     for (slot, parts) in &chosen.slots {
-        for &frame in parts.iter().filter(|f| !used.contains(f)) {
+        let more = chosen.more.get(slot).into_iter().flatten();
+        for &frame in parts.iter().chain(more).filter(|f| !used.contains(f)) {
             unused.insert(
                 frame,
                 format!(
@@ -1031,6 +1111,10 @@ fn report(
             .filter(|c| !c.composed_of.is_empty())
             .count(),
         composed_from: composed_from.len(),
+        other_views: scene.total_views() - scene.len(),
+        states_with_one_view: (0..scene.len())
+            .filter(|&s| scene.view_count(s) == 1)
+            .count(),
         unused: unused
             .into_iter()
             .map(|(f, reason)| UnusedFrame {

@@ -20,6 +20,12 @@ pub struct CaptureReport {
     pub composed_views: usize,
     #[serde(default)]
     pub composed_from: usize,
+    /// Views kept beside the states' best (a slot's other candidate frames), and the states
+    /// that have only their best.
+    #[serde(default)]
+    pub other_views: usize,
+    #[serde(default)]
+    pub states_with_one_view: usize,
     /// Every frame not used, with its reason.
     pub unused: Vec<UnusedFrame>,
     /// Unused frames counted by reason kind.
@@ -138,6 +144,11 @@ impl fmt::Display for CaptureReport {
                 self.composed_views, self.composed_from
             )?;
         }
+        writeln!(
+            f,
+            "views kept    {} beside the states' best; {} of {} states have one view only",
+            self.other_views, self.states_with_one_view, self.states
+        )?;
         writeln!(
             f,
             "scale         {} m per unit ({}); up {:.3?} ({})",

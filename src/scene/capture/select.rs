@@ -80,10 +80,17 @@ pub fn exposure_jumps(looks: &[Look]) -> Vec<bool> {
         .collect()
 }
 
-/// The outcome for one slot: the chosen frame, and each other candidate with its reason.
+/// The outcome for one slot: the chosen frame, and each other candidate with its reason for
+/// not being chosen.
 pub struct SlotChoice {
     pub chosen: usize,
     pub passed_over: Vec<(usize, String)>,
+}
+
+/// How far a frame is from its slot's exact pose, each tolerance counting one.
+pub fn cost(placed: &Placed, limits: &Limits) -> f64 {
+    placed.offset / limits.max_offset.max(1e-9)
+        + placed.heading_error / limits.max_heading_error.max(1e-9)
 }
 
 /// Chooses per slot among candidates (frame indices).
@@ -95,10 +102,7 @@ pub fn choose(
     labels: &[String],
     limits: &Limits,
 ) -> BTreeMap<((i64, i64), usize), SlotChoice> {
-    let cost = |f: usize| {
-        placed[f].offset / limits.max_offset.max(1e-9)
-            + placed[f].heading_error / limits.max_heading_error.max(1e-9)
-    };
+    let cost = |f: usize| cost(&placed[f], limits);
     slots
         .iter()
         .map(|(&slot, candidates)| {
