@@ -195,3 +195,96 @@ fn preprocessing_gives_square_grayscale_and_goal_matching_finds_views() {
     assert_eq!(best.state, 2);
     assert!(best.distance < 1.5, "{}", best.distance);
 }
+
+/// A rendered room whose state 2 has, beside its best view, the views of states 5 and 9 as
+/// its other views (as a capture keeps a state's other frames).
+fn room_with_more_views() -> (Scene, Scene) {
+    let room = hausr::scene::render::generate(
+        "tiny",
+        &hausr::scene::render::RenderOptions {
+            width: 32,
+            height: 24,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let mut more = vec![Vec::new(); room.len()];
+    more[2] = vec![room.view(5).clone(), room.view(9).clone()];
+    let many = room.clone().with_more_views("tiny", more, None).unwrap();
+    (room, many)
+}
+
+#[test]
+fn drawn_views_are_the_states_own_and_every_one_is_drawn() {
+    let (room, many) = room_with_more_views();
+    let frames = SceneFrames::new(&many, 16);
+    assert_eq!(
+        (frames.len(), frames.state_count()),
+        (room.len() + 2, room.len())
+    );
+    let (first, second) = (many.view_index(2, 1), many.view_index(2, 2));
+    assert_eq!(
+        (
+            frames.state_of(first),
+            frames.state_of(second),
+            frames.state_of(2)
+        ),
+        (2, 2, 2)
+    );
+    assert_eq!(
+        frames.frame(first),
+        preprocess_view(room.view(5), 16).as_slice()
+    );
+    // Without draws a visit sees the best view: the stack holds the states' own numbers.
+    let many = Arc::new(many);
+    let goal = 0;
+    let mut plain = NavEnv::new(many.clone(), goal, EnvConfig::training()).unwrap();
+    plain.reset_to(2);
+    assert_eq!(plain.stack(), &[2; 4]);
+    // With draws, each visit to state 2 sees one of its three views, each about a third of the
+    // time; other states have one view and see it.
+    let mut drawn = plain.clone();
+    drawn.draw_views(7);
+    let mut seen: HashMap<u32, usize> = HashMap::new();
+    for _ in 0..3000 {
+        drawn.reset_to(2);
+        assert_eq!(drawn.state(), 2);
+        let frame = drawn.stack()[3];
+        assert_eq!(frames.state_of(frame as usize), 2);
+        *seen.entry(frame).or_default() += 1;
+    }
+    assert_eq!(seen.len(), 3, "{seen:?}");
+    assert!(seen.values().all(|&n| (850..1150).contains(&n)), "{seen:?}");
+    drawn.reset_to(4);
+    assert_eq!(drawn.stack(), &[4; 4]);
+    // A vectorised env draws on scenes with more views, and nothing changes on one without.
+    let goals = [goal; 8];
+    let one = VecNavEnv::new(Arc::new(room), &goals, EnvConfig::training(), 3).unwrap();
+    let mut stacks = vec![0i64; 32];
+    one.write_stack_indices(&mut stacks);
+    assert!(stacks.iter().all(|&f| (f as usize) < frames.state_count()));
+}
+
+#[test]
+fn goal_matching_finds_a_state_by_any_of_its_views() {
+    let (room, many) = room_with_more_views();
+    let one = GoalViews::new(&room, 16);
+    let both = GoalViews::new(&many, 16);
+    // State 5's view is also one of state 2's: with one view a state it is state 5's alone;
+    // with state 2's other views, it matches both at 0, the best and the runner-up.
+    let photo = preprocess_view(room.view(5), 16);
+    let alone = one.match_frame(&photo);
+    assert_eq!(alone.best.state, 5);
+    assert!(alone.runner_up.unwrap().distance > 0.0);
+    let found = both.match_frame(&photo);
+    let states = [found.best.state, found.runner_up.unwrap().state];
+    assert!(states.contains(&2) && states.contains(&5), "{states:?}");
+    assert_eq!(
+        (found.best.distance, found.runner_up.unwrap().distance),
+        (0.0, 0.0)
+    );
+    assert!(found.ambiguous());
+    // State 2's best view still matches state 2.
+    let best = both.match_frame(&preprocess_view(room.view(2), 16)).best;
+    assert_eq!((best.state, best.distance), (2, 0.0));
+}

@@ -23,13 +23,14 @@ pub fn frame_distance(a: &[u8], b: &[u8]) -> f64 {
 }
 
 /// The calibration of a policy trained towards `goals` (states of `frames`' scene), fitted on
-/// every (state, goal) pair: a state is at the goal when it is the goal state. `None` without
-/// goals.
+/// every (view, goal) pair, the goal's best view against every view of every state: a view is
+/// at the goal when it shows the goal state, so a state's other views are the positives that
+/// differ from the goal image. `None` without goals.
 pub fn calibrate(frames: &SceneFrames, goals: &[usize]) -> Option<ArrivalCalibration> {
     let goals: Vec<usize> = goals
         .iter()
         .copied()
-        .filter(|&g| g < frames.len())
+        .filter(|&g| g < frames.state_count())
         .collect();
     if goals.is_empty() || frames.is_empty() {
         return None;
@@ -38,10 +39,10 @@ pub fn calibrate(frames: &SceneFrames, goals: &[usize]) -> Option<ArrivalCalibra
     let mut pairs = Vec::with_capacity(frames.len() * goals.len());
     for &goal in &goals {
         let goal_frame = frames.frame(goal);
-        for state in 0..frames.len() {
+        for index in 0..frames.len() {
             pairs.push((
-                frame_distance(frames.frame(state), goal_frame),
-                state == goal,
+                frame_distance(frames.frame(index), goal_frame),
+                frames.state_of(index) == goal,
             ));
         }
     }

@@ -83,7 +83,7 @@ impl GoalViews {
         self.frames.resolution()
     }
 
-    /// The states nearest an image.
+    /// The states nearest an image, each at the distance of its nearest view.
     pub fn match_image(&self, image: &RgbImage) -> GoalMatch {
         self.match_frame(&preprocess_view(image, self.resolution()))
     }
@@ -97,20 +97,24 @@ impl GoalViews {
             "frame at the wrong resolution"
         );
         let frame = normalise(frame);
-        let mut best: Option<Nearest> = None;
-        let mut runner_up: Option<Nearest> = None;
-        for state in 0..self.frames.len() {
+        // Each state's nearest view first, so that the runner-up is another state.
+        let mut nearest = vec![f32::INFINITY; self.frames.state_count()];
+        for index in 0..self.frames.len() {
             let total: u64 = self
                 .frames
-                .frame(state)
+                .frame(index)
                 .iter()
                 .zip(&frame)
                 .map(|(&a, &b)| u64::from(a.abs_diff(b)))
                 .sum();
-            let here = Nearest {
-                state,
-                distance: total as f32 / frame.len() as f32,
-            };
+            let distance = total as f32 / frame.len() as f32;
+            let state = &mut nearest[self.frames.state_of(index)];
+            *state = state.min(distance);
+        }
+        let mut best: Option<Nearest> = None;
+        let mut runner_up: Option<Nearest> = None;
+        for (state, &distance) in nearest.iter().enumerate() {
+            let here = Nearest { state, distance };
             if best.is_none_or(|b| here.distance < b.distance) {
                 runner_up = best;
                 best = Some(here);

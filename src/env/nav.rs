@@ -1,12 +1,14 @@
 //! One navigation environment (the MDP of the paper): reach a goal state; +1 on arrival (the
 //! episode ends), −0.01 for every other step; episodes are cut at a step limit; starts are drawn
 //! uniformly among the states that can reach the goal and are not it. The observation is the
-//! last four states, oldest first, filled with the start state at reset; frames stay indices
-//! into [`SceneFrames`](super::SceneFrames) until a batch is written.
+//! last four frames, oldest first, filled with the start's at reset; frames stay numbers into
+//! [`SceneFrames`](super::SceneFrames) until a batch is written. A state's frame is its best
+//! view, or, once [`NavEnv::draw_views`] is on, one of its views drawn at each visit.
 
 use std::sync::Arc;
 
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::scene::{Action, Scene};
@@ -82,10 +84,12 @@ pub struct NavEnv {
     starts: Arc<[u32]>,
     config: EnvConfig,
     state: u32,
-    /// Last `STACK` states, oldest first.
+    /// Last `STACK` frames (numbers into `SceneFrames`), oldest first.
     history: [u32; STACK],
     steps: u32,
     start: u32,
+    /// Draws the view each visit sees, when views are drawn.
+    view_draws: Option<ChaCha8Rng>,
 }
 
 impl NavEnv {
@@ -126,6 +130,7 @@ impl NavEnv {
             history: [first; STACK],
             steps: 0,
             start: first,
+            view_draws: None,
         })
     }
 
@@ -136,21 +141,42 @@ impl NavEnv {
         start as usize
     }
 
+    /// From now on, each visit to a state sees one of its views drawn uniformly from a stream
+    /// seeded by `seed`, instead of its best view. Nothing is drawn in a scene of one view a
+    /// state, so episodes there stay what they were.
+    pub fn draw_views(&mut self, seed: u64) {
+        if self.scene.has_more_views() {
+            self.view_draws = Some(ChaCha8Rng::seed_from_u64(seed));
+        }
+    }
+
+    /// The frame a visit to `state` sees.
+    #[inline]
+    fn visit(&mut self, state: usize) -> u32 {
+        let views = self.scene.view_count(state);
+        match &mut self.view_draws {
+            Some(rng) if views > 1 => self.scene.view_index(state, rng.gen_range(0..views)) as u32,
+            _ => state as u32,
+        }
+    }
+
     /// Starts an episode from `state` (which must be a valid state index).
     pub fn reset_to(&mut self, state: usize) {
+        let frame = self.visit(state);
         let state = state as u32;
         self.state = state;
         self.start = state;
-        self.history = [state; STACK];
+        self.history = [frame; STACK];
         self.steps = 0;
     }
 
     #[inline]
     pub fn step(&mut self, action: Action) -> StepOutcome {
         let next = self.scene.step(self.state as usize, action) as u32;
+        let frame = self.visit(next as usize);
         self.state = next;
         self.history.copy_within(1.., 0);
-        self.history[STACK - 1] = next;
+        self.history[STACK - 1] = frame;
         self.steps += 1;
         let reached_goal = next == self.goal;
         StepOutcome {
@@ -182,7 +208,8 @@ impl NavEnv {
         self.steps
     }
 
-    /// The last four states, oldest first.
+    /// The last four frames (numbers into `SceneFrames`), oldest first: the states' own
+    /// numbers unless views are drawn.
     #[inline]
     pub fn stack(&self) -> &[u32; STACK] {
         &self.history

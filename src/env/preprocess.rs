@@ -63,28 +63,35 @@ pub fn preprocess_view(view: &RgbImage, resolution: u32) -> Vec<u8> {
     preprocess_gray(&luma(view), view.width(), view.height(), resolution)
 }
 
-/// Every state's preprocessed frame, computed once per scene and resolution. Environments hold
-/// state indices and read frames from here only when a batch is written.
+/// Every view's preprocessed frame, computed once per scene and resolution, numbered as
+/// [`Scene::view_index`] numbers views: frame `s` is state `s`'s best view for every state,
+/// and a state's other views follow all of them. Environments hold frame numbers and read
+/// frames from here only when a batch is written.
 #[derive(Debug, Clone)]
 pub struct SceneFrames {
     resolution: u32,
     frame_len: usize,
     pixels: Vec<u8>,
+    /// The state each frame past the best views shows.
+    more_states: Vec<u32>,
 }
 
 impl SceneFrames {
     pub fn new(scene: &Scene, resolution: u32) -> SceneFrames {
         assert!(resolution > 0, "resolution must be positive");
         let frame_len = (resolution * resolution) as usize;
-        let mut pixels = vec![0u8; frame_len * scene.len()];
+        let views: Vec<(usize, &RgbImage)> = scene.all_views().collect();
+        let mut pixels = vec![0u8; frame_len * views.len()];
         let workers = crate::device::available_cores().clamp(1, 8);
-        let per_worker = scene.len().div_ceil(workers).max(1);
+        let per_worker = views.len().div_ceil(workers).max(1);
         std::thread::scope(|scope| {
-            for (chunk_index, chunk) in pixels.chunks_mut(per_worker * frame_len).enumerate() {
+            for (chunk, out) in views
+                .chunks(per_worker)
+                .zip(pixels.chunks_mut(per_worker * frame_len))
+            {
                 scope.spawn(move || {
-                    for (offset, frame) in chunk.chunks_mut(frame_len).enumerate() {
-                        let state = chunk_index * per_worker + offset;
-                        frame.copy_from_slice(&preprocess_view(scene.view(state), resolution));
+                    for ((_, view), frame) in chunk.iter().zip(out.chunks_mut(frame_len)) {
+                        frame.copy_from_slice(&preprocess_view(view, resolution));
                     }
                 });
             }
@@ -93,6 +100,10 @@ impl SceneFrames {
             resolution,
             frame_len,
             pixels,
+            more_states: views[scene.len()..]
+                .iter()
+                .map(|&(s, _)| s as u32)
+                .collect(),
         }
     }
 
@@ -105,17 +116,35 @@ impl SceneFrames {
         self.frame_len
     }
 
+    /// Frames of all views.
     pub fn len(&self) -> usize {
         self.pixels.len() / self.frame_len
+    }
+
+    /// States: frames `0..state_count()` are their best views.
+    pub fn state_count(&self) -> usize {
+        self.len() - self.more_states.len()
+    }
+
+    /// The state frame `frame` shows.
+    #[inline]
+    pub fn state_of(&self, frame: usize) -> usize {
+        let states = self.state_count();
+        if frame < states {
+            frame
+        } else {
+            self.more_states[frame - states] as usize
+        }
     }
 
     pub fn is_empty(&self) -> bool {
         self.pixels.is_empty()
     }
 
+    /// Frame `frame`: for a state's number, the state's best view.
     #[inline]
-    pub fn frame(&self, state: usize) -> &[u8] {
-        &self.pixels[state * self.frame_len..(state + 1) * self.frame_len]
+    pub fn frame(&self, frame: usize) -> &[u8] {
+        &self.pixels[frame * self.frame_len..(frame + 1) * self.frame_len]
     }
 
     /// The same frames, each passed through `f` (which keeps its length).
@@ -130,19 +159,24 @@ impl SceneFrames {
             );
             pixels.extend(mapped);
         }
-        SceneFrames { pixels, ..*self }
+        SceneFrames {
+            pixels,
+            more_states: self.more_states.clone(),
+            ..*self
+        }
     }
 
-    /// All frames back to back, `[states, resolution, resolution]`.
+    /// All frames back to back, `[frames, resolution, resolution]`.
     pub fn as_slice(&self) -> &[u8] {
         &self.pixels
     }
 
-    /// Copies the frames of `stack` (oldest first) into `out`, which holds `stack.len()` frames.
+    /// Copies the frames of `stack` (frame numbers, oldest first) into `out`, which holds
+    /// `stack.len()` frames.
     #[inline]
     pub fn write_stack(&self, stack: &[u32], out: &mut [u8]) {
-        for (state, dst) in stack.iter().zip(out.chunks_exact_mut(self.frame_len)) {
-            dst.copy_from_slice(self.frame(*state as usize));
+        for (frame, dst) in stack.iter().zip(out.chunks_exact_mut(self.frame_len)) {
+            dst.copy_from_slice(self.frame(*frame as usize));
         }
     }
 }

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::nav::{EnvConfig, EnvError, NavEnv, STACK};
@@ -42,6 +42,7 @@ pub struct VecNavEnv {
 
 impl VecNavEnv {
     /// One environment per entry of `goals`, each with its own RNG stream derived from `seed`.
+    /// Each visit sees one of its state's views, drawn ([`NavEnv::draw_views`]).
     pub fn new(
         scene: Arc<Scene>,
         goals: &[usize],
@@ -54,6 +55,7 @@ impl VecNavEnv {
             let mut env = NavEnv::new(scene.clone(), goal, config)?;
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             rng.set_stream(index as u64 + 1);
+            draw_views(&mut env, &mut rng);
             env.reset(&mut rng);
             envs.push(env);
             rngs.push(rng);
@@ -86,6 +88,7 @@ impl VecNavEnv {
 
     /// Replaces environment `index` by `env` and starts a new episode in it.
     pub fn replace(&mut self, index: usize, mut env: NavEnv) {
+        draw_views(&mut env, &mut self.rngs[index]);
         env.reset(&mut self.rngs[index]);
         self.envs[index] = env;
         self.returns[index] = 0.0;
@@ -95,6 +98,7 @@ impl VecNavEnv {
     pub fn set_goal(&mut self, index: usize, goal: usize) -> Result<(), EnvError> {
         let config = *self.envs[index].config();
         let mut env = NavEnv::new(self.envs[index].scene().clone(), goal, config)?;
+        draw_views(&mut env, &mut self.rngs[index]);
         env.reset(&mut self.rngs[index]);
         self.envs[index] = env;
         self.returns[index] = 0.0;
@@ -146,7 +150,7 @@ impl VecNavEnv {
         }
     }
 
-    /// Writes every environment's state stack as frame indices, `[M, 4]`, oldest first.
+    /// Writes every environment's stack of frame numbers, `[M, 4]`, oldest first.
     pub fn write_stack_indices(&self, out: &mut [i64]) {
         for (env, dst) in self.envs.iter().zip(out.chunks_exact_mut(STACK)) {
             for (d, s) in dst.iter_mut().zip(env.stack()) {
@@ -169,5 +173,13 @@ impl VecNavEnv {
 
     pub fn states(&self) -> Vec<usize> {
         self.envs.iter().map(NavEnv::state).collect()
+    }
+}
+
+/// Turns on `env`'s view draws, seeded from `rng`; draws nothing from `rng` in a scene of one
+/// view a state, so that training there is what it was.
+fn draw_views(env: &mut NavEnv, rng: &mut ChaCha8Rng) {
+    if env.scene().has_more_views() {
+        env.draw_views(rng.gen());
     }
 }

@@ -402,7 +402,7 @@ fn evaluate_with(
         goals
             .iter()
             .map(|&goal| {
-                (0..frames.len())
+                (0..frames.state_count())
                     .map(|state| {
                         calibration.arrived(crate::env::arrival::frame_distance(
                             frames.frame(state),
