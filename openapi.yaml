@@ -963,8 +963,13 @@ components:
       allOf:
         - { $ref: '#/components/schemas/Scene' }
         - type: object
-          required: [poses, grid_size, camera, capture]
+          required: [poses, grid_size, camera, capture, view_counts, total_views]
           properties:
+            view_counts:
+              type: array
+              description: How many views each state has (its best, then a capture's other frames of it, which training draws from and goal matching compares with), indexed by state.
+              items: { type: integer, minimum: 1 }
+            total_views: { type: integer, minimum: 1, description: Views of all states together. }
             poses:
               type: array
               description: Every state's pose, indexed by state.

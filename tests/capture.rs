@@ -104,6 +104,69 @@ fn a_nerfstudio_walk_builds_the_exact_grid_in_its_own_frame() {
     assert!((height - 1.1).abs() < 0.05, "camera height {height}");
     assert!(built.report.edges.seen_clear > 0, "{}", built.report);
     assert!(!built.report.unused.is_empty());
+    assert_other_views_are_the_states_own(&built, &exact);
+}
+
+/// A turn of a frame every 10° gives states other candidate frames: they are kept as the
+/// state's other views, each within the tolerances, fitted no better than the best, and as
+/// near the exact view as views are.
+fn assert_other_views_are_the_states_own(built: &capture::Built, exact: &Scene) {
+    let (scene, report) = (&built.scene, &built.report);
+    assert!(scene.has_more_views(), "{report}");
+    assert_eq!(
+        scene.total_views() - scene.len(),
+        report.other_views,
+        "{report}"
+    );
+    let ones = (0..scene.len())
+        .filter(|&s| scene.view_count(s) == 1)
+        .count();
+    assert_eq!(ones, report.states_with_one_view);
+    assert!(scene.state_views(0).count() <= 4);
+    let options = BuildOptions::default();
+    let grid = scene.grid_size();
+    let difference = |a: &image::RgbImage, b: &image::RgbImage| {
+        let sum: u64 = a
+            .as_raw()
+            .iter()
+            .zip(b.as_raw())
+            .map(|(x, y)| u64::from(x.abs_diff(*y)))
+            .sum();
+        sum as f64 / a.as_raw().len() as f64
+    };
+    let mut others = Vec::new();
+    for state in 0..scene.len() {
+        let fits = scene
+            .view_fits(state)
+            .expect("a captured scene records its views' fits");
+        assert_eq!(fits.len(), scene.view_count(state));
+        for fit in &fits[1..] {
+            assert_eq!(fit.frames, 1);
+            assert!(
+                f64::from(fit.offset_m) <= options.max_offset * f64::from(grid) + 1e-4,
+                "{fit:?}"
+            );
+            assert!(
+                f64::from(fit.heading_error_degrees) <= options.max_heading_error + 1e-4,
+                "{fit:?}"
+            );
+        }
+        let pose = scene.pose(state);
+        let twin = exact
+            .poses()
+            .iter()
+            .position(|p| p.key(grid) == pose.key(grid))
+            .expect("every captured state is one of the room's");
+        for view in scene.state_views(state).skip(1) {
+            others.push(difference(view, exact.view(twin)));
+        }
+    }
+    others.sort_by(f64::total_cmp);
+    let median = others[others.len() / 2];
+    assert!(
+        median < 20.0,
+        "other views' difference from the exact view: median {median}"
+    );
 }
 
 /// Six photos a turn, 60° apart with a hand's jitter, leave most headings to no single frame:
@@ -199,6 +262,18 @@ fn a_captured_scene_round_trips_through_its_archive_with_its_camera_and_report()
     let back = Scene::load(&path).unwrap();
     assert_eq!(back.camera(), built.scene.camera());
     assert_eq!(back.grid_size(), built.scene.grid_size());
+    assert_eq!(back.total_views(), built.scene.total_views());
+    for state in 0..back.len() {
+        assert_eq!(
+            back.view_fits(state),
+            built.scene.view_fits(state),
+            "state {state}"
+        );
+        assert!(
+            back.state_views(state).eq(built.scene.state_views(state)),
+            "state {state}"
+        );
+    }
     let (a, b) = (
         serde_json::to_string(back.capture_report().unwrap()).unwrap(),
         serde_json::to_string(built.scene.capture_report().unwrap()).unwrap(),

@@ -127,6 +127,10 @@ struct SceneDetail {
     camera: Option<SceneCamera>,
     /// How the scene was built from a capture (its report), when it was.
     capture: Option<serde_json::Value>,
+    /// How many views each state has (its best, and a capture's other frames of it), indexed
+    /// by state, and all of them together.
+    view_counts: Vec<usize>,
+    total_views: usize,
 }
 
 async fn get_scene(
@@ -143,6 +147,8 @@ async fn get_scene(
         grid_size: scene.grid_size(),
         camera: scene.camera(),
         capture: scene.capture_report().cloned(),
+        view_counts: (0..scene.len()).map(|s| scene.view_count(s)).collect(),
+        total_views: scene.total_views(),
     }))
 }
 

@@ -57,6 +57,8 @@ pub struct BuildRow {
     pub render_seconds: f64,
     pub build_seconds: f64,
     pub states: usize,
+    /// Views of all states (the best and the other candidates kept).
+    pub views: usize,
     pub exact_states: usize,
     pub comparison: compare::Comparison,
     /// Every exact view the capture has a state for, matched as a goal photo is (the one rule,
@@ -144,6 +146,7 @@ pub fn capture_room(
         render_seconds,
         build_seconds,
         states: built.scene.len(),
+        views: built.scene.total_views(),
         exact_states: exact.len(),
         comparison,
         goal_photos,
@@ -247,13 +250,13 @@ pub fn rooms(room: &CapturedRoom, goals: &MatchedGoals) -> (Room, Room) {
 }
 
 pub fn build_header() -> String {
-    "layout      size      frames  render s  build s  ms/frame | states (exact) matched | transitions equal  extra  missing | view diff median  p95 | nearest own | goal photos own  refused  wrong  own at 0.8×".into()
+    "layout      size      frames  render s  build s  ms/frame | states (exact) matched  views/state | transitions equal  extra  missing | view diff median  p95 | nearest own | goal photos own  refused  wrong  own at 0.8×".into()
 }
 
 pub fn format_build_row(r: &BuildRow) -> String {
     let c = &r.comparison;
     format!(
-        "{:<10} {:>4}×{:<4} {:>6}  {:>8.1}  {:>7.2}  {:>8.2} | {:>6} ({:>5}) {:>7} | {:>8}/{:<8} {:>5}  {:>7} | {:>16.1} {:>4.1} | {:>10.0}% | {:>14.1}%  {:>7}  {:>5}  {:>10.1}%",
+        "{:<10} {:>4}×{:<4} {:>6}  {:>8.1}  {:>7.2}  {:>8.2} | {:>6} ({:>5}) {:>7}  {:>11.2} | {:>8}/{:<8} {:>5}  {:>7} | {:>16.1} {:>4.1} | {:>10.0}% | {:>14.1}%  {:>7}  {:>5}  {:>10.1}%",
         r.layout,
         r.width,
         r.height,
@@ -264,6 +267,7 @@ pub fn format_build_row(r: &BuildRow) -> String {
         r.states,
         r.exact_states,
         c.matched,
+        r.views as f64 / r.states.max(1) as f64,
         c.transitions_equal,
         c.transitions,
         c.extra_moves,

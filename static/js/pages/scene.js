@@ -85,6 +85,8 @@ const REPORT_LABELS = [
   ['frames_used', 'Frames used'],
   ['composed_views', 'Views composed from a turn'],
   ['composed_from', 'Frames in composed views'],
+  ['other_views', 'Views beside each state’s best'],
+  ['states_with_one_view', 'States with one view'],
   ['frames_unused', 'Frames unused'],
   ['unused', 'Frames unused'],
   ['cells', 'Cells'],
@@ -339,6 +341,7 @@ export async function render(root, ctx) {
         h('h2', { id: 'about-heading' }, 'About'),
         facts([
           ['States', fmtNumber(scene.states)],
+          ['Views', scene.total_views > scene.states ? `${fmtNumber(scene.total_views)} (${fmtNumber(scene.total_views / scene.states)} a state; training draws one at each visit)` : `${fmtNumber(scene.total_views ?? scene.states)} (one a state)`],
           ['View size', `${scene.view_width}×${scene.view_height}`],
           ['Grid', scene.grid_size ? `${fmtNumber(scene.grid_size)} m` : undefined],
           ['Camera', cameraText(scene.camera)],
