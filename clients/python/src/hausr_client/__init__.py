@@ -1,29 +1,56 @@
-"""A robot's client for hausr's ``POST /act``.
+"""A robot's client for hausr: ``Policy`` for ``POST /act``, ``Client`` for the path before it
+(a capture becomes a scene, photos become goals, training, evaluation, an alias), and the
+``hausr-client`` command that does that path in one go.
 
 ``Policy`` holds one episode on the server: the first step sends the goal and the robot's
 first frame (which stands for the whole window, as training fills it), every later step sends
-only the newest frame. Frames are preprocessed here exactly as training preprocessed its views
-(Rec. 601 luma, then the whole frame squashed to R x R with a bilinear filter whose support
-widens with the downscale), so only ``R*R`` bytes go over the wire per step.
+only the newest frame. Frames are fitted to the checkpoint's camera contract (the aspect ratio
+and field of view its model was trained on: cropped when the camera's field of view is given,
+refused otherwise) and preprocessed here exactly as training preprocessed its views (Rec. 601
+luma, then the frame resized to R x R with a bilinear filter whose support widens with the
+downscale), so only ``R*R`` bytes go over the wire per step. An image goal is registered with
+the room once and refused if it matches no state.
 
 Errors are typed (``HausrError`` and its subclasses) and carry the server's problem+json
-``detail``. A ``503`` is retried after its ``Retry-After`` with a bounded backoff; a ``4xx`` is
-never retried, except that an episode the server no longer knows (``404``: idle too long, a
-restart, another replica) is started again from the window the client keeps.
+``detail``. A ``503`` is retried after its ``Retry-After`` with a bounded backoff; network
+errors and timeouts are retried with exponential backoff where a retry cannot do a thing twice,
+then raised as ``Unreachable``; a ``4xx`` is never retried, except that an episode the server
+no longer knows (``404``: idle too long, a restart, another replica), or a step whose answer
+was lost on the network, is started again from the window the client keeps.
 """
 
 from __future__ import annotations
 
 import base64
 import io
-import os
-import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Union
+from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 import requests
 from PIL import Image
+
+from . import camera
+from .camera import Expectation
+from .errors import (
+    BadRequest,
+    CameraMismatch,
+    CaptureFailed,
+    Conflict,
+    EpisodeLost,
+    GoalRefused,
+    HausrError,
+    IncompatibleServer,
+    JobFailed,
+    NotFound,
+    ServerBusy,
+    ServerError,
+    Unauthorized,
+    Unprocessable,
+    Unreachable,
+)
+from .room import Client, Evaluation, Goal, GoalResult, Scene, StillRunning, Training, register_goal
+from .transport import ANY, NEVER, Transport, decode
 
 __version__ = "0.1.0"
 __all__ = [
@@ -32,15 +59,28 @@ __all__ = [
     "Navigation",
     "navigate",
     "preprocess",
+    "Client",
+    "Scene",
+    "Goal",
+    "Training",
+    "Evaluation",
+    "GoalResult",
     "HausrError",
     "BadRequest",
     "Unauthorized",
     "NotFound",
     "EpisodeLost",
+    "Conflict",
     "Unprocessable",
+    "GoalRefused",
     "ServerBusy",
     "ServerError",
     "IncompatibleServer",
+    "Unreachable",
+    "CameraMismatch",
+    "JobFailed",
+    "CaptureFailed",
+    "StillRunning",
 ]
 
 #: The server versions (major.minor) this client speaks to.
@@ -49,98 +89,60 @@ SUPPORTED_SERVERS = ("0.1",)
 PREPROCESSING_VERSION = 2
 ACTIONS = ("move_forward", "move_backward", "turn_left", "turn_right")
 STACK = 4
+#: The channel orders a colour frame may come in: Pillow and most cameras give RGB, OpenCV BGR.
+COLOURS = ("rgb", "bgr")
 
 Frame = Union[np.ndarray, Image.Image]
+Box = Tuple[int, int, int, int]
 
 
-class HausrError(Exception):
-    """A request the server refused or failed; ``detail`` is its problem+json detail."""
-
-    def __init__(self, status: int, detail: str, problem: Optional[Dict[str, Any]] = None):
-        super().__init__(f"{status}: {detail}")
-        self.status = status
-        self.detail = detail
-        self.problem = problem or {}
-
-
-class BadRequest(HausrError):
-    """400, 413, 415: the request is malformed."""
-
-
-class Unauthorized(HausrError):
-    """401: a token is needed (``token=``, else ``HAUSR_API_TOKEN``) or wrong."""
+def frame_size(frame: Frame) -> Tuple[int, int]:
+    """A frame's (width, height), checking that it is a frame at all."""
+    if isinstance(frame, np.ndarray):
+        if frame.dtype != np.uint8:
+            raise ValueError(f"a frame must be uint8, got {frame.dtype}")
+        if not (frame.ndim == 2 or (frame.ndim == 3 and frame.shape[2] in (3, 4))):
+            raise ValueError(f"a frame must be H x W, H x W x 3 or H x W x 4, got shape {frame.shape}")
+        return int(frame.shape[1]), int(frame.shape[0])
+    if isinstance(frame, Image.Image):
+        return frame.size
+    raise TypeError(f"a frame is a numpy array or a PIL image, got {type(frame).__name__}")
 
 
-class NotFound(HausrError):
-    """404: no such checkpoint, alias or route."""
+def _image(frame: Frame, colour: str, crop: Optional[Box]) -> Image.Image:
+    """The frame as a Pillow image in RGB order (or gray), cropped to ``crop``."""
+    if colour not in COLOURS:
+        raise ValueError(f"colour is one of {', '.join(COLOURS)}, got {colour!r}")
+    frame_size(frame)
+    if isinstance(frame, np.ndarray):
+        array = frame
+        if crop is not None:
+            left, top, right, bottom = crop
+            array = array[top:bottom, left:right]
+        if array.ndim == 3:
+            # Alpha is dropped; BGR is turned around.
+            array = array[:, :, 2::-1] if colour == "bgr" else array[:, :, :3]
+            return Image.fromarray(np.ascontiguousarray(array), "RGB")
+        return Image.fromarray(np.ascontiguousarray(array), "L")
+    image = frame.crop(crop) if crop is not None else frame
+    if colour == "bgr" and image.mode not in ("L", "1", "I", "F"):
+        blue, green, red = image.convert("RGB").split()
+        image = Image.merge("RGB", (red, green, blue))
+    return image
 
 
-class EpisodeLost(NotFound):
-    """404 on a step: the server does not know the episode (recovered from by ``act``)."""
-
-
-class Unprocessable(HausrError):
-    """422: well formed but impossible (a wrong frame size, an unknown checkpoint or goal)."""
-
-
-class ServerBusy(HausrError):
-    """503 after every retry: the model's queue stayed full."""
-
-
-class ServerError(HausrError):
-    """5xx other than 503."""
-
-
-class IncompatibleServer(HausrError):
-    """The server's version or preprocessing is not one this client speaks."""
-
-
-def _error(response: requests.Response, episode_step: bool = False) -> HausrError:
-    try:
-        problem = response.json()
-        detail = str(problem.get("detail", response.text))
-    except ValueError:
-        problem, detail = {}, response.text
-    status = response.status_code
-    if status == 404:
-        kind: type = EpisodeLost if episode_step else NotFound
-    elif status == 401:
-        kind = Unauthorized
-    elif status == 422:
-        kind = Unprocessable
-    elif status == 503:
-        kind = ServerBusy
-    elif status >= 500:
-        kind = ServerError
-    else:
-        kind = BadRequest
-    return kind(status, detail, problem)
-
-
-def preprocess(frame: Frame, resolution: int) -> bytes:
-    """A camera frame (an ``H x W x 3`` RGB or ``H x W`` gray uint8 array, or a PIL image) as the
-    model's input: ``resolution**2`` bytes of 8-bit gray, row-major.
+def preprocess(frame: Frame, resolution: int, *, colour: str = "rgb", crop: Optional[Box] = None) -> bytes:
+    """A camera frame (an ``H x W x 3`` colour or ``H x W`` gray uint8 array, or a PIL image) as
+    the model's input: ``resolution**2`` bytes of 8-bit gray, row-major. ``colour`` is the
+    channel order of a colour frame (``"rgb"``, or ``"bgr"`` as OpenCV gives it); ``crop`` a
+    (left, top, right, bottom) box taken first (``Policy`` gives the camera contract's).
 
     Pillow's ``L`` conversion is Rec. 601 luma in the fixed point hausr uses
     (``(19595 R + 38470 G + 7471 B + 32768) >> 16``), and its ``BILINEAR`` resize (without
     ``reducing_gap``) is the convolution whose support widens with the downscale that training
-    uses; the aspect ratio is not kept, as training squashes its views."""
-    if isinstance(frame, np.ndarray):
-        array = np.ascontiguousarray(frame)
-        if array.dtype != np.uint8:
-            raise ValueError(f"a frame must be uint8, got {array.dtype}")
-        if array.ndim == 3 and array.shape[2] == 4:
-            array = np.ascontiguousarray(array[:, :, :3])
-        if array.ndim == 2:
-            image = Image.fromarray(array, "L")
-        elif array.ndim == 3 and array.shape[2] == 3:
-            image = Image.fromarray(array, "RGB")
-        else:
-            raise ValueError(f"a frame must be H x W or H x W x 3, got shape {array.shape}")
-    elif isinstance(frame, Image.Image):
-        image = frame
-    else:
-        raise TypeError(f"a frame is a numpy array or a PIL image, got {type(frame).__name__}")
+    uses; the frame is resized whole, as training resizes its views, which is why ``Policy``
+    checks its aspect ratio first."""
+    image = _image(frame, colour, crop)
     if image.mode != "L":
         image = image.convert("RGB").convert("L")
     if image.size != (resolution, resolution):
@@ -186,8 +188,22 @@ class Policy:
     Name the model by ``checkpoint`` (an id), ``alias`` (``PUT /aliases/{name}``) or ``scene``
     (its newest trained checkpoint); ``goal`` is an image (numpy array or PIL image), a state
     number of the scene (``int``) or a goal id (``str``). ``retries`` bounds the retries of a
-    busy server, ``max_backoff`` (seconds) the wait between two. ``token`` defaults to the
-    ``HAUSR_API_TOKEN`` environment variable."""
+    busy server, ``network_retries`` those after a network error or timeout, ``max_backoff``
+    (seconds) the wait between two. ``token`` defaults to the ``HAUSR_API_TOKEN`` environment
+    variable.
+
+    The camera: ``colour`` is the channel order of colour frames (``"rgb"`` or ``"bgr"``).
+    Every frame is checked against the checkpoint's camera contract (the aspect ratio and
+    horizontal field of view of the room's views): with ``camera_fov`` (the robot camera's
+    horizontal field of view, degrees) a wider camera's frames are centre-cropped to the
+    contract's field of view; without it a frame of another aspect ratio raises
+    ``CameraMismatch``. ``check_camera=False``, or a checkpoint whose contract gives no view
+    size, squashes every frame whole as before.
+
+    An image goal is registered with the room (``POST /scenes/{id}/goals``, fitted to the
+    contract as frames are) and raises ``GoalRefused`` if it matches no state; ``goal_match``
+    then says which state it matched. ``check_goal=False``, or a model with no one room to
+    register in, sends the image to ``/act`` unchecked as before."""
 
     def __init__(
         self,
@@ -200,36 +216,49 @@ class Policy:
         token: Optional[str] = None,
         timeout: float = 10.0,
         retries: int = 6,
+        network_retries: int = 4,
         max_backoff: float = 2.0,
         sample: bool = False,
+        colour: str = "rgb",
+        camera_fov: Optional[float] = None,
+        check_camera: bool = True,
+        check_goal: bool = True,
         session: Optional[requests.Session] = None,
     ):
         if checkpoint is not None and alias is not None:
             raise ValueError("give checkpoint or alias, not both")
         if checkpoint is None and alias is None and scene is None:
             raise ValueError("name the model: checkpoint=, alias= or scene=")
+        if colour not in COLOURS:
+            raise ValueError(f"colour is one of {', '.join(COLOURS)}, got {colour!r}")
         self.server = server.rstrip("/")
         self.model = checkpoint if checkpoint is not None else alias
         self.scene = scene
         self.timeout = timeout
-        self.retries = retries
-        self.max_backoff = max_backoff
         self.sample = sample
+        self.colour = colour
+        self.camera_fov = camera_fov
+        self.check_camera = check_camera
+        self.check_goal = check_goal
         # One connection, kept alive across steps.
-        self.session = session or requests.Session()
-        # As `hausr robot` and `hausr serve` read it.
-        token = token if token is not None else os.environ.get("HAUSR_API_TOKEN")
-        if token:
-            self.session.headers["Authorization"] = f"Bearer {token}"
-        self.session.headers["Content-Type"] = "application/json"
-        self.retried = 0
+        self.transport = Transport(
+            self.server, token=token, timeout=timeout, retries=retries,
+            network_retries=network_retries, max_backoff=max_backoff, session=session,
+        )
+        self.session = self.transport.session
         self.recovered = 0
         self._latencies: List[float] = []
         self._episode: Optional[str] = None
         self._window: List[bytes] = []
+        self._fits: Dict[Tuple[int, int], Union[Box, None, CameraMismatch]] = {}
         self.checkpoint: Optional[str] = None
         self.resolution: Optional[int] = None
         self.contract: Optional[Dict[str, Any]] = None
+        #: The camera the contract expects of this room (None: the contract does not say).
+        self.expected: Optional[Expectation] = None
+        #: The room the image goal was registered in, and what it matched.
+        self.goal_match: Optional[Goal] = None
+        self._rooms: List[str] = []
         health = self._request("GET", "/healthz")
         self.server_version = str(health.get("version", ""))
         if ".".join(self.server_version.split(".")[:2]) not in SUPPORTED_SERVERS:
@@ -242,31 +271,32 @@ class Policy:
         self._goal_spec: Any = None
         self._goal_source: Union[Frame, int, str, None] = goal
 
+    @property
+    def retried(self) -> int:
+        """Requests repeated after a busy (503) answer."""
+        return self.transport.retried
+
+    @property
+    def network_retried(self) -> int:
+        """Requests repeated after a network error or timeout."""
+        return self.transport.network_retried
+
+    @property
+    def max_backoff(self) -> float:
+        return self.transport.max_backoff
+
     # HTTP ------------------------------------------------------------------------------------
 
     def _request(self, method: str, path: str, body: Optional[Dict[str, Any]] = None,
                  episode_step: bool = False) -> Dict[str, Any]:
-        attempt = 0
-        while True:
-            started = time.perf_counter()
-            response = self.session.request(
-                method, self.server + path, json=body, timeout=self.timeout
-            )
-            elapsed = time.perf_counter() - started
-            if response.status_code < 400:
-                if path == "/act":
-                    self._latencies.append(elapsed * 1e3)
-                return response.json() if response.content else {}
-            if response.status_code != 503 or attempt >= self.retries:
-                raise _error(response, episode_step)
-            # Busy: wait what the server asks, doubling from 50 ms, never over max_backoff.
-            try:
-                asked = float(response.headers.get("Retry-After", "0"))
-            except ValueError:
-                asked = 0.0
-            time.sleep(min(self.max_backoff, max(asked, 0.05 * 2**attempt)))
-            attempt += 1
-            self.retried += 1
+        # A step is not resent blindly (the server may have taken its frame already): act
+        # starts the episode again from its window instead. Everything else may be resent.
+        response = self.transport.request(
+            method, path, json=body, network=NEVER if episode_step else ANY, episode_step=episode_step,
+        )
+        if path == "/act":
+            self._latencies.append(self.transport.last_round_trip * 1e3)
+        return decode(response, method, path)
 
     def _describe(self, model: str) -> None:
         detail = self._request("GET", f"/checkpoints/{model}")
@@ -280,6 +310,36 @@ class Policy:
         self.checkpoint = detail["id"]
         self.resolution = int(detail["resolution"])
         self.contract = contract
+        self._rooms = [str(r.get("scene")) for r in contract.get("rooms") or [] if r.get("scene")]
+        if not self._rooms and detail.get("scene"):
+            self._rooms = [str(detail["scene"])]
+        self.expected = camera.expectation(contract, self.scene) if self.check_camera else None
+        self._fits.clear()
+
+    # The camera ------------------------------------------------------------------------------
+
+    def fit(self, frame: Frame) -> Optional[Box]:
+        """The crop that fits ``frame`` to the camera contract (``None``: it fits whole), or
+        ``CameraMismatch`` saying what differs. One answer per frame size, kept."""
+        size = frame_size(frame)
+        if self.expected is None:
+            return None
+        if size not in self._fits:
+            if len(self._fits) > 16:
+                self._fits.clear()
+            try:
+                self._fits[size] = camera.fit(size, self.expected, self.camera_fov)
+            except CameraMismatch as mismatch:
+                self._fits[size] = mismatch
+        fitted = self._fits[size]
+        if isinstance(fitted, CameraMismatch):
+            raise CameraMismatch(fitted.detail)
+        return fitted
+
+    def frame(self, frame: Frame) -> bytes:
+        """A camera frame as this checkpoint's input: fitted to the contract, preprocessed."""
+        assert self.resolution is not None
+        return preprocess(frame, self.resolution, colour=self.colour, crop=self.fit(frame))
 
     # The episode -----------------------------------------------------------------------------
 
@@ -290,6 +350,12 @@ class Policy:
         if goal is not None:
             self._goal_source = goal
             self._goal_spec = None
+
+    def _goal_room(self) -> Optional[str]:
+        """The room an image goal is registered in: the one named, else the model's only one."""
+        if self.scene is not None:
+            return self.scene
+        return self._rooms[0] if len(self._rooms) == 1 else None
 
     def _goal(self) -> Any:
         if self._goal_spec is None:
@@ -303,9 +369,17 @@ class Policy:
             elif isinstance(goal, str):
                 self._goal_spec = {"goal_id": goal}
             else:
-                assert self.resolution is not None
-                # Preprocessed here as frames are, sent once per episode as a small PNG.
-                self._goal_spec = {"image": _png(preprocess(goal, self.resolution), self.resolution)}
+                room = self._goal_room()
+                if self.check_goal and room is not None:
+                    # Checked where it is used: a photo of a place the room does not hold is
+                    # refused here rather than steering the robot somewhere.
+                    fitted = _image(goal, self.colour, self.fit(goal))
+                    self.goal_match = register_goal(self.transport, room, fitted)
+                    self._goal_spec = {"goal_id": self.goal_match.id}
+                else:
+                    # Preprocessed here as frames are, sent once per episode as a small PNG.
+                    assert self.resolution is not None
+                    self._goal_spec = {"image": _png(self.frame(goal), self.resolution)}
         return self._goal_spec
 
     def act(self, frame: Frame) -> Step:
@@ -314,7 +388,7 @@ class Policy:
             # Named by scene only: the first answer names the checkpoint.
             self._bootstrap(frame)
         assert self.resolution is not None
-        gray = preprocess(frame, self.resolution)
+        gray = self.frame(frame)
         self._window = (self._window + [gray])[-STACK:]
         if self._episode is not None:
             body: Dict[str, Any] = {"episode": self._episode, "frame_raw": _b64(gray)}
@@ -322,8 +396,9 @@ class Policy:
                 body["sample"] = True
             try:
                 return self._answer(self._request("POST", "/act", body, episode_step=True))
-            except EpisodeLost:
-                # Another replica, a restart or an idle timeout: start again from the window.
+            except (EpisodeLost, Unreachable):
+                # Another replica, a restart, an idle timeout, or an answer lost on the way:
+                # start again from the window, which is the same however often it is sent.
                 self.recovered += 1
                 self._episode = None
         return self._answer(self._request("POST", "/act", self._start_body()))
@@ -349,21 +424,14 @@ class Policy:
         return body
 
     def _bootstrap(self, frame: Frame) -> None:
-        # The scene's newest checkpoint is only known by asking; its resolution then by its
-        # description. The answer of this probe is not used: the episode starts after.
+        # The scene's newest checkpoint is only known by asking; its resolution and camera
+        # contract then by its description. The probe's goal is the scene's first state, so
+        # that an image goal is fitted and registered only once the contract is known; its
+        # answer is not used: the episode starts after.
         answer = self._request("POST", "/act", {
-            "scene": self.scene, "goal": self._goal_bootstrap(),
-            "frame": _png_any(frame),
+            "scene": self.scene, "goal": {"state": 0}, "frame": _png_any(frame),
         })
         self._describe(answer["checkpoint"])
-
-    def _goal_bootstrap(self) -> Any:
-        goal = self._goal_source
-        if isinstance(goal, (int, str)) and not isinstance(goal, bool):
-            return {"state": goal} if isinstance(goal, int) else {"goal_id": goal}
-        if goal is None:
-            raise ValueError("no goal: give goal= to Policy or reset")
-        return {"image": _png_any(goal)}
 
     def _answer(self, answer: Dict[str, Any]) -> Step:
         self._episode = answer.get("episode")
@@ -406,7 +474,7 @@ class Policy:
         }
 
     def close(self) -> None:
-        self.session.close()
+        self.transport.close()
 
     def __enter__(self) -> "Policy":
         return self
