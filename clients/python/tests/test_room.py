@@ -10,6 +10,7 @@ import io
 import json
 import math
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -105,6 +106,28 @@ def test_the_console_script_is_the_cli():
     assert callable(hausr_client.cli.main)
 
 
+def test_the_readme_uses_the_client_as_it_is():
+    """The README's Python compiles, and every call it makes on the client, a result or the
+    package exists (it cannot run here: it trains with no settings, for many minutes)."""
+    import ast
+
+    readme = (ROOT / "README.md").read_text()
+    code = re.search(r"```python\n(.*?)```", readme, re.S).group(1)
+    tree = ast.parse(code)
+    names = {node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)
+             and isinstance(node.value, ast.Name) and node.value.id == "client"}
+    assert names and all(hasattr(Client, name) for name in names), names
+    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) for alias in node.names}
+    assert all(hasattr(hausr_client, name) for name in imported), imported
+    for kind, attributes in ((hausr_client.Scene, ("id", "extent_m", "states", "dropped_cells", "unused_frames")),
+                             (hausr_client.Training, ("checkpoint",)),
+                             (hausr_client.Evaluation, ("goals",)),
+                             (hausr_client.GoalResult, ("goal", "success_rate", "spl", "random_success_rate", "random_spl"))):
+        fields = set(getattr(kind, "__dataclass_fields__", {})) | set(dir(kind))
+        assert all(a in fields for a in attributes), (kind, attributes)
+    assert "hausr-client room --server URL --capture DIR --goal a.jpg --goal b.jpg --alias NAME" in readme
+
+
 def test_room_runs_the_whole_path(server, room):
     out, stdout = room["out"], room["stdout"]
     # What the build found, in metres and counts.
@@ -155,6 +178,25 @@ def test_room_stops_before_training_when_a_goal_matches_nothing(server, room):
     after = server.http.get(f"{server.url}/jobs", params={"kind": "train"}).json()["jobs"]
     assert len(after) == len(before)
     assert server.http.get(f"{server.url}/aliases/never-set").status_code == 404
+
+
+def test_room_fails_with_the_builds_reason(server, tmp_path):
+    """An odometry log without its camera's intrinsics cannot be built: the command ends with
+    the server's reason (today the capture job's error; a server that checks it before the 202
+    answers it at once), and no scene."""
+    walk_dir = tmp_path / "walk"
+    subprocess.run(
+        [str(binary()), "scene", "walk", "--layout", "tiny", "--seed", "2", "--width", "48",
+         "--height", "36", "--format", "odometry", "-o", str(walk_dir)],
+        check=True, capture_output=True,
+    )
+    (walk_dir / "odometry" / "camera.json").unlink()
+    out = tmp_path / "failed.json"
+    result = run_room("--server", server.url, "--capture", str(walk_dir / "odometry"),
+                      "--goal", str(tmp_path / "unused.jpg"), "--alias", "never-built", "--json", str(out))
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert re.search(r"error: .*capture[-_]fov", result.stderr), result.stderr
+    assert "scene" not in json.loads(out.read_text())
 
 
 def view(server, scene, state):
@@ -227,16 +269,23 @@ def test_an_image_goal_is_registered_once_and_refused_when_it_matches_nothing(se
 
 class LosingRelay:
     """A TCP relay to the server that can lose one answer: the request reaches the server and
-    is served, its answer never reaches the client, as when a robot's Wi-Fi drops mid-step."""
+    is served, its answer never reaches the client, as when a robot's Wi-Fi drops mid-call.
+    ``lose(b"POST /act")`` loses the answer to the next request that starts so."""
+
+    METHODS = (b"GET ", b"POST ", b"PUT ", b"DELETE ")
 
     def __init__(self, url: str):
         host, port = url.removeprefix("http://").split(":")
         self.target = (host, int(port))
         self.listener = socket.create_server(("127.0.0.1", 0))
         self.url = f"http://127.0.0.1:{self.listener.getsockname()[1]}"
-        self.lose_next_answer = threading.Event()
+        self.armed = None
         self.lost = 0
+        self.lock = threading.Lock()
         threading.Thread(target=self._accept, daemon=True).start()
+
+    def lose(self, request_start: bytes) -> None:
+        self.armed = request_start
 
     def _accept(self) -> None:
         while True:
@@ -245,19 +294,28 @@ class LosingRelay:
             except OSError:
                 return
             upstream = socket.create_connection(self.target)
-            threading.Thread(target=self._pump, args=(client, upstream, False), daemon=True).start()
-            threading.Thread(target=self._pump, args=(upstream, client, True), daemon=True).start()
+            # The start of the request the connection carries now (requests on one kept-alive
+            # connection are sequential, so its answer is the next one back).
+            current = {"request": b""}
+            threading.Thread(target=self._pump, args=(client, upstream, current, False), daemon=True).start()
+            threading.Thread(target=self._pump, args=(upstream, client, current, True), daemon=True).start()
 
-    def _pump(self, source: socket.socket, sink: socket.socket, answers: bool) -> None:
+    def _pump(self, source, sink, current, answers: bool) -> None:
         try:
             while True:
                 data = source.recv(65536)
                 if not data:
                     break
-                if answers and self.lose_next_answer.is_set():
-                    self.lose_next_answer.clear()
-                    self.lost += 1
-                    break
+                if not answers and data.startswith(self.METHODS):
+                    current["request"] = data[:64]
+                if answers:
+                    with self.lock:
+                        losing = self.armed is not None and current["request"].startswith(self.armed)
+                        if losing:
+                            self.armed = None
+                            self.lost += 1
+                    if losing:
+                        break
                 sink.sendall(data)
         except OSError:
             pass
@@ -281,7 +339,7 @@ def test_a_step_whose_answer_is_lost_is_not_resent_but_recovered_from_the_window
         policy = hausr_client.Policy(relay.url, alias="ci-room", scene=scene, goal=out["goals"][0]["id"])
         first = policy.act(frames[0]).episode
         assert policy.act(frames[1]).episode == first
-        relay.lose_next_answer.set()
+        relay.lose(b"POST /act")
         step = policy.act(frames[2])
         assert relay.lost == 1
         # The step was not sent again: a new episode began from the window the client keeps.
@@ -297,3 +355,21 @@ def test_a_step_whose_answer_is_lost_is_not_resent_but_recovered_from_the_window
         assert np.allclose(direct["probabilities"], step.probabilities, atol=1e-6)
     finally:
         relay.close()
+
+
+def test_an_upload_whose_answer_is_lost_is_not_built_twice(server, room):
+    """The capture reached the server and queued its job, but the 202 was lost: the client finds
+    that job instead of uploading the capture again."""
+    relay = LosingRelay(server.url)
+    try:
+        client = Client(relay.url, max_backoff=0.05)
+        relay.lose(b"POST /scenes")
+        scene = client.upload_capture(room["work"] / "walk" / "nerfstudio", name="lost-answer",
+                                      options={"width": 48, "height": 36})
+        assert relay.lost == 1
+    finally:
+        relay.close()
+    jobs = server.http.get(f"{server.url}/jobs", params={"kind": "capture"}).json()["jobs"]
+    named = [j for j in jobs if (j.get("config") or {}).get("name") == "lost-answer"]
+    assert [j["id"] for j in named] == [scene.job]
+    assert scene.states > 0

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO
 
 from . import __version__
-from .errors import GoalRefused, HausrError
+from .errors import CaptureFailed, GoalRefused, HausrError, JobFailed
 from .room import Client, Scene, Training
 
 
@@ -287,6 +287,16 @@ def room(args: argparse.Namespace) -> int:
         if args.json:
             print(f"wrote {args.json}")
         return 0
+    except CaptureFailed as failed:
+        out["failed_job"] = failed.job.get("id")
+        write()
+        print(f"error: the capture could not be built: {failed.detail}", file=sys.stderr)
+        return 1
+    except JobFailed as failed:
+        out["failed_job"] = failed.job.get("id")
+        write()
+        print(f"error: {failed.detail}", file=sys.stderr)
+        return 1
     except HausrError as error:
         write()
         print(f"error: {error.detail}", file=sys.stderr)
@@ -300,7 +310,11 @@ def room(args: argparse.Namespace) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    top = argparse.ArgumentParser(prog="hausr-client", description=__doc__.split("\n\n")[0])
+    top = argparse.ArgumentParser(
+        prog="hausr-client",
+        description="A robot owner's path on a hausr server: room takes a capture folder to a trained, "
+        "evaluated policy under an alias.",
+    )
     top.add_argument("--version", action="version", version=f"hausr-client {__version__}")
     commands = top.add_subparsers(dest="command", required=True)
     r = commands.add_parser(
