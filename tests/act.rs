@@ -1313,3 +1313,80 @@ fn the_arrival_threshold_keeps_precision_with_a_margin() {
     let fallback = hausr::domain::ArrivalCalibration::fallback();
     assert!((fallback.probability(fallback.max_distance) - fallback.threshold).abs() < 1e-9);
 }
+
+/// A checkpoint of preprocessing version 3 takes version 2's frames like any other and
+/// normalises them itself: a frame at another exposure is, to it, the same frame.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_version_3_checkpoint_normalises_the_frames_it_is_sent() {
+    let server = TestServer::start().await;
+    let plain = server.provision().await;
+    let normalised = server
+        .provision_checkpoint(GOAL, {
+            let mut config = job_config();
+            config["preprocessing"] = json!(3);
+            config
+        })
+        .await;
+    let detail: Value = server
+        .get(&format!("/checkpoints/{}", normalised.checkpoint))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(detail["meta"]["provenance"]["preprocessing"], json!(3));
+    let contract = &detail["camera_contract"];
+    assert_eq!(contract["preprocessing_version"], json!(3));
+    assert!(
+        contract["preprocessing"]
+            .as_str()
+            .unwrap()
+            .contains("standard deviation 32"),
+        "{contract}"
+    );
+    let scene = tiny_scene();
+    let frames = raw_frames(&scene);
+    let darker: Vec<u8> = frames
+        .iter()
+        .map(|&v| (f32::from(v) * 0.7).round() as u8)
+        .collect();
+    let answer = |p: &Provisioned, pixels: &[u8]| {
+        let body = json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(pixels), "goal": p.goal});
+        let server = &server;
+        async move { server.act_ok(&body).await }
+    };
+    let (as_sent, dark) = (
+        answer(&normalised, &frames).await,
+        answer(&normalised, &darker).await,
+    );
+    let gap = |a: &Value, b: &Value| {
+        probabilities(a)
+            .iter()
+            .zip(probabilities(b))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max)
+    };
+    let distance = |a: &Value| a["arrival"]["distance"].as_f64().unwrap();
+    assert!(gap(&as_sent, &dark) < 0.02, "{as_sent} against {dark}");
+    assert!(
+        (distance(&as_sent) - distance(&dark)).abs() < 1.5,
+        "{as_sent} against {dark}"
+    );
+    // Version 2 sees the exposure: the newest frame is far from what it was.
+    let (plain_sent, plain_dark) = (answer(&plain, &frames).await, answer(&plain, &darker).await);
+    assert!(
+        distance(&plain_dark) > distance(&plain_sent) + 10.0,
+        "{plain_sent} against {plain_dark}"
+    );
+    // A fine-tune continues its checkpoint's preprocessing and may not ask for another.
+    let refused = server
+        .post_json(
+            "/jobs",
+            &json!({"kind": "finetune", "checkpoint": normalised.checkpoint, "scene": normalised.scene, "goals": [GOAL], "config": {"preprocessing": 2}}),
+        )
+        .await;
+    let detail = problem(refused, StatusCode::UNPROCESSABLE_ENTITY).await;
+    assert!(
+        detail.contains("'preprocessing' is 2") && detail.contains("version 3"),
+        "{detail}"
+    );
+}

@@ -13,7 +13,7 @@ use tower_http::services::ServeFile;
 use super::error::join_error;
 use super::extract::{parse_id, ApiQuery};
 use super::{ApiError, AppState, Routes};
-use crate::domain::{CheckpointMeta, JobKind, PREPROCESSING};
+use crate::domain::{preprocessing_description, CheckpointMeta, JobKind};
 use crate::store::checkpoints::{CheckpointFilter, CheckpointRecord, EvaluationRecord};
 use crate::store::Id;
 use crate::train::checkpoint::WEIGHTS_FILE;
@@ -103,7 +103,7 @@ struct CameraContract {
     resolution: u32,
     preprocessing_version: u32,
     /// What `frames_raw` must reproduce from a camera frame.
-    preprocessing: &'static str,
+    preprocessing: String,
     window: &'static str,
     first_frame: &'static str,
     /// The camera of each room it was trained in: the views it learned from were taken so.
@@ -165,7 +165,7 @@ async fn camera_contract(
     CameraContract {
         resolution: meta.resolution,
         preprocessing_version: meta.provenance.preprocessing,
-        preprocessing: PREPROCESSING,
+        preprocessing: preprocessing_description(meta.provenance.preprocessing),
         window: WINDOW,
         first_frame: FIRST_FRAME,
         rooms: cameras,

@@ -67,11 +67,28 @@ pub struct CheckpointMeta {
 /// triangle filter (issue 18 changed it), which this server no longer produces.
 pub const PREPROCESSING_VERSION: u32 = 2;
 
+/// Version 2, then each frame brought to one brightness and contrast (mean 128, standard
+/// deviation 32 grey levels), so that an exposure the camera chose is not what the network sees.
+pub const NORMALISED_PREPROCESSING: u32 = 3;
+
 /// The preprocessing versions this server can feed a model the frames it was trained on.
-pub const SERVED_PREPROCESSING: &[u32] = &[PREPROCESSING_VERSION];
+pub const SERVED_PREPROCESSING: &[u32] = &[PREPROCESSING_VERSION, NORMALISED_PREPROCESSING];
 
 /// What [`PREPROCESSING_VERSION`] does to a camera frame, in words (the camera contract).
 pub const PREPROCESSING: &str = "8-bit gray by Rec. 601 luma (Y = (19595 R + 38470 G + 7471 B + 32768) >> 16, a JPEG's Y plane), then the whole frame squashed to R×R (no crop: the aspect ratio is not kept) by a bilinear convolution whose support widens with the downscale (fast_image_resize's Bilinear, like PIL's BILINEAR with reducing_gap off)";
+
+/// What [`NORMALISED_PREPROCESSING`] adds, in words. A robot sends version 2's frames to every
+/// checkpoint: the server normalises them for a version-3 model.
+pub const NORMALISATION: &str = "then each frame brought to mean 128 and standard deviation 32 grey levels (v' = 128 + (v - mean) × 32 / max(sd, 1), rounded, clamped to 0..255); the server does this step itself: send version 2's frames";
+
+/// What preprocessing version `version` does to a camera frame, in words.
+pub fn preprocessing_description(version: u32) -> String {
+    if version == NORMALISED_PREPROCESSING {
+        format!("{PREPROCESSING}, {NORMALISATION}")
+    } else {
+        PREPROCESSING.to_string()
+    }
+}
 
 /// The code and preprocessing that made a checkpoint.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -93,12 +110,12 @@ impl Default for Provenance {
 }
 
 impl Provenance {
-    /// This build's.
-    pub fn current() -> Provenance {
+    /// This build's, training on frames of preprocessing version `preprocessing`.
+    pub fn current(preprocessing: u32) -> Provenance {
         Provenance {
             hausr_version: env!("CARGO_PKG_VERSION").into(),
             git_commit: GIT_COMMIT.into(),
-            preprocessing: PREPROCESSING_VERSION,
+            preprocessing,
         }
     }
 
@@ -106,7 +123,7 @@ impl Provenance {
     pub fn unservable(&self) -> Option<String> {
         (!SERVED_PREPROCESSING.contains(&self.preprocessing)).then(|| {
             format!(
-                "it was trained on frames of preprocessing version {}, and this server (hausr {}, commit {}) produces only version {PREPROCESSING_VERSION} ({PREPROCESSING}); serve it with the hausr that trained it (commit {}) or fine-tune it here",
+                "it was trained on frames of preprocessing version {}, and this server (hausr {}, commit {}) produces only versions {SERVED_PREPROCESSING:?}; serve it with the hausr that trained it (commit {}) or fine-tune it here",
                 self.preprocessing,
                 env!("CARGO_PKG_VERSION"),
                 GIT_COMMIT,
@@ -165,7 +182,7 @@ impl CheckpointMeta {
             created_at: now_rfc3339(),
             held_out_goals: None,
             scenes: Vec::new(),
-            provenance: Provenance::current(),
+            provenance: Provenance::current(config.run.preprocessing),
             arrival: None,
         }
     }

@@ -47,6 +47,9 @@ pub struct RunConfig {
     pub agents: usize,
     /// Side of the square grayscale input.
     pub resolution: u32,
+    /// The preprocessing version of the frames it trains on (2, or 3: each frame normalised
+    /// in brightness and contrast), recorded in its checkpoints and applied when served.
+    pub preprocessing: u32,
     pub seed: u64,
     pub device: DeviceChoice,
     /// Cores the job uses: on a CPU, a training job runs this many learners of one libtorch
@@ -215,6 +218,7 @@ impl Default for RunConfig {
             steps: 2_000_000,
             agents: 32,
             resolution: DEFAULT_RESOLUTION,
+            preprocessing: super::PREPROCESSING_VERSION,
             seed: 0,
             device: DeviceChoice::Auto,
             threads: None,
@@ -413,6 +417,13 @@ impl JobConfig {
                 update.gamma
             ));
         }
+        if !super::SERVED_PREPROCESSING.contains(&run.preprocessing) {
+            return Err(format!(
+                "config key 'preprocessing' must be one of {:?}, got {}",
+                super::SERVED_PREPROCESSING,
+                run.preprocessing
+            ));
+        }
         if run.resolution < MIN_RESOLUTION || run.resolution > 256 {
             return Err(format!(
                 "config key 'resolution' must be between {MIN_RESOLUTION} and 256, got {}",
@@ -609,6 +620,11 @@ mod tests {
         .unwrap();
         assert!(on.aids.augments());
         assert_eq!(on.aids.augment_shift, 4);
+        let err = JobConfig::from_json(&serde_json::json!({"preprocessing": 4})).unwrap_err();
+        assert!(
+            err.contains("'preprocessing'") && err.contains("[2, 3]"),
+            "{err}"
+        );
         let err = JobConfig::from_json(&serde_json::json!({"resolution": 48, "augment_shift": 13}))
             .unwrap_err();
         assert!(

@@ -14,7 +14,8 @@ pub mod route;
 
 pub use arrival::ArrivalCalibration;
 pub use checkpoint::{
-    CheckpointMeta, Provenance, SceneRecord, PREPROCESSING, PREPROCESSING_VERSION,
+    preprocessing_description, CheckpointMeta, Provenance, SceneRecord, NORMALISATION,
+    NORMALISED_PREPROCESSING, PREPROCESSING, PREPROCESSING_VERSION, SERVED_PREPROCESSING,
 };
 pub use config::{
     AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PretrainConfig, RoomsConfig, RunConfig,

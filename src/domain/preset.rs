@@ -102,6 +102,15 @@ impl JobConfig {
                 ));
             }
         }
+        let trained_on = meta.provenance.preprocessing;
+        if let Some(given) = overrides.get("preprocessing") {
+            if *given != serde_json::json!(trained_on) {
+                return Err(format!(
+                    "config key 'preprocessing' is {given}, but the checkpoint was trained on frames of preprocessing version {trained_on}"
+                ));
+            }
+        }
+        overrides.insert("preprocessing".into(), serde_json::json!(trained_on));
         overrides.insert("resolution".into(), serde_json::json!(meta.resolution));
         // A partial `net` object is compared once parsed, below.
         if !overrides.contains_key("net") {

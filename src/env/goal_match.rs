@@ -10,37 +10,13 @@
 
 use image::RgbImage;
 
+pub use super::preprocess::{normalise, NORMALISED_MEAN, NORMALISED_SD};
 use super::preprocess::{preprocess_view, SceneFrames};
 use crate::scene::Scene;
 
-/// The brightness and contrast every matched frame is brought to, grey levels.
-pub const NORMALISED_MEAN: f64 = 128.0;
-pub const NORMALISED_SD: f64 = 32.0;
 /// Least gap, in grey levels of the normalised frames, between the best state's distance and
 /// the runner-up's for the match to name one place.
 pub const MIN_MARGIN: f32 = 1.5;
-
-/// A frame at one brightness and contrast: mean [`NORMALISED_MEAN`] and standard deviation
-/// [`NORMALISED_SD`], clamped to 0..=255. A flat frame (deviation under one grey level) keeps
-/// its deviations unscaled.
-pub fn normalise(frame: &[u8]) -> Vec<u8> {
-    let n = frame.len().max(1) as f64;
-    let mean = frame.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
-    let variance = frame
-        .iter()
-        .map(|&v| (f64::from(v) - mean).powi(2))
-        .sum::<f64>()
-        / n;
-    let scale = NORMALISED_SD / variance.sqrt().max(1.0);
-    frame
-        .iter()
-        .map(|&v| {
-            (NORMALISED_MEAN + (f64::from(v) - mean) * scale)
-                .round()
-                .clamp(0.0, 255.0) as u8
-        })
-        .collect()
-}
 
 /// A state and how far the image is from its view: mean absolute difference of the
 /// normalised frames, 0..=255.

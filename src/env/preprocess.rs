@@ -1,5 +1,6 @@
 //! View preprocessing: a view of any size → square 8-bit grayscale at the network's resolution
-//! (110×110 in the paper). Training, goal matching and `/act` all go through [`preprocess_gray`]
+//! (110×110 in the paper); preprocessing version 3 then brings each frame to one brightness and
+//! contrast ([`to_version`]). Training, goal matching and `/act` all go through [`preprocess_gray`]
 //! (RGB views through [`preprocess_view`], which is [`luma`] then [`preprocess_gray`]), so a
 //! served frame is a trained frame. `/act`'s JPEG frames reach [`preprocess_gray`] as the luma
 //! plane libjpeg-turbo decodes, scaled in the DCT domain ([`super::decode`]): [`luma`] is the
@@ -11,7 +12,7 @@ use crate::scene::Scene;
 use fast_image_resize as fr;
 use image::RgbImage;
 
-pub use crate::domain::DEFAULT_RESOLUTION;
+pub use crate::domain::{DEFAULT_RESOLUTION, NORMALISED_PREPROCESSING};
 
 /// Rec. 601 luma, Y = 0.299 R + 0.587 G + 0.114 B, in libjpeg's 16-bit fixed point and rounding
 /// (`jccolor.c`): the Y plane of a JPEG is this function of the pixels that were encoded, so
@@ -63,6 +64,41 @@ pub fn preprocess_view(view: &RgbImage, resolution: u32) -> Vec<u8> {
     preprocess_gray(&luma(view), view.width(), view.height(), resolution)
 }
 
+/// The brightness and contrast every matched frame is brought to, grey levels.
+pub const NORMALISED_MEAN: f64 = 128.0;
+pub const NORMALISED_SD: f64 = 32.0;
+/// A frame at one brightness and contrast: mean [`NORMALISED_MEAN`] and standard deviation
+/// [`NORMALISED_SD`], clamped to 0..=255. A flat frame (deviation under one grey level) keeps
+/// its deviations unscaled.
+pub fn normalise(frame: &[u8]) -> Vec<u8> {
+    let n = frame.len().max(1) as f64;
+    let mean = frame.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+    let variance = frame
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    let scale = NORMALISED_SD / variance.sqrt().max(1.0);
+    frame
+        .iter()
+        .map(|&v| {
+            (NORMALISED_MEAN + (f64::from(v) - mean) * scale)
+                .round()
+                .clamp(0.0, 255.0) as u8
+        })
+        .collect()
+}
+
+/// A frame preprocessed to version 2 (luma, resized), taken to `preprocessing`: version 3
+/// normalises its brightness and contrast ([`normalise`]); version 2 leaves it as it is.
+pub fn to_version(frame: Vec<u8>, preprocessing: u32) -> Vec<u8> {
+    if preprocessing == NORMALISED_PREPROCESSING {
+        normalise(&frame)
+    } else {
+        frame
+    }
+}
+
 /// Every view's preprocessed frame, computed once per scene and resolution, numbered as
 /// [`Scene::view_index`] numbers views: frame `s` is state `s`'s best view for every state,
 /// and a state's other views follow all of them. Environments hold frame numbers and read
@@ -104,6 +140,16 @@ impl SceneFrames {
                 .iter()
                 .map(|&(s, _)| s as u32)
                 .collect(),
+        }
+    }
+
+    /// [`SceneFrames::new`] taken to preprocessing version `preprocessing` ([`to_version`]).
+    pub fn at_version(scene: &Scene, resolution: u32, preprocessing: u32) -> SceneFrames {
+        let frames = SceneFrames::new(scene, resolution);
+        if preprocessing == NORMALISED_PREPROCESSING {
+            frames.map_frames(normalise)
+        } else {
+            frames
         }
     }
 

@@ -29,8 +29,10 @@ pub use precision::{ModelFrames, Precision, PrecisionChoice};
 
 use crate::domain::ArrivalCalibration;
 use crate::domain::DeviceChoice;
+use crate::domain::NORMALISED_PREPROCESSING;
 use crate::domain::{CheckpointMeta, JobKind};
 use crate::env::arrival::frame_distance;
+use crate::env::preprocess::normalise;
 use crate::nets::{MIN_RESOLUTION, STACK};
 use crate::scene_cache::SceneCache;
 use crate::store::{Id, Store, StoreError};
@@ -240,6 +242,13 @@ impl LoadedModel {
                 r = self.meta.resolution
             )));
         }
+        // A version-3 model takes each frame normalised; robots send version 2's frames.
+        let normalised = self.meta.provenance.preprocessing == NORMALISED_PREPROCESSING;
+        let frames = if normalised {
+            frames.chunks_exact(frame_len).flat_map(normalise).collect()
+        } else {
+            frames
+        };
         let newest = &frames[(STACK as usize - 1) * frame_len..];
         let (job_goal, key, arrival) = match goal {
             Goal::Cached(cached) => {
@@ -258,6 +267,7 @@ impl LoadedModel {
                         frame.len()
                     )));
                 }
+                let frame = if normalised { normalise(&frame) } else { frame };
                 let arrival = self.arrival_of(newest, &frame);
                 let kept: Arc<[u8]> = frame.as_slice().into();
                 (JobGoal::Frame(frame), Some((key, kept)), arrival)

@@ -168,7 +168,11 @@ pub fn write_fresh(
         // Calibrated as a trained checkpoint is, on its goals (a pretrain checkpoint has none).
         arrival: method.and_then(|_| {
             crate::env::arrival::calibrate(
-                &crate::env::SceneFrames::new(scene, config.run.resolution),
+                &crate::env::SceneFrames::at_version(
+                    scene,
+                    config.run.resolution,
+                    config.run.preprocessing,
+                ),
                 goals,
             )
         }),

@@ -126,7 +126,8 @@ impl Plan {
         } else {
             1
         };
-        let frames = SceneFrames::new(&scene, config.run.resolution);
+        let frames =
+            SceneFrames::at_version(&scene, config.run.resolution, config.run.preprocessing);
         let (start, adaptation) =
             adapt_to_new_rooms(start, &house, &frames, config, out, progress)?;
         let distils = agents.rehearsal > 0 && config.rooms.rehearsal_distillation > 0.0;

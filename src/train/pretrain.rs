@@ -79,7 +79,7 @@ pub fn pretrain_rooms(
 
     // Lines 1–4: random rollouts for every goal into the history H.
     let history = random_rollouts(scene, &goals, config.run.steps, config, &mut rng)?;
-    let frames = SceneFrames::new(scene, config.run.resolution);
+    let frames = SceneFrames::at_version(scene, config.run.resolution, config.run.preprocessing);
     let bank = FrameBank::new(&frames, device);
     let model = HausrModel::new(&config.net, config.run.resolution, device);
     // Lines 5–10: minibatch descent.
@@ -356,7 +356,8 @@ mod tests {
         let scene = render::generate("tiny", &options).unwrap();
         let config = Preset::Quick.config(JobKind::Pretrain);
         let model = HausrModel::new(&config.net, config.run.resolution, tch::Device::Cpu);
-        let frames = SceneFrames::new(&scene, config.run.resolution);
+        let frames =
+            SceneFrames::at_version(&scene, config.run.resolution, config.run.preprocessing);
         let bank = FrameBank::new(&frames, tch::Device::Cpu);
         let n = bank.len();
         let (min, mean) = tch::no_grad(|| phi_separation_over(&model, &bank, n));

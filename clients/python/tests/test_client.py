@@ -92,6 +92,25 @@ def test_one_frame_per_step_after_the_first(server, trained):
     assert direct["arrived"] == step.arrived
 
 
+def test_version_3_normalises_brightness_and_contrast():
+    # Version 3 is version 2 brought to mean 128 and deviation 32: the same frame at 0.7 of
+    # its exposure comes out within a grey level of it; version 2 keeps the exposure.
+    y, x = np.mgrid[0:48, 0:64]
+    gray = 40 + 2 * x + (y // 8) * 6
+    frame = np.stack([gray, gray * 0.9, gray * 0.8], axis=-1).astype(np.uint8)
+    darker = (frame.astype(np.float64) * 0.7).round().astype(np.uint8)
+    v3 = np.frombuffer(preprocess(frame, 16, version=3), dtype=np.uint8).astype(int)
+    v3_dark = np.frombuffer(preprocess(darker, 16, version=3), dtype=np.uint8).astype(int)
+    assert abs(v3.mean() - 128) < 1 and abs(v3.std() - 32) < 1
+    assert np.abs(v3 - v3_dark).max() <= 2
+    v2 = np.frombuffer(preprocess(frame, 16), dtype=np.uint8).astype(int)
+    v2_dark = np.frombuffer(preprocess(darker, 16), dtype=np.uint8).astype(int)
+    assert np.abs(v2 - v2_dark).mean() > 20
+    assert preprocess(frame, 16, version=3) == hausr_client.normalise(preprocess(frame, 16))
+    with pytest.raises(ValueError, match="version 4"):
+        preprocess(frame, 16, version=4)
+
+
 def test_preprocessing_matches_the_servers(server, trained):
     # The client's frame of a view against the server's: the goal state's own view sent as
     # an image is at distance 0 from the goal state's frame only if both preprocess alike.

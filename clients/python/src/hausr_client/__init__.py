@@ -59,6 +59,7 @@ __all__ = [
     "Navigation",
     "navigate",
     "preprocess",
+    "normalise",
     "Client",
     "Scene",
     "Goal",
@@ -85,8 +86,12 @@ __all__ = [
 
 #: The server versions (major.minor) this client speaks to.
 SUPPORTED_SERVERS = ("0.1",)
-#: The preprocessing version this client reproduces (docs/serving.md, "The camera contract").
+#: The preprocessing version this client sends (docs/serving.md, "The camera contract"): every
+#: checkpoint takes version 2's frames on the wire, and the server normalises them itself for a
+#: checkpoint of version 3.
 PREPROCESSING_VERSION = 2
+#: The versions of the checkpoints this client can drive, and ``preprocess()`` can make.
+SERVED_PREPROCESSING = (2, 3)
 ACTIONS = ("move_forward", "move_backward", "turn_left", "turn_right")
 STACK = 4
 #: The channel orders a colour frame may come in: Pillow and most cameras give RGB, OpenCV BGR.
@@ -131,7 +136,8 @@ def _image(frame: Frame, colour: str, crop: Optional[Box]) -> Image.Image:
     return image
 
 
-def preprocess(frame: Frame, resolution: int, *, colour: str = "rgb", crop: Optional[Box] = None) -> bytes:
+def preprocess(frame: Frame, resolution: int, *, colour: str = "rgb", crop: Optional[Box] = None,
+               version: int = PREPROCESSING_VERSION) -> bytes:
     """A camera frame (an ``H x W x 3`` colour or ``H x W`` gray uint8 array, or a PIL image) as
     the model's input: ``resolution**2`` bytes of 8-bit gray, row-major. ``colour`` is the
     channel order of a colour frame (``"rgb"``, or ``"bgr"`` as OpenCV gives it); ``crop`` a
@@ -141,13 +147,31 @@ def preprocess(frame: Frame, resolution: int, *, colour: str = "rgb", crop: Opti
     (``(19595 R + 38470 G + 7471 B + 32768) >> 16``), and its ``BILINEAR`` resize (without
     ``reducing_gap``) is the convolution whose support widens with the downscale that training
     uses; the frame is resized whole, as training resizes its views, which is why ``Policy``
-    checks its aspect ratio first."""
+    checks its aspect ratio first.
+
+    ``version`` 3 then brings the frame to mean 128 and standard deviation 32 grey levels, as
+    the server does for a checkpoint of that version: what the model sees, for a robot that
+    compares frames itself. ``Policy`` sends version 2's frames to every checkpoint."""
+    if version not in SERVED_PREPROCESSING:
+        raise ValueError(f"preprocessing version {version}: this client makes versions {SERVED_PREPROCESSING}")
     image = _image(frame, colour, crop)
     if image.mode != "L":
         image = image.convert("RGB").convert("L")
     if image.size != (resolution, resolution):
         image = image.resize((resolution, resolution), Image.BILINEAR)
-    return image.tobytes()
+    gray = image.tobytes()
+    return normalise(gray) if version == 3 else gray
+
+
+def normalise(gray: bytes) -> bytes:
+    """Preprocessing version 3's last step, as the server computes it: each value to
+    ``128 + (v - mean) * 32 / max(sd, 1)``, rounded half away from zero, clamped to 0..255."""
+    values = np.frombuffer(gray, dtype=np.uint8).astype(np.float64)
+    mean = values.mean()
+    sd = np.sqrt(((values - mean) ** 2).mean())
+    scaled = 128.0 + (values - mean) * (32.0 / max(sd, 1.0))
+    rounded = np.sign(scaled) * np.floor(np.abs(scaled) + 0.5)
+    return np.clip(rounded, 0, 255).astype(np.uint8).tobytes()
 
 
 def _png(gray: bytes, resolution: int) -> str:
@@ -302,11 +326,12 @@ class Policy:
         detail = self._request("GET", f"/checkpoints/{model}")
         contract = detail.get("camera_contract", {})
         version = contract.get("preprocessing_version", PREPROCESSING_VERSION)
-        if version != PREPROCESSING_VERSION:
+        if version not in SERVED_PREPROCESSING:
             raise IncompatibleServer(
                 0,
-                f"checkpoint {detail['id']} takes frames of preprocessing version {version}; this client makes version {PREPROCESSING_VERSION}",
+                f"checkpoint {detail['id']} takes frames of preprocessing version {version}; this client drives versions {SERVED_PREPROCESSING}",
             )
+        self.preprocessing = int(version)
         self.checkpoint = detail["id"]
         self.resolution = int(detail["resolution"])
         self.contract = contract
