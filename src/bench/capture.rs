@@ -82,13 +82,15 @@ pub struct CapturedRoom {
     pub row: BuildRow,
 }
 
-/// Renders the random room `seed` and a walk of it in `layout`, and builds the walk.
+/// Renders the random room `seed` and a walk of it in `layout`, and builds the walk, keeping
+/// up to `max_views` views a state.
 pub fn capture_room(
     seed: u64,
     cells: std::ops::RangeInclusive<usize>,
     layout: CaptureLayout,
     size: (u32, u32),
     yaw_step: f64,
+    max_views: usize,
 ) -> anyhow::Result<CapturedRoom> {
     let options = RenderOptions {
         seed,
@@ -125,6 +127,7 @@ pub fn capture_room(
         height: size.1,
         meters_per_unit: (layout == CaptureLayout::Colmap)
             .then_some(summary.colmap.meters_per_unit),
+        max_views,
         ..BuildOptions::default()
     };
     let started = Instant::now();

@@ -71,6 +71,8 @@ pub struct TransferBench {
     pub house_from: Option<PathBuf>,
     pub skip_scratch: bool,
     pub skip_finetune: bool,
+    /// No house at all: neither trained nor read, so no zero-shot rows and no fine-tune.
+    pub skip_house: bool,
     /// Where the new room's figures are read, when not in the room trained on: the exact
     /// grid of a room whose training scene was built from a capture (the same cells and
     /// headings, so the same state numbers matter only through `goals`).
@@ -85,34 +87,40 @@ impl TransferBench {
         let mut rows = Vec::new();
         let mut pretrain_config = self.config.clone();
         pretrain_config.run.steps = self.pretrain_steps;
-        let house = match &self.house_from {
-            Some(from) => {
+        let house = match (&self.house_from, self.skip_house) {
+            (_, true) => {
+                let _ = std::fs::remove_dir_all(&dir);
+                None
+            }
+            (Some(from), false) => {
                 for phase in ["finetune", "scratch-pretrain", "scratch"] {
                     let _ = std::fs::remove_dir_all(dir.join(phase));
                 }
-                self.trained_house(&from.join(&name).join("house"))?
+                Some(self.trained_house(&from.join(&name).join("house"))?)
             }
-            None => {
+            (None, false) => {
                 let _ = std::fs::remove_dir_all(&dir);
                 let house = dir.join("house");
                 rows.push(self.train_house(method, &name, &dir, &pretrain_config)?);
-                house
+                Some(house)
             }
         };
 
         // 2. The new room, zero-shot, then fine-tuned.
-        let zero = self.evaluate_new(&house)?;
-        rows.push(row(&name, "zero-shot", 0.0, 0, &zero));
-        for (phase, set) in [
-            ("zero-shot test", &self.test_rooms),
-            ("zero-shot valid", &self.validation_rooms),
-        ] {
-            if set.len() > 1 || (phase == "zero-shot valid" && !set.is_empty()) {
-                rows.push(self.zero_shot_rooms(&name, phase, set, &house)?);
+        if let Some(house) = &house {
+            let zero = self.evaluate_new(house)?;
+            rows.push(row(&name, "zero-shot", 0.0, 0, &zero));
+            for (phase, set) in [
+                ("zero-shot test", &self.test_rooms),
+                ("zero-shot valid", &self.validation_rooms),
+            ] {
+                if set.len() > 1 || (phase == "zero-shot valid" && !set.is_empty()) {
+                    rows.push(self.zero_shot_rooms(&name, phase, set, house)?);
+                }
             }
-        }
-        if !self.skip_finetune {
-            self.finetune(method, &name, &dir, &house, &mut rows)?;
+            if !self.skip_finetune {
+                self.finetune(method, &name, &dir, house, &mut rows)?;
+            }
         }
         if self.skip_scratch {
             return Ok(rows);

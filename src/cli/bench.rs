@@ -332,6 +332,7 @@ fn run_transfer(args: TransferBenchArgs) -> anyhow::Result<()> {
         house_from: args.house_from.clone(),
         skip_scratch: args.skip_scratch,
         skip_finetune: args.skip_finetune,
+        skip_house: false,
         read_in: None,
     };
     let mut rows = Vec::new();

@@ -79,9 +79,16 @@ pub struct CaptureBenchArgs {
     /// Start from the house checkpoints an earlier run left (`<DIR>/capture/<method>/house`).
     #[arg(long)]
     pub house_from: Option<PathBuf>,
-    /// Leave out the fine-tune (with `--house-from`: only the runs from scratch).
+    /// Leave out the fine-tune: only the runs from scratch (without `--house-from`, no house
+    /// is trained and they have no zero-shot row).
     #[arg(long)]
     pub skip_finetune: bool,
+    /// Most views a captured state keeps (1: its best alone, as before scene format 3).
+    #[arg(long, default_value_t = 4)]
+    pub max_views: usize,
+    /// Leave out the run trained on the exact grid.
+    #[arg(long)]
+    pub skip_exact: bool,
     #[arg(long, default_value = "target/bench-capture")]
     pub work_dir: PathBuf,
     #[arg(long)]
@@ -107,6 +114,7 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         args.capture_layout.into(),
         (args.width, args.height),
         args.yaw_step,
+        args.max_views,
     )?;
     println!("{}", capture::build_header());
     println!("{}", capture::format_build_row(&room.row));
@@ -121,7 +129,11 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         goals.exact_trained.len() + goals.exact_unseen.len()
     );
     let (captured, exact) = capture::rooms(&room, &goals);
-    let house = house_rooms(&args)?;
+    let house = if args.skip_finetune && args.house_from.is_none() {
+        Vec::new()
+    } else {
+        house_rooms(&args)?
+    };
     let pretrain_steps = args.learn.job_config(JobKind::Pretrain, None)?.run.steps;
     let mut eval_config = config.clone();
     eval_config.evaluation.episodes = args.learn.episodes.unwrap_or(100);
@@ -147,6 +159,7 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         house_from: house_from.clone(),
         skip_scratch: true,
         skip_finetune: false,
+        skip_house: false,
         read_in: Some(exact.clone()),
     };
     // The runs from scratch read the house only for their zero-shot row.
@@ -158,16 +171,18 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         house_from: Some(house_from.clone().unwrap_or(finetune_dir.clone())),
         skip_scratch: false,
         skip_finetune: true,
+        // With no house to start from, the runs from scratch go without their zero-shot row.
+        skip_house: args.skip_finetune && args.house_from.is_none(),
         read_in,
         ..finetune.clone()
     };
-    let mut runs = vec![
-        (
-            "capture",
-            scratch(captured, "capture-scratch", Some(exact.clone())),
-        ),
-        ("exact", scratch(exact, "exact-scratch", None)),
-    ];
+    let mut runs = vec![(
+        "capture",
+        scratch(captured, "capture-scratch", Some(exact.clone())),
+    )];
+    if !args.skip_exact {
+        runs.push(("exact", scratch(exact, "exact-scratch", None)));
+    }
     if !args.skip_finetune {
         runs.insert(0, ("capture", finetune.clone()));
     }
@@ -221,8 +236,14 @@ fn build_table(args: &CaptureBenchArgs) -> anyhow::Result<()> {
                 CaptureLayout::Colmap,
                 CaptureLayout::Odometry,
             ] {
-                let room =
-                    capture::capture_room(args.room_seed, args.cells.clone(), layout, size, step)?;
+                let room = capture::capture_room(
+                    args.room_seed,
+                    args.cells.clone(),
+                    layout,
+                    size,
+                    step,
+                    args.max_views,
+                )?;
                 println!("{}", capture::format_build_row(&room.row));
                 rows.push(room.row);
             }

@@ -66,6 +66,10 @@ pub struct FromCaptureArgs {
     /// Which neighbouring cells are linked.
     #[arg(long, value_enum, default_value = "free")]
     pub connect: ConnectArg,
+    /// Most views a state keeps: its best and the nearest other frames of its cell and
+    /// heading, which training draws from and goal matching compares with (1: the best alone).
+    #[arg(long, default_value_t = 4)]
+    pub max_views: usize,
     /// Horizontal field of view of an odometry log's camera, degrees, when it has no
     /// `camera.json`.
     #[arg(long)]
@@ -106,6 +110,7 @@ impl FromCaptureArgs {
                 ConnectArg::Evidence => Connect::Evidence,
                 ConnectArg::Walked => Connect::Walked,
             },
+            max_views: self.max_views,
             capture_fov: self.capture_fov,
         }
     }

@@ -64,6 +64,9 @@ pub struct BuildOptions {
     /// Largest heading error of a chosen frame, degrees.
     pub max_heading_error: f64,
     pub connect: Connect,
+    /// Most views a state keeps: its best and the nearest of its slot's other candidate
+    /// frames (1: the best alone).
+    pub max_views: usize,
     /// Horizontal field of view of an odometry log's camera, degrees (when it has no
     /// `camera.json`).
     pub capture_fov: Option<f64>,
@@ -85,6 +88,7 @@ impl Default for BuildOptions {
             max_offset: 0.3,
             max_heading_error: 15.0,
             connect: Connect::Free,
+            max_views: 4,
             capture_fov: None,
         }
     }
@@ -137,6 +141,9 @@ impl BuildOptions {
                 o.max_heading_error,
                 "above 0, at most 45 degrees",
             );
+        }
+        if !(1..=MAX_VIEWS).contains(&o.max_views) {
+            return out_of("max_views", o.max_views as f64, "1 to 16 views a state");
         }
         for (field, side) in [("width", o.width), ("height", o.height)] {
             if side == 0 || side > 4096 {
@@ -219,6 +226,7 @@ pub fn build_from(
     let limits = select::Limits {
         max_offset: options.max_offset,
         max_heading_error: options.max_heading_error,
+        max_views: options.max_views,
     };
     let choice = choose_field_of_view(capture, options, &placement, tilt, &looks, &limits);
     let (views, chosen, cells) = (choice.views, choice.chosen, choice.cells);
@@ -552,8 +560,8 @@ fn looks(
 
 type Slot = ((i64, i64), usize);
 
-/// Most views a state keeps: its best and the nearest of its other candidates.
-const MAX_VIEWS: usize = 4;
+/// Most views a state may keep ([`BuildOptions::max_views`]).
+const MAX_VIEWS: usize = 16;
 
 /// What choosing found.
 struct Chosen {
@@ -619,7 +627,7 @@ fn choose_frames(
         others.sort_by(|&a, &b| {
             select::cost(&placed[a], limits).total_cmp(&select::cost(&placed[b], limits))
         });
-        others.truncate(MAX_VIEWS - 1);
+        others.truncate(limits.max_views - 1);
         unused.extend(
             choice
                 .passed_over

@@ -36,6 +36,8 @@ pub struct Placed {
 pub struct Limits {
     pub max_offset: f64,
     pub max_heading_error: f64,
+    /// Views a slot keeps: its chosen frame and the nearest of its other candidates.
+    pub max_views: usize,
 }
 
 /// Why a frame is not a candidate, if it is not.
