@@ -155,12 +155,18 @@ pub struct AidsConfig {
     pub augment_brightness: f64,
     /// ... and have their contrast scaled by a factor within 1 ± this.
     pub augment_contrast: f64,
+    /// ... and are turned by up to this many degrees of yaw and of pitch, as a camera held a
+    /// little off its heading sees.
+    pub augment_rotation: f64,
 }
 
 impl AidsConfig {
     /// Whether frame augmentation is on.
     pub fn augments(&self) -> bool {
-        self.augment_shift > 0 || self.augment_brightness > 0.0 || self.augment_contrast > 0.0
+        self.augment_shift > 0
+            || self.augment_brightness > 0.0
+            || self.augment_contrast > 0.0
+            || self.augment_rotation > 0.0
     }
 }
 
@@ -301,6 +307,7 @@ impl Default for AidsConfig {
             augment_shift: 0,
             augment_brightness: 0.0,
             augment_contrast: 0.0,
+            augment_rotation: 0.0,
         }
     }
 }
@@ -512,6 +519,12 @@ impl JobConfig {
                 self.run.resolution, aids.augment_shift
             ));
         }
+        if !(0.0..=10.0).contains(&aids.augment_rotation) {
+            return Err(format!(
+                "config key 'augment_rotation' must be in [0, 10] degrees, got {}",
+                aids.augment_rotation
+            ));
+        }
         for (key, value) in [
             ("augment_brightness", aids.augment_brightness),
             ("augment_contrast", aids.augment_contrast),
@@ -620,6 +633,13 @@ mod tests {
         .unwrap();
         assert!(on.aids.augments());
         assert_eq!(on.aids.augment_shift, 4);
+        let err = JobConfig::from_json(&serde_json::json!({"augment_rotation": 12})).unwrap_err();
+        assert!(
+            err.contains("'augment_rotation'") && err.contains("[0, 10]"),
+            "{err}"
+        );
+        let turned = JobConfig::from_json(&serde_json::json!({"augment_rotation": 3})).unwrap();
+        assert!(turned.aids.augments());
         let err = JobConfig::from_json(&serde_json::json!({"preprocessing": 4})).unwrap_err();
         assert!(
             err.contains("'preprocessing'") && err.contains("[2, 3]"),

@@ -24,7 +24,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
-use super::augment::{self, Augment};
+use super::augment::{self, Augment, Lens};
 use super::distill::{Teacher, TeacherTargets};
 use super::episodes;
 use super::goals::RolloutGoals;
@@ -201,7 +201,11 @@ impl<'a> Trainer<'a> {
             env_config,
             goal_rng,
             policy_rng: ChaCha8Rng::seed_from_u64(seed ^ POLICY_STREAM),
-            augment: Augment::new(&config.aids, seed ^ AUGMENT_STREAM),
+            augment: Augment::new(
+                &config.aids,
+                Lens::of(&plan.house.rooms[0].room.scene),
+                seed ^ AUGMENT_STREAM,
+            ),
             buffers: RolloutBuffers::new(t_max, local_agents),
             goal_slots: vec![0; t_max * local_agents],
             routes: vec![0; t_max * local_agents],
