@@ -3,6 +3,8 @@
 //! shortest path) where a random policy is far from both; fine-tuning to a third goal must
 //! raise its SPL over the checkpoint it started from; an interrupted run resumes.
 
+mod common;
+
 use std::sync::Arc;
 
 use hausr::domain::{
@@ -673,5 +675,57 @@ fn every_goal_is_chased_when_the_goals_outnumber_the_agents() {
         meta.metrics.contains_key("success_rate@b"),
         "no episode chased room b's goal: {:?}",
         meta.metrics.keys()
+    );
+}
+
+/// A scene whose states have several views trains with every aid that reads states from the
+/// frames it saw (the distance shaping, the pose aids), turned frames and normalised
+/// preprocessing; its checkpoint records the version and calibrates arrival.
+#[test]
+fn a_scene_of_several_views_a_state_trains_with_the_aids_that_read_states() {
+    let room = common::tiny_scene();
+    // Every state's other view is its own view, darker, as a capture exposes another frame.
+    let more = (0..room.len())
+        .map(|s| {
+            let mut darker = room.view(s).clone();
+            darker
+                .pixels_mut()
+                .for_each(|p| p.0 = p.0.map(|v| (f32::from(v) * 0.8) as u8));
+            vec![darker]
+        })
+        .collect();
+    let scene = Arc::new(
+        room.as_ref()
+            .clone()
+            .with_more_views("tiny", more, None)
+            .unwrap(),
+    );
+    assert_eq!(scene.total_views(), 2 * scene.len());
+    let mut config = common::tiny_training(2_560);
+    config.run.preprocessing = 3;
+    config.aids.reward_shaping = 0.1;
+    config.aids.pose_weight = 0.1;
+    config.aids.relative_pose_weight = 0.1;
+    config.aids.augment_rotation = 3.0;
+    let dir = tempfile::tempdir().unwrap();
+    let meta = train::train(
+        &scene,
+        &[3, 10],
+        Method::Hausr,
+        &config,
+        None,
+        dir.path(),
+        &mut NoProgress,
+    )
+    .unwrap();
+    assert_eq!(meta.provenance.preprocessing, 3);
+    assert!(meta.steps >= 2_560, "{}", meta.steps);
+    assert!(meta.arrival.is_some());
+    assert!(
+        meta.metrics
+            .get("value_loss")
+            .is_some_and(|l| l.is_finite()),
+        "{:?}",
+        meta.metrics
     );
 }

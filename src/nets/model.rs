@@ -180,6 +180,8 @@ fn copy_saved(
 /// and goal batches are gathered from it by index, so no frame is copied on the host.
 pub struct FrameBank {
     frames: Tensor,
+    /// `[N]` i64: the state each frame shows.
+    states: Tensor,
     resolution: i64,
 }
 
@@ -189,13 +191,24 @@ impl FrameBank {
         let tensor = Tensor::from_slice(frames.as_slice())
             .reshape([frames.len() as i64, resolution, resolution])
             .to_device(device);
+        let states: Vec<i64> = (0..frames.len())
+            .map(|f| frames.state_of(f) as i64)
+            .collect();
         FrameBank {
             frames: tensor,
+            states: Tensor::from_slice(&states).to_device(device),
             resolution,
         }
     }
 
-    /// States from stack indices `[B, 4]` (i64, oldest first): floats `[B, 4, R, R]`.
+    /// The state each of `frames` (i64 frame numbers, any shape) shows, on the bank's device.
+    pub fn state_of(&self, frames: &Tensor) -> Tensor {
+        self.states
+            .index_select(0, &frames.reshape([-1]).to_device(self.states.device()))
+            .reshape(frames.size())
+    }
+
+    /// States from stacks of frame numbers `[B, 4]` (i64, oldest first): floats `[B, 4, R, R]`.
     pub fn states(&self, stacks: &Tensor) -> Tensor {
         let batch = stacks.size()[0];
         let r = self.resolution;

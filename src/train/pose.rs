@@ -14,7 +14,6 @@ use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
 use crate::domain::AidsConfig;
-use crate::nets::STACK;
 use crate::scene::Scene;
 
 /// Pose components a head predicts: two coordinates, cos and sin of a heading.
@@ -22,8 +21,8 @@ const POSE_DIM: i64 = 4;
 
 /// What the pose aids read of one minibatch.
 pub(crate) struct PoseMinibatch<'t> {
-    /// `[b, 4]` frame-stack indices of the minibatch's states (host).
-    pub stacks: &'t Tensor,
+    /// `[b]` the state each of the minibatch's stacks stands for (its newest frame's).
+    pub states: &'t Tensor,
     /// `[b, d]` their tower features.
     pub state_features: &'t Tensor,
     /// `[g, d]` tower features of the rollout's distinct goals, taken at `goal_states`.
@@ -97,8 +96,7 @@ impl PoseHeads {
     /// pose relative to the agent from the fused features.
     pub(crate) fn aid_loss(&self, aids: &AidsConfig, minibatch: &PoseMinibatch) -> Tensor {
         let device = self.poses.device();
-        // The newest frame of a stack is the state it stands for.
-        let states = minibatch.stacks.select(1, STACK - 1).to_device(device);
+        let states = minibatch.states.to_device(device);
         let mut pose = Tensor::zeros([], (Kind::Float, device));
         if aids.pose_weight > 0.0 {
             pose += (self.absolute_loss(minibatch.state_features, &states)

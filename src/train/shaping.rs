@@ -4,21 +4,22 @@
 
 use std::borrow::Cow;
 
+use super::plan::Plan;
 use super::rollout::{self, RolloutBuffers};
-use crate::scene::Scene;
 
 /// The rewards the returns are computed from: the rollout's own, plus the shaping term at
 /// `weight` (0 = off, the paper's).
 pub(super) fn value_rewards<'b>(
     buffers: &'b RolloutBuffers,
-    scene: &Scene,
+    plan: &Plan,
     weight: f64,
     gamma: f64,
 ) -> Cow<'b, [f32]> {
     if weight > 0.0 {
         let shaping = rollout::distance_shaping(
             buffers,
-            |from, to| scene.distance(from, to),
+            // A stack's newest frame is one of its state's views.
+            |from, to| plan.scene.distance(plan.frames.state_of(from), to),
             weight as f32,
             gamma as f32,
         );

@@ -400,7 +400,7 @@ impl<'a> Trainer<'a> {
         let bootstrap: Vec<f32> = Vec::try_from(rollout.bootstrap_value.to_device(Device::Cpu))?;
         // Shaping enters the value path only: ω keeps predicting the task's reward.
         let value_rewards =
-            shaping::value_rewards(buffers, &self.plan.scene, config.aids.reward_shaping, gamma);
+            shaping::value_rewards(buffers, self.plan, config.aids.reward_shaping, gamma);
         let returns_host =
             rollout::n_step_returns(&value_rewards, &buffers.dones, &bootstrap, gamma as f32);
         let returns = Tensor::from_slice(&returns_host).to_device(device);
@@ -642,8 +642,9 @@ impl<'a> Trainer<'a> {
             loss += psi * config.successor.psi_weight;
         }
         let pose = self.pose_heads.as_ref().map(|heads| {
+            let states = self.bank.state_of(&minibatch_stacks.select(1, STACK - 1));
             let minibatch = PoseMinibatch {
-                stacks: &minibatch_stacks,
+                states: &states,
                 state_features: &state_features,
                 goal_features: &goal_features,
                 goal_states: &batch.goal_states,
