@@ -79,6 +79,7 @@ paths:
         - { name: max_heading_error, in: query, required: false, description: "Capture only: largest heading error of a chosen frame, degrees (default 15).", schema: { type: number, exclusiveMinimum: 0, maximum: 45 } }
         - { name: connect, in: query, required: false, description: "Capture only: which moves between covered cells become transitions: `free` (walked, and those whose space depth or points show free; the default), `evidence` (as `free`, and also those the capture shows nothing in, wall or no wall) or `walked`.", schema: { type: string, enum: [free, evidence, walked] } }
         - { name: capture_fov, in: query, required: false, description: "Capture only: horizontal field of view of an odometry log's camera, degrees (when it has no camera.json).", schema: { type: number, minimum: 10, maximum: 170 } }
+        - { name: max_views, in: query, required: false, description: "Capture only: most views a state keeps, its best and the nearest other frames of its cell and heading, which training draws from and goal matching compares with (default 4; 1 keeps the best alone).", schema: { type: integer, minimum: 1, maximum: 16 } }
       requestBody:
         required: true
         content:
@@ -1022,6 +1023,7 @@ components:
         max_offset: { type: number }
         max_heading_error: { type: number }
         connect: { type: string, enum: [free, evidence, walked] }
+        max_views: { type: integer }
         capture_fov: { type: [number, 'null'] }
     SceneList:
       type: object
@@ -1237,6 +1239,15 @@ components:
           minimum: 0
           maximum: 0.5
           description: Frame augmentation, as augment_shift; each sample's contrast scaled about its mean by a factor within 1 ± this (0 = off).
+        augment_rotation:
+          type: number
+          minimum: 0
+          maximum: 10
+          description: Frame augmentation, as augment_shift; each sample's frames turned by up to this many degrees of yaw and of pitch through the rotation-only homography of the room's camera (0 = off).
+        preprocessing:
+          type: integer
+          enum: [2, 3]
+          description: The preprocessing version of the frames the job trains on, recorded in its checkpoints (2, the default; 3 normalises each frame's brightness and contrast, and the server then normalises what robots send). A fine-tune continues its checkpoint's.
         pose_weight:
           type: number
           minimum: 0
