@@ -1680,6 +1680,7 @@ components:
             max_distance: { type: number, description: The distance at which the probability is the threshold. }
             signal: { type: string, description: What the signal is computed from (`frame-distance`). }
             calibrated: { type: boolean, description: "Whether the checkpoint carries its own calibration (false: written before arrival was calibrated, served with a fixed fallback)." }
+            reached_target_precision: { type: boolean, description: "False when no threshold reached precision 0.95 on the views the calibration was fitted on, so that arrived is the most precise call they allowed; absent for checkpoints fitted before this was recorded." }
         checkpoint:
           $ref: '#/components/schemas/Id'
           description: The checkpoint that answered.

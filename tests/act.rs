@@ -1297,6 +1297,7 @@ fn the_arrival_threshold_keeps_precision_with_a_margin() {
     let c = fit(&mut pairs);
     assert_eq!(c.max_distance, 1.25, "halfway to the next distance seen");
     assert_eq!((c.precision, c.recall), (Some(1.0), Some(1.0)));
+    assert_eq!(c.reached_target_precision, Some(true));
     assert!(c.slope < 0.0, "{c:?}");
     assert!(c.probability(0.0) > c.threshold && c.probability(30.0) < c.threshold);
     assert!(c.arrived(1.0) && !c.arrived(1.5));
@@ -1310,6 +1311,11 @@ fn the_arrival_threshold_keeps_precision_with_a_margin() {
     ];
     let c = fit(&mut twins);
     assert_eq!((c.precision, c.recall), (Some(0.5), Some(1.0)));
+    assert_eq!(
+        c.reached_target_precision,
+        Some(false),
+        "said in a field of its own"
+    );
     let fallback = hausr::domain::ArrivalCalibration::fallback();
     assert!((fallback.probability(fallback.max_distance) - fallback.threshold).abs() < 1e-9);
 }

@@ -135,6 +135,11 @@ pub struct ArrivalAnswer {
     /// Whether the checkpoint carries its own calibration, fitted on its trained goals when it
     /// was written; `false`: written before arrival was calibrated, served with the fallback.
     pub calibrated: bool,
+    /// `false` when no threshold reached precision 0.95 on the views it was fitted on, so that
+    /// `arrived` is the most precise call those views allowed and a robot should confirm it;
+    /// absent for checkpoints fitted before this was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reached_target_precision: Option<bool>,
 }
 
 impl From<InferError> for ApiError {
@@ -395,6 +400,7 @@ fn respond(
             max_distance: model.arrival.max_distance,
             signal: model.arrival.signal.clone(),
             calibrated: model.meta.arrival.is_some(),
+            reached_target_precision: model.arrival.reached_target_precision,
         },
         checkpoint,
         chosen_by: chosen.chosen_by,

@@ -36,6 +36,11 @@ pub struct ArrivalCalibration {
     /// (state, goal) pairs it was fitted on, and of those, the goal states.
     pub pairs: u64,
     pub positives: u64,
+    /// Whether some threshold reached the target precision (0.95) on those pairs; `false`:
+    /// none did, and the threshold is the most precise one (`None`: fitted before this was
+    /// recorded, or the fallback).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reached_target_precision: Option<bool>,
 }
 
 impl ArrivalCalibration {
@@ -63,6 +68,7 @@ impl ArrivalCalibration {
             recall: None,
             pairs: 0,
             positives: 0,
+            reached_target_precision: None,
         }
     }
 }

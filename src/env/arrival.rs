@@ -100,6 +100,7 @@ pub fn fit(pairs: &mut [(f64, bool)]) -> ArrivalCalibration {
         recall: Some(tp as f64 / positives.max(1) as f64),
         pairs: pairs.len() as u64,
         positives: positives as u64,
+        reached_target_precision: Some(best_key.0),
     };
     calibration.threshold = calibration.probability(max_distance);
     calibration
