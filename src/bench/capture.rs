@@ -192,8 +192,9 @@ fn match_every_view(
     counts
 }
 
-/// Goals of the exact room (spread over those the capture has), and the captured states that
-/// their views match by the one goal-matching rule, as a photographed goal is matched.
+/// Goals of the exact room (spread over those the capture has and whose photo the rule does
+/// not refuse), and the captured states that their views match by the one goal-matching rule,
+/// as a photographed goal is matched.
 pub struct MatchedGoals {
     pub exact_trained: Vec<usize>,
     pub exact_unseen: Vec<usize>,
@@ -205,14 +206,17 @@ pub struct MatchedGoals {
 
 pub fn match_goals(room: &CapturedRoom, trained: usize, unseen: usize) -> MatchedGoals {
     let to_exact = &room.row.comparison.to_exact;
+    let views = GoalViews::new(&room.captured, DEFAULT_RESOLUTION);
+    // A photo the rule refuses as two places is one a user would take again: not a goal.
     let uncovered: Vec<usize> = (0..room.exact.len())
-        .filter(|e| !to_exact.contains(&Some(*e)))
+        .filter(|e| {
+            !to_exact.contains(&Some(*e)) || views.match_image(room.exact.view(*e)).ambiguous()
+        })
         .collect();
     let exact_trained = super::learn::spread_goals(&room.exact, trained, &uncovered);
     let mut skip = uncovered.clone();
     skip.extend(&exact_trained);
     let exact_unseen = super::learn::spread_goals(&room.exact, unseen, &skip);
-    let views = GoalViews::new(&room.captured, DEFAULT_RESOLUTION);
     let matched = |goals: &[usize]| -> Vec<usize> {
         goals
             .iter()
