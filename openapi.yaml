@@ -64,6 +64,13 @@ paths:
         are its build options (they apply to captures only). One holding neither is `422`.
         The job's `output_scene` names the scene once it succeeds, its `result` the report;
         a failed build stores nothing, and the upload is removed when the job ends.
+
+        Whatever can be known before the build is checked before the `202`, and every message
+        names the query parameter: a build option that is unknown or out of range, or one the
+        capture needs and the query lacks, is `400` (an odometry log with no `height` column
+        needs `camera_height`, one with no `camera.json` needs `capture_fov`, a COLMAP model
+        needs `meters_per_unit` or `camera_height`); a capture that does not read (a row that
+        does not parse, an image missing or of another size than its camera) is `422`.
       parameters:
         - { name: name, in: query, required: false, description: "Capture only: the scene's name (default: the upload's file name, or the capture's folder).", schema: { type: string, minLength: 1 } }
         - { name: grid, in: query, required: false, description: 'Capture only: cell size, metres (default 0.5).', schema: { type: number, minimum: 0.05, maximum: 5 } }

@@ -388,9 +388,14 @@ fn the_cli_builds_a_walk_folder_and_refuses_bad_captures() {
         .unwrap();
     resized.insert(image.clone(), png);
     refuse("resized", &resized, &[], &[image.as_str(), "20x10"]);
-    // A COLMAP model with no scale given.
+    // A COLMAP model with no scale given: the command names its own flags.
     let (colmap, _) = walked(&plan, 2, "colmap", false);
-    refuse("colmap", &colmap, &[], &["meters-per-unit"]);
+    refuse(
+        "colmap",
+        &colmap,
+        &[],
+        &["--meters-per-unit", "--camera-height"],
+    );
     // Too few cells: one cell's frames only.
     let mut one = odometry.clone();
     let csv = String::from_utf8(one["poses.csv"].clone()).unwrap();

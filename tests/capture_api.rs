@@ -228,8 +228,8 @@ async fn a_capture_upload_is_accepted_as_a_capture_job() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_failed_build_stores_nothing_and_removes_its_upload() {
     let server = start_with_worker().await;
-    // No frames at all: no reader or builder can make a scene of it.
-    let response = upload(&server, "", small_capture(&format!("{POSES_HEADER}\n"))).await;
+    // Two frames read well, but cover no cell in all four headings: only the build finds it.
+    let response = upload(&server, "", small_capture(&two_poses())).await;
     assert_eq!(response.status(), StatusCode::ACCEPTED);
     let job: Value = response.json().await.unwrap();
     let job = ended(&server, job["id"].as_str().unwrap()).await;
@@ -296,6 +296,129 @@ async fn an_archive_of_neither_kind_says_what_was_looked_for() {
     server.stop().await;
 }
 
+/// An odometry log of two frames with `header` (rows `a.png,0,0,90` and `b.png,0.5,0,90`
+/// with a height where the header has one), with or without its `camera.json`.
+fn odometry_upload(header: &str, camera: bool) -> Vec<u8> {
+    let frame = png(&image::RgbImage::new(64, 48));
+    let height = if header.contains("height") {
+        ",1.1"
+    } else {
+        ""
+    };
+    let poses = format!("{header}\na.png,0,0,90{height}\nb.png,0.5,0,90{height}\n");
+    let mut files = vec![
+        ("walk/poses.csv", poses.into_bytes()),
+        ("walk/a.png", frame.clone()),
+        ("walk/b.png", frame),
+    ];
+    if camera {
+        files.push(("walk/camera.json", CAMERA_JSON.as_bytes().to_vec()));
+    }
+    zip(&files)
+}
+
+/// The refusal of an upload that must not be queued: its status is `status` and its detail
+/// names every one of `needles` and no command-line flag.
+async fn refused_before_queuing(
+    server: &TestServer,
+    query: &str,
+    body: Vec<u8>,
+    status: StatusCode,
+    needles: &[&str],
+) {
+    let detail = problem(upload(server, query, body).await, status).await;
+    for needle in needles {
+        assert!(
+            detail.contains(needle),
+            "{query}: {needle:?} not in {detail:?}"
+        );
+    }
+    assert!(!detail.contains("--"), "{query}: a CLI flag in {detail:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn what_a_capture_lacks_is_refused_before_the_202_naming_the_query_parameter() {
+    let server = TestServer::launch(|_| {}, None).await;
+    let bare = "image,x,y,yaw_degrees";
+    // Neither a height nor intrinsics: both parameters named at once.
+    refused_before_queuing(
+        &server,
+        "",
+        odometry_upload(bare, false),
+        StatusCode::BAD_REQUEST,
+        &[
+            "camera_height",
+            "capture_fov",
+            "height column",
+            "camera.json",
+        ],
+    )
+    .await;
+    refused_before_queuing(
+        &server,
+        "?camera_height=1.1",
+        odometry_upload(bare, false),
+        StatusCode::BAD_REQUEST,
+        &["capture_fov"],
+    )
+    .await;
+    refused_before_queuing(
+        &server,
+        "?capture_fov=90",
+        odometry_upload(bare, true),
+        StatusCode::BAD_REQUEST,
+        &["camera_height"],
+    )
+    .await;
+    // Given, but out of range or unknown: named as given.
+    refused_before_queuing(
+        &server,
+        "?camera_height=1.1&capture_fov=5",
+        odometry_upload(bare, false),
+        StatusCode::BAD_REQUEST,
+        &["'capture_fov'"],
+    )
+    .await;
+    refused_before_queuing(
+        &server,
+        "?capture-fov=90",
+        odometry_upload(bare, false),
+        StatusCode::BAD_REQUEST,
+        &["capture-fov"],
+    )
+    .await;
+    // What the reader finds is found before the 202 too: a log of no rows, a missing image.
+    refused_before_queuing(
+        &server,
+        "",
+        small_capture(&format!("{POSES_HEADER}\n")),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        &["poses.csv", "no rows"],
+    )
+    .await;
+    let poses = format!("{}missing.png,1,0,90,1.1,6\n", two_poses());
+    refused_before_queuing(
+        &server,
+        "",
+        small_capture(&poses),
+        StatusCode::UNPROCESSABLE_ENTITY,
+        &["missing.png"],
+    )
+    .await;
+    assert_nothing_stored(&server).await;
+    let jobs: Value = server.get("/jobs").await.json().await.unwrap();
+    assert_eq!(jobs["jobs"], Value::Array(vec![]), "{jobs}");
+    // Given what it lacks, the same log is queued.
+    let response = upload(
+        &server,
+        "?camera_height=1.1&capture_fov=90",
+        odometry_upload(bare, false),
+    )
+    .await;
+    assert_eq!(response.status(), StatusCode::ACCEPTED);
+    server.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_colmap_model_without_a_scale_is_refused() {
     let server = start_with_worker().await;
@@ -307,7 +430,15 @@ async fn a_colmap_model_without_a_scale_is_refused() {
         ("sparse/0/images.txt", b"".to_vec()),
         ("sparse/0/points3D.txt", b"".to_vec()),
     ]);
-    assert_refused(&server, "", body, &["meters_per_unit"]).await;
+    refused_before_queuing(
+        &server,
+        "",
+        body,
+        StatusCode::BAD_REQUEST,
+        &["meters_per_unit", "camera_height"],
+    )
+    .await;
+    assert_nothing_stored(&server).await;
     server.stop().await;
 }
 

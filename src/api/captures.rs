@@ -1,6 +1,8 @@
 //! Capture uploads to `POST /scenes`: an archive holding a walk-through capture (not a native
 //! `scene.json`) is kept and answered `202 Accepted` with a `capture` job, whose config is the
-//! [`BuildOptions`] given as query parameters.
+//! [`BuildOptions`] given as query parameters. Whatever can be known before the build is
+//! checked before the `202` ([`capture::check_before_build`]), with every option named as
+//! its query parameter.
 
 use axum::body::Bytes;
 use axum::http::{header, StatusCode};
@@ -8,8 +10,9 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde_json::{Map, Value};
 
+use super::error::{join_error, scene_upload_error};
 use super::{ApiError, AppState};
-use crate::scene::capture::{BuildOptions, Files, Layout};
+use crate::scene::capture::{self, BuildOptions, Files};
 use crate::store::Id;
 
 /// What an archive that is neither a scene nor a capture was looked through for.
@@ -88,21 +91,6 @@ fn check_options(o: &BuildOptions) -> Result<(), ApiError> {
         .map_err(|(key, reason)| bad(format!("query parameter '{key}': {reason}")))
 }
 
-/// What the options must give for this layout before a build is worth queuing.
-pub fn check_layout(layout: Layout, options: &BuildOptions) -> Result<(), ApiError> {
-    if layout == Layout::Colmap
-        && options.meters_per_unit.is_none()
-        && options.camera_height.is_none()
-    {
-        return Err(bad(
-            "a COLMAP model has no scale of its own: give meters_per_unit (metres per unit of \
-             the model's coordinates), or camera_height with a model whose points show the floor"
-                .into(),
-        ));
-    }
-    Ok(())
-}
-
 /// The upload's name without its archive extension: the scene's default name.
 pub fn default_name(filename: Option<&str>) -> Option<String> {
     let name = filename?.rsplit(['/', '\\']).next()?;
@@ -122,16 +110,23 @@ pub fn default_name(filename: Option<&str>) -> Option<String> {
 /// When queuing fails the upload is removed.
 pub async fn queue_capture(
     state: &AppState,
-    files: &Files,
-    layout: Layout,
+    files: Files,
     mut options: BuildOptions,
     filename: Option<&str>,
     bytes: Bytes,
 ) -> Result<Response, ApiError> {
-    check_layout(layout, &options)?;
     if options.name.is_none() {
         options.name = default_name(filename);
     }
+    let source = filename.unwrap_or("upload").to_owned();
+    let (checked, file_count) = (options.clone(), files.len());
+    // Reading checks every row, camera and image header: cheap beside the build, and what
+    // it refuses would fail the job anyway, only later and with no one watching.
+    let layout =
+        tokio::task::spawn_blocking(move || capture::check_before_build(&source, &files, &checked))
+            .await
+            .map_err(join_error)?
+            .map_err(scene_upload_error)?;
     let config = serde_json::to_value(&options).map_err(ApiError::internal)?;
     let id = Id::new();
     state.store.put_capture_upload(id, bytes).await?;
@@ -142,7 +137,7 @@ pub async fn queue_capture(
             return Err(e.into());
         }
     };
-    tracing::info!(job = %record.id, layout = layout.name(), files = files.len(), "capture queued");
+    tracing::info!(job = %record.id, layout = layout.name(), files = file_count, "capture queued");
     let location = format!("/jobs/{}", record.id);
     Ok((
         StatusCode::ACCEPTED,

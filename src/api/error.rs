@@ -186,6 +186,8 @@ pub fn scene_upload_error(error: SceneError) -> ApiError {
     match error {
         SceneError::UnknownFormat { .. } => ApiError::UnsupportedMediaType(error.to_string()),
         SceneError::TooLarge { .. } => ApiError::PayloadTooLarge(error.to_string()),
+        // Named as the upload's query parameters, which the request left out.
+        SceneError::MissingOptions { .. } => ApiError::BadRequest(error.to_string()),
         SceneError::Io { .. } | SceneError::Invalid { .. } | SceneError::UnsafeArchive { .. } => {
             ApiError::Unprocessable(error.to_string())
         }

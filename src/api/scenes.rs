@@ -57,13 +57,13 @@ async fn upload_scene(
         .map_err(join_error)?
         .map_err(scene_upload_error)?;
         if !archive::holds_manifest(&files) {
-            let Some((layout, _root)) = capture::detect(&files) else {
+            if capture::detect(&files).is_none() {
                 return Err(ApiError::Unprocessable(format!(
                     "{source_name}: holds neither {LOOKED_FOR}"
                 )));
-            };
+            }
             let filename = upload.filename.as_deref();
-            return captures::queue_capture(&state, &files, layout, options, filename, bytes).await;
+            return captures::queue_capture(&state, files, options, filename, bytes).await;
         }
     }
     // The request is well formed; what it uploaded takes no build options.

@@ -7,6 +7,7 @@ use clap::{Args, ValueEnum};
 
 use crate::scene::archive::Limits;
 use crate::scene::capture::{self, BuildOptions, Connect};
+use crate::scene::SceneError;
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum ConnectArg {
@@ -120,13 +121,19 @@ pub fn from_capture(args: &FromCaptureArgs) -> anyhow::Result<()> {
         let bytes = std::fs::read(&args.path).with_context(|| format!("reading {source}"))?;
         crate::scene::archive::read_files(&source, &bytes, &Limits::default())?
     };
+    let options = args.options();
+    let missing = capture::missing_options(&files, &options);
+    if !missing.is_empty() {
+        return Err(named_by_flags(SceneError::missing(&source, missing)));
+    }
     let mut last = -1.0;
-    let built = capture::build(&source, &files, &args.options(), &mut |done, what| {
+    let built = capture::build(&source, &files, &options, &mut |done, what| {
         if done - last >= 0.1 || done >= 1.0 {
             eprintln!("{:3.0}% {what}", done * 100.0);
             last = done;
         }
-    })?;
+    })
+    .map_err(named_by_flags)?;
     built.scene.save(&args.output)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&built.report)?);
@@ -142,4 +149,19 @@ pub fn from_capture(args: &FromCaptureArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// A build's refusal with the options it lacks named as this command's flags (the library
+/// names them as fields, as the HTTP API's query parameters are).
+fn named_by_flags(error: SceneError) -> anyhow::Error {
+    match error {
+        SceneError::MissingOptions { file, missing } => {
+            let said: Vec<String> = missing
+                .iter()
+                .map(|m| m.message(|option| option.flag().to_owned()))
+                .collect();
+            anyhow::anyhow!("{file}: {}", said.join("; "))
+        }
+        other => other.into(),
+    }
 }

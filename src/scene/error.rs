@@ -3,6 +3,8 @@
 
 use thiserror::Error;
 
+use super::capture::required::MissingOption;
+
 #[derive(Debug, Error)]
 pub enum SceneError {
     #[error("{file}: {reason}")]
@@ -29,9 +31,24 @@ pub enum SceneError {
 
     #[error("{file}: archive rejected: {reason}")]
     UnsafeArchive { file: String, reason: String },
+
+    /// A capture that needs build options it was not given. Shown with the options named as
+    /// fields (query parameters); the CLI names its flags ([`MissingOption::message`]).
+    #[error("{file}: {}", missing.iter().map(ToString::to_string).collect::<Vec<_>>().join("; "))]
+    MissingOptions {
+        file: String,
+        missing: Vec<MissingOption>,
+    },
 }
 
 impl SceneError {
+    pub fn missing(source: &str, missing: Vec<MissingOption>) -> SceneError {
+        SceneError::MissingOptions {
+            file: source.to_string(),
+            missing,
+        }
+    }
+
     pub fn io(source: &str, error: impl std::fmt::Display) -> SceneError {
         SceneError::Io {
             file: source.to_string(),

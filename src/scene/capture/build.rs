@@ -401,15 +401,18 @@ fn scale(
     if let Some(m) = capture.default_meters_per_unit {
         return Ok((m, "the layout's units (metres)"));
     }
-    Err(SceneError::invalid(
+    let why = format!(
+        "a {} model has no scale{}",
+        capture.layout.name(),
+        if floor_height.is_none() {
+            " and its points show no floor"
+        } else {
+            ""
+        }
+    );
+    Err(SceneError::missing(
         source,
-        "meters_per_unit",
-        None,
-        format!(
-            "a {} model has no scale: give --meters-per-unit (metres per unit of the model), or --camera-height with a model whose points show the floor{}",
-            capture.layout.name(),
-            if floor_height.is_none() { " (this one's do not)" } else { "" }
-        ),
+        vec![super::required::no_scale(why)],
     ))
 }
 

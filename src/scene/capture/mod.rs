@@ -20,6 +20,7 @@ pub mod map;
 pub mod nerfstudio;
 pub mod odometry;
 pub mod report;
+pub mod required;
 mod select;
 
 use std::collections::BTreeMap;
@@ -27,6 +28,7 @@ use std::collections::BTreeMap;
 pub use build::{build, BuildOptions, Built, Connect};
 pub use camera::{Camera, Distortion};
 pub use report::CaptureReport;
+pub use required::{missing_options, CaptureOption, MissingOption};
 
 use super::SceneError;
 
@@ -197,6 +199,24 @@ pub fn files_from_dir(dir: &std::path::Path) -> Result<Files, SceneError> {
         }
     }
     Ok(files)
+}
+
+/// Everything about a capture that can be known before its build: a layout is found, the
+/// options it needs are given ([`missing_options`]) and ranged, and it reads (every row,
+/// camera and image header). The layout it is in, or the first thing wrong.
+pub fn check_before_build(
+    source: &str,
+    files: &Files,
+    options: &BuildOptions,
+) -> Result<Layout, SceneError> {
+    options
+        .check()
+        .map_err(|(field, reason)| SceneError::invalid(source, field, None, reason))?;
+    let missing = missing_options(files, options);
+    if !missing.is_empty() {
+        return Err(SceneError::missing(source, missing));
+    }
+    Ok(read(source, files, &options.read_options())?.layout)
 }
 
 /// Reads a capture from its files.

@@ -127,12 +127,9 @@ fn camera_for(
             .map_err(|(key, e)| SceneError::invalid(source, format!("{file}: {key}"), None, e));
     }
     let Some(fov) = options.capture_fov_degrees else {
-        return Err(SceneError::invalid(
-            source,
-            format!("{root}poses.csv"),
-            None,
-            "no intrinsics: put a camera.json (fl_x fl_y cx cy w h) beside poses.csv, or give \
-             the camera's horizontal field of view (--capture-fov)",
+        return Err(SceneError::missing(
+            &format!("{source}: {root}poses.csv"),
+            vec![super::required::no_intrinsics()],
         ));
     };
     let fov_field = || format!("{root}poses.csv: capture field of view");
@@ -159,11 +156,9 @@ pub fn read(
         .ok_or_else(|| SceneError::invalid(source, &file, None, "missing"))?;
     let (rows, present) = parse_rows(source, &file, &text)?;
     if !present.contains(&"height") && options.camera_height.is_none() {
-        return Err(SceneError::invalid(
-            source,
-            &file,
-            None,
-            "no height column: give the camera's height above the floor (--camera-height)",
+        return Err(SceneError::missing(
+            &format!("{source}: {file}"),
+            vec![super::required::no_height_column()],
         ));
     }
     let first = resolve(root, &rows[0].image).unwrap_or_default();
@@ -290,14 +285,14 @@ mod tests {
     fn height_and_field_of_view_may_come_from_options() {
         let csv = "image,x,y,yaw_degrees\nimg/a.png,0,0,0\nimg/b.png,1,0,0\n";
         let e = refused(csv, None, &ReadOptions::default());
-        assert!(e.contains("--camera-height"), "{e}");
+        assert!(e.contains("camera_height"), "{e}");
         let options = ReadOptions {
             camera_height: Some(0.8),
             ..Default::default()
         };
         let e = refused(csv, None, &options);
         assert!(
-            e.contains("camera.json") && e.contains("--capture-fov"),
+            e.contains("camera.json") && e.contains("capture_fov"),
             "{e}"
         );
         let options = ReadOptions {
