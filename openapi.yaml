@@ -1517,7 +1517,7 @@ components:
       allOf:
         - $ref: '#/components/schemas/Checkpoint'
         - type: object
-          required: [meta, ancestors, children, camera_contract]
+          required: [meta, ancestors, children, camera_contract, moves]
           properties:
             camera_contract:
               type: object
@@ -1548,6 +1548,33 @@ components:
                               tilt_degrees: { type: number }
                       view_width: { type: [integer, 'null'] }
                       view_height: { type: [integer, 'null'] }
+            moves:
+              type: object
+              description: What each action asks of the robot in each room (docs/serving.md, "The robot's moves").
+              required: [frame, blocked, rooms]
+              properties:
+                frame: { type: string, description: How headings and yaws are counted. }
+                blocked: { type: string, description: What a blocked action does (nothing). }
+                rooms:
+                  type: array
+                  items:
+                    type: object
+                    required: [scene, name, grid_size, actions]
+                    properties:
+                      scene: { type: string }
+                      name: { type: string }
+                      grid_size: { type: [number, 'null'], description: Metres between neighbouring cells; null for a scene no longer stored (then `actions` is empty). }
+                      actions:
+                        type: array
+                        description: The four actions in `/act`'s order.
+                        items:
+                          type: object
+                          required: [action, forward_m, heading_change_degrees, yaw_change_rad]
+                          properties:
+                            action: { type: string, enum: [move_forward, move_backward, turn_left, turn_right] }
+                            forward_m: { type: number, description: Metres along the heading (negative backwards). }
+                            heading_change_degrees: { type: integer, description: "The scene's heading, clockwise from above: turn_right is +90." }
+                            yaw_change_rad: { type: number, description: "REP 103 yaw, counter-clockwise: turn_left is +π/2." }
             meta:
               type: object
               description: The checkpoint's meta.json (kind, method, network sizes, resolution, scene, goals, steps, metrics, configuration).

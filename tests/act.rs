@@ -1313,3 +1313,69 @@ fn the_arrival_threshold_keeps_precision_with_a_margin() {
     let fallback = hausr::domain::ArrivalCalibration::fallback();
     assert!((fallback.probability(fallback.max_distance) - fallback.threshold).abs() < 1e-9);
 }
+
+/// `GET /checkpoints/{id}` says what each action does in each room, and what it says is what
+/// the room's transitions do: a move is one cell of `grid_size` along the heading (heading 0
+/// faces +z, 90 faces +x), a turn changes the heading by the stated degrees, and a blocked
+/// action (no transition) leaves the robot where it was.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn checkpoints_state_their_moves_as_the_room_makes_them() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let detail: Value = server
+        .get(&format!("/checkpoints/{}", p.checkpoint))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let moves = &detail["moves"];
+    assert!(moves["blocked"].as_str().unwrap().contains("where it was"));
+    assert!(moves["frame"].as_str().unwrap().contains("REP 103"));
+    let room = &moves["rooms"][0];
+    assert_eq!(room["scene"], json!(p.scene));
+    let scene = tiny_scene();
+    assert_eq!(room["grid_size"], json!(scene.grid_size()));
+    let actions = room["actions"].as_array().unwrap();
+    let names: Vec<&str> = actions
+        .iter()
+        .map(|a| a["action"].as_str().unwrap())
+        .collect();
+    let order: Vec<&str> = Action::ALL.iter().map(|a| a.name()).collect();
+    assert_eq!(names, order, "in /act's order");
+    assert_eq!(actions[3]["heading_change_degrees"], json!(90));
+    assert_eq!(
+        actions[2]["yaw_change_rad"],
+        json!(std::f64::consts::FRAC_PI_2)
+    );
+    let (mut moved, mut blocked) = (0, 0);
+    for state in 0..scene.len() {
+        let here = scene.pose(state);
+        for (index, stated) in actions.iter().enumerate() {
+            let Some(next) = scene.transitions()[state][index] else {
+                blocked += 1;
+                continue;
+            };
+            moved += 1;
+            let there = scene.pose(next as usize);
+            let forward = stated["forward_m"].as_f64().unwrap();
+            let heading = f64::from(here.heading).to_radians();
+            let (dx, dz) = (forward * heading.sin(), forward * heading.cos());
+            assert!(
+                (f64::from(there.x - here.x) - dx).abs() < 1e-4
+                    && (f64::from(there.z - here.z) - dz).abs() < 1e-4,
+                "state {state}, {}: {here:?} → {there:?}, stated {stated}",
+                names[index]
+            );
+            let turn = stated["heading_change_degrees"].as_i64().unwrap();
+            assert_eq!(
+                i64::from(there.heading),
+                (i64::from(here.heading) + turn).rem_euclid(360),
+                "state {state}, {}",
+                names[index]
+            );
+            let yaw = stated["yaw_change_rad"].as_f64().unwrap();
+            assert!((yaw + (turn as f64).to_radians()).abs() < 1e-9, "{stated}");
+        }
+    }
+    assert!(moved > 0 && blocked > 0, "{moved} moves, {blocked} blocked");
+}

@@ -14,6 +14,7 @@ use super::error::join_error;
 use super::extract::{parse_id, ApiQuery};
 use super::{ApiError, AppState, Routes};
 use crate::domain::{CheckpointMeta, JobKind, PREPROCESSING};
+use crate::scene::{Action, Motion};
 use crate::store::checkpoints::{CheckpointFilter, CheckpointRecord, EvaluationRecord};
 use crate::store::Id;
 use crate::train::checkpoint::WEIGHTS_FILE;
@@ -93,7 +94,33 @@ struct CheckpointDetail {
     children: Vec<LineageEntry>,
     /// What frames the model expects, per room.
     camera_contract: CameraContract,
+    /// What each action does to the robot, per room.
+    moves: Moves,
 }
+
+/// What an answer's action asks of the robot: docs/serving.md, "The robot's moves".
+#[derive(Serialize)]
+struct Moves {
+    /// How headings and yaws are counted.
+    frame: &'static str,
+    /// What happens when the way is blocked.
+    blocked: &'static str,
+    rooms: Vec<RoomMoves>,
+}
+
+#[derive(Serialize)]
+struct RoomMoves {
+    scene: String,
+    name: String,
+    /// Metres between neighbouring cells of the room's scene; null (and no actions) for a
+    /// scene no longer stored.
+    grid_size: Option<f32>,
+    /// The four actions in `/act`'s order (`probabilities` is indexed so).
+    actions: Vec<Motion>,
+}
+
+const FRAME: &str = "forward is the robot's heading; a scene's heading counts clockwise seen from above (0 faces +z, 90 faces +x), so turn_right adds 90 degrees; yaw_change_rad is the same turn in REP 103 (counter-clockwise, radians), so turn_left is +pi/2";
+const BLOCKED: &str = "a move the room does not allow (a wall, the edge of the walked area) leaves the robot where it was, facing the same way: do not move, and ask again";
 
 /// The frames a checkpoint's model expects: what a robot's camera and its preprocessing must
 /// reproduce (docs/serving.md, "The camera contract").
@@ -126,11 +153,12 @@ struct RoomCamera {
 const WINDOW: &str = "the last four views, oldest first (frames, frames_raw), or, in an /act episode, the newest one (frame, frame_raw)";
 const FIRST_FRAME: &str = "before a robot has four views, it sends its first view alone as frame or frame_raw: that view fills the whole window, as training fills it with the start view at every episode's start";
 
-async fn camera_contract(
+/// The camera contract and the moves of each room the checkpoint was trained in.
+async fn room_contracts(
     state: &AppState,
     record: &CheckpointRecord,
     meta: &CheckpointMeta,
-) -> CameraContract {
+) -> (CameraContract, Moves) {
     let mut rooms: Vec<(String, String)> = meta
         .scenes
         .iter()
@@ -142,11 +170,21 @@ async fn camera_contract(
         }
     }
     let mut cameras = Vec::with_capacity(rooms.len());
+    let mut moves = Vec::with_capacity(rooms.len());
     for (key, name) in rooms {
         let loaded = match key.parse::<Id>() {
             Ok(id) => state.scenes.get(id).await.ok(),
             Err(_) => None,
         };
+        let grid_size = loaded.as_ref().map(|l| l.scene.grid_size());
+        moves.push(RoomMoves {
+            scene: key.clone(),
+            name: name.clone(),
+            grid_size,
+            actions: grid_size
+                .map(|grid| Action::ALL.iter().map(|a| a.motion(grid)).collect())
+                .unwrap_or_default(),
+        });
         let (camera, size) = match &loaded {
             Some(loaded) if !loaded.scene.is_empty() => (
                 loaded.scene.camera(),
@@ -162,14 +200,20 @@ async fn camera_contract(
             view_height: size.map(|s| s.1),
         });
     }
-    CameraContract {
+    let contract = CameraContract {
         resolution: meta.resolution,
         preprocessing_version: meta.provenance.preprocessing,
         preprocessing: PREPROCESSING,
         window: WINDOW,
         first_frame: FIRST_FRAME,
         rooms: cameras,
-    }
+    };
+    let moves = Moves {
+        frame: FRAME,
+        blocked: BLOCKED,
+        rooms: moves,
+    };
+    (contract, moves)
 }
 
 #[derive(Serialize)]
@@ -223,9 +267,10 @@ async fn get_checkpoint(
         })?;
     let ancestors = state.store.checkpoint_ancestors(id).await?;
     let children = state.store.checkpoint_children(id).await?;
-    let camera_contract = camera_contract(&state, &checkpoint, &opened.meta).await;
+    let (camera_contract, moves) = room_contracts(&state, &checkpoint, &opened.meta).await;
     Ok(Json(CheckpointDetail {
         camera_contract,
+        moves,
         checkpoint,
         meta: opened.meta,
         ancestors: ancestors.into_iter().map(LineageEntry::from).collect(),

@@ -105,6 +105,39 @@ impl Action {
     pub fn from_name(name: &str) -> Option<Action> {
         Self::ALL.into_iter().find(|a| a.name() == name)
     }
+
+    /// What the action does on a grid of `grid_size` metres when it is not blocked (a blocked
+    /// one does nothing): a move is one cell along the heading, a turn a quarter turn in
+    /// place, as every scene's transitions and the built-in renderer take them.
+    pub fn motion(self, grid_size: f32) -> Motion {
+        let cell = f64::from(grid_size);
+        let (forward_m, heading_change_degrees) = match self {
+            Action::MoveForward => (cell, 0),
+            Action::MoveBackward => (-cell, 0),
+            Action::TurnLeft => (0.0, -90),
+            Action::TurnRight => (0.0, 90),
+        };
+        Motion {
+            action: self.name(),
+            forward_m,
+            heading_change_degrees,
+            // REP 103 yaw is counter-clockwise; a scene's heading turns clockwise (0 faces +z,
+            // 90 faces +x), so the two have opposite signs.
+            yaw_change_rad: -f64::from(heading_change_degrees).to_radians(),
+        }
+    }
+}
+
+/// One action as a robot carries it out, from where it stands.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Motion {
+    pub action: &'static str,
+    /// Metres along the robot's heading (negative: backwards), with no turn.
+    pub forward_m: f64,
+    /// Change of the scene's heading (clockwise seen from above): `turn_right` is +90.
+    pub heading_change_degrees: i16,
+    /// The same turn as a REP 103 yaw change (counter-clockwise, radians): `turn_left` is +π/2.
+    pub yaw_change_rad: f64,
 }
 
 /// Where a state is: a grid position in metres and a heading in degrees (0, 90, 180 or 270).
