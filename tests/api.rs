@@ -180,6 +180,10 @@ async fn scenes_upload_list_describe_view_and_delete() {
     assert_eq!(detail.remove("grid_size").unwrap(), 0.5);
     assert_eq!(detail.remove("camera").unwrap()["fov_degrees"], 90.0);
     assert_eq!(detail.remove("capture").unwrap(), Value::Null);
+    // One view a state in a rendered scene.
+    assert_eq!(detail.remove("total_views").unwrap(), created["states"]);
+    let view_counts = detail.remove("view_counts").unwrap();
+    assert!(view_counts.as_array().unwrap().iter().all(|n| n == 1));
     assert_eq!(
         poses.as_array().unwrap().len() as u64,
         created["states"].as_u64().unwrap()
