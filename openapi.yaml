@@ -1678,6 +1678,10 @@ components:
           type: boolean
           default: false
           description: Sample the action from π instead of taking the most probable one.
+        strict_goal:
+          type: boolean
+          default: false
+          description: "Refuse (`422`) an image goal that the goal-matching rule names no place of the checkpoint's rooms for (no view near enough, or two states about as near), instead of answering with a `warnings` entry. Not sent on an episode's steps."
     ActResponse:
       type: object
       required: [probabilities, action, value, arrived, arrival, checkpoint, chosen_by]
@@ -1719,6 +1723,29 @@ components:
         scene_known:
           type: boolean
           description: "Whether the checkpoint was trained in that room (false: zero-shot, through its scene-independent branch)."
+        goal_match:
+          type: object
+          description: "Where an image goal is, by the goal-matching rule of `POST /scenes/{id}/goals`, in the request's room or else the nearest of the checkpoint's rooms; on window requests and episode starts with an image goal only."
+          required: [verdict, scene, state, distance, max_distance, runner_up]
+          properties:
+            verdict: { type: string, enum: [matched, ambiguous, no_match, unchecked], description: "`unchecked`: none of the checkpoint's rooms is stored any more." }
+            scene: { oneOf: [{ type: 'null' }, { $ref: '#/components/schemas/Id' }] }
+            state: { type: [integer, 'null'] }
+            distance: { type: [number, 'null'], description: Mean absolute difference (0–255, brightness and contrast normalised) of the goal and the state's nearest view. }
+            max_distance: { type: number, description: The largest distance that still matches in that room. }
+            runner_up:
+              description: The nearest other state of the room.
+              oneOf:
+                - type: 'null'
+                - type: object
+                  required: [state, distance]
+                  properties:
+                    state: { type: integer }
+                    distance: { type: number }
+        warnings:
+          type: array
+          items: { type: string }
+          description: What did not stop the answer but should be known (an image goal that names no place); absent when there is nothing.
 
     Health:
       type: object

@@ -1379,3 +1379,82 @@ async fn checkpoints_state_their_moves_as_the_room_makes_them() {
     }
     assert!(moved > 0 && blocked > 0, "{moved} moves, {blocked} blocked");
 }
+
+/// An image goal is matched against the checkpoint's room by the goal-matching rule and the
+/// answer says where: a view of the room names its state; a photo of nowhere is answered
+/// with a warning, or refused under `strict_goal`, on window requests and episode starts.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_image_goal_is_matched_against_the_room_it_is_used_in() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let raw = BASE64.encode(raw_frames(&scene));
+    let view = png(scene.view(GOAL));
+    for body in [
+        json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": view}),
+        json!({"checkpoint": p.checkpoint, "scene": p.scene, "frames_raw": raw, "goal": {"image": view}, "strict_goal": true}),
+    ] {
+        let answer = server.act_ok(&body).await;
+        let matched = &answer["goal_match"];
+        assert_eq!(matched["verdict"], "matched", "{answer}");
+        assert_eq!(matched["scene"], json!(p.scene));
+        assert_eq!(matched["state"], json!(GOAL));
+        assert_eq!(matched["distance"], json!(0.0));
+        assert!(
+            matched["runner_up"]["distance"].as_f64().unwrap() > 0.0,
+            "{matched}"
+        );
+        assert!(answer.get("warnings").is_none(), "{answer}");
+    }
+    // A goal id names its state already: nothing to match.
+    let by_id = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": p.goal}))
+        .await;
+    assert!(by_id.get("goal_match").is_none(), "{by_id}");
+
+    // Noise is no place of the room.
+    let mut seed = 7u32;
+    let noise = image::RgbImage::from_fn(64, 48, |_, _| {
+        seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        image::Rgb([(seed >> 24) as u8, (seed >> 16) as u8, (seed >> 8) as u8])
+    });
+    let nowhere = png(&noise);
+    let warned = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": nowhere, "episode": "new"}))
+        .await;
+    assert_eq!(warned["goal_match"]["verdict"], "no_match", "{warned}");
+    let warning = warned["warnings"][0].as_str().unwrap();
+    assert!(warning.contains("matches no view"), "{warning}");
+    assert!(
+        warned["episode"].is_string(),
+        "the episode starts all the same"
+    );
+    // Its steps keep the goal and say nothing more of it.
+    let step = server
+        .act_ok(&json!({"episode": warned["episode"], "frame": png(scene.view(2))}))
+        .await;
+    assert!(
+        step.get("goal_match").is_none() && step.get("warnings").is_none(),
+        "{step}"
+    );
+    // Asked for strict goals, the same request is refused, naming why.
+    for body in [
+        json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": nowhere, "strict_goal": true}),
+        json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": nowhere, "strict_goal": true, "episode": "new"}),
+    ] {
+        let detail = problem(server.act(&body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+        assert!(
+            detail.contains("strict_goal") && detail.contains("matches no view"),
+            "{detail}"
+        );
+    }
+    // A step names no goal, so it takes no strict_goal either.
+    let detail = problem(
+        server
+            .act(&json!({"episode": warned["episode"], "frame": png(scene.view(2)), "strict_goal": true}))
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(detail.contains("strict_goal"), "{detail}");
+}

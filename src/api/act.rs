@@ -31,6 +31,11 @@
 //! The first-frame rule: a robot that has only one frame so far sends it as `frame` (or
 //! `frame_raw`): it stands for all four, as training fills the window with the start view.
 //!
+//! An image goal is matched against the checkpoint's rooms (the request's room, when it names
+//! one) by the one goal-matching rule, once per image and room; the answer says the match
+//! (`goal_match`). A goal the rule names no place for is answered with a `warnings` entry, or
+//! refused (`422`) when the request sets `"strict_goal": true`.
+//!
 //! Every answer says whether the robot has arrived (`arrived`, with `arrival`: the probability,
 //! the threshold and the checkpoint's calibration it comes from).
 //!
@@ -55,6 +60,7 @@ use super::{ApiError, AppState, Routes};
 use crate::domain::RoomRoute;
 use crate::env::preprocess_view;
 use crate::infer::episodes::Episode;
+use crate::infer::goal_check::{GoalCheck, GoalRefusal};
 use crate::infer::{Goal, GoalKey, InferError, LoadedModel};
 use crate::nets::STACK;
 use crate::scene::Action;
@@ -92,6 +98,10 @@ pub struct ActRequest {
     /// Sample the action from π instead of taking the most probable one.
     #[serde(default)]
     pub sample: bool,
+    /// Refuse (`422`) an image goal that the goal-matching rule names no place of the
+    /// checkpoint's rooms for, instead of answering with a warning.
+    #[serde(default)]
+    pub strict_goal: bool,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -119,6 +129,41 @@ pub struct ActResponse {
     /// its scene-independent branch).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scene_known: Option<bool>,
+    /// Where an image goal is, by the goal-matching rule (on a window request or an
+    /// episode's start; its steps keep the goal they started with).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal_match: Option<GoalMatchAnswer>,
+    /// What the robot should know that did not stop the answer: an image goal that names
+    /// no place (sent with `strict_goal`, it is refused instead).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
+}
+
+/// The state an image goal matched, in which room, and how clearly.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct GoalMatchAnswer {
+    /// `matched`, `ambiguous` (two states fit about as well), `no_match` (no room has a view
+    /// near enough) or `unchecked` (no room of the checkpoint is stored).
+    pub verdict: String,
+    #[serde(default)]
+    pub scene: Option<Id>,
+    #[serde(default)]
+    pub state: Option<usize>,
+    /// Mean absolute difference (0–255, brightness and contrast normalised) of the goal and
+    /// the state's nearest view.
+    #[serde(default)]
+    pub distance: Option<f32>,
+    /// The largest distance that still matches in that room.
+    pub max_distance: f32,
+    /// The nearest other state of the room.
+    #[serde(default)]
+    pub runner_up: Option<RunnerUpAnswer>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+pub struct RunnerUpAnswer {
+    pub state: usize,
+    pub distance: f32,
 }
 
 /// The arrival signal of an answer and the calibration it comes from.
@@ -234,6 +279,17 @@ async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>
     // The goal first: it is cached after the first request, and a bad one should not cost
     // four image decodes.
     let (goal_key, goal) = resolve_goal(&state, &model, goal_scene, scene.is_some(), goal).await?;
+    let goal_check = match &goal_key {
+        GoalKey::Image(image) => Some(check_image_goal(&state, &model, scene, image).await?),
+        _ => None,
+    };
+    let warnings = match goal_check.as_ref().and_then(GoalCheck::explain) {
+        Some(refusal) if request.strict_goal => {
+            return Err(unprocessable(format!("\"strict_goal\": {refusal}")))
+        }
+        Some(refusal) => vec![refusal],
+        None => Vec::new(),
+    };
     let goal_frame: Arc<[u8]> = match &goal {
         Goal::Cached(cached) => cached.frame.clone(),
         Goal::Frame { frame, .. } => frame.as_slice().into(),
@@ -273,7 +329,7 @@ async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>
         ),
         _ => None,
     };
-    respond(
+    let mut answer = respond(
         &model,
         answer,
         request.sample,
@@ -285,7 +341,58 @@ async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>
             scene_known: room.as_ref().map(|r| r.known),
             episode,
         },
-    )
+    )?;
+    answer.0.goal_match = goal_check.as_ref().map(goal_match_answer);
+    answer.0.warnings = warnings;
+    Ok(answer)
+}
+
+/// Matches an image goal in the request's room, or else in every room of the checkpoint.
+async fn check_image_goal(
+    state: &AppState,
+    model: &LoadedModel,
+    scene: Option<Id>,
+    image: &Arc<str>,
+) -> Result<GoalCheck, ApiError> {
+    let rooms: Vec<Id> = match scene {
+        Some(scene) => vec![scene],
+        None if model.meta.scenes.is_empty() => model.scene.into_iter().collect(),
+        None => model
+            .meta
+            .scenes
+            .iter()
+            .filter_map(|room| room.key.parse().ok())
+            .collect(),
+    };
+    let bytes = || decode_base64("goal", image).map_err(|e| InferError::Invalid(e.to_string()));
+    let max_distance = state.settings.goal_match_max_distance;
+    Ok(state
+        .inference
+        .check_image_goal(&rooms, image, bytes, max_distance)
+        .await?)
+}
+
+fn goal_match_answer(check: &GoalCheck) -> GoalMatchAnswer {
+    let verdict = match check.refusal {
+        None => "matched",
+        Some(GoalRefusal::Ambiguous) => "ambiguous",
+        Some(GoalRefusal::NoRoomHasIt) => "no_match",
+        Some(GoalRefusal::NoRoomStored) => "unchecked",
+    };
+    let matched = check.matched.as_ref();
+    GoalMatchAnswer {
+        verdict: verdict.to_owned(),
+        scene: matched.map(|(scene, _)| *scene),
+        state: matched.map(|(_, m)| m.best.state),
+        distance: matched.map(|(_, m)| m.best.distance),
+        max_distance: check.max_distance,
+        runner_up: matched
+            .and_then(|(_, m)| m.runner_up)
+            .map(|r| RunnerUpAnswer {
+                state: r.state,
+                distance: r.distance,
+            }),
+    }
 }
 
 /// A step of an episode: its newest frame only.
@@ -296,6 +403,7 @@ async fn step(state: AppState, id: Id, request: ActRequest) -> Result<Json<ActRe
         ("goal", request.goal.is_some()),
         ("frames", request.frames.is_some()),
         ("frames_raw", request.frames_raw.is_some()),
+        ("strict_goal", request.strict_goal),
     ]
     .into_iter()
     .filter_map(|(field, given)| given.then_some(field))
@@ -402,6 +510,8 @@ fn respond(
         episode: chosen.episode,
         scene: chosen.scene,
         scene_known: chosen.scene_known,
+        goal_match: None,
+        warnings: Vec::new(),
     }))
 }
 

@@ -12,6 +12,7 @@ use super::error::join_error;
 use super::extract::{is_content_type, parse_id, ApiJson, Upload};
 use super::images::{decode_image, encode_png, match_goal};
 use super::{ApiError, AppState, Routes};
+use crate::env::goal_match::max_distance_in;
 use crate::scene::Pose;
 use crate::store::goals::{GoalRecord, GoalSource, NewGoal};
 
@@ -62,10 +63,6 @@ async fn read_goal_body(request: Request) -> Result<GoalBody, ApiError> {
     Ok(GoalBody::Image(upload.bytes.to_vec()))
 }
 
-/// How much farther a photograph may be from a scene built from a capture than from a
-/// rendered one.
-pub const CAPTURED_MATCH_FACTOR: f32 = 2.0;
-
 async fn add_goal(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -92,12 +89,8 @@ async fn add_goal(
         }
         GoalBody::Image(bytes) => {
             let loaded = state.scenes.get(scene_id).await?;
-            // A captured scene's views are photographs too: a new photograph of the same spot
-            // differs from the chosen frame by exposure and a few centimetres of position.
-            let max_distance = match loaded.scene.capture_report() {
-                Some(_) => CAPTURED_MATCH_FACTOR * state.settings.goal_match_max_distance,
-                None => state.settings.goal_match_max_distance,
-            };
+            let max_distance =
+                max_distance_in(&loaded.scene, state.settings.goal_match_max_distance);
             let (matched, png) = tokio::task::spawn_blocking(move || {
                 let image = decode_image(&bytes)?;
                 let matched = match_goal(&loaded, &image, max_distance)?;

@@ -8,7 +8,7 @@ use image::{ImageFormat, RgbImage};
 
 use super::ApiError;
 use crate::env::decode::{self, DecodeError};
-use crate::env::goal_match::{GoalMatch, MIN_MARGIN};
+use crate::env::goal_match::{GoalMatch, Refusal, MIN_MARGIN};
 use crate::scene_cache::LoadedScene;
 
 pub use crate::env::decode::MAX_IMAGE_SIDE;
@@ -51,14 +51,15 @@ pub fn match_goal(
 ) -> Result<GoalMatch, ApiError> {
     let matched = loaded.goal_views().match_image(image);
     let (best, name) = (matched.best, loaded.scene.name());
-    if best.distance > max_distance {
+    let refusal = matched.refusal(max_distance);
+    if refusal == Some(Refusal::TooFar) {
         return Err(ApiError::Unprocessable(format!(
             "the image matches no view of scene '{name}' closely enough: the nearest is state {} at a mean \
              difference of {:.1}/255 (brightness and contrast normalised), and at most {max_distance:.1} is accepted",
             best.state, best.distance
         )));
     }
-    if let (true, Some(runner_up)) = (matched.ambiguous(), matched.runner_up) {
+    if let (Some(Refusal::Ambiguous), Some(runner_up)) = (refusal, matched.runner_up) {
         return Err(ApiError::Unprocessable(format!(
             "the image matches two views of scene '{name}' about as well: state {} at {:.1}/255 and state {} at {:.1}/255, \
              closer than the {MIN_MARGIN:.1} that tells places apart; take a photo that shows more of the place",

@@ -64,6 +64,41 @@ impl GoalMatch {
         self.runner_up
             .is_some_and(|r| r.distance - self.best.distance < MIN_MARGIN)
     }
+
+    /// Why the rule names no place for this match, if it does not: the best state is farther
+    /// than `max_distance`, or the runner-up is too near it.
+    pub fn refusal(&self, max_distance: f32) -> Option<Refusal> {
+        if self.best.distance > max_distance {
+            Some(Refusal::TooFar)
+        } else if self.ambiguous() {
+            Some(Refusal::Ambiguous)
+        } else {
+            None
+        }
+    }
+}
+
+/// Why an image names no state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// No view is near enough.
+    TooFar,
+    /// Two states are about as near.
+    Ambiguous,
+}
+
+/// How much farther a photograph may be from a scene built from a capture than from a
+/// rendered one: a captured view is a photograph too, and a new photograph of the same spot
+/// differs from it by exposure and a few centimetres of position.
+pub const CAPTURED_MATCH_FACTOR: f32 = 2.0;
+
+/// The largest distance at which an image still matches a view of `scene`, for a server
+/// whose limit for rendered scenes is `max_distance`.
+pub fn max_distance_in(scene: &Scene, max_distance: f32) -> f32 {
+    match scene.capture_report() {
+        Some(_) => CAPTURED_MATCH_FACTOR * max_distance,
+        None => max_distance,
+    }
 }
 
 /// A scene's views as goal matching compares them, computed once.
@@ -210,5 +245,10 @@ mod tests {
             ..m
         };
         assert!(!clear.ambiguous());
+        assert_eq!(m.refusal(10.0), Some(Refusal::Ambiguous));
+        assert_eq!(clear.refusal(10.0), None);
+        // Too far outranks ambiguous: neither state is the place.
+        assert_eq!(m.refusal(3.0), Some(Refusal::TooFar));
+        assert_eq!(clear.refusal(3.9), Some(Refusal::TooFar));
     }
 }

@@ -11,6 +11,7 @@
 pub mod batcher;
 pub mod decode_pool;
 pub mod episodes;
+pub mod goal_check;
 pub mod precision;
 
 use std::fmt::Write;
@@ -382,6 +383,7 @@ pub struct InferenceService {
     decoders: DecodePool,
     aliases: Mutex<std::collections::HashMap<String, (Id, Instant)>>,
     episodes: episodes::Episodes,
+    goal_checks: goal_check::GoalChecks,
 }
 
 impl InferenceService {
@@ -396,6 +398,7 @@ impl InferenceService {
             frames: FrameCache::new(settings.frame_cache),
             aliases: Mutex::new(Default::default()),
             episodes: episodes::Episodes::new(settings.episodes, settings.episode_idle),
+            goal_checks: Mutex::new(bounded(settings.goal_cache)),
             decoders: DecodePool::new(settings.decoders(crate::device::available_cores()))?,
             store,
             scenes,
