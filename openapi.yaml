@@ -194,7 +194,8 @@ paths:
     get:
       tags: [scenes]
       operationId: getSceneMap
-      summary: The scene from above, as PNG (its cells and moves; for a captured scene also where the frames were).
+      summary: The scene from above, as PNG, about 800 pixels wide.
+      description: Metres on both axes, north (+z, heading 0) up, and a legend. Its cells and the moves between them, the cells no path joins to the rest; for a captured scene also the dropped cells with the sides no frame faced, each link's evidence and where the chosen frames were taken.
       responses:
         '200':
           description: The map.

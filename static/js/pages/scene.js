@@ -1,6 +1,6 @@
 // #/scenes/ID: a scene's views (click one to make it a goal), its goals, a top-down map, a
 // form to register a goal from an image, and for a scene built from a capture, how it was built
-// (the capture job's report) with the server's map of it.
+// (the capture job's report); the server's drawn map of every scene.
 
 import { getJSON, postJSON, postFile, viewPath, lazyImages, request } from '../api.js';
 import { h, s, clear, fmtBytes, fmtNumber, fmtPose, timeElement, errorBox, facts, toast } from '../dom.js';
@@ -117,18 +117,32 @@ function reportValue(value) {
   return h('ul', { class: 'report-list' }, entries.map(([k, v]) => h('li', {}, `${k.replace(/_/g, ' ')}: `, typeof v === 'object' && v !== null ? line(v) : reportValue(v))));
 }
 
-/** How a captured scene was built: the report's figures and the server's map of it. */
-function capturePanel(scene, images) {
+/** How a captured scene was built: the report's figures. */
+function capturePanel(scene) {
   const report = scene.capture;
   if (!report || typeof report !== 'object') return null;
   const keys = [...REPORT_LABELS.map(([k]) => k).filter((k) => k in report), ...Object.keys(report).filter((k) => !REPORT_LABELS.some(([known]) => known === k))];
-  const map = h('img', { alt: `Map of ${scene.name} built from its capture`, class: 'capture-map', id: 'capture-map' });
-  images.observe(map, `/scenes/${encodeURIComponent(scene.id)}/map.png`);
   return h(
     'section',
     { class: 'panel', 'aria-labelledby': 'capture-heading', id: 'capture-report' },
     h('h2', { id: 'capture-heading' }, 'Built from a capture'),
-    h('div', { class: 'scene-top' }, facts(keys.map((key) => [labelOf(key), reportValue(report[key])])), h('figure', {}, map, h('figcaption', { class: 'help' }, 'The server’s map of the scene from above.'))),
+    facts(keys.map((key) => [labelOf(key), reportValue(report[key])])),
+  );
+}
+
+/** The server's drawn map of any scene (`/scenes/{id}/map.png`): its legend and metres are in the image. */
+function serverMapPanel(scene, images) {
+  const map = h('img', {
+    alt: `Map of ${scene.name} from above: cells, moves, cells no path joins to the rest${scene.capture ? ', dropped cells and where the frames were taken' : ''}; the legend is in the image`,
+    class: 'capture-map',
+    id: 'capture-map',
+  });
+  images.observe(map, `/scenes/${encodeURIComponent(scene.id)}/map.png`);
+  return h(
+    'section',
+    { class: 'panel', 'aria-labelledby': 'server-map-heading', id: 'server-map' },
+    h('h2', { id: 'server-map-heading' }, 'Map from above'),
+    h('figure', {}, map, h('figcaption', { class: 'help' }, 'North (+z, heading 0) is up; the axes are in metres.')),
   );
 }
 
@@ -354,7 +368,8 @@ export async function render(root, ctx) {
       ),
       h('section', { class: 'panel', 'aria-labelledby': 'map-heading' }, h('h2', { id: 'map-heading' }, 'Map'), mapBox),
     ),
-    capturePanel(scene, images),
+    serverMapPanel(scene, images),
+    capturePanel(scene),
     h('section', { class: 'panel', 'aria-labelledby': 'goals-heading' }, h('h2', { id: 'goals-heading' }, 'Goals'), goalsBox, imageForm),
     h(
       'section',
