@@ -1399,3 +1399,91 @@ fn a_finetune_into_a_new_room_is_drawn_beside_a_from_scratch_run(house: &mut Hou
     page.shot("job-finetune-beside-scratch");
     page.assert_no_console_errors("a finetune's page");
 }
+
+/// A walk-through capture as a zip: an odometry log of two 64×48 frames with no height
+/// column and no `camera.json`, so that it needs `camera_height` and `capture_fov`.
+fn capture_zip(dir: &Path) -> PathBuf {
+    let mut frame = Vec::new();
+    image::RgbImage::new(64, 48)
+        .write_to(
+            &mut std::io::Cursor::new(&mut frame),
+            image::ImageFormat::Png,
+        )
+        .unwrap();
+    let path = dir.join("walk.zip");
+    let mut writer = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
+    let options = zip::write::SimpleFileOptions::default();
+    for (name, bytes) in [
+        (
+            "walk/poses.csv",
+            b"image,x,y,yaw_degrees\na.png,0,0,90\nb.png,0.5,0,90\n".to_vec(),
+        ),
+        ("walk/a.png", frame.clone()),
+        ("walk/b.png", frame),
+    ] {
+        writer.start_file(name, options).unwrap();
+        std::io::Write::write_all(&mut writer, &bytes).unwrap();
+    }
+    writer.finish().unwrap();
+    path
+}
+
+/// The upload form takes a capture's build options and sends them as `POST /scenes`' query
+/// parameters: without them the page shows the server's refusal naming the parameters the
+/// capture needs; with them the capture is queued and its job holds them.
+#[test]
+fn the_upload_form_sends_a_captures_build_options() {
+    let Some((chromium, driver)) = browser_binaries() else {
+        return;
+    };
+    let _alone = one_tour_at_a_time();
+    let shots = screenshot_dir();
+    let files = tempfile::tempdir().unwrap();
+    let capture = capture_zip(files.path());
+    let server = Server::start(1, None);
+    let mut page = start_browser(
+        &chromium,
+        &driver,
+        &shots,
+        &server.url,
+        "chromedriver-upload.log",
+    );
+    page.open("#/scenes");
+    let file = page.element("#scene-file");
+    page.browser
+        .send_keys(&file, &capture.display().to_string())
+        .unwrap();
+    page.click("#scene-upload button[type=submit]");
+    let refusal = page.wait(
+        "the server's refusal of a capture without its options",
+        "const box = document.querySelector('#scene-upload .error-box'); return box && box.textContent;",
+        vec![],
+    );
+    let refusal = refusal.as_str().unwrap();
+    assert!(
+        refusal.contains("camera_height") && refusal.contains("capture_fov"),
+        "{refusal}"
+    );
+    page.shot("upload-capture-refused");
+    page.type_into("#capture-camera_height", "1.1");
+    page.type_into("#capture-capture_fov", "90");
+    page.click("#scene-upload button[type=submit]");
+    let job = page.wait(
+        "the capture job's page",
+        "const m = /^#\\/jobs\\/([0-9a-f-]{36})$/.exec(location.hash); return m && m[1];",
+        vec![],
+    );
+    let job = server.get(&format!("/jobs/{}", job.as_str().unwrap()));
+    assert_eq!(job["kind"], "capture", "{job}");
+    assert_eq!(job["config"]["camera_height"], json!(1.1), "{job}");
+    assert_eq!(job["config"]["capture_fov"], json!(90.0), "{job}");
+    assert_eq!(
+        job["config"]["grid"],
+        json!(0.5),
+        "an empty field is the default"
+    );
+    page.collect_console(&["status of 400"]);
+    page.assert_no_console_errors("the capture upload");
+    drop(page);
+    server.stop();
+}
