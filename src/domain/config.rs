@@ -47,6 +47,9 @@ pub struct RunConfig {
     pub agents: usize,
     /// Side of the square grayscale input.
     pub resolution: u32,
+    /// The preprocessing version of the frames it trains on (2, or 3: each frame normalised
+    /// in brightness and contrast), recorded in its checkpoints and applied when served.
+    pub preprocessing: u32,
     pub seed: u64,
     pub device: DeviceChoice,
     /// Cores the job uses: on a CPU, a training job runs this many learners of one libtorch
@@ -152,12 +155,18 @@ pub struct AidsConfig {
     pub augment_brightness: f64,
     /// ... and have their contrast scaled by a factor within 1 ± this.
     pub augment_contrast: f64,
+    /// ... and are turned by up to this many degrees of yaw and of pitch, as a camera held a
+    /// little off its heading sees.
+    pub augment_rotation: f64,
 }
 
 impl AidsConfig {
     /// Whether frame augmentation is on.
     pub fn augments(&self) -> bool {
-        self.augment_shift > 0 || self.augment_brightness > 0.0 || self.augment_contrast > 0.0
+        self.augment_shift > 0
+            || self.augment_brightness > 0.0
+            || self.augment_contrast > 0.0
+            || self.augment_rotation > 0.0
     }
 }
 
@@ -215,6 +224,7 @@ impl Default for RunConfig {
             steps: 2_000_000,
             agents: 32,
             resolution: DEFAULT_RESOLUTION,
+            preprocessing: super::PREPROCESSING_VERSION,
             seed: 0,
             device: DeviceChoice::Auto,
             threads: None,
@@ -297,6 +307,7 @@ impl Default for AidsConfig {
             augment_shift: 0,
             augment_brightness: 0.0,
             augment_contrast: 0.0,
+            augment_rotation: 0.0,
         }
     }
 }
@@ -413,6 +424,13 @@ impl JobConfig {
                 update.gamma
             ));
         }
+        if !super::SERVED_PREPROCESSING.contains(&run.preprocessing) {
+            return Err(format!(
+                "config key 'preprocessing' must be one of {:?}, got {}",
+                super::SERVED_PREPROCESSING,
+                run.preprocessing
+            ));
+        }
         if run.resolution < MIN_RESOLUTION || run.resolution > 256 {
             return Err(format!(
                 "config key 'resolution' must be between {MIN_RESOLUTION} and 256, got {}",
@@ -499,6 +517,12 @@ impl JobConfig {
             return Err(format!(
                 "config key 'augment_shift' must be at most a quarter of the resolution ({max_shift} px at {}), got {}",
                 self.run.resolution, aids.augment_shift
+            ));
+        }
+        if !(0.0..=10.0).contains(&aids.augment_rotation) {
+            return Err(format!(
+                "config key 'augment_rotation' must be in [0, 10] degrees, got {}",
+                aids.augment_rotation
             ));
         }
         for (key, value) in [
@@ -609,6 +633,18 @@ mod tests {
         .unwrap();
         assert!(on.aids.augments());
         assert_eq!(on.aids.augment_shift, 4);
+        let err = JobConfig::from_json(&serde_json::json!({"augment_rotation": 12})).unwrap_err();
+        assert!(
+            err.contains("'augment_rotation'") && err.contains("[0, 10]"),
+            "{err}"
+        );
+        let turned = JobConfig::from_json(&serde_json::json!({"augment_rotation": 3})).unwrap();
+        assert!(turned.aids.augments());
+        let err = JobConfig::from_json(&serde_json::json!({"preprocessing": 4})).unwrap_err();
+        assert!(
+            err.contains("'preprocessing'") && err.contains("[2, 3]"),
+            "{err}"
+        );
         let err = JobConfig::from_json(&serde_json::json!({"resolution": 48, "augment_shift": 13}))
             .unwrap_err();
         assert!(
