@@ -605,6 +605,19 @@ fn a_scene_makes_goals_from_a_click_a_key_and_an_image(tour: &mut Tour) {
         vec![],
     );
     assert_eq!(count, 40, "one thumbnail per state");
+    // The server's map of the scene is shown for a scene not built from a capture too, at
+    // the width it is drawn, and no missing panel leaves a stray "null".
+    let map_width = page.wait(
+        "the server's map to load",
+        "const m = document.querySelector('#server-map img'); if (!m) return false; m.scrollIntoView({block: 'center'}); return m.complete && m.naturalWidth;",
+        vec![],
+    );
+    assert!(
+        map_width.as_u64().unwrap() >= 700,
+        "map {map_width} px wide"
+    );
+    let main_text = page.js("return document.querySelector('#main').innerText;", vec![]);
+    assert!(!main_text.as_str().unwrap().contains("null"), "{main_text}");
     page.wait(
         "every thumbnail to load",
         "const imgs = [...document.querySelectorAll('#views img.thumb')];

@@ -369,7 +369,8 @@ export async function render(root, ctx) {
       h('section', { class: 'panel', 'aria-labelledby': 'map-heading' }, h('h2', { id: 'map-heading' }, 'Map'), mapBox),
     ),
     serverMapPanel(scene, images),
-    capturePanel(scene),
+    // append() would write a missing panel as the text "null".
+    ...[capturePanel(scene)].filter(Boolean),
     h('section', { class: 'panel', 'aria-labelledby': 'goals-heading' }, h('h2', { id: 'goals-heading' }, 'Goals'), goalsBox, imageForm),
     h(
       'section',
