@@ -64,6 +64,13 @@ paths:
         are its build options (they apply to captures only). One holding neither is `422`.
         The job's `output_scene` names the scene once it succeeds, its `result` the report;
         a failed build stores nothing, and the upload is removed when the job ends.
+
+        Whatever can be known before the build is checked before the `202`, and every message
+        names the query parameter: a build option that is unknown or out of range, or one the
+        capture needs and the query lacks, is `400` (an odometry log with no `height` column
+        needs `camera_height`, one with no `camera.json` needs `capture_fov`, a COLMAP model
+        needs `meters_per_unit` or `camera_height`); a capture that does not read (a row that
+        does not parse, an image missing or of another size than its camera) is `422`.
       parameters:
         - { name: name, in: query, required: false, description: "Capture only: the scene's name (default: the upload's file name, or the capture's folder).", schema: { type: string, minLength: 1 } }
         - { name: grid, in: query, required: false, description: 'Capture only: cell size, metres (default 0.5).', schema: { type: number, minimum: 0.05, maximum: 5 } }
@@ -188,7 +195,8 @@ paths:
     get:
       tags: [scenes]
       operationId: getSceneMap
-      summary: The scene from above, as PNG (its cells and moves; for a captured scene also where the frames were).
+      summary: The scene from above, as PNG, about 800 pixels wide.
+      description: Metres on both axes, north (+z, heading 0) up, and a legend. Its cells and the moves between them, the cells no path joins to the rest; for a captured scene also the dropped cells with the sides no frame faced, each link's evidence and where the chosen frames were taken.
       responses:
         '200':
           description: The map.
@@ -1521,7 +1529,7 @@ components:
       allOf:
         - $ref: '#/components/schemas/Checkpoint'
         - type: object
-          required: [meta, ancestors, children, camera_contract]
+          required: [meta, ancestors, children, camera_contract, moves]
           properties:
             camera_contract:
               type: object
@@ -1552,6 +1560,33 @@ components:
                               tilt_degrees: { type: number }
                       view_width: { type: [integer, 'null'] }
                       view_height: { type: [integer, 'null'] }
+            moves:
+              type: object
+              description: What each action asks of the robot in each room (docs/serving.md, "The robot's moves").
+              required: [frame, blocked, rooms]
+              properties:
+                frame: { type: string, description: How headings and yaws are counted. }
+                blocked: { type: string, description: What a blocked action does (nothing). }
+                rooms:
+                  type: array
+                  items:
+                    type: object
+                    required: [scene, name, grid_size, actions]
+                    properties:
+                      scene: { type: string }
+                      name: { type: string }
+                      grid_size: { type: [number, 'null'], description: Metres between neighbouring cells; null for a scene no longer stored (then `actions` is empty). }
+                      actions:
+                        type: array
+                        description: The four actions in `/act`'s order.
+                        items:
+                          type: object
+                          required: [action, forward_m, heading_change_degrees, yaw_change_rad]
+                          properties:
+                            action: { type: string, enum: [move_forward, move_backward, turn_left, turn_right] }
+                            forward_m: { type: number, description: Metres along the heading (negative backwards). }
+                            heading_change_degrees: { type: integer, description: "The scene's heading, clockwise from above: turn_right is +90." }
+                            yaw_change_rad: { type: number, description: "REP 103 yaw, counter-clockwise: turn_left is +π/2." }
             meta:
               type: object
               description: The checkpoint's meta.json (kind, method, network sizes, resolution, scene, goals, steps, metrics, configuration).
@@ -1655,6 +1690,10 @@ components:
           type: boolean
           default: false
           description: Sample the action from π instead of taking the most probable one.
+        strict_goal:
+          type: boolean
+          default: false
+          description: "Refuse (`422`) an image goal that the goal-matching rule names no place of the checkpoint's rooms for (no view near enough, or two states about as near), instead of answering with a `warnings` entry. Not sent on an episode's steps."
     ActResponse:
       type: object
       required: [probabilities, action, value, arrived, arrival, checkpoint, chosen_by]
@@ -1697,6 +1736,29 @@ components:
         scene_known:
           type: boolean
           description: "Whether the checkpoint was trained in that room (false: zero-shot, through its scene-independent branch)."
+        goal_match:
+          type: object
+          description: "Where an image goal is, by the goal-matching rule of `POST /scenes/{id}/goals`, in the request's room or else the nearest of the checkpoint's rooms; on window requests and episode starts with an image goal only."
+          required: [verdict, scene, state, distance, max_distance, runner_up]
+          properties:
+            verdict: { type: string, enum: [matched, ambiguous, no_match, unchecked], description: "`unchecked`: none of the checkpoint's rooms is stored any more." }
+            scene: { oneOf: [{ type: 'null' }, { $ref: '#/components/schemas/Id' }] }
+            state: { type: [integer, 'null'] }
+            distance: { type: [number, 'null'], description: Mean absolute difference (0–255, brightness and contrast normalised) of the goal and the state's nearest view. }
+            max_distance: { type: number, description: The largest distance that still matches in that room. }
+            runner_up:
+              description: The nearest other state of the room.
+              oneOf:
+                - type: 'null'
+                - type: object
+                  required: [state, distance]
+                  properties:
+                    state: { type: integer }
+                    distance: { type: number }
+        warnings:
+          type: array
+          items: { type: string }
+          description: What did not stop the answer but should be known (an image goal that names no place); absent when there is nothing.
 
     Health:
       type: object

@@ -1396,3 +1396,148 @@ async fn a_version_3_checkpoint_normalises_the_frames_it_is_sent() {
         "{detail}"
     );
 }
+
+/// `GET /checkpoints/{id}` says what each action does in each room, and what it says is what
+/// the room's transitions do: a move is one cell of `grid_size` along the heading (heading 0
+/// faces +z, 90 faces +x), a turn changes the heading by the stated degrees, and a blocked
+/// action (no transition) leaves the robot where it was.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn checkpoints_state_their_moves_as_the_room_makes_them() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let detail: Value = server
+        .get(&format!("/checkpoints/{}", p.checkpoint))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let moves = &detail["moves"];
+    assert!(moves["blocked"].as_str().unwrap().contains("where it was"));
+    assert!(moves["frame"].as_str().unwrap().contains("REP 103"));
+    let room = &moves["rooms"][0];
+    assert_eq!(room["scene"], json!(p.scene));
+    let scene = tiny_scene();
+    assert_eq!(room["grid_size"], json!(scene.grid_size()));
+    let actions = room["actions"].as_array().unwrap();
+    let names: Vec<&str> = actions
+        .iter()
+        .map(|a| a["action"].as_str().unwrap())
+        .collect();
+    let order: Vec<&str> = Action::ALL.iter().map(|a| a.name()).collect();
+    assert_eq!(names, order, "in /act's order");
+    assert_eq!(actions[3]["heading_change_degrees"], json!(90));
+    assert_eq!(
+        actions[2]["yaw_change_rad"],
+        json!(std::f64::consts::FRAC_PI_2)
+    );
+    let (mut moved, mut blocked) = (0, 0);
+    for state in 0..scene.len() {
+        let here = scene.pose(state);
+        for (index, stated) in actions.iter().enumerate() {
+            let Some(next) = scene.transitions()[state][index] else {
+                blocked += 1;
+                continue;
+            };
+            moved += 1;
+            let there = scene.pose(next as usize);
+            let forward = stated["forward_m"].as_f64().unwrap();
+            let heading = f64::from(here.heading).to_radians();
+            let (dx, dz) = (forward * heading.sin(), forward * heading.cos());
+            assert!(
+                (f64::from(there.x - here.x) - dx).abs() < 1e-4
+                    && (f64::from(there.z - here.z) - dz).abs() < 1e-4,
+                "state {state}, {}: {here:?} → {there:?}, stated {stated}",
+                names[index]
+            );
+            let turn = stated["heading_change_degrees"].as_i64().unwrap();
+            assert_eq!(
+                i64::from(there.heading),
+                (i64::from(here.heading) + turn).rem_euclid(360),
+                "state {state}, {}",
+                names[index]
+            );
+            let yaw = stated["yaw_change_rad"].as_f64().unwrap();
+            assert!((yaw + (turn as f64).to_radians()).abs() < 1e-9, "{stated}");
+        }
+    }
+    assert!(moved > 0 && blocked > 0, "{moved} moves, {blocked} blocked");
+}
+
+/// An image goal is matched against the checkpoint's room by the goal-matching rule and the
+/// answer says where: a view of the room names its state; a photo of nowhere is answered
+/// with a warning, or refused under `strict_goal`, on window requests and episode starts.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_image_goal_is_matched_against_the_room_it_is_used_in() {
+    let server = TestServer::start().await;
+    let p = server.provision().await;
+    let scene = tiny_scene();
+    let raw = BASE64.encode(raw_frames(&scene));
+    let view = png(scene.view(GOAL));
+    for body in [
+        json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": view}),
+        json!({"checkpoint": p.checkpoint, "scene": p.scene, "frames_raw": raw, "goal": {"image": view}, "strict_goal": true}),
+    ] {
+        let answer = server.act_ok(&body).await;
+        let matched = &answer["goal_match"];
+        assert_eq!(matched["verdict"], "matched", "{answer}");
+        assert_eq!(matched["scene"], json!(p.scene));
+        assert_eq!(matched["state"], json!(GOAL));
+        assert_eq!(matched["distance"], json!(0.0));
+        assert!(
+            matched["runner_up"]["distance"].as_f64().unwrap() > 0.0,
+            "{matched}"
+        );
+        assert!(answer.get("warnings").is_none(), "{answer}");
+    }
+    // A goal id names its state already: nothing to match.
+    let by_id = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": p.goal}))
+        .await;
+    assert!(by_id.get("goal_match").is_none(), "{by_id}");
+
+    // Noise is no place of the room.
+    let mut seed = 7u32;
+    let noise = image::RgbImage::from_fn(64, 48, |_, _| {
+        seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        image::Rgb([(seed >> 24) as u8, (seed >> 16) as u8, (seed >> 8) as u8])
+    });
+    let nowhere = png(&noise);
+    let warned = server
+        .act_ok(&json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": nowhere, "episode": "new"}))
+        .await;
+    assert_eq!(warned["goal_match"]["verdict"], "no_match", "{warned}");
+    let warning = warned["warnings"][0].as_str().unwrap();
+    assert!(warning.contains("matches no view"), "{warning}");
+    assert!(
+        warned["episode"].is_string(),
+        "the episode starts all the same"
+    );
+    // Its steps keep the goal and say nothing more of it.
+    let step = server
+        .act_ok(&json!({"episode": warned["episode"], "frame": png(scene.view(2))}))
+        .await;
+    assert!(
+        step.get("goal_match").is_none() && step.get("warnings").is_none(),
+        "{step}"
+    );
+    // Asked for strict goals, the same request is refused, naming why.
+    for body in [
+        json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": nowhere, "strict_goal": true}),
+        json!({"checkpoint": p.checkpoint, "frames_raw": raw, "goal": nowhere, "strict_goal": true, "episode": "new"}),
+    ] {
+        let detail = problem(server.act(&body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
+        assert!(
+            detail.contains("strict_goal") && detail.contains("matches no view"),
+            "{detail}"
+        );
+    }
+    // A step names no goal, so it takes no strict_goal either.
+    let detail = problem(
+        server
+            .act(&json!({"episode": warned["episode"], "frame": png(scene.view(2)), "strict_goal": true}))
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(detail.contains("strict_goal"), "{detail}");
+}
