@@ -252,25 +252,8 @@ async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>
         .as_deref()
         .map(|text| body_id("scene", text))
         .transpose()?;
-    let (checkpoint, chosen_by, alias) = match (request.checkpoint, scene) {
-        (Some(text), _) => match text.parse::<Id>() {
-            Ok(id) => (id, "checkpoint".to_owned(), None),
-            Err(_) => {
-                let id = state.inference.resolve_alias(&text).await?;
-                (id, format!("alias '{text}'"), Some(text))
-            }
-        },
-        (None, Some(scene)) => (
-            state.inference.newest_for_scene(scene).await?,
-            format!("scene: the newest checkpoint holding a policy trained in scene {scene} (finished ones first); name \"checkpoint\" or an alias to pin one"),
-            None,
-        ),
-        (None, None) => {
-            return Err(unprocessable(
-                "\"checkpoint\" (a checkpoint id or an alias) or \"scene\" (a scene id, for its newest trained checkpoint) is required",
-            ))
-        }
-    };
+    let (checkpoint, chosen_by, alias) =
+        choose_checkpoint(&state, request.checkpoint, scene).await?;
     let model = state.inference.model(checkpoint).await?;
     let resolution = model.resolution();
     let room = match scene {
@@ -350,6 +333,34 @@ async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>
     answer.0.goal_match = goal_check.as_ref().map(goal_match_answer);
     answer.0.warnings = warnings;
     Ok(answer)
+}
+
+/// The checkpoint a request names (by id or alias) or its room's newest, why it was chosen,
+/// and the alias that named it.
+async fn choose_checkpoint(
+    state: &AppState,
+    checkpoint: Option<String>,
+    scene: Option<Id>,
+) -> Result<(Id, String, Option<String>), ApiError> {
+    Ok(match (checkpoint, scene) {
+        (Some(text), _) => match text.parse::<Id>() {
+            Ok(id) => (id, "checkpoint".to_owned(), None),
+            Err(_) => {
+                let id = state.inference.resolve_alias(&text).await?;
+                (id, format!("alias '{text}'"), Some(text))
+            }
+        },
+        (None, Some(scene)) => (
+            state.inference.newest_for_scene(scene).await?,
+            format!("scene: the newest checkpoint holding a policy trained in scene {scene} (finished ones first); name \"checkpoint\" or an alias to pin one"),
+            None,
+        ),
+        (None, None) => {
+            return Err(unprocessable(
+                "\"checkpoint\" (a checkpoint id or an alias) or \"scene\" (a scene id, for its newest trained checkpoint) is required",
+            ))
+        }
+    })
 }
 
 /// Matches an image goal in the request's room, or else in every room of the checkpoint.

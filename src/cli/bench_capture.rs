@@ -186,9 +186,19 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
     if !args.skip_finetune {
         runs.insert(0, ("capture", finetune.clone()));
     }
+    run_benches(&args, &runs, &room.row)
+}
+
+/// Every bench for every method: the rows read on the exact grid printed, and written with the
+/// build's row to `--json-out`.
+fn run_benches(
+    args: &CaptureBenchArgs,
+    runs: &[(&str, TransferBench)],
+    build: &capture::BuildRow,
+) -> anyhow::Result<()> {
     let mut rows = Vec::new();
     for &method in &args.methods {
-        for (trained_on, bench) in &runs {
+        for (trained_on, bench) in runs {
             for mut row in bench.run(method)? {
                 row.phase = format!("{trained_on}: {}", row.phase);
                 rows.push(row);
@@ -201,7 +211,7 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         println!("{}", transfer::format_row(row));
     }
     if let Some(path) = &args.json_out {
-        let out = serde_json::json!({ "build": room.row, "rows": rows });
+        let out = serde_json::json!({ "build": build, "rows": rows });
         std::fs::write(path, serde_json::to_string_pretty(&out)?)?;
     }
     Ok(())

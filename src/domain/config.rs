@@ -449,29 +449,7 @@ impl JobConfig {
                 self.goals.auxiliary_goals
             ));
         }
-        for (key, value) in [
-            (
-                "scene_independent_share",
-                self.rooms.scene_independent_share,
-            ),
-            ("rehearsal_share", self.rooms.rehearsal_share),
-        ] {
-            if !(0.0..1.0).contains(&value) {
-                return Err(format!("config key '{key}' must be in [0, 1), got {value}"));
-            }
-        }
-        if !(0.0..=1.0).contains(&self.rooms.shared_layers_rate) {
-            return Err(format!(
-                "config key 'shared_layers_rate' must be in [0, 1], got {}",
-                self.rooms.shared_layers_rate
-            ));
-        }
-        if !(0.0..=100.0).contains(&self.rooms.rehearsal_distillation) {
-            return Err(format!(
-                "config key 'rehearsal_distillation' must be in [0, 100], got {}",
-                self.rooms.rehearsal_distillation
-            ));
-        }
+        self.validate_rooms()?;
         if !(0.0..=10.0).contains(&self.aids.reward_shaping) {
             return Err(format!(
                 "config key 'reward_shaping' must be in [0, 10], got {}",
@@ -505,6 +483,34 @@ impl JobConfig {
             ));
         }
         self.net.validate()?;
+        Ok(())
+    }
+
+    /// Shares of agents and rates of the many-room training, each within its range.
+    fn validate_rooms(&self) -> Result<(), String> {
+        for (key, value) in [
+            (
+                "scene_independent_share",
+                self.rooms.scene_independent_share,
+            ),
+            ("rehearsal_share", self.rooms.rehearsal_share),
+        ] {
+            if !(0.0..1.0).contains(&value) {
+                return Err(format!("config key '{key}' must be in [0, 1), got {value}"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.rooms.shared_layers_rate) {
+            return Err(format!(
+                "config key 'shared_layers_rate' must be in [0, 1], got {}",
+                self.rooms.shared_layers_rate
+            ));
+        }
+        if !(0.0..=100.0).contains(&self.rooms.rehearsal_distillation) {
+            return Err(format!(
+                "config key 'rehearsal_distillation' must be in [0, 100], got {}",
+                self.rooms.rehearsal_distillation
+            ));
+        }
         Ok(())
     }
 

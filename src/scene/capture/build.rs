@@ -1044,6 +1044,36 @@ fn count_edges(links: &[Link]) -> EdgeCounts {
     edges
 }
 
+/// Each frame of a slot whose cell was dropped, with that reason.
+fn mark_dropped(chosen: &Chosen, used: &BTreeSet<usize>, unused: &mut BTreeMap<usize, String>) {
+    for (slot, parts) in &chosen.slots {
+        let more = chosen.more.get(slot).into_iter().flatten();
+        for &frame in parts.iter().chain(more).filter(|f| !used.contains(f)) {
+            unused.insert(
+                frame,
+                format!(
+                    "cell dropped: its cell ({}, {}) lacks a heading, so it is no state",
+                    slot.0 .0, slot.0 .1
+                ),
+            );
+        }
+    }
+}
+
+/// Extent of the walk (all frames), metres along the grid's x and z.
+fn walk_extent(placement: &Placement, grid: f64) -> [f64; 2] {
+    let span = |axis: usize| {
+        let (lo, hi) = placement
+            .at
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), a| {
+                (lo.min(a[axis]), hi.max(a[axis]))
+            });
+        (hi - lo) * grid
+    };
+    [span(0), span(1)]
+}
+
 #[allow(clippy::too_many_arguments)]
 fn report(
     capture: &Capture,
@@ -1088,29 +1118,9 @@ fn report(
             },
         });
     }
-    for (slot, parts) in &chosen.slots {
-        let more = chosen.more.get(slot).into_iter().flatten();
-        for &frame in parts.iter().chain(more).filter(|f| !used.contains(f)) {
-            unused.insert(
-                frame,
-                format!(
-                    "cell dropped: its cell ({}, {}) lacks a heading, so it is no state",
-                    slot.0 .0, slot.0 .1
-                ),
-            );
-        }
-    }
+    mark_dropped(chosen, &used, &mut unused);
     chosen_views.sort_by_key(|c| c.state);
     let by_reason = count_by_reason(&unused);
-    let span = |axis: usize| {
-        let (lo, hi) = placement
-            .at
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), a| {
-                (lo.min(a[axis]), hi.max(a[axis]))
-            });
-        (hi - lo) * options.grid
-    };
     let g = &placement.grid;
     CaptureReport {
         layout: capture.layout.name().into(),
@@ -1144,7 +1154,7 @@ fn report(
         grid_origin: g.origin,
         fov: views.camera.horizontal_fov_degrees(),
         tilt: views.tilt,
-        extent: [span(0), span(1)],
+        extent: walk_extent(placement, options.grid),
         cells: cells.kept.len(),
         states: scene.len(),
         dropped_cells: cells.dropped.clone(),
