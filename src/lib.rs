@@ -14,6 +14,7 @@ pub mod env;
 pub mod infer;
 pub mod jobs;
 pub mod nets;
+pub mod planner;
 pub mod robot;
 pub mod scene;
 pub mod scene_cache;

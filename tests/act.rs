@@ -27,6 +27,9 @@ use reqwest::StatusCode;
 use serde_json::{json, Value};
 use tch::{Device, Kind, Tensor};
 
+#[path = "act/planner.rs"]
+mod planner;
+
 const RESOLUTION: u32 = 40;
 const GOAL: usize = 0;
 

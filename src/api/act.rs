@@ -61,7 +61,9 @@ use crate::domain::RoomRoute;
 use crate::env::preprocess_view;
 use crate::infer::episodes::Episode;
 use crate::infer::goal_check::{GoalCheck, GoalRefusal};
-use crate::infer::{Goal, GoalKey, InferError, LoadedModel};
+use crate::infer::{Goal, GoalKey, InferError, LoadedModel, Served};
+
+mod planner;
 use crate::nets::STACK;
 use crate::scene::Action;
 use crate::store::{Id, StoreError};
@@ -102,6 +104,10 @@ pub struct ActRequest {
     /// checkpoint's rooms for, instead of answering with a warning.
     #[serde(default)]
     pub strict_goal: bool,
+    /// On an episode's step: the action the robot took since the last answer, when it was not
+    /// the one answered (a planner's belief follows it; a network ignores it).
+    #[serde(default)]
+    pub taken: Option<String>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -109,7 +115,8 @@ pub struct ActResponse {
     /// π over `move_forward`, `move_backward`, `turn_left`, `turn_right`.
     pub probabilities: [f32; 4],
     pub action: String,
-    pub value: f32,
+    /// The critic's value (`null` for a planner, which has none).
+    pub value: Option<f32>,
     /// Whether the robot is at its goal: `arrival.probability ≥ arrival.threshold`.
     pub arrived: bool,
     pub arrival: ArrivalAnswer,
@@ -137,6 +144,27 @@ pub struct ActResponse {
     /// no place (sent with `strict_goal`, it is refused instead).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
+    /// A planner's belief: where it believes the robot is, and how sure it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub localisation: Option<LocalisationAnswer>,
+}
+
+/// Where a planner believes the robot is.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct LocalisationAnswer {
+    /// The most likely state of the planner's scene, and the belief it holds (0–1).
+    pub state: usize,
+    pub confidence: f32,
+    /// The belief in the goal's state, and the goal's state.
+    pub goal_belief: f32,
+    pub goal_state: usize,
+    /// The newest frame's distance to its nearest state's views (0–255, normalised frames).
+    pub nearest_distance: f32,
+    /// Whether the frame matched no state (another room, a covered lens): the belief was
+    /// left as it was.
+    pub far: bool,
+    /// Whether the action was chosen to tell likely states apart rather than to approach.
+    pub exploring: bool,
 }
 
 /// The state an image goal matched, in which room, and how clearly.
@@ -240,6 +268,11 @@ async fn act(
 
 /// A request that names its model, goal and window (and may start an episode).
 async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>, ApiError> {
+    if request.taken.is_some() {
+        return Err(unprocessable(
+            "\"taken\" says what the robot did since an episode's last answer: send it on a step of an episode (\"episode\": its id), not on a request that starts one",
+        ));
+    }
     let frames = parse_frames(
         request.frames,
         request.frames_raw,
@@ -254,7 +287,26 @@ async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>
         .transpose()?;
     let (checkpoint, chosen_by, alias) =
         choose_checkpoint(&state, request.checkpoint, scene).await?;
-    let model = state.inference.model(checkpoint).await?;
+    let model = match state.inference.served(checkpoint).await? {
+        Served::Model(model) => model,
+        Served::Planner(planner) => {
+            let chosen = Chosen {
+                checkpoint,
+                chosen_by,
+                alias,
+                scene,
+                scene_known: scene.map(|_| true),
+                episode: None,
+            };
+            let start = planner::Start {
+                frames,
+                goal,
+                new_episode: request.episode.as_deref() == Some("new"),
+                strict_goal: request.strict_goal,
+            };
+            return planner::start(&state, planner, start, chosen).await;
+        }
+    };
     let resolution = model.resolution();
     let room = match scene {
         Some(scene) => Some(room_route(&state, &model, scene).await?),
@@ -430,13 +482,26 @@ async fn step(state: AppState, id: Id, request: ActRequest) -> Result<Json<ActRe
             named.join(", ")
         )));
     }
+    if let Some(name) = &request.taken {
+        planner::parse_action(name)?;
+    }
     let Some(mut episode) = state.inference.episodes().get(id) else {
         return Err(ApiError::NotFound(format!(
             "episode {id} is unknown to this server: it was idle over {} s, was pushed out by newer episodes, or was started on another replica or before a restart; start it again with its four latest frames and \"episode\": \"new\"",
             state.inference.episodes().idle().as_secs()
         )));
     };
-    let model = state.inference.model(episode.checkpoint).await?;
+    let model = match state.inference.served(episode.checkpoint).await? {
+        Served::Model(model) => model,
+        Served::Planner(planner) => {
+            let frame = planner::Step {
+                frame: request.frame,
+                frame_raw: request.frame_raw,
+                taken: request.taken,
+            };
+            return planner::step(&state, planner, id, episode, frame).await;
+        }
+    };
     let resolution = model.resolution();
     let frame: Arc<[u8]> = match (request.frame, request.frame_raw) {
         (Some(_), Some(_)) => return Err(unprocessable("give \"frame\" or \"frame_raw\", not both")),
@@ -510,7 +575,7 @@ fn respond(
     Ok(Json(ActResponse {
         probabilities,
         action: Action::ALL[index].name().to_owned(),
-        value: output.value,
+        value: Some(output.value),
         arrived: arrival.arrived,
         arrival: ArrivalAnswer {
             probability: arrival.probability,
@@ -529,6 +594,7 @@ fn respond(
         scene_known: chosen.scene_known,
         goal_match: None,
         warnings: Vec::new(),
+        localisation: None,
     }))
 }
 

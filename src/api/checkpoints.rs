@@ -18,6 +18,7 @@ use crate::scene::{Action, Motion};
 use crate::store::checkpoints::{CheckpointFilter, CheckpointRecord, EvaluationRecord};
 use crate::store::Id;
 use crate::train::checkpoint::WEIGHTS_FILE;
+use crate::train::planner_job::PLANNER_FILE;
 use crate::train::Checkpoint;
 
 const DEFAULT_LIMIT: u32 = 100;
@@ -285,18 +286,21 @@ async fn checkpoint_weights(
     request: Request,
 ) -> Result<Response, ApiError> {
     let id = parse_id("checkpoint", &id)?;
-    state.store.checkpoint(id).await?;
-    let path = state.store.checkpoint_path(id).await?.join(WEIGHTS_FILE);
-    let mut response = ServeFile::new_with_mime(
-        &path,
-        &"application/octet-stream".parse().expect("valid mime"),
-    )
-    .oneshot(request)
-    .await
-    .map_err(ApiError::internal)?
-    .into_response();
+    let record = state.store.checkpoint(id).await?;
+    // A planner holds no weights: it serves its map's file (the scene it maps, its settings).
+    let (file, mime, extension) = if record.method == Some(crate::domain::Method::Planner) {
+        (PLANNER_FILE, "application/json", "planner.json")
+    } else {
+        (WEIGHTS_FILE, "application/octet-stream", "safetensors")
+    };
+    let path = state.store.checkpoint_path(id).await?.join(file);
+    let mut response = ServeFile::new_with_mime(&path, &mime.parse().expect("valid mime"))
+        .oneshot(request)
+        .await
+        .map_err(ApiError::internal)?
+        .into_response();
     if response.status().is_success() {
-        let disposition = format!("attachment; filename=\"{id}.safetensors\"");
+        let disposition = format!("attachment; filename=\"{id}.{extension}\"");
         if let Ok(value) = HeaderValue::from_str(&disposition) {
             response
                 .headers_mut()

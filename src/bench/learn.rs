@@ -119,10 +119,11 @@ impl LearnBench {
         seed: u64,
         pretrained: &std::path::Path,
     ) -> anyhow::Result<Vec<LearningRow>> {
-        let name = match method {
-            Method::Hausr => "hausr",
-            Method::Baseline => "baseline",
-        };
+        anyhow::ensure!(
+            method.learns(),
+            "bench learn trains networks; the planner has none (bench capture measures it)"
+        );
+        let name = method.name();
         let out = self.work_dir.join(format!("{name}-seed{seed}"));
         let _ = std::fs::remove_dir_all(&out);
         let mut all_goals = self.trained_goals.clone();

@@ -20,6 +20,7 @@ pub mod act;
 pub mod agreement;
 pub mod capture;
 pub mod learn;
+pub mod planner;
 pub mod precision;
 pub mod train_speed;
 pub mod transfer;

@@ -128,6 +128,20 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         goals.correct,
         goals.exact_trained.len() + goals.exact_unseen.len()
     );
+    if args.methods.contains(&Method::Planner) {
+        let rows = crate::bench::planner::planner_rows(&room, &goals, &config)?;
+        println!("{}", crate::bench::planner::header());
+        for row in &rows {
+            println!("{}", crate::bench::planner::format_row(row));
+        }
+        if let Some(path) = &args.json_out {
+            let path = path.with_extension("planner.json");
+            std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
+        }
+        if args.methods.iter().all(|m| !m.learns()) {
+            return Ok(());
+        }
+    }
     let (captured, exact) = capture::rooms(&room, &goals);
     let house = if args.skip_finetune && args.house_from.is_none() {
         Vec::new()
@@ -197,7 +211,7 @@ fn run_benches(
     build: &capture::BuildRow,
 ) -> anyhow::Result<()> {
     let mut rows = Vec::new();
-    for &method in &args.methods {
+    for &method in args.methods.iter().filter(|m| m.learns()) {
         for (trained_on, bench) in runs {
             for mut row in bench.run(method)? {
                 row.phase = format!("{trained_on}: {}", row.phase);

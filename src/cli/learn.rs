@@ -250,7 +250,14 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
                 .checkpoint
                 .as_deref()
                 .context("evaluate needs --checkpoint")?;
-            let report = train::evaluate(&scene, &goals, checkpoint, &config, &mut progress)?;
+            let report = train::evaluate_checkpoint(
+                None,
+                &scene,
+                &goals,
+                checkpoint,
+                &config,
+                &mut progress,
+            )?;
             progress.finish();
             if let Some((_, writer)) = &mut progress.board {
                 let step = train::Checkpoint::open(checkpoint)?.meta.steps;
@@ -261,6 +268,14 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
             } else {
                 print!("{}", report.table());
             }
+        }
+        JobKind::Planner => {
+            let key = scene.name().to_owned();
+            let room = train::Room::new(key, scene.clone(), goals.clone());
+            let meta = train::write_planner(&[room], &config, &out, &mut progress)?;
+            progress.finish();
+            println!("planner checkpoint written to {}", out.display());
+            println!("{}", serde_json::to_string_pretty(&meta.arrival)?);
         }
         JobKind::Capture => {
             bail!("a capture job builds a scene (POST /scenes); it is not a learning command")

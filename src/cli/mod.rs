@@ -42,6 +42,9 @@ enum Command {
     Finetune(learn::LearnArgs),
     /// Evaluate a checkpoint per goal, beside a random policy.
     Evaluate(learn::LearnArgs),
+    /// Write a planner checkpoint: no network, it localises against the scene's views and
+    /// follows the shortest path (in seconds).
+    Planner(learn::LearnArgs),
     /// Run the service: REST API, job workers, `/act` for robots and the web page.
     Serve(serve::ServeArgs),
     /// Run jobs only, from the queue of a shared PostgreSQL database (`--database-url`).
@@ -62,6 +65,7 @@ pub fn main() -> ExitCode {
         Command::Baseline(args) => learn::run(hausr_kind("baseline"), args),
         Command::Finetune(args) => learn::run(hausr_kind("finetune"), args),
         Command::Evaluate(args) => learn::run(hausr_kind("evaluate"), args),
+        Command::Planner(args) => learn::run(hausr_kind("planner"), args),
         Command::Bench(command) => bench::run(command),
         Command::Serve(args) => serve::run(args),
         Command::Worker(args) => serve::run_worker(args),

@@ -33,6 +33,8 @@ pub struct JobConfig {
     pub pretrain: PretrainConfig,
     #[serde(flatten)]
     pub rooms: RoomsConfig,
+    #[serde(flatten)]
+    pub planner: PlannerConfig,
     /// Network sizes.
     pub net: NetConfig,
 }
@@ -207,6 +209,27 @@ pub struct EvaluationConfig {
     pub greedy: bool,
 }
 
+/// How the `planner` method localises and chooses (`crate::planner`); training reads none of it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PlannerConfig {
+    /// How sharply a frame's distance to a state's views tells states apart, in grey levels:
+    /// a state `t` levels farther than the nearest is `e` times less likely.
+    pub planner_temperature: f64,
+    /// The chance that a move the robot was told to make did not happen (it stayed).
+    pub planner_slip: f64,
+    /// The share of the belief spread evenly over every state after each update, so that a
+    /// wrong belief can always recover.
+    pub planner_floor: f64,
+    /// Below this belief in its most likely state, the planner moves to tell the likely
+    /// states apart (least expected entropy) instead of along the shortest path.
+    pub planner_confidence: f64,
+    /// A frame farther than this (grey levels, normalised) from every state's views matches
+    /// no state, as does a frame with no picture in it (a covered lens): it leaves the belief
+    /// as it was and the answer says so.
+    pub planner_far_distance: f64,
+}
+
 /// Algorithm 1's minibatch descent.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -216,6 +239,43 @@ pub struct PretrainConfig {
     /// Pretraining gradient steps (`None`: one pass worth of the collected transitions).
     pub pretrain_updates: Option<u64>,
     pub pretrain_learning_rate: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            planner_temperature: 3.0,
+            planner_slip: 0.1,
+            planner_floor: 0.01,
+            planner_confidence: 0.5,
+            planner_far_distance: 30.0,
+        }
+    }
+}
+
+impl PlannerConfig {
+    fn validate(&self) -> Result<(), String> {
+        let ranges = [
+            ("planner_temperature", self.planner_temperature, 0.01, 255.0),
+            ("planner_slip", self.planner_slip, 0.0, 0.9),
+            ("planner_floor", self.planner_floor, 0.0, 0.5),
+            ("planner_confidence", self.planner_confidence, 0.0, 1.0),
+            (
+                "planner_far_distance",
+                self.planner_far_distance,
+                0.0,
+                255.0,
+            ),
+        ];
+        for (key, value, low, high) in ranges {
+            if !(low..=high).contains(&value) {
+                return Err(format!(
+                    "config key '{key}' must be in [{low}, {high}], got {value}"
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for RunConfig {
@@ -392,6 +452,7 @@ impl JobConfig {
             evaluation: group(&merged)?,
             pretrain: group(&merged)?,
             rooms: group(&merged)?,
+            planner: group(&merged)?,
             net: serde_path_to_error::deserialize(merged["net"].clone())
                 .map_err(|e| format!("config key 'net.{}': {}", e.path(), e.inner()))?,
         };
@@ -401,6 +462,7 @@ impl JobConfig {
 
     /// Checks ranges that serde's types cannot.
     pub fn validate(&self) -> Result<(), String> {
+        self.planner.validate()?;
         let (run, update) = (&self.run, &self.update);
         let positive = [
             ("agents", run.agents as f64),

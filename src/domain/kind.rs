@@ -15,6 +15,8 @@ pub enum JobKind {
     Baseline,
     Finetune,
     Evaluate,
+    /// Writes a checkpoint of the planner method (no network) for its room at once.
+    Planner,
     /// Builds a scene from an uploaded walk-through capture (queued by `POST /scenes`, not by
     /// `POST /jobs`).
     Capture,
@@ -22,12 +24,13 @@ pub enum JobKind {
 
 impl JobKind {
     /// The kinds `POST /jobs` queues: training and evaluation (with a [`crate::domain::JobConfig`]).
-    pub const ALL: [JobKind; 5] = [
+    pub const ALL: [JobKind; 6] = [
         JobKind::Pretrain,
         JobKind::Train,
         JobKind::Baseline,
         JobKind::Finetune,
         JobKind::Evaluate,
+        JobKind::Planner,
     ];
 
     pub fn name(self) -> &'static str {
@@ -37,17 +40,19 @@ impl JobKind {
             JobKind::Baseline => "baseline",
             JobKind::Finetune => "finetune",
             JobKind::Evaluate => "evaluate",
+            JobKind::Planner => "planner",
             JobKind::Capture => "capture",
         }
     }
 
     /// Every kind a job row may have: [`JobKind::ALL`] and capture.
-    pub const EVERY: [JobKind; 6] = [
+    pub const EVERY: [JobKind; 7] = [
         JobKind::Pretrain,
         JobKind::Train,
         JobKind::Baseline,
         JobKind::Finetune,
         JobKind::Evaluate,
+        JobKind::Planner,
         JobKind::Capture,
     ];
 
@@ -80,16 +85,25 @@ pub enum Method {
     Hausr,
     /// λ = 0 and no ψ head in the loss: the siamese A3C of Zhu et al.
     Baseline,
+    /// No network: localise against the scene's views and follow the shortest path
+    /// (`crate::planner`).
+    Planner,
 }
 
 impl Method {
-    pub const ALL: [Method; 2] = [Method::Hausr, Method::Baseline];
+    pub const ALL: [Method; 3] = [Method::Hausr, Method::Baseline, Method::Planner];
 
     pub fn name(self) -> &'static str {
         match self {
             Method::Hausr => "hausr",
             Method::Baseline => "baseline",
+            Method::Planner => "planner",
         }
+    }
+
+    /// Whether it trains an actor-critic (the planner has no network).
+    pub fn learns(self) -> bool {
+        self != Method::Planner
     }
 }
 
@@ -99,7 +113,7 @@ impl FromStr for Method {
         Method::ALL
             .into_iter()
             .find(|m| m.name() == s)
-            .ok_or_else(|| format!("unknown method '{s}': expected hausr or baseline"))
+            .ok_or_else(|| format!("unknown method '{s}': expected hausr, baseline or planner"))
     }
 }
 

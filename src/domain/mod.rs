@@ -18,8 +18,8 @@ pub use checkpoint::{
     NORMALISED_PREPROCESSING, PREPROCESSING, PREPROCESSING_VERSION, SERVED_PREPROCESSING,
 };
 pub use config::{
-    AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PretrainConfig, RoomsConfig, RunConfig,
-    SuccessorConfig, UpdateConfig,
+    AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PlannerConfig, PretrainConfig,
+    RoomsConfig, RunConfig, SuccessorConfig, UpdateConfig,
 };
 pub use kind::{DeviceChoice, JobKind, Method, Preset};
 pub use net::{Fusion, NetConfig, DEFAULT_RESOLUTION, MIN_RESOLUTION};

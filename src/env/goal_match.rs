@@ -102,26 +102,7 @@ impl GoalViews {
     /// The states nearest a frame already preprocessed at [`GoalViews::resolution`] (not yet
     /// normalised).
     pub fn match_frame(&self, frame: &[u8]) -> GoalMatch {
-        assert_eq!(
-            frame.len(),
-            self.frames.frame_len(),
-            "frame at the wrong resolution"
-        );
-        let frame = normalise(frame);
-        // Each state's nearest view first, so that the runner-up is another state.
-        let mut nearest = vec![f32::INFINITY; self.frames.state_count()];
-        for index in 0..self.frames.len() {
-            let total: u64 = self
-                .frames
-                .frame(index)
-                .iter()
-                .zip(&frame)
-                .map(|(&a, &b)| u64::from(a.abs_diff(b)))
-                .sum();
-            let distance = total as f32 / frame.len() as f32;
-            let state = &mut nearest[self.frames.state_of(index)];
-            *state = state.min(distance);
-        }
+        let nearest = self.state_distances(frame);
         let mut best: Option<Nearest> = None;
         let mut runner_up: Option<Nearest> = None;
         for (state, &distance) in nearest.iter().enumerate() {
@@ -138,6 +119,55 @@ impl GoalViews {
             runner_up,
         }
     }
+}
+
+impl GoalViews {
+    /// States (by number): frames `0..states()` of [`GoalViews::frames`] are their best views.
+    pub fn states(&self) -> usize {
+        self.frames.state_count()
+    }
+
+    /// The normalised views, numbered as [`Scene::view_index`] numbers them.
+    pub fn frames(&self) -> &SceneFrames {
+        &self.frames
+    }
+
+    /// Each state's distance from a frame preprocessed at [`GoalViews::resolution`] (not yet
+    /// normalised): the mean absolute difference of the normalised frame and the state's
+    /// nearest view.
+    pub fn state_distances(&self, frame: &[u8]) -> Vec<f32> {
+        assert_eq!(
+            frame.len(),
+            self.frames.frame_len(),
+            "frame at the wrong resolution"
+        );
+        let frame = normalise(frame);
+        let mut nearest = vec![f32::INFINITY; self.frames.state_count()];
+        for index in 0..self.frames.len() {
+            let distance = mean_abs_diff(self.frames.frame(index), &frame);
+            let state = &mut nearest[self.frames.state_of(index)];
+            *state = state.min(distance);
+        }
+        nearest
+    }
+}
+
+/// The mean absolute difference of two frames of one length, 0..=255. Summed in chunks of
+/// u32 lanes, which the compiler vectorises: this runs once per view on every `/act` step of
+/// a planner.
+pub fn mean_abs_diff(a: &[u8], b: &[u8]) -> f32 {
+    debug_assert_eq!(a.len(), b.len());
+    let total: u32 = a
+        .chunks(4096)
+        .zip(b.chunks(4096))
+        .map(|(x, y)| {
+            x.iter()
+                .zip(y)
+                .map(|(&p, &q)| u32::from(p.abs_diff(q)))
+                .sum::<u32>()
+        })
+        .sum();
+    total as f32 / a.len().max(1) as f32
 }
 
 #[cfg(test)]

@@ -33,6 +33,8 @@ pub struct Episode {
     /// The last four preprocessed frames, oldest first.
     pub frames: [Arc<[u8]>; STACK as usize],
     pub steps: u64,
+    /// A planner's belief and goal (`None` for a network's episode).
+    pub navigation: Option<crate::planner::Navigation>,
     last_used: Instant,
 }
 
@@ -60,6 +62,7 @@ impl Episode {
             goal_frame,
             frames,
             steps: 1,
+            navigation: None,
             last_used: Instant::now(),
         }
     }

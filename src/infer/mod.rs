@@ -12,6 +12,7 @@ pub mod batcher;
 pub mod decode_pool;
 pub mod episodes;
 pub mod goal_check;
+pub mod planner;
 pub mod precision;
 
 use std::fmt::Write;
@@ -394,6 +395,13 @@ pub struct InferenceService {
     aliases: Mutex<std::collections::HashMap<String, (Id, Instant)>>,
     episodes: episodes::Episodes,
     goal_checks: goal_check::GoalChecks,
+    planners: planner::Planners,
+}
+
+/// What serves a checkpoint: a network on its inference thread, or a planner's map.
+pub enum Served {
+    Model(Arc<LoadedModel>),
+    Planner(Arc<planner::LoadedPlanner>),
 }
 
 impl InferenceService {
@@ -409,6 +417,7 @@ impl InferenceService {
             aliases: Mutex::new(Default::default()),
             episodes: episodes::Episodes::new(settings.episodes, settings.episode_idle),
             goal_checks: Mutex::new(bounded(settings.goal_cache)),
+            planners: planner::Planners::new(settings.max_models),
             decoders: DecodePool::new(settings.decoders(crate::device::available_cores()))?,
             store,
             scenes,
@@ -469,6 +478,36 @@ impl InferenceService {
         decode: impl FnOnce() -> T + Send + 'static,
     ) -> Result<T, DecodeFailed> {
         self.decoders.run(decode).await
+    }
+
+    /// What serves checkpoint `id`: its planner's map, or its model ([`InferenceService::model`]).
+    pub async fn served(&self, id: Id) -> Result<Served, InferError> {
+        if let Some(planner) = self.planners.get(id) {
+            return Ok(Served::Planner(planner));
+        }
+        let loaded = self
+            .models
+            .lock()
+            .expect("models lock")
+            .get(&id)
+            .and_then(|slot| slot.get().cloned());
+        if let Some(model) = loaded {
+            return Ok(Served::Model(model));
+        }
+        let record = self.store.checkpoint(id).await.map_err(|e| match e {
+            StoreError::NotFound { .. } => {
+                InferError::Unknown(format!("checkpoint {id} does not exist"))
+            }
+            other => other.into(),
+        })?;
+        if record.method == Some(crate::domain::Method::Planner) {
+            let planner = self
+                .planners
+                .load(id, record.scene, &self.store, &self.scenes)
+                .await?;
+            return Ok(Served::Planner(planner));
+        }
+        self.model(id).await.map(Served::Model)
     }
 
     /// The model of checkpoint `id`, loading it onto a new inference thread on first use.
@@ -542,6 +581,11 @@ impl InferenceService {
                 ))
             })?;
         let meta = checkpoint.meta.clone();
+        if checkpoint.is_planner() {
+            return Err(InferError::Internal(format!(
+                "checkpoint {id} is a planner: it has no model (InferenceService::served serves it)"
+            )));
+        }
         if let Some(why) = meta.provenance.unservable() {
             return Err(InferError::Invalid(format!(
                 "checkpoint {id} cannot be served here: {why}"

@@ -27,7 +27,15 @@ impl Default for FreshModelRunner {
 }
 
 impl JobRunner for FreshModelRunner {
-    fn run(&self, spec: &JobSpec, _progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
+    fn run(&self, spec: &JobSpec, progress: &mut dyn Progress) -> anyhow::Result<JobOutput> {
+        // A planner has no network to initialise, and an evaluation writes no checkpoint: their
+        // real jobs take seconds.
+        if matches!(
+            spec.kind,
+            crate::domain::JobKind::Planner | crate::domain::JobKind::Evaluate
+        ) {
+            return super::LibraryRunner.run(spec, progress);
+        }
         let out = spec
             .out
             .as_deref()

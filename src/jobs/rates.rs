@@ -80,6 +80,9 @@ impl RateBook {
                 "max_steps": run.max_steps, "greedy": config.evaluation.greedy,
             }),
             JobKind::Capture => serde_json::json!({ "work": "capture" }),
+            JobKind::Planner => {
+                serde_json::json!({ "work": "planner", "resolution": run.resolution })
+            }
             JobKind::Train | JobKind::Baseline | JobKind::Finetune => serde_json::json!({
                 "work": "train", "gpu": on_gpu, "cores": cores, "resolution": run.resolution,
                 "net": config.net, "agents": run.agents, "t_max": update.t_max,

@@ -93,6 +93,10 @@ impl JobRunner for LibraryRunner {
             JobKind::Capture => {
                 anyhow::bail!("a capture job is built by its worker, not by a job runner")
             }
+            JobKind::Planner => {
+                return train::write_planner(&spec.rooms, &spec.config, out()?, progress)
+                    .map(|meta| JobOutput::Checkpoint(Box::new(meta)));
+            }
             JobKind::Evaluate => {
                 let checkpoint =
                     init.ok_or_else(|| anyhow::anyhow!("an evaluate job needs a checkpoint"))?;
@@ -100,7 +104,7 @@ impl JobRunner for LibraryRunner {
                     .rooms
                     .first()
                     .ok_or_else(|| anyhow::anyhow!("an evaluate job needs a room"))?;
-                let report = train::evaluate_in(
+                let report = train::evaluate_checkpoint(
                     Some(&room.key),
                     &room.scene,
                     &room.goals,

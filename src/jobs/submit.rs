@@ -116,6 +116,20 @@ pub async fn prepare(
             known.join(", ")
         ));
     };
+    if kind == JobKind::Planner {
+        if request.checkpoint.is_some() {
+            return invalid(
+                "a planner job takes no checkpoint: it maps its scene and writes its own at once"
+                    .to_string(),
+            );
+        }
+        if request.scenes.as_ref().is_some_and(|list| list.len() > 1) {
+            return invalid(
+                "a planner maps one room: give \"scene\" and \"goals\" (queue one planner job per room)"
+                    .to_string(),
+            );
+        }
+    }
     let checkpoint = match &request.checkpoint {
         Some(text) => Some(checkpoint_for(kind, text, store).await?),
         None if kind.needs_checkpoint() => {
@@ -427,6 +441,12 @@ async fn checkpoint_for(
         }
         Err(e) => return Err(e.into()),
     };
+    if kind != JobKind::Evaluate && record.method == Some(crate::domain::Method::Planner) {
+        return invalid(format!(
+            "checkpoint {id} is a planner: it has no network for a {} job to start from (evaluate it, or queue a new planner job)",
+            kind.name()
+        ));
+    }
     let wants_pretrained = matches!(kind, JobKind::Train | JobKind::Baseline);
     if wants_pretrained && record.kind != JobKind::Pretrain {
         return invalid(format!(

@@ -40,16 +40,11 @@ fn decode_error(e: StoreError) -> sqlx::Error {
 }
 
 fn method_name(method: Method) -> &'static str {
-    match method {
-        Method::Hausr => "hausr",
-        Method::Baseline => "baseline",
-    }
+    method.name()
 }
 
 fn parse_method(name: &str) -> Option<Method> {
-    [Method::Hausr, Method::Baseline]
-        .into_iter()
-        .find(|m| method_name(*m) == name)
+    Method::ALL.into_iter().find(|m| m.name() == name)
 }
 
 impl FromRow<'_, AnyRow> for CheckpointRecord {

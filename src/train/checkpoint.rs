@@ -45,8 +45,9 @@ impl Checkpoint {
         })?;
         let meta: CheckpointMeta = serde_json::from_str(&text)
             .with_context(|| format!("{}: malformed checkpoint metadata", meta_path.display()))?;
-        if !dir.join(WEIGHTS_FILE).is_file() {
-            anyhow::bail!("{}: checkpoint has no {WEIGHTS_FILE}", dir.display());
+        let weights = weights_file(&meta);
+        if !dir.join(weights).is_file() {
+            anyhow::bail!("{}: checkpoint has no {weights}", dir.display());
         }
         Ok(Checkpoint { dir, meta })
     }
@@ -60,8 +61,14 @@ impl Checkpoint {
         }
     }
 
+    /// The file that holds what the checkpoint learned: its networks' weights, or a
+    /// planner's [`super::planner_job::PLANNER_FILE`].
     pub fn weights_path(&self) -> PathBuf {
-        self.dir.join(WEIGHTS_FILE)
+        self.dir.join(weights_file(&self.meta))
+    }
+
+    pub fn is_planner(&self) -> bool {
+        self.meta.method == Some(Method::Planner)
     }
 
     pub fn optimizer_path(&self) -> PathBuf {
@@ -72,6 +79,15 @@ impl Checkpoint {
     /// for a faster forward).
     pub fn load_model(&self, device: Device, kind: Kind) -> anyhow::Result<HausrModel> {
         load_model(&self.meta, &self.weights_path(), device, kind)
+    }
+}
+
+/// The name of the file a checkpoint of `meta` holds its weights in (a planner, its map's file).
+pub fn weights_file(meta: &CheckpointMeta) -> &'static str {
+    if meta.method == Some(Method::Planner) {
+        super::planner_job::PLANNER_FILE
+    } else {
+        WEIGHTS_FILE
     }
 }
 
@@ -158,6 +174,9 @@ pub fn write_fresh(
     edit(&model)?;
     let method = match kind {
         JobKind::Pretrain | JobKind::Evaluate | JobKind::Capture => None,
+        JobKind::Planner => {
+            anyhow::bail!("a planner checkpoint has no networks to write fresh: run a planner job")
+        }
         JobKind::Baseline => Some(Method::Baseline),
         JobKind::Train | JobKind::Finetune => Some(Method::Hausr),
     };

@@ -21,6 +21,9 @@ use crate::nets::model::FrameBank;
 use crate::nets::HausrModel;
 use crate::scene::{Action, Scene};
 
+mod planner;
+pub use planner::{evaluate_checkpoint, evaluate_planner, PlannerWalk};
+
 /// Episodes run side by side in one batched forward pass.
 const CONCURRENT_EPISODES: usize = 512;
 
@@ -119,7 +122,7 @@ pub struct EvaluationReport {
 }
 
 impl EvaluationReport {
-    fn new(
+    pub(super) fn new(
         checkpoint: Option<String>,
         config: &JobConfig,
         max_steps: u32,

@@ -19,6 +19,7 @@ mod optimizers;
 pub(crate) mod phases;
 mod phi_cache;
 mod plan;
+pub mod planner_job;
 pub mod pose;
 mod ppo;
 pub mod pretrain;
@@ -33,8 +34,10 @@ pub mod trainer;
 
 pub use checkpoint::Checkpoint;
 pub use evaluate::{
-    evaluate, evaluate_in, random_policy_evaluation, EvaluationReport, GoalEvaluation,
+    evaluate, evaluate_checkpoint, evaluate_in, evaluate_planner, random_policy_evaluation,
+    EvaluationReport, GoalEvaluation, PlannerWalk,
 };
+pub use planner_job::write_planner;
 pub use pretrain::{pretrain, pretrain_rooms};
 pub use progress::{NoProgress, Progress};
 pub use rooms::Room;

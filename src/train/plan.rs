@@ -334,8 +334,12 @@ impl Origin {
     /// The job's kind and start: its own unfinished checkpoint in `out` when there is one of
     /// that kind, else the `init` checkpoint, else fresh weights.
     fn read(method: Method, init: Option<&Path>, out: &Path) -> anyhow::Result<Origin> {
+        if !method.learns() {
+            bail!("the {} method has no network to train: a planner job writes its checkpoint at once", method.name());
+        }
         let init_checkpoint = init.map(Checkpoint::open).transpose()?;
         let kind = match (method, &init_checkpoint) {
+            (Method::Planner, _) => unreachable!("refused above"),
             (Method::Baseline, _) => JobKind::Baseline,
             (Method::Hausr, Some(c)) if c.meta.kind != JobKind::Pretrain => JobKind::Finetune,
             (Method::Hausr, _) => JobKind::Train,

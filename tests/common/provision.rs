@@ -33,27 +33,7 @@ impl TestServer {
         let body =
             json!({"kind": "train", "scene": scene, "goals": [goal_state], "config": config});
         let job = self.created("/jobs", |r| r.json(&body)).await;
-        let job = job["id"].as_str().unwrap().to_owned();
-        let deadline = Instant::now() + Duration::from_secs(120);
-        let done = loop {
-            let row: Value = self
-                .get(&format!("/jobs/{job}"))
-                .await
-                .json()
-                .await
-                .unwrap();
-            if matches!(
-                row["status"].as_str(),
-                Some("succeeded" | "failed" | "cancelled")
-            ) {
-                break row;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "the checkpoint job is still {row}"
-            );
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        };
+        let done = wait_for_job(self, job["id"].as_str().unwrap()).await;
         assert_eq!(done["status"], "succeeded", "the checkpoint job: {done}");
         Provisioned {
             scene,
@@ -63,7 +43,7 @@ impl TestServer {
     }
 
     /// POSTs to `path` with what `body` adds and expects 201 or 202; the reply.
-    async fn created(
+    pub async fn created(
         &self,
         path: &str,
         body: impl FnOnce(reqwest::RequestBuilder) -> reqwest::RequestBuilder,
@@ -79,5 +59,26 @@ impl TestServer {
             "POST {path}: {status} {reply}"
         );
         reply
+    }
+}
+
+/// The row of job `job` once it has ended; panics if it runs over two minutes.
+pub async fn wait_for_job(server: &TestServer, job: &str) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let row: Value = server
+            .get(&format!("/jobs/{job}"))
+            .await
+            .json()
+            .await
+            .unwrap();
+        if matches!(
+            row["status"].as_str(),
+            Some("succeeded" | "failed" | "cancelled")
+        ) {
+            return row;
+        }
+        assert!(Instant::now() < deadline, "job {job} is still {row}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }

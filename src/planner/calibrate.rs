@@ -1,0 +1,120 @@
+//! The planner's "arrived": the belief in the goal's state, past a threshold fitted as the
+//! learned checkpoints' is ([`crate::env::arrival::fit`]), but on episodes the planner walks in
+//! its own map while it sees views it does not localise against: a state's other views where
+//! the scene has them, else its best view moved a little and exposed otherwise, as a robot's
+//! camera a few centimetres off sees it.
+//!
+//! The fitted "distance" is `1 − belief in the goal's state`, so `arrived` is that belief at
+//! or above `1 − max_distance`.
+
+use image::RgbImage;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::Map;
+use crate::domain::arrival::ArrivalCalibration;
+use crate::env::preprocess_view;
+use crate::scene::Scene;
+
+/// The [`ArrivalCalibration::signal`] of a planner checkpoint.
+pub const SIGNAL: &str = "goal-belief";
+
+/// Episodes walked per goal, and steps recorded past the first arrival at the goal (the
+/// belief may need a frame or two there before it is sure).
+const EPISODES_PER_GOAL: usize = 12;
+const STEPS_AT_GOAL: usize = 4;
+
+/// The arrival calibration of a planner over `map` (built from `scene`) towards `goals`.
+/// `None` without goals.
+pub fn calibrate(
+    map: &Map,
+    scene: &Scene,
+    goals: &[usize],
+    seed: u64,
+) -> Option<ArrivalCalibration> {
+    let goals: Vec<usize> = goals.iter().copied().filter(|&g| g < scene.len()).collect();
+    if goals.is_empty() {
+        return None;
+    }
+    let held_out = held_out_frames(scene, map.resolution());
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xa441_7ed0);
+    let mut pairs = Vec::new();
+    for &goal in &goals {
+        let starts = scene.start_states(goal);
+        if starts.is_empty() {
+            continue;
+        }
+        for _ in 0..EPISODES_PER_GOAL {
+            let start = starts[rng.gen_range(0..starts.len())];
+            walk(map, scene, &held_out, start, goal, &mut rng, &mut pairs);
+        }
+    }
+    let mut calibration = crate::env::arrival::fit(&mut pairs);
+    calibration.signal = SIGNAL.to_owned();
+    Some(calibration)
+}
+
+/// One episode from `start`, recording `(1 − goal belief, at the goal)` at every step.
+fn walk(
+    map: &Map,
+    scene: &Scene,
+    held_out: &[Vec<Vec<u8>>],
+    start: usize,
+    goal: usize,
+    rng: &mut ChaCha8Rng,
+    pairs: &mut Vec<(f64, bool)>,
+) {
+    let limit = 2 * scene.distance(start, goal).unwrap_or(0) as usize + 20;
+    let mut nav = map.start(goal);
+    let mut state = start;
+    let mut at_goal = 0;
+    for _ in 0..limit {
+        let frames = &held_out[state];
+        let frame = &frames[rng.gen_range(0..frames.len())];
+        let decision = map.step(&mut nav, frame, None);
+        pairs.push((1.0 - f64::from(decision.goal_belief), state == goal));
+        if state == goal {
+            at_goal += 1;
+            if at_goal >= STEPS_AT_GOAL {
+                break;
+            }
+        }
+        state = scene.step(state, decision.action);
+    }
+}
+
+/// Per state, frames (version 2 at `resolution`) of views the map does not hold as they are:
+/// its other views, or, for a state of one view, that view shifted and exposed two ways.
+fn held_out_frames(scene: &Scene, resolution: u32) -> Vec<Vec<Vec<u8>>> {
+    (0..scene.len())
+        .map(|state| {
+            let others: Vec<Vec<u8>> = scene
+                .state_views(state)
+                .skip(1)
+                .map(|view| preprocess_view(view, resolution))
+                .collect();
+            if !others.is_empty() {
+                return others;
+            }
+            let view = scene.view(state);
+            let shift = (view.width() / 100).max(1) as i64;
+            [(shift, 0.85), (-shift, 1.15)]
+                .iter()
+                .map(|&(dx, gain)| preprocess_view(&perturbed(view, dx, gain), resolution))
+                .collect()
+        })
+        .collect()
+}
+
+/// `view` moved `dx` pixels sideways (edges repeated) with its brightness times `gain`.
+pub fn perturbed(view: &RgbImage, dx: i64, gain: f32) -> RgbImage {
+    let width = i64::from(view.width());
+    RgbImage::from_fn(view.width(), view.height(), |x, y| {
+        let from = (i64::from(x) - dx).clamp(0, width - 1) as u32;
+        image::Rgb(
+            view.get_pixel(from, y)
+                .0
+                .map(|v| (f32::from(v) * gain).round().clamp(0.0, 255.0) as u8),
+        )
+    })
+}
