@@ -1266,6 +1266,11 @@ components:
           minimum: 0
           maximum: 100
           description: Weight of the auxiliary loss that reads where the goal lies from the agent out of the features the policy reads; 0 turns it off.
+        imitation_weight:
+          type: number
+          minimum: 0
+          maximum: 100
+          description: Weight of the imitation loss, the cross-entropy of the policy on the states the rollout visited to the shortest path's actions from each true state (the mass spread evenly over the actions one step nearer the goal); 0, the default, turns it off.
         scene_independent_share:
           type: number
           minimum: 0

@@ -729,3 +729,74 @@ fn a_scene_of_several_views_a_state_trains_with_the_aids_that_read_states() {
         meta.metrics
     );
 }
+
+/// The imitation aid (`imitation_weight`) in a house of two rooms, on two learners, for both
+/// methods: the job trains, reports the term, and the policy comes nearer the shortest path's
+/// actions as it does.
+#[test]
+fn the_imitation_aid_trains_in_a_house_on_two_learners_and_reports_its_loss() {
+    let _serial = one_at_a_time();
+    let room = |key: &str, seed: u64, goals: Vec<usize>| {
+        let options = RenderOptions {
+            width: 64,
+            height: 48,
+            seed,
+            ..RenderOptions::default()
+        };
+        train::Room::new(key, Arc::new(generate("tiny", &options).unwrap()), goals)
+    };
+    let rooms = [room("a", 0, vec![3, 10]), room("b", 7, vec![25])];
+    let base = config();
+    for (method, steps) in [(Method::Baseline, 12_800), (Method::Hausr, 1_280)] {
+        let mut config = JobConfig {
+            run: RunConfig {
+                steps,
+                threads: Some(2),
+                report_every: 640,
+                checkpoint_every: 1_000_000,
+                ..base.run.clone()
+            },
+            ..base.clone()
+        };
+        config.aids.imitation_weight = 1.0;
+        let dir = tempfile::tempdir().unwrap();
+        let mut losses = ImitationLosses(Vec::new());
+        let meta = train::train_rooms(
+            &rooms,
+            &[],
+            method,
+            &config,
+            None,
+            &dir.path().join("out"),
+            &mut losses,
+        )
+        .unwrap();
+        assert!(meta.steps >= steps, "{method:?}: {}", meta.steps);
+        let last = meta.metrics.get("imitation_loss").copied();
+        assert!(
+            last.is_some_and(|l| l.is_finite() && l > 0.0),
+            "{method:?}: {:?}",
+            meta.metrics
+        );
+        if method == Method::Baseline {
+            // The cross-entropy starts near ln 4 (an untrained policy is near uniform) and falls.
+            let (first, last) = (losses.0[0], *losses.0.last().unwrap());
+            assert!(
+                last < first - 0.1,
+                "imitation loss {first} → {last}: {:?}",
+                losses.0
+            );
+        }
+    }
+}
+
+/// Records the imitation loss of every progress report.
+struct ImitationLosses(Vec<f64>);
+
+impl Progress for ImitationLosses {
+    fn report(&mut self, r: &ProgressReport) {
+        if let Some(&loss) = r.metrics.get("imitation_loss") {
+            self.0.push(loss);
+        }
+    }
+}

@@ -182,8 +182,13 @@ impl Progress for BudgetProgress<'_> {
             .get("pose_loss")
             .map(|loss| format!(", pose loss {loss:.4}"))
             .unwrap_or_default();
+        let imitation = report
+            .metrics
+            .get("imitation_loss")
+            .map(|loss| format!(", imitation loss {loss:.4}"))
+            .unwrap_or_default();
         eprintln!(
-            "  {:?} seed {} {} frames, {:.0} fps, success {:.2}, auxiliary success {:.2}, entropy {:.3}, |ÂV| {:.3}, |Âψ| {:.3}{pose}",
+            "  {:?} seed {} {} frames, {:.0} fps, success {:.2}, auxiliary success {:.2}, entropy {:.3}, |ÂV| {:.3}, |Âψ| {:.3}{pose}{imitation}",
             self.method,
             self.seed,
             report.step,

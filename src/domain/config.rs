@@ -144,6 +144,10 @@ pub struct AidsConfig {
     /// Weight of the relative-pose loss (where the goal lies from the agent) on the fused
     /// features the policy reads (0 = off).
     pub relative_pose_weight: f64,
+    /// Weight of the imitation loss, the cross-entropy of the policy on the rollout's states to
+    /// the shortest path's actions from the true state (0 = off: the paper learns from rewards
+    /// alone); see `train::imitation`.
+    pub imitation_weight: f64,
     /// Keep the actor-critic's siamese tower at the pretrained encoder's weights (the paper
     /// trains it): goal images then embed as the autoencoder learned them from every state's
     /// view, not as reinforcement learning reshaped them for the goals it trained on.
@@ -303,6 +307,8 @@ impl Default for AidsConfig {
             // The departure that made unseen goals reachable (docs/training.md).
             pose_weight: 3.0,
             relative_pose_weight: 3.0,
+            // Off until measured to help (docs/training.md, "Imitation aid").
+            imitation_weight: 0.0,
             freeze_siamese: false,
             augment_shift: 0,
             augment_brightness: 0.0,
@@ -459,6 +465,7 @@ impl JobConfig {
         for (key, value) in [
             ("pose_weight", self.aids.pose_weight),
             ("relative_pose_weight", self.aids.relative_pose_weight),
+            ("imitation_weight", self.aids.imitation_weight),
         ] {
             if !(0.0..=100.0).contains(&value) {
                 return Err(format!(
@@ -665,6 +672,31 @@ mod tests {
         }
         let err = JobConfig::from_json(&serde_json::json!({"augment_shift": -1})).unwrap_err();
         assert!(err.contains("'augment_shift'"), "{err}");
+    }
+
+    #[test]
+    fn imitation_is_off_by_default_and_a_bad_weight_is_refused() {
+        assert_eq!(JobConfig::default().aids.imitation_weight, 0.0);
+        let on = JobConfig::from_json(&serde_json::json!({"imitation_weight": 0.5})).unwrap();
+        assert_eq!(on.aids.imitation_weight, 0.5);
+        for bad in [-0.1, 101.0] {
+            let err =
+                JobConfig::from_json(&serde_json::json!({ "imitation_weight": bad })).unwrap_err();
+            assert!(
+                err.contains("'imitation_weight'") && err.contains("[0, 100]"),
+                "{err}"
+            );
+        }
+        let err =
+            JobConfig::from_json(&serde_json::json!({"imitation_weight": "high"})).unwrap_err();
+        assert!(err.contains("'imitation_weight'"), "{err}");
+        // JSON has no NaN or infinity; a config built in code is checked for them too.
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut config = JobConfig::default();
+            config.aids.imitation_weight = bad;
+            let err = config.validate().unwrap_err();
+            assert!(err.contains("'imitation_weight'"), "{err}");
+        }
     }
 
     #[test]

@@ -14,6 +14,7 @@ mod episodes;
 pub mod evaluate;
 mod goals;
 mod group;
+mod imitation;
 mod learners;
 mod optimizers;
 pub(crate) mod phases;

@@ -11,7 +11,7 @@ use crate::env::EpisodeEnd;
 /// Episodes the moving-window metrics average over.
 const METRIC_WINDOW: usize = 200;
 
-/// Sums of one update's minibatch losses; ψ, pose and distillation are absent when the run has
+/// Sums of one update's minibatch losses; ψ, pose, distillation and imitation are absent when the run has
 /// no such term.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub(crate) struct LossSums {
@@ -21,6 +21,7 @@ pub(crate) struct LossSums {
     pub(crate) psi: Option<f64>,
     pub(crate) pose: Option<f64>,
     pub(crate) distillation: Option<f64>,
+    pub(crate) imitation: Option<f64>,
     pub(crate) entropy: f64,
     pub(crate) grad_norm: f64,
 }
@@ -32,6 +33,7 @@ pub(crate) struct MinibatchLosses<'a> {
     pub(crate) psi: Option<&'a Tensor>,
     pub(crate) pose: Option<&'a Tensor>,
     pub(crate) distillation: Option<&'a Tensor>,
+    pub(crate) imitation: Option<&'a Tensor>,
     pub(crate) entropy: &'a Tensor,
     pub(crate) grad_norm: f64,
 }
@@ -49,6 +51,9 @@ impl LossSums {
         }
         if let Some(distillation) = losses.distillation {
             *self.distillation.get_or_insert(0.0) += distillation.double_value(&[]);
+        }
+        if let Some(imitation) = losses.imitation {
+            *self.imitation.get_or_insert(0.0) += imitation.double_value(&[]);
         }
         self.entropy += losses.entropy.double_value(&[]);
         self.grad_norm += losses.grad_norm;
@@ -68,6 +73,9 @@ impl LossSums {
         if let Some(distillation) = other.distillation {
             *self.distillation.get_or_insert(0.0) += distillation;
         }
+        if let Some(imitation) = other.imitation {
+            *self.imitation.get_or_insert(0.0) += imitation;
+        }
         self.entropy += other.entropy;
         self.grad_norm += other.grad_norm;
     }
@@ -85,6 +93,9 @@ impl LossSums {
         }
         if let Some(distillation) = self.distillation {
             m.insert("distillation_loss".into(), distillation / n);
+        }
+        if let Some(imitation) = self.imitation {
+            m.insert("imitation_loss".into(), imitation / n);
         }
         m.insert("entropy".into(), self.entropy / n);
         m.insert("grad_norm".into(), self.grad_norm / n);

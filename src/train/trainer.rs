@@ -12,7 +12,8 @@
 //! With [`Method::Baseline`](crate::domain::Method::Baseline) the same loop trains the siamese
 //! A3C of Zhu et al.: λ = 0 and no ψ loss. The aids each live in a file of their own and enter
 //! here through one call: [`super::shaping`] (the returns' rewards), [`super::ppo`] (clipped
-//! passes, normalised advantages), [`super::pose`] and [`super::distill`] (loss terms),
+//! passes, normalised advantages), [`super::pose`], [`super::distill`] and
+//! [`super::imitation`] (loss terms),
 //! [`super::episodes`] (auxiliary and rehearsal goals), [`super::augment`] (the frames a
 //! minibatch trains on).
 
@@ -28,6 +29,7 @@ use super::augment::{self, Augment, Lens};
 use super::distill::{Teacher, TeacherTargets};
 use super::episodes;
 use super::goals::RolloutGoals;
+use super::imitation;
 use super::learners::{sum_gradients, Learner, Summary};
 use super::optimizers::Optimizers;
 use super::phases::{Phase, PhaseTimes};
@@ -584,6 +586,7 @@ impl<'a> Trainer<'a> {
             psi: terms.psi.as_ref(),
             pose: terms.pose.as_ref(),
             distillation: terms.distillation.as_ref(),
+            imitation: terms.imitation.as_ref(),
             entropy: &terms.entropy,
             grad_norm,
         });
@@ -661,6 +664,11 @@ impl<'a> Trainer<'a> {
         if let Some(distillation) = &distillation {
             loss += distillation * config.rooms.rehearsal_distillation;
         }
+        let imitation = (config.aids.imitation_weight > 0.0)
+            .then(|| imitation::loss(self.plan, &self.buffers, samples, &log_probs));
+        if let Some(imitation) = &imitation {
+            loss += imitation * config.aids.imitation_weight;
+        }
         let terms = Terms {
             policy,
             value,
@@ -668,6 +676,7 @@ impl<'a> Trainer<'a> {
             psi,
             pose,
             distillation,
+            imitation,
         };
         (loss, terms)
     }
@@ -704,6 +713,7 @@ struct Terms {
     psi: Option<Tensor>,
     pose: Option<Tensor>,
     distillation: Option<Tensor>,
+    imitation: Option<Tensor>,
 }
 
 /// Draws each agent's action from the policy's `logits` `[M, 4]` into `actions`; the log π of
