@@ -591,7 +591,7 @@ paths:
       tags: [checkpoints]
       operationId: getCheckpointWeights
       summary: The checkpoint's weights (safetensors, loadable from Python's `safetensors`).
-      description: Range requests are supported.
+      description: Range requests are supported. A planner checkpoint has no weights; it serves its `planner.json` (the scene it maps, its settings and arrival calibration).
       responses:
         '200':
           description: The weights file.
@@ -601,6 +601,8 @@ paths:
           content:
             application/octet-stream:
               schema: { type: string, contentMediaType: application/octet-stream }
+            application/json:
+              schema: { type: object }
         '206':
           description: The requested range of the weights file.
           content:
@@ -1085,11 +1087,11 @@ components:
 
     JobKind:
       type: string
-      enum: [pretrain, train, baseline, finetune, evaluate, capture]
-      description: What a job does; `capture` jobs are queued by uploading a capture to POST /scenes, not by POST /jobs.
+      enum: [pretrain, train, baseline, finetune, evaluate, planner, capture]
+      description: What a job does; `capture` jobs are queued by uploading a capture to POST /scenes, not by POST /jobs. A `planner` job (one scene, its goals, no checkpoint) writes a checkpoint of method `planner` in seconds; it has no network, so it cannot be fine-tuned.
     CheckpointKind:
       type: string
-      enum: [pretrain, train, baseline, finetune]
+      enum: [pretrain, train, baseline, finetune, planner]
     JobStatus:
       type: string
       enum: [queued, running, succeeded, failed, cancelled]
@@ -1271,6 +1273,31 @@ components:
           minimum: 0
           maximum: 100
           description: Weight of the imitation loss, the cross-entropy of the policy on the states the rollout visited to the shortest path's actions from each true state (the mass spread evenly over the actions one step nearer the goal); 0, the default, turns it off.
+        planner_temperature:
+          type: number
+          minimum: 0.01
+          maximum: 255
+          description: "Planner: how sharply a frame's distance to each state's nearest view tells states apart (grey levels): a state t levels farther than the nearest is e times less likely."
+        planner_slip:
+          type: number
+          minimum: 0
+          maximum: 0.9
+          description: "Planner: the chance that a move the robot was told to make did not happen."
+        planner_floor:
+          type: number
+          minimum: 0
+          maximum: 0.5
+          description: "Planner: the share of the belief spread evenly over every state after each update."
+        planner_confidence:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: "Planner: below this belief in its most likely state, it moves to tell the likely states apart (least expected entropy) instead of along the shortest path."
+        planner_far_distance:
+          type: number
+          minimum: 0
+          maximum: 255
+          description: "Planner: a frame farther than this from every state's views (grey levels, normalised), or one with no picture, matches no state and leaves the belief as it was."
         scene_independent_share:
           type: number
           minimum: 0
@@ -1489,7 +1516,7 @@ components:
           $ref: '#/components/schemas/NullableId'
           description: The checkpoint it was initialised from.
         kind: { $ref: '#/components/schemas/CheckpointKind' }
-        method: { type: [string, 'null'], enum: [hausr, baseline, null] }
+        method: { type: [string, 'null'], enum: [hausr, baseline, planner, null] }
         resolution: { type: integer }
         preset:
           type: [string, 'null']
@@ -1699,6 +1726,10 @@ components:
           type: boolean
           default: false
           description: "Refuse (`422`) an image goal that the goal-matching rule names no place of the checkpoint's rooms for (no view near enough, or two states about as near), instead of answering with a `warnings` entry. Not sent on an episode's steps."
+        taken:
+          type: string
+          enum: [move_forward, move_backward, turn_left, turn_right]
+          description: "On an episode's step only: the action the robot took since the last answer, when it was not the one answered. A planner's belief follows it; a network ignores it."
     ActResponse:
       type: object
       required: [probabilities, action, value, arrived, arrival, checkpoint, chosen_by]
@@ -1710,7 +1741,19 @@ components:
           items: { type: number }
           description: π over move_forward, move_backward, turn_left, turn_right.
         action: { type: string, enum: [move_forward, move_backward, turn_left, turn_right] }
-        value: { type: number }
+        value: { type: [number, 'null'], description: "The critic's value; null for a planner, which has none." }
+        localisation:
+          type: object
+          description: "A planner's answer only: where it believes the robot is."
+          required: [state, confidence, goal_belief, goal_state, nearest_distance, far, exploring]
+          properties:
+            state: { type: integer, description: The most likely state of the planner's scene. }
+            confidence: { type: number, description: The belief that state holds (0–1). }
+            goal_belief: { type: number, description: The belief in the goal's state. }
+            goal_state: { type: integer }
+            nearest_distance: { type: number, description: "The newest frame's distance (0–255, normalised frames) to its nearest state's views." }
+            far: { type: boolean, description: "The frame matched no state (another room, a covered lens): the belief was kept as it was, and `warnings` says so." }
+            exploring: { type: boolean, description: The action was chosen to tell likely states apart rather than to approach the goal. }
         arrived:
           type: boolean
           description: Whether the robot is at its goal (`arrival.probability ≥ arrival.threshold`). A robot stops here.
@@ -1720,9 +1763,9 @@ components:
           properties:
             probability: { type: number, description: The probability that the newest view is the goal's. }
             threshold: { type: number, description: The probability at which `arrived` turns true, fitted when the checkpoint was written. }
-            distance: { type: number, description: Mean absolute difference (0–255) of the newest preprocessed frame and the goal's. }
+            distance: { type: number, description: "Mean absolute difference (0–255) of the newest preprocessed frame and the goal's; for a planner (signal `goal-belief`), 1 − its belief in the goal's state." }
             max_distance: { type: number, description: The distance at which the probability is the threshold. }
-            signal: { type: string, description: What the signal is computed from (`frame-distance`). }
+            signal: { type: string, description: "What the signal is computed from: `frame-distance`, or `goal-belief` for a planner." }
             calibrated: { type: boolean, description: "Whether the checkpoint carries its own calibration (false: written before arrival was calibrated, served with a fixed fallback)." }
             reached_target_precision: { type: boolean, description: "False when no threshold reached precision 0.95 on the views the calibration was fitted on, so that arrived is the most precise call they allowed; absent for checkpoints fitted before this was recorded." }
         checkpoint:

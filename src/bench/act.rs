@@ -115,7 +115,7 @@ async fn provision(
     }
 }
 
-async fn ok_json(response: reqwest::Response) -> anyhow::Result<Value> {
+pub(crate) async fn ok_json(response: reqwest::Response) -> anyhow::Result<Value> {
     let status = response.status();
     let body: Value = response.json().await?;
     if !status.is_success() {
@@ -875,7 +875,7 @@ async fn load(
     })
 }
 
-fn load_average() -> Option<f64> {
+pub(crate) fn load_average() -> Option<f64> {
     std::fs::read_to_string("/proc/loadavg")
         .ok()?
         .split_whitespace()

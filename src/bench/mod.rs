@@ -8,6 +8,7 @@
 //! | `hausr bench learn` ([`learn`]) | success and SPL on trained and unseen goals at marks in CPU-minutes | the λ = 0 baseline and a random walk on the same starts; SB3's PPO on the same budget with `python/sb3_ppo.py` |
 //! | `hausr bench train` ([`train_speed`]) | training frames/s on 1 and N cores | the compute bound of the same networks, the exchange-free ceiling of N one-core jobs, and (`--pytorch`) the same step in PyTorch, `python/train_step.py` |
 //! | `hausr bench act` ([`act`]) | `/act` latency and requests/s at 1, 8 and 64 clients over real HTTP, decoding costs | the raw batched forward of the same model in the same run |
+//! | `hausr bench act-planner` ([`act_planner`]) | `/act` latency and requests/s of a planner checkpoint, clients walking episodes over real HTTP | the planner's step in the same process, same run |
 //! | `hausr bench precision` ([`precision`]) | a checkpoint's π in bf16 on every (state, goal) pair of a scene, its trained goals apart | the same checkpoint in f32 |
 //! | `hausr bench transfer` ([`transfer`]) | a new room after K trained ones: zero-shot, fine-tuned, old rooms before and after | training the new room from scratch, and a random walk |
 //! | `hausr bench capture` ([`capture`]) | a room captured with a simulated phone, built, learned and walked on its exact grid | the same runs trained on the exact grid itself |
@@ -17,6 +18,7 @@
 //! library; the Python scripts run with the project's venv (`.venv/bin/python`).
 
 pub mod act;
+pub mod act_planner;
 pub mod agreement;
 pub mod capture;
 pub mod learn;

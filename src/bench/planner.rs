@@ -37,6 +37,9 @@ pub struct PlannerRow {
     pub arrival_threshold: f64,
 }
 
+/// A scene by name, with its goals.
+type Side<'a> = (&'a str, &'a Arc<Scene>, &'a [usize]);
+
 /// The three rows: captured map on the exact grid, captured map on itself, exact map on itself.
 pub fn planner_rows(
     room: &CapturedRoom,
@@ -46,36 +49,13 @@ pub fn planner_rows(
     let exact_goals: Vec<usize> = [&goals.exact_trained[..], &goals.exact_unseen[..]].concat();
     let captured_goals: Vec<usize> =
         [&goals.captured_trained[..], &goals.captured_unseen[..]].concat();
-    let cases: [(&str, &Arc<Scene>, &[usize], &str, &Arc<Scene>, &[usize]); 3] = [
-        (
-            "captured",
-            &room.captured,
-            &captured_goals,
-            "exact",
-            &room.exact,
-            &exact_goals,
-        ),
-        (
-            "captured",
-            &room.captured,
-            &captured_goals,
-            "captured",
-            &room.captured,
-            &captured_goals,
-        ),
-        (
-            "exact",
-            &room.exact,
-            &exact_goals,
-            "exact",
-            &room.exact,
-            &exact_goals,
-        ),
-    ];
+    let captured: Side = ("captured", &room.captured, &captured_goals);
+    let exact: Side = ("exact", &room.exact, &exact_goals);
+    let cases: [(Side, Side); 3] = [(captured, exact), (captured, captured), (exact, exact)];
     cases
         .into_iter()
         .map(
-            |(map_name, map_scene, map_goals, walked_name, walked, walked_goals)| {
+            |((map_name, map_scene, map_goals), (walked_name, walked, walked_goals))| {
                 let started = Instant::now();
                 let map = Map::new(map_scene, config.run.resolution, &config.planner);
                 let map_seconds = started.elapsed().as_secs_f64();

@@ -22,6 +22,9 @@ pub enum BenchCommand {
     Train(TrainBenchArgs),
     /// /act latency and requests/s at 1, 8 and 64 clients beside the raw batched forward.
     Act(ActBenchArgs),
+    /// /act with a planner checkpoint: clients walking episodes over real HTTP, beside the
+    /// planner's step in the same process.
+    ActPlanner(ActPlannerArgs),
     /// A checkpoint's policy in bf16 against f32 on every (state, goal) pair of a scene.
     Precision(super::bench_precision::PrecisionBenchArgs),
     /// Carrying what was learned into a new room: trained over K generated rooms, then a new
@@ -172,6 +175,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Learn(args) => run_learn(args),
         BenchCommand::Train(args) => run_train(args),
         BenchCommand::Act(args) => run_act(args),
+        BenchCommand::ActPlanner(args) => run_act_planner(args),
         BenchCommand::Precision(args) => super::bench_precision::run(args),
         BenchCommand::Transfer(args) => run_transfer(args),
         BenchCommand::Capture(args) => super::bench_capture::run(args),
@@ -657,6 +661,38 @@ fn run_act(args: ActBenchArgs) -> anyhow::Result<()> {
         decode_threads: (args.decode_threads > 0).then_some(args.decode_threads),
     };
     let report = crate::bench::act::run(&config)?;
+    print!("{}", report.table());
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)?;
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct ActPlannerArgs {
+    /// Free cells of the random room (four states each: 75 is 300 states).
+    #[arg(long, default_value_t = 75)]
+    pub cells: usize,
+    #[arg(long, default_value_t = 3)]
+    pub seed: u64,
+    #[arg(long, default_value_t = crate::env::DEFAULT_RESOLUTION)]
+    pub resolution: u32,
+    #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
+    pub clients: Vec<usize>,
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+fn run_act_planner(args: ActPlannerArgs) -> anyhow::Result<()> {
+    let report = crate::bench::act_planner::run(&crate::bench::act_planner::PlannerActConfig {
+        cells: args.cells,
+        seed: args.seed,
+        resolution: args.resolution,
+        clients: args.clients,
+        seconds: args.seconds,
+    })?;
     print!("{}", report.table());
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)?;
