@@ -115,6 +115,7 @@ fn the_readme_session_runs_as_written() {
         ("capture", 1),
         ("evaluate", 4),
         ("finetune", 1),
+        ("planner", 1),
         ("pretrain", 3),
         ("train", 3),
     ]

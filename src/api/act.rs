@@ -254,6 +254,9 @@ async fn act(
     ApiJson(request): ApiJson<ActRequest>,
 ) -> Result<Json<ActResponse>, ApiError> {
     match request.episode.as_deref() {
+        None | Some("new") if request.taken.is_some() => Err(unprocessable(
+            "\"taken\" says what the robot did since an episode's last answer: send it on a step of an episode (\"episode\": its id), not on a request that starts one",
+        )),
         None | Some("new") => start(state, request).await,
         Some(text) => {
             let id = text.parse::<Id>().map_err(|_| {
@@ -268,11 +271,6 @@ async fn act(
 
 /// A request that names its model, goal and window (and may start an episode).
 async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>, ApiError> {
-    if request.taken.is_some() {
-        return Err(unprocessable(
-            "\"taken\" says what the robot did since an episode's last answer: send it on a step of an episode (\"episode\": its id), not on a request that starts one",
-        ));
-    }
     let frames = parse_frames(
         request.frames,
         request.frames_raw,
@@ -290,14 +288,8 @@ async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>
     let model = match state.inference.served(checkpoint).await? {
         Served::Model(model) => model,
         Served::Planner(planner) => {
-            let chosen = Chosen {
-                checkpoint,
-                chosen_by,
-                alias,
-                scene,
-                scene_known: scene.map(|_| true),
-                episode: None,
-            };
+            // A planner walks only the scene it maps: a scene named is its own (checked there).
+            let chosen = Chosen::starting(checkpoint, chosen_by, alias, scene, scene.map(|_| true));
             let start = planner::Start {
                 frames,
                 goal,
@@ -334,21 +326,8 @@ async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>
         Goal::Cached(cached) => cached.frame.clone(),
         Goal::Frame { frame, .. } => frame.as_slice().into(),
     };
-    // The raw path is decoded here: a base64 decode of ~50 kB is tens of microseconds, less
-    // than a hop to the blocking pool. Images are decoded on blocking threads.
     let frame_len = (resolution as usize).pow(2);
-    let pixels = match frames {
-        Frames::Raw(text) => {
-            let pixels = decode_base64("frames_raw", &text)?;
-            check_raw_len(&pixels, resolution)?;
-            pixels
-        }
-        Frames::Images(images) => image_frames(&state, images, resolution).await?,
-        Frames::OneRaw(text) => one_raw("frame_raw", &text, resolution)?.repeat(STACK as usize),
-        Frames::OneImage(text) => one_image(&state, text, resolution)
-            .await?
-            .repeat(STACK as usize),
-    };
+    let pixels = window_pixels(&state, frames, resolution).await?;
     let window: Vec<Arc<[u8]>> = pixels.chunks_exact(frame_len).map(Arc::from).collect();
     let answer = model.act(pixels, goal, route).await?;
     let episode = match request.episode.as_deref() {
@@ -385,6 +364,28 @@ async fn start(state: AppState, request: ActRequest) -> Result<Json<ActResponse>
     answer.0.goal_match = goal_check.as_ref().map(goal_match_answer);
     answer.0.warnings = warnings;
     Ok(answer)
+}
+
+/// The four frames of a window request (one view repeated for a first frame), `4×R×R`. The raw
+/// path is decoded here: a base64 decode of ~50 kB is tens of microseconds, less than a hop to
+/// the blocking pool. Images are decoded on blocking threads.
+async fn window_pixels(
+    state: &AppState,
+    frames: Frames,
+    resolution: u32,
+) -> Result<Vec<u8>, ApiError> {
+    Ok(match frames {
+        Frames::Raw(text) => {
+            let pixels = decode_base64("frames_raw", &text)?;
+            check_raw_len(&pixels, resolution)?;
+            pixels
+        }
+        Frames::Images(images) => image_frames(state, images, resolution).await?,
+        Frames::OneRaw(text) => one_raw("frame_raw", &text, resolution)?.repeat(STACK as usize),
+        Frames::OneImage(text) => one_image(state, text, resolution)
+            .await?
+            .repeat(STACK as usize),
+    })
 }
 
 /// The checkpoint a request names (by id or alias) or its room's newest, why it was chosen,
@@ -548,6 +549,26 @@ struct Chosen {
     scene: Option<Id>,
     scene_known: Option<bool>,
     episode: Option<Id>,
+}
+
+impl Chosen {
+    /// A request's choice before any episode is started.
+    fn starting(
+        checkpoint: Id,
+        chosen_by: String,
+        alias: Option<String>,
+        scene: Option<Id>,
+        scene_known: Option<bool>,
+    ) -> Chosen {
+        Chosen {
+            checkpoint,
+            chosen_by,
+            alias,
+            scene,
+            scene_known,
+            episode: None,
+        }
+    }
 }
 
 fn respond(

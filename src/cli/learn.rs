@@ -245,30 +245,7 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
                 meta.steps
             );
         }
-        JobKind::Evaluate => {
-            let checkpoint = args
-                .checkpoint
-                .as_deref()
-                .context("evaluate needs --checkpoint")?;
-            let report = train::evaluate_checkpoint(
-                None,
-                &scene,
-                &goals,
-                checkpoint,
-                &config,
-                &mut progress,
-            )?;
-            progress.finish();
-            if let Some((_, writer)) = &mut progress.board {
-                let step = train::Checkpoint::open(checkpoint)?.meta.steps;
-                writer.evaluation(step, report.room.as_deref(), &report)?;
-            }
-            if args.json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
-            } else {
-                print!("{}", report.table());
-            }
-        }
+        JobKind::Evaluate => evaluate(&args, &scene, &goals, &config, &mut progress)?,
         JobKind::Planner => {
             let key = scene.name().to_owned();
             let room = train::Room::new(key, scene.clone(), goals.clone());
@@ -280,6 +257,33 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
         JobKind::Capture => {
             bail!("a capture job builds a scene (POST /scenes); it is not a learning command")
         }
+    }
+    Ok(())
+}
+
+/// `hausr evaluate`: the checkpoint's report, printed as a table or JSON, and added to its
+/// TensorBoard run when there is one.
+fn evaluate(
+    args: &LearnArgs,
+    scene: &std::sync::Arc<crate::scene::Scene>,
+    goals: &[usize],
+    config: &crate::domain::JobConfig,
+    progress: &mut CliProgress,
+) -> anyhow::Result<()> {
+    let checkpoint = args
+        .checkpoint
+        .as_deref()
+        .context("evaluate needs --checkpoint")?;
+    let report = train::evaluate_checkpoint(None, scene, goals, checkpoint, config, progress)?;
+    progress.finish();
+    if let Some((_, writer)) = &mut progress.board {
+        let step = train::Checkpoint::open(checkpoint)?.meta.steps;
+        writer.evaluation(step, report.room.as_deref(), &report)?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.table());
     }
     Ok(())
 }

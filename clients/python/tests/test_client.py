@@ -235,3 +235,29 @@ def test_the_token_is_read_from_hausr_api_token(work, monkeypatch):
             Policy(guarded.url, checkpoint=missing, goal=0, token="wrong").act(frame)
     finally:
         guarded.stop()
+
+
+def test_a_planner_walks_the_room_with_no_training_and_says_where_it_is(server, trained):
+    from hausr_client.room import Client
+
+    scene, _, room = trained
+    planner = Client(server.url).train(scene, [GOAL], method="planner")
+    policy = Policy(server.url, checkpoint=planner.checkpoint, scene=scene, goal=GOAL)
+    dist = room.distances_to(GOAL)
+    for state in farthest_starts(room, GOAL, 3):
+        policy.reset()
+
+        def step(action, _box=[state]):
+            if action is not None:
+                _box[0] = room.step(_box[0], action)
+            return room.views[_box[0]]
+
+        # Within a few steps of the shortest path: the planner is not searching at random.
+        result = navigate(policy, step, max_steps=dist[state] + 6)
+        assert result.arrived, f"no arrival from {state} in {dist[state] + 6} steps"
+        assert np.array_equal(step(None), room.views[GOAL]), f"arrived away from the goal, start {state}"
+        last = result.last
+        assert last.value is None
+        assert last.localisation is not None and last.localisation["state"] == GOAL, last.localisation
+    with pytest.raises(ValueError):
+        Client(server.url).train(scene, [GOAL], method="walk")

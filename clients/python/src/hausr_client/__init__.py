@@ -186,7 +186,8 @@ class Step:
 
     probabilities: List[float]
     action: str
-    value: float
+    #: The critic's value; ``None`` for a planner checkpoint, which has no network.
+    value: Optional[float]
     arrived: bool
     #: The probability that the robot is at its goal, and the threshold ``arrived`` uses.
     arrival_probability: float
@@ -194,6 +195,9 @@ class Step:
     checkpoint: str
     episode: Optional[str]
     raw: Dict[str, Any] = field(repr=False, default_factory=dict)
+    #: A planner's belief: ``state``, ``confidence``, ``goal_belief``, ``far``… (``None``
+    #: for a network's answer).
+    localisation: Optional[Dict[str, Any]] = None
 
 
 @dataclass
@@ -407,8 +411,10 @@ class Policy:
                     self._goal_spec = {"image": _png(self.frame(goal), self.resolution)}
         return self._goal_spec
 
-    def act(self, frame: Frame) -> Step:
-        """The policy's answer for the robot's newest camera frame."""
+    def act(self, frame: Frame, taken: Optional[str] = None) -> Step:
+        """The policy's answer for the robot's newest camera frame. ``taken`` is the action the
+        robot really took since the last answer, when it was not the one answered (a planner's
+        belief follows it)."""
         if self.resolution is None:
             # Named by scene only: the first answer names the checkpoint.
             self._bootstrap(frame)
@@ -419,6 +425,8 @@ class Policy:
             body: Dict[str, Any] = {"episode": self._episode, "frame_raw": _b64(gray)}
             if self.sample:
                 body["sample"] = True
+            if taken is not None:
+                body["taken"] = taken
             try:
                 return self._answer(self._request("POST", "/act", body, episode_step=True))
             except (EpisodeLost, Unreachable):
@@ -465,13 +473,14 @@ class Policy:
         return Step(
             probabilities=[float(p) for p in answer["probabilities"]],
             action=answer["action"],
-            value=float(answer["value"]),
+            value=None if answer.get("value") is None else float(answer["value"]),
             arrived=bool(answer["arrived"]),
             arrival_probability=float(arrival.get("probability", float("nan"))),
             arrival_threshold=float(arrival.get("threshold", float("nan"))),
             checkpoint=answer["checkpoint"],
             episode=self._episode,
             raw=answer,
+            localisation=answer.get("localisation"),
         )
 
     @property

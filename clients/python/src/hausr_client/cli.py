@@ -250,7 +250,8 @@ def room(args: argparse.Namespace) -> int:
             train_bar(job)
 
         trained: Training = client.train(
-            scene.id, goals, preset=args.preset, config=config, on_progress=training
+            scene.id, goals, preset=args.preset, config=config, on_progress=training,
+            method=args.method,
         )
         out["train_job"] = trained.job
         out["checkpoint"] = trained.checkpoint
@@ -330,6 +331,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--goal", metavar="PHOTO", action="append", required=True, help="a goal photo (repeat for more)")
     r.add_argument("--alias", required=True, help="the alias the trained checkpoint gets")
     r.add_argument("--preset", help="the training preset (default: the server's)")
+    r.add_argument("--method", choices=["hausr", "baseline", "planner"], default="hausr",
+                   help="hausr (default) or baseline train a network; planner maps the scene and walks it with no training")
     r.add_argument("--token", help="the server's API token (default: HAUSR_API_TOKEN)")
     r.add_argument("--json", metavar="OUT", help="write the scene, goal, checkpoint and alias ids here")
     r.add_argument("--name", help="the scene's name (default: the capture folder's)")

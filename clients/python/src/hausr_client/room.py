@@ -357,12 +357,18 @@ class Client:
         checkpoint: Optional[str] = None,
         on_progress: Optional[JobCallback] = None,
         timeout: Optional[float] = None,
+        method: str = "hausr",
     ) -> Training:
         """Trains a policy in the scene towards ``goals`` (default: the scene's registered
         goals) with no settings but ``preset`` (default: the server's) and ``config``'s
         overrides, and waits for its checkpoint. ``on_progress`` sees the job as it runs:
-        ``progress``, ``step``/``total_steps``, ``frames_per_second``, ``expected_seconds``."""
-        request: Dict[str, Any] = {"kind": "train", "scene": scene}
+        ``progress``, ``step``/``total_steps``, ``frames_per_second``, ``expected_seconds``.
+        ``method`` is ``hausr``, ``baseline`` (λ = 0) or ``planner`` (no network: its job
+        maps the scene and finishes in seconds)."""
+        kinds = {"hausr": "train", "baseline": "baseline", "planner": "planner"}
+        if method not in kinds:
+            raise ValueError(f"method {method!r}: expected one of {', '.join(kinds)}")
+        request: Dict[str, Any] = {"kind": kinds[method], "scene": scene}
         if goals is not None:
             request["goals"] = [_goal_key(g) for g in goals]
         if checkpoint is not None:
