@@ -504,16 +504,9 @@ async fn step(state: AppState, id: Id, request: ActRequest) -> Result<Json<ActRe
         }
     };
     let resolution = model.resolution();
-    let frame: Arc<[u8]> = match (request.frame, request.frame_raw) {
-        (Some(_), Some(_)) => return Err(unprocessable("give \"frame\" or \"frame_raw\", not both")),
-        (Some(text), None) => one_image(&state, text, resolution).await?.into(),
-        (None, Some(text)) => one_raw("frame_raw", &text, resolution)?.into(),
-        (None, None) => {
-            return Err(unprocessable(format!(
-                "a step of episode {id} needs its newest view: \"frame\" (a base64 PNG/JPEG) or \"frame_raw\" (base64 of {resolution}×{resolution} grayscale bytes)"
-            )))
-        }
-    };
+    let frame: Arc<[u8]> = step_frame(&state, id, request.frame, request.frame_raw, resolution)
+        .await?
+        .into();
     if frame.len() != (resolution as usize).pow(2) {
         return Err(unprocessable(format!(
             "the frame has {} pixels; episode {id}'s checkpoint takes {resolution}×{resolution}",
@@ -529,16 +522,27 @@ async fn step(state: AppState, id: Id, request: ActRequest) -> Result<Json<ActRe
         },
     };
     let answer = model.act(episode.window(), goal, episode.route).await?;
-    let chosen = Chosen {
-        checkpoint: episode.checkpoint,
-        chosen_by: episode.chosen_by.clone(),
-        alias: episode.alias.clone(),
-        scene: episode.scene,
-        scene_known: episode.scene_known,
-        episode: Some(id),
-    };
+    let chosen = Chosen::of_episode(id, &episode);
     state.inference.episodes().update(id, episode);
     respond(&model, answer, request.sample, chosen)
+}
+
+/// A step's newest view at `resolution`: `"frame"` (a base64 PNG/JPEG) or `"frame_raw"`.
+async fn step_frame(
+    state: &AppState,
+    id: Id,
+    frame: Option<String>,
+    frame_raw: Option<String>,
+    resolution: u32,
+) -> Result<Vec<u8>, ApiError> {
+    match (frame, frame_raw) {
+        (Some(_), Some(_)) => Err(unprocessable("give \"frame\" or \"frame_raw\", not both")),
+        (Some(text), None) => one_image(state, text, resolution).await,
+        (None, Some(text)) => one_raw("frame_raw", &text, resolution),
+        (None, None) => Err(unprocessable(format!(
+            "a step of episode {id} needs its newest view: \"frame\" (a base64 PNG/JPEG) or \"frame_raw\" (base64 of {resolution}×{resolution} grayscale bytes)"
+        ))),
+    }
 }
 
 /// Which checkpoint answered, and for what.
@@ -567,6 +571,18 @@ impl Chosen {
             scene,
             scene_known,
             episode: None,
+        }
+    }
+
+    /// A step's choice: the one its episode started with.
+    fn of_episode(id: Id, episode: &Episode) -> Chosen {
+        Chosen {
+            checkpoint: episode.checkpoint,
+            chosen_by: episode.chosen_by.clone(),
+            alias: episode.alias.clone(),
+            scene: episode.scene,
+            scene_known: episode.scene_known,
+            episode: Some(id),
         }
     }
 }

@@ -19,13 +19,14 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use base64::engine::general_purpose::STANDARD as BASE64;
 use base64::Engine;
 use serde::Serialize;
 use serde_json::{json, Value};
 
 use super::agreement::{agreement, policies, Agreement};
+use super::over_http::{ok_json, run_job, upload_scene};
 use crate::domain::DeviceChoice;
 use crate::env::{decode, preprocess_view};
 use axum::body::Bytes;
@@ -56,16 +57,7 @@ async fn provision(
     goal_state: usize,
     config: Value,
 ) -> anyhow::Result<Provisioned> {
-    let dir = tempfile::tempdir()?;
-    let path = dir.path().join("scene.zip");
-    scene.save(&path)?;
-    let zip = std::fs::read(&path)?;
-    let uploaded: Value =
-        ok_json(http.post(format!("{url}/scenes")).body(zip).send().await?).await?;
-    let scene_id = uploaded["id"]
-        .as_str()
-        .context("the upload answered no id")?
-        .to_string();
+    let scene_id = upload_scene(http, url, scene).await?;
     let goal: Value = ok_json(
         http.post(format!("{url}/scenes/{scene_id}/goals"))
             .json(&json!({ "state": goal_state }))
@@ -73,55 +65,14 @@ async fn provision(
             .await?,
     )
     .await?;
-    let goal_id = goal["id"]
+    let goal = goal["id"]
         .as_str()
         .context("the goal answered no id")?
         .to_string();
-    let job: Value = ok_json(
-        http.post(format!("{url}/jobs"))
-            .json(&json!({"kind": "train", "scene": scene_id, "goals": [goal_state], "config": config}))
-            .send()
-            .await?,
-    )
-    .await?;
-    let job_id = job["id"]
-        .as_str()
-        .context("the job answered no id")?
-        .to_string();
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
-        let job: Value = ok_json(http.get(format!("{url}/jobs/{job_id}")).send().await?).await?;
-        match job["status"].as_str() {
-            Some("succeeded") => {
-                let checkpoint = job["output_checkpoint"]
-                    .as_str()
-                    .context("no output checkpoint")?
-                    .to_string();
-                return Ok(Provisioned {
-                    goal: goal_id,
-                    checkpoint,
-                });
-            }
-            Some("failed" | "cancelled") => bail!(
-                "the checkpoint job ended {}: {}",
-                job["status"],
-                job["error"]
-            ),
-            _ if Instant::now() > deadline => {
-                bail!("the checkpoint job did not finish within 2 minutes")
-            }
-            _ => tokio::time::sleep(Duration::from_millis(20)).await,
-        }
-    }
-}
-
-pub(crate) async fn ok_json(response: reqwest::Response) -> anyhow::Result<Value> {
-    let status = response.status();
-    let body: Value = response.json().await?;
-    if !status.is_success() {
-        bail!("{status}: {}", body["detail"]);
-    }
-    Ok(body)
+    let request =
+        json!({"kind": "train", "scene": scene_id, "goals": [goal_state], "config": config});
+    let checkpoint = run_job(http, url, &request).await?;
+    Ok(Provisioned { goal, checkpoint })
 }
 
 #[derive(Debug, Clone)]

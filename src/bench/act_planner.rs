@@ -8,13 +8,13 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use base64::engine::general_purpose::STANDARD as BASE64;
 use base64::Engine;
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use super::act::{load_average, ok_json};
+use super::act::load_average;
+use super::over_http::{run_job, upload_scene};
 use crate::domain::PlannerConfig;
 use crate::env::preprocess_view;
 use crate::jobs::FreshModelRunner;
@@ -127,37 +127,9 @@ async fn provision(
     goal: usize,
     resolution: u32,
 ) -> anyhow::Result<String> {
-    let dir = tempfile::tempdir()?;
-    let path = dir.path().join("scene.zip");
-    scene.save(&path)?;
-    let uploaded = ok_json(
-        http.post(format!("{url}/scenes"))
-            .body(std::fs::read(&path)?)
-            .send()
-            .await?,
-    )
-    .await?;
-    let scene_id = uploaded["id"].as_str().context("no scene id")?;
-    let body = json!({"kind": "planner", "scene": scene_id, "goals": [goal], "config": {"resolution": resolution}});
-    let job = ok_json(http.post(format!("{url}/jobs")).json(&body).send().await?).await?;
-    let job_id = job["id"].as_str().context("no job id")?;
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
-        let row = ok_json(http.get(format!("{url}/jobs/{job_id}")).send().await?).await?;
-        match row["status"].as_str() {
-            Some("succeeded") => {
-                return Ok(row["output_checkpoint"]
-                    .as_str()
-                    .context("no checkpoint")?
-                    .to_owned())
-            }
-            Some("failed" | "cancelled") => {
-                anyhow::bail!("the planner job ended: {}", row["error"])
-            }
-            _ if Instant::now() > deadline => anyhow::bail!("the planner job is still {row}"),
-            _ => tokio::time::sleep(Duration::from_millis(20)).await,
-        }
-    }
+    let scene_id = upload_scene(http, url, scene).await?;
+    let request = json!({"kind": "planner", "scene": scene_id, "goals": [goal], "config": {"resolution": resolution}});
+    run_job(http, url, &request).await
 }
 
 /// p50 of the planner's step on this thread, over episodes on the scene's own frames.

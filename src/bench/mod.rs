@@ -22,6 +22,7 @@ pub mod act_planner;
 pub mod agreement;
 pub mod capture;
 pub mod learn;
+mod over_http;
 pub mod planner;
 pub mod precision;
 pub mod train_speed;

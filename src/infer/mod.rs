@@ -571,15 +571,7 @@ impl InferenceService {
             }
             other => other.into(),
         })?;
-        let dir = self.store.checkpoint_path(id).await?;
-        let checkpoint = tokio::task::spawn_blocking(move || Checkpoint::open(&dir))
-            .await
-            .map_err(|e| InferError::Internal(format!("opening checkpoint {id} panicked: {e}")))?
-            .map_err(|e| {
-                InferError::Internal(format!(
-                    "checkpoint {id} is registered but unreadable: {e:#}"
-                ))
-            })?;
+        let checkpoint = open_checkpoint(&self.store, id, Ok).await?;
         let meta = checkpoint.meta.clone();
         if checkpoint.is_planner() {
             return Err(InferError::Internal(format!(
@@ -748,4 +740,22 @@ impl InferenceService {
             &|m| m.stats.failures.load(Ordering::Relaxed) as f64,
         );
     }
+}
+
+/// Opens registered checkpoint `id` on a blocking thread and reads from it what `read` takes;
+/// a checkpoint that does not open is an internal error naming it.
+async fn open_checkpoint<T: Send + 'static>(
+    store: &Store,
+    id: Id,
+    read: impl FnOnce(Checkpoint) -> anyhow::Result<T> + Send + 'static,
+) -> Result<T, InferError> {
+    let dir = store.checkpoint_path(id).await?;
+    tokio::task::spawn_blocking(move || read(Checkpoint::open(&dir)?))
+        .await
+        .map_err(|e| InferError::Internal(format!("opening checkpoint {id} panicked: {e}")))?
+        .map_err(|e| {
+            InferError::Internal(format!(
+                "checkpoint {id} is registered but unreadable: {e:#}"
+            ))
+        })
 }

@@ -13,7 +13,6 @@ use crate::planner::{Decision, Map};
 use crate::scene_cache::SceneCache;
 use crate::store::{Id, Store, StoreError};
 use crate::train::planner_job::{read_planner, PlannerFile};
-use crate::train::Checkpoint;
 
 /// A planner checkpoint ready to answer.
 pub struct LoadedPlanner {
@@ -79,20 +78,11 @@ impl Planners {
                 "planner checkpoint {id} maps a scene that has been deleted: a planner localises against its scene's views (queue a planner job on a stored scene)"
             ))
         })?;
-        let dir = store.checkpoint_path(id).await?;
-        let opened = tokio::task::spawn_blocking(move || {
-            let checkpoint = Checkpoint::open(&dir)?;
+        let (meta, file) = super::open_checkpoint(store, id, |checkpoint| {
             let file = read_planner(&checkpoint.dir)?;
-            anyhow::Ok((checkpoint.meta, file))
+            Ok((checkpoint.meta, file))
         })
-        .await
-        .map_err(|e| InferError::Internal(format!("opening checkpoint {id} panicked: {e}")))?
-        .map_err(|e| {
-            InferError::Internal(format!(
-                "checkpoint {id} is registered but unreadable: {e:#}"
-            ))
-        })?;
-        let (meta, file) = opened;
+        .await?;
         let loaded = scenes.get(scene).await.map_err(|e| match e {
             StoreError::NotFound { .. } => InferError::Invalid(format!(
                 "planner checkpoint {id} maps scene {scene}, which has been deleted"

@@ -104,16 +104,7 @@ pub(super) async fn step(
 ) -> Result<Json<ActResponse>, ApiError> {
     let resolution = planner.resolution();
     let taken = request.taken.as_deref().map(parse_action).transpose()?;
-    let frame = match (request.frame, request.frame_raw) {
-        (Some(_), Some(_)) => return Err(unprocessable("give \"frame\" or \"frame_raw\", not both")),
-        (Some(text), None) => one_image(state, text, resolution).await?,
-        (None, Some(text)) => one_raw("frame_raw", &text, resolution)?,
-        (None, None) => {
-            return Err(unprocessable(format!(
-                "a step of episode {id} needs its newest view: \"frame\" (a base64 PNG/JPEG) or \"frame_raw\" (base64 of {resolution}×{resolution} grayscale bytes)"
-            )))
-        }
-    };
+    let frame = super::step_frame(state, id, request.frame, request.frame_raw, resolution).await?;
     let mut navigation = episode
         .navigation
         .take()
@@ -122,14 +113,7 @@ pub(super) async fn step(
     let goal = navigation.goal;
     episode.navigation = Some(navigation);
     episode.push(frame.into());
-    let chosen = Chosen {
-        checkpoint: episode.checkpoint,
-        chosen_by: episode.chosen_by.clone(),
-        alias: episode.alias.clone(),
-        scene: episode.scene,
-        scene_known: episode.scene_known,
-        episode: Some(id),
-    };
+    let chosen = Chosen::of_episode(id, &episode);
     state.inference.episodes().update(id, episode);
     Ok(Json(respond(&planner, &decision, goal, chosen)))
 }
