@@ -235,8 +235,12 @@ paths:
         brought to one brightness and contrast like every view, and matched to the nearest
         view; the answer gives the matched state, how close the match was (mean absolute
         difference, 0–255) and the runner-up. An image farther than the server's limit from
-        every view, or within 2 of two states (the 422 names both), is `422`: a goal is never
-        guessed. A state is a goal of its scene once:
+        every view, or within 1.5 of two states (the 422 names both), is `422`: a goal is never
+        guessed. A goal may be sent as a turn: up to four file parts of a multipart body, the goal
+        first, then the view after each right turn in place. Each state's distance is then the
+        mean of each photo's distance to the state that many right turns on, which tells apart
+        places whose one view looks alike; more than four parts is `422`, and a part that does
+        not decode is named ("image 2 of 4"). A state is a goal of its scene once:
         registering it again answers `200` with the existing goal.
       requestBody:
         required: true
@@ -252,7 +256,7 @@ paths:
           multipart/form-data:
             schema:
               type: object
-              description: The first part with a file name (or named `file`, `image` or `scene`) is the file. The server skips other form fields, but they have no use.
+              description: The parts with a file name (or named `file`, `image` or `scene`) are the files, in order (one photo, or a turn of up to four). The server skips other form fields, but they have no use.
               additionalProperties: false
               properties:
                 image: { type: string, contentMediaType: application/octet-stream }
@@ -1066,17 +1070,22 @@ components:
         source: { type: string, enum: [state, image] }
         match_distance:
           type: [number, 'null']
-          description: For image goals, the mean absolute difference (0–255) between the image and the matched view, both preprocessed as in training at 110 × 110 and brought to one brightness and contrast (mean 128, standard deviation 48).
+          description: For image goals, the mean absolute difference (0–255) between the image and the matched view, both preprocessed as in training at 110 × 110 and brought to one brightness and contrast (mean 128, standard deviation 32). For a turn of photos, the mean over them.
         has_image: { type: boolean }
         created_at: { $ref: '#/components/schemas/Timestamp' }
         pose: { $ref: '#/components/schemas/Pose' }
         runner_up:
           type: object
-          description: Only in the answer that registered an image goal, the nearest other state and its distance. An image whose runner-up is within 2 of the match is refused (422 naming both states).
+          description: Only in the answer that registered an image goal, the nearest other state and its distance. An image whose runner-up is within 1.5 of the match is refused (422 naming both states).
           required: [state, distance]
           properties:
             state: { type: integer, minimum: 0 }
             distance: { type: number }
+        photos:
+          type: integer
+          minimum: 1
+          maximum: 4
+          description: Only in the answer that registered an image goal, the photos it was matched from (1, or a turn of up to 4).
     GoalList:
       type: object
       required: [goals]

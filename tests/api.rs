@@ -297,7 +297,62 @@ async fn a_goal_photo_two_states_match_alike_is_refused_naming_both() {
         .post_bytes(&goals, "image/png", png(tiny.view(5)))
         .await;
     assert_eq!(response.status(), StatusCode::CREATED);
+    // The same photo with the views after its right turns tells the twins apart.
+    let turn: Vec<Vec<u8>> = std::iter::successors(Some(4), |&s| {
+        Some(tiny.step(s, hausr::scene::Action::TurnRight))
+    })
+    .take(4)
+    .map(|s| png(tiny.view(s)))
+    .collect();
+    let (content_type, body) = multipart_turn(&turn);
+    let named: Value = server
+        .post_bytes(&goals, &content_type, body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        (named["state"].as_u64(), named["photos"].as_u64()),
+        (Some(4), Some(4)),
+        "{named}"
+    );
+    // Five photos are more than a turn; a broken second photo is named.
+    let five = [&turn[..], &turn[..1]].concat();
+    let (content_type, body) = multipart_turn(&five);
+    let detail = problem(
+        server.post_bytes(&goals, &content_type, body).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(
+        detail.contains("5 images") && detail.contains("at most 4"),
+        "{detail}"
+    );
+    let (content_type, body) = multipart_turn(&[turn[0].clone(), turn[1][..40].to_vec()]);
+    let detail = problem(
+        server.post_bytes(&goals, &content_type, body).await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(detail.starts_with("image 2 of 2"), "{detail}");
     server.stop().await;
+}
+
+/// A multipart body of PNG files, one part each, in order.
+fn multipart_turn(files: &[Vec<u8>]) -> (String, Vec<u8>) {
+    let boundary = "hausr-test-boundary-turn";
+    let mut body = Vec::new();
+    for (i, bytes) in files.iter().enumerate() {
+        write!(
+            body,
+            "--{boundary}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"turn-{i}.png\"\r\nContent-Type: image/png\r\n\r\n"
+        )
+        .unwrap();
+        body.extend_from_slice(bytes);
+        body.extend_from_slice(b"\r\n");
+    }
+    write!(body, "--{boundary}--\r\n").unwrap();
+    (format!("multipart/form-data; boundary={boundary}"), body)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -73,11 +73,7 @@ impl<S: Send + Sync> FromRequest<S> for Upload {
                 .await
                 .map_err(|e| rejection(e.status(), e.body_text()))?
             {
-                // Text fields (form inputs) are skipped: the file is the part with a file name
-                // or, from clients that send none, a part named like one.
-                let is_file = field.file_name().is_some()
-                    || matches!(field.name(), Some("file" | "image" | "scene"));
-                if !is_file {
+                if !is_file_part(&field) {
                     continue;
                 }
                 let filename = field.file_name().map(str::to_owned);
@@ -87,10 +83,7 @@ impl<S: Send + Sync> FromRequest<S> for Upload {
                     .map_err(|e| rejection(e.status(), e.body_text()))?;
                 return Ok(Upload { bytes, filename });
             }
-            return Err(ApiError::BadRequest(
-                "the multipart body has no file part (a part with a filename, or named 'file')"
-                    .into(),
-            ));
+            return Err(no_file_part());
         }
         let bytes = Bytes::from_request(request, state)
             .await
@@ -99,6 +92,57 @@ impl<S: Send + Sync> FromRequest<S> for Upload {
             bytes,
             filename: None,
         })
+    }
+}
+
+/// Text fields (form inputs) are skipped: a file is a part with a file name or, from clients
+/// that send none, a part named like one.
+fn is_file_part(field: &axum::extract::multipart::Field<'_>) -> bool {
+    field.file_name().is_some() || matches!(field.name(), Some("file" | "image" | "scene"))
+}
+
+fn no_file_part() -> ApiError {
+    ApiError::BadRequest(
+        "the multipart body has no file part (a part with a filename, or named 'file')".into(),
+    )
+}
+
+/// Every uploaded file, in the order sent: the raw request body as one file, or each file
+/// part of a `multipart/form-data` body.
+pub struct Uploads(pub Vec<Bytes>);
+
+impl<S: Send + Sync> FromRequest<S> for Uploads {
+    type Rejection = ApiError;
+
+    async fn from_request(request: Request, state: &S) -> Result<Self, ApiError> {
+        if !is_content_type(request.headers(), "multipart/form-data") {
+            let bytes = Bytes::from_request(request, state)
+                .await
+                .map_err(|e| rejection(e.status(), e.body_text()))?;
+            return Ok(Uploads(vec![bytes]));
+        }
+        let mut multipart = Multipart::from_request(request, state)
+            .await
+            .map_err(|e| rejection(e.status(), e.body_text()))?;
+        let mut files = Vec::new();
+        while let Some(field) = multipart
+            .next_field()
+            .await
+            .map_err(|e| rejection(e.status(), e.body_text()))?
+        {
+            if is_file_part(&field) {
+                files.push(
+                    field
+                        .bytes()
+                        .await
+                        .map_err(|e| rejection(e.status(), e.body_text()))?,
+                );
+            }
+        }
+        if files.is_empty() {
+            return Err(no_file_part());
+        }
+        Ok(Uploads(files))
     }
 }
 

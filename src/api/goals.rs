@@ -1,5 +1,6 @@
 //! `/scenes/{id}/goals`: register a goal by state number (`{"state": 26}`) or by image (a raw
-//! PNG/JPEG body or a multipart file), matched to the scene's views; list them.
+//! PNG/JPEG body or a multipart file, or a turn of up to four multipart files, each taken after
+//! a right turn in place), matched to the scene's views; list them.
 
 use axum::extract::{FromRequest, Path, Request, State};
 use axum::http::{header, StatusCode};
@@ -9,10 +10,10 @@ use axum::Json;
 use serde::{Deserialize, Serialize};
 
 use super::error::join_error;
-use super::extract::{is_content_type, parse_id, ApiJson, Upload};
-use super::images::{decode_image, encode_png, match_goal};
+use super::extract::{is_content_type, parse_id, ApiJson, Uploads};
+use super::images::{decode_images, encode_png, match_goal};
 use super::{ApiError, AppState, Routes};
-use crate::env::goal_match::max_distance_in;
+use crate::env::goal_match::{max_distance_in, MAX_TURN_PHOTOS};
 use crate::scene::Pose;
 use crate::store::goals::{GoalRecord, GoalSource, NewGoal};
 
@@ -35,6 +36,9 @@ struct GoalView {
     pose: Pose,
     #[serde(skip_serializing_if = "Option::is_none")]
     runner_up: Option<RunnerUp>,
+    /// The photos it was matched from (1, or a turn of up to four).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    photos: Option<usize>,
 }
 
 #[derive(Serialize)]
@@ -51,7 +55,8 @@ struct GoalList {
 /// What a goal request carries.
 enum GoalBody {
     State(u32),
-    Image(Vec<u8>),
+    /// One photo, or a turn of them.
+    Images(Vec<axum::body::Bytes>),
 }
 
 async fn read_goal_body(request: Request) -> Result<GoalBody, ApiError> {
@@ -59,8 +64,14 @@ async fn read_goal_body(request: Request) -> Result<GoalBody, ApiError> {
         let ApiJson(StateGoal { state }) = ApiJson::from_request(request, &()).await?;
         return Ok(GoalBody::State(state));
     }
-    let upload = Upload::from_request(request, &()).await?;
-    Ok(GoalBody::Image(upload.bytes.to_vec()))
+    let Uploads(files) = Uploads::from_request(request, &()).await?;
+    if files.len() > MAX_TURN_PHOTOS {
+        return Err(ApiError::Unprocessable(format!(
+            "{} images: a goal is one photo, or a turn of at most {MAX_TURN_PHOTOS} (each after a right turn in place)",
+            files.len()
+        )));
+    }
+    Ok(GoalBody::Images(files))
 }
 
 async fn add_goal(
@@ -70,7 +81,7 @@ async fn add_goal(
 ) -> Result<Response, ApiError> {
     let scene_id = parse_id("scene", &id)?;
     let record = state.store.scene(scene_id).await?;
-    let mut runner_up = None;
+    let (mut runner_up, mut photos) = (None, None);
     let new_goal = match read_goal_body(request).await? {
         GoalBody::State(goal_state) => {
             if goal_state >= record.states {
@@ -87,14 +98,15 @@ async fn add_goal(
                 image_png: None,
             }
         }
-        GoalBody::Image(bytes) => {
+        GoalBody::Images(files) => {
+            photos = Some(files.len());
             let loaded = state.scenes.get(scene_id).await?;
             let max_distance =
                 max_distance_in(&loaded.scene, state.settings.goal_match_max_distance);
             let (matched, png) = tokio::task::spawn_blocking(move || {
-                let image = decode_image(&bytes)?;
-                let matched = match_goal(&loaded, &image, max_distance)?;
-                Ok::<_, ApiError>((matched, encode_png(&image)?))
+                let images = decode_images(&files)?;
+                let matched = match_goal(&loaded, &images, max_distance)?;
+                Ok::<_, ApiError>((matched, encode_png(&images[0])?))
             })
             .await
             .map_err(join_error)??;
@@ -114,6 +126,7 @@ async fn add_goal(
     let (goal, created) = state.store.add_goal(new_goal).await?;
     let view = GoalView {
         runner_up,
+        photos,
         ..goal_view(&state, goal).await?
     };
     let status = if created {
@@ -145,5 +158,6 @@ async fn goal_view(state: &AppState, goal: GoalRecord) -> Result<GoalView, ApiEr
         goal,
         pose,
         runner_up: None,
+        photos: None,
     })
 }

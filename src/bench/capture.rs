@@ -11,12 +11,12 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::env::goal_match::GoalViews;
+use crate::env::goal_match::{GoalViews, MAX_TURN_PHOTOS};
 use crate::env::DEFAULT_RESOLUTION;
 use crate::scene::capture::{self, compare, BuildOptions, Files};
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::walk::{self, WalkFormats, WalkOptions};
-use crate::scene::Scene;
+use crate::scene::{Action, Scene};
 use crate::train::Room;
 
 /// A capture layout to walk and build.
@@ -70,6 +70,30 @@ pub struct BuildRow {
     /// The same photos at [`DARKER`] their brightness, as another exposure takes them: how
     /// many named their own state.
     pub goals_matched_own_darker: usize,
+    /// Every such exact view sent as a goal photographed as a turn ([`TURNS`] photos).
+    pub turns: Vec<TurnMatches>,
+}
+
+/// Goal photos sent as a turn of `photos`: how many named their own state, how many were
+/// refused as too near two states, and how many named another state.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct TurnMatches {
+    pub photos: usize,
+    pub own: usize,
+    pub refused: usize,
+    pub wrong: usize,
+}
+
+/// The turns of goal photos the build table matches beside one photo.
+pub const TURNS: [usize; 2] = [2, MAX_TURN_PHOTOS];
+
+/// The photos of exact state `state` taken as a goal's turn: its view, then the view after
+/// each right turn.
+pub fn turn_photos(exact: &Scene, state: usize, photos: usize) -> Vec<image::RgbImage> {
+    std::iter::successors(Some(state), |&s| Some(exact.step(s, Action::TurnRight)))
+        .take(photos)
+        .map(|s| exact.view(s).clone())
+        .collect()
 }
 
 /// The brightness of the goal photos taken at another exposure.
@@ -141,6 +165,10 @@ pub fn capture_room(
     let comparison = compare::compare(&built.scene, &exact);
     let [goal_photos, goals_matched_own, goals_ambiguous, goals_matched_own_darker] =
         match_every_view(&built.scene, &exact, &comparison);
+    let turns = TURNS
+        .iter()
+        .map(|&photos| match_every_turn(&built.scene, &exact, &comparison, photos))
+        .collect();
     let row = BuildRow {
         layout: layout.name().into(),
         width: size.0,
@@ -156,6 +184,7 @@ pub fn capture_room(
         goals_matched_own,
         goals_ambiguous,
         goals_matched_own_darker,
+        turns,
     };
     Ok(CapturedRoom {
         exact,
@@ -192,6 +221,35 @@ fn match_every_view(
     counts
 }
 
+/// Each exact view that has a captured counterpart, sent with the views after its right turns
+/// as a goal's turn of `photos`, matched against the captured scene.
+fn match_every_turn(
+    captured: &Scene,
+    exact: &Scene,
+    comparison: &compare::Comparison,
+    photos: usize,
+) -> TurnMatches {
+    let views = GoalViews::new(captured, DEFAULT_RESOLUTION);
+    let mut counts = TurnMatches {
+        photos,
+        own: 0,
+        refused: 0,
+        wrong: 0,
+    };
+    for (state, counterpart) in comparison.to_exact.iter().enumerate() {
+        let Some(e) = *counterpart else { continue };
+        let m = views.match_turn(&turn_photos(exact, e, photos));
+        if m.ambiguous() {
+            counts.refused += 1;
+        } else if m.best.state == state {
+            counts.own += 1;
+        } else {
+            counts.wrong += 1;
+        }
+    }
+    counts
+}
+
 /// Goals of the exact room (spread over those the capture has and whose photo the rule does
 /// not refuse), and the captured states that their views match by the one goal-matching rule,
 /// as a photographed goal is matched.
@@ -204,26 +262,26 @@ pub struct MatchedGoals {
     pub correct: usize,
 }
 
-pub fn match_goals(room: &CapturedRoom, trained: usize, unseen: usize) -> MatchedGoals {
+pub fn match_goals(
+    room: &CapturedRoom,
+    trained: usize,
+    unseen: usize,
+    photos: usize,
+) -> MatchedGoals {
     let to_exact = &room.row.comparison.to_exact;
     let views = GoalViews::new(&room.captured, DEFAULT_RESOLUTION);
+    let matched = |e: usize| views.match_turn(&turn_photos(&room.exact, e, photos));
     // A photo the rule refuses as two places is one a user would take again: not a goal.
     let uncovered: Vec<usize> = (0..room.exact.len())
-        .filter(|e| {
-            !to_exact.contains(&Some(*e)) || views.match_image(room.exact.view(*e)).ambiguous()
-        })
+        .filter(|&e| !to_exact.contains(&Some(e)) || matched(e).ambiguous())
         .collect();
     let exact_trained = super::learn::spread_goals(&room.exact, trained, &uncovered);
     let mut skip = uncovered.clone();
     skip.extend(&exact_trained);
     let exact_unseen = super::learn::spread_goals(&room.exact, unseen, &skip);
-    let matched = |goals: &[usize]| -> Vec<usize> {
-        goals
-            .iter()
-            .map(|&g| views.match_image(room.exact.view(g)).best.state)
-            .collect()
-    };
-    let (captured_trained, captured_unseen) = (matched(&exact_trained), matched(&exact_unseen));
+    let states =
+        |goals: &[usize]| -> Vec<usize> { goals.iter().map(|&g| matched(g).best.state).collect() };
+    let (captured_trained, captured_unseen) = (states(&exact_trained), states(&exact_unseen));
     let correct = exact_trained
         .iter()
         .chain(&exact_unseen)
@@ -257,13 +315,13 @@ pub fn rooms(room: &CapturedRoom, goals: &MatchedGoals) -> (Room, Room) {
 }
 
 pub fn build_header() -> String {
-    "layout      size      frames  render s  build s  ms/frame | states (exact) matched  views/state | transitions equal  extra  missing | view diff median  p95 | nearest own | goal photos own  refused  wrong  own at 0.8×".into()
+    "layout      size      frames  render s  build s  ms/frame | states (exact) matched  views/state | transitions equal  extra  missing | view diff median  p95 | nearest own | goal photos own  refused  wrong  own at 0.8× | turn of 2 own  wrong | turn of 4 own  wrong".into()
 }
 
 pub fn format_build_row(r: &BuildRow) -> String {
     let c = &r.comparison;
     format!(
-        "{:<10} {:>4}×{:<4} {:>6}  {:>8.1}  {:>7.2}  {:>8.2} | {:>6} ({:>5}) {:>7}  {:>11.2} | {:>8}/{:<8} {:>5}  {:>7} | {:>16.1} {:>4.1} | {:>10.0}% | {:>14.1}%  {:>7}  {:>5}  {:>10.1}%",
+        "{:<10} {:>4}×{:<4} {:>6}  {:>8.1}  {:>7.2}  {:>8.2} | {:>6} ({:>5}) {:>7}  {:>11.2} | {:>8}/{:<8} {:>5}  {:>7} | {:>16.1} {:>4.1} | {:>10.0}% | {:>14.1}%  {:>7}  {:>5}  {:>10.1}%{}",
         r.layout,
         r.width,
         r.height,
@@ -285,6 +343,14 @@ pub fn format_build_row(r: &BuildRow) -> String {
         r.goals_matched_own as f64 * 100.0 / r.goal_photos.max(1) as f64,
         r.goals_ambiguous,
         r.goal_photos - r.goals_matched_own - r.goals_ambiguous,
-        r.goals_matched_own_darker as f64 * 100.0 / r.goal_photos.max(1) as f64
+        r.goals_matched_own_darker as f64 * 100.0 / r.goal_photos.max(1) as f64,
+        r.turns
+            .iter()
+            .map(|t| format!(
+                " | {:>12.1}%  {:>5}",
+                t.own as f64 * 100.0 / r.goal_photos.max(1) as f64,
+                t.wrong
+            ))
+            .collect::<String>()
     )
 }

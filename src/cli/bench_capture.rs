@@ -60,6 +60,10 @@ pub struct CaptureBenchArgs {
     pub goal_count: usize,
     #[arg(long, default_value_t = 20)]
     pub unseen: usize,
+    /// Each goal given as a turn of this many photos (1 to 4): its exact view, then the view
+    /// after each right turn, as `POST /scenes/{id}/goals` takes a turn.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=4))]
+    pub goal_photos: u8,
     /// Rooms of the house checkpoint.
     #[arg(long, default_value_t = 4)]
     pub house_rooms: usize,
@@ -119,7 +123,12 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
     println!("{}", capture::build_header());
     println!("{}", capture::format_build_row(&room.row));
     let config = args.learn.job_config(JobKind::Train, None)?;
-    let goals = capture::match_goals(&room, args.goal_count, args.unseen);
+    let goals = capture::match_goals(
+        &room,
+        args.goal_count,
+        args.unseen,
+        usize::from(args.goal_photos),
+    );
     println!(
         "goals: exact {:?} (+ {} unseen) matched by image to captured {:?}; {} of {} matched to the state at the same cell and heading",
         goals.exact_trained,

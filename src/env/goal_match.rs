@@ -7,16 +7,24 @@
 //! The answer is the nearest state by mean absolute difference, with the runner-up (the
 //! nearest other state): a runner-up within [`MIN_MARGIN`] of the best cannot be told apart
 //! from it, and a goal is never guessed between two places.
+//!
+//! A goal may be photographed as a turn: up to [`MAX_TURN_PHOTOS`] photos, each taken after a
+//! right turn in place. A state's distance is then the mean of each photo's distance to the
+//! state that many right turns on, so the headings around the goal tell apart places whose
+//! one view looks alike.
 
 use image::RgbImage;
 
 pub use super::preprocess::{normalise, NORMALISED_MEAN, NORMALISED_SD};
 use super::preprocess::{preprocess_view, SceneFrames};
-use crate::scene::Scene;
+use crate::scene::{Action, Scene};
 
 /// Least gap, in grey levels of the normalised frames, between the best state's distance and
 /// the runner-up's for the match to name one place.
 pub const MIN_MARGIN: f32 = 1.5;
+
+/// The most photos a goal's turn may have: four right turns come back to the first heading.
+pub const MAX_TURN_PHOTOS: usize = 4;
 
 /// A state and how far the image is from its view: mean absolute difference of the
 /// normalised frames, 0..=255.
@@ -81,12 +89,19 @@ pub fn max_distance_in(scene: &Scene, max_distance: f32) -> f32 {
 #[derive(Debug, Clone)]
 pub struct GoalViews {
     frames: SceneFrames,
+    /// Each state's right turn, if the scene has its heading.
+    right_turns: Vec<Option<usize>>,
 }
 
 impl GoalViews {
     pub fn new(scene: &Scene, resolution: u32) -> GoalViews {
         GoalViews {
             frames: SceneFrames::new(scene, resolution).map_frames(normalise),
+            right_turns: scene
+                .transitions()
+                .iter()
+                .map(|next| next[Action::TurnRight.index()].map(|s| s as usize))
+                .collect(),
         }
     }
 
@@ -102,22 +117,61 @@ impl GoalViews {
     /// The states nearest a frame already preprocessed at [`GoalViews::resolution`] (not yet
     /// normalised).
     pub fn match_frame(&self, frame: &[u8]) -> GoalMatch {
-        let nearest = self.state_distances(frame);
-        let mut best: Option<Nearest> = None;
-        let mut runner_up: Option<Nearest> = None;
-        for (state, &distance) in nearest.iter().enumerate() {
-            let here = Nearest { state, distance };
-            if best.is_none_or(|b| here.distance < b.distance) {
-                runner_up = best;
-                best = Some(here);
-            } else if runner_up.is_none_or(|r| here.distance < r.distance) {
-                runner_up = Some(here);
-            }
+        nearest_two(&self.state_distances(frame))
+    }
+
+    /// The states nearest a turn of images: the first shows the goal, each next one the view
+    /// after a right turn in place ([`MAX_TURN_PHOTOS`] at most). One image is
+    /// [`GoalViews::match_image`].
+    pub fn match_turn(&self, images: &[RgbImage]) -> GoalMatch {
+        let frames: Vec<Vec<u8>> = images
+            .iter()
+            .map(|image| preprocess_view(image, self.resolution()))
+            .collect();
+        nearest_two(&self.turn_distances(&frames))
+    }
+
+    /// Each state's distance from a turn of frames: the mean, over the frames, of each
+    /// frame's distance to the state that many right turns on. A turn the scene lacks (a
+    /// heading the capture did not keep) leaves that frame and the ones after it out of the
+    /// state's mean.
+    pub fn turn_distances(&self, frames: &[Vec<u8>]) -> Vec<f32> {
+        assert!(
+            (1..=MAX_TURN_PHOTOS).contains(&frames.len()),
+            "a turn of 1 to {MAX_TURN_PHOTOS} frames"
+        );
+        let per_frame: Vec<Vec<f32>> = frames.iter().map(|f| self.state_distances(f)).collect();
+        (0..self.states())
+            .map(|state| {
+                let (mut sum, mut count, mut at) = (0.0, 0u16, Some(state));
+                for distances in &per_frame {
+                    let Some(here) = at else { break };
+                    sum += distances[here];
+                    count += 1;
+                    at = self.right_turns[here].filter(|&next| next != here);
+                }
+                sum / f32::from(count)
+            })
+            .collect()
+    }
+}
+
+/// The best state of per-state distances, and the runner-up.
+fn nearest_two(nearest: &[f32]) -> GoalMatch {
+    let mut best: Option<Nearest> = None;
+    let mut runner_up: Option<Nearest> = None;
+    for (state, &distance) in nearest.iter().enumerate() {
+        let here = Nearest { state, distance };
+        if best.is_none_or(|b| here.distance < b.distance) {
+            runner_up = best;
+            best = Some(here);
+        } else if runner_up.is_none_or(|r| here.distance < r.distance) {
+            runner_up = Some(here);
         }
-        GoalMatch {
-            best: best.expect("a scene has at least one state"),
-            runner_up,
-        }
+    }
+    GoalMatch {
+        best: best.expect("a scene has at least one state"),
+        runner_up,
     }
 }
 
@@ -228,6 +282,45 @@ mod tests {
             });
             assert_eq!(views.match_image(&darker).best.state, state);
         }
+    }
+
+    /// Two states whose one view is alike are told apart by the views a right turn on, and a
+    /// turn of one photo is the one-photo match.
+    #[test]
+    fn a_turn_of_photos_tells_apart_states_whose_one_view_is_alike() {
+        let scene = crate::scene::render::generate(
+            "tiny",
+            &crate::scene::render::RenderOptions {
+                width: 48,
+                height: 36,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let views = GoalViews::new(&scene, 24);
+        let turn_of = |state: usize, photos: usize| -> Vec<image::RgbImage> {
+            std::iter::successors(Some(state), |&s| Some(scene.step(s, Action::TurnRight)))
+                .take(photos)
+                .map(|s| scene.view(s).clone())
+                .collect()
+        };
+        for state in [0, 7, 21] {
+            assert_eq!(
+                views.match_turn(&turn_of(state, 1)),
+                views.match_image(scene.view(state))
+            );
+            let four = views.match_turn(&turn_of(state, 4));
+            assert_eq!(four.best.state, state);
+            assert_eq!(four.best.distance, 0.0);
+        }
+        // State 1's first photo shown as state 0's: one photo names state 0, and the turn's
+        // other three name state 1.
+        let mut mixed = turn_of(1, 4);
+        mixed[0] = scene.view(0).clone();
+        let matched = views.match_turn(&mixed);
+        assert_eq!(matched.best.state, 1, "{matched:?}");
+        let one = views.match_frame(&preprocess_view(&mixed[0], 24));
+        assert_eq!(one.best.state, 0);
     }
 
     #[test]

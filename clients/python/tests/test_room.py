@@ -267,6 +267,28 @@ def test_an_image_goal_is_registered_once_and_refused_when_it_matches_nothing(se
     assert nowhere.episode is None and nowhere.latency()["count"] == 0
 
 
+def test_a_goal_is_registered_from_a_turn_of_photos(server, room):
+    """Four photos, each after a right turn in place, are sent as one multipart turn and name
+    the state of the first."""
+    scene = room["out"]["scene"]
+    poses = server.http.get(f"{server.url}/scenes/{scene}").json()["poses"]
+    at = {(round(p["x"], 3), round(p["z"], 3), int(p["heading"]) % 360): s for s, p in enumerate(poses)}
+
+    def turned(state):
+        p = poses[state]
+        return at.get((round(p["x"], 3), round(p["z"], 3), (int(p["heading"]) + 90) % 360))
+
+    # A state whose cell keeps all four headings.
+    start = next(s for s in range(len(poses)) if turned(s) is not None and turned(turned(s)) is not None
+                 and turned(turned(turned(s))) is not None)
+    turn = [start]
+    for _ in range(3):
+        turn.append(turned(turn[-1]))
+    goal = Client(server.url).register_goal(scene, [view(server, scene, s) for s in turn])
+    assert goal.state == start, goal.raw
+    assert goal.raw["photos"] == 4
+
+
 class LosingRelay:
     """A TCP relay to the server that can lose one answer: the request reaches the server and
     is served, its answer never reaches the client, as when a robot's Wi-Fi drops mid-call.

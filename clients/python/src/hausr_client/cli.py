@@ -202,8 +202,10 @@ def room(args: argparse.Namespace) -> int:
 
         goals, matched, refused = [], [], []
         for photo in args.goal:
+            # "a.jpg,b.jpg,…" is one goal photographed as a turn (each after a right turn).
+            photos = photo.split(",")
             try:
-                goal = client.register_goal(scene.id, photo)
+                goal = client.register_goal(scene.id, photos if len(photos) > 1 else photo)
             except GoalRefused as refusal:
                 print(f"goal {photo}: refused: {refusal.detail}")
                 refused.append({"photo": photo, "detail": refusal.detail})
@@ -328,7 +330,7 @@ def parser() -> argparse.ArgumentParser:
     source = r.add_mutually_exclusive_group(required=True)
     source.add_argument("--capture", metavar="DIR", help="a capture folder: nerfstudio, COLMAP or an odometry log")
     source.add_argument("--scene", metavar="ID", help="a scene already on the server, instead of a capture")
-    r.add_argument("--goal", metavar="PHOTO", action="append", required=True, help="a goal photo (repeat for more)")
+    r.add_argument("--goal", metavar="PHOTO", action="append", required=True, help="a goal photo (repeat for more); PHOTO,PHOTO,… is one goal photographed as a turn, each after a right turn in place (up to 4)")
     r.add_argument("--alias", required=True, help="the alias the trained checkpoint gets")
     r.add_argument("--preset", help="the training preset (default: the server's)")
     r.add_argument("--method", choices=["hausr", "baseline", "planner"], default="hausr",

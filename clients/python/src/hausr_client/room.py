@@ -11,6 +11,7 @@ import io
 import os
 import tempfile
 import time
+import uuid
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -176,12 +177,34 @@ def photo_body(photo: Photo) -> Tuple[bytes, str]:
     return out.getvalue(), "image/png"
 
 
-def register_goal(http: Transport, scene: str, photo: Photo) -> Goal:
-    """Registers a goal photo in ``scene``: the server matches it to the nearest view. A photo
-    that matches no state closely enough, or two states alike, raises ``GoalRefused`` with the
-    server's detail (the nearest state and its distance). Registering the same state again
-    answers the existing goal, so this call may be retried."""
-    body, kind = photo_body(photo)
+def turn_body(photos: Sequence[Photo]) -> Tuple[bytes, str]:
+    """A goal's turn of photos (each taken after a right turn in place) as the multipart body
+    ``POST /scenes/{id}/goals`` takes: one file part a photo, in order."""
+    boundary = "hausr-client-" + uuid.uuid4().hex
+    out = io.BytesIO()
+    for i, photo in enumerate(photos):
+        data, kind = photo_body(photo)
+        out.write(
+            f'--{boundary}\r\nContent-Disposition: form-data; name="file"; filename="turn-{i}"\r\n'
+            f"Content-Type: {kind}\r\n\r\n".encode()
+        )
+        out.write(data)
+        out.write(b"\r\n")
+    out.write(f"--{boundary}--\r\n".encode())
+    return out.getvalue(), f"multipart/form-data; boundary={boundary}"
+
+
+def register_goal(http: Transport, scene: str, photo: Union[Photo, Sequence[Photo]]) -> Goal:
+    """Registers a goal photo in ``scene``: the server matches it to the nearest view. A list of
+    up to four photos is a turn: the goal, then the view after each right turn in place, which
+    tells apart places whose one view looks alike. A photo that matches no state closely
+    enough, or two states alike, raises ``GoalRefused`` with the server's detail (the nearest
+    state and its distance). Registering the same state again answers the existing goal, so
+    this call may be retried."""
+    if isinstance(photo, (list, tuple)):
+        body, kind = turn_body(photo) if len(photo) > 1 else photo_body(photo[0])
+    else:
+        body, kind = photo_body(photo)
     try:
         answer = http.json("POST", f"/scenes/{scene}/goals", body=body, headers={"Content-Type": kind}, network=ANY)
     except Unprocessable as refused:
@@ -333,10 +356,11 @@ class Client:
                 return row
         return None
 
-    def register_goal(self, scene: str, photo: Photo) -> Goal:
+    def register_goal(self, scene: str, photo: Union[Photo, Sequence[Photo]]) -> Goal:
         """Registers a goal photo (a path, JPEG/PNG bytes, an array or a PIL image) in a scene,
-        raising ``GoalRefused`` (with the nearest state and its distance) when it matches no
-        state; ``register_goal(scene, 26)`` would be a state: use ``goal_state`` for that."""
+        or a list of up to four taken as a turn (each after a right turn in place), raising
+        ``GoalRefused`` (with the nearest state and its distance) when it matches no state;
+        ``register_goal(scene, 26)`` would be a state: use ``goal_state`` for that."""
         return register_goal(self.http, scene, photo)
 
     def goal_state(self, scene: str, state: int) -> Goal:
