@@ -11,8 +11,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
+use super::aids::{Aid, Setup};
 use crate::domain::AidsConfig;
 use crate::scene::Scene;
+
+/// Mixed into the seed of the augmentation draws, so they leave the other streams as they are.
+const AUGMENT_STREAM: u64 = 0x3c6e_f372_fe94_f82b;
 
 /// The pinhole a scene's frames came from, as the square frames have it: the tangents of half
 /// its horizontal and vertical fields of view (the frame is squashed, not cropped, to square).
@@ -154,11 +158,18 @@ impl Augment {
     }
 }
 
-/// `frames` through `augment`, or unchanged when there is none.
-pub(super) fn frames(augment: Option<&mut Augment>, frames: Tensor) -> Tensor {
-    match augment {
-        Some(augment) => augment.apply(&frames),
-        None => frames,
+/// The augmentation aid, when the job augments (`AidsConfig::augments`), drawing from the
+/// learner's seed mixed with a stream of its own.
+pub(super) fn aid(setup: &Setup) -> anyhow::Result<Option<Box<dyn Aid>>> {
+    let plan = setup.plan;
+    let lens = Lens::of(&plan.house.rooms[0].room.scene);
+    let augment = Augment::new(&plan.config.aids, lens, setup.seed ^ AUGMENT_STREAM);
+    Ok(augment.map(|augment| Box::new(augment) as Box<dyn Aid>))
+}
+
+impl Aid for Augment {
+    fn frames(&mut self, frames: Tensor) -> Tensor {
+        self.apply(&frames)
     }
 }
 
@@ -192,8 +203,6 @@ mod tests {
     fn off_is_no_aid_and_the_default() {
         assert!(Augment::new(&AidsConfig::default(), LENS, 1).is_none());
         assert!(Augment::new(&aids(0, 0.0, 0.0), LENS, 1).is_none());
-        let x = stacks();
-        assert!(frames(None, x.shallow_clone()).equal(&x));
     }
 
     #[test]

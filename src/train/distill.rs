@@ -7,6 +7,7 @@ use std::path::Path;
 
 use tch::{Device, Kind, Tensor};
 
+use super::aids::{Aid, Minibatch, RolloutView, Setup, Term};
 use crate::nets::model::FrameBank;
 use crate::nets::{HausrModel, NetConfig};
 
@@ -94,6 +95,61 @@ impl Teacher {
             probabilities,
             mask: Tensor::from_slice(&mask).to_device(device),
         }
+    }
+}
+
+/// The distillation aid: the teacher, which agents rehearse, and its targets on the rollout
+/// the update trains on.
+struct Distillation {
+    teacher: Teacher,
+    rehearsing: Vec<bool>,
+    weight: f64,
+    targets: Option<TeacherTargets>,
+}
+
+/// The distillation aid, when the job has a checkpoint's policy to distil
+/// (`rehearsal_distillation`).
+pub(super) fn aid(setup: &Setup) -> anyhow::Result<Option<Box<dyn Aid>>> {
+    let plan = setup.plan;
+    let Some(weights) = &plan.teacher_weights else {
+        return Ok(None);
+    };
+    let config = &plan.config;
+    let teacher = Teacher::new(
+        weights,
+        &config.net,
+        config.run.resolution,
+        &plan.branch_keys(),
+        setup.device,
+    )?;
+    Ok(Some(Box::new(Distillation {
+        teacher,
+        rehearsing: setup.rehearsing.to_vec(),
+        weight: config.rooms.rehearsal_distillation,
+        targets: None,
+    })))
+}
+
+impl Aid for Distillation {
+    fn prepare(&mut self, rollout: &RolloutView) {
+        self.targets = Some(self.teacher.rollout_targets(
+            rollout.bank,
+            rollout.stacks,
+            rollout.goal_stacks,
+            rollout.slots,
+            rollout.routes,
+            &self.rehearsing,
+        ));
+    }
+
+    /// `distillation_loss`: the KL term, at `rehearsal_distillation`.
+    fn terms(&self, minibatch: &Minibatch) -> Vec<Term> {
+        let targets = self.targets.as_ref().expect("prepared on the rollout");
+        vec![Term {
+            name: "distillation_loss",
+            value: targets.loss(minibatch.index, minibatch.log_probs),
+            weight: self.weight,
+        }]
     }
 }
 

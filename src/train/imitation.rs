@@ -9,6 +9,7 @@
 
 use tch::{Kind, Tensor};
 
+use super::aids::{Aid, Minibatch, Setup, Term};
 use super::plan::Plan;
 use super::rollout::RolloutBuffers;
 use crate::nets::ACTIONS;
@@ -32,16 +33,39 @@ pub(crate) fn shortest_path_target(
     (count > 0).then(|| closer.map(|c| if c { 1.0 / count as f32 } else { 0.0 }))
 }
 
+/// The imitation aid, at its weight.
+struct Imitation {
+    weight: f64,
+}
+
+/// The imitation aid, when the job weighs it (`imitation_weight`).
+pub(super) fn aid(setup: &Setup) -> anyhow::Result<Option<Box<dyn Aid>>> {
+    let weight = setup.plan.config.aids.imitation_weight;
+    Ok((weight > 0.0).then(|| Box::new(Imitation { weight }) as Box<dyn Aid>))
+}
+
+impl Aid for Imitation {
+    /// `imitation_loss`: the cross-entropy to the shortest path's actions.
+    fn terms(&self, minibatch: &Minibatch) -> Vec<Term> {
+        let value = loss(
+            minibatch.plan,
+            minibatch.buffers,
+            minibatch.samples,
+            minibatch.log_probs,
+        );
+        vec![Term {
+            name: "imitation_loss",
+            value,
+            weight: self.weight,
+        }]
+    }
+}
+
 /// The imitation term on the minibatch's samples (indices into the rollout's `buffers`): the
 /// cross-entropy of the policy's `log_probs` `[b, 4]` to the shortest-path targets, averaged
 /// over the samples that have one (zero when none has). States and goals are in the house's
 /// numbering, so a state of one room and a goal of another have no path and no term.
-pub(super) fn loss(
-    plan: &Plan,
-    buffers: &RolloutBuffers,
-    samples: &[i64],
-    log_probs: &Tensor,
-) -> Tensor {
+fn loss(plan: &Plan, buffers: &RolloutBuffers, samples: &[i64], log_probs: &Tensor) -> Tensor {
     let stack = crate::env::nav::STACK;
     let scene = &plan.scene;
     let mut targets = vec![0.0f32; samples.len() * Action::COUNT];

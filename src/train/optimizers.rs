@@ -1,31 +1,33 @@
 //! The optimisers of a run and where their state starts: fresh, or the checkpoint's when the
 //! shapes match.
 
-use tch::{Device, Tensor};
+use tch::Tensor;
 
+use super::aids::Aids;
 use super::plan::{Plan, Start};
-use super::pose::PoseHeads;
 use super::rmsprop::RmsProp;
 use crate::nets::model::{branch_source, ACTOR_CRITIC, REWARD};
 use crate::nets::HausrModel;
 
-/// The optimisers of a run: the actor-critic's, ω's, and the pose heads' when they are on.
+/// The optimisers of a run: the actor-critic's, ω's, and one per aid with parameters of its
+/// own, which the actor-critic's loss trains.
 pub(super) struct Optimizers {
     pub(super) actor_critic: RmsProp,
     pub(super) reward: RmsProp,
-    pub(super) pose: Option<RmsProp>,
+    pub(super) aids: Vec<RmsProp>,
 }
 
 impl Optimizers {
-    /// The optimizers (and pose heads), with the state of the checkpoint the run starts from
-    /// when it has one of the same shapes. The `added` room branches, which start as copies of
-    /// the scene-independent branch, start from its optimizer state too.
+    /// The optimizers, with the state of the checkpoint the run starts from when it has one of
+    /// the same shapes (and the `aids`' parameters restored from it). The `added` room
+    /// branches, which start as copies of the scene-independent branch, start from its
+    /// optimizer state too.
     pub(super) fn new(
         plan: &Plan,
         model: &HausrModel,
         added: &[String],
-        device: Device,
-    ) -> (Optimizers, Option<PoseHeads>) {
+        aids: &Aids,
+    ) -> Optimizers {
         let update = &plan.config.update;
         let rmsprop = |params| RmsProp::new(params, update.rmsprop_decay, update.rmsprop_epsilon);
         let mut ac_parameters = model.group(ACTOR_CRITIC);
@@ -54,14 +56,10 @@ impl Optimizers {
             });
         }
         let reward = rmsprop(model.group(REWARD));
-        let net = &plan.config.net;
-        let pose_heads = plan
-            .uses_pose()
-            .then(|| PoseHeads::new(&plan.scene, net.feature_dim, net.hidden_dim, device));
         let mut optimizers = Optimizers {
             actor_critic,
             reward,
-            pose: pose_heads.as_ref().map(|heads| rmsprop(heads.parameters())),
+            aids: aids.parameter_groups().into_iter().map(rmsprop).collect(),
         };
         let saved = match &plan.start {
             Start::Resume(c) | Start::Trained(c) => Some(c.optimizer_path()),
@@ -80,25 +78,25 @@ impl Optimizers {
             saved.extend(aliases);
             optimizers.actor_critic.load_state(&saved);
             optimizers.reward.load_state(&saved);
-            if let (Some(heads), Some(optimizer)) = (&pose_heads, optimizers.pose.as_mut()) {
-                heads.load(&saved);
+            aids.load(&saved);
+            for optimizer in &mut optimizers.aids {
                 optimizer.load_state(&saved);
             }
         }
-        (optimizers, pose_heads)
+        optimizers
     }
 
     /// The optimizers whose state a checkpoint keeps.
     pub(super) fn all(&self) -> Vec<&RmsProp> {
         let mut all = vec![&self.actor_critic, &self.reward];
-        all.extend(self.pose.as_ref());
+        all.extend(&self.aids);
         all
     }
 
     /// Clears the gradients the actor-critic's loss fills.
     pub(super) fn zero_actor_critic(&mut self) {
         self.actor_critic.zero_grad();
-        if let Some(optimizer) = self.pose.as_mut() {
+        for optimizer in &mut self.aids {
             optimizer.zero_grad();
         }
     }
@@ -106,7 +104,7 @@ impl Optimizers {
     /// The optimisers the actor-critic's loss reaches, whose gradients the learners sum.
     pub(super) fn actor_critic_side(&mut self) -> Vec<&mut RmsProp> {
         let mut exchanged = vec![&mut self.actor_critic];
-        exchanged.extend(self.pose.as_mut());
+        exchanged.extend(&mut self.aids);
         exchanged
     }
 
@@ -115,7 +113,7 @@ impl Optimizers {
     pub(super) fn step_actor_critic(&mut self, grad_clip: f64, learning_rate: f64) -> f64 {
         let grad_norm = self.actor_critic.clip_grad_norm(grad_clip);
         self.actor_critic.step(learning_rate);
-        if let Some(optimizer) = self.pose.as_mut() {
+        for optimizer in &mut self.aids {
             optimizer.clip_grad_norm(grad_clip);
             optimizer.step(learning_rate);
         }

@@ -13,7 +13,9 @@
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
+use super::aids::{Aid, Minibatch, Setup, Term};
 use crate::domain::AidsConfig;
+use crate::nets::STACK;
 use crate::scene::Scene;
 
 /// Pose components a head predicts: two coordinates, cos and sin of a heading.
@@ -151,6 +153,56 @@ impl PoseHeads {
         (self.relative.forward(shared) - target)
             .square()
             .mean(Kind::Float)
+    }
+}
+
+/// The pose aid: its heads, trained at the job's weights.
+struct Pose {
+    heads: PoseHeads,
+    aids: AidsConfig,
+}
+
+/// The pose aid, when the job weighs either of its terms.
+pub(super) fn aid(setup: &Setup) -> anyhow::Result<Option<Box<dyn Aid>>> {
+    let plan = setup.plan;
+    if !plan.uses_pose() {
+        return Ok(None);
+    }
+    let net = &plan.config.net;
+    let heads = PoseHeads::new(&plan.scene, net.feature_dim, net.hidden_dim, setup.device);
+    let aids = plan.config.aids.clone();
+    Ok(Some(Box::new(Pose { heads, aids })))
+}
+
+impl Aid for Pose {
+    fn parameters(&self) -> Vec<(String, Tensor)> {
+        self.heads.parameters()
+    }
+
+    fn load(&self, saved: &[(String, Tensor)]) {
+        self.heads.load(saved);
+    }
+
+    /// `pose_loss`: both terms, each already at its weight.
+    fn terms(&self, minibatch: &Minibatch) -> Vec<Term> {
+        let states = minibatch
+            .bank
+            .state_of(&minibatch.stacks.select(1, STACK - 1));
+        let pose = PoseMinibatch {
+            states: &states,
+            state_features: minibatch.state_features,
+            goal_features: minibatch.goal_features,
+            goal_states: minibatch.goal_states,
+            shared: minibatch.shared,
+            agent_goals: minibatch.agent_goals,
+            index: minibatch.index,
+        };
+        let value = self.heads.aid_loss(&self.aids, &pose);
+        vec![Term {
+            name: "pose_loss",
+            value,
+            weight: 1.0,
+        }]
     }
 }
 

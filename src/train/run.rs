@@ -13,7 +13,6 @@ use super::group::{Aborted, Group};
 use super::learners::{Learner, Summary};
 use super::phases::PhaseTimes;
 use super::plan::Plan;
-use super::pose::PoseHeads;
 use super::progress::Progress;
 use super::rooms::Room;
 use super::stats::LossSums;
@@ -255,16 +254,11 @@ impl Trainer<'_> {
         progress: &mut dyn Progress,
     ) -> anyhow::Result<CheckpointMeta> {
         let meta = self.plan.meta(steps, self.updates, self.metrics());
-        let pose_weights = self
-            .pose_heads
-            .as_ref()
-            .map(PoseHeads::parameters)
-            .unwrap_or_default();
         checkpoint::save(
             &self.plan.out,
             &self.model,
             &self.optimizers.all(),
-            &pose_weights,
+            &self.aids.parameters(),
             &meta,
         )?;
         progress.checkpoint_written(&self.plan.out, self.steps);

@@ -11,17 +11,14 @@ use crate::env::EpisodeEnd;
 /// Episodes the moving-window metrics average over.
 const METRIC_WINDOW: usize = 200;
 
-/// Sums of one update's minibatch losses; ψ, pose, distillation and imitation are absent when the run has
-/// no such term.
+/// Sums of one update's minibatch losses. Terms a run may lack (ψ's, each aid's) are summed by
+/// the name they are reported under, and absent when the run has no such term.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub(crate) struct LossSums {
     pub(crate) count: f64,
     pub(crate) policy: f64,
     pub(crate) value: f64,
-    pub(crate) psi: Option<f64>,
-    pub(crate) pose: Option<f64>,
-    pub(crate) distillation: Option<f64>,
-    pub(crate) imitation: Option<f64>,
+    pub(crate) terms: BTreeMap<&'static str, f64>,
     pub(crate) entropy: f64,
     pub(crate) grad_norm: f64,
 }
@@ -30,10 +27,8 @@ pub(crate) struct LossSums {
 pub(crate) struct MinibatchLosses<'a> {
     pub(crate) policy: &'a Tensor,
     pub(crate) value: &'a Tensor,
-    pub(crate) psi: Option<&'a Tensor>,
-    pub(crate) pose: Option<&'a Tensor>,
-    pub(crate) distillation: Option<&'a Tensor>,
-    pub(crate) imitation: Option<&'a Tensor>,
+    /// ψ's and the aids' terms, by the names they are reported under.
+    pub(crate) terms: &'a [(&'static str, Tensor)],
     pub(crate) entropy: &'a Tensor,
     pub(crate) grad_norm: f64,
 }
@@ -43,17 +38,8 @@ impl LossSums {
         self.count += 1.0;
         self.policy += losses.policy.double_value(&[]);
         self.value += losses.value.double_value(&[]);
-        if let Some(psi) = losses.psi {
-            *self.psi.get_or_insert(0.0) += psi.double_value(&[]);
-        }
-        if let Some(pose) = losses.pose {
-            *self.pose.get_or_insert(0.0) += pose.double_value(&[]);
-        }
-        if let Some(distillation) = losses.distillation {
-            *self.distillation.get_or_insert(0.0) += distillation.double_value(&[]);
-        }
-        if let Some(imitation) = losses.imitation {
-            *self.imitation.get_or_insert(0.0) += imitation.double_value(&[]);
+        for (name, term) in losses.terms {
+            *self.terms.entry(name).or_insert(0.0) += term.double_value(&[]);
         }
         self.entropy += losses.entropy.double_value(&[]);
         self.grad_norm += losses.grad_norm;
@@ -64,17 +50,8 @@ impl LossSums {
         self.count += other.count;
         self.policy += other.policy;
         self.value += other.value;
-        if let Some(psi) = other.psi {
-            *self.psi.get_or_insert(0.0) += psi;
-        }
-        if let Some(pose) = other.pose {
-            *self.pose.get_or_insert(0.0) += pose;
-        }
-        if let Some(distillation) = other.distillation {
-            *self.distillation.get_or_insert(0.0) += distillation;
-        }
-        if let Some(imitation) = other.imitation {
-            *self.imitation.get_or_insert(0.0) += imitation;
+        for (name, term) in &other.terms {
+            *self.terms.entry(name).or_insert(0.0) += term;
         }
         self.entropy += other.entropy;
         self.grad_norm += other.grad_norm;
@@ -85,17 +62,8 @@ impl LossSums {
         let mut m = BTreeMap::new();
         m.insert("policy_loss".into(), self.policy / n);
         m.insert("value_loss".into(), self.value / n);
-        if let Some(psi) = self.psi {
-            m.insert("psi_loss".into(), psi / n);
-        }
-        if let Some(pose) = self.pose {
-            m.insert("pose_loss".into(), pose / n);
-        }
-        if let Some(distillation) = self.distillation {
-            m.insert("distillation_loss".into(), distillation / n);
-        }
-        if let Some(imitation) = self.imitation {
-            m.insert("imitation_loss".into(), imitation / n);
+        for (name, term) in &self.terms {
+            m.insert((*name).into(), term / n);
         }
         m.insert("entropy".into(), self.entropy / n);
         m.insert("grad_norm".into(), self.grad_norm / n);

@@ -25,17 +25,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
-use super::augment::{self, Augment, Lens};
-use super::distill::{Teacher, TeacherTargets};
+use super::aids::{Aids, Minibatch, RolloutView, Setup};
 use super::episodes;
 use super::goals::RolloutGoals;
-use super::imitation;
 use super::learners::{sum_gradients, Learner, Summary};
 use super::optimizers::Optimizers;
 use super::phases::{Phase, PhaseTimes};
 use super::phi_cache::PhiCache;
 use super::plan::{Plan, Start};
-use super::pose::{PoseHeads, PoseMinibatch};
 use super::ppo;
 use super::rollout::{self, RolloutBuffers};
 use super::shaping;
@@ -50,8 +47,6 @@ use crate::nets::{HausrModel, RewardNet, ACTIONS, STACK};
 const AUXILIARY_GOAL_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
 /// Mixed into the seed of the action and minibatch draws.
 const POLICY_STREAM: u64 = 0x6a09_e667_f3bc_c909;
-/// Mixed into the seed of the augmentation draws, so they leave the other streams as they are.
-const AUGMENT_STREAM: u64 = 0x3c6e_f372_fe94_f82b;
 /// Learner r's streams are the seed's mixed with r times this (learner 0 keeps the seed's).
 const LEARNER_STREAM: u64 = 0xbb67_ae85_84ca_a73b;
 
@@ -96,8 +91,6 @@ struct Batch {
     value_advantage_scale: f64,
     psi_advantage_scale: Option<f64>,
     rollout_goals: usize,
-    /// The checkpoint's policy on the rehearsal agents' samples, when the job distils.
-    teacher: Option<TeacherTargets>,
 }
 
 /// The hybrid advantage of a rollout and what ψ and ω train on.
@@ -118,10 +111,9 @@ pub(super) struct Trainer<'a> {
     bank: FrameBank,
     pub(super) model: HausrModel,
     pub(super) optimizers: Optimizers,
-    pub(super) pose_heads: Option<PoseHeads>,
+    /// The job's aids that are on ([`super::aids`]).
+    pub(super) aids: Aids,
     phi_cache: PhiCache,
-    /// The checkpoint's policy, frozen, when the job distils it into its rehearsal.
-    teacher: Option<Teacher>,
     /// Per local agent: whether it rehearses a known room.
     rehearsing: Vec<bool>,
     /// Global indices of this learner's agents, one per environment.
@@ -131,8 +123,6 @@ pub(super) struct Trainer<'a> {
     goal_rng: ChaCha8Rng,
     /// Draws actions and minibatch orders.
     policy_rng: ChaCha8Rng,
-    /// Shifts and jitters the frames a minibatch trains on, when the job augments.
-    augment: Option<Augment>,
     buffers: RolloutBuffers,
     goal_slots: Vec<i64>,
     /// Per local agent: whether it acts through the scene-independent branch.
@@ -161,29 +151,27 @@ impl<'a> Trainer<'a> {
         let device = plan.device;
         tch::manual_seed(config.run.seed as i64);
         let bank = FrameBank::new(&plan.frames, device);
-        let (model, added) = Self::start_model(plan)?;
-        let (optimizers, pose_heads) = Optimizers::new(plan, &model, &added, device);
         let (steps, updates) = match &plan.start {
             Start::Resume(c) => (c.meta.steps, c.meta.updates),
             _ => (0, 0),
         };
         // A resumed run draws fresh episodes from a seed moved on by its progress.
         let seed = config.run.seed ^ (learner.rank as u64).wrapping_mul(LEARNER_STREAM) ^ steps;
-        let mut goal_rng = ChaCha8Rng::seed_from_u64(seed ^ AUXILIARY_GOAL_STREAM);
         let agents = plan.agents_of(learner.rank);
+        let rehearsing: Vec<bool> = agents.iter().map(|&a| plan.is_rehearsal_agent(a)).collect();
+        // The networks first, then the aids: the order in which they draw initial weights.
+        let (model, added) = Self::start_model(plan)?;
+        let aids = Aids::new(&Setup {
+            plan,
+            device,
+            seed,
+            rehearsing: &rehearsing,
+        })?;
+        let optimizers = Optimizers::new(plan, &model, &added, &aids);
+        let mut goal_rng = ChaCha8Rng::seed_from_u64(seed ^ AUXILIARY_GOAL_STREAM);
         let env_config = EnvConfig::training_with(config.run.max_steps);
         let envs = episodes::first_episodes(plan, &agents, &mut goal_rng, env_config, seed)?;
         let (t_max, local_agents) = (config.update.t_max, agents.len());
-        let teacher = match &plan.teacher_weights {
-            Some(weights) => Some(Teacher::new(
-                weights,
-                &config.net,
-                config.run.resolution,
-                &plan.branch_keys(),
-                device,
-            )?),
-            None => None,
-        };
         let room_count = plan.house.rooms.len();
         Ok(Trainer {
             plan,
@@ -192,22 +180,16 @@ impl<'a> Trainer<'a> {
             device,
             bank,
             phi_cache: PhiCache::new(config.net.feature_dim, device),
-            teacher,
-            rehearsing: agents.iter().map(|&a| plan.is_rehearsal_agent(a)).collect(),
+            rehearsing,
             model,
             optimizers,
-            pose_heads,
+            aids,
             independent: agents.iter().map(|&a| plan.is_independent(a)).collect(),
             agents,
             envs,
             env_config,
             goal_rng,
             policy_rng: ChaCha8Rng::seed_from_u64(seed ^ POLICY_STREAM),
-            augment: Augment::new(
-                &config.aids,
-                Lens::of(&plan.house.rooms[0].room.scene),
-                seed ^ AUGMENT_STREAM,
-            ),
             buffers: RolloutBuffers::new(t_max, local_agents),
             goal_slots: vec![0; t_max * local_agents],
             routes: vec![0; t_max * local_agents],
@@ -422,19 +404,15 @@ impl<'a> Trainer<'a> {
             successor.advantages
         };
         let stacks = Tensor::from_slice(&self.buffers.stacks).reshape([size, STACK]);
-        let teacher = self.teacher.as_ref().map(|teacher| {
-            teacher.rollout_targets(
-                &self.bank,
-                &stacks,
-                &goal_stacks,
-                &slots,
-                &self.routes,
-                &self.rehearsing,
-            )
+        self.aids.prepare(&RolloutView {
+            bank: &self.bank,
+            stacks: &stacks,
+            goal_stacks: &goal_stacks,
+            slots: &slots,
+            routes: &self.routes,
         });
         let buffers = &self.buffers;
         Ok(Batch {
-            teacher,
             size,
             stacks,
             actions: Tensor::from_slice(&buffers.actions).to_device(device),
@@ -583,10 +561,7 @@ impl<'a> Trainer<'a> {
         sums.add(&MinibatchLosses {
             policy: &terms.policy,
             value: &terms.value,
-            psi: terms.psi.as_ref(),
-            pose: terms.pose.as_ref(),
-            distillation: terms.distillation.as_ref(),
-            imitation: terms.imitation.as_ref(),
+            terms: &terms.named,
             entropy: &terms.entropy,
             grad_norm,
         });
@@ -601,8 +576,8 @@ impl<'a> Trainer<'a> {
         let index_device = index.to_device(self.device);
         let routes: Vec<i64> = samples.iter().map(|&i| self.routes[i as usize]).collect();
         let minibatch_stacks = batch.stacks.index_select(0, &index);
-        let goal_stacks = augment::frames(self.augment.as_mut(), batch.goal_stacks.shallow_clone());
-        let states = augment::frames(self.augment.as_mut(), self.bank.states(&minibatch_stacks));
+        let goal_stacks = self.aids.frames(batch.goal_stacks.shallow_clone());
+        let states = self.aids.frames(self.bank.states(&minibatch_stacks));
         let model = &self.model;
         let goal_features = model.ac.embed(&goal_stacks);
         let state_features = model.ac.embed(&states);
@@ -635,48 +610,37 @@ impl<'a> Trainer<'a> {
             .mean(Kind::Float);
         let mut loss =
             &policy + &value * config.update.value_weight - &entropy * config.update.entropy_beta;
-        let psi = batch.psi_target.as_ref().map(|target| {
+        let mut named = Vec::new();
+        if let Some(target) = &batch.psi_target {
             // Averaged over ψ's dimensions, so its weight means the same at any width.
-            (&output.psi - target.index_select(0, &index_device))
+            let psi = (&output.psi - target.index_select(0, &index_device))
                 .square()
-                .mean(Kind::Float)
-        });
-        if let Some(psi) = &psi {
-            loss += psi * config.successor.psi_weight;
+                .mean(Kind::Float);
+            loss += &psi * config.successor.psi_weight;
+            named.push(("psi_loss", psi));
         }
-        let pose = self.pose_heads.as_ref().map(|heads| {
-            let states = self.bank.state_of(&minibatch_stacks.select(1, STACK - 1));
-            let minibatch = PoseMinibatch {
-                states: &states,
+        named.extend(self.aids.add_terms(
+            &mut loss,
+            &Minibatch {
+                plan: self.plan,
+                bank: &self.bank,
+                buffers: &self.buffers,
+                samples,
+                index: &index_device,
+                stacks: &minibatch_stacks,
                 state_features: &state_features,
                 goal_features: &goal_features,
                 goal_states: &batch.goal_states,
                 shared: &output.shared,
                 agent_goals: &batch.agent_goal_states,
-                index: &index_device,
-            };
-            heads.aid_loss(&config.aids, &minibatch)
-        });
-        if let Some(pose) = &pose {
-            loss += pose;
-        }
-        let distillation = (batch.teacher.as_ref()).map(|t| t.loss(&index_device, &log_probs));
-        if let Some(distillation) = &distillation {
-            loss += distillation * config.rooms.rehearsal_distillation;
-        }
-        let imitation = (config.aids.imitation_weight > 0.0)
-            .then(|| imitation::loss(self.plan, &self.buffers, samples, &log_probs));
-        if let Some(imitation) = &imitation {
-            loss += imitation * config.aids.imitation_weight;
-        }
+                log_probs: &log_probs,
+            },
+        ));
         let terms = Terms {
             policy,
             value,
             entropy,
-            psi,
-            pose,
-            distillation,
-            imitation,
+            named,
         };
         (loss, terms)
     }
@@ -710,10 +674,8 @@ struct Terms {
     policy: Tensor,
     value: Tensor,
     entropy: Tensor,
-    psi: Option<Tensor>,
-    pose: Option<Tensor>,
-    distillation: Option<Tensor>,
-    imitation: Option<Tensor>,
+    /// ψ's term and the aids', by the names they are reported under.
+    named: Vec<(&'static str, Tensor)>,
 }
 
 /// Draws each agent's action from the policy's `logits` `[M, 4]` into `actions`; the log π of
