@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Kind, Tensor};
 
-use super::aids::{Aid, Setup};
+use super::aid::{Aid, Setup};
 use crate::domain::AidsConfig;
 use crate::scene::Scene;
 

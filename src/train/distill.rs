@@ -7,7 +7,7 @@ use std::path::Path;
 
 use tch::{Device, Kind, Tensor};
 
-use super::aids::{Aid, Minibatch, RolloutView, Setup, Term};
+use super::aid::{Aid, Minibatch, RolloutView, Setup, Term};
 use crate::nets::model::FrameBank;
 use crate::nets::{HausrModel, NetConfig};
 

@@ -9,7 +9,7 @@
 
 use tch::{Kind, Tensor};
 
-use super::aids::{Aid, Minibatch, Setup, Term};
+use super::aid::{Aid, Minibatch, Setup, Term};
 use super::plan::Plan;
 use super::rollout::RolloutBuffers;
 use crate::nets::ACTIONS;

@@ -68,6 +68,9 @@ pub(super) struct Summary {
     pub(super) episodes: Vec<(bool, EpisodeEnd)>,
     pub(super) losses: LossSums,
     pub(super) reward_loss: Option<f64>,
+    /// The update's learning rate and λ (every learner's are the same).
+    pub(super) learning_rate: f64,
+    pub(super) lambda: f64,
     pub(super) value_advantage_scale: f64,
     pub(super) psi_advantage_scale: Option<f64>,
     pub(super) rollout_goals: usize,

@@ -7,6 +7,7 @@
 //! writes to SQLite and Server-Sent Events, and which can ask the job to stop.
 
 pub mod adapt;
+mod aid;
 mod aids;
 mod augment;
 pub mod checkpoint;

@@ -13,7 +13,7 @@
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
-use super::aids::{Aid, Minibatch, Setup, Term};
+use super::aid::{Aid, Minibatch, Setup, Term};
 use crate::domain::AidsConfig;
 use crate::nets::STACK;
 use crate::scene::Scene;

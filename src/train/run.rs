@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::{mpsc, Arc};
+use std::time::Instant;
 
 use anyhow::Context;
 
@@ -15,7 +16,7 @@ use super::phases::PhaseTimes;
 use super::plan::Plan;
 use super::progress::Progress;
 use super::rooms::Room;
-use super::stats::LossSums;
+use super::stats::{LossSums, TrainingStats};
 use super::trainer::Trainer;
 use super::Stopped;
 use crate::domain::{CheckpointMeta, JobConfig, Method, ProgressReport};
@@ -93,26 +94,78 @@ pub fn train_rooms(
     })
 }
 
+/// What the lead keeps of the run for its reports and checkpoints: the episodes' windows, the
+/// last update's figures, and when the next report and checkpoint are due. The run owns it;
+/// the update ([`Trainer::step`]) never writes it.
+struct RunState {
+    stats: TrainingStats,
+    auxiliary_stats: TrainingStats,
+    /// The job's episodes room by room, when there are several rooms.
+    room_stats: Vec<TrainingStats>,
+    /// The last update's losses, rates and times, as reported.
+    last: BTreeMap<String, f64>,
+    started: Instant,
+    steps_at_start: u64,
+    next_report: u64,
+    next_checkpoint: u64,
+}
+
+impl RunState {
+    fn new(trainer: &Trainer) -> RunState {
+        let (steps, run) = (trainer.steps, &trainer.config.run);
+        let rooms = trainer.plan.house.rooms.len();
+        RunState {
+            stats: TrainingStats::default(),
+            auxiliary_stats: TrainingStats::default(),
+            room_stats: if rooms > 1 {
+                (0..rooms).map(|_| TrainingStats::default()).collect()
+            } else {
+                Vec::new()
+            },
+            last: BTreeMap::new(),
+            started: Instant::now(),
+            steps_at_start: steps,
+            next_report: steps + run.report_every,
+            next_checkpoint: steps + run.checkpoint_every,
+        }
+    }
+
+    /// Records one learner's episodes.
+    fn record(&mut self, plan: &Plan, summary: &Summary) {
+        for (job, episode) in &summary.episodes {
+            if *job {
+                self.stats.record(episode);
+                if let Some(room) = self.room_stats.get_mut(plan.house.room_of(episode.goal)) {
+                    room.record(episode);
+                }
+            } else {
+                self.auxiliary_stats.record(episode);
+            }
+        }
+    }
+}
+
 impl Trainer<'_> {
     /// resume → rollout → targets → update → report → checkpoint, until the budget is spent.
     pub(super) fn lead(mut self, progress: &mut dyn Progress) -> anyhow::Result<CheckpointMeta> {
         let leaving = self.learner.group.map(Group::guard);
         self.plan.use_threads();
         let total = self.config.run.steps;
+        let mut state = RunState::new(&self);
         while self.steps < total {
             let summary = self.step()?;
-            self.gather(summary)?;
-            if self.steps >= self.next_report || self.steps >= total {
-                self.next_report = self.steps + self.config.run.report_every;
-                self.report(progress);
+            self.gather(&mut state, summary)?;
+            if self.steps >= state.next_report || self.steps >= total {
+                state.next_report = self.steps + self.config.run.report_every;
+                self.report(&state, progress);
             }
             if self.agree_to_stop(progress.should_stop())? {
-                self.checkpoint(self.steps.min(total), progress)?;
+                self.checkpoint(&state, self.steps.min(total), progress)?;
                 return Err(Stopped { steps: self.steps }.into());
             }
-            if self.steps >= self.next_checkpoint && self.steps < total {
-                self.next_checkpoint = self.steps + self.config.run.checkpoint_every;
-                self.checkpoint(self.steps, progress)?;
+            if self.steps >= state.next_checkpoint && self.steps < total {
+                state.next_checkpoint = self.steps + self.config.run.checkpoint_every;
+                self.checkpoint(&state, self.steps, progress)?;
             }
         }
         // The adapted networks served the start only; the finished checkpoint holds them.
@@ -121,7 +174,7 @@ impl Trainer<'_> {
             std::fs::remove_dir_all(&adapted)
                 .with_context(|| format!("removing {}", adapted.display()))?;
         }
-        let meta = self.checkpoint(self.steps, progress)?;
+        let meta = self.checkpoint(&state, self.steps, progress)?;
         if let Some(guard) = leaving {
             guard.disarm();
         }
@@ -150,7 +203,7 @@ impl Trainer<'_> {
     }
 
     /// The lead's view of the update: its own summary and every follower's, merged.
-    fn gather(&mut self, own: Summary) -> anyhow::Result<()> {
+    fn gather(&self, state: &mut RunState, own: Summary) -> anyhow::Result<()> {
         let mut summaries = vec![own];
         if let Some(followers) = &self.learner.from_followers {
             for _ in 1..self.plan.learners {
@@ -162,19 +215,7 @@ impl Trainer<'_> {
         let (mut value_scale, mut psi_scale, mut goals) = (0.0, None, 0.0);
         let mut reward_loss = None;
         for summary in &summaries {
-            for (job, episode) in &summary.episodes {
-                if *job {
-                    self.stats.record(episode);
-                    if let Some(room) = self
-                        .room_stats
-                        .get_mut(self.plan.house.room_of(episode.goal))
-                    {
-                        room.record(episode);
-                    }
-                } else {
-                    self.auxiliary_stats.record(episode);
-                }
-            }
+            state.record(self.plan, summary);
             losses.merge(&summary.losses);
             value_scale += summary.value_advantage_scale / n;
             if let Some(scale) = summary.psi_advantage_scale {
@@ -185,7 +226,11 @@ impl Trainer<'_> {
             }
             goals += summary.rollout_goals as f64 / n;
         }
-        let recorded = &mut self.last_losses;
+        state.last = BTreeMap::from([
+            ("learning_rate".to_string(), summaries[0].learning_rate),
+            ("lambda".to_string(), summaries[0].lambda),
+        ]);
+        let recorded = &mut state.last;
         recorded.extend(losses.means());
         recorded.extend(PhaseTimes::metrics(
             &summaries.iter().map(|s| &s.times).collect::<Vec<_>>(),
@@ -214,35 +259,35 @@ impl Trainer<'_> {
     }
 
     /// Episode windows (the job's goals, then the auxiliary ones) and the last update's losses.
-    fn metrics(&self) -> BTreeMap<String, f64> {
-        let mut metrics = self.stats.metrics();
+    fn metrics(&self, state: &RunState) -> BTreeMap<String, f64> {
+        let mut metrics = state.stats.metrics();
         if self.plan.auxiliary_agents > 0 {
-            for (key, value) in self.auxiliary_stats.metrics() {
+            for (key, value) in state.auxiliary_stats.metrics() {
                 metrics.insert(format!("auxiliary_{key}"), value);
             }
         }
         // Each room's figures as `success_rate@KEY` and `spl@KEY`.
-        for (placed, room) in self.plan.house.rooms.iter().zip(&self.room_stats) {
+        for (placed, room) in self.plan.house.rooms.iter().zip(&state.room_stats) {
             for (name, value) in room.metrics() {
                 if name == "success_rate" || name == "spl" {
                     metrics.insert(format!("{name}@{}", placed.room.key), value);
                 }
             }
         }
-        metrics.extend(self.last_losses.clone());
+        metrics.extend(state.last.clone());
         metrics
     }
 
-    fn report(&self, progress: &mut dyn Progress) {
+    fn report(&self, state: &RunState, progress: &mut dyn Progress) {
         let total = self.config.run.steps;
-        let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
-        let mut metrics = self.metrics();
+        let elapsed = state.started.elapsed().as_secs_f64().max(1e-9);
+        let mut metrics = self.metrics(state);
         metrics.insert("updates".into(), self.updates as f64);
         metrics.insert("learners".into(), self.plan.learners as f64);
         progress.report(&ProgressReport {
             step: self.steps.min(total),
             total,
-            frames_per_second: (self.steps - self.steps_at_start) as f64 / elapsed,
+            frames_per_second: (self.steps - state.steps_at_start) as f64 / elapsed,
             metrics,
         });
     }
@@ -250,10 +295,11 @@ impl Trainer<'_> {
     /// Writes the checkpoint as of now into `out`, recording `steps` as done.
     fn checkpoint(
         &self,
+        state: &RunState,
         steps: u64,
         progress: &mut dyn Progress,
     ) -> anyhow::Result<CheckpointMeta> {
-        let meta = self.plan.meta(steps, self.updates, self.metrics());
+        let meta = self.plan.meta(steps, self.updates, self.metrics(state));
         checkpoint::save(
             &self.plan.out,
             &self.model,

@@ -11,21 +11,19 @@
 //!
 //! With [`Method::Baseline`](crate::domain::Method::Baseline) the same loop trains the siamese
 //! A3C of Zhu et al.: λ = 0 and no ψ loss. The aids each live in a file of their own and enter
-//! here through one call: [`super::shaping`] (the returns' rewards), [`super::ppo`] (clipped
-//! passes, normalised advantages), [`super::pose`], [`super::distill`] and
-//! [`super::imitation`] (loss terms),
-//! [`super::episodes`] (auxiliary and rehearsal goals), [`super::augment`] (the frames a
-//! minibatch trains on).
+//! here through one interface, [`super::aid`] (their parameters, the frames a minibatch trains
+//! on, a rollout's targets, the returns' rewards, loss terms by name). PPO is a mode of the
+//! update, one call per phase ([`super::ppo`]: advantages, the passes over minibatches, the
+//! policy term), and [`super::episodes`] chooses the episodes (auxiliary and rehearsal goals).
 
-use std::collections::BTreeMap;
 use std::time::Instant;
 
-use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
-use super::aids::{Aids, Minibatch, RolloutView, Setup};
+use super::aid::{Minibatch, RolloutView, Setup};
+use super::aids::Aids;
 use super::episodes;
 use super::goals::RolloutGoals;
 use super::learners::{sum_gradients, Learner, Summary};
@@ -35,8 +33,7 @@ use super::phi_cache::PhiCache;
 use super::plan::{Plan, Start};
 use super::ppo;
 use super::rollout::{self, RolloutBuffers};
-use super::shaping;
-use super::stats::{LossSums, MinibatchLosses, TrainingStats};
+use super::stats::{LossSums, MinibatchLosses};
 use crate::domain::JobConfig;
 use crate::env::{EnvConfig, EpisodeEnd, VecNavEnv};
 use crate::nets::actor_critic::ActorCriticOutput;
@@ -102,7 +99,8 @@ struct SuccessorTargets {
 }
 
 /// One learner's training loop and everything it mutates. Alone, or as the lead of a group,
-/// it also reports and writes checkpoints ([`super::run`]); a follower only learns.
+/// it also reports and writes checkpoints ([`super::run`], which keeps what the reports need);
+/// a follower only learns.
 pub(super) struct Trainer<'a> {
     pub(super) plan: &'a Plan,
     pub(super) config: &'a JobConfig,
@@ -131,17 +129,8 @@ pub(super) struct Trainer<'a> {
     ///
     /// [`House::route`]: super::rooms::House::route
     routes: Vec<i64>,
-    pub(super) stats: TrainingStats,
-    pub(super) auxiliary_stats: TrainingStats,
-    /// The job's episodes room by room, when there are several rooms.
-    pub(super) room_stats: Vec<TrainingStats>,
     pub(super) steps: u64,
     pub(super) updates: u64,
-    pub(super) started: Instant,
-    pub(super) steps_at_start: u64,
-    pub(super) next_report: u64,
-    pub(super) next_checkpoint: u64,
-    pub(super) last_losses: BTreeMap<String, f64>,
     times: PhaseTimes,
 }
 
@@ -172,7 +161,6 @@ impl<'a> Trainer<'a> {
         let env_config = EnvConfig::training_with(config.run.max_steps);
         let envs = episodes::first_episodes(plan, &agents, &mut goal_rng, env_config, seed)?;
         let (t_max, local_agents) = (config.update.t_max, agents.len());
-        let room_count = plan.house.rooms.len();
         Ok(Trainer {
             plan,
             config,
@@ -193,20 +181,8 @@ impl<'a> Trainer<'a> {
             buffers: RolloutBuffers::new(t_max, local_agents),
             goal_slots: vec![0; t_max * local_agents],
             routes: vec![0; t_max * local_agents],
-            stats: TrainingStats::default(),
-            auxiliary_stats: TrainingStats::default(),
-            room_stats: if room_count > 1 {
-                (0..room_count).map(|_| TrainingStats::default()).collect()
-            } else {
-                Vec::new()
-            },
             steps,
             updates,
-            started: Instant::now(),
-            steps_at_start: steps,
-            next_report: steps + config.run.report_every,
-            next_checkpoint: steps + config.run.checkpoint_every,
-            last_losses: BTreeMap::new(),
             times: PhaseTimes::default(),
         })
     }
@@ -248,14 +224,12 @@ impl<'a> Trainer<'a> {
         self.times.lap(Phase::Reward, updated);
         self.times.end_update();
         self.updates += 1;
-        self.last_losses = BTreeMap::from([
-            ("learning_rate".to_string(), learning_rate),
-            ("lambda".to_string(), batch.lambda),
-        ]);
         Ok(Summary {
             episodes,
             losses,
             reward_loss,
+            learning_rate,
+            lambda: batch.lambda,
             value_advantage_scale: batch.value_advantage_scale,
             psi_advantage_scale: batch.psi_advantage_scale,
             rollout_goals: batch.rollout_goals,
@@ -268,41 +242,26 @@ impl<'a> Trainer<'a> {
     fn rollout(&mut self) -> anyhow::Result<(Rollout, Vec<(bool, EpisodeEnd)>)> {
         let t_max = self.config.update.t_max;
         let agents = self.agents.len();
+        let stack = STACK as usize;
         let mut goals = RolloutGoals::default();
-        let mut stack_now = vec![0i64; agents * STACK as usize];
-        let mut goal_now = vec![0usize; agents];
+        let mut now = Now::new(agents);
         let mut actions = vec![0i64; agents];
         let mut ended: Vec<EpisodeEnd> = Vec::new();
-        let (model, bank, device) = (&self.model, &self.bank, self.device);
-        let embed_goals = |states: &Tensor| model.ac.embed(&bank.goal_stacks(states));
         let _no_grad = tch::no_grad_guard();
         let mut log_probs = Vec::with_capacity(t_max);
         let mut values = Vec::with_capacity(t_max);
         let mut psis = Vec::with_capacity(t_max);
         for t in 0..t_max {
-            self.envs.write_stack_indices(&mut stack_now);
-            self.envs.write_goals(&mut goal_now);
-            let range = t * agents..(t + 1) * agents;
-            goals.slots(&goal_now, &mut self.goal_slots[range.clone()], embed_goals);
-            let goal_features = goals.gather(&self.goal_slots[range.clone()], device);
-            let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
-            let routes = &mut self.routes[range.clone()];
-            for ((route, &goal), &independent) in
-                routes.iter_mut().zip(&goal_now).zip(&self.independent)
-            {
-                *route = self.plan.house.route(goal, independent);
-            }
-            let output = model.ac.heads_routed(
-                &model.ac.embed(&bank.states(&stacks)),
-                &goal_features,
-                routes,
-            );
+            let output = self.heads_now(&mut goals, &mut now);
             let chosen = sample_actions(&mut self.policy_rng, &output.logits, &mut actions)?;
+            let range = t * agents..(t + 1) * agents;
+            self.goal_slots[range.clone()].copy_from_slice(&now.slots);
+            self.routes[range.clone()].copy_from_slice(&now.routes);
             let buffers = &mut self.buffers;
-            let stack_range = range.start * 4..range.end * 4;
-            buffers.stacks[stack_range.clone()].copy_from_slice(&stack_now);
+            let stack_range = range.start * stack..range.end * stack;
+            buffers.stacks[stack_range.clone()].copy_from_slice(&now.stacks);
             buffers.actions[range.clone()].copy_from_slice(&actions);
-            buffers.goals[range.clone()].copy_from_slice(&goal_now);
+            buffers.goals[range.clone()].copy_from_slice(&now.goals);
             let ended_before = ended.len();
             self.envs.step(
                 &actions,
@@ -311,20 +270,13 @@ impl<'a> Trainer<'a> {
                 &mut buffers.next_stacks[stack_range],
                 &mut ended,
             );
-            for episode in &ended[ended_before..] {
-                let (agent, rehearsing) = (self.agents[episode.env], self.rehearsing[episode.env]);
-                let (plan, env_config) = (self.plan, self.env_config);
-                let next =
-                    episodes::next_episode(plan, &mut self.goal_rng, agent, rehearsing, env_config);
-                if let Some(env) = next {
-                    self.envs.replace(episode.env, env);
-                }
-            }
+            self.next_episodes(&ended[ended_before..]);
             log_probs.push(chosen);
             values.push(output.value);
             psis.push(output.psi);
         }
-        let last = self.bootstrap(&mut goals);
+        // The heads on the state after the last step, which the returns bootstrap from.
+        let last = self.heads_now(&mut goals, &mut now);
         // Every learner counts the whole job's frames, so they agree on when it ends.
         self.steps += (self.config.run.agents * t_max) as u64;
         let episodes = ended
@@ -342,28 +294,40 @@ impl<'a> Trainer<'a> {
         Ok((rollout, episodes))
     }
 
-    /// The heads on the state after a rollout's last step, which its returns bootstrap from.
-    fn bootstrap(&mut self, goals: &mut RolloutGoals) -> ActorCriticOutput {
-        let agents = self.agents.len();
-        let (model, bank, device) = (&self.model, &self.bank, self.device);
+    /// The heads on every agent's state as the environments stand, towards its goal (each
+    /// distinct goal embedded once into `goals`); `now` receives what they read. A rollout's
+    /// steps and the bootstrap after its last are both this.
+    fn heads_now(&self, goals: &mut RolloutGoals, now: &mut Now) -> ActorCriticOutput {
+        let (model, bank) = (&self.model, &self.bank);
+        self.envs.write_stack_indices(&mut now.stacks);
+        self.envs.write_goals(&mut now.goals);
         let embed_goals = |states: &Tensor| model.ac.embed(&bank.goal_stacks(states));
-        let mut stack_now = vec![0i64; agents * STACK as usize];
-        let mut goal_now = vec![0usize; agents];
-        self.envs.write_stack_indices(&mut stack_now);
-        self.envs.write_goals(&mut goal_now);
-        let mut last_slots = vec![0i64; agents];
-        goals.slots(&goal_now, &mut last_slots, embed_goals);
-        let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
-        let last_routes: Vec<i64> = goal_now
-            .iter()
-            .zip(&self.independent)
-            .map(|(&goal, &independent)| self.plan.house.route(goal, independent))
-            .collect();
+        goals.slots(&now.goals, &mut now.slots, embed_goals);
+        let agents = now.goals.len() as i64;
+        let stacks = Tensor::from_slice(&now.stacks).reshape([agents, STACK]);
+        let agent_goals = now.goals.iter().zip(&self.independent);
+        for (route, (&goal, &independent)) in now.routes.iter_mut().zip(agent_goals) {
+            *route = self.plan.house.route(goal, independent);
+        }
         model.ac.heads_routed(
             &model.ac.embed(&bank.states(&stacks)),
-            &goals.gather(&last_slots, device),
-            &last_routes,
+            &goals.gather(&now.slots, self.device),
+            &now.routes,
         )
+    }
+
+    /// Starts the next episode of each agent whose episode `ended`, where an aid draws it
+    /// ([`episodes::next_episode`]); the others restart on their goal by themselves.
+    fn next_episodes(&mut self, ended: &[EpisodeEnd]) {
+        for episode in ended {
+            let (agent, rehearsing) = (self.agents[episode.env], self.rehearsing[episode.env]);
+            let (plan, env_config) = (self.plan, self.env_config);
+            let next =
+                episodes::next_episode(plan, &mut self.goal_rng, agent, rehearsing, env_config);
+            if let Some(env) = next {
+                self.envs.replace(episode.env, env);
+            }
+        }
     }
 
     /// Returns, ÂV, Âψ and ψ's targets of a rollout: the batch the update trains on.
@@ -382,9 +346,19 @@ impl<'a> Trainer<'a> {
             Tensor::from_slice(&buffers.goals.iter().map(|&g| g as i64).collect::<Vec<_>>())
                 .to_device(device);
         let bootstrap: Vec<f32> = Vec::try_from(rollout.bootstrap_value.to_device(Device::Cpu))?;
+        let stacks = Tensor::from_slice(&buffers.stacks).reshape([size, STACK]);
+        let view = RolloutView {
+            plan: self.plan,
+            bank: &self.bank,
+            buffers,
+            stacks: &stacks,
+            goal_stacks: &goal_stacks,
+            slots: &slots,
+            routes: &self.routes,
+        };
+        self.aids.prepare(&view);
         // Shaping enters the value path only: ω keeps predicting the task's reward.
-        let value_rewards =
-            shaping::value_rewards(buffers, self.plan, config.aids.reward_shaping, gamma);
+        let value_rewards = self.aids.value_rewards(&view);
         let returns_host =
             rollout::n_step_returns(&value_rewards, &buffers.dones, &bootstrap, gamma as f32);
         let returns = Tensor::from_slice(&returns_host).to_device(device);
@@ -398,19 +372,7 @@ impl<'a> Trainer<'a> {
         let successor = tch::no_grad(|| {
             self.successor_targets(&rollout, &goal_frames, &slots, &value_advantage, lambda)
         });
-        let advantages = if config.update.normalize_advantages {
-            ppo::normalize(&self.learner, &successor.advantages)?
-        } else {
-            successor.advantages
-        };
-        let stacks = Tensor::from_slice(&self.buffers.stacks).reshape([size, STACK]);
-        self.aids.prepare(&RolloutView {
-            bank: &self.bank,
-            stacks: &stacks,
-            goal_stacks: &goal_stacks,
-            slots: &slots,
-            routes: &self.routes,
-        });
+        let advantages = ppo::advantages(&config.update, &self.learner, successor.advantages)?;
         let buffers = &self.buffers;
         Ok(Batch {
             size,
@@ -511,39 +473,27 @@ impl<'a> Trainer<'a> {
 
     /// One pass over the batch (the paper), or PPO's several passes over shuffled minibatches.
     fn update(&mut self, batch: &Batch, learning_rate: f64) -> anyhow::Result<LossSums> {
-        let passes = self.config.update.epochs.max(1);
-        let minibatches = ppo::minibatches(&self.config.update);
-        let mut order: Vec<i64> = (0..batch.size).collect();
+        let rank = self.learner.rank;
+        let schedule = ppo::schedule(self.plan, rank, batch.size, &mut self.policy_rng);
         let mut sums = LossSums::default();
-        for _ in 0..passes {
-            if minibatches > 1 {
-                order.shuffle(&mut self.policy_rng);
-            }
-            let mut start = 0;
-            for k in 0..minibatches {
-                let length = ppo::minibatch_len(batch.size as usize, minibatches, k);
-                let samples = &order[start..start + length];
-                start += length;
-                let weight = ppo::minibatch_weight(self.plan, self.learner.rank, k);
-                self.minibatch_step(batch, samples, passes > 1, learning_rate, weight, &mut sums)?;
-            }
+        for samples in &schedule {
+            self.minibatch_step(batch, samples, learning_rate, &mut sums)?;
         }
         Ok(sums)
     }
 
     /// The loss on the samples at `samples`, then the group's summed gradient (this learner's
-    /// weighted by `weight`) and the optimiser step, each phase timed.
+    /// weighted by its weight) and the optimiser step, each phase timed.
     fn minibatch_step(
         &mut self,
         batch: &Batch,
-        samples: &[i64],
-        clipped: bool,
+        samples: &ppo::Samples,
         learning_rate: f64,
-        weight: f64,
         sums: &mut LossSums,
     ) -> anyhow::Result<()> {
         let started = Instant::now();
-        let (mut loss, terms) = self.minibatch_loss(batch, samples, clipped);
+        let weight = samples.weight;
+        let (mut loss, terms) = self.minibatch_loss(batch, &samples.samples, samples.clip);
         let computed = self.times.lap(Phase::Forward, started);
         self.optimizers.zero_actor_critic();
         let zeroed = self.times.lap(Phase::Optimizer, computed);
@@ -570,7 +520,12 @@ impl<'a> Trainer<'a> {
 
     /// Algorithm 2's loss on the samples at `samples`: the policy gradient with the hybrid
     /// advantage, V's and ψ's regressions and the entropy bonus, plus each aid's term.
-    fn minibatch_loss(&mut self, batch: &Batch, samples: &[i64], clipped: bool) -> (Tensor, Terms) {
+    fn minibatch_loss(
+        &mut self,
+        batch: &Batch,
+        samples: &[i64],
+        clip: Option<f64>,
+    ) -> (Tensor, Terms) {
         let config = self.config;
         let index = Tensor::from_slice(samples);
         let index_device = index.to_device(self.device);
@@ -595,12 +550,11 @@ impl<'a> Trainer<'a> {
             )
             .squeeze_dim(-1);
         let advantage = batch.advantages.index_select(0, &index_device);
-        let clip_ratio = config.update.clip_ratio;
         let policy = ppo::policy_loss(
             &chosen,
             &advantage,
             || batch.old_log_probs.index_select(0, &index_device),
-            (clipped && clip_ratio > 0.0).then_some(clip_ratio),
+            clip,
         );
         let value = (&output.value - batch.returns.index_select(0, &index_device))
             .square()
@@ -666,6 +620,25 @@ impl<'a> Trainer<'a> {
         optimizer.clip_grad_norm(self.config.update.grad_clip);
         optimizer.step(learning_rate);
         Ok(Some(loss.double_value(&[])))
+    }
+}
+
+/// Every agent's frame-stack indices, goal, goal slot and branch as the environments stand.
+struct Now {
+    stacks: Vec<i64>,
+    goals: Vec<usize>,
+    slots: Vec<i64>,
+    routes: Vec<i64>,
+}
+
+impl Now {
+    fn new(agents: usize) -> Now {
+        Now {
+            stacks: vec![0; agents * STACK as usize],
+            goals: vec![0; agents],
+            slots: vec![0; agents],
+            routes: vec![0; agents],
+        }
     }
 }
 
