@@ -85,3 +85,52 @@ impl Aids {
         terms
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An aid that owns `parameters` and adds `add` to the frames, then multiplies them by
+    /// `scale`.
+    struct Fake {
+        parameters: Vec<(String, Tensor)>,
+        add: f64,
+        scale: f64,
+    }
+
+    impl Aid for Fake {
+        fn parameters(&self) -> Vec<(String, Tensor)> {
+            (self.parameters.iter())
+                .map(|(name, t)| (name.clone(), t.shallow_clone()))
+                .collect()
+        }
+
+        fn frames(&mut self, frames: Tensor) -> Tensor {
+            (frames + self.add) * self.scale
+        }
+    }
+
+    #[test]
+    fn each_aid_with_parameters_is_a_group_and_frames_pass_the_aids_in_order() {
+        let owned = vec![("fake.w".to_string(), Tensor::from_slice(&[1.0f32]))];
+        let mut aids = Aids(vec![
+            Box::new(Fake {
+                parameters: owned,
+                add: 1.0,
+                scale: 1.0,
+            }),
+            Box::new(Fake {
+                parameters: Vec::new(),
+                add: 0.0,
+                scale: 2.0,
+            }),
+        ]);
+        let groups = aids.parameter_groups();
+        assert_eq!(groups.len(), 1);
+        assert_eq!(groups[0][0].0, "fake.w");
+        assert_eq!(aids.parameters().len(), 1);
+        // (3 + 1) × 2, not 3 × 2 + 1.
+        let frames = aids.frames(Tensor::from_slice(&[3.0f32]));
+        assert_eq!(frames.double_value(&[0]), 8.0);
+    }
+}

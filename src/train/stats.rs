@@ -117,3 +117,40 @@ impl TrainingStats {
         m
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn losses<'a>(scalar: &'a Tensor, terms: &'a [(&'static str, Tensor)]) -> MinibatchLosses<'a> {
+        MinibatchLosses {
+            policy: scalar,
+            value: scalar,
+            terms,
+            entropy: scalar,
+            grad_norm: 1.0,
+        }
+    }
+
+    #[test]
+    fn named_terms_are_summed_merged_and_reported_under_their_names() {
+        let one = Tensor::from(1.0f32);
+        let term = |name, value: f32| (name, Tensor::from(value));
+        let mut sums = LossSums::default();
+        sums.add(&losses(
+            &one,
+            &[term("psi_loss", 1.0), term("pose_loss", 2.0)],
+        ));
+        sums.add(&losses(&one, &[term("psi_loss", 3.0)]));
+        let mut other = LossSums::default();
+        other.add(&losses(&one, &[term("imitation_loss", 6.0)]));
+        sums.merge(&other);
+        let means = sums.means();
+        assert_eq!(means["psi_loss"], 4.0 / 3.0);
+        assert_eq!(means["pose_loss"], 2.0 / 3.0);
+        assert_eq!(means["imitation_loss"], 2.0);
+        assert_eq!(means["policy_loss"], 1.0);
+        // A term no minibatch had is absent, not zero.
+        assert!(!means.contains_key("distillation_loss"));
+    }
+}
