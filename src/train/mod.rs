@@ -7,6 +7,8 @@
 //! writes to SQLite and Server-Sent Events, and which can ask the job to stop.
 
 pub mod adapt;
+mod aid;
+mod aids;
 mod augment;
 pub mod checkpoint;
 mod distill;

@@ -11,35 +11,29 @@
 //!
 //! With [`Method::Baseline`](crate::domain::Method::Baseline) the same loop trains the siamese
 //! A3C of Zhu et al.: λ = 0 and no ψ loss. The aids each live in a file of their own and enter
-//! here through one call: [`super::shaping`] (the returns' rewards), [`super::ppo`] (clipped
-//! passes, normalised advantages), [`super::pose`], [`super::distill`] and
-//! [`super::imitation`] (loss terms),
-//! [`super::episodes`] (auxiliary and rehearsal goals), [`super::augment`] (the frames a
-//! minibatch trains on).
+//! here through one interface, [`super::aid`] (their parameters, the frames a minibatch trains
+//! on, a rollout's targets, the returns' rewards, loss terms by name). PPO is a mode of the
+//! update, one call per phase ([`super::ppo`]: advantages, the passes over minibatches, the
+//! policy term), and [`super::episodes`] chooses the episodes (auxiliary and rehearsal goals).
 
-use std::collections::BTreeMap;
 use std::time::Instant;
 
-use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
-use super::augment::{self, Augment, Lens};
-use super::distill::{Teacher, TeacherTargets};
+use super::aid::{Minibatch, RolloutView, Setup};
+use super::aids::Aids;
 use super::episodes;
 use super::goals::RolloutGoals;
-use super::imitation;
 use super::learners::{sum_gradients, Learner, Summary};
 use super::optimizers::Optimizers;
 use super::phases::{Phase, PhaseTimes};
 use super::phi_cache::PhiCache;
 use super::plan::{Plan, Start};
-use super::pose::{PoseHeads, PoseMinibatch};
 use super::ppo;
 use super::rollout::{self, RolloutBuffers};
-use super::shaping;
-use super::stats::{LossSums, MinibatchLosses, TrainingStats};
+use super::stats::{LossSums, MinibatchLosses};
 use crate::domain::JobConfig;
 use crate::env::{EnvConfig, EpisodeEnd, VecNavEnv};
 use crate::nets::actor_critic::ActorCriticOutput;
@@ -50,8 +44,6 @@ use crate::nets::{HausrModel, RewardNet, ACTIONS, STACK};
 const AUXILIARY_GOAL_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
 /// Mixed into the seed of the action and minibatch draws.
 const POLICY_STREAM: u64 = 0x6a09_e667_f3bc_c909;
-/// Mixed into the seed of the augmentation draws, so they leave the other streams as they are.
-const AUGMENT_STREAM: u64 = 0x3c6e_f372_fe94_f82b;
 /// Learner r's streams are the seed's mixed with r times this (learner 0 keeps the seed's).
 const LEARNER_STREAM: u64 = 0xbb67_ae85_84ca_a73b;
 
@@ -96,8 +88,6 @@ struct Batch {
     value_advantage_scale: f64,
     psi_advantage_scale: Option<f64>,
     rollout_goals: usize,
-    /// The checkpoint's policy on the rehearsal agents' samples, when the job distils.
-    teacher: Option<TeacherTargets>,
 }
 
 /// The hybrid advantage of a rollout and what ψ and ω train on.
@@ -109,7 +99,8 @@ struct SuccessorTargets {
 }
 
 /// One learner's training loop and everything it mutates. Alone, or as the lead of a group,
-/// it also reports and writes checkpoints ([`super::run`]); a follower only learns.
+/// it also reports and writes checkpoints ([`super::run`], which keeps what the reports need);
+/// a follower only learns.
 pub(super) struct Trainer<'a> {
     pub(super) plan: &'a Plan,
     pub(super) config: &'a JobConfig,
@@ -118,10 +109,9 @@ pub(super) struct Trainer<'a> {
     bank: FrameBank,
     pub(super) model: HausrModel,
     pub(super) optimizers: Optimizers,
-    pub(super) pose_heads: Option<PoseHeads>,
+    /// The job's aids that are on ([`super::aids`]).
+    pub(super) aids: Aids,
     phi_cache: PhiCache,
-    /// The checkpoint's policy, frozen, when the job distils it into its rehearsal.
-    teacher: Option<Teacher>,
     /// Per local agent: whether it rehearses a known room.
     rehearsing: Vec<bool>,
     /// Global indices of this learner's agents, one per environment.
@@ -131,8 +121,6 @@ pub(super) struct Trainer<'a> {
     goal_rng: ChaCha8Rng,
     /// Draws actions and minibatch orders.
     policy_rng: ChaCha8Rng,
-    /// Shifts and jitters the frames a minibatch trains on, when the job augments.
-    augment: Option<Augment>,
     buffers: RolloutBuffers,
     goal_slots: Vec<i64>,
     /// Per local agent: whether it acts through the scene-independent branch.
@@ -141,17 +129,8 @@ pub(super) struct Trainer<'a> {
     ///
     /// [`House::route`]: super::rooms::House::route
     routes: Vec<i64>,
-    pub(super) stats: TrainingStats,
-    pub(super) auxiliary_stats: TrainingStats,
-    /// The job's episodes room by room, when there are several rooms.
-    pub(super) room_stats: Vec<TrainingStats>,
     pub(super) steps: u64,
     pub(super) updates: u64,
-    pub(super) started: Instant,
-    pub(super) steps_at_start: u64,
-    pub(super) next_report: u64,
-    pub(super) next_checkpoint: u64,
-    pub(super) last_losses: BTreeMap<String, f64>,
     times: PhaseTimes,
 }
 
@@ -161,30 +140,27 @@ impl<'a> Trainer<'a> {
         let device = plan.device;
         tch::manual_seed(config.run.seed as i64);
         let bank = FrameBank::new(&plan.frames, device);
-        let (model, added) = Self::start_model(plan)?;
-        let (optimizers, pose_heads) = Optimizers::new(plan, &model, &added, device);
         let (steps, updates) = match &plan.start {
             Start::Resume(c) => (c.meta.steps, c.meta.updates),
             _ => (0, 0),
         };
         // A resumed run draws fresh episodes from a seed moved on by its progress.
         let seed = config.run.seed ^ (learner.rank as u64).wrapping_mul(LEARNER_STREAM) ^ steps;
-        let mut goal_rng = ChaCha8Rng::seed_from_u64(seed ^ AUXILIARY_GOAL_STREAM);
         let agents = plan.agents_of(learner.rank);
+        let rehearsing: Vec<bool> = agents.iter().map(|&a| plan.is_rehearsal_agent(a)).collect();
+        // The networks first, then the aids: the order in which they draw initial weights.
+        let (model, added) = Self::start_model(plan)?;
+        let aids = Aids::new(&Setup {
+            plan,
+            device,
+            seed,
+            rehearsing: &rehearsing,
+        })?;
+        let optimizers = Optimizers::new(plan, &model, &added, &aids);
+        let mut goal_rng = ChaCha8Rng::seed_from_u64(seed ^ AUXILIARY_GOAL_STREAM);
         let env_config = EnvConfig::training_with(config.run.max_steps);
         let envs = episodes::first_episodes(plan, &agents, &mut goal_rng, env_config, seed)?;
         let (t_max, local_agents) = (config.update.t_max, agents.len());
-        let teacher = match &plan.teacher_weights {
-            Some(weights) => Some(Teacher::new(
-                weights,
-                &config.net,
-                config.run.resolution,
-                &plan.branch_keys(),
-                device,
-            )?),
-            None => None,
-        };
-        let room_count = plan.house.rooms.len();
         Ok(Trainer {
             plan,
             config,
@@ -192,39 +168,21 @@ impl<'a> Trainer<'a> {
             device,
             bank,
             phi_cache: PhiCache::new(config.net.feature_dim, device),
-            teacher,
-            rehearsing: agents.iter().map(|&a| plan.is_rehearsal_agent(a)).collect(),
+            rehearsing,
             model,
             optimizers,
-            pose_heads,
+            aids,
             independent: agents.iter().map(|&a| plan.is_independent(a)).collect(),
             agents,
             envs,
             env_config,
             goal_rng,
             policy_rng: ChaCha8Rng::seed_from_u64(seed ^ POLICY_STREAM),
-            augment: Augment::new(
-                &config.aids,
-                Lens::of(&plan.house.rooms[0].room.scene),
-                seed ^ AUGMENT_STREAM,
-            ),
             buffers: RolloutBuffers::new(t_max, local_agents),
             goal_slots: vec![0; t_max * local_agents],
             routes: vec![0; t_max * local_agents],
-            stats: TrainingStats::default(),
-            auxiliary_stats: TrainingStats::default(),
-            room_stats: if room_count > 1 {
-                (0..room_count).map(|_| TrainingStats::default()).collect()
-            } else {
-                Vec::new()
-            },
             steps,
             updates,
-            started: Instant::now(),
-            steps_at_start: steps,
-            next_report: steps + config.run.report_every,
-            next_checkpoint: steps + config.run.checkpoint_every,
-            last_losses: BTreeMap::new(),
             times: PhaseTimes::default(),
         })
     }
@@ -266,14 +224,12 @@ impl<'a> Trainer<'a> {
         self.times.lap(Phase::Reward, updated);
         self.times.end_update();
         self.updates += 1;
-        self.last_losses = BTreeMap::from([
-            ("learning_rate".to_string(), learning_rate),
-            ("lambda".to_string(), batch.lambda),
-        ]);
         Ok(Summary {
             episodes,
             losses,
             reward_loss,
+            learning_rate,
+            lambda: batch.lambda,
             value_advantage_scale: batch.value_advantage_scale,
             psi_advantage_scale: batch.psi_advantage_scale,
             rollout_goals: batch.rollout_goals,
@@ -286,41 +242,26 @@ impl<'a> Trainer<'a> {
     fn rollout(&mut self) -> anyhow::Result<(Rollout, Vec<(bool, EpisodeEnd)>)> {
         let t_max = self.config.update.t_max;
         let agents = self.agents.len();
+        let stack = STACK as usize;
         let mut goals = RolloutGoals::default();
-        let mut stack_now = vec![0i64; agents * STACK as usize];
-        let mut goal_now = vec![0usize; agents];
+        let mut now = Now::new(agents);
         let mut actions = vec![0i64; agents];
         let mut ended: Vec<EpisodeEnd> = Vec::new();
-        let (model, bank, device) = (&self.model, &self.bank, self.device);
-        let embed_goals = |states: &Tensor| model.ac.embed(&bank.goal_stacks(states));
         let _no_grad = tch::no_grad_guard();
         let mut log_probs = Vec::with_capacity(t_max);
         let mut values = Vec::with_capacity(t_max);
         let mut psis = Vec::with_capacity(t_max);
         for t in 0..t_max {
-            self.envs.write_stack_indices(&mut stack_now);
-            self.envs.write_goals(&mut goal_now);
-            let range = t * agents..(t + 1) * agents;
-            goals.slots(&goal_now, &mut self.goal_slots[range.clone()], embed_goals);
-            let goal_features = goals.gather(&self.goal_slots[range.clone()], device);
-            let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
-            let routes = &mut self.routes[range.clone()];
-            for ((route, &goal), &independent) in
-                routes.iter_mut().zip(&goal_now).zip(&self.independent)
-            {
-                *route = self.plan.house.route(goal, independent);
-            }
-            let output = model.ac.heads_routed(
-                &model.ac.embed(&bank.states(&stacks)),
-                &goal_features,
-                routes,
-            );
+            let output = self.heads_now(&mut goals, &mut now);
             let chosen = sample_actions(&mut self.policy_rng, &output.logits, &mut actions)?;
+            let range = t * agents..(t + 1) * agents;
+            self.goal_slots[range.clone()].copy_from_slice(&now.slots);
+            self.routes[range.clone()].copy_from_slice(&now.routes);
             let buffers = &mut self.buffers;
-            let stack_range = range.start * 4..range.end * 4;
-            buffers.stacks[stack_range.clone()].copy_from_slice(&stack_now);
+            let stack_range = range.start * stack..range.end * stack;
+            buffers.stacks[stack_range.clone()].copy_from_slice(&now.stacks);
             buffers.actions[range.clone()].copy_from_slice(&actions);
-            buffers.goals[range.clone()].copy_from_slice(&goal_now);
+            buffers.goals[range.clone()].copy_from_slice(&now.goals);
             let ended_before = ended.len();
             self.envs.step(
                 &actions,
@@ -329,20 +270,13 @@ impl<'a> Trainer<'a> {
                 &mut buffers.next_stacks[stack_range],
                 &mut ended,
             );
-            for episode in &ended[ended_before..] {
-                let (agent, rehearsing) = (self.agents[episode.env], self.rehearsing[episode.env]);
-                let (plan, env_config) = (self.plan, self.env_config);
-                let next =
-                    episodes::next_episode(plan, &mut self.goal_rng, agent, rehearsing, env_config);
-                if let Some(env) = next {
-                    self.envs.replace(episode.env, env);
-                }
-            }
+            self.next_episodes(&ended[ended_before..]);
             log_probs.push(chosen);
             values.push(output.value);
             psis.push(output.psi);
         }
-        let last = self.bootstrap(&mut goals);
+        // The heads on the state after the last step, which the returns bootstrap from.
+        let last = self.heads_now(&mut goals, &mut now);
         // Every learner counts the whole job's frames, so they agree on when it ends.
         self.steps += (self.config.run.agents * t_max) as u64;
         let episodes = ended
@@ -360,28 +294,40 @@ impl<'a> Trainer<'a> {
         Ok((rollout, episodes))
     }
 
-    /// The heads on the state after a rollout's last step, which its returns bootstrap from.
-    fn bootstrap(&mut self, goals: &mut RolloutGoals) -> ActorCriticOutput {
-        let agents = self.agents.len();
-        let (model, bank, device) = (&self.model, &self.bank, self.device);
+    /// The heads on every agent's state as the environments stand, towards its goal (each
+    /// distinct goal embedded once into `goals`); `now` receives what they read. A rollout's
+    /// steps and the bootstrap after its last are both this.
+    fn heads_now(&self, goals: &mut RolloutGoals, now: &mut Now) -> ActorCriticOutput {
+        let (model, bank) = (&self.model, &self.bank);
+        self.envs.write_stack_indices(&mut now.stacks);
+        self.envs.write_goals(&mut now.goals);
         let embed_goals = |states: &Tensor| model.ac.embed(&bank.goal_stacks(states));
-        let mut stack_now = vec![0i64; agents * STACK as usize];
-        let mut goal_now = vec![0usize; agents];
-        self.envs.write_stack_indices(&mut stack_now);
-        self.envs.write_goals(&mut goal_now);
-        let mut last_slots = vec![0i64; agents];
-        goals.slots(&goal_now, &mut last_slots, embed_goals);
-        let stacks = Tensor::from_slice(&stack_now).reshape([agents as i64, STACK]);
-        let last_routes: Vec<i64> = goal_now
-            .iter()
-            .zip(&self.independent)
-            .map(|(&goal, &independent)| self.plan.house.route(goal, independent))
-            .collect();
+        goals.slots(&now.goals, &mut now.slots, embed_goals);
+        let agents = now.goals.len() as i64;
+        let stacks = Tensor::from_slice(&now.stacks).reshape([agents, STACK]);
+        let agent_goals = now.goals.iter().zip(&self.independent);
+        for (route, (&goal, &independent)) in now.routes.iter_mut().zip(agent_goals) {
+            *route = self.plan.house.route(goal, independent);
+        }
         model.ac.heads_routed(
             &model.ac.embed(&bank.states(&stacks)),
-            &goals.gather(&last_slots, device),
-            &last_routes,
+            &goals.gather(&now.slots, self.device),
+            &now.routes,
         )
+    }
+
+    /// Starts the next episode of each agent whose episode `ended`, where an aid draws it
+    /// ([`episodes::next_episode`]); the others restart on their goal by themselves.
+    fn next_episodes(&mut self, ended: &[EpisodeEnd]) {
+        for episode in ended {
+            let (agent, rehearsing) = (self.agents[episode.env], self.rehearsing[episode.env]);
+            let (plan, env_config) = (self.plan, self.env_config);
+            let next =
+                episodes::next_episode(plan, &mut self.goal_rng, agent, rehearsing, env_config);
+            if let Some(env) = next {
+                self.envs.replace(episode.env, env);
+            }
+        }
     }
 
     /// Returns, ÂV, Âψ and ψ's targets of a rollout: the batch the update trains on.
@@ -400,9 +346,19 @@ impl<'a> Trainer<'a> {
             Tensor::from_slice(&buffers.goals.iter().map(|&g| g as i64).collect::<Vec<_>>())
                 .to_device(device);
         let bootstrap: Vec<f32> = Vec::try_from(rollout.bootstrap_value.to_device(Device::Cpu))?;
+        let stacks = Tensor::from_slice(&buffers.stacks).reshape([size, STACK]);
+        let view = RolloutView {
+            plan: self.plan,
+            bank: &self.bank,
+            buffers,
+            stacks: &stacks,
+            goal_stacks: &goal_stacks,
+            slots: &slots,
+            routes: &self.routes,
+        };
+        self.aids.prepare(&view);
         // Shaping enters the value path only: ω keeps predicting the task's reward.
-        let value_rewards =
-            shaping::value_rewards(buffers, self.plan, config.aids.reward_shaping, gamma);
+        let value_rewards = self.aids.value_rewards(&view);
         let returns_host =
             rollout::n_step_returns(&value_rewards, &buffers.dones, &bootstrap, gamma as f32);
         let returns = Tensor::from_slice(&returns_host).to_device(device);
@@ -416,25 +372,9 @@ impl<'a> Trainer<'a> {
         let successor = tch::no_grad(|| {
             self.successor_targets(&rollout, &goal_frames, &slots, &value_advantage, lambda)
         });
-        let advantages = if config.update.normalize_advantages {
-            ppo::normalize(&self.learner, &successor.advantages)?
-        } else {
-            successor.advantages
-        };
-        let stacks = Tensor::from_slice(&self.buffers.stacks).reshape([size, STACK]);
-        let teacher = self.teacher.as_ref().map(|teacher| {
-            teacher.rollout_targets(
-                &self.bank,
-                &stacks,
-                &goal_stacks,
-                &slots,
-                &self.routes,
-                &self.rehearsing,
-            )
-        });
+        let advantages = ppo::advantages(&config.update, &self.learner, successor.advantages)?;
         let buffers = &self.buffers;
         Ok(Batch {
-            teacher,
             size,
             stacks,
             actions: Tensor::from_slice(&buffers.actions).to_device(device),
@@ -533,39 +473,27 @@ impl<'a> Trainer<'a> {
 
     /// One pass over the batch (the paper), or PPO's several passes over shuffled minibatches.
     fn update(&mut self, batch: &Batch, learning_rate: f64) -> anyhow::Result<LossSums> {
-        let passes = self.config.update.epochs.max(1);
-        let minibatches = ppo::minibatches(&self.config.update);
-        let mut order: Vec<i64> = (0..batch.size).collect();
+        let rank = self.learner.rank;
+        let schedule = ppo::schedule(self.plan, rank, batch.size, &mut self.policy_rng);
         let mut sums = LossSums::default();
-        for _ in 0..passes {
-            if minibatches > 1 {
-                order.shuffle(&mut self.policy_rng);
-            }
-            let mut start = 0;
-            for k in 0..minibatches {
-                let length = ppo::minibatch_len(batch.size as usize, minibatches, k);
-                let samples = &order[start..start + length];
-                start += length;
-                let weight = ppo::minibatch_weight(self.plan, self.learner.rank, k);
-                self.minibatch_step(batch, samples, passes > 1, learning_rate, weight, &mut sums)?;
-            }
+        for samples in &schedule {
+            self.minibatch_step(batch, samples, learning_rate, &mut sums)?;
         }
         Ok(sums)
     }
 
     /// The loss on the samples at `samples`, then the group's summed gradient (this learner's
-    /// weighted by `weight`) and the optimiser step, each phase timed.
+    /// weighted by its weight) and the optimiser step, each phase timed.
     fn minibatch_step(
         &mut self,
         batch: &Batch,
-        samples: &[i64],
-        clipped: bool,
+        samples: &ppo::Samples,
         learning_rate: f64,
-        weight: f64,
         sums: &mut LossSums,
     ) -> anyhow::Result<()> {
         let started = Instant::now();
-        let (mut loss, terms) = self.minibatch_loss(batch, samples, clipped);
+        let weight = samples.weight;
+        let (mut loss, terms) = self.minibatch_loss(batch, &samples.samples, samples.clip);
         let computed = self.times.lap(Phase::Forward, started);
         self.optimizers.zero_actor_critic();
         let zeroed = self.times.lap(Phase::Optimizer, computed);
@@ -583,10 +511,7 @@ impl<'a> Trainer<'a> {
         sums.add(&MinibatchLosses {
             policy: &terms.policy,
             value: &terms.value,
-            psi: terms.psi.as_ref(),
-            pose: terms.pose.as_ref(),
-            distillation: terms.distillation.as_ref(),
-            imitation: terms.imitation.as_ref(),
+            terms: &terms.named,
             entropy: &terms.entropy,
             grad_norm,
         });
@@ -595,14 +520,19 @@ impl<'a> Trainer<'a> {
 
     /// Algorithm 2's loss on the samples at `samples`: the policy gradient with the hybrid
     /// advantage, V's and ψ's regressions and the entropy bonus, plus each aid's term.
-    fn minibatch_loss(&mut self, batch: &Batch, samples: &[i64], clipped: bool) -> (Tensor, Terms) {
+    fn minibatch_loss(
+        &mut self,
+        batch: &Batch,
+        samples: &[i64],
+        clip: Option<f64>,
+    ) -> (Tensor, Terms) {
         let config = self.config;
         let index = Tensor::from_slice(samples);
         let index_device = index.to_device(self.device);
         let routes: Vec<i64> = samples.iter().map(|&i| self.routes[i as usize]).collect();
         let minibatch_stacks = batch.stacks.index_select(0, &index);
-        let goal_stacks = augment::frames(self.augment.as_mut(), batch.goal_stacks.shallow_clone());
-        let states = augment::frames(self.augment.as_mut(), self.bank.states(&minibatch_stacks));
+        let goal_stacks = self.aids.frames(batch.goal_stacks.shallow_clone());
+        let states = self.aids.frames(self.bank.states(&minibatch_stacks));
         let model = &self.model;
         let goal_features = model.ac.embed(&goal_stacks);
         let state_features = model.ac.embed(&states);
@@ -620,12 +550,11 @@ impl<'a> Trainer<'a> {
             )
             .squeeze_dim(-1);
         let advantage = batch.advantages.index_select(0, &index_device);
-        let clip_ratio = config.update.clip_ratio;
         let policy = ppo::policy_loss(
             &chosen,
             &advantage,
             || batch.old_log_probs.index_select(0, &index_device),
-            (clipped && clip_ratio > 0.0).then_some(clip_ratio),
+            clip,
         );
         let value = (&output.value - batch.returns.index_select(0, &index_device))
             .square()
@@ -635,48 +564,37 @@ impl<'a> Trainer<'a> {
             .mean(Kind::Float);
         let mut loss =
             &policy + &value * config.update.value_weight - &entropy * config.update.entropy_beta;
-        let psi = batch.psi_target.as_ref().map(|target| {
+        let mut named = Vec::new();
+        if let Some(target) = &batch.psi_target {
             // Averaged over ψ's dimensions, so its weight means the same at any width.
-            (&output.psi - target.index_select(0, &index_device))
+            let psi = (&output.psi - target.index_select(0, &index_device))
                 .square()
-                .mean(Kind::Float)
-        });
-        if let Some(psi) = &psi {
-            loss += psi * config.successor.psi_weight;
+                .mean(Kind::Float);
+            loss += &psi * config.successor.psi_weight;
+            named.push(("psi_loss", psi));
         }
-        let pose = self.pose_heads.as_ref().map(|heads| {
-            let states = self.bank.state_of(&minibatch_stacks.select(1, STACK - 1));
-            let minibatch = PoseMinibatch {
-                states: &states,
+        named.extend(self.aids.add_terms(
+            &mut loss,
+            &Minibatch {
+                plan: self.plan,
+                bank: &self.bank,
+                buffers: &self.buffers,
+                samples,
+                index: &index_device,
+                stacks: &minibatch_stacks,
                 state_features: &state_features,
                 goal_features: &goal_features,
                 goal_states: &batch.goal_states,
                 shared: &output.shared,
                 agent_goals: &batch.agent_goal_states,
-                index: &index_device,
-            };
-            heads.aid_loss(&config.aids, &minibatch)
-        });
-        if let Some(pose) = &pose {
-            loss += pose;
-        }
-        let distillation = (batch.teacher.as_ref()).map(|t| t.loss(&index_device, &log_probs));
-        if let Some(distillation) = &distillation {
-            loss += distillation * config.rooms.rehearsal_distillation;
-        }
-        let imitation = (config.aids.imitation_weight > 0.0)
-            .then(|| imitation::loss(self.plan, &self.buffers, samples, &log_probs));
-        if let Some(imitation) = &imitation {
-            loss += imitation * config.aids.imitation_weight;
-        }
+                log_probs: &log_probs,
+            },
+        ));
         let terms = Terms {
             policy,
             value,
             entropy,
-            psi,
-            pose,
-            distillation,
-            imitation,
+            named,
         };
         (loss, terms)
     }
@@ -705,15 +623,32 @@ impl<'a> Trainer<'a> {
     }
 }
 
+/// Every agent's frame-stack indices, goal, goal slot and branch as the environments stand.
+struct Now {
+    stacks: Vec<i64>,
+    goals: Vec<usize>,
+    slots: Vec<i64>,
+    routes: Vec<i64>,
+}
+
+impl Now {
+    fn new(agents: usize) -> Now {
+        Now {
+            stacks: vec![0; agents * STACK as usize],
+            goals: vec![0; agents],
+            slots: vec![0; agents],
+            routes: vec![0; agents],
+        }
+    }
+}
+
 /// The loss terms of one minibatch, for the report.
 struct Terms {
     policy: Tensor,
     value: Tensor,
     entropy: Tensor,
-    psi: Option<Tensor>,
-    pose: Option<Tensor>,
-    distillation: Option<Tensor>,
-    imitation: Option<Tensor>,
+    /// ψ's term and the aids', by the names they are reported under.
+    named: Vec<(&'static str, Tensor)>,
 }
 
 /// Draws each agent's action from the policy's `logits` `[M, 4]` into `actions`; the log π of
