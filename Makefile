@@ -30,12 +30,12 @@ run: deps-run $(TORCH_LIB)
 	cargo build --release
 	./target/release/hausr serve --addr $(ADDR) --data-dir $(DATA_DIR)
 
+# Builds every test binary, then runs every suite two at a time (tests/suites.sh: the unit
+# tests, the integration, training and golden binaries, the README session, schemathesis, the
+# cluster tests and the Python client), each logged to target/suites/.
 test: deps venv
-	cargo test $(CARGO_TEST_FLAGS)
-	cargo test $(CARGO_TEST_FLAGS) --test readme -- --ignored
-	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/schemathesis.sh
-	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
-	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/python_client.sh
+	cargo test $(CARGO_TEST_FLAGS) --no-run
+	VENV=$(VENV) CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/suites.sh
 
 # The Python client's tests (pytest) against a real `hausr serve`.
 python-client: deps venv
@@ -46,9 +46,10 @@ python-client: deps venv
 cluster: deps venv
 	CARGO_TEST_FLAGS="$(CARGO_TEST_FLAGS)" bash tests/cluster.sh
 
-# The README's curl session, run as written against the release binary (tests/readme.rs).
+# The README's curl session, run as written against the release binary
+# (tests/integration/readme.rs).
 readme: deps venv
-	cargo test $(CARGO_TEST_FLAGS) --test readme -- --ignored
+	cargo test $(CARGO_TEST_FLAGS) --test integration -- --ignored --exact readme::the_readme_session_runs_as_written
 
 # Fuzzes a live server against openapi.yaml (installs schemathesis into the venv if missing).
 schemathesis: deps venv
@@ -65,7 +66,7 @@ bench: deps venv
 # page's end-to-end test; CMake and NASM to build libjpeg-turbo 3 with its SIMD code for the
 # `turbojpeg` crate (Debian's libturbojpeg is 2.x, older than the crate's API); PostgreSQL for
 # the shared store's tests (tests/cluster.sh); curl, jq and zip for the README's curl session
-# (tests/readme.rs runs it).
+# (tests/integration/readme.rs runs it).
 deps-run:
 	@$(call apt_install,$(RUN_DEBIAN_PACKAGES))
 

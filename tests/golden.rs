@@ -12,14 +12,13 @@
 mod common;
 
 use std::path::Path;
-use std::sync::{Arc, Once};
+use std::sync::Once;
 
 use sha2::{Digest, Sha256};
 use tch::{Kind, Tensor};
 
 use hausr::domain::{JobConfig, Method, RoomsConfig, RunConfig, SuccessorConfig, UpdateConfig};
-use hausr::scene::render::{generate, RenderOptions};
-use hausr::train::{self, NoProgress, Room};
+use hausr::train::{self, NoProgress};
 
 /// The instruction set the hashes were recorded with, for each of libtorch's three kernel
 /// dispatchers: oneDNN (convolutions), MKL (matrix products) and ATen's own vectorised
@@ -97,16 +96,6 @@ fn check(case: &str, dir: &Path, expected: [&str; 2]) {
     assert_eq!(got[1], expected[1], "{case}: optimizer state");
 }
 
-fn room(key: &str, seed: u64, goals: Vec<usize>) -> Room {
-    let options = RenderOptions {
-        width: 64,
-        height: 48,
-        seed,
-        ..RenderOptions::default()
-    };
-    Room::new(key, Arc::new(generate("tiny", &options).unwrap()), goals)
-}
-
 fn default_aids(out: &Path, threads: usize) {
     let mut config = common::tiny_training(1_280);
     config.run.threads = Some(threads);
@@ -159,9 +148,9 @@ fn ppo_baseline(out: &Path) {
 /// first two and distils their policy, with ψ's n-step advantage.
 fn finetune_rehearsal(dir: &Path) -> std::path::PathBuf {
     let (a, b, c) = (
-        room("a", 0, vec![3, 10]),
-        room("b", 7, vec![25]),
-        room("c", 9, vec![12]),
+        common::tiny_room("a", 0, vec![3, 10]),
+        common::tiny_room("b", 7, vec![25]),
+        common::tiny_room("c", 9, vec![12]),
     );
     let base = common::tiny_training(1_280);
     let pretrained = dir.join("pretrain");

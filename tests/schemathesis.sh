@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Fuzzes a live `hausr serve` against openapi.yaml with schemathesis (`make schemathesis`, run
-# by `make test` after cargo test). Fails when schemathesis finds a problem (a 5xx, a response
-# the spec does not describe, a valid request refused or an invalid one accepted) or when the
-# server is not healthy after the run.
+# Fuzzes a live `hausr serve` against openapi.yaml with schemathesis (`make schemathesis`; run
+# by `make test` beside its other suites, tests/suites.sh). Fails when schemathesis finds a
+# problem (a 5xx, a response the spec does not describe, a valid request refused or an invalid
+# one accepted) or when the server is not healthy after the run.
 #
 # The server first runs one worker to make real data in a fresh data dir: the demo scene, an
 # uploaded scene with goals by state and by image, a pretrain, a train, an evaluation and a
@@ -12,7 +12,7 @@
 # (tests/schemathesis.toml says how they are used).
 #
 # Environment: VENV (default .venv), HAUSR_BIN (a built binary; default: the one
-# `cargo test --no-run` builds, the same one cargo test just used), ST_MAX_EXAMPLES (default
+# `cargo test --no-run` builds, tests/scripts/binaries.sh), ST_MAX_EXAMPLES (default
 # 25), ST_SEED (default random; a failure prints the seed to rerun it with), ST_ARGS (more
 # `schemathesis run` arguments, e.g. `--include-operation-id getJob --report har`), ST (the
 # schemathesis command; default: the venv's).
@@ -31,22 +31,8 @@ if ! "$ST" --version 2>/dev/null | grep -qF "$ST_VERSION"; then
   "$VENV/bin/pip" install --quiet --disable-pip-version-check "schemathesis==$ST_VERSION"
 fi
 
-if [ -z "${HAUSR_BIN:-}" ]; then
-  # The binary of the profile cargo test just used (CARGO_TEST_FLAGS may say --release) is
-  # already there; another profile would build everything again.
-  HAUSR_BIN=$(cargo test ${CARGO_TEST_FLAGS:-} --no-run --quiet --message-format=json-render-diagnostics | "$PY" -c '
-import json, sys
-for line in sys.stdin:
-    message = json.loads(line)
-    target = message.get("target", {})
-    # The bin target itself, not the unit-test harness built from it.
-    if message.get("reason") == "compiler-artifact" and target.get("name") == "hausr" \
-            and "bin" in target.get("kind", []) and message.get("executable") \
-            and not message.get("profile", {}).get("test"):
-        print(message["executable"])
-')
-fi
-[ -x "$HAUSR_BIN" ] || { echo "no hausr binary (got '$HAUSR_BIN')"; exit 1; }
+source tests/scripts/binaries.sh
+binaries
 started=$SECONDS
 
 work=$(mktemp -d)

@@ -1,6 +1,7 @@
 //! What holds on SQLite: connection settings in force, URLs of unusual data dirs, migrations
 //! that keep what references the rows they rebuild. The guarantees every database must keep
-//! (claims, leases, deletion) are tested on SQLite and PostgreSQL alike in `tests/store.rs`.
+//! (claims, leases, deletion) are tested on SQLite and PostgreSQL alike in
+//! `tests/integration/store.rs`.
 
 use std::sync::Arc;
 

@@ -3,6 +3,7 @@
 //! `tests/cluster.sh`. Each test binary uses part of it.
 #![allow(dead_code)]
 
+pub mod http;
 pub mod process;
 pub mod provision;
 pub mod server;
@@ -15,19 +16,32 @@ use hausr::nets::NetConfig;
 use hausr::scene::render::{generate, RenderOptions};
 use hausr::scene::Scene;
 
-/// The `tiny` layout (40 states) at 64×48, rendered once per test binary.
+/// The `tiny` layout (40 states) at 64×48 in the palette of `seed`.
+fn render_tiny(seed: u64) -> Arc<Scene> {
+    let options = RenderOptions {
+        width: 64,
+        height: 48,
+        seed,
+        ..RenderOptions::default()
+    };
+    Arc::new(generate("tiny", &options).expect("the tiny layout renders"))
+}
+
+/// The `tiny` layout (40 states) at 64×48, palette seed 0, rendered once per test binary.
 pub fn tiny_scene() -> Arc<Scene> {
     static SCENE: OnceLock<Arc<Scene>> = OnceLock::new();
-    SCENE
-        .get_or_init(|| {
-            let options = RenderOptions {
-                width: 64,
-                height: 48,
-                ..RenderOptions::default()
-            };
-            Arc::new(generate("tiny", &options).expect("the tiny layout renders"))
-        })
-        .clone()
+    SCENE.get_or_init(|| render_tiny(0)).clone()
+}
+
+/// A room of a house: the `tiny` layout at 64×48 in the palette of `seed` (seed 0 is
+/// [`tiny_scene`]), with `goals`.
+pub fn tiny_room(key: &str, seed: u64, goals: Vec<usize>) -> hausr::train::Room {
+    let scene = if seed == 0 {
+        tiny_scene()
+    } else {
+        render_tiny(seed)
+    };
+    hausr::train::Room::new(key, scene, goals)
 }
 
 /// The tiny scene, saved once as a native zip.

@@ -311,7 +311,7 @@ impl fmt::Display for Plan {
     }
 }
 
-/// The built-in layouts. Free-cell counts are pinned by tests/render.rs.
+/// The built-in layouts. Free-cell counts are pinned by tests/integration/render.rs.
 const BUILTINS: &[(&str, &str)] = &[
     // 45 free cells = 180 states, the size of AI2-THOR's bathroom_02 used by the paper.
     (

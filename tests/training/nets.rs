@@ -1,7 +1,8 @@
 //! Shapes of every head, losses that decrease on a fixed batch, and checkpoints that reload to
-//! identical outputs — on tiny versions of the paper's networks.
+//! identical outputs — on tiny versions of the paper's networks. Under [`one_at_a_time`]: the
+//! tests seed libtorch's process-wide generator.
 
-mod common;
+use crate::{common, one_at_a_time};
 
 use hausr::nets::{HausrModel, NetConfig, RewardNet};
 use tch::nn::OptimizerConfig;
@@ -22,6 +23,7 @@ fn batch(n: i64) -> Tensor {
 
 #[test]
 fn every_head_has_the_paper_shape() {
+    let _serial = one_at_a_time();
     tch::manual_seed(0);
     let model = HausrModel::new(&tiny(), RESOLUTION, Device::Cpu);
     let states = batch(5);
@@ -45,6 +47,7 @@ fn every_head_has_the_paper_shape() {
 
 #[test]
 fn paper_sized_networks_build_at_110_pixels() {
+    let _serial = one_at_a_time();
     let model = HausrModel::new(&NetConfig::default(), 110, Device::Cpu);
     let out = tch::no_grad(|| {
         model.ac.forward(
@@ -81,6 +84,7 @@ fn paper_sized_networks_build_at_110_pixels() {
 
 #[test]
 fn representation_and_reward_losses_decrease_on_a_fixed_batch() {
+    let _serial = one_at_a_time();
     tch::manual_seed(1);
     let model = HausrModel::new(&tiny(), RESOLUTION, Device::Cpu);
     // Structured frames (a brightness per frame), which an autoencoder can learn; uniform
@@ -137,6 +141,7 @@ fn representation_and_reward_losses_decrease_on_a_fixed_batch() {
 
 #[test]
 fn actor_critic_losses_decrease_on_a_fixed_batch() {
+    let _serial = one_at_a_time();
     tch::manual_seed(2);
     let model = HausrModel::new(&tiny(), RESOLUTION, Device::Cpu);
     let states = batch(16);
@@ -183,6 +188,7 @@ fn actor_critic_losses_decrease_on_a_fixed_batch() {
 
 #[test]
 fn weights_saved_and_loaded_give_identical_outputs() {
+    let _serial = one_at_a_time();
     tch::manual_seed(3);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("weights.safetensors");
@@ -206,6 +212,7 @@ fn weights_saved_and_loaded_give_identical_outputs() {
 
 #[test]
 fn each_sample_goes_through_the_branch_its_route_names() {
+    let _serial = one_at_a_time();
     tch::manual_seed(0);
     let rooms = ["kitchen".to_string(), "study".to_string()];
     let model = HausrModel::with_rooms(&tiny(), RESOLUTION, Device::Cpu, &rooms);
@@ -255,6 +262,7 @@ fn each_sample_goes_through_the_branch_its_route_names() {
 
 #[test]
 fn a_room_new_to_the_weights_starts_as_the_scene_independent_branch() {
+    let _serial = one_at_a_time();
     tch::manual_seed(0);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("weights.safetensors");

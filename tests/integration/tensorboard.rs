@@ -1,12 +1,10 @@
 //! `--tensorboard-dir` on the command line: a pretrain run written by the `hausr` binary and
 //! read back with TensorBoard's own reader (`tests/scripts/read_tensorboard.py`, the venv).
 
-mod common;
-
 use std::path::Path;
 use std::time::Duration;
 
-use common::process::Spawn;
+use crate::common::process::Spawn;
 use serde_json::Value;
 
 #[test]

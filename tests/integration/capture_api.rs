@@ -6,10 +6,9 @@
 //! The successful build needs the capture builder (`scene::capture::build`), which is being
 //! written: that test is ignored until it lands.
 
-mod common;
+use crate::common;
 
 use std::io::{Cursor, Write};
-use std::path::Path;
 use std::time::Duration;
 
 use hausr::scene::render::{Plan, RenderOptions, Renderer};
@@ -17,7 +16,8 @@ use hausr::scene::HEADINGS;
 use reqwest::StatusCode;
 use serde_json::Value;
 
-use common::server::TestServer;
+use crate::common::http::{files_in, problem};
+use crate::common::server::TestServer;
 
 /// A zip of `files` (name, bytes), in order.
 fn zip(files: &[(&str, Vec<u8>)]) -> Vec<u8> {
@@ -91,27 +91,6 @@ async fn upload(server: &TestServer, query: &str, body: Vec<u8>) -> reqwest::Res
     server
         .post_bytes(&format!("/scenes{query}"), "application/zip", body)
         .await
-}
-
-/// Checks a response is a problem with `status` and returns its detail.
-async fn problem(response: reqwest::Response, status: StatusCode) -> String {
-    assert_eq!(response.status(), status);
-    assert_eq!(
-        response.headers()["content-type"],
-        "application/problem+json"
-    );
-    let body: Value = response.json().await.unwrap();
-    body["detail"].as_str().expect("a detail").to_owned()
-}
-
-fn files_in(dir: &Path) -> Vec<String> {
-    std::fs::read_dir(dir)
-        .map(|entries| {
-            entries
-                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-                .collect()
-        })
-        .unwrap_or_default()
 }
 
 /// Nothing of a refused or failed capture is kept: no scene, no upload.

@@ -2,11 +2,11 @@
 //! count, training frames/s beside the compute bound, the goals each update embeds, each
 //! phase's time and, on several cores, the ceiling of as many one-core jobs run at once.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
-use common::process::Spawn;
+use crate::common::process::Spawn;
 
 /// The number on the line of `section` that starts with `label`, before `unit`.
 fn figure(section: &str, label: &str, unit: &str) -> f64 {

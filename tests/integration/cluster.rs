@@ -13,14 +13,14 @@
 //! the tests one at a time, so no other test sees an outage). Each test makes a database and a
 //! key prefix of its own on them.
 
-mod common;
+use crate::common;
 
 use std::collections::{HashMap, HashSet};
 use std::time::{Duration, Instant};
 
+use crate::common::process::{collect_events, ended, poll, Process, Spawn};
+use crate::common::servers::{self, Outage, Server};
 use base64::Engine;
-use common::process::{collect_events, ended, poll, Process, Spawn};
-use common::servers::{self, Outage, Server};
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
@@ -159,22 +159,7 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
         worker("worker-a", &database, &objects, data[1].path()),
         worker("worker-b", &database, &objects, data[2].path()),
     ];
-    assert!(
-        metrics_role(&api).contains("role=\"api\""),
-        "{}",
-        metrics_role(&api)
-    );
-    assert!(metrics_role(&api).contains("database=\"PostgreSQL\""));
-    assert!(metrics_role(&api).contains("files=\"s3\""));
-    for w in &workers {
-        assert!(
-            metrics_role(w).contains("role=\"worker\""),
-            "{}",
-            metrics_role(w)
-        );
-        // A worker serves no API.
-        assert_eq!(w.get("/scenes").status(), StatusCode::NOT_FOUND);
-    }
+    roles_are_told_apart(&api, &workers);
 
     let scene_id = api.upload_tiny_with_goals(&[3, 10]);
 
@@ -222,8 +207,67 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
     }
     eprintln!("{:?} in: all six jobs succeeded", started.elapsed());
 
-    // Exactly once: one checkpoint per job, every job run once except the killed one, which
-    // ran twice (the second time on the survivor, the only worker left).
+    each_job_ran_once_but_the_killed_one(&api, &jobs, &killed_job, &survivor);
+
+    // Resumed, not restarted: the series continues after the checkpoint it resumed from, and
+    // the second run's first report is past it (from scratch it would be REPORT_EVERY).
+    let series = api.get_json(&format!("/jobs/{killed_job}/metrics"));
+    let steps = common::series_steps(&series);
+    assert!(steps.last() >= Some(&STEPS), "{steps:?}");
+    assert!(
+        steps.iter().any(|&s| s <= checkpointed) && steps.iter().any(|&s| s > checkpointed),
+        "points from both runs: {steps:?}"
+    );
+
+    streams_saw_every_run(&jobs, streams, &killed_job, checkpointed, steps.len());
+
+    let checkpoint_ids = every_checkpoint_is_whole(&api, &jobs);
+
+    // The API server wrote no checkpoint: what it holds it fetched from the object store
+    // (for the weights downloads above).
+    let on_api = local_checkpoints(data[0].path());
+    assert_eq!(on_api.len(), 6, "{on_api:?}");
+    assert!(on_api.iter().all(|(_, fetched)| *fetched), "{on_api:?}");
+
+    act_replicas_agree(
+        &api,
+        &database,
+        &objects,
+        data[3].path(),
+        [&checkpoint_ids[0], &killed_checkpoint(&api, &killed_job)],
+    );
+    eprintln!("cluster test took {:?}", started.elapsed());
+}
+
+/// The API server and the workers say in `/metrics` what they are and which stores they
+/// share; a worker serves no API.
+fn roles_are_told_apart(api: &Process, workers: &[Process]) {
+    assert!(
+        metrics_role(api).contains("role=\"api\""),
+        "{}",
+        metrics_role(api)
+    );
+    assert!(metrics_role(api).contains("database=\"PostgreSQL\""));
+    assert!(metrics_role(api).contains("files=\"s3\""));
+    for w in workers {
+        assert!(
+            metrics_role(w).contains("role=\"worker\""),
+            "{}",
+            metrics_role(w)
+        );
+        // A worker serves no API.
+        assert_eq!(w.get("/scenes").status(), StatusCode::NOT_FOUND);
+    }
+}
+
+/// Exactly once: one checkpoint per job, every job run once except `killed_job`, which ran
+/// twice (the second time on `survivor`, the only worker left).
+fn each_job_ran_once_but_the_killed_one(
+    api: &Process,
+    jobs: &[String],
+    killed_job: &str,
+    survivor: &Process,
+) {
     let checkpoints = api.get_json("/checkpoints?limit=100");
     let owners: Vec<&str> = checkpoints["checkpoints"]
         .as_array()
@@ -233,33 +277,49 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
         .collect();
     assert_eq!(owners.len(), 6, "{checkpoints}");
     assert_eq!(owners.iter().collect::<HashSet<_>>().len(), 6);
-    for id in &jobs {
+    for id in jobs {
         let job = api.get_json(&format!("/jobs/{id}"));
-        let expected = if *id == killed_job { 2 } else { 1 };
+        let expected = if id == killed_job { 2 } else { 1 };
         assert_eq!(job["attempts"], expected, "{job}");
     }
     assert!(
         survivor.log().lines().any(|l| l.contains("job started")
-            && l.contains(&killed_job)
+            && l.contains(killed_job)
             && l.contains("attempt=2")),
         "the survivor took over the killed job:\n{}",
         survivor.log()
     );
+}
 
-    // Resumed, not restarted: the series continues after the checkpoint it resumed from, and
-    // the second run's first report is past it (from scratch it would be REPORT_EVERY).
-    let killed_row = api.get_json(&format!("/jobs/{killed_job}"));
-    let series = api.get_json(&format!("/jobs/{killed_job}/metrics"));
-    let steps = common::series_steps(&series);
-    assert!(steps.last() >= Some(&STEPS), "{steps:?}");
-    assert!(
-        steps.iter().any(|&s| s <= checkpointed) && steps.iter().any(|&s| s > checkpointed),
-        "points from both runs: {steps:?}"
-    );
+/// No half checkpoint: every job's checkpoint is registered finished at its full budget and
+/// its weights download; their ids.
+fn every_checkpoint_is_whole(api: &Process, jobs: &[String]) -> Vec<String> {
+    let mut checkpoint_ids = Vec::new();
+    for id in jobs {
+        let job = api.get_json(&format!("/jobs/{id}"));
+        let checkpoint = job["output_checkpoint"].as_str().unwrap().to_owned();
+        let detail = api.get_json(&format!("/checkpoints/{checkpoint}"));
+        assert_eq!(detail["finished"], true, "{detail}");
+        assert!(detail["steps"].as_u64().unwrap() >= STEPS, "{detail}");
+        let weights = api.get(&format!("/checkpoints/{checkpoint}/weights"));
+        assert_eq!(weights.status(), StatusCode::OK);
+        assert!(!weights.bytes().unwrap().is_empty());
+        checkpoint_ids.push(checkpoint);
+    }
+    checkpoint_ids
+}
 
-    // The API server's streams saw every job's progress (though another process ran them),
-    // and for the killed job both runs, the second starting past the checkpoint.
-    for id in &jobs {
+/// The API server's event streams of `jobs` saw every job's progress (though another process
+/// ran them), and for `killed_job` both runs, the second starting past its checkpoint at
+/// `checkpointed`.
+fn streams_saw_every_run(
+    jobs: &[String],
+    mut streams: HashMap<String, std::thread::JoinHandle<Vec<(String, Value)>>>,
+    killed_job: &str,
+    checkpointed: u64,
+    points: usize,
+) {
+    for id in jobs {
         let events = streams.remove(id).unwrap().join().unwrap();
         let progress: Vec<u64> = events
             .iter()
@@ -293,42 +353,28 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
                 "the second run started at {first_report}, before the checkpoint at {checkpointed}: {events:?}"
             );
             eprintln!(
-                "killed job: checkpoint at {checkpointed}, second run's first report at {first_report}, {} points in its series ({killed_row})",
-                steps.len()
+                "killed job: checkpoint at {checkpointed}, second run's first report at {first_report}, {points} points in its series"
             );
         }
     }
+}
 
-    // No half checkpoint: every job's checkpoint is registered finished at its full budget
-    // and its weights download.
-    let mut checkpoint_ids = Vec::new();
-    for id in &jobs {
-        let job = api.get_json(&format!("/jobs/{id}"));
-        let checkpoint = job["output_checkpoint"].as_str().unwrap().to_owned();
-        let detail = api.get_json(&format!("/checkpoints/{checkpoint}"));
-        assert_eq!(detail["finished"], true, "{detail}");
-        assert!(detail["steps"].as_u64().unwrap() >= STEPS, "{detail}");
-        let weights = api.get(&format!("/checkpoints/{checkpoint}/weights"));
-        assert_eq!(weights.status(), StatusCode::OK);
-        assert!(!weights.bytes().unwrap().is_empty());
-        checkpoint_ids.push(checkpoint);
-    }
-
-    // The API server wrote no checkpoint: what it holds it fetched from the object store
-    // (for the weights downloads above).
-    let on_api = local_checkpoints(data[0].path());
-    assert_eq!(on_api.len(), 6, "{on_api:?}");
-    assert!(on_api.iter().all(|(_, fetched)| *fetched), "{on_api:?}");
-
-    // Two /act replicas over the same store, the second with an empty data dir, give the
-    // same π for the same request.
-    let replica = api_server("api-2", &database, &objects, data[3].path());
-    assert_eq!(local_checkpoints(data[3].path()), Vec::new());
+/// Two /act replicas over the same store, the second (started here) with an empty data dir
+/// in `replica_dir`, give the same π for the same request with each of `checkpoints`.
+fn act_replicas_agree(
+    api: &Process,
+    database: &str,
+    objects: &str,
+    replica_dir: &std::path::Path,
+    checkpoints: [&String; 2],
+) {
+    let replica = api_server("api-2", database, objects, replica_dir);
+    assert_eq!(local_checkpoints(replica_dir), Vec::new());
     let frames: Vec<u8> = (0..4 * 36 * 36).map(|i| (i * 7 % 251) as u8).collect();
     let frames = base64::engine::general_purpose::STANDARD.encode(&frames);
-    for checkpoint in [&checkpoint_ids[0], &killed_checkpoint(&api, &killed_job)] {
+    for checkpoint in checkpoints {
         let body = json!({"checkpoint": checkpoint, "frames_raw": frames, "goal": {"state": 10}});
-        let answers: Vec<Value> = [&api, &replica]
+        let answers: Vec<Value> = [api, &replica]
             .iter()
             .map(|server| server.post_json("/act", &body, StatusCode::OK))
             .collect();
@@ -339,11 +385,10 @@ fn two_workers_share_the_queue_a_killed_workers_job_resumes_on_the_other_and_act
         assert_eq!(answers[0]["value"], answers[1]["value"]);
         assert_eq!(answers[0]["checkpoint"], json!(checkpoint));
         assert!(
-            local_checkpoints(data[3].path()).contains(&(checkpoint.clone(), true)),
+            local_checkpoints(replica_dir).contains(&(checkpoint.clone(), true)),
             "the replica fetched {checkpoint}"
         );
     }
-    eprintln!("cluster test took {:?}", started.elapsed());
 }
 
 /// Index of the first line of `log` holding every one of `words`.
@@ -429,11 +474,22 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
     assert_eq!(finished["attempts"], 2, "{finished}\n{log}");
     assert!(worker.is_running(), "{log}");
 
-    // The first run was over before the second began, and each began once.
-    let first_start = line_of(&log, &["job started", &id, "attempt=1"]).expect("first run");
-    let first_stop = line_of(&log, &["stopped a job whose lease was lost", &id])
+    runs_never_overlapped(&log, &id);
+    let points = resumed_once_into_one_checkpoint(&api, &id, &finished, checkpointed);
+    eprintln!(
+        "outage test took {:?}: checkpoint at {checkpointed} before the outage, second run from {second_run_from}, {} points",
+        started.elapsed(),
+        points
+    );
+}
+
+/// In a worker's `log`, job `id`'s first run was over (stopped for its lease) before the
+/// second began, each began once, and the job succeeded once.
+fn runs_never_overlapped(log: &str, id: &str) {
+    let first_start = line_of(log, &["job started", id, "attempt=1"]).expect("first run");
+    let first_stop = line_of(log, &["stopped a job whose lease was lost", id])
         .unwrap_or_else(|| panic!("the first run stopped for its lease:\n{log}"));
-    let second_start = line_of(&log, &["job started", &id, "attempt=2"])
+    let second_start = line_of(log, &["job started", id, "attempt=2"])
         .unwrap_or_else(|| panic!("a second run:\n{log}"));
     assert!(
         first_start < first_stop && first_stop < second_start,
@@ -447,9 +503,18 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
         1,
         "{log}"
     );
+}
 
-    // Resumed, not restarted: the series runs up without a repeat (a restart would report
-    // REPORT_EVERY again), with points from both sides of the checkpoint.
+/// Job `id`, `finished` after an outage that stopped it past its checkpoint at
+/// `checkpointed`: resumed, not restarted (the series runs up without a repeat, where a
+/// restart would report REPORT_EVERY again, with points from both sides of the checkpoint),
+/// into one checkpoint finished at the full budget. How many points its series has.
+fn resumed_once_into_one_checkpoint(
+    api: &Process,
+    id: &str,
+    finished: &Value,
+    checkpointed: u64,
+) -> usize {
     let series = api.get_json(&format!("/jobs/{id}/metrics"));
     let steps = common::series_steps(&series);
     assert!(steps.last() >= Some(&OUTAGE_STEPS), "{steps:?}");
@@ -472,11 +537,7 @@ fn a_database_outage_stops_the_workers_job_which_is_requeued_by_its_lease_and_re
         detail["steps"].as_u64().unwrap() >= OUTAGE_STEPS,
         "{detail}"
     );
-    eprintln!(
-        "outage test took {:?}: checkpoint at {checkpointed} before the outage, second run from {second_run_from}, {} points",
-        started.elapsed(),
-        steps.len()
-    );
+    steps.len()
 }
 
 /// Whether `bytes` is a whole safetensors file: its header's length, the header (JSON), and
@@ -652,30 +713,7 @@ fn an_object_store_outage_requeues_the_running_job_which_resumes_once_from_its_l
         started.elapsed()
     );
 
-    // Claimed once more, resumed from that checkpoint, and finished.
-    let finished = api.wait_for_job(&id, ended);
-    let log = worker.log();
-    assert_eq!(finished["status"], "succeeded", "{finished}\n{log}");
-    assert_eq!(finished["attempts"], 2, "{finished}\n{log}");
-    assert_eq!(
-        log.lines()
-            .filter(|l| l.contains("job started") && l.contains(&id))
-            .count(),
-        2,
-        "{log}"
-    );
-    let steps = common::series_steps(&api.get_json(&format!("/jobs/{id}/metrics")));
-    assert!(steps.last() >= Some(&OUTAGE_STEPS), "{steps:?}");
-    assert!(
-        steps.iter().any(|&s| s <= resume_from) && steps.iter().any(|&s| s > resume_from),
-        "points from both runs: {steps:?}"
-    );
-    let detail = api.get_json(&format!("/checkpoints/{output}"));
-    assert_eq!(detail["finished"], true, "{detail}");
-    assert!(
-        detail["steps"].as_u64().unwrap() >= OUTAGE_STEPS,
-        "{detail}"
-    );
+    claimed_once_more_and_resumed(&api, &worker, &id, &output, resume_from);
 
     // The readers saw whole checkpoints or none: the earlier one as it was, the job's the
     // version its worker wrote last.
@@ -697,6 +735,41 @@ fn an_object_store_outage_requeues_the_running_job_which_resumes_once_from_its_l
     eprintln!(
         "S3 outage test took {:?}: published at {published_before} before the outage, resumed once from {resume_from}; readers saw {seen:?}",
         started.elapsed()
+    );
+}
+
+/// Job `id`, requeued with its checkpoint at `resume_from`: claimed once more by `worker`,
+/// resumed from that checkpoint (points from both runs), and finished into `output` at its
+/// full budget.
+fn claimed_once_more_and_resumed(
+    api: &Process,
+    worker: &Process,
+    id: &str,
+    output: &str,
+    resume_from: u64,
+) {
+    let finished = api.wait_for_job(id, ended);
+    let log = worker.log();
+    assert_eq!(finished["status"], "succeeded", "{finished}\n{log}");
+    assert_eq!(finished["attempts"], 2, "{finished}\n{log}");
+    assert_eq!(
+        log.lines()
+            .filter(|l| l.contains("job started") && l.contains(id))
+            .count(),
+        2,
+        "{log}"
+    );
+    let steps = common::series_steps(&api.get_json(&format!("/jobs/{id}/metrics")));
+    assert!(steps.last() >= Some(&OUTAGE_STEPS), "{steps:?}");
+    assert!(
+        steps.iter().any(|&s| s <= resume_from) && steps.iter().any(|&s| s > resume_from),
+        "points from both runs: {steps:?}"
+    );
+    let detail = api.get_json(&format!("/checkpoints/{output}"));
+    assert_eq!(detail["finished"], true, "{detail}");
+    assert!(
+        detail["steps"].as_u64().unwrap() >= OUTAGE_STEPS,
+        "{detail}"
     );
 }
 

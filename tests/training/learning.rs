@@ -3,7 +3,8 @@
 //! shortest path) where a random policy is far from both; fine-tuning to a third goal must
 //! raise its SPL over the checkpoint it started from; an interrupted run resumes.
 
-mod common;
+use crate::common;
+use crate::one_at_a_time;
 
 use std::sync::Arc;
 
@@ -11,31 +12,18 @@ use hausr::domain::{
     EvaluationConfig, JobConfig, Method, ProgressReport, RunConfig, SuccessorConfig,
 };
 use hausr::nets::NetConfig;
-use hausr::scene::render::{generate, RenderOptions};
 use hausr::scene::Scene;
 use hausr::train::{self, Checkpoint, NoProgress, Progress};
 
 const TRAINED: [usize; 2] = [3, 10];
 
-/// Training runs one at a time: two at once would put four OpenMP threads on two cores, where
-/// their spinning barriers slow both runs several-fold.
-static TRAINING: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    TRAINING
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner())
-}
 const THIRD: usize = 25;
 
+/// The most of a loss after one pretraining update that is left after them all.
+const LOSS_DROP: f64 = 1.0;
+
 fn scene() -> Arc<Scene> {
-    let options = RenderOptions {
-        width: 64,
-        height: 48,
-        seed: 0,
-        ..RenderOptions::default()
-    };
-    Arc::new(generate("tiny", &options).expect("tiny layout renders"))
+    common::tiny_scene()
 }
 
 /// The default configuration, shrunk: small networks, low resolution, short runs.
@@ -89,39 +77,7 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
     let scene = scene();
     let dir = tempfile::tempdir().unwrap();
     let config = config();
-    let pretrained = dir.path().join("pretrain");
-    let pre = train::pretrain(
-        &scene,
-        &TRAINED,
-        &JobConfig {
-            run: hausr::domain::RunConfig {
-                steps: 8_000,
-                ..config.run.clone()
-            },
-            pretrain: hausr::domain::PretrainConfig {
-                batch_size: 32,
-                ..config.pretrain.clone()
-            },
-            ..config.clone()
-        },
-        &pretrained,
-        &mut Print("pretrain"),
-    )
-    .unwrap();
-    assert!(
-        pre.metrics["phi_min_distance"] > 0.0,
-        "φ tells states apart: {:?}",
-        pre.metrics
-    );
-    assert!(
-        pretrained
-            .join("reconstructions")
-            .read_dir()
-            .unwrap()
-            .count()
-            >= 2
-    );
-
+    let pretrained = pretrain_with_reconstructions(&scene, dir.path(), &config);
     let trained = dir.path().join("train");
     // The third goal stays unseen until fine-tuning: never drawn as an auxiliary goal.
     let config = JobConfig {
@@ -175,13 +131,113 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
         random.spl
     );
 
-    let before = train::evaluate(&scene, &[THIRD], &trained, &config, &mut NoProgress)
+    fine_tuning_learns_the_third_goal(&scene, dir.path(), &trained, &config);
+}
+
+/// The pretrain of [`hausr_learns_two_goals_and_fine_tunes_to_a_third`]'s config, stopped
+/// after `updates` (all of them when `None`).
+fn pretrain_config(config: &JobConfig, updates: Option<u64>) -> JobConfig {
+    JobConfig {
+        run: hausr::domain::RunConfig {
+            steps: 8_000,
+            ..config.run.clone()
+        },
+        pretrain: hausr::domain::PretrainConfig {
+            batch_size: 32,
+            pretrain_updates: updates,
+            ..config.pretrain.clone()
+        },
+        ..config.clone()
+    }
+}
+
+/// Pretrains on the trained goals into `dir/pretrain`, with its reconstructions; the
+/// checkpoint.
+fn pretrain_with_reconstructions(
+    scene: &Arc<Scene>,
+    dir: &std::path::Path,
+    config: &JobConfig,
+) -> std::path::PathBuf {
+    let pretrained = dir.join("pretrain");
+    train::pretrain(
+        scene,
+        &TRAINED,
+        &pretrain_config(config, None),
+        &pretrained,
+        &mut Print("pretrain"),
+    )
+    .unwrap();
+    assert!(
+        pretrained
+            .join("reconstructions")
+            .read_dir()
+            .unwrap()
+            .count()
+            >= 2
+    );
+    pretrained
+}
+
+/// Pretraining teaches φ and ω what the same seed's network after a single update does not
+/// know: each of the four losses ends well below where that network has it, and φ still tells
+/// every sampled state from every other about as well (a φ that collapsed to one point would
+/// not). `phi_min_distance > 0` alone holds for an untrained network too.
+#[test]
+fn pretraining_lowers_every_loss_from_where_one_update_leaves_it() {
+    let _serial = one_at_a_time();
+    let scene = scene();
+    let dir = tempfile::tempdir().unwrap();
+    let config = config();
+    let pretrain = |updates, out: &str| {
+        train::pretrain(
+            &scene,
+            &TRAINED,
+            &pretrain_config(&config, updates),
+            &dir.path().join(out),
+            &mut NoProgress,
+        )
+        .unwrap()
+        .metrics
+    };
+    let (start, trained) = (pretrain(Some(1), "start"), pretrain(None, "trained"));
+    eprintln!("after one update: {start:?}\nafter all: {trained:?}");
+    for loss in [
+        "autoencoder_loss",
+        "forward_loss",
+        "inverse_loss",
+        "reward_loss",
+    ] {
+        assert!(
+            trained[loss] < LOSS_DROP * start[loss],
+            "{loss}: {} after one update, {} after all",
+            start[loss],
+            trained[loss]
+        );
+    }
+    let closest = |m: &std::collections::BTreeMap<String, f64>| m["phi_min_distance"];
+    assert!(
+        closest(&trained) > 0.5 * closest(&start),
+        "φ's closest pair of states: {} after one update, {} after all",
+        closest(&start),
+        closest(&trained)
+    );
+}
+
+/// Fine-tunes `trained` to [`THIRD`], a goal it never saw: its SPL there rises well above
+/// where it started and the random walk's, and the lineage keeps every goal.
+fn fine_tuning_learns_the_third_goal(
+    scene: &Arc<Scene>,
+    dir: &std::path::Path,
+    trained: &std::path::Path,
+    config: &JobConfig,
+) {
+    let before = train::evaluate(scene, &[THIRD], trained, &config, &mut NoProgress)
         .unwrap()
         .goals[0]
         .spl;
-    let tuned = dir.path().join("finetune");
+    let tuned = dir.join("finetune");
     let meta = train::train(
-        &scene,
+        scene,
         &[THIRD],
         Method::Hausr,
         &JobConfig {
@@ -191,7 +247,7 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
             },
             ..config.clone()
         },
-        Some(&trained),
+        Some(trained),
         &tuned,
         &mut Print("finetune"),
     )
@@ -202,7 +258,7 @@ fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
         "lineage keeps all goals: {:?}",
         meta.goals
     );
-    let tuned_report = train::evaluate(&scene, &[THIRD], &tuned, &config, &mut NoProgress).unwrap();
+    let tuned_report = train::evaluate(scene, &[THIRD], &tuned, &config, &mut NoProgress).unwrap();
     let (after, random) = (tuned_report.goals[0].spl, tuned_report.random[0].spl);
     eprintln!(
         "fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3} (random walk {random:.3})"
@@ -400,20 +456,9 @@ fn auxiliary_goals_spare_the_held_out_states() {
 #[test]
 fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
     let _serial = one_at_a_time();
-    let room = |key: &str, layout: &str, seed: u64, goals: Vec<usize>| {
-        let options = RenderOptions {
-            width: 64,
-            height: 48,
-            seed,
-            ..RenderOptions::default()
-        };
-        train::Room::new(key, Arc::new(generate(layout, &options).unwrap()), goals)
-    };
-    let (a, b) = (
-        room("a", "tiny", 0, vec![3, 10]),
-        room("b", "tiny", 7, vec![25]),
-    );
-    let c = room("c", "tiny", 9, vec![12]);
+    let room = common::tiny_room;
+    let (a, b) = (room("a", 0, vec![3, 10]), room("b", 7, vec![25]));
+    let c = room("c", 9, vec![12]);
     let dir = tempfile::tempdir().unwrap();
     let base = config();
     let pretrain = JobConfig {
@@ -503,6 +548,20 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
         "a room never seen has no trained goals"
     );
 
+    let finetune = grow_the_house_into_a_third_room(&dir, &house, &config, [&a, &b, &c]);
+    frozen_rooms_keep_their_weights(&dir, &house, &finetune, [&a, &b, &c]);
+}
+
+/// A fine-tune of `house` (rooms `a` and `b`) into room `c` that rehearses and distils: it adds
+/// c's branch and keeps a's and b's (records, goals, branches), reports adaptation and
+/// distillation, and is refused without all of its rooms. Its config.
+fn grow_the_house_into_a_third_room(
+    dir: &tempfile::TempDir,
+    house: &std::path::Path,
+    config: &JobConfig,
+    [a, b, c]: [&train::Room; 3],
+) -> JobConfig {
+    let eval = greedy(config);
     let finetune = JobConfig {
         run: RunConfig {
             steps: 6_400,
@@ -516,11 +575,11 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
     };
     let out = dir.path().join("finetune");
     let grown = train::train_rooms(
-        std::slice::from_ref(&c),
+        std::slice::from_ref(c),
         &[b.clone(), a.clone()],
         Method::Hausr,
         &finetune,
-        Some(&house),
+        Some(house),
         &out,
         &mut NoProgress,
     )
@@ -569,17 +628,27 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
     assert_eq!(report.trained_mean.unwrap().goals, 2);
     // Without all of its rooms, a fine-tune cannot keep them.
     let error = train::train_rooms(
-        std::slice::from_ref(&c),
-        std::slice::from_ref(&a),
+        std::slice::from_ref(c),
+        std::slice::from_ref(a),
         Method::Hausr,
         &finetune,
-        Some(&house),
+        Some(house),
         &dir.path().join("refused"),
         &mut NoProgress,
     )
     .unwrap_err();
     assert!(error.to_string().contains("room 'b'"), "{error:#}");
 
+    finetune
+}
+
+/// The fine-tune `finetune` of `house` into `c` with the known rooms' layers frozen.
+fn frozen_rooms_keep_their_weights(
+    dir: &tempfile::TempDir,
+    house: &std::path::Path,
+    finetune: &JobConfig,
+    [a, b, c]: [&train::Room; 3],
+) {
     // With the known rooms' layers frozen, only the new branch (and the scene-independent one)
     // learns: every other actor-critic weight, and its optimizer state, is the house's.
     let frozen = JobConfig {
@@ -591,11 +660,11 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
     };
     let out = dir.path().join("frozen");
     train::train_rooms(
-        std::slice::from_ref(&c),
+        std::slice::from_ref(c),
         &[a.clone(), b.clone()],
         Method::Hausr,
         &frozen,
-        Some(&house),
+        Some(house),
         &out,
         &mut NoProgress,
     )
@@ -639,15 +708,7 @@ fn two_rooms_train_a_branch_each_and_a_fine_tune_into_a_third_keeps_them() {
 #[test]
 fn every_goal_is_chased_when_the_goals_outnumber_the_agents() {
     let _serial = one_at_a_time();
-    let room = |key: &str, seed: u64, goals: Vec<usize>| {
-        let options = RenderOptions {
-            width: 64,
-            height: 48,
-            seed,
-            ..RenderOptions::default()
-        };
-        train::Room::new(key, Arc::new(generate("tiny", &options).unwrap()), goals)
-    };
+    let room = common::tiny_room;
     // Four agents for five goals: the last goal, room b's only one, has no agent of its own.
     let (a, b) = (room("a", 0, vec![3, 10, 20, 30]), room("b", 7, vec![25]));
     let base = config();
@@ -683,6 +744,7 @@ fn every_goal_is_chased_when_the_goals_outnumber_the_agents() {
 /// preprocessing; its checkpoint records the version and calibrates arrival.
 #[test]
 fn a_scene_of_several_views_a_state_trains_with_the_aids_that_read_states() {
+    let _serial = one_at_a_time();
     let room = common::tiny_scene();
     // Every state's other view is its own view, darker, as a capture exposes another frame.
     let more = (0..room.len())
@@ -736,15 +798,7 @@ fn a_scene_of_several_views_a_state_trains_with_the_aids_that_read_states() {
 #[test]
 fn the_imitation_aid_trains_in_a_house_on_two_learners_and_reports_its_loss() {
     let _serial = one_at_a_time();
-    let room = |key: &str, seed: u64, goals: Vec<usize>| {
-        let options = RenderOptions {
-            width: 64,
-            height: 48,
-            seed,
-            ..RenderOptions::default()
-        };
-        train::Room::new(key, Arc::new(generate("tiny", &options).unwrap()), goals)
-    };
+    let room = common::tiny_room;
     let rooms = [room("a", 0, vec![3, 10]), room("b", 7, vec![25])];
     let base = config();
     for (method, steps) in [(Method::Baseline, 12_800), (Method::Hausr, 1_280)] {

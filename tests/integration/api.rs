@@ -5,7 +5,7 @@
 //! Jobs are only queued here (the servers run no workers unless a test says so); the job
 //! system's execution paths are tested beside it in `src/jobs/tests.rs`.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeSet;
 use std::io::{Cursor, Read, Write};
@@ -16,8 +16,9 @@ use hausr::server::{self, ServeConfig};
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
-use common::server::TestServer;
-use common::{tiny_scene, tiny_zip};
+use crate::common::http::{files_in, problem};
+use crate::common::server::TestServer;
+use crate::common::{tiny_scene, tiny_zip};
 
 fn png(image: &image::RgbImage) -> Vec<u8> {
     let mut out = Cursor::new(Vec::new());
@@ -79,39 +80,6 @@ impl ApiServer for TestServer {
     }
 }
 
-/// Checks a response is a problem document with `status`, and returns its `detail`.
-async fn problem(response: reqwest::Response, status: StatusCode) -> String {
-    assert_eq!(response.status(), status, "{:?}", response.url().path());
-    let content_type = response.headers()["content-type"]
-        .to_str()
-        .unwrap()
-        .to_owned();
-    assert_eq!(content_type, "application/problem+json");
-    let body: Value = response.json().await.unwrap();
-    assert_eq!(body["status"], status.as_u16(), "{body}");
-    assert!(
-        body["type"]
-            .as_str()
-            .unwrap()
-            .starts_with("urn:hausr:problem:"),
-        "{body}"
-    );
-    assert!(body["title"].is_string(), "{body}");
-    body["detail"].as_str().expect("a detail").to_owned()
-}
-
-fn files_in(dir: &Path) -> Vec<String> {
-    let mut names: Vec<String> = std::fs::read_dir(dir)
-        .map(|entries| {
-            entries
-                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-                .collect()
-        })
-        .unwrap_or_default();
-    names.sort();
-    names
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn scenes_upload_list_describe_view_and_delete() {
     let server = TestServer::start().await;
@@ -167,29 +135,7 @@ async fn scenes_upload_list_describe_view_and_delete() {
         .map(|s| s["id"].as_str().unwrap())
         .collect();
     assert_eq!(ids, vec![id.as_str(), second_id]);
-    let mut described: Value = server
-        .get(&format!("/scenes/{id}"))
-        .await
-        .json()
-        .await
-        .unwrap();
-    // The detail is the listing's record plus every state's pose, the grid, the camera and
-    // (for a captured scene) the capture report.
-    let detail = described.as_object_mut().unwrap();
-    let poses = detail.remove("poses").unwrap();
-    assert_eq!(detail.remove("grid_size").unwrap(), 0.5);
-    assert_eq!(detail.remove("camera").unwrap()["fov_degrees"], 90.0);
-    assert_eq!(detail.remove("capture").unwrap(), Value::Null);
-    // One view a state in a rendered scene.
-    assert_eq!(detail.remove("total_views").unwrap(), created["states"]);
-    let view_counts = detail.remove("view_counts").unwrap();
-    assert!(view_counts.as_array().unwrap().iter().all(|n| n == 1));
-    assert_eq!(
-        poses.as_array().unwrap().len() as u64,
-        created["states"].as_u64().unwrap()
-    );
-    assert!([0, 90, 180, 270].contains(&poses[5]["heading"].as_u64().unwrap()));
-    assert_eq!(described, created);
+    scene_detail_is_the_record_and_more(&server, &id, &created).await;
 
     let response = server.get(&format!("/scenes/{id}/states/5/view")).await;
     assert_eq!(response.status(), StatusCode::OK);
@@ -199,36 +145,7 @@ async fn scenes_upload_list_describe_view_and_delete() {
         .into_rgb8();
     assert_eq!(&view, scene.view(5));
 
-    let detail = problem(
-        server.get(&format!("/scenes/{id}/states/40/view")).await,
-        StatusCode::NOT_FOUND,
-    )
-    .await;
-    assert!(detail.contains("40"), "{detail}");
-    problem(
-        server.get(&format!("/scenes/{id}/states/-1/view")).await,
-        StatusCode::NOT_FOUND,
-    )
-    .await;
-    let detail = problem(
-        server.get("/scenes/not-a-uuid").await,
-        StatusCode::NOT_FOUND,
-    )
-    .await;
-    assert!(detail.contains("not-a-uuid"), "{detail}");
-    // An id that is a path in disguise names nothing, and nothing outside the data dir is read.
-    problem(
-        server.get("/scenes/..%2F..%2Fetc%2Fpasswd").await,
-        StatusCode::NOT_FOUND,
-    )
-    .await;
-    problem(
-        server
-            .get(&format!("/scenes/{}", uuid::Uuid::new_v4()))
-            .await,
-        StatusCode::NOT_FOUND,
-    )
-    .await;
+    unknown_states_and_scenes_are_404s(&server, &id).await;
 
     assert_eq!(
         server.delete(&format!("/scenes/{id}")).await.status(),
@@ -249,6 +166,66 @@ async fn scenes_upload_list_describe_view_and_delete() {
         vec![format!("{second_id}.zip")]
     );
     server.stop().await;
+}
+
+/// `GET /scenes/{id}`: the listing's record `created` plus every state's pose, the grid, the
+/// camera and (for a captured scene) the capture report.
+async fn scene_detail_is_the_record_and_more(server: &TestServer, id: &str, created: &Value) {
+    let mut described: Value = server
+        .get(&format!("/scenes/{id}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let detail = described.as_object_mut().unwrap();
+    let poses = detail.remove("poses").unwrap();
+    assert_eq!(detail.remove("grid_size").unwrap(), 0.5);
+    assert_eq!(detail.remove("camera").unwrap()["fov_degrees"], 90.0);
+    assert_eq!(detail.remove("capture").unwrap(), Value::Null);
+    // One view a state in a rendered scene.
+    assert_eq!(detail.remove("total_views").unwrap(), created["states"]);
+    let view_counts = detail.remove("view_counts").unwrap();
+    assert!(view_counts.as_array().unwrap().iter().all(|n| n == 1));
+    assert_eq!(
+        poses.as_array().unwrap().len() as u64,
+        created["states"].as_u64().unwrap()
+    );
+    assert!([0, 90, 180, 270].contains(&poses[5]["heading"].as_u64().unwrap()));
+    assert_eq!(&described, created);
+}
+
+/// A state past the scene's last, a negative one, an id that is no uuid (or a path in
+/// disguise: nothing outside the data dir is read) and an unknown scene: problems, 404.
+async fn unknown_states_and_scenes_are_404s(server: &TestServer, id: &str) {
+    let detail = problem(
+        server.get(&format!("/scenes/{id}/states/40/view")).await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    assert!(detail.contains("40"), "{detail}");
+    problem(
+        server.get(&format!("/scenes/{id}/states/-1/view")).await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    let detail = problem(
+        server.get("/scenes/not-a-uuid").await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    assert!(detail.contains("not-a-uuid"), "{detail}");
+    problem(
+        server.get("/scenes/..%2F..%2Fetc%2Fpasswd").await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+    problem(
+        server
+            .get(&format!("/scenes/{}", uuid::Uuid::new_v4()))
+            .await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
 }
 
 /// A photo that two states match about as well names no goal: the 422 names both, and
@@ -360,7 +337,26 @@ async fn goals_by_state_by_raw_image_and_by_multipart() {
         "a JPEG is close, not exact: {distance}"
     );
 
-    // Noise looks like no view: refused, never guessed.
+    bad_goals_are_refused(&server, &goals).await;
+
+    let listed: Value = server.get(&goals).await.json().await.unwrap();
+    let states: Vec<u64> = listed["goals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["state"].as_u64().unwrap())
+        .collect();
+    assert_eq!(states, vec![3, 7, 22]);
+    // Refused images left no files behind.
+    assert_eq!(files_in(&server.data_dir().join("goals")).len(), 2);
+    server.stop().await;
+}
+
+/// Goals `POST {goals}` refuses: noise that looks like no view (refused, never guessed), a
+/// state not in the scene, an unknown key, broken JSON, bytes that are no image, a truncated
+/// PNG, and any goal of an unknown scene.
+async fn bad_goals_are_refused(server: &TestServer, goals: &str) {
+    let scene = tiny_scene();
     let mut seed = 12345u32;
     let noise = image::RgbImage::from_fn(64, 48, |_, _| {
         seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
@@ -413,18 +409,6 @@ async fn goals_by_state_by_raw_image_and_by_multipart() {
         StatusCode::NOT_FOUND,
     )
     .await;
-
-    let listed: Value = server.get(&goals).await.json().await.unwrap();
-    let states: Vec<u64> = listed["goals"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|g| g["state"].as_u64().unwrap())
-        .collect();
-    assert_eq!(states, vec![3, 7, 22]);
-    // Refused images left no files behind.
-    assert_eq!(files_in(&server.data_dir().join("goals")).len(), 2);
-    server.stop().await;
 }
 
 /// A zip whose entries are the tiny scene's plus `extra` (name, bytes).
@@ -506,7 +490,31 @@ async fn bad_uploads_are_refused_with_problems_and_nothing_is_stored() {
         .await;
     assert!(response.status().is_client_error(), "{}", response.status());
 
-    // Over the upload limit, raw and as multipart.
+    oversized_and_partless_uploads_are_refused(&server).await;
+
+    let listed: Value = server.get("/scenes").await.json().await.unwrap();
+    assert_eq!(listed["scenes"], json!([]));
+    assert!(files_in(&server.data_dir().join("scenes")).is_empty());
+    assert!(!server.data_dir().join("evil.txt").exists());
+    assert!(!server
+        .data_dir()
+        .parent()
+        .unwrap()
+        .join("evil.txt")
+        .exists());
+    assert!(!Path::new("/tmp/hausr-evil.txt").exists());
+    assert!(server.healthy().await, "the server is still up");
+
+    // And a good upload still works, as multipart.
+    let (content_type, body) = multipart("file", "tiny.zip", "application/zip", zip);
+    let response = server.post_bytes("/scenes", &content_type, body).await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    server.stop().await;
+}
+
+/// Uploads over the server's limit (1 MiB here), raw and as multipart, and a multipart body
+/// without a file part: refused.
+async fn oversized_and_partless_uploads_are_refused(server: &TestServer) {
     let big = vec![b'P'; 2 << 20];
     problem(
         server
@@ -532,25 +540,6 @@ async fn bad_uploads_are_refused_with_problems_and_nothing_is_stored() {
         StatusCode::BAD_REQUEST,
     )
     .await;
-
-    let listed: Value = server.get("/scenes").await.json().await.unwrap();
-    assert_eq!(listed["scenes"], json!([]));
-    assert!(files_in(&server.data_dir().join("scenes")).is_empty());
-    assert!(!server.data_dir().join("evil.txt").exists());
-    assert!(!server
-        .data_dir()
-        .parent()
-        .unwrap()
-        .join("evil.txt")
-        .exists());
-    assert!(!Path::new("/tmp/hausr-evil.txt").exists());
-    assert!(server.healthy().await, "the server is still up");
-
-    // And a good upload still works, as multipart.
-    let (content_type, body) = multipart("file", "tiny.zip", "application/zip", zip);
-    let response = server.post_bytes("/scenes", &content_type, body).await;
-    assert_eq!(response.status(), StatusCode::CREATED);
-    server.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -564,23 +553,111 @@ async fn job_submissions_are_validated_queued_listed_and_cancelled() {
         .as_str()
         .unwrap()
         .to_owned();
-    let goal: Value = server
-        .post_json(&format!("/scenes/{scene}/goals"), &json!({"state": 3}))
-        .await
-        .json()
-        .await
-        .unwrap();
-    let foreign_goal: Value = server
+    let goal = register_goal(&server, &scene, 3).await;
+    let foreign_goal = register_goal(&server, &other_scene, 4).await;
+    bad_submissions_are_refused_and_nothing_is_queued(&server, &scene, &foreign_goal["id"]).await;
+
+    let response = server
+        .post_json("/jobs", &json!({"kind": "pretrain", "scene": scene, "goals": [goal["id"], 5, 5], "config": {"steps": 10}}))
+        .await;
+    assert_eq!(response.status(), StatusCode::ACCEPTED);
+    let location = response.headers()["location"].to_str().unwrap().to_owned();
+    let job: Value = response.json().await.unwrap();
+    let job_id = job["id"].as_str().unwrap().to_owned();
+    assert_eq!(location, format!("/jobs/{job_id}"));
+    assert_eq!(job["status"], "queued");
+    assert_eq!(job["goals"], json!([3, 5]));
+    assert_eq!(job["config"]["steps"], 10);
+    assert_eq!(
+        job["config"]["agents"], 32,
+        "defaults are resolved into the stored config"
+    );
+    // Without goals, a job takes the scene's registered ones.
+    let second: Value = server
         .post_json(
-            &format!("/scenes/{other_scene}/goals"),
-            &json!({"state": 4}),
+            "/jobs",
+            &json!({"kind": "train", "scene": scene, "config": {"steps": 10}}),
         )
         .await
         .json()
         .await
         .unwrap();
+    assert_eq!(second["goals"], json!([3]));
 
-    let refused = [
+    queued_jobs_list_by_filter_and_wait(&server, &location, &other_scene, &job).await;
+
+    let detail = problem(
+        server.delete(&format!("/scenes/{scene}")).await,
+        StatusCode::CONFLICT,
+    )
+    .await;
+    assert!(detail.contains("job"), "{detail}");
+
+    let response = server
+        .request(reqwest::Method::POST, &format!("/jobs/{job_id}/cancel"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(response.status(), StatusCode::OK);
+    assert_eq!(
+        response.json::<Value>().await.unwrap()["status"],
+        "cancelled"
+    );
+    let again = server
+        .request(reqwest::Method::POST, &format!("/jobs/{job_id}/cancel"))
+        .send()
+        .await
+        .unwrap();
+    problem(again, StatusCode::CONFLICT).await;
+    let second_id = second["id"].as_str().unwrap();
+    server
+        .request(reqwest::Method::POST, &format!("/jobs/{second_id}/cancel"))
+        .send()
+        .await
+        .unwrap();
+
+    a_cancelled_job_has_no_series_and_its_stream_ends(&server, &job_id).await;
+
+    assert_eq!(
+        server.delete(&format!("/scenes/{scene}")).await.status(),
+        StatusCode::NO_CONTENT
+    );
+    let kept: Value = server.get(&location).await.json().await.unwrap();
+    assert_eq!(
+        kept["scene"],
+        Value::Null,
+        "an ended job outlives its scene"
+    );
+    server.stop().await;
+}
+
+/// A job cancelled before it ran: no metric series; its event stream is its final status,
+/// then the end of the stream. An unknown job has no stream.
+async fn a_cancelled_job_has_no_series_and_its_stream_ends(server: &TestServer, job_id: &str) {
+    let series: Value = server
+        .get(&format!("/jobs/{job_id}/metrics"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(series["points"], json!([]));
+    let events = server.get(&format!("/jobs/{job_id}/events")).await;
+    assert_eq!(events.headers()["content-type"], "text/event-stream");
+    let text = events.text().await.unwrap();
+    assert!(text.starts_with("event: status\ndata: "), "{text}");
+    assert!(text.contains("\"status\":\"cancelled\""), "{text}");
+    problem(
+        server
+            .get(&format!("/jobs/{}/events", uuid::Uuid::new_v4()))
+            .await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+}
+
+/// Job bodies `POST /jobs` refuses for `scene`, each with a word its problem names.
+fn refused_submissions(scene: &str, foreign_goal: &Value) -> Vec<(Value, &'static str)> {
+    vec![
         (json!({"kind": "dance", "scene": scene}), "dance"),
         (
             json!({"kind": "pretrain", "scene": scene, "config": {"stepz": 10}}),
@@ -604,7 +681,7 @@ async fn job_submissions_are_validated_queued_listed_and_cancelled() {
             "999",
         ),
         (
-            json!({"kind": "pretrain", "scene": scene, "goals": [foreign_goal["id"]]}),
+            json!({"kind": "pretrain", "scene": scene, "goals": [foreign_goal]}),
             "belongs to",
         ),
         (
@@ -637,8 +714,28 @@ async fn job_submissions_are_validated_queued_listed_and_cancelled() {
             "priority",
         ),
         (json!({"scene": scene}), "kind"),
-    ];
-    for (body, reason) in refused {
+    ]
+}
+
+/// Registers state `state` of `scene` as a goal; the goal's JSON.
+async fn register_goal(server: &TestServer, scene: &str, state: usize) -> Value {
+    server
+        .post_json(&format!("/scenes/{scene}/goals"), &json!({"state": state}))
+        .await
+        .json()
+        .await
+        .unwrap()
+}
+
+/// What `POST /jobs` refuses, each with a problem naming the fault: unknown kinds and keys,
+/// bad values, goals of another scene, a missing or needless checkpoint, a missing scene, a
+/// scene with no goals, a body that is not JSON; none of them is queued.
+async fn bad_submissions_are_refused_and_nothing_is_queued(
+    server: &TestServer,
+    scene: &str,
+    foreign_goal: &Value,
+) {
+    for (body, reason) in refused_submissions(scene, foreign_goal) {
         let response = server.post_json("/jobs", &body).await;
         assert_eq!(
             response.status(),
@@ -680,34 +777,17 @@ async fn job_submissions_are_validated_queued_listed_and_cancelled() {
     .await;
     let listed: Value = server.get("/jobs").await.json().await.unwrap();
     assert_eq!(listed["jobs"], json!([]), "nothing refused was queued");
+}
 
-    let response = server
-        .post_json("/jobs", &json!({"kind": "pretrain", "scene": scene, "goals": [goal["id"], 5, 5], "config": {"steps": 10}}))
-        .await;
-    assert_eq!(response.status(), StatusCode::ACCEPTED);
-    let location = response.headers()["location"].to_str().unwrap().to_owned();
-    let job: Value = response.json().await.unwrap();
-    let job_id = job["id"].as_str().unwrap().to_owned();
-    assert_eq!(location, format!("/jobs/{job_id}"));
-    assert_eq!(job["status"], "queued");
-    assert_eq!(job["goals"], json!([3, 5]));
-    assert_eq!(job["config"]["steps"], 10);
-    assert_eq!(
-        job["config"]["agents"], 32,
-        "defaults are resolved into the stored config"
-    );
-    // Without goals, a job takes the scene's registered ones.
-    let second: Value = server
-        .post_json(
-            "/jobs",
-            &json!({"kind": "train", "scene": scene, "config": {"steps": 10}}),
-        )
-        .await
-        .json()
-        .await
-        .unwrap();
-    assert_eq!(second["goals"], json!([3]));
-
+/// The two queued jobs of [`job_submissions_are_validated_queued_listed_and_cancelled`] listed
+/// by status, kind and scene, bad filters refused; `job` fetched at `location`, and held by
+/// `?wait=` until the time is up.
+async fn queued_jobs_list_by_filter_and_wait(
+    server: &TestServer,
+    location: &str,
+    other_scene: &str,
+    job: &Value,
+) {
     let queued: Value = server
         .get("/jobs?status=queued")
         .await
@@ -758,69 +838,6 @@ async fn job_submissions_are_validated_queued_listed_and_cancelled() {
         .await;
         assert!(detail.contains("wait"), "wait={bad}: {detail}");
     }
-
-    let detail = problem(
-        server.delete(&format!("/scenes/{scene}")).await,
-        StatusCode::CONFLICT,
-    )
-    .await;
-    assert!(detail.contains("job"), "{detail}");
-
-    let response = server
-        .request(reqwest::Method::POST, &format!("/jobs/{job_id}/cancel"))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(response.status(), StatusCode::OK);
-    assert_eq!(
-        response.json::<Value>().await.unwrap()["status"],
-        "cancelled"
-    );
-    let again = server
-        .request(reqwest::Method::POST, &format!("/jobs/{job_id}/cancel"))
-        .send()
-        .await
-        .unwrap();
-    problem(again, StatusCode::CONFLICT).await;
-    let second_id = second["id"].as_str().unwrap();
-    server
-        .request(reqwest::Method::POST, &format!("/jobs/{second_id}/cancel"))
-        .send()
-        .await
-        .unwrap();
-
-    let series: Value = server
-        .get(&format!("/jobs/{job_id}/metrics"))
-        .await
-        .json()
-        .await
-        .unwrap();
-    assert_eq!(series["points"], json!([]));
-    // An ended job's event stream is its final status, then the end of the stream.
-    let events = server.get(&format!("/jobs/{job_id}/events")).await;
-    assert_eq!(events.headers()["content-type"], "text/event-stream");
-    let text = events.text().await.unwrap();
-    assert!(text.starts_with("event: status\ndata: "), "{text}");
-    assert!(text.contains("\"status\":\"cancelled\""), "{text}");
-    problem(
-        server
-            .get(&format!("/jobs/{}/events", uuid::Uuid::new_v4()))
-            .await,
-        StatusCode::NOT_FOUND,
-    )
-    .await;
-
-    assert_eq!(
-        server.delete(&format!("/scenes/{scene}")).await.status(),
-        StatusCode::NO_CONTENT
-    );
-    let kept: Value = server.get(&location).await.json().await.unwrap();
-    assert_eq!(
-        kept["scene"],
-        Value::Null,
-        "an ended job outlives its scene"
-    );
-    server.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -1051,9 +1068,38 @@ async fn openapi_documents_every_route_and_parses() {
         "openapi.yaml documents paths the router does not serve"
     );
 
-    // Which methods each path serves: anything but 405 means the router takes it.
+    documented_methods_are_served(&spec, &served).await;
+
+    // Every $ref resolves.
+    fn refs(value: &Value, out: &mut Vec<String>) {
+        match value {
+            Value::Object(map) => {
+                for (key, inner) in map {
+                    match (key.as_str(), inner) {
+                        ("$ref", Value::String(target)) => out.push(target.clone()),
+                        _ => refs(inner, out),
+                    }
+                }
+            }
+            Value::Array(items) => items.iter().for_each(|item| refs(item, out)),
+            _ => {}
+        }
+    }
+    let mut targets = Vec::new();
+    refs(&spec, &mut targets);
+    for target in targets {
+        let pointer = target.strip_prefix('#').expect("local refs only");
+        assert!(spec.pointer(pointer).is_some(), "unresolved $ref {target}");
+    }
+
+    config_keys_are_documented(&spec);
+}
+
+/// Which methods each `served` path answers (anything but 405 means the router takes it) is
+/// what `spec` documents, each with its responses.
+async fn documented_methods_are_served(spec: &Value, served: &BTreeSet<String>) {
     let server = TestServer::start().await;
-    for path in &served {
+    for path in served {
         let operations = &spec["paths"][path];
         for method in METHODS {
             let response = server
@@ -1081,30 +1127,11 @@ async fn openapi_documents_every_route_and_parses() {
         }
     }
     server.stop().await;
+}
 
-    // Every $ref resolves.
-    fn refs(value: &Value, out: &mut Vec<String>) {
-        match value {
-            Value::Object(map) => {
-                for (key, inner) in map {
-                    match (key.as_str(), inner) {
-                        ("$ref", Value::String(target)) => out.push(target.clone()),
-                        _ => refs(inner, out),
-                    }
-                }
-            }
-            Value::Array(items) => items.iter().for_each(|item| refs(item, out)),
-            _ => {}
-        }
-    }
-    let mut targets = Vec::new();
-    refs(&spec, &mut targets);
-    for target in targets {
-        let pointer = target.strip_prefix('#').expect("local refs only");
-        assert!(spec.pointer(pointer).is_some(), "unresolved $ref {target}");
-    }
-
-    // The config schema lists exactly the keys a job config has.
+/// The config schema of `spec` lists exactly the keys a job config has, its network's too, and
+/// docs/training.md's "Every config key" has a row for each.
+fn config_keys_are_documented(spec: &Value) {
     let config = serde_json::to_value(hausr::domain::JobConfig::default()).unwrap();
     let keys: BTreeSet<&String> = config.as_object().unwrap().keys().collect();
     let schema = &spec["components"]["schemas"]["JobConfigOverrides"]["properties"];
@@ -1273,20 +1300,8 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
             .await;
     }
 
-    let pretrain = server
-        .submit(json!({"kind": "pretrain", "scene": scene, "config": quick(json!({"steps": 400, "batch_size": 32}))}))
-        .await;
-    let pretrain_id = pretrain["id"].as_str().unwrap();
-    let events = server.follow(pretrain_id).await;
-    let names: Vec<&str> = events.iter().map(|(name, _)| name.as_str()).collect();
-    assert!(names.contains(&"progress"), "{names:?}");
-    let (last_name, last) = events.last().unwrap();
-    assert_eq!(last_name, "status");
-    assert_eq!(last["job"]["status"], "succeeded", "{last}");
-    let pretrained = last["job"]["output_checkpoint"]
-        .as_str()
-        .unwrap()
-        .to_owned();
+    let (pretrain_id, pretrained) = pretrain_streams_its_progress(&server, &scene).await;
+    let pretrain_id = pretrain_id.as_str();
 
     // Scene, resolution and network sizes come from the checkpoint.
     let train = server
@@ -1309,33 +1324,8 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
         .unwrap();
     let steps = common::series_steps(&series);
     assert!(steps.len() >= 3, "{steps:?}");
-    // The same series as CSV: a row per point, every metric a column.
-    let response = server.get(&format!("/jobs/{train_id}/metrics.csv")).await;
-    assert_eq!(response.status(), StatusCode::OK);
-    assert!(response.headers()["content-type"]
-        .to_str()
-        .unwrap()
-        .starts_with("text/csv"));
-    let csv_text = response.text().await.unwrap();
-    let mut reader = csv::Reader::from_reader(csv_text.as_bytes());
-    let header: Vec<String> = reader.headers().unwrap().iter().map(String::from).collect();
-    assert_eq!(
-        header[..4],
-        ["step", "total_steps", "frames_per_second", "recorded_at"]
-    );
-    let rows: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
-    assert_eq!(rows.len(), steps.len(), "{csv_text}");
+    metrics_csv_matches_the_series(&server, train_id, &series, steps.len()).await;
     let points = series["points"].as_array().unwrap();
-    for (row, point) in rows.iter().zip(points) {
-        assert_eq!(row[0].parse::<u64>().unwrap(), point["step"]);
-        for (name, value) in point["metrics"].as_object().unwrap() {
-            let column = header.iter().position(|h| h == name).expect(name);
-            match value.as_f64() {
-                Some(v) => assert_eq!(row[column].parse::<f64>().unwrap(), v, "{name}"),
-                None => assert_eq!(&row[column], "", "{name}"),
-            }
-        }
-    }
     // The resolved config comes back in a form a job accepts, and resolves to itself.
     let response = server.get(&format!("/jobs/{train_id}/config")).await;
     assert_eq!(response.status(), StatusCode::OK);
@@ -1350,6 +1340,107 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
         .unwrap()
         .to_owned();
 
+    let detail = trained_checkpoint_knows_its_lineage(&server, &trained, &pretrained).await;
+    problem(
+        server
+            .get(&format!("/checkpoints/{trained}/evaluation"))
+            .await,
+        StatusCode::NOT_FOUND,
+    )
+    .await;
+
+    let evaluation = evaluate_job_reports_per_goal(&server, &trained).await;
+
+    let jobs = JobIds {
+        pretrain: pretrain_id,
+        train: train_id,
+        evaluate: evaluation["job"].as_str().unwrap(),
+    };
+    tensorboard_holds_the_jobs_series(&server, &jobs, points, &train, &detail, &evaluation).await;
+
+    let listed: Value = server
+        .get(&format!("/checkpoints?scene={scene}"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(listed["checkpoints"].as_array().unwrap().len(), 2);
+    let pretrains: Value = server
+        .get("/checkpoints?kind=pretrain")
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(pretrains["checkpoints"][0]["id"], json!(pretrained));
+    // Last, as it queues another training job: the downloaded config, submitted as it is,
+    // resolves to the same settings.
+    let again = server
+        .submit(json!({"kind": "train", "checkpoint": pretrained, "config": config}))
+        .await;
+    assert_eq!(again["config"], train["config"]);
+    assert_eq!(again["preset"], train["preset"]);
+    server.cancel(again["id"].as_str().unwrap()).await;
+    server.stop().await;
+}
+
+/// A pretrain job on `scene`, followed on its event stream: progress events, then its final
+/// status, succeeded; the job's id and its checkpoint.
+async fn pretrain_streams_its_progress(server: &TestServer, scene: &str) -> (String, String) {
+    let pretrain = server
+        .submit(json!({"kind": "pretrain", "scene": scene, "config": quick(json!({"steps": 400, "batch_size": 32}))}))
+        .await;
+    let pretrain_id = pretrain["id"].as_str().unwrap().to_owned();
+    let events = server.follow(&pretrain_id).await;
+    let names: Vec<&str> = events.iter().map(|(name, _)| name.as_str()).collect();
+    assert!(names.contains(&"progress"), "{names:?}");
+    let (last_name, last) = events.last().unwrap();
+    assert_eq!(last_name, "status");
+    assert_eq!(last["job"]["status"], "succeeded", "{last}");
+    let pretrained = last["job"]["output_checkpoint"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    (pretrain_id, pretrained)
+}
+
+/// An evaluate job on `trained` (goals 3 and 10): the checkpoint's evaluation, per goal for
+/// the agent and the random walk, and the same as CSV.
+async fn evaluate_job_reports_per_goal(server: &TestServer, trained: &str) -> Value {
+    let evaluate = server
+        .submit(json!({"kind": "evaluate", "checkpoint": trained, "config": {"episodes": 3, "max_steps": 40, "device": "cpu", "threads": 2}}))
+        .await;
+    let evaluated = server
+        .wait_for_job(evaluate["id"].as_str().unwrap(), ended)
+        .await;
+    assert_eq!(evaluated["status"], "succeeded", "{evaluated}");
+    let evaluation: Value = server
+        .get(&format!("/checkpoints/{trained}/evaluation"))
+        .await
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(evaluation["job"], evaluate["id"]);
+    assert_eq!(evaluation["report"]["checkpoint"], json!(trained));
+    let goals: Vec<u64> = evaluation["report"]["goals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| g["goal"].as_u64().unwrap())
+        .collect();
+    assert_eq!(goals, vec![3, 10]);
+    assert_eq!(evaluation["report"]["random"].as_array().unwrap().len(), 2);
+    evaluations_csv_matches_the_report(server, trained, &evaluation).await;
+    evaluation
+}
+
+/// `GET /checkpoints/{trained}`: a finished hausr train checkpoint whose parent is
+/// `pretrained` (which lists it as its child), and its weights as a safetensors download; the
+/// checkpoint's detail.
+async fn trained_checkpoint_knows_its_lineage(
+    server: &TestServer,
+    trained: &str,
+    pretrained: &str,
+) -> Value {
     let detail: Value = server
         .get(&format!("/checkpoints/{trained}"))
         .await
@@ -1379,38 +1470,52 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
     let header: Value =
         serde_json::from_slice(&bytes[8..8 + header_len]).expect("a safetensors header");
     assert!(header.as_object().unwrap().len() > 4, "tensors listed");
-    problem(
-        server
-            .get(&format!("/checkpoints/{trained}/evaluation"))
-            .await,
-        StatusCode::NOT_FOUND,
-    )
-    .await;
+    detail
+}
 
-    let evaluate = server
-        .submit(json!({"kind": "evaluate", "checkpoint": trained, "config": {"episodes": 3, "max_steps": 40, "device": "cpu", "threads": 2}}))
-        .await;
-    let evaluated = server
-        .wait_for_job(evaluate["id"].as_str().unwrap(), ended)
-        .await;
-    assert_eq!(evaluated["status"], "succeeded", "{evaluated}");
-    let evaluation: Value = server
-        .get(&format!("/checkpoints/{trained}/evaluation"))
-        .await
-        .json()
-        .await
-        .unwrap();
-    assert_eq!(evaluation["job"], evaluate["id"]);
-    assert_eq!(evaluation["report"]["checkpoint"], json!(trained));
-    let goals: Vec<u64> = evaluation["report"]["goals"]
-        .as_array()
+/// `GET /jobs/{id}/metrics.csv`: the series of `GET /jobs/{id}/metrics`, a row per point and
+/// every metric a column.
+async fn metrics_csv_matches_the_series(
+    server: &TestServer,
+    job: &str,
+    series: &Value,
+    len: usize,
+) {
+    let response = server.get(&format!("/jobs/{job}/metrics.csv")).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    assert!(response.headers()["content-type"]
+        .to_str()
         .unwrap()
-        .iter()
-        .map(|g| g["goal"].as_u64().unwrap())
-        .collect();
-    assert_eq!(goals, vec![3, 10]);
-    assert_eq!(evaluation["report"]["random"].as_array().unwrap().len(), 2);
-    // The per-goal table as CSV: the agent's rows, then the random walk's.
+        .starts_with("text/csv"));
+    let csv_text = response.text().await.unwrap();
+    let mut reader = csv::Reader::from_reader(csv_text.as_bytes());
+    let header: Vec<String> = reader.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(
+        header[..4],
+        ["step", "total_steps", "frames_per_second", "recorded_at"]
+    );
+    let rows: Vec<csv::StringRecord> = reader.records().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), len, "{csv_text}");
+    let points = series["points"].as_array().unwrap();
+    for (row, point) in rows.iter().zip(points) {
+        assert_eq!(row[0].parse::<u64>().unwrap(), point["step"]);
+        for (name, value) in point["metrics"].as_object().unwrap() {
+            let column = header.iter().position(|h| h == name).expect(name);
+            match value.as_f64() {
+                Some(v) => assert_eq!(row[column].parse::<f64>().unwrap(), v, "{name}"),
+                None => assert_eq!(&row[column], "", "{name}"),
+            }
+        }
+    }
+}
+
+/// `GET /checkpoints/{id}/evaluations.csv`: the per-goal table of the checkpoint's evaluation,
+/// the agent's rows, then the random walk's.
+async fn evaluations_csv_matches_the_report(
+    server: &TestServer,
+    trained: &str,
+    evaluation: &Value,
+) {
     let csv_text = server
         .get(&format!("/checkpoints/{trained}/evaluations.csv"))
         .await
@@ -1439,7 +1544,7 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
         assert_eq!(&row[column("policy")], policy);
         assert_eq!(
             &row[column("evaluation_job")],
-            evaluate["id"].as_str().unwrap()
+            evaluation["job"].as_str().unwrap()
         );
         assert_eq!(
             row[column("goal")].parse::<u64>().unwrap(),
@@ -1453,9 +1558,27 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
             );
         }
     }
+}
 
-    // TensorBoard: the train job's run, downloaded and read back by TensorBoard's own reader,
-    // holds the series the API serves, its config, and the evaluation's per-goal figures.
+/// The jobs of [`pretrain_train_and_evaluate_run_end_to_end`].
+struct JobIds<'a> {
+    pretrain: &'a str,
+    train: &'a str,
+    evaluate: &'a str,
+}
+
+/// TensorBoard: the train job's run, downloaded and read back by TensorBoard's own reader,
+/// holds the series the API serves (`points`), its config, and the evaluation's per-goal
+/// figures; the pretrain job's run sits beside it, and an evaluation has none.
+async fn tensorboard_holds_the_jobs_series(
+    server: &TestServer,
+    jobs: &JobIds<'_>,
+    points: &[Value],
+    train: &Value,
+    detail: &Value,
+    evaluation: &Value,
+) {
+    let (pretrain_id, train_id) = (jobs.pretrain, jobs.train);
     let response = server.get(&format!("/jobs/{train_id}/tensorboard")).await;
     assert_eq!(response.status(), StatusCode::OK);
     let tar = response.bytes().await.unwrap();
@@ -1520,38 +1643,11 @@ async fn pretrain_train_and_evaluate_run_end_to_end() {
     );
     problem(
         server
-            .get(&format!(
-                "/jobs/{}/tensorboard",
-                evaluate["id"].as_str().unwrap()
-            ))
+            .get(&format!("/jobs/{}/tensorboard", jobs.evaluate))
             .await,
         StatusCode::NOT_FOUND,
     )
     .await;
-
-    let listed: Value = server
-        .get(&format!("/checkpoints?scene={scene}"))
-        .await
-        .json()
-        .await
-        .unwrap();
-    assert_eq!(listed["checkpoints"].as_array().unwrap().len(), 2);
-    let pretrains: Value = server
-        .get("/checkpoints?kind=pretrain")
-        .await
-        .json()
-        .await
-        .unwrap();
-    assert_eq!(pretrains["checkpoints"][0]["id"], json!(pretrained));
-    // Last, as it queues another training job: the downloaded config, submitted as it is,
-    // resolves to the same settings.
-    let again = server
-        .submit(json!({"kind": "train", "checkpoint": pretrained, "config": config}))
-        .await;
-    assert_eq!(again["config"], train["config"]);
-    assert_eq!(again["preset"], train["preset"]);
-    server.cancel(again["id"].as_str().unwrap()).await;
-    server.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -1641,7 +1737,7 @@ async fn a_restarted_server_finishes_the_job_from_its_checkpoint() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn presets_resolve_by_device_checkpoint_and_name_and_the_reply_says_which() {
+async fn presets_resolve_by_device_and_name_and_the_reply_says_which() {
     // Jobs that name no preset, on a server with no workers (they stay queued).
     let server = TestServer::start().await;
     let scene = server.upload_tiny().await["id"]
@@ -1724,6 +1820,18 @@ async fn presets_resolve_by_device_checkpoint_and_name_and_the_reply_says_which(
         .await;
         assert!(detail.contains(expected), "{detail}");
     }
+    server.stop().await;
+}
+
+/// `GET /presets`: the three presets, each job kind's config, and the device's default.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn presets_are_listed_with_each_kinds_config_and_the_default() {
+    let server = TestServer::start().await;
+    let device_default = if tch::Cuda::is_available() {
+        "paper"
+    } else {
+        "cpu"
+    };
     let listed: Value = server.get("/presets").await.json().await.unwrap();
     assert_eq!(listed["default"], device_default);
     let names: Vec<&str> = listed["presets"]
@@ -1746,8 +1854,11 @@ async fn presets_resolve_by_device_checkpoint_and_name_and_the_reply_says_which(
         150_000
     );
     server.stop().await;
+}
 
-    // The server's own default, over the device's.
+/// The server's own default preset, over the device's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_servers_default_preset_comes_before_the_devices() {
     let server = TestServer::start_with(|config| config.preset = Some(Preset::Quick)).await;
     let scene = server.upload_tiny().await["id"]
         .as_str()
@@ -1758,9 +1869,12 @@ async fn presets_resolve_by_device_checkpoint_and_name_and_the_reply_says_which(
         .await;
     assert_eq!(job["preset"], "quick");
     server.stop().await;
+}
 
-    // A checkpoint's preset carries on; a preset that cannot build its networks is refused;
-    // a finished job's time becomes the expected time of the next one like it.
+/// A checkpoint's preset carries on; a preset that cannot build its networks is refused; a
+/// finished job's time becomes the expected time of the next one like it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_checkpoints_preset_carries_on_and_a_finished_job_times_the_next() {
     let server = TestServer::start_with(|config| config.workers = 1).await;
     let scene = server.upload_tiny().await["id"]
         .as_str()
@@ -1962,41 +2076,8 @@ async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
     let (a, _) = server.upload_zip(tiny_zip().to_vec()).await;
     let (b, b_states) = server.upload_zip(random_room_zip(3)).await;
     let (c, _) = server.upload_zip(random_room_zip(5)).await;
-    let missing = "00000000-0000-4000-8000-000000000000";
 
-    // Bad room lists, each refused naming its entry; nothing is queued.
-    let bad: Vec<(Value, String)> = vec![
-        (
-            json!({"kind": "pretrain", "scenes": []}),
-            "scenes is empty".into(),
-        ),
-        (
-            json!({"kind": "pretrain", "scenes": [{"scene": a, "goals": [3]}, {"scene": a, "goals": [4]}]}),
-            format!("scenes[1]: scene {a} is listed twice"),
-        ),
-        (
-            json!({"kind": "train", "scenes": [{"scene": a, "goals": [3]}, {"scene": missing, "goals": [4]}]}),
-            format!("scenes[1]: scene {missing} does not exist"),
-        ),
-        (
-            json!({"kind": "train", "scenes": [{"scene": a, "goals": [3]}, {"scene": b, "goals": [b_states]}]}),
-            format!("scenes[1]: goal state {b_states} is not in scene {b}"),
-        ),
-        (
-            json!({"kind": "train", "scene": a, "scenes": [{"scene": b, "goals": [0]}]}),
-            "not both".into(),
-        ),
-    ];
-    for (body, expected) in &bad {
-        let detail = problem(
-            server.post_json("/jobs", body).await,
-            StatusCode::UNPROCESSABLE_ENTITY,
-        )
-        .await;
-        assert!(detail.contains(expected.as_str()), "{body}: {detail}");
-    }
-    let queued: Value = server.get("/jobs").await.json().await.unwrap();
-    assert_eq!(queued["jobs"].as_array().unwrap().len(), 0);
+    bad_room_lists_are_refused(&server, &a, &b, b_states).await;
 
     // Two rooms: pretrain, then train, side by side.
     let rooms = json!([{"scene": a, "goals": [3, 10]}, {"scene": b, "goals": [0, 5]}]);
@@ -2036,11 +2117,117 @@ async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
         "found by its second room"
     );
 
-    // Evaluated in each room it knows, and zero-shot in one it never saw.
+    rooms_evaluate_known_and_zero_shot(&server, &trained, &pretrained, [&a, &b, &c]).await;
+
+    let raw = base64::engine::general_purpose::STANDARD.encode(vec![90u8; 4 * 36 * 36]);
+    act_answers_in_every_room(&server, &trained, &raw, [&a, &b, &c]).await;
+
+    // A finetune into a third room keeps the first two.
+    let finetune = server
+        .run_job(json!({"kind": "finetune", "checkpoint": trained, "scenes": [{"scene": c, "goals": [0, 7]}], "config": fast}))
+        .await;
+    let adapted = finetune["output_checkpoint"].as_str().unwrap().to_owned();
+    assert_eq!(
+        server.checkpoint_rooms(&adapted).await,
+        [a.clone(), b.clone(), c.clone()]
+    );
+
+    // A train job takes rooms its pretrain checkpoint was made on, not one it never saw.
+    let detail = problem(
+        server
+            .post_json("/jobs", &json!({"kind": "train", "checkpoint": pretrained, "scenes": [{"scene": c, "goals": [3]}]}))
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(
+        detail.contains("the pretrain checkpoint was made on 2 rooms")
+            && detail.contains(&format!("scene {c}")),
+        "{detail}"
+    );
+
+    a_one_room_checkpoint_acts_in_no_other(&server, &a, &b, &raw).await;
+    server.stop().await;
+}
+
+/// A checkpoint of room `a` alone has no branch for `b`: `/act` there is refused, listing the
+/// one scene it knows.
+async fn a_one_room_checkpoint_acts_in_no_other(server: &TestServer, a: &str, b: &str, raw: &str) {
+    let pretrain_a = server
+        .run_job(json!({"kind": "pretrain", "scenes": [{"scene": a, "goals": [3]}], "config": quick(json!({"steps": 200, "batch_size": 32}))}))
+        .await;
+    let single = server
+        .run_job(json!({"kind": "train", "checkpoint": pretrain_a["output_checkpoint"], "scenes": [{"scene": a, "goals": [3]}],
+                        "config": {"steps": 320, "agents": 4, "epochs": 1, "device": "cpu", "threads": 2, "report_every": 320}}))
+        .await;
+    let single = single["output_checkpoint"].as_str().unwrap().to_owned();
+    assert_eq!(server.checkpoint_rooms(&single).await, [a.to_owned()]);
+    let detail = problem(
+        server
+            .post_json(
+                "/act",
+                &json!({"checkpoint": single, "scene": b, "frames_raw": raw, "goal": {"state": 3}}),
+            )
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(
+        detail.contains("the scenes it knows") && detail.contains(a),
+        "{detail}"
+    );
+}
+
+/// Bad room lists, each refused naming its entry; nothing is queued.
+async fn bad_room_lists_are_refused(server: &TestServer, a: &str, b: &str, b_states: u64) {
+    let missing = "00000000-0000-4000-8000-000000000000";
+    let bad: Vec<(Value, String)> = vec![
+        (
+            json!({"kind": "pretrain", "scenes": []}),
+            "scenes is empty".into(),
+        ),
+        (
+            json!({"kind": "pretrain", "scenes": [{"scene": a, "goals": [3]}, {"scene": a, "goals": [4]}]}),
+            format!("scenes[1]: scene {a} is listed twice"),
+        ),
+        (
+            json!({"kind": "train", "scenes": [{"scene": a, "goals": [3]}, {"scene": missing, "goals": [4]}]}),
+            format!("scenes[1]: scene {missing} does not exist"),
+        ),
+        (
+            json!({"kind": "train", "scenes": [{"scene": a, "goals": [3]}, {"scene": b, "goals": [b_states]}]}),
+            format!("scenes[1]: goal state {b_states} is not in scene {b}"),
+        ),
+        (
+            json!({"kind": "train", "scene": a, "scenes": [{"scene": b, "goals": [0]}]}),
+            "not both".into(),
+        ),
+    ];
+    for (body, expected) in &bad {
+        let detail = problem(
+            server.post_json("/jobs", body).await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        )
+        .await;
+        assert!(detail.contains(expected.as_str()), "{body}: {detail}");
+    }
+    let queued: Value = server.get("/jobs").await.json().await.unwrap();
+    assert_eq!(queued["jobs"].as_array().unwrap().len(), 0);
+}
+
+/// The house `trained` (rooms `a` and `b`) evaluated in each room it knows and zero-shot in
+/// `c`; every evaluation stays readable, one per room, newest first (the web page's table).
+async fn rooms_evaluate_known_and_zero_shot(
+    server: &TestServer,
+    trained: &str,
+    pretrained: &str,
+    [a, b, c]: [&String; 3],
+) {
+    let missing = "00000000-0000-4000-8000-000000000000";
     for (scene, goals, known) in [
-        (&a, json!([3]), true),
-        (&b, json!([5]), true),
-        (&c, json!([0, 7]), false),
+        (a, json!([3]), true),
+        (b, json!([5]), true),
+        (c, json!([0, 7]), false),
     ] {
         server
             .run_job(json!({"kind": "evaluate", "checkpoint": trained, "scenes": [{"scene": scene, "goals": goals}],
@@ -2099,10 +2286,17 @@ async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
             .status(),
         StatusCode::NOT_FOUND
     );
+}
 
-    // /act in each room, through its branch; in a room never seen, zero-shot.
-    let raw = base64::engine::general_purpose::STANDARD.encode(vec![90u8; 4 * 36 * 36]);
-    for (scene, known) in [(&a, true), (&b, true), (&c, false)] {
+/// `/act` with the house `trained` in each room, through its branch, and zero-shot in `c`; a
+/// scene alone finds the newest checkpoint trained there, its second room included.
+async fn act_answers_in_every_room(
+    server: &TestServer,
+    trained: &str,
+    raw: &str,
+    [a, b, c]: [&String; 3],
+) {
+    for (scene, known) in [(a, true), (b, true), (c, false)] {
         let response = server
             .post_json("/act", &json!({"checkpoint": trained, "scene": scene, "frames_raw": raw, "goal": {"state": 3}}))
             .await;
@@ -2129,57 +2323,4 @@ async fn multi_room_jobs_train_evaluate_act_and_finetune_into_a_new_room() {
         .await
         .unwrap();
     assert_eq!(by_scene["checkpoint"], json!(trained), "{by_scene}");
-
-    // A finetune into a third room keeps the first two.
-    let finetune = server
-        .run_job(json!({"kind": "finetune", "checkpoint": trained, "scenes": [{"scene": c, "goals": [0, 7]}], "config": fast}))
-        .await;
-    let adapted = finetune["output_checkpoint"].as_str().unwrap().to_owned();
-    assert_eq!(
-        server.checkpoint_rooms(&adapted).await,
-        [a.clone(), b.clone(), c.clone()]
-    );
-
-    // A train job takes rooms its pretrain checkpoint was made on, not one it never saw.
-    let detail = problem(
-        server
-            .post_json("/jobs", &json!({"kind": "train", "checkpoint": pretrained, "scenes": [{"scene": c, "goals": [3]}]}))
-            .await,
-        StatusCode::UNPROCESSABLE_ENTITY,
-    )
-    .await;
-    assert!(
-        detail.contains("the pretrain checkpoint was made on 2 rooms")
-            && detail.contains(&format!("scene {c}")),
-        "{detail}"
-    );
-
-    // A checkpoint of one room has no branch for another: /act there lists the one it knows.
-    let pretrain_a = server
-        .run_job(json!({"kind": "pretrain", "scenes": [{"scene": a, "goals": [3]}], "config": quick(json!({"steps": 200, "batch_size": 32}))}))
-        .await;
-    let single = server
-        .run_job(json!({"kind": "train", "checkpoint": pretrain_a["output_checkpoint"], "scenes": [{"scene": a, "goals": [3]}],
-                        "config": {"steps": 320, "agents": 4, "epochs": 1, "device": "cpu", "threads": 2, "report_every": 320}}))
-        .await;
-    let single = single["output_checkpoint"].as_str().unwrap().to_owned();
-    assert_eq!(
-        server.checkpoint_rooms(&single).await,
-        std::slice::from_ref(&a)
-    );
-    let detail = problem(
-        server
-            .post_json(
-                "/act",
-                &json!({"checkpoint": single, "scene": b, "frames_raw": raw, "goal": {"state": 3}}),
-            )
-            .await,
-        StatusCode::UNPROCESSABLE_ENTITY,
-    )
-    .await;
-    assert!(
-        detail.contains("the scenes it knows") && detail.contains(&a),
-        "{detail}"
-    );
-    server.stop().await;
 }

@@ -3,13 +3,11 @@
 //! builds nothing more) with an API token, from a folder where `./target/release/hausr` is
 //! that binary. Every job the blocks queue must succeed.
 
-mod common;
-
 use std::collections::BTreeMap;
 use std::process::Command;
 use std::time::Duration;
 
-use common::process::Spawn;
+use crate::common::process::Spawn;
 use serde_json::Value;
 
 const SECTION: &str = "## A session with curl";

@@ -54,39 +54,7 @@ async fn a_planner_walks_its_scene_to_the_goal_and_says_where_it_is() {
 
     let scene = tiny_scene();
     for (start, goal) in [(7usize, 0usize), (30, 21), (13, 0)] {
-        let shortest = scene.distance(start, goal).unwrap();
-        let first = server
-            .act_ok(&json!({"checkpoint": checkpoint, "frame": png(&darker_view(&scene, start)), "goal": {"state": goal}, "episode": "new"}))
-            .await;
-        assert!(first["value"].is_null(), "{first}");
-        let episode = first["episode"].as_str().unwrap().to_owned();
-        let (mut state, mut answer, mut steps) = (start, first, 0);
-        while !answer["arrived"].as_bool().unwrap() {
-            let action = Action::from_name(answer["action"].as_str().unwrap()).unwrap();
-            assert_eq!(
-                probabilities(&answer)[action.index()],
-                1.0,
-                "the planner's probabilities are on its action: {answer}"
-            );
-            state = scene.step(state, action);
-            steps += 1;
-            assert!(
-                steps <= 3 * shortest + 10,
-                "lost from {start} to {goal}: {answer}"
-            );
-            answer = server
-                .act_ok(&json!({"episode": episode, "frame": png(&darker_view(&scene, state))}))
-                .await;
-        }
-        assert_eq!(state, goal, "arrived away from the goal: {answer}");
-        let localisation = &answer["localisation"];
-        assert_eq!(localisation["state"], json!(goal), "{answer}");
-        assert_eq!(localisation["goal_state"], json!(goal));
-        assert!(
-            localisation["confidence"].as_f64().unwrap() > 0.5,
-            "{answer}"
-        );
-        assert_eq!(answer["arrival"]["signal"], "goal-belief");
+        walk_to(&server, &checkpoint, start, goal).await;
     }
 
     // A window request localises from its frames alone; a step may say what the robot did.
@@ -132,6 +100,46 @@ async fn a_planner_walks_its_scene_to_the_goal_and_says_where_it_is() {
     let mean = &evaluation["report"]["trained_mean"];
     assert_eq!(mean["success_rate"], 1.0, "{evaluation}");
     assert_eq!(mean["stopped_success_rate"], 1.0, "{evaluation}");
+}
+
+/// A planner episode from `start` to `goal` over `/act`, one darker view a step: each answer
+/// is certain of its action, the walk stays near the shortest path, and it arrives at the goal
+/// knowing where it is.
+async fn walk_to(server: &TestServer, checkpoint: &str, start: usize, goal: usize) {
+    let scene = tiny_scene();
+    let shortest = scene.distance(start, goal).unwrap();
+    let first = server
+        .act_ok(&json!({"checkpoint": checkpoint, "frame": png(&darker_view(&scene, start)), "goal": {"state": goal}, "episode": "new"}))
+        .await;
+    assert!(first["value"].is_null(), "{first}");
+    let episode = first["episode"].as_str().unwrap().to_owned();
+    let (mut state, mut answer, mut steps) = (start, first, 0);
+    while !answer["arrived"].as_bool().unwrap() {
+        let action = Action::from_name(answer["action"].as_str().unwrap()).unwrap();
+        assert_eq!(
+            probabilities(&answer)[action.index()],
+            1.0,
+            "the planner's probabilities are on its action: {answer}"
+        );
+        state = scene.step(state, action);
+        steps += 1;
+        assert!(
+            steps <= 3 * shortest + 10,
+            "lost from {start} to {goal}: {answer}"
+        );
+        answer = server
+            .act_ok(&json!({"episode": episode, "frame": png(&darker_view(&scene, state))}))
+            .await;
+    }
+    assert_eq!(state, goal, "arrived away from the goal: {answer}");
+    let localisation = &answer["localisation"];
+    assert_eq!(localisation["state"], json!(goal), "{answer}");
+    assert_eq!(localisation["goal_state"], json!(goal));
+    assert!(
+        localisation["confidence"].as_f64().unwrap() > 0.5,
+        "{answer}"
+    );
+    assert_eq!(answer["arrival"]["signal"], "goal-belief");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

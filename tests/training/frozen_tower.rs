@@ -1,14 +1,15 @@
 //! `freeze_siamese` keeps the actor-critic's siamese tower where it started while the rest of
-//! the network learns. In a test binary of its own: two runs from one seed must start from the
+//! the network learns. Under [`one_at_a_time`]: two runs from one seed must start from the
 //! same weights, and libtorch's generator is process-wide.
 
-mod common;
+use crate::{common, one_at_a_time};
 
 use hausr::domain::{JobConfig, Method};
 use hausr::train::{self, NoProgress};
 
 #[test]
 fn a_frozen_siamese_tower_keeps_its_weights_while_the_heads_learn() {
+    let _serial = one_at_a_time();
     let scene = common::tiny_scene();
     let dir = tempfile::tempdir().unwrap();
     let config = |steps| JobConfig {

@@ -1,18 +1,18 @@
 //! A real crash: the `hausr` binary is killed with SIGKILL in the middle of a training job and
 //! started again on the same data dir. Nothing in-process can stand in for this: a clean
-//! shutdown (what `tests/api.rs` restarts with) checkpoints and requeues the job itself,
+//! shutdown (what `tests/integration/api.rs` restarts with) checkpoints and requeues the job itself,
 //! while a killed process leaves a `running` row, an open WAL and possibly a half-written
 //! checkpoint for the next start-up to deal with.
 //!
 //! The server is started with `--addr 127.0.0.1:0` and prints the address it got on stdout.
-//! Cancelling a running job is covered in `tests/api.rs`.
+//! Cancelling a running job is covered in `tests/integration/api.rs`.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::time::Instant;
 
-use common::process::{ended, Process, Spawn};
+use crate::common::process::{ended, Process, Spawn};
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 
@@ -47,20 +47,7 @@ fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothin
 
     let scene_id = server.upload_tiny_with_goals(&[3, 10]);
 
-    let pretrain = server.post_json(
-        "/jobs",
-        &json!({"kind": "pretrain", "scene": scene_id, "config": {
-            "steps": 400, "batch_size": 32, "agents": 4, "resolution": 36, "device": "cpu",
-            "threads": 2, "report_every": 200, "net": common::tiny_net_json()}}),
-        StatusCode::ACCEPTED,
-    );
-    let pretrain_id = pretrain["id"].as_str().unwrap().to_owned();
-    let pretrained_job = server.wait_for_job(&pretrain_id, ended);
-    assert_eq!(pretrained_job["status"], "succeeded", "{pretrained_job}");
-    let pretrained = pretrained_job["output_checkpoint"]
-        .as_str()
-        .unwrap()
-        .to_owned();
+    let (pretrain_id, pretrained) = pretrain(&server, &scene_id);
 
     // Resolution and network sizes come from the pretrain checkpoint.
     let total_steps = 6400;
@@ -75,14 +62,7 @@ fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothin
     let output = train["output_checkpoint"].as_str().unwrap().to_owned();
 
     // What the server has acknowledged, to compare after the crash.
-    let scenes_before = server.get_json("/scenes");
-    let goals_before = server.get_json(&format!("/scenes/{scene_id}/goals"));
-    let pretrain_before = server.get_json(&format!("/jobs/{pretrain_id}"));
-    let pretrained_detail = server.get_json(&format!("/checkpoints/{pretrained}"));
-    let weights_before = server
-        .get(&format!("/checkpoints/{pretrained}/weights"))
-        .bytes()
-        .unwrap();
+    let acknowledged = Acknowledged::read(&server, &scene_id, &pretrain_id, &pretrained);
 
     let running = server.wait_for_job(&train_id, |job| {
         job["checkpoint_step"].as_u64() > Some(0) || ended(job)
@@ -143,27 +123,7 @@ fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothin
     );
 
     // Nothing acknowledged before the crash is lost.
-    assert_eq!(server.get_json("/scenes"), scenes_before);
-    assert_eq!(
-        server.get_json(&format!("/scenes/{scene_id}/goals")),
-        goals_before
-    );
-    assert_eq!(
-        server.get_json(&format!("/jobs/{pretrain_id}")),
-        pretrain_before
-    );
-    assert_eq!(
-        server.get_json(&format!("/checkpoints/{pretrained}"))["meta"],
-        pretrained_detail["meta"]
-    );
-    let weights_after = server
-        .get(&format!("/checkpoints/{pretrained}/weights"))
-        .bytes()
-        .unwrap();
-    assert!(
-        weights_after == weights_before,
-        "the pretrain weights changed"
-    );
+    acknowledged.is_kept_by(&server);
     let jobs = server.get_json("/jobs");
     let ids: Vec<&str> = jobs["jobs"]
         .as_array()
@@ -178,4 +138,86 @@ fn a_killed_server_resumes_its_training_job_from_the_checkpoint_and_loses_nothin
     assert_eq!(metrics.status(), StatusCode::OK);
     assert!(metrics.text().unwrap().contains("hausr_jobs"));
     eprintln!("crash test took {:?}", started.elapsed());
+}
+
+/// A small pretrain job on `scene_id`, run to success: its id and checkpoint.
+fn pretrain(server: &Process, scene_id: &str) -> (String, String) {
+    let pretrain = server.post_json(
+        "/jobs",
+        &json!({"kind": "pretrain", "scene": scene_id, "config": {
+            "steps": 400, "batch_size": 32, "agents": 4, "resolution": 36, "device": "cpu",
+            "threads": 2, "report_every": 200, "net": common::tiny_net_json()}}),
+        StatusCode::ACCEPTED,
+    );
+    let pretrain_id = pretrain["id"].as_str().unwrap().to_owned();
+    let pretrained_job = server.wait_for_job(&pretrain_id, ended);
+    assert_eq!(pretrained_job["status"], "succeeded", "{pretrained_job}");
+    let pretrained = pretrained_job["output_checkpoint"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    (pretrain_id, pretrained)
+}
+
+/// What the server acknowledged before the crash: the scenes, the scene's goals, the pretrain
+/// job, its checkpoint's record and weights.
+struct Acknowledged {
+    scene_id: String,
+    pretrain_id: String,
+    pretrained: String,
+    scenes: Value,
+    goals: Value,
+    pretrain: Value,
+    pretrained_detail: Value,
+    weights: Vec<u8>,
+}
+
+impl Acknowledged {
+    fn read(server: &Process, scene_id: &str, pretrain_id: &str, pretrained: &str) -> Self {
+        Acknowledged {
+            scene_id: scene_id.to_owned(),
+            pretrain_id: pretrain_id.to_owned(),
+            pretrained: pretrained.to_owned(),
+            scenes: server.get_json("/scenes"),
+            goals: server.get_json(&format!("/scenes/{scene_id}/goals")),
+            pretrain: server.get_json(&format!("/jobs/{pretrain_id}")),
+            pretrained_detail: server.get_json(&format!("/checkpoints/{pretrained}")),
+            weights: Self::weights(server, pretrained),
+        }
+    }
+
+    fn weights(server: &Process, checkpoint: &str) -> Vec<u8> {
+        server
+            .get(&format!("/checkpoints/{checkpoint}/weights"))
+            .bytes()
+            .unwrap()
+            .to_vec()
+    }
+
+    /// Checks that `server` (started again on the same data dir) still holds all of it.
+    fn is_kept_by(&self, server: &Process) {
+        let Acknowledged {
+            scene_id,
+            pretrain_id,
+            pretrained,
+            ..
+        } = self;
+        assert_eq!(server.get_json("/scenes"), self.scenes);
+        assert_eq!(
+            server.get_json(&format!("/scenes/{scene_id}/goals")),
+            self.goals
+        );
+        assert_eq!(
+            server.get_json(&format!("/jobs/{pretrain_id}")),
+            self.pretrain
+        );
+        assert_eq!(
+            server.get_json(&format!("/checkpoints/{pretrained}"))["meta"],
+            self.pretrained_detail["meta"]
+        );
+        assert!(
+            Self::weights(server, pretrained) == self.weights,
+            "the pretrain weights changed"
+        );
+    }
 }

@@ -12,14 +12,13 @@
 //! Without the browser the test fails and says what to install; `HAUSR_SKIP_BROWSER=1` skips
 //! it instead. `HAUSR_CHROMIUM` and `HAUSR_CHROMEDRIVER` override where they are looked for.
 
-mod common;
-#[path = "e2e/webdriver.rs"]
+use crate::common;
 mod webdriver;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use common::process::{Process, Spawn};
+use crate::common::process::{Process, Spawn};
 use hausr::scene::render::{generate, RenderOptions};
 use hausr::scene::Scene;
 use serde_json::{json, Value};

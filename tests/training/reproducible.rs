@@ -1,8 +1,8 @@
-//! A seed makes a CPU training run reproducible, on one core and on several. In a test binary
-//! of its own: libtorch's generator is process-wide, so tests training in parallel threads
-//! would share it.
+//! A seed makes a CPU training run reproducible, on one core and on several. Under
+//! [`one_at_a_time`]: libtorch's generator is process-wide, so tests training in parallel
+//! threads would share it.
 
-mod common;
+use crate::{common, one_at_a_time};
 
 use std::path::Path;
 
@@ -33,9 +33,11 @@ fn train_policy(out: &Path, threads: usize) -> (Option<f64>, tch::Tensor) {
     (meta.metrics.get("value_loss").copied(), policy)
 }
 
-/// One test, so that no other training thread draws from libtorch's generator meanwhile.
+/// One test, under [`one_at_a_time`], so that no other training thread draws from libtorch's
+/// generator meanwhile.
 #[test]
 fn training_is_reproducible_with_a_seed_on_one_core_and_on_two() {
+    let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     for threads in [1, 2] {
         let (loss_a, a) = train_policy(&dir.path().join(format!("{threads}a")), threads);

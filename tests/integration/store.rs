@@ -8,7 +8,7 @@
 //! What holds on SQLite alone (its connection settings, its migrations) is tested beside the
 //! code, in `src/store/tests.rs`.
 
-mod common;
+use crate::common;
 
 use std::collections::HashSet;
 use std::path::Path;

@@ -5,13 +5,14 @@
 
 use std::sync::Arc;
 
+use crate::common;
 use base64::engine::general_purpose::STANDARD as BASE64;
 use base64::Engine;
-mod common;
 
-use common::provision::Provisioned;
-use common::server::TestServer;
-use common::tiny_scene;
+use crate::common::http::problem;
+use crate::common::provision::Provisioned;
+use crate::common::server::TestServer;
+use crate::common::tiny_scene;
 use hausr::domain::DeviceChoice;
 use hausr::domain::JobConfig;
 use hausr::env::{decode, preprocess_view};
@@ -27,7 +28,6 @@ use reqwest::StatusCode;
 use serde_json::{json, Value};
 use tch::{Device, Kind, Tensor};
 
-#[path = "act/planner.rs"]
 mod planner;
 
 const RESOLUTION: u32 = 40;
@@ -266,20 +266,6 @@ async fn png_raw_and_in_process_policies_agree() {
     server.stop().await;
 }
 
-async fn problem(response: reqwest::Response, status: StatusCode) -> String {
-    assert_eq!(response.status(), status);
-    assert_eq!(
-        response
-            .headers()
-            .get("content-type")
-            .and_then(|v| v.to_str().ok()),
-        Some("application/problem+json")
-    );
-    let body: Value = response.json().await.unwrap();
-    assert_eq!(body["status"], json!(status.as_u16()));
-    body["detail"].as_str().expect("a detail").to_string()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_act_requests_are_problems_that_name_the_fault() {
     let server = TestServer::start().await;
@@ -291,161 +277,21 @@ async fn bad_act_requests_are_problems_that_name_the_fault() {
 
     // Another scene, with no checkpoint; and a pretrain checkpoint of the first scene.
     let other = server.provision_checkpoint(3, job_config()).await;
-    let pretrain: Value = server
-        .http
-        .post(format!("{}/jobs", server.url))
-        .json(
-            &json!({"kind": "pretrain", "scene": p.scene, "goals": [GOAL], "config": job_config()}),
-        )
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    let pretrain_checkpoint = pretrain["output_checkpoint"].as_str().unwrap().to_string();
-    let mut finished = false;
-    for _ in 0..500 {
-        let job: Value = server
-            .http
-            .get(format!(
-                "{}/jobs/{}",
-                server.url,
-                pretrain["id"].as_str().unwrap()
-            ))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
-        if job["status"] == "succeeded" {
-            finished = true;
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-    }
-    assert!(finished, "the pretrain job finishes");
-    let empty_scene: Value = {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("s.zip");
-        scene.save(&path).unwrap();
-        server
-            .http
-            .post(format!("{}/scenes", server.url))
-            .body(std::fs::read(path).unwrap())
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap()
-    };
+    let pretrain_checkpoint = pretrain_checkpoint(&server, &p.scene).await;
+    let empty_scene = upload_scene(&server, &scene).await;
 
     let ck = p.checkpoint.as_str();
-    let cases: Vec<(Value, &str)> = vec![
-        (json!({"frames_raw": raw, "goal": p.goal}), "\"checkpoint\""),
-        (
-            json!({"checkpoint": ck, "scene": empty_scene["id"], "frames_raw": raw, "goal": p.goal}),
-            "the scenes it knows",
-        ),
-        (
-            json!({"checkpoint": "latest", "frames_raw": raw, "goal": p.goal}),
-            "not an id",
-        ),
-        (
-            json!({"checkpoint": missing, "frames_raw": raw, "goal": p.goal}),
-            "does not exist",
-        ),
-        (
-            json!({"scene": missing, "frames_raw": raw, "goal": p.goal}),
-            "does not exist",
-        ),
-        (
-            json!({"scene": empty_scene["id"], "frames_raw": raw, "goal": p.goal}),
-            "no trained checkpoint",
-        ),
-        (
-            json!({"checkpoint": pretrain_checkpoint, "frames_raw": raw, "goal": p.goal}),
-            "pretrain",
-        ),
-        (
-            json!({"checkpoint": ck, "goal": p.goal}),
-            "views are required",
-        ),
-        (
-            json!({"checkpoint": ck, "frames": [png0, png0, png0], "goal": p.goal}),
-            "must hold 4",
-        ),
-        (
-            json!({"checkpoint": ck, "frames": [png0, png0, png0, 5], "goal": p.goal}),
-            "frames[3]",
-        ),
-        (
-            json!({"checkpoint": ck, "frames": [png0, png0, "%%%", png0], "goal": p.goal}),
-            "frames[2] is not valid base64",
-        ),
-        (
-            json!({"checkpoint": ck, "frames": [png0, BASE64.encode(b"not an image"), png0, png0], "goal": p.goal}),
-            "frames[1]",
-        ),
-        (
-            json!({"checkpoint": ck, "frames": {"a": 1}, "goal": p.goal}),
-            "\"frames\" must be",
-        ),
-        (
-            json!({"checkpoint": ck, "frames": [png0, png0, png0, png0], "frames_raw": raw, "goal": p.goal}),
-            "not both",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": BASE64.encode([0u8; 100]), "goal": p.goal}),
-            "frames_raw holds 100 bytes",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw}),
-            "\"goal\" is required",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": missing}),
-            "does not exist",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": other.goal}),
-            "is a goal of scene",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 4000}}),
-            "not in scene",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": -1}}),
-            "goal.state",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"where": 1}}),
-            "unknown goal field",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 1, "image": png0}}),
-            "\"goal\" must be",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": "bm90IGFuIGltYWdl"}),
-            "goal",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": 12}),
-            "\"goal\" must be",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal, "temperature": 2}),
-            "temperature",
-        ),
-        (
-            json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal, "sample": "yes"}),
-            "sample",
-        ),
-    ];
+    let fixtures = BadActFixtures {
+        ck: p.checkpoint.as_str(),
+        raw: &raw,
+        png0: &png0,
+        goal: &p.goal,
+        missing: &missing,
+        empty_scene: &empty_scene["id"],
+        pretrain_checkpoint: &pretrain_checkpoint,
+        other_goal: &other.goal,
+    };
+    let cases = bad_act_bodies(&fixtures);
     for (body, needle) in cases {
         let detail = problem(server.act(&body).await, StatusCode::UNPROCESSABLE_ENTITY).await;
         assert!(
@@ -477,6 +323,207 @@ async fn bad_act_requests_are_problems_that_name_the_fault() {
         .act_ok(&json!({"checkpoint": ck, "frames_raw": raw, "goal": p.goal}))
         .await;
     server.stop().await;
+}
+
+/// What [`bad_act_bodies`] builds its bodies from.
+struct BadActFixtures<'a> {
+    ck: &'a str,
+    raw: &'a str,
+    png0: &'a str,
+    goal: &'a str,
+    missing: &'a str,
+    empty_scene: &'a Value,
+    pretrain_checkpoint: &'a str,
+    other_goal: &'a str,
+}
+
+/// `/act` bodies that are refused, each with what its problem's detail must mention.
+fn bad_act_bodies(f: &BadActFixtures<'_>) -> Vec<(Value, &'static str)> {
+    let BadActFixtures {
+        ck,
+        raw,
+        png0,
+        goal,
+        missing,
+        empty_scene,
+        pretrain_checkpoint,
+        ..
+    } = *f;
+    let mut bodies = vec![
+        (json!({"frames_raw": raw, "goal": goal}), "\"checkpoint\""),
+        (
+            json!({"checkpoint": ck, "scene": empty_scene, "frames_raw": raw, "goal": goal}),
+            "the scenes it knows",
+        ),
+        (
+            json!({"checkpoint": "latest", "frames_raw": raw, "goal": goal}),
+            "not an id",
+        ),
+        (
+            json!({"checkpoint": missing, "frames_raw": raw, "goal": goal}),
+            "does not exist",
+        ),
+        (
+            json!({"scene": missing, "frames_raw": raw, "goal": goal}),
+            "does not exist",
+        ),
+        (
+            json!({"scene": empty_scene, "frames_raw": raw, "goal": goal}),
+            "no trained checkpoint",
+        ),
+        (
+            json!({"checkpoint": pretrain_checkpoint, "frames_raw": raw, "goal": goal}),
+            "pretrain",
+        ),
+        (
+            json!({"checkpoint": ck, "goal": goal}),
+            "views are required",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, png0, png0], "goal": goal}),
+            "must hold 4",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, png0, png0, 5], "goal": goal}),
+            "frames[3]",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, png0, "%%%", png0], "goal": goal}),
+            "frames[2] is not valid base64",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, BASE64.encode(b"not an image"), png0, png0], "goal": goal}),
+            "frames[1]",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": {"a": 1}, "goal": goal}),
+            "\"frames\" must be",
+        ),
+        (
+            json!({"checkpoint": ck, "frames": [png0, png0, png0, png0], "frames_raw": raw, "goal": goal}),
+            "not both",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": BASE64.encode([0u8; 100]), "goal": goal}),
+            "frames_raw holds 100 bytes",
+        ),
+    ];
+    bodies.extend(bad_act_goals(f));
+    bodies
+}
+
+/// `/act` bodies refused for their goal or options, each with what the detail must mention.
+fn bad_act_goals(f: &BadActFixtures<'_>) -> Vec<(Value, &'static str)> {
+    let BadActFixtures {
+        ck,
+        raw,
+        png0,
+        goal,
+        missing,
+        other_goal,
+        ..
+    } = *f;
+    vec![
+        (
+            json!({"checkpoint": ck, "frames_raw": raw}),
+            "\"goal\" is required",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": missing}),
+            "does not exist",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": other_goal}),
+            "is a goal of scene",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 4000}}),
+            "not in scene",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": -1}}),
+            "goal.state",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"where": 1}}),
+            "unknown goal field",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": {"state": 1, "image": png0}}),
+            "\"goal\" must be",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": "bm90IGFuIGltYWdl"}),
+            "goal",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": 12}),
+            "\"goal\" must be",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": goal, "temperature": 2}),
+            "temperature",
+        ),
+        (
+            json!({"checkpoint": ck, "frames_raw": raw, "goal": goal, "sample": "yes"}),
+            "sample",
+        ),
+    ]
+}
+
+/// A pretrain job on `scene`, waited for; its checkpoint.
+async fn pretrain_checkpoint(server: &TestServer, scene: &str) -> String {
+    let pretrain: Value = server
+        .http
+        .post(format!("{}/jobs", server.url))
+        .json(&json!({"kind": "pretrain", "scene": scene, "goals": [GOAL], "config": job_config()}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let pretrain_checkpoint = pretrain["output_checkpoint"].as_str().unwrap().to_string();
+    let mut finished = false;
+    for _ in 0..500 {
+        let job: Value = server
+            .http
+            .get(format!(
+                "{}/jobs/{}",
+                server.url,
+                pretrain["id"].as_str().unwrap()
+            ))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if job["status"] == "succeeded" {
+            finished = true;
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    assert!(finished, "the pretrain job finishes");
+    pretrain_checkpoint
+}
+
+/// `scene` uploaded as a scene of its own (no checkpoint trained there); the reply.
+async fn upload_scene(server: &TestServer, scene: &Scene) -> Value {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.zip");
+    scene.save(&path).unwrap();
+    server
+        .http
+        .post(format!("{}/scenes", server.url))
+        .body(std::fs::read(path).unwrap())
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
 }
 
 /// A camera-sized rendition of a view (320×240), so that its JPEG decodes scaled (1/4 at
@@ -615,7 +662,46 @@ async fn bad_images_are_422s_naming_the_frame_at_fault() {
     let server = TestServer::start().await;
     let p = server.provision().await;
     let scene = tiny_scene();
-    let good = turbo_jpeg(&camera_view(&scene, 5), false);
+    let (good, cases) = bad_image_files(&scene);
+    let good = BASE64.encode(&good);
+    let ck = p.checkpoint.as_str();
+    for (what, file, needle) in cases {
+        let bad = BASE64.encode(&file);
+        let frames = json!([good, good, bad, good]);
+        let detail = problem(
+            server
+                .act(&json!({"checkpoint": ck, "frames": frames, "goal": p.goal}))
+                .await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        )
+        .await;
+        assert!(
+            detail.starts_with("frames[2]") && detail.contains(needle),
+            "{what} as frames[2]: {detail:?}"
+        );
+        let detail = problem(
+            server
+                .act(&json!({"checkpoint": ck, "frames": [good, good, good, good], "goal": {"image": bad}}))
+                .await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+        )
+        .await;
+        assert!(
+            detail.starts_with("goal") && detail.contains(needle),
+            "{what} as the goal: {detail:?}"
+        );
+    }
+    // The decoding threads are left in order.
+    server
+        .act_ok(&json!({"checkpoint": ck, "frames": [good, good, good, good], "goal": p.goal}))
+        .await;
+    server.stop().await;
+}
+
+/// A good camera JPEG of `scene`, and image files `/act` refuses, each with its name and what
+/// the refusal must mention.
+fn bad_image_files(scene: &Scene) -> (Vec<u8>, Vec<(&'static str, Vec<u8>, &'static str)>) {
+    let good = turbo_jpeg(&camera_view(scene, 5), false);
     let good_png = robot::encode_png(scene.view(5)).unwrap();
     let cmyk = {
         let pixels = vec![100u8; 64 * 48 * 4];
@@ -641,7 +727,7 @@ async fn bad_images_are_422s_naming_the_frame_at_fault() {
         out[middle..middle + 64].fill(0xFF);
         out
     };
-    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+    let cases: Vec<(&'static str, Vec<u8>, &'static str)> = vec![
         (
             "not an image",
             b"<html>not an image</html>".to_vec(),
@@ -682,39 +768,7 @@ async fn bad_images_are_422s_naming_the_frame_at_fault() {
             "does not decode",
         ),
     ];
-    let good = BASE64.encode(&good);
-    let ck = p.checkpoint.as_str();
-    for (what, file, needle) in cases {
-        let bad = BASE64.encode(&file);
-        let frames = json!([good, good, bad, good]);
-        let detail = problem(
-            server
-                .act(&json!({"checkpoint": ck, "frames": frames, "goal": p.goal}))
-                .await,
-            StatusCode::UNPROCESSABLE_ENTITY,
-        )
-        .await;
-        assert!(
-            detail.starts_with("frames[2]") && detail.contains(needle),
-            "{what} as frames[2]: {detail:?}"
-        );
-        let detail = problem(
-            server
-                .act(&json!({"checkpoint": ck, "frames": [good, good, good, good], "goal": {"image": bad}}))
-                .await,
-            StatusCode::UNPROCESSABLE_ENTITY,
-        )
-        .await;
-        assert!(
-            detail.starts_with("goal") && detail.contains(needle),
-            "{what} as the goal: {detail:?}"
-        );
-    }
-    // The decoding threads are left in order.
-    server
-        .act_ok(&json!({"checkpoint": ck, "frames": [good, good, good, good], "goal": p.goal}))
-        .await;
-    server.stop().await;
+    (good, cases)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -848,31 +902,7 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
     .unwrap();
     let expected = &evaluation.goals[0];
 
-    // The same episodes walked greedily in this process, one forward per step.
-    let model = load_model(&server.checkpoint_dir(&p.checkpoint));
-    let mut walks = Vec::new();
-    for start in robot::evaluation_starts(&scene, GOAL, episodes, seed).unwrap() {
-        let env_config = hausr::env::EnvConfig {
-            max_steps,
-            ..hausr::env::EnvConfig::evaluation()
-        };
-        let mut env = hausr::env::NavEnv::new(scene.clone(), GOAL, env_config).unwrap();
-        env.reset_to(start);
-        loop {
-            let frames: Vec<u8> = env
-                .stack()
-                .iter()
-                .flat_map(|&s| preprocess_view(scene.view(s as usize), RESOLUTION))
-                .collect();
-            let (pi, _) = in_process_policy(&model, &frames, scene.view(GOAL));
-            let best = (0..4).fold(0, |b, i| if pi[i] > pi[b] { i } else { b });
-            let step = env.step(Action::ALL[best]);
-            if step.done {
-                walks.push((start, step.reached_goal, step.steps, env.state()));
-                break;
-            }
-        }
-    }
+    let walks = greedy_walks(&server, &p.checkpoint, episodes, max_steps, seed);
 
     // One new view per step of an /act episode (PNG and raw), and the whole window each step.
     for (raw, goal_as, checkpoint, resend_window) in [
@@ -907,55 +937,106 @@ async fn the_robot_over_http_walks_as_greedy_in_process_evaluation() {
             "raw {raw}: episode by episode, over HTTP vs in process"
         );
         assert_eq!(report.checkpoint, p.checkpoint);
-        assert_eq!(report.episodes, episodes);
-        let expected_episode_steps = if resend_window {
-            0
-        } else {
-            report.steps - episodes
-        };
-        assert_eq!(
-            report.episode_steps, expected_episode_steps,
-            "raw {raw}, resend_window {resend_window}: each walk sends its window once"
-        );
-        assert_eq!(
-            report.success_rate, expected.success_rate,
-            "raw {raw}: success over HTTP vs in process"
-        );
-        assert_eq!(
-            report.mean_length, expected.mean_length,
-            "raw {raw}: mean length over HTTP vs in process"
-        );
-        assert!((report.spl - expected.spl).abs() < 1e-12, "raw {raw}: SPL");
-        let shortest = report
-            .outcomes
-            .iter()
-            .map(|o| f64::from(o.shortest))
-            .sum::<f64>()
-            / episodes as f64;
-        assert_eq!(
-            shortest, expected.mean_shortest,
-            "the same starts as evaluate"
-        );
-        // One /act call per step, and one more where the episode ended at the goal (does the
-        // robot know it has arrived?) or stopped on `arrived` elsewhere.
-        assert_eq!(
-            report.steps,
-            report
-                .outcomes
-                .iter()
-                .map(|o| o.length as usize + usize::from(o.success || o.stopped_elsewhere))
-                .sum::<usize>()
-        );
-        assert!(
-            report.outcomes.iter().all(|o| !o.stopped_elsewhere),
-            "no false arrival in the tiny room"
-        );
-        for o in &report.outcomes {
-            assert!(!o.stopped_at_goal || o.success);
-        }
-        assert!(report.latency_ms_p50 > 0.0 && report.latency_ms_p99 >= report.latency_ms_p50);
+        report_matches_the_evaluation(&report, expected, episodes, resend_window, raw);
     }
     server.stop().await;
+}
+
+/// The evaluation episodes of goal [`GOAL`] from `seed`, walked greedily with the checkpoint in
+/// this process, one forward per step: each walk's start, arrival, length and end state.
+fn greedy_walks(
+    server: &TestServer,
+    checkpoint: &str,
+    episodes: usize,
+    max_steps: u32,
+    seed: u64,
+) -> Vec<(usize, bool, u32, usize)> {
+    let scene = tiny_scene();
+    let model = load_model(&server.checkpoint_dir(checkpoint));
+    let mut walks = Vec::new();
+    for start in robot::evaluation_starts(&scene, GOAL, episodes, seed).unwrap() {
+        let env_config = hausr::env::EnvConfig {
+            max_steps,
+            ..hausr::env::EnvConfig::evaluation()
+        };
+        let mut env = hausr::env::NavEnv::new(scene.clone(), GOAL, env_config).unwrap();
+        env.reset_to(start);
+        loop {
+            let frames: Vec<u8> = env
+                .stack()
+                .iter()
+                .flat_map(|&s| preprocess_view(scene.view(s as usize), RESOLUTION))
+                .collect();
+            let (pi, _) = in_process_policy(&model, &frames, scene.view(GOAL));
+            let best = (0..4).fold(0, |b, i| if pi[i] > pi[b] { i } else { b });
+            let step = env.step(Action::ALL[best]);
+            if step.done {
+                walks.push((start, step.reached_goal, step.steps, env.state()));
+                break;
+            }
+        }
+    }
+
+    walks
+}
+
+/// A robot's report over HTTP against the in-process evaluation's row for the same episodes:
+/// the same success, lengths, SPL and starts; one `/act` call a step (and one at an arrival);
+/// a window sent once a walk, or every step with `resend_window`.
+fn report_matches_the_evaluation(
+    report: &robot::RobotReport,
+    expected: &hausr::train::evaluate::GoalEvaluation,
+    episodes: usize,
+    resend_window: bool,
+    raw: bool,
+) {
+    assert_eq!(report.episodes, episodes);
+    let expected_episode_steps = if resend_window {
+        0
+    } else {
+        report.steps - episodes
+    };
+    assert_eq!(
+        report.episode_steps, expected_episode_steps,
+        "raw {raw}, resend_window {resend_window}: each walk sends its window once"
+    );
+    assert_eq!(
+        report.success_rate, expected.success_rate,
+        "raw {raw}: success over HTTP vs in process"
+    );
+    assert_eq!(
+        report.mean_length, expected.mean_length,
+        "raw {raw}: mean length over HTTP vs in process"
+    );
+    assert!((report.spl - expected.spl).abs() < 1e-12, "raw {raw}: SPL");
+    let shortest = report
+        .outcomes
+        .iter()
+        .map(|o| f64::from(o.shortest))
+        .sum::<f64>()
+        / episodes as f64;
+    assert_eq!(
+        shortest, expected.mean_shortest,
+        "the same starts as evaluate"
+    );
+    // One /act call per step, and one more where the episode ended at the goal (does the
+    // robot know it has arrived?) or stopped on `arrived` elsewhere.
+    assert_eq!(
+        report.steps,
+        report
+            .outcomes
+            .iter()
+            .map(|o| o.length as usize + usize::from(o.success || o.stopped_elsewhere))
+            .sum::<usize>()
+    );
+    assert!(
+        report.outcomes.iter().all(|o| !o.stopped_elsewhere),
+        "no false arrival in the tiny room"
+    );
+    for o in &report.outcomes {
+        assert!(!o.stopped_at_goal || o.success);
+    }
+    assert!(report.latency_ms_p50 > 0.0 && report.latency_ms_p99 >= report.latency_ms_p50);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

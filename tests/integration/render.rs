@@ -401,7 +401,7 @@ fn bad_layouts_and_options_are_rejected() {
 }
 
 /// Writes sample views of every built-in layout, one sheet per layout (four headings a row),
-/// to `$TMPDIR/hausr-render`: `cargo test --test render -- --ignored`, `SEED=n` for another
+/// to `$TMPDIR/hausr-render`: `cargo test --test integration -- --ignored render::`, `SEED=n` for another
 /// palette.
 #[test]
 #[ignore]
