@@ -43,7 +43,7 @@ suite() {
   esac
 }
 
-declare -A name_of started
+declare -A name_of=() started=()
 failed=()
 began=$SECONDS
 
