@@ -19,8 +19,10 @@ const TRAINED: [usize; 2] = [3, 10];
 
 const THIRD: usize = 25;
 
-/// The most of a loss after one pretraining update that is left after them all.
-const LOSS_DROP: f64 = 1.0;
+/// The most of a loss after one pretraining update that may be left after them all. Measured
+/// (2026-12-25, this config): 0.65 of the autoencoder's, 0.68 of the forward model's, 0.63 of
+/// the inverse model's and 0.26 of the reward's are left; a φ that does not learn keeps ~1.
+const LOSS_DROP: f64 = 0.8;
 
 fn scene() -> Arc<Scene> {
     common::tiny_scene()
