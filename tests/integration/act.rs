@@ -698,9 +698,12 @@ async fn bad_images_are_422s_naming_the_frame_at_fault() {
     server.stop().await;
 }
 
+/// An image file `/act` refuses: what it is, its bytes, what the refusal must mention.
+type BadImage = (&'static str, Vec<u8>, &'static str);
+
 /// A good camera JPEG of `scene`, and image files `/act` refuses, each with its name and what
 /// the refusal must mention.
-fn bad_image_files(scene: &Scene) -> (Vec<u8>, Vec<(&'static str, Vec<u8>, &'static str)>) {
+fn bad_image_files(scene: &Scene) -> (Vec<u8>, Vec<BadImage>) {
     let good = turbo_jpeg(&camera_view(scene, 5), false);
     let good_png = robot::encode_png(scene.view(5)).unwrap();
     let cmyk = {
@@ -727,7 +730,7 @@ fn bad_image_files(scene: &Scene) -> (Vec<u8>, Vec<(&'static str, Vec<u8>, &'sta
         out[middle..middle + 64].fill(0xFF);
         out
     };
-    let cases: Vec<(&'static str, Vec<u8>, &'static str)> = vec![
+    let cases: Vec<BadImage> = vec![
         (
             "not an image",
             b"<html>not an image</html>".to_vec(),

@@ -364,34 +364,34 @@ async fn bad_goals_are_refused(server: &TestServer, goals: &str) {
         image::Rgb([v, v.wrapping_mul(7), v.wrapping_mul(13)])
     });
     let detail = problem(
-        server.post_bytes(&goals, "image/png", png(&noise)).await,
+        server.post_bytes(goals, "image/png", png(&noise)).await,
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
     assert!(detail.contains("matches no view"), "{detail}");
 
     let detail = problem(
-        server.post_json(&goals, &json!({"state": 40})).await,
+        server.post_json(goals, &json!({"state": 40})).await,
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
     assert!(detail.contains("40"), "{detail}");
     let detail = problem(
-        server.post_json(&goals, &json!({"stat": 1})).await,
+        server.post_json(goals, &json!({"stat": 1})).await,
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
     assert!(detail.contains("stat"), "{detail}");
     problem(
         server
-            .post_bytes(&goals, "application/json", b"{\"state\":".to_vec())
+            .post_bytes(goals, "application/json", b"{\"state\":".to_vec())
             .await,
         StatusCode::BAD_REQUEST,
     )
     .await;
     problem(
         server
-            .post_bytes(&goals, "image/png", b"not an image at all".to_vec())
+            .post_bytes(goals, "image/png", b"not an image at all".to_vec())
             .await,
         StatusCode::UNSUPPORTED_MEDIA_TYPE,
     )
@@ -399,7 +399,7 @@ async fn bad_goals_are_refused(server: &TestServer, goals: &str) {
     let mut truncated = png(scene.view(1));
     truncated.truncate(truncated.len() / 2);
     problem(
-        server.post_bytes(&goals, "image/png", truncated).await,
+        server.post_bytes(goals, "image/png", truncated).await,
         StatusCode::UNPROCESSABLE_ENTITY,
     )
     .await;
@@ -819,7 +819,7 @@ async fn queued_jobs_list_by_filter_and_wait(
         StatusCode::BAD_REQUEST,
     )
     .await;
-    let fetched: Value = server.get(&location).await.json().await.unwrap();
+    let fetched: Value = server.get(location).await.json().await.unwrap();
     assert_eq!(fetched["id"], job["id"]);
     // `?wait=` holds a job that never starts (no workers here) until the time is up, then
     // answers it as it is; more than 60 s, or not a number of seconds, is refused.

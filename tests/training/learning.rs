@@ -233,7 +233,7 @@ fn fine_tuning_learns_the_third_goal(
     trained: &std::path::Path,
     config: &JobConfig,
 ) {
-    let before = train::evaluate(scene, &[THIRD], trained, &config, &mut NoProgress)
+    let before = train::evaluate(scene, &[THIRD], trained, config, &mut NoProgress)
         .unwrap()
         .goals[0]
         .spl;
@@ -260,7 +260,7 @@ fn fine_tuning_learns_the_third_goal(
         "lineage keeps all goals: {:?}",
         meta.goals
     );
-    let tuned_report = train::evaluate(scene, &[THIRD], &tuned, &config, &mut NoProgress).unwrap();
+    let tuned_report = train::evaluate(scene, &[THIRD], &tuned, config, &mut NoProgress).unwrap();
     let (after, random) = (tuned_report.goals[0].spl, tuned_report.random[0].spl);
     eprintln!(
         "fine-tuning to goal {THIRD}: SPL {before:.3} → {after:.3} (random walk {random:.3})"
