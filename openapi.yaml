@@ -1256,8 +1256,8 @@ components:
           description: Frame augmentation, as augment_shift; each sample's frames turned by up to this many degrees of yaw and of pitch through the rotation-only homography of the room's camera (0 = off).
         preprocessing:
           type: integer
-          enum: [2, 3]
-          description: The preprocessing version of the frames the job trains on, recorded in its checkpoints (2, the default; 3 normalises each frame's brightness and contrast, and the server then normalises what robots send). A fine-tune continues its checkpoint's.
+          enum: [2, 3, 4]
+          description: The preprocessing version of the frames the job trains on, recorded in its checkpoints (2, the default; 3 normalises each frame's brightness and contrast, and the server then normalises what robots send; 4 is colour at 96×96 for `net.encoder` `efficientnet-lite0`, and only with it). A fine-tune continues its checkpoint's.
         pose_weight:
           type: number
           minimum: 0
@@ -1353,6 +1353,10 @@ components:
           enum: [concat, interaction]
           description: How state and goal features are joined (concat as in the paper; interaction adds their product and difference).
         hidden_dim: { type: integer, minimum: 1, maximum: 8192 }
+        encoder:
+          type: string
+          enum: [tower, efficientnet-lite0]
+          description: What every network sees a frame through. `tower` (the default, the paper) learns 8/4/3 convolutions on grey frames; `efficientnet-lite0` is EfficientNet-Lite0 with ImageNet weights, frozen, on colour frames (needs `preprocessing` 4 and `resolution` 96, and no `augment_*`), whose 1280 pooled features per view are computed once per scene. The server needs the encoder installed (`make venv`); `/act` does not serve such checkpoints yet (422).
     JobConfig:
       description: The job's full configuration, defaults resolved (the same keys as the overrides).
       allOf:

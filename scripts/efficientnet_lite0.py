@@ -11,6 +11,7 @@ The classifier is cut off. The source `.pth` is checked against its SHA-256 befo
 built, and the output is written to a temporary file and renamed, so a reader never sees half.
 """
 
+import contextlib
 import hashlib
 import json
 import os
@@ -72,8 +73,10 @@ def reference(image):
 
     pixels = np.asarray(Image.open(image).convert("RGB"), dtype=np.float32) / 255.0
     x = torch.from_numpy(pixels).permute(2, 0, 1).unsqueeze(0)
+    with contextlib.redirect_stdout(sys.stderr):  # the package prints as it loads
+        module = build(x.shape[-1])
     with torch.no_grad():
-        features = build(x.shape[-1])(x)[0]
+        features = module(x)[0]
     json.dump(features.tolist(), sys.stdout)
 
 

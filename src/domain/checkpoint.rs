@@ -71,8 +71,23 @@ pub const PREPROCESSING_VERSION: u32 = 2;
 /// deviation 32 grey levels), so that an exposure the camera chose is not what the network sees.
 pub const NORMALISED_PREPROCESSING: u32 = 3;
 
+/// Colour for the pretrained encoder (`net.encoder`): the RGB view squashed to 96×96 by the
+/// same bilinear convolution per channel, 8 bits per channel; the encoder's module applies
+/// ImageNet's normalisation itself, in training and serving alike.
+pub const COLOUR_PREPROCESSING: u32 = 4;
+
 /// The preprocessing versions this server can feed a model the frames it was trained on.
 pub const SERVED_PREPROCESSING: &[u32] = &[PREPROCESSING_VERSION, NORMALISED_PREPROCESSING];
+
+/// The preprocessing versions a job may train on: the served ones and colour.
+pub const TRAINED_PREPROCESSING: &[u32] = &[
+    PREPROCESSING_VERSION,
+    NORMALISED_PREPROCESSING,
+    COLOUR_PREPROCESSING,
+];
+
+/// What [`COLOUR_PREPROCESSING`] does to a camera frame, in words.
+pub const COLOUR: &str = "8-bit RGB, each channel squashed to 96×96 (no crop) by the same bilinear convolution as version 2 (fast_image_resize's Bilinear on RGB8), then scaled to [0, 1] and normalised by ImageNet's mean (0.485, 0.456, 0.406) and standard deviation (0.229, 0.224, 0.225) inside the encoder";
 
 /// What [`PREPROCESSING_VERSION`] does to a camera frame, in words (the camera contract).
 pub const PREPROCESSING: &str = "8-bit gray by Rec. 601 luma (Y = (19595 R + 38470 G + 7471 B + 32768) >> 16, a JPEG's Y plane), then the whole frame squashed to R×R (no crop: the aspect ratio is not kept) by a bilinear convolution whose support widens with the downscale (fast_image_resize's Bilinear, like PIL's BILINEAR with reducing_gap off)";
@@ -85,6 +100,8 @@ pub const NORMALISATION: &str = "then each frame brought to mean 128 and standar
 pub fn preprocessing_description(version: u32) -> String {
     if version == NORMALISED_PREPROCESSING {
         format!("{PREPROCESSING}, {NORMALISATION}")
+    } else if version == COLOUR_PREPROCESSING {
+        COLOUR.to_string()
     } else {
         PREPROCESSING.to_string()
     }

@@ -492,13 +492,14 @@ impl JobConfig {
                 update.gamma
             ));
         }
-        if !super::SERVED_PREPROCESSING.contains(&run.preprocessing) {
+        if !super::checkpoint::TRAINED_PREPROCESSING.contains(&run.preprocessing) {
             return Err(format!(
                 "config key 'preprocessing' must be one of {:?}, got {}",
-                super::SERVED_PREPROCESSING,
+                super::checkpoint::TRAINED_PREPROCESSING,
                 run.preprocessing
             ));
         }
+        self.validate_encoder()?;
         if run.resolution < MIN_RESOLUTION || run.resolution > 256 {
             return Err(format!(
                 "config key 'resolution' must be between {MIN_RESOLUTION} and 256, got {}",
@@ -585,6 +586,43 @@ impl JobConfig {
 
     /// A shift under a quarter of the frame (more would move most of the view out of it), and
     /// jitters that keep frames in a visible range.
+    /// `net.encoder` and what it needs: the pretrained encoder takes colour frames
+    /// (preprocessing 4) of its own size, and its features are cached per view, so frames are
+    /// not augmented; the tower takes grey frames.
+    fn validate_encoder(&self) -> Result<(), String> {
+        use super::checkpoint::COLOUR_PREPROCESSING;
+        use super::net::ENCODER_RESOLUTION;
+        let encoder = self.net.encoder;
+        let colour = self.run.preprocessing == COLOUR_PREPROCESSING;
+        if encoder.is_pretrained() && !colour {
+            return Err(format!(
+                "config key 'net.encoder' is '{}', which takes colour frames: set config key 'preprocessing' to {COLOUR_PREPROCESSING}, got {}",
+                encoder.name(),
+                self.run.preprocessing
+            ));
+        }
+        if !encoder.is_pretrained() && colour {
+            return Err(format!(
+                "config key 'preprocessing' {COLOUR_PREPROCESSING} (colour) is for a pretrained encoder: set config key 'net.encoder' to 'efficientnet-lite0', got '{}'",
+                encoder.name()
+            ));
+        }
+        if encoder.is_pretrained() && self.run.resolution != ENCODER_RESOLUTION {
+            return Err(format!(
+                "config key 'resolution' must be {ENCODER_RESOLUTION} with config key 'net.encoder' '{}' (its input size), got {}",
+                encoder.name(),
+                self.run.resolution
+            ));
+        }
+        if encoder.is_pretrained() && self.aids.augments() {
+            return Err(format!(
+                "config key 'net.encoder' '{}' trains on each view's features computed once, so frame augmentation (config keys 'augment_*') is not available with it; set them to 0",
+                encoder.name()
+            ));
+        }
+        Ok(())
+    }
+
     fn validate_augmentation(&self) -> Result<(), String> {
         let aids = &self.aids;
         let max_shift = self.run.resolution / 4;
@@ -715,9 +753,9 @@ mod tests {
         );
         let turned = JobConfig::from_json(&serde_json::json!({"augment_rotation": 3})).unwrap();
         assert!(turned.aids.augments());
-        let err = JobConfig::from_json(&serde_json::json!({"preprocessing": 4})).unwrap_err();
+        let err = JobConfig::from_json(&serde_json::json!({"preprocessing": 5})).unwrap_err();
         assert!(
-            err.contains("'preprocessing'") && err.contains("[2, 3]"),
+            err.contains("'preprocessing'") && err.contains("[2, 3, 4]"),
             "{err}"
         );
         let err = JobConfig::from_json(&serde_json::json!({"resolution": 48, "augment_shift": 13}))
@@ -759,6 +797,36 @@ mod tests {
             let err = config.validate().unwrap_err();
             assert!(err.contains("'imitation_weight'"), "{err}");
         }
+    }
+
+    #[test]
+    fn the_encoder_key_is_checked_with_what_it_needs() {
+        let on = serde_json::json!({"net": {"encoder": "efficientnet-lite0"}, "preprocessing": 4, "resolution": 96});
+        let config = JobConfig::from_json(&on).unwrap();
+        assert!(config.net.encoder.is_pretrained());
+        let err =
+            JobConfig::from_json(&serde_json::json!({"net": {"encoder": "efficientnet-lite0"}}))
+                .unwrap_err();
+        assert!(
+            err.contains("'net.encoder'") && err.contains("'preprocessing'"),
+            "{err}"
+        );
+        let err = JobConfig::from_json(&serde_json::json!({"preprocessing": 4})).unwrap_err();
+        assert!(err.contains("'net.encoder'"), "{err}");
+        let mut wrong_size = on.clone();
+        wrong_size["resolution"] = serde_json::json!(64);
+        let err = JobConfig::from_json(&wrong_size).unwrap_err();
+        assert!(err.contains("'resolution'") && err.contains("96"), "{err}");
+        let mut augmented = on.clone();
+        augmented["augment_shift"] = serde_json::json!(2);
+        let err = JobConfig::from_json(&augmented).unwrap_err();
+        assert!(err.contains("augment"), "{err}");
+        let err =
+            JobConfig::from_json(&serde_json::json!({"net": {"encoder": "resnet"}})).unwrap_err();
+        assert!(
+            err.contains("encoder") && err.contains("efficientnet-lite0"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -14,14 +14,18 @@ pub mod route;
 
 pub use arrival::ArrivalCalibration;
 pub use checkpoint::{
-    preprocessing_description, CheckpointMeta, Provenance, SceneRecord, NORMALISATION,
-    NORMALISED_PREPROCESSING, PREPROCESSING, PREPROCESSING_VERSION, SERVED_PREPROCESSING,
+    preprocessing_description, CheckpointMeta, Provenance, SceneRecord, COLOUR_PREPROCESSING,
+    NORMALISATION, NORMALISED_PREPROCESSING, PREPROCESSING, PREPROCESSING_VERSION,
+    SERVED_PREPROCESSING, TRAINED_PREPROCESSING,
 };
 pub use config::{
     AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PlannerConfig, PretrainConfig,
     RoomsConfig, RunConfig, SuccessorConfig, UpdateConfig,
 };
 pub use kind::{DeviceChoice, JobKind, Method, Preset};
-pub use net::{Fusion, NetConfig, DEFAULT_RESOLUTION, MIN_RESOLUTION};
+pub use net::{
+    Encoder, Fusion, NetConfig, DEFAULT_RESOLUTION, ENCODER_FEATURES, ENCODER_RESOLUTION,
+    MIN_RESOLUTION,
+};
 pub use progress::ProgressReport;
 pub use route::RoomRoute;

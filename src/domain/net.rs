@@ -16,6 +16,42 @@ pub struct NetConfig {
     pub hidden_dim: i64,
     /// How state and goal features meet before FC-1024.
     pub fusion: Fusion,
+    /// What turns a frame into features before every network's first fully connected layer.
+    pub encoder: Encoder,
+}
+
+/// What the networks see a frame through.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Encoder {
+    /// The paper's convolutions (8/4/3), learnt with the rest, on grey frames.
+    #[default]
+    #[serde(rename = "tower")]
+    Tower,
+    /// EfficientNet-Lite0 with its ImageNet weights, frozen, on colour frames of
+    /// [`ENCODER_RESOLUTION`]² (preprocessing version 4): each view's [`ENCODER_FEATURES`]
+    /// pooled features are computed once and every network learns from them.
+    #[serde(rename = "efficientnet-lite0")]
+    EfficientNetLite0,
+}
+
+/// The side of the pretrained encoder's colour input.
+pub const ENCODER_RESOLUTION: u32 = 96;
+/// Width of the pretrained encoder's features of one frame (its last 1×1 conv, pooled).
+pub const ENCODER_FEATURES: i64 = 1280;
+
+impl Encoder {
+    /// Whether frames go through a frozen pretrained network (colour frames, cached features).
+    pub fn is_pretrained(self) -> bool {
+        self != Encoder::Tower
+    }
+
+    /// The name of the value, as the config key `net.encoder` takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Encoder::Tower => "tower",
+            Encoder::EfficientNetLite0 => "efficientnet-lite0",
+        }
+    }
 }
 
 /// How the siamese tower's state and goal features are combined.
@@ -48,6 +84,7 @@ impl Default for NetConfig {
             fusion_dim: 1024,
             hidden_dim: 512,
             fusion: Fusion::Concat,
+            encoder: Encoder::Tower,
         }
     }
 }

@@ -64,6 +64,46 @@ pub fn preprocess_view(view: &RgbImage, resolution: u32) -> Vec<u8> {
     preprocess_gray(&luma(view), view.width(), view.height(), resolution)
 }
 
+/// An RGB view → preprocessing version 4's frame (the pretrained encoder's input): each
+/// channel resized to `resolution²` by the same bilinear convolution as [`preprocess_gray`],
+/// laid out as three planes (R, G, B), `3 × resolution²` bytes.
+pub fn preprocess_colour(view: &RgbImage, resolution: u32) -> Vec<u8> {
+    let interleaved = if view.dimensions() == (resolution, resolution) {
+        view.as_raw().clone()
+    } else {
+        let src = fr::images::ImageRef::new(
+            view.width(),
+            view.height(),
+            view.as_raw(),
+            fr::PixelType::U8x3,
+        )
+        .expect("an RGB image's length");
+        let mut dst = fr::images::Image::new(resolution, resolution, fr::PixelType::U8x3);
+        let options = fr::ResizeOptions::new()
+            .resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Bilinear));
+        RESIZER.with(|resizer| {
+            resizer
+                .borrow_mut()
+                .resize(&src, &mut dst, &options)
+                .expect("U8x3 to U8x3 of non-zero sizes")
+        });
+        dst.into_vec()
+    };
+    planar(&interleaved)
+}
+
+/// Interleaved RGB bytes → three planes, R then G then B.
+pub fn planar(interleaved: &[u8]) -> Vec<u8> {
+    let n = interleaved.len() / 3;
+    let mut out = vec![0u8; 3 * n];
+    for (i, p) in interleaved.chunks_exact(3).enumerate() {
+        out[i] = p[0];
+        out[n + i] = p[1];
+        out[2 * n + i] = p[2];
+    }
+    out
+}
+
 /// The brightness and contrast every matched frame is brought to, grey levels.
 pub const NORMALISED_MEAN: f64 = 128.0;
 pub const NORMALISED_SD: f64 = 32.0;
@@ -114,8 +154,22 @@ pub struct SceneFrames {
 
 impl SceneFrames {
     pub fn new(scene: &Scene, resolution: u32) -> SceneFrames {
+        SceneFrames::with(scene, resolution, 1, preprocess_view)
+    }
+
+    /// Preprocessing version 4's colour frames ([`preprocess_colour`]), `3 × R × R` each.
+    pub fn colour(scene: &Scene, resolution: u32) -> SceneFrames {
+        SceneFrames::with(scene, resolution, 3, preprocess_colour)
+    }
+
+    fn with(
+        scene: &Scene,
+        resolution: u32,
+        channels: usize,
+        preprocess: fn(&RgbImage, u32) -> Vec<u8>,
+    ) -> SceneFrames {
         assert!(resolution > 0, "resolution must be positive");
-        let frame_len = (resolution * resolution) as usize;
+        let frame_len = channels * (resolution * resolution) as usize;
         let views: Vec<(usize, &RgbImage)> = scene.all_views().collect();
         let mut pixels = vec![0u8; frame_len * views.len()];
         let workers = crate::device::available_cores().clamp(1, 8);
@@ -127,7 +181,7 @@ impl SceneFrames {
             {
                 scope.spawn(move || {
                     for ((_, view), frame) in chunk.iter().zip(out.chunks_mut(frame_len)) {
-                        frame.copy_from_slice(&preprocess_view(view, resolution));
+                        frame.copy_from_slice(&preprocess(view, resolution));
                     }
                 });
             }
@@ -145,6 +199,9 @@ impl SceneFrames {
 
     /// [`SceneFrames::new`] taken to preprocessing version `preprocessing` ([`to_version`]).
     pub fn at_version(scene: &Scene, resolution: u32, preprocessing: u32) -> SceneFrames {
+        if preprocessing == crate::domain::COLOUR_PREPROCESSING {
+            return SceneFrames::colour(scene, resolution);
+        }
         let frames = SceneFrames::new(scene, resolution);
         if preprocessing == NORMALISED_PREPROCESSING {
             frames.map_frames(normalise)
@@ -157,9 +214,14 @@ impl SceneFrames {
         self.resolution
     }
 
-    /// Pixels per frame (`resolution²`).
+    /// Bytes per frame (`resolution²`, three times that for colour frames).
     pub fn frame_len(&self) -> usize {
         self.frame_len
+    }
+
+    /// Channels of a frame: 1 (grey) or 3 (colour planes, preprocessing version 4).
+    pub fn channels(&self) -> usize {
+        self.frame_len / (self.resolution as usize).pow(2)
     }
 
     /// Frames of all views.

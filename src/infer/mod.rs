@@ -383,6 +383,21 @@ pub(crate) fn bounded<K: std::hash::Hash + Eq, V>(capacity: usize) -> LruCache<K
 
 type Slot = Arc<OnceCell<Arc<LoadedModel>>>;
 
+/// Why a checkpoint of a pretrained encoder (`net.encoder`) is not served: without the
+/// encoder's weights, what to install; with them, that `/act` does not run it yet.
+fn unserved_encoder(id: Id, meta: &CheckpointMeta) -> String {
+    let encoder = meta.net.encoder.name();
+    match crate::nets::encoder::locate() {
+        Err(missing) => format!(
+            "checkpoint {id} sees frames through the pretrained encoder '{encoder}' (net.encoder), which this server lacks: {missing}"
+        ),
+        Ok(_) => format!(
+            "checkpoint {id} sees frames through the pretrained encoder '{encoder}' (net.encoder, colour frames of preprocessing version {}); /act does not serve such checkpoints yet (issue 37): evaluate it with an evaluate job",
+            meta.provenance.preprocessing
+        ),
+    }
+}
+
 /// Every loaded model, and how to load more.
 pub struct InferenceService {
     store: Store,
@@ -585,6 +600,9 @@ impl InferenceService {
             return Err(InferError::Internal(format!(
                 "checkpoint {id} is a planner: it has no model (InferenceService::served serves it)"
             )));
+        }
+        if meta.net.encoder.is_pretrained() {
+            return Err(InferError::Invalid(unserved_encoder(id, &meta)));
         }
         if let Some(why) = meta.provenance.unservable() {
             return Err(InferError::Invalid(format!(

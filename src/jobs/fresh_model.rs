@@ -70,8 +70,12 @@ pub fn sharpen_policy(
     scale: f64,
 ) -> anyhow::Result<()> {
     let resolution = model.resolution as u32;
-    let frames = crate::env::SceneFrames::new(scene, resolution);
-    let bank = crate::nets::model::FrameBank::new(&frames, model.device());
+    let frames = if model.config.encoder.is_pretrained() {
+        crate::env::SceneFrames::colour(scene, resolution)
+    } else {
+        crate::env::SceneFrames::new(scene, resolution)
+    };
+    let bank = crate::nets::model::FrameBank::new(&frames, model.device())?;
     let states = tch::Tensor::arange(scene.len() as i64, (tch::Kind::Int64, model.device()));
     let stacks = states.unsqueeze(1).repeat([1, crate::nets::STACK]);
     tch::no_grad(|| {

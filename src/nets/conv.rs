@@ -6,6 +6,7 @@ use tch::nn::{self, Module};
 use tch::Tensor;
 
 use super::NetConfig;
+use crate::domain::ENCODER_FEATURES;
 
 const KERNELS: [i64; 3] = [8, 4, 3];
 const STRIDES: [i64; 3] = [4, 2, 1];
@@ -29,7 +30,22 @@ pub struct ConvTower {
 }
 
 impl ConvTower {
+    /// The tower of `config.encoder`: the paper's convolutions over `[B, C, R, R]` frames, or,
+    /// with a pretrained encoder, no convolutions and the projection over the frames' encoder
+    /// features `[B, C, 1280]` (flattened), with the same names for the projection.
     pub fn new(path: nn::Path, in_channels: i64, resolution: i64, config: &NetConfig) -> ConvTower {
+        if config.encoder.is_pretrained() {
+            let projection = nn::linear(
+                &path / "fc",
+                in_channels * ENCODER_FEATURES,
+                config.feature_dim,
+                Default::default(),
+            );
+            return ConvTower {
+                convs: Vec::new(),
+                projection,
+            };
+        }
         let mut convs = Vec::with_capacity(3);
         let mut channels = in_channels;
         for i in 0..3 {
@@ -70,9 +86,13 @@ impl ConvTower {
     }
 }
 
-/// linear → reshape → transposed conv ×3 → bilinear resize to exactly `R × R` → sigmoid.
+/// linear → reshape → transposed conv ×3 → bilinear resize to exactly `R × R` → sigmoid; with
+/// a pretrained encoder, linear → `[B, C, 1280]` features (the autoencoder and the forward
+/// model then predict the encoder's features of the frames).
 #[derive(Debug)]
 pub struct Decoder {
+    /// Predicts encoder features `[B, C, 1280]` instead of frames.
+    features: Option<i64>,
     expand: nn::Linear,
     deconvs: Vec<nn::ConvTranspose2D>,
     channels: i64,
@@ -88,6 +108,21 @@ impl Decoder {
         resolution: i64,
         config: &NetConfig,
     ) -> Decoder {
+        if config.encoder.is_pretrained() {
+            return Decoder {
+                features: Some(out_channels),
+                expand: nn::linear(
+                    &path / "fc",
+                    in_features,
+                    out_channels * ENCODER_FEATURES,
+                    Default::default(),
+                ),
+                deconvs: Vec::new(),
+                channels: 0,
+                side: 0,
+                resolution,
+            };
+        }
         let side = conv_sides(resolution)[2];
         let channels = config.channels[2];
         let expand = nn::linear(
@@ -129,6 +164,7 @@ impl Decoder {
             })
             .collect();
         Decoder {
+            features: None,
             expand,
             deconvs,
             channels,
@@ -140,6 +176,12 @@ impl Decoder {
     /// `[B, in_features]` → `[B, out_channels, R, R]` in [0, 1].
     pub fn forward(&self, features: &Tensor) -> Tensor {
         let batch = features.size()[0];
+        if let Some(channels) = self.features {
+            return self
+                .expand
+                .forward(features)
+                .reshape([batch, channels, ENCODER_FEATURES]);
+        }
         let mut x = self.expand.forward(features).relu().reshape([
             batch,
             self.channels,

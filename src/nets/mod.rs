@@ -11,6 +11,7 @@
 
 pub mod actor_critic;
 pub mod conv;
+pub mod encoder;
 pub mod model;
 pub mod reward;
 pub mod state_repr;
@@ -20,7 +21,7 @@ pub use model::HausrModel;
 pub use reward::RewardNet;
 pub use state_repr::{RepresentationLosses, StateRepresentation};
 
-pub use crate::domain::net::{Fusion, NetConfig, MIN_RESOLUTION};
+pub use crate::domain::net::{Encoder, Fusion, NetConfig, MIN_RESOLUTION};
 
 /// Frames per state (the paper stacks four).
 pub const STACK: i64 = crate::env::nav::STACK as i64;

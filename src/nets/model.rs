@@ -177,28 +177,47 @@ fn copy_saved(
 }
 
 /// A scene's preprocessed frames as one `[N, R, R]` u8 tensor on the model's device; state
-/// and goal batches are gathered from it by index, so no frame is copied on the host.
+/// and goal batches are gathered from it by index, so no frame is copied on the host. With
+/// colour frames (preprocessing version 4, the pretrained encoder) it holds each frame's
+/// encoder features `[N, 1280]` instead, computed once ([`super::encoder::view_features`]),
+/// and its batches are features `[B, 4, 1280]` that every network's first layer takes.
 pub struct FrameBank {
     frames: Tensor,
     /// `[N]` i64: the state each frame shows.
     states: Tensor,
-    resolution: i64,
+    /// The shape of one frame in a batch: `[R, R]`, or `[1280]` for features.
+    unit: Vec<i64>,
+    /// Whether `frames` holds 8-bit pixels (scaled to [0, 1] when gathered).
+    pixels: bool,
 }
 
 impl FrameBank {
-    pub fn new(frames: &SceneFrames, device: Device) -> FrameBank {
+    /// The bank of `frames`; colour frames are encoded by the pretrained encoder, which fails
+    /// when it is not installed (the error says what to install).
+    pub fn new(frames: &SceneFrames, device: Device) -> anyhow::Result<FrameBank> {
         let resolution = i64::from(frames.resolution());
-        let tensor = Tensor::from_slice(frames.as_slice())
-            .reshape([frames.len() as i64, resolution, resolution])
-            .to_device(device);
         let states: Vec<i64> = (0..frames.len())
             .map(|f| frames.state_of(f) as i64)
             .collect();
-        FrameBank {
-            frames: tensor,
-            states: Tensor::from_slice(&states).to_device(device),
-            resolution,
+        let states = Tensor::from_slice(&states).to_device(device);
+        if frames.channels() == 3 {
+            let features = super::encoder::view_features(frames)?;
+            return Ok(FrameBank {
+                frames: features.to_device(device),
+                states,
+                unit: vec![crate::domain::ENCODER_FEATURES],
+                pixels: false,
+            });
         }
+        let tensor = Tensor::from_slice(frames.as_slice())
+            .reshape([frames.len() as i64, resolution, resolution])
+            .to_device(device);
+        Ok(FrameBank {
+            frames: tensor,
+            states,
+            unit: vec![resolution, resolution],
+            pixels: true,
+        })
     }
 
     /// The state each of `frames` (i64 frame numbers, any shape) shows, on the bank's device.
@@ -208,33 +227,36 @@ impl FrameBank {
             .reshape(frames.size())
     }
 
-    /// States from stacks of frame numbers `[B, 4]` (i64, oldest first): floats `[B, 4, R, R]`.
+    /// Frames `indices` gathered into `[leading…, unit…]` floats.
+    fn gather(&self, indices: &Tensor, leading: &[i64]) -> Tensor {
+        let shape: Vec<i64> = leading.iter().chain(&self.unit).copied().collect();
+        let picked = self
+            .frames
+            .index_select(0, &indices.reshape([-1]).to_device(self.frames.device()))
+            .reshape(shape.as_slice());
+        if self.pixels {
+            super::frames_to_float(&picked)
+        } else {
+            picked
+        }
+    }
+
+    /// States from stacks of frame numbers `[B, 4]` (i64, oldest first): floats `[B, 4, R, R]`
+    /// (or features `[B, 4, 1280]`).
     pub fn states(&self, stacks: &Tensor) -> Tensor {
-        let batch = stacks.size()[0];
-        let r = self.resolution;
-        super::frames_to_float(
-            &self
-                .frames
-                .index_select(0, &stacks.reshape([-1]).to_device(self.frames.device()))
-                .reshape([batch, STACK, r, r]),
-        )
+        self.gather(stacks, &[stacks.size()[0], STACK])
     }
 
     /// Goal frames stacked four times `[G, 4, R, R]`, as the siamese tower takes them.
     pub fn goal_stacks(&self, goals: &Tensor) -> Tensor {
-        self.goal_frames(goals).expand([-1, STACK, -1, -1], false)
+        let mut shape = vec![-1, STACK];
+        shape.extend(self.unit.iter().map(|_| -1));
+        self.goal_frames(goals).expand(shape.as_slice(), false)
     }
 
     /// Single goal frames `[G, 1, R, R]`, as the reward network takes them.
     pub fn goal_frames(&self, goals: &Tensor) -> Tensor {
-        let count = goals.size()[0];
-        let r = self.resolution;
-        super::frames_to_float(
-            &self
-                .frames
-                .index_select(0, &goals.to_device(self.frames.device()))
-                .reshape([count, 1, r, r]),
-        )
+        self.gather(goals, &[goals.size()[0], 1])
     }
 
     pub fn len(&self) -> i64 {

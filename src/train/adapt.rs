@@ -83,7 +83,7 @@ pub(crate) fn adapt(
         );
         goals.extend(known_goals);
     }
-    let bank = FrameBank::new(frames, device);
+    let bank = FrameBank::new(frames, device)?;
     let descent = Descent {
         model: &model,
         bank: &bank,

@@ -337,7 +337,7 @@ fn evaluate_route(
     let device = config.run.device.resolve()?;
     let model = checkpoint.load_model(device, Kind::Float)?;
     let frames = SceneFrames::at_version(scene, meta.resolution, meta.provenance.preprocessing);
-    let bank = FrameBank::new(&frames, device);
+    let bank = FrameBank::new(&frames, device)?;
     let calibration = meta
         .arrival
         .clone()

@@ -80,7 +80,7 @@ pub fn pretrain_rooms(
     // Lines 1–4: random rollouts for every goal into the history H.
     let history = random_rollouts(scene, &goals, config.run.steps, config, &mut rng)?;
     let frames = SceneFrames::at_version(scene, config.run.resolution, config.run.preprocessing);
-    let bank = FrameBank::new(&frames, device);
+    let bank = FrameBank::new(&frames, device)?;
     let model = HausrModel::new(&config.net, config.run.resolution, device);
     // Lines 5–10: minibatch descent.
     let updates = config
@@ -312,6 +312,10 @@ fn save_reconstructions(
     states: usize,
     dir: &Path,
 ) -> anyhow::Result<()> {
+    if frames.channels() != 1 {
+        // A pretrained encoder's autoencoder reconstructs features, not pictures.
+        return Ok(());
+    }
     std::fs::create_dir_all(dir)?;
     let r = frames.resolution();
     for k in 0..RECONSTRUCTIONS.min(states) {
@@ -358,7 +362,7 @@ mod tests {
         let model = HausrModel::new(&config.net, config.run.resolution, tch::Device::Cpu);
         let frames =
             SceneFrames::at_version(&scene, config.run.resolution, config.run.preprocessing);
-        let bank = FrameBank::new(&frames, tch::Device::Cpu);
+        let bank = FrameBank::new(&frames, tch::Device::Cpu).unwrap();
         let n = bank.len();
         let (min, mean) = tch::no_grad(|| phi_separation_over(&model, &bank, n));
         let (sample_min, sample_mean) = tch::no_grad(|| phi_separation_over(&model, &bank, n / 2));

@@ -160,7 +160,7 @@ impl<'a> Trainer<'a> {
         let config = &plan.config;
         let device = plan.device;
         tch::manual_seed(config.run.seed as i64);
-        let bank = FrameBank::new(&plan.frames, device);
+        let bank = FrameBank::new(&plan.frames, device)?;
         let (model, added) = Self::start_model(plan)?;
         let (optimizers, pose_heads) = Optimizers::new(plan, &model, &added, device);
         let (steps, updates) = match &plan.start {
