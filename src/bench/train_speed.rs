@@ -221,6 +221,20 @@ fn steady_run(
 /// One core's forward+backward samples/s at a minibatch of `agents` × t_max / minibatches,
 /// embedding `goal_count` goals each time, and its acting samples/s at batch `agents`; the
 /// timing starts when every core's loop is ready.
+/// `count` random four-frame inputs of the networks: frames `[count, 4, R, R]`, or the
+/// pretrained encoder's features `[count, 4, 1280]` (which training reads from its table).
+fn random_input(config: &JobConfig, count: i64, device: Device) -> Tensor {
+    let r = i64::from(config.run.resolution);
+    if config.net.encoder.is_pretrained() {
+        Tensor::rand(
+            [count, 4, crate::domain::ENCODER_FEATURES],
+            (Kind::Float, device),
+        )
+    } else {
+        Tensor::rand([count, 4, r, r], (Kind::Float, device))
+    }
+}
+
 fn networks_only(
     config: &JobConfig,
     agents: usize,
@@ -237,9 +251,8 @@ fn networks_only(
     };
     let batch = (agents * update.t_max / minibatches).max(1) as i64;
     let model = HausrModel::new(&config.net, config.run.resolution, device);
-    let r = i64::from(config.run.resolution);
-    let states = Tensor::rand([batch, 4, r, r], (Kind::Float, device));
-    let goals_t = Tensor::rand([goal_count as i64, 4, r, r], (Kind::Float, device));
+    let states = random_input(config, batch, device);
+    let goals_t = random_input(config, goal_count as i64, device);
     let slots = Tensor::arange(batch, (Kind::Int64, device)).remainder(goal_count as i64);
     let step = |model: &HausrModel| {
         let g = model.ac.embed(&goals_t).index_select(0, &slots);
@@ -263,7 +276,7 @@ fn networks_only(
     }
     sync(device);
     let bound = (batch * repeats) as f64 / started.elapsed().as_secs_f64();
-    let acting_states = Tensor::rand([agents as i64, 4, r, r], (Kind::Float, device));
+    let acting_states = random_input(config, agents as i64, device);
     let acting_slots =
         Tensor::arange(agents as i64, (Kind::Int64, device)).remainder(goal_count as i64);
     start.wait();
