@@ -6,6 +6,8 @@
 #   integration    tests/integration/ (the API, /act, scenes, captures, the browser, …)
 #   training       tests/training/ (seeded training runs, one at a time)
 #   golden         tests/golden.rs (the update's arithmetic, kernels pinned to AVX2)
+#   encoder        tests/encoder.rs (the pretrained encoder; it hides the encoder's file
+#                  through an environment variable, so it has a process of its own)
 #   readme         the README's curl session (tests/integration/readme.rs, ignored otherwise)
 #   schemathesis   tests/schemathesis.sh
 #   cluster        tests/cluster.sh (PostgreSQL and S3)
@@ -23,7 +25,7 @@ cd "$(dirname "$0")/.."
 source tests/scripts/binaries.sh
 binaries || exit 1
 
-SUITES=${SUITES:-integration training readme python-client cluster unit schemathesis golden}
+SUITES=${SUITES:-integration training readme python-client cluster unit schemathesis golden encoder}
 JOBS=${SUITE_JOBS:-2}
 LOGS=${SUITE_LOGS:-target/suites}
 rm -rf "$LOGS"
@@ -35,6 +37,7 @@ suite() {
     integration) "$INTEGRATION_BIN" ;;
     training) "$TRAINING_BIN" ;;
     golden) "$GOLDEN_BIN" ;;
+    encoder) "$ENCODER_BIN" ;;
     readme) "$INTEGRATION_BIN" --ignored --exact readme::the_readme_session_runs_as_written ;;
     schemathesis) bash tests/schemathesis.sh ;;
     cluster) bash tests/cluster.sh ;;

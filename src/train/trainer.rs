@@ -139,7 +139,7 @@ impl<'a> Trainer<'a> {
         let config = &plan.config;
         let device = plan.device;
         tch::manual_seed(config.run.seed as i64);
-        let bank = FrameBank::new(&plan.frames, device);
+        let bank = FrameBank::new(&plan.frames, device)?;
         let (steps, updates) = match &plan.start {
             Start::Resume(c) => (c.meta.steps, c.meta.updates),
             _ => (0, 0),
