@@ -257,6 +257,12 @@ async fn resolve_room(
         }
         Err(e) => return Err(e.into()),
     };
+    if kind == JobKind::Planner {
+        let (states, blocked) = (scene.states as usize, scene.blocked_moves as usize);
+        if let Some(why) = crate::train::planner_job::no_transitions(&scene.name, states, blocked) {
+            return entry.invalid(why);
+        }
+    }
     // The checkpoint's record of this room, when it trained there.
     let known = meta.and_then(|meta| known_room(meta, &scene_id.to_string(), index));
     if let Some(known) = &known {

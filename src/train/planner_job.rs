@@ -36,11 +36,15 @@ pub struct PlannerFile {
 
 /// Why `scene` cannot be a planner's map, if it cannot.
 pub fn unplannable(scene: &Scene) -> Option<String> {
-    (scene.blocked_moves() == scene.len() * Action::COUNT).then(|| {
+    no_transitions(scene.name(), scene.len(), scene.blocked_moves())
+}
+
+/// Why a scene of `states` states with `blocked_moves` blocked (state, action) pairs cannot be
+/// planned on, if it cannot: the job's submission checks the stored scene's counts by it.
+pub fn no_transitions(name: &str, states: usize, blocked_moves: usize) -> Option<String> {
+    (blocked_moves >= states * Action::COUNT).then(|| {
         format!(
-            "scene '{}' has no transitions (every move of its {} states is blocked): the planner walks the transition table",
-            scene.name(),
-            scene.len()
+            "scene '{name}' has no transitions (every move of its {states} states is blocked): the planner walks the transition table"
         )
     })
 }

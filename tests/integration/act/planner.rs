@@ -142,6 +142,47 @@ async fn walk_to(server: &TestServer, checkpoint: &str, start: usize, goal: usiz
     assert_eq!(answer["arrival"]["signal"], "goal-belief");
 }
 
+/// A scene whose every move is blocked has nothing to plan on: the submission says so, and
+/// no job is queued.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_planner_job_on_a_scene_without_transitions_is_refused_at_submission() {
+    let server = TestServer::start().await;
+    let tiny = tiny_scene();
+    let stuck = Scene::on_grid(
+        "stuck",
+        "stuck",
+        tiny.poses().to_vec(),
+        vec![[None; 4]; tiny.len()],
+        tiny.views().cloned().collect(),
+        tiny.grid_size(),
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    stuck.save(&dir.path().join("stuck.zip")).unwrap();
+    let zip = std::fs::read(dir.path().join("stuck.zip")).unwrap();
+    let scene = server.created("/scenes", |r| r.body(zip)).await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let detail = problem(
+        server
+            .post_json(
+                "/jobs",
+                &json!({"kind": "planner", "scene": scene, "goals": [0]}),
+            )
+            .await,
+        StatusCode::UNPROCESSABLE_ENTITY,
+    )
+    .await;
+    assert!(
+        detail.contains("no transitions") && detail.contains("'stuck'"),
+        "{detail}"
+    );
+    let jobs: Value = server.get("/jobs").await.json().await.unwrap();
+    assert_eq!(jobs["jobs"], json!([]), "{jobs}");
+    server.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_planner_requests_are_422s_that_name_the_problem() {
     let server = TestServer::start().await;
