@@ -138,15 +138,7 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         goals.exact_trained.len() + goals.exact_unseen.len()
     );
     if args.methods.contains(&Method::Planner) {
-        let rows = crate::bench::planner::planner_rows(&room, &goals, &config)?;
-        println!("{}", crate::bench::planner::header());
-        for row in &rows {
-            println!("{}", crate::bench::planner::format_row(row));
-        }
-        if let Some(path) = &args.json_out {
-            let path = path.with_extension("planner.json");
-            std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
-        }
+        planner_table(&args, &room, &goals, &config)?;
         if args.methods.iter().all(|m| !m.learns()) {
             return Ok(());
         }
@@ -210,6 +202,25 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         runs.insert(0, ("capture", finetune.clone()));
     }
     run_benches(&args, &runs, &room.row)
+}
+
+/// The planner's rows, printed and written beside `--json-out` as `.planner.json`.
+fn planner_table(
+    args: &CaptureBenchArgs,
+    room: &capture::CapturedRoom,
+    goals: &capture::MatchedGoals,
+    config: &crate::domain::JobConfig,
+) -> anyhow::Result<()> {
+    let rows = crate::bench::planner::planner_rows(room, goals, config)?;
+    println!("{}", crate::bench::planner::header());
+    for row in &rows {
+        println!("{}", crate::bench::planner::format_row(row));
+    }
+    if let Some(path) = &args.json_out {
+        let path = path.with_extension("planner.json");
+        std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
+    }
+    Ok(())
 }
 
 /// Every bench for every method: the rows read on the exact grid printed, and written with the
