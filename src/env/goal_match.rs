@@ -245,8 +245,8 @@ mod tests {
         assert!(normalise(&[90; 16]).iter().all(|&v| v == 128));
     }
 
-    #[test]
-    fn a_view_matches_its_own_state_with_the_runner_up_beside_it() {
+    /// The tiny layout at 48 × 36, and its views as goal matching compares them at 24 px.
+    fn tiny() -> (Scene, GoalViews) {
         let scene = crate::scene::render::generate(
             "tiny",
             &crate::scene::render::RenderOptions {
@@ -257,6 +257,12 @@ mod tests {
         )
         .unwrap();
         let views = GoalViews::new(&scene, 24);
+        (scene, views)
+    }
+
+    #[test]
+    fn a_view_matches_its_own_state_with_the_runner_up_beside_it() {
+        let (scene, views) = tiny();
         for state in [0, 7, 21] {
             let m = views.match_image(scene.view(state));
             assert_eq!(
@@ -288,16 +294,7 @@ mod tests {
     /// turn of one photo is the one-photo match.
     #[test]
     fn a_turn_of_photos_tells_apart_states_whose_one_view_is_alike() {
-        let scene = crate::scene::render::generate(
-            "tiny",
-            &crate::scene::render::RenderOptions {
-                width: 48,
-                height: 36,
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        let views = GoalViews::new(&scene, 24);
+        let (scene, views) = tiny();
         let turn_of = |state: usize, photos: usize| -> Vec<image::RgbImage> {
             std::iter::successors(Some(state), |&s| Some(scene.step(s, Action::TurnRight)))
                 .take(photos)
