@@ -44,15 +44,18 @@ pub fn tiny_room(key: &str, seed: u64, goals: Vec<usize>) -> hausr::train::Room 
     hausr::train::Room::new(key, scene, goals)
 }
 
+/// A scene as the bytes of its native zip, as an upload sends it.
+pub fn scene_zip(scene: &Scene) -> Vec<u8> {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scene.zip");
+    scene.save(&path).expect("the scene saves");
+    std::fs::read(path).unwrap()
+}
+
 /// The tiny scene, saved once as a native zip.
 pub fn tiny_zip() -> &'static [u8] {
     static ZIP: OnceLock<Vec<u8>> = OnceLock::new();
-    ZIP.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("tiny.zip");
-        tiny_scene().save(&path).expect("the scene saves");
-        std::fs::read(path).unwrap()
-    })
+    ZIP.get_or_init(|| scene_zip(&tiny_scene()))
 }
 
 /// A network small enough to train in seconds, as the API's `net` config key.

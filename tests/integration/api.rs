@@ -246,9 +246,7 @@ async fn a_goal_photo_two_states_match_alike_is_refused_naming_both() {
         tiny.grid_size(),
     )
     .unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    twin.save(&dir.path().join("twin.zip")).unwrap();
-    let zip = std::fs::read(dir.path().join("twin.zip")).unwrap();
+    let zip = crate::common::scene_zip(&twin);
     let response = server.post_bytes("/scenes", "application/zip", zip).await;
     assert_eq!(response.status(), StatusCode::CREATED);
     let id = response.json::<Value>().await.unwrap()["id"]

@@ -157,9 +157,7 @@ async fn a_planner_job_on_a_scene_without_transitions_is_refused_at_submission()
         tiny.grid_size(),
     )
     .unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    stuck.save(&dir.path().join("stuck.zip")).unwrap();
-    let zip = std::fs::read(dir.path().join("stuck.zip")).unwrap();
+    let zip = common::scene_zip(&stuck);
     let scene = server.created("/scenes", |r| r.body(zip)).await["id"]
         .as_str()
         .unwrap()
