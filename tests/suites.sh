@@ -38,7 +38,7 @@ suite() {
     training) "$TRAINING_BIN" ;;
     golden) "$GOLDEN_BIN" ;;
     encoder) "$ENCODER_BIN" ;;
-    readme) "$INTEGRATION_BIN" --ignored --exact readme::the_readme_session_runs_as_written ;;
+    readme) "$INTEGRATION_BIN" --ignored --exact readme::the_readme_session_runs_as_written --nocapture ;;
     schemathesis) bash tests/schemathesis.sh ;;
     cluster) bash tests/cluster.sh ;;
     python-client) bash tests/python_client.sh ;;

@@ -102,6 +102,7 @@ fn the_readme_session_runs_as_written() {
         .unwrap()
         .json()
         .unwrap();
+    eprintln!("{}", job_times(&jobs));
     let mut kinds = BTreeMap::new();
     for job in jobs["jobs"].as_array().unwrap() {
         assert_eq!(job["status"], "succeeded", "{job}");
@@ -135,4 +136,26 @@ fn the_readme_session_runs_as_written() {
     assert_eq!(runs.len(), 1, "one scene's directory");
     // The robot walked the room against /act and reported.
     assert!(stdout.contains("episodes, success"), "{}", tail(&stdout));
+}
+
+/// One line a job, oldest first: its kind and how long it ran, to see where the session's
+/// minutes go (`make test` runs this suite with `--nocapture`, so its log keeps them).
+fn job_times(jobs: &Value) -> String {
+    let time = |job: &Value, key: &str| {
+        chrono::DateTime::parse_from_rfc3339(job[key].as_str().unwrap_or_default()).ok()
+    };
+    let mut lines = vec!["the session's jobs (kind, seconds running):".to_owned()];
+    let mut jobs: Vec<&Value> = jobs["jobs"].as_array().unwrap().iter().collect();
+    jobs.sort_by_key(|job| job["created_at"].as_str().unwrap_or_default().to_owned());
+    for job in jobs {
+        let seconds = match (time(job, "started_at"), time(job, "finished_at")) {
+            (Some(start), Some(end)) => format!("{:.1}", (end - start).as_seconds_f64()),
+            _ => "-".to_owned(),
+        };
+        lines.push(format!(
+            "  {:<9} {seconds:>7}",
+            job["kind"].as_str().unwrap_or("?")
+        ));
+    }
+    lines.join("\n")
 }

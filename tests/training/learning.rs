@@ -34,7 +34,7 @@ fn config() -> JobConfig {
         run: RunConfig {
             resolution: 36,
             agents: 16,
-            steps: 300_000,
+            steps: 150_000,
             seed: 0,
             device: hausr::domain::DeviceChoice::Cpu,
             // One core: these networks are too small to gain from two learners, and the CI
@@ -73,6 +73,8 @@ fn greedy(config: &JobConfig) -> JobConfig {
     }
 }
 
+/// Trains 150 k frames and fine-tunes 40 k: about the fewest that pass, and it fails when the
+/// update is broken (docs/testing.md has both runs).
 #[test]
 fn hausr_learns_two_goals_and_fine_tunes_to_a_third() {
     let _serial = one_at_a_time();
@@ -244,7 +246,7 @@ fn fine_tuning_learns_the_third_goal(
         Method::Hausr,
         &JobConfig {
             run: hausr::domain::RunConfig {
-                steps: 60_000,
+                steps: 40_000,
                 ..config.run.clone()
             },
             ..config.clone()
@@ -373,11 +375,12 @@ impl Progress for Steps {
     }
 }
 
-/// Auxiliary goals: half the agents chase goals drawn from the scene's other states, never
-/// from the held-out ones; the checkpoint records which states stayed unseen, and evaluation
-/// reports exactly those as unseen.
+/// Held-out goals with auxiliary agents: the checkpoint records which states stayed unseen,
+/// evaluation reports exactly those as unseen, and a held-out state the scene lacks is refused.
+/// That no auxiliary agent ever draws one is observed where the draw is made, by the unit test
+/// `auxiliary_agents_never_draw_a_held_out_goal` in `src/train/`.
 #[test]
-fn auxiliary_goals_spare_the_held_out_states() {
+fn held_out_goals_are_recorded_and_evaluated_as_unseen() {
     let _serial = one_at_a_time();
     let scene = scene();
     let dir = tempfile::tempdir().unwrap();
