@@ -9,7 +9,7 @@ depth map (millimetres) and camera-to-world pose into `transforms.json`, which
 `hausr scene from-capture` reads as it reads an ARKit capture through `ns-process-data`:
 
     pip install miniworld pillow          # and, without a display: apt install xvfb
-    xvfb-run -a python src/bench/python/miniworld_capture.py --out target/miniworld-walk
+    xvfb-run -a python scripts/miniworld_capture.py --out target/miniworld-walk
     hausr scene from-capture target/miniworld-walk -o target/miniworld-room.zip
 
 The rooms, the walk and the jitter are fixed by `--seed`.
