@@ -288,7 +288,7 @@ impl Default for RunConfig {
             steps: 2_000_000,
             agents: 32,
             resolution: DEFAULT_RESOLUTION,
-            preprocessing: super::PREPROCESSING_VERSION,
+            preprocessing: super::preprocessing::PREPROCESSING_VERSION,
             seed: 0,
             device: DeviceChoice::Auto,
             threads: None,
@@ -492,10 +492,10 @@ impl JobConfig {
                 update.gamma
             ));
         }
-        if !super::checkpoint::TRAINED_PREPROCESSING.contains(&run.preprocessing) {
+        if !super::preprocessing::TRAINED_PREPROCESSING.contains(&run.preprocessing) {
             return Err(format!(
                 "config key 'preprocessing' must be one of {:?}, got {}",
-                super::checkpoint::TRAINED_PREPROCESSING,
+                super::preprocessing::TRAINED_PREPROCESSING,
                 run.preprocessing
             ));
         }
@@ -590,8 +590,8 @@ impl JobConfig {
     /// (preprocessing 4) of its own size, and its features are cached per view, so frames are
     /// not augmented; the tower takes grey frames.
     fn validate_encoder(&self) -> Result<(), String> {
-        use super::checkpoint::COLOUR_PREPROCESSING;
         use super::net::ENCODER_RESOLUTION;
+        use super::preprocessing::COLOUR_PREPROCESSING;
         let encoder = self.net.encoder;
         let colour = self.run.preprocessing == COLOUR_PREPROCESSING;
         if encoder.is_pretrained() && !colour {

@@ -8,16 +8,13 @@ pub mod checkpoint;
 pub mod config;
 pub mod kind;
 pub mod net;
+mod preprocessing;
 pub mod preset;
 pub mod progress;
 pub mod route;
 
 pub use arrival::ArrivalCalibration;
-pub use checkpoint::{
-    preprocessing_description, CheckpointMeta, Provenance, SceneRecord, COLOUR_PREPROCESSING,
-    NORMALISATION, NORMALISED_PREPROCESSING, PREPROCESSING, PREPROCESSING_VERSION,
-    SERVED_PREPROCESSING, TRAINED_PREPROCESSING,
-};
+pub use checkpoint::{CheckpointMeta, Provenance, SceneRecord};
 pub use config::{
     AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PlannerConfig, PretrainConfig,
     RoomsConfig, RunConfig, SuccessorConfig, UpdateConfig,
@@ -26,6 +23,10 @@ pub use kind::{DeviceChoice, JobKind, Method, Preset};
 pub use net::{
     Encoder, Fusion, NetConfig, DEFAULT_RESOLUTION, ENCODER_FEATURES, ENCODER_RESOLUTION,
     MIN_RESOLUTION,
+};
+pub use preprocessing::{
+    preprocessing_description, COLOUR_PREPROCESSING, NORMALISATION, NORMALISED_PREPROCESSING,
+    PREPROCESSING, PREPROCESSING_VERSION, SERVED_PREPROCESSING, TRAINED_PREPROCESSING,
 };
 pub use progress::ProgressReport;
 pub use route::RoomRoute;
