@@ -17,8 +17,7 @@ use crate::domain::{preprocessing_description, CheckpointMeta, JobKind};
 use crate::scene::{Action, Motion};
 use crate::store::checkpoints::{CheckpointFilter, CheckpointRecord, EvaluationRecord};
 use crate::store::Id;
-use crate::train::checkpoint::WEIGHTS_FILE;
-use crate::train::planner_job::PLANNER_FILE;
+use crate::train::checkpoint::{PLANNER_FILE, WEIGHTS_FILE};
 use crate::train::Checkpoint;
 
 const DEFAULT_LIMIT: u32 = 100;

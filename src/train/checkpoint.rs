@@ -18,6 +18,8 @@ use crate::scene::Scene;
 
 pub const WEIGHTS_FILE: &str = "weights.safetensors";
 pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
+/// The file a planner checkpoint holds in place of weights.
+pub const PLANNER_FILE: &str = "planner.json";
 
 pub use crate::domain::checkpoint::META_FILE;
 
@@ -62,7 +64,7 @@ impl Checkpoint {
     }
 
     /// The file that holds what the checkpoint learned: its networks' weights, or a
-    /// planner's [`super::planner_job::PLANNER_FILE`].
+    /// planner's [`PLANNER_FILE`].
     pub fn weights_path(&self) -> PathBuf {
         self.dir.join(weights_file(&self.meta))
     }
@@ -85,7 +87,7 @@ impl Checkpoint {
 /// The name of the file a checkpoint of `meta` holds its weights in (a planner, its map's file).
 pub fn weights_file(meta: &CheckpointMeta) -> &'static str {
     if meta.method == Some(Method::Planner) {
-        super::planner_job::PLANNER_FILE
+        PLANNER_FILE
     } else {
         WEIGHTS_FILE
     }

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::checkpoint::{write_atomic, write_meta};
+use super::checkpoint::{write_atomic, write_meta, PLANNER_FILE};
 use super::rooms::Room;
 use super::Progress;
 use crate::domain::{
@@ -16,9 +16,6 @@ use crate::domain::{
 };
 use crate::planner::{calibrate, Map};
 use crate::scene::{Action, Scene};
-
-/// The file a planner checkpoint holds in place of weights.
-pub const PLANNER_FILE: &str = "planner.json";
 
 /// What a planner checkpoint holds: the scene it maps and how it localises there.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
