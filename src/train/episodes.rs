@@ -59,3 +59,79 @@ pub(super) fn next_episode(
     }
     None
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use rand::SeedableRng;
+
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::domain::{DeviceChoice, JobConfig, Method};
+    use crate::scene::render::{generate, RenderOptions};
+    use crate::train::{NoProgress, Room};
+
+    /// What the auxiliary agents draw, observed: every goal the plan draws for them over many
+    /// episodes, at the start and at each episode's end, is a reachable state that is not held
+    /// out, and every such state is drawn.
+    #[test]
+    fn auxiliary_agents_never_draw_a_held_out_goal() {
+        let options = RenderOptions {
+            width: 64,
+            height: 48,
+            ..RenderOptions::default()
+        };
+        let scene = Arc::new(generate("tiny", &options).unwrap());
+        let held_out = [25, 30];
+        let mut config = JobConfig::default();
+        config.run.agents = 8;
+        config.run.device = DeviceChoice::Cpu;
+        config.run.resolution = 36;
+        config.goals.auxiliary_goals = 0.5;
+        config.goals.held_out_goals = held_out.to_vec();
+        let out = tempfile::tempdir().unwrap();
+        let room = Room::new("tiny", scene.clone(), vec![3, 10]);
+        let plan = Plan::new(
+            &[room],
+            &[],
+            Method::Hausr,
+            &config,
+            None,
+            out.path(),
+            &mut NoProgress,
+        )
+        .unwrap();
+        assert_eq!(plan.auxiliary_agents, 4);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let env_config = EnvConfig::default();
+        let mut drawn = BTreeSet::new();
+        for _ in 0..500 {
+            for agent in 4..8 {
+                drawn.insert(plan.first_goal(agent, &mut rng));
+                drawn.insert(next_episode_goal(&plan, &mut rng, agent, env_config));
+            }
+        }
+        let allowed: BTreeSet<usize> = (0..scene.len())
+            .filter(|g| !held_out.contains(g) && !scene.start_states(*g).is_empty())
+            .collect();
+        assert!(
+            drawn.iter().all(|g| !held_out.contains(g)),
+            "held-out goals drawn: {drawn:?}"
+        );
+        assert_eq!(drawn, allowed);
+    }
+
+    /// The goal of the episode the plan gives an auxiliary agent next.
+    fn next_episode_goal(
+        plan: &Plan,
+        rng: &mut ChaCha8Rng,
+        agent: usize,
+        env_config: EnvConfig,
+    ) -> usize {
+        next_episode(plan, rng, agent, false, env_config)
+            .expect("an auxiliary agent always gets a new episode")
+            .goal()
+    }
+}
