@@ -3,7 +3,7 @@
 
 use thiserror::Error;
 
-use super::capture::required::MissingOption;
+use super::capture::MissingOption;
 
 #[derive(Debug, Error)]
 pub enum SceneError {

@@ -420,7 +420,7 @@ fn scale(
     );
     Err(SceneError::missing(
         source,
-        vec![super::required::no_scale(why)],
+        vec![super::missing::no_scale(why)],
     ))
 }
 

@@ -17,6 +17,7 @@ mod frames;
 mod grid;
 mod links;
 pub mod map;
+mod missing;
 pub mod nerfstudio;
 pub mod odometry;
 pub mod report;
@@ -27,8 +28,9 @@ use std::collections::BTreeMap;
 
 pub use build::{build, BuildOptions, Built, Connect};
 pub use camera::{Camera, Distortion};
+pub use missing::{CaptureOption, MissingOption};
 pub use report::CaptureReport;
-pub use required::{missing_options, CaptureOption, MissingOption};
+pub use required::missing_options;
 
 use super::SceneError;
 

@@ -129,7 +129,7 @@ fn camera_for(
     let Some(fov) = options.capture_fov_degrees else {
         return Err(SceneError::missing(
             &format!("{source}: {root}poses.csv"),
-            vec![super::required::no_intrinsics()],
+            vec![super::missing::no_intrinsics()],
         ));
     };
     let fov_field = || format!("{root}poses.csv: capture field of view");
@@ -158,7 +158,7 @@ pub fn read(
     if !present.contains(&"height") && options.camera_height.is_none() {
         return Err(SceneError::missing(
             &format!("{source}: {file}"),
-            vec![super::required::no_height_column()],
+            vec![super::missing::no_height_column()],
         ));
     }
     let first = resolve(root, &rows[0].image).unwrap_or_default();
