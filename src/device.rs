@@ -3,7 +3,7 @@
 //! The wheel hausr links against carries CUDA; the device is picked at run time so the same
 //! binary trains on a laptop CPU and on a GPU.
 
-pub use crate::domain::DeviceChoice;
+use crate::domain::DeviceChoice;
 
 impl DeviceChoice {
     /// Resolves to a concrete device: `auto` takes the first GPU when there is one.

@@ -31,11 +31,12 @@ pub use precision::{ModelFrames, Precision, PrecisionChoice};
 
 use crate::domain::ArrivalCalibration;
 use crate::domain::DeviceChoice;
+use crate::domain::MIN_RESOLUTION;
 use crate::domain::NORMALISED_PREPROCESSING;
 use crate::domain::{CheckpointMeta, JobKind};
 use crate::env::arrival::frame_distance;
 use crate::env::preprocess::normalise;
-use crate::nets::{MIN_RESOLUTION, STACK};
+use crate::nets::STACK;
 use crate::scene_cache::SceneCache;
 use crate::store::{Id, Store, StoreError};
 use crate::train::Checkpoint;

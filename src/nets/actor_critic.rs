@@ -11,7 +11,8 @@ use tch::nn::{self, Module};
 use tch::Tensor;
 
 use super::conv::ConvTower;
-use super::{Fusion, NetConfig, ACTIONS, STACK};
+use super::{ACTIONS, STACK};
+use crate::domain::{Fusion, NetConfig};
 
 #[derive(Debug)]
 pub struct ActorCritic {

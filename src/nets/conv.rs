@@ -5,7 +5,7 @@
 use tch::nn::{self, Module};
 use tch::Tensor;
 
-use super::NetConfig;
+use crate::domain::NetConfig;
 use crate::domain::ENCODER_FEATURES;
 
 const KERNELS: [i64; 3] = [8, 4, 3];

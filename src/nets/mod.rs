@@ -21,8 +21,6 @@ pub use model::HausrModel;
 pub use reward::RewardNet;
 pub use state_repr::{RepresentationLosses, StateRepresentation};
 
-pub use crate::domain::net::{Encoder, Fusion, NetConfig, MIN_RESOLUTION};
-
 /// Frames per state (the paper stacks four).
 pub const STACK: i64 = crate::env::nav::STACK as i64;
 /// Actions of the policy.

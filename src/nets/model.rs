@@ -7,7 +7,8 @@ use std::path::Path;
 use anyhow::Context;
 use tch::{nn, Device, Kind, Tensor};
 
-use super::{ActorCritic, NetConfig, RewardNet, StateRepresentation, STACK};
+use super::{ActorCritic, RewardNet, StateRepresentation, STACK};
+use crate::domain::NetConfig;
 use crate::env::SceneFrames;
 
 pub const REPR: &str = "repr";

@@ -4,7 +4,7 @@
 use tch::{nn, Tensor};
 
 use super::conv::ConvTower;
-use super::NetConfig;
+use crate::domain::NetConfig;
 
 #[derive(Debug)]
 pub struct RewardNet {

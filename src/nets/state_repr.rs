@@ -4,7 +4,8 @@ use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 use super::conv::{ConvTower, Decoder};
-use super::{NetConfig, ACTIONS, STACK};
+use super::{ACTIONS, STACK};
+use crate::domain::NetConfig;
 
 #[derive(Debug)]
 pub struct StateRepresentation {

@@ -8,8 +8,9 @@ use std::path::Path;
 use tch::{Device, Kind, Tensor};
 
 use super::aid::{Aid, Minibatch, RolloutView, Setup, Term};
+use crate::domain::NetConfig;
 use crate::nets::model::FrameBank;
-use crate::nets::{HausrModel, NetConfig};
+use crate::nets::HausrModel;
 
 /// The checkpoint's actor-critic, frozen.
 pub(crate) struct Teacher {

@@ -11,8 +11,8 @@ pub mod servers;
 
 use std::sync::{Arc, OnceLock};
 
+use hausr::domain::NetConfig;
 use hausr::domain::{DeviceChoice, JobConfig, RunConfig};
-use hausr::nets::NetConfig;
 use hausr::scene::render::{generate, RenderOptions};
 use hausr::scene::Scene;
 

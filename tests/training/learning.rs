@@ -8,10 +8,10 @@ use crate::one_at_a_time;
 
 use std::sync::Arc;
 
+use hausr::domain::NetConfig;
 use hausr::domain::{
     EvaluationConfig, JobConfig, Method, ProgressReport, RunConfig, SuccessorConfig,
 };
-use hausr::nets::NetConfig;
 use hausr::scene::Scene;
 use hausr::train::{self, Checkpoint, NoProgress, Progress};
 

@@ -4,7 +4,8 @@
 
 use crate::{common, one_at_a_time};
 
-use hausr::nets::{HausrModel, NetConfig, RewardNet};
+use hausr::domain::NetConfig;
+use hausr::nets::{HausrModel, RewardNet};
 use tch::nn::OptimizerConfig;
 use tch::{Device, Kind, Tensor};
 
