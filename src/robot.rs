@@ -595,7 +595,7 @@ fn report(
     mut latencies: Vec<f64>,
     episode_steps: usize,
 ) -> RobotReport {
-    let figures = crate::train::evaluate::EpisodeFigures::of(
+    let figures = crate::train::EpisodeFigures::of(
         outcomes.iter().map(|o| (o.success, o.length, o.shortest)),
     );
     latencies.sort_by(f64::total_cmp);

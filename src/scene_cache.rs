@@ -9,10 +9,11 @@ use std::sync::{Arc, Mutex, OnceLock};
 use lru::LruCache;
 use tokio::sync::OnceCell;
 
+use crate::domain::DEFAULT_RESOLUTION;
 use crate::env::goal_match::GoalViews;
-use crate::env::DEFAULT_RESOLUTION;
 use crate::scene::Scene;
-use crate::store::{DataDir, Id, Store, StoreError};
+use crate::store::files::DataDir;
+use crate::store::{Id, Store, StoreError};
 
 /// A scene in memory, with its views made ready for goal matching on first use.
 #[derive(Debug)]

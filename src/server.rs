@@ -26,19 +26,19 @@ use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
-use crate::api::{self, ApiSettings, AppState, HttpMetrics};
+use crate::api::metrics::HttpMetrics;
+use crate::api::{self, ApiSettings, AppState};
 use crate::domain::Preset;
 use crate::infer::{InferenceService, InferenceSettings};
-use crate::jobs::{
-    JobQueue, JobRunner, LibraryRunner, RateBook, SubmitDefaults, Worker, WorkerPool,
-    WorkerSettings,
-};
+use crate::jobs::rates::RateBook;
+use crate::jobs::submit::SubmitDefaults;
+use crate::jobs::{JobQueue, JobRunner, LibraryRunner, Worker, WorkerPool, WorkerSettings};
 use crate::scene::render::{self, RenderOptions};
 use crate::scene_cache::SceneCache;
-use crate::store::files::DataDirLock;
+use crate::store::files::{DataDir, DataDirLock};
 use crate::store::objects::Objects;
 use crate::store::scenes::SceneSource;
-use crate::store::{Backend, DataDir, Store};
+use crate::store::{Backend, Store};
 
 /// What a process does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

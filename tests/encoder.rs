@@ -10,7 +10,7 @@ use std::process::Command;
 use std::sync::Arc;
 
 use hausr::domain::{DeviceChoice, JobConfig, Method, RunConfig, ENCODER_RESOLUTION};
-use hausr::env::preprocess::{planar, preprocess_colour};
+use hausr::env::{planar, preprocess_colour};
 use hausr::jobs::FreshModelRunner;
 use hausr::nets::encoder;
 use hausr::train::{self, NoProgress};
@@ -132,7 +132,7 @@ fn training_on_the_encoders_features_learns_and_records_it() {
     );
     let mut evaluation_config = config.clone();
     evaluation_config.evaluation.episodes = 20;
-    let report = train::evaluate::evaluate(
+    let report = train::evaluate(
         &scene,
         &[3, 10],
         dir.path(),

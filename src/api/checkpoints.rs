@@ -17,8 +17,8 @@ use crate::domain::{preprocessing_description, CheckpointMeta, JobKind};
 use crate::scene::{Action, Motion};
 use crate::store::checkpoints::{CheckpointFilter, CheckpointRecord, EvaluationRecord};
 use crate::store::Id;
+use crate::train::checkpoint::Checkpoint;
 use crate::train::checkpoint::{PLANNER_FILE, WEIGHTS_FILE};
-use crate::train::Checkpoint;
 
 const DEFAULT_LIMIT: u32 = 100;
 const MAX_LIMIT: u32 = 1000;

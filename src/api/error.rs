@@ -9,7 +9,7 @@ use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
-use crate::jobs::SubmitError;
+use crate::jobs::submit::SubmitError;
 use crate::scene::SceneError;
 use crate::store::StoreError;
 

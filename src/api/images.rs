@@ -11,8 +11,6 @@ use crate::env::decode::{self, DecodeError};
 use crate::env::goal_match::{GoalMatch, Refusal, MAX_TURN_PHOTOS, MIN_MARGIN};
 use crate::scene_cache::LoadedScene;
 
-pub use crate::env::decode::MAX_IMAGE_SIDE;
-
 /// A refusal of an image as a problem: not PNG or JPEG by its first bytes is `415`, anything
 /// else (corrupt, too large, CMYK) `422`.
 pub fn decode_error(error: DecodeError) -> ApiError {

@@ -18,7 +18,8 @@ use tokio::sync::{broadcast, watch};
 use super::extract::{parse_id, ApiJson, ApiQuery};
 use super::{ApiError, AppState, Routes};
 use crate::domain::JobKind;
-use crate::jobs::{export, submit, JobEvent, JobRequest};
+use crate::jobs::submit::{self, JobRequest};
+use crate::jobs::{export, JobEvent};
 use crate::store::jobs::{CancelOutcome, JobFilter, JobRecord, JobStatus, MetricPoint};
 use crate::store::{Id, Store};
 

@@ -39,10 +39,11 @@ use tower_http::services::ServeDir;
 use tower_http::trace::TraceLayer;
 
 pub use error::{problem_type, ApiError, PROBLEM_JSON};
-pub use metrics::HttpMetrics;
+use metrics::HttpMetrics;
 
 use crate::infer::InferenceService;
-use crate::jobs::{JobQueue, SubmitDefaults};
+use crate::jobs::submit::SubmitDefaults;
+use crate::jobs::JobQueue;
 use crate::scene_cache::SceneCache;
 use crate::store::Store;
 

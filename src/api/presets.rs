@@ -9,7 +9,8 @@ use serde_json::Map;
 
 use super::{ApiError, AppState, Routes};
 use crate::domain::{JobConfig, JobKind, Preset};
-use crate::jobs::{submit, RateBook};
+use crate::jobs::rates::RateBook;
+use crate::jobs::submit;
 
 pub fn router() -> Routes {
     Routes::new().route("/presets", get(list_presets))

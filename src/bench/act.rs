@@ -38,7 +38,7 @@ use crate::robot::percentile;
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::Scene;
 use crate::server::{self, ServeConfig};
-use crate::train::Checkpoint;
+use crate::train::checkpoint::Checkpoint;
 
 /// What [`provision`] registered: the goal the clients name and the checkpoint they call.
 #[derive(Debug, Clone)]
@@ -113,7 +113,7 @@ impl Default for ActBenchConfig {
     fn default() -> Self {
         ActBenchConfig {
             layout: "tiny".into(),
-            resolution: crate::env::DEFAULT_RESOLUTION,
+            resolution: crate::domain::DEFAULT_RESOLUTION,
             threads: Some(1),
             max_batch: 64,
             clients: vec![1, 8, 64],

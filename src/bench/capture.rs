@@ -11,8 +11,8 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::domain::DEFAULT_RESOLUTION;
 use crate::env::goal_match::{GoalViews, MAX_TURN_PHOTOS};
-use crate::env::DEFAULT_RESOLUTION;
 use crate::scene::capture::{self, compare, BuildOptions, Files};
 use crate::scene::render::{self, RenderOptions};
 use crate::scene::walk::{self, WalkFormats, WalkOptions};
@@ -122,7 +122,7 @@ pub fn capture_room(
         height: size.1,
         ..RenderOptions::default()
     };
-    let plan = render::random_plan(seed, cells)?;
+    let plan = render::rooms::random_plan(seed, cells)?;
     let exact = Arc::new(render::render_scene(
         &plan,
         &format!("random-{seed}"),
@@ -130,7 +130,7 @@ pub fn capture_room(
     )?);
     let started = Instant::now();
     let (files, summary) = walk::render(
-        render::RANDOM_LAYOUT,
+        render::rooms::RANDOM_LAYOUT,
         &plan,
         &WalkOptions {
             render: options,

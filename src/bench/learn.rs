@@ -216,7 +216,7 @@ impl Progress for BudgetProgress<'_> {
             &mut train::NoProgress,
         ) {
             Ok(report) => {
-                let get = |s: &Option<train::evaluate::EvaluationSummary>| s.clone();
+                let get = |s: &Option<train::EvaluationSummary>| s.clone();
                 let (t, u, rt, ru) = (
                     get(&report.trained_mean),
                     get(&report.unseen_mean),

@@ -13,8 +13,8 @@ use super::capture::{CapturedRoom, MatchedGoals};
 use crate::domain::JobConfig;
 use crate::planner::{calibrate, Map};
 use crate::scene::Scene;
-use crate::train::evaluate::{EvaluationSummary, GoalEvaluation};
 use crate::train::{evaluate_planner, NoProgress, PlannerWalk};
+use crate::train::{EvaluationSummary, GoalEvaluation};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct PlannerRow {

@@ -9,7 +9,7 @@ use super::agreement::{agreement, policies, Agreement};
 use crate::env::preprocess_view;
 use crate::infer::Precision;
 use crate::scene::Scene;
-use crate::train::Checkpoint;
+use crate::train::checkpoint::Checkpoint;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct PrecisionReport {

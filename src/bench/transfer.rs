@@ -17,7 +17,7 @@ use serde::Serialize;
 use super::learn::spread_goals;
 use crate::domain::{JobConfig, Method, ProgressReport};
 use crate::scene::Scene;
-use crate::train::evaluate::EvaluationSummary;
+use crate::train::EvaluationSummary;
 use crate::train::{self, EvaluationReport, Progress, Room};
 
 /// One row of the transfer table.
@@ -254,7 +254,7 @@ impl TransferBench {
 
     /// The K-room checkpoint of an earlier run, checked against the rooms.
     fn trained_house(&self, house: &Path) -> anyhow::Result<PathBuf> {
-        let checkpoint = train::Checkpoint::open(house)?;
+        let checkpoint = train::checkpoint::Checkpoint::open(house)?;
         let keys: Vec<&str> = checkpoint
             .meta
             .scenes
@@ -283,7 +283,7 @@ impl TransferBench {
             Some(room) => {
                 let mut goals = room.goals.clone();
                 goals.extend(&room.held_out_goals);
-                let report = train::evaluate::evaluate_as(
+                let report = train::evaluate_as(
                     &self.new_room.key,
                     &room.scene,
                     &goals,
@@ -466,7 +466,7 @@ fn run_budgeted(
             Ok(())
         }
         Err(e) if e.downcast_ref::<train::Stopped>().is_some() => {
-            if let Some(c) = train::Checkpoint::open_if_present(out)? {
+            if let Some(c) = train::checkpoint::Checkpoint::open_if_present(out)? {
                 sink.frames = c.meta.steps;
             }
             Ok(())

@@ -615,7 +615,7 @@ fn pytorch_frames_per_second(
 pub struct ActBenchArgs {
     #[arg(long, default_value = "tiny")]
     pub layout: String,
-    #[arg(long, default_value_t = crate::env::DEFAULT_RESOLUTION)]
+    #[arg(long, default_value_t = crate::domain::DEFAULT_RESOLUTION)]
     pub resolution: u32,
     /// libtorch threads of the inference thread, as `hausr serve --act-threads` (0: libtorch's
     /// default, one per core).
@@ -675,7 +675,7 @@ pub struct ActPlannerArgs {
     pub cells: usize,
     #[arg(long, default_value_t = 3)]
     pub seed: u64,
-    #[arg(long, default_value_t = crate::env::DEFAULT_RESOLUTION)]
+    #[arg(long, default_value_t = crate::domain::DEFAULT_RESOLUTION)]
     pub resolution: u32,
     #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
     pub clients: Vec<usize>,

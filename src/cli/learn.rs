@@ -173,7 +173,7 @@ impl LearnArgs {
 
 pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
     let checkpoint = match &args.checkpoint {
-        Some(path) => Some(train::Checkpoint::open(path)?.meta),
+        Some(path) => Some(train::checkpoint::Checkpoint::open(path)?.meta),
         None => None,
     };
     let config = args.job_config(kind, checkpoint.as_ref())?;
@@ -181,7 +181,7 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
     let mut goals = args.goals.clone();
     if goals.is_empty() && kind == JobKind::Evaluate {
         if let Some(path) = &args.checkpoint {
-            goals = train::Checkpoint::open(path)?.meta.goals;
+            goals = train::checkpoint::Checkpoint::open(path)?.meta.goals;
         }
     }
     if goals.is_empty() {
@@ -196,7 +196,7 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
     }
     let mut progress = CliProgress::new(kind, args.metrics_out.as_deref())?;
     if let Some(logdir) = &args.tensorboard_dir {
-        let started = crate::domain::checkpoint::now_rfc3339();
+        let started = crate::domain::now_rfc3339();
         let run = logdir.join(tensorboard::run_path(
             scene.name(),
             &started,
@@ -249,7 +249,7 @@ pub fn run(kind: JobKind, args: LearnArgs) -> anyhow::Result<()> {
         JobKind::Planner => {
             let key = scene.name().to_owned();
             let room = train::Room::new(key, scene.clone(), goals.clone());
-            let meta = train::write_planner(&[room], &config, &out, &mut progress)?;
+            let meta = train::planner_job::write_planner(&[room], &config, &out, &mut progress)?;
             progress.finish();
             println!("planner checkpoint written to {}", out.display());
             println!("{}", serde_json::to_string_pretty(&meta.arrival)?);
@@ -277,7 +277,7 @@ fn evaluate(
     let report = train::evaluate_checkpoint(None, scene, goals, checkpoint, config, progress)?;
     progress.finish();
     if let Some((_, writer)) = &mut progress.board {
-        let step = train::Checkpoint::open(checkpoint)?.meta.steps;
+        let step = train::checkpoint::Checkpoint::open(checkpoint)?.meta.steps;
         writer.evaluation(step, report.room.as_deref(), &report)?;
     }
     if args.json {

@@ -129,9 +129,9 @@ pub fn run(command: SceneCommand) -> anyhow::Result<()> {
             let started = std::time::Instant::now();
             let scene = generate(&args)?;
             scene.save(&args.output)?;
-            if args.plan.is_none() && args.layout == render::RANDOM_LAYOUT {
+            if args.plan.is_none() && args.layout == render::rooms::RANDOM_LAYOUT {
                 let cells = args.cells.clone().unwrap_or(rooms::DEFAULT_FREE_CELLS);
-                print!("{}", render::random_plan(args.seed, cells)?);
+                print!("{}", render::rooms::random_plan(args.seed, cells)?);
             }
             println!(
                 "wrote {} ({} states, {}×{} views, rendered in {:.1} s)",
@@ -152,8 +152,8 @@ fn walk(args: &WalkArgs) -> anyhow::Result<()> {
     if !(args.yaw_step.is_finite() && (1.0..=90.0).contains(&args.yaw_step)) {
         anyhow::bail!("--yaw-step {}: it must be 1 to 90 degrees", args.yaw_step);
     }
-    let plan = if args.layout == render::RANDOM_LAYOUT {
-        render::random_plan(
+    let plan = if args.layout == render::rooms::RANDOM_LAYOUT {
+        render::rooms::random_plan(
             args.seed,
             args.cells.clone().unwrap_or(rooms::DEFAULT_FREE_CELLS),
         )?
@@ -233,7 +233,8 @@ pub fn generate(args: &GenerateArgs) -> anyhow::Result<Scene> {
         seed: args.seed,
         ..RenderOptions::default()
     };
-    if args.cells.is_some() && (args.plan.is_some() || args.layout != render::RANDOM_LAYOUT) {
+    if args.cells.is_some() && (args.plan.is_some() || args.layout != render::rooms::RANDOM_LAYOUT)
+    {
         anyhow::bail!("--cells sizes a random room; it needs --layout random");
     }
     Ok(match &args.plan {
@@ -247,7 +248,7 @@ pub fn generate(args: &GenerateArgs) -> anyhow::Result<Scene> {
                 .unwrap_or_else(|| "plan".into());
             render::render_scene(&plan, &name, &options)?
         }
-        None if args.layout == render::RANDOM_LAYOUT => render::generate_random(
+        None if args.layout == render::rooms::RANDOM_LAYOUT => render::generate_random(
             args.cells.clone().unwrap_or(rooms::DEFAULT_FREE_CELLS),
             &options,
         )?,

@@ -3,18 +3,18 @@
 //! them, [`store`](crate::store) keeps them, [`jobs`](crate::jobs) and the API pass them on,
 //! so they live below all of those and know nothing of the learning code.
 
-pub mod arrival;
-pub mod checkpoint;
-pub mod config;
-pub mod kind;
-pub mod net;
+mod arrival;
+mod checkpoint;
+mod config;
+mod kind;
+mod net;
 mod preprocessing;
-pub mod preset;
-pub mod progress;
-pub mod route;
+mod preset;
+mod progress;
+mod route;
 
-pub use arrival::ArrivalCalibration;
-pub use checkpoint::{CheckpointMeta, Provenance, SceneRecord};
+pub use arrival::{ArrivalCalibration, ARRIVAL_SIGNAL};
+pub use checkpoint::{now_rfc3339, CheckpointMeta, Provenance, SceneRecord, GIT_COMMIT, META_FILE};
 pub use config::{
     AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PlannerConfig, PretrainConfig,
     RoomsConfig, RunConfig, SuccessorConfig, UpdateConfig,
@@ -25,8 +25,9 @@ pub use net::{
     MIN_RESOLUTION,
 };
 pub use preprocessing::{
-    preprocessing_description, COLOUR_PREPROCESSING, NORMALISATION, NORMALISED_PREPROCESSING,
-    PREPROCESSING, PREPROCESSING_VERSION, SERVED_PREPROCESSING, TRAINED_PREPROCESSING,
+    preprocessing_description, COLOUR, COLOUR_PREPROCESSING, NORMALISATION,
+    NORMALISED_PREPROCESSING, PREPROCESSING, PREPROCESSING_VERSION, SERVED_PREPROCESSING,
+    TRAINED_PREPROCESSING,
 };
 pub use progress::ProgressReport;
 pub use route::RoomRoute;

@@ -4,7 +4,7 @@
 //! highest recall at a precision of at least [`TARGET_PRECISION`] (the target), moved
 //! halfway to the next distance seen.
 
-use crate::domain::arrival::{ArrivalCalibration, ARRIVAL_SIGNAL};
+use crate::domain::{ArrivalCalibration, ARRIVAL_SIGNAL};
 
 use super::SceneFrames;
 

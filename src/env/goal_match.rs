@@ -15,7 +15,7 @@
 
 use image::RgbImage;
 
-pub use super::preprocess::{normalise, NORMALISED_MEAN, NORMALISED_SD};
+use super::preprocess::normalise;
 use super::preprocess::{preprocess_view, SceneFrames};
 use crate::scene::{Action, Scene};
 
@@ -227,6 +227,7 @@ pub fn mean_abs_diff(a: &[u8], b: &[u8]) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::preprocess::NORMALISED_MEAN;
 
     #[test]
     fn normalising_takes_out_exposure_and_keeps_the_picture() {

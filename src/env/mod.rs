@@ -5,10 +5,13 @@
 pub mod arrival;
 pub mod decode;
 pub mod goal_match;
-pub mod nav;
-pub mod preprocess;
-pub mod vec;
+mod nav;
+mod preprocess;
+mod vec;
 
-pub use nav::{EnvConfig, EnvError, NavEnv, StepOutcome};
-pub use preprocess::{luma, preprocess_gray, preprocess_view, SceneFrames, DEFAULT_RESOLUTION};
+pub use nav::{EnvConfig, EnvError, NavEnv, StepOutcome, STACK};
+pub use preprocess::{
+    luma, normalise, planar, preprocess_colour, preprocess_gray, preprocess_view, to_version,
+    SceneFrames,
+};
 pub use vec::{EpisodeEnd, VecNavEnv};

@@ -12,7 +12,7 @@ use crate::scene::Scene;
 use fast_image_resize as fr;
 use image::RgbImage;
 
-pub use crate::domain::{DEFAULT_RESOLUTION, NORMALISED_PREPROCESSING};
+use crate::domain::NORMALISED_PREPROCESSING;
 
 /// Rec. 601 luma, Y = 0.299 R + 0.587 G + 0.114 B, in libjpeg's 16-bit fixed point and rounding
 /// (`jccolor.c`): the Y plane of a JPEG is this function of the pixels that were encoded, so

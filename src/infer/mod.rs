@@ -8,12 +8,12 @@
 //! `Retry-After`) instead of queueing latency without bound. Everything the model sees is
 //! checked here first, so a bad request can never reach libtorch.
 
-pub mod batcher;
+mod batcher;
 pub mod decode_pool;
 pub mod episodes;
 pub mod goal_check;
 pub mod planner;
-pub mod precision;
+mod precision;
 
 use std::fmt::Write;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -23,11 +23,11 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::{oneshot, OnceCell};
 
-pub use batcher::{embed_goals, policy, policy_routed, BatchStats, Output};
+pub use batcher::{batch_bucket, embed_goals, policy, policy_routed, warm_up, BatchStats, Output};
 use batcher::{Job, JobGoal, ThreadConfig};
 use decode_pool::{DecodeFailed, DecodePool};
 use lru::LruCache;
-pub use precision::{ModelFrames, Precision, PrecisionChoice};
+pub use precision::{cpu_has_bf16, ModelFrames, Precision, PrecisionChoice};
 
 use crate::domain::ArrivalCalibration;
 use crate::domain::DeviceChoice;
@@ -35,11 +35,11 @@ use crate::domain::MIN_RESOLUTION;
 use crate::domain::NORMALISED_PREPROCESSING;
 use crate::domain::{CheckpointMeta, JobKind};
 use crate::env::arrival::frame_distance;
-use crate::env::preprocess::normalise;
+use crate::env::normalise;
 use crate::nets::STACK;
 use crate::scene_cache::SceneCache;
 use crate::store::{Id, Store, StoreError};
-use crate::train::Checkpoint;
+use crate::train::checkpoint::Checkpoint;
 
 /// How `/act` serves models.
 #[derive(Debug, Clone)]

@@ -192,7 +192,7 @@ mod tests {
         let bytes: Vec<u8> = (0..(STACK * r * r)).map(|i| (i * 37 % 256) as u8).collect();
         // Channels-last storage is NHWC order.
         let expected_storage: Vec<f32> = Vec::try_from(
-            crate::nets::model::frames_from_u8(&bytes, 1, r, Device::Cpu)
+            crate::nets::frames_from_u8(&bytes, 1, r, Device::Cpu)
                 .permute([0, 2, 3, 1])
                 .contiguous()
                 .view([-1]),

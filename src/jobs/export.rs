@@ -7,7 +7,7 @@ use serde_json::Value;
 
 use crate::store::checkpoints::EvaluationRecord;
 use crate::store::jobs::MetricPoint;
-use crate::train::evaluate::{EvaluationReport, GoalEvaluation};
+use crate::train::{EvaluationReport, GoalEvaluation};
 
 /// The columns every metric row starts with; every metric any report had follows, by name.
 pub const METRIC_COLUMNS: [&str; 4] = ["step", "total_steps", "frames_per_second", "recorded_at"];

@@ -75,7 +75,7 @@ pub fn sharpen_policy(
     } else {
         crate::env::SceneFrames::new(scene, resolution)
     };
-    let bank = crate::nets::model::FrameBank::new(&frames, model.device())?;
+    let bank = crate::nets::FrameBank::new(&frames, model.device())?;
     let states = tch::Tensor::arange(scene.len() as i64, (tch::Kind::Int64, model.device()));
     let stacks = states.unsqueeze(1).repeat([1, crate::nets::STACK]);
     tch::no_grad(|| {

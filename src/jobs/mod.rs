@@ -6,15 +6,15 @@
 //! them (reaching a running job through its stop flag within one training update, without
 //! waiting for a heartbeat) and hands out event subscriptions.
 
-pub mod events;
+mod events;
 pub mod export;
-pub mod fresh_model;
+mod fresh_model;
 pub mod rates;
 pub mod relay;
-pub mod runner;
+mod runner;
 pub mod submit;
 pub mod tensorboard;
-pub mod worker;
+mod worker;
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
@@ -24,10 +24,10 @@ use tokio::sync::Notify;
 
 pub use events::{JobEvent, JobEvents};
 pub use fresh_model::{sharpen_policy, FreshModelRunner};
-pub use rates::{Load, RateBook};
 pub use runner::{JobOutput, JobRunner, JobSpec, LibraryRunner};
-pub use submit::{JobRequest, SceneRequest, SubmitDefaults, SubmitError};
 pub use worker::{Worker, WorkerPool, WorkerSettings};
+
+use rates::{Load, RateBook};
 
 use crate::domain::JobConfig;
 use crate::store::jobs::{CancelOutcome, JobRecord, NewJob};

@@ -94,8 +94,13 @@ impl JobRunner for LibraryRunner {
                 anyhow::bail!("a capture job is built by its worker, not by a job runner")
             }
             JobKind::Planner => {
-                return train::write_planner(&spec.rooms, &spec.config, out()?, progress)
-                    .map(|meta| JobOutput::Checkpoint(Box::new(meta)));
+                return train::planner_job::write_planner(
+                    &spec.rooms,
+                    &spec.config,
+                    out()?,
+                    progress,
+                )
+                .map(|meta| JobOutput::Checkpoint(Box::new(meta)));
             }
             JobKind::Evaluate => {
                 let checkpoint =

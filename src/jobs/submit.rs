@@ -8,7 +8,7 @@ use serde_json::{Map, Value};
 use crate::domain::{CheckpointMeta, DeviceChoice, JobConfig, JobKind, Preset, SceneRecord};
 use crate::store::jobs::{JobRoom, NewJob};
 use crate::store::{Id, Store, StoreError};
-use crate::train::Checkpoint;
+use crate::train::checkpoint::Checkpoint;
 
 /// A job as asked for. `goals` items are state numbers or goal ids of the scene; `config` keys
 /// are the CLI's flags. `scenes` lists several rooms instead of one `scene` and its `goals`.

@@ -20,7 +20,7 @@ use tfrecord::{EventMeta, EventWriter, EventWriterConfig};
 
 use crate::domain::{JobKind, ProgressReport};
 use crate::store::Id;
-use crate::train::evaluate::EvaluationReport;
+use crate::train::EvaluationReport;
 
 /// A file or path component made of a name: letters, digits, `.`, `_` and `-` kept, anything
 /// else `_`.

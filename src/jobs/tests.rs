@@ -45,7 +45,7 @@ fn write_fake_checkpoint(spec: &JobSpec, steps: u64) -> CheckpointMeta {
         metrics: [("value_loss".to_string(), 0.5)].into(),
         parent: None,
         config: spec.config.clone(),
-        created_at: crate::domain::checkpoint::now_rfc3339(),
+        created_at: crate::domain::now_rfc3339(),
         held_out_goals: None,
         scenes: Vec::new(),
         provenance: Default::default(),

@@ -26,8 +26,9 @@ use crate::scene_cache::SceneCache;
 use crate::store::checkpoints::{NewCheckpoint, NewEvaluation};
 use crate::store::jobs::{JobEnd, JobRecord};
 use crate::store::{Id, Store, StoreError};
-use crate::train::evaluate::EvaluationReport;
-use crate::train::{Checkpoint, Progress, Room, Stopped};
+use crate::train::checkpoint::Checkpoint;
+use crate::train::EvaluationReport;
+use crate::train::{Progress, Room, Stopped};
 
 #[derive(Debug, Clone)]
 pub struct WorkerSettings {

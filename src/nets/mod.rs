@@ -9,20 +9,20 @@
 //! All three live in one [`HausrModel`] with one `VarStore`; the `nn::Path` names below
 //! (`repr.*`, `reward.*`, `ac.*`) are the checkpoint schema and must stay stable.
 
-pub mod actor_critic;
+mod actor_critic;
 pub mod conv;
 pub mod encoder;
-pub mod model;
-pub mod reward;
-pub mod state_repr;
+mod model;
+mod reward;
+mod state_repr;
 
 pub use actor_critic::{room_branch_name, ActorCritic, ActorCriticOutput};
-pub use model::HausrModel;
+pub use model::{branch_source, frames_from_u8, FrameBank, HausrModel, ACTOR_CRITIC, REPR, REWARD};
 pub use reward::RewardNet;
-pub use state_repr::{RepresentationLosses, StateRepresentation};
+pub use state_repr::{normalize, RepresentationLosses, StateRepresentation};
 
 /// Frames per state (the paper stacks four).
-pub const STACK: i64 = crate::env::nav::STACK as i64;
+pub const STACK: i64 = crate::env::STACK as i64;
 /// Actions of the policy.
 pub const ACTIONS: i64 = crate::scene::Action::COUNT as i64;
 

@@ -12,7 +12,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::Map;
-use crate::domain::arrival::ArrivalCalibration;
+use crate::domain::ArrivalCalibration;
 use crate::env::preprocess_view;
 use crate::scene::Scene;
 

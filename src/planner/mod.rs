@@ -19,7 +19,7 @@ pub mod belief;
 pub mod calibrate;
 pub mod choose;
 
-pub use belief::Belief;
+use belief::Belief;
 
 use crate::domain::PlannerConfig;
 use crate::env::goal_match::{mean_abs_diff, GoalViews};

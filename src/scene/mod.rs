@@ -5,7 +5,7 @@
 
 pub mod archive;
 pub mod capture;
-pub mod error;
+mod error;
 pub(crate) mod graph;
 pub mod hdf5;
 pub mod inspect;

@@ -38,7 +38,7 @@ use tokio::io::AsyncWriteExt;
 
 use super::files::{self, TEMP_PREFIX};
 use super::{redact_url, Id, Store, StoreError};
-use crate::domain::checkpoint::META_FILE;
+use crate::domain::META_FILE;
 
 /// How long the start-up check may wait for the store's first answer.
 const PROBE_TIMEOUT: Duration = Duration::from_secs(10);

@@ -15,7 +15,7 @@ use super::progress::Progress;
 use super::rooms::House;
 use crate::domain::JobConfig;
 use crate::env::SceneFrames;
-use crate::nets::model::FrameBank;
+use crate::nets::FrameBank;
 
 /// The adaptation's figures (losses, time taken) go into the fine-tune's metrics under this.
 pub const ADAPTATION_PREFIX: &str = "adaptation_";

@@ -12,7 +12,7 @@ use tch::{Device, Tensor};
 
 use super::plan::Plan;
 use super::rollout::RolloutBuffers;
-use crate::nets::model::FrameBank;
+use crate::nets::FrameBank;
 
 /// What an aid is built from: the run's plan and what is this learner's.
 pub(super) struct Setup<'s> {

@@ -21,7 +21,7 @@ pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
 /// The file a planner checkpoint holds in place of weights.
 pub const PLANNER_FILE: &str = "planner.json";
 
-pub use crate::domain::checkpoint::META_FILE;
+use crate::domain::META_FILE;
 
 /// A checkpoint directory on disk.
 #[derive(Debug, Clone)]

@@ -9,7 +9,7 @@ use tch::{Device, Kind, Tensor};
 
 use super::aid::{Aid, Minibatch, RolloutView, Setup, Term};
 use crate::domain::NetConfig;
-use crate::nets::model::FrameBank;
+use crate::nets::FrameBank;
 use crate::nets::HausrModel;
 
 /// The checkpoint's actor-critic, frozen.

@@ -15,9 +15,9 @@ use super::checkpoint::Checkpoint;
 use super::progress::Progress;
 use super::Stopped;
 use crate::domain::{JobConfig, ProgressReport, RoomRoute};
-use crate::env::nav::STACK;
+use crate::env::STACK;
 use crate::env::{EnvConfig, NavEnv, SceneFrames};
-use crate::nets::model::FrameBank;
+use crate::nets::FrameBank;
 use crate::nets::HausrModel;
 use crate::scene::{Action, Scene};
 

@@ -66,7 +66,7 @@ impl Aid for Imitation {
 /// over the samples that have one (zero when none has). States and goals are in the house's
 /// numbering, so a state of one room and a goal of another have no path and no term.
 fn loss(plan: &Plan, buffers: &RolloutBuffers, samples: &[i64], log_probs: &Tensor) -> Tensor {
-    let stack = crate::env::nav::STACK;
+    let stack = crate::env::STACK;
     let scene = &plan.scene;
     let mut targets = vec![0.0f32; samples.len() * Action::COUNT];
     let mut mask = vec![0.0f32; samples.len()];

@@ -13,7 +13,7 @@ mod augment;
 pub mod checkpoint;
 mod distill;
 mod episodes;
-pub mod evaluate;
+mod evaluate;
 mod goals;
 mod group;
 mod imitation;
@@ -25,24 +25,23 @@ mod plan;
 pub mod planner_job;
 pub mod pose;
 mod ppo;
-pub mod pretrain;
-pub mod progress;
+mod pretrain;
+mod progress;
 pub mod rmsprop;
 pub mod rollout;
-pub mod rooms;
+mod rooms;
 mod run;
 mod shaping;
 mod stats;
 pub mod trainer;
 
-pub use checkpoint::Checkpoint;
 pub use evaluate::{
-    evaluate, evaluate_checkpoint, evaluate_in, evaluate_planner, random_policy_evaluation,
-    EvaluationReport, GoalEvaluation, PlannerWalk,
+    evaluate, evaluate_as, evaluate_checkpoint, evaluate_in, evaluate_model, evaluate_planner,
+    random_policy_evaluation, EpisodeFigures, EvaluationReport, EvaluationSummary, GoalEvaluation,
+    PlannerWalk,
 };
-pub use planner_job::write_planner;
 pub use pretrain::{pretrain, pretrain_rooms};
-pub use progress::{NoProgress, Progress};
+pub use progress::{NoProgress, Progress, RecordingProgress, Window};
 pub use rooms::Room;
 pub use run::{train, train_rooms};
 

@@ -6,8 +6,8 @@ use tch::Tensor;
 use super::aids::Aids;
 use super::plan::{Plan, Start};
 use super::rmsprop::RmsProp;
-use crate::nets::model::{branch_source, ACTOR_CRITIC, REWARD};
 use crate::nets::HausrModel;
+use crate::nets::{branch_source, ACTOR_CRITIC, REWARD};
 
 /// The optimisers of a run: the actor-critic's, ω's, and one per aid with parameters of its
 /// own, which the actor-critic's loss trains.

@@ -16,8 +16,8 @@ use super::progress::Progress;
 use super::rooms::{known_rooms, House, Room};
 use crate::domain::{CheckpointMeta, JobConfig, JobKind, Method, SceneRecord};
 use crate::env::{EnvConfig, NavEnv, SceneFrames};
-use crate::nets::model::ACTOR_CRITIC;
 use crate::nets::room_branch_name;
+use crate::nets::ACTOR_CRITIC;
 use crate::scene::Scene;
 
 /// Where a run's networks come from.

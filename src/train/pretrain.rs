@@ -19,9 +19,9 @@ use super::progress::Progress;
 use super::rooms::{House, Room};
 use super::Stopped;
 use crate::domain::{CheckpointMeta, JobConfig, JobKind, ProgressReport};
-use crate::env::nav::STACK;
+use crate::env::STACK;
 use crate::env::{EnvConfig, NavEnv, SceneFrames};
-use crate::nets::model::FrameBank;
+use crate::nets::FrameBank;
 use crate::nets::{HausrModel, RewardNet};
 use crate::scene::{Action, Scene};
 

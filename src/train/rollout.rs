@@ -22,7 +22,7 @@ pub struct RolloutBuffers {
 
 impl RolloutBuffers {
     pub fn new(steps: usize, agents: usize) -> RolloutBuffers {
-        let stack = crate::env::nav::STACK;
+        let stack = crate::env::STACK;
         RolloutBuffers {
             steps,
             agents,

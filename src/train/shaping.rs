@@ -51,7 +51,7 @@ fn distance_shaping(
     coefficient: f32,
     gamma: f32,
 ) -> Vec<f32> {
-    let stack = crate::env::nav::STACK;
+    let stack = crate::env::STACK;
     let current = |stacks: &[i64], i: usize| stacks[i * stack + stack - 1] as usize;
     (0..buffers.rewards.len())
         .map(|i| {

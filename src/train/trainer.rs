@@ -36,8 +36,8 @@ use super::rollout::{self, RolloutBuffers};
 use super::stats::{LossSums, MinibatchLosses};
 use crate::domain::JobConfig;
 use crate::env::{EnvConfig, EpisodeEnd, VecNavEnv};
-use crate::nets::actor_critic::ActorCriticOutput;
-use crate::nets::model::{FrameBank, REPR, REWARD};
+use crate::nets::ActorCriticOutput;
+use crate::nets::{FrameBank, REPR, REWARD};
 use crate::nets::{HausrModel, RewardNet, ACTIONS, STACK};
 
 /// Mixed into the seed of the auxiliary-goal draws, so they do not repeat the start states'.

@@ -18,12 +18,12 @@ use hausr::domain::JobConfig;
 use hausr::env::{decode, preprocess_view};
 use hausr::infer::{InferenceSettings, PrecisionChoice};
 use hausr::jobs::FreshModelRunner;
-use hausr::nets::model::frames_from_u8;
+use hausr::nets::frames_from_u8;
 use hausr::nets::{frames_to_float, HausrModel};
 use hausr::robot::{self, GoalAs, RobotConfig};
 use hausr::scene::{Action, Scene};
 use hausr::server::ServeConfig;
-use hausr::train::Checkpoint;
+use hausr::train::checkpoint::Checkpoint;
 use reqwest::StatusCode;
 use serde_json::{json, Value};
 use tch::{Device, Kind, Tensor};
@@ -988,7 +988,7 @@ fn greedy_walks(
 /// a window sent once a walk, or every step with `resend_window`.
 fn report_matches_the_evaluation(
     report: &robot::RobotReport,
-    expected: &hausr::train::evaluate::GoalEvaluation,
+    expected: &hausr::train::GoalEvaluation,
     episodes: usize,
     resend_window: bool,
     raw: bool,

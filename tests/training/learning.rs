@@ -13,7 +13,8 @@ use hausr::domain::{
     EvaluationConfig, JobConfig, Method, ProgressReport, RunConfig, SuccessorConfig,
 };
 use hausr::scene::Scene;
-use hausr::train::{self, Checkpoint, NoProgress, Progress};
+use hausr::train::checkpoint::Checkpoint;
+use hausr::train::{self, NoProgress, Progress};
 
 const TRAINED: [usize; 2] = [3, 10];
 

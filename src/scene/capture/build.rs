@@ -13,9 +13,10 @@ use super::floor::{self, v3, V3};
 use super::frames::{self, Look, ViewCamera};
 use super::grid::{self, Grid};
 use super::links::{self, Evidence2d, Sighting};
+use super::report::CaptureReport;
 use super::report::{ChosenView, DroppedCell, EdgeCounts, Evidence, Link, UnusedFrame};
 use super::select::{self, Placed};
-use super::{depth, Camera, Capture, CaptureReport, Files, ReadOptions};
+use super::{depth, Camera, Capture, Files, ReadOptions};
 use crate::scene::{Pose, Scene, SceneCamera, SceneError, ViewFit, HEADINGS};
 
 /// Which moves between neighbouring covered cells become transitions.

@@ -6,8 +6,8 @@
 //! the floor and the grid in it, picks and warps one frame per state and links the cells. The
 //! rules are in `docs/scene-format.md`, "Scenes from a capture".
 
-pub mod build;
-pub mod camera;
+mod build;
+mod camera;
 pub mod colmap;
 mod common;
 pub mod compare;
@@ -21,15 +21,14 @@ mod missing;
 pub mod nerfstudio;
 pub mod odometry;
 pub mod report;
-pub mod required;
+mod required;
 mod select;
 
 use std::collections::BTreeMap;
 
-pub use build::{build, BuildOptions, Built, Connect};
+pub use build::{build, build_from, BuildOptions, Built, Connect};
 pub use camera::{Camera, Distortion};
 pub use missing::{CaptureOption, MissingOption};
-pub use report::CaptureReport;
 pub use required::missing_options;
 
 use super::SceneError;

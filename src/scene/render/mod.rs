@@ -13,7 +13,7 @@
 //! Besides the built-in plans, [`rooms`] draws plans of random rooms from a seed (the layout
 //! `random`), so that one seed names one room, its plan and its pixels.
 
-pub mod plan;
+mod plan;
 mod raycast;
 pub mod rooms;
 mod textures;
@@ -23,9 +23,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use image::RgbImage;
 use thiserror::Error;
 
-pub use plan::{Cell, Plan, PlanError, LEGEND};
+pub use plan::{Cell, Plan, PlanError, LEGEND, MAX_FREE, MAX_SIDE};
 pub use raycast::{EYE, PITCH_DEGREES};
-pub use rooms::{random_plan, RANDOM_LAYOUT};
+
+use rooms::{random_plan, RANDOM_LAYOUT};
 
 use crate::scene::{Pose, Scene, SceneCamera, HEADINGS};
 

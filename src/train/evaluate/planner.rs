@@ -181,7 +181,7 @@ pub fn evaluate_checkpoint(
     config: &JobConfig,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<EvaluationReport> {
-    let opened = crate::train::Checkpoint::open(checkpoint)?;
+    let opened = crate::train::checkpoint::Checkpoint::open(checkpoint)?;
     if !opened.is_planner() {
         return super::evaluate_in(key, scene, goals, checkpoint, config, progress);
     }
