@@ -9,6 +9,8 @@ use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
+use crate::infer::act::ActError;
+use crate::infer::InferError;
 use crate::jobs::submit::SubmitError;
 use crate::scene::SceneError;
 use crate::store::StoreError;
@@ -181,6 +183,38 @@ impl From<SubmitError> for ApiError {
     }
 }
 
+impl From<InferError> for ApiError {
+    fn from(error: InferError) -> ApiError {
+        match error {
+            InferError::Unknown(detail) | InferError::Invalid(detail) => {
+                ApiError::Unprocessable(detail)
+            }
+            InferError::Busy {
+                detail,
+                retry_after,
+            } => ApiError::Unavailable {
+                detail,
+                retry_after: Some(retry_after),
+            },
+            InferError::Internal(detail) => ApiError::Internal(detail),
+        }
+    }
+}
+
+/// `/act`'s refusals: the request's fault is `422`, an episode this server does not know
+/// `404`, the store's and the model service's failures as theirs are everywhere.
+impl From<ActError> for ApiError {
+    fn from(error: ActError) -> ApiError {
+        match error {
+            ActError::Refused(detail) => ApiError::Unprocessable(detail),
+            ActError::UnknownEpisode(detail) => ApiError::NotFound(detail),
+            ActError::Infer(e) => e.into(),
+            ActError::Store(e) => e.into(),
+            ActError::Internal(detail) => ApiError::Internal(detail),
+        }
+    }
+}
+
 /// An uploaded scene that cannot be read: the client's file is at fault.
 pub fn scene_upload_error(error: SceneError) -> ApiError {
     match error {
@@ -197,8 +231,4 @@ pub fn scene_upload_error(error: SceneError) -> ApiError {
 /// A blocking task that panicked or was cancelled.
 pub fn join_error(error: tokio::task::JoinError) -> ApiError {
     ApiError::internal(format!("a worker thread failed: {error}"))
-}
-
-pub fn decode_failed(error: crate::infer::decode_pool::DecodeFailed) -> ApiError {
-    ApiError::internal(error.to_string())
 }

@@ -20,12 +20,6 @@ pub fn decode_error(error: DecodeError) -> ApiError {
     }
 }
 
-/// Decodes a PNG or JPEG straight to its preprocessed frame at `resolution`, as cheaply as
-/// the format allows ([`decode::decode_frame`]).
-pub fn decode_frame(bytes: &[u8], resolution: u32) -> Result<Vec<u8>, ApiError> {
-    decode::decode_frame(bytes, resolution).map_err(decode_error)
-}
-
 /// Decodes PNGs or JPEGs (told apart by content) into RGB, in full; with several, a refusal
 /// names which one (as "image 2 of 4").
 pub fn decode_images(files: &[impl AsRef<[u8]>]) -> Result<Vec<RgbImage>, ApiError> {

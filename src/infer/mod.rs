@@ -7,7 +7,11 @@
 //! bytes), and a full queue is refused at once ([`InferError::Busy`], `503` with
 //! `Retry-After`) instead of queueing latency without bound. Everything the model sees is
 //! checked here first, so a bad request can never reach libtorch.
+//!
+//! [`act`] resolves and answers a `/act` request: the checkpoint, its branch for the room, the
+//! goal, the frames and the episode.
 
+pub mod act;
 mod batcher;
 pub mod decode_pool;
 pub mod episodes;
@@ -114,7 +118,7 @@ impl Default for InferenceSettings {
     }
 }
 
-/// Why a policy query failed; `api::act` maps these onto HTTP statuses.
+/// Why a policy query failed; the API maps these onto HTTP statuses.
 #[derive(Debug, thiserror::Error)]
 pub enum InferError {
     /// A checkpoint, scene or goal the request names does not exist.

@@ -5,70 +5,63 @@
 
 use std::sync::Arc;
 
-use axum::Json;
-
-use super::{
-    decode_base64, image_frame, one_image, one_raw, unprocessable, ActResponse, ArrivalAnswer,
-    Chosen, Frames, GoalMatchAnswer, GoalSpec, LocalisationAnswer,
+use super::answer::{
+    goal_match_answer, ActResponse, ArrivalAnswer, Chosen, GoalMatchAnswer, LocalisationAnswer,
 };
-use crate::api::error::ApiError;
-use crate::api::AppState;
+use super::error::{decode_failed, refused, ActError};
+use super::frames::{
+    check_raw_len, decode_base64, image_frame, image_frames, one_image, one_raw, step_frame,
+};
+use super::request::{Frames, GoalSpec, Start, Step};
 use crate::infer::episodes::Episode;
 use crate::infer::planner::LoadedPlanner;
-use crate::infer::{GoalKey, InferError};
+use crate::infer::{GoalKey, InferError, InferenceService};
 use crate::nets::STACK;
 use crate::planner::Decision;
-use crate::scene::Action;
-use crate::store::{Id, StoreError};
+use crate::store::StoreError;
 
-/// What a request that starts with a planner sent.
-pub(super) struct Start {
-    pub frames: Frames,
-    pub goal: GoalSpec,
-    pub new_episode: bool,
-    pub strict_goal: bool,
-}
-
-/// What a step of a planner's episode sent.
-pub(super) struct Step {
-    pub frame: Option<String>,
-    pub frame_raw: Option<String>,
-    pub taken: Option<String>,
-}
-
+/// A request's answer from `planner`, which `chosen` says why answers (and may start an
+/// episode of it).
 pub(super) async fn start(
-    state: &AppState,
+    service: &InferenceService,
+    max_distance: f32,
     planner: Arc<LoadedPlanner>,
     request: Start,
     mut chosen: Chosen,
-) -> Result<Json<ActResponse>, ApiError> {
+) -> Result<ActResponse, ActError> {
     if let Some(scene) = chosen.scene.filter(|s| *s != planner.scene) {
-        return Err(unprocessable(format!(
+        return Err(refused(format!(
             "\"scene\": planner checkpoint {} walks the scene it maps, {} ('{}'), not scene {scene}",
             planner.id, planner.scene, planner.file.scene_name
         )));
     }
-    let (goal, goal_match, warnings) =
-        goal_state(state, &planner, request.goal, request.strict_goal).await?;
+    let (goal, goal_match, warnings) = goal_state(
+        service,
+        max_distance,
+        &planner,
+        request.goal,
+        request.strict_goal,
+    )
+    .await?;
     let resolution = planner.resolution();
     let frames: Vec<Vec<u8>> = match request.frames {
         Frames::Raw(text) => {
             let pixels = decode_base64("frames_raw", &text)?;
-            super::check_raw_len(&pixels, resolution)?;
+            check_raw_len(&pixels, resolution)?;
             pixels
                 .chunks_exact((resolution as usize).pow(2))
                 .map(<[u8]>::to_vec)
                 .collect()
         }
         Frames::Images(images) => {
-            let pixels = super::image_frames(state, images, resolution).await?;
+            let pixels = image_frames(service, images, resolution).await?;
             pixels
                 .chunks_exact((resolution as usize).pow(2))
                 .map(<[u8]>::to_vec)
                 .collect()
         }
         Frames::OneRaw(text) => vec![one_raw("frame_raw", &text, resolution)?],
-        Frames::OneImage(text) => vec![one_image(state, text, resolution).await?],
+        Frames::OneImage(text) => vec![one_image(service, text, resolution).await?],
     };
     let views: Vec<&[u8]> = frames.iter().map(Vec::as_slice).collect();
     let (navigation, decision) = planner.map.localise_window(&views, goal);
@@ -87,59 +80,51 @@ pub(super) async fn start(
             window,
         );
         episode.navigation = Some(navigation);
-        chosen.episode = Some(state.inference.episodes().start(episode));
+        chosen.episode = Some(service.episodes().start(episode));
     }
     let mut answer = respond(&planner, &decision, goal, chosen);
     answer.goal_match = goal_match;
     answer.warnings = warnings;
-    Ok(Json(answer))
+    Ok(answer)
 }
 
+/// A step of `episode`, which `planner` walks: its belief carried from the last step.
 pub(super) async fn step(
-    state: &AppState,
+    service: &InferenceService,
     planner: Arc<LoadedPlanner>,
-    id: Id,
     mut episode: Episode,
     request: Step,
-) -> Result<Json<ActResponse>, ApiError> {
+) -> Result<ActResponse, ActError> {
+    let id = request.episode;
     let resolution = planner.resolution();
-    let taken = request.taken.as_deref().map(parse_action).transpose()?;
-    let frame = super::step_frame(state, id, request.frame, request.frame_raw, resolution).await?;
+    let frame = step_frame(service, id, request.frame, request.frame_raw, resolution).await?;
     let mut navigation = episode
         .navigation
         .take()
-        .ok_or_else(|| ApiError::Internal(format!("episode {id} has no planner belief")))?;
-    let decision = planner.map.step(&mut navigation, &frame, taken);
+        .ok_or_else(|| ActError::Internal(format!("episode {id} has no planner belief")))?;
+    let decision = planner.map.step(&mut navigation, &frame, request.taken);
     let goal = navigation.goal;
     episode.navigation = Some(navigation);
     episode.push(frame.into());
     let chosen = Chosen::of_episode(id, &episode);
-    state.inference.episodes().update(id, episode);
-    Ok(Json(respond(&planner, &decision, goal, chosen)))
-}
-
-/// An action's name as `/act` answers it.
-pub(super) fn parse_action(name: &str) -> Result<Action, ApiError> {
-    Action::from_name(name).ok_or_else(|| {
-        unprocessable(format!(
-            "\"taken\": '{name}' is not an action (move_forward, move_backward, turn_left or turn_right)"
-        ))
-    })
+    service.episodes().update(id, episode);
+    Ok(respond(&planner, &decision, goal, chosen))
 }
 
 /// The goal as a state of the planner's scene, with an image goal's match and warnings.
 async fn goal_state(
-    state: &AppState,
+    service: &InferenceService,
+    max_distance: f32,
     planner: &LoadedPlanner,
     goal: GoalSpec,
     strict: bool,
-) -> Result<(usize, Option<GoalMatchAnswer>, Vec<String>), ApiError> {
+) -> Result<(usize, Option<GoalMatchAnswer>, Vec<String>), ActError> {
     let states = planner.map.states();
     let in_scene = |s: usize| {
         if s < states {
             Ok(s)
         } else {
-            Err(unprocessable(format!(
+            Err(refused(format!(
                 "goal state {s} is not in scene {} (states 0..{})",
                 planner.scene,
                 states - 1
@@ -149,12 +134,12 @@ async fn goal_state(
     match goal {
         GoalSpec::State(s) => Ok((in_scene(s as usize)?, None, Vec::new())),
         GoalSpec::Id(id) => {
-            let goal = state.store.goal(id).await.map_err(|e| match e {
-                StoreError::NotFound { .. } => unprocessable(format!("goal {id} does not exist")),
+            let goal = service.store().goal(id).await.map_err(|e| match e {
+                StoreError::NotFound { .. } => refused(format!("goal {id} does not exist")),
                 other => other.into(),
             })?;
             if goal.scene != planner.scene {
-                return Err(unprocessable(format!(
+                return Err(refused(format!(
                     "goal {id} is a goal of scene {}, but planner checkpoint {} maps scene {}",
                     goal.scene, planner.id, planner.scene
                 )));
@@ -168,26 +153,23 @@ async fn goal_state(
             // Decoding errors name the field before the match is tried.
             let resolution = planner.resolution();
             let check_text = text.clone();
-            state
-                .inference
+            service
                 .decode(move || image_frame("goal", &check_text, resolution))
                 .await
-                .map_err(super::decode_failed)??;
-            let max_distance = state.settings.goal_match_max_distance;
-            let check = state
-                .inference
+                .map_err(decode_failed)??;
+            let check = service
                 .check_image_goal(&[planner.scene], &image, bytes, max_distance)
                 .await?;
-            let answer = super::goal_match_answer(&check);
+            let answer = goal_match_answer(&check);
             let warnings = match check.explain() {
                 Some(refusal) if strict => {
-                    return Err(unprocessable(format!("\"strict_goal\": {refusal}")))
+                    return Err(refused(format!("\"strict_goal\": {refusal}")))
                 }
                 Some(refusal) => vec![refusal],
                 None => Vec::new(),
             };
             let (_, matched) = check.matched.ok_or_else(|| {
-                unprocessable(format!(
+                refused(format!(
                     "the goal image cannot be matched: scene {} of planner checkpoint {} is not stored",
                     planner.scene, planner.id
                 ))
