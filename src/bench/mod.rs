@@ -1,7 +1,10 @@
 //! Every benchmark lives in this folder. They print their figures rather than assert them:
-//! speed targets live here, not in timed tests. The `hausr bench …` subcommands' arguments are
-//! parsed, and their reports printed, in `cli/bench.rs` and `cli/bench_capture.rs`; the measuring
-//! is here.
+//! speed targets live here, not in timed tests. The `hausr bench …` subcommands' flags are
+//! parsed in `cli/bench.rs`, `cli/bench_capture.rs` and `cli/bench_precision.rs`, which hand them
+//! here: each bench's run from its flags to its printed table is here too (`learn_run.rs`,
+//! `train_table.rs`, `transfer_run.rs` with `transfer_rooms.rs`, `capture_run.rs`, and the `run`
+//! of the others), with what the command line sets for their jobs (`job_flags.rs`) and their
+//! tables printed and written as JSON (`report.rs`).
 //!
 //! | Benchmark | What it measures | Compared with |
 //! |---|---|---|
@@ -21,9 +24,17 @@ pub mod act;
 pub mod act_planner;
 pub mod agreement;
 pub mod capture;
+pub mod capture_run;
+pub mod job_flags;
 pub mod learn;
+pub mod learn_run;
 mod over_http;
 pub mod planner;
 pub mod precision;
+pub mod pytorch_step;
+pub mod report;
 pub mod train_speed;
+pub mod train_table;
 pub mod transfer;
+pub mod transfer_rooms;
+pub mod transfer_run;

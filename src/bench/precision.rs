@@ -6,6 +6,7 @@
 use serde::Serialize;
 
 use super::agreement::{agreement, policies, Agreement};
+use crate::domain::DeviceChoice;
 use crate::env::preprocess_view;
 use crate::infer::Precision;
 use crate::scene::Scene;
@@ -47,6 +48,19 @@ impl PrecisionReport {
         );
         out
     }
+}
+
+/// `hausr bench precision`: the checkpoint in `checkpoint` read in bf16 against f32 on the
+/// scene file `scene`, its table printed and its report written as JSON to `json`.
+pub fn print_run(
+    checkpoint: &std::path::Path,
+    scene: &std::path::Path,
+    device: DeviceChoice,
+    json: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    let scene = Scene::load(scene)?;
+    let report = run(checkpoint, &scene, Precision::Bf16, device.resolve()?)?;
+    super::report::print(&report.table(), &report, json)
 }
 
 /// π of the checkpoint at `dir` in f32 and in `precision` on every (state, goal) pair of

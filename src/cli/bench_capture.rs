@@ -1,15 +1,14 @@
-//! `hausr bench capture`: the round trip from a walk-through capture to a robot on the exact
-//! grid (see [`crate::bench::capture`]).
+//! `hausr bench capture`'s flags: the round trip from a walk-through capture to a robot on the
+//! exact grid ([`crate::bench::capture_run`] runs it).
 
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use crate::bench::capture::{self, CaptureLayout};
-use crate::bench::transfer::{self, TransferBench};
-use crate::domain::{JobKind, Method};
+use crate::bench::capture::CaptureLayout;
+use crate::bench::capture_run::{self, CaptureRun};
+use crate::domain::Method;
 use crate::scene::render;
-use crate::train;
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum LayoutArg {
@@ -101,200 +100,33 @@ pub struct CaptureBenchArgs {
     pub learn: super::learn::LearnArgs,
 }
 
-fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
-    let (w, h) = text
-        .split_once('x')
-        .ok_or_else(|| anyhow::anyhow!("size {text:?}: expected WxH"))?;
-    Ok((w.trim().parse()?, h.trim().parse()?))
-}
-
 pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
-    if args.build_only {
-        return build_table(&args);
-    }
-    let room = capture::capture_room(
-        args.room_seed,
-        args.cells.clone(),
-        args.capture_layout.into(),
-        (args.width, args.height),
-        args.yaw_step,
-        args.max_views,
-    )?;
-    println!("{}", capture::build_header());
-    println!("{}", capture::format_build_row(&room.row));
-    let config = args.learn.job_config(JobKind::Train, None)?;
-    let goals = capture::match_goals(
-        &room,
-        args.goal_count,
-        args.unseen,
-        usize::from(args.goal_photos),
-    );
-    println!(
-        "goals: exact {:?} (+ {} unseen) matched by image to captured {:?}; {} of {} matched to the state at the same cell and heading",
-        goals.exact_trained,
-        goals.exact_unseen.len(),
-        goals.captured_trained,
-        goals.correct,
-        goals.exact_trained.len() + goals.exact_unseen.len()
-    );
-    if args.methods.contains(&Method::Planner) {
-        planner_table(&args, &room, &goals, &config)?;
-        if args.methods.iter().all(|m| !m.learns()) {
-            return Ok(());
-        }
-    }
-    let (captured, exact) = capture::rooms(&room, &goals);
-    let house = if args.skip_finetune && args.house_from.is_none() {
-        Vec::new()
-    } else {
-        house_rooms(&args)?
-    };
-    let pretrain_steps = args.learn.job_config(JobKind::Pretrain, None)?.run.steps;
-    let mut eval_config = config.clone();
-    eval_config.evaluation.episodes = args.learn.episodes.unwrap_or(100);
-    eval_config.evaluation.greedy = false;
-    let last = |marks: &[f64]| marks.iter().copied().fold(0.0, f64::max);
-    let frames_in = |minutes: f64| (config.run.steps as f64 * minutes / 20.0).max(1.0) as u64;
-    let finetune_dir = args.work_dir.join("capture-finetune");
-    let house_from = args.house_from.as_ref().map(|d| d.join("capture-finetune"));
-    let finetune = TransferBench {
-        rooms: house,
-        new_room: captured.clone(),
-        test_rooms: Vec::new(),
-        validation_rooms: Vec::new(),
-        pretrain_rooms: Vec::new(),
-        config: config.clone(),
-        eval_config,
-        pretrain_steps,
+    let run = CaptureRun {
+        room_seed: args.room_seed,
+        cells: args.cells,
+        capture_layout: args.capture_layout.into(),
+        width: args.width,
+        height: args.height,
+        yaw_step: args.yaw_step,
+        build_only: args.build_only,
+        sizes: args.sizes,
+        yaw_steps: args.yaw_steps,
+        goal_count: args.goal_count,
+        unseen: args.unseen,
+        goal_photos: args.goal_photos,
+        house_rooms: args.house_rooms,
+        first_house_seed: args.first_house_seed,
         house_minutes: args.house_minutes,
-        house_frames: frames_in(args.house_minutes),
-        marks: args.marks.clone(),
-        room_frames: frames_in(last(&args.marks)),
-        work_dir: finetune_dir.clone(),
-        house_from: house_from.clone(),
-        skip_scratch: true,
-        skip_finetune: false,
-        skip_house: false,
-        read_in: Some(exact.clone()),
+        marks: args.marks,
+        scratch_marks: args.scratch_marks,
+        methods: args.methods,
+        house_from: args.house_from,
+        skip_finetune: args.skip_finetune,
+        max_views: args.max_views,
+        skip_exact: args.skip_exact,
+        work_dir: args.work_dir,
+        json_out: args.json_out,
     };
-    // The runs from scratch read the house only for their zero-shot row.
-    let scratch = |new_room: train::Room, dir: &str, read_in: Option<train::Room>| TransferBench {
-        new_room,
-        marks: args.scratch_marks.clone(),
-        room_frames: frames_in(last(&args.scratch_marks)),
-        work_dir: args.work_dir.join(dir),
-        house_from: Some(house_from.clone().unwrap_or(finetune_dir.clone())),
-        skip_scratch: false,
-        skip_finetune: true,
-        // With no house to start from, the runs from scratch go without their zero-shot row.
-        skip_house: args.skip_finetune && args.house_from.is_none(),
-        read_in,
-        ..finetune.clone()
-    };
-    let mut runs = vec![(
-        "capture",
-        scratch(captured, "capture-scratch", Some(exact.clone())),
-    )];
-    if !args.skip_exact {
-        runs.push(("exact", scratch(exact, "exact-scratch", None)));
-    }
-    if !args.skip_finetune {
-        runs.insert(0, ("capture", finetune.clone()));
-    }
-    run_benches(&args, &runs, &room.row)
-}
-
-/// The planner's rows, printed and written beside `--json-out` as `.planner.json`.
-fn planner_table(
-    args: &CaptureBenchArgs,
-    room: &capture::CapturedRoom,
-    goals: &capture::MatchedGoals,
-    config: &crate::domain::JobConfig,
-) -> anyhow::Result<()> {
-    let rows = crate::bench::planner::planner_rows(room, goals, config)?;
-    println!("{}", crate::bench::planner::header());
-    for row in &rows {
-        println!("{}", crate::bench::planner::format_row(row));
-    }
-    if let Some(path) = &args.json_out {
-        let path = path.with_extension("planner.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&rows)?)?;
-    }
-    Ok(())
-}
-
-/// Every bench for every method: the rows read on the exact grid printed, and written with the
-/// build's row to `--json-out`.
-fn run_benches(
-    args: &CaptureBenchArgs,
-    runs: &[(&str, TransferBench)],
-    build: &capture::BuildRow,
-) -> anyhow::Result<()> {
-    let mut rows = Vec::new();
-    for &method in args.methods.iter().filter(|m| m.learns()) {
-        for (trained_on, bench) in runs {
-            for mut row in bench.run(method)? {
-                row.phase = format!("{trained_on}: {}", row.phase);
-                rows.push(row);
-            }
-        }
-    }
-    println!("read on the exact grid:");
-    println!("{}", transfer::header());
-    for row in &rows {
-        println!("{}", transfer::format_row(row));
-    }
-    if let Some(path) = &args.json_out {
-        let out = serde_json::json!({ "build": build, "rows": rows });
-        std::fs::write(path, serde_json::to_string_pretty(&out)?)?;
-    }
-    Ok(())
-}
-
-/// The generated rooms the fine-tuned runs first train over.
-fn house_rooms(args: &CaptureBenchArgs) -> anyhow::Result<Vec<train::Room>> {
-    (0..args.house_rooms as u64)
-        .map(|k| {
-            let seed = args.first_house_seed + k;
-            let options = render::RenderOptions {
-                seed,
-                width: args.width,
-                height: args.height,
-                ..Default::default()
-            };
-            let scene = std::sync::Arc::new(render::generate_random(args.cells.clone(), &options)?);
-            let (goals, _) = transfer::room_goals(&scene, args.goal_count, 0);
-            Ok(train::Room::new(format!("random-{seed}"), scene, goals))
-        })
-        .collect()
-}
-
-fn build_table(args: &CaptureBenchArgs) -> anyhow::Result<()> {
-    println!("{}", capture::build_header());
-    let mut rows = Vec::new();
-    for size in &args.sizes {
-        let size = parse_size(size)?;
-        for &step in &args.yaw_steps {
-            for layout in [
-                CaptureLayout::Nerfstudio,
-                CaptureLayout::Colmap,
-                CaptureLayout::Odometry,
-            ] {
-                let room = capture::capture_room(
-                    args.room_seed,
-                    args.cells.clone(),
-                    layout,
-                    size,
-                    step,
-                    args.max_views,
-                )?;
-                println!("{}", capture::format_build_row(&room.row));
-                rows.push(room.row);
-            }
-        }
-    }
-    if let Some(path) = &args.json_out {
-        std::fs::write(path, serde_json::to_string_pretty(&rows)?)?;
-    }
-    Ok(())
+    args.learn
+        .with_job_flags(|flags| capture_run::run(&run, flags))
 }

@@ -1,5 +1,5 @@
-//! `hausr bench precision`: a checkpoint's bf16 policy against its f32 one (see
-//! [`crate::bench::precision`]).
+//! `hausr bench precision`'s flags: a checkpoint's bf16 policy against its f32 one
+//! ([`crate::bench::precision`] runs it).
 
 use std::path::PathBuf;
 
@@ -7,7 +7,6 @@ use clap::Args;
 
 use crate::bench::precision;
 use crate::domain::DeviceChoice;
-use crate::infer::Precision;
 
 #[derive(Args)]
 pub struct PrecisionBenchArgs {
@@ -25,16 +24,10 @@ pub struct PrecisionBenchArgs {
 }
 
 pub fn run(args: PrecisionBenchArgs) -> anyhow::Result<()> {
-    let scene = crate::scene::Scene::load(&args.scene)?;
-    let report = precision::run(
+    precision::print_run(
         &args.checkpoint,
-        &scene,
-        Precision::Bf16,
-        args.device.resolve()?,
-    )?;
-    print!("{}", report.table());
-    if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_string_pretty(&report)?)?;
-    }
-    Ok(())
+        &args.scene,
+        args.device,
+        args.json.as_deref(),
+    )
 }

@@ -9,6 +9,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::bench::job_flags::JobFlags;
 use crate::domain::{
     CheckpointMeta, DeviceChoice, JobConfig, JobKind, Method, Preset, ProgressReport,
 };
@@ -168,6 +169,19 @@ impl LearnArgs {
             (None, None) => render::generate(layout, &RenderOptions::default())?,
         };
         Ok(Arc::new(scene))
+    }
+
+    /// Runs `run` with what these flags set for a benchmark's jobs ([`JobFlags`]).
+    pub fn with_job_flags<T>(
+        &self,
+        run: impl FnOnce(&JobFlags) -> anyhow::Result<T>,
+    ) -> anyhow::Result<T> {
+        let config = |kind| self.job_config(kind, None);
+        run(&JobFlags {
+            config: &config,
+            episodes: self.episodes,
+            goals: &self.goals,
+        })
     }
 }
 
