@@ -11,8 +11,6 @@ use crate::env::decode::{self, DecodeError};
 use crate::env::goal_match::{GoalMatch, Refusal, MAX_TURN_PHOTOS, MIN_MARGIN};
 use crate::scene_cache::LoadedScene;
 
-pub use crate::env::decode::MAX_IMAGE_SIDE;
-
 /// A refusal of an image as a problem: not PNG or JPEG by its first bytes is `415`, anything
 /// else (corrupt, too large, CMYK) `422`.
 pub fn decode_error(error: DecodeError) -> ApiError {
@@ -20,12 +18,6 @@ pub fn decode_error(error: DecodeError) -> ApiError {
         DecodeError::NotAnImage => ApiError::UnsupportedMediaType(error.to_string()),
         other => ApiError::Unprocessable(other.to_string()),
     }
-}
-
-/// Decodes a PNG or JPEG straight to its preprocessed frame at `resolution`, as cheaply as
-/// the format allows ([`decode::decode_frame`]).
-pub fn decode_frame(bytes: &[u8], resolution: u32) -> Result<Vec<u8>, ApiError> {
-    decode::decode_frame(bytes, resolution).map_err(decode_error)
 }
 
 /// Decodes PNGs or JPEGs (told apart by content) into RGB, in full; with several, a refusal

@@ -3,21 +3,18 @@
 //! them, [`store`](crate::store) keeps them, [`jobs`](crate::jobs) and the API pass them on,
 //! so they live below all of those and know nothing of the learning code.
 
-pub mod arrival;
-pub mod checkpoint;
-pub mod config;
-pub mod kind;
-pub mod net;
-pub mod preset;
-pub mod progress;
-pub mod route;
+mod arrival;
+mod checkpoint;
+mod config;
+mod kind;
+mod net;
+mod preprocessing;
+mod preset;
+mod progress;
+mod route;
 
-pub use arrival::ArrivalCalibration;
-pub use checkpoint::{
-    preprocessing_description, CheckpointMeta, Provenance, SceneRecord, COLOUR_PREPROCESSING,
-    NORMALISATION, NORMALISED_PREPROCESSING, PREPROCESSING, PREPROCESSING_VERSION,
-    SERVED_PREPROCESSING, TRAINED_PREPROCESSING,
-};
+pub use arrival::{ArrivalCalibration, ARRIVAL_SIGNAL};
+pub use checkpoint::{now_rfc3339, CheckpointMeta, Provenance, SceneRecord, GIT_COMMIT, META_FILE};
 pub use config::{
     AidsConfig, EvaluationConfig, GoalsConfig, JobConfig, PlannerConfig, PretrainConfig,
     RoomsConfig, RunConfig, SuccessorConfig, UpdateConfig,
@@ -26,6 +23,11 @@ pub use kind::{DeviceChoice, JobKind, Method, Preset};
 pub use net::{
     Encoder, Fusion, NetConfig, DEFAULT_RESOLUTION, ENCODER_FEATURES, ENCODER_RESOLUTION,
     MIN_RESOLUTION,
+};
+pub use preprocessing::{
+    preprocessing_description, COLOUR, COLOUR_PREPROCESSING, NORMALISATION,
+    NORMALISED_PREPROCESSING, PREPROCESSING, PREPROCESSING_VERSION, SERVED_PREPROCESSING,
+    TRAINED_PREPROCESSING,
 };
 pub use progress::ProgressReport;
 pub use route::RoomRoute;

@@ -8,12 +8,13 @@ use crate::one_at_a_time;
 
 use std::sync::Arc;
 
+use hausr::domain::NetConfig;
 use hausr::domain::{
     EvaluationConfig, JobConfig, Method, ProgressReport, RunConfig, SuccessorConfig,
 };
-use hausr::nets::NetConfig;
 use hausr::scene::Scene;
-use hausr::train::{self, Checkpoint, NoProgress, Progress};
+use hausr::train::checkpoint::Checkpoint;
+use hausr::train::{self, NoProgress, Progress};
 
 const TRAINED: [usize; 2] = [3, 10];
 
