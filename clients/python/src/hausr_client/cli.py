@@ -8,6 +8,7 @@ and the server's reason, after the ids known so far are written."""
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import sys
@@ -15,9 +16,14 @@ import time
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO
 
-from . import __version__
+import numpy as np
+from PIL import Image
+
+from . import Policy, __version__
 from .errors import CaptureFailed, GoalRefused, HausrError, JobFailed
+from .overhead import measure
 from .room import Client, Scene, Training
+from .transport import Transport
 
 
 class Bar:
@@ -312,6 +318,30 @@ def room(args: argparse.Namespace) -> int:
         client.close()
 
 
+def overhead(args: argparse.Namespace) -> int:
+    """``hausr-client overhead``: the client's milliseconds a step over the bare round trip."""
+    transport = Transport(args.server, token=args.token)
+    try:
+        if args.photo:
+            image = Image.open(args.photo).convert("RGB")
+        else:
+            view = transport.request("GET", f"/scenes/{args.scene}/states/{args.goal}/view")
+            image = Image.open(io.BytesIO(view.content)).convert("RGB")
+        frame = np.asarray(image.resize((args.width, args.height), Image.BILINEAR))
+        policy = Policy(args.server, checkpoint=args.checkpoint, scene=args.scene, goal=args.goal,
+                        token=args.token, camera_fov=args.camera_fov)
+        result = measure(policy, frame, steps=args.steps)
+    except HausrError as error:
+        print(f"error: {error.detail}", file=sys.stderr)
+        return 1
+    finally:
+        transport.close()
+    print(result.table(f"{args.width} x {args.height}"))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result.summary(), indent=2) + "\n")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(
         prog="hausr-client",
@@ -346,6 +376,26 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--skip-refused", action="store_true",
                    help="train on the goal photos that matched when some did not (default: stop before training)")
     r.set_defaults(run=room)
+
+    o = commands.add_parser(
+        "overhead",
+        help="the client's milliseconds a step over the bare round trip",
+        description="Steps one /act episode with Policy.act on a camera-sized frame and as prebuilt bytes, "
+        "alternately, and prints the client's overhead (p50, p90) beside the 1 ms bound.",
+    )
+    o.add_argument("--server", default=os.environ.get("HAUSR_SERVER", "http://127.0.0.1:8080"),
+                   help="the hausr server (default: HAUSR_SERVER, else http://127.0.0.1:8080)")
+    o.add_argument("--checkpoint", required=True, help="the checkpoint (id or alias) to step")
+    o.add_argument("--scene", required=True, help="the room the checkpoint walks")
+    o.add_argument("--goal", type=int, default=0, help="the goal state (default 0)")
+    o.add_argument("--photo", help="the camera frame (default: the goal state's view, resized)")
+    o.add_argument("--width", type=int, default=640, help="the frame's width (default 640)")
+    o.add_argument("--height", type=int, default=480, help="the frame's height (default 480)")
+    o.add_argument("--camera-fov", type=float, help="the camera's horizontal field of view, degrees")
+    o.add_argument("--steps", type=int, default=200, help="steps measured (default 200)")
+    o.add_argument("--token", help="the server's API token (default: HAUSR_API_TOKEN)")
+    o.add_argument("--json", metavar="OUT", help="write the quantiles here")
+    o.set_defaults(run=overhead)
     return top
 
 
