@@ -8,6 +8,7 @@ episodes from uniformly drawn starts with 0 < distance < inf, success within 500
 sampled policy, success rate / SPL / length over shortest, a uniformly random policy's figures
 on the same starts beside them.
 
+    make sb3   # stable-baselines3, gymnasium and h5py, pinned, into .venv
     hausr scene generate --layout bathroom -o target/bathroom.h5
     .venv/bin/python src/bench/python/sb3_ppo.py --scene target/bathroom.h5 \\
         --trained 0,179,166,62,30 --unseen 1,154,78,... --minutes 20
