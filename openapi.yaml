@@ -72,6 +72,7 @@ paths:
         needs `meters_per_unit` or `camera_height`); a capture that does not read (a row that
         does not parse, an image missing or of another size than its camera) is `422`.
       parameters:
+        - $ref: '#/components/parameters/IdempotencyKey'
         - { name: name, in: query, required: false, description: "Capture only: the scene's name (default: the upload's file name, or the capture's folder).", schema: { type: string, minLength: 1 } }
         - { name: grid, in: query, required: false, description: 'Capture only: cell size, metres (default 0.5).', schema: { type: number, minimum: 0.05, maximum: 5 } }
         - { name: meters_per_unit, in: query, required: false, description: "Capture only: metres per unit of the capture's coordinates; a COLMAP model needs it (or camera_height with floor points).", schema: { type: number, exclusiveMinimum: 0 } }
@@ -113,6 +114,9 @@ paths:
             Location:
               description: The new scene's URL.
               schema: { type: string }
+            Idempotent-Replayed:
+              description: '`true` when this is the answer to an earlier request with the same `Idempotency-Key`.'
+              schema: { type: string, enum: ['true'] }
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Scene' }
@@ -122,11 +126,15 @@ paths:
             Location:
               description: The capture job's URL.
               schema: { type: string }
+            Idempotent-Replayed:
+              description: '`true` when this is the answer to an earlier request with the same `Idempotency-Key`.'
+              schema: { type: string, enum: ['true'] }
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
         '400': { $ref: '#/components/responses/BadRequest' }
         '401': { $ref: '#/components/responses/Unauthorized' }
+        '409': { $ref: '#/components/responses/Conflict' }
         '413': { $ref: '#/components/responses/PayloadTooLarge' }
         '415': { $ref: '#/components/responses/UnsupportedMediaType' }
         '422': { $ref: '#/components/responses/Unprocessable' }
@@ -324,6 +332,8 @@ paths:
         `/presets`) with `config`'s keys over it; the reply echoes the resolved settings, the
         preset and `expected_seconds`. An unknown preset is 422 listing the known ones; a
         preset whose networks differ from the checkpoint's is 422 naming the conflict.
+      parameters:
+        - $ref: '#/components/parameters/IdempotencyKey'
       requestBody:
         required: true
         content:
@@ -336,6 +346,9 @@ paths:
             Location:
               description: The job's URL.
               schema: { type: string }
+            Idempotent-Replayed:
+              description: '`true` when this is the answer to an earlier request with the same `Idempotency-Key`.'
+              schema: { type: string, enum: ['true'] }
           content:
             application/json:
               schema: { $ref: '#/components/schemas/Job' }
@@ -875,6 +888,19 @@ components:
       required: true
       description: A checkpoint id.
       schema: { type: string, format: uuid }
+    IdempotencyKey:
+      name: Idempotency-Key
+      in: header
+      required: false
+      description: |
+        Makes the request safe to send again after a network error: a request with a key the
+        server has answered with success before (within a day) gets that answer again, with
+        `Idempotent-Replayed: true`, and creates nothing. The key is the client's, one per
+        logical request and the same on its retries (a UUID, say; quotes around it are not part
+        of it). Sent with another request (another route, query, content type or body) it is
+        `422`; while its first request is still being handled, `409` with `Retry-After`. A
+        request that failed keeps nothing, so its retry runs again.
+      schema: { type: string, pattern: '^[!-~]{1,255}$' }
     CheckpointIdOrAlias:
       name: id
       in: path
@@ -902,7 +928,10 @@ components:
         application/problem+json:
           schema: { $ref: '#/components/schemas/Problem' }
     Conflict:
-      description: The change contradicts the current state.
+      description: The change contradicts the current state (or a request with the same `Idempotency-Key` is still being handled; `Retry-After` then says when to send it again).
+      headers:
+        Retry-After:
+          schema: { type: integer }
       content:
         application/problem+json:
           schema: { $ref: '#/components/schemas/Problem' }

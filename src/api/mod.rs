@@ -2,7 +2,8 @@
 //! can drive it in-process; [`crate::server`] binds it.
 //!
 //! Every failure is an [`ApiError`] answered as `application/problem+json`. Around the routes:
-//! request metrics, a request timeout, the upload size limit, tracing, and (when a token is
+//! request metrics, a request timeout, the upload size limit, tracing, `Idempotency-Key` on
+//! the routes that create something ([`idempotency`]), and (when a token is
 //! configured) bearer-token authentication on every route but `/healthz`. Static files (the
 //! web page) are served at `/` for paths no route takes; they are public, since they hold no
 //! data and a browser cannot attach a token to a page load.
@@ -16,6 +17,7 @@ mod error;
 pub mod extract;
 pub mod goals;
 pub mod health;
+mod idempotency;
 pub mod images;
 pub mod jobs;
 pub mod metrics;
@@ -163,10 +165,17 @@ pub fn app(state: AppState) -> Router {
     } else {
         protected_routes()
     };
-    let protected = routes.router.route_layer(middleware::from_fn_with_state(
-        state.clone(),
-        auth::require_token,
-    ));
+    // The token is checked first: a key's answer is replayed only to a client that may see it.
+    let protected = routes
+        .router
+        .route_layer(middleware::from_fn_with_state(
+            state.clone(),
+            idempotency::replay_or_run,
+        ))
+        .route_layer(middleware::from_fn_with_state(
+            state.clone(),
+            auth::require_token,
+        ));
     let mut router = protected
         .merge(health::router().router)
         .method_not_allowed_fallback(method_not_allowed);

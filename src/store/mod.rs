@@ -23,6 +23,7 @@ mod error;
 pub mod files;
 pub mod goals;
 mod id;
+pub mod idempotency;
 pub mod jobs;
 pub mod objects;
 pub mod scenes;

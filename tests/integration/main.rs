@@ -24,6 +24,7 @@ mod capture_walk;
 mod cluster;
 mod crash;
 mod env;
+mod idempotency;
 mod readme;
 mod render;
 mod rooms;

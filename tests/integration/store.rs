@@ -1,7 +1,7 @@
 //! The store's guarantees on every database and object store there is to test on: SQLite and,
 //! under `tests/cluster.sh`, a database of its own on the test PostgreSQL server; a `file://`
 //! object store and, under the script, a prefix of its own in the test S3 bucket. One claimant
-//! per job under concurrency, leases that run out and fence the old run, scene deletion
+//! per job under concurrency, one fresh claim per idempotency key, leases that run out and fence the old run, scene deletion
 //! guarded by active jobs, and checkpoints published by version, so that a reader gets one
 //! complete version or nothing.
 //!
@@ -17,6 +17,7 @@ use std::time::Duration;
 
 use futures::StreamExt;
 use hausr::domain::{JobConfig, JobKind, ProgressReport};
+use hausr::store::idempotency::{Claim, StoredAnswer};
 use hausr::store::jobs::{JobEnd, JobStatus, NewJob};
 use hausr::store::objects::{checkpoint_files, Objects, MANIFEST, VERSION_MARKER};
 use hausr::store::scenes::SceneSource;
@@ -103,6 +104,83 @@ async fn concurrent_claims_take_each_job_once_oldest_first() {
             "{:?}: {counts:?}",
             store.backend()
         );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn an_idempotency_key_is_claimed_once_answered_once_and_replayed() {
+    let answer = StoredAnswer {
+        status: 201,
+        location: Some("/scenes/1".into()),
+        content_type: Some("application/json".into()),
+        body: "{\"id\":1}".into(),
+    };
+    for (_dir, store, _) in stores_with_scene().await {
+        // Eight claims of one new key at once: one is fresh, the others see it in progress.
+        let claims: Vec<_> = (0..8)
+            .map(|_| {
+                let store = store.clone();
+                tokio::spawn(async move {
+                    store
+                        .claim_idempotency_key("k1", "POST /scenes", "d1")
+                        .await
+                        .unwrap()
+                })
+            })
+            .collect();
+        let mut claims: Vec<Claim> = futures::future::join_all(claims)
+            .await
+            .into_iter()
+            .map(Result::unwrap)
+            .collect();
+        claims.sort_by_key(|c| c != &Claim::Fresh);
+        assert_eq!(claims[0], Claim::Fresh);
+        assert!(
+            claims[1..].iter().all(|c| c == &Claim::InProgress),
+            "{claims:?}"
+        );
+
+        let other = store
+            .claim_idempotency_key("k1", "POST /jobs", "d1")
+            .await
+            .unwrap();
+        assert_eq!(
+            other,
+            Claim::OtherRequest {
+                route: "POST /scenes".into()
+            }
+        );
+        let other_body = store
+            .claim_idempotency_key("k1", "POST /scenes", "d2")
+            .await;
+        assert_eq!(
+            other_body.unwrap(),
+            Claim::OtherRequest {
+                route: "POST /scenes".into()
+            }
+        );
+
+        store.answer_idempotency_key("k1", &answer).await.unwrap();
+        // Answered, the key is no longer released by a failing request.
+        store.release_idempotency_key("k1").await.unwrap();
+        let again = store
+            .claim_idempotency_key("k1", "POST /scenes", "d1")
+            .await
+            .unwrap();
+        assert_eq!(again, Claim::Answered(answer.clone()));
+
+        // A released claim (its request failed) is fresh again.
+        let first = store
+            .claim_idempotency_key("k2", "POST /jobs", "d3")
+            .await
+            .unwrap();
+        assert_eq!(first, Claim::Fresh);
+        store.release_idempotency_key("k2").await.unwrap();
+        let retried = store
+            .claim_idempotency_key("k2", "POST /jobs", "d4")
+            .await
+            .unwrap();
+        assert_eq!(retried, Claim::Fresh);
     }
 }
 

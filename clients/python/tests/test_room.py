@@ -380,8 +380,9 @@ def test_a_step_whose_answer_is_lost_is_not_resent_but_recovered_from_the_window
 
 
 def test_an_upload_whose_answer_is_lost_is_not_built_twice(server, room):
-    """The capture reached the server and queued its job, but the 202 was lost: the client finds
-    that job instead of uploading the capture again."""
+    """The capture reached the server and queued its job, but the 202 was lost: the client sends
+    it again with its idempotency key, and the server answers with that job instead of building
+    the capture twice."""
     relay = LosingRelay(server.url)
     try:
         client = Client(relay.url, max_backoff=0.05)
@@ -395,3 +396,22 @@ def test_an_upload_whose_answer_is_lost_is_not_built_twice(server, room):
     named = [j for j in jobs if (j.get("config") or {}).get("name") == "lost-answer"]
     assert [j["id"] for j in named] == [scene.job]
     assert scene.states > 0
+
+
+def test_a_job_whose_answer_is_lost_is_queued_once(server, room):
+    """The job was queued, but the 202 was lost: the client sends the request again with its
+    idempotency key and the server answers with the job it queued."""
+    scene = room["out"]["scene"]
+    listed = {"kind": "planner", "scene": scene}
+    before = {j["id"] for j in server.http.get(f"{server.url}/jobs", params=listed).json()["jobs"]}
+    relay = LosingRelay(server.url)
+    try:
+        client = Client(relay.url, max_backoff=0.05)
+        relay.lose(b"POST /jobs")
+        job = client.submit({"kind": "planner", "scene": scene, "goals": [0]})
+        assert relay.lost == 1 and client.http.network_retried == 1
+    finally:
+        relay.close()
+    after = {j["id"] for j in server.http.get(f"{server.url}/jobs", params=listed).json()["jobs"]}
+    assert after - before == {job["id"]}
+    server.wait_job(job["id"])

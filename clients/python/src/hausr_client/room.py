@@ -20,8 +20,8 @@ from typing import IO, Any, Callable, Dict, Iterable, List, Optional, Sequence, 
 import numpy as np
 from PIL import Image
 
-from .errors import CaptureFailed, GoalRefused, HausrError, JobFailed, Unprocessable, Unreachable
-from .transport import ANY, UNSENT, Transport
+from .errors import CaptureFailed, GoalRefused, HausrError, JobFailed, Unprocessable
+from .transport import ANY, IDEMPOTENCY_KEY, Transport, new_key
 
 #: Files stored rather than deflated in the capture's zip: they are compressed already.
 STORED_SUFFIXES = {".jpg", ".jpeg", ".png", ".bin", ".gz", ".zip", ".mp4", ".mov", ".heic"}
@@ -321,40 +321,17 @@ class Client:
 
     def _send_capture(self, archive: IO[bytes], size: int, params: Dict[str, Any],
                       on_upload: Optional[UploadCallback]) -> Dict[str, Any]:
-        # An upload that reached the server but lost its answer has queued a job: the jobs
-        # queued since it began are looked through for it before the archive is sent again.
-        before = self._capture_jobs()
-        tries = 0
-        while True:
-            try:
-                return self.http.json(
-                    "POST", "/scenes",
-                    body=lambda: _ProgressReader(archive, size, on_upload),
-                    headers={"Content-Type": "application/zip"},
-                    params=params,
-                    timeout=max(self.http.timeout, 120.0),
-                    network=UNSENT,
-                    busy=False,
-                )
-            except Unreachable:
-                tries += 1
-                if tries > self.http.network_retries:
-                    raise
-                time.sleep(min(self.http.max_backoff, 0.1 * 2**tries))
-                queued = self._queued_since(before, params["name"])
-                if queued is not None:
-                    return queued
-
-    def _capture_jobs(self) -> set:
-        rows = self.http.json("GET", "/jobs", params={"kind": "capture", "limit": 100}).get("jobs", [])
-        return {row["id"] for row in rows}
-
-    def _queued_since(self, before: set, name: str) -> Optional[Dict[str, Any]]:
-        rows = self.http.json("GET", "/jobs", params={"kind": "capture", "limit": 100}).get("jobs", [])
-        for row in rows:
-            if row["id"] not in before and (row.get("config") or {}).get("name") == name:
-                return row
-        return None
+        # One key for every try: an upload that reached the server but lost its answer is
+        # answered again with its job instead of being built twice.
+        return self.http.json(
+            "POST", "/scenes",
+            body=lambda: _ProgressReader(archive, size, on_upload),
+            headers={"Content-Type": "application/zip", IDEMPOTENCY_KEY: new_key()},
+            params=params,
+            timeout=max(self.http.timeout, 120.0),
+            network=ANY,
+            busy=False,
+        )
 
     def register_goal(self, scene: str, photo: Union[Photo, Sequence[Photo]]) -> Goal:
         """Registers a goal photo (a path, JPEG/PNG bytes, an array or a PIL image) in a scene,
@@ -368,8 +345,10 @@ class Client:
         return _goal(self.http.json("POST", f"/scenes/{scene}/goals", json={"state": int(state)}, network=ANY))
 
     def submit(self, request: Dict[str, Any]) -> Dict[str, Any]:
-        """Queues a job (``POST /jobs``); retried only if the request never left."""
-        return self.http.json("POST", "/jobs", json=request, network=UNSENT, busy=False)
+        """Queues a job (``POST /jobs``). It is sent with an ``Idempotency-Key``, so a retry after
+        a network error gets the job the first try queued, never a second one."""
+        return self.http.json("POST", "/jobs", json=request, headers={IDEMPOTENCY_KEY: new_key()},
+                              network=ANY, busy=False)
 
     def train(
         self,

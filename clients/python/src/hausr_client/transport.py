@@ -1,15 +1,19 @@
 """HTTP to a hausr server with the retries each call can bear.
 
 A busy server (``503``) is retried after its ``Retry-After``. A network error or timeout is
-retried with exponential backoff only where doing the call twice cannot do a thing twice: a
-read (``ANY``), or a write whose request never reached the server (``UNSENT``: the connection
-was refused or never opened). Whatever is left is raised as ``Unreachable``, never as a raw
-``requests`` exception."""
+retried with exponential backoff only where doing the call twice cannot do a thing twice
+(``ANY``): a read, a write that is the same however often it arrives, or a write sent with an
+``Idempotency-Key`` (an upload, a job), which the server answers again with its first answer;
+a key whose first try the server is still handling is a ``409`` with ``Retry-After``, waited
+out like a busy server. ``UNSENT`` retries a write only when its request never reached the
+server (the connection was refused or never opened). Whatever is left is raised as
+``Unreachable``, never as a raw ``requests`` exception."""
 
 from __future__ import annotations
 
 import os
 import time
+import uuid
 from typing import Any, Callable, Dict, Optional, Union
 
 import requests
@@ -17,8 +21,9 @@ import urllib3
 
 from .errors import HausrError, ServerError, Unreachable, from_response
 
-#: Retried after any network error or timeout: reads, and writes that are the same however
-#: often they arrive (a goal registered twice is one goal, an alias set twice is one alias).
+#: Retried after any network error or timeout: reads, writes that are the same however often
+#: they arrive (a goal registered twice is one goal, an alias set twice is one alias), and
+#: writes sent with an ``Idempotency-Key``.
 ANY = "any"
 #: Retried only when the request never left this machine.
 UNSENT = "unsent"
@@ -33,6 +38,14 @@ NETWORK_ERRORS = (
 )
 
 Body = Union[None, bytes, Callable[[], Any]]
+
+#: The header that makes a write safe to send again (``POST /scenes``, ``POST /jobs``).
+IDEMPOTENCY_KEY = "Idempotency-Key"
+
+
+def new_key() -> str:
+    """A fresh idempotency key, one per logical request and kept for its retries."""
+    return str(uuid.uuid4())
 
 
 def never_sent(error: BaseException) -> bool:
@@ -145,7 +158,10 @@ class Transport:
                     data.close()
             if response.status_code < 400:
                 return response
-            if response.status_code != 503 or not busy or busy_tries >= self.retries:
+            # A keyed write whose first try is still being handled is waited out as busy.
+            keyed = response.status_code == 409 and IDEMPOTENCY_KEY in (headers or {}) and "Retry-After" in response.headers
+            waits = (response.status_code == 503 and busy) or keyed
+            if not waits or busy_tries >= self.retries:
                 raise from_response(response, episode_step)
             # Busy: wait what the server asks, doubling from 50 ms, never over max_backoff.
             try:
