@@ -12,6 +12,7 @@ use std::io::{Cursor, Write};
 use std::time::Duration;
 
 use hausr::scene::render::{Plan, RenderOptions, Renderer};
+use hausr::scene::walk::{self, WalkFormats, WalkOptions};
 use hausr::scene::HEADINGS;
 use reqwest::StatusCode;
 use serde_json::Value;
@@ -418,6 +419,68 @@ async fn a_colmap_model_without_a_scale_is_refused() {
     )
     .await;
     assert_nothing_stored(&server).await;
+    server.stop().await;
+}
+
+/// A walk of the tiny room as a COLMAP model, its points left out when `points` is false.
+fn colmap_walk(points: bool) -> Vec<u8> {
+    let options = WalkOptions {
+        render: RenderOptions {
+            width: 64,
+            height: 48,
+            seed: 3,
+            fov_degrees: 90.0,
+        },
+        seed: 3,
+        yaw_step_degrees: 30.0,
+    };
+    let formats = WalkFormats {
+        nerfstudio: false,
+        colmap: true,
+        odometry: false,
+        colmap_binary: false,
+    };
+    let (files, _) =
+        walk::render("tiny", &Plan::builtin("tiny").unwrap(), &options, formats).unwrap();
+    let files: Vec<(String, Vec<u8>)> = files
+        .into_iter()
+        .filter_map(|(name, bytes)| {
+            let name = name.strip_prefix("colmap/")?.to_owned();
+            let bytes = if name.ends_with("points3D.txt") && !points {
+                b"# no points\n".to_vec()
+            } else {
+                bytes
+            };
+            Some((name, bytes))
+        })
+        .collect();
+    zip_owned(&files)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_colmap_model_whose_points_show_no_floor_is_refused_before_the_202() {
+    let server = TestServer::launch(|_| {}, None).await;
+    // `camera_height` gives the scale only over a floor the points show; these show none.
+    refused_before_queuing(
+        &server,
+        "?camera_height=1.1",
+        colmap_walk(false),
+        StatusCode::BAD_REQUEST,
+        &["meters_per_unit", "no floor"],
+    )
+    .await;
+    assert_nothing_stored(&server).await;
+    let jobs: Value = server.get("/jobs").await.json().await.unwrap();
+    assert_eq!(jobs["jobs"], Value::Array(vec![]), "{jobs}");
+    // With its points, or with the scale given, the same walk is queued.
+    for (query, points) in [("?camera_height=1.1", true), ("?meters_per_unit=1", false)] {
+        let response = upload(&server, query, colmap_walk(points)).await;
+        assert_eq!(
+            response.status(),
+            StatusCode::ACCEPTED,
+            "{query}, points {points}"
+        );
+    }
     server.stop().await;
 }
 

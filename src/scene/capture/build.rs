@@ -291,13 +291,17 @@ fn grid_sightings(grid: &Grid, raw: &[(V3, V3)], meters_per_unit: f64) -> Vec<Si
     }
 }
 
-/// Up, floor, scale and the grid, and every frame's place on it.
-fn place(
-    source: &str,
-    files: &Files,
-    capture: &Capture,
-    options: &BuildOptions,
-) -> Result<Placement, SceneError> {
+/// The up axis, where it came from, the floor's height along it and the cameras' median
+/// height, from the capture's points and depth (the sightings, kept for the grid).
+struct Floor {
+    up: V3,
+    up_from: &'static str,
+    height: Option<f64>,
+    median_camera: f64,
+    raw: Vec<(V3, V3)>,
+}
+
+fn find_floor(source: &str, files: &Files, capture: &Capture) -> Result<Floor, SceneError> {
     let raw = depth::sightings(source, files, capture)?;
     let mut up = floor::up_from_cameras(capture);
     let mut up_from = if capture.known_up.is_some() {
@@ -313,24 +317,62 @@ fn place(
             .collect::<Vec<_>>()
     };
     let points: Vec<V3> = raw.iter().map(|(_, p)| *p).collect();
-    let mut floor_height = None;
+    let mut height = None;
     if let Some((h, refined)) = floor::floor_from_points(&points, &up, &heights(&up)) {
         if capture.known_up.is_none() {
             up = refined;
             up_from = "the cameras, refined by the floor's points";
         }
         // Measured again along the refined up.
-        floor_height = floor::floor_from_points(&points, &up, &heights(&up))
+        height = floor::floor_from_points(&points, &up, &heights(&up))
             .map(|(h2, _)| h2)
             .or(Some(h));
     }
-    let camera_heights = heights(&up);
-    let median_camera = floor::median(&camera_heights);
-    if floor_height.is_none() {
+    let median_camera = floor::median(&heights(&up));
+    if height.is_none() {
         if let Some(h) = capture.camera_height {
-            floor_height = Some(median_camera - h);
+            height = Some(median_camera - h);
         }
     }
+    Ok(Floor {
+        up,
+        up_from,
+        height,
+        median_camera,
+        raw,
+    })
+}
+
+/// The build's own refusal when it would find no scale for the capture (a COLMAP model given
+/// `camera_height` whose points show no floor), told before any frame is decoded.
+pub fn check_scale(
+    source: &str,
+    files: &Files,
+    capture: &Capture,
+    options: &BuildOptions,
+) -> Result<(), SceneError> {
+    if options.meters_per_unit.is_some() || capture.default_meters_per_unit.is_some() {
+        return Ok(());
+    }
+    let floor = find_floor(source, files, capture)?;
+    scale(source, capture, options, floor.height, floor.median_camera).map(|_| ())
+}
+
+/// Up, floor, scale and the grid, and every frame's place on it.
+fn place(
+    source: &str,
+    files: &Files,
+    capture: &Capture,
+    options: &BuildOptions,
+) -> Result<Placement, SceneError> {
+    let Floor {
+        up,
+        up_from,
+        height: floor_height,
+        median_camera,
+        raw,
+    } = find_floor(source, files, capture)?;
+    let centres: Vec<V3> = capture.frames.iter().map(|f| v3(f.centre)).collect();
     let (meters_per_unit, scale_from) =
         scale(source, capture, options, floor_height, median_camera)?;
     let camera_height = floor_height

@@ -204,7 +204,9 @@ pub fn files_from_dir(dir: &std::path::Path) -> Result<Files, SceneError> {
 
 /// Everything about a capture that can be known before its build: a layout is found, the
 /// options it needs are given ([`missing_options`]) and ranged, and it reads (every row,
-/// camera and image header). The layout it is in, or the first thing wrong.
+/// camera and image header), and its scale will be found (a COLMAP model given
+/// `camera_height` needs points that show the floor). The layout it is in, or the first thing
+/// wrong.
 pub fn check_before_build(
     source: &str,
     files: &Files,
@@ -217,7 +219,9 @@ pub fn check_before_build(
     if !missing.is_empty() {
         return Err(SceneError::missing(source, missing));
     }
-    Ok(read(source, files, &options.read_options())?.layout)
+    let capture = read(source, files, &options.read_options())?;
+    build::check_scale(source, files, &capture, options)?;
+    Ok(capture.layout)
 }
 
 /// Reads a capture from its files.

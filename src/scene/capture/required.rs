@@ -8,7 +8,8 @@ use super::{detect, BuildOptions, Files, Layout};
 /// Every option the capture in `files` needs that `options` lack: an odometry log without a
 /// `height` column needs `camera_height`, one without `camera.json` needs `capture_fov`, and
 /// a COLMAP model (no units of its own) needs `meters_per_unit` unless `camera_height` gives
-/// the scale. Whether a COLMAP model's points show the floor is only known to the build.
+/// the scale. Whether a COLMAP model's points then show the floor is checked once it is read
+/// ([`super::check_before_build`]).
 pub fn missing_options(files: &Files, options: &BuildOptions) -> Vec<MissingOption> {
     let Some((layout, root)) = detect(files) else {
         return Vec::new();
