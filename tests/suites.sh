@@ -3,8 +3,9 @@
 # time on two cores. The suites are independent processes (every server listens on port 0 or
 # a free port, every data dir is a fresh temporary one), so they can run side by side:
 #   unit           no import circle between src/'s files and the layers of docs/architecture.md
-#                  kept (tests/scripts/import_cycles.py), then the unit tests in src/
-#                  (`cargo test --lib --bins`, and `--doc`)
+#                  kept (tests/scripts/import_cycles.py), the README's figures in the docs
+#                  sections it cites (tests/scripts/readme_figures.py), then the unit tests in
+#                  src/ (`cargo test --lib --bins`, and `--doc`)
 #   integration    tests/integration/ (the API, /act, scenes, captures, the browser, …)
 #   training       tests/training/ (seeded training runs, one at a time)
 #   golden         tests/golden.rs (the update's arithmetic, kernels pinned to AVX2)
@@ -35,7 +36,7 @@ mkdir -p "$LOGS"
 
 suite() {
   case $1 in
-    unit) python3 tests/scripts/import_cycles.py && cargo test ${CARGO_TEST_FLAGS:-} --lib --bins && cargo test ${CARGO_TEST_FLAGS:-} --doc ;;
+    unit) python3 tests/scripts/import_cycles.py && python3 tests/scripts/readme_figures.py && cargo test ${CARGO_TEST_FLAGS:-} --lib --bins && cargo test ${CARGO_TEST_FLAGS:-} --doc ;;
     integration) "$INTEGRATION_BIN" ;;
     training) "$TRAINING_BIN" ;;
     golden) "$GOLDEN_BIN" ;;
