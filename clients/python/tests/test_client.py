@@ -111,6 +111,28 @@ def test_version_3_normalises_brightness_and_contrast():
         preprocess(frame, 16, version=4)
 
 
+def test_every_kind_of_frame_preprocesses_as_its_rgb_image():
+    # The definition is Pillow's: an RGB image's luma, resized whole. A BGR or RGBA array, a
+    # crop of one, a PIL image in another mode give the same bytes as the RGB frame they show.
+    rng = np.random.default_rng(3)
+    rgb = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    alpha = rng.integers(0, 256, (120, 160, 1), dtype=np.uint8)
+
+    def defined(array: np.ndarray, r: int) -> bytes:
+        return Image.fromarray(np.ascontiguousarray(array)).convert("L").resize((r, r), Image.BILINEAR).tobytes()
+
+    for r in (36, 48):
+        want = defined(rgb, r)
+        assert preprocess(rgb, r) == want
+        assert preprocess(rgb[:, :, ::-1], r, colour="bgr") == want
+        assert preprocess(np.concatenate([rgb, alpha], axis=2), r) == want
+        assert preprocess(np.concatenate([rgb[:, :, ::-1], alpha], axis=2), r, colour="bgr") == want
+        assert preprocess(Image.fromarray(rgb).convert("RGBA"), r) == want
+        assert preprocess(np.asarray(Image.fromarray(rgb).convert("L")), r) == defined(rgb, r)
+        assert preprocess(rgb, r, crop=(20, 10, 140, 100)) == defined(rgb[10:100, 20:140], r)
+        assert preprocess(rgb[:, :, ::-1], r, colour="bgr", crop=(20, 10, 140, 100)) == defined(rgb[10:100, 20:140], r)
+
+
 def test_preprocessing_matches_the_servers(server, trained):
     # The client's frame of a view against the server's: the goal state's own view sent as
     # an image is at distance 0 from the goal state's frame only if both preprocess alike.

@@ -98,6 +98,14 @@ STACK = 4
 COLOURS = ("rgb", "bgr")
 
 Frame = Union[np.ndarray, Image.Image]
+
+# A frame's images (1.2 MB of RGB at 640 x 480, then its luma) are more than glibc's first
+# threshold for serving an allocation from its own pages (128 KB), so until the process has
+# freed a larger one, each frame's memory is mapped fresh and every page faults in: about 1.5 ms
+# of a step. glibc raises that threshold to the size of the first such block freed (mallopt(3),
+# M_MMAP_THRESHOLD; up to 32 MB), so one 16 MB block freed here makes every frame's memory reused
+# (docs/serving.md, "The Python client's overhead"). Elsewhere than glibc it changes nothing.
+np.empty(16 << 20, dtype=np.uint8)
 Box = Tuple[int, int, int, int]
 
 
@@ -114,6 +122,10 @@ def frame_size(frame: Frame) -> Tuple[int, int]:
     raise TypeError(f"a frame is a numpy array or a PIL image, got {type(frame).__name__}")
 
 
+#: Pillow's raw modes that read a numpy frame's bytes as RGB (alpha or padding dropped).
+_RAW_MODES = {("rgb", 3): "RGB", ("bgr", 3): "BGR", ("rgb", 4): "RGBX", ("bgr", 4): "BGRX"}
+
+
 def _image(frame: Frame, colour: str, crop: Optional[Box]) -> Image.Image:
     """The frame as a Pillow image in RGB order (or gray), cropped to ``crop``."""
     if colour not in COLOURS:
@@ -124,11 +136,13 @@ def _image(frame: Frame, colour: str, crop: Optional[Box]) -> Image.Image:
         if crop is not None:
             left, top, right, bottom = crop
             array = array[top:bottom, left:right]
-        if array.ndim == 3:
-            # Alpha is dropped; BGR is turned around.
-            array = array[:, :, 2::-1] if colour == "bgr" else array[:, :, :3]
-            return Image.fromarray(np.ascontiguousarray(array), "RGB")
-        return Image.fromarray(np.ascontiguousarray(array), "L")
+        array = np.ascontiguousarray(array)
+        size = (int(array.shape[1]), int(array.shape[0]))
+        if array.ndim == 2:
+            return Image.frombuffer("L", size, array, "raw", "L", 0, 1)
+        # Pillow's unpacker turns BGR around and drops alpha as it copies, in one pass.
+        raw = _RAW_MODES[(colour, int(array.shape[2]))]
+        return Image.frombuffer("RGB", size, array, "raw", raw, 0, 1)
     image = frame.crop(crop) if crop is not None else frame
     if colour == "bgr" and image.mode not in ("L", "1", "I", "F"):
         blue, green, red = image.convert("RGB").split()
@@ -155,7 +169,9 @@ def preprocess(frame: Frame, resolution: int, *, colour: str = "rgb", crop: Opti
     if version not in SERVED_PREPROCESSING:
         raise ValueError(f"preprocessing version {version}: this client makes versions {SERVED_PREPROCESSING}")
     image = _image(frame, colour, crop)
-    if image.mode != "L":
+    if image.mode == "RGB":
+        image = image.convert("L")
+    elif image.mode != "L":
         image = image.convert("RGB").convert("L")
     if image.size != (resolution, resolution):
         image = image.resize((resolution, resolution), Image.BILINEAR)
