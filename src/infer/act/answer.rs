@@ -182,12 +182,13 @@ pub(super) fn respond(
         argmax(&probabilities)
     };
     let arrival = answer.arrival;
-    Ok(ActResponse {
+    Ok(ActResponse::of(
+        chosen,
         probabilities,
-        action: Action::ALL[index].name().to_owned(),
-        value: Some(output.value),
-        arrived: arrival.arrived,
-        arrival: ArrivalAnswer {
+        Action::ALL[index],
+        Some(output.value),
+        arrival.arrived,
+        ArrivalAnswer {
             probability: arrival.probability,
             threshold: model.arrival.threshold,
             distance: arrival.distance,
@@ -196,16 +197,36 @@ pub(super) fn respond(
             calibrated: model.meta.arrival.is_some(),
             reached_target_precision: model.arrival.reached_target_precision,
         },
-        checkpoint,
-        chosen_by: chosen.chosen_by,
-        alias: chosen.alias,
-        episode: chosen.episode,
-        scene: chosen.scene,
-        scene_known: chosen.scene_known,
-        goal_match: None,
-        warnings: Vec::new(),
-        localisation: None,
-    })
+    ))
+}
+
+impl ActResponse {
+    /// The answer of `chosen`'s checkpoint, with no goal match, warnings or belief yet.
+    pub(super) fn of(
+        chosen: Chosen,
+        probabilities: [f32; 4],
+        action: Action,
+        value: Option<f32>,
+        arrived: bool,
+        arrival: ArrivalAnswer,
+    ) -> ActResponse {
+        ActResponse {
+            probabilities,
+            action: action.name().to_owned(),
+            value,
+            arrived,
+            arrival,
+            checkpoint: chosen.checkpoint,
+            chosen_by: chosen.chosen_by,
+            alias: chosen.alias,
+            episode: chosen.episode,
+            scene: chosen.scene,
+            scene_known: chosen.scene_known,
+            goal_match: None,
+            warnings: Vec::new(),
+            localisation: None,
+        }
+    }
 }
 
 /// The first index of the largest probability (ties go to the lower action index, as

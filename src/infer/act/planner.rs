@@ -198,12 +198,13 @@ fn respond(
             planner.file.settings.planner_far_distance
         ));
     }
-    ActResponse {
+    let answer = ActResponse::of(
+        chosen,
         probabilities,
-        action: decision.action.name().to_owned(),
-        value: None,
-        arrived: arrival.arrived,
-        arrival: ArrivalAnswer {
+        decision.action,
+        None,
+        arrival.arrived,
+        ArrivalAnswer {
             probability: arrival.probability,
             threshold: calibration.threshold,
             distance: arrival.distance,
@@ -212,13 +213,8 @@ fn respond(
             calibrated: true,
             reached_target_precision: calibration.reached_target_precision,
         },
-        checkpoint: chosen.checkpoint,
-        chosen_by: chosen.chosen_by,
-        alias: chosen.alias,
-        episode: chosen.episode,
-        scene: chosen.scene,
-        scene_known: chosen.scene_known,
-        goal_match: None,
+    );
+    ActResponse {
         warnings,
         localisation: Some(LocalisationAnswer {
             state: decision.state,
@@ -229,5 +225,6 @@ fn respond(
             far: decision.far,
             exploring: decision.exploring,
         }),
+        ..answer
     }
 }
