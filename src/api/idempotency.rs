@@ -126,11 +126,16 @@ pub async fn replay_or_run(
         ))
     })?;
     let route = format!("{} {}", parts.method, parts.uri.path());
-    let digest = digest(
-        parts.uri.query(),
-        parts.headers.get(header::CONTENT_TYPE),
-        &bytes,
+    // An upload's hundreds of megabytes take a second to hash: off the async workers.
+    let (query, content_type, body) = (
+        parts.uri.query().map(str::to_owned),
+        parts.headers.get(header::CONTENT_TYPE).cloned(),
+        bytes.clone(),
     );
+    let digest =
+        tokio::task::spawn_blocking(move || digest(query.as_deref(), content_type.as_ref(), &body))
+            .await
+            .map_err(super::error::join_error)?;
     match state
         .store
         .claim_idempotency_key(&key, &route, &digest)
