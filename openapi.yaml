@@ -1217,8 +1217,8 @@ components:
       properties:
         preset:
           type: [string, 'null']
-          enum: [cpu, paper, quick, null]
-          description: "The settings to start from (see /presets); absent: the checkpoint's preset, else the server's default (paper on a GPU, cpu elsewhere)."
+          enum: [cpu, paper, quick, capture, null]
+          description: "The settings to start from (see /presets); absent: the checkpoint's preset, else the server's default (paper on a GPU, cpu elsewhere, capture in a room built from a capture on a CPU)."
         steps: { type: integer, minimum: 0, maximum: 18446744073709551615 }
         agents: { type: integer, minimum: 1, maximum: 1024 }
         resolution: { type: integer, minimum: 36, maximum: 256 }
@@ -1477,7 +1477,7 @@ components:
       type: object
       required: [default, measured, presets]
       properties:
-        default: { type: string, enum: [cpu, paper, quick], description: The preset of a job that names none and starts from no checkpoint. }
+        default: { type: string, enum: [cpu, paper, quick, capture], description: "The preset of a job that names none and starts from no checkpoint, in a room not built from a capture (in a captured room on a CPU: `capture`)." }
         measured: { type: boolean, description: False while the server measures the presets' speeds (just after start-up). }
         presets:
           type: array
@@ -1485,7 +1485,7 @@ components:
             type: object
             required: [name, summary, default, jobs]
             properties:
-              name: { type: string, enum: [cpu, paper, quick] }
+              name: { type: string, enum: [cpu, paper, quick, capture] }
               summary: { type: string }
               default: { type: boolean }
               jobs:

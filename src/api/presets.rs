@@ -44,7 +44,7 @@ struct PresetJob {
 }
 
 async fn list_presets(State(state): State<AppState>) -> Result<Json<PresetList>, ApiError> {
-    let default = state.settings.submit.preset_for(&Map::new());
+    let default = state.settings.submit.preset_for(&Map::new(), false);
     let rates: &RateBook = state.jobs.rates();
     let active = state.store.active_job_count().await?;
     let mut presets = Vec::new();
@@ -52,7 +52,8 @@ async fn list_presets(State(state): State<AppState>) -> Result<Json<PresetList>,
         let mut jobs = Map::new();
         for kind in JobKind::ALL {
             let asked = serde_json::json!({ "preset": preset.name() });
-            let config = submit::job_config(kind, Some(asked), None, &state.settings.submit)?;
+            let config =
+                submit::job_config(kind, Some(asked), None, &state.settings.submit, false)?;
             let expected_seconds = if kind == JobKind::Evaluate {
                 None
             } else {

@@ -26,7 +26,7 @@ pub struct LearnArgs {
     /// Render a built-in layout instead of reading a scene file (seed 0, 400×300).
     #[arg(long)]
     pub layout: Option<String>,
-    /// Settings to start from: cpu, paper or quick (default: paper on a GPU, cpu elsewhere);
+    /// Settings to start from: cpu, paper, quick or capture (default: paper on a GPU, cpu elsewhere);
     /// the other flags override them.
     #[arg(long)]
     pub preset: Option<Preset>,

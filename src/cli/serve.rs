@@ -27,8 +27,8 @@ pub struct ServeArgs {
     /// sharing the database).
     #[arg(long, env = "HAUSR_WORKERS")]
     pub workers: Option<usize>,
-    /// Settings of jobs that name no preset: cpu, paper or quick (default: paper where jobs
-    /// run on a GPU, cpu elsewhere).
+    /// Settings of jobs that name no preset: cpu, paper, quick or capture (default: paper
+    /// where jobs run on a GPU, cpu elsewhere, capture in a captured room on a CPU).
     #[arg(long, env = "HAUSR_PRESET")]
     pub preset: Option<Preset>,
     /// Do not measure the presets' speeds at start-up (jobs are then queued without an

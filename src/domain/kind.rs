@@ -152,16 +152,20 @@ pub enum Preset {
     Paper,
     /// A demo that finishes in a couple of minutes on a small room.
     Quick,
+    /// `cpu` with the levers measured best on captured rooms: a job on a captured scene that
+    /// names no preset gets it on a CPU.
+    Capture,
 }
 
 impl Preset {
-    pub const ALL: [Preset; 3] = [Preset::Cpu, Preset::Paper, Preset::Quick];
+    pub const ALL: [Preset; 4] = [Preset::Cpu, Preset::Paper, Preset::Quick, Preset::Capture];
 
     pub fn name(self) -> &'static str {
         match self {
             Preset::Cpu => "cpu",
             Preset::Paper => "paper",
             Preset::Quick => "quick",
+            Preset::Capture => "capture",
         }
     }
 
@@ -192,6 +196,7 @@ impl Preset {
             Preset::Cpu => "48 px, small networks, one core per job: learns a ~190-state room in about 20 CPU-minutes",
             Preset::Paper => "the paper's network sizes at 110 px and 2 M frames: for a GPU (hours on a CPU)",
             Preset::Quick => "36 px, tiny networks, 150 k frames: a demo of a few minutes that beats a random walk",
+            Preset::Capture => "cpu, and for a captured room: frames normalised (preprocessing 3), every view of a state, shifted, rotated and relit variants, and imitation of the map's shortest paths; the default for a captured scene on a CPU",
         }
     }
 

@@ -8,6 +8,7 @@ use super::checkpoint::CheckpointMeta;
 use super::config::JobConfig;
 use super::kind::{JobKind, Preset};
 use super::net::NetConfig;
+use super::preprocessing::NORMALISED_PREPROCESSING;
 
 impl Preset {
     /// The preset's settings for a job of `kind` (`steps` means transitions for a pretrain job,
@@ -24,7 +25,7 @@ impl Preset {
                     config.run.steps = 100_000;
                 }
             }
-            Preset::Cpu => {
+            Preset::Cpu | Preset::Capture => {
                 config.run.resolution = 48;
                 config.run.threads = Some(1);
                 config.net = NetConfig {
@@ -35,6 +36,15 @@ impl Preset {
                     ..NetConfig::default()
                 };
                 config.run.steps = if pretrain { 20_000 } else { 1_500_000 };
+                if self == Preset::Capture {
+                    // docs/scene-format.md, "Learning with the levers together".
+                    config.run.preprocessing = NORMALISED_PREPROCESSING;
+                    config.aids.augment_shift = 4;
+                    config.aids.augment_brightness = 0.2;
+                    config.aids.augment_contrast = 0.3;
+                    config.aids.augment_rotation = 3.0;
+                    config.aids.imitation_weight = 1.0;
+                }
             }
             Preset::Quick => {
                 config.run.resolution = 36;

@@ -7,6 +7,7 @@ use serde_json::{Map, Value};
 
 use crate::domain::{CheckpointMeta, DeviceChoice, JobConfig, JobKind, Preset, SceneRecord};
 use crate::store::jobs::{JobRoom, NewJob};
+use crate::store::scenes::SceneSource;
 use crate::store::{Id, Store, StoreError};
 use crate::train::checkpoint::Checkpoint;
 
@@ -70,15 +71,20 @@ pub struct SubmitDefaults {
 
 impl SubmitDefaults {
     /// The preset a job with these overrides gets when it names none: the server's, else the
-    /// one for the device it asks for (its `device` key, else this machine's).
-    pub fn preset_for(&self, overrides: &Map<String, Value>) -> Preset {
+    /// one for the device it asks for (its `device` key, else this machine's), which in a
+    /// `captured` room on a CPU is `capture`.
+    pub fn preset_for(&self, overrides: &Map<String, Value>, captured: bool) -> Preset {
         let device = overrides
             .get("device")
             .and_then(Value::as_str)
             .and_then(|d| d.parse::<DeviceChoice>().ok())
             .unwrap_or_default();
-        self.preset
-            .unwrap_or_else(|| Preset::for_device(device, self.cuda_available))
+        self.preset.unwrap_or_else(|| {
+            match Preset::for_device(device, self.cuda_available) {
+                Preset::Cpu if captured => Preset::Capture,
+                preset => preset,
+            }
+        })
     }
 }
 
@@ -145,12 +151,13 @@ pub async fn prepare(
         checkpoint.as_ref().map(|(record, _)| record),
     )?;
     let meta = checkpoint.as_ref().map(|(_, opened)| &opened.meta);
-    let config = job_config(kind, request.config, meta, defaults)?;
     let mut rooms: Vec<JobRoom> = Vec::with_capacity(entries.len());
     for (index, entry) in entries.iter().enumerate() {
         let room = resolve_room(entry, index, kind, meta, &rooms, store).await?;
         rooms.push(room);
     }
+    let captured = kind != JobKind::Planner && every_room_captured(&rooms, store).await?;
+    let config = job_config(kind, request.config, meta, defaults, captured)?;
     if let Some(meta) = meta {
         check_pretrained_house(kind, meta, &rooms, store).await?;
         check_rehearsed_rooms(kind, meta, &rooms, store).await?;
@@ -479,18 +486,29 @@ async fn checkpoint_for(
 
 /// The job's configuration: the request's overrides on its preset, on the checkpoint's
 /// networks when it starts from one ([`JobConfig::for_job_on`]).
+/// Whether every room of a job was built from a capture (its default preset is `capture`).
+async fn every_room_captured(rooms: &[JobRoom], store: &Store) -> Result<bool, SubmitError> {
+    for room in rooms {
+        if store.scene(room.scene).await?.source_format != SceneSource::Capture {
+            return Ok(false);
+        }
+    }
+    Ok(!rooms.is_empty())
+}
+
 pub fn job_config(
     kind: JobKind,
     overrides: Option<Value>,
     meta: Option<&crate::domain::CheckpointMeta>,
     defaults: &SubmitDefaults,
+    captured: bool,
 ) -> Result<JobConfig, SubmitError> {
     let overrides = match overrides {
         None | Some(Value::Null) => Map::new(),
         Some(Value::Object(map)) => map,
         Some(_) => return invalid("config must be a JSON object"),
     };
-    let default = defaults.preset_for(&overrides);
+    let default = defaults.preset_for(&overrides, captured);
     let mut config =
         JobConfig::for_job_on(kind, &overrides, default, meta).map_err(SubmitError::Invalid)?;
     if !overrides.contains_key("threads") {

@@ -1854,7 +1854,7 @@ async fn presets_resolve_by_device_and_name_and_the_reply_says_which() {
     for (config, expected) in [
         (
             json!({"preset": "gpu"}),
-            "unknown preset 'gpu'; known presets: cpu, paper, quick",
+            "unknown preset 'gpu'; known presets: cpu, paper, quick, capture",
         ),
         (
             json!({"preset": 7}),
@@ -1893,7 +1893,7 @@ async fn presets_are_listed_with_each_kinds_config_and_the_default() {
         .iter()
         .map(|p| p["name"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["cpu", "paper", "quick"]);
+    assert_eq!(names, ["cpu", "paper", "quick", "capture"]);
     assert_eq!(
         listed["presets"][0]["jobs"]["pretrain"]["config"]["steps"],
         20_000

@@ -15,7 +15,7 @@ use hausr::scene::render::{Plan, RenderOptions, Renderer};
 use hausr::scene::walk::{self, WalkFormats, WalkOptions};
 use hausr::scene::HEADINGS;
 use reqwest::StatusCode;
-use serde_json::Value;
+use serde_json::{json, Value};
 
 use crate::common::http::{files_in, problem};
 use crate::common::server::TestServer;
@@ -579,7 +579,27 @@ async fn an_odometry_capture_of_the_tiny_layout_becomes_a_scene() {
         files_in(&server.data_dir().join("captures")),
         Vec::<String>::new()
     );
+    a_job_in_a_captured_room_gets_the_capture_preset(&server, scene_id).await;
     server.stop().await;
+}
+
+/// With no preset named, a job in a captured room on a CPU gets `capture` (the levers
+/// measured there) and says so; one naming a preset gets it.
+async fn a_job_in_a_captured_room_gets_the_capture_preset(server: &TestServer, scene: &str) {
+    for (config, preset, preprocessing, imitation) in [
+        (json!({"steps": 10}), "capture", 3, 1.0),
+        (json!({"steps": 10, "preset": "cpu"}), "cpu", 2, 0.0),
+    ] {
+        let body = json!({"kind": "pretrain", "scene": scene, "goals": [3], "config": config});
+        let response = server.post_json("/jobs", &body).await;
+        assert_eq!(response.status(), StatusCode::ACCEPTED);
+        let job: Value = response.json().await.unwrap();
+        assert_eq!(job["preset"], preset, "{job}");
+        assert_eq!(job["config"]["preprocessing"], preprocessing, "{job}");
+        assert_eq!(job["config"]["imitation_weight"], imitation, "{job}");
+        let ended = ended(server, job["id"].as_str().unwrap()).await;
+        assert_eq!(ended["status"], "succeeded", "{ended}");
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
