@@ -39,6 +39,28 @@ pub struct TransferRow {
     /// Standard deviation over those rooms of the goals' and the held-out goals' SPL.
     pub trained_spl_spread: f64,
     pub unseen_spl_spread: f64,
+    /// The trained goals under the robot's protocol (a row read in one room).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<RobotFigures>,
+}
+
+/// Trained goals' episodes stopped at the first `arrived`, as a robot stops: the share that
+/// stopped at the goal, and `arrived`'s precision and recall over the states visited.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobotFigures {
+    pub success: f64,
+    pub arrival_precision: Option<f64>,
+    pub arrival_recall: Option<f64>,
+}
+
+impl RobotFigures {
+    fn of(summary: &EvaluationSummary) -> Option<RobotFigures> {
+        Some(RobotFigures {
+            success: summary.stopped_success_rate?,
+            arrival_precision: summary.arrival_precision,
+            arrival_recall: summary.arrival_recall,
+        })
+    }
 }
 
 #[derive(Clone)]
@@ -292,6 +314,17 @@ impl TransferBench {
                     &self.eval_config,
                     &mut train::NoProgress,
                 )?;
+                for g in report.goals.iter().filter(|g| g.trained) {
+                    eprintln!(
+                        "  goal {} read in {}: success {:.3}, SPL {:.3}, robot's protocol {}",
+                        g.goal,
+                        room.key,
+                        g.success_rate,
+                        g.spl,
+                        g.stopped_success_rate
+                            .map_or("-".to_string(), |s| format!("{s:.3}"))
+                    );
+                }
                 Ok(split_by(report, room))
             }
             None => self.evaluate_room(&self.new_room, checkpoint),
@@ -356,6 +389,7 @@ impl TransferBench {
             rooms: rows.len(),
             trained_spl_spread: spread(|r| r.trained_spl),
             unseen_spl_spread: spread(|r| r.unseen_spl),
+            robot: None,
         })
     }
 
@@ -403,6 +437,7 @@ impl TransferBench {
             rooms: reports.len(),
             trained_spl_spread: f64::NAN,
             unseen_spl_spread: f64::NAN,
+            robot: None,
         })
     }
 }
@@ -451,6 +486,7 @@ fn row(method: &str, phase: &str, minutes: f64, frames: u64, r: &EvaluationRepor
         rooms: 1,
         trained_spl_spread: 0.0,
         unseen_spl_spread: 0.0,
+        robot: r.trained_mean.as_ref().and_then(RobotFigures::of),
     }
 }
 
@@ -613,6 +649,15 @@ pub fn format_row(row: &TransferRow) -> String {
             format!("{v:>5.3}")
         }
     };
+    let robot = match &row.robot {
+        Some(r) => format!(
+            " | robot: success {}, arrival precision {}, recall {}",
+            figure(r.success),
+            r.arrival_precision.map_or("    -".into(), figure),
+            r.arrival_recall.map_or("    -".into(), figure),
+        ),
+        None => String::new(),
+    };
     let spread = if row.rooms > 1 && row.unseen_spl_spread.is_finite() {
         format!(
             " | over {} rooms, spread (sd) of SPL {:.3} / held out {:.3}",
@@ -622,7 +667,7 @@ pub fn format_row(row: &TransferRow) -> String {
         String::new()
     };
     format!(
-        "{:<8} {:<16} {:>5.1} {:>8} |                    {}  {} |           {}  {} |              {}         {}{spread}",
+        "{:<8} {:<16} {:>5.1} {:>8} |                    {}  {} |           {}  {} |              {}         {}{spread}{robot}",
         row.method,
         row.phase,
         row.minutes,
