@@ -226,7 +226,8 @@ mod tests {
             );
         };
         let mut checked = 0;
-        for param in params {
+        // The build options are the query parameters (a header, `Idempotency-Key`, is a `$ref`).
+        for param in params.iter().filter(|p| p["in"] == "query") {
             let key = param["name"].as_str().unwrap();
             let schema = &param["schema"];
             let bound = |name: &str| schema[name].as_f64();

@@ -79,12 +79,11 @@ impl SubmitDefaults {
             .and_then(Value::as_str)
             .and_then(|d| d.parse::<DeviceChoice>().ok())
             .unwrap_or_default();
-        self.preset.unwrap_or_else(|| {
-            match Preset::for_device(device, self.cuda_available) {
+        self.preset
+            .unwrap_or_else(|| match Preset::for_device(device, self.cuda_available) {
                 Preset::Cpu if captured => Preset::Capture,
                 preset => preset,
-            }
-        })
+            })
     }
 }
 
@@ -151,13 +150,13 @@ pub async fn prepare(
         checkpoint.as_ref().map(|(record, _)| record),
     )?;
     let meta = checkpoint.as_ref().map(|(_, opened)| &opened.meta);
+    let captured = kind != JobKind::Planner && every_room_captured(&entries, store).await?;
+    let config = job_config(kind, request.config, meta, defaults, captured)?;
     let mut rooms: Vec<JobRoom> = Vec::with_capacity(entries.len());
     for (index, entry) in entries.iter().enumerate() {
         let room = resolve_room(entry, index, kind, meta, &rooms, store).await?;
         rooms.push(room);
     }
-    let captured = kind != JobKind::Planner && every_room_captured(&rooms, store).await?;
-    let config = job_config(kind, request.config, meta, defaults, captured)?;
     if let Some(meta) = meta {
         check_pretrained_house(kind, meta, &rooms, store).await?;
         check_rehearsed_rooms(kind, meta, &rooms, store).await?;
@@ -486,14 +485,21 @@ async fn checkpoint_for(
 
 /// The job's configuration: the request's overrides on its preset, on the checkpoint's
 /// networks when it starts from one ([`JobConfig::for_job_on`]).
-/// Whether every room of a job was built from a capture (its default preset is `capture`).
-async fn every_room_captured(rooms: &[JobRoom], store: &Store) -> Result<bool, SubmitError> {
-    for room in rooms {
-        if store.scene(room.scene).await?.source_format != SceneSource::Capture {
+/// Whether every room a job names was built from a capture (its default preset is then
+/// `capture`). A scene that is no id or does not exist is not, and its room's resolution says
+/// what is wrong with it.
+async fn every_room_captured(entries: &[Entry], store: &Store) -> Result<bool, SubmitError> {
+    for entry in entries {
+        let Ok(id) = entry.scene.parse::<Id>() else {
             return Ok(false);
+        };
+        match store.scene(id).await {
+            Ok(scene) if scene.source_format == SceneSource::Capture => {}
+            Ok(_) | Err(StoreError::NotFound { .. }) => return Ok(false),
+            Err(e) => return Err(e.into()),
         }
     }
-    Ok(!rooms.is_empty())
+    Ok(!entries.is_empty())
 }
 
 pub fn job_config(

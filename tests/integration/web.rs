@@ -700,7 +700,7 @@ fn the_form_shows_preset_times_and_the_apis_refusal(tour: &mut Tour) {
     page.open(&format!("#/new?kind=train&scene={scene}"));
     let options = page.wait(
         "the presets with their times",
-        "const o = [...document.querySelectorAll('#field-preset option')].map((o) => o.textContent); return o.length === 4 && o.some((t) => t.startsWith('quick') && t.includes(' here')) && o;",
+        "const o = [...document.querySelectorAll('#field-preset option')].map((o) => o.textContent); return o.length === 5 && o.some((t) => t.startsWith('quick') && t.includes(' here')) && o;",
         vec![],
     );
     let options: Vec<String> = serde_json::from_value(options).unwrap();
@@ -709,6 +709,7 @@ fn the_form_shows_preset_times_and_the_apis_refusal(tour: &mut Tour) {
         "{options:?}"
     );
     assert!(options[2].starts_with("paper"), "{options:?}");
+    assert!(options[4].starts_with("capture"), "{options:?}");
     let choose = "const s = document.querySelector('#field-preset'); s.value = arguments[0]; s.dispatchEvent(new Event('change', { bubbles: true })); return document.querySelector('#field-steps').placeholder;";
     assert_eq!(page.js(choose, vec![json!("quick")]), "150,000");
     assert_eq!(page.js(choose, vec![json!("")]), "1,500,000");
