@@ -242,7 +242,7 @@ def room(args: argparse.Namespace) -> int:
 
         config = _config(args.config)
         preset = args.preset or config.get("preset")
-        print(f"training towards {len(goals)} goal(s), preset {preset or 'the server default'}")
+        print(f"training towards {len(goals)} goal(s), preset {preset or 'the server default for the room'}")
         expected: Dict[str, Any] = {}
         train_bar = _job_bar("training", "frames")
 
@@ -250,9 +250,11 @@ def room(args: argparse.Namespace) -> int:
             if "told" not in expected:
                 expected["told"] = True
                 seconds = job.get("expected_seconds")
+                # A captured room's default is the `capture` preset: say which the job got.
+                got = f"preset {job['preset']}, " if job.get("preset") else ""
                 print(
-                    f"training: expected {_duration(seconds)}" if seconds is not None
-                    else "training: no expected time yet (this server has timed no job like it)",
+                    f"training: {got}expected {_duration(seconds)}" if seconds is not None
+                    else f"training: {got}no expected time yet (this server has timed no job like it)",
                     file=sys.stderr,
                 )
             train_bar(job)
