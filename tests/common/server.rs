@@ -58,6 +58,9 @@ impl TestServer {
         let server = start(&self.config, self.runner.clone()).await;
         self.url = server.url();
         self.server = Some(server);
+        // The new server may get the old one's port: a kept-alive connection to the old one
+        // would be reused and fail mid-request.
+        self.http = reqwest::Client::new();
         self
     }
 
