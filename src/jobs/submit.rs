@@ -483,8 +483,6 @@ async fn checkpoint_for(
     }
 }
 
-/// The job's configuration: the request's overrides on its preset, on the checkpoint's
-/// networks when it starts from one ([`JobConfig::for_job_on`]).
 /// Whether every room a job names was built from a capture (its default preset is then
 /// `capture`). A scene that is no id or does not exist is not, and its room's resolution says
 /// what is wrong with it.
@@ -502,6 +500,8 @@ async fn every_room_captured(entries: &[Entry], store: &Store) -> Result<bool, S
     Ok(!entries.is_empty())
 }
 
+/// The job's configuration: the request's overrides on its preset, on the checkpoint's
+/// networks when it starts from one ([`JobConfig::for_job_on`]).
 pub fn job_config(
     kind: JobKind,
     overrides: Option<Value>,
