@@ -702,7 +702,11 @@ paths:
         within a mean of 1 gray level (at most 16 of 255) of a full decode. A view sent in the
         previous request is not decoded again. `frames_raw` (or `frames` as one string) is the
         fast path: 4×R×R bytes of 8-bit grayscale at the model's resolution R, base64,
-        oldest first. Goal embeddings are cached per model. Concurrent requests are batched;
+        oldest first. A checkpoint behind the pretrained encoder (`net.encoder`
+        `efficientnet-lite0`, preprocessing version 4) takes colour instead: images are decoded
+        in colour and resized per channel, and `frames_raw` is 4×96×96×3 bytes of RGB
+        (interleaved, row-major); the server then runs the encoder on each frame it has not seen
+        before. Goal embeddings are cached per model. Concurrent requests are batched;
         when the model's queue is full the answer is `503` with `Retry-After`. An image that is
         not PNG or JPEG, truncated, corrupt, empty, larger than 8192 pixels a side, a CMYK or
         12-bit JPEG, or a progressive JPEG too large to buffer is a `422` whose detail starts
@@ -1738,13 +1742,13 @@ components:
             - type: string
         frames_raw:
           type: string
-          description: Base64 of 4×R×R bytes, the four views already preprocessed to 8-bit grayscale (Rec. 601 luma, Y = 0.299 R + 0.587 G + 0.114 B) at the model's resolution R, row-major, oldest first.
+          description: Base64 of 4×R×R bytes, the four views already preprocessed to 8-bit grayscale (Rec. 601 luma, Y = 0.299 R + 0.587 G + 0.114 B) at the model's resolution R, row-major, oldest first. For a checkpoint of preprocessing version 4 (the pretrained encoder), 4×R×R×3 bytes of 8-bit RGB, each frame row-major with R, G and B interleaved.
         frame:
           type: string
           description: "One view as a base64 PNG/JPEG: the newest frame of an episode's step, or a robot's first view, which then stands for all four (the first-frame rule: training fills the window with the start view)."
         frame_raw:
           type: string
-          description: One view already preprocessed, base64 of R×R bytes (as one frame of `frames_raw`).
+          description: One view already preprocessed, base64 of R×R bytes (R×R×3 of RGB for preprocessing version 4), as one frame of `frames_raw`.
         episode:
           type: string
           description: '`"new"` starts an episode (the answer carries its id; give the model, goal and window as usual). An episode id makes the request a step of it: then send only `frame` or `frame_raw` (and `sample`): the server keeps the window, the checkpoint, the room and the goal.'

@@ -21,6 +21,7 @@
 //! library; the Python scripts run with the project's venv (`.venv/bin/python`).
 
 pub mod act;
+pub mod act_encoder;
 pub mod act_planner;
 pub mod agreement;
 pub mod capture;

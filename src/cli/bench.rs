@@ -9,7 +9,7 @@ use crate::bench::learn_run::{self, LearnRun};
 use crate::bench::train_table::{self, TrainRun};
 use crate::bench::transfer_rooms::TransferRooms;
 use crate::bench::transfer_run::{self, TransferRun};
-use crate::bench::{act, act_planner, report};
+use crate::bench::{act, act_encoder, act_planner, report};
 use crate::domain::Method;
 use crate::scene::render;
 
@@ -25,6 +25,9 @@ pub enum BenchCommand {
     /// /act with a planner checkpoint: clients walking episodes over real HTTP, beside the
     /// planner's step in the same process.
     ActPlanner(ActPlannerArgs),
+    /// /act with a checkpoint behind the pretrained encoder: episodes of never-seen frames
+    /// over real HTTP, beside the tower's checkpoint and the encoder's own forward.
+    ActEncoder(ActEncoderArgs),
     /// A checkpoint's policy in bf16 against f32 on every (state, goal) pair of a scene.
     Precision(super::bench_precision::PrecisionBenchArgs),
     /// Carrying what was learned into a new room: trained over K generated rooms, then a new
@@ -176,6 +179,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Train(args) => run_train(args),
         BenchCommand::Act(args) => run_act(args),
         BenchCommand::ActPlanner(args) => run_act_planner(args),
+        BenchCommand::ActEncoder(args) => run_act_encoder(args),
         BenchCommand::Precision(args) => super::bench_precision::run(args),
         BenchCommand::Transfer(args) => run_transfer(args),
         BenchCommand::Capture(args) => super::bench_capture::run(args),
@@ -332,6 +336,28 @@ fn run_act_planner(args: ActPlannerArgs) -> anyhow::Result<()> {
         resolution: args.resolution,
         clients: args.clients,
         seconds: args.seconds,
+    })?;
+    report::print(&report.table(), &report, args.json.as_deref())
+}
+
+#[derive(Args)]
+pub struct ActEncoderArgs {
+    #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
+    pub clients: Vec<usize>,
+    #[arg(long, default_value_t = 3.0)]
+    pub seconds: f64,
+    /// The served policy's precision, as `hausr serve --act-precision` (the encoder runs in f32).
+    #[arg(long, default_value = "auto")]
+    pub precision: crate::infer::PrecisionChoice,
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+fn run_act_encoder(args: ActEncoderArgs) -> anyhow::Result<()> {
+    let report = act_encoder::run(&act_encoder::EncoderActConfig {
+        clients: args.clients,
+        seconds: args.seconds,
+        precision: args.precision,
     })?;
     report::print(&report.table(), &report, args.json.as_deref())
 }

@@ -492,10 +492,10 @@ impl JobConfig {
                 update.gamma
             ));
         }
-        if !super::preprocessing::TRAINED_PREPROCESSING.contains(&run.preprocessing) {
+        if !super::preprocessing::SERVED_PREPROCESSING.contains(&run.preprocessing) {
             return Err(format!(
                 "config key 'preprocessing' must be one of {:?}, got {}",
-                super::preprocessing::TRAINED_PREPROCESSING,
+                super::preprocessing::SERVED_PREPROCESSING,
                 run.preprocessing
             ));
         }

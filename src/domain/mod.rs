@@ -25,9 +25,8 @@ pub use net::{
     MIN_RESOLUTION,
 };
 pub use preprocessing::{
-    preprocessing_description, COLOUR, COLOUR_PREPROCESSING, NORMALISATION,
+    preprocessing_description, FrameFormat, COLOUR, COLOUR_PREPROCESSING, NORMALISATION,
     NORMALISED_PREPROCESSING, PREPROCESSING, PREPROCESSING_VERSION, SERVED_PREPROCESSING,
-    TRAINED_PREPROCESSING,
 };
 pub use progress::ProgressReport;
 pub use route::RoomRoute;

@@ -16,15 +16,65 @@ pub const NORMALISED_PREPROCESSING: u32 = 3;
 /// ImageNet's normalisation itself, in training and serving alike.
 pub const COLOUR_PREPROCESSING: u32 = 4;
 
-/// The preprocessing versions this server can feed a model the frames it was trained on.
-pub const SERVED_PREPROCESSING: &[u32] = &[PREPROCESSING_VERSION, NORMALISED_PREPROCESSING];
-
-/// The preprocessing versions a job may train on: the served ones and colour.
-pub const TRAINED_PREPROCESSING: &[u32] = &[
+/// The preprocessing versions this server can feed a model the frames it was trained on, and
+/// a job may train on.
+pub const SERVED_PREPROCESSING: &[u32] = &[
     PREPROCESSING_VERSION,
     NORMALISED_PREPROCESSING,
     COLOUR_PREPROCESSING,
 ];
+
+/// One preprocessed frame as a model takes it: its side, and whether it is grey (one byte a
+/// pixel) or colour (preprocessing version 4: three planes, R then G then B).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FrameFormat {
+    pub resolution: u32,
+    pub colour: bool,
+}
+
+impl FrameFormat {
+    /// The frames of a checkpoint of `resolution` trained on preprocessing `version`.
+    pub fn of(resolution: u32, version: u32) -> FrameFormat {
+        FrameFormat {
+            resolution,
+            colour: version == COLOUR_PREPROCESSING,
+        }
+    }
+
+    /// A grey frame of side `resolution`.
+    pub fn grey(resolution: u32) -> FrameFormat {
+        FrameFormat {
+            resolution,
+            colour: false,
+        }
+    }
+
+    pub fn channels(self) -> usize {
+        if self.colour {
+            3
+        } else {
+            1
+        }
+    }
+
+    /// Bytes of one frame.
+    pub fn bytes(self) -> usize {
+        self.channels() * (self.resolution as usize).pow(2)
+    }
+
+    /// What a raw frame holds, in words: how a robot lays out `frame_raw`'s bytes.
+    pub fn describe(self) -> String {
+        let r = self.resolution;
+        if self.colour {
+            format!(
+                "{r}×{r} 8-bit RGB (row-major, R G B interleaved, {} bytes)",
+                self.bytes()
+            )
+        } else {
+            format!("{r}×{r} 8-bit grayscale ({} bytes)", self.bytes())
+        }
+    }
+}
 
 /// What [`COLOUR_PREPROCESSING`] does to a camera frame, in words.
 pub const COLOUR: &str = "8-bit RGB, each channel squashed to 96×96 (no crop) by the same bilinear convolution as version 2 (fast_image_resize's Bilinear on RGB8), then scaled to [0, 1] and normalised by ImageNet's mean (0.485, 0.456, 0.406) and standard deviation (0.229, 0.224, 0.225) inside the encoder";

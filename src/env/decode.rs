@@ -20,7 +20,8 @@ use image::codecs::png::PngDecoder;
 use image::{DynamicImage, ImageDecoder, RgbImage};
 use turbojpeg::{Colorspace, DecompressHeader, Decompressor, PixelFormat, ScalingFactor, Subsamp};
 
-use super::preprocess::{luma, preprocess_gray, preprocess_view};
+use super::preprocess::{luma, preprocess_colour, preprocess_gray, preprocess_view};
+use crate::domain::FrameFormat;
 
 /// Largest accepted image side, in pixels.
 pub const MAX_IMAGE_SIDE: u32 = 8192;
@@ -77,6 +78,30 @@ pub fn decode_frame(bytes: &[u8], resolution: u32) -> Result<Vec<u8>, DecodeErro
     }
 }
 
+/// An image → its frame of `format`: [`decode_frame`] for a grey one, [`decode_colour_frame`]
+/// for a colour one.
+pub fn decode_to(bytes: &[u8], format: FrameFormat) -> Result<Vec<u8>, DecodeError> {
+    if format.colour {
+        decode_colour_frame(bytes, format.resolution)
+    } else {
+        decode_frame(bytes, format.resolution)
+    }
+}
+
+/// An image → preprocessing version 4's colour frame at `resolution` (three planes,
+/// [`preprocess_colour`]). A JPEG is decoded in colour at the same DCT scale as
+/// [`decode_frame`] picks, so a 640×480 camera frame inflates a quarter of its pixels.
+pub fn decode_colour_frame(bytes: &[u8], resolution: u32) -> Result<Vec<u8>, DecodeError> {
+    let view = match sniff(bytes).ok_or(DecodeError::NotAnImage)? {
+        Format::Jpeg => with_decompressor(|d| {
+            let header = jpeg_header(d, bytes)?;
+            jpeg_rgb(d, bytes, &header, jpeg_scale(&header, resolution))
+        })?,
+        Format::Png => png_image(bytes)?.into_rgb8(),
+    };
+    Ok(preprocess_colour(&view, resolution))
+}
+
 /// The reference [`decode_frame`] is held to: the whole image decoded to RGB, then
 /// [`preprocess_view`] as for a training view.
 pub fn decode_frame_full(bytes: &[u8], resolution: u32) -> Result<Vec<u8>, DecodeError> {
@@ -89,21 +114,7 @@ pub fn decode_rgb(bytes: &[u8]) -> Result<RgbImage, DecodeError> {
     match sniff(bytes).ok_or(DecodeError::NotAnImage)? {
         Format::Jpeg => with_decompressor(|d| {
             let header = jpeg_header(d, bytes)?;
-            d.set_scaling_factor(ScalingFactor::ONE).map_err(corrupt)?;
-            let (width, height) = (header.width, header.height);
-            let mut pixels = vec![0u8; width * height * 3];
-            d.decompress(
-                bytes,
-                turbojpeg::Image {
-                    pixels: pixels.as_mut_slice(),
-                    width,
-                    pitch: width * 3,
-                    height,
-                    format: PixelFormat::RGB,
-                },
-            )
-            .map_err(corrupt)?;
-            Ok(RgbImage::from_raw(width as u32, height as u32, pixels).expect("w×h×3 bytes"))
+            jpeg_rgb(d, bytes, &header, ScalingFactor::ONE)
         }),
         Format::Png => Ok(png_image(bytes)?.into_rgb8()),
     }
@@ -240,6 +251,31 @@ fn jpeg_luma(
     )
     .map_err(corrupt)?;
     Ok((gray, width as u32, height as u32))
+}
+
+/// The image in RGB at `scale`.
+fn jpeg_rgb(
+    d: &mut Decompressor,
+    bytes: &[u8],
+    header: &DecompressHeader,
+    scale: ScalingFactor,
+) -> Result<RgbImage, DecodeError> {
+    d.set_scaling_factor(scale).map_err(corrupt)?;
+    let scaled = header.scaled(scale);
+    let (width, height) = (scaled.width, scaled.height);
+    let mut pixels = vec![0u8; width * height * 3];
+    d.decompress(
+        bytes,
+        turbojpeg::Image {
+            pixels: pixels.as_mut_slice(),
+            width,
+            pitch: width * 3,
+            height,
+            format: PixelFormat::RGB,
+        },
+    )
+    .map_err(corrupt)?;
+    Ok(RgbImage::from_raw(width as u32, height as u32, pixels).expect("w×h×3 bytes"))
 }
 
 /// A PNG decoded under the size limits, its sides checked from the header first.
@@ -382,6 +418,39 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn colour_frames_are_the_training_frames_from_png_and_near_them_from_jpeg() {
+        let views = &views()[..8];
+        let exact: Vec<Vec<u8>> = views.iter().map(|v| preprocess_colour(v, 96)).collect();
+        let from_png: Vec<Vec<u8>> = views
+            .iter()
+            .map(|v| decode_colour_frame(&png(v), 96).unwrap())
+            .collect();
+        assert_eq!(
+            from_png, exact,
+            "PNG is lossless: the very frames trained on"
+        );
+        let from_jpeg: Vec<Vec<u8>> = views
+            .iter()
+            .map(|v| {
+                decode_to(
+                    &turbo_jpeg(v, false),
+                    FrameFormat {
+                        resolution: 96,
+                        colour: true,
+                    },
+                )
+                .unwrap()
+            })
+            .collect();
+        let (mean, max) = difference(&from_jpeg, &exact);
+        assert!(
+            mean <= 1.5 && max <= 24,
+            "4:2:0 JPEGs in colour: mean {mean:.3}, max {max}"
+        );
+        assert_eq!(from_jpeg[0].len(), 3 * 96 * 96);
     }
 
     #[test]

@@ -16,8 +16,9 @@ use std::sync::Arc;
 use tch::{Device, Kind, Tensor};
 use tokio::sync::oneshot;
 
+use super::encoded::{ColourFrames, EncodedFrames};
 use super::precision::{ModelFrames, Precision};
-use crate::domain::CheckpointMeta;
+use crate::domain::{CheckpointMeta, ENCODER_FEATURES};
 use crate::nets::{channels_last, frames_to_float, HausrModel, ACTIONS, STACK};
 
 /// The goal of one request: features from the cache, or the goal's preprocessed frame
@@ -27,9 +28,16 @@ pub(super) enum JobGoal {
     Frame(Vec<u8>),
 }
 
+/// A request's four frames as its model takes them: grey frames prepared for the forward, or
+/// colour frames for the pretrained encoder.
+pub(super) enum RequestFrames {
+    Grey(ModelFrames),
+    Colour(ColourFrames),
+}
+
 /// One request: its four frames, prepared for the model, and a goal.
 pub(super) struct Job {
-    pub frames: ModelFrames,
+    pub frames: RequestFrames,
     pub goal: JobGoal,
     /// The actor-critic branch it acts through (`domain::RoomRoute`); 0: the checkpoint's only
     /// room, or the scene-independent branch.
@@ -66,6 +74,8 @@ pub(super) struct ThreadConfig {
     pub precision: Precision,
     pub max_batch: usize,
     pub name: String,
+    /// Frames whose encoder features the thread keeps (models behind the pretrained encoder).
+    pub encoded_frames: usize,
 }
 
 /// Starts the thread; the returned receiver says whether the weights loaded. The thread ends
@@ -88,8 +98,17 @@ pub(super) fn spawn(
                 // keeps `/act` at its configured width whatever the jobs chose.
                 tch::set_num_threads(threads.max(1) as i32);
             }
-            let model = match catch_unwind(|| load(&config)) {
-                Ok(Ok(model)) => model,
+            let loaded = catch_unwind(|| {
+                let model = load(&config)?;
+                let encoded = if model.config.encoder.is_pretrained() {
+                    Some(EncodedFrames::open(config.encoded_frames)?)
+                } else {
+                    None
+                };
+                Ok::<_, String>((model, encoded))
+            });
+            let (model, mut encoded) = match loaded {
+                Ok(Ok(loaded)) => loaded,
                 Ok(Err(e)) => {
                     let _ = ready.send(Err(e));
                     return;
@@ -104,7 +123,12 @@ pub(super) fn spawn(
             };
             let warmed = catch_unwind(AssertUnwindSafe(|| {
                 let _no_grad = tch::no_grad_guard();
-                warm_up(&model, config.precision, config.max_batch.max(1))
+                match &encoded {
+                    Some(encoded) => {
+                        warm_up_encoded(&model, encoded, config.precision, config.max_batch.max(1))
+                    }
+                    None => warm_up(&model, config.precision, config.max_batch.max(1)),
+                }
             }))
             .unwrap_or_else(|panic| {
                 Err(format!(
@@ -121,6 +145,7 @@ pub(super) fn spawn(
             }
             serve(
                 &model,
+                encoded.as_mut(),
                 config.precision,
                 &jobs,
                 config.max_batch.max(1),
@@ -144,6 +169,7 @@ fn load(config: &ThreadConfig) -> Result<HausrModel, String> {
 
 fn serve(
     model: &HausrModel,
+    mut encoded: Option<&mut EncodedFrames>,
     precision: Precision,
     jobs: &Receiver<Job>,
     max_batch: usize,
@@ -173,7 +199,7 @@ fn serve(
         // A libtorch error panics inside tch's non-`f_` calls; it must fail this batch's
         // requests, not the thread (and with it every later request for this model).
         let result = catch_unwind(AssertUnwindSafe(|| {
-            forward(model, precision, &batch, stats)
+            forward(model, encoded.as_deref_mut(), precision, &batch, stats)
         }))
         .unwrap_or_else(|panic| Err(format!("the forward pass panicked: {}", panic_text(&panic))));
         match result {
@@ -194,16 +220,18 @@ fn serve(
 }
 
 /// One forward for the whole batch, exactly as evaluation acts: state = the four frames as
-/// floats in [0, 1]; goal = the goal frame stacked four times; both through the siamese tower,
-/// then the heads; π = softmax of the logits.
+/// floats in [0, 1] (or, behind the pretrained encoder, their features); goal = the goal frame
+/// stacked four times; both through the siamese tower, then the heads; π = softmax of the logits.
 fn forward(
     model: &HausrModel,
+    encoded: Option<&mut EncodedFrames>,
     precision: Precision,
     batch: &[Job],
     stats: &BatchStats,
 ) -> Result<Vec<Output>, String> {
     let r = model.resolution;
-    let frame_len = (r * r) as usize;
+    let colour = encoded.is_some();
+    let frame_len = (r * r) as usize * if colour { 3 } else { 1 };
     let features = model.config.feature_dim as usize;
     let b = batch.len();
     for job in batch {
@@ -211,30 +239,38 @@ fn forward(
             JobGoal::Features(f) => f.len() == features,
             JobGoal::Frame(frame) => frame.len() == frame_len,
         };
-        if job.frames.len() != STACK as usize * frame_len || !goal_ok {
+        let frames_ok = match &job.frames {
+            RequestFrames::Grey(frames) if !colour => {
+                if frames.precision() != precision {
+                    return Err("a request reached the model prepared for another precision".into());
+                }
+                frames.len() == STACK as usize * frame_len
+            }
+            RequestFrames::Colour(frames) if colour => frames.len() == STACK as usize * frame_len,
+            _ => false,
+        };
+        if !frames_ok || !goal_ok {
             return Err("a request reached the model with inputs of the wrong size".into());
         }
-        if job.frames.precision() != precision {
-            return Err("a request reached the model prepared for another precision".into());
-        }
     }
-    let mut goal_pixels = Vec::new();
-    for job in batch {
-        if let JobGoal::Frame(frame) = &job.goal {
-            goal_pixels.extend_from_slice(frame);
-        }
-    }
-    let misses = goal_pixels.len() / frame_len;
-    let computed: Vec<Arc<[f32]>> = if misses > 0 {
+    let goal_frames: Vec<&[u8]> = batch
+        .iter()
+        .filter_map(|job| match &job.goal {
+            JobGoal::Frame(frame) => Some(frame.as_slice()),
+            JobGoal::Features(_) => None,
+        })
+        .collect();
+    let computed: Vec<Arc<[f32]>> = if goal_frames.is_empty() {
+        Vec::new()
+    } else {
         stats
             .goal_embeddings
-            .fetch_add(misses as u64, Ordering::Relaxed);
-        embed_goals(model, precision, &goal_pixels)?
-            .chunks_exact(features)
-            .map(Arc::from)
-            .collect()
-    } else {
-        Vec::new()
+            .fetch_add(goal_frames.len() as u64, Ordering::Relaxed);
+        let embedded = match encoded.as_deref() {
+            Some(encoded) => embed_encoded_goals(model, precision, &encoded.encode(&goal_frames)?)?,
+            None => embed_goals(model, precision, &goal_frames.concat())?,
+        };
+        embedded.chunks_exact(features).map(Arc::from).collect()
     };
     let mut goal_host = Vec::with_capacity(b * features);
     let mut next_miss = computed.iter();
@@ -252,9 +288,30 @@ fn forward(
             }
         }
     }
-    let frames: Vec<&ModelFrames> = batch.iter().map(|job| &job.frames).collect();
     let routes: Vec<i64> = batch.iter().map(|job| job.route).collect();
-    let (probabilities, values) = policy_routed(model, &frames, &goal_host, &routes)?;
+    let (probabilities, values) = match encoded {
+        Some(encoded) => {
+            let frames: Vec<&ColourFrames> = batch
+                .iter()
+                .filter_map(|job| match &job.frames {
+                    RequestFrames::Colour(frames) => Some(frames),
+                    RequestFrames::Grey(_) => None,
+                })
+                .collect();
+            let states = encoded.states(&frames)?;
+            policy_of_features(model, precision, states, &goal_host, &routes)?
+        }
+        None => {
+            let frames: Vec<&ModelFrames> = batch
+                .iter()
+                .filter_map(|job| match &job.frames {
+                    RequestFrames::Grey(frames) => Some(frames),
+                    RequestFrames::Colour(_) => None,
+                })
+                .collect();
+            policy_routed(model, &frames, &goal_host, &routes)?
+        }
+    };
     Ok(fresh
         .into_iter()
         .enumerate()
@@ -302,6 +359,28 @@ pub fn embed_goals(
     host_f32(&model.ac.embed(&goals).narrow(0, 0, count))
 }
 
+/// Siamese features (`G × feature_dim`) of goals given as their encoder features (`[1280]`
+/// each), each stacked four times as training stacks goals.
+fn embed_encoded_goals(
+    model: &HausrModel,
+    precision: Precision,
+    goals: &[Tensor],
+) -> Result<Vec<f32>, String> {
+    let count = goals.len() as i64;
+    let padded = batch_bucket(goals.len()) as i64;
+    let mut rows: Vec<Tensor> = goals.iter().map(Tensor::shallow_clone).collect();
+    rows.resize_with(padded as usize, || {
+        Tensor::zeros([ENCODER_FEATURES], (Kind::Float, Device::Cpu))
+    });
+    let goals = Tensor::f_stack(&rows, 0)
+        .map_err(tch_error)?
+        .unsqueeze(1)
+        .expand([-1, STACK, -1], false)
+        .to_device(model.device())
+        .to_kind(precision.kind());
+    host_f32(&model.ac.embed(&goals).narrow(0, 0, count))
+}
+
 /// The batch size a batch of `requests` runs at: the next of a few fixed sizes (multiples of 4
 /// up to 64, of 32 beyond), the extra rows padding. oneDNN compiles kernels for each new input
 /// shape, and with every size possible those compilations kept stalling every client through a
@@ -334,6 +413,39 @@ pub fn warm_up(model: &HausrModel, precision: Precision, max_batch: usize) -> Re
     Ok(())
 }
 
+/// [`warm_up`] for a model behind the pretrained encoder: the encoder at each of its sizes,
+/// then the policy and the goal embedding on features at every batch size.
+fn warm_up_encoded(
+    model: &HausrModel,
+    encoded: &EncodedFrames,
+    precision: Precision,
+    max_batch: usize,
+) -> Result<(), String> {
+    encoded.warm_up()?;
+    let features = model.config.feature_dim as usize;
+    let mut size = 1;
+    while size <= batch_bucket(max_batch) {
+        let size_now = batch_bucket(size);
+        let states = Tensor::zeros(
+            [size_now as i64, STACK, ENCODER_FEATURES],
+            (Kind::Float, Device::Cpu),
+        );
+        policy_of_features(
+            model,
+            precision,
+            states,
+            &vec![0.0; size_now * features],
+            &[],
+        )?;
+        let goals: Vec<Tensor> = (0..size_now)
+            .map(|_| Tensor::zeros([ENCODER_FEATURES], (Kind::Float, Device::Cpu)))
+            .collect();
+        embed_encoded_goals(model, precision, &goals)?;
+        size = size_now + 1;
+    }
+    Ok(())
+}
+
 /// The policy over a batch: one request's prepared frames per row, `goal_features`
 /// `B×feature_dim`; returns π (`B×4`, row-major) and V (`B`). This is the whole per-batch work of
 /// the inference thread, so `hausr bench act` times exactly it as the raw forward.
@@ -353,18 +465,7 @@ pub fn policy_routed(
     goal_features: &[f32],
     routes: &[i64],
 ) -> Result<(Vec<f32>, Vec<f32>), String> {
-    if !routes.is_empty() && routes.len() != frames.len() {
-        return Err("a batch reached the model with a route count unlike its rows".into());
-    }
-    let max_route = model.ac.room_count() as i64;
-    if let Some(bad) = routes.iter().find(|&&r| r < 0 || r > max_route) {
-        return Err(format!(
-            "a request asked for branch {bad}; the model has branches 0..={max_route}"
-        ));
-    }
-    let device = model.device();
     let r = model.resolution;
-    let features = model.config.feature_dim;
     let b = frames.len() as i64;
     let precision = frames
         .first()
@@ -373,7 +474,6 @@ pub fn policy_routed(
     if frames
         .iter()
         .any(|f| f.len() as i64 != STACK * r * r || f.precision() != precision)
-        || goal_features.len() as i64 != b * features
     {
         return Err("a batch reached the model with inputs of the wrong size".into());
     }
@@ -384,8 +484,77 @@ pub fn policy_routed(
     let states = Tensor::f_stack(&rows, 0)
         .map_err(tch_error)?
         .permute([0, 3, 1, 2])
-        .to_device(device);
-    let state_features = model.ac.embed(&states);
+        .to_device(model.device());
+    heads(
+        model,
+        precision,
+        &model.ac.embed(&states),
+        b,
+        goal_features,
+        routes,
+    )
+}
+
+/// The policy over a batch of states given as encoder features `[B, 4, 1280]` (f32).
+fn policy_of_features(
+    model: &HausrModel,
+    precision: Precision,
+    states: Tensor,
+    goal_features: &[f32],
+    routes: &[i64],
+) -> Result<(Vec<f32>, Vec<f32>), String> {
+    let b = states.size()[0];
+    let padded = batch_bucket(b as usize) as i64;
+    let states = if padded > b {
+        Tensor::cat(
+            &[
+                states,
+                Tensor::zeros(
+                    [padded - b, STACK, ENCODER_FEATURES],
+                    (Kind::Float, Device::Cpu),
+                ),
+            ],
+            0,
+        )
+    } else {
+        states
+    };
+    let states = states.to_device(model.device()).to_kind(precision.kind());
+    heads(
+        model,
+        precision,
+        &model.ac.embed(&states),
+        b,
+        goal_features,
+        routes,
+    )
+}
+
+/// π and V of `b` requests from their states' siamese features (padded to a batch size) and
+/// their goals' (`b × feature_dim`), each row through the branch `routes` names.
+fn heads(
+    model: &HausrModel,
+    precision: Precision,
+    state_features: &Tensor,
+    b: i64,
+    goal_features: &[f32],
+    routes: &[i64],
+) -> Result<(Vec<f32>, Vec<f32>), String> {
+    let device = model.device();
+    let features = model.config.feature_dim;
+    let padded = state_features.size()[0];
+    if goal_features.len() as i64 != b * features {
+        return Err("a batch reached the model with inputs of the wrong size".into());
+    }
+    if !routes.is_empty() && routes.len() as i64 != b {
+        return Err("a batch reached the model with a route count unlike its rows".into());
+    }
+    let max_route = model.ac.room_count() as i64;
+    if let Some(bad) = routes.iter().find(|&&r| r < 0 || r > max_route) {
+        return Err(format!(
+            "a request asked for branch {bad}; the model has branches 0..={max_route}"
+        ));
+    }
     let mut goal_features = Tensor::from_slice(goal_features)
         .f_view([b, features])
         .map_err(tch_error)?;
@@ -411,7 +580,7 @@ pub fn policy_routed(
     };
     let (logits, value) = model
         .ac
-        .policy_value(&state_features, &goal_features, &route);
+        .policy_value(state_features, &goal_features, &route);
     let (logits, value) = (logits.narrow(0, 0, b), value.narrow(0, 0, b));
     let probabilities = host_f32(&logits.f_softmax(-1, Kind::Float).map_err(tch_error)?)?;
     let values = host_f32(&value)?;

@@ -14,6 +14,7 @@
 pub mod act;
 mod batcher;
 pub mod decode_pool;
+mod encoded;
 pub mod episodes;
 pub mod goal_check;
 pub mod planner;
@@ -28,16 +29,16 @@ use std::time::{Duration, Instant};
 use tokio::sync::{oneshot, OnceCell};
 
 pub use batcher::{batch_bucket, embed_goals, policy, policy_routed, warm_up, BatchStats, Output};
-use batcher::{Job, JobGoal, ThreadConfig};
+use batcher::{Job, JobGoal, RequestFrames, ThreadConfig};
 use decode_pool::{DecodeFailed, DecodePool};
 use lru::LruCache;
 pub use precision::{cpu_has_bf16, ModelFrames, Precision, PrecisionChoice};
 
 use crate::domain::ArrivalCalibration;
 use crate::domain::DeviceChoice;
-use crate::domain::MIN_RESOLUTION;
 use crate::domain::NORMALISED_PREPROCESSING;
 use crate::domain::{CheckpointMeta, JobKind};
+use crate::domain::{FrameFormat, MIN_RESOLUTION};
 use crate::env::arrival::frame_distance;
 use crate::env::normalise;
 use crate::nets::STACK;
@@ -201,6 +202,9 @@ pub struct LoadedModel {
     refused: AtomicU64,
     /// The checkpoint's arrival calibration, or the fallback for checkpoints without one.
     pub arrival: ArrivalCalibration,
+    /// Keys of colour frames' bytes, under which the inference thread keeps their encoder
+    /// features (models behind the pretrained encoder).
+    frame_keys: encoded::FrameKeys,
 }
 
 impl LoadedModel {
@@ -208,9 +212,14 @@ impl LoadedModel {
         self.meta.resolution
     }
 
-    /// Pixels of one preprocessed frame.
+    /// What one of the model's frames is: grey, or colour for the pretrained encoder.
+    pub fn format(&self) -> FrameFormat {
+        FrameFormat::of(self.meta.resolution, self.meta.provenance.preprocessing)
+    }
+
+    /// Bytes of one preprocessed frame.
     pub fn frame_len(&self) -> usize {
-        (self.meta.resolution as usize).pow(2)
+        self.format().bytes()
     }
 
     /// Requests waiting for the model now.
@@ -242,11 +251,9 @@ impl LoadedModel {
         let frame_len = self.frame_len();
         if frames.len() != STACK as usize * frame_len {
             return Err(InferError::Invalid(format!(
-                "expected {} frames of {r}×{r} pixels ({} bytes), got {} bytes",
-                STACK,
-                STACK as usize * frame_len,
+                "expected {STACK} frames of {}, got {} bytes",
+                self.format().describe(),
                 frames.len(),
-                r = self.meta.resolution
             )));
         }
         // A version-3 model takes each frame normalised; robots send version 2's frames.
@@ -282,8 +289,21 @@ impl LoadedModel {
         };
         let (reply, answer) = oneshot::channel();
         self.depth.fetch_add(1, Ordering::Relaxed);
+        let frames = if self.format().colour {
+            RequestFrames::Colour(encoded::ColourFrames::new(
+                frames,
+                frame_len,
+                &self.frame_keys,
+            ))
+        } else {
+            RequestFrames::Grey(ModelFrames::prepare(
+                &frames,
+                self.meta.resolution,
+                self.precision,
+            ))
+        };
         let job = Job {
-            frames: ModelFrames::prepare(&frames, self.meta.resolution, self.precision),
+            frames,
             goal: job_goal,
             route,
             reply,
@@ -334,7 +354,7 @@ impl LoadedModel {
 /// Names a preprocessed frame in the [`FrameCache`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct FrameKey {
-    resolution: u32,
+    format: FrameFormat,
     len: usize,
     hash: u64,
 }
@@ -356,10 +376,10 @@ impl FrameCache {
         }
     }
 
-    pub fn key(&self, resolution: u32, text: &str) -> FrameKey {
+    pub fn key(&self, format: FrameFormat, text: &str) -> FrameKey {
         use std::hash::BuildHasher;
         FrameKey {
-            resolution,
+            format,
             len: text.len(),
             hash: self.hasher.hash_one(text),
         }
@@ -387,21 +407,6 @@ pub(crate) fn bounded<K: std::hash::Hash + Eq, V>(capacity: usize) -> LruCache<K
 }
 
 type Slot = Arc<OnceCell<Arc<LoadedModel>>>;
-
-/// Why a checkpoint of a pretrained encoder (`net.encoder`) is not served: without the
-/// encoder's weights, what to install; with them, that `/act` does not run it yet.
-fn unserved_encoder(id: Id, meta: &CheckpointMeta) -> String {
-    let encoder = meta.net.encoder.name();
-    match crate::nets::encoder::locate() {
-        Err(missing) => format!(
-            "checkpoint {id} sees frames through the pretrained encoder '{encoder}' (net.encoder), which this server lacks: {missing}"
-        ),
-        Ok(_) => format!(
-            "checkpoint {id} sees frames through the pretrained encoder '{encoder}' (net.encoder, colour frames of preprocessing version {}); /act does not serve such checkpoints yet (issue 37): evaluate it with an evaluate job",
-            meta.provenance.preprocessing
-        ),
-    }
-}
 
 /// Every loaded model, and how to load more.
 pub struct InferenceService {
@@ -599,7 +604,12 @@ impl InferenceService {
             )));
         }
         if meta.net.encoder.is_pretrained() {
-            return Err(InferError::Invalid(unserved_encoder(id, &meta)));
+            crate::nets::encoder::locate().map_err(|missing| {
+                InferError::Invalid(format!(
+                    "checkpoint {id} sees frames through the pretrained encoder '{}' (net.encoder), which this server lacks: {missing}",
+                    meta.net.encoder.name()
+                ))
+            })?;
         }
         if let Some(why) = meta.provenance.unservable() {
             return Err(InferError::Invalid(format!(
@@ -641,6 +651,7 @@ impl InferenceService {
                 precision,
                 max_batch: self.settings.max_batch,
                 name: format!("act-{}", &id.to_string()[..8]),
+                encoded_frames: self.settings.frame_cache,
             },
             jobs,
             depth.clone(),
@@ -672,6 +683,7 @@ impl InferenceService {
             stats,
             refused: AtomicU64::new(0),
             arrival: meta_arrival,
+            frame_keys: Default::default(),
         }))
     }
 

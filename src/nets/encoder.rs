@@ -70,7 +70,7 @@ pub struct PretrainedEncoder {
 
 static ENCODER: OnceLock<Mutex<Option<Arc<PretrainedEncoder>>>> = OnceLock::new();
 
-/// The encoder, loaded on the CPU the first time it is asked for.
+/// The process's shared encoder, loaded on the CPU the first time it is asked for.
 pub fn load() -> anyhow::Result<Arc<PretrainedEncoder>> {
     let mut slot = ENCODER
         .get_or_init(Default::default)
@@ -79,18 +79,24 @@ pub fn load() -> anyhow::Result<Arc<PretrainedEncoder>> {
     if let Some(encoder) = slot.as_ref() {
         return Ok(encoder.clone());
     }
-    let path = locate().map_err(anyhow::Error::msg)?;
-    let mut module = CModule::load_on_device(&path, Device::Cpu)
-        .with_context(|| format!("loading the pretrained encoder {}", path.display()))?;
-    module.set_eval();
-    let encoder = Arc::new(PretrainedEncoder {
-        module: Mutex::new(module),
-    });
+    let encoder = Arc::new(PretrainedEncoder::open()?);
     *slot = Some(encoder.clone());
     Ok(encoder)
 }
 
 impl PretrainedEncoder {
+    /// An encoder of its own (an `/act` model's inference thread keeps one, so it never waits
+    /// behind a job encoding a whole scene on the shared one).
+    pub fn open() -> anyhow::Result<PretrainedEncoder> {
+        let path = locate().map_err(anyhow::Error::msg)?;
+        let mut module = CModule::load_on_device(&path, Device::Cpu)
+            .with_context(|| format!("loading the pretrained encoder {}", path.display()))?;
+        module.set_eval();
+        Ok(PretrainedEncoder {
+            module: Mutex::new(module),
+        })
+    }
+
     /// Features `[N, 1280]` (float, CPU) of colour frames `[N, 3, 96, 96]` (u8, RGB planes).
     pub fn features(&self, frames: &Tensor) -> anyhow::Result<Tensor> {
         let size = frames.size();
@@ -106,11 +112,15 @@ impl PretrainedEncoder {
             let mut start = 0;
             while start < n {
                 let len = BATCH.min(n - start);
-                let x = frames
-                    .narrow(0, start, len)
-                    .to_device(Device::Cpu)
-                    .to_kind(Kind::Float)
-                    * (1.0 / 255.0);
+                // Channels-last: oneDNN's depthwise convolutions run about 1.7× faster on it
+                // (docs/serving.md), to the same features within float rounding.
+                let x = super::channels_last(
+                    &(frames
+                        .narrow(0, start, len)
+                        .to_device(Device::Cpu)
+                        .to_kind(Kind::Float)
+                        * (1.0 / 255.0)),
+                );
                 out.push(
                     module
                         .forward_ts(&[x])

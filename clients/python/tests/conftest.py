@@ -158,3 +158,16 @@ def trained(server, work):
         "config": {**config, "steps": TRAIN_FRAMES}}).json()
     checkpoint = server.wait_job(train["id"])["output_checkpoint"]
     return scene, checkpoint, Room(path)
+
+
+@pytest.fixture(scope="session")
+def encoder_checkpoint(server, trained) -> str:
+    """A checkpoint of the same room behind the pretrained encoder (colour frames at 96 x 96,
+    preprocessing version 4), trained briefly: its frames, not its walking, are under test."""
+    scene = trained[0]
+    net = {"encoder": "efficientnet-lite0", "feature_dim": 32, "fusion_dim": 64, "hidden_dim": 32}
+    config = {"preset": "quick", "agents": 8, "net": net, "steps": 2000, "resolution": 96, "preprocessing": 4}
+    job = server.http.post(f"{server.url}/jobs", json={
+        "kind": "train", "scene": scene, "goals": [GOAL], "config": config}).json()
+    assert "id" in job, job
+    return server.wait_job(job["id"])["output_checkpoint"]

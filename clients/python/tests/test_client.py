@@ -107,8 +107,32 @@ def test_version_3_normalises_brightness_and_contrast():
     v2_dark = np.frombuffer(preprocess(darker, 16), dtype=np.uint8).astype(int)
     assert np.abs(v2 - v2_dark).mean() > 20
     assert preprocess(frame, 16, version=3) == hausr_client.normalise(preprocess(frame, 16))
-    with pytest.raises(ValueError, match="version 4"):
-        preprocess(frame, 16, version=4)
+    with pytest.raises(ValueError, match="version 5"):
+        preprocess(frame, 16, version=5)
+
+
+def test_version_4_is_the_rgb_frame_resized_whole_in_colour():
+    rng = np.random.default_rng(4)
+    rgb = rng.integers(0, 256, (72, 96, 3), dtype=np.uint8)
+    want = Image.fromarray(rgb).resize((24, 24), Image.BILINEAR).tobytes()
+    assert len(want) == 24 * 24 * 3
+    assert preprocess(rgb, 24, version=4) == want
+    assert preprocess(rgb[:, :, ::-1], 24, colour="bgr", version=4) == want
+    assert preprocess(Image.fromarray(rgb).convert("RGBA"), 24, version=4) == want
+
+
+def test_an_encoder_checkpoint_is_driven_in_colour(server, trained, encoder_checkpoint):
+    # The goal state's own view is at distance 0 from the server's colour frame of that state
+    # only if the client's version 4 is the server's; a step then sends its frame in colour.
+    scene, _, room = trained
+    policy = Policy(server.url, checkpoint=encoder_checkpoint, scene=scene, goal=GOAL)
+    first = policy.act(Image.fromarray(room.views[GOAL]))
+    assert (policy.preprocessing, policy.resolution) == (4, 96)
+    assert first.raw["arrival"]["distance"] == 0.0, first.raw["arrival"]
+    assert first.arrived
+    second = policy.act(room.views[GOAL - 1])
+    assert second.episode == first.episode and sum(second.probabilities) == pytest.approx(1.0, abs=1e-4)
+    assert second.raw["arrival"]["distance"] > 0.0
 
 
 def test_every_kind_of_frame_preprocesses_as_its_rgb_image():

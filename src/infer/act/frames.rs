@@ -8,77 +8,90 @@ use base64::Engine;
 
 use super::error::{decode_failed, refused, ActError};
 use super::request::Frames;
-use crate::env::decode::decode_frame;
+use crate::domain::FrameFormat;
+use crate::env::decode::decode_to;
+use crate::env::planar;
 use crate::infer::InferenceService;
 use crate::nets::STACK;
 use crate::store::Id;
 
-/// The four frames of a window request (one view repeated for a first frame), `4×R×R`. The raw
-/// path is decoded here: a base64 decode of ~50 kB is tens of microseconds, less than a hop to
-/// the blocking pool. Images are decoded on blocking threads.
+/// The four frames of a window request (one view repeated for a first frame), `4 × format`.
+/// The raw path is decoded here: a base64 decode of ~50 kB is tens of microseconds, less than a
+/// hop to the blocking pool. Images are decoded on blocking threads.
 pub(super) async fn window_pixels(
     service: &InferenceService,
     frames: Frames,
-    resolution: u32,
+    format: FrameFormat,
 ) -> Result<Vec<u8>, ActError> {
     Ok(match frames {
         Frames::Raw(text) => {
             let pixels = decode_base64("frames_raw", &text)?;
-            check_raw_len(&pixels, resolution)?;
-            pixels
+            check_raw_len(&pixels, format)?;
+            raw_to_planes(pixels, format)
         }
-        Frames::Images(images) => image_frames(service, images, resolution).await?,
-        Frames::OneRaw(text) => one_raw("frame_raw", &text, resolution)?.repeat(STACK as usize),
-        Frames::OneImage(text) => one_image(service, text, resolution)
+        Frames::Images(images) => image_frames(service, images, format).await?,
+        Frames::OneRaw(text) => one_raw("frame_raw", &text, format)?.repeat(STACK as usize),
+        Frames::OneImage(text) => one_image(service, text, format)
             .await?
             .repeat(STACK as usize),
     })
 }
 
-/// A step's newest view at `resolution`: `"frame"` (a base64 PNG/JPEG) or `"frame_raw"`.
+/// A step's newest view as the model takes it: `"frame"` (a base64 PNG/JPEG) or `"frame_raw"`.
 pub(super) async fn step_frame(
     service: &InferenceService,
     id: Id,
     frame: Option<String>,
     frame_raw: Option<String>,
-    resolution: u32,
+    format: FrameFormat,
 ) -> Result<Vec<u8>, ActError> {
     match (frame, frame_raw) {
         (Some(_), Some(_)) => Err(refused("give \"frame\" or \"frame_raw\", not both")),
-        (Some(text), None) => one_image(service, text, resolution).await,
-        (None, Some(text)) => one_raw("frame_raw", &text, resolution),
+        (Some(text), None) => one_image(service, text, format).await,
+        (None, Some(text)) => one_raw("frame_raw", &text, format),
         (None, None) => Err(refused(format!(
-            "a step of episode {id} needs its newest view: \"frame\" (a base64 PNG/JPEG) or \"frame_raw\" (base64 of {resolution}×{resolution} grayscale bytes)"
+            "a step of episode {id} needs its newest view: \"frame\" (a base64 PNG/JPEG) or \"frame_raw\" (base64 of {})",
+            format.describe()
         ))),
     }
 }
 
-/// One raw frame, `R×R` bytes.
-pub(super) fn one_raw(field: &str, text: &str, resolution: u32) -> Result<Vec<u8>, ActError> {
+/// One raw frame of `format`, as the model takes it.
+pub(super) fn one_raw(field: &str, text: &str, format: FrameFormat) -> Result<Vec<u8>, ActError> {
     let pixels = decode_base64(field, text)?;
-    let frame = (resolution as usize).pow(2);
-    if pixels.len() != frame {
+    if pixels.len() != format.bytes() {
         return Err(refused(format!(
-            "{field} holds {} bytes; this checkpoint takes one frame of {resolution}×{resolution} 8-bit grayscale, {frame} bytes",
-            pixels.len()
+            "{field} holds {} bytes; this checkpoint takes one frame of {}",
+            pixels.len(),
+            format.describe()
         )));
     }
-    Ok(pixels)
+    Ok(raw_to_planes(pixels, format))
+}
+
+/// Raw frames as a robot lays them out (colour interleaved, as a camera's array is) → as the
+/// model takes them (colour as three planes).
+fn raw_to_planes(pixels: Vec<u8>, format: FrameFormat) -> Vec<u8> {
+    if format.colour {
+        pixels.chunks_exact(format.bytes()).flat_map(planar).collect()
+    } else {
+        pixels
+    }
 }
 
 /// One image, through the frame cache.
 pub(super) async fn one_image(
     service: &InferenceService,
     text: String,
-    resolution: u32,
+    format: FrameFormat,
 ) -> Result<Vec<u8>, ActError> {
     let cache = service.frames();
-    let key = cache.key(resolution, &text);
+    let key = cache.key(format, &text);
     if let Some(frame) = cache.get(&key) {
         return Ok(frame.to_vec());
     }
     let frame: Arc<[u8]> = service
-        .decode(move || image_frame("frame", &text, resolution))
+        .decode(move || image_frame("frame", &text, format))
         .await
         .map_err(decode_failed)??
         .into();
@@ -92,19 +105,19 @@ pub(super) async fn one_image(
 pub(super) async fn image_frames(
     service: &InferenceService,
     images: Vec<String>,
-    resolution: u32,
+    format: FrameFormat,
 ) -> Result<Vec<u8>, ActError> {
     let cache = service.frames();
     let mut frames: Vec<Option<Arc<[u8]>>> = Vec::with_capacity(images.len());
     let mut pending = Vec::new();
     for (index, text) in images.into_iter().enumerate() {
-        let key = cache.key(resolution, &text);
+        let key = cache.key(format, &text);
         match cache.get(&key) {
             Some(frame) => frames.push(Some(frame)),
             None => {
                 frames.push(None);
-                let decode = service
-                    .decode(move || image_frame(&format!("frames[{index}]"), &text, resolution));
+                let decode =
+                    service.decode(move || image_frame(&format!("frames[{index}]"), &text, format));
                 pending.push(async move { (index, key, decode.await) });
             }
         }
@@ -116,7 +129,7 @@ pub(super) async fn image_frames(
         cache.insert(key, frame.clone());
         frames[index] = Some(frame);
     }
-    let mut pixels = Vec::with_capacity(STACK as usize * (resolution as usize).pow(2));
+    let mut pixels = Vec::with_capacity(STACK as usize * format.bytes());
     for frame in frames.into_iter().flatten() {
         pixels.extend_from_slice(&frame);
     }
@@ -138,27 +151,31 @@ pub(super) fn decode_base64(field: &str, text: &str) -> Result<Vec<u8>, ActError
         .map_err(|e| refused(format!("{field} is not valid base64: {e}")))
 }
 
-/// `frames_raw`'s bytes: four frames at the checkpoint's resolution.
-pub(super) fn check_raw_len(pixels: &[u8], resolution: u32) -> Result<(), ActError> {
-    let frame = (resolution as usize).pow(2);
-    if pixels.len() != STACK as usize * frame {
+/// `frames_raw`'s bytes: four frames of the checkpoint's format.
+pub(super) fn check_raw_len(pixels: &[u8], format: FrameFormat) -> Result<(), ActError> {
+    if pixels.len() != STACK as usize * format.bytes() {
         return Err(refused(format!(
-            "frames_raw holds {} bytes; this checkpoint takes {STACK} frames of {resolution}×{resolution} 8-bit grayscale, {} bytes",
+            "frames_raw holds {} bytes; this checkpoint takes {STACK} frames of {}, {} bytes",
             pixels.len(),
-            STACK as usize * frame
+            format.describe(),
+            STACK as usize * format.bytes()
         )));
     }
     Ok(())
 }
 
-/// A base64 image → the training preprocessing at `resolution`. Blocking. Every refusal of the
+/// A base64 image → the training preprocessing of `format`. Blocking. Every refusal of the
 /// image (not PNG or JPEG, corrupt, too large) names the field.
-pub(super) fn image_frame(field: &str, text: &str, resolution: u32) -> Result<Vec<u8>, ActError> {
+pub(super) fn image_frame(
+    field: &str,
+    text: &str,
+    format: FrameFormat,
+) -> Result<Vec<u8>, ActError> {
     let bytes = decode_base64(field, text)?;
     if bytes.is_empty() {
         return Err(refused(format!(
             "{field} is empty: expected a PNG or JPEG image"
         )));
     }
-    decode_frame(&bytes, resolution).map_err(|e| refused(format!("{field}: {e}")))
+    decode_to(&bytes, format).map_err(|e| refused(format!("{field}: {e}")))
 }

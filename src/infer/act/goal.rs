@@ -7,7 +7,7 @@ use std::sync::Arc;
 use super::error::{decode_failed, join_error, refused, ActError};
 use super::frames::{decode_base64, image_frame};
 use super::request::GoalSpec;
-use crate::env::preprocess_view;
+use crate::env::{preprocess_colour, preprocess_view};
 use crate::infer::goal_check::GoalCheck;
 use crate::infer::{Goal, GoalKey, InferError, InferenceService, LoadedModel};
 use crate::store::{Id, StoreError};
@@ -32,10 +32,10 @@ pub(super) async fn resolve(
     if let Some(cached) = model.cached_goal(&key) {
         return Ok((key, Goal::Cached(cached)));
     }
-    let resolution = model.resolution();
+    let format = model.format();
     let frame = match goal {
         GoalSpec::Image(text) => service
-            .decode(move || image_frame("goal", &text, resolution))
+            .decode(move || image_frame("goal", &text, format))
             .await
             .map_err(decode_failed)??,
         GoalSpec::Id(id) => goal_id_frame(service, model, scene, asked_scene, id).await?,
@@ -115,9 +115,14 @@ async fn scene_frame(
             states - 1
         )));
     }
-    let resolution = model.resolution();
+    let format = model.format();
     tokio::task::spawn_blocking(move || {
-        preprocess_view(loaded.scene.view(goal_state as usize), resolution)
+        let view = loaded.scene.view(goal_state as usize);
+        if format.colour {
+            preprocess_colour(view, format.resolution)
+        } else {
+            preprocess_view(view, format.resolution)
+        }
     })
     .await
     .map_err(join_error)

@@ -23,7 +23,7 @@ pub(super) async fn start(
     request: Start,
     mut chosen: Chosen,
 ) -> Result<ActResponse, ActError> {
-    let resolution = model.resolution();
+    let format = model.format();
     let scene = request.scene;
     let room = match scene {
         Some(scene) => Some(room_route(service, &model, scene).await?),
@@ -55,9 +55,8 @@ pub(super) async fn start(
         Goal::Cached(cached) => cached.frame.clone(),
         Goal::Frame { frame, .. } => frame.as_slice().into(),
     };
-    let frame_len = (resolution as usize).pow(2);
-    let pixels = window_pixels(service, request.frames, resolution).await?;
-    let window: Vec<Arc<[u8]>> = pixels.chunks_exact(frame_len).map(Arc::from).collect();
+    let pixels = window_pixels(service, request.frames, format).await?;
+    let window: Vec<Arc<[u8]>> = pixels.chunks_exact(format.bytes()).map(Arc::from).collect();
     let answer = model.act(pixels, goal, route).await?;
     if request.new_episode {
         let episode = Episode::new(
@@ -89,14 +88,15 @@ pub(super) async fn step(
     request: Step,
 ) -> Result<ActResponse, ActError> {
     let id = request.episode;
-    let resolution = model.resolution();
-    let frame: Arc<[u8]> = step_frame(service, id, request.frame, request.frame_raw, resolution)
+    let format = model.format();
+    let frame: Arc<[u8]> = step_frame(service, id, request.frame, request.frame_raw, format)
         .await?
         .into();
-    if frame.len() != (resolution as usize).pow(2) {
+    if frame.len() != format.bytes() {
         return Err(refused(format!(
-            "the frame has {} pixels; episode {id}'s checkpoint takes {resolution}×{resolution}",
-            frame.len()
+            "the frame has {} bytes; episode {id}'s checkpoint takes one of {}",
+            frame.len(),
+            format.describe()
         )));
     }
     episode.push(frame);

@@ -13,6 +13,7 @@ use super::frames::{
     check_raw_len, decode_base64, image_frame, image_frames, one_image, one_raw, step_frame,
 };
 use super::request::{Frames, GoalSpec, Start, Step};
+use crate::domain::FrameFormat;
 use crate::infer::episodes::Episode;
 use crate::infer::planner::LoadedPlanner;
 use crate::infer::{GoalKey, InferError, InferenceService};
@@ -43,25 +44,25 @@ pub(super) async fn start(
         request.strict_goal,
     )
     .await?;
-    let resolution = planner.resolution();
+    let format = FrameFormat::grey(planner.resolution());
     let frames: Vec<Vec<u8>> = match request.frames {
         Frames::Raw(text) => {
             let pixels = decode_base64("frames_raw", &text)?;
-            check_raw_len(&pixels, resolution)?;
+            check_raw_len(&pixels, format)?;
             pixels
-                .chunks_exact((resolution as usize).pow(2))
+                .chunks_exact(format.bytes())
                 .map(<[u8]>::to_vec)
                 .collect()
         }
         Frames::Images(images) => {
-            let pixels = image_frames(service, images, resolution).await?;
+            let pixels = image_frames(service, images, format).await?;
             pixels
-                .chunks_exact((resolution as usize).pow(2))
+                .chunks_exact(format.bytes())
                 .map(<[u8]>::to_vec)
                 .collect()
         }
-        Frames::OneRaw(text) => vec![one_raw("frame_raw", &text, resolution)?],
-        Frames::OneImage(text) => vec![one_image(service, text, resolution).await?],
+        Frames::OneRaw(text) => vec![one_raw("frame_raw", &text, format)?],
+        Frames::OneImage(text) => vec![one_image(service, text, format).await?],
     };
     let views: Vec<&[u8]> = frames.iter().map(Vec::as_slice).collect();
     let (navigation, decision) = planner.map.localise_window(&views, goal);
@@ -96,8 +97,8 @@ pub(super) async fn step(
     request: Step,
 ) -> Result<ActResponse, ActError> {
     let id = request.episode;
-    let resolution = planner.resolution();
-    let frame = step_frame(service, id, request.frame, request.frame_raw, resolution).await?;
+    let format = FrameFormat::grey(planner.resolution());
+    let frame = step_frame(service, id, request.frame, request.frame_raw, format).await?;
     let mut navigation = episode
         .navigation
         .take()
@@ -151,10 +152,10 @@ async fn goal_state(
             let bytes =
                 || decode_base64("goal", &text).map_err(|e| InferError::Invalid(e.to_string()));
             // Decoding errors name the field before the match is tried.
-            let resolution = planner.resolution();
+            let format = FrameFormat::grey(planner.resolution());
             let check_text = text.clone();
             service
-                .decode(move || image_frame("goal", &check_text, resolution))
+                .decode(move || image_frame("goal", &check_text, format))
                 .await
                 .map_err(decode_failed)??;
             let check = service

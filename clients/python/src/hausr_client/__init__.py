@@ -87,11 +87,14 @@ __all__ = [
 #: The server versions (major.minor) this client speaks to.
 SUPPORTED_SERVERS = ("0.1",)
 #: The preprocessing version this client sends (docs/serving.md, "The camera contract"): every
-#: checkpoint takes version 2's frames on the wire, and the server normalises them itself for a
-#: checkpoint of version 3.
+#: grey checkpoint takes version 2's frames on the wire, and the server normalises them itself
+#: for a checkpoint of version 3.
 PREPROCESSING_VERSION = 2
+#: The colour frames of a checkpoint behind the pretrained encoder (``net.encoder``): RGB at
+#: 96 x 96, sent as they are.
+COLOUR_PREPROCESSING = 4
 #: The versions of the checkpoints this client can drive, and ``preprocess()`` can make.
-SERVED_PREPROCESSING = (2, 3)
+SERVED_PREPROCESSING = (2, 3, 4)
 ACTIONS = ("move_forward", "move_backward", "turn_left", "turn_right")
 STACK = 4
 #: The channel orders a colour frame may come in: Pillow and most cameras give RGB, OpenCV BGR.
@@ -165,10 +168,21 @@ def preprocess(frame: Frame, resolution: int, *, colour: str = "rgb", crop: Opti
 
     ``version`` 3 then brings the frame to mean 128 and standard deviation 32 grey levels, as
     the server does for a checkpoint of that version: what the model sees, for a robot that
-    compares frames itself. ``Policy`` sends version 2's frames to every checkpoint."""
+    compares frames itself. ``Policy`` sends version 2's frames to every grey checkpoint.
+
+    ``version`` 4 is colour, for a checkpoint behind the pretrained encoder: the RGB frame
+    resized whole by the same ``BILINEAR`` convolution, each channel alike, as
+    ``resolution**2 * 3`` bytes, row-major with R, G and B interleaved (``frame_raw``'s
+    layout for such a checkpoint)."""
     if version not in SERVED_PREPROCESSING:
         raise ValueError(f"preprocessing version {version}: this client makes versions {SERVED_PREPROCESSING}")
     image = _image(frame, colour, crop)
+    if version == COLOUR_PREPROCESSING:
+        if image.mode != "RGB":
+            image = image.convert("RGB")
+        if image.size != (resolution, resolution):
+            image = image.resize((resolution, resolution), Image.BILINEAR)
+        return image.tobytes()
     if image.mode == "RGB":
         image = image.convert("L")
     elif image.mode != "L":
@@ -190,9 +204,11 @@ def normalise(gray: bytes) -> bytes:
     return np.clip(rounded, 0, 255).astype(np.uint8).tobytes()
 
 
-def _png(gray: bytes, resolution: int) -> str:
+def _png(frame: bytes, resolution: int) -> str:
+    """A preprocessed frame (gray, or interleaved RGB) as a base64 PNG."""
+    mode = "RGB" if len(frame) == 3 * resolution * resolution else "L"
     out = io.BytesIO()
-    Image.frombytes("L", (resolution, resolution), gray).save(out, format="PNG")
+    Image.frombytes(mode, (resolution, resolution), frame).save(out, format="PNG")
     return base64.b64encode(out.getvalue()).decode()
 
 
@@ -297,6 +313,7 @@ class Policy:
         self._fits: Dict[Tuple[int, int], Union[Box, None, CameraMismatch]] = {}
         self.checkpoint: Optional[str] = None
         self.resolution: Optional[int] = None
+        self.preprocessing = PREPROCESSING_VERSION
         self.contract: Optional[Dict[str, Any]] = None
         #: The camera the contract expects of this room (None: the contract does not say).
         self.expected: Optional[Expectation] = None
@@ -384,7 +401,9 @@ class Policy:
     def frame(self, frame: Frame) -> bytes:
         """A camera frame as this checkpoint's input: fitted to the contract, preprocessed."""
         assert self.resolution is not None
-        return preprocess(frame, self.resolution, colour=self.colour, crop=self.fit(frame))
+        # A grey checkpoint of any version takes version 2's frames (the server normalises).
+        version = COLOUR_PREPROCESSING if self.preprocessing == COLOUR_PREPROCESSING else PREPROCESSING_VERSION
+        return preprocess(frame, self.resolution, colour=self.colour, crop=self.fit(frame), version=version)
 
     # The episode -----------------------------------------------------------------------------
 
@@ -435,10 +454,10 @@ class Policy:
             # Named by scene only: the first answer names the checkpoint.
             self._bootstrap(frame)
         assert self.resolution is not None
-        gray = self.frame(frame)
-        self._window = (self._window + [gray])[-STACK:]
+        preprocessed = self.frame(frame)
+        self._window = (self._window + [preprocessed])[-STACK:]
         if self._episode is not None:
-            body: Dict[str, Any] = {"episode": self._episode, "frame_raw": _b64(gray)}
+            body: Dict[str, Any] = {"episode": self._episode, "frame_raw": _b64(preprocessed)}
             if self.sample:
                 body["sample"] = True
             if taken is not None:
