@@ -1392,8 +1392,8 @@ components:
         fusion_dim: { type: integer, minimum: 1, maximum: 8192 }
         fusion:
           type: string
-          enum: [concat, interaction]
-          description: How state and goal features are joined (concat as in the paper; interaction adds their product and difference).
+          enum: [concat, interaction, early]
+          description: How state and goal features are joined (concat as in the paper; interaction adds their product and difference; early stacks the goal's frame beside the state's four at the tower's input, so nothing per goal is cached).
         hidden_dim: { type: integer, minimum: 1, maximum: 8192 }
         encoder:
           type: string

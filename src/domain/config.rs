@@ -614,6 +614,9 @@ impl JobConfig {
                 self.run.resolution
             ));
         }
+        if self.net.fusion == super::net::Fusion::Early && self.aids.freeze_siamese {
+            return Err("config key 'freeze_siamese' keeps the siamese tower at the pretrain checkpoint's state encoder, which takes a state's four frames; with config key 'net.fusion' 'early' the tower takes five (the goal's beside them): turn one of them off".into());
+        }
         if encoder.is_pretrained() && self.aids.augments() {
             return Err(format!(
                 "config key 'net.encoder' '{}' trains on each view's features computed once, so frame augmentation (config keys 'augment_*') is not available with it; set them to 0",

@@ -64,6 +64,10 @@ pub enum Fusion {
     /// s ⊕ g ⊕ (s ⊙ g) ⊕ (s − g): comparisons the policy would otherwise have to learn per
     /// goal, given to it for every goal, seen or not.
     Interaction,
+    /// The goal's frame enters the tower as a fifth channel beside the four of the state (or
+    /// its encoder features beside theirs), so the first layer compares them (Monaci et al.,
+    /// 2025). There is no per-goal embedding left to cache.
+    Early,
 }
 
 impl Fusion {
@@ -72,6 +76,15 @@ impl Fusion {
         match self {
             Fusion::Concat => 2 * d,
             Fusion::Interaction => 4 * d,
+            Fusion::Early => d,
+        }
+    }
+
+    /// Frames the tower takes at once: the state's four, and the goal's with early fusion.
+    pub fn tower_frames(self, stack: i64) -> i64 {
+        match self {
+            Fusion::Early => stack + 1,
+            Fusion::Concat | Fusion::Interaction => stack,
         }
     }
 }
@@ -90,6 +103,17 @@ impl Default for NetConfig {
 }
 
 impl NetConfig {
+    /// Width of what a state or a goal (`stack` frames at `resolution`) is embedded to before
+    /// the fusion layer: `feature_dim`, or with early fusion the frames themselves (`R²`
+    /// pixels, or the pretrained encoder's features, each).
+    pub fn embedding_width(&self, resolution: u32, stack: i64) -> i64 {
+        match self.fusion {
+            Fusion::Early if self.encoder.is_pretrained() => stack * ENCODER_FEATURES,
+            Fusion::Early => stack * i64::from(resolution).pow(2),
+            Fusion::Concat | Fusion::Interaction => self.feature_dim,
+        }
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         for (name, value) in [
             (

@@ -232,7 +232,7 @@ fn forward(
     let r = model.resolution;
     let colour = encoded.is_some();
     let frame_len = (r * r) as usize * if colour { 3 } else { 1 };
-    let features = model.config.feature_dim as usize;
+    let features = model.ac.embedding_width() as usize;
     let b = batch.len();
     for job in batch {
         let goal_ok = match &job.goal {
@@ -397,7 +397,7 @@ pub fn batch_bucket(requests: usize) -> usize {
 /// `max_batch`, so no request pays for building kernels.
 pub fn warm_up(model: &HausrModel, precision: Precision, max_batch: usize) -> Result<(), String> {
     let r = model.resolution as usize;
-    let features = model.config.feature_dim as usize;
+    let features = model.ac.embedding_width() as usize;
     let frames = ModelFrames::prepare(&vec![0u8; STACK as usize * r * r], r as u32, precision);
     let mut size = 1;
     while size <= batch_bucket(max_batch) {
@@ -422,7 +422,7 @@ fn warm_up_encoded(
     max_batch: usize,
 ) -> Result<(), String> {
     encoded.warm_up()?;
-    let features = model.config.feature_dim as usize;
+    let features = model.ac.embedding_width() as usize;
     let mut size = 1;
     while size <= batch_bucket(max_batch) {
         let size_now = batch_bucket(size);
@@ -541,7 +541,7 @@ fn heads(
     routes: &[i64],
 ) -> Result<(Vec<f32>, Vec<f32>), String> {
     let device = model.device();
-    let features = model.config.feature_dim;
+    let features = model.ac.embedding_width();
     let padded = state_features.size()[0];
     if goal_features.len() as i64 != b * features {
         return Err("a batch reached the model with inputs of the wrong size".into());

@@ -266,7 +266,9 @@ impl LoadedModel {
         let newest = &frames[(STACK as usize - 1) * frame_len..];
         let (job_goal, key, arrival) = match goal {
             Goal::Cached(cached) => {
-                if cached.features.len() != self.meta.net.feature_dim as usize {
+                if cached.features.len() as i64
+                    != self.meta.net.embedding_width(self.meta.resolution, STACK)
+                {
                     return Err(InferError::Internal(
                         "cached goal features of the wrong width".into(),
                     ));

@@ -12,11 +12,14 @@ use tch::Tensor;
 
 use super::conv::ConvTower;
 use super::{ACTIONS, STACK};
-use crate::domain::{Fusion, NetConfig};
+use crate::domain::{Fusion, NetConfig, ENCODER_FEATURES};
 
 #[derive(Debug)]
 pub struct ActorCritic {
     fusion_kind: Fusion,
+    /// The shape of one frame as the tower takes it: `[R, R]`, or `[1280]` encoder features.
+    frame_shape: Vec<i64>,
+    embedding_width: i64,
     siamese: ConvTower,
     fusion: nn::Linear,
     trunk: nn::Linear,
@@ -80,7 +83,18 @@ impl ActorCritic {
         };
         ActorCritic {
             fusion_kind: config.fusion,
-            siamese: ConvTower::new(&path / "siamese", STACK, resolution, config),
+            frame_shape: if config.encoder.is_pretrained() {
+                vec![ENCODER_FEATURES]
+            } else {
+                vec![resolution, resolution]
+            },
+            embedding_width: config.embedding_width(resolution as u32, STACK),
+            siamese: ConvTower::new(
+                &path / "siamese",
+                config.fusion.tower_frames(STACK),
+                resolution,
+                config,
+            ),
             fusion: nn::linear(
                 &path / "fusion",
                 config.fusion.width(d),
@@ -110,8 +124,19 @@ impl ActorCritic {
     }
 
     /// Siamese features of float frames `[B, 4, R, R]` (states, or goals stacked four times).
+    /// With early fusion nothing is embedded apart: the frames themselves, flattened, are what
+    /// [`ActorCritic::heads`] joins in the tower.
     pub fn embed(&self, frames: &Tensor) -> Tensor {
-        self.siamese.forward(frames).relu()
+        match self.fusion_kind {
+            Fusion::Early => frames.flatten(1, -1),
+            Fusion::Concat | Fusion::Interaction => self.siamese.forward(frames).relu(),
+        }
+    }
+
+    /// Width of [`ActorCritic::embed`]'s features of one state or goal
+    /// ([`NetConfig::embedding_width`]).
+    pub fn embedding_width(&self) -> i64 {
+        self.embedding_width
     }
 
     /// Heads from state features `[B, d]` and goal features `[B, d]`. Goal features are
@@ -177,6 +202,16 @@ impl ActorCritic {
                 ],
                 1,
             ),
+            Fusion::Early => {
+                // Back to frames: the state's four, then one of the goal's four copies.
+                let mut shape = vec![state_features.size()[0], STACK];
+                shape.extend(&self.frame_shape);
+                let states = state_features.reshape(shape.as_slice());
+                let goal = goal_features.reshape(shape.as_slice()).narrow(1, 0, 1);
+                self.siamese
+                    .forward(&Tensor::cat(&[states, goal], 1))
+                    .relu()
+            }
         };
         let x = self.fusion.forward(&joint).relu();
         let x = self.trunk.forward(&x).relu();
@@ -220,5 +255,81 @@ impl ActorCritic {
 
     pub fn forward(&self, states: &Tensor, goals: &Tensor) -> ActorCriticOutput {
         self.heads(&self.embed(states), &self.embed(goals))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use tch::{nn, Device, Kind, Tensor};
+
+    use super::*;
+    use crate::domain::Encoder;
+
+    fn network(fusion: Fusion, encoder: Encoder, resolution: i64) -> (nn::VarStore, ActorCritic) {
+        tch::manual_seed(7);
+        let config = NetConfig {
+            channels: [4, 8, 8],
+            feature_dim: 16,
+            fusion_dim: 24,
+            hidden_dim: 12,
+            fusion,
+            encoder,
+        };
+        let vs = nn::VarStore::new(Device::Cpu);
+        let ac = ActorCritic::new(vs.root() / "ac", resolution, &config);
+        (vs, ac)
+    }
+
+    fn shape(vs: &nn::VarStore, name: &str) -> Vec<i64> {
+        vs.variables()[name].size()
+    }
+
+    #[test]
+    fn early_fusion_puts_the_goal_beside_the_state_at_the_towers_input() {
+        let r = 36;
+        let (vs, ac) = network(Fusion::Early, Encoder::Tower, r);
+        assert_eq!(shape(&vs, "ac.siamese.conv1.weight"), [4, 5, 8, 8]);
+        assert_eq!(shape(&vs, "ac.fusion.weight"), [24, 16], "one tower output");
+        let states = Tensor::rand([3, 4, r, r], (Kind::Float, Device::Cpu));
+        let goals = Tensor::rand([3, 4, r, r], (Kind::Float, Device::Cpu));
+        let embedded = ac.embed(&states);
+        assert_eq!(embedded.size(), [3, 4 * r * r]);
+        assert_eq!(ac.embedding_width(), 4 * r * r);
+        let out = ac.forward(&states, &goals);
+        assert_eq!(out.logits.size(), [3, 4]);
+        assert_eq!(out.value.size(), [3]);
+        assert_eq!(out.psi.size(), [3, 16]);
+        // The goal reaches the policy through the tower: another goal, other logits.
+        let other = ac.forward(&states, &goals.flip([0]));
+        assert!(f64::try_from((out.logits - other.logits).abs().max()).unwrap() > 0.0);
+        // The goal's first copy of four is the one the tower sees.
+        let same_first = goals.copy();
+        let _ = same_first.narrow(1, 1, 3).fill_(0.5);
+        let again = ac.forward(&states, &same_first);
+        assert!(out_equal(
+            &ac.forward(&states, &goals).logits,
+            &again.logits
+        ));
+    }
+
+    fn out_equal(a: &Tensor, b: &Tensor) -> bool {
+        f64::try_from((a - b).abs().max()).unwrap() == 0.0
+    }
+
+    #[test]
+    fn early_fusion_behind_the_encoder_takes_five_frames_of_features() {
+        let (vs, ac) = network(Fusion::Early, Encoder::EfficientNetLite0, 96);
+        assert_eq!(shape(&vs, "ac.siamese.fc.weight"), [16, 5 * 1280]);
+        let features = Tensor::rand([2, 4, 1280], (Kind::Float, Device::Cpu));
+        assert_eq!(ac.embed(&features).size(), [2, 4 * 1280]);
+        let out = ac.forward(&features, &features.flip([0]));
+        assert_eq!(out.logits.size(), [2, 4]);
+    }
+
+    #[test]
+    fn late_fusion_keeps_the_siamese_tower_of_four_frames() {
+        let (vs, ac) = network(Fusion::Concat, Encoder::Tower, 36);
+        assert_eq!(shape(&vs, "ac.siamese.conv1.weight"), [4, 4, 8, 8]);
+        assert_eq!(ac.embedding_width(), 16);
     }
 }

@@ -127,6 +127,10 @@ impl HausrModel {
     /// Starts the actor-critic's siamese tower from the pretrained state encoder, so its
     /// features tell states apart from the first update.
     pub fn init_siamese_from_encoder(&mut self) {
+        if self.config.fusion == crate::domain::Fusion::Early {
+            // Its tower takes the goal's frame beside the state's: not the encoder's input.
+            return;
+        }
         let vars = self.vs.variables();
         tch::no_grad(|| {
             for (name, mut target) in vars.iter().map(|(n, t)| (n.clone(), t.shallow_clone())) {

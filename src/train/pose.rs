@@ -170,7 +170,12 @@ pub(super) fn aid(setup: &Setup) -> anyhow::Result<Option<Box<dyn Aid>>> {
     }
     let net = &plan.config.net;
     let heads = PoseHeads::new(&plan.scene, net.feature_dim, net.hidden_dim, setup.device);
-    let aids = plan.config.aids.clone();
+    let mut aids = plan.config.aids.clone();
+    if net.fusion == crate::domain::Fusion::Early {
+        // The absolute term reads the tower's features of a view alone, and with early fusion
+        // the tower only ever sees a view beside its goal.
+        aids.pose_weight = 0.0;
+    }
     Ok(Some(Box::new(Pose { heads, aids })))
 }
 

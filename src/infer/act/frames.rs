@@ -73,7 +73,10 @@ pub(super) fn one_raw(field: &str, text: &str, format: FrameFormat) -> Result<Ve
 /// model takes them (colour as three planes).
 fn raw_to_planes(pixels: Vec<u8>, format: FrameFormat) -> Vec<u8> {
     if format.colour {
-        pixels.chunks_exact(format.bytes()).flat_map(planar).collect()
+        pixels
+            .chunks_exact(format.bytes())
+            .flat_map(planar)
+            .collect()
     } else {
         pixels
     }
