@@ -267,6 +267,34 @@ async fn png_raw_and_in_process_policies_agree() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_early_fusion_checkpoint_is_served_as_its_networks_compute_it() {
+    // Early fusion has no goal embedding of its own: what the goal cache keeps is the goal's
+    // frames, four times R² wide instead of feature_dim. Served π is still the networks' π,
+    // from a goal id (the goal's view, embedded in the batch), and again from the cache.
+    let server = TestServer::start().await;
+    let mut config = job_config();
+    config["net"]["fusion"] = json!("early");
+    let p = server.provision_checkpoint(GOAL, config).await;
+    let scene = tiny_scene();
+    let raw = raw_frames(&scene);
+    let body =
+        json!({"checkpoint": p.checkpoint, "frames_raw": BASE64.encode(&raw), "goal": p.goal});
+    let first = probabilities(&server.act_ok(&body).await);
+    let cached = probabilities(&server.act_ok(&body).await);
+    assert_eq!(first, cached, "the cached goal is the embedded one");
+    let model = load_model(&server.checkpoint_dir(&p.checkpoint));
+    assert_eq!(model.ac.embedding_width(), 4 * i64::from(RESOLUTION).pow(2));
+    let (expected, _) = in_process_policy(&model, &raw, scene.view(GOAL));
+    assert_close(&first, &expected, "served π vs in-process π");
+    let elsewhere = in_process_policy(&model, &raw, scene.view(GOAL + 7)).0;
+    assert!(
+        expected.iter().zip(&elsewhere).any(|(a, b)| (a - b).abs() > 1e-3),
+        "another goal, another π: {expected:?} {elsewhere:?}"
+    );
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_act_requests_are_problems_that_name_the_fault() {
     let server = TestServer::start().await;
     let p = server.provision().await;
