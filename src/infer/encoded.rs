@@ -105,7 +105,8 @@ impl EncodedFrames {
             .map_err(|e| format!("libtorch: {e}"))
     }
 
-    /// Features `[N, 1280]` of colour frames, one row each, in forwards of at most
+    /// Features `[N, 1280]` of colour frames ([`crate::nets::encoder::standardise`]d, as
+    /// training's), one row each, in forwards of at most
     /// [`MOST_PER_FORWARD`] frames padded to [`batch_bucket`]'s sizes.
     pub fn encode(&self, frames: &[&[u8]]) -> Result<Vec<Tensor>, String> {
         let r = i64::from(ENCODER_RESOLUTION);
@@ -118,6 +119,7 @@ impl EncodedFrames {
                 .encoder
                 .features(&Tensor::from_slice(&pixels).view([padded as i64, 3, r, r]))
                 .map_err(|e| format!("{e:#}"))?;
+            let features = crate::nets::encoder::standardise(&features);
             out.extend((0..chunk.len() as i64).map(|i| features.get(i).to_kind(Kind::Float)));
         }
         Ok(out)

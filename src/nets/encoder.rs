@@ -140,11 +140,20 @@ impl PretrainedEncoder {
     }
 }
 
+/// What the networks take of frames through the encoder: each frame's features `[N, 1280]`
+/// brought to mean 0 and deviation 1 over its 1,280 values. RMSProp moves each weight of the
+/// first layer by about the learning rate whatever its input, so over 5,120 non-negative inputs
+/// the moves add up: training on the raw features diverged where the tower's did not
+/// (docs/training.md, "A pretrained encoder").
+pub fn standardise(features: &Tensor) -> Tensor {
+    features.layer_norm([ENCODER_FEATURES], None::<Tensor>, None::<Tensor>, 1e-5, false)
+}
+
 type Kept = Vec<(u64, usize, Tensor)>;
 static FEATURES: OnceLock<Mutex<Kept>> = OnceLock::new();
 
-/// Every frame's features `[frames, 1280]` (float, CPU) of colour scene frames, computed once
-/// per distinct set of frames in this process and then looked up.
+/// Every frame's features `[frames, 1280]` (float, CPU, [`standardise`]d) of colour scene
+/// frames, computed once per distinct set of frames in this process and then looked up.
 pub fn view_features(frames: &SceneFrames) -> anyhow::Result<Tensor> {
     anyhow::ensure!(
         frames.channels() == 3,
@@ -163,7 +172,7 @@ pub fn view_features(frames: &SceneFrames) -> anyhow::Result<Tensor> {
     }
     let r = i64::from(frames.resolution());
     let pixels = Tensor::from_slice(frames.as_slice()).reshape([frames.len() as i64, 3, r, r]);
-    let features = load()?.features(&pixels)?;
+    let features = standardise(&load()?.features(&pixels)?);
     if kept.len() >= KEPT {
         drop(kept.remove(0));
     }
