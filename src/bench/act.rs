@@ -93,6 +93,8 @@ pub struct ActBenchConfig {
     /// Threads decoding the server's images (`None`: as `hausr serve` chooses,
     /// [`InferenceSettings::decoders`]).
     pub decode_threads: Option<usize>,
+    /// The served network's `net.fusion`.
+    pub fusion: crate::domain::Fusion,
 }
 
 impl ActBenchConfig {
@@ -122,6 +124,7 @@ impl Default for ActBenchConfig {
             precision: PrecisionChoice::Auto,
             http_workers: None,
             decode_threads: None,
+            fusion: crate::domain::Fusion::Concat,
         }
     }
 }
@@ -529,7 +532,7 @@ async fn run_async(config: &ActBenchConfig, http_workers: usize) -> anyhow::Resu
         &url,
         &scene,
         goal_state,
-        json!({"steps": 1, "resolution": config.resolution, "device": "cpu"}),
+        json!({"steps": 1, "resolution": config.resolution, "device": "cpu", "net": {"fusion": config.fusion}}),
     )
     .await?;
 

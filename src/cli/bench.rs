@@ -290,9 +290,18 @@ pub struct ActBenchArgs {
     /// core).
     #[arg(long, default_value_t = 0)]
     pub decode_threads: usize,
+    /// How the served network joins state and goal (`net.fusion`): early fusion caches no goal
+    /// embedding, so its every forward runs the tower on the goal too.
+    #[arg(long, default_value = "concat", value_parser = parse_fusion)]
+    pub fusion: crate::domain::Fusion,
     /// Write the report as JSON here too.
     #[arg(long)]
     pub json: Option<PathBuf>,
+}
+
+fn parse_fusion(text: &str) -> Result<crate::domain::Fusion, String> {
+    serde_json::from_value(serde_json::Value::from(text))
+        .map_err(|_| format!("'{text}' is not a fusion: concat, interaction or early"))
 }
 
 fn run_act(args: ActBenchArgs) -> anyhow::Result<()> {
@@ -307,6 +316,7 @@ fn run_act(args: ActBenchArgs) -> anyhow::Result<()> {
         precision: args.precision,
         http_workers: Some(args.http_workers),
         decode_threads: (args.decode_threads > 0).then_some(args.decode_threads),
+        fusion: args.fusion,
     };
     let report = act::run(&config)?;
     report::print(&report.table(), &report, args.json.as_deref())
