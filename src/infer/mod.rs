@@ -245,6 +245,24 @@ impl LoadedModel {
         }
     }
 
+    /// A request's four frames as the inference thread takes them: grey ones converted for the
+    /// forward here, on the request's thread; colour ones keyed for the encoder's features.
+    fn prepare(&self, frames: Vec<u8>) -> RequestFrames {
+        if self.format().colour {
+            RequestFrames::Colour(encoded::ColourFrames::new(
+                frames,
+                self.frame_len(),
+                &self.frame_keys,
+            ))
+        } else {
+            RequestFrames::Grey(ModelFrames::prepare(
+                &frames,
+                self.meta.resolution,
+                self.precision,
+            ))
+        }
+    }
+
     /// Queues one request and waits for its answer: `frames` is four preprocessed frames,
     /// oldest first (`4×R×R`), acted on through branch `route` ([`crate::domain::RoomRoute`]).
     pub async fn act(&self, frames: Vec<u8>, goal: Goal, route: i64) -> Result<Answer, InferError> {
@@ -291,21 +309,8 @@ impl LoadedModel {
         };
         let (reply, answer) = oneshot::channel();
         self.depth.fetch_add(1, Ordering::Relaxed);
-        let frames = if self.format().colour {
-            RequestFrames::Colour(encoded::ColourFrames::new(
-                frames,
-                frame_len,
-                &self.frame_keys,
-            ))
-        } else {
-            RequestFrames::Grey(ModelFrames::prepare(
-                &frames,
-                self.meta.resolution,
-                self.precision,
-            ))
-        };
         let job = Job {
-            frames,
+            frames: self.prepare(frames),
             goal: job_goal,
             route,
             reply,
