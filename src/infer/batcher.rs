@@ -16,6 +16,7 @@ use std::sync::Arc;
 use tch::{Device, Kind, Tensor};
 use tokio::sync::oneshot;
 
+use super::batch_size::batch_bucket;
 use super::encoded::{ColourFrames, EncodedFrames};
 use super::precision::{ModelFrames, Precision};
 use crate::domain::{CheckpointMeta, ENCODER_FEATURES};
@@ -379,18 +380,6 @@ fn embed_encoded_goals(
         .to_device(model.device())
         .to_kind(precision.kind());
     host_f32(&model.ac.embed(&goals).narrow(0, 0, count))
-}
-
-/// The batch size a batch of `requests` runs at: the next of a few fixed sizes (multiples of 4
-/// up to 64, of 32 beyond), the extra rows padding. oneDNN compiles kernels for each new input
-/// shape, and with every size possible those compilations kept stalling every client through a
-/// run (docs/serving.md); with a fixed set, [`warm_up`] compiles them all when the model loads.
-pub fn batch_bucket(requests: usize) -> usize {
-    match requests {
-        0..=2 => requests.max(1),
-        3..=64 => requests.div_ceil(4) * 4,
-        _ => requests.div_ceil(32) * 32,
-    }
 }
 
 /// Runs the policy and the goal embedding once at every batch size [`batch_bucket`] gives up to

@@ -9,7 +9,7 @@ use std::hash::BuildHasher;
 use lru::LruCache;
 use tch::{Kind, Tensor};
 
-use super::batch_bucket;
+use super::batch_size::batch_bucket;
 use crate::domain::{ENCODER_FEATURES, ENCODER_RESOLUTION};
 use crate::nets::encoder::PretrainedEncoder;
 use crate::nets::STACK;

@@ -12,6 +12,7 @@
 //! goal, the frames and the episode.
 
 pub mod act;
+mod batch_size;
 mod batcher;
 pub mod decode_pool;
 mod encoded;
@@ -28,7 +29,8 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::{oneshot, OnceCell};
 
-pub use batcher::{batch_bucket, embed_goals, policy, policy_routed, warm_up, BatchStats, Output};
+pub use batch_size::batch_bucket;
+pub use batcher::{embed_goals, policy, policy_routed, warm_up, BatchStats, Output};
 use batcher::{Job, JobGoal, RequestFrames, ThreadConfig};
 use decode_pool::{DecodeFailed, DecodePool};
 use lru::LruCache;

@@ -146,7 +146,13 @@ impl PretrainedEncoder {
 /// the moves add up: training on the raw features diverged where the tower's did not
 /// (docs/training.md, "A pretrained encoder").
 pub fn standardise(features: &Tensor) -> Tensor {
-    features.layer_norm([ENCODER_FEATURES], None::<Tensor>, None::<Tensor>, 1e-5, false)
+    features.layer_norm(
+        [ENCODER_FEATURES],
+        None::<Tensor>,
+        None::<Tensor>,
+        1e-5,
+        false,
+    )
 }
 
 type Kept = Vec<(u64, usize, Tensor)>;

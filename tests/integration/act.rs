@@ -288,7 +288,10 @@ async fn an_early_fusion_checkpoint_is_served_as_its_networks_compute_it() {
     assert_close(&first, &expected, "served π vs in-process π");
     let elsewhere = in_process_policy(&model, &raw, scene.view(GOAL + 7)).0;
     assert!(
-        expected.iter().zip(&elsewhere).any(|(a, b)| (a - b).abs() > 1e-3),
+        expected
+            .iter()
+            .zip(&elsewhere)
+            .any(|(a, b)| (a - b).abs() > 1e-3),
         "another goal, another π: {expected:?} {elsewhere:?}"
     );
     server.stop().await;
