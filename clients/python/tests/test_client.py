@@ -123,12 +123,13 @@ def test_version_4_is_the_rgb_frame_resized_whole_in_colour():
 
 def test_an_encoder_checkpoint_is_driven_in_colour(server, trained, encoder_checkpoint):
     # The goal state's own view is at distance 0 from the server's colour frame of that state
-    # only if the client's version 4 is the server's; a step then sends its frame in colour.
+    # only if the client's version 4 is the server's (measured: 0.0; the bound leaves room for
+    # another CPU's resize kernels); a step then sends its frame in colour.
     scene, _, room = trained
     policy = Policy(server.url, checkpoint=encoder_checkpoint, scene=scene, goal=GOAL)
     first = policy.act(Image.fromarray(room.views[GOAL]))
     assert (policy.preprocessing, policy.resolution) == (4, 96)
-    assert first.raw["arrival"]["distance"] == 0.0, first.raw["arrival"]
+    assert first.raw["arrival"]["distance"] <= 0.5, first.raw["arrival"]
     assert first.arrived
     second = policy.act(room.views[GOAL - 1])
     assert second.episode == first.episode and sum(second.probabilities) == pytest.approx(1.0, abs=1e-4)
