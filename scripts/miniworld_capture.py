@@ -9,15 +9,23 @@ depth map (millimetres) and camera-to-world pose into `transforms.json`, which
 `hausr scene from-capture` reads as it reads an ARKit capture through `ns-process-data`:
 
     pip install miniworld pillow          # and, without a display: apt install xvfb
-    xvfb-run -a python scripts/miniworld_capture.py --out target/miniworld-walk
+    xvfb-run -a python scripts/miniworld_capture.py --out target/miniworld-walk \
+        --exact-out target/miniworld-exact.zip
     hausr scene from-capture target/miniworld-walk -o target/miniworld-room.zip
 
-The rooms, the walk and the jitter are fixed by `--seed`.
+`--exact-out` also writes the room's exact grid as a hausr scene: every cell of the walk at
+its four headings, rendered at the cell's centre with no jitter and the same camera, and the
+moves that MiniWorld's own collision test allows. `hausr bench capture --walk … --exact …`
+walks the robot there. As a phone's walk has, one frame in ten is at another exposure and one
+in twelve has motion blur (`--exposure-fraction`, `--blur-fraction`). The rooms, the walk and
+the noise are fixed by `--seed`.
 """
 import argparse
+import io
 import json
 import math
 import os
+import zipfile
 
 import numpy as np
 from PIL import Image
@@ -28,9 +36,10 @@ from miniworld.miniworld import MiniWorldEnv
 from miniworld.opengl import Texture
 
 CELL = 0.5
-# Frames per full turn in place, and between two points of the walk.
-TURN_FRAMES = 36
+# Frames between two points of the walk.
 WALK_FRAMES = 2
+# hausr's actions, in the order of a scene's `next`.
+ACTIONS = ["move_forward", "move_backward", "turn_left", "turn_right"]
 
 
 class TwoRooms(MiniWorldEnv):
@@ -117,6 +126,77 @@ def pose(env):
     return m
 
 
+def noisy(rgb, rng, args):
+    """A frame as a phone's camera may take it: now and then at another exposure, or blurred
+    sideways by the hand's motion, as `hausr scene walk` draws its frames."""
+    if rng.random() < args.exposure_fraction:
+        rgb = np.clip(rgb.astype(np.float32) * rng.uniform(0.75, 1.3), 0, 255).astype(np.uint8)
+    if rng.random() < args.blur_fraction:
+        length = int(rng.integers(5, 10))
+        kernel = np.ones(length, dtype=np.float32) / length
+        padded = np.pad(rgb.astype(np.float32), ((0, 0), (length // 2, length - 1 - length // 2),
+                                                 (0, 0)), mode="edge")
+        rgb = np.stack([np.apply_along_axis(lambda r: np.convolve(r, kernel, "valid"), 1,
+                                            padded[:, :, c]) for c in range(3)], axis=2)
+        rgb = np.clip(rgb.round(), 0, 255).astype(np.uint8)
+    return rgb
+
+
+def grid_direction(heading):
+    """MiniWorld's `dir` that faces hausr's heading (degrees clockwise from the grid's +z).
+
+    The grid is the one `hausr scene from-capture` puts on a capture: +z along the world's
+    +Z and +x = +z × up, which is the world's -X. MiniWorld faces (cos dir, 0, -sin dir)."""
+    return -math.radians(heading + 90.0)
+
+
+def write_exact(env, size, points, links, cells, path, camera_height):
+    """The exact grid of `cells` as a hausr scene archive (zip), written whole then renamed."""
+    ids = {}
+    for key in sorted(cells):
+        for k in range(4):
+            ids[(key, 90 * k)] = len(ids)
+    hfov = 2 * math.degrees(math.atan(math.tan(math.radians(env.agent.cam_fov_y) / 2)
+                                      * size[0] / size[1]))
+    # The neighbouring cell (MiniWorld's columns) each heading faces: 90 is the world's -X.
+    step = {0: (0, 1), 90: (-1, 0), 180: (0, -1), 270: (1, 0)}
+    states = []
+    tmp = path + ".tmp"
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as archive:
+        for (key, heading), sid in ids.items():
+            env.agent.pos = points[key].copy()
+            env.agent.dir = grid_direction(heading)
+            view = f"views/{sid:05d}.png"
+            buffer = io.BytesIO()
+            Image.fromarray(env.render_obs()).save(buffer, format="PNG")
+            archive.writestr(view, buffer.getvalue())
+
+            def neighbour(h):
+                di, dj = step[h % 360]
+                other = (key[0] + di, key[1] + dj)
+                return ids.get((other, heading)) if other in links[key] else None
+
+            states.append({
+                "id": sid,
+                "x": -points[key][0],
+                "z": points[key][2],
+                "heading": heading,
+                "view": view,
+                "next": [neighbour(heading), neighbour(heading + 180),
+                         ids[(key, (heading - 90) % 360)], ids[(key, (heading + 90) % 360)]],
+            })
+        manifest = {
+            "format": "hausr-scene", "version": 2, "name": "miniworld-exact",
+            "grid_size": CELL,
+            "camera": {"fov_degrees": hfov, "height_m": camera_height, "tilt_degrees": 0.0},
+            "view": {"width": size[0], "height": size[1]},
+            "actions": ACTIONS, "states": states,
+        }
+        archive.writestr("scene.json", json.dumps(manifest))
+    os.replace(tmp, path)
+    return len(states)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True)
@@ -126,6 +206,13 @@ def main():
     parser.add_argument("--camera-height", type=float, default=1.0)
     parser.add_argument("--jitter", type=float, default=0.04, help="metres, about (s.d.)")
     parser.add_argument("--heading-jitter", type=float, default=2.0, help="degrees (s.d.)")
+    parser.add_argument("--turn-frames", type=int, default=36,
+                        help="frames a full turn in place (6 to 8: photos; 24 or more: video)")
+    parser.add_argument("--exposure-fraction", type=float, default=0.10)
+    parser.add_argument("--blur-fraction", type=float, default=0.08)
+    parser.add_argument("--exact-out", help="also write the exact grid here (a .zip scene)")
+    parser.add_argument("--exact-width", type=int, default=400)
+    parser.add_argument("--exact-height", type=int, default=300)
     args = parser.parse_args()
 
     env = TwoRooms(args.seed, obs_width=args.width, obs_height=args.height)
@@ -144,7 +231,7 @@ def main():
         env.agent.pos = position + np.array([rng.normal(0, args.jitter), 0,
                                              rng.normal(0, args.jitter)])
         env.agent.dir = direction + math.radians(rng.normal(0, args.heading_jitter))
-        rgb = env.render_obs()
+        rgb = noisy(env.render_obs(), rng, args)
         depth = env.render_depth()[:, :, 0]
         name = f"frame_{len(frames):05d}"
         Image.fromarray(rgb).save(os.path.join(args.out, "images", name + ".jpg"), quality=92)
@@ -167,8 +254,8 @@ def main():
                 shoot(before + (here - before) * t, heading)
         if key not in turned:
             turned.add(key)
-            for k in range(TURN_FRAMES):
-                shoot(points[key], heading + 2 * math.pi * k / TURN_FRAMES)
+            for k in range(args.turn_frames):
+                shoot(points[key], heading + 2 * math.pi * k / args.turn_frames)
 
     focal = (args.height / 2) / math.tan(math.radians(env.agent.cam_fov_y) / 2)
     transforms = {
@@ -183,6 +270,13 @@ def main():
                os.path.join(args.out, "transforms.json"))
     print(f"{len(points)} points, {len(tour)} steps of the walk, {len(frames)} frames "
           f"in {args.out}")
+    if args.exact_out:
+        exact = TwoRooms(args.seed, obs_width=args.exact_width, obs_height=args.exact_height)
+        exact.reset(seed=args.seed)
+        exact.agent.cam_height = args.camera_height
+        exact.agent.cam_fwd_disp = 0.0
+        count = write_exact(exact, (args.exact_width, args.exact_height), points, links, set(tour), args.exact_out, args.camera_height)
+        print(f"{count} exact states in {args.exact_out}")
 
 
 if __name__ == "__main__":

@@ -154,13 +154,62 @@ pub fn capture_room(
         max_views,
         ..BuildOptions::default()
     };
+    let walked = Walked {
+        layout: layout.name(),
+        frames: summary.frames,
+        render_seconds,
+    };
+    built_room(exact, &files, &build_options, walked)
+}
+
+/// A capture someone else made (`walk`, a folder `hausr scene from-capture` reads) and the
+/// exact grid of its room (`exact`, a scene of the same camera), built at the exact grid's
+/// view size as a job with no settings builds it, keeping up to `max_views` views a state.
+pub fn load_room(
+    walk: &std::path::Path,
+    exact: &std::path::Path,
+    max_views: usize,
+) -> anyhow::Result<CapturedRoom> {
+    let exact = Arc::new(Scene::load(exact)?);
+    let files = capture::files_from_dir(walk)?;
+    let (width, height) = exact.view_size();
+    let build_options = BuildOptions {
+        name: Some(format!("captured-{}", exact.name())),
+        width,
+        height,
+        max_views,
+        ..BuildOptions::default()
+    };
+    let walked = Walked {
+        layout: "walk",
+        frames: files.keys().filter(|name| is_image(name)).count(),
+        render_seconds: 0.0,
+    };
+    built_room(exact, &files, &build_options, walked)
+}
+
+fn is_image(name: &str) -> bool {
+    let lower = name.to_ascii_lowercase();
+    [".jpg", ".jpeg", ".png"].iter().any(|e| lower.ends_with(e)) && !lower.contains("depth")
+}
+
+/// Where a capture's frames came from, for its build's row.
+struct Walked {
+    layout: &'static str,
+    frames: usize,
+    render_seconds: f64,
+}
+
+/// Builds `files`, compares the scene with `exact` and matches every exact view as a goal.
+fn built_room(
+    exact: Arc<Scene>,
+    files: &Files,
+    build_options: &BuildOptions,
+    walked: Walked,
+) -> anyhow::Result<CapturedRoom> {
     let started = Instant::now();
-    let built = capture::build(
-        &format!("walk-{seed}"),
-        &files,
-        &build_options,
-        &mut |_, _| {},
-    )?;
+    let name = build_options.name.clone().unwrap_or_default();
+    let built = capture::build(&name, files, build_options, &mut |_, _| {})?;
     let build_seconds = started.elapsed().as_secs_f64();
     let comparison = compare::compare(&built.scene, &exact);
     let [goal_photos, goals_matched_own, goals_ambiguous, goals_matched_own_darker] =
@@ -170,11 +219,11 @@ pub fn capture_room(
         .map(|&photos| match_every_turn(&built.scene, &exact, &comparison, photos))
         .collect();
     let row = BuildRow {
-        layout: layout.name().into(),
-        width: size.0,
-        height: size.1,
-        frames: summary.frames,
-        render_seconds,
+        layout: walked.layout.into(),
+        width: build_options.width,
+        height: build_options.height,
+        frames: walked.frames,
+        render_seconds: walked.render_seconds,
         build_seconds,
         states: built.scene.len(),
         views: built.scene.total_views(),

@@ -50,6 +50,8 @@ pub struct CaptureRun {
     pub skip_exact: bool,
     pub work_dir: PathBuf,
     pub json_out: Option<PathBuf>,
+    /// A capture made elsewhere and its room's exact grid, in place of the rendered room.
+    pub walk: Option<(PathBuf, PathBuf)>,
 }
 
 /// `WxH` of `--sizes`.
@@ -62,19 +64,25 @@ fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
 
 /// Runs `hausr bench capture` (or, with `build_only`, its table of builds) and prints it.
 pub fn run(args: &CaptureRun, flags: &JobFlags) -> anyhow::Result<()> {
-    if args.build_only {
+    if args.build_only && args.walk.is_none() {
         return build_table(args);
     }
-    let room = capture::capture_room(
-        args.room_seed,
-        args.cells.clone(),
-        args.capture_layout,
-        (args.width, args.height),
-        args.yaw_step,
-        args.max_views,
-    )?;
+    let room = match &args.walk {
+        Some((walk, exact)) => capture::load_room(walk, exact, args.max_views)?,
+        None => capture::capture_room(
+            args.room_seed,
+            args.cells.clone(),
+            args.capture_layout,
+            (args.width, args.height),
+            args.yaw_step,
+            args.max_views,
+        )?,
+    };
     println!("{}", capture::build_header());
     println!("{}", capture::format_build_row(&room.row));
+    if args.build_only {
+        return Ok(());
+    }
     let config = flags.config(JobKind::Train)?;
     let goals = capture::match_goals(
         &room,

@@ -96,6 +96,12 @@ pub struct CaptureBenchArgs {
     pub work_dir: PathBuf,
     #[arg(long)]
     pub json_out: Option<PathBuf>,
+    /// A capture folder made elsewhere (`scripts/miniworld_capture.py --out`), in place of the
+    /// rendered room; `--exact` is its room's exact grid, a scene of the same camera.
+    #[arg(long, requires = "exact")]
+    pub walk: Option<PathBuf>,
+    #[arg(long, requires = "walk")]
+    pub exact: Option<PathBuf>,
     #[command(flatten)]
     pub learn: super::learn::LearnArgs,
 }
@@ -126,6 +132,7 @@ pub fn run(args: CaptureBenchArgs) -> anyhow::Result<()> {
         skip_exact: args.skip_exact,
         work_dir: args.work_dir,
         json_out: args.json_out,
+        walk: args.walk.zip(args.exact),
     };
     args.learn
         .with_job_flags(|flags| capture_run::run(&run, flags))

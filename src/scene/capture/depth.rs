@@ -73,7 +73,9 @@ fn depth_sightings(
     for y in (step_y / 2..h).step_by(step_y as usize) {
         for x in (step_x / 2..w).step_by(step_x as usize) {
             let value = depth.get_pixel(x, y).0[0];
-            if value == 0 {
+            // 0 is no reading, and the largest value a reading past the map's range (a
+            // renderer's far plane, clipped): neither is a point the camera saw.
+            if value == 0 || value == u16::MAX {
                 continue;
             }
             let z = f64::from(value) * DEPTH_UNITS_PER_VALUE;
@@ -86,4 +88,35 @@ fn depth_sightings(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::camera::Camera;
+    use super::*;
+
+    /// A level camera at the origin looking along +Z, with a 4 × 2 depth map: one pixel at
+    /// 2 m, one with no reading and the rest saturated.
+    #[test]
+    fn a_saturated_or_empty_depth_reading_is_no_point() {
+        let mut map =
+            image::ImageBuffer::<image::Luma<u16>, _>::from_pixel(4, 2, image::Luma([u16::MAX]));
+        map.put_pixel(0, 0, image::Luma([2000]));
+        map.put_pixel(1, 0, image::Luma([0]));
+        let mut png = Vec::new();
+        map.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
+        let files: Files = [("d.png".to_string(), png)].into_iter().collect();
+        let frame = Frame {
+            image: "f.png".into(),
+            label: "f".into(),
+            camera: Camera::with_fov(4, 2, 90.0),
+            rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            centre: [0.0, 0.0, 0.0],
+            depth: Some("d.png".into()),
+        };
+        let seen = depth_sightings("test", &files, &frame).unwrap();
+        assert_eq!(seen.len(), 1, "{seen:?}");
+        assert!((seen[0].1.z - 2.0).abs() < 1e-9, "{seen:?}");
+    }
 }
