@@ -51,6 +51,11 @@ pub struct RobotFigures {
     pub success: f64,
     pub arrival_precision: Option<f64>,
     pub arrival_recall: Option<f64>,
+    /// `arrived` over the room's (state, goal) pairs, each state's view against the goal's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pair_precision: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pair_recall: Option<f64>,
 }
 
 impl RobotFigures {
@@ -59,6 +64,8 @@ impl RobotFigures {
             success: summary.stopped_success_rate?,
             arrival_precision: summary.arrival_precision,
             arrival_recall: summary.arrival_recall,
+            pair_precision: summary.pair_precision,
+            pair_recall: summary.pair_recall,
         })
     }
 }
@@ -651,10 +658,12 @@ pub fn format_row(row: &TransferRow) -> String {
     };
     let robot = match &row.robot {
         Some(r) => format!(
-            " | robot: success {}, arrival precision {}, recall {}",
+            " | robot: success {}, arrival precision {}, recall {}; over (state, goal) pairs {} / {}",
             figure(r.success),
             r.arrival_precision.map_or("    -".into(), figure),
             r.arrival_recall.map_or("    -".into(), figure),
+            r.pair_precision.map_or("    -".into(), figure),
+            r.pair_recall.map_or("    -".into(), figure),
         ),
         None => String::new(),
     };

@@ -1,52 +1,113 @@
-//! Fitting a checkpoint's "arrived" signal ([`crate::domain::arrival`]): on every state of its
-//! rooms against every goal it was trained on, the distance between the state's frame and the
-//! goal's; a logistic curve over that distance, and the distance threshold that keeps the
-//! highest recall at a precision of at least [`TARGET_PRECISION`] (the target), moved
-//! halfway to the next distance seen.
+//! Fitting a checkpoint's "arrived" signal ([`crate::domain::arrival`]): for every goal it was
+//! trained on, the distance between a photo of the goal and every view of its rooms; a
+//! logistic curve over that distance, and the distance threshold that keeps the highest recall
+//! at a precision of at least [`TARGET_PRECISION`] (the target), moved halfway to the
+//! next distance seen.
+//!
+//! A robot's camera at the goal never sees the goal's photo itself, so no pair compares a
+//! photo with itself: the photos are each view of the goal's state, held out from the views it
+//! is compared with, and each view's camera variants ([`variants`]).
+
+use image::RgbImage;
 
 use crate::domain::{ArrivalCalibration, ARRIVAL_SIGNAL};
+use crate::scene::Scene;
 
-use super::SceneFrames;
+use super::{preprocess_at, SceneFrames};
 
 /// Precision the threshold must keep on the fitted pairs.
 pub const TARGET_PRECISION: f64 = 0.95;
 
 /// The mean absolute difference of two frames, 0–255.
 pub fn frame_distance(a: &[u8], b: &[u8]) -> f64 {
-    debug_assert_eq!(a.len(), b.len());
-    let total: u64 = a
-        .iter()
-        .zip(b)
-        .map(|(x, y)| u64::from(x.abs_diff(*y)))
-        .sum();
-    total as f64 / a.len().max(1) as f64
+    sum_abs_diff(a, b) as f64 / a.len().max(1) as f64
 }
 
-/// The calibration of a policy trained towards `goals` (states of `frames`' scene), fitted on
-/// every (view, goal) pair, the goal's best view against every view of every state: a view is
-/// at the goal when it shows the goal state, so a state's other views are the positives that
-/// differ from the goal image. `None` without goals.
-pub fn calibrate(frames: &SceneFrames, goals: &[usize]) -> Option<ArrivalCalibration> {
+/// The sum of absolute differences of two frames of one length. Blocks of 16 pixels are summed
+/// in 16-bit lanes (16 × 255 fits), which the compiler vectorises: 2 to 3 times the speed of
+/// widening every pixel, and it runs once per view on every planner step and every
+/// calibration pair.
+pub fn sum_abs_diff(a: &[u8], b: &[u8]) -> u64 {
+    assert_eq!(a.len(), b.len(), "frames of one length");
+    let (blocks_a, blocks_b) = (a.chunks_exact(16), b.chunks_exact(16));
+    let tail: u64 = (blocks_a.remainder().iter().zip(blocks_b.remainder()))
+        .map(|(&p, &q)| u64::from(p.abs_diff(q)))
+        .sum();
+    let blocks: u64 = blocks_a
+        .zip(blocks_b)
+        .map(|(x, y)| {
+            let mut block = 0u16;
+            for i in 0..16 {
+                block += (i16::from(x[i]) - i16::from(y[i])).unsigned_abs();
+            }
+            u64::from(block)
+        })
+        .sum();
+    blocks + tail
+}
+
+/// The calibration of a policy trained towards `goals` (states of `scene`, whose views
+/// `frames` holds at `preprocessing`). Each goal's photos are its state's views and their
+/// [`variants`]; each photo is compared with every other view of the scene and every other
+/// variant, and a pair is positive when both show the goal's state. `None` without goals.
+pub fn calibrate(
+    scene: &Scene,
+    frames: &SceneFrames,
+    preprocessing: u32,
+    goals: &[usize],
+) -> Option<ArrivalCalibration> {
     let goals: Vec<usize> = goals
         .iter()
         .copied()
-        .filter(|&g| g < frames.state_count())
+        .filter(|&g| g < frames.state_count() && g < scene.len())
         .collect();
     if goals.is_empty() || frames.is_empty() {
         return None;
     }
     // (distance, at goal) for every pair.
-    let mut pairs = Vec::with_capacity(frames.len() * goals.len());
+    let mut pairs = Vec::new();
     for &goal in &goals {
-        let goal_frame = frames.frame(goal);
-        for index in 0..frames.len() {
-            pairs.push((
-                frame_distance(frames.frame(index), goal_frame),
-                frames.state_of(index) == goal,
-            ));
+        let varied: Vec<Vec<u8>> = scene
+            .state_views(goal)
+            .flat_map(variants)
+            .map(|view| preprocess_at(&view, frames.resolution(), preprocessing))
+            .collect();
+        let views = (0..scene.state_views(goal).count()).map(|v| scene.view_index(goal, v));
+        // A photo is a scene frame (its index) or a variant (past the scene's frames).
+        let photos = views.chain((0..varied.len()).map(|k| frames.len() + k));
+        let frame = |i: usize| match i.checked_sub(frames.len()) {
+            None => frames.frame(i),
+            Some(k) => varied[k].as_slice(),
+        };
+        for photo in photos {
+            for other in (0..frames.len() + varied.len()).filter(|&i| i != photo) {
+                let at_goal = other >= frames.len() || frames.state_of(other) == goal;
+                pairs.push((frame_distance(frame(other), frame(photo)), at_goal));
+            }
         }
     }
     Some(fit(&mut pairs))
+}
+
+/// What a camera a little off the one that took `view` sees: moved a centimetre or so
+/// sideways (a hundredth of the width, edges repeated) and exposed 15 % darker, and the same
+/// the other way and 15 % brighter.
+pub fn variants(view: &RgbImage) -> [RgbImage; 2] {
+    let shift = i64::from((view.width() / 100).max(1));
+    [perturbed(view, shift, 0.85), perturbed(view, -shift, 1.15)]
+}
+
+/// `view` moved `dx` pixels sideways (edges repeated) with its brightness times `gain`.
+pub fn perturbed(view: &RgbImage, dx: i64, gain: f32) -> RgbImage {
+    let width = i64::from(view.width());
+    RgbImage::from_fn(view.width(), view.height(), |x, y| {
+        let from = (i64::from(x) - dx).clamp(0, width - 1) as u32;
+        image::Rgb(
+            view.get_pixel(from, y)
+                .0
+                .map(|v| (f32::from(v) * gain).round().clamp(0.0, 255.0) as u8),
+        )
+    })
 }
 
 /// The calibration of labelled distances (sorted in place).
@@ -144,4 +205,95 @@ fn logistic(pairs: &[(f64, bool)], positives: usize) -> (f64, f64) {
         }
     }
     (b, s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Against the plain sum, over lengths around the 16-pixel blocks and the extremes.
+    #[test]
+    fn the_blocked_sum_is_the_plain_sum() {
+        for len in [0, 1, 15, 16, 17, 33, 2304, 2309] {
+            let a: Vec<u8> = (0..len).map(|i| (i * 37 % 256) as u8).collect();
+            let b: Vec<u8> = (0..len)
+                .map(|i| if i % 3 == 0 { 255 } else { (i * 11 % 7) as u8 })
+                .collect();
+            let plain: u64 = a
+                .iter()
+                .zip(&b)
+                .map(|(&p, &q)| u64::from(p.abs_diff(q)))
+                .sum();
+            assert_eq!(sum_abs_diff(&a, &b), plain, "length {len}");
+        }
+        assert_eq!(sum_abs_diff(&[0; 16], &[255; 16]), 16 * 255);
+    }
+
+    fn tiny() -> Scene {
+        crate::scene::render::generate(
+            "tiny",
+            &crate::scene::render::RenderOptions {
+                width: 48,
+                height: 36,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    }
+
+    /// One view a state: each goal's photos are its view and the view's two variants, each
+    /// compared with everything but itself, so the positives are the 3 × 2 pairs among them
+    /// and none is a photo against itself.
+    #[test]
+    fn no_photo_is_compared_with_itself() {
+        let scene = tiny();
+        let frames = SceneFrames::new(&scene, 24);
+        let goals = [0, 5];
+        let calibration = calibrate(&scene, &frames, 2, &goals).unwrap();
+        assert_eq!(calibration.positives, 6 * goals.len() as u64);
+        let candidates = frames.len() + 2;
+        assert_eq!(
+            calibration.pairs,
+            (3 * (candidates - 1) * goals.len()) as u64
+        );
+        // The positives are a camera's variants, never at distance 0, so the threshold
+        // leaves them room.
+        assert!(calibration.max_distance > 0.0, "{calibration:?}");
+    }
+
+    /// At preprocessing 3 (each frame's brightness and contrast normalised), a variant of the
+    /// goal's view is arrived and every other state's view is not: the tiny room's views are
+    /// far apart at 24 px. At version 2 the variants' exposure is a distance of its own, and the
+    /// calibration says when the target precision was out of reach.
+    #[test]
+    fn a_variant_of_the_goal_is_arrived_and_other_states_are_not() {
+        let scene = tiny();
+        let goal = 3;
+        let frames = SceneFrames::at_version(&scene, 24, 3);
+        let calibration = calibrate(&scene, &frames, 3, &[goal]).unwrap();
+        assert_eq!(calibration.reached_target_precision, Some(true));
+        let photo = frames.frame(goal);
+        for variant in variants(scene.view(goal)) {
+            let d = frame_distance(&preprocess_at(&variant, 24, 3), photo);
+            assert!(
+                d > 0.0 && d <= calibration.max_distance,
+                "{d} {calibration:?}"
+            );
+        }
+        for state in (0..scene.len()).filter(|&s| s != goal) {
+            let d = frame_distance(frames.frame(state), photo);
+            assert!(
+                d > calibration.max_distance,
+                "state {state}: {d} {calibration:?}"
+            );
+        }
+        let frames = SceneFrames::at_version(&scene, 24, 2);
+        let calibration = calibrate(&scene, &frames, 2, &[goal]).unwrap();
+        let precision = calibration.precision.unwrap();
+        assert_eq!(
+            calibration.reached_target_precision,
+            Some(precision >= TARGET_PRECISION),
+            "{calibration:?}"
+        );
+    }
 }

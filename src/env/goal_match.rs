@@ -206,22 +206,9 @@ impl GoalViews {
     }
 }
 
-/// The mean absolute difference of two frames of one length, 0..=255. Summed in chunks of
-/// u32 lanes, which the compiler vectorises: this runs once per view on every `/act` step of
-/// a planner.
+/// The mean absolute difference of two frames of one length, 0..=255.
 pub fn mean_abs_diff(a: &[u8], b: &[u8]) -> f32 {
-    debug_assert_eq!(a.len(), b.len());
-    let total: u32 = a
-        .chunks(4096)
-        .zip(b.chunks(4096))
-        .map(|(x, y)| {
-            x.iter()
-                .zip(y)
-                .map(|(&p, &q)| u32::from(p.abs_diff(q)))
-                .sum::<u32>()
-        })
-        .sum();
-    total as f32 / a.len().max(1) as f32
+    super::arrival::sum_abs_diff(a, b) as f32 / a.len().max(1) as f32
 }
 
 #[cfg(test)]

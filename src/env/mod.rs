@@ -11,7 +11,7 @@ mod vec;
 
 pub use nav::{EnvConfig, EnvError, NavEnv, StepOutcome, STACK};
 pub use preprocess::{
-    luma, normalise, planar, preprocess_colour, preprocess_gray, preprocess_view, to_version,
-    SceneFrames,
+    luma, normalise, planar, preprocess_at, preprocess_colour, preprocess_gray, preprocess_view,
+    to_version, SceneFrames,
 };
 pub use vec::{EpisodeEnd, VecNavEnv};

@@ -139,6 +139,16 @@ pub fn to_version(frame: Vec<u8>, preprocessing: u32) -> Vec<u8> {
     }
 }
 
+/// An RGB view → its frame at preprocessing version `preprocessing`, as [`SceneFrames::at_version`]
+/// makes every view's.
+pub fn preprocess_at(view: &RgbImage, resolution: u32, preprocessing: u32) -> Vec<u8> {
+    if preprocessing == crate::domain::COLOUR_PREPROCESSING {
+        preprocess_colour(view, resolution)
+    } else {
+        to_version(preprocess_view(view, resolution), preprocessing)
+    }
+}
+
 /// Every view's preprocessed frame, computed once per scene and resolution, numbered as
 /// [`Scene::view_index`] numbers views: frame `s` is state `s`'s best view for every state,
 /// and a state's other views follow all of them. Environments hold frame numbers and read

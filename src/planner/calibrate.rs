@@ -7,7 +7,6 @@
 //! The fitted "distance" is `1 − belief in the goal's state`, so `arrived` is that belief at
 //! or above `1 − max_distance`.
 
-use image::RgbImage;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -96,25 +95,10 @@ fn held_out_frames(scene: &Scene, resolution: u32) -> Vec<Vec<Vec<u8>>> {
             if !others.is_empty() {
                 return others;
             }
-            let view = scene.view(state);
-            let shift = (view.width() / 100).max(1) as i64;
-            [(shift, 0.85), (-shift, 1.15)]
+            crate::env::arrival::variants(scene.view(state))
                 .iter()
-                .map(|&(dx, gain)| preprocess_view(&perturbed(view, dx, gain), resolution))
+                .map(|view| preprocess_view(view, resolution))
                 .collect()
         })
         .collect()
-}
-
-/// `view` moved `dx` pixels sideways (edges repeated) with its brightness times `gain`.
-pub fn perturbed(view: &RgbImage, dx: i64, gain: f32) -> RgbImage {
-    let width = i64::from(view.width());
-    RgbImage::from_fn(view.width(), view.height(), |x, y| {
-        let from = (i64::from(x) - dx).clamp(0, width - 1) as u32;
-        image::Rgb(
-            view.get_pixel(from, y)
-                .0
-                .map(|v| (f32::from(v) * gain).round().clamp(0.0, 255.0) as u8),
-        )
-    })
 }

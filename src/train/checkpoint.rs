@@ -189,11 +189,13 @@ pub fn write_fresh(
         // Calibrated as a trained checkpoint is, on its goals (a pretrain checkpoint has none).
         arrival: method.and_then(|_| {
             crate::env::arrival::calibrate(
+                scene,
                 &crate::env::SceneFrames::at_version(
                     scene,
                     config.run.resolution,
                     config.run.preprocessing,
                 ),
+                config.run.preprocessing,
                 goals,
             )
         }),

@@ -53,6 +53,13 @@ pub struct GoalEvaluation {
     pub arrival_precision: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub arrival_recall: Option<f64>,
+    /// `arrived` over the (state, goal) pairs of the room, each state's view against the goal's:
+    /// of the states called arrived, the share that is the goal (`None`: none called); and 1
+    /// when the goal's own view is called arrived, else 0. `None` for the random walk.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pair_precision: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pair_recall: Option<f64>,
 }
 
 /// Means over a set of goals.
@@ -70,6 +77,10 @@ pub struct EvaluationSummary {
     pub arrival_precision: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub arrival_recall: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pair_precision: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pair_recall: Option<f64>,
 }
 
 /// The mean of the values present, if any.
@@ -95,6 +106,8 @@ impl EvaluationSummary {
             stopped_success_rate: mean_of(rows.iter().map(|r| r.stopped_success_rate)),
             arrival_precision: mean_of(rows.iter().map(|r| r.arrival_precision)),
             arrival_recall: mean_of(rows.iter().map(|r| r.arrival_recall)),
+            pair_precision: mean_of(rows.iter().map(|r| r.pair_precision)),
+            pair_recall: mean_of(rows.iter().map(|r| r.pair_recall)),
         })
     }
 }
@@ -440,8 +453,17 @@ fn evaluate_with(
             &policy,
             episodes_per_goal,
             counts.as_deref(),
+            arrived.as_deref(),
         ),
-        summarize(goals, trained, &episodes, &random, episodes_per_goal, None),
+        summarize(
+            goals,
+            trained,
+            &episodes,
+            &random,
+            episodes_per_goal,
+            None,
+            None,
+        ),
     ))
 }
 
@@ -462,6 +484,7 @@ pub fn random_policy_evaluation(
         &episodes,
         &random,
         episodes_per_goal,
+        None,
         None,
     ))
 }
@@ -693,6 +716,7 @@ fn summarize(
     outcomes: &[Outcome],
     per_goal: usize,
     arrival: Option<&[ArrivalCounts]>,
+    arrived: Option<&[Vec<bool>]>,
 ) -> Vec<GoalEvaluation> {
     goals
         .iter()
@@ -707,6 +731,8 @@ fn summarize(
             let figures =
                 EpisodeFigures::of(rows.iter().map(|o| (o.success, o.length, o.shortest)));
             let n = rows.len().max(1) as f64;
+            let counts = arrival.map(|c| c[goal_index]);
+            let called = arrived.map(|a| &a[goal_index]);
             GoalEvaluation {
                 goal,
                 trained: trained.contains(&goal),
@@ -722,14 +748,16 @@ fn summarize(
                         .count() as f64
                         / n
                 }),
-                arrival_precision: arrival.and_then(|c| {
-                    let (tp, fp, _) = c[goal_index];
-                    (tp + fp > 0).then(|| tp as f64 / (tp + fp) as f64)
-                }),
-                arrival_recall: arrival.and_then(|c| {
-                    let (tp, _, missed) = c[goal_index];
+                arrival_precision: counts
+                    .and_then(|(tp, fp, _)| (tp + fp > 0).then(|| tp as f64 / (tp + fp) as f64)),
+                arrival_recall: counts.and_then(|(tp, _, missed)| {
                     (tp + missed > 0).then(|| tp as f64 / (tp + missed) as f64)
                 }),
+                pair_precision: called.and_then(|c| {
+                    let n = c.iter().filter(|&&a| a).count();
+                    (n > 0).then(|| f64::from(u8::from(c[goal])) / n as f64)
+                }),
+                pair_recall: called.map(|c| f64::from(u8::from(c[goal]))),
             }
         })
         .collect()

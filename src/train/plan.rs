@@ -286,9 +286,14 @@ impl Plan {
             parent: self.parent.clone(),
             held_out_goals: self.house.held_out_of(&scenes),
             scenes,
-            // Fitted at every write (states × goals frame distances, milliseconds), so the
+            // Fitted at every write (views × goal photos frame distances, milliseconds), so the
             // final checkpoint's is fitted at the end of training.
-            arrival: crate::env::arrival::calibrate(&self.frames, &self.lineage_goals),
+            arrival: crate::env::arrival::calibrate(
+                &self.scene,
+                &self.frames,
+                self.config.run.preprocessing,
+                &self.lineage_goals,
+            ),
             ..CheckpointMeta::new(self.kind, &self.config, self.scene.name(), self.scene.len())
         }
     }

@@ -194,14 +194,15 @@ export function lineChart({ title, key, format = fmtNumber, xLabel = 'steps', fi
  * Grouped bars: one group of bars per category (a goal), one bar per series, in one panel per
  * figure (`panels`: [{ key, label, format, yMax }], such as success and SPL), all under one
  * legend. Categories carry a `group` ('trained' or 'unseen'), drawn apart with a label.
- * `series` items are { key, name, rows: Map(categoryKey → row), tip(category, row) }, a panel's
- * bar being `row[panel.key]`; the first series is the primary.
+ * `series` items are { key, name, rows: Map(categoryKey → row), tip(category, row), tone? }, a
+ * panel's bar being `row[panel.key]`; the first series is the primary. `tone` picks the colour
+ * (`--series-N`; by default the series' place), so one series keeps its colour in every chart.
  */
 export function groupedBars({ title, categories, series, panels }) {
   const legend = h(
     'ul',
     { class: 'legend' },
-    series.map((serie, si) => h('li', { dataset: { series: serie.key } }, h('span', { class: `swatch series-${si}`, 'aria-hidden': 'true' }), serie.name)),
+    series.map((serie, si) => h('li', { dataset: { series: serie.key } }, h('span', { class: `swatch series-${serie.tone ?? si}`, 'aria-hidden': 'true' }), serie.name)),
   );
   return h(
     'figure',
@@ -267,7 +268,7 @@ function barPanel(panel, categories, series) {
           s(
             'rect',
             {
-              class: `bar series-${si} ${si === 0 ? 'primary' : ''} group-${group.name}`,
+              class: `bar series-${serie.tone ?? si} ${si === 0 ? 'primary' : ''} group-${group.name}`,
               x: x + si * barWidth,
               y,
               width: barWidth - 2,

@@ -1,13 +1,14 @@
 // An evaluation's per-goal results (the paper's results figure): a success bar and an SPL bar
-// per goal, trained goals apart from unseen ones, the random policy (and the other method, when
-// evaluated on the same scene) beside them, and a table with mean length, length ÷ shortest
-// path and SPL.
+// per goal, trained goals apart from unseen ones, the random policy (and each other method
+// evaluated on the same scene: HAUSR, the baseline, the planner) beside them, and a table with
+// mean length, length ÷ shortest path and SPL.
 
 import { getJSON } from './api.js';
 import { h, fmtNumber, fmtPercent, shortId, timeElement } from './dom.js';
 import { groupedBars } from './charts.js';
 
-export const METHOD_NAMES = { hausr: 'HAUSR', baseline: 'Baseline (A3C)' };
+export const METHOD_NAMES = { hausr: 'HAUSR', baseline: 'Baseline (A3C)', planner: 'Planner' };
+const METHOD_ORDER = Object.keys(METHOD_NAMES);
 
 function methodName(checkpoint) {
   if (!checkpoint) return 'Policy';
@@ -26,34 +27,35 @@ async function evaluatedCheckpoints(sceneId, signal) {
 
 /**
  * The evaluation of `checkpointId` (when an evaluate job of it succeeded), with the newest
- * evaluation of the other method on the same scene. Resolves to null when there is none.
- * Only checkpoints an evaluate job has succeeded on are asked for, so nothing 404s.
+ * evaluation of each other method on the same scene (`others`, in METHOD_NAMES' order).
+ * Resolves to null when there is none. Only checkpoints an evaluate job has succeeded on are
+ * asked for, so nothing 404s.
  */
 export async function loadEvaluation({ sceneId, checkpointId, known, signal }) {
   if (!sceneId) {
     if (!known) return null;
     const evaluation = await getJSON(`/checkpoints/${checkpointId}/evaluation`, { signal });
-    return { evaluation, checkpoint: null, other: null };
+    return { evaluation, checkpoint: null, others: [] };
   }
   const { jobs, byId } = await evaluatedCheckpoints(sceneId, signal);
   if (!known && !jobs.some((j) => j.checkpoint === checkpointId)) return null;
   const evaluation = await getJSON(`/checkpoints/${checkpointId}/evaluation`, { signal });
   const checkpoint = byId.get(checkpointId) || null;
   const method = checkpoint?.method;
-  let other = null;
+  const newest = new Map();
   if (method) {
-    const otherJob = jobs.find((j) => {
-      const c = byId.get(j.checkpoint);
-      return c && c.method && c.method !== method;
-    });
-    if (otherJob) {
-      other = {
-        checkpoint: byId.get(otherJob.checkpoint),
-        evaluation: await getJSON(`/checkpoints/${otherJob.checkpoint}/evaluation`, { signal }),
-      };
+    for (const job of jobs) {
+      const c = byId.get(job.checkpoint);
+      if (c && c.method && c.method !== method && !newest.has(c.method)) newest.set(c.method, c);
     }
   }
-  return { evaluation, checkpoint, other };
+  const order = (c) => METHOD_ORDER.indexOf(c.method);
+  const others = await Promise.all(
+    [...newest.values()]
+      .sort((a, b) => order(a) - order(b))
+      .map(async (c) => ({ checkpoint: c, evaluation: await getJSON(`/checkpoints/${c.id}/evaluation`, { signal }) })),
+  );
+  return { evaluation, checkpoint, others };
 }
 
 function tip(label, goal, row) {
@@ -71,7 +73,15 @@ function byGoal(rows) {
   return new Map((rows || []).map((row) => [row.goal, row]));
 }
 
-function summaryRow(label, summary, otherSummary, randomSummary, hasOther) {
+/** Success and SPL cells of each other method's `pick`ed figures (a goal's row or a mean). */
+function otherCells(others, pick) {
+  return others.map((o) => {
+    const row = pick(o);
+    return [h('td', { class: 'num' }, row ? fmtPercent(row.success_rate) : '—'), h('td', { class: 'num' }, row ? fmtNumber(row.spl) : '—')];
+  });
+}
+
+function summaryRow(label, summary, others, key, randomSummary) {
   if (!summary) return null;
   return h(
     'tr',
@@ -82,7 +92,7 @@ function summaryRow(label, summary, otherSummary, randomSummary, hasOther) {
     h('td', { class: 'num' }, summary.length_ratio == null ? '—' : fmtNumber(summary.length_ratio)),
     h('td', { class: 'num' }, fmtNumber(summary.spl)),
     h('td', {}, ''),
-    hasOther ? [h('td', { class: 'num' }, otherSummary ? fmtPercent(otherSummary.success_rate) : '—'), h('td', { class: 'num' }, otherSummary ? fmtNumber(otherSummary.spl) : '—')] : null,
+    otherCells(others, (o) => o.report[key]),
     h('td', { class: 'num' }, randomSummary ? fmtPercent(randomSummary.success_rate) : '—'),
     h('td', { class: 'num' }, randomSummary ? fmtNumber(randomSummary.spl) : '—'),
   );
@@ -98,20 +108,25 @@ function roomNote(report, scenes) {
   return ` · in room ${name} (${how})`;
 }
 
-export function evaluationView({ evaluation, checkpoint, other, scenes }) {
+export function evaluationView({ evaluation, checkpoint, others = [], scenes }) {
   const report = evaluation.report || {};
   const rows = report.goals || [];
   const random = byGoal(report.random);
-  const otherRows = other ? byGoal(other.evaluation.report?.goals) : null;
   const name = methodName(checkpoint);
-  const otherName = other ? methodName(other.checkpoint) : null;
+  const compared = others.map((o) => ({
+    checkpoint: o.checkpoint,
+    name: methodName(o.checkpoint),
+    report: o.evaluation.report || {},
+    rows: byGoal(o.evaluation.report?.goals),
+  }));
   const ordered = [...rows.filter((r) => r.trained), ...rows.filter((r) => !r.trained)];
 
   // Success alone says little in a small room, where a random walk reaches every goal too;
   // SPL, beside it, says how directly the goals were reached.
   const series = [{ key: 'policy', name, rows: byGoal(ordered), tip: (goal, row) => tip(name, goal, row) }];
-  if (otherRows) series.push({ key: 'other', name: otherName, rows: otherRows, tip: (goal, row) => tip(otherName, goal, row) });
-  series.push({ key: 'random', name: 'Random policy', rows: random, tip: (goal, row) => tip('random policy', goal, row) });
+  // The random walk is grey in every chart; the other methods take the remaining colours.
+  compared.forEach((o, i) => series.push({ key: o.checkpoint.method, name: o.name, rows: o.rows, tone: [1, 3][i] ?? 1, tip: (goal, row) => tip(o.name, goal, row) }));
+  series.push({ key: 'random', name: 'Random policy', rows: random, tone: 2, tip: (goal, row) => tip('random policy', goal, row) });
 
   const chart = groupedBars({
     title: 'Success rate and SPL per goal',
@@ -123,7 +138,6 @@ export function evaluationView({ evaluation, checkpoint, other, scenes }) {
     ],
   });
 
-  const hasOther = Boolean(otherRows);
   const head = h(
     'thead',
     {},
@@ -134,14 +148,14 @@ export function evaluationView({ evaluation, checkpoint, other, scenes }) {
       h('th', { scope: 'col', rowspan: 2 }, 'Trained on'),
       h('th', { scope: 'col', rowspan: 2, class: 'num' }, 'Episodes'),
       h('th', { scope: 'colgroup', colspan: 5, class: 'group-head' }, name),
-      hasOther ? h('th', { scope: 'colgroup', colspan: 2, class: 'group-head' }, otherName) : null,
+      compared.map((o) => h('th', { scope: 'colgroup', colspan: 2, class: 'group-head' }, o.name)),
       h('th', { scope: 'colgroup', colspan: 2, class: 'group-head' }, 'Random policy'),
     ),
     h(
       'tr',
       {},
       ['Success', 'Mean length', 'Length ÷ shortest', 'SPL', 'Mean shortest'].map((label) => h('th', { scope: 'col', class: 'num' }, label)),
-      hasOther ? ['Success', 'SPL'].map((label) => h('th', { scope: 'col', class: 'num' }, label)) : null,
+      compared.map(() => ['Success', 'SPL'].map((label) => h('th', { scope: 'col', class: 'num' }, label))),
       ['Success', 'SPL'].map((label) => h('th', { scope: 'col', class: 'num' }, label)),
     ),
   );
@@ -150,7 +164,6 @@ export function evaluationView({ evaluation, checkpoint, other, scenes }) {
     {},
     ordered.map((r) => {
       const rr = random.get(r.goal);
-      const or = otherRows?.get(r.goal);
       return h(
         'tr',
         { dataset: { goal: r.goal } },
@@ -162,18 +175,17 @@ export function evaluationView({ evaluation, checkpoint, other, scenes }) {
         h('td', { class: 'num' }, r.length_ratio == null ? '—' : fmtNumber(r.length_ratio)),
         h('td', { class: 'num' }, fmtNumber(r.spl)),
         h('td', { class: 'num' }, fmtNumber(r.mean_shortest)),
-        hasOther ? [h('td', { class: 'num' }, or ? fmtPercent(or.success_rate) : '—'), h('td', { class: 'num' }, or ? fmtNumber(or.spl) : '—')] : null,
+        otherCells(compared, (o) => o.rows.get(r.goal)),
         h('td', { class: 'num' }, rr ? fmtPercent(rr.success_rate) : '—'),
         h('td', { class: 'num' }, rr ? fmtNumber(rr.spl) : '—'),
       );
     }),
   );
-  const otherReport = other?.evaluation.report || {};
   const foot = h(
     'tfoot',
     {},
-    summaryRow('Mean over trained goals', report.trained_mean, otherReport.trained_mean, report.random_trained_mean, hasOther),
-    summaryRow('Mean over unseen goals', report.unseen_mean, otherReport.unseen_mean, report.random_unseen_mean, hasOther),
+    summaryRow('Mean over trained goals', report.trained_mean, compared, 'trained_mean', report.random_trained_mean),
+    summaryRow('Mean over unseen goals', report.unseen_mean, compared, 'unseen_mean', report.random_unseen_mean),
   );
   const table = h('table', { class: 'eval-table' }, h('caption', {}, 'Per-goal figures'), head, body, foot);
 
@@ -186,7 +198,7 @@ export function evaluationView({ evaluation, checkpoint, other, scenes }) {
       `${name} checkpoint ${shortId(evaluation.checkpoint)} · ${report.episodes ?? '?'} episodes per goal · at most ${report.max_steps ?? '?'} steps · ${report.greedy ? 'greedy actions' : 'actions sampled from π'} · evaluated `,
       timeElement(evaluation.created_at),
       roomNote(report, scenes),
-      other ? ` · compared with ${otherName} checkpoint ${shortId(other.checkpoint.id)}` : '',
+      compared.length ? ` · compared with ${compared.map((o) => `${o.name} checkpoint ${shortId(o.checkpoint.id)}`).join(', ')}` : '',
     ),
     chart,
     h('div', { class: 'table-wrap' }, table),

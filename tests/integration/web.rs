@@ -804,14 +804,26 @@ fn an_evaluation_shows_success_and_spl_beside_the_baseline_and_random(
     evaluation_id: &str,
 ) {
     let baseline = tour.succeeded(&tour.baseline, "the baseline training");
-    let baseline_evaluation = tour.server.submit(json!({"kind": "evaluate", "checkpoint": baseline["output_checkpoint"], "goals": [3, 10, 20],
-        "config": {"episodes": 3, "max_steps": 40, "device": "cpu", "threads": 1}}));
-    tour.succeeded(&baseline_evaluation, "the baseline evaluation");
+    let planner = tour.server.submit(
+        json!({"kind": "planner", "scene": tour.scene, "goals": [3, 10],
+        "config": {"resolution": 24}}),
+    );
+    let planner = tour.succeeded(&planner, "the planner job");
+    let mut others = Vec::new();
+    for (method, checkpoint) in [("baseline", &baseline), ("planner", &planner)] {
+        let checkpoint = checkpoint["output_checkpoint"].clone();
+        let evaluation = tour.server.submit(
+            json!({"kind": "evaluate", "checkpoint": checkpoint, "goals": [3, 10, 20],
+            "config": {"episodes": 3, "max_steps": 40, "device": "cpu", "threads": 1}}),
+        );
+        tour.succeeded(&evaluation, &format!("the {method} evaluation"));
+        others.push((method, checkpoint));
+    }
     let page = &mut tour.page;
     page.open(&format!("#/jobs/{evaluation_id}"));
     page.wait(
-        "HAUSR and the baseline side by side",
-        "return document.querySelectorAll(`${arguments[0]} rect.bar[data-series='other']`).length === 3;",
+        "HAUSR, the baseline and the planner side by side",
+        "return document.querySelectorAll(`${arguments[0]} rect.bar[data-series='planner']`).length === 3;",
         vec![json!(per_goal("success_rate"))],
     );
     let figure = page.js(
@@ -838,7 +850,7 @@ fn an_evaluation_shows_success_and_spl_beside_the_baseline_and_random(
     assert_eq!(figure["rows"], 3, "{figure}");
     assert_eq!(
         figure["legend"],
-        json!(["HAUSR", "Baseline (A3C)", "Random policy"]),
+        json!(["HAUSR", "Baseline (A3C)", "Planner", "Random policy"]),
         "one legend for both panels: {figure}"
     );
     // Each bar is the API's figure: this evaluation's and the random walk's on its starts.
@@ -851,6 +863,14 @@ fn an_evaluation_shows_success_and_spl_beside_the_baseline_and_random(
     for figure in ["success_rate", "spl"] {
         assert_bars_are(page, figure, "policy", &report["goals"]);
         assert_bars_are(page, figure, "random", &report["random"]);
+        // Each other method's bars are its own evaluation's figures.
+        for (method, checkpoint) in &others {
+            let theirs = tour.server.get(&format!(
+                "/checkpoints/{}/evaluation",
+                checkpoint.as_str().unwrap()
+            ));
+            assert_bars_are(page, figure, method, &theirs["report"]["goals"]);
+        }
     }
     page.shot("evaluation");
 }

@@ -118,8 +118,11 @@ pub fn evaluate_planner(
             &outcomes,
             per_goal,
             Some(&counts),
+            None,
         ),
-        summarize(walk.goals, trained, &episodes, &random, per_goal, None),
+        summarize(
+            walk.goals, trained, &episodes, &random, per_goal, None, None,
+        ),
     ))
 }
 
