@@ -403,3 +403,58 @@ pub fn format_build_row(r: &BuildRow) -> String {
             .collect::<String>()
     )
 }
+
+/// "Arrived" as a job trained on the capture fits it, read over the exact grid's (state, goal)
+/// pairs: each trained goal's exact view against every exact view, as evaluation on the exact
+/// grid calls it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ArrivalOnExact {
+    pub max_distance: f64,
+    /// On the pairs it was fitted on.
+    pub fitted_precision: Option<f64>,
+    pub fitted_recall: Option<f64>,
+    /// Of the exact states called arrived for a goal, the share that is the goal (the mean
+    /// over the goals); the share of goals whose own view is called.
+    pub pair_precision: f64,
+    pub pair_recall: f64,
+}
+
+pub fn arrival_on_exact(
+    room: &CapturedRoom,
+    goals: &MatchedGoals,
+    resolution: u32,
+    preprocessing: u32,
+) -> Option<ArrivalOnExact> {
+    use crate::env::{arrival, SceneFrames};
+    let captured = SceneFrames::at_version(&room.captured, resolution, preprocessing);
+    let calibration = arrival::calibrate(
+        &room.captured,
+        &captured,
+        preprocessing,
+        &goals.captured_trained,
+    )?;
+    let exact = SceneFrames::at_version(&room.exact, resolution, preprocessing);
+    // Per goal (as evaluation's `pair_precision` is): the states called, and whether it is one.
+    let per_goal: Vec<(usize, bool)> = (goals.exact_trained.iter())
+        .map(|&goal| {
+            let called = (0..exact.state_count()).filter(|&state| {
+                calibration.arrived(arrival::frame_distance(
+                    exact.frame(state),
+                    exact.frame(goal),
+                ))
+            });
+            let called: Vec<usize> = called.collect();
+            (called.len(), called.contains(&goal))
+        })
+        .collect();
+    let precisions: Vec<f64> = (per_goal.iter().filter(|g| g.0 > 0))
+        .map(|&(called, own)| f64::from(u8::from(own)) / called as f64)
+        .collect();
+    Some(ArrivalOnExact {
+        max_distance: calibration.max_distance,
+        fitted_precision: calibration.precision,
+        fitted_recall: calibration.recall,
+        pair_precision: precisions.iter().sum::<f64>() / precisions.len().max(1) as f64,
+        pair_recall: per_goal.iter().filter(|g| g.1).count() as f64 / per_goal.len().max(1) as f64,
+    })
+}

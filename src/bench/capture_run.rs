@@ -98,6 +98,17 @@ pub fn run(args: &CaptureRun, flags: &JobFlags) -> anyhow::Result<()> {
         goals.correct,
         goals.exact_trained.len() + goals.exact_unseen.len()
     );
+    let (resolution, preprocessing) = (config.run.resolution, config.run.preprocessing);
+    if let Some(a) = capture::arrival_on_exact(&room, &goals, resolution, preprocessing) {
+        println!(
+            "arrived fitted on the capture (preprocessing {preprocessing}, {resolution} px): max distance {:.2}, precision {:.3} / recall {:.3} on its pairs; over the exact grid's (state, goal) pairs precision {:.3} / recall {:.3}",
+            a.max_distance,
+            a.fitted_precision.unwrap_or(f64::NAN),
+            a.fitted_recall.unwrap_or(f64::NAN),
+            a.pair_precision,
+            a.pair_recall
+        );
+    }
     if args.methods.contains(&Method::Planner) {
         planner_table(args, &room, &goals, &config)?;
         if args.methods.iter().all(|m| !m.learns()) {

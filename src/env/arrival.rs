@@ -90,23 +90,20 @@ pub fn calibrate(
 }
 
 /// What a camera a little off the one that took `view` sees: moved a centimetre or so
-/// sideways (a hundredth of the width, edges repeated) and exposed 15 % darker, and the same
-/// the other way and 15 % brighter.
+/// sideways, a hundredth of the width each way (edges repeated). Exposure is left as it is:
+/// preprocessing 3 normalises it away, and at version 2 an exposure change is as far from the
+/// goal's photo as a neighbouring state's view, so fitting on one would call the neighbours
+/// arrived.
 pub fn variants(view: &RgbImage) -> [RgbImage; 2] {
     let shift = i64::from((view.width() / 100).max(1));
-    [perturbed(view, shift, 0.85), perturbed(view, -shift, 1.15)]
+    [shifted(view, shift), shifted(view, -shift)]
 }
 
-/// `view` moved `dx` pixels sideways (edges repeated) with its brightness times `gain`.
-pub fn perturbed(view: &RgbImage, dx: i64, gain: f32) -> RgbImage {
+/// `view` moved `dx` pixels sideways, edges repeated.
+fn shifted(view: &RgbImage, dx: i64) -> RgbImage {
     let width = i64::from(view.width());
     RgbImage::from_fn(view.width(), view.height(), |x, y| {
-        let from = (i64::from(x) - dx).clamp(0, width - 1) as u32;
-        image::Rgb(
-            view.get_pixel(from, y)
-                .0
-                .map(|v| (f32::from(v) * gain).round().clamp(0.0, 255.0) as u8),
-        )
+        *view.get_pixel((i64::from(x) - dx).clamp(0, width - 1) as u32, y)
     })
 }
 
@@ -261,39 +258,31 @@ mod tests {
         assert!(calibration.max_distance > 0.0, "{calibration:?}");
     }
 
-    /// At preprocessing 3 (each frame's brightness and contrast normalised), a variant of the
-    /// goal's view is arrived and every other state's view is not: the tiny room's views are
-    /// far apart at 24 px. At version 2 the variants' exposure is a distance of its own, and the
-    /// calibration says when the target precision was out of reach.
+    /// A variant of the goal's view is arrived, and every other state's view is not, at
+    /// preprocessing 2 and 3: the tiny room's views are far apart at 24 px.
     #[test]
     fn a_variant_of_the_goal_is_arrived_and_other_states_are_not() {
         let scene = tiny();
         let goal = 3;
-        let frames = SceneFrames::at_version(&scene, 24, 3);
-        let calibration = calibrate(&scene, &frames, 3, &[goal]).unwrap();
-        assert_eq!(calibration.reached_target_precision, Some(true));
-        let photo = frames.frame(goal);
-        for variant in variants(scene.view(goal)) {
-            let d = frame_distance(&preprocess_at(&variant, 24, 3), photo);
-            assert!(
-                d > 0.0 && d <= calibration.max_distance,
-                "{d} {calibration:?}"
-            );
+        for preprocessing in [2, 3] {
+            let frames = SceneFrames::at_version(&scene, 24, preprocessing);
+            let calibration = calibrate(&scene, &frames, preprocessing, &[goal]).unwrap();
+            assert_eq!(calibration.reached_target_precision, Some(true));
+            let photo = frames.frame(goal);
+            for variant in variants(scene.view(goal)) {
+                let d = frame_distance(&preprocess_at(&variant, 24, preprocessing), photo);
+                assert!(
+                    d > 0.0 && d <= calibration.max_distance,
+                    "{d} {calibration:?}"
+                );
+            }
+            for state in (0..scene.len()).filter(|&s| s != goal) {
+                let d = frame_distance(frames.frame(state), photo);
+                assert!(
+                    d > calibration.max_distance,
+                    "state {state}: {d} {calibration:?}"
+                );
+            }
         }
-        for state in (0..scene.len()).filter(|&s| s != goal) {
-            let d = frame_distance(frames.frame(state), photo);
-            assert!(
-                d > calibration.max_distance,
-                "state {state}: {d} {calibration:?}"
-            );
-        }
-        let frames = SceneFrames::at_version(&scene, 24, 2);
-        let calibration = calibrate(&scene, &frames, 2, &[goal]).unwrap();
-        let precision = calibration.precision.unwrap();
-        assert_eq!(
-            calibration.reached_target_precision,
-            Some(precision >= TARGET_PRECISION),
-            "{calibration:?}"
-        );
     }
 }

@@ -1,8 +1,8 @@
 //! The planner's "arrived": the belief in the goal's state, past a threshold fitted as the
 //! learned checkpoints' is ([`crate::env::arrival::fit`]), but on episodes the planner walks in
 //! its own map while it sees views it does not localise against: a state's other views where
-//! the scene has them, else its best view moved a little and exposed otherwise, as a robot's
-//! camera a few centimetres off sees it.
+//! the scene has them, else its best view moved a little each way
+//! ([`crate::env::arrival::variants`]), as a robot's camera a few centimetres off sees it.
 //!
 //! The fitted "distance" is `1 − belief in the goal's state`, so `arrived` is that belief at
 //! or above `1 − max_distance`.
@@ -83,7 +83,7 @@ fn walk(
 }
 
 /// Per state, frames (version 2 at `resolution`) of views the map does not hold as they are:
-/// its other views, or, for a state of one view, that view shifted and exposed two ways.
+/// its other views, or, for a state of one view, that view shifted each way.
 fn held_out_frames(scene: &Scene, resolution: u32) -> Vec<Vec<Vec<u8>>> {
     (0..scene.len())
         .map(|state| {
