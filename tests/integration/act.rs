@@ -1379,8 +1379,14 @@ async fn every_answer_says_whether_the_robot_has_arrived() {
         .await
         .unwrap();
     let calibration = &detail["meta"]["arrival"];
-    assert_eq!(calibration["pairs"], json!(scene.len()));
-    assert_eq!(calibration["positives"], json!(1));
+    // The goal's one view and its two shifted variants are the photos, each compared with
+    // every other frame of the room's views and the variants.
+    let (photos, variants) = (3, 2);
+    assert_eq!(
+        calibration["pairs"],
+        json!(photos * (scene.len() + variants - 1))
+    );
+    assert_eq!(calibration["positives"], json!(photos * (photos - 1)));
     assert!(
         calibration["precision"].as_f64().unwrap() >= 0.95,
         "{calibration}"

@@ -797,8 +797,9 @@ fn an_evaluation_from_the_form_draws_a_bar_per_goal(tour: &mut Tour) -> String {
     evaluation_id
 }
 
-/// With the baseline evaluated too, the evaluation's page draws success and SPL per goal for
-/// HAUSR, the baseline and the random walk, each bar the API's figure, under one legend.
+/// With the baseline and a planner evaluated too, the evaluation's page draws success and SPL
+/// per goal for HAUSR, the baseline, the planner and the random walk, each bar the API's
+/// figure, under one legend.
 fn an_evaluation_shows_success_and_spl_beside_the_baseline_and_random(
     tour: &mut Tour,
     evaluation_id: &str,
@@ -806,7 +807,7 @@ fn an_evaluation_shows_success_and_spl_beside_the_baseline_and_random(
     let baseline = tour.succeeded(&tour.baseline, "the baseline training");
     let planner = tour.server.submit(
         json!({"kind": "planner", "scene": tour.scene, "goals": [3, 10],
-        "config": {"resolution": 24}}),
+        "config": {"resolution": 36}}),
     );
     let planner = tour.succeeded(&planner, "the planner job");
     let mut others = Vec::new();
