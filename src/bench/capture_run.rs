@@ -67,17 +67,7 @@ pub fn run(args: &CaptureRun, flags: &JobFlags) -> anyhow::Result<()> {
     if args.build_only && args.walk.is_none() {
         return build_table(args);
     }
-    let room = match &args.walk {
-        Some((walk, exact)) => capture::load_room(walk, exact, args.max_views)?,
-        None => capture::capture_room(
-            args.room_seed,
-            args.cells.clone(),
-            args.capture_layout,
-            (args.width, args.height),
-            args.yaw_step,
-            args.max_views,
-        )?,
-    };
+    let room = captured_room(args)?;
     println!("{}", capture::build_header());
     println!("{}", capture::format_build_row(&room.row));
     if args.build_only {
@@ -90,25 +80,7 @@ pub fn run(args: &CaptureRun, flags: &JobFlags) -> anyhow::Result<()> {
         args.unseen,
         usize::from(args.goal_photos),
     );
-    println!(
-        "goals: exact {:?} (+ {} unseen) matched by image to captured {:?}; {} of {} matched to the state at the same cell and heading",
-        goals.exact_trained,
-        goals.exact_unseen.len(),
-        goals.captured_trained,
-        goals.correct,
-        goals.exact_trained.len() + goals.exact_unseen.len()
-    );
-    let (resolution, preprocessing) = (config.run.resolution, config.run.preprocessing);
-    if let Some(a) = capture::arrival_on_exact(&room, &goals, resolution, preprocessing) {
-        println!(
-            "arrived fitted on the capture (preprocessing {preprocessing}, {resolution} px): max distance {:.2}, precision {:.3} / recall {:.3} on its pairs; over the exact grid's (state, goal) pairs precision {:.3} / recall {:.3}",
-            a.max_distance,
-            a.fitted_precision.unwrap_or(f64::NAN),
-            a.fitted_recall.unwrap_or(f64::NAN),
-            a.pair_precision,
-            a.pair_recall
-        );
-    }
+    print_goals(&room, &goals, &config);
     if args.methods.contains(&Method::Planner) {
         planner_table(args, &room, &goals, &config)?;
         if args.methods.iter().all(|m| !m.learns()) {
@@ -172,6 +144,45 @@ pub fn run(args: &CaptureRun, flags: &JobFlags) -> anyhow::Result<()> {
         runs.insert(0, ("capture", finetune.clone()));
     }
     run_benches(args, &runs, &room.row)
+}
+
+/// The room the walk captured (`--walk`), or a rendered room and its simulated walk.
+fn captured_room(args: &CaptureRun) -> anyhow::Result<capture::CapturedRoom> {
+    match &args.walk {
+        Some((walk, exact)) => capture::load_room(walk, exact, args.max_views),
+        None => capture::capture_room(
+            args.room_seed,
+            args.cells.clone(),
+            args.capture_layout,
+            (args.width, args.height),
+            args.yaw_step,
+            args.max_views,
+        ),
+    }
+}
+
+/// The goals' line (exact states, the captured states their photos matched) and the arrival
+/// calibration a job on the capture fits, read over the exact grid's (state, goal) pairs.
+fn print_goals(room: &capture::CapturedRoom, goals: &capture::MatchedGoals, config: &JobConfig) {
+    println!(
+        "goals: exact {:?} (+ {} unseen) matched by image to captured {:?}; {} of {} matched to the state at the same cell and heading",
+        goals.exact_trained,
+        goals.exact_unseen.len(),
+        goals.captured_trained,
+        goals.correct,
+        goals.exact_trained.len() + goals.exact_unseen.len()
+    );
+    let (resolution, preprocessing) = (config.run.resolution, config.run.preprocessing);
+    if let Some(a) = capture::arrival_on_exact(room, goals, resolution, preprocessing) {
+        println!(
+            "arrived fitted on the capture (preprocessing {preprocessing}, {resolution} px): max distance {:.2}, precision {:.3} / recall {:.3} on its pairs; over the exact grid's (state, goal) pairs precision {:.3} / recall {:.3}",
+            a.max_distance,
+            a.fitted_precision.unwrap_or(f64::NAN),
+            a.fitted_recall.unwrap_or(f64::NAN),
+            a.pair_precision,
+            a.pair_recall
+        );
+    }
 }
 
 /// The planner's rows, printed and written beside `--json-out` as `.planner.json`.
